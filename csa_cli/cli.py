@@ -1,0 +1,135 @@
+"""The ``csa`` command line: thin commands that parse, call and map errors.
+
+Every :class:`~csa_cli.errors.CsaError` becomes exit code 2 (or its own code) and one
+line ``error: FILE: what is wrong`` on stderr. Heavy modules are imported inside the
+commands so ``csa --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import click
+
+from . import __version__
+from .errors import CsaError
+
+
+def _pair(value: str, option: str, lo: int, hi: int) -> tuple[int, int]:
+    """Parse ``N`` or ``NxM`` into two ints in [lo, hi]."""
+    parts = value.lower().split("x")
+    try:
+        nums = [int(p) for p in parts]
+    except ValueError:
+        raise CsaError(option, f"expected N or NxM with whole numbers, got '{value}'") from None
+    if len(nums) == 1:
+        nums = nums * 2
+    if len(nums) != 2:
+        raise CsaError(option, f"expected N or NxM, got '{value}'")
+    for n in nums:
+        if not lo <= n <= hi:
+            raise CsaError(option, f"expected values from {lo} to {hi}, got '{value}'")
+    return nums[0], nums[1]
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="csa")
+def cli():
+    """Corrective shared autonomy: fit surfaces, learn nominal tasks, run them with an
+    operator correcting, and report the study measures."""
+
+
+@cli.command("fit-surface")
+@click.argument("mesh", type=click.Path(dir_okay=False))
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="Output surface file (.surface.yaml).",
+)
+@click.option(
+    "--degree", default="3", show_default=True, help="B-spline degree: K or KUxKV (1 to 5)."
+)
+@click.option(
+    "--control-points",
+    "control_points",
+    default="16x16",
+    show_default=True,
+    help="Control net size NUxNV (each from degree+1 to 200).",
+)
+@click.option(
+    "--smoothing",
+    default=1e-6,
+    show_default=True,
+    type=float,
+    help="Bending-penalty weight lambda (dimensionless, >= 0).",
+)
+@click.option(
+    "--corrections",
+    default=1,
+    show_default=True,
+    type=click.IntRange(0, 10),
+    help="Parameter-correction iterations (foot-point refits).",
+)
+@click.option(
+    "--units",
+    default="m",
+    show_default=True,
+    type=click.Choice(["m", "mm"]),
+    help="Length unit of the mesh file.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
+def fit_surface_cmd(mesh, output, degree, control_points, smoothing, corrections, units, as_json):
+    """Fit a B-spline surface model to the open mesh patch MESH (STL, OBJ, PLY, ...)."""
+    from .fit import fit_mesh_file
+
+    deg = _pair(degree, "--degree", 1, 5)
+    net = _pair(control_points, "--control-points", 2, 200)
+    if not (smoothing >= 0.0 and smoothing < float("inf")):
+        raise CsaError("--smoothing", f"expected a finite value >= 0, got {smoothing}")
+    t0 = time.perf_counter()
+    summary = fit_mesh_file(mesh, output, deg, net, smoothing, corrections, units)
+    summary["time_s"] = round(time.perf_counter() - t0, 4)
+    if as_json:
+        click.echo(json.dumps(summary, sort_keys=True))
+    else:
+        click.echo(
+            f"fitted {summary['source']} -> {summary['output']}\n"
+            f"  control net {net[0]} x {net[1]}, degree {deg[0]} x {deg[1]}, "
+            f"{summary['n_vertices']} vertices\n"
+            f"  fit RMS {summary['rms_mm']:.4f} mm, max {summary['max_mm']:.4f} mm "
+            f"({summary['time_s']:.2f} s)"
+        )
+
+
+def main(argv=None) -> int:
+    """Entry point: run the CLI, turning CsaError into ``error: ...`` and exit 2."""
+    try:
+        cli.main(args=argv, prog_name="csa", standalone_mode=False)
+    except CsaError as exc:
+        click.echo(f"error: {exc.format()}", err=True)
+        return exc.exit_code
+    except click.exceptions.Abort:
+        click.echo("error: interrupted", err=True)
+        return 130
+    except KeyboardInterrupt:
+        click.echo("error: interrupted", err=True)
+        return 130
+    except click.ClickException as exc:
+        exc.show()
+        return exc.exit_code
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+
+def run() -> None:
+    """Console-script entry point."""
+    sys.exit(main())

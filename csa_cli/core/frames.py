@@ -1,0 +1,156 @@
+"""Rotations and quaternions.
+
+Quaternion component order everywhere in csa (files, logs, code) is **scalar-last**
+``[x, y, z, w]``: the order of pybullet, ROS, Foxglove and ``scipy.spatial.transform``.
+So there is no conversion to make at the simulator boundary; this module is the one
+place that defines the order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def check_quaternion(q) -> np.ndarray:
+    """Return ``q`` as a unit float array, shape (..., 4), scalar-last.
+
+    Raises ValueError on a zero-norm or non-finite quaternion.
+    """
+    q = np.asarray(q, dtype=float)
+    if q.shape[-1] != 4:
+        raise ValueError(f"expected quaternion(s) of shape (..., 4), got {q.shape}")
+    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    if not np.all(np.isfinite(q)) or np.any(n < 1e-12):
+        raise ValueError("quaternion of zero norm or non-finite")
+    return q / n
+
+
+def quat_canonical(q: np.ndarray) -> np.ndarray:
+    """Flip quaternions so that w >= 0 (same rotation), shape (..., 4)."""
+    q = np.asarray(q, dtype=float)
+    sign = np.where(q[..., 3:4] < 0.0, -1.0, 1.0)
+    return q * sign
+
+
+def quat_continuous(qs: np.ndarray) -> np.ndarray:
+    """Flip signs along a sequence so consecutive quaternions have positive dot product.
+
+    Parameters
+    ----------
+    qs : array, shape (n, 4)
+    """
+    qs = np.array(qs, dtype=float)
+    for i in range(1, len(qs)):
+        if np.dot(qs[i - 1], qs[i]) < 0.0:
+            qs[i] = -qs[i]
+    return qs
+
+
+def quat_nlerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Normalised linear interpolation (the paper's orientation scheme).
+
+    Parameters
+    ----------
+    q0, q1 : array, shape (4,)
+        End quaternions, scalar-last; q1 is flipped to the hemisphere of q0.
+    t : array, shape (n,)
+        Interpolation fractions in [0, 1].
+
+    Returns
+    -------
+    array, shape (n, 4)
+        Unit quaternions.
+    """
+    q0 = np.asarray(q0, dtype=float)
+    q1 = np.asarray(q1, dtype=float)
+    if np.dot(q0, q1) < 0.0:
+        q1 = -q1
+    t = np.asarray(t, dtype=float)[..., None]
+    q = (1.0 - t) * q0 + t * q1
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def matrix_from_quat(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix from a unit quaternion [x, y, z, w]; shape (..., 3, 3)."""
+    q = np.asarray(q, dtype=float)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    m = np.empty(q.shape[:-1] + (3, 3))
+    m[..., 0, 0] = 1 - 2 * (yy + zz)
+    m[..., 0, 1] = 2 * (xy - wz)
+    m[..., 0, 2] = 2 * (xz + wy)
+    m[..., 1, 0] = 2 * (xy + wz)
+    m[..., 1, 1] = 1 - 2 * (xx + zz)
+    m[..., 1, 2] = 2 * (yz - wx)
+    m[..., 2, 0] = 2 * (xz - wy)
+    m[..., 2, 1] = 2 * (yz + wx)
+    m[..., 2, 2] = 1 - 2 * (xx + yy)
+    return m
+
+
+def quat_from_matrix(m: np.ndarray) -> np.ndarray:
+    """Unit quaternion [x, y, z, w] with w >= 0 from rotation matrices, shape (..., 3, 3)."""
+    m = np.asarray(m, dtype=float)
+    flat = m.reshape(-1, 3, 3)
+    out = np.empty((flat.shape[0], 4))
+    for k, r in enumerate(flat):
+        tr = r[0, 0] + r[1, 1] + r[2, 2]
+        if tr > 0.0:
+            s = 2.0 * np.sqrt(tr + 1.0)
+            q = [(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, s / 4]
+        elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
+            s = 2.0 * np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+            q = [s / 4, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s, (r[2, 1] - r[1, 2]) / s]
+        elif r[1, 1] > r[2, 2]:
+            s = 2.0 * np.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+            q = [(r[0, 1] + r[1, 0]) / s, s / 4, (r[1, 2] + r[2, 1]) / s, (r[0, 2] - r[2, 0]) / s]
+        else:
+            s = 2.0 * np.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+            q = [(r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, s / 4, (r[1, 0] - r[0, 1]) / s]
+        out[k] = q
+    out /= np.linalg.norm(out, axis=-1, keepdims=True)
+    return quat_canonical(out).reshape(m.shape[:-2] + (4,))
+
+
+def matrix_from_rotvec(w: np.ndarray) -> np.ndarray:
+    """Rodrigues: rotation matrix e^{[w]x} from exponential coordinates, shape (3,)."""
+    w = np.asarray(w, dtype=float)
+    theta = float(np.linalg.norm(w))
+    k = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    if theta < 1e-12:
+        return np.eye(3) + k
+    k /= theta
+    return np.eye(3) + np.sin(theta) * k + (1.0 - np.cos(theta)) * (k @ k)
+
+
+def frame_from_normal_heading(normal: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """Tool rotation whose z axis points *into* the surface (along -normal).
+
+    The x axis is ``heading`` projected into the tangent plane; where the heading is
+    (nearly) parallel to the normal, a fallback axis is used so the result is defined.
+
+    Parameters
+    ----------
+    normal : array, shape (..., 3)
+        Unit outward surface normals.
+    heading : array, shape (..., 3)
+        Desired tool x direction (need not be tangent or unit).
+
+    Returns
+    -------
+    array, shape (..., 3, 3)
+        Columns are the tool x, y, z axes in the world frame.
+    """
+    n = np.asarray(normal, dtype=float)
+    h = np.broadcast_to(np.asarray(heading, dtype=float), n.shape)
+    z = -n
+    x = h - np.sum(h * n, axis=-1, keepdims=True) * n
+    xn = np.linalg.norm(x, axis=-1, keepdims=True)
+    fallback = np.where(np.abs(n[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    fb = fallback - np.sum(fallback * n, axis=-1, keepdims=True) * n
+    x = np.where(xn > 1e-9, x, fb)
+    x = x / np.linalg.norm(x, axis=-1, keepdims=True)
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=-1)

@@ -1,0 +1,469 @@
+"""Tensor-product B-spline surfaces (METHOD.md Eq. 5): evaluation, normals, projection.
+
+    r(u, v) = sum_i sum_j N_{i,ku}(u) N_{j,kv}(v) p_ij,      (u, v) in [0, 1]^2
+
+A :class:`Surface` holds the B-spline (degrees, clamped knot vectors, control net) and
+the static correction frame of Eq. 6. At construction it also converts each knot span
+to a power-basis polynomial patch, so that evaluating a point and all its partial
+derivatives up to second order is two small matrix products, for one point as for a
+million. Everything here is numpy/scipy; reading and writing files lives in
+:mod:`csa_cli.files.surface_file`.
+
+Conventions
+-----------
+- Parameters are clamped to the domain [0, 1] x [0, 1] before evaluation.
+- ``derivatives`` returns an array ``D`` of shape (n, 3, 3, 3) where
+  ``D[:, a, b]`` is d^(a+b) r / du^a dv^b (metres per parameter unit^(a+b));
+  entries with a + b > 2 are left zero.
+- The unit normal is ``r_u x r_v`` normalised: for the bundled work pieces and for
+  fitted meshes, it points to the side the mesh's faces point to (the outside).
+"""
+
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import BSpline, NdBSpline
+from scipy.spatial import cKDTree
+
+from ..constants import CLOSEST_POINT_MAX_ITER, CLOSEST_POINT_SEED_GRID, CLOSEST_POINT_TOL
+
+_GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(8)
+
+
+@dataclass(frozen=True, eq=False)
+class Surface:
+    """A clamped tensor-product B-spline patch over [0, 1]^2.
+
+    Parameters
+    ----------
+    degree : tuple of int
+        (ku, kv), polynomial degree in u and v.
+    knots_u, knots_v : array, shape (n_u + ku + 1,), (n_v + kv + 1,)
+        Clamped, non-decreasing knot vectors with domain [0, 1].
+    control_points : array, shape (n_u, n_v, 3), metres
+    frame : array, shape (3, 3)
+        Static correction frame (Eq. 6): columns are the world directions that input
+        maps to u, v and the surface normal.
+    """
+
+    degree: tuple[int, int]
+    knots_u: np.ndarray
+    knots_v: np.ndarray
+    control_points: np.ndarray
+    frame: np.ndarray = field(default_factory=lambda: np.eye(3))
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self):
+        for name in ("knots_u", "knots_v", "control_points", "frame"):
+            arr = np.array(getattr(self, name), dtype=float)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "degree", (int(self.degree[0]), int(self.degree[1])))
+        bu, su, mu = _power_basis_maps(self.knots_u, self.degree[0])
+        bv, sv, mv = _power_basis_maps(self.knots_v, self.degree[1])
+        p = self.control_points
+        ku, kv = self.degree
+        coeffs = np.empty((len(su), len(sv), ku + 1, kv + 1, 3))
+        for i, (a, ma) in enumerate(zip(su, mu, strict=True)):
+            for j, (b, mb) in enumerate(zip(sv, mv, strict=True)):
+                block = p[a : a + ku + 1, b : b + kv + 1]
+                coeffs[i, j] = np.einsum("ia,abk,jb->ijk", ma, block, mb)
+        self._cache.update(
+            spline=NdBSpline((self.knots_u, self.knots_v), p, self.degree),
+            breaks_u=bu,
+            breaks_v=bv,
+            breaks_u_list=bu.tolist(),
+            breaks_v_list=bv.tolist(),
+            coeffs=coeffs,
+            coeffs_rows=[[cij.reshape(ku + 1, -1) for cij in ci] for ci in coeffs],
+        )
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(n_u, n_v): size of the control net."""
+        return self.control_points.shape[0], self.control_points.shape[1]
+
+    # -- lazily built helpers ----------------------------------------------------------
+    def _seed_tree(self):
+        if "tree" not in self._cache:
+            g = np.linspace(0.0, 1.0, CLOSEST_POINT_SEED_GRID)
+            uu, vv = np.meshgrid(g, g, indexing="ij")
+            uv = np.column_stack([uu.ravel(), vv.ravel()])
+            pts = evaluate(self, uv[:, 0], uv[:, 1])
+            self._cache["tree"] = cKDTree(pts)
+            self._cache["tree_uv"] = uv
+        return self._cache["tree"], self._cache["tree_uv"]
+
+
+# ------------------------------------------------------------------------------------
+# construction helpers
+
+
+def clamped_uniform_knots(n_ctrl: int, degree: int) -> np.ndarray:
+    """Clamped knot vector with uniform interior knots on [0, 1].
+
+    Parameters
+    ----------
+    n_ctrl : int
+        Number of control points (>= degree + 1).
+    degree : int
+
+    Returns
+    -------
+    array, shape (n_ctrl + degree + 1,)
+    """
+    n_inner = n_ctrl - degree - 1
+    inner = np.arange(1, n_inner + 1) / (n_inner + 1)
+    return np.concatenate([np.zeros(degree + 1), inner, np.ones(degree + 1)])
+
+
+def _power_basis_maps(knots: np.ndarray, k: int):
+    """Per knot span: the first active control point and the matrix taking the k + 1
+    active control values to power-basis coefficients in the local span parameter.
+
+    Returns
+    -------
+    breaks : array, shape (n_spans + 1,)
+    starts : list of int, length n_spans
+    maps : array, shape (n_spans, k + 1, k + 1)
+    """
+    breaks = np.unique(knots[k : len(knots) - k])
+    n_ctrl = len(knots) - k - 1
+    nodes = (np.arange(k + 1) + 0.5) / (k + 1)
+    vander_inv = np.linalg.inv(np.vander(nodes, k + 1, increasing=True))
+    basis = BSpline(knots, np.eye(n_ctrl), k, extrapolate=False)
+    starts, maps = [], []
+    for lo, hi in zip(breaks[:-1], breaks[1:], strict=True):
+        mu = int(np.searchsorted(knots, lo, side="right")) - 1
+        start = mu - k
+        vals = basis(lo + nodes * (hi - lo))[:, start : start + k + 1]
+        starts.append(start)
+        maps.append(vander_inv @ vals)
+    return breaks, starts, np.array(maps)
+
+
+# ------------------------------------------------------------------------------------
+# evaluation
+
+
+def _local(breaks: np.ndarray, x: np.ndarray):
+    """Span index and local parameter in [0, 1] for parameters x (clamped to [0, 1])."""
+    x = np.clip(x, 0.0, 1.0)
+    idx = np.searchsorted(breaks, x, side="right") - 1
+    idx = np.clip(idx, 0, len(breaks) - 2)
+    lo = breaks[idx]
+    h = breaks[idx + 1] - lo
+    return idx, (x - lo) / h, h
+
+
+def _power_rows(s: np.ndarray, h: np.ndarray, k: int, order: int) -> np.ndarray:
+    """Rows [d^a/dx^a of (1, s, s^2, ..., s^k)] for a = 0..order, in global units.
+
+    Returns
+    -------
+    array, shape (n, order + 1, k + 1)
+    """
+    n = s.shape[0]
+    out = np.zeros((n, order + 1, k + 1))
+    powers = s[:, None] ** np.arange(k + 1)
+    out[:, 0] = powers
+    for a in range(1, order + 1):
+        for e in range(a, k + 1):
+            fall = float(np.prod(np.arange(e - a + 1, e + 1)))
+            out[:, a, e] = fall * powers[:, e - a]
+        out[:, a] /= h[:, None] ** a
+    return out
+
+
+def derivatives(surf: Surface, u, v, order: int = 2) -> np.ndarray:
+    """Point and partial derivatives of the surface.
+
+    Parameters
+    ----------
+    surf : Surface
+    u, v : array_like, shape (n,)
+        Parameters; clamped to [0, 1].
+    order : int
+        Highest derivative order in each parameter (0, 1 or 2).
+
+    Returns
+    -------
+    array, shape (n, order + 1, order + 1, 3)
+        ``D[:, a, b]`` = d^(a+b) r / du^a dv^b, metres per parameter unit^(a+b).
+    """
+    u = np.atleast_1d(np.asarray(u, dtype=float))
+    v = np.atleast_1d(np.asarray(v, dtype=float))
+    c = surf._cache
+    ku, kv = surf.degree
+    iu, su, hu = _local(c["breaks_u"], u)
+    iv, sv, hv = _local(c["breaks_v"], v)
+    ru = _power_rows(su, hu, ku, order)
+    rv = _power_rows(sv, hv, kv, order)
+    out = np.empty((u.shape[0], order + 1, order + 1, 3))
+    # process in chunks to bound the gathered-coefficient memory
+    step = 65536
+    for lo in range(0, u.shape[0], step):
+        sl = slice(lo, lo + step)
+        cf = c["coeffs"][iu[sl], iv[sl]]  # (m, ku+1, kv+1, 3)
+        tmp = np.matmul(ru[sl], cf.reshape(cf.shape[0], ku + 1, -1))  # (m, o, (kv+1)*3)
+        tmp = tmp.reshape(cf.shape[0], order + 1, kv + 1, 3)
+        out[sl] = np.matmul(rv[sl][:, None], tmp)  # (m, o, o, 3)
+    return out
+
+
+def evaluate(surf: Surface, u, v) -> np.ndarray:
+    """Surface points r(u, v).
+
+    Parameters
+    ----------
+    u, v : array_like, shape (n,)
+
+    Returns
+    -------
+    array, shape (n, 3), metres
+    """
+    u = np.clip(np.atleast_1d(np.asarray(u, dtype=float)), 0.0, 1.0)
+    v = np.clip(np.atleast_1d(np.asarray(v, dtype=float)), 0.0, 1.0)
+    return surf._cache["spline"](np.column_stack([u, v]))
+
+
+def normals(surf: Surface, u, v) -> np.ndarray:
+    """Unit normals r_u x r_v / |r_u x r_v|, shape (n, 3)."""
+    d = derivatives(surf, u, v, order=1)
+    n = np.cross(d[:, 1, 0], d[:, 0, 1])
+    return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def point_frame(surf: Surface, u: float, v: float):
+    """Point, first derivatives and unit normal at one (u, v), fast scalar path.
+
+    Returns
+    -------
+    r, r_u, r_v, n : arrays, shape (3,)
+    """
+    d = _derivs_one(surf, float(u), float(v))
+    n = np.cross(d[1, 0], d[0, 1])
+    return d[0, 0], d[1, 0], d[0, 1], n / np.linalg.norm(n)
+
+
+def _derivs_one(surf: Surface, u: float, v: float) -> np.ndarray:
+    """Derivative tensor at one parameter pair, shape (3, 3, 3).
+
+    ``D[a, b]`` = d^(a+b) r / du^a dv^b (a + b > 2 entries are not meaningful). The
+    scalar fast path of closest-point queries and the executor: one span look-up, the
+    power-basis rows from Python floats, two small matrix products.
+    """
+    c = surf._cache
+    u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+    v = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
+    bu, bv = c["breaks_u_list"], c["breaks_v_list"]
+    i = min(max(bisect.bisect_right(bu, u) - 1, 0), len(bu) - 2)
+    j = min(max(bisect.bisect_right(bv, v) - 1, 0), len(bv) - 2)
+    ku, kv = surf.degree
+    hu, hv = bu[i + 1] - bu[i], bv[j + 1] - bv[j]
+    if ku == kv:
+        rows_u, rows_v = np.array(
+            [_rows_one((u - bu[i]) / hu, hu, ku), _rows_one((v - bv[j]) / hv, hv, kv)]
+        )
+    else:
+        rows_u = np.array(_rows_one((u - bu[i]) / hu, hu, ku))
+        rows_v = np.array(_rows_one((v - bv[j]) / hv, hv, kv))
+    t = (rows_u @ c["coeffs_rows"][i][j]).reshape(3, kv + 1, 3)
+    return np.matmul(rows_v, t)
+
+
+def _rows_one(s: float, h: float, k: int) -> list[list[float]]:
+    """Power-basis rows and their first two derivatives (global units) at local s."""
+    ih = 1.0 / h
+    if k == 3:
+        s2 = s * s
+        return [
+            [1.0, s, s2, s2 * s],
+            [0.0, ih, 2.0 * s * ih, 3.0 * s2 * ih],
+            [0.0, 0.0, 2.0 * ih * ih, 6.0 * s * ih * ih],
+        ]
+    p = [1.0]
+    for _ in range(k):
+        p.append(p[-1] * s)
+    d1 = [0.0] + [e * p[e - 1] * ih for e in range(1, k + 1)]
+    d2 = [0.0, 0.0] + [e * (e - 1) * p[e - 2] * ih * ih for e in range(2, k + 1)]
+    return [p, d1, d2[: k + 1]]
+
+
+# ------------------------------------------------------------------------------------
+# closest point
+
+
+def closest_point(surf: Surface, point, uv0=None) -> tuple[float, float, float]:
+    """Closest surface point to one 3-D point.
+
+    Newton's method on the squared distance (falling back to Gauss-Newton where the
+    Hessian is not positive definite), clamped to the domain, from ``uv0`` or, when
+    none is given, from the nearest of a grid of surface samples (KD-tree).
+
+    Parameters
+    ----------
+    point : array_like, shape (3,), metres
+    uv0 : array_like, shape (2,), optional
+        Starting parameters (e.g. the previous tick's answer).
+
+    Returns
+    -------
+    u, v, distance : float
+        distance in metres.
+    """
+    p = np.asarray(point, dtype=float)
+    if uv0 is None:
+        tree, tuv = surf._seed_tree()
+        _, k = tree.query(p)
+        u, v = float(tuv[k, 0]), float(tuv[k, 1])
+    else:
+        u, v = float(uv0[0]), float(uv0[1])
+    for _ in range(CLOSEST_POINT_MAX_ITER):
+        d9 = _derivs_one(surf, u, v).reshape(9, 3)  # rows: d^(a+b) r, (a, b) row-major
+        g = (d9 @ d9.T).tolist()
+        pd = (d9 @ p).tolist()
+        # e = r - p; e . X = r . X - p . X. Row indices: 0 r, 1 r_v, 2 r_vv, 3 r_u,
+        # 4 r_uv, 6 r_uu.
+        g0 = g[0][3] - pd[3]
+        g1 = g[0][1] - pd[1]
+        a00, a01, a11 = g[3][3], g[3][1], g[1][1]
+        h00 = a00 + g[0][6] - pd[6]
+        h01 = a01 + g[0][4] - pd[4]
+        h11 = a11 + g[0][2] - pd[2]
+        det = h00 * h11 - h01 * h01
+        if h00 <= 0.0 or det <= 1e-12 * (a00 * a11):  # not convex here: Gauss-Newton
+            h00, h01, h11 = a00, a01, a11
+            det = h00 * h11 - h01 * h01
+        un = u - (h11 * g0 - h01 * g1) / det
+        vn = v - (h00 * g1 - h01 * g0) / det
+        un = 0.0 if un < 0.0 else (1.0 if un > 1.0 else un)
+        vn = 0.0 if vn < 0.0 else (1.0 if vn > 1.0 else vn)
+        du, dv = un - u, vn - v
+        u, v = un, vn
+        if abs(du) + abs(dv) < CLOSEST_POINT_TOL:
+            # quadratic convergence: the parameter error left is of order step^2, and
+            # the residual is updated to first order instead of evaluated again
+            e = d9[0] - p + d9[3] * du + d9[1] * dv
+            break
+    else:
+        e = _derivs_one(surf, u, v)[0, 0] - p
+    return u, v, float(np.sqrt(e @ e))
+
+
+def closest_points(surf: Surface, points, uv0=None, iterations: int = CLOSEST_POINT_MAX_ITER):
+    """Closest surface points to many 3-D points (vectorised Newton, clamped).
+
+    Parameters
+    ----------
+    points : array, shape (n, 3), metres
+    uv0 : array, shape (n, 2), optional
+        Starting parameters; by default seeded from a KD-tree of surface samples.
+    iterations : int
+        Newton iterations at most.
+
+    Returns
+    -------
+    uv : array, shape (n, 2)
+    distance : array, shape (n,), metres
+    """
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    if uv0 is None:
+        tree, tuv = surf._seed_tree()
+        _, k = tree.query(p)
+        uv = tuv[k].copy()
+    else:
+        uv = np.array(uv0, dtype=float).reshape(-1, 2)
+    active = np.arange(len(p))
+    for _ in range(iterations):
+        if active.size == 0:
+            break
+        d = derivatives(surf, uv[active, 0], uv[active, 1], order=2)
+        e = d[:, 0, 0] - p[active]
+        su, sv = d[:, 1, 0], d[:, 0, 1]
+        g0 = np.einsum("ij,ij->i", e, su)
+        g1 = np.einsum("ij,ij->i", e, sv)
+        a00 = np.einsum("ij,ij->i", su, su)
+        a01 = np.einsum("ij,ij->i", su, sv)
+        a11 = np.einsum("ij,ij->i", sv, sv)
+        h00 = a00 + np.einsum("ij,ij->i", e, d[:, 2, 0])
+        h01 = a01 + np.einsum("ij,ij->i", e, d[:, 1, 1])
+        h11 = a11 + np.einsum("ij,ij->i", e, d[:, 0, 2])
+        det = h00 * h11 - h01 * h01
+        bad = (det <= 1e-30 * (np.abs(h00 * h11) + 1e-300)) | (h00 <= 0.0)
+        h00 = np.where(bad, a00, h00)
+        h01 = np.where(bad, a01, h01)
+        h11 = np.where(bad, a11, h11)
+        det = h00 * h11 - h01 * h01
+        du = -(h11 * g0 - h01 * g1) / det
+        dv = -(h00 * g1 - h01 * g0) / det
+        new = np.clip(uv[active] + np.column_stack([du, dv]), 0.0, 1.0)
+        step = np.abs(new - uv[active]).sum(axis=1)
+        uv[active] = new
+        active = active[step >= CLOSEST_POINT_TOL]
+    dist = np.linalg.norm(evaluate(surf, uv[:, 0], uv[:, 1]) - p, axis=1)
+    return uv, dist
+
+
+# ------------------------------------------------------------------------------------
+# edges, meshes
+
+
+def edge_distance(surf: Surface, u, v):
+    """Distance from (u, v) to the nearest edge of the domain.
+
+    Parameters
+    ----------
+    u, v : array_like, shape (n,)
+
+    Returns
+    -------
+    param : array, shape (n,)
+        min(u, 1 - u, v, 1 - v): distance in parameter units.
+    metric : array, shape (n,), metres
+        Arc length along the iso-parameter line to the nearest of the four edges
+        (Gauss-Legendre quadrature of |r_u| or |r_v|).
+    """
+    u = np.clip(np.atleast_1d(np.asarray(u, dtype=float)), 0.0, 1.0)
+    v = np.clip(np.atleast_1d(np.asarray(v, dtype=float)), 0.0, 1.0)
+    param = np.minimum.reduce([u, 1.0 - u, v, 1.0 - v])
+    n = u.shape[0]
+    w = 0.5 * (_GAUSS_X + 1.0)  # quadrature nodes in [0, 1]
+    lengths = []
+    for a, b, along_u in ((0.0, u, True), (u, 1.0, True), (0.0, v, False), (v, 1.0, False)):
+        a_ = np.broadcast_to(a, (n,))
+        b_ = np.broadcast_to(b, (n,))
+        t = a_[:, None] + (b_ - a_)[:, None] * w[None, :]  # (n, 8)
+        if along_u:
+            uu, vv = t.ravel(), np.repeat(v, len(w))
+        else:
+            uu, vv = np.repeat(u, len(w)), t.ravel()
+        d = derivatives(surf, uu, vv, order=1)
+        speed = np.linalg.norm(d[:, 1, 0] if along_u else d[:, 0, 1], axis=1).reshape(n, -1)
+        lengths.append(0.5 * (b_ - a_) * (speed @ _GAUSS_W))
+    return param, np.minimum.reduce(lengths)
+
+
+def to_mesh(surf: Surface, n_u: int = 64, n_v: int = 64):
+    """Triangulate the surface on a regular parameter grid.
+
+    Returns
+    -------
+    vertices : array, shape (n_u * n_v, 3), metres
+    faces : array, shape (2 (n_u - 1)(n_v - 1), 3), int
+        Counter-clockwise seen from the normal side.
+    """
+    gu = np.linspace(0.0, 1.0, n_u)
+    gv = np.linspace(0.0, 1.0, n_v)
+    uu, vv = np.meshgrid(gu, gv, indexing="ij")
+    verts = evaluate(surf, uu.ravel(), vv.ravel())
+    idx = np.arange(n_u * n_v).reshape(n_u, n_v)
+    a = idx[:-1, :-1].ravel()
+    b = idx[1:, :-1].ravel()
+    c = idx[1:, 1:].ravel()
+    d = idx[:-1, 1:].ravel()
+    faces = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    return verts, faces

@@ -1,0 +1,1 @@
+"""Readers and writers: each format versioned, each validating at the edge."""
