@@ -69,10 +69,10 @@ def cli():
 )
 @click.option(
     "--corrections",
-    default=1,
+    default=2,
     show_default=True,
     type=click.IntRange(0, 10),
-    help="Parameter-correction iterations (foot-point refits).",
+    help="Parameter-correction refits (arc length first, then foot points).",
 )
 @click.option(
     "--units",

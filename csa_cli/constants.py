@@ -10,8 +10,8 @@ import numpy as np
 # --- numerical tolerances -------------------------------------------------------------
 #: Newton iterations on the closest-point problem stop once a step in (u, v) (L1, in
 #: parameter units) is below this; convergence is quadratic, so the parameter error left
-#: is of order step^2 (~1e-14; the tests check round trips to 1e-9).
-CLOSEST_POINT_TOL = 1e-7
+#: is of order step^2 (~1e-12; the tests check round trips to 1e-9).
+CLOSEST_POINT_TOL = 1e-6
 #: Maximum Newton iterations for the closest-point problem.
 CLOSEST_POINT_MAX_ITER = 30
 #: Grid resolution (per parameter direction) used to seed closest-point queries.

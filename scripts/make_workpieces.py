@@ -89,7 +89,7 @@ def main(out_dir: Path = ROOT / "surfaces") -> None:
             (3, 3),
             (16, 16),
             1e-6,
-            1,
+            2,
             "m",
         )
         print(

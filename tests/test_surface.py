@@ -163,10 +163,9 @@ def test_edge_distance_on_a_plane_is_exact():
 def test_edge_distance_on_a_cylinder_is_arc_length():
     patch = Analytic("cylinder", np.eye(3), np.zeros(3))
     res = fit_surface(patch.vertices, patch.faces)
-    # the fit parameterises by projection: u is linear in x = R sin(theta)
+    # parameter correction makes the fit's parameters (nearly) arc length
     radius, half = patch.radius, 0.6
-    x = radius * np.sin(-half) + 0.25 * 2 * radius * np.sin(half)
-    want = radius * (np.arcsin(x / radius) + half)
+    want = 0.25 * radius * 2 * half
     param, metric = S.edge_distance(res.surface, [0.25], [0.5])
     assert param[0] == 0.25
     assert metric[0] == pytest.approx(want, abs=1e-5)

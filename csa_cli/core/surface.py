@@ -322,18 +322,20 @@ def closest_point(surf: Surface, point, uv0=None) -> tuple[float, float, float]:
         u, v = float(tuv[k, 0]), float(tuv[k, 1])
     else:
         u, v = float(uv0[0]), float(uv0[1])
+    block = np.empty((10, 3))
+    block[9] = p
     for _ in range(CLOSEST_POINT_MAX_ITER):
-        d9 = _derivs_one(surf, u, v).reshape(9, 3)  # rows: d^(a+b) r, (a, b) row-major
-        g = (d9 @ d9.T).tolist()
-        pd = (d9 @ p).tolist()
-        # e = r - p; e . X = r . X - p . X. Row indices: 0 r, 1 r_v, 2 r_vv, 3 r_u,
-        # 4 r_uv, 6 r_uu.
-        g0 = g[0][3] - pd[3]
-        g1 = g[0][1] - pd[1]
+        block[:9] = _derivs_one(surf, u, v).reshape(9, 3)
+        # one Gram matrix of [r, r_v, r_vv, r_u, r_uv, ., r_uu, ., ., p] gives every dot
+        # product Newton needs; e = r - p, so e . X = r . X - p . X
+        g = (block @ block.T).tolist()
+        gp = g[9]
+        g0 = g[0][3] - gp[3]
+        g1 = g[0][1] - gp[1]
         a00, a01, a11 = g[3][3], g[3][1], g[1][1]
-        h00 = a00 + g[0][6] - pd[6]
-        h01 = a01 + g[0][4] - pd[4]
-        h11 = a11 + g[0][2] - pd[2]
+        h00 = a00 + g[0][6] - gp[6]
+        h01 = a01 + g[0][4] - gp[4]
+        h11 = a11 + g[0][2] - gp[2]
         det = h00 * h11 - h01 * h01
         if h00 <= 0.0 or det <= 1e-12 * (a00 * a11):  # not convex here: Gauss-Newton
             h00, h01, h11 = a00, a01, a11
@@ -347,10 +349,10 @@ def closest_point(surf: Surface, point, uv0=None) -> tuple[float, float, float]:
         if abs(du) + abs(dv) < CLOSEST_POINT_TOL:
             # quadratic convergence: the parameter error left is of order step^2, and
             # the residual is updated to first order instead of evaluated again
-            e = d9[0] - p + d9[3] * du + d9[1] * dv
-            break
-    else:
-        e = _derivs_one(surf, u, v)[0, 0] - p
+            # residual updated to first order (not from the Gram entries: cancellation)
+            e = block[0] - p + block[3] * du + block[1] * dv
+            return u, v, float(np.sqrt(e @ e))
+    e = _derivs_one(surf, u, v)[0, 0] - p
     return u, v, float(np.sqrt(e @ e))
 
 

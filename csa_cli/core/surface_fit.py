@@ -7,15 +7,16 @@ The fit (``fit_surface``):
 2. In-plane axes from the minimum-area bounding rectangle of the projected points
    (rotating calipers on the convex hull), u along the rectangle side nearest the
    global x axis; (u, v) = position in that rectangle, scaled to [0, 1]^2.
-3. Clamped, uniform knot vectors; sparse design matrix (``BSpline.design_matrix``,
-   row-wise Kronecker product for the tensor product); regularised linear least
-   squares with a second-difference (bending) penalty on the control net:
+3. Clamped, uniform knot vectors; B-spline basis rows from ``BSpline.design_matrix``;
+   sparse normal equations built one dense block per knot-span pair; regularised
+   linear least squares with a second-difference (bending) penalty on the control net:
 
        min_P  (1/N) sum_k |r(u_k, v_k) - x_k|^2  +  lambda * |D P|^2 / n_ctrl
 
-   solved with a sparse Cholesky-free direct solve (``scipy.sparse.linalg.spsolve``).
-4. Parameter correction: a few vectorised Newton steps move each (u_k, v_k) to the
-   foot point of x_k on the current surface, then refit.
+   solved with a sparse direct solve (``scipy.sparse.linalg.spsolve``).
+4. Parameter correction, each followed by a refit: first towards arc-length
+   parameters (``arc_length_parameters``), then foot points: a few vectorised Newton
+   steps move each (u_k, v_k) to the closest point of x_k on the current surface.
 
 The reported error is the distance from each vertex to its closest surface point.
 """
@@ -32,7 +33,7 @@ from scipy.sparse.linalg import spsolve
 from scipy.spatial import ConvexHull, QhullError
 
 from .frames import matrix_from_rotvec
-from .surface import Surface, clamped_uniform_knots, closest_points
+from .surface import Surface, clamped_uniform_knots, closest_points, derivatives
 
 
 class FitError(ValueError):
@@ -111,43 +112,96 @@ def plane_axes(points: np.ndarray, normal_hint: np.ndarray | None = None):
     return c, np.stack([eu, ev, n])
 
 
-def _design(knots: np.ndarray, k: int, x: np.ndarray) -> sp.csr_array:
+def _basis_rows(knots: np.ndarray, k: int, x: np.ndarray):
+    """Non-zero B-spline basis values per parameter.
+
+    Returns
+    -------
+    first : array, shape (n,), int
+        Index of the first non-zero basis function (the span's first control point).
+    values : array, shape (n, k + 1)
+    """
     x = np.clip(x, 0.0, 1.0)
-    return BSpline.design_matrix(x, knots, k).tocsr()
+    m = BSpline.design_matrix(x, knots, k).tocsr()
+    m.sort_indices()
+    counts = np.diff(m.indptr)
+    if not np.all(counts == k + 1):  # scipy stores k + 1 entries per row; be safe
+        dense = m.toarray()
+        first = np.clip(np.argmax(dense > 0, axis=1), 0, dense.shape[1] - k - 1)
+        values = dense[np.arange(len(x))[:, None], first[:, None] + np.arange(k + 1)]
+        return first, values
+    cols = m.indices.reshape(-1, k + 1)
+    return cols[:, 0].copy(), m.data.reshape(-1, k + 1)
 
 
-def _tensor_design(bu: sp.csr_array, bv: sp.csr_array) -> sp.csr_matrix:
-    """Row-wise Kronecker product: row k = kron(bu[k], bv[k])."""
-    n = bu.shape[0]
-    bu = sp.csr_matrix(bu)
-    bv = sp.csr_matrix(bv)
-    nnz_u = np.diff(bu.indptr)
-    nnz_v = np.diff(bv.indptr)
-    if not (np.all(nnz_u == nnz_u[0]) and np.all(nnz_v == nnz_v[0])):
-        return sp.csr_matrix(
-            sp.vstack([sp.kron(bu[i], bv[i]) for i in range(n)])
-        )  # rare: irregular row sparsity
-    mu, mv = nnz_u[0], nnz_v[0]
-    cu = bu.indices.reshape(n, mu)
-    cv = bv.indices.reshape(n, mv)
-    du = bu.data.reshape(n, mu)
-    dv = bv.data.reshape(n, mv)
-    cols = (cu[:, :, None] * bv.shape[1] + cv[:, None, :]).reshape(n, -1)
-    data = (du[:, :, None] * dv[:, None, :]).reshape(n, -1)
-    indptr = np.arange(0, n * mu * mv + 1, mu * mv)
-    return sp.csr_matrix((data.ravel(), cols.ravel(), indptr), shape=(n, bu.shape[1] * bv.shape[1]))
+def _normal_equations(tu, ku, tv, kv, uv: np.ndarray, x: np.ndarray):
+    """(A^T A) / N as a sparse matrix and (A^T X) / N, for the tensor-product design A.
+
+    Every row of A is kron(b_u, b_v) with (ku+1)(kv+1) non-zeros at columns fixed by
+    the knot spans of (u, v). Points are grouped by span pair; each group adds one dense
+    block W^T W, so the cost is one small matrix product per span pair instead of a
+    sparse product over N rows.
+    """
+    n = len(x)
+    nu, nv = len(tu) - ku - 1, len(tv) - kv - 1
+    fu, bu = _basis_rows(tu, ku, uv[:, 0])
+    fv, bv = _basis_rows(tv, kv, uv[:, 1])
+    w = (bu[:, :, None] * bv[:, None, :]).reshape(n, -1)  # (n, (ku+1)(kv+1))
+    key = fu * nv + fv
+    order = np.argsort(key, kind="stable")
+    keys, starts = np.unique(key[order], return_index=True)
+    ends = np.append(starts[1:], n)
+    local = (np.arange(ku + 1)[:, None] * nv + np.arange(kv + 1)[None, :]).ravel()
+    rows, cols, vals = [], [], []
+    rhs = np.zeros((nu * nv, 3))
+    for k0, lo, hi in zip(keys, starts, ends, strict=True):
+        idx = order[lo:hi]
+        wg = w[idx]
+        c = k0 + local
+        rows.append(np.repeat(c, len(c)))
+        cols.append(np.tile(c, len(c)))
+        vals.append((wg.T @ wg).ravel())
+        rhs[c] += wg.T @ x[idx]
+    lhs = sp.coo_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(nu * nv, nu * nv),
+    ).tocsr()
+    return lhs / n, rhs / n
+
+
+def arc_length_parameters(surf: Surface, uv: np.ndarray, n_lines: int = 9, n_samples: int = 129):
+    """Map parameters through the surface's mean normalised arc length along u and v.
+
+    u' = F(u), F(u) = mean over iso-lines v = const of s(u) / s(1), s the arc length
+    from u = 0 (likewise v' = G(v)). Monotone, F(0) = 0, F(1) = 1; the identity for
+    surfaces already parameterised by arc length.
+
+    Parameters
+    ----------
+    uv : array, shape (n, 2)
+
+    Returns
+    -------
+    array, shape (n, 2)
+    """
+    g = np.linspace(0.0, 1.0, n_samples)
+    lines = (np.arange(n_lines) + 0.5) / n_lines
+    out = np.empty_like(uv)
+    for axis in (0, 1):
+        a, b = np.meshgrid(g, lines, indexing="ij")
+        u, v = (a, b) if axis == 0 else (b, a)
+        d = derivatives(surf, u.ravel(), v.ravel(), order=1)
+        speed = np.linalg.norm(d[:, 1, 0] if axis == 0 else d[:, 0, 1], axis=1)
+        speed = speed.reshape(n_samples, n_lines)
+        seg = 0.5 * (speed[1:] + speed[:-1]) * np.diff(g)[:, None]
+        cum = np.vstack([np.zeros((1, n_lines)), np.cumsum(seg, axis=0)])
+        mean = (cum / cum[-1]).mean(axis=1)
+        out[:, axis] = np.interp(uv[:, axis], g, mean)
+    return out
 
 
 def _second_difference(n: int) -> sp.csr_matrix:
     return sp.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(max(n - 2, 1), n)).tocsr()
-
-
-def _solve(a: sp.csr_matrix, x: np.ndarray, penalty: sp.csr_matrix, lam: float) -> np.ndarray:
-    n = a.shape[0]
-    n_ctrl = a.shape[1]
-    lhs = (a.T @ a) / n + (lam / n_ctrl) * penalty
-    rhs = (a.T @ x) / n
-    return np.asarray(spsolve(sp.csc_matrix(lhs), rhs)).reshape(n_ctrl, 3)
 
 
 def fit_surface(
@@ -156,7 +210,7 @@ def fit_surface(
     degree: tuple[int, int] = (3, 3),
     n_ctrl: tuple[int, int] = (16, 16),
     smoothing: float = 1e-6,
-    corrections: int = 1,
+    corrections: int = 2,
 ) -> FitResult:
     """Fit a clamped tensor-product B-spline to the points of an open patch.
 
@@ -222,9 +276,15 @@ def fit_surface(
     surf = None
     dist = None
     for it in range(corrections + 1):
-        a = _tensor_design(_design(tu, ku, uv[:, 0]), _design(tv, kv, uv[:, 1]))
-        ctrl = _solve(a, x, penalty, smoothing).reshape(nu, nv, 3)
+        ata, atx = _normal_equations(tu, ku, tv, kv, uv, x)
+        lhs = sp.csc_matrix(ata + (smoothing / (nu * nv)) * penalty)
+        ctrl = np.asarray(spsolve(lhs, atx)).reshape(nu, nv, 3)
         surf = Surface((ku, kv), tu, tv, ctrl)
+        if it == 0 and corrections > 0:
+            # first correction: towards arc-length parameters, so the knots are spread
+            # evenly over the surface (projection crowds them where it is steep)
+            uv = arc_length_parameters(surf, uv)
+            continue
         uv, dist = closest_points(surf, x, uv0=uv, iterations=2 if it < corrections else 8)
     frame = correction_frame(surf.control_points, hint if hint is not None else axes[2])
     surf = Surface((ku, kv), tu, tv, surf.control_points, frame)
