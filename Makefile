@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.csa-installed
 DEMO   := build/demo
 
-.PHONY: demo test test-fast lint bench surfaces clean
+.PHONY: demo test test-fast lint bench surfaces tasks clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -31,11 +31,17 @@ bench: $(STAMP)
 surfaces: $(STAMP)
 	$(BIN)/python scripts/make_workpieces.py
 
+tasks: $(STAMP)
+	$(BIN)/python scripts/make_tasks.py
+
 demo: $(STAMP)
 	@mkdir -p $(DEMO)
 	$(BIN)/csa fit-surface surfaces/cowling.stl -o $(DEMO)/cowling.surface.yaml
 	$(BIN)/csa fit-surface surfaces/wing.stl -o $(DEMO)/wing.surface.yaml
 	$(BIN)/csa fit-surface surfaces/plate.stl -o $(DEMO)/plate.surface.yaml
+	$(BIN)/csa learn tasks/rivets.yaml -o $(DEMO)/rivets.model --plot $(DEMO)/rivets.png
+	$(BIN)/csa learn tasks/polishing.yaml -o $(DEMO)/polishing.model --plot $(DEMO)/polishing.png
+	$(BIN)/csa learn tasks/layup.yaml -o $(DEMO)/layup.model --plot $(DEMO)/layup.png
 	@echo "demo outputs in $(DEMO)/"
 
 clean:

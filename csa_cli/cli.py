@@ -105,6 +105,45 @@ def fit_surface_cmd(mesh, output, degree, control_points, smoothing, corrections
         )
 
 
+@cli.command("learn")
+@click.argument("task", type=click.Path(dir_okay=False))
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="Output model file (.model).",
+)
+@click.option(
+    "--demo",
+    "demos",
+    multiple=True,
+    type=click.Path(dir_okay=False),
+    help="Learn from this csa.demo/1 demonstration instead of the waypoints (repeat for several).",
+)
+@click.option(
+    "--plot",
+    type=click.Path(dir_okay=False),
+    help="Write a PNG of waypoints, reference and forward/backward rollouts.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
+def learn_cmd(task, output, demos, plot, as_json):
+    """Learn the nominal behaviour of TASK (a csa.task/1 file): forward and backward
+    DMPs for every segment, written to a csa.model/1 file."""
+    from .learn import learn_task
+
+    summary = learn_task(task, output, tuple(demos), plot)
+    if as_json:
+        click.echo(json.dumps(summary, sort_keys=True))
+    else:
+        click.echo(
+            f"learned {summary['task']} -> {summary['output']}\n"
+            f"  {summary['segments']} segments, {summary['samples']} reference samples "
+            f"from {summary['source']}, {summary['learn_ms']:.1f} ms"
+            + (f"\n  plot: {plot}" if plot else "")
+        )
+
+
 def main(argv=None) -> int:
     """Entry point: run the CLI, turning CsaError into ``error: ...`` and exit 2."""
     try:

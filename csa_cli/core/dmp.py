@@ -88,12 +88,14 @@ Everything here is deterministic: the same inputs give bit-identical outputs.
 from __future__ import annotations
 
 import array
+import hashlib
 import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse
 
 __all__ = [
     "DEFAULT_ALPHA",
@@ -109,6 +111,7 @@ __all__ = [
     "forcing",
     "imitate",
     "imitate_many",
+    "imitate_pair",
     "mirror_phase",
     "phase_of_time",
     "prepare",
@@ -379,15 +382,18 @@ def _gains(alpha, beta, a_s):
     return alpha, beta, _positive(a_s, "a_s")
 
 
-def _targets(u, y, goal, tau, alpha, beta):
+def _targets(u, y, goal, tau, alpha, beta, yd=None, ydd=None):
     """Forcing-term targets f = tau^2 y'' - alpha (beta (g - y) - tau y'), shape (n, m).
 
     Differentiates ``y - goal`` so that a constant trajectory gives exactly zero targets
-    (np.gradient's weights on a non-uniform grid do not sum to exactly zero).
+    (np.gradient's weights on a non-uniform grid do not sum to exactly zero), unless
+    the derivatives are given (analytic references: min-jerk waypoints).
     """
     e = y - goal
-    yd = np.gradient(e, u, axis=0, edge_order=2)
-    ydd = np.gradient(yd, u, axis=0, edge_order=2)
+    if yd is None:
+        yd = np.gradient(e, u, axis=0, edge_order=2)
+    if ydd is None:
+        ydd = np.gradient(yd, u, axis=0, edge_order=2)
     return (tau * tau) * ydd + alpha * (beta * e + tau * yd)
 
 
@@ -452,17 +458,123 @@ def imitate(
     DMP
         duration ``t[-1] - t[0]``, weights shape (m, n_basis).
     """
+    return _imitate_both(t, y, n_basis, alpha, beta, a_s, reg, overlap, both=False)[0]
+
+
+#: Basis functions evaluated around each sample (the nearest centre +- half of this).
+#: Neighbours cross at ``overlap`` = 0.5, so the k-th neighbour weighs 0.5^(k^2):
+#: beyond +-8 that is < 1e-19 of the largest term, below double precision.
+BAND = 17
+
+
+def _imitate_both(
+    t, y, n_basis, alpha, beta, a_s, reg, overlap, both: bool = True, yd=None, ydd=None
+):
+    """Forward DMP of (t, y) and, with ``both``, the backward one, from one design.
+
+    The backward DMP learns the time-reversed path on the same time grid, so both share
+    the basis matrix and its normal equations: one banded accumulation and one solve
+    with twice the right-hand sides. Each sample's basis row is evaluated only on the
+    :data:`BAND` functions around its nearest centre (exact to double precision, see
+    there), and the normal equations are accumulated block by block.
+    """
     t, y = _check_demo(t, y)
     n_basis, reg, overlap = _check_fit_args(n_basis, reg, overlap)
     alpha, beta, a_s = _gains(alpha, beta, a_s)
     centers, widths = basis(n_basis, a_s, overlap)
     u = t - t[0]
     tau = float(u[-1])
-    goal = y[-1]
     s = np.exp(-a_s * u / tau)
-    phi = s[:, None] * _normalised_basis(s, centers, widths)
-    w = _fit([phi], [_targets(u, y, goal, tau, alpha, beta)], [1.0], reg)
-    return DMP(tau, y[0], goal, w, centers, widths, alpha, beta, a_s)
+    if yd is not None:
+        yd = np.asarray(yd, dtype=float).reshape(y.shape)
+        ydd = np.asarray(ydd, dtype=float).reshape(y.shape)
+    targets = [_targets(u, y, y[-1], tau, alpha, beta, yd, ydd)]
+    if both:
+        rev = y[::-1]
+        if yd is None:
+            targets.append(_targets(u, rev, rev[-1], tau, alpha, beta))
+        else:  # reversed time: velocity flips, acceleration does not
+            targets.append(_targets(u, rev, rev[-1], tau, alpha, beta, -yd[::-1], ydd[::-1]))
+    f = np.concatenate(targets, axis=1)
+    w = _fit_banded(s, u / tau, centers, widths, f, reg)
+    m = y.shape[1]
+    out = [DMP(tau, y[0], y[-1], w[:m], centers, widths, alpha, beta, a_s)]
+    if both:
+        out.append(DMP(tau, y[-1], y[0], w[m:], centers, widths, alpha, beta, a_s))
+    return out
+
+
+def _fit_banded(s, frac, centers, widths, f, reg):
+    """Ridge regression of targets f (n, k) on s * normalised basis, banded.
+
+    Returns weights (k, n_basis).
+    """
+    p, cho = _banded_design(s, frac, centers, widths, reg)
+    b = np.asarray(p.T @ f)
+    if not np.any(b):  # e.g. a constant trajectory: exactly zero weights
+        return np.zeros((b.shape[1], centers.shape[0]))
+    return scipy.linalg.cho_solve(cho, b).T
+
+
+_DESIGNS: dict = {}
+_DESIGN_CACHE_SIZE = 8
+
+
+def _banded_design(s, frac, centers, widths, reg):
+    """Sparse design matrix (n, n_basis) and the Cholesky factor of its ridge normal
+    matrix, cached by grid: segments of a task with the same duration and sampling
+    (ten roller passes, say) share them."""
+    key = (
+        hashlib.sha1(s.tobytes()).hexdigest(),
+        hashlib.sha1(centers.tobytes() + widths.tobytes()).hexdigest(),
+        float(reg),
+    )
+    hit = _DESIGNS.get(key)
+    if hit is not None:
+        return hit
+    n_basis = centers.shape[0]
+    band = min(BAND, n_basis)
+    n = s.shape[0]
+    # centres are evenly spaced in time: the nearest one follows from the time fraction
+    first = np.clip(np.rint(frac * (n_basis - 1)).astype(np.int64) - band // 2, 0,
+                    n_basis - band)  # fmt: skip
+    cols = first[:, None] + np.arange(band)
+    expo = -widths[cols] * (s[:, None] - centers[cols]) ** 2
+    expo -= expo.max(axis=1, keepdims=True)
+    phi = np.exp(expo)
+    phi *= (s / phi.sum(axis=1))[:, None]
+    p = scipy.sparse.csr_matrix(
+        (phi.ravel(), cols.ravel(), np.arange(0, n * band + 1, band)), shape=(n, n_basis)
+    )
+    a = (p.T @ p).toarray()
+    a[np.diag_indices(n_basis)] += reg * float(np.trace(a)) / n_basis
+    cho = scipy.linalg.cho_factor(a)
+    if len(_DESIGNS) >= _DESIGN_CACHE_SIZE:
+        _DESIGNS.pop(next(iter(_DESIGNS)))
+    _DESIGNS[key] = (p, cho)
+    return p, cho
+
+
+def imitate_pair(
+    t,
+    y,
+    n_basis: int = DEFAULT_N_BASIS,
+    alpha: float = DEFAULT_ALPHA,
+    beta: float | None = None,
+    a_s: float = DEFAULT_A_S,
+    reg: float = DEFAULT_REG,
+    overlap: float = DEFAULT_OVERLAP,
+    yd=None,
+    ydd=None,
+) -> tuple[DMP, DMP]:
+    """The forward and the backward DMP of one segment (:func:`imitate` and
+    :func:`backward` in one go, sharing the normal equations: half the cost).
+
+    ``yd``, ``ydd`` (shape of ``y``): exact first and second time derivatives, when the
+    reference is analytic (min-jerk waypoints); otherwise finite differences.
+    """
+    both = _imitate_both(t, y, n_basis, alpha, beta, a_s, reg, overlap, both=True, yd=yd, ydd=ydd)
+    return both[0], both[1]
 
 
 def backward(t, y, **kwargs) -> DMP:

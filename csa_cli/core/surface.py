@@ -469,3 +469,21 @@ def to_mesh(surf: Surface, n_u: int = 64, n_v: int = 64):
     d = idx[:-1, 1:].ravel()
     faces = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
     return verts, faces
+
+
+def transformed(surf: Surface, rotation, translation) -> Surface:
+    """The surface moved rigidly: p -> R p + t (control points and frame).
+
+    B-splines are affine invariant, so moving the control net moves the surface
+    exactly. Use it to place a part's surface (part coordinates) in the world.
+
+    Parameters
+    ----------
+    rotation : array, shape (3, 3)
+    translation : array, shape (3,), metres
+    """
+    r = np.asarray(rotation, dtype=float)
+    t = np.asarray(translation, dtype=float)
+    return Surface(
+        surf.degree, surf.knots_u, surf.knots_v, surf.control_points @ r.T + t, r @ surf.frame
+    )

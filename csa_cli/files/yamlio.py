@@ -6,7 +6,8 @@ import yaml
 
 
 class _Dumper(yaml.SafeDumper):
-    pass
+    def ignore_aliases(self, data) -> bool:  # never write &anchors / *aliases
+        return True
 
 
 def _represent_list(dumper: yaml.SafeDumper, data: list):

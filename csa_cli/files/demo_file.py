@@ -1,0 +1,133 @@
+"""Demonstrations for ``csa learn --demo``: ``csa.demo/1`` CSV (docs/formats.md).
+
+    # format: csa.demo/1
+    t,segment,x,y,z,qx,qy,qz,qw,u,v,force
+    0.000,approach,0.40,0.00,0.35,1,0,0,0,,,
+    ...
+
+One row per sample: ``t`` (s, increasing over the file), ``segment`` (a segment name
+of the task, in the task's order). Free-space rows give ``x, y, z`` (m) and optionally
+``qx, qy, qz, qw``; surface rows give ``u, v`` (in [0, 1]) and ``force`` (N >= 0).
+Columns a row does not need may be empty.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FormatError
+
+FORMAT = "csa.demo/1"
+COLUMNS = ("t", "segment", "x", "y", "z", "qx", "qy", "qz", "qw", "u", "v", "force")
+
+
+def load_demo(path: str | Path, task) -> dict:
+    """Read one demonstration of ``task``.
+
+    Returns
+    -------
+    dict
+        segment name -> Reference(t (n,) from the segment's first sample, y (n, 3),
+        q (n, 4) or None).
+    """
+    from ..learn import Reference
+
+    path = Path(path)
+    src = str(path)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except FileNotFoundError:
+        raise FormatError(src, "file not found") from None
+    except UnicodeDecodeError:
+        raise FormatError(src, "not a UTF-8 text file") from None
+    if not lines or lines[0].replace(" ", "") != f"#format:{FORMAT}":
+        raise FormatError(src, f"expected a first line '# format: {FORMAT}'", "line 1")
+    body = [(i + 1, ln) for i, ln in enumerate(lines) if ln.strip() and not ln.startswith("#")]
+    if not body:
+        raise FormatError(src, "no header row")
+    header_line, header = body[0][0], next(csv.reader([body[0][1]]))
+    header = [h.strip() for h in header]
+    for col in ("t", "segment"):
+        if col not in header:
+            raise FormatError(src, f"missing column '{col}'", f"line {header_line}")
+    for col in header:
+        if col not in COLUMNS:
+            raise FormatError(
+                src, f"unknown column '{col}' (expected {', '.join(COLUMNS)})",
+                f"line {header_line}",
+            )  # fmt: skip
+    idx = {c: header.index(c) for c in header}
+    modes = {s.name: s.mode for s in task.segments}
+    order = [s.name for s in task.segments]
+    rows: dict[str, list] = {n: [] for n in order}
+    last_t, seen = -math.inf, []
+    for line_no, text in body[1:]:
+        cells = [c.strip() for c in next(csv.reader([text]))]
+        if len(cells) != len(header):
+            raise FormatError(
+                src, f"expected {len(header)} columns, got {len(cells)}", f"line {line_no}"
+            )
+        name = cells[idx["segment"]]
+        if name not in modes:
+            raise FormatError(
+                src, f"unknown segment '{name}' (the task has {', '.join(order)})",
+                f"line {line_no}, column segment",
+            )  # fmt: skip
+        if not seen or seen[-1] != name:
+            if name in seen:
+                raise FormatError(src, f"segment '{name}' appears twice", f"line {line_no}")
+            seen.append(name)
+        t = _num(cells, idx, "t", src, line_no)
+        if t <= last_t:
+            raise FormatError(src, f"times must increase ({t:g} after {last_t:g})",
+                              f"line {line_no}, column t")  # fmt: skip
+        last_t = t
+        if modes[name] == "free":
+            y = [_num(cells, idx, c, src, line_no) for c in ("x", "y", "z")]
+            q = None
+            if all(c in idx and cells[idx[c]] for c in ("qx", "qy", "qz", "qw")):
+                q = [_num(cells, idx, c, src, line_no) for c in ("qx", "qy", "qz", "qw")]
+                n = math.sqrt(sum(c * c for c in q))
+                if n < 1e-9:
+                    raise FormatError(src, "quaternion of zero norm", f"line {line_no}, column qx")
+                q = [c / n for c in q]
+        else:
+            y = [_num(cells, idx, c, src, line_no) for c in ("u", "v", "force")]
+            for c, val in zip(("u", "v"), y[:2], strict=True):
+                if not 0.0 <= val <= 1.0:
+                    raise FormatError(src, f"expected a value in [0, 1], got {val:g}",
+                                      f"line {line_no}, column {c}")  # fmt: skip
+            if y[2] < 0.0:
+                raise FormatError(src, f"expected a force >= 0, got {y[2]:g}",
+                                  f"line {line_no}, column force")  # fmt: skip
+            q = None
+        rows[name].append((t, y, q))
+    out = {}
+    for name in order:
+        r = rows[name]
+        if len(r) < 2:
+            raise FormatError(src, f"segment '{name}' has {len(r)} samples, expected >= 2")
+        t = np.array([x[0] for x in r])
+        qs = [x[2] for x in r]
+        q = np.array(qs) if all(v is not None for v in qs) else None
+        out[name] = Reference(t - t[0], np.array([x[1] for x in r]), q)
+    if seen != order:
+        raise FormatError(src, f"segments must follow the task's order ({', '.join(order)})")
+    return out
+
+
+def _num(cells, idx, col: str, src: str, line_no: int) -> float:
+    if col not in idx or not cells[idx[col]]:
+        raise FormatError(src, "missing value", f"line {line_no}, column {col}")
+    try:
+        x = float(cells[idx[col]])
+    except ValueError:
+        raise FormatError(src, f"not a number: '{cells[idx[col]]}'",
+                          f"line {line_no}, column {col}") from None  # fmt: skip
+    if not math.isfinite(x):
+        raise FormatError(src, f"not a finite number: {x}", f"line {line_no}, column {col}")
+    return x

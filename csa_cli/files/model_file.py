@@ -1,0 +1,173 @@
+"""The model file, ``csa.model/1``: everything ``csa run`` needs (docs/formats.md).
+
+JSON (floats written with ``repr``, so a model round-trips bit for bit and the same
+task gives a byte-identical file). It embeds the task file's content and sha256, and
+references the surface (and mesh) by a path relative to the model file plus its sha256,
+so ``run`` refuses a surface that changed after learning.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..core.dmp import DMP
+from ..errors import FormatError
+from .atomic import write_text
+from .fields import (
+    check_array,
+    check_format,
+    check_keys,
+    check_list,
+    check_mapping,
+    check_str,
+    join,
+    sha256_file,
+)
+from .task_file import Segment, Task, task_from_doc
+
+FORMAT = "csa.model/1"
+_REQUIRED = (
+    "format", "csa_version", "task_name", "task_file", "task_sha256", "task", "surface",
+    "mesh", "control_rate", "source", "demos", "segments",
+)  # fmt: skip
+_SEG_REQUIRED = ("index", "name", "mode", "variables", "duration", "forward", "backward")
+_SEG_OPTIONAL = ("orientation", "demo_std")
+
+
+@dataclass(frozen=True)
+class ModelSegment:
+    """One learned segment.
+
+    Attributes
+    ----------
+    spec : Segment
+        The task file's segment (corrections, events, orientation mode...).
+    forward, backward : DMP
+    orient_t : array, shape (k,) or None
+    orient_q : array, shape (k, 4) or None
+        Free space: orientation waypoints (times from the segment start, quaternions
+        [x, y, z, w]), interpolated by nlerp with the min-jerk timing.
+    """
+
+    spec: Segment
+    forward: DMP
+    backward: DMP
+    orient_t: np.ndarray | None
+    orient_q: np.ndarray | None
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def mode(self) -> str:
+        return self.spec.mode
+
+    @property
+    def duration(self) -> float:
+        return self.forward.duration
+
+
+@dataclass(frozen=True)
+class Model:
+    """A validated model file."""
+
+    path: Path
+    doc: dict
+    task: Task
+    segments: tuple
+    surface_path: Path | None
+    mesh_path: Path | None
+    sha256: str
+
+
+def save_model(path: str | Path, doc: dict) -> None:
+    """Write a model document atomically (compact JSON, deterministic)."""
+    write_text(path, json.dumps(doc, separators=(",", ":"), allow_nan=False) + "\n")
+
+
+def load_model(path: str | Path, check_files: bool = True) -> Model:
+    """Read and validate a model file.
+
+    With ``check_files`` the referenced surface (and mesh) must exist and have the
+    sha256 they had when the model was learned.
+    """
+    path = Path(path)
+    src = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise FormatError(src, "file not found") from None
+    except (IsADirectoryError, UnicodeDecodeError):
+        raise FormatError(src, "not a model file (expected JSON text)") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise FormatError(src, f"not valid JSON (line {exc.lineno}): {exc.msg}") from None
+    check_mapping(doc, src, "")
+    check_format(doc, src, FORMAT)
+    check_keys(doc, src, "", _REQUIRED, ())
+    base = path.resolve().parent
+    refs = {}
+    for key in ("surface", "mesh"):
+        r = doc[key]
+        if r is None:
+            refs[key] = None
+            continue
+        check_mapping(r, src, key)
+        check_keys(r, src, key, ("path", "sha256"), ())
+        p = (base / check_str(r["path"], src, join(key, "path"))).resolve()
+        if check_files:
+            if not p.is_file():
+                raise FormatError(src, f"the {key} file is missing: {p}", join(key, "path"))
+            if sha256_file(p) != r["sha256"]:
+                raise FormatError(
+                    src,
+                    f"the {key} file {p} changed after learning (sha256 differs); "
+                    "run `csa learn` again",
+                    join(key, "sha256"),
+                )
+        refs[key] = p
+    task = task_from_doc(doc["task"], Path(src + "#task"), check_files=False)
+    segs = check_list(doc["segments"], src, "segments", min_len=1)
+    if len(segs) != len(task.segments):
+        raise FormatError(
+            src, f"{len(segs)} segments, but the task has {len(task.segments)}", "segments"
+        )
+    out = []
+    for i, (sd, spec) in enumerate(zip(segs, task.segments, strict=True)):
+        f = f"segments[{i}]"
+        check_mapping(sd, src, f)
+        check_keys(sd, src, f, _SEG_REQUIRED, _SEG_OPTIONAL)
+        if sd["name"] != spec.name or sd["mode"] != spec.mode:
+            raise FormatError(src, "does not match the embedded task's segment", join(f, "name"))
+        dmps = []
+        for key in ("forward", "backward"):
+            try:
+                dmps.append(DMP.from_dict(check_mapping(sd[key], src, join(f, key))))
+            except (ValueError, TypeError, KeyError) as exc:
+                raise FormatError(src, f"invalid DMP: {exc}", join(f, key)) from None
+        fwd, bwd = dmps
+        if fwd.n_vars != 3 or bwd.n_vars != 3:
+            raise FormatError(src, "expected DMPs of 3 variables", join(f, "forward"))
+        ot = oq = None
+        if spec.mode == "free":
+            if "orientation" not in sd:
+                raise FormatError(src, "missing required field", join(f, "orientation"))
+            od = check_mapping(sd["orientation"], src, join(f, "orientation"))
+            ot = check_array(od.get("t"), src, join(f, "orientation.t"), (None,))
+            oq = check_array(od.get("q"), src, join(f, "orientation.q"), (len(ot), 4))
+        out.append(ModelSegment(spec, fwd, bwd, ot, oq))
+    return Model(
+        path=path.resolve(),
+        doc=doc,
+        task=task,
+        segments=tuple(out),
+        surface_path=refs["surface"],
+        mesh_path=refs["mesh"],
+        sha256=sha256_file(path),
+    )

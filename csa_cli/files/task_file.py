@@ -1,0 +1,457 @@
+"""The task file, ``csa.task/1``: what a researcher writes by hand (docs/formats.md).
+
+:func:`load_task` validates every field and returns a frozen :class:`Task`; nothing in
+the file names code. Positions are metres in the robot's world frame, quaternions
+scalar-last ``[x, y, z, w]``, surface coordinates (u, v) in [0, 1], forces newtons,
+times seconds from the segment's start.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..constants import DEFAULT_EDGE_MARGIN, DEFAULT_FORCE_CAP
+from ..errors import FormatError
+from .fields import (
+    check_array,
+    check_float,
+    check_format,
+    check_int,
+    check_keys,
+    check_list,
+    check_mapping,
+    check_str,
+    join,
+    load_yaml,
+)
+
+FORMAT = "csa.task/1"
+MODES = ("free", "surface")
+VARIABLES = {"free": ("x", "y", "z"), "surface": ("u", "v", "force")}
+TOOLS = ("gripper", "pad", "roller")
+ROBOTS = ("panda",)
+EVENTS = ("gripper_open", "gripper_close", "tool_on", "tool_off")
+ORIENTATION_MODES = ("fixed", "motion")
+#: Tool pointing straight down (180 degrees about x): the default free-space orientation.
+DOWN = (1.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Corrections:
+    """Which variables the operator's three input axes drive, and how (one segment).
+
+    Attributes
+    ----------
+    scale : dict
+        Variable name -> correction at full input (m, N or surface units). Variables
+        absent or with scale 0 cannot be corrected in this segment.
+    stiffness : float or None
+        k_c of Eq. 4 (1/s^2); None: the default, twice the DMP stiffness alpha.
+    gamma : float
+        Execution-rate gain of Eq. 7 (0: no rate control; > 1 allows reversing).
+    """
+
+    scale: dict
+    stiffness: float | None
+    gamma: float
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One segment of a task: free-space motion or motion on the surface.
+
+    Attributes
+    ----------
+    name, mode : str
+    t : array, shape (k,)
+        Waypoint times from the segment start (t[0] = 0), seconds.
+    values : array, shape (k, 3)
+        free: positions (m); surface: (u, v, force).
+    orientations : array, shape (k, 4) or None
+        free: unit quaternions [x, y, z, w] at the waypoints (filled forward from the
+        previous waypoint where a waypoint gives none).
+    orientation_mode : str or None
+        surface: "fixed" (tool x along ``heading`` in the tangent plane) or "motion"
+        (tool x along the direction of motion).
+    heading : array, shape (3,) or None
+    corrections : Corrections
+    force_cap : float
+        Cap on the commanded normal force, N.
+    start_events, end_events : tuple of str
+    """
+
+    name: str
+    mode: str
+    t: np.ndarray
+    values: np.ndarray
+    orientations: np.ndarray | None
+    orientation_mode: str | None
+    heading: np.ndarray | None
+    corrections: Corrections
+    force_cap: float
+    start_events: tuple
+    end_events: tuple
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1])
+
+    @property
+    def variables(self) -> tuple[str, str, str]:
+        return VARIABLES[self.mode]
+
+
+@dataclass(frozen=True)
+class Task:
+    """A validated task file.
+
+    Attributes
+    ----------
+    name : str
+    path : Path
+        The task file.
+    surface_path : Path or None
+        Absolute path of the surface file (resolved relative to the task file).
+    workpiece_position : array, shape (3,)
+    workpiece_orientation : array, shape (4,)
+        Pose of the part (its surface and mesh coordinates) in the robot's world.
+    mesh_path : Path or None
+    robot : str
+    tool : str
+    tcp : array, shape (3,) or None
+        Tool-centre-point offset from the flange (m), None for the tool's default.
+    input_rotation : array, shape (3, 3)
+        Device axes -> world axes (spatially consistent with where the operator stands).
+    control_rate : float
+        Hz.
+    n_basis, alpha : int, float
+        DMP settings.
+    edge_margin : float
+        Margin kept from the (u, v) domain edge by corrections (parameter units).
+    segments : tuple of Segment
+    scenario : dict
+        Free-form, validated by the simulation (injected errors of the study tasks).
+    doc : dict
+        The parsed document, for the model file.
+    """
+
+    name: str
+    path: Path
+    surface_path: Path | None
+    workpiece_position: np.ndarray
+    workpiece_orientation: np.ndarray
+    mesh_path: Path | None
+    robot: str
+    tool: str
+    tcp: np.ndarray | None
+    input_rotation: np.ndarray
+    control_rate: float
+    n_basis: int
+    alpha: float
+    edge_margin: float
+    segments: tuple
+    scenario: dict = field(default_factory=dict)
+    doc: dict = field(default_factory=dict)
+
+
+_TOP_REQUIRED = ("format", "name", "segments")
+_TOP_OPTIONAL = (
+    "description",
+    "surface",
+    "workpiece",
+    "robot",
+    "tool",
+    "input",
+    "control_rate",
+    "dmp",
+    "edge_margin",
+    "scenario",
+)
+_SEG_REQUIRED = ("name", "mode", "waypoints")
+_SEG_OPTIONAL = ("corrections", "orientation", "force_cap", "events", "description")
+
+
+def load_task(path: str | Path) -> Task:
+    """Read and validate a task file.
+
+    Raises
+    ------
+    FormatError
+        ``FILE: segments[2].waypoints[1].t: ...`` for the first problem found.
+    """
+    path = Path(path)
+    doc = load_yaml(path)
+    return task_from_doc(doc, path)
+
+
+def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
+    """Validate a parsed ``csa.task/1`` document.
+
+    ``path`` resolves relative paths; ``check_files=False`` skips checking that the
+    surface and mesh files exist (for a task embedded in a model file, whose own
+    references are checked instead).
+    """
+    src = str(path)
+    if doc is None:
+        raise FormatError(src, "file is empty")
+    check_mapping(doc, src, "")
+    check_format(doc, src, FORMAT)
+    check_keys(doc, src, "", _TOP_REQUIRED, _TOP_OPTIONAL)
+    name = check_str(doc["name"], src, "name")
+    base = path.parent
+
+    surface_path = None
+    if "surface" in doc:
+        surface_path = (base / check_str(doc["surface"], src, "surface")).resolve()
+        if check_files and not surface_path.is_file():
+            raise FormatError(src, f"surface file not found: {surface_path}", "surface")
+
+    position, orientation, mesh_path = np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), None
+    if "workpiece" in doc:
+        wp = check_mapping(doc["workpiece"], src, "workpiece")
+        check_keys(wp, src, "workpiece", (), ("mesh", "position", "orientation"))
+        if "position" in wp:
+            position = check_array(wp["position"], src, "workpiece.position", (3,))
+        if "orientation" in wp:
+            orientation = _quat(wp["orientation"], src, "workpiece.orientation")
+        if "mesh" in wp:
+            mesh_path = (base / check_str(wp["mesh"], src, "workpiece.mesh")).resolve()
+            if check_files and not mesh_path.is_file():
+                raise FormatError(src, f"mesh file not found: {mesh_path}", "workpiece.mesh")
+
+    robot = check_str(doc.get("robot", "panda"), src, "robot", ROBOTS)
+    tool, tcp = "pad", None
+    if "tool" in doc:
+        td = check_mapping(doc["tool"], src, "tool")
+        check_keys(td, src, "tool", ("name",), ("tcp",))
+        tool = check_str(td["name"], src, "tool.name", TOOLS)
+        if "tcp" in td:
+            tcp = check_array(td["tcp"], src, "tool.tcp", (3,))
+
+    input_rotation = np.eye(3)
+    if "input" in doc:
+        ind = check_mapping(doc["input"], src, "input")
+        check_keys(ind, src, "input", (), ("rotation",))
+        if "rotation" in ind:
+            input_rotation = check_array(ind["rotation"], src, "input.rotation", (3, 3))
+            r = input_rotation
+            if not np.allclose(r.T @ r, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
+                raise FormatError(
+                    src, "expected a proper rotation matrix (orthonormal, det +1)",
+                    "input.rotation",
+                )  # fmt: skip
+
+    rate = check_float(doc.get("control_rate", 1000.0), src, "control_rate", 10.0, 10000.0)
+    n_basis, alpha = 100, 25.0
+    if "dmp" in doc:
+        dd = check_mapping(doc["dmp"], src, "dmp")
+        check_keys(dd, src, "dmp", (), ("n_basis", "alpha"))
+        if "n_basis" in dd:
+            n_basis = check_int(dd["n_basis"], src, "dmp.n_basis", 2, 1000)
+        if "alpha" in dd:
+            alpha = check_float(dd["alpha"], src, "dmp.alpha", 0.0, 1000.0, lo_open=True)
+    margin = check_float(doc.get("edge_margin", DEFAULT_EDGE_MARGIN), src, "edge_margin", 0.0, 0.25)
+
+    scenario = {}
+    if "scenario" in doc:
+        scenario = dict(check_mapping(doc["scenario"], src, "scenario"))
+
+    raw = check_list(doc["segments"], src, "segments", min_len=1)
+    segments = []
+    prev_q = np.array(DOWN)
+    for i, sd in enumerate(raw):
+        seg = _segment(sd, src, f"segments[{i}]", prev_q)
+        if seg.orientations is not None:
+            prev_q = seg.orientations[-1]
+        segments.append(seg)
+    names = [s.name for s in segments]
+    for i, n in enumerate(names):
+        if names.index(n) != i:
+            raise FormatError(src, f"segment name '{n}' is used twice", f"segments[{i}].name")
+    if any(s.mode == "surface" for s in segments) and surface_path is None:
+        k = next(i for i, s in enumerate(segments) if s.mode == "surface")
+        raise FormatError(
+            src, "a surface segment needs the task's 'surface' file", f"segments[{k}].mode"
+        )
+    _check_continuity(segments, src)
+    return Task(
+        name=name,
+        path=path.resolve(),
+        surface_path=surface_path,
+        workpiece_position=position,
+        workpiece_orientation=orientation,
+        mesh_path=mesh_path,
+        robot=robot,
+        tool=tool,
+        tcp=tcp,
+        input_rotation=input_rotation,
+        control_rate=rate,
+        n_basis=n_basis,
+        alpha=alpha,
+        edge_margin=margin,
+        segments=tuple(segments),
+        scenario=scenario,
+        doc=doc,
+    )
+
+
+def _quat(value, src, fld) -> np.ndarray:
+    q = check_array(value, src, fld, (4,))
+    n = float(np.linalg.norm(q))
+    if n < 1e-9:
+        raise FormatError(src, "quaternion of zero norm (expected [x, y, z, w], unit)", fld)
+    if abs(n - 1.0) > 1e-3:
+        raise FormatError(
+            src, f"expected a unit quaternion [x, y, z, w], got norm {n:.6g}", fld
+        )  # fmt: skip
+    return q / n
+
+
+def _segment(sd, src: str, fld: str, prev_q: np.ndarray) -> Segment:
+    check_mapping(sd, src, fld)
+    check_keys(sd, src, fld, _SEG_REQUIRED, _SEG_OPTIONAL)
+    name = check_str(sd["name"], src, join(fld, "name"))
+    mode = check_str(sd["mode"], src, join(fld, "mode"), MODES)
+    wps = check_list(sd["waypoints"], src, join(fld, "waypoints"), min_len=2)
+    ts, vals, quats = [], [], []
+    for j, wd in enumerate(wps):
+        wf = join(join(fld, "waypoints"), j)
+        check_mapping(wd, src, wf)
+        if mode == "free":
+            check_keys(wd, src, wf, ("t", "position"), ("orientation",))
+            vals.append(check_array(wd["position"], src, join(wf, "position"), (3,)))
+            if "orientation" in wd:
+                prev_q = _quat(wd["orientation"], src, join(wf, "orientation"))
+            quats.append(prev_q)
+        else:
+            check_keys(wd, src, wf, ("t", "uv", "force"), ())
+            uv = check_array(wd["uv"], src, join(wf, "uv"), (2,))
+            for k, c in enumerate(uv):
+                if not 0.0 <= c <= 1.0:
+                    raise FormatError(
+                        src, f"surface coordinates must be in [0, 1], got {c:g}",
+                        join(join(wf, "uv"), k),
+                    )  # fmt: skip
+            force = check_float(wd["force"], src, join(wf, "force"), lo=0.0)
+            vals.append(np.array([uv[0], uv[1], force]))
+        t = check_float(wd["t"], src, join(wf, "t"), lo=0.0)
+        if j == 0 and t != 0.0:
+            raise FormatError(src, f"the first waypoint must be at t: 0, got {t:g}", join(wf, "t"))
+        if j > 0 and t <= ts[-1]:
+            raise FormatError(
+                src, f"times must increase: {t:g} s follows {ts[-1]:g} s", join(wf, "t")
+            )
+        ts.append(t)
+
+    corr = Corrections({}, None, 0.0)
+    if "corrections" in sd:
+        cf = join(fld, "corrections")
+        cd = check_mapping(sd["corrections"], src, cf)
+        check_keys(cd, src, cf, (), ("scale", "stiffness", "gamma"))
+        scale = {}
+        if "scale" in cd:
+            sm = check_mapping(cd["scale"], src, join(cf, "scale"))
+            allowed = VARIABLES[mode]
+            for var, val in sm.items():
+                if var not in allowed:
+                    raise FormatError(
+                        src,
+                        f"'{var}' is not a correction variable of a {mode} segment "
+                        f"(expected {', '.join(allowed)})",
+                        join(join(cf, "scale"), str(var)),
+                    )
+                scale[var] = check_float(val, src, join(join(cf, "scale"), var), lo=0.0)
+        stiffness = None
+        if "stiffness" in cd:
+            stiffness = check_float(
+                cd["stiffness"], src, join(cf, "stiffness"), 0.0, 1e6, lo_open=True
+            )
+        gamma = check_float(cd.get("gamma", 0.0), src, join(cf, "gamma"), 0.0, 10.0)
+        corr = Corrections(scale, stiffness, gamma)
+
+    omode, heading = None, None
+    if mode == "surface":
+        omode, heading = "fixed", np.array([1.0, 0.0, 0.0])
+        if "orientation" in sd:
+            of = join(fld, "orientation")
+            od = check_mapping(sd["orientation"], src, of)
+            check_keys(od, src, of, ("mode",), ("heading",))
+            omode = check_str(od["mode"], src, join(of, "mode"), ORIENTATION_MODES)
+            if "heading" in od:
+                heading = check_array(od["heading"], src, join(of, "heading"), (3,))
+                if np.linalg.norm(heading) < 1e-9:
+                    raise FormatError(src, "heading of zero length", join(of, "heading"))
+    elif "orientation" in sd:
+        raise FormatError(
+            src, "free segments take orientations per waypoint, not a segment orientation",
+            join(fld, "orientation"),
+        )  # fmt: skip
+
+    cap = check_float(
+        sd.get("force_cap", DEFAULT_FORCE_CAP), src, join(fld, "force_cap"), 0.0, 500.0,
+        lo_open=True,
+    )  # fmt: skip
+    if mode == "surface":
+        peak = max(v[2] for v in vals)
+        if peak > cap:
+            raise FormatError(
+                src, f"a waypoint force ({peak:g} N) exceeds the segment's force_cap ({cap:g} N)",
+                join(fld, "waypoints"),
+            )  # fmt: skip
+
+    start_ev, end_ev = (), ()
+    if "events" in sd:
+        ef = join(fld, "events")
+        ed = check_mapping(sd["events"], src, ef)
+        check_keys(ed, src, ef, (), ("start", "end"))
+        lists = []
+        for key in ("start", "end"):
+            items = check_list(ed.get(key, []), src, join(ef, key))
+            for k, ev in enumerate(items):
+                check_str(ev, src, join(join(ef, key), k), EVENTS)
+            lists.append(tuple(items))
+        start_ev, end_ev = lists
+
+    return Segment(
+        name=name,
+        mode=mode,
+        t=np.array(ts),
+        values=np.array(vals),
+        orientations=np.array(quats) if mode == "free" else None,
+        orientation_mode=omode,
+        heading=heading,
+        corrections=corr,
+        force_cap=cap,
+        start_events=start_ev,
+        end_events=end_ev,
+    )
+
+
+#: Largest jump (m) allowed between consecutive free segments' end and start positions.
+CONTINUITY_TOL = 1e-3
+
+
+def _check_continuity(segments, src: str) -> None:
+    for i in range(1, len(segments)):
+        a, b = segments[i - 1], segments[i]
+        if a.mode == "free" and b.mode == "free":
+            gap = float(np.linalg.norm(a.values[-1] - b.values[0]))
+            if gap > CONTINUITY_TOL:
+                raise FormatError(
+                    src,
+                    f"does not continue from the end of segments[{i - 1}] "
+                    f"(off by {gap * 1e3:.1f} mm)",
+                    f"segments[{i}].waypoints[0].position",
+                )
+        if a.mode == "surface" and b.mode == "surface":
+            gap = float(np.linalg.norm(a.values[-1][:2] - b.values[0][:2]))
+            if gap > 1e-6:
+                raise FormatError(
+                    src,
+                    f"does not continue from the end of segments[{i - 1}] (uv off by {gap:.3g})",
+                    f"segments[{i}].waypoints[0].uv",
+                )

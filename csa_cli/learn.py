@@ -1,0 +1,230 @@
+"""``csa learn``: a task file (or demonstrations) in, a model file out.
+
+Per segment: a reference trajectory (minimum-jerk through the waypoints, or the
+demonstrations), sampled at the control rate; one forward and one backward DMP per
+state variable (:mod:`csa_cli.core.dmp`); in free space, the orientation waypoints
+(nlerp with the min-jerk timing, the paper's scheme).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .core import dmp as D
+from .core.minjerk import minjerk, sample_times
+from .errors import FormatError
+from .files.demo_file import load_demo
+from .files.fields import sha256_file
+from .files.model_file import FORMAT as MODEL_FORMAT
+from .files.model_file import save_model
+from .files.task_file import Task, load_task
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A segment's sampled reference: times (n,), values (n, 3), orientations (n, 4),
+    and, for analytic (min-jerk) references, exact velocities and accelerations."""
+
+    t: np.ndarray
+    y: np.ndarray
+    q: np.ndarray | None
+    yd: np.ndarray | None = None
+    ydd: np.ndarray | None = None
+
+
+def reference(seg, rate: float) -> Reference:
+    """Minimum-jerk reference of a task segment at the control rate."""
+    t = sample_times(0.0, seg.duration, rate)
+    return Reference(
+        t,
+        minjerk(seg.t, seg.values, t),
+        None,
+        minjerk(seg.t, seg.values, t, derivative=1),
+        minjerk(seg.t, seg.values, t, derivative=2),
+    )
+
+
+def learn_task(
+    task_path: str | Path,
+    out_path: str | Path,
+    demos: tuple[str, ...] = (),
+    plot: str | Path | None = None,
+) -> dict:
+    """Learn a task's model and write it atomically.
+
+    Parameters
+    ----------
+    task_path : path
+        The ``csa.task/1`` file.
+    out_path : path
+        The model file to write (``csa.model/1``).
+    demos : paths
+        ``csa.demo/1`` demonstration files; when given, each segment is learned from
+        them (time-normalised, jointly) instead of from its waypoints.
+    plot : path, optional
+        PNG of each variable's waypoints, reference and forward/backward rollouts.
+
+    Returns
+    -------
+    dict
+        Summary (segments, samples, learn time).
+    """
+    task = load_task(task_path)
+    check_transitions(task)
+    out_path = Path(out_path)
+    demo_data = [load_demo(p, task) for p in demos]
+    t0 = time.perf_counter()
+    segments, refs = learn_segments(task, demo_data)
+    learn_s = time.perf_counter() - t0
+    model = model_doc(task, segments, out_path, demos)
+    if plot is not None:
+        from .plots import plot_model  # matplotlib only when asked for
+
+        plot_model(task, segments, refs, plot)
+    save_model(out_path, model)
+    return {
+        "task": task.name,
+        "output": str(out_path),
+        "segments": len(segments),
+        "samples": int(sum(len(r.t) for r in refs)),
+        "source": "demonstrations" if demos else "waypoints",
+        "learn_ms": learn_s * 1e3,
+    }
+
+
+#: Largest distance (m) between a free segment's end next to a surface segment and the
+#: surface point it meets (approaches may stop short: force on-loading closes the gap).
+SURFACE_GAP_TOL = 0.02
+
+
+def world_surface(task: Task):
+    """The task's surface placed in the world by the work-piece pose (or None)."""
+    if task.surface_path is None:
+        return None
+    from .core.frames import matrix_from_quat
+    from .core.surface import transformed
+    from .files.surface_file import load_surface
+
+    surf, _ = load_surface(task.surface_path)
+    return transformed(surf, matrix_from_quat(task.workpiece_orientation), task.workpiece_position)
+
+
+def check_transitions(task: Task) -> None:
+    """Free segments that meet a surface segment must end (or start) at its surface
+    point, within :data:`SURFACE_GAP_TOL`."""
+    surf = world_surface(task)
+    if surf is None:
+        return
+    from .core.surface import point_frame
+
+    segs = task.segments
+    for i in range(1, len(segs)):
+        a, b = segs[i - 1], segs[i]
+        if a.mode == b.mode:
+            continue
+        if a.mode == "free":  # approach: its end meets b's first (u, v)
+            p, uv, fld = a.values[-1], b.values[0][:2], f"segments[{i - 1}].waypoints[-1]"
+        else:  # leaving: b's start meets a's last (u, v)
+            p, uv, fld = b.values[0], a.values[-1][:2], f"segments[{i}].waypoints[0]"
+        r = point_frame(surf, *uv)[0]
+        gap = float(np.linalg.norm(p - r))
+        if gap > SURFACE_GAP_TOL:
+            raise FormatError(
+                str(task.path),
+                f"is {gap * 1e3:.1f} mm from the surface point at uv {uv.tolist()} it "
+                f"meets (at most {SURFACE_GAP_TOL * 1e3:.0f} mm)",
+                fld + ".position",
+            )
+
+
+def learn_segments(task: Task, demos=()) -> tuple[list[dict], list[Reference]]:
+    """Forward and backward DMPs (and orientation) of every segment.
+
+    Returns
+    -------
+    segments : list of dict
+        The model file's ``segments`` entries.
+    refs : list of Reference
+    """
+    out, refs = [], []
+    for i, seg in enumerate(task.segments):
+        std = None
+        if demos:
+            runs = [d[seg.name] for d in demos]
+            fwd, std = D.imitate_many(
+                [(r.t, r.y) for r in runs], n_basis=task.n_basis, alpha=task.alpha
+            )
+            bwd, _ = D.imitate_many(
+                [(r.t, r.y[::-1]) for r in runs], n_basis=task.n_basis, alpha=task.alpha
+            )
+            ref = runs[0]
+        else:
+            ref = reference(seg, task.control_rate)
+            fwd, bwd = D.imitate_pair(
+                ref.t, ref.y, n_basis=task.n_basis, alpha=task.alpha, yd=ref.yd, ydd=ref.ydd
+            )
+        entry = {
+            "index": i,
+            "name": seg.name,
+            "mode": seg.mode,
+            "variables": list(seg.variables),
+            "duration": float(fwd.duration),
+            "forward": fwd.to_dict(),
+            "backward": bwd.to_dict(),
+        }
+        if seg.mode == "free":
+            if demos and ref.q is not None:
+                k = np.linspace(0, len(ref.t) - 1, 21).round().astype(int)
+                entry["orientation"] = {
+                    "t": (ref.t[k] * fwd.duration / ref.t[-1]).tolist(),
+                    "q": ref.q[k].tolist(),
+                }
+            else:
+                entry["orientation"] = {"t": seg.t.tolist(), "q": seg.orientations.tolist()}
+        if std is not None:
+            entry["demo_std"] = std.tolist()
+        out.append(entry)
+        refs.append(ref)
+    return out, refs
+
+
+def model_doc(task: Task, segments: list[dict], out_path: Path, demos=()) -> dict:
+    """The ``csa.model/1`` document; paths are stored relative to the model file."""
+    base = out_path.resolve().parent
+
+    def ref(p: Path | None):
+        if p is None:
+            return None
+        return {"path": _relative(p, base), "sha256": sha256_file(p)}
+
+    return {
+        "format": MODEL_FORMAT,
+        "csa_version": __version__,
+        "task_name": task.name,
+        "task_file": _relative(task.path, base),
+        "task_sha256": sha256_file(task.path),
+        "task": task.doc,
+        "surface": ref(task.surface_path),
+        "mesh": ref(task.mesh_path),
+        "control_rate": task.control_rate,
+        "source": "demonstrations" if demos else "waypoints",
+        "demos": [ref(Path(d).resolve()) for d in demos],
+        "segments": segments,
+    }
+
+
+def _relative(p: Path, base: Path) -> str:
+    import os
+
+    try:
+        return os.path.relpath(Path(p).resolve(), base)
+    except ValueError:  # another drive (Windows)
+        return str(Path(p).resolve())
+
+
+__all__ = ["FormatError", "learn_segments", "learn_task", "model_doc", "reference"]

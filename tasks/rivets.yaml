@@ -1,0 +1,301 @@
+format: csa.task/1
+name: rivets
+description: Pick three 6.35 mm rivets from a holder and insert each into its hole on the cowling's top
+  ridge. Two of the three holes are 3 mm off where the model believes (registration error).
+surface: ../surfaces/cowling.surface.yaml
+workpiece:
+  mesh: ../surfaces/cowling.stl
+  position: [0.55, 0.0, 0.0]
+  orientation: [0.0, 0.0, 0.0, 1.0]
+robot: panda
+tool:
+  name: gripper
+input:
+  rotation:
+  - [-1.0, 0.0, 0.0]
+  - [0.0, -1.0, 0.0]
+  - [0.0, 0.0, 1.0]
+control_rate: 1000
+segments:
+- name: to_holder_1
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.35, -0.15, 0.35]
+    orientation: [1.0, 0.0, 0.0, 0.0]
+  - t: 2.0
+    position: [0.42, -0.3, 0.16]
+    orientation: [1.0, 0.0, 0.0, 0.0]
+  corrections:
+    scale:
+      x: 0.0
+      y: 0.0
+      z: 0.0
+    gamma: 0.0
+  events:
+    start:
+    - gripper_open
+- name: pick_1
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.42, -0.3, 0.16]
+  - t: 1.5
+    position: [0.42, -0.3, 0.048]
+  corrections:
+    scale:
+      x: 0.0
+      y: 0.0
+      z: 0.0
+    gamma: 0.0
+  events:
+    end:
+    - gripper_close
+- name: lift_1
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.42, -0.3, 0.048]
+  - t: 1.0
+    position: [0.42, -0.3, 0.16]
+  corrections:
+    scale:
+      x: 0.0
+      y: 0.0
+      z: 0.0
+    gamma: 0.0
+- name: transfer_1
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.42, -0.3, 0.16]
+  - t: 2.5
+    position: [0.55, -0.09, 0.209303]
+  corrections:
+    scale:
+      x: 0.01
+      y: 0.01
+      z: 0.01
+    gamma: 0.9
+- name: insert_1
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.55, -0.09, 0.209303]
+  - t: 3.0
+    position: [0.55, -0.09, 0.127303]
+  corrections:
+    scale:
+      x: 0.01
+      y: 0.01
+      z: 0.01
+    gamma: 0.9
+  events:
+    end:
+    - gripper_open
+- name: retreat_1
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.55, -0.09, 0.127303]
+  - t: 1.0
+    position: [0.55, -0.09, 0.209303]
+  corrections:
+    scale:
+      x: 0.0
+      y: 0.0
+      z: 0.0
+    gamma: 0.0
+- name: to_holder_2
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.55, -0.09, 0.209303]
+    orientation: [1.0, 0.0, 0.0, 0.0]
+  - t: 2.0
+    position: [0.42, -0.34, 0.16]
+    orientation: [1.0, 0.0, 0.0, 0.0]
+  corrections:
+    scale:
+      x: 0.0
+      y: 0.0
+      z: 0.0
+    gamma: 0.0
+  events:
+    start:
+    - gripper_open
+- name: pick_2
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.42, -0.34, 0.16]
+  - t: 1.5
+    position: [0.42, -0.34, 0.048]
+  corrections:
+    scale:
+      x: 0.0
+      y: 0.0
+      z: 0.0
+    gamma: 0.0
+  events:
+    end:
+    - gripper_close
+- name: lift_2
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.42, -0.34, 0.048]
+  - t: 1.0
+    position: [0.42, -0.34, 0.16]
+  corrections:
+    scale:
+      x: 0.0
+      y: 0.0
+      z: 0.0
+    gamma: 0.0
+- name: transfer_2
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.42, -0.34, 0.16]
+  - t: 2.5
+    position: [0.55, 0.0, 0.209303]
+  corrections:
+    scale:
+      x: 0.01
+      y: 0.01
+      z: 0.01
+    gamma: 0.9
+- name: insert_2
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.55, 0.0, 0.209303]
+  - t: 3.0
+    position: [0.55, 0.0, 0.127303]
+  corrections:
+    scale:
+      x: 0.01
+      y: 0.01
+      z: 0.01
+    gamma: 0.9
+  events:
+    end:
+    - gripper_open
+- name: retreat_2
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.55, 0.0, 0.127303]
+  - t: 1.0
+    position: [0.55, 0.0, 0.209303]
+  corrections:
+    scale:
+      x: 0.0
+      y: 0.0
+      z: 0.0
+    gamma: 0.0
+- name: to_holder_3
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.55, 0.0, 0.209303]
+    orientation: [1.0, 0.0, 0.0, 0.0]
+  - t: 2.0
+    position: [0.42, -0.38, 0.16]
+    orientation: [1.0, 0.0, 0.0, 0.0]
+  corrections:
+    scale:
+      x: 0.0
+      y: 0.0
+      z: 0.0
+    gamma: 0.0
+  events:
+    start:
+    - gripper_open
+- name: pick_3
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.42, -0.38, 0.16]
+  - t: 1.5
+    position: [0.42, -0.38, 0.048]
+  corrections:
+    scale:
+      x: 0.0
+      y: 0.0
+      z: 0.0
+    gamma: 0.0
+  events:
+    end:
+    - gripper_close
+- name: lift_3
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.42, -0.38, 0.048]
+  - t: 1.0
+    position: [0.42, -0.38, 0.16]
+  corrections:
+    scale:
+      x: 0.0
+      y: 0.0
+      z: 0.0
+    gamma: 0.0
+- name: transfer_3
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.42, -0.38, 0.16]
+  - t: 2.5
+    position: [0.55, 0.09, 0.209303]
+  corrections:
+    scale:
+      x: 0.01
+      y: 0.01
+      z: 0.01
+    gamma: 0.9
+- name: insert_3
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.55, 0.09, 0.209303]
+  - t: 3.0
+    position: [0.55, 0.09, 0.127303]
+  corrections:
+    scale:
+      x: 0.01
+      y: 0.01
+      z: 0.01
+    gamma: 0.9
+  events:
+    end:
+    - gripper_open
+- name: retreat_3
+  mode: free
+  waypoints:
+  - t: 0.0
+    position: [0.55, 0.09, 0.127303]
+  - t: 1.0
+    position: [0.55, 0.09, 0.209303]
+  corrections:
+    scale:
+      x: 0.0
+      y: 0.0
+      z: 0.0
+    gamma: 0.0
+scenario:
+  holes:
+  - [0.55, -0.09, 0.109303]
+  - [0.55, 0.0, 0.109303]
+  - [0.55, 0.09, 0.109303]
+  hole_errors:
+  - [0.003, 0.0, 0.0]
+  - [0.0, 0.0, 0.0]
+  - [0.0, -0.003, 0.0]
+  holder:
+  - [0.42, -0.3, 0.06]
+  - [0.42, -0.34, 0.06]
+  - [0.42, -0.38, 0.06]
+  rivet_diameter: 0.00635
+  insert_tolerance: 0.001

@@ -1,0 +1,283 @@
+"""csa learn: task files -> forward/backward DMP models, to the issue's tolerances."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+from click.testing import CliRunner
+from conftest import ROOT
+
+from csa_cli.cli import cli, main
+from csa_cli.core import dmp as D
+from csa_cli.core.frames import quat_nlerp
+from csa_cli.core.minjerk import minjerk_fraction
+from csa_cli.errors import FormatError
+from csa_cli.files.model_file import load_model
+from csa_cli.files.task_file import load_task
+from csa_cli.learn import learn_segments, learn_task, reference
+
+TASKS = ["rivets", "polishing", "layup"]
+TOL = {"free": np.array([5e-4, 5e-4, 5e-4]), "surface": np.array([1e-3, 1e-3, 0.1])}
+
+
+@pytest.fixture(scope="module")
+def learned():
+    out = {}
+    for name in TASKS:
+        task = load_task(ROOT / "tasks" / f"{name}.yaml")
+        out[name] = (task, *learn_segments(task))
+    return out
+
+
+@pytest.mark.parametrize("name", TASKS)
+def test_rollouts_reproduce_references_both_ways(learned, name):
+    task, segments, refs = learned[name]
+    dt = 1.0 / task.control_rate
+    for seg, entry, ref in zip(task.segments, segments, refs, strict=True):
+        tol = TOL[seg.mode]
+        fwd = D.DMP.from_dict(entry["forward"])
+        bwd = D.DMP.from_dict(entry["backward"])
+        _, xf, _ = D.rollout(fwd, dt)
+        _, xb, _ = D.rollout(bwd, dt)
+        assert xf.shape == ref.y.shape
+        err_f = np.abs(xf - ref.y).max(axis=0)
+        err_b = np.abs(xb - ref.y[::-1]).max(axis=0)
+        assert np.all(err_f <= tol), f"{name}/{seg.name} forward {err_f}"
+        assert np.all(err_b <= tol), f"{name}/{seg.name} backward {err_b}"
+        # converges to the goal (and the backward DMP to the start)
+        assert np.all(np.abs(xf[-1] - seg.values[-1]) <= tol)
+        assert np.all(np.abs(xb[-1] - seg.values[0]) <= tol)
+
+
+def test_free_orientation_is_unit_norm_and_hits_waypoints(learned):
+    task, segments, _ = learned["polishing"]
+    entry = segments[0]
+    t_way = np.array(entry["orientation"]["t"])
+    q_way = np.array(entry["orientation"]["q"])
+    t = np.linspace(0, t_way[-1], 500)
+    idx, frac = minjerk_fraction(t_way, t)
+    q = np.array(
+        [quat_nlerp(q_way[i], q_way[i + 1], [f])[0] for i, f in zip(idx, frac, strict=True)]
+    )
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(q[-1], q_way[-1], atol=1e-12)
+
+
+@pytest.mark.parametrize("name", TASKS)
+def test_learning_is_deterministic_byte_for_byte(tmp_path, name):
+    a, b = tmp_path / "a.model", tmp_path / "b.model"
+    learn_task(ROOT / "tasks" / f"{name}.yaml", a)
+    D._DESIGNS.clear()  # the cached designs must not change a bit either
+    learn_task(ROOT / "tasks" / f"{name}.yaml", b)
+    assert a.read_bytes() == b.read_bytes()
+
+
+def test_model_holds_task_content_hashes_and_round_trips(tmp_path):
+    out = tmp_path / "p.model"
+    learn_task(ROOT / "tasks/polishing.yaml", out)
+    model = load_model(out)
+    doc = json.loads(out.read_text())
+    assert doc["format"] == "csa.model/1"
+    assert doc["task"] == yaml.safe_load((ROOT / "tasks/polishing.yaml").read_text())
+    assert len(doc["task_sha256"]) == 64 and len(doc["surface"]["sha256"]) == 64
+    assert model.surface_path == (ROOT / "surfaces/cowling.surface.yaml").resolve()
+    assert [s.name for s in model.segments] == [s.name for s in model.task.segments]
+    seg = model.segments[1]
+    assert seg.mode == "surface" and seg.forward.to_dict() == doc["segments"][1]["forward"]
+
+
+def test_model_refuses_a_surface_changed_after_learning(tmp_path, capsys):
+    work = tmp_path / "w"
+    shutil.copytree(ROOT / "tasks", work / "tasks")
+    shutil.copytree(ROOT / "surfaces", work / "surfaces")
+    out = work / "p.model"
+    learn_task(work / "tasks/polishing.yaml", out)
+    surf = work / "surfaces/cowling.surface.yaml"
+    surf.write_text(surf.read_text().replace("name: cowling", "name: cowling2"))
+    with pytest.raises(FormatError, match="changed after learning") as exc:
+        load_model(out)
+    assert exc.value.field == "surface.sha256"
+    surf.unlink()
+    with pytest.raises(FormatError, match="surface file is missing"):
+        load_model(out)
+
+
+def test_cli_learn_with_plot(tmp_path):
+    out, png = tmp_path / "r.model", tmp_path / "r.png"
+    res = CliRunner().invoke(
+        cli, ["learn", str(ROOT / "tasks/rivets.yaml"), "-o", str(out), "--plot", str(png)]
+    )
+    assert res.exit_code == 0, res.output
+    assert "18 segments" in res.output
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    load_model(out)
+
+
+def test_cli_learn_real_subprocess_json(tmp_path):
+    out = tmp_path / "l.model"
+    proc = subprocess.run(
+        [sys.executable, "-m", "csa_cli.cli", "learn", str(ROOT / "tasks/layup.yaml"),
+         "-o", str(out), "--json"],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["segments"] == 30 and summary["source"] == "waypoints"
+    assert out.is_file()
+
+
+# -- learning from demonstrations ------------------------------------------------------
+
+
+def write_demo(path, task, rng, warp=1.0, noise=0.0):
+    rows = ["# format: csa.demo/1", "t,segment,x,y,z,qx,qy,qz,qw,u,v,force"]
+    t0 = 0.0
+    for seg in task.segments:
+        ref = reference(seg, 1000.0 / warp)
+        t = (ref.t * warp).tolist()
+        y = (ref.y + noise * rng.standard_normal(ref.y.shape)).tolist()
+        for k in range(len(t)):
+            tt = t0 + t[k]
+            if seg.mode == "free":
+                q = seg.orientations[0]
+                rows.append(f"{tt!r},{seg.name},{y[k][0]!r},{y[k][1]!r},{y[k][2]!r},"
+                            f"{q[0]},{q[1]},{q[2]},{q[3]},,,")  # fmt: skip
+            else:
+                u, v, f = min(max(y[k][0], 0), 1), min(max(y[k][1], 0), 1), max(y[k][2], 0)
+                rows.append(f"{tt!r},{seg.name},,,,,,,,{u!r},{v!r},{f!r}")
+        t0 += t[-1] + 1e-3
+    path.write_text("\n".join(rows) + "\n")
+
+
+def test_learn_from_several_demonstrations(tmp_path):
+    task = load_task(ROOT / "tasks/polishing.yaml")
+    rng = np.random.default_rng(0)
+    demos = []
+    for k, warp in enumerate((0.9, 1.0, 1.1)):
+        p = tmp_path / f"d{k}.csv"
+        write_demo(p, task, rng, warp=warp, noise=1e-7)
+        demos.append(str(p))
+    out = tmp_path / "demo.model"
+    summary = learn_task(ROOT / "tasks/polishing.yaml", out, tuple(demos))
+    assert summary["source"] == "demonstrations"
+    model = load_model(out)
+    doc = json.loads(out.read_text())
+    for seg, entry in zip(model.segments, doc["segments"], strict=True):
+        ref = reference(seg.spec, 1000.0)
+        assert seg.duration == pytest.approx(seg.spec.duration, rel=1e-3)
+        _, x, _ = D.rollout(seg.forward, 1e-3)
+        n = min(len(x), len(ref.y))
+        err = np.abs(x[:n] - ref.y[:n]).max(axis=0)
+        assert np.all(err <= 2 * TOL[seg.mode]), (seg.name, err)
+        std = np.array(entry["demo_std"])
+        assert std.shape[1] == 3 and np.all(std >= 0)
+
+
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ("# csa.demo/1\nt,segment\n", "line 1"),
+        ("# format: csa.demo/1\nt,segment,x,y,z\n0,nope,0,0,0\n", "line 3, column segment"),
+        ("# format: csa.demo/1\nt,segment,x,y,z\n0,approach,0,0,nan\n", "line 3, column z"),
+        ("# format: csa.demo/1\nt,segment,x,y,z,colour\n", "line 2"),
+    ],
+)
+def test_bad_demonstrations(tmp_path, capsys, text, field):
+    p = tmp_path / "bad.csv"
+    p.write_text(text)
+    out = tmp_path / "o.model"
+    code = main(["learn", str(ROOT / "tasks/polishing.yaml"), "--demo", str(p), "-o", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith(f"error: {p}: {field}"), err
+    assert not out.exists()
+
+
+# -- bad task files ---------------------------------------------------------------------
+
+
+def mutate(tmp_path, change, name="polishing"):
+    doc = yaml.safe_load((ROOT / "tasks" / f"{name}.yaml").read_text())
+    change(doc)
+    p = tmp_path / "tasks" / "t.yaml"
+    p.parent.mkdir(exist_ok=True)
+    p.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return p
+
+
+def wps(doc, i):
+    return doc["segments"][i]["waypoints"]
+
+
+BAD_TASKS = [
+    (lambda d: d.pop("segments"), "segments", "missing required field"),
+    (lambda d: d.update(speed=3), "speed", "unknown field"),
+    (lambda d: d.update(format="csa.task/2"), "format", "unsupported version"),
+    (lambda d: wps(d, 1)[2].update(t=0.1), "segments[1].waypoints[2].t", "times must increase"),
+    (lambda d: wps(d, 1)[0].update(t=0.5), "segments[1].waypoints[0].t", "must be at t: 0"),
+    (
+        lambda d: d["segments"][2].update(waypoints=wps(d, 2)[:1]),
+        "segments[2].waypoints",
+        "at least 2 entries",
+    ),
+    (lambda d: wps(d, 1)[3].update(uv=[0.5, 1.2]), "segments[1].waypoints[3].uv[1]", "[0, 1]"),
+    (
+        lambda d: wps(d, 0)[1].update(position=[0.1, float("nan"), 0.2]),
+        "segments[0].waypoints[1].position",
+        "non-finite",
+    ),
+    (
+        lambda d: wps(d, 0)[1].update(orientation=[0, 0, 0, 0]),
+        "segments[0].waypoints[1].orientation",
+        "zero norm",
+    ),
+    (lambda d: wps(d, 1)[1].update(force=-2.0), "segments[1].waypoints[1].force", ">= 0"),
+    (lambda d: d.update(surface="../surfaces/nope.surface.yaml"), "surface", "not found"),
+    (
+        lambda d: d["segments"][1]["corrections"]["scale"].update(x=0.01),
+        "segments[1].corrections.scale.x",
+        "not a correction variable of a surface segment",
+    ),
+    (
+        lambda d: d["segments"][0]["corrections"]["scale"].update(force=1.0),
+        "segments[0].corrections.scale.force",
+        "not a correction variable of a free segment",
+    ),
+    (lambda d: d["segments"][1].update(mode="air"), "segments[1].mode", "expected one of"),
+    (
+        lambda d: wps(d, 1)[1].pop("force"),
+        "segments[1].waypoints[1].force",
+        "missing required field",
+    ),
+    (
+        lambda d: wps(d, 4)[0].update(position=[0.3, 0.1, 0.2]),
+        "segments[4].waypoints[0].position",
+        None,
+    ),
+    (
+        lambda d: d["segments"][1].update(events={"start": ["explode"]}),
+        "segments[1].events.start[0]",
+        "expected one of",
+    ),
+    (lambda d: wps(d, 1)[2].update(force=99.0), "segments[1].waypoints", "force_cap"),
+]
+
+
+@pytest.mark.parametrize("change, field, text", BAD_TASKS)
+def test_bad_task_files_exit_2_naming_the_field(tmp_path, capsys, change, field, text):
+    shutil.copytree(ROOT / "surfaces", tmp_path / "surfaces")
+    p = mutate(tmp_path, change)
+    out = tmp_path / "o.model"
+    code = main(["learn", str(p), "-o", str(out)])
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, err
+    assert lines[0].startswith(f"error: {p}: {field}: "), lines[0]
+    if text:
+        assert text in lines[0], lines[0]
+    assert "Traceback" not in err and not out.exists()
