@@ -1,0 +1,41 @@
+"""Simulated robot cell (pybullet): the only package in csa that imports pybullet.
+
+A Franka Panda with one task tool (``"gripper"``, ``"pad"``, ``"roller"``), static
+work-piece meshes and rivets, stepped at 1 kHz and commanded one tick at a time::
+
+    from csa_cli.sim import Cell, ik_solve, UnreachableError
+
+    cell = Cell.create(tool="pad", workpiece=(vertices, faces), workpiece_pose=(pos, quat))
+    cell.reset(ik_solve(cell, start_pos, start_quat))
+    while running:
+        state = cell.measure()        # CellState: t, q, dq, tau, tcp_pos, tcp_quat,
+                                      # tcp_vel, wrench_world, limits
+        res = cell.command_hybrid(pos, quat, normal, force_set, vel_ff=None)
+        # or: res = cell.command_pose(pos, quat, vel_ff=None)   (free space)
+        # res: CommandResult(dq, limits, pos_error, rot_error, force, onloaded)
+        cell.step()
+    cell.close()
+
+Modules: :mod:`~csa_cli.sim.world` (client, settings, determinism, collision groups),
+:mod:`~csa_cli.sim.panda` (URDF assembly, numpy kinematics), :mod:`~csa_cli.sim.tools`
+(tool table), :mod:`~csa_cli.sim.controller` (IK, hybrid law, limits; numpy only),
+:mod:`~csa_cli.sim.cell` (the cell). Importing this package imports pybullet, so
+nothing outside it should import it at CLI start-up.
+"""
+
+from csa_cli.sim.cell import Cell, CellState, CommandResult, ik_solve
+from csa_cli.sim.controller import ControllerConfig, LimitFlags, UnreachableError
+from csa_cli.sim.tools import TOOL_NAMES, ToolSpec, get_tool
+
+__all__ = [
+    "Cell",
+    "CellState",
+    "CommandResult",
+    "ControllerConfig",
+    "LimitFlags",
+    "TOOL_NAMES",
+    "ToolSpec",
+    "UnreachableError",
+    "get_tool",
+    "ik_solve",
+]

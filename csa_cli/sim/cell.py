@@ -1,0 +1,711 @@
+"""The simulated robot cell: a Panda with one tool, work pieces and parts, one tick at a time.
+
+Usage::
+
+    cell = Cell.create(tool="pad", workpiece=(vertices, faces), workpiece_pose=(pos, quat))
+    q0 = ik_solve(cell, pos, quat)         # start configuration near home
+    cell.reset(q0)
+    for each tick:
+        state = cell.measure()             # CellState of the current tick
+        cell.command_hybrid(pos, quat, normal, force_set)   # or command_pose(...)
+        cell.step()                        # physics + read-out of the next state
+    cell.close()
+
+Conventions: world frame = robot base frame (the Panda stands at the origin); metres,
+seconds, radians, newtons; quaternions [x, y, z, w]; twists and Jacobian rows are
+[linear; angular], world axes, at the TCP.
+
+The force-torque sensor sits at the flange joint (``panda_joint8``), as the paper's ATI
+Axia80 does. :attr:`CellState.wrench_world` is the *external* wrench the environment
+exerts on the tool: force (N) and torque about the TCP (N m), world axes, with the
+static weight of everything beyond the sensor (tool, fingers; not a held part)
+removed. A free tool at rest therefore reads about zero; accelerating it reads its
+inertia (``m a``, about 1 N for 1 kg at 1 m/s^2). Pressing on a surface with outward
+normal ``n`` reads ``wrench_world[:3] @ n > 0`` (:meth:`CellState.normal_force`).
+
+Per tick the cell makes five pybullet calls: ``calculateJacobian`` and
+``setJointMotorControlArray`` (in ``command_*``), ``stepSimulation``,
+``getJointStates`` and ``getLinkState`` (in :meth:`Cell.step`), plus one
+``setJointMotorControlArray(TORQUE_CONTROL)`` for the spring of the pad or roller (see
+:mod:`csa_cli.sim.tools`). Joints are driven in ``VELOCITY_CONTROL`` with the motor
+force capped at ``PANDA_TAU_MAX``. The admittance law reads the contact force through
+a first-order low-pass (``ControllerConfig.force_filter_hz``); ``CommandResult.force``
+is that filtered value, ``CellState.wrench_world`` the raw sensor.
+
+Limits: every command passes :class:`csa_cli.sim.controller.JointLimiter` (velocity,
+acceleration, position); ``CellState.limits`` and ``CommandResult.limits`` say which
+one shaped the command and whether a motor hit ``PANDA_TAU_MAX`` during the step.
+
+Rivets (gripper tool): the fingers are driven in position control but never push a
+part (a part's collision group excludes the tool). ``gripper(True)`` attaches the
+nearest registered rivet whose centre lies within ``grasp_tol`` of the TCP with a
+fixed constraint at its current relative pose (no jump) and closes the fingers onto
+its diameter; ``gripper(False)`` removes the constraint and opens the fingers. This
+is robust at 1 ms where friction grasps of a 6 mm cylinder are not, and the part
+still collides with work pieces and other parts, so an insertion meets the surface.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from csa_cli.constants import PANDA_Q_MAX, PANDA_Q_MIN, PANDA_TAU_MAX
+from csa_cli.core.frames import quat_from_matrix
+from csa_cli.sim import panda as _panda
+from csa_cli.sim.controller import (
+    ControllerConfig,
+    JointLimiter,
+    LimitFlags,
+    UnreachableError,
+    dls_velocity,
+    hybrid_twist,
+    ik_iterate,
+    pose_twist,
+)
+from csa_cli.sim.tools import ToolSpec, get_tool
+from csa_cli.sim.world import GRAVITY, GROUP_TOOL, World
+
+_ORIGIN = [0.0, 0.0, 0.0]
+#: A joint's torque counts as saturated from this fraction of PANDA_TAU_MAX.
+TORQUE_SATURATION = 0.99
+#: Default rivet (paper: 6.35 mm rivets): diameter, length (m), mass (kg).
+RIVET_DIAMETER = 0.00635
+RIVET_LENGTH = 0.02
+RIVET_MASS = 0.005
+
+
+@dataclass(frozen=True)
+class CellState:
+    """The cell's state at one tick.
+
+    Attributes
+    ----------
+    t : float
+        s since the last reset.
+    q, dq, tau : array, shape (7,)
+        Arm joint positions (rad), velocities (rad/s), motor torques (N m).
+    tcp_pos : array, shape (3,)
+        TCP position, metres, world frame.
+    tcp_quat : array, shape (4,)
+        TCP orientation [x, y, z, w].
+    tcp_vel : array, shape (6,)
+        TCP twist [v (m/s); w (rad/s)], world frame.
+    wrench_world : array, shape (6,)
+        External wrench on the tool [F (N); torque about the TCP (N m)], world axes,
+        tool weight compensated.
+    limits : LimitFlags
+        Limits that shaped the command that led to this state, and torque saturation
+        during the step.
+    """
+
+    t: float
+    q: np.ndarray
+    dq: np.ndarray
+    tau: np.ndarray
+    tcp_pos: np.ndarray
+    tcp_quat: np.ndarray
+    tcp_vel: np.ndarray
+    wrench_world: np.ndarray
+    limits: LimitFlags
+
+    def normal_force(self, normal) -> float:
+        """Contact force (N) along the unit outward normal (3,); positive when pressing."""
+        return float(self.wrench_world[:3] @ np.asarray(normal, dtype=float))
+
+
+@dataclass(frozen=True)
+class CommandResult:
+    """What one ``command_*`` call sent and why.
+
+    Attributes
+    ----------
+    dq : array, shape (7,)
+        Joint velocity command, rad/s (after limits).
+    limits : LimitFlags
+        Limits active on this command.
+    pos_error : float
+        m, |commanded - measured| TCP position (hybrid: tangent-plane part only).
+    rot_error : float
+        rad, orientation error angle.
+    force : float
+        N, measured normal force (NaN in free space).
+    onloaded : bool
+        Hybrid: the measured normal force has reached half the set-point (the paper's
+        force on-loading gate); False in free space.
+    """
+
+    dq: np.ndarray
+    limits: LimitFlags
+    pos_error: float
+    rot_error: float
+    force: float = float("nan")
+    onloaded: bool = False
+
+
+def _vec(x, n: int, name: str) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    if a.shape != (n,):
+        raise ValueError(f"{name}: expected shape ({n},), got {a.shape}")
+    if not math.hypot(*a.tolist()) < math.inf:
+        raise ValueError(f"{name}: expected finite values, got {a.tolist()}")
+    return a
+
+
+def _unit(x, n: int, name: str) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    if a.shape != (n,):
+        raise ValueError(f"{name}: expected shape ({n},), got {a.shape}")
+    norm = math.hypot(*a.tolist())
+    if not 1e-9 < norm < math.inf:
+        raise ValueError(f"{name}: expected a non-zero finite vector, got {a.tolist()}")
+    return a / norm
+
+
+def _ff(vel_ff) -> np.ndarray:
+    a = np.asarray(vel_ff, dtype=float)
+    if a.shape not in ((3,), (6,)):
+        raise ValueError(f"vel_ff: expected shape (3,) or (6,), got {a.shape}")
+    return a
+
+
+class Cell:
+    """A Panda with a tool in a pybullet world. Build it with :meth:`create`."""
+
+    def __init__(
+        self,
+        world: World,
+        tool: ToolSpec,
+        robot: _panda.LoadedPanda,
+        tcp_pos: np.ndarray,
+        config: ControllerConfig,
+    ):
+        self.world = world
+        self.tool = tool
+        self.robot = robot
+        self.config = config
+        self.dt = world.dt
+        self._c = world.client
+        self._tcp_rot, self._tcp_pos = _panda.tcp_transform(tool, tcp_pos)
+        self._tcp_rot_t_rows = self._tcp_rot.T.reshape(-1).tolist()
+        self._com_tcp = (self._tcp_rot.T @ tool.com).tolist()
+        self._ofs_tcp = (self._tcp_rot.T @ self._tcp_pos).tolist()
+        self._reach = _panda.reach_radius(self._tcp_pos)
+        self._read_joints = [*robot.arm, robot.flange_joint]
+        if robot.spring is not None:
+            self._read_joints.append(robot.spring)
+        self._spring_state = (0.0, 0.0)  # spring joint (position m, velocity m/s)
+        self._arm = list(robot.arm)
+        self._dof_zero = [0.0] * robot.n_dof
+        self._arm_dof = list(robot.dof_of_arm)
+        self._weight_z = float(tool.mass * GRAVITY[2])
+        self._tau_sat = (TORQUE_SATURATION * PANDA_TAU_MAX).tolist()
+        self._forces = PANDA_TAU_MAX.tolist()
+        self._k_null_home = config.k_null * config.q_home
+        self._limiter = JointLimiter(config, world.dt)
+        fc = config.force_filter_hz
+        self._alpha = 1.0 - math.exp(-2.0 * math.pi * fc * world.dt) if fc > 0 else 1.0
+        self._f_filt = (0.0, 0.0, 0.0)
+        self._rivets: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
+        self._grasp: tuple[int, int] | None = None  # (constraint id, body)
+        self._tick = 0
+        self._dq_cmd = np.zeros(7)
+        self._flags = LimitFlags()
+        self._state: CellState | None = None
+        self.workpieces: list[int] = []
+
+    # -- construction ------------------------------------------------------------------
+    @classmethod
+    def create(
+        cls,
+        tool: str = "pad",
+        workpiece=None,
+        workpiece_pose=None,
+        *,
+        gui: bool = False,
+        dt: float = 1e-3,
+        tcp_pos=None,
+        config: ControllerConfig | None = None,
+        q=None,
+        solver_iterations: int | None = None,
+        arm_collision: bool = False,
+    ) -> Cell:
+        """Build a cell.
+
+        Parameters
+        ----------
+        tool : {"gripper", "pad", "roller"}
+        workpiece : path or (vertices (n, 3), faces (k, 3)), optional
+            Static concave mesh, metres.
+        workpiece_pose : (pos (3,), quat (4,)), optional
+            Work-piece pose in the world; identity by default.
+        gui : bool
+            Open the pybullet GUI (default headless DIRECT).
+        dt : float
+            s, physics and control period.
+        tcp_pos : array, shape (3,), optional
+            TCP position in the flange frame, overriding the tool's default.
+        config : ControllerConfig, optional
+        q : array, shape (7,), optional
+            Initial configuration (default: home).
+        solver_iterations : int, optional
+        arm_collision : bool
+            Keep the arm links' collision meshes (slower; they then collide with
+            work pieces like the tool does).
+        """
+        spec = get_tool(tool)
+        tcp = spec.tcp_pos if tcp_pos is None else _vec(tcp_pos, 3, "tcp_pos")
+        cfg = config if config is not None else ControllerConfig()
+        kw = {} if solver_iterations is None else {"solver_iterations": solver_iterations}
+        world = World(dt=dt, gui=gui, **kw)
+        try:
+            robot = _panda.load(world.client, spec, tcp, arm_collision=arm_collision, visual=gui)
+            cell = cls(world, spec, robot, tcp, cfg)
+            cell._setup_robot(arm_collision)
+            if workpiece is not None:
+                pos, quat = workpiece_pose if workpiece_pose is not None else (None, None)
+                cell.add_workpiece(workpiece, pos, quat)
+            cell.reset(q)
+        except BaseException:
+            world.close()
+            raise
+        return cell
+
+    def _setup_robot(self, arm_collision: bool) -> None:
+        c, r = self._c, self.robot
+        for link in r.tool_links:
+            self.world.set_group(r.body, link, GROUP_TOOL)
+            p.changeDynamics(
+                r.body, link, lateralFriction=self.tool.lateral_friction, physicsClientId=c
+            )
+        if arm_collision:
+            for link in r.arm_links:
+                self.world.set_group(r.body, link, GROUP_TOOL)
+        if r.spring is not None:  # free slide: the cell applies the spring force
+            p.setJointMotorControl2(
+                r.body, r.spring, p.VELOCITY_CONTROL, force=0.0, physicsClientId=c
+            )
+        p.enableJointForceTorqueSensor(r.body, r.flange_joint, True, physicsClientId=c)
+
+    def add_workpiece(self, mesh, pos=None, quat=None) -> int:
+        """Add a static concave mesh (path or (vertices, faces)) at a pose; returns body id."""
+        pos = np.zeros(3) if pos is None else _vec(pos, 3, "workpiece position")
+        quat = np.array([0.0, 0.0, 0.0, 1.0]) if quat is None else _unit(quat, 4, "workpiece quat")
+        body = self.world.add_mesh(mesh, pos, quat)
+        self.workpieces.append(body)
+        return body
+
+    def add_rivet(
+        self,
+        pos,
+        quat=(0.0, 0.0, 0.0, 1.0),
+        diameter: float = RIVET_DIAMETER,
+        length: float = RIVET_LENGTH,
+        mass: float = RIVET_MASS,
+    ) -> int:
+        """Add a graspable rivet (cylinder, axis = its z) at a pose; returns its body id.
+
+        :meth:`reset` puts it back at this pose.
+        """
+        pos = _vec(pos, 3, "rivet position")
+        quat = _unit(quat, 4, "rivet quat")
+        if not (diameter > 0 and length > 0 and mass > 0):
+            raise ValueError("rivet: diameter, length and mass must be > 0")
+        body = self.world.add_cylinder(diameter / 2, length, mass, pos, quat)
+        self._rivets[body] = (pos, quat, diameter)
+        return body
+
+    def body_pose(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        """Position (3,) and quaternion (4,) of a body (rivet, work piece)."""
+        return self.world.body_pose(body)
+
+    @property
+    def grasped(self) -> int | None:
+        """Body id of the rivet held by the gripper, or None."""
+        return None if self._grasp is None else self._grasp[1]
+
+    @property
+    def t(self) -> float:
+        """Simulated time since the last reset, s."""
+        return self._tick * self.dt
+
+    # -- reset -------------------------------------------------------------------------
+    def reset(self, q=None) -> CellState:
+        """Put the robot at ``q`` (default home) at rest, parts back, gripper open, t = 0.
+
+        A run after a reset is bit-identical to the same run in a fresh cell (see
+        :mod:`csa_cli.sim.world`). The wrench reads zero until the first :meth:`step`:
+        pybullet keeps the previous run's joint reaction forces across a reset.
+        """
+        q = self.config.q_home.copy() if q is None else _vec(q, 7, "q")
+        if np.any(q < PANDA_Q_MIN) or np.any(q > PANDA_Q_MAX):
+            raise ValueError(f"q: outside the Panda's joint limits: {np.round(q, 4).tolist()}")
+        c, r = self._c, self.robot
+        if self._grasp is not None:
+            p.removeConstraint(self._grasp[0], physicsClientId=c)
+            self._grasp = None
+        self._set_fingers(self.tool.finger_max)
+        for j, qj in zip(r.arm, q, strict=True):
+            p.resetJointState(r.body, j, float(qj), 0.0, physicsClientId=c)
+        for j in r.fingers:
+            p.resetJointState(r.body, j, self.tool.finger_max, 0.0, physicsClientId=c)
+        if r.spring is not None:
+            p.resetJointState(r.body, r.spring, 0.0, 0.0, physicsClientId=c)
+        for body, (pos, quat, _) in self._rivets.items():
+            p.resetBasePositionAndOrientation(body, pos.tolist(), quat.tolist(), physicsClientId=c)
+            p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=c)
+        p.setJointMotorControlArray(
+            r.body,
+            self._arm,
+            p.VELOCITY_CONTROL,
+            targetVelocities=[0.0] * 7,
+            forces=self._forces,
+            physicsClientId=c,
+        )
+        self._tick = 0
+        self._dq_cmd = np.zeros(7)
+        self._flags = LimitFlags()
+        self._read()
+        return self._state
+
+    # -- one tick ----------------------------------------------------------------------
+    def measure(self) -> CellState:
+        """The state of the current tick (read once per :meth:`step`)."""
+        return self._state
+
+    def step(self) -> CellState:
+        """Advance physics one tick and read the new state (:meth:`physics_step`, :meth:`read`)."""
+        self.physics_step()
+        return self.read()
+
+    def physics_step(self) -> None:
+        """First half of :meth:`step`: the tool's spring force, then ``stepSimulation``."""
+        r = self.robot
+        if r.spring is not None:
+            x, v = self._spring_state
+            f = -self.tool.spring_stiffness * x - self.tool.spring_damping * v
+            p.setJointMotorControlArray(
+                r.body, [r.spring], p.TORQUE_CONTROL, forces=[f], physicsClientId=self._c
+            )
+        self.world.step()
+        self._tick += 1
+
+    def read(self) -> CellState:
+        """Second half of :meth:`step`: read joints, TCP and sensor into a new state."""
+        self._read()
+        return self._state
+
+    def _read(self) -> None:
+        c, r = self._c, self.robot
+        js = p.getJointStates(r.body, self._read_joints, physicsClientId=c)
+        ls = p.getLinkState(
+            r.body, r.tcp_link, computeLinkVelocity=1, computeForwardKinematics=1, physicsClientId=c
+        )
+        arm = js[:7]
+        if r.spring is not None:
+            self._spring_state = js[8][:2]
+        taus = [j[3] for j in arm]
+        if self._tick > 0:
+            wrench = np.array(self._wrench(p.getMatrixFromQuaternion(ls[5]), js[7][2]))
+        else:  # no step since the reset: the reaction pybullet holds is the old run's
+            wrench = np.zeros(6)
+        flags = self._flags
+        if any(abs(t) >= m for t, m in zip(taus, self._tau_sat, strict=True)):
+            flags = LimitFlags(flags.velocity, flags.acceleration, flags.position, True)
+        q = np.array([j[0] for j in arm])
+        dq = np.array([j[1] for j in arm])
+        tau = np.array(taus)
+        a = self._alpha
+        if a < 1.0 and self._tick > 0:
+            fx, fy, fz = self._f_filt
+            self._f_filt = (
+                fx + a * (wrench[0] - fx),
+                fy + a * (wrench[1] - fy),
+                fz + a * (wrench[2] - fz),
+            )
+        else:
+            self._f_filt = tuple(wrench[:3].tolist())
+        self._state = CellState(
+            self._tick * self.dt,
+            q,
+            dq,
+            tau,
+            np.array(ls[4]),
+            np.array(ls[5]),
+            np.array(ls[6] + ls[7]),
+            wrench,
+            flags,
+        )
+
+    def _wrench(self, m, react) -> tuple[float, ...]:
+        """External wrench on the tool from the flange joint's reaction, plain floats.
+
+        ``react`` is the wrench of link 7 on the flange subtree, flange frame, about the
+        flange origin; ``m`` the TCP rotation (row-major 9-tuple). Statics:
+        reaction + weight + external = 0. Floats, not numpy: ~10x faster at this size.
+        """
+        t = self._tcp_rot_t_rows
+        fx, fy, fz, mx, my, mz = react
+        # flange frame -> TCP frame -> world: R_flange = R_tcp T^T
+        ax = t[0] * fx + t[1] * fy + t[2] * fz
+        ay = t[3] * fx + t[4] * fy + t[5] * fz
+        az = t[6] * fx + t[7] * fy + t[8] * fz
+        bx = t[0] * mx + t[1] * my + t[2] * mz
+        by = t[3] * mx + t[4] * my + t[5] * mz
+        bz = t[6] * mx + t[7] * my + t[8] * mz
+        wz = self._weight_z  # weight = (0, 0, wz)
+        f0 = -(m[0] * ax + m[1] * ay + m[2] * az)
+        f1 = -(m[3] * ax + m[4] * ay + m[5] * az)
+        f2 = -(m[6] * ax + m[7] * ay + m[8] * az) - wz
+        cx, cy, cz = self._com_tcp  # flange->COM, TCP frame
+        ox, oy, oz = self._ofs_tcp  # flange->TCP, TCP frame
+        c0 = m[0] * cx + m[1] * cy + m[2] * cz
+        c1 = m[3] * cx + m[4] * cy + m[5] * cz
+        o0 = m[0] * ox + m[1] * oy + m[2] * oz
+        o1 = m[3] * ox + m[4] * oy + m[5] * oz
+        o2 = m[6] * ox + m[7] * oy + m[8] * oz
+        # torque about the flange origin minus COM x weight, then moved to the TCP
+        t0 = -(m[0] * bx + m[1] * by + m[2] * bz) - c1 * wz - (o1 * f2 - o2 * f1)
+        t1 = -(m[3] * bx + m[4] * by + m[5] * bz) + c0 * wz - (o2 * f0 - o0 * f2)
+        t2 = -(m[6] * bx + m[7] * by + m[8] * bz) - (o0 * f1 - o1 * f0)
+        return f0, f1, f2, t0, t1, t2
+
+    def _jacobian(self, q: np.ndarray) -> np.ndarray:
+        """TCP Jacobian (6, 7) of the arm joints at ``q`` (pybullet calculateJacobian)."""
+        r = self.robot
+        if r.n_dof == 7:
+            qa = q.tolist()
+        else:  # other DOFs (fingers, spring) do not move the TCP: zeros will do
+            qa = self._dof_zero.copy()
+            for k, d in enumerate(self._arm_dof):
+                qa[d] = float(q[k])
+        jt, jr = p.calculateJacobian(
+            r.body, r.tcp_link, _ORIGIN, qa, self._dof_zero, self._dof_zero, physicsClientId=self._c
+        )
+        if r.n_dof == 7:
+            return np.array(jt + jr)
+        return np.array(jt + jr)[:, self._arm_dof]
+
+    def _check_target(self, pos, quat) -> tuple[np.ndarray, np.ndarray]:
+        pos = _vec(pos, 3, "pos")
+        quat = _unit(quat, 4, "quat")
+        dx, dy, dz = (pos - _panda.SHOULDER).tolist()
+        if math.sqrt(dx * dx + dy * dy + dz * dz) > self._reach:
+            raise UnreachableError(pos, f"farther than {self._reach:.3f} m from the shoulder")
+        return pos, quat
+
+    def _send(self, twist: np.ndarray, s: CellState) -> tuple[np.ndarray, LimitFlags]:
+        cfg = self.config
+        jac = self._jacobian(s.q)
+        null = self._k_null_home - cfg.k_null * s.q if cfg.k_null > 0.0 else None
+        dq = dls_velocity(jac, twist, cfg.damping, null)
+        dq, flags = self._limiter(dq, s.q, self._dq_cmd)
+        p.setJointMotorControlArray(
+            self.robot.body,
+            self._arm,
+            p.VELOCITY_CONTROL,
+            targetVelocities=dq.tolist(),
+            forces=self._forces,
+            physicsClientId=self._c,
+        )
+        self._dq_cmd = dq
+        self._flags = flags
+        return dq, flags
+
+    def command_pose(self, pos, quat, vel_ff=None) -> CommandResult:
+        """One tick of free-space tracking of a TCP pose (takes effect at :meth:`step`).
+
+        Parameters
+        ----------
+        pos : array, shape (3,)
+            Commanded TCP position, metres, world frame.
+        quat : array, shape (4,)
+            Commanded TCP orientation [x, y, z, w].
+        vel_ff : array, shape (3,) or (6,), optional
+            Feed-forward TCP velocity [v] or [v; w], world frame.
+
+        Raises
+        ------
+        UnreachableError
+            If ``pos`` lies outside the arm's reach sphere.
+        """
+        pos, quat = self._check_target(pos, quat)
+        ff = None if vel_ff is None else _ff(vel_ff)
+        s = self._state
+        twist = pose_twist(self.config, s.tcp_pos, s.tcp_quat, pos, quat, ff)
+        dq, flags = self._send(twist, s)
+        ex, ey, ez = (pos - s.tcp_pos).tolist()
+        return CommandResult(
+            dq, flags, math.sqrt(ex * ex + ey * ey + ez * ez), _angle(quat, s.tcp_quat)
+        )
+
+    def command_hybrid(self, pos, quat, normal, force_set: float, vel_ff=None) -> CommandResult:
+        """One tick of hybrid control: admittance along ``normal``, position across it.
+
+        Parameters
+        ----------
+        pos : array, shape (3,)
+            Commanded TCP position (its normal component is ignored), metres.
+        quat : array, shape (4,)
+            Commanded TCP orientation [x, y, z, w].
+        normal : array, shape (3,)
+            Outward surface normal at the contact, world frame (normalised here).
+        force_set : float
+            N, normal-force set-point (>= 0).
+        vel_ff : array, shape (3,) or (6,), optional
+            Feed-forward TCP velocity; its normal component is ignored.
+
+        Raises
+        ------
+        UnreachableError
+            If ``pos`` lies outside the arm's reach sphere.
+        """
+        pos, quat = self._check_target(pos, quat)
+        n = _unit(normal, 3, "normal")
+        f_set = float(force_set)
+        if not f_set >= 0.0:
+            raise ValueError(f"force_set: expected >= 0 N, got {force_set}")
+        ff = None if vel_ff is None else _ff(vel_ff)
+        s = self._state
+        nx, ny, nz = n.tolist()
+        fx, fy, fz = self._f_filt
+        f = fx * nx + fy * ny + fz * nz
+        twist = hybrid_twist(
+            self.config, s.tcp_pos, s.tcp_quat, pos, quat, (nx, ny, nz), f_set, f, ff
+        )
+        dq, flags = self._send(twist, s)
+        ex, ey, ez = (pos - s.tcp_pos).tolist()
+        d = ex * nx + ey * ny + ez * nz
+        ex, ey, ez = ex - d * nx, ey - d * ny, ez - d * nz
+        return CommandResult(
+            dq,
+            flags,
+            math.sqrt(ex * ex + ey * ey + ez * ez),
+            _angle(quat, s.tcp_quat),
+            f,
+            f >= 0.5 * f_set,
+        )
+
+    # -- gripper -----------------------------------------------------------------------
+    def _set_fingers(self, target: float) -> None:
+        for j in self.robot.fingers:
+            p.setJointMotorControl2(
+                self.robot.body,
+                j,
+                p.POSITION_CONTROL,
+                targetPosition=target,
+                force=20.0,
+                maxVelocity=0.2,
+                physicsClientId=self._c,
+            )
+
+    def gripper(self, close: bool, grasp_tol: float = 0.01) -> int | None:
+        """Close (grasp the nearest rivet within ``grasp_tol`` m of the TCP) or open.
+
+        Returns the grasped rivet's body id, or None (opened, or nothing in reach).
+        Raises RuntimeError if the tool is not the gripper.
+        """
+        if not self.robot.fingers:
+            raise RuntimeError(f"gripper: the {self.tool.name!r} tool has no fingers")
+        c, r = self._c, self.robot
+        if not close:
+            if self._grasp is not None:
+                p.removeConstraint(self._grasp[0], physicsClientId=c)
+                self._grasp = None
+            self._set_fingers(self.tool.finger_max)
+            return None
+        if self._grasp is not None:
+            return self._grasp[1]
+        s = self._state
+        best, best_d = None, float(grasp_tol)
+        for body, (_, _, diam) in self._rivets.items():
+            bpos, _ = self.world.body_pose(body)
+            d = float(np.linalg.norm(bpos - s.tcp_pos))
+            if d <= best_d:
+                best, best_d = (body, diam), d
+        if best is None:
+            self._set_fingers(0.0)
+            return None
+        body, diam = best
+        hand = r.tool_links[0]
+        hs = p.getLinkState(r.body, hand, computeForwardKinematics=1, physicsClientId=c)
+        bpos, bquat = p.getBasePositionAndOrientation(body, physicsClientId=c)
+        inv_pos, inv_quat = p.invertTransform(hs[0], hs[1])
+        rel_pos, rel_quat = p.multiplyTransforms(inv_pos, inv_quat, bpos, bquat)
+        cid = p.createConstraint(
+            r.body,
+            hand,
+            body,
+            -1,
+            p.JOINT_FIXED,
+            [0, 0, 0],
+            parentFramePosition=rel_pos,
+            childFramePosition=[0, 0, 0],
+            parentFrameOrientation=rel_quat,
+            physicsClientId=c,
+        )
+        p.changeConstraint(cid, maxForce=100.0, physicsClientId=c)
+        self._grasp = (cid, body)
+        self._set_fingers(diam / 2)
+        return body
+
+    # -- lifetime ----------------------------------------------------------------------
+    def close(self) -> None:
+        """Disconnect the physics client."""
+        self.world.close()
+
+    def __enter__(self) -> Cell:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _angle(q1: np.ndarray, q2: np.ndarray) -> float:
+    """Angle (rad) between two unit quaternions' rotations."""
+    a, b = q1.tolist(), q2.tolist()
+    d = abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3])
+    return 2.0 * math.acos(min(d, 1.0))
+
+
+def ik_solve(
+    cell: Cell,
+    pos,
+    quat,
+    q0=None,
+    tol_pos: float = 1e-4,
+    tol_rot: float = 1e-3,
+    max_iter: int = 500,
+) -> np.ndarray:
+    """Joint configuration (7,) that puts the cell's TCP at a pose; the robot is not moved.
+
+    Damped-least-squares iteration on the numpy kinematics from ``q0`` (default home)
+    with a pull toward home, so the answer is the solution near home; every joint stays
+    ``2 q_margin`` inside its limits.
+
+    Raises
+    ------
+    UnreachableError
+        If the pose is out of reach or the iteration does not converge to the
+        tolerances (m, rad).
+    """
+    pos, quat = cell._check_target(pos, quat)
+    rot_t, pos_t = cell._tcp_rot, cell._tcp_pos
+
+    def fk(q):
+        x, rm = _panda.fk(q, rot_t, pos_t)
+        return x, quat_from_matrix(rm)
+
+    def jac(q):
+        return _panda.jacobian(q, rot_t, pos_t)
+
+    start = cell.config.q_home if q0 is None else _vec(q0, 7, "q0")
+    q, ok, (ep, er) = ik_iterate(fk, jac, pos, quat, start, cell.config, tol_pos, tol_rot, max_iter)
+    if not ok:
+        raise UnreachableError(
+            pos, f"IK did not converge (residual {ep * 1e3:.2f} mm, {np.degrees(er):.2f} deg)"
+        )
+    return q

@@ -1,0 +1,274 @@
+"""The Franka Emika Panda: URDF assembly with a tool, and kinematics in numpy.
+
+The arm is ``franka_panda/panda.urdf`` from ``pybullet_data`` (links 0-7 and the
+flange link ``panda_link8``), re-assembled at load time with
+
+* the hand, fingers and grasp target removed and one tool of :mod:`csa_cli.sim.tools`
+  mounted on the flange instead (the gripper tool puts a simplified hand back);
+* a massless ``csa_tcp`` link at the tool's TCP, so one ``getLinkState`` gives the TCP
+  pose and velocity and one ``calculateJacobian`` the TCP Jacobian;
+* the arm links' collision meshes dropped (only the tool collides, see
+  :mod:`csa_cli.sim.world`); ``arm_collision=True`` keeps them;
+* mesh paths made absolute, so the assembled file can live in a temporary directory.
+
+Inertias are taken from the file (``URDF_USE_INERTIA_FROM_FILE``): without collision
+shapes pybullet could not compute them. :func:`fk` and :func:`jacobian` reproduce
+pybullet's kinematics of the same file in numpy (a test checks that they agree), so
+:func:`csa_cli.sim.cell.ik_solve` can search configurations without touching the
+simulated robot.
+
+Joint order is always the seven arm joints ``panda_joint1..7``; other movable joints
+(fingers, the tools' spring joints) are never commanded by the arm controller.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import pybullet_data
+
+from csa_cli.sim.tools import ToolSpec
+
+#: Home configuration (rad): elbow up, flange pointing down; inside every FCI limit.
+PANDA_Q_HOME = np.array([0.0, -np.pi / 4, 0.0, -3.0 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
+#: Arm joint names in control order.
+ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+#: Name of the fixed joint between joint 7 and the flange: the F/T sensor's place.
+FLANGE_JOINT = "panda_joint8"
+#: Name of the flange link (the sensor frame and the tools' mounting frame).
+FLANGE_LINK = "panda_link8"
+#: Name of the link added at the TCP.
+TCP_LINK = "csa_tcp"
+
+_PANDA_DIR = os.path.join(pybullet_data.getDataPath(), "franka_panda")
+_PANDA_URDF = os.path.join(_PANDA_DIR, "panda.urdf")
+_HAND_PARTS = {"panda_hand", "panda_leftfinger", "panda_rightfinger", "panda_grasptarget"}
+
+
+def _rpy_matrix(rpy) -> np.ndarray:
+    """URDF fixed-axis roll-pitch-yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+@lru_cache(maxsize=1)
+def _arm_chain() -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """Joint origins (R, p) of panda_joint1..8 read from the stock URDF (joint 8 fixed)."""
+    root = ET.parse(_PANDA_URDF).getroot()
+    joints = {j.get("name"): j for j in root.findall("joint")}
+    chain = []
+    for name in (*ARM_JOINTS, FLANGE_JOINT):
+        origin = joints[name].find("origin")
+        xyz = np.array([float(v) for v in origin.get("xyz").split()])
+        rpy = np.array([float(v) for v in origin.get("rpy").split()])
+        chain.append((_rpy_matrix(rpy), xyz))
+    return tuple(chain)
+
+
+def tcp_transform(tool: ToolSpec, tcp_pos=None) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation (3, 3) and position (3,) of the TCP in the flange frame."""
+    pos = tool.tcp_pos if tcp_pos is None else np.asarray(tcp_pos, dtype=float)
+    return _rpy_matrix(tool.tcp_rpy), pos
+
+
+def fk(q: np.ndarray, tcp_rot: np.ndarray, tcp_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Forward kinematics of the TCP, base frame = world frame.
+
+    Parameters
+    ----------
+    q : array, shape (7,)
+        Arm joint angles, rad.
+    tcp_rot, tcp_pos : array, shapes (3, 3) and (3,)
+        TCP in the flange frame (see :func:`tcp_transform`).
+
+    Returns
+    -------
+    pos : array, shape (3,), metres
+    rot : array, shape (3, 3)
+        Columns are the TCP axes in the world frame.
+    """
+    r = np.eye(3)
+    p = np.zeros(3)
+    chain = _arm_chain()
+    for i in range(7):
+        jr, jp = chain[i]
+        p = p + r @ jp
+        c, s = np.cos(q[i]), np.sin(q[i])
+        r = r @ jr @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    jr, jp = chain[7]
+    p = p + r @ jp
+    r = r @ jr
+    return p + r @ tcp_pos, r @ tcp_rot
+
+
+def jacobian(q: np.ndarray, tcp_rot: np.ndarray, tcp_pos: np.ndarray) -> np.ndarray:
+    """Geometric Jacobian of the TCP, shape (6, 7): rows [v (m/s); w (rad/s)], world frame."""
+    r = np.eye(3)
+    p = np.zeros(3)
+    chain = _arm_chain()
+    axes = np.empty((7, 3))
+    origins = np.empty((7, 3))
+    for i in range(7):
+        jr, jp = chain[i]
+        p = p + r @ jp
+        r = r @ jr
+        axes[i] = r[:, 2]
+        origins[i] = p
+        c, s = np.cos(q[i]), np.sin(q[i])
+        r = r @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    jr, jp = chain[7]
+    p = p + r @ jp
+    r = r @ jr
+    tip = p + r @ tcp_pos
+    jac = np.empty((6, 7))
+    jac[:3] = np.cross(axes, tip - origins).T
+    jac[3:] = axes.T
+    return jac
+
+
+def reach_radius(tcp_pos: np.ndarray) -> float:
+    """Upper bound (m) on the distance from the shoulder (:data:`SHOULDER`) to the TCP.
+
+    Triangle inequality over shoulder -> joint 4 -> joint 6 -> TCP (the joint origins
+    between them lie on the previous axes); the last leg is maximised over joint 7's
+    rotation. Targets farther away cannot be reached.
+    """
+    chain = _arm_chain()
+    upper = np.linalg.norm(chain[2][1] + chain[2][0] @ chain[3][1])
+    fore = np.linalg.norm(chain[4][1])
+    a = chain[6][0].T @ chain[6][1]  # joint 6 -> 7 offset in joint 7's frame
+    b = chain[7][1] + np.asarray(tcp_pos, dtype=float)  # flange + TCP, rotates with q7
+    last = np.hypot(np.hypot(*a[:2]) + np.hypot(*b[:2]), a[2] + b[2])
+    return float(upper + fore + last)
+
+
+#: Shoulder point (joint 1 and 2 axes cross here), world frame.
+SHOULDER = np.array([0.0, 0.0, 0.333])
+
+
+@dataclass(frozen=True)
+class LoadedPanda:
+    """Body and joint indices of a loaded Panda with its tool (pybullet ids)."""
+
+    body: int
+    arm: tuple[int, ...]
+    flange_joint: int
+    tcp_link: int
+    tool_links: tuple[int, ...]
+    arm_links: tuple[int, ...]
+    fingers: tuple[int, ...]
+    spring: int | None
+    n_dof: int
+    #: position of each arm joint within the all-DOF vector calculateJacobian expects
+    dof_of_arm: tuple[int, ...]
+
+
+def assemble_urdf(
+    tool: ToolSpec, tcp_pos=None, arm_collision: bool = False, visual: bool = True
+) -> str:
+    """URDF text of the Panda arm with ``tool`` on the flange and the ``csa_tcp`` link.
+
+    ``visual=False`` drops every visual element (loading the visual meshes costs
+    50-150 ms and nothing in a headless run looks at them).
+    """
+    root = ET.parse(_PANDA_URDF).getroot()
+    for el in list(root):
+        if el.tag == "link" and el.get("name") in _HAND_PARTS:
+            root.remove(el)
+        elif el.tag == "joint" and el.find("child").get("link") in _HAND_PARTS:
+            root.remove(el)
+    if not arm_collision:
+        for link in root.findall("link"):
+            for col in link.findall("collision"):
+                link.remove(col)
+    tool_root = ET.fromstring(tool.urdf.replace("@MESHES@", "package://meshes"))
+    for el in tool_root:
+        root.append(el)
+    rot_rpy = " ".join(repr(float(v)) for v in tool.tcp_rpy)
+    pos = tool.tcp_pos if tcp_pos is None else np.asarray(tcp_pos, dtype=float)
+    xyz = " ".join(repr(float(v)) for v in pos)
+    root.append(
+        ET.fromstring(
+            f'<link name="{TCP_LINK}"><inertial><origin rpy="0 0 0" xyz="0 0 0"/>'
+            '<mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>'
+            "</inertial></link>"
+        )
+    )
+    root.append(
+        ET.fromstring(
+            f'<joint name="{TCP_LINK}_joint" type="fixed"><parent link="{FLANGE_LINK}"/>'
+            f'<child link="{TCP_LINK}"/><origin rpy="{rot_rpy}" xyz="{xyz}"/></joint>'
+        )
+    )
+    if not visual:
+        for link in root.findall("link"):
+            for vis in link.findall("visual"):
+                link.remove(vis)
+    for mesh in root.iter("mesh"):
+        fn = mesh.get("filename")
+        if fn.startswith("package://"):
+            mesh.set("filename", os.path.join(_PANDA_DIR, fn[len("package://") :]))
+    return ET.tostring(root, encoding="unicode")
+
+
+def load(
+    client: int, tool: ToolSpec, tcp_pos=None, arm_collision: bool = False, visual: bool = False
+) -> LoadedPanda:
+    """Load the assembled Panda into pybullet ``client`` (fixed base at the origin)."""
+    import pybullet as p
+
+    text = assemble_urdf(tool, tcp_pos, arm_collision, visual)
+    fd, path = tempfile.mkstemp(suffix=".urdf", prefix="csa_panda_")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        body = p.loadURDF(
+            path,
+            useFixedBase=True,
+            flags=p.URDF_USE_INERTIA_FROM_FILE,
+            physicsClientId=client,
+        )
+    finally:
+        os.unlink(path)
+    names = {}
+    n_dof = 0
+    dof_index = {}
+    for j in range(p.getNumJoints(body, physicsClientId=client)):
+        info = p.getJointInfo(body, j, physicsClientId=client)
+        names[info[1].decode()] = j
+        names["link:" + info[12].decode()] = j
+        if info[2] != p.JOINT_FIXED:
+            dof_index[j] = n_dof
+            n_dof += 1
+    arm = tuple(names[n] for n in ARM_JOINTS)
+    flange_link = names["link:" + FLANGE_LINK]
+    arm_links = tuple(range(-1, flange_link + 1))
+    tool_links = tuple(
+        j
+        for j in range(flange_link + 1, p.getNumJoints(body, physicsClientId=client))
+        if j != names["link:" + TCP_LINK]
+    )
+    return LoadedPanda(
+        body=body,
+        arm=arm,
+        flange_joint=names[FLANGE_JOINT],
+        tcp_link=names["link:" + TCP_LINK],
+        tool_links=tool_links,
+        arm_links=arm_links,
+        fingers=tuple(names[n] for n in tool.finger_joints),
+        spring=None if tool.spring_joint is None else names[tool.spring_joint],
+        n_dof=n_dof,
+        dof_of_arm=tuple(dof_index[j] for j in arm),
+    )

@@ -1,0 +1,253 @@
+"""The three task tools: one place for each tool's mass, TCP offset and collision shape.
+
+Every tool is mounted on the Panda's flange (URDF link ``panda_link8``, 0.107 m beyond
+joint 7; its z axis points out of the flange). Each tool adds a massless ``csa_tcp``
+link whose frame *is* the tool-centre point (TCP): for the surface tools its z axis
+points out of the tool, i.e. *into* the surface when the tool is in contact (the
+convention of :func:`csa_cli.core.frames.frame_from_normal_heading`).
+
+Collision shapes are primitives on purpose: a sphere or cylinder against a concave
+triangle mesh costs a fraction of the hand's convex-mesh pair (see
+:mod:`csa_cli.sim.world` for the collision filtering). The arm's own links carry no
+collision shape at all.
+
+==========  ======  ==========================  ==============================================
+tool        mass    TCP (flange frame)          collision
+==========  ======  ==========================  ==============================================
+gripper     1.01    z = 0.1034 m, rz = -45 deg  box hand + two box fingers (prismatic, driven
+                                                 in position control); rivets are held by a
+                                                 fixed constraint, see :mod:`csa_cli.sim.cell`
+pad         0.40    z = 0.120 m                 sphere r = 0.030 m (0.1 kg) on a sprung slide
+                                                 along tool z, centre 0.090 m at rest
+roller      0.50    z = 0.120 m                 cylinder r = 0.025 m, length 0.080 m, axis =
+                                                 tool y, friction 0.05, on a sprung slide along
+                                                 tool z, axis 0.095 m at rest
+==========  ======  ==========================  ==============================================
+
+Compliance. The pad and the roller are compliant (2e4 N/m, 60 N s/m: 0.5 mm at 10 N)
+so that the admittance law meets a finite contact stiffness (loop gain k_f k = 40 /s).
+The compliance is a prismatic "spring joint" between holder and contact element whose
+force ``-k x - c v`` the cell applies every tick; the contact itself is Bullet's rigid
+one. Putting the stiffness into the contact instead (``contactStiffness``) does not
+work on meshes: Bullet applies it per contact point, and a sphere on a triangulated
+plate has one to four points depending on how close it is to a triangle edge, so the
+force jumped by +-20 % at every edge while sliding (measured on a 3 cm grid); with the
+spring joint the force is set by the spring's deflection, whatever the point count.
+
+The roller does not spin: it slides with friction 0.05, standing in for a free
+roller's small rolling resistance. A free-spinning cylinder (an unmotorised revolute
+joint) was tried and rolled correctly, but Bullet keeps contact points in the bodies'
+frames between steps, and on a turning cylinder they go stale, so the normal force
+saw-toothed at about 10 Hz by +-1.2 N around an 8 N set-point; locked, it stays within
+about +-0.5 N on the same curved patch.
+
+The TCP lies on the holder at the rest position of the contact element's tip; it
+does not move with the spring, so under 10 N it sits 0.5 mm "inside" the surface.
+
+Masses are what the F/T sensor's gravity compensation removes (the sensor sits at the
+flange, so everything beyond it, fingers and sprung parts included, is "tool").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Names accepted by :func:`get_tool`.
+TOOL_NAMES = ("gripper", "pad", "roller")
+
+
+@dataclass(frozen=True)
+class ToolSpec:
+    """Geometry, mass and contact parameters of one tool.
+
+    Attributes
+    ----------
+    name : str
+    mass : float
+        kg, everything distal to the F/T sensor (the flange joint).
+    com : array, shape (3,)
+        Centre of mass of that distal mass in the flange frame, metres.
+    tcp_pos : array, shape (3,)
+        TCP position in the flange frame, metres.
+    tcp_rpy : array, shape (3,)
+        TCP orientation relative to the flange as URDF roll-pitch-yaw, radians.
+    lateral_friction : float
+        Coulomb friction coefficient of the tool's contact.
+    urdf : str
+        URDF ``<link>``/``<joint>`` elements of the tool, parent ``panda_link8``; must
+        contain no ``csa_tcp`` link (the loader adds it from ``tcp_pos``/``tcp_rpy``).
+    finger_joints : tuple of str
+        Names of prismatic finger joints (gripper only).
+    spring_joint : str or None
+        Prismatic joint along the tool z axis carrying the contact element: the tool's
+        compliance (see the module docstring).
+    spring_stiffness, spring_damping : float
+        N/m and N s/m of that joint (force ``-k x - c v``, x < 0 when compressed).
+    """
+
+    name: str
+    mass: float
+    com: np.ndarray
+    tcp_pos: np.ndarray
+    tcp_rpy: np.ndarray
+    lateral_friction: float
+    urdf: str
+    finger_joints: tuple[str, ...] = ()
+    spring_joint: str | None = None
+    spring_stiffness: float = 0.0
+    spring_damping: float = 0.0
+    #: Largest finger opening per finger (m): the finger joint's upper limit.
+    finger_max: float = 0.04
+
+
+def _inertial(mass: float, xyz: str, ixx: float, iyy: float, izz: float) -> str:
+    return (
+        f'<inertial><origin rpy="0 0 0" xyz="{xyz}"/><mass value="{mass}"/>'
+        f'<inertia ixx="{ixx}" ixy="0" ixz="0" iyy="{iyy}" iyz="0" izz="{izz}"/></inertial>'
+    )
+
+
+_MESH = "@MESHES@"  # replaced by the absolute pybullet_data mesh directory on load
+
+# --- gripper: the Panda hand with box collision shapes --------------------------------
+_GRIPPER_URDF = f"""
+<robot>
+  <link name="panda_hand">
+    {_inertial(0.81, "0 0 0.04", 1e-3, 2.5e-3, 3e-3)}
+    <visual><geometry><mesh filename="{_MESH}/visual/hand.obj"/></geometry></visual>
+    <collision><origin rpy="0 0 0" xyz="0 0 0.03"/>
+      <geometry><box size="0.05 0.2 0.055"/></geometry></collision>
+  </link>
+  <joint name="panda_hand_joint" type="fixed">
+    <parent link="panda_link8"/><child link="panda_hand"/>
+    <origin rpy="0 0 -0.785398163397" xyz="0 0 0"/>
+  </joint>
+  <link name="panda_leftfinger">
+    {_inertial(0.1, "0 0.01 0.02", 2e-5, 2e-5, 1e-5)}
+    <visual><geometry><mesh filename="{_MESH}/visual/finger.obj"/></geometry></visual>
+    <collision><origin rpy="0 0 0" xyz="0 0.006 0.027"/>
+      <geometry><box size="0.02 0.012 0.045"/></geometry></collision>
+  </link>
+  <link name="panda_rightfinger">
+    {_inertial(0.1, "0 -0.01 0.02", 2e-5, 2e-5, 1e-5)}
+    <visual><origin rpy="0 0 3.14159265359" xyz="0 0 0"/>
+      <geometry><mesh filename="{_MESH}/visual/finger.obj"/></geometry></visual>
+    <collision><origin rpy="0 0 0" xyz="0 -0.006 0.027"/>
+      <geometry><box size="0.02 0.012 0.045"/></geometry></collision>
+  </link>
+  <joint name="panda_finger_joint1" type="prismatic">
+    <parent link="panda_hand"/><child link="panda_leftfinger"/>
+    <origin rpy="0 0 0" xyz="0 0 0.0584"/><axis xyz="0 1 0"/>
+    <limit effort="20" lower="0.0" upper="0.04" velocity="0.2"/>
+  </joint>
+  <joint name="panda_finger_joint2" type="prismatic">
+    <parent link="panda_hand"/><child link="panda_rightfinger"/>
+    <origin rpy="0 0 0" xyz="0 0 0.0584"/><axis xyz="0 -1 0"/>
+    <limit effort="20" lower="0.0" upper="0.04" velocity="0.2"/>
+  </joint>
+</robot>
+"""
+
+# --- pad: a holder and a spherical pad on a sprung slide along the tool z axis -------
+_PAD_URDF = f"""
+<robot>
+  <link name="csa_tool">
+    {_inertial(0.30, "0 0 0.04", 3e-4, 3e-4, 1e-4)}
+    <visual><origin rpy="0 0 0" xyz="0 0 0.03"/>
+      <geometry><cylinder radius="0.02" length="0.06"/></geometry></visual>
+  </link>
+  <joint name="csa_tool_joint" type="fixed">
+    <parent link="panda_link8"/><child link="csa_tool"/>
+    <origin rpy="0 0 0" xyz="0 0 0"/>
+  </joint>
+  <link name="csa_pad">
+    {_inertial(0.10, "0 0 0", 4e-5, 4e-5, 4e-5)}
+    <visual><geometry><sphere radius="0.03"/></geometry></visual>
+    <collision><geometry><sphere radius="0.03"/></geometry></collision>
+  </link>
+  <joint name="csa_spring_joint" type="prismatic">
+    <parent link="csa_tool"/><child link="csa_pad"/>
+    <origin rpy="0 0 0" xyz="0 0 0.09"/><axis xyz="0 0 1"/>
+    <limit effort="1000" lower="-0.02" upper="0.005" velocity="10"/>
+  </joint>
+</robot>
+"""
+
+# --- roller: a fork and a sprung, low-friction cylinder whose axis is the tool y axis --
+_ROLLER_URDF = f"""
+<robot>
+  <link name="csa_tool">
+    {_inertial(0.25, "0 0 0.04", 3e-4, 3e-4, 1e-4)}
+    <visual><origin rpy="0 0 0" xyz="0 0 0.035"/>
+      <geometry><box size="0.03 0.10 0.07"/></geometry></visual>
+  </link>
+  <joint name="csa_tool_joint" type="fixed">
+    <parent link="panda_link8"/><child link="csa_tool"/>
+    <origin rpy="0 0 0" xyz="0 0 0"/>
+  </joint>
+  <link name="csa_roller">
+    {_inertial(0.25, "0 0 0", 1.6e-4, 8e-5, 1.6e-4)}
+    <visual><origin rpy="1.57079632679 0 0" xyz="0 0 0"/>
+      <geometry><cylinder radius="0.025" length="0.08"/></geometry></visual>
+    <collision><origin rpy="1.57079632679 0 0" xyz="0 0 0"/>
+      <geometry><capsule radius="0.025" length="0.08"/></geometry></collision>
+  </link>
+  <joint name="csa_spring_joint" type="prismatic">
+    <parent link="csa_tool"/><child link="csa_roller"/>
+    <origin rpy="0 0 0" xyz="0 0 0.095"/><axis xyz="0 0 1"/>
+    <limit effort="1000" lower="-0.02" upper="0.005" velocity="10"/>
+  </joint>
+</robot>
+"""
+
+_TOOLS = {
+    "gripper": ToolSpec(
+        name="gripper",
+        mass=1.01,
+        com=np.array([0.0, 0.0, (0.81 * 0.04 + 0.2 * 0.0784) / 1.01]),
+        tcp_pos=np.array([0.0, 0.0, 0.1034]),
+        tcp_rpy=np.array([0.0, 0.0, -np.pi / 4]),
+        lateral_friction=1.0,
+        urdf=_GRIPPER_URDF,
+        finger_joints=("panda_finger_joint1", "panda_finger_joint2"),
+    ),
+    "pad": ToolSpec(
+        name="pad",
+        mass=0.40,
+        com=np.array([0.0, 0.0, (0.30 * 0.04 + 0.10 * 0.09) / 0.40]),
+        tcp_pos=np.array([0.0, 0.0, 0.12]),
+        tcp_rpy=np.zeros(3),
+        lateral_friction=0.3,
+        urdf=_PAD_URDF,
+        spring_joint="csa_spring_joint",
+        spring_stiffness=2.0e4,
+        spring_damping=60.0,
+    ),
+    "roller": ToolSpec(
+        name="roller",
+        mass=0.50,
+        com=np.array([0.0, 0.0, (0.25 * 0.04 + 0.25 * 0.095) / 0.50]),
+        tcp_pos=np.array([0.0, 0.0, 0.12]),
+        tcp_rpy=np.zeros(3),
+        lateral_friction=0.05,
+        urdf=_ROLLER_URDF,
+        spring_joint="csa_spring_joint",
+        spring_stiffness=2.0e4,
+        spring_damping=60.0,
+    ),
+}
+
+
+def get_tool(name: str) -> ToolSpec:
+    """The :class:`ToolSpec` called ``name`` (one of :data:`TOOL_NAMES`).
+
+    Raises ValueError naming the accepted tools otherwise.
+    """
+    try:
+        return _TOOLS[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown tool {name!r}: expected one of {', '.join(TOOL_NAMES)}"
+        ) from None

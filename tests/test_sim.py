@@ -1,0 +1,482 @@
+"""The simulated robot cell: kinematics, control, force sensing, limits, determinism."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pybullet")
+
+from csa_cli.constants import PANDA_DDQ_MAX, PANDA_DQ_MAX, PANDA_Q_MAX, PANDA_Q_MIN  # noqa: E402
+from csa_cli.core.frames import frame_from_normal_heading, quat_from_matrix  # noqa: E402
+from csa_cli.sim import (  # noqa: E402
+    Cell,
+    ControllerConfig,
+    UnreachableError,
+    get_tool,
+    ik_solve,
+)
+from csa_cli.sim import panda as sim_panda  # noqa: E402
+from csa_cli.sim.controller import JointLimiter  # noqa: E402
+
+DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # tool z down, tool x = world x
+PLATE_TOP = 0.1
+PLATE_POSE = ([0.5, 0.0, PLATE_TOP], [0.0, 0.0, 0.0, 1.0])
+
+
+# --- meshes made here -------------------------------------------------------------------
+def plate_mesh(n: int = 20, size: float = 0.6):
+    """Flat square plate in z = 0, n x n cells, two triangles each."""
+    x = np.linspace(-size / 2, size / 2, n + 1)
+    gx, gy = np.meshgrid(x, x)
+    vertices = np.c_[gx.ravel(), gy.ravel(), np.zeros(gx.size)]
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    a = (i * (n + 1) + j).ravel()
+    b, c = a + 1, a + n + 1
+    d = c + 1
+    faces = np.r_[np.c_[a, b, d], np.c_[a, d, c]]
+    return vertices, faces
+
+
+def arc_mesh(radius: float = 0.4, half_angle: float = 0.45, width: float = 0.3, n: int = 40):
+    """Cylinder-arc patch, axis along y, apex at the origin, outward normal +z there."""
+    th = np.linspace(-half_angle, half_angle, n + 1)
+    y = np.linspace(-width / 2, width / 2, 7)
+    gt, gy = np.meshgrid(th, y, indexing="ij")
+    vertices = np.c_[radius * np.sin(gt.ravel()), gy.ravel(), radius * np.cos(gt.ravel()) - radius]
+    m = len(y)
+    i, j = np.meshgrid(np.arange(n), np.arange(m - 1), indexing="ij")
+    a = (i * m + j).ravel()
+    b, c = a + 1, a + m
+    d = c + 1
+    faces = np.r_[np.c_[a, c, d], np.c_[a, d, b]]
+    return vertices, faces
+
+
+# --- limit checking every tick ------------------------------------------------------------
+class LimitLog:
+    """Records measured states and checks the Panda limits on every tick."""
+
+    # measured velocity may differ from the command by solver rounding
+    DQ_TOL = 1e-6
+    DDQ_TOL = 1e-6
+
+    def __init__(self, cell: Cell):
+        self.dt = cell.dt
+        s = cell.measure()
+        self.q = [s.q]
+        self.dq = [s.dq]
+        self.flags = []
+
+    def add(self, s) -> None:
+        self.q.append(s.q)
+        self.dq.append(s.dq)
+        self.flags.append(s.limits)
+
+    def check(self) -> None:
+        q, dq = np.array(self.q), np.array(self.dq)
+        assert np.all(q >= PANDA_Q_MIN) and np.all(q <= PANDA_Q_MAX), "position limit"
+        assert np.all(np.abs(dq) <= PANDA_DQ_MAX + self.DQ_TOL), "velocity limit"
+        ddq = np.abs(np.diff(dq, axis=0))
+        worst = np.max(ddq / (PANDA_DDQ_MAX * self.dt))
+        assert np.all(ddq <= PANDA_DDQ_MAX * self.dt + self.DDQ_TOL), f"accel x{worst:.3f}"
+
+
+def run(cell: Cell, n: int, command, log: LimitLog | None = None):
+    """Step ``n`` ticks; ``command(k, state)`` issues one command; returns results."""
+    log = log or LimitLog(cell)
+    out = []
+    for k in range(n):
+        out.append(command(k, cell.measure()))
+        log.add(cell.step())
+    log.check()
+    return out, log
+
+
+def start_on_plate(cell: Cell, xy=(0.5, 0.0), gap=0.002):
+    q = ik_solve(cell, [xy[0], xy[1], PLATE_TOP + gap], DOWN)
+    cell.reset(q)
+    return q
+
+
+@pytest.fixture
+def pad_cell():
+    cell = Cell.create("pad", plate_mesh(), PLATE_POSE)
+    yield cell
+    cell.close()
+
+
+# --- kinematics -----------------------------------------------------------------------------
+@pytest.mark.parametrize("tool", ["gripper", "pad", "roller"])
+def test_numpy_kinematics_match_pybullet(tool):
+    rng = np.random.default_rng(3)
+    with Cell.create(tool) as cell:
+        rot, pos = sim_panda.tcp_transform(get_tool(tool))
+        for _ in range(5):
+            q = rng.uniform(PANDA_Q_MIN + 0.1, PANDA_Q_MAX - 0.1)
+            s = cell.reset(q)
+            x, r = sim_panda.fk(q, rot, pos)
+            np.testing.assert_allclose(s.tcp_pos, x, atol=1e-7)
+            np.testing.assert_allclose(abs(s.tcp_quat @ quat_from_matrix(r)), 1.0, atol=1e-7)
+            np.testing.assert_allclose(
+                cell._jacobian(s.q), sim_panda.jacobian(q, rot, pos), atol=1e-7
+            )
+
+
+def test_tcp_offsets_follow_the_tool_table():
+    for tool in ("gripper", "pad", "roller"):
+        with Cell.create(tool) as cell:
+            s = cell.measure()
+            flange, _ = sim_panda.fk(s.q, np.eye(3), np.zeros(3))
+            assert np.linalg.norm(s.tcp_pos - flange) == pytest.approx(
+                np.linalg.norm(get_tool(tool).tcp_pos), abs=1e-7
+            )
+    with Cell.create("pad", tcp_pos=[0.0, 0.0, 0.2]) as cell:
+        s = cell.measure()
+        flange, _ = sim_panda.fk(s.q, np.eye(3), np.zeros(3))
+        assert np.linalg.norm(s.tcp_pos - flange) == pytest.approx(0.2, abs=1e-7)
+
+
+def test_home_is_inside_the_limits():
+    q = ControllerConfig().q_home
+    assert np.all(q > PANDA_Q_MIN + 0.05) and np.all(q < PANDA_Q_MAX - 0.05)
+
+
+# --- free space -----------------------------------------------------------------------------
+@pytest.mark.slow
+def test_reaches_a_free_space_pose():
+    with Cell.create("pad") as cell:
+        s0 = cell.measure()
+        target = s0.tcp_pos + np.array([0.12, -0.15, -0.1])
+        rot = frame_from_normal_heading(
+            np.array([0.3, 0.0, 1.0]) / np.hypot(0.3, 1.0), np.array([1.0, 0.3, 0.0])
+        )
+        quat = quat_from_matrix(rot)
+        res, _ = run(cell, 2000, lambda k, s: cell.command_pose(target, quat))
+        s = cell.measure()
+        assert np.linalg.norm(s.tcp_pos - target) < 1e-3
+        assert res[-1].rot_error < np.radians(1.0)
+        assert not res[-1].limits.any
+        assert np.linalg.norm(s.tcp_vel[:3]) < 1e-3 and np.linalg.norm(s.tcp_vel[3:]) < 1e-2
+
+
+@pytest.mark.slow
+def test_tracks_a_moving_target():
+    with Cell.create("roller") as cell:
+        c = cell.measure().tcp_pos + np.array([0.05, 0.0, -0.05])
+        r, w = 0.08, 2.0  # m, rad/s: 0.16 m/s along a circle
+
+        def target(t):
+            return (
+                c + r * np.array([np.cos(w * t), np.sin(w * t), 0.0]),
+                r * w * np.array([-np.sin(w * t), np.cos(w * t), 0.0]),
+            )
+
+        cell.reset(ik_solve(cell, target(0.0)[0], DOWN))
+        errs = []
+
+        def cmd(k, s):
+            pos, vel = target(s.t)
+            errs.append(np.linalg.norm(pos - s.tcp_pos))
+            return cell.command_pose(pos, DOWN, vel_ff=vel)
+
+        run(cell, 3000, cmd)
+        assert max(errs[500:]) < 1e-3  # feed-forward: sub-mm while moving
+
+
+def test_unreachable_pose_raises():
+    with Cell.create("pad") as cell:
+        with pytest.raises(UnreachableError, match="shoulder"):
+            cell.command_pose([1.5, 0.0, 0.3], DOWN)
+        with pytest.raises(UnreachableError, match="shoulder"):
+            ik_solve(cell, [0.0, 1.2, 0.3], DOWN)
+        # inside the reach sphere, but pointing the tool up at the base is impossible
+        with pytest.raises(UnreachableError, match="did not converge"):
+            ik_solve(cell, [0.0, 0.0, -0.3], [0.0, 0.0, 0.0, 1.0])
+
+
+def test_ik_solve_lands_the_tcp_and_respects_limits():
+    with Cell.create("gripper") as cell:
+        q = ik_solve(cell, [0.45, 0.2, 0.25], DOWN)
+        assert np.all(q > PANDA_Q_MIN) and np.all(q < PANDA_Q_MAX)
+        s = cell.reset(q)
+        np.testing.assert_allclose(s.tcp_pos, [0.45, 0.2, 0.25], atol=2e-4)
+        assert abs(s.tcp_quat @ DOWN) > np.cos(np.radians(0.1) / 2)
+
+
+def test_bad_input_is_rejected():
+    with pytest.raises(ValueError, match="unknown tool"):
+        Cell.create("hammer")
+    with Cell.create("pad") as cell:
+        with pytest.raises(ValueError, match="quat"):
+            cell.command_pose([0.4, 0.0, 0.4], [0.0, 0.0, 0.0, 0.0])
+        with pytest.raises(ValueError, match="pos"):
+            cell.command_pose([0.4, 0.0], DOWN)
+        with pytest.raises(ValueError, match="force_set"):
+            cell.command_hybrid([0.4, 0.0, 0.4], DOWN, [0, 0, 1], -1.0)
+        with pytest.raises(ValueError, match="outside"):
+            cell.reset(PANDA_Q_MAX + 0.1)
+        with pytest.raises(ValueError, match="faces"):
+            cell.add_workpiece((np.zeros((3, 3)), np.array([[0, 1, 5]])))
+        with pytest.raises(RuntimeError, match="no fingers"):
+            cell.gripper(True)
+
+
+def test_workpiece_from_an_stl_file(tmp_path):
+    trimesh = pytest.importorskip("trimesh")
+    v, f = plate_mesh(4, 0.4)
+    path = tmp_path / "plate.stl"
+    trimesh.Trimesh(v, f).export(path)
+    with Cell.create("pad", path, PLATE_POSE) as cell:
+        assert len(cell.workpieces) == 1
+
+
+# --- limits -----------------------------------------------------------------------------------
+def test_limiter_never_lets_a_joint_cross_its_limits():
+    """Kinematic property test: random desired velocities, integrated exactly."""
+    rng = np.random.default_rng(0)
+    cfg = ControllerConfig()
+    dt = 1e-3
+    lim = JointLimiter(cfg, dt)
+    for _trial in range(20):
+        q = rng.uniform(PANDA_Q_MIN + 0.02, PANDA_Q_MAX - 0.02)
+        dq = np.zeros(7)
+        push = rng.choice([-1.0, 1.0], 7) * 50.0  # far beyond the velocity limits
+        for k in range(800):
+            if k % 200 == 0:
+                push = -push if rng.random() < 0.5 else push
+            new, flags = lim(push + rng.normal(0.0, 5.0, 7), q, dq)
+            assert np.all(np.abs(new) <= PANDA_DQ_MAX + 1e-12)
+            assert np.all(np.abs(new - dq) <= PANDA_DDQ_MAX * dt + 1e-12)
+            assert flags.velocity or flags.position or flags.acceleration
+            dq = new
+            q = q + dq * dt
+            assert np.all(q >= PANDA_Q_MIN) and np.all(q <= PANDA_Q_MAX)
+
+
+def test_limiter_leaves_small_commands_alone():
+    lim = JointLimiter(ControllerConfig(), 1e-3)
+    q = ControllerConfig().q_home
+    dq, flags = lim(np.full(7, 0.001), q, np.zeros(7))
+    np.testing.assert_array_equal(dq, np.full(7, 0.001))
+    assert not flags.any
+
+
+@pytest.mark.slow
+def test_joint_limits_hold_when_the_target_needs_more():
+    """Joint 7 starts 0.05 rad below its limit; the target needs it 1 rad beyond."""
+    with Cell.create("pad") as cell:
+        cfg = cell.config
+        q0 = cfg.q_home.copy()
+        q0[6] = PANDA_Q_MAX[6] - 0.05
+        beyond = q0.copy()
+        beyond[6] += 1.0
+        rot, pos = sim_panda.tcp_transform(get_tool("pad"))
+        target, r = sim_panda.fk(beyond, rot, pos)
+        cell.reset(q0)
+        _, log = run(cell, 1500, lambda k, s: cell.command_pose(target, quat_from_matrix(r)))
+        assert any(f.position for f in log.flags)
+        q = np.array(log.q)
+        assert q[:, 6].max() <= PANDA_Q_MAX[6] - cfg.q_margin + 1e-4
+
+
+def test_velocity_and_acceleration_limits_bind_with_aggressive_gains():
+    cfg = ControllerConfig(kp_pos=200.0, kp_rot=200.0, cart_v_max=1.7, cart_w_max=2.5)
+    with Cell.create("pad", config=cfg) as cell:
+        s0 = cell.measure()
+        target = s0.tcp_pos + np.array([0.0, 0.4, -0.2])
+        _, log = run(cell, 400, lambda k, s: cell.command_pose(target, s0.tcp_quat))
+        assert any(f.acceleration for f in log.flags)
+        assert any(f.velocity for f in log.flags)
+
+
+# --- force sensing ----------------------------------------------------------------------------
+@pytest.mark.slow
+@pytest.mark.parametrize("tool", ["gripper", "pad", "roller"])
+def test_ft_reads_zero_for_a_free_tool(tool):
+    with Cell.create(tool) as cell:
+        tilted = quat_from_matrix(
+            frame_from_normal_heading(
+                np.array([0.5, -0.3, 0.8]) / np.linalg.norm([0.5, -0.3, 0.8]),
+                np.array([1.0, 0.0, 0.0]),
+            )
+        )
+        for quat in (cell.measure().tcp_quat, tilted):
+            pos = cell.measure().tcp_pos
+            run(cell, 1500, lambda k, s, pos=pos, quat=quat: cell.command_pose(pos, quat))
+            w = cell.measure().wrench_world
+            assert np.linalg.norm(w[:3]) < 0.05, w  # N; the gripper's fingers settle a bit
+            assert np.linalg.norm(w[3:]) < 0.03, w  # N m
+
+
+def test_ft_measures_an_applied_force_in_the_world_frame():
+    import pybullet as p
+
+    with Cell.create("pad") as cell:
+        s = cell.measure()
+        pos, quat = s.tcp_pos.copy(), s.tcp_quat.copy()
+        force = np.array([3.0, -2.0, 5.0])
+        lever = np.array([0.0, 0.02, 0.0])
+        holder = cell.robot.tool_links[0]
+        for _ in range(300):
+            cell.command_pose(pos, quat)
+            p.applyExternalForce(
+                cell.robot.body,
+                holder,
+                force.tolist(),
+                (cell.measure().tcp_pos + lever).tolist(),
+                p.WORLD_FRAME,
+                physicsClientId=cell.world.client,
+            )
+            s = cell.step()
+        np.testing.assert_allclose(s.wrench_world[:3], force, atol=0.05)
+        np.testing.assert_allclose(s.wrench_world[3:], np.cross(lever, force), atol=0.01)
+        assert s.normal_force([0.0, 0.0, -1.0]) == pytest.approx(-5.0, abs=0.05)
+
+
+# --- hybrid control on surfaces --------------------------------------------------------------
+@pytest.mark.slow
+def test_pad_holds_10N_on_a_plate_while_sliding(pad_cell):
+    cell = pad_cell
+    start_on_plate(cell)
+    f_set, v = 10.0, 0.05
+
+    def cmd(k, s):
+        t = s.t
+        x = 0.5 + (v * (t - 1.0) if t > 1.0 else 0.0)
+        ff = np.array([v, 0.0, 0.0]) if t > 1.0 else None
+        return cell.command_hybrid(
+            [x, 0.02 * (t > 1.0), 0.3], DOWN, [0.0, 0.0, 1.0], f_set, vel_ff=ff
+        )
+
+    res, log = run(cell, 4000, cmd)
+    force = np.array([r.force for r in res])
+    onloaded = np.array([r.onloaded for r in res])
+    k_on = int(np.argmax(onloaded))
+    assert 0 < k_on < 400  # the on-loading gate opens: force passed 5 N
+    assert np.all(np.abs(force[700:] - f_set) < 1.0), (force[700:].min(), force[700:].max())
+    s = cell.measure()
+    assert s.tcp_pos[0] == pytest.approx(0.5 + v * (s.t - 1.0), abs=2e-3)
+    assert s.tcp_pos[1] == pytest.approx(0.02, abs=1e-3)
+    # on the surface: the TCP is the pad tip at rest, 0.5 mm spring travel at 10 N
+    assert abs(s.tcp_pos[2] - PLATE_TOP) < 2e-3
+    assert s.normal_force([0.0, 0.0, 1.0]) == pytest.approx(f_set, abs=1.0)
+
+
+@pytest.mark.slow
+def test_roller_follows_a_curved_patch_at_constant_force():
+    radius, apex = 0.4, np.array([0.5, 0.0, 0.15])
+    with Cell.create("roller", arc_mesh(radius), (apex, [0, 0, 0, 1])) as cell:
+        centre = apex - [0.0, 0.0, radius]
+
+        def on_arc(theta):
+            n = np.array([np.sin(theta), 0.0, np.cos(theta)])
+            quat = quat_from_matrix(frame_from_normal_heading(n, np.array([1.0, 0.0, 0.0])))
+            return centre + radius * n, n, quat
+
+        p0, n0, q0 = on_arc(-0.2)
+        cell.reset(ik_solve(cell, p0 + 0.002 * n0, q0))
+        omega = 0.12  # rad/s: 4.8 cm/s along the arc
+        force, gap = [], []
+
+        def cmd(k, s):
+            th = -0.2 + omega * max(s.t - 0.8, 0.0)
+            pos, n, quat = on_arc(th)
+            tangent = np.array([np.cos(th), 0.0, -np.sin(th)])
+            ff = radius * omega * tangent if s.t > 0.8 else None
+            r = cell.command_hybrid(pos, quat, n, 8.0, vel_ff=ff)
+            force.append(r.force)
+            gap.append(np.linalg.norm(s.tcp_pos - centre) - radius)
+            return r
+
+        res, _ = run(cell, 4000, cmd)
+        force = np.array(force)
+        # faceted arc (2.25 deg facets) and a turning normal: +-1.5 N around 8 N
+        assert np.all(np.abs(force[800:] - 8.0) < 1.5), (force[800:].min(), force[800:].max())
+        assert np.all(np.abs(gap[800:]) < 2e-3)  # on the surface (0.4 mm spring travel)
+        assert max(r.pos_error for r in res[1000:]) < 2e-3  # tangential tracking
+        assert max(r.rot_error for r in res[1000:]) < np.radians(1.0)
+
+
+# --- gripper and rivets ----------------------------------------------------------------------
+@pytest.mark.slow
+def test_gripper_picks_a_rivet_and_lets_it_go():
+    with Cell.create("gripper", plate_mesh(4, 0.4), PLATE_POSE) as cell:
+        rivet_pos = np.array([0.5, 0.0, PLATE_TOP + 0.01])
+        rivet = cell.add_rivet(rivet_pos)
+        cell.reset(ik_solve(cell, rivet_pos + [0.0, 0.0, 0.05], DOWN))
+        assert cell.gripper(True) is None  # nothing within reach: fingers close on air
+        cell.gripper(False)
+        run(
+            cell,
+            1300,
+            lambda k, s: cell.command_pose(rivet_pos + [0, 0, max(0.05 - 5e-5 * k, 0.0)], DOWN),
+        )
+        assert cell.gripper(True) == rivet
+        assert cell.grasped == rivet
+        lift = rivet_pos + [0.05, 0.0, 0.1]
+        run(cell, 1500, lambda k, s: cell.command_pose(lift, DOWN))
+        pos, _ = cell.body_pose(rivet)
+        np.testing.assert_allclose(pos, lift, atol=3e-3)
+        cell.gripper(False)
+        run(cell, 600, lambda k, s: cell.command_pose(lift, DOWN))
+        pos, _ = cell.body_pose(rivet)
+        assert cell.grasped is None
+        assert pos[2] == pytest.approx(PLATE_TOP + 0.01, abs=2e-3)  # fell back on the plate
+        cell.reset()
+        np.testing.assert_allclose(cell.body_pose(rivet)[0], rivet_pos)
+
+
+# --- determinism ------------------------------------------------------------------------------
+def _sliding_run(cell: Cell, n: int = 700) -> np.ndarray:
+    start_on_plate(cell, gap=0.0005)
+    out = []
+    for k in range(n):
+        x = 0.5 + 0.04 * np.sin(3e-3 * k)
+        cell.command_hybrid([x, 0.01, 0.1], DOWN, [0.0, 0.0, 1.0], 10.0)
+        s = cell.step()
+        out.append(np.concatenate((s.q, s.dq, s.wrench_world)))
+    return np.array(out)
+
+
+@pytest.mark.slow
+def test_identical_commands_give_bit_identical_runs(pad_cell):
+    first = _sliding_run(pad_cell)
+    again = _sliding_run(pad_cell)  # same cell, after a reset from a run in contact
+    with Cell.create("pad", plate_mesh(), PLATE_POSE) as other:
+        fresh = _sliding_run(other)
+    assert first[-1, 14:17] @ [0, 0, 1] > 5.0  # really in contact
+    np.testing.assert_array_equal(first, again)
+    np.testing.assert_array_equal(first, fresh)
+
+
+@pytest.mark.slow
+def test_runs_in_separate_processes_are_bit_identical(pad_cell):
+    code = (
+        "import sys, numpy as np; sys.path.insert(0, 'tests');"
+        "import test_sim as t; from csa_cli.sim import Cell;"
+        "c = Cell.create('pad', t.plate_mesh(), t.PLATE_POSE);"
+        "sys.stdout.write(t._sliding_run(c).tobytes().hex())"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=str(__import__("pathlib").Path(__file__).parents[1]),
+    )
+    other = np.frombuffer(bytes.fromhex(out.stdout), dtype=float).reshape(-1, 20)
+    np.testing.assert_array_equal(_sliding_run(pad_cell), other)
+
+
+# --- packaging --------------------------------------------------------------------------------
+def test_importing_csa_core_does_not_import_pybullet():
+    code = (
+        "import sys, csa_cli, csa_cli.constants, csa_cli.core.frames;"
+        "print('pybullet' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
