@@ -102,16 +102,25 @@ def learn_task(
 SURFACE_GAP_TOL = 0.02
 
 
-def world_surface(task: Task):
-    """The task's surface placed in the world by the work-piece pose (or None)."""
-    if task.surface_path is None:
+def world_surface(task: Task, surface_path=None):
+    """The task's surface placed in the world by the work-piece pose (or None).
+
+    ``surface_path`` overrides the task's own (a model's checked reference).
+    """
+    path = task.surface_path if surface_path is None else surface_path
+    if path is None:
         return None
     from .core.frames import matrix_from_quat
     from .core.surface import transformed
     from .files.surface_file import load_surface
 
-    surf, _ = load_surface(task.surface_path)
+    surf, _ = load_surface(path)
     return transformed(surf, matrix_from_quat(task.workpiece_orientation), task.workpiece_position)
+
+
+def model_surface(model):
+    """A loaded model's surface, in the world (or None)."""
+    return world_surface(model.task, model.surface_path) if model.surface_path else None
 
 
 def check_transitions(task: Task) -> None:

@@ -8,6 +8,8 @@ place that defines the order.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -154,3 +156,32 @@ def frame_from_normal_heading(normal: np.ndarray, heading: np.ndarray) -> np.nda
     x = x / np.linalg.norm(x, axis=-1, keepdims=True)
     y = np.cross(z, x)
     return np.stack([x, y, z], axis=-1)
+
+
+def quat_from_axes(x, z) -> np.ndarray:
+    """Unit quaternion [x, y, z, w] (w >= 0) of the frame with unit x and z axes.
+
+    The scalar fast path of the executor: ``x`` and ``z`` are orthonormal sequences of
+    3 floats; y = z cross x. Same result as ``quat_from_matrix`` on the column stack.
+    """
+    x0, x1, x2 = float(x[0]), float(x[1]), float(x[2])
+    z0, z1, z2 = float(z[0]), float(z[1]), float(z[2])
+    y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
+    # rotation matrix r[i][j]: columns x, y, z
+    tr = x0 + y1 + z2
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = [(y2 - z1) / s, (z0 - x2) / s, (x1 - y0) / s, 0.25 * s]
+    elif x0 > y1 and x0 > z2:
+        s = 2.0 * math.sqrt(1.0 + x0 - y1 - z2)
+        q = [0.25 * s, (y0 + x1) / s, (z0 + x2) / s, (y2 - z1) / s]
+    elif y1 > z2:
+        s = 2.0 * math.sqrt(1.0 + y1 - x0 - z2)
+        q = [(y0 + x1) / s, 0.25 * s, (z1 + y2) / s, (z0 - x2) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + z2 - x0 - y1)
+        q = [(z0 + x2) / s, (z1 + y2) / s, 0.25 * s, (x1 - y0) / s]
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if q[3] < 0.0:
+        n = -n
+    return np.array([q[0] / n, q[1] / n, q[2] / n, q[3] / n])

@@ -22,6 +22,7 @@ Conventions
 from __future__ import annotations
 
 import bisect
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -245,8 +246,11 @@ def point_frame(surf: Surface, u: float, v: float):
     r, r_u, r_v, n : arrays, shape (3,)
     """
     d = _derivs_one(surf, float(u), float(v))
-    n = np.cross(d[1, 0], d[0, 1])
-    return d[0, 0], d[1, 0], d[0, 1], n / np.linalg.norm(n)
+    a = d[1, 0].tolist()
+    b = d[0, 1].tolist()
+    n = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    k = 1.0 / math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    return d[0, 0], d[1, 0], d[0, 1], np.array([n[0] * k, n[1] * k, n[2] * k])
 
 
 def _derivs_one(surf: Surface, u: float, v: float) -> np.ndarray:

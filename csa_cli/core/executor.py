@@ -1,0 +1,705 @@
+"""One tick of corrective shared autonomy: nominal + correction (METHOD.md Eq. 1).
+
+The :class:`Executor` is pure and deterministic: numpy/scipy math on the learned DMPs
+(:mod:`csa_cli.core.dmp`), the surface (:mod:`csa_cli.core.surface`) and the
+correction layer (:mod:`csa_cli.core.correction`). It never knows whether the input
+came from a file or a hand, nor whether its command goes to pybullet or to a robot.
+Each :meth:`Executor.tick` takes the operator input ``u`` in [-1, 1]^3 (device axes)
+and, optionally, the measured normal force, and returns a :class:`Command`.
+
+What a tick does
+----------------
+1. **Input mapping.** Device axes -> world by the task's static ``input_rotation``.
+   In free space the world components drive ``x, y, z``; on a surface the Eq. 6 frame
+   (columns e_u, e_v, n) turns them into ``(u, v, force)``, with pushing *into* the
+   surface (along -n) raising the force.
+2. **Corrections** (Eq. 4): per variable, the critically damped system driven by
+   ``scale * input``; a variable the segment does not correct (scale 0 or absent) gets
+   no input, so bumps do nothing there.
+3. **Execution rate** (Eq. 7) from the correction direction against the forward
+   nominal motion; a negative rate runs the segment's backward DMP (switching at the
+   mirrored phase with the same state and reversed velocity), which stops at the
+   segment's start (flag ``REVERSE_LIMIT``): reversal never leaves the segment.
+4. **Nominal** state: the DMP advanced by ``|rate| dt``; at the start of a surface
+   segment the phase is held until the measured force reaches half the set-point
+   (force on-loading, flag ``ONLOADING``) when a force is given.
+5. **Commanded** state ``x = x_n + dy`` with validation, each change flagged:
+   (u, v) kept ``edge_margin`` inside the domain (``EDGE``), the force in
+   [0, force_cap] (``FORCE_LIMIT``), and in free segments next to a surface segment,
+   corrections that would bring the tool closer to the surface than both the nominal
+   and ``clearance`` are diminished along the normal (``COLLISION``); input on a
+   variable whose scale is zero is reported (``IGNORED``).
+
+Transitions (Sec. IV-E)
+-----------------------
+At a segment's end, for each variable of the next segment:
+
+- **same variable, next scale > 0**: the correction state (dy, dy') carries on, so a
+  held correction stays held (the next segment starts at the corrected state); any
+  part beyond the next scale is moved into the DMP's start instead;
+- **same variable, next scale 0** (a calibrated phase): the whole correction moves
+  into the next DMP's start state, which the DMP's own dynamics bring back to the
+  nominal path: no jump, and no correction at all in the calibrated phase;
+- **free -> surface**: the (u, v) of the corrected contact point (closest point on the
+  surface) becomes the surface DMP's start; the force starts at its nominal;
+- **surface -> free**: the free DMP starts displaced by the move of the final
+  corrected surface point r(u + du, v + dv) from the nominal one r(u, v);
+- variables that are not continued (force <-> position) are not carried.
+
+The residual of the previous DMP at its end (within the learning tolerance) is also
+moved into the next start, so the nominal is continuous across boundaries.
+"""
+
+from __future__ import annotations
+
+import bisect
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import dmp as D
+from .correction import correction_step, discretise, rate_from_correction
+from .frames import quat_from_axes
+from .surface import Surface, closest_point, point_frame
+
+# validation flags, one bit each (the logs name them)
+EDGE = 1
+FORCE_LIMIT = 2
+COLLISION = 4
+ONLOADING = 8
+REVERSE_LIMIT = 16
+IGNORED = 32
+ONLOAD_TIMEOUT = 64
+FLAG_NAMES = {
+    EDGE: "edge_clamped",
+    FORCE_LIMIT: "force_limited",
+    COLLISION: "collision_limited",
+    ONLOADING: "onloading",
+    REVERSE_LIMIT: "reverse_limit",
+    IGNORED: "input_ignored",
+    ONLOAD_TIMEOUT: "onload_timeout",
+}
+
+#: Below this nominal speed (units of the variables per second, after normalising
+#: (u, v) to metres) the motion direction is taken from the last moving tick.
+SPEED_EPS = 1e-6
+#: Input magnitudes below this count as no input (for the IGNORED flag).
+INPUT_EPS = 1e-9
+
+
+def flag_names(flags: int) -> list[str]:
+    """Names of the bits set in ``flags``."""
+    return [name for bit, name in FLAG_NAMES.items() if flags & bit]
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    """Settings of the executor that are not in the model.
+
+    Attributes
+    ----------
+    dt : float
+        Control tick, s.
+    input_rotation : array, shape (3, 3)
+        Device axes -> world.
+    edge_margin : float
+        (u, v) margin kept from the domain edges by corrections.
+    clearance : float
+        m: free-space corrections near a surface may not bring the tool closer than
+        min(nominal distance, clearance).
+    onload_fraction : float
+        Surface segments hold their phase until the measured force reaches this
+        fraction of the set-point.
+    onload_timeout : float
+        s: after this the phase advances anyway (flag ONLOAD_TIMEOUT).
+    """
+
+    dt: float = 1e-3
+    input_rotation: np.ndarray = None  # type: ignore[assignment]
+    edge_margin: float = 0.02
+    clearance: float = 0.002
+    onload_fraction: float = 0.5
+    onload_timeout: float = 3.0
+
+    def __post_init__(self):
+        r = np.eye(3) if self.input_rotation is None else np.asarray(self.input_rotation)
+        object.__setattr__(self, "input_rotation", np.array(r, dtype=float))
+
+
+@dataclass(frozen=True)
+class SegmentPlan:
+    """What the executor needs of one segment (built from a model segment).
+
+    Attributes
+    ----------
+    name, mode : str
+    forward, backward : DMP
+    scale : tuple of 3 floats
+        Correction at full input per variable (0: not correctable).
+    stiffness : float
+        k_c of the correction dynamics, 1/s^2.
+    gamma : float
+    force_cap : float
+    orient_t, orient_q : arrays or None
+        Free space orientation waypoints.
+    orientation_mode : str or None
+        "fixed" or "motion" on a surface.
+    heading : array, shape (3,) or None
+    start_events, end_events : tuple of str
+    """
+
+    name: str
+    mode: str
+    forward: D.DMP
+    backward: D.DMP
+    scale: tuple
+    stiffness: float
+    gamma: float
+    force_cap: float
+    orient_t: np.ndarray | None
+    orient_q: np.ndarray | None
+    orientation_mode: str | None
+    heading: np.ndarray | None
+    start_events: tuple
+    end_events: tuple
+    near_surface: bool = False
+    heading_list: list | None = None
+
+    def __post_init__(self):
+        if self.heading is not None and self.heading_list is None:
+            object.__setattr__(self, "heading_list", [float(c) for c in self.heading])
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """The executor's output for one tick.
+
+    Attributes
+    ----------
+    t : float
+        Executor time, s (ticks * dt).
+    segment : int
+    mode : str
+    phase : float
+        Forward phase s in (0, 1] (mirrored while running backward).
+    path_time : float
+        Position along the segment's nominal path in seconds of nominal time.
+    direction : int
+        +1 forward, -1 backward.
+    rate : float
+        Execution rate in [-1, 1].
+    nominal, correction, commanded : tuple of 3 floats
+        In the segment's variables (x, y, z m; or u, v, force).
+    position : array, shape (3,)
+        Commanded tool-centre point, world, m (on a surface: r(u, v)).
+    nominal_position : array, shape (3,)
+    orientation : array, shape (4,)
+        Commanded tool orientation [x, y, z, w].
+    normal : array, shape (3,) or None
+        Surface normal at the commanded (u, v) (surface mode).
+    force_setpoint : float
+        N (0 in free space).
+    velocity : array, shape (3,)
+        Commanded position change over the last tick / dt, m/s (feed-forward).
+    flags : int
+        Validation bits (see FLAG_NAMES).
+    events : tuple of str
+        Segment-boundary events fired this tick (gripper_close, tool_on, ...).
+    done : bool
+    """
+
+    t: float
+    segment: int
+    mode: str
+    phase: float
+    path_time: float
+    direction: int
+    rate: float
+    nominal: tuple
+    correction: tuple
+    commanded: tuple
+    position: np.ndarray
+    nominal_position: np.ndarray
+    orientation: np.ndarray
+    normal: np.ndarray | None
+    force_setpoint: float
+    velocity: np.ndarray
+    flags: int
+    events: tuple
+    done: bool
+
+
+def plans_from_model(model) -> list[SegmentPlan]:
+    """Segment plans from a loaded :class:`~csa_cli.files.model_file.Model`."""
+    plans = []
+    segs = model.segments
+    for i, seg in enumerate(segs):
+        spec = seg.spec
+        corr = spec.corrections
+        scale = tuple(float(corr.scale.get(v, 0.0)) for v in spec.variables)
+        stiffness = corr.stiffness if corr.stiffness is not None else 2.0 * seg.forward.alpha
+        near = spec.mode == "free" and (
+            (i > 0 and segs[i - 1].mode == "surface")
+            or (i + 1 < len(segs) and segs[i + 1].mode == "surface")
+        )
+        plans.append(
+            SegmentPlan(
+                name=spec.name,
+                mode=spec.mode,
+                forward=D.prepare(seg.forward),
+                backward=D.prepare(seg.backward),
+                scale=scale,
+                stiffness=float(stiffness),
+                gamma=corr.gamma,
+                force_cap=spec.force_cap,
+                orient_t=seg.orient_t,
+                orient_q=seg.orient_q,
+                orientation_mode=spec.orientation_mode,
+                heading=spec.heading,
+                start_events=spec.start_events,
+                end_events=spec.end_events,
+                near_surface=near,
+            )
+        )
+    return plans
+
+
+class Executor:
+    """Runs a sequence of segment plans tick by tick (see the module docstring).
+
+    Parameters
+    ----------
+    plans : list of SegmentPlan
+    surface : Surface or None
+        The work piece's surface in world coordinates (required for surface segments).
+    config : ExecutorConfig
+    """
+
+    def __init__(self, plans, surface: Surface | None, config: ExecutorConfig):
+        if any(p.mode == "surface" for p in plans) and surface is None:
+            raise ValueError("surface segments need a surface")
+        self.plans = list(plans)
+        self.surface = surface
+        self.config = config
+        self._rin = [list(map(float, row)) for row in config.input_rotation]
+        if surface is not None:
+            f = np.asarray(surface.frame, dtype=float)
+            self._frame_t = [list(map(float, f[:, k])) for k in range(3)]  # rows e_u e_v n
+            # the surface lies inside the convex hull of its control net, so a point
+            # farther than the clearance from the net's bounding box cannot touch it
+            pts = surface.control_points.reshape(-1, 3)
+            self._box = (pts.min(axis=0).tolist(), pts.max(axis=0).tolist())
+        self._coeffs = {}
+        self.reset()
+
+    # -- state ---------------------------------------------------------------------
+    def reset(self) -> None:
+        """Back to the start of the first segment, no correction."""
+        self.t = 0.0
+        self.k = 0
+        self.done = False
+        self.dy = [0.0, 0.0, 0.0]
+        self.dyd = [0.0, 0.0, 0.0]
+        self._prev_pos = None
+        self._prev_mode = None
+        self._pending_events: list[str] = []
+        self._start_segment(0, None)
+
+    def _coeff(self, stiffness: float):
+        c = self._coeffs.get(stiffness)
+        if c is None:
+            c = self._coeffs[stiffness] = discretise(stiffness, self.config.dt)
+        return c
+
+    def _start_segment(self, k: int, start_x) -> None:
+        plan = self.plans[k]
+        self.k = k
+        self.plan = plan
+        self.backward = False
+        x0 = plan.forward.x0 if start_x is None else np.asarray(start_x, dtype=float)
+        self.state = D.start_state(plan.forward, x0)
+        self.direction_cache = None
+        self.onload_done = plan.mode != "surface"
+        self.onload_t = 0.0
+        self.uv_seed = None
+        self.heading_cache = None
+        self._nominal_frame = None
+        self._pending_events.extend(plan.start_events)
+        if self._prev_mode is not None and self._prev_mode != plan.mode:
+            self._prev_pos = None  # no velocity feed-forward across a mode change
+        self._prev_mode = plan.mode
+
+    # -- helpers -------------------------------------------------------------------
+    def _path_time(self) -> float:
+        plan, st = self.plan, self.state
+        if not self.backward:
+            return float(D.time_of_phase(plan.forward, st.s))
+        return plan.forward.duration - float(D.time_of_phase(plan.backward, st.s))
+
+    def _forward_phase(self) -> float:
+        if not self.backward:
+            return self.state.s
+        return float(D.mirror_phase(self.plan.backward, self.state.s))
+
+    def _switch(self) -> None:
+        """Swap between the forward and backward DMP at the same point of the path."""
+        plan, st = self.plan, self.state
+        cur = plan.backward if self.backward else plan.forward
+        nxt = plan.forward if self.backward else plan.backward
+        vel = D.velocity(cur, st)
+        s_new = float(D.mirror_phase(cur, st.s))
+        self.state = D.start_state(nxt, st.x, -vel, s_new)
+        self.backward = not self.backward
+
+    def _orientation_free(self, path_time: float) -> np.ndarray:
+        plan = self.plan
+        tw = plan.orient_t
+        j = min(max(bisect.bisect_right(tw.tolist(), path_time) - 1, 0), len(tw) - 2)
+        s = (path_time - tw[j]) / (tw[j + 1] - tw[j])
+        s = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)
+        p = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+        q0, q1 = plan.orient_q[j], plan.orient_q[j + 1]
+        if float(q0 @ q1) < 0.0:
+            q1 = -q1
+        q = (1.0 - p) * q0 + p * q1
+        return q / math.sqrt(float(q @ q))
+
+    def _map_input(self, u) -> list[float]:
+        """Device axes -> the segment's correction frame components."""
+        r = self._rin
+        w = [r[i][0] * u[0] + r[i][1] * u[1] + r[i][2] * u[2] for i in range(3)]
+        if self.plan.mode == "free":
+            return w
+        eu, ev, n = self._frame_t
+        return [
+            eu[0] * w[0] + eu[1] * w[1] + eu[2] * w[2],
+            ev[0] * w[0] + ev[1] * w[1] + ev[2] * w[2],
+            -(n[0] * w[0] + n[1] * w[1] + n[2] * w[2]),  # into the surface = more force
+        ]
+
+    def _forward_direction(self, d_uv=None):
+        """Unit forward nominal direction in the correction frame, or None."""
+        plan, st = self.plan, self.state
+        dmp = plan.backward if self.backward else plan.forward
+        z = st.z
+        sign = -1.0 if self.backward else 1.0
+        if plan.mode == "free":
+            v = [sign * float(z[0]), sign * float(z[1]), sign * float(z[2])]
+        else:
+            ru, rv = d_uv
+            du, dv = sign * float(z[0]), sign * float(z[1])
+            wv = ru * du + rv * dv  # world tangent velocity (times tau)
+            eu, ev, _ = self._frame_t
+            v = [float(wv @ eu), float(wv @ ev), 0.0]
+        norm = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) / dmp.duration
+        if norm < SPEED_EPS:
+            return self.direction_cache
+        n = norm * dmp.duration
+        self.direction_cache = [v[0] / n, v[1] / n, v[2] / n]
+        return self.direction_cache
+
+    # -- the tick --------------------------------------------------------------------
+    def tick(self, u=(0.0, 0.0, 0.0), force_measured: float | None = None) -> Command:
+        """Advance one control tick.
+
+        Parameters
+        ----------
+        u : sequence of 3 floats
+            Operator input (device axes), each in [-1, 1] (clipped).
+        force_measured : float, optional
+            Measured normal force, N (pressing > 0); enables force on-loading.
+
+        Returns
+        -------
+        Command
+        """
+        cfg = self.config
+        dt = cfg.dt
+        events: list[str] = self._pending_events
+        self._pending_events = []
+        flags = 0
+        if self.done:
+            return self._hold(events)
+        plan = self.plan
+        ua = [min(max(float(c), -1.0), 1.0) for c in u]
+        comp = self._map_input(ua)
+        scale = plan.scale
+        target = []
+        for k in range(3):
+            if scale[k] > 0.0:
+                target.append(scale[k] * min(max(comp[k], -1.0), 1.0))
+            else:
+                target.append(0.0)
+                if abs(comp[k]) > INPUT_EPS:
+                    flags |= IGNORED
+        correction_step(self._coeff(plan.stiffness), self.dy, self.dyd, target)
+        dy = self.dy
+        for k in range(3):  # rounding guard: |dy| <= the largest scale it was driven by
+            lim = scale[k] if scale[k] > 0.0 else abs(dy[k])
+            if dy[k] > lim:
+                dy[k] = lim
+            elif dy[k] < -lim:
+                dy[k] = -lim
+
+        # surface geometry at the current nominal (for the motion direction)
+        surf = self.surface
+        st = self.state
+        d_uv = None
+        if plan.mode == "surface":
+            d = self._nominal_frame
+            if d is None:
+                d = point_frame(surf, float(st.x[0]), float(st.x[1]))
+            d_uv = (d[1], d[2])
+
+        # execution rate, Eq. 7
+        rate = 1.0
+        if plan.gamma > 0.0:
+            f_d = [dy[k] / scale[k] if scale[k] > 0.0 else 0.0 for k in range(3)]
+            nrm = math.sqrt(f_d[0] ** 2 + f_d[1] ** 2 + f_d[2] ** 2)
+            if nrm > 1.0:
+                f_d = [c / nrm for c in f_d]
+            rate = rate_from_correction(self._forward_direction(d_uv), f_d, plan.gamma)
+        else:
+            self._forward_direction(d_uv)  # keep the motion direction current
+
+        # force on-loading: hold the phase until contact force builds
+        if not self.onload_done:
+            f_set = float(st.x[2]) + dy[2]
+            if force_measured is None or force_measured >= cfg.onload_fraction * f_set:
+                self.onload_done = True
+            elif self.onload_t >= cfg.onload_timeout:
+                self.onload_done = True
+                flags |= ONLOAD_TIMEOUT
+            else:
+                self.onload_t += dt
+                flags |= ONLOADING
+                rate = 0.0
+
+        # advance the nominal
+        finished = False
+        if rate < 0.0 and not self.backward:
+            self._switch()
+        elif rate > 0.0 and self.backward:
+            self._switch()
+        st = self.state
+        if rate != 0.0:
+            if self.backward:
+                bwd = plan.backward
+                left = bwd.duration - float(D.time_of_phase(bwd, st.s))  # to the start
+                if left <= 0.0:  # back at the segment's start: stop there
+                    flags |= REVERSE_LIMIT
+                    rate = 0.0
+                else:
+                    if -rate * dt > left:  # land exactly on the start
+                        rate = -left / dt
+                        flags |= REVERSE_LIMIT
+                    D.step(bwd, st, dt, -rate)
+            else:
+                D.step(plan.forward, st, dt, rate)
+                finished = st.s <= plan.forward.s_end
+        self.t += dt
+        cmd = self._command(rate, flags, events)
+        if finished:
+            # end events of this segment and start events of the next fire this tick
+            self._finish_segment()
+            cmd = dataclasses.replace(
+                cmd, events=cmd.events + tuple(self._pending_events), done=self.done
+            )
+            self._pending_events = []
+        return cmd
+
+    def _command(self, rate: float, flags: int, events: list) -> Command:
+        plan, st, cfg = self.plan, self.state, self.config
+        x = st.x
+        dy = self.dy
+        nominal = (float(x[0]), float(x[1]), float(x[2]))
+        path_time = self._path_time()
+        normal = None
+        if plan.mode == "free":
+            pos_n = np.array(nominal)
+            pos = pos_n + dy
+            if plan.near_surface:
+                pos, hit = self._diminish(pos_n, pos)
+                if hit:
+                    flags |= COLLISION
+            commanded = (float(pos[0]), float(pos[1]), float(pos[2]))
+            orientation = self._orientation_free(path_time)
+            force = 0.0
+        else:
+            m = cfg.edge_margin
+            cu = nominal[0] + dy[0]
+            cv = nominal[1] + dy[1]
+            lo_u, hi_u = min(m, nominal[0]), max(1.0 - m, nominal[0])
+            lo_v, hi_v = min(m, nominal[1]), max(1.0 - m, nominal[1])
+            if cu < lo_u or cu > hi_u or cv < lo_v or cv > hi_v:
+                flags |= EDGE
+                cu = min(max(cu, lo_u), hi_u)
+                cv = min(max(cv, lo_v), hi_v)
+            force = nominal[2] + dy[2]
+            if force < 0.0 or force > plan.force_cap:
+                flags |= FORCE_LIMIT
+                force = min(max(force, 0.0), plan.force_cap)
+            nf = point_frame(self.surface, nominal[0], nominal[1])
+            self._nominal_frame = nf
+            if cu == nominal[0] and cv == nominal[1]:
+                r, ru, rv, normal = nf
+            else:
+                r, ru, rv, normal = point_frame(self.surface, cu, cv)
+            pos = r
+            pos_n = nf[0]
+            commanded = (cu, cv, force)
+            orientation = self._orientation_surface(normal, ru, rv)
+        if self._prev_pos is None:
+            vel = np.zeros(3)
+        else:
+            vel = (pos - self._prev_pos) / cfg.dt
+        self._prev_pos = pos
+        return Command(
+            t=self.t,
+            segment=self.k,
+            mode=plan.mode,
+            phase=self._forward_phase(),
+            path_time=path_time,
+            direction=-1 if self.backward else 1,
+            rate=rate,
+            nominal=nominal,
+            correction=(dy[0], dy[1], dy[2]),
+            commanded=commanded,
+            position=pos,
+            nominal_position=pos_n,
+            orientation=orientation,
+            normal=normal,
+            force_setpoint=force,
+            velocity=vel,
+            flags=flags,
+            events=tuple(events),
+            done=self.done,
+        )
+
+    def _orientation_surface(self, n, ru, rv) -> np.ndarray:
+        """Tool z into the surface (-n), x along the heading in the tangent plane."""
+        plan = self.plan
+        if plan.orientation_mode == "motion":
+            dirn = self.direction_cache
+            if dirn is not None:
+                eu, ev, _ = self._frame_t
+                h = [dirn[0] * eu[i] + dirn[1] * ev[i] for i in range(3)]
+                self.heading_cache = h
+            h = self.heading_cache
+            if h is None:  # not moved yet: along the path's start direction
+                g = plan.forward.goal - plan.forward.x0
+                h = (ru * float(g[0]) + rv * float(g[1])).tolist()
+        else:
+            h = plan.heading_list
+        nn = n.tolist()
+        hn = h[0] * nn[0] + h[1] * nn[1] + h[2] * nn[2]
+        hx = [h[i] - hn * nn[i] for i in range(3)]
+        norm = math.sqrt(hx[0] ** 2 + hx[1] ** 2 + hx[2] ** 2)
+        if norm < 1e-9:  # heading along the normal: any tangent will do
+            alt = [0.0, 1.0, 0.0] if abs(nn[1]) < 0.9 else [1.0, 0.0, 0.0]
+            an = alt[0] * nn[0] + alt[1] * nn[1] + alt[2] * nn[2]
+            hx = [alt[i] - an * nn[i] for i in range(3)]
+            norm = math.sqrt(hx[0] ** 2 + hx[1] ** 2 + hx[2] ** 2)
+        return quat_from_axes([c / norm for c in hx], [-c for c in nn])
+
+    def _diminish(self, pos_n: np.ndarray, pos: np.ndarray):
+        """Limit a free-space correction that would bring the tool into the surface."""
+        lo, hi = self._box
+        p = pos.tolist()
+        gap2 = 0.0
+        for i in range(3):
+            g = lo[i] - p[i] if p[i] < lo[i] else (p[i] - hi[i] if p[i] > hi[i] else 0.0)
+            gap2 += g * g
+        if gap2 > self.config.clearance**2:  # out of reach of the surface: nothing to do
+            return pos, False
+        surf = self.surface
+        u, v, _ = closest_point(surf, pos, self.uv_seed)
+        self.uv_seed = (u, v)
+        r, _, _, n = point_frame(surf, u, v)
+        inside = 0.0 < u < 1.0 and 0.0 < v < 1.0
+        if not inside:
+            return pos, False
+        d_c = float((pos - r) @ n)
+        d_n = float((pos_n - r) @ n)
+        d_min = min(d_n, self.config.clearance)
+        if d_c >= d_min:
+            return pos, False
+        return pos + (d_min - d_c) * n, True
+
+    # -- transitions -----------------------------------------------------------------
+    def _finish_segment(self) -> None:
+        plan = self.plan
+        self._pending_events.extend(plan.end_events)
+        if self.k + 1 >= len(self.plans):
+            self.done = True
+            return
+        nxt = self.plans[self.k + 1]
+        x_end = self.state.x.copy()
+        dy = list(self.dy)
+        dyd = list(self.dyd)
+        surf = self.surface
+        if plan.mode == nxt.mode:
+            # the DMP's residual at its end goes into the next start (nominal continuity)
+            start = nxt.forward.x0 + (x_end - plan.forward.goal)
+            new_dy, new_dyd = [0.0] * 3, [0.0] * 3
+            for k in range(3):
+                s = nxt.scale[k]
+                if s > 0.0:
+                    keep = min(max(dy[k], -s), s)
+                    new_dy[k], new_dyd[k] = keep, dyd[k]
+                    start[k] += dy[k] - keep
+                else:
+                    start[k] += dy[k]  # calibrated phase: the DMP brings it back
+            if nxt.mode == "surface":
+                start[:2] = np.clip(start[:2], 0.0, 1.0)
+            self.dy, self.dyd = new_dy, new_dyd
+        elif plan.mode == "free":  # free -> surface
+            corrected = x_end + np.array(dy)
+            u, v, _ = closest_point(surf, corrected)
+            start = nxt.forward.x0.copy()
+            start[0], start[1] = u, v
+            self.dy, self.dyd = [0.0] * 3, [0.0] * 3
+        else:  # surface -> free
+            m = self.config.edge_margin
+            cu = min(max(x_end[0] + dy[0], min(m, x_end[0])), max(1.0 - m, x_end[0]))
+            cv = min(max(x_end[1] + dy[1], min(m, x_end[1])), max(1.0 - m, x_end[1]))
+            moved = point_frame(surf, cu, cv)[0] - point_frame(surf, x_end[0], x_end[1])[0]
+            start = nxt.forward.x0 + moved
+            self.dy, self.dyd = [0.0] * 3, [0.0] * 3
+        self._start_segment(self.k + 1, start)
+
+    def _hold(self, events) -> Command:
+        """After the last segment: repeat the final command."""
+        cmd = self._command(0.0, 0, events)
+        return cmd
+
+    # -- convenience -------------------------------------------------------------------
+    def run(self, inputs, forces=None, max_ticks: int | None = None) -> list[Command]:
+        """Tick through an input sequence (offline use and tests).
+
+        Parameters
+        ----------
+        inputs : callable or array
+            ``inputs(k)`` -> 3 floats for tick k, or an array (n, 3) (zeros after it).
+        forces : callable, optional
+            ``forces(command)`` -> measured force for the next tick.
+        max_ticks : int, optional
+            Stop after this many ticks (default: until done).
+        """
+        out: list[Command] = []
+        arr = None if callable(inputs) else np.asarray(inputs, dtype=float)
+        k = 0
+        f_meas = None
+        while not self.done and (max_ticks is None or k < max_ticks):
+            if arr is not None:
+                u = arr[k] if k < len(arr) else (0.0, 0.0, 0.0)
+            else:
+                u = inputs(k)
+            cmd = self.tick(u, f_meas)
+            if forces is not None:
+                f_meas = forces(cmd)
+            out.append(cmd)
+            k += 1
+        return out
