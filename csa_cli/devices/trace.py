@@ -1,0 +1,431 @@
+"""Recorded operator input, ``csa.trace/1`` (CSV; see docs/devices.md).
+
+A trace is a piecewise-constant signal: the value at time t is the last row at or
+before t (zero-order hold); before the first row it is zero. That rule is causal, like
+a live device, so a run's recorded per-tick input replays bit-identically through
+:class:`TraceSource` at the same tick times. Floats are written with ``repr`` and so
+round-trip exactly.
+"""
+
+from __future__ import annotations
+
+import bisect
+import contextlib
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import FormatError
+from ..files.atomic import atomic_path
+from .base import BUTTONS_MAX, ZERO_AXES, InputSample, InputSource
+
+FORMAT = "csa.trace/1"
+MAGIC_LINE = f"# format: {FORMAT}"
+AXES_COLUMNS = ("ax", "ay", "az")
+POSITION_COLUMNS = ("px", "py", "pz")
+ALL_COLUMNS = ("t", *AXES_COLUMNS, *POSITION_COLUMNS, "buttons")
+#: Rows written between flushes by :class:`TraceWriter` (100 ms of a 1 kHz run).
+FLUSH_EVERY = 100
+
+
+@dataclass(frozen=True)
+class Trace:
+    """A validated trace.
+
+    Attributes
+    ----------
+    t : array, shape (n,), s
+        Strictly increasing, t[0] >= 0.
+    axes : array, shape (n, 3) or None
+        Device axes in [-1, 1] (None: a positions-only trace).
+    positions : array, shape (n, 3), metres, or None
+    buttons : array of int64, shape (n,)
+        Zeros when the file has no ``buttons`` column.
+    kind : str
+        ``axes``, ``positions`` or ``axes+positions``.
+    clipped : int
+        Axis values outside [-1, 1] that were clipped (non-strict reading).
+    comments : dict
+        ``# key: value`` lines of the file's head (``format`` included).
+    """
+
+    t: np.ndarray
+    axes: np.ndarray | None
+    positions: np.ndarray | None
+    buttons: np.ndarray
+    kind: str
+    clipped: int = 0
+    comments: dict[str, str] = field(default_factory=dict)
+    source: str = ""
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+def read_trace(path: str | os.PathLike, strict: bool = False) -> Trace:
+    """Read and validate a ``csa.trace/1`` file.
+
+    Parameters
+    ----------
+    path : str or path
+    strict : bool
+        Refuse axis values outside [-1, 1] (default: clip them and count them in
+        ``Trace.clipped``).
+
+    Raises
+    ------
+    FormatError
+        ``FILE: row N, column C: what is wrong``; row N is the line number in the file.
+    """
+    src = str(path)
+    try:
+        with open(path, encoding="utf-8", newline="") as f:
+            text = f.read()
+    except FileNotFoundError:
+        raise FormatError(src, "file not found") from None
+    except IsADirectoryError:
+        raise FormatError(src, "is a directory, expected a trace file (.csv)") from None
+    except UnicodeDecodeError:
+        raise FormatError(src, "not a UTF-8 text file") from None
+    return parse_trace(text, src, strict)
+
+
+def parse_trace(text: str, src: str, strict: bool = False) -> Trace:
+    """Validate trace text (see :func:`read_trace`)."""
+    lines = text.splitlines()
+    if not lines or lines[0].strip() != MAGIC_LINE:
+        got = lines[0].strip()[:60] if lines else "an empty file"
+        raise FormatError(src, f"first line must be '{MAGIC_LINE}', got '{got}'", "row 1")
+    comments: dict[str, str] = {}
+    i = 0
+    while i < len(lines) and lines[i].lstrip().startswith("#"):
+        body = lines[i].lstrip()[1:].strip()
+        key, sep, value = body.partition(":")
+        if sep and key.strip():
+            comments.setdefault(key.strip(), value.strip())
+        i += 1
+    if i >= len(lines):
+        raise FormatError(src, "missing the header row (e.g. 't,ax,ay,az,buttons')")
+    header_row = i + 1
+    cols = [c.strip() for c in lines[i].split(",")]
+    col_index = _check_header(cols, src, header_row)
+    has_axes = "ax" in col_index
+    has_pos = "px" in col_index
+    has_buttons = "buttons" in col_index
+    ncol = len(cols)
+
+    t_list: list[float] = []
+    ax_list: list[list[float]] = []
+    pos_list: list[list[float]] = []
+    btn_list: list[int] = []
+    clipped = 0
+    t_prev = -math.inf
+    for lineno in range(header_row + 1, len(lines) + 1):
+        line = lines[lineno - 1]
+        if not line.strip():
+            if any(rest.strip() for rest in lines[lineno:]):
+                raise FormatError(src, "empty line inside the data", f"row {lineno}")
+            break
+        if line.lstrip().startswith("#"):
+            raise FormatError(
+                src, "comment lines are allowed only above the header", f"row {lineno}"
+            )
+        cells = line.split(",")
+        if len(cells) != ncol:
+            raise FormatError(
+                src,
+                f"expected {ncol} values ({', '.join(cols)}), got {len(cells)}",
+                f"row {lineno}",
+            )
+        t = _number(cells[col_index["t"]], src, lineno, "t")
+        if t < 0.0:
+            raise FormatError(src, f"time must be >= 0, got {t!r}", f"row {lineno}, column t")
+        if t <= t_prev:
+            raise FormatError(
+                src,
+                f"time must be strictly increasing: {t!r} after {t_prev!r}",
+                f"row {lineno}, column t",
+            )
+        t_prev = t
+        t_list.append(t)
+        if has_axes:
+            row = []
+            for name in AXES_COLUMNS:
+                v = _number(cells[col_index[name]], src, lineno, name)
+                if v > 1.0 or v < -1.0:
+                    if strict:
+                        raise FormatError(
+                            src,
+                            f"axis value must be in [-1, 1], got {v!r}",
+                            f"row {lineno}, column {name}",
+                        )
+                    clipped += 1
+                    v = 1.0 if v > 1.0 else -1.0
+                row.append(v)
+            ax_list.append(row)
+        if has_pos:
+            pos_list.append(
+                [_number(cells[col_index[n]], src, lineno, n) for n in POSITION_COLUMNS]
+            )
+        if has_buttons:
+            btn_list.append(_buttons(cells[col_index["buttons"]], src, lineno))
+    if not t_list:
+        raise FormatError(src, "no data rows after the header", f"row {header_row}")
+    n = len(t_list)
+    kind = "axes+positions" if has_axes and has_pos else ("axes" if has_axes else "positions")
+    return Trace(
+        t=np.array(t_list, dtype=float),
+        axes=np.array(ax_list, dtype=float).reshape(n, 3) if has_axes else None,
+        positions=np.array(pos_list, dtype=float).reshape(n, 3) if has_pos else None,
+        buttons=np.array(btn_list if has_buttons else [0] * n, dtype=np.int64),
+        kind=kind,
+        clipped=clipped,
+        comments=comments,
+        source=src,
+    )
+
+
+def _check_header(cols: list[str], src: str, row: int) -> dict[str, int]:
+    where = f"row {row}"
+    seen: dict[str, int] = {}
+    for j, c in enumerate(cols):
+        if c not in ALL_COLUMNS:
+            raise FormatError(
+                src, f"unknown column '{c}' (expected: {', '.join(ALL_COLUMNS)})", where
+            )
+        if c in seen:
+            raise FormatError(src, f"column '{c}' appears twice", where)
+        seen[c] = j
+    if "t" not in seen:
+        raise FormatError(src, "missing column 't' (time, s)", where)
+    for group in (AXES_COLUMNS, POSITION_COLUMNS):
+        present = [c for c in group if c in seen]
+        if present and len(present) != 3:
+            missing = [c for c in group if c not in seen]
+            raise FormatError(
+                src,
+                f"columns {', '.join(group)} come together; missing {', '.join(missing)}",
+                where,
+            )
+    if "ax" not in seen and "px" not in seen:
+        raise FormatError(
+            src, "a trace needs axis columns ax, ay, az or position columns px, py, pz", where
+        )
+    return seen
+
+
+def _number(cell: str, src: str, row: int, col: str) -> float:
+    s = cell.strip()
+    try:
+        v = float(s)
+    except ValueError:
+        raise FormatError(
+            src, f"expected a number, got '{s[:40]}'", f"row {row}, column {col}"
+        ) from None
+    if not math.isfinite(v):
+        raise FormatError(src, f"expected a finite number, got '{s}'", f"row {row}, column {col}")
+    return v
+
+
+def _buttons(cell: str, src: str, row: int) -> int:
+    s = cell.strip()
+    if not s.isdigit():
+        raise FormatError(
+            src,
+            f"expected a non-negative whole number (bitmask), got '{s[:40]}'",
+            f"row {row}, column buttons",
+        )
+    v = int(s)
+    if v > BUTTONS_MAX:
+        raise FormatError(
+            src, f"bitmask must fit in 32 bits, got {v}", f"row {row}, column buttons"
+        )
+    return v
+
+
+def hold_index(t: list[float] | np.ndarray, t_query: float) -> int:
+    """Zero-order hold: index of the last sample at or before ``t_query`` (-1: none)."""
+    return bisect.bisect_right(t, t_query) - 1
+
+
+class TraceSource(InputSource):
+    """Replay a trace's axes: the last row at or before ``t_run`` (zeros before the
+    first row; the last row is held after the end).
+
+    Samples have ``t`` = the row's time, ``seq`` = the row index, ``age`` = 0 and
+    ``stale`` False: a trace is defined at every instant, so it never goes stale.
+
+    Parameters
+    ----------
+    path : str or path, or a :class:`Trace`
+    strict : bool
+        Passed to :func:`read_trace`.
+    """
+
+    def __init__(self, path: str | os.PathLike | Trace, strict: bool = False):
+        trace = path if isinstance(path, Trace) else read_trace(path, strict)
+        if trace.axes is None:
+            raise FormatError(
+                trace.source,
+                "this trace has positions only (px, py, pz); replaying operator input "
+                "needs axis columns ax, ay, az",
+            )
+        self.trace = trace
+        self._t = trace.t.tolist()
+        self._axes = [tuple(row) for row in trace.axes.tolist()]
+        self._buttons = trace.buttons.tolist()
+        self.duration = float(trace.t[-1])
+        self._reads = 0
+
+    def read(self, t_run: float) -> InputSample:
+        self._reads += 1
+        i = bisect.bisect_right(self._t, t_run) - 1
+        if i < 0:
+            return InputSample(t=t_run, axes=ZERO_AXES, buttons=0, seq=-1, stale=False)
+        return InputSample(
+            t=self._t[i], axes=self._axes[i], buttons=self._buttons[i], seq=i, stale=False
+        )
+
+    def close(self) -> None:
+        pass
+
+    def info(self) -> dict[str, Any]:
+        return {
+            "kind": "trace",
+            "name": self.trace.source,
+            "profile": None,
+            "trace_kind": self.trace.kind,
+            "rows": len(self.trace),
+            "duration_s": self.duration,
+            "counters": {"reads": self._reads, "clipped": self.trace.clipped},
+        }
+
+
+class TraceWriter:
+    """Stream rows of a ``csa.trace/1`` file as a run goes.
+
+    Rows go to a temporary file beside ``path`` (``.NAME.*.tmp``), flushed every
+    ``flush_every`` rows, so a killed run leaves a readable CSV of what was received;
+    :meth:`close` renames it onto ``path`` atomically. Leaving a ``with`` block by an
+    exception also commits the rows written so far (they are a true record); call
+    :meth:`discard` to drop them instead.
+
+    Parameters
+    ----------
+    path : str or path
+    positions : bool
+        Write ``px, py, pz`` columns (pass ``positions=`` to :meth:`write`).
+    axes : bool
+        Write ``ax, ay, az`` columns.
+    buttons : bool
+        Write a ``buttons`` column.
+    comments : dict, optional
+        Extra ``# key: value`` head lines (e.g. ``{"source": "udp://..."}``).
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        axes: bool = True,
+        positions: bool = False,
+        buttons: bool = True,
+        comments: dict[str, str] | None = None,
+        flush_every: int = FLUSH_EVERY,
+    ):
+        if not (axes or positions):
+            raise ValueError("a trace needs axes or positions")
+        self.path = Path(path)
+        self._axes, self._pos, self._btn = axes, positions, buttons
+        self._flush_every = max(1, int(flush_every))
+        self._stack = contextlib.ExitStack()
+        self.tmp_path = self._stack.enter_context(atomic_path(self.path))
+        # Rows are kept in a list and written as whole lines at each flush, so a killed
+        # run never leaves half a row in the file.
+        self._f = open(self.tmp_path, "wb")  # noqa: SIM115 - closed by the stack
+        self._pending: list[str] = []
+        self._stack.callback(self._f.close)
+        head = [MAGIC_LINE]
+        for key, value in (comments or {}).items():
+            head.append(f"# {key}: {' '.join(str(value).split())}")
+        cols = ["t"]
+        cols += list(AXES_COLUMNS) if axes else []
+        cols += list(POSITION_COLUMNS) if positions else []
+        cols += ["buttons"] if buttons else []
+        head.append(",".join(cols))
+        self._f.write(("\n".join(head) + "\n").encode())
+        self._f.flush()
+        self.rows = 0
+        self._t_last = -math.inf
+        self._closed = False
+
+    def write(
+        self,
+        t: float,
+        axes: tuple[float, float, float] | None = None,
+        buttons: int = 0,
+        positions: tuple[float, float, float] | None = None,
+    ) -> None:
+        """Append one row. ``t`` must increase strictly (s, >= 0); values are finite."""
+        if not t > self._t_last or t < 0.0:
+            raise ValueError(f"trace time must be >= 0 and increase strictly: {t!r}")
+        parts = [repr(float(t))]
+        if self._axes:
+            a = axes if axes is not None else ZERO_AXES
+            parts += [repr(float(a[0])), repr(float(a[1])), repr(float(a[2]))]
+        if self._pos:
+            p = positions if positions is not None else ZERO_AXES
+            parts += [repr(float(p[0])), repr(float(p[1])), repr(float(p[2]))]
+        if self._btn:
+            parts.append(str(int(buttons)))
+        self._pending.append(",".join(parts) + "\n")
+        self._t_last = t
+        self.rows += 1
+        if len(self._pending) >= self._flush_every:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the pending rows in one system call (whole lines only)."""
+        if self._pending:
+            self._f.write("".join(self._pending).encode())
+            self._pending.clear()
+        self._f.flush()
+
+    def close(self) -> None:
+        """Flush and rename onto ``path`` (idempotent)."""
+        if not self._closed:
+            self._closed = True
+            self.flush()
+            self._stack.close()
+
+    def discard(self) -> None:
+        """Drop the rows and leave ``path`` as it was."""
+        if not self._closed:
+            self._closed = True
+            self._stack.__exit__(RuntimeError, RuntimeError("discarded"), None)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def write_trace(path: str | os.PathLike, trace: Trace) -> None:
+    """Write a whole :class:`Trace` (atomically)."""
+    with TraceWriter(
+        path,
+        axes=trace.axes is not None,
+        positions=trace.positions is not None,
+        buttons=True,
+    ) as w:
+        for i in range(len(trace)):
+            w.write(
+                float(trace.t[i]),
+                tuple(trace.axes[i].tolist()) if trace.axes is not None else None,
+                int(trace.buttons[i]),
+                tuple(trace.positions[i].tolist()) if trace.positions is not None else None,
+            )
