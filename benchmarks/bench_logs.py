@@ -1,0 +1,141 @@
+"""Logging and report benchmark.
+
+Figures:
+- logging cost per tick: a 20 s synthetic run at 1 kHz (every tick field, 9 links)
+  through ``RunLogger.tick`` + ``close``, records prepared beforehand (the run has them);
+  us per tick, and as a fraction of a 100 us control tick; MCAP only, RRD only, both;
+- export: ``write_logs`` of a two-minute 1 kHz run (120 000 ticks) to both files, s
+  (target <= 2 s); and ``read_mcap`` of it back, s;
+- report: ``make_report`` over 81 runs (3 tasks x 3 conditions x 9 participants) of
+  20 s each at 1 kHz (real-sized: the paper's trials took 6 to 120 s), with and without
+  the per-run figures, s (target <= 10 s).
+
+Run as ``python benchmarks/bench_logs.py``; ``main()`` prints and returns the figures.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+
+from csa_cli.logs.logger import RunLogger, write_logs  # noqa: E402
+from csa_cli.logs.mcap_read import read_mcap  # noqa: E402
+from csa_cli.logs.synthetic import Window, synthetic_run, tick_records  # noqa: E402
+
+TICK_US = 100.0
+
+
+def _row(name: str, value: str, target: str = "", ok: bool | None = None) -> str:
+    mark = "" if ok is None else ("  ok" if ok else "  MISSED")
+    return f"  {name:<44s} {value:>14s}   {target}{mark}"
+
+
+def logging_cost(tmp: pathlib.Path, formats, seconds: float = 20.0) -> float:
+    run = synthetic_run(seconds, windows=[Window(2.0, 5.0, (0.3, 0, 0), (0.05, 0, 0))])
+    records = list(tick_records(run))
+    logger = RunLogger(tmp / f"log-{'-'.join(formats)}", run.config, run.scene, formats)
+    tick = logger.tick
+    t0 = time.perf_counter()
+    for t, rec in records:
+        tick(t, rec)
+    logger.close(run.summary)
+    return (time.perf_counter() - t0) / len(records) * 1e6
+
+
+def main() -> dict:
+    out: dict = {}
+    with tempfile.TemporaryDirectory() as d:
+        tmp = pathlib.Path(d)
+        logging_cost(tmp, ("mcap", "rrd"), 2.0)  # warm up imports and caches
+        for formats in (("mcap",), ("rrd",), ("mcap", "rrd")):
+            out[f"tick_us_{'+'.join(formats)}"] = logging_cost(tmp, formats)
+        out["tick_fraction"] = out["tick_us_mcap+rrd"] / TICK_US
+
+        run = synthetic_run(120.0, windows=[Window(10.0, 40.0, (0.3, 0, 0), (0.05, 0, 0))])
+        t0 = time.perf_counter()
+        write_logs(tmp / "two-min", run.config, run.scene, run.ticks, run.events, run.summary)
+        out["export_2min_s"] = time.perf_counter() - t0
+        out["mcap_MB"] = (tmp / "two-min" / "log.mcap").stat().st_size / 1e6
+        out["rrd_MB"] = (tmp / "two-min" / "log.rrd").stat().st_size / 1e6
+        t0 = time.perf_counter()
+        read_mcap(tmp / "two-min" / "log.mcap")
+        out["read_2min_s"] = time.perf_counter() - t0
+
+        from csa_cli.report.build import ReportOptions, make_report
+
+        dirs = []
+        t0 = time.perf_counter()
+        for task in ("fasteners", "polishing", "layup"):
+            for cond in ("manual", "divisible", "corrective"):
+                for p in range(9):
+                    w = [Window(2.0 + p * 0.3, 6.0 + p * 0.5, (0.2, 0.1, 0), (0.03, 0, 0))]
+                    r = synthetic_run(
+                        20.0, windows=w, condition=cond, task=task, participant=f"P{p:02d}", seed=p
+                    )
+                    dd = tmp / "study" / f"{task}-{cond}-P{p:02d}"
+                    write_logs(
+                        dd, r.config, r.scene, r.ticks, r.events, r.summary, formats=("mcap",)
+                    )
+                    dirs.append(dd)
+        out["setup_81_runs_s"] = time.perf_counter() - t0
+        for figs in (False, True):
+            t0 = time.perf_counter()
+            make_report(
+                dirs,
+                tmp / f"report-{figs}",
+                options=ReportOptions(paired_tests="t", run_figures=figs),
+            )
+            out[f"report_81_s{'_with_run_figures' if figs else ''}"] = time.perf_counter() - t0
+
+    print("logs and report (synthetic runs, 1 kHz)")
+    for k in ("mcap", "rrd", "mcap+rrd"):
+        v = out[f"tick_us_{k}"]
+        print(
+            _row(
+                f"logging per tick, {k}",
+                f"{v:.2f} us",
+                "<= 10 us" if k == "mcap+rrd" else "",
+                v <= 10 if k == "mcap+rrd" else None,
+            )
+        )
+    print(
+        _row(
+            "  as a fraction of a 100 us tick",
+            f"{100 * out['tick_fraction']:.1f} %",
+            "<= 10 %",
+            out["tick_fraction"] <= 0.10,
+        )
+    )
+    print(
+        _row(
+            "export 2-min run (mcap + rrd)",
+            f"{out['export_2min_s']:.2f} s",
+            "<= 2 s",
+            out["export_2min_s"] <= 2.0,
+        )
+    )
+    print(_row("  file sizes mcap / rrd", f"{out['mcap_MB']:.1f} / {out['rrd_MB']:.1f} MB"))
+    print(_row("read_mcap of the 2-min run", f"{out['read_2min_s']:.2f} s"))
+    print(
+        _row(
+            "report, 81 runs x 20 s, no run figures",
+            f"{out['report_81_s']:.2f} s",
+            "<= 10 s",
+            out["report_81_s"] <= 10,
+        )
+    )
+    print(
+        _row(
+            "report, 81 runs x 20 s, with run figures",
+            f"{out['report_81_s_with_run_figures']:.2f} s",
+        )
+    )
+    return out
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,429 @@
+"""RunLogger: what ``csa run`` calls once per tick to write ``log.mcap`` and ``log.rrd``.
+
+``tick`` only appends the record to a list (about 1 us). Every BLOCK_S of run time the
+buffered ticks are turned into columns once and handed to each writer, which writes
+every tick (MCAP ``/csa/tick``, Rerun ``plots/*`` via ``send_columns``) and the 3-D
+channels at their decimated rates (schema.POSE_RATE_HZ, ...). A killed run therefore
+loses at most the last block plus the MCAP chunk being filled.
+"""
+
+from __future__ import annotations
+
+import operator
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import schema as S
+from .jsonutil import json_bytes
+
+_KNOWN = set(S.TICK_FIELD_BY_NAME) | {"links"}
+_MODE_INDEX = {m: i for i, m in enumerate(S.MODES)}
+
+
+@dataclass
+class Block:
+    """Ticks in columns, plus what the decimated channels need (indices into the block)."""
+
+    cols: dict[str, np.ndarray]
+    links: list | None  # per pose sample: (n_links, 7) array or None; None: no links
+    pose_idx: np.ndarray
+    arrow_idx: np.ndarray
+    path_pub_idx: np.ndarray
+    path_points: list[dict[str, np.ndarray]]  # one dict per path_pub_idx entry
+    transitions: list[tuple[int, dict]]  # (index, segment record)
+    events: list[S.Event] = field(default_factory=list)
+
+
+class _Decimator:
+    """Picks the ticks where floor(t * rate) changes (the first tick always)."""
+
+    def __init__(self, rate_hz: float):
+        self.rate = rate_hz
+        self.last: int | None = None
+
+    def pick(self, t: np.ndarray) -> np.ndarray:
+        k = np.floor(t * self.rate + 1e-9).astype(np.int64)
+        prev = np.concatenate([[k[0] - 1 if self.last is None else self.last], k[:-1]])
+        self.last = int(k[-1])
+        return np.flatnonzero(k != prev)
+
+
+class RunLogger:
+    """Write a run's logs as it goes.
+
+    Parameters
+    ----------
+    run_dir : path
+        Directory for ``log.mcap`` and ``log.rrd`` (created).
+    config : mapping
+        The run's configuration (task, model hash, scenario, operator, condition,
+        versions, participant, trial, ...), JSON-serialisable; written verbatim into both
+        logs.
+    scene : Scene, optional
+        Link names, work-piece mesh, fitted-surface mesh.
+    formats : sequence of "mcap", "rrd"
+    rerun_live : None, "spawn" or a ``rerun+http://`` URL
+        Also stream to a Rerun viewer (spawn only works where a viewer is installed).
+    start_time_ns : int, optional
+        Wall-clock time of t = 0 (MCAP log times are start_time_ns + t); default now.
+    block_s : float
+        Run time between writes of the buffered ticks.
+    """
+
+    def __init__(
+        self,
+        run_dir: str | Path,
+        config: Mapping[str, Any],
+        scene: S.Scene | None = None,
+        formats: Sequence[str] = ("mcap", "rrd"),
+        *,
+        rerun_live: str | None = None,
+        start_time_ns: int | None = None,
+        block_s: float = S.BLOCK_S,
+    ):
+        bad = [f for f in formats if f not in ("mcap", "rrd")]
+        if bad or not formats:
+            raise ValueError(
+                f"formats must be a non-empty subset of ('mcap', 'rrd'), got {formats}"
+            )
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.config = dict(config)
+        json_bytes(self.config)  # fail now, not at the end of the run
+        self.scene = scene or S.Scene()
+        self.start_ns = time.time_ns() if start_time_ns is None else int(start_time_ns)
+        self.block_s = float(block_s)
+        self.header = {
+            "format": S.LOG_FORMAT,
+            "config": self.config,
+            "link_names": list(self.scene.link_names),
+            "start_time_ns": self.start_ns,
+            "rates_hz": {
+                "tick": "every tick",
+                "pose": S.POSE_RATE_HZ,
+                "force_arrow": S.FORCE_ARROW_RATE_HZ,
+                "path": S.PATH_RATE_HZ,
+                "path_samples": S.PATH_SAMPLE_HZ,
+            },
+        }
+        self.writers: list = []
+        try:
+            if "mcap" in formats:
+                from .mcap_write import McapLogWriter
+
+                self.writers.append(McapLogWriter(self.run_dir / "log.mcap", self.start_ns))
+            if "rrd" in formats:
+                from .rrd import RrdLogWriter
+
+                rid = str(self.config.get("run_id") or self.run_dir.name)
+                self.writers.append(RrdLogWriter(self.run_dir / "log.rrd", rid, rerun_live))
+        except BaseException:
+            for w in self.writers:
+                w.abort()
+            raise
+        self._rows: list[tuple[float, dict]] = []
+        self._events: list[S.Event] = []
+        self._begun = False
+        self._closed = False
+        self._block_t0: float | None = None
+        self._t_last = 0.0
+        self._n = 0
+        self._seg_key: tuple | None = None
+        self._last_links = None
+        self._pose = _Decimator(S.POSE_RATE_HZ)
+        self._arrow = _Decimator(S.FORCE_ARROW_RATE_HZ)
+        self._path_sample = _Decimator(S.PATH_SAMPLE_HZ)
+        self._path_pub = _Decimator(S.PATH_RATE_HZ)
+        self._path_pending: dict[str, list[np.ndarray]] = {"nominal": [], "executed": []}
+
+    # --- the per-tick API -------------------------------------------------------------
+    def tick(self, t: float, record: Mapping[str, Any] | None = None, **fields: Any) -> None:
+        """Log one control tick at run time ``t`` (s); fields as in ``schema.TICK_FIELDS``
+        plus ``links`` (n_links, 7). Pass them as keywords or as one ``record`` mapping."""
+        if record is not None:
+            fields = {**record, **fields} if fields else record  # the record is not copied
+        self._rows.append((t, fields))
+        if self._block_t0 is None:
+            self._block_t0 = t
+            self._check_keys(fields)
+        elif t - self._block_t0 >= self.block_s:
+            self._flush()
+
+    def event(self, t: float, name: str, detail: Any = None) -> None:
+        """Log an event (segment change, gripper, watchdog, validation, ...)."""
+        json_bytes(detail)
+        self._events.append(S.Event(float(t), str(name), detail))
+
+    def close(self, summary: Mapping[str, Any] | None = None) -> None:
+        """Write what is buffered and the summary, then finish both files. Safe to call
+        twice and from a ``finally`` / Ctrl-C path (``summary=None`` marks the run as
+        ended without a summary)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._flush(final=True)
+            msg = {
+                "summary": dict(summary) if summary is not None else None,
+                "complete": summary is not None,
+                "n_ticks": self._n,
+                "t_end": self._t_last,
+            }
+            if not self._begun:
+                self._begin(0.0)
+            for w in self.writers:
+                w.end(msg, self._t_last)
+        except BaseException:
+            for w in self.writers:
+                try:
+                    w.abort()
+                except Exception:  # noqa: BLE001 - already failing, keep the first error
+                    pass
+            raise
+
+    def __enter__(self) -> RunLogger:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None and not self._closed:
+            self.event(self._t_last, "aborted", {"error": exc_type.__name__})
+        self.close(None)
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    # --- columns in (export of a recorded run) --------------------------------------------
+    def tick_columns(self, columns: Mapping[str, Any]) -> None:
+        """Log many ticks given as columns: ``columns[name]`` of length n per field
+        (``links`` shape (n, n_links, 7), ``correction_variables`` (n, 3) or one triple)."""
+        n = len(columns["t"])
+        t = np.asarray(columns["t"], dtype=float)
+        step = max(1, int(round(self.block_s / np.median(np.diff(t))))) if n > 1 else 1
+        for a in range(0, n, step):
+            b = min(n, a + step)
+            rows = {k: _slice(v, a, b, n) for k, v in columns.items()}
+            self._write_block(self._block_from_columns(rows, b - a))
+
+    # --- internals ---------------------------------------------------------------------
+    def _check_keys(self, fields: Mapping[str, Any]) -> None:
+        unknown = set(fields) - _KNOWN
+        if unknown:
+            raise ValueError(f"unknown tick field(s): {', '.join(sorted(unknown))}")
+
+    def _begin(self, t0: float) -> None:
+        self._begun = True
+        for w in self.writers:
+            w.begin(self.header, self.scene, t0)
+
+    def _flush(self, final: bool = False) -> None:
+        rows, self._rows = self._rows, []
+        self._block_t0 = None
+        if rows:
+            times = [t for t, _r in rows]
+            recs = [r for _t, r in rows]
+            self._check_keys(dict.fromkeys(set().union(recs[0], recs[-1])))
+            n = len(rows)
+            cols = _transpose(recs)
+            cols["t"] = times
+            blk = self._block_from_columns(cols, n)
+        else:
+            blk = None
+        if blk is not None or final or self._events:
+            self._write_block(blk, final=final)
+
+    def _block_from_columns(self, raw: Mapping[str, Any], n: int) -> Block:
+        cols: dict[str, np.ndarray] = {}
+        for f in S.NUMERIC_FIELDS:
+            v = raw.get(f.name)
+            if v is None:
+                dflt = 0 if f.kind == "mode" else S.default_value(f)
+                dtype = float if f.kind == "f8" else np.int64
+                cols[f.name] = np.broadcast_to(np.asarray(dflt, dtype=dtype), (n, *f.shape)).copy()
+                continue
+            if f.kind == "mode":
+                arr = (
+                    np.array([_MODE_INDEX[m] for m in v], dtype=np.int64)
+                    if not isinstance(v, np.ndarray) or v.dtype.kind in "USO"
+                    else np.asarray(v, dtype=np.int64)
+                )
+            elif f.kind == "f8":
+                arr = np.asarray(v, dtype=float)
+            else:
+                arr = np.asarray(v).astype(np.int64)
+            if arr.shape != (n, *f.shape):
+                raise ValueError(
+                    f"tick field {f.name}: expected shape {f.shape} per tick, got "
+                    f"{arr.shape[1:] if arr.ndim else 'a scalar column'}"
+                )
+            cols[f.name] = arr
+        t = cols["t"]
+        # segment transitions (first tick of the run, then every change)
+        names = _per_tick(raw.get("segment_name"), n, False)
+        cvars = _per_tick(raw.get("correction_variables"), n, True)
+        seg = cols["segment"]
+        mode = cols["mode"]
+        transitions = []
+        for i in range(n):
+            key = (int(seg[i]), names[i], int(mode[i]), tuple(cvars[i]))
+            if key != self._seg_key:
+                self._seg_key = key
+                transitions.append(
+                    (
+                        i,
+                        {
+                            "t": float(t[i]),
+                            "segment": key[0],
+                            "segment_name": key[1],
+                            "mode": S.MODES[key[2]],
+                            "correction_variables": list(key[3]),
+                        },
+                    )
+                )
+        pose_idx = self._pose.pick(t)
+        links = None
+        src = raw.get("links")
+        if src is not None:
+            # the run may pass links only on pose ticks (None elsewhere): carry the last
+            last = self._last_links
+            if isinstance(src, np.ndarray):
+                links = list(src[pose_idx])
+                last = src[-1] if n else last
+            else:
+                links = []
+                picked = set(pose_idx.tolist())
+                for i in range(n):
+                    if src[i] is not None:
+                        last = src[i]
+                    if i in picked:
+                        links.append(last)
+            self._last_links = last
+            for lk in links:
+                if lk is not None and np.shape(lk)[-1:] != (7,):
+                    raise ValueError(f"tick field links: expected (n_links, 7), got {np.shape(lk)}")
+            if all(lk is None for lk in links):
+                links = None
+        arrow_idx = self._arrow.pick(t)
+        samples = self._path_sample.pick(t)
+        pub = self._path_pub.pick(t)
+        path_points = []
+        pending = self._path_pending
+        s = 0
+        for p in pub.tolist():
+            upto = np.searchsorted(samples, p, side="right")
+            pending["nominal"].append(cols["nominal_position"][samples[s:upto]])
+            pending["executed"].append(cols["tool_position"][samples[s:upto]])
+            s = upto
+            path_points.append({k: np.concatenate(v) for k, v in pending.items()})
+            self._path_pending = pending = {"nominal": [], "executed": []}
+        pending["nominal"].append(cols["nominal_position"][samples[s:]])
+        pending["executed"].append(cols["tool_position"][samples[s:]])
+        return Block(cols, links, pose_idx, arrow_idx, pub, path_points, transitions)
+
+    def _write_block(self, blk: Block | None, final: bool = False) -> None:
+        if blk is None:
+            if not self._events and not final:
+                return
+            blk = _empty_block()
+        if final and len(blk.cols["t"]):
+            # close the path polylines at the last tick
+            last = len(blk.cols["t"]) - 1
+            pending = self._path_pending
+            pending["nominal"].append(blk.cols["nominal_position"][last:])
+            pending["executed"].append(blk.cols["tool_position"][last:])
+            blk.path_pub_idx = np.append(blk.path_pub_idx, last)
+            blk.path_points.append({k: np.concatenate(v) for k, v in pending.items()})
+            self._path_pending = {"nominal": [], "executed": []}
+        blk.events, self._events = sorted(self._events, key=lambda e: e.t), []
+        if not self._begun:
+            t0 = float(blk.cols["t"][0]) if len(blk.cols["t"]) else 0.0
+            self._begin(t0)
+        if len(blk.cols["t"]):
+            self._n += len(blk.cols["t"])
+            self._t_last = float(blk.cols["t"][-1])
+        for w in self.writers:
+            w.block(blk)
+
+
+def _transpose(rows: list[dict]) -> dict[str, Any]:
+    """Rows (dicts) to columns (sequences); C-speed when every row has the first row's
+    keys (the usual case), else field by field with defaults."""
+    keys = tuple(rows[0])
+    try:
+        values = list(map(operator.itemgetter(*keys), rows))
+    except KeyError:
+        values = None
+    if values is not None and len(keys) > 1 and "t" not in keys:
+        return dict(zip(keys, zip(*values, strict=True), strict=True))
+    cols: dict[str, Any] = {}
+    present = set().union(*rows)
+    for f in S.TICK_FIELDS:
+        if f.name in present:
+            dflt = S.default_value(f)
+            cols[f.name] = [r.get(f.name, dflt) for r in rows]
+    if "links" in present:
+        cols["links"] = [r.get("links") for r in rows]
+    return cols
+
+
+def _slice(v: Any, a: int, b: int, n: int) -> Any:
+    if isinstance(v, (str, tuple)) or v is None:
+        return v
+    if (
+        isinstance(v, np.ndarray)
+        and v.ndim == 1
+        and len(v) == 3
+        and n != 3
+        and v.dtype.kind in "US"
+    ):
+        return tuple(v.tolist())
+    return v[a:b]
+
+
+def _per_tick(v: Any, n: int, triple: bool) -> list:
+    """A per-tick column of names (or of name triples), or one value for every tick."""
+    if v is None:
+        return [("", "", "") if triple else ""] * n
+    if isinstance(v, str):
+        return [v] * n
+    if triple and len(v) == 3 and all(isinstance(x, str) for x in v):
+        return [tuple(v)] * n
+    return [tuple(x) for x in v] if triple else list(v)
+
+
+def _empty_block() -> Block:
+    cols = {}
+    for f in S.NUMERIC_FIELDS:
+        dt = float if f.kind == "f8" else np.int64
+        cols[f.name] = np.zeros((0, *f.shape), dtype=dt)
+    e = np.zeros(0, dtype=np.int64)
+    return Block(cols, None, e, e, e.copy(), [], [])
+
+
+def write_logs(
+    run_dir: str | Path,
+    config: Mapping[str, Any],
+    scene: S.Scene | None,
+    ticks: Mapping[str, Any],
+    events: Iterable[S.Event | tuple] = (),
+    summary: Mapping[str, Any] | None = None,
+    formats: Sequence[str] = ("mcap", "rrd"),
+    start_time_ns: int = 0,
+) -> None:
+    """Export a whole recorded run (columns) to ``log.mcap`` / ``log.rrd`` in one call:
+    for runs converted from a real robot, for tests and for the benchmark."""
+    logger = RunLogger(run_dir, config, scene, formats, start_time_ns=start_time_ns)
+    try:
+        for e in events:
+            e = e if isinstance(e, S.Event) else S.Event(*e)
+            logger.event(e.t, e.name, e.detail)
+        logger.tick_columns(ticks)
+    except BaseException:
+        logger.close(None)
+        raise
+    logger.close(summary)

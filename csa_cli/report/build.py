@@ -1,0 +1,270 @@
+"""``make_report``: read runs (+ TLX), write the report directory atomically."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import CsaError
+from .measures import MeasureOptions
+from .runs import RunMeasures, input_mask, read_run, run_measures
+from .tables import (
+    INPUT,
+    TOTAL,
+    long_csv,
+    run_table,
+    runs_csv,
+    table_csv,
+    table_markdown,
+    table_tex,
+    tests_csv,
+    tlx_table,
+)
+
+CAPTION = "Input and total time for each task. Values denote mean (SD)."
+EXAMPLE_BANNER = (
+    "**EXAMPLE DATA: the NASA-TLX responses are marked as example data; they are not "
+    "study results.**"
+)
+
+
+@dataclass(frozen=True)
+class ReportOptions:
+    measures: MeasureOptions = MeasureOptions()
+    paired_tests: str | None = None  # None, "t" or "wilcoxon"
+    run_figures: bool = True
+
+
+@dataclass
+class ReportResult:
+    out_dir: Path
+    n_runs: int
+    n_incomplete: int
+    warnings: list[str]
+    files: list[str]
+
+
+def make_report(
+    run_dirs: list[str | Path],
+    out_dir: str | Path,
+    tlx_path: str | Path | None = None,
+    options: ReportOptions = ReportOptions(),
+) -> ReportResult:
+    """Read every run (and TLX CSV), then write report.md, table.csv, table.tex,
+    measures.csv, runs.csv, [tlx.csv, tests.csv] and PNG figures into ``out_dir``.
+
+    All input is read and validated before anything is written; the directory is built
+    beside ``out_dir`` and renamed onto it, so a failure leaves no partial report.
+    """
+    out = Path(out_dir)
+    _check_out(out)
+    runs: list[RunMeasures] = []
+    names = _names(run_dirs)
+    for rd, name in zip(run_dirs, names, strict=True):
+        runs.append(run_measures(read_run(rd), name, options.measures))
+    tasks = {r.task for r in runs}
+    tlx = None
+    if tlx_path is not None:
+        from .tlx import read_tlx
+
+        tlx = read_tlx(tlx_path, tasks)
+    warnings = [w for r in runs for w in r.warnings]
+    incomplete = [r for r in runs if not r.complete]
+    if incomplete:
+        warnings.append(
+            f"{len(incomplete)} incomplete run(s) left out of the aggregates: "
+            + ", ".join(r.name for r in incomplete)
+        )
+    table = run_table(runs)
+    ttable = tlx_table(tlx, sorted(tasks)) if tlx else None
+    tests = None
+    if options.paired_tests:
+        from .stats import paired_tests
+
+        vals = []
+        for r in runs:
+            if r.complete:
+                vals.append((r.task, INPUT, r.condition, r.participant, r.input_time_s))
+                vals.append((r.task, TOTAL, r.condition, r.participant, r.total_time_s))
+        if tlx:
+            for x in tlx.responses:
+                vals.append((x.task, "RTLX", x.condition, x.participant, x.raw))
+        tests = paired_tests(vals, options.paired_tests)
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    try:
+        files = _write(tmp, runs, table, ttable, tlx, tests, warnings, options)
+        _swap(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return ReportResult(out, len(runs), len(incomplete), warnings, files)
+
+
+def _names(run_dirs) -> list[str]:
+    names, seen = [], {}
+    for rd in run_dirs:
+        p = Path(rd)
+        base = (p.stem if p.suffix == ".mcap" else p.name) or "run"
+        if p.suffix == ".mcap" and p.stem == "log":
+            base = p.parent.name
+        k = seen.get(base, 0)
+        seen[base] = k + 1
+        names.append(base if k == 0 else f"{base}-{k + 1}")
+    return names
+
+
+def _check_out(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise CsaError("-o", f"'{out}' exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not (out / "report.md").exists():
+        raise CsaError("-o", f"'{out}' is a non-empty directory that is not a csa report")
+
+
+def _swap(tmp: Path, out: Path) -> None:
+    if out.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
+        old.rmdir()
+        os.replace(out, old)
+        try:
+            os.replace(tmp, out)
+        except BaseException:
+            os.replace(old, out)
+            raise
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, out)
+
+
+def _write(tmp, runs, table, ttable, tlx, tests, warnings, options) -> list[str]:
+    from . import figures
+
+    files = {}
+    files["table.csv"] = table_csv(table)
+    files["table.tex"] = table_tex(table, CAPTION)
+    files["measures.csv"] = long_csv(table)
+    files["runs.csv"] = runs_csv(runs)
+    if ttable:
+        files["tlx.csv"] = long_csv(ttable)
+    if tests is not None:
+        files["tests.csv"] = tests_csv(tests)
+    figs = []
+    if table.rows:
+        figures.times_figure(tmp / "times.png", table)
+        figs.append(
+            (
+                "times.png",
+                "Input time and total time per task and condition (mean; error bars are SD).",
+            )
+        )
+    if ttable and ttable.rows:
+        figures.tlx_figure(tmp / "tlx.png", ttable, tlx.example)
+        figs.append(
+            (
+                "tlx.png",
+                "NASA-TLX subscales and raw TLX per task and condition "
+                "(mean; error bars are SD). Lower is better on every scale; the "
+                "performance scale runs from perfect (0) to failure (100)."
+                + (" EXAMPLE DATA, not study results." if tlx.example else ""),
+            )
+        )
+    run_figs = []
+    if options.run_figures:
+        (tmp / "runs").mkdir()
+        for r in runs:
+            fname = f"runs/{r.name}.png"
+            active = input_mask(r.run, r.condition, options.measures)
+            note = (
+                f"{r.task}, {r.condition}, input {r.input_time_s:.2f} s of {r.total_time_s:.2f} s"
+            )
+            figures.run_figure(tmp / fname, r.name, r.run.ticks, active, note)
+            run_figs.append(fname)
+    files["report.md"] = _markdown(
+        runs, table, ttable, tlx, tests, warnings, options, figs, run_figs
+    )
+    for name, text in files.items():
+        (tmp / name).write_text(text, encoding="utf-8")
+    return sorted(list(files) + [f for f, _ in figs] + run_figs)
+
+
+def _markdown(runs, table, ttable, tlx, tests, warnings, options, figs, run_figs) -> str:
+    m = options.measures
+    lines = ["# csa report", ""]
+    if tlx is not None and tlx.example:
+        lines += [EXAMPLE_BANNER, ""]
+    if warnings:
+        lines += ["## Warnings", ""] + [f"- {w}" for w in warnings] + [""]
+    n_ok = sum(r.complete for r in runs)
+    lines += [
+        f"{len(runs)} run(s), {n_ok} complete (only complete runs enter the aggregates).",
+        "",
+        "## Input and total time (Table I)",
+        "",
+        CAPTION + " SD is the sample standard deviation (n - 1); '-' where n < 2.",
+        "",
+        table_markdown(table),
+        "",
+        "Input time (Eq. 8-9): in the corrective condition the device counts as giving "
+        f"input while displaced from neutral by more than d = {m.threshold_d:.4g} of its "
+        "normalised range (5 mm of the Omega 3's ~75 mm half-range by default; a held, "
+        "stationary displacement counts); in the manual and divisible conditions while the "
+        f"hand/device speed exceeds v_alpha = {m.v_alpha:g} m/s after a 2nd-order "
+        f"Butterworth low-pass at {m.filter_hz:g} Hz run forward and backward (zero "
+        "phase). Total time: the time covered by the run's ticks.",
+        "",
+    ]
+    if ttable is not None:
+        lines += ["## NASA-TLX", ""]
+        if tlx.example:
+            lines += [EXAMPLE_BANNER, ""]
+        lines += [
+            "Raw TLX (RTLX) is the mean of the six subscales; weighted TLX is the sum of "
+            "weight x rating over 15 (only where weights were given). Lower is better on "
+            "every scale: performance runs from perfect (0) to failure (100), as in the "
+            "paper.",
+            "",
+            table_markdown(ttable),
+            "",
+        ]
+    if tests is not None:
+        lines += [
+            "## Paired tests",
+            "",
+            "Across participants (trials averaged per "
+            "participant), between each pair of conditions.",
+            "",
+            "| task | measure | conditions | n | test | p | note |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for r in tests:
+            p = "" if not math.isfinite(r["p"]) else f"{r['p']:.3g}"
+            lines.append(
+                f"| {r['task']} | {r['measure']} | {r['a']} vs {r['b']} | {r['n']} | "
+                f"{r['test']} | {p} | {r['note']} |"
+            )
+        lines.append("")
+    if figs:
+        lines += ["## Figures", ""]
+        for f, cap in figs:
+            lines += [f"![{f}]({f})", "", cap, ""]
+    lines += [
+        "## Runs",
+        "",
+        "| run | task | condition | participant | trial | complete | "
+        "input time (s) | total time (s) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in runs:
+        link = f"[{r.name}](runs/{r.name}.png)" if f"runs/{r.name}.png" in run_figs else r.name
+        lines.append(
+            f"| {link} | {r.task} | {r.condition} | {r.participant} | {r.trial} | "
+            f"{'yes' if r.complete else 'NO'} | {r.input_time_s:.2f} | "
+            f"{r.total_time_s:.2f} |"
+        )
+    lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,83 @@
+"""The ``csa report`` command (registered by ``csa_cli.cli`` as ``report``)."""
+
+from __future__ import annotations
+
+import click
+
+from ..errors import CsaError
+
+
+@click.command("report")
+@click.argument("run_dirs", nargs=-1, required=True, type=click.Path())
+@click.option("--tlx", "tlx_path", type=click.Path(), help="NASA-TLX responses (long CSV).")
+@click.option(
+    "-o",
+    "--output",
+    "out_dir",
+    required=True,
+    type=click.Path(file_okay=False),
+    help="Report directory (written whole, or not at all).",
+)
+@click.option(
+    "--threshold-d",
+    type=float,
+    default=None,
+    help="Corrective input threshold d, normalised device units "
+    "[default: 0.0667 = 5 mm of a 75 mm half-range].",
+)
+@click.option(
+    "--v-alpha",
+    type=float,
+    default=0.01,
+    show_default=True,
+    help="Speed threshold for manual/divisible input, m/s.",
+)
+@click.option(
+    "--filter-hz",
+    type=float,
+    default=5.0,
+    show_default=True,
+    help="Low-pass cut-off for the hand/device speed (2nd-order Butterworth, "
+    "zero phase); 0 disables it.",
+)
+@click.option(
+    "--paired-tests",
+    "paired",
+    is_flag=True,
+    help="Paired tests across participants between conditions.",
+)
+@click.option(
+    "--test",
+    "test",
+    type=click.Choice(["t", "wilcoxon"]),
+    default="t",
+    show_default=True,
+    help="Paired test: paired t-test or Wilcoxon signed-rank.",
+)
+@click.option(
+    "--run-figures/--no-run-figures",
+    default=True,
+    show_default=True,
+    help="One time-series PNG per run.",
+)
+def report_cmd(
+    run_dirs, tlx_path, out_dir, threshold_d, v_alpha, filter_hz, paired, test, run_figures
+):
+    """Tables (Markdown, CSV, LaTeX) and figures from run logs RUN_DIR... (+ NASA-TLX)."""
+    from .build import ReportOptions, make_report
+    from .measures import DEFAULT_THRESHOLD_D, MeasureOptions
+
+    d = DEFAULT_THRESHOLD_D if threshold_d is None else threshold_d
+    if not (0 < d < 1.8):
+        raise CsaError("--threshold-d", f"expected a value in (0, 1.8) device units, got {d}")
+    if not (0 < v_alpha < float("inf")):
+        raise CsaError("--v-alpha", f"expected a positive speed in m/s, got {v_alpha}")
+    if not (0 <= filter_hz < float("inf")):
+        raise CsaError("--filter-hz", f"expected a cut-off >= 0 Hz, got {filter_hz}")
+    opts = ReportOptions(
+        MeasureOptions(d, v_alpha, filter_hz), test if paired else None, run_figures
+    )
+    res = make_report(list(run_dirs), out_dir, tlx_path, opts)
+    for w in res.warnings:
+        click.echo(f"warning: {w}", err=True)
+    click.echo(f"report of {res.n_runs} run(s) -> {res.out_dir} ({len(res.files)} files)")

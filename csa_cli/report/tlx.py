@@ -1,0 +1,184 @@
+"""NASA-TLX responses: read a long CSV, validate it, score raw and weighted TLX.
+
+One row per participant x task x condition (x trial). Columns (docs/report.md):
+participant, task, condition, [trial], the six ratings mental, physical, temporal,
+performance, effort, frustration (0-100 in steps of 5; performance runs from perfect (0)
+to failure (100), so lower is better on every scale), and optionally the weights,
+either as six counts ``w_<scale>`` (0-5, summing to 15) or as the 15 pairwise choices
+``pair_<a>_<b>`` whose value is the chosen scale's name. Lines starting with ``#`` are
+comments; a comment containing the word "example", or a column ``example`` that is
+true, marks the file as example data (not study results).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import FormatError
+from ..logs.schema import CONDITIONS
+
+SCALES: tuple[str, ...] = ("mental", "physical", "temporal", "performance", "effort", "frustration")
+PAIRS: tuple[tuple[str, str], ...] = tuple(itertools.combinations(SCALES, 2))
+WEIGHT_COLUMNS = tuple(f"w_{s}" for s in SCALES)
+PAIR_COLUMNS = tuple(f"pair_{a}_{b}" for a, b in PAIRS)
+REQUIRED = ("participant", "task", "condition") + SCALES
+_TRUE = {"1", "true", "yes", "y", "x"}
+
+
+@dataclass(frozen=True)
+class TlxResponse:
+    participant: str
+    task: str
+    condition: str
+    trial: str
+    ratings: dict[str, float]
+    weights: dict[str, int] | None
+    example: bool = False
+
+    @property
+    def raw(self) -> float:
+        """Raw TLX (RTLX): the mean of the six ratings."""
+        return sum(self.ratings[s] for s in SCALES) / 6.0
+
+    @property
+    def weighted(self) -> float | None:
+        """Weighted TLX: sum of weight x rating over 15 (None without weights)."""
+        if self.weights is None:
+            return None
+        return sum(self.weights[s] * self.ratings[s] for s in SCALES) / 15.0
+
+
+@dataclass
+class TlxData:
+    responses: list[TlxResponse]
+    example: bool
+    source: str
+
+
+def weights_from_pairs(choices: dict[tuple[str, str], str]) -> dict[str, int]:
+    """Weights (0-5, sum 15) from the 15 pairwise choices: each scale's number of wins."""
+    w = dict.fromkeys(SCALES, 0)
+    for pair in PAIRS:
+        w[choices[pair]] += 1
+    return w
+
+
+def read_tlx(path: str | Path, tasks: set[str] | None = None) -> TlxData:
+    """Read and validate a TLX CSV; ``tasks``: the task names allowed (those of the runs)."""
+    src = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise FormatError(src, "file not found") from None
+    except IsADirectoryError:
+        raise FormatError(src, "is a directory, expected a CSV file") from None
+    except UnicodeDecodeError:
+        raise FormatError(src, "not a UTF-8 text file") from None
+    lines = text.splitlines()
+    comments = [ln for ln in lines if ln.lstrip().startswith("#")]
+    example = any(re.search(r"\bexample\b", c, re.IGNORECASE) for c in comments)
+    body = "\n".join(ln for ln in lines if not ln.lstrip().startswith("#") and ln.strip())
+    reader = csv.DictReader(io.StringIO(body))
+    header = [h.strip() for h in (reader.fieldnames or [])]
+    if not header:
+        raise FormatError(src, "empty file: expected a header row")
+    reader.fieldnames = header
+    missing = [c for c in REQUIRED if c not in header]
+    if missing:
+        raise FormatError(src, f"missing column(s): {', '.join(missing)}", "header")
+    has_w = [c for c in WEIGHT_COLUMNS if c in header]
+    has_p = [c for c in PAIR_COLUMNS if c in header]
+    if has_w and len(has_w) != 6:
+        miss = [c for c in WEIGHT_COLUMNS if c not in header]
+        raise FormatError(src, f"weight columns incomplete, missing: {', '.join(miss)}", "header")
+    if has_p and len(has_p) != 15:
+        miss = [c for c in PAIR_COLUMNS if c not in header]
+        raise FormatError(src, f"pairwise columns incomplete, missing: {', '.join(miss)}", "header")
+    responses = []
+    seen: dict[tuple, int] = {}
+    for rowno, row in enumerate(reader, start=2):
+        if None in row:
+            raise FormatError(src, "more cells than header columns", f"row {rowno}")
+        where = f"row {rowno}"
+        cells = {k: (v or "").strip() for k, v in row.items()}
+        participant = _nonempty(cells, "participant", src, where)
+        task = _nonempty(cells, "task", src, where)
+        condition = _nonempty(cells, "condition", src, where)
+        if condition not in CONDITIONS:
+            raise FormatError(
+                src,
+                f"unknown condition '{condition}' (expected one of: {', '.join(CONDITIONS)})",
+                f"{where}.condition",
+            )
+        if tasks is not None and task not in tasks:
+            known = ", ".join(sorted(tasks)) or "none"
+            raise FormatError(
+                src, f"unknown task '{task}' (the runs have: {known})", f"{where}.task"
+            )
+        trial = cells.get("trial", "")
+        ratings = {s: _rating(cells[s], src, f"{where}.{s}") for s in SCALES}
+        weights = None
+        if has_w and any(cells[c] for c in WEIGHT_COLUMNS):
+            weights = {s: _weight(cells[f"w_{s}"], src, f"{where}.w_{s}") for s in SCALES}
+            total = sum(weights.values())
+            if total != 15:
+                raise FormatError(src, f"weights must sum to 15, got {total}", f"{where}.w_*")
+        if has_p and any(cells[c] for c in PAIR_COLUMNS):
+            choices = {}
+            for (a, b), col in zip(PAIRS, PAIR_COLUMNS, strict=True):
+                v = cells[col]
+                if v not in (a, b):
+                    raise FormatError(src, f"expected '{a}' or '{b}', got '{v}'", f"{where}.{col}")
+                choices[(a, b)] = v
+            from_pairs = weights_from_pairs(choices)
+            if weights is not None and weights != from_pairs:
+                raise FormatError(
+                    src, "weights w_* disagree with the pairwise choices", f"{where}.w_*"
+                )
+            weights = from_pairs
+        ex = "example" in cells and cells["example"].lower() in _TRUE
+        example = example or ex
+        key = (participant, task, condition, trial)
+        if key in seen:
+            raise FormatError(
+                src,
+                f"duplicate of row {seen[key]} (same participant, task, condition, trial)",
+                where,
+            )
+        seen[key] = rowno
+        responses.append(TlxResponse(participant, task, condition, trial, ratings, weights, ex))
+    if not responses:
+        raise FormatError(src, "no response rows")
+    return TlxData(responses, example, src)
+
+
+def _nonempty(cells: dict, col: str, src: str, where: str) -> str:
+    v = cells.get(col, "")
+    if not v:
+        raise FormatError(src, "empty cell", f"{where}.{col}")
+    return v
+
+
+def _rating(text: str, src: str, field: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise FormatError(src, f"expected a number 0-100, got '{text}'", field) from None
+    if not 0 <= v <= 100 or v % 5:
+        raise FormatError(src, f"expected 0 to 100 in steps of 5, got {text}", field)
+    return v
+
+
+def _weight(text: str, src: str, field: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise FormatError(src, f"expected a whole number 0-5, got '{text}'", field) from None
+    if not 0 <= v <= 5:
+        raise FormatError(src, f"expected a whole number 0-5, got {v}", field)
+    return v

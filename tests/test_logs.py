@@ -1,0 +1,310 @@
+"""Run logs: csa.Tick codec, MCAP and RRD round trips, truncation, killed runs."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from csa_cli.logs import schema as S
+from csa_cli.logs.logger import RunLogger, write_logs
+from csa_cli.logs.mcap_read import check_mcap, read_mcap
+from csa_cli.logs.synthetic import LINK_NAMES, Window, synthetic_run, tick_records
+from csa_cli.logs.tickcodec import MESSAGE_SIZE, decode_block, decode_generic, encode_block
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+NUMERIC = [f.name for f in S.NUMERIC_FIELDS]
+WINDOWS = [Window(0.4, 0.9, (0.3, -0.1, 0.0), (0.04, 0.0, 0.0))]
+
+
+@pytest.fixture(scope="module")
+def run():
+    return synthetic_run(3.0, windows=WINDOWS, seed=3)
+
+
+@pytest.fixture(scope="module")
+def logged(tmp_path_factory, run):
+    """The synthetic run written tick by tick through RunLogger, as csa run does."""
+    d = tmp_path_factory.mktemp("run") / "r"
+    logger = RunLogger(d, run.config, run.scene, start_time_ns=1_700_000_000_000_000_000)
+    for t, rec in tick_records(run):
+        logger.tick(t, rec)
+        if t == 1.2:
+            logger.event(t, "gripper", {"open": True})
+    logger.close(run.summary)
+    return d
+
+
+def expected_column(run, name):
+    v = run.ticks[name]
+    if name == "mode":
+        return np.array([S.MODES.index(m) for m in v])
+    return np.asarray(v)
+
+
+def assert_ticks_equal(cols, run, n=None):
+    for name in NUMERIC:
+        want = expected_column(run, name)[:n]
+        np.testing.assert_array_equal(np.asarray(cols[name]), want, err_msg=name)
+
+
+# --- codec ------------------------------------------------------------------------
+
+
+def test_tick_codec_round_trip_is_exact(run):
+    cols = {k: expected_column(run, k) for k in NUMERIC}
+    data = encode_block(cols)
+    assert len(data) == MESSAGE_SIZE * len(cols["t"])
+    back = decode_block(data)
+    assert back is not None
+    assert_ticks_equal(back, run)
+    assert back["edge_clamped"].sum() == np.count_nonzero(cols["flags"] & 1)
+
+
+def test_generic_decoder_reads_the_same_and_other_encoders(run):
+    cols = {k: expected_column(run, k)[:50] for k in NUMERIC}
+    data = encode_block(cols)
+    msgs = [data[i * MESSAGE_SIZE : (i + 1) * MESSAGE_SIZE] for i in range(50)]
+    back = decode_generic(msgs)
+    for name in NUMERIC:
+        np.testing.assert_array_equal(back[name], cols[name], err_msg=name)
+    # a minimal message from another encoder: only t (field 1) and segment (field 2)
+    other = b"\x09" + np.float64(2.5).tobytes() + b"\x15" + np.int32(-3).tobytes()
+    assert decode_block(other) is None
+    g = decode_generic([other])
+    assert g["t"][0] == 2.5 and g["segment"][0] == -3 and g["force_measured"][0] == 0.0
+
+
+def test_protobuf_schema_decodes_with_mcap_protobuf_support(logged, run):
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    seen = Counter()
+    with open(logged / "log.mcap", "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _s, ch, _m, msg in reader.iter_decoded_messages(
+            topics=[S.TOPIC_TICK, S.TOPIC_TF, S.TOPIC_SCENE, S.TOPIC_PATH]
+        ):
+            seen[ch.topic] += 1
+            if ch.topic == S.TOPIC_TICK and seen[ch.topic] == 1501:
+                assert msg.t == run.ticks["t"][1500]
+                assert list(msg.q) == list(run.ticks["q"][1500])
+                assert msg.mode == 1  # SURFACE
+            if ch.topic == S.TOPIC_TF and seen[ch.topic] == 1:
+                frames = [tf.child_frame_id for tf in msg.transforms]
+                assert frames[: len(LINK_NAMES)] == list(LINK_NAMES)
+                assert "tool" in frames
+            if ch.topic == S.TOPIC_SCENE:
+                ids = [e.id for e in msg.entities]
+                assert ids == ["workpiece", "surface"]
+                assert len(msg.entities[0].triangles[0].points) == len(run.scene.workpiece.vertices)
+    assert seen[S.TOPIC_TICK] == 3000
+    assert seen[S.TOPIC_TF] == 150  # 50 Hz over 3 s
+    assert seen[S.TOPIC_PATH] >= 6  # 2 Hz
+
+
+# --- MCAP round trip -----------------------------------------------------------------
+
+
+def test_mcap_round_trip_every_channel(logged, run):
+    chk = check_mcap(logged / "log.mcap")
+    assert chk.ok, str(chk)
+    assert chk.topics[S.TOPIC_TICK] == 3000
+    assert chk.topics[S.TOPIC_FORCE] == 30  # 10 Hz
+    assert chk.n_chunks > 1
+    data = read_mcap(logged / "log.mcap")
+    assert data.complete and not data.warnings
+    assert data.config == run.config
+    assert data.summary == run.summary
+    assert data.link_names == LINK_NAMES
+    assert_ticks_equal(data.ticks, run)
+    assert list(data.ticks["segment_name"][[0, -1]]) == ["approach", "polish"]
+    assert [(s["segment"], s["mode"], s["correction_variables"]) for s in data.segments] == [
+        (0, "free", ["x", "y", "z"]),
+        (1, "surface", ["u", "v", "force"]),
+    ]
+    assert [(e.t, e.name, e.detail) for e in data.events] == [(1.2, "gripper", {"open": True})]
+
+
+def test_export_and_streaming_write_the_same_ticks(tmp_path, run, logged):
+    write_logs(
+        tmp_path / "x", run.config, run.scene, run.ticks, run.events, run.summary, formats=("mcap",)
+    )
+    a = read_mcap(tmp_path / "x" / "log.mcap")
+    b = read_mcap(logged / "log.mcap")
+    for name in NUMERIC:
+        np.testing.assert_array_equal(a.ticks[name], b.ticks[name], err_msg=name)
+    assert not (tmp_path / "x" / "log.rrd").exists()
+
+
+def test_mcap_log_times_are_start_plus_t(logged):
+    from mcap.reader import make_reader
+
+    with open(logged / "log.mcap", "rb") as f:
+        reader = make_reader(f)
+        stats = reader.get_summary().statistics
+        times = [m.log_time for _s, _c, m in reader.iter_messages(topics=[S.TOPIC_TICK])]
+    assert times[0] == 1_700_000_000_000_000_000
+    assert times[-1] - times[0] == 2_999_000_000
+    assert np.all(np.diff(times) > 0)
+    assert stats.message_start_time == times[0]
+
+
+# --- truncation and killed runs --------------------------------------------------------
+
+
+def test_truncated_mcap_reads_up_to_last_chunk(logged, run, tmp_path):
+    raw = (logged / "log.mcap").read_bytes()
+    for frac in (0.5, 0.8):
+        p = tmp_path / f"cut{frac}.mcap"
+        p.write_bytes(raw[: int(len(raw) * frac)])
+        chk = check_mcap(p)
+        assert not chk.ok and chk.truncated
+        data = read_mcap(p)
+        assert not data.complete
+        assert any("truncated" in w for w in data.warnings)
+        n = data.n_ticks
+        assert 0 < n < 3000
+        assert_ticks_equal(data.ticks, run, n)  # a prefix, every value intact
+
+
+def test_corrupt_chunk_is_reported(logged, tmp_path):
+    raw = bytearray((logged / "log.mcap").read_bytes())
+    raw[len(raw) // 3] ^= 0xFF
+    p = tmp_path / "bad.mcap"
+    p.write_bytes(bytes(raw))
+    chk = check_mcap(p)
+    assert not chk.ok
+    assert chk.problems
+
+
+def test_killed_run_keeps_its_chunks(tmp_path):
+    d = tmp_path / "killed"
+    script = textwrap.dedent(f"""
+        import os, signal, sys
+        sys.path.insert(0, {ROOT!r})
+        from csa_cli.logs.logger import RunLogger
+        from csa_cli.logs.synthetic import synthetic_run, tick_records
+        run = synthetic_run(6.0)
+        logger = RunLogger({str(d)!r}, run.config, run.scene)
+        for t, rec in tick_records(run):
+            logger.tick(t, rec)
+            if t >= 5.5:
+                os.kill(os.getpid(), signal.SIGKILL)
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=120)
+    assert proc.returncode == -signal.SIGKILL
+    data = read_mcap(d / "log.mcap")
+    assert not data.complete
+    assert data.config["condition"] == "corrective"
+    assert 1000 <= data.n_ticks <= 5500
+    np.testing.assert_allclose(np.diff(data.ticks["t"]), 1e-3, atol=1e-12)
+
+
+def test_close_twice_and_context_manager_on_error(tmp_path, run):
+    with pytest.raises(RuntimeError):
+        with RunLogger(tmp_path / "c", run.config, run.scene, formats=("mcap",)) as lg:
+            for t, rec in list(tick_records(run))[:1500]:
+                lg.tick(t, rec)
+            raise RuntimeError("operator pressed stop")
+    lg.close({"late": True})  # no effect after close
+    data = read_mcap(tmp_path / "c" / "log.mcap")
+    assert data.n_ticks == 1500 and data.summary is None and not data.complete
+    assert data.events[-1].name == "aborted"
+    assert check_mcap(tmp_path / "c" / "log.mcap").ok
+
+
+def test_unknown_tick_field_and_bad_shape_are_rejected(tmp_path, run):
+    lg = RunLogger(tmp_path / "u", run.config, formats=("mcap",))
+    with pytest.raises(ValueError, match="unknown tick field"):
+        lg.tick(0.0, forse_measured=1.0)
+    lg2 = RunLogger(tmp_path / "v", run.config, formats=("mcap",))
+    lg2.tick(0.0, input=np.zeros(2))
+    with pytest.raises(ValueError, match="input"):
+        lg2.close({})
+
+
+def test_missing_fields_are_defaults(tmp_path):
+    lg = RunLogger(tmp_path / "m", {"condition": "manual"}, formats=("mcap",))
+    for i in range(10):
+        lg.tick(i * 1e-3, force_measured=float(i))
+    lg.close({"passed": True})
+    data = read_mcap(tmp_path / "m" / "log.mcap")
+    np.testing.assert_array_equal(data.ticks["force_measured"], np.arange(10.0))
+    assert np.all(np.isnan(data.ticks["hand_position"]))
+    assert np.all(data.ticks["segment"] == 0)
+
+
+# --- Rerun ---------------------------------------------------------------------------
+
+
+def test_rrd_round_trip(logged, run):
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(logged / "log.rrd"))
+    rows = Counter()
+    config_text = None
+    input_values = []
+    for chunk in reader.stream():
+        rows[chunk.entity_path] += chunk.num_rows
+        if chunk.entity_path == "/config":
+            batch = chunk.to_record_batch()
+            col = [c for c in batch.schema.names if c.endswith(":text")][0]
+            config_text = batch.column(col).to_pylist()[0][0]
+        if chunk.entity_path == "/plots/input" and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            col = [c for c in batch.schema.names if c.endswith(":scalars")][0]
+            times = batch.column("time").to_numpy()
+            vals = batch.column(col).to_pylist()
+            input_values += list(zip(times, vals, strict=True))
+    header = json.loads(config_text)
+    assert header["config"] == run.config and header["format"] == S.LOG_FORMAT
+    for entity in (
+        "/plots/input",
+        "/plots/correction",
+        "/plots/force/measured",
+        "/plots/force/setpoint",
+        "/plots/rate",
+        "/plots/phase",
+        "/plots/segment",
+        "/plots/flags",
+    ):
+        assert rows[entity] >= 3000, entity
+    assert rows["/world/tool"] >= 150 and rows["/world/force"] == 150
+    for link in LINK_NAMES:
+        assert rows[f"/world/robot/{link}"] >= 150
+    assert rows["/world/surface"] == 1 and rows["/world/workpiece"] == 1
+    pieces = [e for e in rows if e.startswith("/world/path/executed/")]
+    assert len(pieces) >= 3 and rows["/summary"] == 1
+    input_values.sort(key=lambda tv: tv[0])
+    got = np.array([v for _t, v in input_values])
+    np.testing.assert_array_equal(got, run.ticks["input"])
+
+
+def test_links_passed_only_on_pose_ticks(tmp_path, run):
+    """The run computes link poses only when the 50 Hz pose channel needs them."""
+    lg = RunLogger(tmp_path / "l", run.config, run.scene, formats=("mcap",))
+    last_k = None
+    for t, rec in list(tick_records(run))[:1000]:
+        k = int(np.floor(t * S.POSE_RATE_HZ + 1e-9))
+        rec = dict(rec, links=rec["links"] if k != last_k else None)
+        last_k = k
+        lg.tick(t, rec)
+    lg.close({})
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with open(tmp_path / "l" / "log.mcap", "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        tfs = [m for _s, _c, _m, m in reader.iter_decoded_messages(topics=[S.TOPIC_TF])]
+    assert len(tfs) == 50
+    assert all(len(m.transforms) == len(LINK_NAMES) + 3 for m in tfs)
+    want = run.ticks["links"][20 * 7, 3, 0]  # 7th pose sample, link 3, x
+    assert tfs[7].transforms[3].translation.x == want

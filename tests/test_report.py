@@ -1,0 +1,391 @@
+"""csa report: input time (Eq. 8-9), NASA-TLX scoring, tables, golden table, bad input."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import click
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from csa_cli.errors import CsaError
+from csa_cli.logs.logger import write_logs
+from csa_cli.logs.synthetic import Window, synthetic_run
+from csa_cli.report.cli import report_cmd
+from csa_cli.report.measures import (
+    DEFAULT_THRESHOLD_D,
+    MeasureOptions,
+    filtered_speed,
+    input_time,
+    input_time_displacement,
+    input_time_speed,
+    quality_values,
+)
+from csa_cli.report.tlx import PAIRS, SCALES, read_tlx, weights_from_pairs
+
+ROOT = Path(__file__).resolve().parents[1]
+GOLDEN = ROOT / "tests" / "golden"
+HEADER = "participant,task,condition,mental,physical,temporal,performance,effort,frustration"
+
+
+@click.group()
+def group():
+    """A click group like csa's, with the report command registered."""
+
+
+group.add_command(report_cmd, "report")
+
+
+def invoke(args):
+    """Run through click, mapping CsaError to exit 2 as csa's main() does."""
+    result = CliRunner().invoke(group, args)
+    if isinstance(result.exception, CsaError):
+        return 2, f"error: {result.exception.format()}"
+    if result.exception and not isinstance(result.exception, SystemExit):
+        raise result.exception
+    return result.exit_code, result.output
+
+
+def _golden():
+    spec = importlib.util.spec_from_file_location("make_golden", GOLDEN / "make_golden.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("golden")
+    return root, _golden().golden_runs(root / "runs")
+
+
+# --- input time --------------------------------------------------------------------
+
+
+def test_default_threshold_is_5mm_of_75mm():
+    assert DEFAULT_THRESHOLD_D == pytest.approx(0.005 / 0.075)
+
+
+def test_displacement_held_counts_still_device_does_not():
+    t = np.arange(3000) * 1e-3
+    x = np.zeros((3000, 3))
+    x[500:1500, 1] = 0.5  # held, stationary displacement: 1.0 s of input
+    x[2000:2400, 0] = 0.05  # below d = 0.0667: not input
+    assert input_time_displacement(t, x, DEFAULT_THRESHOLD_D) == pytest.approx(1.0)
+    stale = np.zeros(3000, bool)
+    stale[500:700] = True  # stale samples never count
+    assert input_time_displacement(t, x, DEFAULT_THRESHOLD_D, ~stale) == pytest.approx(0.8)
+    assert input_time_displacement(t, np.zeros((3000, 3)), DEFAULT_THRESHOLD_D) == 0.0
+
+
+def test_speed_criterion_moving_counts_held_displacement_does_not():
+    t = np.arange(4000) * 1e-3
+    v = np.zeros((4000, 3))
+    v[1000:2000, 0] = 0.05  # 1 s at 5 cm/s, then held still 5 cm away
+    pos = np.cumsum(v, axis=0) * 1e-3
+    # threshold at half the speed: a zero-phase filter's edges cross it at the true edges
+    assert input_time_speed(t, pos, 0.025, 5.0) == pytest.approx(1.0, abs=0.004)
+    # at the paper's 0.01 m/s the 5 Hz filter widens each edge by ~30 ms
+    assert input_time_speed(t, pos, 0.01, 5.0) == pytest.approx(1.06, abs=0.02)
+    assert input_time_speed(t, np.full((4000, 3), 0.05), 0.01, 5.0) == 0.0
+
+
+def test_filter_is_zero_phase_and_can_be_disabled():
+    t = np.arange(2000) * 1e-3
+    pos = np.zeros((2000, 3))
+    pos[:, 0] = np.where(t < 1.0, 0.0, 0.1 * (t - 1.0))
+    speed = filtered_speed(t, pos, 5.0)
+    assert speed[1000] == pytest.approx(0.05, abs=0.003)  # half-way at the kink: no lag
+    raw = filtered_speed(t, pos, 0.0)
+    assert raw[1500] == pytest.approx(0.1) and raw[500] == 0.0
+
+
+def test_input_time_of_synthetic_runs_per_condition():
+    w = [Window(0.5, 1.25, (0.4, 0.0, 0.0), (0.05, 0.0, 0.0))]
+    opts = MeasureOptions()
+    cor = synthetic_run(2.0, windows=w, condition="corrective")
+    assert input_time(cor.ticks, cor.config, "corrective", opts)[0] == pytest.approx(0.75)
+    man = synthetic_run(2.0, windows=w, condition="manual")
+    opts_half = MeasureOptions(v_alpha=0.025)
+    assert input_time(man.ticks, man.config, "manual", opts_half)[0] == pytest.approx(
+        0.75, abs=0.005
+    )
+    # without a hand position, the device axes x 75 mm are used
+    ticks = dict(man.ticks, hand_position=np.full((2000, 3), np.nan))
+    t_in, note = input_time(ticks, man.config, "divisible", opts)
+    assert "0.075" in note
+    # the steps onto and off the displacement are movement; holding it (0.75 s) is not
+    assert 0.1 < t_in < 0.65
+
+
+def test_quality_values_flatten():
+    q = quality_values(
+        {
+            "passed": False,
+            "quality": {
+                "inserted": [True, False, True],
+                "lateral_mm": [1.0, 3.0],
+                "peak": 12,
+                "note": "x",
+                "cov": {"a": 0.5},
+            },
+        }
+    )
+    assert q == {
+        "passed": 0.0,
+        "inserted": pytest.approx(2 / 3),
+        "lateral_mm": 2.0,
+        "peak": 12.0,
+        "cov.a": 0.5,
+    }
+
+
+# --- NASA-TLX ------------------------------------------------------------------------
+
+
+def test_tlx_raw_and_weighted_by_hand(tmp_path):
+    w = "w_mental,w_physical,w_temporal,w_performance,w_effort,w_frustration"
+    p = tmp_path / "tlx.csv"
+    p.write_text(
+        f"{HEADER},{w}\nP1,layup,corrective,50,40,30,20,10,5,5,4,3,2,1,0\n"
+        f"P1,layup,manual,100,0,0,0,0,0,,,,,,\n"
+    )
+    r = read_tlx(p).responses
+    assert r[0].raw == pytest.approx(155 / 6)
+    # (5*50 + 4*40 + 3*30 + 2*20 + 1*10 + 0*5) / 15 = 550 / 15
+    assert r[0].weighted == pytest.approx(550 / 15)
+    assert r[1].raw == pytest.approx(100 / 6) and r[1].weighted is None
+
+
+def test_tlx_pairwise_choices(tmp_path):
+    # mental wins all its 5 pairs, physical 4, ..., frustration none
+    choice = {pair: pair[0] for pair in PAIRS}
+    assert weights_from_pairs(choice) == dict(zip(SCALES, [5, 4, 3, 2, 1, 0], strict=True))
+    cols = ",".join(f"pair_{a}_{b}" for a, b in PAIRS)
+    vals = ",".join(choice[pair] for pair in PAIRS)
+    p = tmp_path / "tlx.csv"
+    p.write_text(
+        f"# example data, not study results\n{HEADER},{cols}\n"
+        f"P1,layup,corrective,50,40,30,20,10,5,{vals}\n"
+    )
+    data = read_tlx(p)
+    assert data.example
+    assert data.responses[0].weighted == pytest.approx(550 / 15)
+
+
+@pytest.mark.parametrize(
+    "row, extra, match",
+    [
+        ("P1,layup,corrective,50,40,30,20,10", "", "missing column"),
+        ("P1,layup,corrective,50,40,30,20,10,105", "", "0 to 100 in steps of 5"),
+        ("P1,layup,corrective,50,40,30,20,10,42", "", "steps of 5"),
+        ("P1,layup,shared,50,40,30,20,10,5", "", "unknown condition 'shared'"),
+        ("P1,layp,corrective,50,40,30,20,10,5", "", "unknown task 'layp'"),
+        ("P1,layup,corrective,50,40,30,20,10,5,5,5,5,0,0,1", "w", "sum to 15"),
+    ],
+)
+def test_tlx_bad_input(tmp_path, row, extra, match):
+    header = HEADER
+    if match == "missing column":
+        header = HEADER.rsplit(",", 1)[0]
+    if extra == "w":
+        header += ",w_mental,w_physical,w_temporal,w_performance,w_effort,w_frustration"
+    p = tmp_path / "tlx.csv"
+    p.write_text(f"{header}\n{row}\n")
+    with pytest.raises(CsaError, match=match) as exc:
+        read_tlx(p, tasks={"layup"})
+    assert str(p) in exc.value.format()
+
+
+# --- the report ------------------------------------------------------------------------
+
+
+def test_golden_table(runs, tmp_path):
+    _root, dirs = runs
+    code, out = invoke(["report", *map(str, dirs), "-o", str(tmp_path / "r"), "--no-run-figures"])
+    assert code == 0, out
+    assert (tmp_path / "r" / "table.csv").read_text() == (GOLDEN / "table.csv").read_text()
+
+
+def test_full_report_with_tlx_tests_and_figures(runs, tmp_path):
+    _root, dirs = runs
+    lines = ["# example responses (made up for the test)", HEADER + ",trial"]
+    for i, p in enumerate(("P01", "P02")):
+        for task in ("polishing", "layup"):
+            for j, c in enumerate(("manual", "divisible", "corrective")):
+                v = [5 * ((i + j + k) % 20) for k in range(6)]
+                lines.append(f"{p},{task},{c},{','.join(map(str, v))},1")
+    (tmp_path / "tlx.csv").write_text("\n".join(lines) + "\n")
+    out_dir = tmp_path / "rep"
+    code, out = invoke(
+        [
+            "report",
+            *map(str, dirs[:6]),
+            "--tlx",
+            str(tmp_path / "tlx.csv"),
+            "-o",
+            str(out_dir),
+            "--paired-tests",
+            "--test",
+            "wilcoxon",
+        ]
+    )
+    assert code == 0, out
+    names = {p.name for p in out_dir.iterdir()}
+    assert {
+        "report.md",
+        "table.csv",
+        "table.tex",
+        "tlx.csv",
+        "tests.csv",
+        "tlx.png",
+        "times.png",
+        "runs",
+    } <= names
+    assert len(list((out_dir / "runs").glob("*.png"))) == 6
+    md = (out_dir / "report.md").read_text()
+    assert "EXAMPLE DATA" in md and "error bars are SD" in md
+    # declared condition order, not alphabetical
+    head = (out_dir / "table.csv").read_text().splitlines()[0]
+    assert head == "task,measure,manual,divisible,corrective"
+    tex = (out_dir / "table.tex").read_text()
+    assert r"\begin{tabular}{llccc}" in tex and "Input time (s)" in tex
+    tests = (out_dir / "tests.csv").read_text().splitlines()
+    assert tests[0].startswith("task,measure,condition_a,condition_b,n,test")
+    assert any(",RTLX," in ln for ln in tests)
+    png = (out_dir / "tlx.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_truncated_run_is_reported_not_aggregated(runs, tmp_path):
+    _root, dirs = runs
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    run = synthetic_run(4.0, condition="corrective", task="polishing")
+    write_logs(
+        tmp_path / "long",
+        run.config,
+        run.scene,
+        run.ticks,
+        run.events,
+        run.summary,
+        formats=("mcap",),
+    )
+    raw = (tmp_path / "long" / "log.mcap").read_bytes()
+    (cut / "log.mcap").write_bytes(raw[: len(raw) * 2 // 3])
+    result = CliRunner().invoke(
+        group, ["report", str(dirs[0]), str(cut), "-o", str(tmp_path / "r"), "--no-run-figures"]
+    )
+    assert result.exit_code == 0, result.output
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert "truncated" in md and "incomplete run(s) left out" in md
+    assert "| cut | polishing | corrective |" in md and "| NO |" in md
+    table = (tmp_path / "r" / "table.csv").read_text()
+    assert table.splitlines()[:2] == ["task,measure,corrective", "polishing,runs (n),1"]
+    runs_csv = (tmp_path / "r" / "runs.csv").read_text()
+    assert [ln.split(",")[5] for ln in runs_csv.splitlines()[1:]] == ["yes", "no"]
+
+
+@pytest.mark.parametrize("case", ["missing", "no_log", "corrupt", "not_mcap", "condition"])
+def test_bad_runs_exit_2_without_output(runs, tmp_path, case):
+    _root, dirs = runs
+    bad = tmp_path / "bad"
+    if case == "no_log":
+        bad.mkdir()
+    elif case in ("corrupt", "not_mcap"):
+        bad.mkdir()
+        data = b"\x89MCAP0\r\n" + b"\x00" * 40 if case == "corrupt" else b"hello"
+        (bad / "log.mcap").write_bytes(data)
+    elif case == "condition":
+        run = synthetic_run(1.0, condition="shared")
+        write_logs(bad, run.config, run.scene, run.ticks, formats=("mcap",))
+    out = tmp_path / "r"
+    code, msg = invoke(["report", str(dirs[0]), str(bad), "-o", str(out)])
+    assert code == 2
+    assert msg.startswith("error: ") and "\n" not in msg.strip()
+    want = {
+        "missing": "no such run directory",
+        "no_log": "no log.mcap",
+        "corrupt": "config",
+        "not_mcap": "not an MCAP file",
+        "condition": "unknown condition 'shared'",
+    }[case]
+    assert want in msg
+    assert not out.exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".r.")]
+
+
+def test_failed_report_keeps_previous_report(runs, tmp_path):
+    _root, dirs = runs
+    out = tmp_path / "r"
+    assert invoke(["report", str(dirs[0]), "-o", str(out), "--no-run-figures"])[0] == 0
+    before = (out / "table.csv").read_text()
+    (tmp_path / "tlx.csv").write_text(HEADER + "\nP1,polishing,manual,1,2,3,4,5,6\n")
+    code, msg = invoke(["report", str(dirs[1]), "--tlx", str(tmp_path / "tlx.csv"), "-o", str(out)])
+    assert code == 2 and "steps of 5" in msg
+    assert (out / "table.csv").read_text() == before
+
+
+def test_bad_options():
+    code, msg = invoke(["report", "x", "-o", "y", "--v-alpha", "-1"])
+    assert code == 2 and "--v-alpha" in msg
+
+
+def test_real_subprocess(runs, tmp_path):
+    _root, dirs = runs
+    script = (
+        "import sys; import csa_cli.cli as c; from csa_cli.report.cli import report_cmd;"
+        "c.cli.add_command(report_cmd, 'report'); sys.exit(c.main(sys.argv[1:]))"
+    )
+    ok = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            script,
+            "report",
+            str(dirs[0]),
+            str(dirs[1]),
+            "-o",
+            str(tmp_path / "r"),
+            "--no-run-figures",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
+    assert ok.returncode == 0, ok.stderr
+    assert (tmp_path / "r" / "report.md").exists()
+    bad = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            script,
+            "report",
+            str(tmp_path / "nope"),
+            "-o",
+            str(tmp_path / "r2"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
+    assert bad.returncode == 2
+    assert bad.stderr.strip() == f"error: {tmp_path / 'nope'}: no such run directory"
+
+
+def test_heavy_modules_not_imported_at_help_time():
+    code = (
+        "import sys, csa_cli.cli, csa_cli.report.cli, csa_cli.logs.schema, "
+        "csa_cli.logs.logger; heavy = [m for m in ('rerun', 'mcap', 'foxglove', "
+        "'matplotlib', 'scipy.stats') if m in sys.modules]; print(heavy)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60
+    )
+    assert out.stdout.strip() == "[]", out.stderr
