@@ -15,7 +15,14 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-BENCHES = ["bench_surface", "bench_dmp", "bench_executor", "bench_sim"]
+BENCHES = [
+    "bench_surface",
+    "bench_dmp",
+    "bench_executor",
+    "bench_sim",
+    "bench_logs",
+    "bench_devices",
+]
 
 
 def main() -> int:

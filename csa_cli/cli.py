@@ -144,6 +144,124 @@ def learn_cmd(task, output, demos, plot, as_json):
         )
 
 
+@cli.command("run")
+@click.argument("model", type=click.Path(dir_okay=False))
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(file_okay=False),
+    help="Run directory to write (summary.json, input.csv, log.mcap, log.rrd).",
+)
+@click.option(
+    "--trace",
+    type=click.Path(dir_okay=False),
+    help="Operator input from a recorded csa.trace/1 file.",
+)
+@click.option(
+    "--operator",
+    type=click.Choice(["expert"]),
+    help="A simulated operator: 'expert' knows the scenario's injected errors.",
+)
+@click.option(
+    "--condition",
+    default="corrective",
+    show_default=True,
+    type=click.Choice(["corrective", "divisible", "manual"]),
+)
+@click.option(
+    "--seed", default=0, show_default=True, type=int, help="Seed of the simulated operator's noise."
+)
+@click.option(
+    "--reaction-delay",
+    default=0.25,
+    show_default=True,
+    type=float,
+    help="Simulated operator's reaction delay (s).",
+)
+@click.option(
+    "--noise",
+    default=0.02,
+    show_default=True,
+    type=float,
+    help="Simulated operator's input noise (device units, std).",
+)
+@click.option(
+    "--gain",
+    default=1.0,
+    show_default=True,
+    type=float,
+    help="Simulated operator's gain (1: exact corrections).",
+)
+@click.option("--strict", is_flag=True, help="Refuse trace values outside [-1, 1] (default: clip).")
+@click.option("--gui", is_flag=True, help="Show the pybullet GUI (default: headless DIRECT).")
+@click.option("--no-logs", is_flag=True, help="Skip log.mcap and log.rrd.")
+@click.option("--participant", default=None, help="Participant label for the report.")
+@click.option("--trial", default=None, type=int, help="Trial number for the report.")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
+def run_cmd(
+    model,
+    output,
+    trace,
+    operator,
+    condition,
+    seed,
+    reaction_delay,
+    noise,
+    gain,
+    strict,
+    gui,
+    no_logs,
+    participant,
+    trial,
+    as_json,
+):
+    """Run MODEL in the simulated cell (pybullet, Franka Panda) with an operator
+    correcting it: from a recorded --trace or a simulated --operator."""
+    import sys as _sys
+
+    from .operators.expert import ExpertConfig
+    from .run import RunOptions, run_task
+
+    for name, value, lo in (
+        ("--reaction-delay", reaction_delay, 0.0),
+        ("--noise", noise, 0.0),
+        ("--gain", gain, 0.0),
+    ):
+        if not (value >= lo and value < float("inf")):
+            raise CsaError(name, f"expected a finite value >= {lo:g}, got {value}")
+    opts = RunOptions(
+        condition=condition, trace=trace, operator=operator,
+        expert=ExpertConfig(reaction_delay=reaction_delay, gain=gain, noise=noise, seed=seed),
+        strict=strict, gui=gui, formats=() if no_logs else ("mcap", "rrd"),
+        participant=participant, trial=trial, progress=_sys.stderr.isatty() and not as_json,
+    )  # fmt: skip
+    s = run_task(model, output, opts)
+    if as_json:
+        click.echo(json.dumps({k: v for k, v in s.items() if k != "config"}, sort_keys=True))
+        return
+    q = s["quality"]
+    verdict = "n/a" if q is None else ("passed" if q["passed"] else "FAILED")
+    click.echo(
+        f"ran {s['task']} ({s['condition']}) -> {output}\n"
+        f"  total time {s['total_time_s']:.2f} s, input time {s['input_time_s'] or 0:.2f} s, "
+        f"{s['real_time_factor']:.1f}x real time\n"
+        f"  quality: {verdict} " + (json.dumps({k: v for k, v in q.items() if k != 'passed'})
+                                     if q else "")
+    )  # fmt: skip
+
+
+def _register_subgroups() -> None:
+    from .devices.cli import device
+    from .report.cli import report_cmd
+
+    cli.add_command(device, "device")
+    cli.add_command(report_cmd, "report")
+
+
+_register_subgroups()
+
+
 def main(argv=None) -> int:
     """Entry point: run the CLI, turning CsaError into ``error: ...`` and exit 2."""
     try:

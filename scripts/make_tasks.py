@@ -33,8 +33,8 @@ from csa_cli.files.surface_file import load_surface  # noqa: E402
 from csa_cli.files.yamlio import dump_yaml  # noqa: E402
 
 DOWN = [1.0, 0.0, 0.0, 0.0]  # tool z pointing down (180 deg about x), [x, y, z, w]
-COWLING_AT = [0.55, 0.0, 0.0]
-WING_AT = [0.55, 0.0, 0.0]
+COWLING_AT = [0.5, 0.0, 0.15]  # on a 15 cm fixture, so the arm is not folded
+WING_AT = [0.5, 0.0, 0.15]
 STANDOFF = 0.004  # approaches end this far above the surface (on-loading closes it)
 
 
@@ -148,7 +148,7 @@ def polishing() -> dict:
     surf = world_surface("cowling", COWLING_AT)
     heading = [1.0, 0.0, 0.0]
     centres = [(0.36, 0.5), (0.5, 0.5), (0.64, 0.5)]
-    radius, per_circle, t_circle, force = 0.12, 12, 4.2, 5.0
+    radius, per_circle, t_circle, force = 0.12, 12, 6.0, 5.0
     doc = header(
         "polishing",
         "Polish the exterior of the cowling with three overlapping circles at a light, "
@@ -193,9 +193,11 @@ def polishing() -> dict:
     doc["dmp"] = {"n_basis": 100}
     doc["segments"] = segs
     doc["scenario"] = {
-        "marked_region": {"center_uv": [0.5, 0.62], "radius_uv": 0.05},
-        "work_to_clear_normal": 2.0,  # N m per cm^2 of pad footprint, see csa_cli/sim
-        "work_to_clear_marked": 6.0,
+        "marked_region": {"center_uv": [0.5, 0.62], "radius_uv": 0.03},
+        # work (force x sliding distance, N m) a surface cell needs under the pad: one
+        # nominal pass at 5 N over a cell gives ~0.15 N m, the marked region needs 3x
+        "work_to_clear_normal": 0.08,
+        "work_to_clear_marked": 0.3,
         "pad_radius": 0.015,
     }
     return doc
@@ -243,7 +245,7 @@ def layup() -> dict:
     doc["segments"] = segs
     doc["scenario"] = {
         "layup_area_uv": [[0.06, 0.06], [0.94, 0.94]],
-        "roller_width": 0.08,
+        "roller_width": 0.05,  # effective pressing width of the 80 mm roller
         "min_pressure": 10.0,
         "misaligned_segment": f"roll_{misaligned}",
         "misalignment_uv": [offset, 0.0],

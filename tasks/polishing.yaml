@@ -5,7 +5,7 @@ description: Polish the exterior of the cowling with three overlapping circles a
 surface: ../surfaces/cowling.surface.yaml
 workpiece:
   mesh: ../surfaces/cowling.stl
-  position: [0.55, 0.0, 0.0]
+  position: [0.5, 0.0, 0.15]
   orientation: [0.0, 0.0, 0.0, 1.0]
 robot: panda
 tool:
@@ -26,10 +26,10 @@ segments:
     position: [0.4, 0.0, 0.35]
     orientation: [1.0, 0.0, 0.0, 0.0]
   - t: 1.2
-    position: [0.541136, 0.0, 0.163148]
+    position: [0.491136, 0.0, 0.313148]
     orientation: [0.999848, 0.0, 0.017443, 0.0]
   - t: 2.2
-    position: [0.541136, 0.0, 0.113148]
+    position: [0.491136, 0.0, 0.263148]
     orientation: [0.999848, 0.0, 0.017443, 0.0]
   corrections:
     scale:
@@ -46,43 +46,43 @@ segments:
   - t: 0.0
     uv: [0.48, 0.5]
     force: 5.0
-  - t: 0.35
+  - t: 0.5
     uv: [0.463923, 0.56]
     force: 5.0
-  - t: 0.7
+  - t: 1.0
     uv: [0.42, 0.603923]
     force: 5.0
-  - t: 1.05
+  - t: 1.5
     uv: [0.36, 0.62]
     force: 5.0
-  - t: 1.4
+  - t: 2.0
     uv: [0.3, 0.603923]
     force: 5.0
-  - t: 1.75
+  - t: 2.5
     uv: [0.256077, 0.56]
     force: 5.0
-  - t: 2.1
+  - t: 3.0
     uv: [0.24, 0.5]
     force: 5.0
-  - t: 2.45
+  - t: 3.5
     uv: [0.256077, 0.44]
     force: 5.0
-  - t: 2.8
+  - t: 4.0
     uv: [0.3, 0.396077]
     force: 5.0
-  - t: 3.15
+  - t: 4.5
     uv: [0.36, 0.38]
     force: 5.0
-  - t: 3.5
+  - t: 5.0
     uv: [0.42, 0.396077]
     force: 5.0
-  - t: 3.85
+  - t: 5.5
     uv: [0.463923, 0.44]
     force: 5.0
-  - t: 4.2
+  - t: 6.0
     uv: [0.48, 0.5]
     force: 5.0
-  - t: 5.0
+  - t: 6.8
     uv: [0.62, 0.5]
     force: 5.0
   corrections:
@@ -104,43 +104,43 @@ segments:
   - t: 0.0
     uv: [0.62, 0.5]
     force: 5.0
-  - t: 0.35
+  - t: 0.5
     uv: [0.603923, 0.56]
     force: 5.0
-  - t: 0.7
+  - t: 1.0
     uv: [0.56, 0.603923]
     force: 5.0
-  - t: 1.05
+  - t: 1.5
     uv: [0.5, 0.62]
     force: 5.0
-  - t: 1.4
+  - t: 2.0
     uv: [0.44, 0.603923]
     force: 5.0
-  - t: 1.75
+  - t: 2.5
     uv: [0.396077, 0.56]
     force: 5.0
-  - t: 2.1
+  - t: 3.0
     uv: [0.38, 0.5]
     force: 5.0
-  - t: 2.45
+  - t: 3.5
     uv: [0.396077, 0.44]
     force: 5.0
-  - t: 2.8
+  - t: 4.0
     uv: [0.44, 0.396077]
     force: 5.0
-  - t: 3.15
+  - t: 4.5
     uv: [0.5, 0.38]
     force: 5.0
-  - t: 3.5
+  - t: 5.0
     uv: [0.56, 0.396077]
     force: 5.0
-  - t: 3.85
+  - t: 5.5
     uv: [0.603923, 0.44]
     force: 5.0
-  - t: 4.2
+  - t: 6.0
     uv: [0.62, 0.5]
     force: 5.0
-  - t: 5.0
+  - t: 6.8
     uv: [0.76, 0.5]
     force: 5.0
   corrections:
@@ -159,40 +159,40 @@ segments:
   - t: 0.0
     uv: [0.76, 0.5]
     force: 5.0
-  - t: 0.35
+  - t: 0.5
     uv: [0.743923, 0.56]
     force: 5.0
-  - t: 0.7
+  - t: 1.0
     uv: [0.7, 0.603923]
     force: 5.0
-  - t: 1.05
+  - t: 1.5
     uv: [0.64, 0.62]
     force: 5.0
-  - t: 1.4
+  - t: 2.0
     uv: [0.58, 0.603923]
     force: 5.0
-  - t: 1.75
+  - t: 2.5
     uv: [0.536077, 0.56]
     force: 5.0
-  - t: 2.1
+  - t: 3.0
     uv: [0.52, 0.5]
     force: 5.0
-  - t: 2.45
+  - t: 3.5
     uv: [0.536077, 0.44]
     force: 5.0
-  - t: 2.8
+  - t: 4.0
     uv: [0.58, 0.396077]
     force: 5.0
-  - t: 3.15
+  - t: 4.5
     uv: [0.64, 0.38]
     force: 5.0
-  - t: 3.5
+  - t: 5.0
     uv: [0.7, 0.396077]
     force: 5.0
-  - t: 3.85
+  - t: 5.5
     uv: [0.743923, 0.44]
     force: 5.0
-  - t: 4.2
+  - t: 6.0
     uv: [0.76, 0.5]
     force: 5.0
   corrections:
@@ -206,10 +206,10 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.659592, 0.0, 0.084002]
+    position: [0.609592, 0.0, 0.234002]
     orientation: [0.974373, -0.0, -0.22494, 0.0]
   - t: 1.5
-    position: [0.659592, 0.0, 0.184002]
+    position: [0.609592, 0.0, 0.334002]
     orientation: [0.974373, -0.0, -0.22494, 0.0]
   corrections:
     scale:
@@ -223,7 +223,7 @@ segments:
 scenario:
   marked_region:
     center_uv: [0.5, 0.62]
-    radius_uv: 0.05
-  work_to_clear_normal: 2.0
-  work_to_clear_marked: 6.0
+    radius_uv: 0.03
+  work_to_clear_normal: 0.08
+  work_to_clear_marked: 0.3
   pad_radius: 0.015

@@ -5,7 +5,7 @@ description: Pick three 6.35 mm rivets from a holder and insert each into its ho
 surface: ../surfaces/cowling.surface.yaml
 workpiece:
   mesh: ../surfaces/cowling.stl
-  position: [0.55, 0.0, 0.0]
+  position: [0.5, 0.0, 0.15]
   orientation: [0.0, 0.0, 0.0, 1.0]
 robot: panda
 tool:
@@ -70,7 +70,7 @@ segments:
   - t: 0.0
     position: [0.42, -0.3, 0.16]
   - t: 2.5
-    position: [0.55, -0.09, 0.209303]
+    position: [0.5, -0.09, 0.359303]
   corrections:
     scale:
       x: 0.01
@@ -81,9 +81,9 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.55, -0.09, 0.209303]
+    position: [0.5, -0.09, 0.359303]
   - t: 3.0
-    position: [0.55, -0.09, 0.127303]
+    position: [0.5, -0.09, 0.277303]
   corrections:
     scale:
       x: 0.01
@@ -97,9 +97,9 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.55, -0.09, 0.127303]
+    position: [0.5, -0.09, 0.277303]
   - t: 1.0
-    position: [0.55, -0.09, 0.209303]
+    position: [0.5, -0.09, 0.359303]
   corrections:
     scale:
       x: 0.0
@@ -110,7 +110,7 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.55, -0.09, 0.209303]
+    position: [0.5, -0.09, 0.359303]
     orientation: [1.0, 0.0, 0.0, 0.0]
   - t: 2.0
     position: [0.42, -0.34, 0.16]
@@ -159,7 +159,7 @@ segments:
   - t: 0.0
     position: [0.42, -0.34, 0.16]
   - t: 2.5
-    position: [0.55, 0.0, 0.209303]
+    position: [0.5, 0.0, 0.359303]
   corrections:
     scale:
       x: 0.01
@@ -170,9 +170,9 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.55, 0.0, 0.209303]
+    position: [0.5, 0.0, 0.359303]
   - t: 3.0
-    position: [0.55, 0.0, 0.127303]
+    position: [0.5, 0.0, 0.277303]
   corrections:
     scale:
       x: 0.01
@@ -186,9 +186,9 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.55, 0.0, 0.127303]
+    position: [0.5, 0.0, 0.277303]
   - t: 1.0
-    position: [0.55, 0.0, 0.209303]
+    position: [0.5, 0.0, 0.359303]
   corrections:
     scale:
       x: 0.0
@@ -199,7 +199,7 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.55, 0.0, 0.209303]
+    position: [0.5, 0.0, 0.359303]
     orientation: [1.0, 0.0, 0.0, 0.0]
   - t: 2.0
     position: [0.42, -0.38, 0.16]
@@ -248,7 +248,7 @@ segments:
   - t: 0.0
     position: [0.42, -0.38, 0.16]
   - t: 2.5
-    position: [0.55, 0.09, 0.209303]
+    position: [0.5, 0.09, 0.359303]
   corrections:
     scale:
       x: 0.01
@@ -259,9 +259,9 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.55, 0.09, 0.209303]
+    position: [0.5, 0.09, 0.359303]
   - t: 3.0
-    position: [0.55, 0.09, 0.127303]
+    position: [0.5, 0.09, 0.277303]
   corrections:
     scale:
       x: 0.01
@@ -275,9 +275,9 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.55, 0.09, 0.127303]
+    position: [0.5, 0.09, 0.277303]
   - t: 1.0
-    position: [0.55, 0.09, 0.209303]
+    position: [0.5, 0.09, 0.359303]
   corrections:
     scale:
       x: 0.0
@@ -286,9 +286,9 @@ segments:
     gamma: 0.0
 scenario:
   holes:
-  - [0.55, -0.09, 0.109303]
-  - [0.55, 0.0, 0.109303]
-  - [0.55, 0.09, 0.109303]
+  - [0.5, -0.09, 0.259303]
+  - [0.5, 0.0, 0.259303]
+  - [0.5, 0.09, 0.259303]
   hole_errors:
   - [0.003, 0.0, 0.0]
   - [0.0, 0.0, 0.0]

@@ -82,9 +82,10 @@ FLAG_NAMES = {
     ONLOAD_TIMEOUT: "onload_timeout",
 }
 
-#: Below this nominal speed (units of the variables per second, after normalising
-#: (u, v) to metres) the motion direction is taken from the last moving tick.
-SPEED_EPS = 1e-6
+#: Below this nominal speed (m/s; on a surface, of the surface point) the direction of
+#: motion is taken from the last faster tick: at rest, and in the first ticks of a
+#: segment where a learned DMP may creep either way, the direction is not defined.
+SPEED_EPS = 1e-3
 #: Input magnitudes below this count as no input (for the IGNORED flag).
 INPUT_EPS = 1e-9
 
@@ -166,6 +167,9 @@ class SegmentPlan:
     end_events: tuple
     near_surface: bool = False
     heading_list: list | None = None
+    #: Unit forward direction of the nominal path per DIRECTION_STEP of path time, in
+    #: the correction frame (see :func:`direction_table`); rows are lists of 3 floats.
+    directions: list | None = None
 
     def __post_init__(self):
         if self.heading is not None and self.heading_list is None:
@@ -201,8 +205,9 @@ class Command:
         Surface normal at the commanded (u, v) (surface mode).
     force_setpoint : float
         N (0 in free space).
-    velocity : array, shape (3,)
-        Commanded position change over the last tick / dt, m/s (feed-forward).
+    velocity : array, shape (6,)
+        Feed-forward twist [v (m/s); w (rad/s)], world frame: the commanded pose's
+        change over the last tick (zero on the first tick and across a mode change).
     flags : int
         Validation bits (see FLAG_NAMES).
     events : tuple of str
@@ -229,6 +234,60 @@ class Command:
     flags: int
     events: tuple
     done: bool
+
+
+def _angular_velocity(q0, q1, dt: float) -> np.ndarray:
+    """World angular velocity taking unit quaternion q0 to q1 in dt (small angle)."""
+    x0, y0, z0, w0 = (float(c) for c in q0)
+    x1, y1, z1, w1 = (float(c) for c in q1)
+    if x0 * x1 + y0 * y1 + z0 * z1 + w0 * w1 < 0.0:
+        x1, y1, z1, w1 = -x1, -y1, -z1, -w1
+    # q1 * conj(q0): the rotation from q0 to q1 in the world frame
+    rx = w0 * x1 - x0 * w1 - (y1 * z0 - z1 * y0)
+    ry = w0 * y1 - y0 * w1 - (z1 * x0 - x1 * z0)
+    rz = w0 * z1 - z0 * w1 - (x1 * y0 - y1 * x0)
+    return np.array([2.0 * rx / dt, 2.0 * ry / dt, 2.0 * rz / dt])
+
+
+#: Path-time step (s) of the nominal direction table.
+DIRECTION_STEP = 0.01
+
+
+def direction_table(plan: SegmentPlan, surface: Surface | None, frame_rows) -> list:
+    """Forward direction of the nominal path along the segment, in the correction frame.
+
+    The forward DMP is rolled out from its own start at ``DIRECTION_STEP``; each
+    sample's velocity (free: world; surface: the world velocity of the surface point,
+    in e_u, e_v components) is normalised. Where the path is (nearly) at rest, below
+    ``SPEED_EPS``, the nearest moving sample's direction is used; a segment that never
+    moves has no direction (rows of None), and the rate heuristic then leaves the rate
+    at 1. Eq. 7 compares the operator's push with *this* direction: the way the task
+    moves at this point of its path, not the DMP's transient back towards its path
+    after a transition moved its start.
+    """
+    dmp = plan.forward
+    n = int(math.ceil(dmp.duration / DIRECTION_STEP)) + 1
+    _, x, xd = D.rollout(dmp, dmp.duration / (n - 1), n_steps=n)
+    rows: list = []
+    for k in range(n):
+        if plan.mode == "free":
+            v = xd[k].tolist()
+        else:
+            _, ru, rv, _ = point_frame(surface, float(x[k, 0]), float(x[k, 1]))
+            w = ru * float(xd[k, 0]) + rv * float(xd[k, 1])
+            eu, ev, _ = frame_rows
+            v = [float(w @ eu), float(w @ ev), 0.0]
+        speed = math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
+        rows.append([c / speed for c in v] if speed >= SPEED_EPS else None)
+    moving = [k for k, r in enumerate(rows) if r is not None]
+    if not moving:
+        return rows
+    filled, j = [], 0
+    for k in range(n):  # nearest moving sample (ties: the earlier one)
+        while j + 1 < len(moving) and abs(moving[j + 1] - k) < abs(moving[j] - k):
+            j += 1
+        filled.append(rows[moving[j]])
+    return filled
 
 
 def plans_from_model(model) -> list[SegmentPlan]:
@@ -291,6 +350,12 @@ class Executor:
             # farther than the clearance from the net's bounding box cannot touch it
             pts = surface.control_points.reshape(-1, 3)
             self._box = (pts.min(axis=0).tolist(), pts.max(axis=0).tolist())
+        frame_rows = self._frame_t if surface is not None else None
+        self.plans = [
+            p if p.directions is not None
+            else dataclasses.replace(p, directions=direction_table(p, surface, frame_rows))
+            for p in self.plans
+        ]  # fmt: skip
         self._coeffs = {}
         self.reset()
 
@@ -303,6 +368,7 @@ class Executor:
         self.dy = [0.0, 0.0, 0.0]
         self.dyd = [0.0, 0.0, 0.0]
         self._prev_pos = None
+        self._prev_quat = None
         self._prev_mode = None
         self._pending_events: list[str] = []
         self._start_segment(0, None)
@@ -333,10 +399,13 @@ class Executor:
 
     # -- helpers -------------------------------------------------------------------
     def _path_time(self) -> float:
-        plan, st = self.plan, self.state
-        if not self.backward:
-            return float(D.time_of_phase(plan.forward, st.s))
-        return plan.forward.duration - float(D.time_of_phase(plan.backward, st.s))
+        """Seconds of nominal time from the segment's start to the current point."""
+        plan, s = self.plan, self.state.s
+        if not self.backward:  # time_of_phase, inlined: this runs every tick
+            f = plan.forward
+            return -f.duration / f.a_s * math.log(s)
+        b = plan.backward
+        return plan.forward.duration + b.duration / b.a_s * math.log(s)
 
     def _forward_phase(self) -> float:
         if not self.backward:
@@ -379,26 +448,15 @@ class Executor:
             -(n[0] * w[0] + n[1] * w[1] + n[2] * w[2]),  # into the surface = more force
         ]
 
-    def _forward_direction(self, d_uv=None):
-        """Unit forward nominal direction in the correction frame, or None."""
-        plan, st = self.plan, self.state
-        dmp = plan.backward if self.backward else plan.forward
-        z = st.z
-        sign = -1.0 if self.backward else 1.0
-        if plan.mode == "free":
-            v = [sign * float(z[0]), sign * float(z[1]), sign * float(z[2])]
-        else:
-            ru, rv = d_uv
-            du, dv = sign * float(z[0]), sign * float(z[1])
-            wv = ru * du + rv * dv  # world tangent velocity (times tau)
-            eu, ev, _ = self._frame_t
-            v = [float(wv @ eu), float(wv @ ev), 0.0]
-        norm = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) / dmp.duration
-        if norm < SPEED_EPS:
-            return self.direction_cache
-        n = norm * dmp.duration
-        self.direction_cache = [v[0] / n, v[1] / n, v[2] / n]
-        return self.direction_cache
+    def _forward_direction(self, path_time: float):
+        """Unit forward direction of the nominal path here (correction frame), or None."""
+        table = self.plan.directions
+        k = int(path_time / DIRECTION_STEP + 0.5)
+        k = 0 if k < 0 else (len(table) - 1 if k >= len(table) else k)
+        d = table[k]
+        if d is not None:
+            self.direction_cache = d
+        return d
 
     # -- the tick --------------------------------------------------------------------
     def tick(self, u=(0.0, 0.0, 0.0), force_measured: float | None = None) -> Command:
@@ -443,16 +501,7 @@ class Executor:
             elif dy[k] < -lim:
                 dy[k] = -lim
 
-        # surface geometry at the current nominal (for the motion direction)
-        surf = self.surface
         st = self.state
-        d_uv = None
-        if plan.mode == "surface":
-            d = self._nominal_frame
-            if d is None:
-                d = point_frame(surf, float(st.x[0]), float(st.x[1]))
-            d_uv = (d[1], d[2])
-
         # execution rate, Eq. 7
         rate = 1.0
         if plan.gamma > 0.0:
@@ -460,9 +509,9 @@ class Executor:
             nrm = math.sqrt(f_d[0] ** 2 + f_d[1] ** 2 + f_d[2] ** 2)
             if nrm > 1.0:
                 f_d = [c / nrm for c in f_d]
-            rate = rate_from_correction(self._forward_direction(d_uv), f_d, plan.gamma)
+            rate = rate_from_correction(self._forward_direction(self._path_time()), f_d, plan.gamma)
         else:
-            self._forward_direction(d_uv)  # keep the motion direction current
+            self._forward_direction(self._path_time())  # keep the heading current
 
         # force on-loading: hold the phase until contact force builds
         if not self.onload_done:
@@ -552,10 +601,13 @@ class Executor:
             commanded = (cu, cv, force)
             orientation = self._orientation_surface(normal, ru, rv)
         if self._prev_pos is None:
-            vel = np.zeros(3)
+            vel = np.zeros(6)
         else:
-            vel = (pos - self._prev_pos) / cfg.dt
+            vel = np.empty(6)
+            vel[:3] = (pos - self._prev_pos) / cfg.dt
+            vel[3:] = _angular_velocity(self._prev_quat, orientation, cfg.dt)
         self._prev_pos = pos
+        self._prev_quat = orientation
         return Command(
             t=self.t,
             segment=self.k,

@@ -23,9 +23,43 @@ Modules: :mod:`~csa_cli.sim.world` (client, settings, determinism, collision gro
 nothing outside it should import it at CLI start-up.
 """
 
-from csa_cli.sim.cell import Cell, CellState, CommandResult, ik_solve
-from csa_cli.sim.controller import ControllerConfig, LimitFlags, UnreachableError
-from csa_cli.sim.tools import TOOL_NAMES, ToolSpec, get_tool
+import os as _os
+import sys as _sys
+
+
+def _import_pybullet_quietly() -> None:
+    """Import pybullet with its C-level 'pybullet build time' banner kept off the
+    terminal (csa's stdout is for results, e.g. ``--json``; stderr for errors)."""
+    if "pybullet" in _sys.modules:
+        return
+    import ctypes
+
+    fds = []
+    for stream in (_sys.stdout, _sys.stderr):
+        try:
+            stream.flush()
+            fds.append(stream.fileno())
+        except (AttributeError, OSError, ValueError):  # captured streams: no fd
+            pass
+    saved = [_os.dup(fd) for fd in fds]
+    try:
+        with open(_os.devnull, "w") as null:
+            for fd in fds:
+                _os.dup2(null.fileno(), fd)
+            import pybullet  # noqa: F401
+
+            ctypes.CDLL(None).fflush(None)  # the banner may sit in C's stdio buffer
+    finally:
+        for fd, old in zip(fds, saved, strict=True):
+            _os.dup2(old, fd)
+            _os.close(old)
+
+
+_import_pybullet_quietly()
+
+from csa_cli.sim.cell import Cell, CellState, CommandResult, ik_solve  # noqa: E402
+from csa_cli.sim.controller import ControllerConfig, LimitFlags, UnreachableError  # noqa: E402
+from csa_cli.sim.tools import TOOL_NAMES, ToolSpec, get_tool  # noqa: E402
 
 __all__ = [
     "Cell",

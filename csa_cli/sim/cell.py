@@ -298,6 +298,53 @@ class Cell:
         self.workpieces.append(body)
         return body
 
+    def add_box(self, center, half_extents, quat=(0.0, 0.0, 0.0, 1.0)) -> int:
+        """Add a static box (a fixture such as the rivet holder); returns its body id.
+
+        It collides like a work piece (with the tool and with parts).
+        """
+        from .world import GROUP_WORKPIECE
+
+        c = self._c
+        ext = [float(x) for x in _vec(half_extents, 3, "box half extents")]
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=ext, physicsClientId=c)
+        vis = -1
+        if self.world.gui:
+            vis = p.createVisualShape(
+                p.GEOM_BOX, halfExtents=ext, rgbaColor=[0.3, 0.3, 0.35, 1.0], physicsClientId=c
+            )
+        body = p.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=col,
+            baseVisualShapeIndex=vis,
+            basePosition=[float(x) for x in _vec(center, 3, "box centre")],
+            baseOrientation=[float(x) for x in _unit(quat, 4, "box quat")],
+            physicsClientId=c,
+        )
+        self.world.set_group(body, -1, GROUP_WORKPIECE)
+        return body
+
+    def link_names(self) -> list[str]:
+        """Names of the links :meth:`link_poses` reports (arm links, then the TCP)."""
+        r = self.robot
+        names = []
+        for link in self._pose_links():
+            info = p.getJointInfo(r.body, link, physicsClientId=self._c)
+            names.append(info[12].decode())
+        return names
+
+    def _pose_links(self) -> list[int]:
+        r = self.robot
+        return [k for k in r.arm_links if k >= 0] + [r.tcp_link]
+
+    def link_poses(self) -> np.ndarray:
+        """World poses of the arm links and the TCP, shape (n, 7) [x y z qx qy qz qw]."""
+        states = p.getLinkStates(
+            self.robot.body, self._pose_links(), computeForwardKinematics=0,
+            physicsClientId=self._c,
+        )  # fmt: skip
+        return np.array([list(s[4]) + list(s[5]) for s in states])
+
     def add_rivet(
         self,
         pos,
@@ -556,7 +603,9 @@ class Cell:
         force_set : float
             N, normal-force set-point (>= 0).
         vel_ff : array, shape (3,) or (6,), optional
-            Feed-forward TCP velocity; its normal component is ignored.
+            Feed-forward TCP velocity (the commanded surface point's motion); its normal
+            component is kept, so the tool follows the surface's rise and fall and the
+            admittance only corrects the force.
 
         Raises
         ------

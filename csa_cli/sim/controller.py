@@ -250,14 +250,19 @@ def hybrid_twist(
     ex, ey, ez = _rotvec_error(*_floats(quat_cmd), *_floats(quat))
     kr = cfg.kp_rot
     wx, wy, wz = kr * ex, kr * ey, kr * ez
+    nx, ny, nz = _floats(normal)
+    # position control only across the normal: drop the error's normal component
+    d = vx * nx + vy * ny + vz * nz
+    vx, vy, vz = vx - d * nx, vy - d * ny, vz - d * nz
     if vel_ff is not None:
+        # the feed-forward keeps its normal component: it is the commanded surface
+        # point's own motion (the surface rising or falling under a sliding tool), so
+        # the admittance only has to correct the force, not chase the geometry
         ff = vel_ff.tolist() if isinstance(vel_ff, np.ndarray) else list(vel_ff)
         vx, vy, vz = vx + ff[0], vy + ff[1], vz + ff[2]
         if len(ff) == 6:
             wx, wy, wz = wx + ff[3], wy + ff[4], wz + ff[5]
-    nx, ny, nz = _floats(normal)
-    d = vx * nx + vy * ny + vz * nz
-    vx, vy, vz = _clip3(vx - d * nx, vy - d * ny, vz - d * nz, cfg.cart_v_max)
+    vx, vy, vz = _clip3(vx, vy, vz, cfg.cart_v_max)
     vn = cfg.k_f * (force_set - force_meas)
     vn = min(max(vn, -cfg.v_normal_max), cfg.v_normal_max)
     return np.array((vx - vn * nx, vy - vn * ny, vz - vn * nz, *_clip3(wx, wy, wz, cfg.cart_w_max)))

@@ -1,0 +1,1 @@
+"""Operator models: input sources that stand in for a person."""

@@ -1,0 +1,449 @@
+"""``csa run``: a learned task in the simulated cell, with an operator correcting it.
+
+The loop, once per control tick (1 kHz by default)::
+
+    measure the cell  ->  the operator looks and gives input  ->  executor tick
+        ->  gripper / tool events  ->  joint-velocity command (IK, hybrid on surfaces)
+        ->  physics step  ->  quality scorer  ->  logs
+
+Conditions (Sec. V-B): ``corrective`` (Eq. 1, the default), ``divisible`` (the operator
+drives position with 4:1 robot-to-input scaling and a clutch; the robot sets the tool
+orientation from the closest surface normal; the input is a position trace) and
+``manual`` (a tracked hand or tool path is replayed for the input- and total-time
+measures: no robot).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .core import executor as E
+from .errors import CsaError, ExecutionError
+from .files.atomic import write_text
+from .files.fields import sha256_file
+from .files.model_file import load_model
+from .learn import model_surface
+from .operators.expert import ExpertConfig, ExpertOperator, Observation
+
+CONDITIONS = ("manual", "divisible", "corrective")
+#: Executor flag for a joint limit that shaped the command (added by the run loop).
+LIMIT_ACTIVE = 128
+#: Normal force above which the tool counts as in contact (N).
+CONTACT_FORCE = 0.5
+#: Safety stop: a run may take at most this many times its nominal duration.
+MAX_TIME_FACTOR = 4.0
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How a run is made (all of it goes into the logs).
+
+    Attributes
+    ----------
+    condition : str
+        corrective | divisible | manual.
+    trace : str or None
+        A ``csa.trace/1`` input file (replayed at the control rate).
+    operator : str or None
+        ``expert``: the simulated expert (writes its input as a trace).
+    expert : ExpertConfig
+    strict : bool
+        Refuse (rather than clip) trace values outside [-1, 1].
+    gui : bool
+        pybullet GUI instead of DIRECT.
+    formats : tuple
+        Logs to write ("mcap", "rrd"); empty for none.
+    participant, trial : optional labels for the report.
+    """
+
+    condition: str = "corrective"
+    trace: str | None = None
+    operator: str | None = None
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
+    strict: bool = False
+    gui: bool = False
+    formats: tuple = ("mcap", "rrd")
+    participant: str | None = None
+    trial: int | None = None
+    progress: bool = False
+
+
+def versions() -> dict:
+    """Versions of what shapes a run's numbers."""
+    return {
+        "csa": __version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": _dist_version("scipy"),
+        "pybullet": _dist_version("pybullet"),
+    }
+
+
+def _dist_version(name: str) -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> dict:
+    """Run a model in the simulated cell and write the run directory.
+
+    Returns
+    -------
+    dict
+        The summary (also written to ``summary.json``).
+    """
+    if opts.condition not in CONDITIONS:
+        raise CsaError("--condition", f"expected one of {', '.join(CONDITIONS)}")
+    if (opts.trace is None) == (opts.operator is None):
+        raise CsaError("csa run", "give exactly one of --trace FILE or --operator expert")
+    if opts.operator not in (None, "expert"):
+        raise CsaError("--operator", f"expected 'expert', got '{opts.operator}'")
+    model = load_model(model_path)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if opts.condition == "corrective":
+        loop = CorrectiveRun(model, out, opts)
+    else:
+        from .baselines import BaselineRun
+
+        loop = BaselineRun(model, out, opts)
+    return loop.execute()
+
+
+class CorrectiveRun:
+    """The corrective condition in the pybullet cell."""
+
+    def __init__(self, model, out: Path, opts: RunOptions):
+        self.model = model
+        self.out = out
+        self.opts = opts
+        self.task = model.task
+        self.dt = 1.0 / self.task.control_rate
+        self.surface = model_surface(model)
+        cfg = E.ExecutorConfig(
+            dt=self.dt, input_rotation=self.task.input_rotation, edge_margin=self.task.edge_margin
+        )
+        self.executor = E.Executor(E.plans_from_model(model), self.surface, cfg)
+        self.executor_config = cfg
+
+    # -- set-up ----------------------------------------------------------------------
+    def config(self) -> dict:
+        """The run's full configuration (written into every log)."""
+        o = self.opts
+        return {
+            "run_id": self.out.name,
+            "condition": o.condition,
+            "task": {"name": self.task.name, "doc": self.task.doc},
+            "model": {"path": str(self.model.path), "sha256": self.model.sha256},
+            "surface_sha256": self.model.doc["surface"]["sha256"] if self.model.doc["surface"]
+            else None,
+            "scenario": self.task.scenario,
+            "operator": {"kind": o.operator or "trace", "trace": o.trace,
+                         "expert": asdict(o.expert) if o.operator == "expert" else None},
+            "executor": {k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                         for k, v in asdict(self.executor_config).items()},
+            "strict": o.strict,
+            "participant": o.participant,
+            "trial": o.trial,
+            "versions": versions(),
+        }  # fmt: skip
+
+    def _source(self):
+        o = self.opts
+        if o.operator == "expert":
+            return ExpertOperator(self.task, self.surface, o.expert, self.dt)
+        from .devices.trace import TraceSource
+
+        return TraceSource(o.trace, strict=o.strict)
+
+    def _cell(self):
+        from .sim import Cell
+
+        wp = None
+        pose = None
+        if self.model.mesh_path is not None:
+            wp = str(self.model.mesh_path)
+            pose = (self.task.workpiece_position, self.task.workpiece_orientation)
+        cell = Cell.create(tool=self.task.tool, workpiece=wp, workpiece_pose=pose,
+                           gui=self.opts.gui, dt=self.dt, tcp_pos=self.task.tcp)  # fmt: skip
+        scn = self.task.scenario
+        if self.task.tool == "gripper" and "holder" in scn:
+            from .sim.cell import RIVET_LENGTH
+
+            holders = np.asarray(scn["holder"], dtype=float)
+            for h in holders:  # rivet heads at the holder points, standing upright
+                cell.add_rivet(h - np.array([0.0, 0.0, RIVET_LENGTH / 2]))
+            cell.add_box(
+                center=holders.mean(axis=0) - np.array([0.0, 0.0, RIVET_LENGTH + 0.005]),
+                half_extents=(0.03, np.ptp(holders[:, 1]) / 2 + 0.03, 0.005),
+            )
+        return cell
+
+    def _scene(self, cell):
+        from .logs.schema import Mesh, Scene
+
+        wp = sf = None
+        if self.model.mesh_path is not None:
+            from .files.mesh import load_mesh
+
+            m = load_mesh(self.model.mesh_path)
+            pose = np.concatenate([self.task.workpiece_position, self.task.workpiece_orientation])
+            wp = Mesh(m.vertices, m.faces, pose)
+        if self.surface is not None:
+            from .core.surface import to_mesh
+
+            v, f = to_mesh(self.surface, 48, 48)
+            sf = Mesh(v, f)
+        return Scene(link_names=tuple(cell.link_names()), workpiece=wp, surface=sf)
+
+    # -- the loop --------------------------------------------------------------------
+    def execute(self) -> dict:
+        from .core.quality import scorer_for
+        from .devices.trace import TraceWriter
+        from .sim import UnreachableError, ik_solve
+
+        ex = self.executor
+        cfg = self.config()
+        source = self._source()
+        cell = self._cell()
+        logger = None
+        writer = TraceWriter(
+            self.out / "input.csv",
+            comments={"source": source.info()["name"], "task": self.task.name},
+        )
+        status, error = "completed", None
+        t_wall = time.perf_counter()
+        k = 0
+        try:
+            if self.opts.formats:
+                from .logs.logger import RunLogger
+
+                logger = RunLogger(self.out, cfg, self._scene(cell), self.opts.formats)
+            first = _peek_first(ex)
+            try:
+                q0 = ik_solve(cell, first.position, first.orientation)
+            except UnreachableError as exc:
+                raise ExecutionError(
+                    str(self.model.path), f"the task's first pose is unreachable ({exc})"
+                ) from None
+            cell.reset(q0)
+            nominal_uv = _nominal_uv(self.model, self.surface, self.executor_config)
+            scorer = scorer_for(self.task.name, self.task.scenario, self.surface, nominal_uv)
+            last_normal = _first_normal(ex, self.surface)
+            f_meas = 0.0
+            uv_seed = None
+            tool_on = self.task.tool != "pad"
+            nominal_total = sum(p.forward.duration for p in ex.plans)
+            t_max = MAX_TIME_FACTOR * nominal_total + 10.0
+            state = cell.measure()
+            expert = source if isinstance(source, ExpertOperator) else None
+            next_progress = 0.0
+            from .logs.schema import POSE_RATE_HZ as pose_rate
+
+            last_pose_k = None
+            while not ex.done:
+                t = k * self.dt
+                if t > t_max:
+                    status = "timeout"
+                    break
+                if expert is not None:
+                    plan = ex.plan
+                    expert.observe(Observation(t, plan.name, plan.mode, state.tcp_pos, f_meas))
+                sample = source.read(t)
+                writer.write(t, sample.axes, sample.buttons)
+                cmd = ex.tick(sample.axes, f_meas)
+                for ev in cmd.events:
+                    if ev == "gripper_close":
+                        cell.gripper(True)
+                    elif ev == "gripper_open":
+                        held = cell.grasped
+                        if held is not None and isinstance(scorer, _rivet_type()):
+                            scorer.release(cell.body_pose(held)[0])
+                        cell.gripper(False)
+                    elif ev == "tool_on":
+                        tool_on = True
+                    elif ev == "tool_off":
+                        tool_on = False
+                    if logger is not None:
+                        logger.event(t, "task_event", {"event": ev, "segment": cmd.segment})
+                try:
+                    if cmd.mode == "surface":
+                        res = cell.command_hybrid(cmd.position, cmd.orientation, cmd.normal,
+                                                  cmd.force_setpoint, cmd.velocity)  # fmt: skip
+                        last_normal = cmd.normal
+                    else:
+                        res = cell.command_pose(cmd.position, cmd.orientation, cmd.velocity)
+                except UnreachableError as exc:
+                    raise ExecutionError(
+                        str(self.model.path),
+                        f"segment {ex.plans[cmd.segment].name} at t = {t:.3f} s: "
+                        f"unreachable ({exc.reason if hasattr(exc, 'reason') else exc})",
+                    ) from None
+                state = cell.step()
+                f_meas = state.normal_force(last_normal)
+                flags = cmd.flags | (LIMIT_ACTIVE if res.limits.any else 0)
+                contact = f_meas > CONTACT_FORCE
+                if scorer is not None and cmd.mode == "surface":
+                    uv_seed = _contact_uv(self.surface, state.tcp_pos, uv_seed)
+                    if hasattr(scorer, "work"):
+                        scorer.update(uv_seed, state.tcp_pos, f_meas, contact and tool_on)
+                    else:
+                        scorer.update(uv_seed, f_meas, contact)
+                if logger is not None:
+                    pose_k = math.floor(t * pose_rate + 1e-9)
+                    links = None
+                    if pose_k != last_pose_k:
+                        links, last_pose_k = cell.link_poses(), pose_k
+                    logger.tick(
+                        t,
+                        links=links,
+                        segment=cmd.segment,
+                        segment_name=ex.plans[cmd.segment].name,
+                        mode=cmd.mode,
+                        phase=cmd.phase,
+                        direction=cmd.direction,
+                        rate=cmd.rate,
+                        input=sample.axes,
+                        buttons=sample.buttons,
+                        input_stale=sample.stale,
+                        correction=cmd.correction,
+                        correction_variables=("x", "y", "z") if cmd.mode == "free"
+                        else ("u", "v", "force"),
+                        nominal=cmd.nominal,
+                        commanded=cmd.commanded,
+                        tool_position=state.tcp_pos,
+                        tool_orientation=state.tcp_quat,
+                        commanded_position=cmd.position,
+                        nominal_position=cmd.nominal_position,
+                        q=state.q,
+                        dq=state.dq,
+                        wrench=state.wrench_world,
+                        force_measured=f_meas,
+                        force_setpoint=cmd.force_setpoint,
+                        flags=flags,
+                    )  # fmt: skip
+                k += 1
+                if self.opts.progress and t >= next_progress:
+                    _progress(t, nominal_total, time.perf_counter() - t_wall)
+                    next_progress = t + 1.0
+        except KeyboardInterrupt:
+            status = "interrupted"
+        except ExecutionError as exc:
+            status, error = "stopped", exc.format()
+            raise_later = exc
+        except BaseException:
+            status = "crashed"
+            raise
+        finally:
+            wall = time.perf_counter() - t_wall
+            writer.close()
+            summary = self._summary(
+                status, error, k, wall, cfg, locals().get("scorer"), source
+            )  # fmt: skip
+            if logger is not None:
+                logger.close(summary)
+            write_text(self.out / "summary.json", json.dumps(summary, indent=1) + "\n")
+            cell.close()
+            source.close()
+            if self.opts.progress:
+                sys.stderr.write("\n")
+        if status == "stopped":
+            raise raise_later
+        if status == "interrupted":
+            raise KeyboardInterrupt
+        return summary
+
+    def _summary(self, status, error, n_ticks, wall, cfg, scorer, source) -> dict:
+        from .report.measures import DEFAULT_THRESHOLD_D
+
+        total = n_ticks * self.dt
+        trace = self.out / "input.csv"
+        input_time = None
+        if trace.exists():
+            from .devices.trace import read_trace
+
+            tr = read_trace(trace)
+            if len(tr):
+                ax = np.asarray(tr.axes, dtype=float)
+                active = np.linalg.norm(ax, axis=1) > DEFAULT_THRESHOLD_D
+                input_time = float(active.sum() * self.dt)
+        quality = scorer.summary() if scorer is not None else None
+        return {
+            "format": "csa.summary/1",
+            "status": status,
+            "error": error,
+            "task": self.task.name,
+            "condition": self.opts.condition,
+            "total_time_s": total,
+            "input_time_s": input_time,
+            "input_threshold": DEFAULT_THRESHOLD_D,
+            "quality": quality,
+            "passed": None if quality is None else bool(quality["passed"]),
+            "ticks": n_ticks,
+            "wall_time_s": wall,
+            "real_time_factor": total / wall if wall > 0 else math.inf,
+            "input_sha256": sha256_file(trace) if trace.exists() else None,
+            "source": source.info(),
+            "versions": cfg["versions"],
+            "config": cfg,
+        }
+
+
+def _rivet_type():
+    from .core.quality import RivetScore
+
+    return RivetScore
+
+
+def _peek_first(ex: E.Executor):
+    """The first command of a fresh executor (then reset): the start pose."""
+    cmd = ex.tick((0.0, 0.0, 0.0))
+    ex.reset()
+    return cmd
+
+
+def _first_normal(ex: E.Executor, surface):
+    if surface is None:
+        return np.array([0.0, 0.0, 1.0])
+    from .core.surface import point_frame
+
+    for p in ex.plans:
+        if p.mode == "surface":
+            return point_frame(surface, float(p.forward.x0[0]), float(p.forward.x0[1]))[3]
+    return np.array([0.0, 0.0, 1.0])
+
+
+def _nominal_uv(model, surface, cfg) -> np.ndarray:
+    """(u, v) of the nominal path on the surface (zero input), for the scorers."""
+    ex = E.Executor(E.plans_from_model(model), surface, cfg)
+    out = [c.commanded[:2] for c in ex.run(np.zeros((0, 3))) if c.mode == "surface"]
+    return np.array(out) if out else np.zeros((0, 2))
+
+
+def _contact_uv(surface, p, seed):
+    from .core.surface import closest_point
+
+    u, v, _ = closest_point(surface, p, seed)
+    return (u, v)
+
+
+def _progress(t: float, total: float, wall: float) -> None:
+    rtf = t / wall if wall > 0 else 0.0
+    sys.stderr.write(f"\r  {t:6.1f} / {total:.1f} s nominal   ({rtf:4.1f}x real time)  ")
+    sys.stderr.flush()
+
+
+__all__ = ["CONDITIONS", "RunOptions", "run_task"]
