@@ -196,6 +196,12 @@ def learn_cmd(task, output, demos, plot, as_json):
 @click.option("--strict", is_flag=True, help="Refuse trace values outside [-1, 1] (default: clip).")
 @click.option("--gui", is_flag=True, help="Show the pybullet GUI (default: headless DIRECT).")
 @click.option("--no-logs", is_flag=True, help="Skip log.mcap and log.rrd.")
+@click.option(
+    "--until",
+    default=None,
+    type=float,
+    help="Stop after this much run time (s); the summary says 'cut'.",
+)
 @click.option("--participant", default=None, help="Participant label for the report.")
 @click.option("--trial", default=None, type=int, help="Trial number for the report.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
@@ -212,6 +218,7 @@ def run_cmd(
     strict,
     gui,
     no_logs,
+    until,
     participant,
     trial,
     as_json,
@@ -235,6 +242,7 @@ def run_cmd(
         expert=ExpertConfig(reaction_delay=reaction_delay, gain=gain, noise=noise, seed=seed),
         strict=strict, gui=gui, formats=() if no_logs else ("mcap", "rrd"),
         participant=participant, trial=trial, progress=_sys.stderr.isatty() and not as_json,
+        until=until,
     )  # fmt: skip
     s = run_task(model, output, opts)
     if as_json:

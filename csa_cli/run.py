@@ -29,7 +29,6 @@ from . import __version__
 from .core import executor as E
 from .errors import CsaError, ExecutionError
 from .files.atomic import write_text
-from .files.fields import sha256_file
 from .files.model_file import load_model
 from .learn import model_surface
 from .operators.expert import ExpertConfig, ExpertOperator, Observation
@@ -63,6 +62,10 @@ class RunOptions:
     formats : tuple
         Logs to write ("mcap", "rrd"); empty for none.
     participant, trial : optional labels for the report.
+    progress : bool
+        A progress line on stderr.
+    until : float, optional
+        Stop after this much run time (s); the summary's status says ``cut``.
     """
 
     condition: str = "corrective"
@@ -75,6 +78,7 @@ class RunOptions:
     participant: str | None = None
     trial: int | None = None
     progress: bool = False
+    until: float | None = None
 
 
 def versions() -> dict:
@@ -156,6 +160,7 @@ class CorrectiveRun:
             "executor": {k: (v.tolist() if isinstance(v, np.ndarray) else v)
                          for k, v in asdict(self.executor_config).items()},
             "strict": o.strict,
+            "until": o.until,
             "participant": o.participant,
             "trial": o.trial,
             "versions": versions(),
@@ -167,7 +172,13 @@ class CorrectiveRun:
             return ExpertOperator(self.task, self.surface, o.expert, self.dt)
         from .devices.trace import TraceSource
 
-        return TraceSource(o.trace, strict=o.strict)
+        src = TraceSource(o.trace, strict=o.strict)
+        if src.trace.clipped:
+            sys.stderr.write(
+                f"warning: {o.trace}: {src.trace.clipped} axis values outside [-1, 1] "
+                "were clipped (--strict refuses them)\n"
+            )
+        return src
 
     def _cell(self):
         from .sim import Cell
@@ -227,6 +238,9 @@ class CorrectiveRun:
         status, error = "completed", None
         t_wall = time.perf_counter()
         k = 0
+        # seconds in: input (+ trace), executor, command (IK), physics, read + scoring,
+        # logging
+        split = [0.0] * 6
         try:
             if self.opts.formats:
                 from .logs.logger import RunLogger
@@ -240,7 +254,7 @@ class CorrectiveRun:
                     str(self.model.path), f"the task's first pose is unreachable ({exc})"
                 ) from None
             cell.reset(q0)
-            nominal_uv = _nominal_uv(self.model, self.surface, self.executor_config)
+            nominal_uv = _nominal_uv(ex.plans)
             scorer = scorer_for(self.task.name, self.task.scenario, self.surface, nominal_uv)
             last_normal = _first_normal(ex, self.surface)
             f_meas = 0.0
@@ -254,17 +268,24 @@ class CorrectiveRun:
             from .logs.schema import POSE_RATE_HZ as pose_rate
 
             last_pose_k = None
+            clock = time.perf_counter
             while not ex.done:
                 t = k * self.dt
                 if t > t_max:
                     status = "timeout"
                     break
+                if self.opts.until is not None and t >= self.opts.until:
+                    status = "cut"
+                    break
                 if expert is not None:
                     plan = ex.plan
                     expert.observe(Observation(t, plan.name, plan.mode, state.tcp_pos, f_meas))
+                c0 = clock()
                 sample = source.read(t)
                 writer.write(t, sample.axes, sample.buttons)
+                c1 = clock()
                 cmd = ex.tick(sample.axes, f_meas)
+                c2 = clock()
                 for ev in cmd.events:
                     if ev == "gripper_close":
                         cell.gripper(True)
@@ -292,7 +313,10 @@ class CorrectiveRun:
                         f"segment {ex.plans[cmd.segment].name} at t = {t:.3f} s: "
                         f"unreachable ({exc.reason if hasattr(exc, 'reason') else exc})",
                     ) from None
-                state = cell.step()
+                c3 = clock()
+                cell.physics_step()
+                c4 = clock()
+                state = cell.read()
                 f_meas = state.normal_force(last_normal)
                 flags = cmd.flags | (LIMIT_ACTIVE if res.limits.any else 0)
                 contact = f_meas > CONTACT_FORCE
@@ -302,6 +326,7 @@ class CorrectiveRun:
                         scorer.update(uv_seed, state.tcp_pos, f_meas, contact and tool_on)
                     else:
                         scorer.update(uv_seed, f_meas, contact)
+                c5 = clock()
                 if logger is not None:
                     pose_k = math.floor(t * pose_rate + 1e-9)
                     links = None
@@ -335,6 +360,13 @@ class CorrectiveRun:
                         force_setpoint=cmd.force_setpoint,
                         flags=flags,
                     )  # fmt: skip
+                c6 = clock()
+                split[0] += c1 - c0
+                split[1] += c2 - c1
+                split[2] += c3 - c2
+                split[3] += c4 - c3
+                split[4] += c5 - c4
+                split[5] += c6 - c5
                 k += 1
                 if self.opts.progress and t >= next_progress:
                     _progress(t, nominal_total, time.perf_counter() - t_wall)
@@ -353,6 +385,10 @@ class CorrectiveRun:
             summary = self._summary(
                 status, error, k, wall, cfg, locals().get("scorer"), source
             )  # fmt: skip
+            names = ("input", "executor", "command_ik", "physics", "read_score", "logging")
+            summary["timing_us_per_tick"] = {
+                n: (v / k * 1e6 if k else 0.0) for n, v in zip(names, split, strict=True)
+            }
             if logger is not None:
                 logger.close(summary)
             write_text(self.out / "summary.json", json.dumps(summary, indent=1) + "\n")
@@ -395,11 +431,25 @@ class CorrectiveRun:
             "ticks": n_ticks,
             "wall_time_s": wall,
             "real_time_factor": total / wall if wall > 0 else math.inf,
-            "input_sha256": sha256_file(trace) if trace.exists() else None,
+            "input_sha256": _input_sha256(trace) if trace.exists() else None,
             "source": source.info(),
             "versions": cfg["versions"],
             "config": cfg,
         }
+
+
+def _input_sha256(path: Path) -> str:
+    """sha256 of a trace's data (header row and rows, not the ``#`` comment lines): the
+    same input gives the same hash whether it came from a device, an operator model or
+    a replayed file."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for line in f:
+            if not line.startswith(b"#"):
+                h.update(line)
+    return h.hexdigest()
 
 
 def _rivet_type():
@@ -426,11 +476,18 @@ def _first_normal(ex: E.Executor, surface):
     return np.array([0.0, 0.0, 1.0])
 
 
-def _nominal_uv(model, surface, cfg) -> np.ndarray:
-    """(u, v) of the nominal path on the surface (zero input), for the scorers."""
-    ex = E.Executor(E.plans_from_model(model), surface, cfg)
-    out = [c.commanded[:2] for c in ex.run(np.zeros((0, 3))) if c.mode == "surface"]
-    return np.array(out) if out else np.zeros((0, 2))
+def _nominal_uv(plans) -> np.ndarray:
+    """(u, v) of the nominal path on the surface, sampled every 10 ms, for the scorers
+    (each surface segment's forward DMP from its own start)."""
+    from .core import dmp as D
+
+    out = []
+    for p in plans:
+        if p.mode == "surface":
+            n = int(math.ceil(p.forward.duration / 0.01)) + 1
+            _, x, _ = D.rollout(p.forward, p.forward.duration / (n - 1), n_steps=n)
+            out.append(x[:, :2])
+    return np.concatenate(out) if out else np.zeros((0, 2))
 
 
 def _contact_uv(surface, p, seed):

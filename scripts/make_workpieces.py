@@ -43,7 +43,7 @@ def grid_faces(nu: int, nv: int) -> np.ndarray:
     return np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
 
 
-def cowling(nu: int = 81, nv: int = 61) -> np.ndarray:
+def cowling(nu: int = 41, nv: int = 31) -> np.ndarray:
     """Vertices (nu, nv, 3): u across the arc (+x), v along the axis (+y)."""
     th = np.linspace(-COWLING_HALF_ANGLE, COWLING_HALF_ANGLE, nu)
     y = np.linspace(-COWLING_LENGTH / 2, COWLING_LENGTH / 2, nv)
@@ -52,7 +52,7 @@ def cowling(nu: int = 81, nv: int = 61) -> np.ndarray:
     return np.stack([COWLING_RADIUS * np.sin(t), yy, zc + COWLING_RADIUS * np.cos(t)], axis=-1)
 
 
-def wing(nu: int = 81, nv: int = 65) -> np.ndarray:
+def wing(nu: int = 41, nv: int = 51) -> np.ndarray:
     chord, thickness = 0.5, 0.15
     xc = np.linspace(0.1, 0.9, nu)
     y = np.linspace(-0.25, 0.25, nv)
@@ -66,7 +66,7 @@ def wing(nu: int = 81, nv: int = 65) -> np.ndarray:
     return np.stack([chord * (x - 0.5), yy, z], axis=-1)
 
 
-def plate(nu: int = 31, nv: int = 31) -> np.ndarray:
+def plate(nu: int = 16, nv: int = 16) -> np.ndarray:
     g = np.linspace(-0.15, 0.15, nu)
     h = np.linspace(-0.15, 0.15, nv)
     x, y = np.meshgrid(g, h, indexing="ij")

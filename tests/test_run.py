@@ -1,0 +1,243 @@
+"""csa run: the study tasks in the simulated cell (issue: csa run).
+
+Simulation tests are marked slow (they still run in CI, `make test`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import ROOT
+
+from csa_cli.cli import main
+from csa_cli.constants import PANDA_DQ_MAX, PANDA_Q_MAX, PANDA_Q_MIN
+from csa_cli.core.surface import closest_point
+from csa_cli.files.model_file import load_model
+from csa_cli.learn import learn_task, model_surface
+from csa_cli.report.runs import read_run
+from csa_cli.run import RunOptions, run_task
+
+ZERO = "# format: csa.trace/1\nt,ax,ay,az,buttons\n0.0,0.0,0.0,0.0,0\n"
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory):
+    d = tmp_path_factory.mktemp("models")
+    out = {}
+    for name in ("rivets", "polishing", "layup"):
+        learn_task(ROOT / "tasks" / f"{name}.yaml", d / f"{name}.model")
+        out[name] = d / f"{name}.model"
+    (d / "zero.csv").write_text(ZERO)
+    out["zero"] = d / "zero.csv"
+    return out
+
+
+def run(models, name, tmp_path, tag, **kw):
+    opts = RunOptions(**kw)
+    return run_task(models[name], tmp_path / f"{name}-{tag}", opts)
+
+
+# -- without input every task fails on its injected error; the expert fixes it ------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["rivets", "polishing", "layup"])
+def test_no_input_fails_on_the_injected_error_the_expert_passes(models, tmp_path, name):
+    zero = run(models, name, tmp_path, "zero", trace=str(models["zero"]), formats=())
+    expert = run(models, name, tmp_path, "expert", operator="expert", formats=())
+    assert zero["status"] == expert["status"] == "completed"
+    assert zero["passed"] is False and expert["passed"] is True
+    qz, qe = zero["quality"], expert["quality"]
+    if name == "rivets":  # the hole without registration error is fine either way
+        assert [r["inserted"] for r in qz["rivets"]] == [False, True, False]
+        assert all(r["lateral_error_mm"] > 2.5 for r in qz["rivets"] if not r["inserted"])
+    elif name == "polishing":  # the rest is polished, the marked region is not
+        assert qz["rest_polished"] >= 0.9 and qz["marked_cleared"] < 0.5
+        assert qe["marked_cleared"] >= 0.95
+    else:
+        assert qz["largest_gap_mm"] > 5.0 and qe["largest_gap_mm"] <= 5.0
+    assert zero["input_time_s"] == 0.0 and expert["input_time_s"] > 0.5
+    # the expert's input is written as a trace of its own
+    assert (
+        (tmp_path / f"{name}-expert" / "input.csv").read_text().startswith("# format: csa.trace/1")
+    )
+
+
+# -- invariants, logs, determinism, replay ------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def polishing_run(models, tmp_path_factory):
+    d = tmp_path_factory.mktemp("pol")
+    s = run_task(models["polishing"], d / "a", RunOptions(operator="expert"))
+    return d / "a", s
+
+
+@pytest.mark.slow
+def test_invariants_hold_every_tick(models, polishing_run):
+    run_dir, summary = polishing_run
+    data = read_run(run_dir)
+    assert data.complete and not data.warnings
+    tk = data.ticks
+    assert len(tk["t"]) == summary["ticks"]
+    assert np.all(tk["q"] >= PANDA_Q_MIN - 1e-9) and np.all(tk["q"] <= PANDA_Q_MAX + 1e-9)
+    assert np.all(np.abs(tk["dq"]) <= PANDA_DQ_MAX + 1e-6)
+    model = load_model(models["polishing"])
+    caps = {s.name: s.force_cap for s in model.task.segments}
+    names = tk["segment_name"]
+    assert all(f <= caps[n] + 1e-9 for f, n in zip(tk["force_setpoint"], names, strict=True))
+    # on the surface (once on-loaded), the tool stays on it
+    surf = model_surface(model)
+    on = (tk["mode"] == 1) & (tk["force_measured"] > 1.0) & ((tk["flags"] & 8) == 0)
+    idx = np.flatnonzero(on)[::50]
+    dist = [closest_point(surf, tk["tool_position"][i])[2] for i in idx]
+    assert max(dist) < 0.003
+    # the run's configuration is in the log, so it can be reproduced from it
+    assert data.config["model"]["sha256"] == load_model(models["polishing"]).sha256
+    assert data.config["operator"]["kind"] == "expert" and data.config["scenario"]
+    assert data.summary["passed"] == summary["passed"]
+
+
+@pytest.mark.slow
+def test_same_inputs_bit_identical_and_replay_reproduces(models, polishing_run, tmp_path):
+    run_dir, first = polishing_run
+    again = run_task(models["polishing"], tmp_path / "b", RunOptions(operator="expert"))
+    replay = run_task(
+        models["polishing"], tmp_path / "c", RunOptions(trace=str(run_dir / "input.csv"))
+    )
+    a, b, c = read_run(run_dir), read_run(tmp_path / "b"), read_run(tmp_path / "c")
+    for name in ("nominal", "commanded", "correction", "q", "dq", "force_measured", "input"):
+        assert np.array_equal(a.ticks[name], b.ticks[name]), name
+        assert np.array_equal(a.ticks[name], c.ticks[name]), name
+    assert first["quality"] == again["quality"] == replay["quality"]
+    assert first["input_sha256"] == again["input_sha256"] == replay["input_sha256"]
+
+
+# -- bad input -------------------------------------------------------------------------------
+
+
+def _err(capsys, args, code=2):
+    rc = main(args)
+    err = capsys.readouterr().err
+    assert rc == code, err
+    lines = [ln for ln in err.strip().splitlines() if not ln.startswith("warning:")]
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    "body, expect",
+    [
+        ("t,ax,ay,az\n0,0,nan,0\n", "column ay"),
+        ("t,ax,ay,az\n0.2,0,0,0\n0.1,0,0,0\n", "column t"),
+        ("t,ax,ay\n0,0,0\n", "ax"),
+        ("t,ax,ay,az\n0,0,2.0,0\n", "must be in [-1, 1]"),
+    ],
+)
+def test_bad_traces_exit_2(models, tmp_path, capsys, body, expect):
+    p = tmp_path / "bad.csv"
+    p.write_text("# format: csa.trace/1\n" + body)
+    line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(p), "--strict",
+                         "-o", str(tmp_path / "r")])  # fmt: skip
+    assert str(p) in line and expect in line, line
+
+
+@pytest.mark.slow
+def test_out_of_range_trace_is_clipped_with_a_warning(models, tmp_path, capsys):
+    p = tmp_path / "big.csv"
+    p.write_text("# format: csa.trace/1\nt,ax,ay,az\n0,0,0,0\n0.5,1.5,0,0\n")
+    rc = main(["run", str(models["rivets"]), "--trace", str(p), "--until", "1.0",
+               "--no-logs", "-o", str(tmp_path / "r")])  # fmt: skip
+    err = capsys.readouterr().err
+    assert rc == 0 and "warning:" in err and "clipped" in err
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert s["status"] == "cut"
+
+
+def test_one_of_trace_or_operator(models, tmp_path, capsys):
+    line = _err(capsys, ["run", str(models["rivets"]), "-o", str(tmp_path / "r")])
+    assert "--trace" in line
+
+
+def test_model_whose_surface_changed_is_refused(tmp_path, capsys):
+    shutil.copytree(ROOT / "tasks", tmp_path / "tasks")
+    shutil.copytree(ROOT / "surfaces", tmp_path / "surfaces")
+    model = tmp_path / "p.model"
+    learn_task(tmp_path / "tasks/polishing.yaml", model)
+    surf = tmp_path / "surfaces/cowling.surface.yaml"
+    surf.write_text(surf.read_text() + "\n# edited\n")
+    (tmp_path / "zero.csv").write_text(ZERO)
+    line = _err(capsys, ["run", str(model), "--trace", str(tmp_path / "zero.csv"),
+                         "-o", str(tmp_path / "r")])  # fmt: skip
+    assert "changed after learning" in line
+
+
+@pytest.mark.slow
+def test_unreachable_waypoint_stops_safely_and_keeps_the_log(tmp_path, capsys):
+    import yaml
+
+    doc = yaml.safe_load((ROOT / "tasks/rivets.yaml").read_text())
+    far = [1.5, 0.0, 0.3]  # out of the Panda's reach
+    doc["segments"][0]["waypoints"][1]["position"] = far
+    doc["segments"][1]["waypoints"][0]["position"] = far
+    shutil.copytree(ROOT / "surfaces", tmp_path / "surfaces")
+    (tmp_path / "tasks").mkdir()
+    (tmp_path / "tasks/far.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    learn_task(tmp_path / "tasks/far.yaml", tmp_path / "far.model")
+    (tmp_path / "zero.csv").write_text(ZERO)
+    out = tmp_path / "run"
+    line = _err(capsys, ["run", str(tmp_path / "far.model"), "--trace",
+                         str(tmp_path / "zero.csv"), "-o", str(out)], code=3)  # fmt: skip
+    assert "unreachable" in line
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "stopped" and s["ticks"] > 0
+    data = read_run(out)
+    assert data.n_ticks == s["ticks"] and data.summary["status"] == "stopped"
+
+
+@pytest.mark.slow
+def test_ctrl_c_still_writes_a_readable_record(models, tmp_path):
+    from csa_cli import run as R
+
+    class Interrupting(R.CorrectiveRun):
+        def _source(self):
+            src = super()._source()
+            read = src.read
+
+            def read_then_stop(t):
+                if t >= 0.5:
+                    raise KeyboardInterrupt
+                return read(t)
+
+            src.read = read_then_stop
+            return src
+
+    model = load_model(models["rivets"])
+    loop = Interrupting(model, tmp_path / "int", RunOptions(trace=str(models["zero"])))
+    with pytest.raises(KeyboardInterrupt):
+        loop.execute()
+    s = json.loads((tmp_path / "int" / "summary.json").read_text())
+    assert s["status"] == "interrupted" and 490 <= s["ticks"] <= 510
+    data = read_run(tmp_path / "int")
+    assert data.n_ticks == s["ticks"]
+    assert (tmp_path / "int" / "input.csv").exists()
+
+
+@pytest.mark.slow
+def test_cli_run_real_subprocess_json(models, tmp_path):
+    out = tmp_path / "sub"
+    proc = subprocess.run(
+        [sys.executable, "-m", "csa_cli.cli", "run", str(models["rivets"]), "--trace",
+         str(models["zero"]), "--until", "1.5", "--no-logs", "-o", str(out), "--json"],
+        capture_output=True, text=True, check=False, env={**os.environ, "PYTHONHASHSEED": "0"},
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout)  # stdout carries only the JSON (no pybullet banner)
+    assert s["status"] == "cut" and s["task"] == "rivets" and s["ticks"] == 1500
