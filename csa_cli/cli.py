@@ -164,6 +164,30 @@ def learn_cmd(task, output, demos, plot, as_json):
     help="A simulated operator: 'expert' knows the scenario's injected errors.",
 )
 @click.option(
+    "--device",
+    default=None,
+    help="A live device: udp://HOST:PORT, gamepad[:N], spacemouse, keyboard "
+    "(paced to real time; the input is recorded to input.csv).",
+)
+@click.option(
+    "--profile",
+    default=None,
+    type=click.Path(dir_okay=False),
+    help="Device profile (csa.device/1) for --device.",
+)
+@click.option(
+    "--watchdog",
+    default=0.1,
+    show_default=True,
+    type=float,
+    help="Live input older than this (s) counts as zero.",
+)
+@click.option(
+    "--deadman",
+    is_flag=True,
+    help="Live input: no correction and a paused phase unless button 1 is held.",
+)
+@click.option(
     "--condition",
     default="corrective",
     show_default=True,
@@ -210,6 +234,10 @@ def run_cmd(
     output,
     trace,
     operator,
+    device,
+    profile,
+    watchdog,
+    deadman,
     condition,
     seed,
     reaction_delay,
@@ -242,7 +270,7 @@ def run_cmd(
         expert=ExpertConfig(reaction_delay=reaction_delay, gain=gain, noise=noise, seed=seed),
         strict=strict, gui=gui, formats=() if no_logs else ("mcap", "rrd"),
         participant=participant, trial=trial, progress=_sys.stderr.isatty() and not as_json,
-        until=until,
+        until=until, device=device, profile=profile, watchdog=watchdog, deadman=deadman,
     )  # fmt: skip
     s = run_task(model, output, opts)
     if as_json:

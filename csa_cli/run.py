@@ -38,6 +38,9 @@ CONDITIONS = ("manual", "divisible", "corrective")
 LIMIT_ACTIVE = 128
 #: Normal force above which the tool counts as in contact (N).
 CONTACT_FORCE = 0.5
+#: Surface scorers sample the contact every this many ticks (250 Hz at 1 kHz: the tool
+#: moves ~0.3 mm between samples, against a 15-25 mm footprint).
+SCORE_EVERY = 4
 #: Safety stop: a run may take at most this many times its nominal duration.
 MAX_TIME_FACTOR = 4.0
 
@@ -66,6 +69,18 @@ class RunOptions:
         A progress line on stderr.
     until : float, optional
         Stop after this much run time (s); the summary's status says ``cut``.
+    device : str, optional
+        A live device (``udp://HOST:PORT``, ``gamepad[:N]``, ``spacemouse``,
+        ``keyboard``): the loop is paced to wall-clock time at the control rate, input
+        older than ``watchdog`` seconds counts as zero, and everything received is
+        written to ``input.csv`` (replayable with ``--trace``).
+    profile : str, optional
+        Device profile (``csa.device/1``).
+    watchdog : float
+        s: stale-input timeout of a live device.
+    deadman : bool
+        Live device: no correction, and a paused phase, unless the dead-man button
+        (bit 1) is held.
     """
 
     condition: str = "corrective"
@@ -79,6 +94,10 @@ class RunOptions:
     trial: int | None = None
     progress: bool = False
     until: float | None = None
+    device: str | None = None
+    profile: str | None = None
+    watchdog: float = 0.1
+    deadman: bool = False
 
 
 def versions() -> dict:
@@ -111,8 +130,11 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
     """
     if opts.condition not in CONDITIONS:
         raise CsaError("--condition", f"expected one of {', '.join(CONDITIONS)}")
-    if (opts.trace is None) == (opts.operator is None):
-        raise CsaError("csa run", "give exactly one of --trace FILE or --operator expert")
+    given = [x for x in (opts.trace, opts.operator, opts.device) if x is not None]
+    if len(given) != 1:
+        raise CsaError(
+            "csa run", "give exactly one of --trace FILE, --operator expert or --device DEV"
+        )
     if opts.operator not in (None, "expert"):
         raise CsaError("--operator", f"expected 'expert', got '{opts.operator}'")
     model = load_model(model_path)
@@ -155,7 +177,10 @@ class CorrectiveRun:
             "surface_sha256": self.model.doc["surface"]["sha256"] if self.model.doc["surface"]
             else None,
             "scenario": self.task.scenario,
-            "operator": {"kind": o.operator or "trace", "trace": o.trace,
+            "operator": {"kind": o.operator or ("device" if o.device else "trace"),
+                         "trace": o.trace, "device": o.device, "profile": o.profile,
+                         "watchdog_s": o.watchdog if o.device else None,
+                         "deadman": o.deadman if o.device else None,
                          "expert": asdict(o.expert) if o.operator == "expert" else None},
             "executor": {k: (v.tolist() if isinstance(v, np.ndarray) else v)
                          for k, v in asdict(self.executor_config).items()},
@@ -166,10 +191,20 @@ class CorrectiveRun:
             "versions": versions(),
         }  # fmt: skip
 
-    def _source(self):
+    def _source(self, cell=None):
         o = self.opts
         if o.operator == "expert":
             return ExpertOperator(self.task, self.surface, o.expert, self.dt)
+        if o.device is not None:
+            from .devices.realtime import Watchdog
+            from .devices.registry import open_device
+
+            kw = {}
+            if o.device == "keyboard":
+                if not o.gui or cell is None:
+                    raise CsaError("--device", "keyboard input needs the --gui window")
+                kw["poll_keys"] = cell.keyboard_events
+            return Watchdog(open_device(o.device, o.profile, **kw), o.watchdog, o.deadman)
         from .devices.trace import TraceSource
 
         src = TraceSource(o.trace, strict=o.strict)
@@ -228,8 +263,12 @@ class CorrectiveRun:
 
         ex = self.executor
         cfg = self.config()
-        source = self._source()
         cell = self._cell()
+        try:
+            source = self._source(cell)
+        except BaseException:
+            cell.close()
+            raise
         logger = None
         writer = TraceWriter(
             self.out / "input.csv",
@@ -269,6 +308,13 @@ class CorrectiveRun:
 
             last_pose_k = None
             clock = time.perf_counter
+            pacer = None
+            if self.opts.device is not None:
+                from .devices.realtime import Pacer
+
+                pacer = Pacer(self.task.control_rate)
+            lateness = math.nan
+            n_watch = 0
             while not ex.done:
                 t = k * self.dt
                 if t > t_max:
@@ -280,11 +326,20 @@ class CorrectiveRun:
                 if expert is not None:
                     plan = ex.plan
                     expert.observe(Observation(t, plan.name, plan.mode, state.tcp_pos, f_meas))
+                if pacer is not None:
+                    lateness = pacer.wait()
                 c0 = clock()
                 sample = source.read(t)
                 writer.write(t, sample.axes, sample.buttons)
+                hold = False
+                if pacer is not None:
+                    hold = source.paused
+                    while n_watch < len(source.events):
+                        if logger is not None:
+                            logger.event(t, "watchdog", source.events[n_watch])
+                        n_watch += 1
                 c1 = clock()
-                cmd = ex.tick(sample.axes, f_meas)
+                cmd = ex.tick(sample.axes, f_meas, hold)
                 c2 = clock()
                 for ev in cmd.events:
                     if ev == "gripper_close":
@@ -320,7 +375,7 @@ class CorrectiveRun:
                 f_meas = state.normal_force(last_normal)
                 flags = cmd.flags | (LIMIT_ACTIVE if res.limits.any else 0)
                 contact = f_meas > CONTACT_FORCE
-                if scorer is not None and cmd.mode == "surface":
+                if scorer is not None and cmd.mode == "surface" and k % SCORE_EVERY == 0:
                     uv_seed = _contact_uv(self.surface, state.tcp_pos, uv_seed)
                     if hasattr(scorer, "work"):
                         scorer.update(uv_seed, state.tcp_pos, f_meas, contact and tool_on)
@@ -359,6 +414,7 @@ class CorrectiveRun:
                         force_measured=f_meas,
                         force_setpoint=cmd.force_setpoint,
                         flags=flags,
+                        lateness=lateness,
                     )  # fmt: skip
                 c6 = clock()
                 split[0] += c1 - c0
@@ -385,6 +441,16 @@ class CorrectiveRun:
             summary = self._summary(
                 status, error, k, wall, cfg, locals().get("scorer"), source
             )  # fmt: skip
+            if locals().get("pacer") is not None:
+                summary["realtime"] = pacer.summary()
+                summary["realtime"]["watchdog_events"] = list(source.events)
+                summary["realtime"]["stale_ticks"] = source.stale_ticks
+                if pacer.overruns:
+                    sys.stderr.write(
+                        f"warning: {pacer.overruns} of {pacer.ticks} ticks overran the "
+                        f"{1e3 / self.task.control_rate:g} ms period "
+                        f"(max lateness {pacer.summary()['lateness_max_s'] * 1e3:.1f} ms)\n"
+                    )
             names = ("input", "executor", "command_ik", "physics", "read_score", "logging")
             summary["timing_us_per_tick"] = {
                 n: (v / k * 1e6 if k else 0.0) for n, v in zip(names, split, strict=True)

@@ -207,8 +207,8 @@ def test_ctrl_c_still_writes_a_readable_record(models, tmp_path):
     from csa_cli import run as R
 
     class Interrupting(R.CorrectiveRun):
-        def _source(self):
-            src = super()._source()
+        def _source(self, cell=None):
+            src = super()._source(cell)
             read = src.read
 
             def read_then_stop(t):

@@ -459,7 +459,9 @@ class Executor:
         return d
 
     # -- the tick --------------------------------------------------------------------
-    def tick(self, u=(0.0, 0.0, 0.0), force_measured: float | None = None) -> Command:
+    def tick(
+        self, u=(0.0, 0.0, 0.0), force_measured: float | None = None, hold: bool = False
+    ) -> Command:
         """Advance one control tick.
 
         Parameters
@@ -468,6 +470,9 @@ class Executor:
             Operator input (device axes), each in [-1, 1] (clipped).
         force_measured : float, optional
             Measured normal force, N (pressing > 0); enables force on-loading.
+        hold : bool
+            Pause the phase this tick (rate 0; e.g. a released dead-man switch); the
+            corrections still evolve (towards zero when the input is zero).
 
         Returns
         -------
@@ -525,6 +530,9 @@ class Executor:
                 self.onload_t += dt
                 flags |= ONLOADING
                 rate = 0.0
+
+        if hold:
+            rate = 0.0
 
         # advance the nominal
         finished = False

@@ -89,6 +89,7 @@ TICK_FIELDS: tuple[TickField, ...] = (
     TickField("force_setpoint", "f8", (), "N", "commanded normal force", 21),
     TickField("flags", "u4", (), "", "validation bitmask, bits in FLAG_NAMES order", 22),
     TickField("hand_position", "f8", (3,), "m", "operator hand / device position (NaN: none)", 23),
+    TickField("lateness", "f8", (), "s", "wall-clock lateness of the tick (NaN: not paced)", 40),
     TickField("segment_name", "str", (), "", "name of the current segment"),
     TickField("correction_variables", "strs", (3,), "", "names of the 3 corrected variables"),
 )

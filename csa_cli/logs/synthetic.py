@@ -127,6 +127,7 @@ def synthetic_run(
         "force_setpoint": np.where(segment == 1, 10.0, 0.0),
         "flags": flags,
         "hand_position": hand,
+        "lateness": np.full(n, np.nan),
         "links": links,
     }
     config = {

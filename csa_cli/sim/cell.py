@@ -324,6 +324,10 @@ class Cell:
         self.world.set_group(body, -1, GROUP_WORKPIECE)
         return body
 
+    def keyboard_events(self) -> dict:
+        """pybullet's keyboard events of the GUI window ({key: state flags})."""
+        return p.getKeyboardEvents(physicsClientId=self._c)
+
     def link_names(self) -> list[str]:
         """Names of the links :meth:`link_poses` reports (arm links, then the TCP)."""
         r = self.robot
