@@ -17,9 +17,11 @@ sys.path.insert(0, str(HERE))
 
 BENCHES = [
     "bench_surface",
+    "bench_learn",
     "bench_dmp",
     "bench_executor",
     "bench_sim",
+    "bench_run",
     "bench_logs",
     "bench_devices",
 ]

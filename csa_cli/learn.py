@@ -175,8 +175,9 @@ def learn_segments(task: Task, demos=()) -> tuple[list[dict], list[Reference]]:
         else:
             ref = reference(seg, task.control_rate)
             fwd, bwd = D.imitate_pair(
-                ref.t, ref.y, n_basis=task.n_basis, alpha=task.alpha, yd=ref.yd, ydd=ref.ydd
-            )
+                ref.t, ref.y, n_basis=task.n_basis, alpha=task.alpha, yd=ref.yd, ydd=ref.ydd,
+                method="lwr" if task.dmp_weights == "lwr" else "lstsq",
+            )  # fmt: skip
         entry = {
             "index": i,
             "name": seg.name,

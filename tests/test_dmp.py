@@ -447,3 +447,20 @@ def test_core_modules_import_only_numpy_scipy_and_stdlib(name):
             roots.add(node.module.split(".")[0])
     allowed = {"numpy", "scipy", "__future__"} | set(sys.stdlib_module_names)
     assert roots <= allowed, roots - allowed
+
+
+def test_classic_lwr_option_reproduces_a_smooth_path_less_closely_than_the_joint_fit():
+    t = np.linspace(0.0, 3.0, 3001)
+    way = np.array([[0.4, 0.0, 0.3], [0.5, 0.1, 0.25], [0.45, 0.2, 0.3], [0.4, 0.1, 0.35]])
+    y = minjerk([0.0, 1.0, 2.0, 3.0], way, t)  # rest to rest, as tasks are
+    lwr, _ = D.imitate_pair(t, y, n_basis=50, method="lwr")
+    ls, _ = D.imitate_pair(t, y, n_basis=50)
+    err = {}
+    for name, d in (("lwr", lwr), ("ls", ls)):
+        _, x, _ = D.rollout(d, 1e-3)
+        err[name] = np.abs(x - y).max()
+        assert np.abs(x[-1] - y[-1]).max() < 1e-3  # both converge to the goal
+    assert err["lwr"] < 0.02 and err["ls"] < 5e-4
+    assert err["ls"] < err["lwr"]
+    with pytest.raises(ValueError, match="method"):
+        D.imitate(t, y, method="magic")

@@ -429,6 +429,7 @@ def imitate(
     a_s: float = DEFAULT_A_S,
     reg: float = DEFAULT_REG,
     overlap: float = DEFAULT_OVERLAP,
+    method: str = "lstsq",
 ) -> DMP:
     """Learn the DMP of one segment from a sampled trajectory.
 
@@ -458,7 +459,9 @@ def imitate(
     DMP
         duration ``t[-1] - t[0]``, weights shape (m, n_basis).
     """
-    return _imitate_both(t, y, n_basis, alpha, beta, a_s, reg, overlap, both=False)[0]
+    return _imitate_both(t, y, n_basis, alpha, beta, a_s, reg, overlap, both=False, method=method)[
+        0
+    ]
 
 
 #: Basis functions evaluated around each sample (the nearest centre +- half of this).
@@ -467,8 +470,22 @@ def imitate(
 BAND = 17
 
 
+METHODS = ("lstsq", "lwr")
+
+
 def _imitate_both(
-    t, y, n_basis, alpha, beta, a_s, reg, overlap, both: bool = True, yd=None, ydd=None
+    t,
+    y,
+    n_basis,
+    alpha,
+    beta,
+    a_s,
+    reg,
+    overlap,
+    both: bool = True,
+    yd=None,
+    ydd=None,
+    method: str = "lstsq",
 ):
     """Forward DMP of (t, y) and, with ``both``, the backward one, from one design.
 
@@ -496,12 +513,32 @@ def _imitate_both(
         else:  # reversed time: velocity flips, acceleration does not
             targets.append(_targets(u, rev, rev[-1], tau, alpha, beta, -yd[::-1], ydd[::-1]))
     f = np.concatenate(targets, axis=1)
-    w = _fit_banded(s, u / tau, centers, widths, f, reg)
+    if method == "lstsq":
+        w = _fit_banded(s, u / tau, centers, widths, f, reg)
+    elif method == "lwr":
+        w = _fit_lwr(s, centers, widths, f)
+    else:
+        raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
     m = y.shape[1]
     out = [DMP(tau, y[0], y[-1], w[:m], centers, widths, alpha, beta, a_s)]
     if both:
         out.append(DMP(tau, y[-1], y[0], w[m:], centers, widths, alpha, beta, a_s))
     return out
+
+
+def _fit_lwr(s, centers, widths, f):
+    """Classic locally weighted regression (Schaal et al.): one weighted least-squares
+    fit per basis function of ``f ~ s w_i``, weighted by psi_i(s):
+
+        w_i = sum_k psi_i(s_k) s_k f_k / sum_k psi_i(s_k) s_k^2
+
+    Returns weights (k, n_basis). Each fit ignores its neighbours, so the normalised
+    mixture reproduces the targets less closely than the joint fit (:func:`_fit_banded`).
+    """
+    psi = np.exp(-widths * (s[:, None] - centers) ** 2)  # (n, n_basis)
+    num = (psi * s[:, None]).T @ f  # (n_basis, k)
+    den = (psi * (s * s)[:, None]).sum(axis=0)  # (n_basis,)
+    return (num / den[:, None]).T
 
 
 def _fit_banded(s, frac, centers, widths, f, reg):
@@ -566,14 +603,19 @@ def imitate_pair(
     overlap: float = DEFAULT_OVERLAP,
     yd=None,
     ydd=None,
+    method: str = "lstsq",
 ) -> tuple[DMP, DMP]:
     """The forward and the backward DMP of one segment (:func:`imitate` and
     :func:`backward` in one go, sharing the normal equations: half the cost).
 
     ``yd``, ``ydd`` (shape of ``y``): exact first and second time derivatives, when the
     reference is analytic (min-jerk waypoints); otherwise finite differences.
+    ``method``: ``"lstsq"`` (default, all basis functions fitted jointly) or ``"lwr"``
+    (classic per-basis locally weighted regression).
     """
-    both = _imitate_both(t, y, n_basis, alpha, beta, a_s, reg, overlap, both=True, yd=yd, ydd=ydd)
+    both = _imitate_both(
+        t, y, n_basis, alpha, beta, a_s, reg, overlap, both=True, yd=yd, ydd=ydd, method=method
+    )
     return both[0], both[1]
 
 

@@ -130,6 +130,8 @@ class Task:
         Hz.
     n_basis, alpha : int, float
         DMP settings.
+    dmp_weights : str
+        How DMP weights are fitted: "least_squares" (default) or "lwr".
     edge_margin : float
         Margin kept from the (u, v) domain edge by corrections (parameter units).
     segments : tuple of Segment
@@ -153,6 +155,7 @@ class Task:
     n_basis: int
     alpha: float
     edge_margin: float
+    dmp_weights: str
     segments: tuple
     scenario: dict = field(default_factory=dict)
     doc: dict = field(default_factory=dict)
@@ -246,10 +249,12 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
                 )  # fmt: skip
 
     rate = check_float(doc.get("control_rate", 1000.0), src, "control_rate", 10.0, 10000.0)
-    n_basis, alpha = 100, 25.0
+    n_basis, alpha, dmp_weights = 100, 25.0, "least_squares"
     if "dmp" in doc:
         dd = check_mapping(doc["dmp"], src, "dmp")
-        check_keys(dd, src, "dmp", (), ("n_basis", "alpha"))
+        check_keys(dd, src, "dmp", (), ("n_basis", "alpha", "weights"))
+        if "weights" in dd:
+            dmp_weights = check_str(dd["weights"], src, "dmp.weights", ("least_squares", "lwr"))
         if "n_basis" in dd:
             n_basis = check_int(dd["n_basis"], src, "dmp.n_basis", 2, 1000)
         if "alpha" in dd:
@@ -293,6 +298,7 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
         n_basis=n_basis,
         alpha=alpha,
         edge_margin=margin,
+        dmp_weights=dmp_weights,
         segments=tuple(segments),
         scenario=scenario,
         doc=doc,
