@@ -99,7 +99,7 @@ def header(name: str, description: str, surface: str, position, tool: str) -> di
 def rivets() -> dict:
     crest = COWLING_AT[2] + 0.25 * (1 - np.cos(np.radians(50))) + 0.02  # top of the arc
     holes = [[COWLING_AT[0], y, crest] for y in (-0.09, 0.0, 0.09)]
-    holder = [[0.42, y, 0.06] for y in (-0.30, -0.34, -0.38)]
+    holder = [[0.45, y, 0.17] for y in (-0.30, -0.34, -0.38)]  # on a fixture, clear of the part
     rivet_grip = 0.012  # grip the rivet this far below its head
     clear = 0.10  # travel height above holder and holes
     home = [0.35, -0.15, 0.35]

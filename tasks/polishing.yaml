@@ -26,11 +26,11 @@ segments:
     position: [0.4, 0.0, 0.35]
     orientation: [1.0, 0.0, 0.0, 0.0]
   - t: 1.2
-    position: [0.491136, 0.0, 0.313148]
-    orientation: [0.999848, 0.0, 0.017443, 0.0]
+    position: [0.491135, -0.0, 0.313148]
+    orientation: [-0.999848, 0.0, -0.017442, 0.0]
   - t: 2.2
-    position: [0.491136, 0.0, 0.263148]
-    orientation: [0.999848, 0.0, 0.017443, 0.0]
+    position: [0.491135, -0.0, 0.263148]
+    orientation: [-0.999848, 0.0, -0.017442, 0.0]
   corrections:
     scale:
       x: 0.02
@@ -206,11 +206,11 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.609592, 0.0, 0.234002]
-    orientation: [0.974373, -0.0, -0.22494, 0.0]
+    position: [0.609593, -0.0, 0.234002]
+    orientation: [-0.974372, -0.0, 0.224944, 0.0]
   - t: 1.5
-    position: [0.609592, 0.0, 0.334002]
-    orientation: [0.974373, -0.0, -0.22494, 0.0]
+    position: [0.609593, -0.0, 0.334002]
+    orientation: [-0.974372, -0.0, 0.224944, 0.0]
   corrections:
     scale:
       x: 0.02

@@ -24,7 +24,7 @@ segments:
     position: [0.35, -0.15, 0.35]
     orientation: [1.0, 0.0, 0.0, 0.0]
   - t: 2.0
-    position: [0.42, -0.3, 0.16]
+    position: [0.45, -0.3, 0.27]
     orientation: [1.0, 0.0, 0.0, 0.0]
   corrections:
     scale:
@@ -39,9 +39,9 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.42, -0.3, 0.16]
+    position: [0.45, -0.3, 0.27]
   - t: 1.5
-    position: [0.42, -0.3, 0.048]
+    position: [0.45, -0.3, 0.158]
   corrections:
     scale:
       x: 0.0
@@ -55,9 +55,9 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.42, -0.3, 0.048]
+    position: [0.45, -0.3, 0.158]
   - t: 1.0
-    position: [0.42, -0.3, 0.16]
+    position: [0.45, -0.3, 0.27]
   corrections:
     scale:
       x: 0.0
@@ -68,7 +68,7 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.42, -0.3, 0.16]
+    position: [0.45, -0.3, 0.27]
   - t: 2.5
     position: [0.5, -0.09, 0.359303]
   corrections:
@@ -113,7 +113,7 @@ segments:
     position: [0.5, -0.09, 0.359303]
     orientation: [1.0, 0.0, 0.0, 0.0]
   - t: 2.0
-    position: [0.42, -0.34, 0.16]
+    position: [0.45, -0.34, 0.27]
     orientation: [1.0, 0.0, 0.0, 0.0]
   corrections:
     scale:
@@ -128,9 +128,9 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.42, -0.34, 0.16]
+    position: [0.45, -0.34, 0.27]
   - t: 1.5
-    position: [0.42, -0.34, 0.048]
+    position: [0.45, -0.34, 0.158]
   corrections:
     scale:
       x: 0.0
@@ -144,9 +144,9 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.42, -0.34, 0.048]
+    position: [0.45, -0.34, 0.158]
   - t: 1.0
-    position: [0.42, -0.34, 0.16]
+    position: [0.45, -0.34, 0.27]
   corrections:
     scale:
       x: 0.0
@@ -157,7 +157,7 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.42, -0.34, 0.16]
+    position: [0.45, -0.34, 0.27]
   - t: 2.5
     position: [0.5, 0.0, 0.359303]
   corrections:
@@ -202,7 +202,7 @@ segments:
     position: [0.5, 0.0, 0.359303]
     orientation: [1.0, 0.0, 0.0, 0.0]
   - t: 2.0
-    position: [0.42, -0.38, 0.16]
+    position: [0.45, -0.38, 0.27]
     orientation: [1.0, 0.0, 0.0, 0.0]
   corrections:
     scale:
@@ -217,9 +217,9 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.42, -0.38, 0.16]
+    position: [0.45, -0.38, 0.27]
   - t: 1.5
-    position: [0.42, -0.38, 0.048]
+    position: [0.45, -0.38, 0.158]
   corrections:
     scale:
       x: 0.0
@@ -233,9 +233,9 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.42, -0.38, 0.048]
+    position: [0.45, -0.38, 0.158]
   - t: 1.0
-    position: [0.42, -0.38, 0.16]
+    position: [0.45, -0.38, 0.27]
   corrections:
     scale:
       x: 0.0
@@ -246,7 +246,7 @@ segments:
   mode: free
   waypoints:
   - t: 0.0
-    position: [0.42, -0.38, 0.16]
+    position: [0.45, -0.38, 0.27]
   - t: 2.5
     position: [0.5, 0.09, 0.359303]
   corrections:
@@ -294,8 +294,8 @@ scenario:
   - [0.0, 0.0, 0.0]
   - [0.0, -0.003, 0.0]
   holder:
-  - [0.42, -0.3, 0.06]
-  - [0.42, -0.34, 0.06]
-  - [0.42, -0.38, 0.06]
+  - [0.45, -0.3, 0.17]
+  - [0.45, -0.34, 0.17]
+  - [0.45, -0.38, 0.17]
   rivet_diameter: 0.00635
   insert_tolerance: 0.001

@@ -50,7 +50,8 @@ def run(models, name, tmp_path, tag, **kw):
 @pytest.mark.parametrize("name", ["rivets", "polishing", "layup"])
 def test_no_input_fails_on_the_injected_error_the_expert_passes(models, tmp_path, name):
     zero = run(models, name, tmp_path, "zero", trace=str(models["zero"]), formats=())
-    expert = run(models, name, tmp_path, "expert", operator="expert", formats=())
+    expert = run(models, name, tmp_path, "expert", operator="expert")
+    check_invariants(tmp_path / f"{name}-expert", models[name], expert)
     assert zero["status"] == expert["status"] == "completed"
     assert zero["passed"] is False and expert["passed"] is True
     qz, qe = zero["quality"], expert["quality"]
@@ -79,29 +80,35 @@ def polishing_run(models, tmp_path_factory):
     return d / "a", s
 
 
-@pytest.mark.slow
-def test_invariants_hold_every_tick(models, polishing_run):
-    run_dir, summary = polishing_run
+def check_invariants(run_dir, model_path, summary):
+    """Joint limits, force caps and contact hold every tick of a logged run."""
     data = read_run(run_dir)
     assert data.complete and not data.warnings
     tk = data.ticks
     assert len(tk["t"]) == summary["ticks"]
     assert np.all(tk["q"] >= PANDA_Q_MIN - 1e-9) and np.all(tk["q"] <= PANDA_Q_MAX + 1e-9)
     assert np.all(np.abs(tk["dq"]) <= PANDA_DQ_MAX + 1e-6)
-    model = load_model(models["polishing"])
+    model = load_model(model_path)
     caps = {s.name: s.force_cap for s in model.task.segments}
     names = tk["segment_name"]
     assert all(f <= caps[n] + 1e-9 for f, n in zip(tk["force_setpoint"], names, strict=True))
     # on the surface (once on-loaded), the tool stays on it
     surf = model_surface(model)
     on = (tk["mode"] == 1) & (tk["force_measured"] > 1.0) & ((tk["flags"] & 8) == 0)
-    idx = np.flatnonzero(on)[::50]
-    dist = [closest_point(surf, tk["tool_position"][i])[2] for i in idx]
-    assert max(dist) < 0.003
+    if surf is not None and on.any():
+        idx = np.flatnonzero(on)[::50]
+        dist = [closest_point(surf, tk["tool_position"][i])[2] for i in idx]
+        assert max(dist) < 0.003
     # the run's configuration is in the log, so it can be reproduced from it
-    assert data.config["model"]["sha256"] == load_model(models["polishing"]).sha256
+    assert data.config["model"]["sha256"] == model.sha256
     assert data.config["operator"]["kind"] == "expert" and data.config["scenario"]
     assert data.summary["passed"] == summary["passed"]
+
+
+@pytest.mark.slow
+def test_invariants_hold_every_tick(models, polishing_run):
+    run_dir, summary = polishing_run
+    check_invariants(run_dir, models["polishing"], summary)
 
 
 @pytest.mark.slow
