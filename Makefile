@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.csa-installed
 DEMO   := build/demo
 
-.PHONY: demo test test-fast lint bench surfaces tasks clean
+.PHONY: demo demos test test-fast lint bench surfaces tasks clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -34,15 +34,31 @@ surfaces: $(STAMP)
 tasks: $(STAMP)
 	$(BIN)/python scripts/make_tasks.py
 
+# The whole pipeline on the bundled tasks: fit the work pieces, learn the tasks, replay
+# the simulated expert's bundled traces under the three conditions, report.
+DEMO_TASKS      := rivets polishing layup
+DEMO_CONDITIONS := manual divisible corrective
+DEMO_SEEDS      := 0 1 2
+
 demo: $(STAMP)
-	@mkdir -p $(DEMO)
+	@mkdir -p $(DEMO)/runs
 	$(BIN)/csa fit-surface surfaces/cowling.stl -o $(DEMO)/cowling.surface.yaml
 	$(BIN)/csa fit-surface surfaces/wing.stl -o $(DEMO)/wing.surface.yaml
 	$(BIN)/csa fit-surface surfaces/plate.stl -o $(DEMO)/plate.surface.yaml
-	$(BIN)/csa learn tasks/rivets.yaml -o $(DEMO)/rivets.model --plot $(DEMO)/rivets.png
-	$(BIN)/csa learn tasks/polishing.yaml -o $(DEMO)/polishing.model --plot $(DEMO)/polishing.png
-	$(BIN)/csa learn tasks/layup.yaml -o $(DEMO)/layup.model --plot $(DEMO)/layup.png
-	@echo "demo outputs in $(DEMO)/"
+	@for t in $(DEMO_TASKS); do \
+	  $(BIN)/csa learn tasks/$$t.yaml -o $(DEMO)/$$t.model --plot $(DEMO)/$$t.png || exit 1; \
+	done
+	@for t in $(DEMO_TASKS); do for c in $(DEMO_CONDITIONS); do for s in $(DEMO_SEEDS); do \
+	  echo "csa run $(DEMO)/$$t.model --condition $$c --trace demos/traces/$${t}_$${c}_s$$s.csv"; \
+	  $(BIN)/csa run $(DEMO)/$$t.model --condition $$c \
+	    --trace demos/traces/$${t}_$${c}_s$$s.csv --participant P$$s --trial 1 \
+	    -o $(DEMO)/runs/$${t}_$${c}_s$$s > /dev/null || exit 1; \
+	done; done; done
+	$(BIN)/csa report $(DEMO)/runs/* --tlx demos/tlx_example.csv -o $(DEMO)/report
+	@echo "demo outputs in $(DEMO)/ (report: $(DEMO)/report/report.md)"
+
+demos: $(STAMP)
+	$(BIN)/python scripts/make_demos.py
 
 clean:
 	rm -rf build .pytest_cache

@@ -216,44 +216,10 @@ class CorrectiveRun:
         return src
 
     def _cell(self):
-        from .sim import Cell
-
-        wp = None
-        pose = None
-        if self.model.mesh_path is not None:
-            wp = str(self.model.mesh_path)
-            pose = (self.task.workpiece_position, self.task.workpiece_orientation)
-        cell = Cell.create(tool=self.task.tool, workpiece=wp, workpiece_pose=pose,
-                           gui=self.opts.gui, dt=self.dt, tcp_pos=self.task.tcp)  # fmt: skip
-        scn = self.task.scenario
-        if self.task.tool == "gripper" and "holder" in scn:
-            from .sim.cell import RIVET_LENGTH
-
-            holders = np.asarray(scn["holder"], dtype=float)
-            for h in holders:  # rivet heads at the holder points, standing upright
-                cell.add_rivet(h - np.array([0.0, 0.0, RIVET_LENGTH / 2]))
-            cell.add_box(
-                center=holders.mean(axis=0) - np.array([0.0, 0.0, RIVET_LENGTH + 0.005]),
-                half_extents=(0.03, np.ptp(holders[:, 1]) / 2 + 0.03, 0.005),
-            )
-        return cell
+        return build_cell(self.model, self.opts.gui, self.dt)
 
     def _scene(self, cell):
-        from .logs.schema import Mesh, Scene
-
-        wp = sf = None
-        if self.model.mesh_path is not None:
-            from .files.mesh import load_mesh
-
-            m = load_mesh(self.model.mesh_path)
-            pose = np.concatenate([self.task.workpiece_position, self.task.workpiece_orientation])
-            wp = Mesh(m.vertices, m.faces, pose)
-        if self.surface is not None:
-            from .core.surface import to_mesh
-
-            v, f = to_mesh(self.surface, 48, 48)
-            sf = Mesh(v, f)
-        return Scene(link_names=tuple(cell.link_names()), workpiece=wp, surface=sf)
+        return build_scene(self.model, self.surface, cell)
 
     # -- the loop --------------------------------------------------------------------
     def execute(self) -> dict:
@@ -516,6 +482,53 @@ def _input_sha256(path: Path) -> str:
             if not line.startswith(b"#"):
                 h.update(line)
     return h.hexdigest()
+
+
+def build_cell(model, gui: bool, dt: float):
+    """The simulated cell of a model's task: the tool, the work piece at its pose, and for
+    the rivets task the rivets standing in their holder."""
+    from .sim import Cell
+
+    task = model.task
+    wp = pose = None
+    if model.mesh_path is not None:
+        wp = str(model.mesh_path)
+        pose = (task.workpiece_position, task.workpiece_orientation)
+    cell = Cell.create(tool=task.tool, workpiece=wp, workpiece_pose=pose, gui=gui, dt=dt,
+                       tcp_pos=task.tcp)  # fmt: skip
+    scn = task.scenario
+    if task.tool == "gripper" and "holder" in scn:
+        from .sim.cell import RIVET_LENGTH
+
+        holders = np.asarray(scn["holder"], dtype=float)
+        for h in holders:  # rivet heads at the holder points, standing upright
+            cell.add_rivet(h - np.array([0.0, 0.0, RIVET_LENGTH / 2]))
+        cell.add_box(
+            center=holders.mean(axis=0) - np.array([0.0, 0.0, RIVET_LENGTH + 0.005]),
+            half_extents=(0.03, np.ptp(holders[:, 1]) / 2 + 0.03, 0.005),
+        )
+    return cell
+
+
+def build_scene(model, surface, cell=None):
+    """What the logs show that never changes: link names, the work piece, the surface."""
+    from .logs.schema import Mesh, Scene
+
+    task = model.task
+    wp = sf = None
+    if model.mesh_path is not None:
+        from .files.mesh import load_mesh
+
+        m = load_mesh(model.mesh_path)
+        pose = np.concatenate([task.workpiece_position, task.workpiece_orientation])
+        wp = Mesh(m.vertices, m.faces, pose)
+    if surface is not None:
+        from .core.surface import to_mesh
+
+        v, f = to_mesh(surface, 48, 48)
+        sf = Mesh(v, f)
+    links = tuple(cell.link_names()) if cell is not None else ()
+    return Scene(link_names=links, workpiece=wp, surface=sf)
 
 
 def _rivet_type():

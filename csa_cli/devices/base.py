@@ -17,6 +17,10 @@ from typing import Any
 BUTTON_CLUTCH = 1 << 0
 #: Bit 1 of :attr:`InputSample.buttons`: the dead-man switch (held: input is live).
 BUTTON_DEADMAN = 1 << 1
+#: Bit 2: gripper closed while held (the divisible condition's operator-driven events).
+BUTTON_GRIPPER = 1 << 2
+#: Bit 3: tool (polishing pad) on while held (divisible condition).
+BUTTON_TOOL = 1 << 3
 #: Largest buttons bitmask a source may report (uint32, the datagram field).
 BUTTONS_MAX = (1 << 32) - 1
 

@@ -1,0 +1,571 @@
+"""The simulated expert for the two baseline conditions (position input, Sec. V-B).
+
+Both policies follow the task's *intended* path: the nominal path of the model (a
+:class:`csa_cli.baselines.Reference`) plus the scenario's known corrections, which the
+person at the cell can see (:func:`intended_path`):
+
+- rivets: the true hole of each rivet (hole + registration error), aimed at from the
+  moment the rivet comes within ``notice_radius`` of it during the transfer (a smooth
+  blend to the end of the transfer), held through the insert and the retreat, blended
+  out over the way back to the holder;
+- polishing: ``marked_force`` instead of the nominal force wherever the pad is within
+  reach of the marked region (its radius + ``anticipation`` + the pad radius, as the
+  corrective expert sees it);
+- layup: the misaligned pass moved back onto its line, in (u, v); the approach to it
+  lands on the corrected line (blended in over the approach) and the offset is held
+  through the lift and blended out over the next approach.
+
+``ExpertConfig.gain`` scales these corrections (1: exact). The expert is a script of
+steps (move along the path, wait, press or release buttons) derived from the plan's
+segments and events.
+
+divisible (:class:`DivisibleExpert`)
+    Moves the device so that the 4:1 mapping puts the robot on the intended path at
+    teleoperation speed: the paper's divisible times (Table I: 64.0 s fasteners,
+    24.1 s polishing, 82.7 s layup; other tasks ``slowdown`` times the nominal). On
+    surfaces it pushes the device "into" the surface by the depth that the virtual
+    stiffness turns into the intended force (a first-order push, ``push_tau``), and at
+    the start of a pass waits until it sees the force build. It closes and opens the
+    gripper with buttons bit 2 and runs the polisher with bit 3; before the gripper
+    acts it waits to see the tool settle on the pick or insert pose (within
+    ``settle_tol``), nudging the device against the error it sees (``visual_gain``).
+    It clutches (bit 0) whenever the device would leave ``workspace_use`` of its
+    half-range: holds the clutch, moves the device so that the path ahead is centred
+    in the workspace, releases. Everything it sees (the tool, the force) reaches it
+    ``reaction_delay`` late; it also starts that late.
+manual (:class:`ManualExpert`)
+    A hand path (world, m) along the intended path at human speed: the paper's manual
+    times (Table I: 8.5 s fasteners, 7.7 s polishing, 47.2 s layup; other tasks the
+    nominal / ``manual_speedup``), with pauses at each grasp, release and touch-down.
+
+Both add Gaussian noise from a generator seeded with ``seed``, low-pass filtered
+twice at ``noise_hz`` (second order: a hand's jitter has a bounded velocity, and a
+first-order filtered white noise would make the velocity feed-forward chatter against
+the joint acceleration limits), ``noise`` device units scaled by ``position_noise_m``
+metres per unit (default 0.02 x 2.5 mm).
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from ..baselines import BUTTON_CLUTCH, BUTTON_GRIPPER, BUTTON_TOOL, PositionSample, _smoothstep
+
+#: The paper's manual total times (Table I, mean, s).
+PAPER_MANUAL_TIME_S = (("rivets", 8.5), ("polishing", 7.7), ("layup", 47.2))
+#: The paper's divisible total times (Table I, mean, s).
+PAPER_DIVISIBLE_TIME_S = (("rivets", 64.0), ("polishing", 24.1), ("layup", 82.7))
+
+
+@dataclass(frozen=True)
+class BaselineExpertConfig:
+    """Parameters of the baseline experts beyond :class:`ExpertConfig` (one place).
+
+    Attributes
+    ----------
+    divisible_times_s : tuple of (task, s)
+        divisible: total time aimed at per bundled task (the moving speed is set so
+        that the moves and the fixed waits add up to it; the waits for the tool to
+        settle, for the force to build and the clutching come on top).
+    slowdown : float
+        divisible, other tasks: expert time per nominal time while moving.
+    workspace_use : float
+        divisible: fraction of the device half-range used before clutching.
+    clutch_press_s : float
+        s the clutch is held still before the device is moved, and after release.
+    recentre_speed : float
+        m/s of the device while it is re-centred under the clutch.
+    settle_tol : float
+        m: the tool must be seen this close to the pick / insert pose before the
+        gripper acts (or ``settle_timeout`` s pass).
+    visual_gain : float
+        1/s: while waiting there, the expert nudges the device against the error it
+        sees (a delayed integral loop: it takes up noise and clutch slips).
+    settle_timeout, onload_timeout : float
+        s: give up waiting for the tool to settle / the force to build.
+    onload_fraction : float
+        A pass starts once the seen force reaches this fraction of the intended force.
+    gripper_dwell_s : float
+        s of stillness after closing or opening the gripper.
+    push_tau : float
+        s: time constant of the push into the surface.
+    final_dwell_s : float
+        s at rest after the last segment.
+    position_noise_m : float
+        m of position noise per device unit of ``ExpertConfig.noise``.
+    manual_times_s : tuple of (task, s)
+        manual: total time of the hand path per bundled task.
+    manual_speedup : float
+        manual: nominal time per hand time for other tasks.
+    manual_pause_s : float
+        manual: pause at each grasp, release and touch-down.
+    """
+
+    divisible_times_s: tuple = PAPER_DIVISIBLE_TIME_S
+    slowdown: float = 1.6
+    workspace_use: float = 0.9
+    clutch_press_s: float = 0.15
+    recentre_speed: float = 0.2
+    settle_tol: float = 0.0005
+    visual_gain: float = 2.0
+    settle_timeout: float = 2.0
+    onload_fraction: float = 0.5
+    onload_timeout: float = 3.0
+    gripper_dwell_s: float = 0.3
+    push_tau: float = 0.15
+    final_dwell_s: float = 0.2
+    position_noise_m: float = 0.0025
+    manual_times_s: tuple = PAPER_MANUAL_TIME_S
+    manual_speedup: float = 3.0
+    manual_pause_s: float = 0.1
+
+
+# -- the intended path --------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Intended:
+    """The path the expert means to follow, sampled like its :class:`Reference`.
+
+    Attributes
+    ----------
+    position : array, shape (n, 3)
+        Tool point, world, m (on a surface: the surface point).
+    normal : array, shape (n, 3)
+        Outward surface normal there (zeros in free space).
+    force : array, shape (n,)
+        Intended normal force, N (0 in free space).
+    """
+
+    position: np.ndarray
+    normal: np.ndarray
+    force: np.ndarray
+
+
+def intended_path(ref, task, surface, gain: float, notice_radius: float, anticipation: float,
+                  marked_force: float) -> Intended:  # fmt: skip
+    """The nominal path plus the scenario's corrections (see the module docstring)."""
+    from ..core.surface import point_frame
+
+    n = len(ref.segment)
+    offset = np.zeros((n, 3))  # world offset of free samples
+    duv = np.zeros((n, 2))  # (u, v) offset of surface samples
+    force = ref.force.copy()
+    scn = task.scenario
+    names = list(ref.names)
+
+    def span(name):
+        if name not in names:
+            return None
+        i = names.index(name)
+        return int(ref.starts[i]), int(ref.starts[i + 1])
+
+    def ramp(a, b, k0=None):
+        k0 = a if k0 is None else k0
+        k = np.arange(a, b)
+        x = (k - k0) / max(b - 1 - k0, 1)
+        return np.array([_smoothstep(v) for v in x])
+
+    if task.name == "rivets" and "holes" in scn:
+        holes = np.asarray(scn["holes"], dtype=float)
+        errs = np.asarray(scn.get("hole_errors", np.zeros_like(holes)), dtype=float)
+        for j in range(len(holes)):
+            e = gain * errs[j]
+            true = holes[j] + errs[j]
+            sp = span(f"transfer_{j + 1}")
+            if sp:
+                a, b = sp
+                d = np.hypot(*(ref.position[a:b, :2] - true[:2]).T)
+                near = np.flatnonzero(d < notice_radius)
+                offset[a:b] += ramp(a, b, a + int(near[0]) if len(near) else a)[:, None] * e
+            for name in (f"insert_{j + 1}", f"retreat_{j + 1}"):
+                sp = span(name)
+                if sp:
+                    offset[sp[0] : sp[1]] += e
+            sp = span(f"to_holder_{j + 2}")
+            if sp:
+                offset[sp[0] : sp[1]] += (1.0 - ramp(*sp))[:, None] * e
+    elif task.name == "polishing" and "marked_region" in scn and surface is not None:
+        mark = scn["marked_region"]
+        cu, cv = mark["center_uv"]
+        r_uv = float(mark["radius_uv"])
+        pad = float(scn.get("pad_radius", 0.015))
+        for k in np.flatnonzero(ref.surface):
+            u, v = ref.uv[k]
+            _, ru, rv, _ = point_frame(surface, float(u), float(v))
+            lu, lv = float(np.linalg.norm(ru)), float(np.linalg.norm(rv))
+            d = math.hypot((u - cu) * lu, (v - cv) * lv)
+            if d <= r_uv * 0.5 * (lu + lv) + anticipation + pad:
+                force[k] = ref.force[k] + gain * (marked_force - ref.force[k])
+    elif task.name == "layup" and scn.get("misaligned_segment") and surface is not None:
+        target = scn["misaligned_segment"]
+        kk = target.rsplit("_", 1)[1]
+        d = gain * np.asarray(scn.get("misalignment_uv", [0.0, 0.0]), dtype=float)
+        sp = span(target)
+        if sp:
+            a, b = sp
+            duv[a:b] = -d
+
+            def moved(k):
+                uv = ref.uv[k]
+                c = np.clip(uv - d, 0.0, 1.0)
+                return (
+                    point_frame(surface, *map(float, c))[0]
+                    - point_frame(surface, *map(float, uv))[0]
+                )
+
+            start, end = moved(a), moved(b - 1)
+            spa = span(f"approach_{kk}")
+            if spa:
+                offset[spa[0] : spa[1]] += ramp(*spa)[:, None] * start
+            spl = span(f"lift_{kk}")
+            if spl:
+                offset[spl[0] : spl[1]] += end
+                spn = span(f"approach_{int(kk) + 1}")
+                if spn:
+                    offset[spn[0] : spn[1]] += (1.0 - ramp(*spn))[:, None] * end
+    pos = ref.position + offset
+    normal = np.zeros((n, 3))
+    for k in np.flatnonzero(ref.surface):
+        u, v = np.clip(ref.uv[k] + duv[k], 0.0, 1.0)
+        r, _, _, nk = point_frame(surface, float(u), float(v))
+        pos[k], normal[k] = r, nk
+    return Intended(pos, normal, force)
+
+
+def _interp(arr: np.ndarray, dt: float, tau: float) -> np.ndarray:
+    x = tau / dt
+    i = int(x)
+    if i >= len(arr) - 1:
+        return arr[-1]
+    f = x - i
+    return arr[i] * (1.0 - f) + arr[i + 1] * f
+
+
+_BUTTON_OF_EVENT = {
+    "gripper_close": (BUTTON_GRIPPER, 0),
+    "gripper_open": (0, BUTTON_GRIPPER),
+    "tool_on": (BUTTON_TOOL, 0),
+    "tool_off": (0, BUTTON_TOOL),
+}
+
+
+# -- the scripted experts -----------------------------------------------------------------
+
+
+class _Scripted:
+    """A list of steps run one tick at a time (see the module docstring)."""
+
+    kind = ""
+
+    def __init__(self, task, surface, ref, expert, config: BaselineExpertConfig, dt: float):
+        self.task, self.surface, self.ref = task, surface, ref
+        self.expert, self.config, self.dt = expert, config, dt
+        self.intended = intended_path(
+            ref, task, surface, expert.gain, expert.notice_radius, expert.anticipation,
+            expert.marked_force,
+        )  # fmt: skip
+        self.rng = np.random.default_rng(expert.seed)
+        self.alpha = 1.0 - math.exp(-2.0 * math.pi * expert.noise_hz * dt)
+        self.noise_state = np.zeros(3)
+        self.noise_out = np.zeros(3)
+        self.steps = self._steps()
+        self.i = 0
+        self.entered = False
+        self.elapsed = 0.0
+        self.tau = 0.0
+        self.buttons = 0
+        self.finished = False
+        self.samples = 0
+        self.duration = None  # the run's time-out: the nominal's
+
+    def _segment_steps(self, i: int) -> list:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _steps(self) -> list:
+        ref = self.ref
+        steps: list = [("wait", self.expert.reaction_delay)]
+        for i in range(len(ref.names)):
+            steps += self._segment_steps(i)
+        steps.append(("wait", self.config.final_dwell_s))
+        return steps
+
+    def _move(self, i: int) -> tuple:
+        ref = self.ref
+        b = min(int(ref.starts[i + 1]), len(ref.segment) - 1)
+        return ("move", int(ref.starts[i]) * ref.dt, b * ref.dt)
+
+    def _speed(self, times, default: float) -> float:
+        """Nominal time per expert time while moving: the task's total time in
+        ``times`` less the script's fixed waits, or ``default``."""
+        times = dict(times)
+        if self.task.name not in times:
+            return float(default)
+        total = float(times[self.task.name])
+        moving = total - sum(s[1] for s in self.steps if s[0] == "wait")
+        return self.ref.duration / (moving if moving > 0.1 * total else 0.5 * total)
+
+    def active(self, t: float) -> bool:
+        return not self.finished
+
+    def _advance(self) -> None:
+        """Run the script for one tick."""
+        while self.i < len(self.steps):
+            step = self.steps[self.i]
+            if step[0] == "buttons":
+                self.buttons = (self.buttons | step[1]) & ~step[2]
+                self.i += 1
+                continue
+            if not self.entered:
+                self.entered, self.elapsed = True, 0.0
+                if step[0] == "move":
+                    self.tau = step[1]
+            if self._run_step(step):
+                self.i += 1
+                self.entered = False
+            if self.i >= len(self.steps):
+                self.finished = True
+            return
+        self.finished = True
+
+    def _run_step(self, step) -> bool:
+        """One tick of a step; True when it is done."""
+        self.elapsed += self.dt
+        if step[0] == "wait":
+            return self.elapsed >= step[1] - 1e-9
+        if step[0] == "move":
+            self.tau = min(self.tau + self.speed * self.dt, step[2])
+            return self.tau >= step[2]
+        raise ValueError(step[0])
+
+    def _noise(self) -> np.ndarray:
+        cfg = self.expert
+        if cfg.noise <= 0.0 or self.alpha <= 0.0:
+            return np.zeros(3)
+        white = self.rng.standard_normal(3) * cfg.noise / math.sqrt(self.alpha)
+        self.noise_state += self.alpha * (white - self.noise_state)
+        self.noise_out += self.alpha * (self.noise_state - self.noise_out)
+        return self.noise_out * self.config.position_noise_m
+
+    def observe(self, obs) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def _counters(self) -> dict:
+        return {"samples": self.samples}
+
+    def info(self) -> dict[str, Any]:
+        return {
+            "kind": "expert",
+            "name": f"expert:{self.task.name}:{self.kind}",
+            "profile": None,
+            "config": {**asdict(self.expert), "baseline": asdict(self.config)},
+            "counters": self._counters(),
+        }
+
+
+class ManualExpert(_Scripted):
+    """A hand path at human speed (see the module docstring). Positions: world, m."""
+
+    kind = "manual"
+
+    def __init__(self, task, surface, ref, expert, config: BaselineExpertConfig, dt: float):
+        super().__init__(task, surface, ref, expert, config, dt)
+        self.speed = self._speed(config.manual_times_s, config.manual_speedup)
+
+    def _segment_steps(self, i: int) -> list:
+        ref, pause = self.ref, self.config.manual_pause_s
+        out = []
+        if ref.modes[i] == "surface" and (i == 0 or ref.modes[i - 1] == "free"):
+            out.append(("wait", pause))  # touch down
+        out.append(self._move(i))
+        if any(e.startswith("gripper") for e in ref.end_events[i]):
+            out.append(("wait", pause))  # grasp / release
+        return out
+
+    def read(self, t: float) -> PositionSample:
+        self._advance()
+        p = _interp(self.intended.position, self.ref.dt, self.tau) + self._noise()
+        self.samples += 1
+        return PositionSample(t=t, position=tuple(p.tolist()), buttons=0, seq=self.samples)
+
+
+class DivisibleExpert(_Scripted):
+    """Device positions (device frame, m) and buttons for divisible control.
+
+    Parameters
+    ----------
+    task, surface, ref
+        The task, its surface in the world, the nominal :class:`Reference`.
+    expert : ExpertConfig
+    config : BaselineExpertConfig
+    mapping : DivisibleConfig
+        The device-to-robot mapping the operator has learned (scaling, range,
+        virtual stiffness).
+    dt : float
+    """
+
+    kind = "divisible"
+
+    def __init__(self, task, surface, ref, expert, config, mapping, dt: float):
+        self.mapping = mapping
+        super().__init__(task, surface, ref, expert, config, dt)
+        self.speed = self._speed(config.divisible_times_s, 1.0 / config.slowdown)
+        self.rt = np.asarray(task.input_rotation, dtype=float).T / mapping.scaling
+        self.push_ref = self.intended.normal * (self.intended.force / mapping.k_virtual)[:, None]
+        self.limit = config.workspace_use * mapping.device_range_m
+        self.push = np.zeros(3)
+        self.a_push = 1.0 - math.exp(-dt / config.push_tau) if config.push_tau > 0 else 1.0
+        self.c = -self.rt @ self.intended.position[0]  # device at its centre at the start
+        n_delay = max(0, int(round(expert.reaction_delay / dt)))
+        self.seen = collections.deque(maxlen=n_delay + 1)
+        self.clutch = None
+        self.just_clutched = False
+        self.clutches = 0
+        self.timeouts = 0
+
+    def _segment_steps(self, i: int) -> list:
+        ref = self.ref
+        out = []
+        for ev in ref.start_events[i]:
+            if ev in _BUTTON_OF_EVENT:
+                out.append(("buttons", *_BUTTON_OF_EVENT[ev]))
+        if ref.modes[i] == "surface" and (i == 0 or ref.modes[i - 1] == "free"):
+            out.append(("onload",))
+        out.append(self._move(i))
+        for ev in ref.end_events[i]:
+            if ev.startswith("gripper"):
+                out += [("settle",), ("buttons", *_BUTTON_OF_EVENT[ev]),
+                        ("wait", self.config.gripper_dwell_s)]  # fmt: skip
+            elif ev in _BUTTON_OF_EVENT:
+                out.append(("buttons", *_BUTTON_OF_EVENT[ev]))
+        return out
+
+    def observe(self, obs) -> None:
+        """Look at the cell (once per tick, before :meth:`read`); seen with the delay."""
+        self.seen.append(obs)
+
+    def _seen(self):
+        return self.seen[0] if len(self.seen) == self.seen.maxlen else None
+
+    def _target(self, tau: float) -> np.ndarray:
+        """The robot point meant now (noise-free): the path minus the current push."""
+        return _interp(self.intended.position, self.ref.dt, tau) - self.push
+
+    def _device(self, x: np.ndarray) -> np.ndarray:
+        return self.c + self.rt @ x
+
+    def _run_step(self, step) -> bool:
+        cfg = self.config
+        if step[0] == "onload":
+            self.elapsed += self.dt
+            obs = self._seen()
+            f_want = float(_interp(self.intended.force, self.ref.dt, self.tau))
+            if obs is not None and obs.force >= cfg.onload_fraction * f_want:
+                return True
+            if self.elapsed >= cfg.onload_timeout:
+                self.timeouts += 1
+                return True
+            return False
+        if step[0] == "settle":
+            self.elapsed += self.dt
+            obs = self._seen()
+            x = self._target(self.tau)
+            if obs is not None:
+                err = np.asarray(obs.tool_position, dtype=float) - x
+                if float(np.linalg.norm(err)) < cfg.settle_tol:
+                    return True
+                self.c = self.c - (cfg.visual_gain * self.dt) * (self.rt @ err)
+            if self.elapsed >= cfg.settle_timeout:
+                self.timeouts += 1
+                return True
+            return False
+        if step[0] == "move":
+            if self.clutch is not None:
+                self._clutch_tick()
+                return False
+            tau_next = min(self.tau + self.speed * self.dt, step[2])
+            p_next = self._device(self._target(tau_next))
+            if not self.just_clutched and float(np.max(np.abs(p_next))) > self.limit:
+                self._start_clutch()
+                self._clutch_tick()
+                return False
+            self.just_clutched = False
+            self.elapsed += self.dt
+            self.tau = tau_next
+            return self.tau >= step[2]
+        return super()._run_step(step)
+
+    # -- clutching -------------------------------------------------------------------
+    def _start_clutch(self) -> None:
+        """Hold the clutch and plan the device's move that centres the path ahead."""
+        ref = self.ref
+        k = min(int(self.tau / ref.dt), len(ref.segment) - 1)
+        ahead = (self.intended.position[k:] - self.push_ref[k:]) @ self.rt.T  # device frame
+        hi = np.maximum.accumulate(ahead, axis=0)
+        lo = np.minimum.accumulate(ahead, axis=0)
+        fits = np.all(hi - lo <= 2.0 * self.limit * 0.95, axis=1)
+        m = int(np.argmin(fits)) if not fits.all() else len(fits)
+        m = max(m, 1)
+        c_new = -0.5 * (hi[m - 1] + lo[m - 1])
+        x = self._target(self.tau)
+        p_from, p_to = self._device(x), c_new + self.rt @ x
+        dist = float(np.linalg.norm(p_to - p_from))
+        self.clutch = {
+            "elapsed": 0.0, "from": p_from, "to": p_to, "c": c_new,
+            "move": max(0.3, dist / self.config.recentre_speed),
+        }  # fmt: skip
+        self.clutches += 1
+
+    def _clutch_tick(self) -> None:
+        c, press = self.clutch, self.config.clutch_press_s
+        c["elapsed"] += self.dt
+        e = c["elapsed"]
+        if e >= press + c["move"]:
+            self.c = c["c"]  # released: the device is where the centred path starts
+            self.buttons &= ~BUTTON_CLUTCH
+            if e >= 2.0 * press + c["move"] - 1e-9:
+                self.clutch = None
+                self.just_clutched = True
+        else:
+            self.buttons |= BUTTON_CLUTCH
+
+    def _clutch_device(self) -> np.ndarray | None:
+        c = self.clutch
+        if c is None or c["elapsed"] >= self.config.clutch_press_s + c["move"]:
+            return None
+        s = (c["elapsed"] - self.config.clutch_press_s) / c["move"]
+        return c["from"] + (c["to"] - c["from"]) * _smoothstep(s)
+
+    # -- InputSource-like --------------------------------------------------------------
+    def read(self, t: float) -> PositionSample:
+        self._advance()
+        push_ref = _interp(self.push_ref, self.ref.dt, self.tau)
+        self.push = self.push + self.a_push * (push_ref - self.push)
+        p = self._clutch_device()
+        if p is None:
+            p = self._device(self._target(self.tau))
+        p = p + self._noise()
+        self.samples += 1
+        return PositionSample(
+            t=t, position=tuple(p.tolist()), buttons=self.buttons, seq=self.samples
+        )
+
+    def _counters(self) -> dict:
+        return {"samples": self.samples, "clutches": self.clutches, "timeouts": self.timeouts}
+
+
+__all__ = [
+    "BaselineExpertConfig",
+    "DivisibleExpert",
+    "Intended",
+    "ManualExpert",
+    "intended_path",
+]
