@@ -326,20 +326,37 @@ def closest_point(surf: Surface, point, uv0=None) -> tuple[float, float, float]:
         u, v = float(tuv[k, 0]), float(tuv[k, 1])
     else:
         u, v = float(uv0[0]), float(uv0[1])
-    block = np.empty((10, 3))
-    block[9] = p
+    px, py, pz = p.tolist()
+    c = surf._cache
+    bu, bv = c["breaks_u_list"], c["breaks_v_list"]
+    rows_c = c["coeffs_rows"]
+    ku, kv = surf.degree
+    last_u, last_v = len(bu) - 2, len(bv) - 2
     for _ in range(CLOSEST_POINT_MAX_ITER):
-        block[:9] = _derivs_one(surf, u, v).reshape(9, 3)
-        # one Gram matrix of [r, r_v, r_vv, r_u, r_uv, ., r_uu, ., ., p] gives every dot
-        # product Newton needs; e = r - p, so e . X = r . X - p . X
-        g = (block @ block.T).tolist()
-        gp = g[9]
-        g0 = g[0][3] - gp[3]
-        g1 = g[0][1] - gp[1]
-        a00, a01, a11 = g[3][3], g[3][1], g[1][1]
-        h00 = a00 + g[0][6] - gp[6]
-        h01 = a01 + g[0][4] - gp[4]
-        h11 = a11 + g[0][2] - gp[2]
+        # the derivative tensor as in _derivs_one, then the dot products in floats
+        # (cheaper than more numpy calls on 3-vectors)
+        i = min(max(bisect.bisect_right(bu, u) - 1, 0), last_u)
+        j = min(max(bisect.bisect_right(bv, v) - 1, 0), last_v)
+        hu, hv = bu[i + 1] - bu[i], bv[j + 1] - bv[j]
+        if ku == kv:
+            rows_u, rows_v = np.array(
+                [_rows_one((u - bu[i]) / hu, hu, ku), _rows_one((v - bv[j]) / hv, hv, kv)]
+            )
+        else:
+            rows_u = np.array(_rows_one((u - bu[i]) / hu, hu, ku))
+            rows_v = np.array(_rows_one((v - bv[j]) / hv, hv, kv))
+        d = np.matmul(rows_v, (rows_u @ rows_c[i][j]).reshape(3, kv + 1, 3)).tolist()
+        r, rv, rvv = d[0][0], d[0][1], d[0][2]
+        ru, ruv, ruu = d[1][0], d[1][1], d[2][0]
+        ex, ey, ez = r[0] - px, r[1] - py, r[2] - pz
+        g0 = ex * ru[0] + ey * ru[1] + ez * ru[2]
+        g1 = ex * rv[0] + ey * rv[1] + ez * rv[2]
+        a00 = ru[0] * ru[0] + ru[1] * ru[1] + ru[2] * ru[2]
+        a01 = ru[0] * rv[0] + ru[1] * rv[1] + ru[2] * rv[2]
+        a11 = rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2]
+        h00 = a00 + ex * ruu[0] + ey * ruu[1] + ez * ruu[2]
+        h01 = a01 + ex * ruv[0] + ey * ruv[1] + ez * ruv[2]
+        h11 = a11 + ex * rvv[0] + ey * rvv[1] + ez * rvv[2]
         det = h00 * h11 - h01 * h01
         if h00 <= 0.0 or det <= 1e-12 * (a00 * a11):  # not convex here: Gauss-Newton
             h00, h01, h11 = a00, a01, a11
@@ -351,11 +368,12 @@ def closest_point(surf: Surface, point, uv0=None) -> tuple[float, float, float]:
         du, dv = un - u, vn - v
         u, v = un, vn
         if abs(du) + abs(dv) < CLOSEST_POINT_TOL:
-            # quadratic convergence: the parameter error left is of order step^2, and
-            # the residual is updated to first order instead of evaluated again
-            # residual updated to first order (not from the Gram entries: cancellation)
-            e = block[0] - p + block[3] * du + block[1] * dv
-            return u, v, float(np.sqrt(e @ e))
+            # quadratic convergence: the parameter error left is of order step^2; the
+            # residual is updated to first order instead of evaluated again
+            ex += ru[0] * du + rv[0] * dv
+            ey += ru[1] * du + rv[1] * dv
+            ez += ru[2] * du + rv[2] * dv
+            return u, v, math.sqrt(ex * ex + ey * ey + ez * ez)
     e = _derivs_one(surf, u, v)[0, 0] - p
     return u, v, float(np.sqrt(e @ e))
 

@@ -97,6 +97,7 @@ def run_figure(path: Path, name: str, ticks: dict, active: np.ndarray, note: str
             ax.fill_between(ts, lo, hi, where=a > 0, color="0.85", step="post", zorder=0)
             ax.set_ylim(lo, hi)
     fig.suptitle(f"{name}: {note} (grey: providing input)", fontsize=8)
-    fig.tight_layout()
+    # fixed margins: tight_layout costs as much as drawing, for 81 runs that counts
+    fig.subplots_adjust(left=0.11, right=0.98, bottom=0.09, top=0.93, hspace=0.12)
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
