@@ -12,7 +12,6 @@ minutes). Deterministic.
 
 from __future__ import annotations
 
-import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -51,9 +50,37 @@ def traces(out: Path, tasks=TASKS) -> None:
                     opts = RunOptions(condition=cond, operator="expert", expert=expert,
                                       formats=())  # fmt: skip
                     s = run_task(model, run_dir, opts)
-                    shutil.copyfile(run_dir / "input.csv", out / f"{run_dir.name}.csv")
+                    compact(run_dir / "input.csv", out / f"{run_dir.name}.csv")
                     took = f"total {s['total_time_s']:.1f} s, input {s['input_time_s'] or 0:.1f} s"
                     print(f"{run_dir.name}: {s['status']}, {took}, passed {s['passed']}")
+
+
+#: Position traces (divisible, manual) are bundled at this rate, like a motion-capture
+#: system (the runs recorded them every 1 kHz tick).
+POSITION_RATE_HZ = 100
+
+
+def compact(src: Path, dst: Path) -> None:
+    """Copy a trace without the rows that change nothing under zero-order hold (a row
+    equal to the previous one), and with position traces decimated to
+    POSITION_RATE_HZ. Axis traces replay bit for bit; position traces are the 100 Hz
+    recording of the same motion."""
+    lines = src.read_text().splitlines()
+    head = [ln for ln in lines if ln.startswith("#")]
+    body = [ln for ln in lines if not ln.startswith("#")]
+    header, rows = body[0], body[1:]
+    positions = "px" in header.split(",")
+    keep, last = [], None
+    step = round(1000 / POSITION_RATE_HZ)
+    for k, row in enumerate(rows):
+        values = row.split(",", 1)[1]
+        if positions:
+            if k % step == 0 or k == len(rows) - 1:
+                keep.append(row)
+        elif values != last or k == len(rows) - 1:
+            keep.append(row)
+        last = values
+    write_text(dst, "\n".join([*head, header, *keep]) + "\n")
 
 
 # Example means per (task, condition) for the six scales, loosely in the pattern of the
