@@ -15,6 +15,7 @@ measures: no robot).
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import platform
@@ -146,7 +147,18 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
         from .baselines import BaselineRun
 
         loop = BaselineRun(model, out, opts)
-    return loop.execute()
+    # the loop allocates little that forms cycles; the cyclic collector's pauses only
+    # cost time (and lateness in live runs), so it is off while the loop runs
+    gc.collect()
+    gc.freeze()
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return loop.execute()
+    finally:
+        if enabled:
+            gc.enable()
+        gc.unfreeze()
 
 
 class CorrectiveRun:
