@@ -47,6 +47,7 @@ metres per unit (default 0.02 x 2.5 mm).
 
 from __future__ import annotations
 
+import abc
 import collections
 import math
 from dataclasses import asdict, dataclass
@@ -258,7 +259,7 @@ _BUTTON_OF_EVENT = {
 # -- the scripted experts -----------------------------------------------------------------
 
 
-class _Scripted:
+class _Scripted(abc.ABC):
     """A list of steps run one tick at a time (see the module docstring)."""
 
     kind = ""
@@ -284,8 +285,9 @@ class _Scripted:
         self.samples = 0
         self.duration = None  # the run's time-out: the nominal's
 
-    def _segment_steps(self, i: int) -> list:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _segment_steps(self, i: int) -> list:
+        """The scripted steps of segment ``i`` (each subclass's own policy)."""
 
     def _steps(self) -> list:
         ref = self.ref
