@@ -90,7 +90,7 @@ def main() -> dict:
     out["closest_warm_us"] = t_warm * 1e6
     print(
         row(
-            "closest point, single, KD-tree seed",
+            "closest point, single, cold (no seed given)",
             f"{t_cold * 1e6:.1f} us",
             "target <= 20 us",
             t_cold <= 20e-6,

@@ -16,6 +16,9 @@ CLOSEST_POINT_TOL = 1e-6
 CLOSEST_POINT_MAX_ITER = 30
 #: Grid resolution (per parameter direction) used to seed closest-point queries.
 CLOSEST_POINT_SEED_GRID = 64
+#: Cells per side of the plane look-up table that seeds cold closest-point queries on
+#: height-field surfaces (see Surface._plane_seed).
+CLOSEST_POINT_SEED_TABLE = 96
 #: Unit-norm tolerance on quaternions read from files.
 QUATERNION_NORM_TOL = 1e-6
 

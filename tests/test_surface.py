@@ -228,3 +228,22 @@ def test_fit_is_deterministic():
     b = fit_surface(patch.vertices, patch.faces)
     assert np.array_equal(a.surface.control_points, b.surface.control_points)
     assert np.array_equal(a.surface.frame, b.surface.frame)
+
+
+def test_cold_queries_seed_from_the_plane_table_or_the_kd_tree():
+    """Height fields over the frame's plane seed cold queries from a plane look-up;
+    a surface that curls past 90 degrees uses the KD-tree. Both find the foot point."""
+    flat = random_surface(13)
+    assert flat._plane_seed() is not None
+    th, y = np.meshgrid(np.linspace(-1.9, 1.9, 9), np.linspace(0, 0.3, 6), indexing="ij")
+    ctrl = np.stack([0.2 * np.sin(th), y, 0.2 * np.cos(th)], -1)  # a 218-degree arc
+    curl = S.Surface((3, 3), S.clamped_uniform_knots(9, 3), S.clamped_uniform_knots(6, 3), ctrl)
+    assert curl._plane_seed() is None
+    rng = np.random.default_rng(14)
+    for surf in (flat, curl):
+        uv = rng.uniform(0.05, 0.95, (40, 2))
+        p = S.evaluate(surf, uv[:, 0], uv[:, 1]) + 0.002 * S.normals(surf, uv[:, 0], uv[:, 1])
+        for k in range(len(p)):
+            u, v, dist = S.closest_point(surf, p[k])
+            assert abs(u - uv[k, 0]) < 1e-9 and abs(v - uv[k, 1]) < 1e-9
+            assert dist == pytest.approx(0.002, abs=1e-9)

@@ -29,7 +29,12 @@ import numpy as np
 from scipy.interpolate import BSpline, NdBSpline
 from scipy.spatial import cKDTree
 
-from ..constants import CLOSEST_POINT_MAX_ITER, CLOSEST_POINT_SEED_GRID, CLOSEST_POINT_TOL
+from ..constants import (
+    CLOSEST_POINT_MAX_ITER,
+    CLOSEST_POINT_SEED_GRID,
+    CLOSEST_POINT_TOL,
+)
+from ..constants import CLOSEST_POINT_SEED_TABLE as SEED_TABLE
 
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(8)
 
@@ -97,6 +102,40 @@ class Surface:
             self._cache["tree"] = cKDTree(pts)
             self._cache["tree_uv"] = uv
         return self._cache["tree"], self._cache["tree_uv"]
+
+    def _plane_seed(self):
+        """Look-up seed for cold closest-point queries, or None.
+
+        Where the surface is a height field over its correction frame's plane (every
+        sample's normal within 78 degrees of the frame's n), the foot of a point is
+        found by projecting it onto that plane: a table over the plane's bounding box
+        (SEED_TABLE x SEED_TABLE cells) holds the (u, v) of the sample nearest each
+        cell centre. Costs two dot products instead of a KD-tree query.
+        """
+        if "lut" not in self._cache:
+            tree, uv = self._seed_tree()
+            pts = tree.data
+            f = np.asarray(self.frame, dtype=float)
+            eu, ev, n = f[:, 0], f[:, 1], f[:, 2]
+            d = derivatives(self, uv[:, 0], uv[:, 1], order=1)
+            nrm = np.cross(d[:, 1, 0], d[:, 0, 1])
+            nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+            if np.min(nrm @ n) < 0.2:
+                self._cache["lut"] = None
+                return None
+            o = pts.mean(axis=0)
+            st = np.column_stack([(pts - o) @ eu, (pts - o) @ ev])
+            lo, hi = st.min(axis=0), st.max(axis=0)
+            k = SEED_TABLE
+            cs = lo[0] + (np.arange(k) + 0.5) * (hi[0] - lo[0]) / k
+            ct = lo[1] + (np.arange(k) + 0.5) * (hi[1] - lo[1]) / k
+            gs, gt = np.meshgrid(cs, ct, indexing="ij")
+            _, near = cKDTree(st).query(np.column_stack([gs.ravel(), gt.ravel()]))
+            table = uv[near].reshape(k, k, 2).tolist()
+            scale = (k / (hi[0] - lo[0]), k / (hi[1] - lo[1]))
+            self._cache["lut"] = (o.tolist(), eu.tolist(), ev.tolist(), lo.tolist(), scale,
+                                  table)  # fmt: skip
+        return self._cache["lut"]
 
 
 # ------------------------------------------------------------------------------------
@@ -320,13 +359,22 @@ def closest_point(surf: Surface, point, uv0=None) -> tuple[float, float, float]:
         distance in metres.
     """
     p = np.asarray(point, dtype=float)
+    px, py, pz = p.tolist()
     if uv0 is None:
-        tree, tuv = surf._seed_tree()
-        _, k = tree.query(p)
-        u, v = float(tuv[k, 0]), float(tuv[k, 1])
+        lut = surf._plane_seed()
+        if lut is not None:
+            (ox, oy, oz), eu, ev, lo, scale, table = lut
+            qx, qy, qz = px - ox, py - oy, pz - oz
+            i = int(((qx * eu[0] + qy * eu[1] + qz * eu[2]) - lo[0]) * scale[0])
+            j = int(((qx * ev[0] + qy * ev[1] + qz * ev[2]) - lo[1]) * scale[1])
+            last = SEED_TABLE - 1
+            u, v = table[min(max(i, 0), last)][min(max(j, 0), last)]
+        else:
+            tree, tuv = surf._seed_tree()
+            _, k = tree.query(p)
+            u, v = float(tuv[k, 0]), float(tuv[k, 1])
     else:
         u, v = float(uv0[0]), float(uv0[1])
-    px, py, pz = p.tolist()
     c = surf._cache
     bu, bv = c["breaks_u_list"], c["breaks_v_list"]
     rows_c = c["coeffs_rows"]
