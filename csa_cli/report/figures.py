@@ -75,10 +75,23 @@ def times_figure(path: Path, table: Table) -> None:
     plt.close(fig)
 
 
+def _spans(t: np.ndarray, on: np.ndarray) -> list[tuple[float, float]]:
+    """(start, width) of each run of True in ``on`` (sampled at times ``t``), each run
+    lasting until the next sample."""
+    if not len(t):
+        return []
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(np.int8), [0]])))
+    ends = np.append(t[1:], t[-1] + (t[-1] - t[-2] if len(t) > 1 else 0.0))
+    return [
+        (float(t[a]), float(ends[b - 1] - t[a]))
+        for a, b in zip(edges[::2], edges[1::2], strict=True)
+    ]
+
+
 def run_figure(path: Path, name: str, ticks: dict, active: np.ndarray, note: str) -> None:
     """One run's input axes, correction and force over time; input time shaded."""
     t = ticks["t"]
-    step = max(1, len(t) // 2000)  # plotting every sample of a long run adds nothing
+    step = max(1, len(t) // 800)  # the figure is ~630 px wide: more samples add nothing
     ts = t[::step]
     fig, axes = plt.subplots(3, 1, figsize=(7, 5), sharex=True)
     series = (("input", "device axes"), ("correction", "correction"))
@@ -91,10 +104,11 @@ def run_figure(path: Path, name: str, ticks: dict, active: np.ndarray, note: str
     axes[2].set_xlabel("time (s)")
     axes[2].legend(fontsize=7)
     if len(t):
-        a = active[::step].astype(float)
+        spans = _spans(ts, active[::step] > 0)
         for ax in axes:
             lo, hi = ax.get_ylim()
-            ax.fill_between(ts, lo, hi, where=a > 0, color="0.85", step="post", zorder=0)
+            # one collection of (start, width) bars: cheap however often input toggles
+            ax.broken_barh(spans, (lo, hi - lo), color="0.85", zorder=0)
             ax.set_ylim(lo, hi)
     fig.suptitle(f"{name}: {note} (grey: providing input)", fontsize=8)
     # fixed margins: tight_layout costs as much as drawing, for 81 runs that counts
