@@ -512,7 +512,10 @@ class BaselineRun:
             if self.opts.formats:
                 from .logs.logger import RunLogger
 
-                logger = RunLogger(self.out, cfg, self._scene(cell), self.opts.formats)
+                logger = RunLogger(
+                    self.out, cfg, self._scene(cell), self.opts.formats,
+                    rerun_live=self.opts.rerun,
+                )  # fmt: skip
             loop = self._divisible if divisible else self._manual
             status = loop(source, writer, logger, t_wall)
         except KeyboardInterrupt:

@@ -183,6 +183,13 @@ def learn_cmd(task, output, demos, plot, as_json):
     help="Live input older than this (s) counts as zero.",
 )
 @click.option(
+    "--rerun",
+    "rerun_live",
+    default=None,
+    help="Also stream to a Rerun viewer: 'spawn' (where one is installed) or a "
+    "rerun+http:// URL to connect to.",
+)
+@click.option(
     "--deadman",
     is_flag=True,
     help="Live input: no correction and a paused phase unless button 1 is held.",
@@ -238,6 +245,7 @@ def run_cmd(
     profile,
     watchdog,
     deadman,
+    rerun_live,
     condition,
     seed,
     reaction_delay,
@@ -271,6 +279,7 @@ def run_cmd(
         strict=strict, gui=gui, formats=() if no_logs else ("mcap", "rrd"),
         participant=participant, trial=trial, progress=_sys.stderr.isatty() and not as_json,
         until=until, device=device, profile=profile, watchdog=watchdog, deadman=deadman,
+        rerun=rerun_live,
     )  # fmt: skip
     s = run_task(model, output, opts)
     if as_json:

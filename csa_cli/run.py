@@ -82,6 +82,9 @@ class RunOptions:
     deadman : bool
         Live device: no correction, and a paused phase, unless the dead-man button
         (bit 1) is held.
+    rerun : str, optional
+        Also stream the run to a Rerun viewer: ``spawn`` (start one, where the viewer
+        is installed) or a ``rerun+http://HOST:PORT/proxy`` URL to connect to.
     """
 
     condition: str = "corrective"
@@ -99,6 +102,7 @@ class RunOptions:
     profile: str | None = None
     watchdog: float = 0.1
     deadman: bool = False
+    rerun: str | None = None
 
 
 def versions() -> dict:
@@ -262,7 +266,10 @@ class CorrectiveRun:
             if self.opts.formats:
                 from .logs.logger import RunLogger
 
-                logger = RunLogger(self.out, cfg, self._scene(cell), self.opts.formats)
+                logger = RunLogger(
+                    self.out, cfg, self._scene(cell), self.opts.formats,
+                    rerun_live=self.opts.rerun,
+                )  # fmt: skip
             first = _peek_first(ex)
             try:
                 q0 = ik_solve(cell, first.position, first.orientation)

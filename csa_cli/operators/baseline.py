@@ -354,10 +354,10 @@ class _Scripted(abc.ABC):
         self.noise_out += self.alpha * (self.noise_state - self.noise_out)
         return self.noise_out * self.config.position_noise_m
 
-    def observe(self, obs) -> None:
+    def observe(self, obs) -> None:  # noqa: B027 - scripted: it follows its plan
         pass
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - nothing to release
         pass
 
     def _counters(self) -> dict:
