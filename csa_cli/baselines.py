@@ -37,9 +37,7 @@ position, or the hand) above v_alpha = 0.01 m/s, computed with
 
 from __future__ import annotations
 
-import json
 import math
-import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -51,7 +49,6 @@ from . import run as R
 from .core import executor as E
 from .devices.base import BUTTON_CLUTCH, BUTTON_GRIPPER, BUTTON_TOOL
 from .errors import CsaError, ExecutionError
-from .files.atomic import write_text
 from .learn import model_surface
 from .report.measures import DEFAULT_FILTER_HZ, DEFAULT_V_ALPHA, DEVICE_RANGE_M
 
@@ -498,51 +495,34 @@ class BaselineRun:
         self.t_list: list[float] = []
         self.hand_list: list[tuple] = []
         writer = None
-        status, error = "completed", None
+        outcome = R.Outcome()
         t_wall = time.perf_counter()
         try:
-            writer = TraceWriter(
-                self.out / "input.csv", axes=False, positions=True, buttons=True,
-                comments={"source": source.info()["name"], "task": self.task.name,
-                          "condition": self.opts.condition,
-                          "positions": "device, m" if divisible else "hand, world, m"},
-            )  # fmt: skip
-            if divisible:
-                cell = self.cell = R.build_cell(self.model, self.opts.gui, self.dt)
-            if self.opts.formats:
-                from .logs.logger import RunLogger
-
-                logger = RunLogger(
-                    self.out, cfg, self._scene(cell), self.opts.formats,
-                    rerun_live=self.opts.rerun,
+            with outcome:
+                writer = TraceWriter(
+                    self.out / "input.csv", axes=False, positions=True, buttons=True,
+                    comments={"source": source.info()["name"], "task": self.task.name,
+                              "condition": self.opts.condition,
+                              "positions": "device, m" if divisible else "hand, world, m"},
                 )  # fmt: skip
-            loop = self._divisible if divisible else self._manual
-            status = loop(source, writer, logger, t_wall)
-        except KeyboardInterrupt:
-            status = "interrupted"
-        except ExecutionError as exc:
-            status, error = "stopped", exc.format()
-            raise_later = exc
-        except BaseException:
-            status = "crashed"
-            raise
+                if divisible:
+                    cell = self.cell = R.build_cell(self.model, self.opts.gui, self.dt)
+                if self.opts.formats:
+                    from .logs.logger import RunLogger
+
+                    logger = RunLogger(
+                        self.out, cfg, self._scene(cell), self.opts.formats,
+                        rerun_live=self.opts.rerun,
+                    )  # fmt: skip
+                loop = self._divisible if divisible else self._manual
+                outcome.status = loop(source, writer, logger, t_wall)
         finally:
             wall = time.perf_counter() - t_wall
             if writer is not None:
                 writer.close()
-            summary = self._summary(status, error, wall, cfg, source)
-            if logger is not None:
-                logger.close(summary)
-            write_text(self.out / "summary.json", json.dumps(summary, indent=1) + "\n")
-            if cell is not None:
-                cell.close()
-            source.close()
-            if self.opts.progress:
-                sys.stderr.write("\n")
-        if status == "stopped":
-            raise raise_later
-        if status == "interrupted":
-            raise KeyboardInterrupt
+            summary = self._summary(outcome.status, outcome.error, wall, cfg, source)
+            R.write_record(self.out, summary, logger, (cell, source), self.opts.progress)
+        outcome.reraise()
         return summary
 
     def _stop(self, t: float, source, t_max: float) -> str | None:

@@ -256,175 +256,168 @@ class CorrectiveRun:
             self.out / "input.csv",
             comments={"source": source.info()["name"], "task": self.task.name},
         )
-        status, error = "completed", None
+        outcome = Outcome()
         t_wall = time.perf_counter()
         k = 0
         # seconds in: input (+ trace), executor, command (IK), physics, read + scoring,
         # logging
         split = [0.0] * 6
         try:
-            if self.opts.formats:
-                from .logs.logger import RunLogger
+            with outcome:
+                if self.opts.formats:
+                    from .logs.logger import RunLogger
 
-                logger = RunLogger(
-                    self.out, cfg, self._scene(cell), self.opts.formats,
-                    rerun_live=self.opts.rerun,
-                )  # fmt: skip
-            first = _peek_first(ex)
-            try:
-                q0 = ik_solve(cell, first.position, first.orientation)
-            except UnreachableError as exc:
-                raise ExecutionError(
-                    str(self.model.path), f"the task's first pose is unreachable ({exc})"
-                ) from None
-            cell.reset(q0)
-            nominal_uv = _nominal_uv(ex.plans)
-            scorer = scorer_for(self.task.name, self.task.scenario, self.surface, nominal_uv)
-            last_normal = _first_normal(ex, self.surface)
-            f_meas = 0.0
-            uv_seed = None
-            tool_on = self.task.tool != "pad"
-            nominal_total = sum(p.forward.duration for p in ex.plans)
-            t_max = MAX_TIME_FACTOR * nominal_total + 10.0
-            state = cell.measure()
-            expert = source if isinstance(source, ExpertOperator) else None
-            next_progress = 0.0
-            from .logs.schema import POSE_RATE_HZ as pose_rate
-
-            last_pose_k = None
-            clock = time.perf_counter
-            pacer = None
-            if self.opts.device is not None:
-                from .devices.realtime import Pacer
-
-                pacer = Pacer(self.task.control_rate)
-            lateness = math.nan
-            n_watch = 0
-            while not ex.done:
-                t = k * self.dt
-                if t > t_max:
-                    status = "timeout"
-                    break
-                if self.opts.until is not None and t >= self.opts.until:
-                    status = "cut"
-                    break
-                if expert is not None:
-                    plan = ex.plan
-                    expert.observe(Observation(t, plan.name, plan.mode, state.tcp_pos, f_meas))
-                if pacer is not None:
-                    lateness = pacer.wait()
-                c0 = clock()
-                sample = source.read(t)
-                writer.write(t, sample.axes, sample.buttons)
-                hold = False
-                if pacer is not None:
-                    hold = source.paused
-                    while n_watch < len(source.events):
-                        if logger is not None:
-                            logger.event(t, "watchdog", source.events[n_watch])
-                        n_watch += 1
-                c1 = clock()
-                cmd = ex.tick(sample.axes, f_meas, hold)
-                c2 = clock()
-                for ev in cmd.events:
-                    if ev == "gripper_close":
-                        cell.gripper(True)
-                    elif ev == "gripper_open":
-                        held = cell.grasped
-                        if held is not None and isinstance(scorer, _rivet_type()):
-                            scorer.release(cell.body_pose(held)[0])
-                        cell.gripper(False)
-                    elif ev == "tool_on":
-                        tool_on = True
-                    elif ev == "tool_off":
-                        tool_on = False
-                    if logger is not None:
-                        logger.event(t, "task_event", {"event": ev, "segment": cmd.segment})
+                    logger = RunLogger(
+                        self.out, cfg, self._scene(cell), self.opts.formats,
+                        rerun_live=self.opts.rerun,
+                    )  # fmt: skip
+                first = _peek_first(ex)
                 try:
-                    if cmd.mode == "surface":
-                        res = cell.command_hybrid(cmd.position, cmd.orientation, cmd.normal,
-                                                  cmd.force_setpoint, cmd.velocity)  # fmt: skip
-                        last_normal = cmd.normal
-                    else:
-                        res = cell.command_pose(cmd.position, cmd.orientation, cmd.velocity)
+                    q0 = ik_solve(cell, first.position, first.orientation)
                 except UnreachableError as exc:
                     raise ExecutionError(
-                        str(self.model.path),
-                        f"segment {ex.plans[cmd.segment].name} at t = {t:.3f} s: "
-                        f"unreachable ({exc.reason if hasattr(exc, 'reason') else exc})",
+                        str(self.model.path), f"the task's first pose is unreachable ({exc})"
                     ) from None
-                c3 = clock()
-                cell.physics_step()
-                c4 = clock()
-                state = cell.read()
-                f_meas = state.normal_force(last_normal)
-                flags = cmd.flags | (LIMIT_ACTIVE if res.limits.any else 0)
-                contact = f_meas > CONTACT_FORCE
-                if scorer is not None and cmd.mode == "surface" and k % SCORE_EVERY == 0:
-                    uv_seed = _contact_uv(self.surface, state.tcp_pos, uv_seed)
-                    if hasattr(scorer, "work"):
-                        scorer.update(uv_seed, state.tcp_pos, f_meas, contact and tool_on)
-                    else:
-                        scorer.update(uv_seed, f_meas, contact)
-                c5 = clock()
-                if logger is not None:
-                    pose_k = math.floor(t * pose_rate + 1e-9)
-                    links = None
-                    if pose_k != last_pose_k:
-                        links, last_pose_k = cell.link_poses(), pose_k
-                    logger.tick(
-                        t,
-                        links=links,
-                        segment=cmd.segment,
-                        segment_name=ex.plans[cmd.segment].name,
-                        mode=cmd.mode,
-                        phase=cmd.phase,
-                        direction=cmd.direction,
-                        rate=cmd.rate,
-                        input=sample.axes,
-                        buttons=sample.buttons,
-                        input_stale=sample.stale,
-                        correction=cmd.correction,
-                        correction_variables=("x", "y", "z") if cmd.mode == "free"
-                        else ("u", "v", "force"),
-                        nominal=cmd.nominal,
-                        commanded=cmd.commanded,
-                        tool_position=state.tcp_pos,
-                        tool_orientation=state.tcp_quat,
-                        commanded_position=cmd.position,
-                        nominal_position=cmd.nominal_position,
-                        q=state.q,
-                        dq=state.dq,
-                        wrench=state.wrench_world,
-                        force_measured=f_meas,
-                        force_setpoint=cmd.force_setpoint,
-                        flags=flags,
-                        lateness=lateness,
-                    )  # fmt: skip
-                c6 = clock()
-                split[0] += c1 - c0
-                split[1] += c2 - c1
-                split[2] += c3 - c2
-                split[3] += c4 - c3
-                split[4] += c5 - c4
-                split[5] += c6 - c5
-                k += 1
-                if self.opts.progress and t >= next_progress:
-                    _progress(t, nominal_total, time.perf_counter() - t_wall)
-                    next_progress = t + 1.0
-        except KeyboardInterrupt:
-            status = "interrupted"
-        except ExecutionError as exc:
-            status, error = "stopped", exc.format()
-            raise_later = exc
-        except BaseException:
-            status = "crashed"
-            raise
+                cell.reset(q0)
+                nominal_uv = _nominal_uv(ex.plans)
+                scorer = scorer_for(self.task.name, self.task.scenario, self.surface, nominal_uv)
+                last_normal = _first_normal(ex, self.surface)
+                f_meas = 0.0
+                uv_seed = None
+                tool_on = self.task.tool != "pad"
+                nominal_total = sum(p.forward.duration for p in ex.plans)
+                t_max = MAX_TIME_FACTOR * nominal_total + 10.0
+                state = cell.measure()
+                expert = source if isinstance(source, ExpertOperator) else None
+                next_progress = 0.0
+                from .logs.schema import POSE_RATE_HZ as pose_rate
+
+                last_pose_k = None
+                clock = time.perf_counter
+                pacer = None
+                if self.opts.device is not None:
+                    from .devices.realtime import Pacer
+
+                    pacer = Pacer(self.task.control_rate)
+                lateness = math.nan
+                n_watch = 0
+                while not ex.done:
+                    t = k * self.dt
+                    if t > t_max:
+                        outcome.status = "timeout"
+                        break
+                    if self.opts.until is not None and t >= self.opts.until:
+                        outcome.status = "cut"
+                        break
+                    if expert is not None:
+                        plan = ex.plan
+                        expert.observe(Observation(t, plan.name, plan.mode, state.tcp_pos, f_meas))
+                    if pacer is not None:
+                        lateness = pacer.wait()
+                    c0 = clock()
+                    sample = source.read(t)
+                    writer.write(t, sample.axes, sample.buttons)
+                    hold = False
+                    if pacer is not None:
+                        hold = source.paused
+                        while n_watch < len(source.events):
+                            if logger is not None:
+                                logger.event(t, "watchdog", source.events[n_watch])
+                            n_watch += 1
+                    c1 = clock()
+                    cmd = ex.tick(sample.axes, f_meas, hold)
+                    c2 = clock()
+                    for ev in cmd.events:
+                        if ev == "gripper_close":
+                            cell.gripper(True)
+                        elif ev == "gripper_open":
+                            held = cell.grasped
+                            if held is not None and isinstance(scorer, _rivet_type()):
+                                scorer.release(cell.body_pose(held)[0])
+                            cell.gripper(False)
+                        elif ev == "tool_on":
+                            tool_on = True
+                        elif ev == "tool_off":
+                            tool_on = False
+                        if logger is not None:
+                            logger.event(t, "task_event", {"event": ev, "segment": cmd.segment})
+                    try:
+                        if cmd.mode == "surface":
+                            res = cell.command_hybrid(cmd.position, cmd.orientation, cmd.normal,
+                                                      cmd.force_setpoint, cmd.velocity)  # fmt: skip
+                            last_normal = cmd.normal
+                        else:
+                            res = cell.command_pose(cmd.position, cmd.orientation, cmd.velocity)
+                    except UnreachableError as exc:
+                        raise ExecutionError(
+                            str(self.model.path),
+                            f"segment {ex.plans[cmd.segment].name} at t = {t:.3f} s: "
+                            f"unreachable ({exc.reason if hasattr(exc, 'reason') else exc})",
+                        ) from None
+                    c3 = clock()
+                    cell.physics_step()
+                    c4 = clock()
+                    state = cell.read()
+                    f_meas = state.normal_force(last_normal)
+                    flags = cmd.flags | (LIMIT_ACTIVE if res.limits.any else 0)
+                    contact = f_meas > CONTACT_FORCE
+                    if scorer is not None and cmd.mode == "surface" and k % SCORE_EVERY == 0:
+                        uv_seed = _contact_uv(self.surface, state.tcp_pos, uv_seed)
+                        if hasattr(scorer, "work"):
+                            scorer.update(uv_seed, state.tcp_pos, f_meas, contact and tool_on)
+                        else:
+                            scorer.update(uv_seed, f_meas, contact)
+                    c5 = clock()
+                    if logger is not None:
+                        pose_k = math.floor(t * pose_rate + 1e-9)
+                        links = None
+                        if pose_k != last_pose_k:
+                            links, last_pose_k = cell.link_poses(), pose_k
+                        logger.tick(
+                            t,
+                            links=links,
+                            segment=cmd.segment,
+                            segment_name=ex.plans[cmd.segment].name,
+                            mode=cmd.mode,
+                            phase=cmd.phase,
+                            direction=cmd.direction,
+                            rate=cmd.rate,
+                            input=sample.axes,
+                            buttons=sample.buttons,
+                            input_stale=sample.stale,
+                            correction=cmd.correction,
+                            correction_variables=("x", "y", "z") if cmd.mode == "free"
+                            else ("u", "v", "force"),
+                            nominal=cmd.nominal,
+                            commanded=cmd.commanded,
+                            tool_position=state.tcp_pos,
+                            tool_orientation=state.tcp_quat,
+                            commanded_position=cmd.position,
+                            nominal_position=cmd.nominal_position,
+                            q=state.q,
+                            dq=state.dq,
+                            wrench=state.wrench_world,
+                            force_measured=f_meas,
+                            force_setpoint=cmd.force_setpoint,
+                            flags=flags,
+                            lateness=lateness,
+                        )  # fmt: skip
+                    c6 = clock()
+                    split[0] += c1 - c0
+                    split[1] += c2 - c1
+                    split[2] += c3 - c2
+                    split[3] += c4 - c3
+                    split[4] += c5 - c4
+                    split[5] += c6 - c5
+                    k += 1
+                    if self.opts.progress and t >= next_progress:
+                        _progress(t, nominal_total, time.perf_counter() - t_wall)
+                        next_progress = t + 1.0
         finally:
             wall = time.perf_counter() - t_wall
             writer.close()
             summary = self._summary(
-                status, error, k, wall, cfg, locals().get("scorer"), source
+                outcome.status, outcome.error, k, wall, cfg, locals().get("scorer"), source
             )  # fmt: skip
             if locals().get("pacer") is not None:
                 summary["realtime"] = pacer.summary()
@@ -440,17 +433,8 @@ class CorrectiveRun:
             summary["timing_us_per_tick"] = {
                 n: (v / k * 1e6 if k else 0.0) for n, v in zip(names, split, strict=True)
             }
-            if logger is not None:
-                logger.close(summary)
-            write_text(self.out / "summary.json", json.dumps(summary, indent=1) + "\n")
-            cell.close()
-            source.close()
-            if self.opts.progress:
-                sys.stderr.write("\n")
-        if status == "stopped":
-            raise raise_later
-        if status == "interrupted":
-            raise KeyboardInterrupt
+            write_record(self.out, summary, logger, (cell, source), self.opts.progress)
+        outcome.reraise()
         return summary
 
     def _summary(self, status, error, n_ticks, wall, cfg, scorer, source) -> dict:
@@ -501,6 +485,55 @@ def _input_sha256(path: Path) -> str:
             if not line.startswith(b"#"):
                 h.update(line)
     return h.hexdigest()
+
+
+class Outcome:
+    """How a run's loop ended, as its summary's ``status``.
+
+    Used as ``with outcome:`` around the loop: Ctrl-C becomes ``interrupted`` and an
+    unreachable target (``ExecutionError``) ``stopped``, both held back until the
+    record is written (:meth:`reraise`); any other exception is ``crashed`` and goes on
+    at once (the caller's ``finally`` still writes the record). The loop itself sets
+    ``cut`` or ``timeout``.
+    """
+
+    def __init__(self):
+        self.status = "completed"
+        self.error: str | None = None
+        self._held: BaseException | None = None
+
+    def __enter__(self) -> Outcome:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is None:
+            return False
+        if issubclass(exc_type, KeyboardInterrupt):
+            self.status, self._held = "interrupted", exc
+            return True
+        if issubclass(exc_type, ExecutionError):
+            self.status, self.error, self._held = "stopped", exc.format(), exc
+            return True
+        self.status = "crashed"
+        return False
+
+    def reraise(self) -> None:
+        """Raise what ended the run early, once its record is written."""
+        if self._held is not None:
+            raise self._held
+
+
+def write_record(out: Path, summary: dict, logger, closers=(), progress: bool = False) -> None:
+    """The end of every run, whatever ended it: close the logs with the summary, write
+    ``summary.json`` atomically, release the cell and the input source."""
+    if logger is not None:
+        logger.close(summary)
+    write_text(out / "summary.json", json.dumps(summary, indent=1) + "\n")
+    for thing in closers:
+        if thing is not None:
+            thing.close()
+    if progress:
+        sys.stderr.write("\n")
 
 
 def build_cell(model, gui: bool, dt: float):
