@@ -176,14 +176,7 @@ def _write(tmp, runs, table, ttable, tlx, tests, warnings, options) -> list[str]
     run_figs = []
     if options.run_figures:
         (tmp / "runs").mkdir()
-        for r in runs:
-            fname = f"runs/{r.name}.png"
-            active = input_mask(r.run, r.condition, options.measures)
-            note = (
-                f"{r.task}, {r.condition}, input {r.input_time_s:.2f} s of {r.total_time_s:.2f} s"
-            )
-            figures.run_figure(tmp / fname, r.name, r.run.ticks, active, note)
-            run_figs.append(fname)
+        run_figs = _run_figures(runs, tmp, options)
     files["report.md"] = _markdown(
         runs, table, ttable, tlx, tests, warnings, options, figs, run_figs
     )
@@ -268,3 +261,37 @@ def _markdown(runs, table, ttable, tlx, tests, warnings, options, figs, run_figs
         )
     lines.append("")
     return "\n".join(lines)
+
+
+_FIG_JOB: tuple | None = None  # (runs, tmp, options) for forked figure workers
+
+
+def _one_run_figure(i: int) -> str:
+    from . import figures
+
+    runs, tmp, options = _FIG_JOB
+    r = runs[i]
+    fname = f"runs/{r.name}.png"
+    active = input_mask(r.run, r.condition, options.measures)
+    note = f"{r.task}, {r.condition}, input {r.input_time_s:.2f} s of {r.total_time_s:.2f} s"
+    figures.run_figure(tmp / fname, r.name, r.run.ticks, active, note)
+    return fname
+
+
+def _run_figures(runs, tmp: Path, options) -> list[str]:
+    """One PNG per run. Many runs are drawn by forked worker processes (matplotlib is
+    single-threaded and a figure costs ~0.1 s), which inherit the runs' data instead of
+    receiving it; the files are the same either way."""
+    import multiprocessing as mp
+    import os
+
+    global _FIG_JOB
+    _FIG_JOB = (runs, tmp, options)
+    try:
+        workers = min(len(runs) // 8, os.cpu_count() or 1, 4)
+        if workers >= 2 and "fork" in mp.get_all_start_methods():
+            with mp.get_context("fork").Pool(workers) as pool:
+                return pool.map(_one_run_figure, range(len(runs)))
+        return [_one_run_figure(i) for i in range(len(runs))]
+    finally:
+        _FIG_JOB = None
