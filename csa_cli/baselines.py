@@ -429,13 +429,7 @@ class BaselineRun:
         o = self.opts
         div = o.condition == "divisible"
         return {
-            "run_id": self.out.name,
-            "condition": o.condition,
-            "task": {"name": self.task.name, "doc": self.task.doc},
-            "model": {"path": str(self.model.path), "sha256": self.model.sha256},
-            "surface_sha256": self.model.doc["surface"]["sha256"] if self.model.doc["surface"]
-            else None,
-            "scenario": self.task.scenario,
+            **R.base_config(self.model, self.out, o),
             "operator": {"kind": o.operator or "trace", "trace": o.trace,
                          "expert": asdict(o.expert) if o.operator == "expert" else None,
                          "baseline_expert": asdict(self.expert_config)
@@ -448,11 +442,7 @@ class BaselineRun:
             if div else None,
             "input_measure": {"v_alpha": DEFAULT_V_ALPHA, "filter_hz": DEFAULT_FILTER_HZ,
                               "position": "hand_position"},
-            "strict": o.strict,
-            "until": self.until,
-            "participant": o.participant,
-            "trial": o.trial,
-            "versions": R.versions(),
+            **R.tail_config(o),
         }  # fmt: skip
 
     def _source(self):

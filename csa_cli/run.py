@@ -116,6 +116,30 @@ def versions() -> dict:
     }
 
 
+def base_config(model, out: Path, opts) -> dict:
+    """The part of a run's configuration every condition shares (first keys)."""
+    surface = model.doc["surface"]
+    return {
+        "run_id": out.name,
+        "condition": opts.condition,
+        "task": {"name": model.task.name, "doc": model.task.doc},
+        "model": {"path": str(model.path), "sha256": model.sha256},
+        "surface_sha256": surface["sha256"] if surface else None,
+        "scenario": model.task.scenario,
+    }
+
+
+def tail_config(opts) -> dict:
+    """The shared last keys of a run's configuration: how it was cut, who, versions."""
+    return {
+        "strict": opts.strict,
+        "until": opts.until,
+        "participant": opts.participant,
+        "trial": opts.trial,
+        "versions": versions(),
+    }
+
+
 def _dist_version(name: str) -> str:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -186,13 +210,7 @@ class CorrectiveRun:
         """The run's full configuration (written into every log)."""
         o = self.opts
         return {
-            "run_id": self.out.name,
-            "condition": o.condition,
-            "task": {"name": self.task.name, "doc": self.task.doc},
-            "model": {"path": str(self.model.path), "sha256": self.model.sha256},
-            "surface_sha256": self.model.doc["surface"]["sha256"] if self.model.doc["surface"]
-            else None,
-            "scenario": self.task.scenario,
+            **base_config(self.model, self.out, o),
             "operator": {"kind": o.operator or ("device" if o.device else "trace"),
                          "trace": o.trace, "device": o.device, "profile": o.profile,
                          "watchdog_s": o.watchdog if o.device else None,
@@ -200,11 +218,7 @@ class CorrectiveRun:
                          "expert": asdict(o.expert) if o.operator == "expert" else None},
             "executor": {k: (v.tolist() if isinstance(v, np.ndarray) else v)
                          for k, v in asdict(self.executor_config).items()},
-            "strict": o.strict,
-            "until": o.until,
-            "participant": o.participant,
-            "trial": o.trial,
-            "versions": versions(),
+            **tail_config(o),
         }  # fmt: skip
 
     def _source(self, cell=None):
