@@ -502,7 +502,7 @@ class BaselineRun:
 
                     logger = RunLogger(
                         self.out, cfg, self._scene(cell), self.opts.formats,
-                        rerun_live=self.opts.rerun,
+                        rerun_live=self.opts.rerun, background=True,
                     )  # fmt: skip
                 loop = self._divisible if divisible else self._manual
                 outcome.status = loop(source, writer, logger, t_wall)

@@ -283,7 +283,7 @@ class CorrectiveRun:
 
                     logger = RunLogger(
                         self.out, cfg, self._scene(cell), self.opts.formats,
-                        rerun_live=self.opts.rerun,
+                        rerun_live=self.opts.rerun, background=True,
                     )  # fmt: skip
                 first = _peek_first(ex)
                 try:

@@ -13,6 +13,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
+from csa_cli.errors import CsaError
 from csa_cli.logs import schema as S
 from csa_cli.logs.logger import RunLogger, write_logs
 from csa_cli.logs.mcap_read import check_mcap, read_mcap
@@ -308,3 +309,60 @@ def test_links_passed_only_on_pose_ticks(tmp_path, run):
     assert all(len(m.transforms) == len(LINK_NAMES) + 3 for m in tfs)
     want = run.ticks["links"][20 * 7, 3, 0]  # 7th pose sample, link 3, x
     assert tfs[7].transforms[3].translation.x == want
+
+
+# --- writers in a child process (what csa run uses) ---------------------------------
+def test_background_writer_gives_the_same_mcap_byte_for_byte(tmp_path, run, logged):
+    d = tmp_path / "bg"
+    logger = RunLogger(
+        d, run.config, run.scene, start_time_ns=1_700_000_000_000_000_000, background=True
+    )
+    for t, rec in tick_records(run):
+        logger.tick(t, rec)
+        if t == 1.2:
+            logger.event(t, "gripper", {"open": True})
+    logger.close(run.summary)
+    assert (d / "log.mcap").read_bytes() == (logged / "log.mcap").read_bytes()
+    data = read_mcap(d / "log.mcap")
+    assert data.complete and data.n_ticks == len(run.ticks["t"])
+    assert (d / "log.rrd").stat().st_size > 0
+
+
+def test_background_writer_finishes_the_files_of_a_killed_run(tmp_path):
+    d = tmp_path / "killed-bg"
+    script = textwrap.dedent(f"""
+        import os, signal, sys, time
+        sys.path.insert(0, {ROOT!r})
+        from csa_cli.logs.logger import RunLogger
+        from csa_cli.logs.synthetic import synthetic_run, tick_records
+        run = synthetic_run(6.0)
+        logger = RunLogger({str(d)!r}, run.config, run.scene, formats=("mcap",),
+                           background=True)
+        for k, (t, rec) in enumerate(tick_records(run)):
+            logger.tick(t, rec)
+            if k % 10 == 0:
+                time.sleep(0.001)  # about 10x real time, like a run
+            if t >= 5.5:
+                os.kill(os.getpid(), signal.SIGKILL)
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=120)
+    assert proc.returncode == -signal.SIGKILL
+    # the child saw end-of-file on its input and closed the file as an aborted run
+    # (subprocess.run returned once the child had released the output pipes): a
+    # valid MCAP with its summary section, every block that reached the child
+    chk = check_mcap(d / "log.mcap")
+    assert chk.ok, chk.problems
+    data = read_mcap(d / "log.mcap")
+    assert not data.complete and data.summary is None
+    assert 3000 <= data.n_ticks <= 5500
+    np.testing.assert_allclose(np.diff(data.ticks["t"]), 1e-3, atol=1e-12)
+
+
+def test_background_writer_failure_is_raised_in_the_run(tmp_path, run):
+    d = tmp_path / "fails"
+    (d / "log.mcap").mkdir(parents=True)  # the child cannot open a file there
+    logger = RunLogger(d, run.config, run.scene, formats=("mcap",), background=True)
+    with pytest.raises(CsaError, match=r"log\.mcap: log writer: IsADirectoryError"):
+        for t, rec in tick_records(run):
+            logger.tick(t, rec)
+        logger.close(run.summary)

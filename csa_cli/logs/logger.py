@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import CsaError
 from . import schema as S
 from .jsonutil import json_bytes
 
@@ -73,6 +74,11 @@ class RunLogger:
         Wall-clock time of t = 0 (MCAP log times are start_time_ns + t); default now.
     block_s : float
         Run time between writes of the buffered ticks.
+    background : bool
+        Encode and write the files in a child process (:mod:`csa_cli.logs.worker`):
+        the caller then only buffers ticks and builds the columns of each block, and
+        the encoding runs on another core. ``csa run`` does this; the files are the
+        same byte for byte either way.
     """
 
     def __init__(
@@ -85,6 +91,7 @@ class RunLogger:
         rerun_live: str | None = None,
         start_time_ns: int | None = None,
         block_s: float = S.BLOCK_S,
+        background: bool = False,
     ):
         bad = [f for f in formats if f not in ("mcap", "rrd")]
         if bad or not formats:
@@ -112,16 +119,29 @@ class RunLogger:
             },
         }
         self.writers: list = []
+        specs = []
+        if "mcap" in formats:
+            specs.append(("mcap", {"path": str(self.run_dir / "log.mcap"),
+                                   "start_time_ns": self.start_ns}))  # fmt: skip
+        if "rrd" in formats:
+            rid = str(self.config.get("run_id") or self.run_dir.name)
+            specs.append(("rrd", {"path": str(self.run_dir / "log.rrd"), "recording_id": rid,
+                                  "live": rerun_live}))  # fmt: skip
         try:
-            if "mcap" in formats:
-                from .mcap_write import McapLogWriter
+            if background:
+                from .worker import WriterProcess
 
-                self.writers.append(McapLogWriter(self.run_dir / "log.mcap", self.start_ns))
-            if "rrd" in formats:
-                from .rrd import RrdLogWriter
+                if rerun_live == "spawn":  # fail here, not in the child (as rrd.py would)
+                    import shutil
 
-                rid = str(self.config.get("run_id") or self.run_dir.name)
-                self.writers.append(RrdLogWriter(self.run_dir / "log.rrd", rid, rerun_live))
+                    if shutil.which("rerun") is None:
+                        raise CsaError("--rerun", "no Rerun viewer ('rerun') found on PATH")
+                self.writers.append(WriterProcess(specs))
+            else:
+                from .worker import open_writer
+
+                for kind, kw in specs:
+                    self.writers.append(open_writer(kind, kw))
         except BaseException:
             for w in self.writers:
                 w.abort()
@@ -268,23 +288,26 @@ class RunLogger:
         cvars = _per_tick(raw.get("correction_variables"), n, True)
         seg = cols["segment"]
         mode = cols["mode"]
+        # one key per tick; only the ticks whose key differs from the one before are looked
+        # at (zip compares in C; a run has a handful of transitions per block)
+        keys = list(zip(seg.tolist(), names, mode.tolist(), cvars, strict=True))
+        prev = [self._seg_key, *keys[:-1]]
         transitions = []
-        for i in range(n):
-            key = (int(seg[i]), names[i], int(mode[i]), tuple(cvars[i]))
-            if key != self._seg_key:
-                self._seg_key = key
-                transitions.append(
-                    (
-                        i,
-                        {
-                            "t": float(t[i]),
-                            "segment": key[0],
-                            "segment_name": key[1],
-                            "mode": S.MODES[key[2]],
-                            "correction_variables": list(key[3]),
-                        },
-                    )
+        for i in [i for i, (a, b) in enumerate(zip(keys, prev, strict=True)) if a != b]:
+            key = keys[i]
+            self._seg_key = key
+            transitions.append(
+                (
+                    i,
+                    {
+                        "t": float(t[i]),
+                        "segment": key[0],
+                        "segment_name": key[1],
+                        "mode": S.MODES[key[2]],
+                        "correction_variables": list(key[3]),
+                    },
                 )
+            )
         pose_idx = self._pose.pick(t)
         links = None
         src = raw.get("links")
