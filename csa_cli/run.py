@@ -540,14 +540,16 @@ class Outcome:
 def write_record(out: Path, summary: dict, logger, closers=(), progress: bool = False) -> None:
     """The end of every run, whatever ended it: close the logs with the summary, write
     ``summary.json`` atomically, release the cell and the input source."""
-    if logger is not None:
-        logger.close(summary)
-    write_text(out / "summary.json", json.dumps(summary, indent=1) + "\n")
-    for thing in closers:
-        if thing is not None:
-            thing.close()
-    if progress:
-        sys.stderr.write("\n")
+    try:
+        if logger is not None:
+            logger.close(summary)
+    finally:  # a log that cannot be finished (disk full) still leaves the summary
+        write_text(out / "summary.json", json.dumps(summary, indent=1) + "\n")
+        for thing in closers:
+            if thing is not None:
+                thing.close()
+        if progress:
+            sys.stderr.write("\n")
 
 
 def build_cell(model, gui: bool, dt: float):

@@ -238,6 +238,44 @@ def test_ctrl_c_still_writes_a_readable_record(models, tmp_path):
 
 
 @pytest.mark.slow
+def test_sigint_to_a_real_run_closes_the_logs_with_the_summary(models, tmp_path):
+    """A terminal's Ctrl-C: SIGINT to the run's process (the log writer runs in a session
+    of its own and only stops when the run closes the logs)."""
+    import signal
+    import time
+
+    out = tmp_path / "sigint"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "csa_cli.cli", "run", str(models["layup"]), "--trace",
+         str(models["zero"]), "-o", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 120
+    while not (out / "log.mcap").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(2.0)  # a few blocks into the run
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "interrupted" and s["ticks"] > 1000
+    data = read_run(out)
+    assert data.complete and data.n_ticks == s["ticks"]
+    assert data.summary["status"] == "interrupted"
+
+
+@pytest.mark.slow
+def test_a_log_that_cannot_be_written_is_one_error_line(models, tmp_path, capsys):
+    out = tmp_path / "nolog"
+    (out / "log.mcap").mkdir(parents=True)  # the writer cannot create its file
+    line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(models["zero"]),
+                         "--until", "3", "-o", str(out)])  # fmt: skip
+    assert "log.mcap: log writer: IsADirectoryError" in line
+    assert json.loads((out / "summary.json").read_text())["status"] == "crashed"
+
+
+@pytest.mark.slow
 def test_cli_run_real_subprocess_json(models, tmp_path):
     out = tmp_path / "sub"
     proc = subprocess.run(

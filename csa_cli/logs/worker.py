@@ -82,6 +82,7 @@ class WriterProcess:
         self._feeder = threading.Thread(target=self._feed, name="csa-log-feed", daemon=True)
         self._feeder.start()
         self._done = False
+        self._error: WriterError | None = None
         self._put("open", specs)
 
     # --- the writers' interface ----------------------------------------------------------
@@ -109,6 +110,8 @@ class WriterProcess:
 
     # --- internals --------------------------------------------------------------------
     def _put(self, *item) -> None:
+        if self._error is not None:  # the first failure, again: it is what went wrong
+            raise self._error
         if self._done:
             raise WriterError("log writer", "already finished")
         self._check()
@@ -119,7 +122,8 @@ class WriterProcess:
         """Raise the child's error if it has already ended (a writer failed)."""
         if self._feed_error is not None or self._proc.poll() is not None:
             self._done = True
-            raise WriterError(*self._report())
+            self._error = WriterError(*self._report())
+            raise self._error
 
     def _feed(self) -> None:
         stdin = self._proc.stdin
@@ -152,7 +156,8 @@ class WriterProcess:
             ) from None
         answer = self._answer()
         if answer.get("ok") is not True:
-            raise WriterError(*self._report(answer))
+            self._error = WriterError(*self._report(answer))
+            raise self._error
 
     def _answer(self) -> dict:
         try:
