@@ -3,7 +3,11 @@
 Figures:
 - logging cost per tick: a 20 s synthetic run at 1 kHz (every tick field, 9 links)
   through ``RunLogger.tick`` + ``close``, records prepared beforehand (the run has them);
-  us per tick, and as a fraction of a 100 us control tick; MCAP only, RRD only, both;
+  us per tick with the writers in the process (MCAP only, RRD only, both), and with the
+  writers in a child process as ``csa run`` has them: the loop's share (target <= 10 us,
+  10 % of a 100 us tick) and how long ``close`` then waits for the child, which in this
+  tight loop is handed 20 s of ticks in well under a second (in a run it keeps pace);
+  bench_run.py measures the overhead on a real run's wall time;
 - export: ``write_logs`` of a two-minute 1 kHz run (120 000 ticks) to both files, s
   (target <= 2 s); and ``read_mcap`` of it back, s;
 - report: ``make_report`` over 81 runs (3 tasks x 3 conditions x 9 participants) of
@@ -34,16 +38,22 @@ def _row(name: str, value: str, target: str = "", ok: bool | None = None) -> str
     return f"  {name:<44s} {value:>14s}   {target}{mark}"
 
 
-def logging_cost(tmp: pathlib.Path, formats, seconds: float = 20.0) -> float:
+def logging_cost(tmp: pathlib.Path, formats, seconds: float = 20.0, background=False):
+    """us per tick in the caller's loop, and s the close waits (the child catching up)."""
     run = synthetic_run(seconds, windows=[Window(2.0, 5.0, (0.3, 0, 0), (0.05, 0, 0))])
     records = list(tick_records(run))
-    logger = RunLogger(tmp / f"log-{'-'.join(formats)}", run.config, run.scene, formats)
+    tag = f"log-{'-'.join(formats)}-{'bg' if background else 'inline'}"
+    logger = RunLogger(tmp / tag, run.config, run.scene, formats, background=background)
     tick = logger.tick
     t0 = time.perf_counter()
     for t, rec in records:
         tick(t, rec)
+    t1 = time.perf_counter()
     logger.close(run.summary)
-    return (time.perf_counter() - t0) / len(records) * 1e6
+    t2 = time.perf_counter()
+    if not background:  # in-process writers: all of it is the loop's
+        return (t2 - t0) / len(records) * 1e6, 0.0
+    return (t1 - t0) / len(records) * 1e6, t2 - t1
 
 
 def main() -> dict:
@@ -52,8 +62,11 @@ def main() -> dict:
         tmp = pathlib.Path(d)
         logging_cost(tmp, ("mcap", "rrd"), 2.0)  # warm up imports and caches
         for formats in (("mcap",), ("rrd",), ("mcap", "rrd")):
-            out[f"tick_us_{'+'.join(formats)}"] = logging_cost(tmp, formats)
-        out["tick_fraction"] = out["tick_us_mcap+rrd"] / TICK_US
+            out[f"tick_us_{'+'.join(formats)}"] = logging_cost(tmp, formats)[0]
+        bg, wait = logging_cost(tmp, ("mcap", "rrd"), background=True)
+        out["tick_us_background"] = bg
+        out["background_close_wait_s"] = wait
+        out["tick_fraction"] = bg / TICK_US
 
         run = synthetic_run(120.0, windows=[Window(10.0, 40.0, (0.3, 0, 0), (0.05, 0, 0))])
         t0 = time.perf_counter()
@@ -94,20 +107,23 @@ def main() -> dict:
     print("logs and report (synthetic runs, 1 kHz)")
     for k in ("mcap", "rrd", "mcap+rrd"):
         v = out[f"tick_us_{k}"]
-        print(
-            _row(
-                f"logging per tick, {k}",
-                f"{v:.2f} us",
-                "<= 10 us" if k == "mcap+rrd" else "",
-                v <= 10 if k == "mcap+rrd" else None,
-            )
-        )
+        print(_row(f"logging per tick, writers in process, {k}", f"{v:.2f} us"))
+    v = out["tick_us_background"]
+    print(
+        _row("logging per tick, writers in a child (csa run)", f"{v:.2f} us", "<= 10 us", v <= 10)
+    )
     print(
         _row(
             "  as a fraction of a 100 us tick",
             f"{100 * out['tick_fraction']:.1f} %",
             "<= 10 %",
             out["tick_fraction"] <= 0.10,
+        )
+    )
+    print(
+        _row(
+            "  close waits for the child (20 s of ticks)",
+            f"{out['background_close_wait_s']:.2f} s",
         )
     )
     print(

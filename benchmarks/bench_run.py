@@ -1,9 +1,11 @@
 """Recorded-run benchmark: real-time factor of a layup run and where the time goes.
 
 A layup run (93 s of task time at 1 kHz) replayed from a recorded trace, with logs
-(MCAP + RRD) and without; target >= 10x real time on one core. The split per tick:
-input (trace + recording), executor, command (IK and limits), physics (pybullet step),
-read + scoring, logging.
+(MCAP + RRD) and without, interleaved twice (best of each); target >= 10x real time on
+one core. The split per tick: input (trace + recording), executor, command (IK and
+limits), physics (pybullet step), read + scoring, logging (in the run's process: the
+writers encode in a child process, see csa_cli/logs/worker.py). Logging overhead: the
+wall time with logs over the wall time without (target <= 10 %).
 """
 
 from __future__ import annotations
@@ -29,17 +31,28 @@ def main() -> dict:
         learn_task(ROOT / "tasks/layup.yaml", model)
         first = run_task(model, tmp / "expert", RunOptions(operator="expert", formats=()))
         trace = str(tmp / "expert" / "input.csv")
-        for label, formats in (("with logs (mcap+rrd)", ("mcap", "rrd")), ("no logs", ())):
-            s = run_task(model, tmp / label.split()[0], RunOptions(trace=trace, formats=formats))
-            assert s["quality"] == first["quality"]
-            rtf = s["real_time_factor"]
-            out[label] = {"real_time_factor": rtf, "wall_s": s["wall_time_s"],
-                          "split_us": s["timing_us_per_tick"]}  # fmt: skip
-            print(row(f"real-time factor, {label}", f"{rtf:.1f}x", "target >= 10x", rtf >= 10))
-            split = s["timing_us_per_tick"]
+        # with and without logs, interleaved twice: the best of each pair's conditions
+        walls: dict[str, list[float]] = {"logs": [], "none": []}
+        for rep in range(2):
+            for label, formats in (("none", ()), ("logs", ("mcap", "rrd"))):
+                s = run_task(model, tmp / f"{label}{rep}", RunOptions(trace=trace, formats=formats))
+                assert s["quality"] == first["quality"]
+                walls[label].append(s["wall_time_s"])
+                if rep == 0 or s["wall_time_s"] <= min(walls[label]):
+                    out[label] = {"real_time_factor": s["real_time_factor"],
+                                  "wall_s": s["wall_time_s"],
+                                  "split_us": s["timing_us_per_tick"]}  # fmt: skip
+        for label, text in (("logs", "with logs (mcap+rrd)"), ("none", "no logs")):
+            rtf = out[label]["real_time_factor"]
+            print(row(f"real-time factor, {text}", f"{rtf:.1f}x", "target >= 10x", rtf >= 10))
+            split = out[label]["split_us"]
             total = sum(split.values())
             parts = ", ".join(f"{k} {v:.0f}" for k, v in split.items())
             print(f"      us per tick: {parts} (sum {total:.0f})")
+        over = min(walls["logs"]) / min(walls["none"]) - 1.0
+        out["logging_overhead"] = over
+        print(row("logging adds to the run time", f"{over * 100:+.1f} %", "target <= 10 %",
+                  over <= 0.10))  # fmt: skip
     return out
 
 

@@ -372,16 +372,16 @@ class TraceWriter:
         """Append one row. ``t`` must increase strictly (s, >= 0); values are finite."""
         if not t > self._t_last or t < 0.0:
             raise ValueError(f"trace time must be >= 0 and increase strictly: {t!r}")
-        parts = [repr(float(t))]
+        line = repr(float(t))
         if self._axes:
             a = axes if axes is not None else ZERO_AXES
-            parts += [repr(float(a[0])), repr(float(a[1])), repr(float(a[2]))]
+            line += f",{float(a[0])!r},{float(a[1])!r},{float(a[2])!r}"
         if self._pos:
             p = positions if positions is not None else ZERO_AXES
-            parts += [repr(float(p[0])), repr(float(p[1])), repr(float(p[2]))]
+            line += f",{float(p[0])!r},{float(p[1])!r},{float(p[2])!r}"
         if self._btn:
-            parts.append(str(int(buttons)))
-        self._pending.append(",".join(parts) + "\n")
+            line += f",{int(buttons)}"
+        self._pending.append(line + "\n")
         self._t_last = t
         self.rows += 1
         if len(self._pending) >= self._flush_every:
