@@ -22,6 +22,8 @@ from . import schema as S
 from .jsonutil import json_bytes
 
 _KNOWN = set(S.TICK_FIELD_BY_NAME) | {"links"}
+#: What ``formats`` may name: log.mcap, log.rrd, log.ros2.mcap.
+FORMATS = ("mcap", "rrd", "ros2")
 _MODE_INDEX = {m: i for i, m in enumerate(S.MODES)}
 
 
@@ -66,7 +68,8 @@ class RunLogger:
         logs.
     scene : Scene, optional
         Link names, work-piece mesh, fitted-surface mesh.
-    formats : sequence of "mcap", "rrd"
+    formats : sequence of "mcap", "rrd", "ros2"
+        ``ros2``: ``log.ros2.mcap``, ROS 2 messages for ``ros2 bag`` (``logs/ros2.py``).
     rerun_live : None, "spawn" or a ``rerun+http://`` URL
         Also stream to a Rerun viewer (spawn only works where a viewer is installed).
     start_time_ns : int, optional
@@ -86,11 +89,9 @@ class RunLogger:
         start_time_ns: int | None = None,
         block_s: float = S.BLOCK_S,
     ):
-        bad = [f for f in formats if f not in ("mcap", "rrd")]
+        bad = [f for f in formats if f not in FORMATS]
         if bad or not formats:
-            raise ValueError(
-                f"formats must be a non-empty subset of ('mcap', 'rrd'), got {formats}"
-            )
+            raise ValueError(f"formats must be a non-empty subset of {FORMATS}, got {formats}")
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.config = dict(config)
@@ -122,6 +123,10 @@ class RunLogger:
 
                 rid = str(self.config.get("run_id") or self.run_dir.name)
                 self.writers.append(RrdLogWriter(self.run_dir / "log.rrd", rid, rerun_live))
+            if "ros2" in formats:
+                from .ros2 import Ros2LogWriter
+
+                self.writers.append(Ros2LogWriter(self.run_dir / "log.ros2.mcap", self.start_ns))
         except BaseException:
             for w in self.writers:
                 w.abort()
