@@ -34,6 +34,23 @@ def _pair(value: str, option: str, lo: int, hi: int) -> tuple[int, int]:
     return nums[0], nums[1]
 
 
+def _log_formats(value: str | None, no_logs: bool) -> tuple[str, ...]:
+    """``--log-formats mcap,rrd,ros2`` (comma-separated) into a tuple; default mcap, rrd."""
+    if value is None:
+        return () if no_logs else ("mcap", "rrd")
+    if no_logs:
+        raise CsaError("--log-formats", "cannot be combined with --no-logs")
+    from .logs.logger import FORMATS
+
+    names = [n.strip() for n in value.split(",") if n.strip()]
+    if not names or any(n not in FORMATS for n in names):
+        raise CsaError(
+            "--log-formats",
+            f"expected a comma-separated list of {', '.join(FORMATS)}, got '{value}'",
+        )
+    return tuple(dict.fromkeys(names))
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="csa")
 def cli():
@@ -151,7 +168,8 @@ def learn_cmd(task, output, demos, plot, as_json):
     "--output",
     required=True,
     type=click.Path(file_okay=False),
-    help="Run directory to write (summary.json, input.csv, log.mcap, log.rrd).",
+    help="Run directory to write (summary.json, input.csv, log.mcap, log.rrd; "
+    "log.ros2.mcap with --log-formats ros2).",
 )
 @click.option(
     "--trace",
@@ -228,6 +246,13 @@ def learn_cmd(task, output, demos, plot, as_json):
 @click.option("--gui", is_flag=True, help="Show the pybullet GUI (default: headless DIRECT).")
 @click.option("--no-logs", is_flag=True, help="Skip log.mcap and log.rrd.")
 @click.option(
+    "--log-formats",
+    default=None,
+    metavar="LIST",
+    help="Logs to write, comma-separated: mcap (log.mcap), rrd (log.rrd), ros2 "
+    "(log.ros2.mcap: ROS 2 messages for ros2 bag). Default: mcap,rrd.",
+)
+@click.option(
     "--until",
     default=None,
     type=float,
@@ -254,6 +279,7 @@ def run_cmd(
     strict,
     gui,
     no_logs,
+    log_formats,
     until,
     participant,
     trial,
@@ -273,10 +299,11 @@ def run_cmd(
     ):
         if not (value >= lo and value < float("inf")):
             raise CsaError(name, f"expected a finite value >= {lo:g}, got {value}")
+    formats = _log_formats(log_formats, no_logs)
     opts = RunOptions(
         condition=condition, trace=trace, operator=operator,
         expert=ExpertConfig(reaction_delay=reaction_delay, gain=gain, noise=noise, seed=seed),
-        strict=strict, gui=gui, formats=() if no_logs else ("mcap", "rrd"),
+        strict=strict, gui=gui, formats=formats,
         participant=participant, trial=trial, progress=_sys.stderr.isatty() and not as_json,
         until=until, device=device, profile=profile, watchdog=watchdog, deadman=deadman,
         rerun=rerun_live,

@@ -64,7 +64,7 @@ class RunOptions:
     gui : bool
         pybullet GUI instead of DIRECT.
     formats : tuple
-        Logs to write ("mcap", "rrd"); empty for none.
+        Logs to write ("mcap", "rrd", "ros2"); empty for none.
     participant, trial : optional labels for the report.
     progress : bool
         A progress line on stderr.

@@ -14,6 +14,7 @@ from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
 from mcap_ros2._vendor.rosidl_adapter.parser import parse_message_string
 from mcap_ros2.decoder import DecoderFactory
 
+from csa_cli.cli import main
 from csa_cli.logs import ros2
 from csa_cli.logs import schema as S
 from csa_cli.logs.logger import RunLogger, write_logs
@@ -290,3 +291,25 @@ def test_unknown_type_has_no_definition():
 def test_unknown_log_format_is_rejected_naming_ros2(tmp_path):
     with pytest.raises(ValueError, match="ros2"):
         RunLogger(tmp_path / "f", {}, formats=("ros3",))
+
+
+@pytest.mark.parametrize(
+    "args, expect",
+    [
+        (["--log-formats", "mcap,bag"], "expected a comma-separated list of mcap, rrd, ros2"),
+        (["--log-formats", ","], "expected a comma-separated list"),
+        (["--log-formats", "ros2", "--no-logs"], "cannot be combined with --no-logs"),
+    ],
+)
+def test_cli_bad_log_formats_exit_2(tmp_path, capsys, args, expect):
+    rc = main(["run", str(tmp_path / "none.model"), "-o", str(tmp_path / "r"), *args])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--log-formats" in err and expect in err, err
+
+
+def test_cli_log_formats_default_stays_mcap_rrd():
+    from csa_cli.cli import _log_formats
+
+    assert _log_formats(None, False) == ("mcap", "rrd")
+    assert _log_formats(None, True) == ()
+    assert _log_formats(" ros2 , mcap,ros2", False) == ("ros2", "mcap")
