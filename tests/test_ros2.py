@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import struct
+import subprocess
+import sys
 from collections import defaultdict
 
 import numpy as np
@@ -124,6 +126,7 @@ def test_every_channel_round_trips_at_the_chosen_rate(logged, run):
     cfg = json.loads(cfg.data)
     assert t0 == START and cfg["format"] == S.LOG_FORMAT and cfg["config"] == run.config
     assert cfg["start_time_ns"] == START and cfg["rates_hz"]["ros2"] == ros2.RATE_HZ
+    assert cfg["ros2_format"] == ros2.ROS2_FORMAT == "csa.ros2/1"
     segs = [json.loads(m.data) for *_, m in msgs[S.TOPIC_SEGMENT]]
     assert [s["segment_name"] for s in segs] == ["approach", "polish"]
     ((te, _, ev),) = msgs[S.TOPIC_EVENT]
@@ -141,6 +144,10 @@ def test_every_channel_round_trips_at_the_chosen_rate(logged, run):
     assert summary.statistics.message_count == sum(len(v) for v in msgs.values())
     assert summary.chunk_indexes and all(c.message_index_length > 0 for c in summary.chunk_indexes)
     assert check_mcap(logged).ok
+    with open(logged, "rb") as f:
+        (meta,) = make_reader(f).iter_metadata()
+    assert meta.name == "csa" and meta.metadata["format"] == ros2.ROS2_FORMAT
+    assert json.loads(meta.metadata["header"]) == cfg
 
 
 def test_messages_are_in_time_order(logged):
@@ -313,3 +320,37 @@ def test_cli_log_formats_default_stays_mcap_rrd():
     assert _log_formats(None, False) == ("mcap", "rrd")
     assert _log_formats(None, True) == ()
     assert _log_formats(" ros2 , mcap,ros2", False) == ("ros2", "mcap")
+
+
+@pytest.mark.slow
+def test_csa_run_subprocess_writes_ros2_that_agrees_with_log_mcap(tmp_path):
+    from conftest import ROOT
+
+    from csa_cli.constants import PANDA_Q_MAX, PANDA_Q_MIN
+    from csa_cli.learn import learn_task
+    from csa_cli.report.runs import read_run
+
+    learn_task(ROOT / "tasks" / "rivets.yaml", tmp_path / "rivets.model")
+    (tmp_path / "zero.csv").write_text("# format: csa.trace/1\nt,ax,ay,az\n0.0,0.0,0.0,0.0\n")
+    out = tmp_path / "r"
+    proc = subprocess.run(
+        [sys.executable, "-m", "csa_cli.cli", "run", str(tmp_path / "rivets.model"),
+         "--trace", str(tmp_path / "zero.csv"), "--until", "0.5",
+         "--log-formats", "mcap,ros2", "-o", str(out), "--json"],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert not (out / "log.rrd").exists()
+    ticks = read_run(out).ticks
+    idx = picked(ticks["t"])
+    msgs, header, _s = read(out / "log.ros2.mcap")
+    assert header.profile == "ros2" and len(idx) == 25
+    q = np.array([m.position for *_, m in msgs[ros2.TOPIC_JOINTS]])
+    np.testing.assert_array_equal(q, ticks["q"][idx])
+    assert np.all((q >= PANDA_Q_MIN) & (q <= PANDA_Q_MAX))
+    w = [m.wrench.force for *_, m in msgs[ros2.TOPIC_WRENCH]]
+    np.testing.assert_array_equal([[f.x, f.y, f.z] for f in w], ticks["wrench"][idx, :3])
+    start = json.loads(msgs[S.TOPIC_CONFIG][0][2].data)["start_time_ns"]
+    assert [m[0] for m in msgs[ros2.TOPIC_TOOL_POSE]] == (
+        start + np.round(ticks["t"][idx] * 1e9).astype(np.int64)
+    ).tolist()

@@ -24,6 +24,9 @@ from mcap_ros2.writer import Writer
 from . import schema as S
 from .jsonutil import json_bytes
 
+#: Version of this file's topics, types and rates (docs/formats.md); in ``/csa/config``
+#: (key ``ros2_format``) and in the MCAP metadata record ``csa`` (key ``format``).
+ROS2_FORMAT = "csa.ros2/1"
 #: Rate (Hz) of the per-tick topics (poses, wrench, joint states, forces).
 RATE_HZ = 50.0
 #: Uncompressed bytes per chunk (about 1 s of messages at RATE_HZ): a killed run keeps
@@ -175,10 +178,11 @@ class Ros2LogWriter:
 
     # --- start -------------------------------------------------------------------
     def begin(self, header: dict, scene: S.Scene, t0: float) -> None:
-        header = {**header, "rates_hz": {**header.get("rates_hz", {}), "ros2": self.rate}}
+        rates = {**header.get("rates_hz", {}), "ros2": self.rate}
+        header = {**header, "ros2_format": ROS2_FORMAT, "rates_hz": rates}
         self._string(S.TOPIC_CONFIG, header, t0)
         self.writer.add_metadata(
-            "csa", {"format": S.LOG_FORMAT, "header": json_bytes(header).decode()}
+            "csa", {"format": ROS2_FORMAT, "header": json_bytes(header).decode()}
         )
 
     # --- blocks of ticks -----------------------------------------------------------
