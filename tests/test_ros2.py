@@ -247,6 +247,12 @@ def test_written_beside_the_other_logs_and_by_export(tmp_path, run):
     assert sorted(p.name for p in (tmp_path / "x").iterdir()) == ["log.mcap", "log.ros2.mcap"]
     msgs, _h, _s = read(tmp_path / "x" / "log.ros2.mcap")
     assert len(msgs[ros2.TOPIC_TOOL_POSE]) == len(picked(run.ticks["t"]))
+    # the export hands every event over with the first block: each still goes in at
+    # its time, among the ticks, once
+    assert run.events and len(msgs[S.TOPIC_EVENT]) == len(run.events)
+    with open(tmp_path / "x" / "log.ros2.mcap", "rb") as f:
+        times = [m.log_time for _s, _c, m in make_reader(f).iter_messages(log_time_order=False)]
+    assert times == sorted(times)
 
 
 def test_aborted_run_is_still_a_readable_file(tmp_path, run):

@@ -165,6 +165,7 @@ class Ros2LogWriter:
             raise
         self.schema = {topic: schemas[type_name] for topic, type_name in TOPICS.items()}
         self._last_k: int | None = None
+        self._late: list[tuple[float, int, str, object]] = []  # events after the last tick
         self._closed = False
 
     def _ns(self, t: float) -> int:
@@ -200,8 +201,9 @@ class Ros2LogWriter:
         cols = blk.cols
         t = cols["t"]
         idx = self.pick(t)
-        # what happens at a tick: segment transitions and events, in time order
-        extras: list[tuple[float, int, str, object]] = []
+        # what happens at a tick: segment transitions and events, in time order (an
+        # event later than the block's last tick waits for the ticks of its time)
+        extras, self._late = self._late, []
         for i, tr in blk.transitions:
             extras.append((float(t[i]), 0, S.TOPIC_SEGMENT, tr))
         for e in blk.events:
@@ -277,12 +279,21 @@ class Ros2LogWriter:
             write(TOPIC_FORCE_MEASURED, {"data": f_meas[j]}, stamp_ns)
             write(TOPIC_FORCE_SETPOINT, {"data": f_set[j]}, stamp_ns)
         for x in extras[e:]:
-            self._string(x[2], x[3], x[0])
+            if len(t) and x[0] > t[-1]:
+                self._late.append(x)
+            else:
+                self._string(x[2], x[3], x[0])
 
     # --- end -----------------------------------------------------------------------
     def end(self, summary_msg: dict, t_end: float) -> None:
+        self._write_late()
         self._string(S.TOPIC_SUMMARY, summary_msg, t_end)
         self.abort()
+
+    def _write_late(self) -> None:
+        late, self._late = self._late, []
+        for x in late:
+            self._string(x[2], x[3], x[0])
 
     def abort(self) -> None:
         """Finish the file (summary section, footer) and close it; safe to call twice."""
@@ -290,6 +301,7 @@ class Ros2LogWriter:
             return
         self._closed = True
         try:
+            self._write_late()
             self.writer.finish()
         finally:
             self._file.close()
