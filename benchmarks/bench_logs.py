@@ -4,6 +4,7 @@ Figures:
 - logging cost per tick: a 20 s synthetic run at 1 kHz (every tick field, 9 links)
   through ``RunLogger.tick`` + ``close``, records prepared beforehand (the run has them);
   us per tick, and as a fraction of a 100 us control tick; MCAP only, RRD only, both;
+  ROS 2 (``log.ros2.mcap``) alone at its rate (ros2.RATE_HZ) and at every tick;
 - export: ``write_logs`` of a two-minute 1 kHz run (120 000 ticks) to both files, s
   (target <= 2 s); and ``read_mcap`` of it back, s;
 - report: ``make_report`` over 81 runs (3 tasks x 3 conditions x 9 participants) of
@@ -24,6 +25,8 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 from csa_cli.logs.logger import RunLogger, write_logs  # noqa: E402
 from csa_cli.logs.mcap_read import read_mcap  # noqa: E402
+from csa_cli.logs.ros2 import RATE_HZ as ROS2_RATE_HZ  # noqa: E402
+from csa_cli.logs.ros2 import Ros2LogWriter  # noqa: E402
 from csa_cli.logs.synthetic import Window, synthetic_run, tick_records  # noqa: E402
 
 TICK_US = 100.0
@@ -34,10 +37,15 @@ def _row(name: str, value: str, target: str = "", ok: bool | None = None) -> str
     return f"  {name:<44s} {value:>14s}   {target}{mark}"
 
 
-def logging_cost(tmp: pathlib.Path, formats, seconds: float = 20.0) -> float:
+def logging_cost(
+    tmp: pathlib.Path, formats, seconds: float = 20.0, ros2_rate: float | None = None
+) -> float:
     run = synthetic_run(seconds, windows=[Window(2.0, 5.0, (0.3, 0, 0), (0.05, 0, 0))])
     records = list(tick_records(run))
     logger = RunLogger(tmp / f"log-{'-'.join(formats)}", run.config, run.scene, formats)
+    for w in logger.writers:
+        if ros2_rate is not None and isinstance(w, Ros2LogWriter):
+            w.rate = ros2_rate
     tick = logger.tick
     t0 = time.perf_counter()
     for t, rec in records:
@@ -51,8 +59,9 @@ def main() -> dict:
     with tempfile.TemporaryDirectory() as d:
         tmp = pathlib.Path(d)
         logging_cost(tmp, ("mcap", "rrd"), 2.0)  # warm up imports and caches
-        for formats in (("mcap",), ("rrd",), ("mcap", "rrd")):
+        for formats in (("mcap",), ("rrd",), ("mcap", "rrd"), ("ros2",)):
             out[f"tick_us_{'+'.join(formats)}"] = logging_cost(tmp, formats)
+        out["tick_us_ros2_every_tick"] = logging_cost(tmp, ("ros2",), ros2_rate=1000.0)
         out["tick_fraction"] = out["tick_us_mcap+rrd"] / TICK_US
 
         run = synthetic_run(120.0, windows=[Window(10.0, 40.0, (0.3, 0, 0), (0.05, 0, 0))])
@@ -110,6 +119,8 @@ def main() -> dict:
             out["tick_fraction"] <= 0.10,
         )
     )
+    print(_row(f"logging per tick, ros2 at {ROS2_RATE_HZ:g} Hz", f"{out['tick_us_ros2']:.2f} us"))
+    print(_row("  ros2 at every tick (1 kHz)", f"{out['tick_us_ros2_every_tick']:.2f} us"))
     print(
         _row(
             "export 2-min run (mcap + rrd)",
