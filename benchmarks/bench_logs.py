@@ -3,7 +3,8 @@
 Figures:
 - logging cost per tick: a 20 s synthetic run at 1 kHz (every tick field, 9 links)
   through ``RunLogger.tick`` + ``close``, records prepared beforehand (the run has them);
-  us per tick with the writers in the process (MCAP only, RRD only, both), and with the
+  us per tick with the writers in the process (MCAP only, RRD only, both; ROS 2,
+  ``log.ros2.mcap``, alone at its rate ros2.RATE_HZ and at every tick), and with the
   writers in a child process as ``csa run`` has them: the loop's share (target <= 10 us,
   10 % of a 100 us tick) and how long ``close`` then waits for the child, which in this
   tight loop is handed 20 s of ticks in well under a second (in a run it keeps pace);
@@ -28,6 +29,8 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 from csa_cli.logs.logger import RunLogger, write_logs  # noqa: E402
 from csa_cli.logs.mcap_read import read_mcap  # noqa: E402
+from csa_cli.logs.ros2 import RATE_HZ as ROS2_RATE_HZ  # noqa: E402
+from csa_cli.logs.ros2 import Ros2LogWriter  # noqa: E402
 from csa_cli.logs.synthetic import Window, synthetic_run, tick_records  # noqa: E402
 
 TICK_US = 100.0
@@ -38,12 +41,17 @@ def _row(name: str, value: str, target: str = "", ok: bool | None = None) -> str
     return f"  {name:<44s} {value:>14s}   {target}{mark}"
 
 
-def logging_cost(tmp: pathlib.Path, formats, seconds: float = 20.0, background=False):
+def logging_cost(
+    tmp: pathlib.Path, formats, seconds: float = 20.0, background=False, ros2_rate=None
+):
     """us per tick in the caller's loop, and s the close waits (the child catching up)."""
     run = synthetic_run(seconds, windows=[Window(2.0, 5.0, (0.3, 0, 0), (0.05, 0, 0))])
     records = list(tick_records(run))
-    tag = f"log-{'-'.join(formats)}-{'bg' if background else 'inline'}"
+    tag = f"log-{'-'.join(formats)}-{'bg' if background else 'inline'}-{ros2_rate}"
     logger = RunLogger(tmp / tag, run.config, run.scene, formats, background=background)
+    for w in logger.writers:
+        if ros2_rate is not None and isinstance(w, Ros2LogWriter):
+            w.rate = ros2_rate
     tick = logger.tick
     t0 = time.perf_counter()
     for t, rec in records:
@@ -61,8 +69,9 @@ def main() -> dict:
     with tempfile.TemporaryDirectory() as d:
         tmp = pathlib.Path(d)
         logging_cost(tmp, ("mcap", "rrd"), 2.0)  # warm up imports and caches
-        for formats in (("mcap",), ("rrd",), ("mcap", "rrd")):
+        for formats in (("mcap",), ("rrd",), ("mcap", "rrd"), ("ros2",)):
             out[f"tick_us_{'+'.join(formats)}"] = logging_cost(tmp, formats)[0]
+        out["tick_us_ros2_every_tick"] = logging_cost(tmp, ("ros2",), ros2_rate=1000.0)[0]
         bg, wait = logging_cost(tmp, ("mcap", "rrd"), background=True)
         out["tick_us_background"] = bg
         out["background_close_wait_s"] = wait
@@ -126,6 +135,8 @@ def main() -> dict:
             f"{out['background_close_wait_s']:.2f} s",
         )
     )
+    print(_row(f"logging per tick, ros2 at {ROS2_RATE_HZ:g} Hz", f"{out['tick_us_ros2']:.2f} us"))
+    print(_row("  ros2 at every tick (1 kHz)", f"{out['tick_us_ros2_every_tick']:.2f} us"))
     print(
         _row(
             "export 2-min run (mcap + rrd)",

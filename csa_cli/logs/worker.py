@@ -61,7 +61,8 @@ class WriterProcess:
     ----------
     specs : list of (kind, kwargs)
         ``("mcap", {"path", "start_time_ns"})``, ``("rrd", {"path", "recording_id",
-        "live"})``: the writers the child opens, in this order.
+        "live"})``, ``("ros2", {"path", "start_time_ns"})``: the writers the child
+        opens, in this order.
     """
 
     def __init__(self, specs: list[tuple[str, dict]]):
@@ -183,7 +184,7 @@ class WriterProcess:
 
 # --- the child ------------------------------------------------------------------------
 def open_writer(kind: str, kw: dict):
-    """A writer of one format (``mcap`` or ``rrd``) from its spec."""
+    """A writer of one format (``mcap``, ``rrd`` or ``ros2``) from its spec."""
     if kind == "mcap":
         from .mcap_write import McapLogWriter
 
@@ -192,6 +193,10 @@ def open_writer(kind: str, kw: dict):
         from .rrd import RrdLogWriter
 
         return RrdLogWriter(kw["path"], kw["recording_id"], kw.get("live"))
+    if kind == "ros2":
+        from .ros2 import Ros2LogWriter
+
+        return Ros2LogWriter(kw["path"], kw["start_time_ns"])
     raise ValueError(f"unknown log format {kind!r}")
 
 
