@@ -256,6 +256,26 @@ def test_step_and_rollout_agree_bit_for_bit(rate):
     assert_array_equal(np.array(vs), xd)
 
 
+def test_advance_on_floats_equals_step_bit_for_bit():
+    fwd = learned("polish", 1)[4]
+    state = D.start_state(fwd)
+    s, x, z = state.s, state.x.tolist(), state.z.tolist()
+    rates = 0.3 + 0.7 * np.abs(np.sin(np.arange(int(2 * fwd.duration / DT)) * 0.01))
+    for r in rates.tolist():  # a new rate on every tick, and on past the end
+        D.step(fwd, state, DT, r)
+        s = D.advance(fwd, s, x, z, DT * r)
+        assert s == state.s and x == state.x.tolist() and z == state.z.tolist()
+    assert s < fwd.s_end
+
+
+def test_mirror_phase_of_a_float_equals_the_array_path():
+    fwd = learned("free", 0)[4]
+    for s in [1.0, 0.5, 0.1, fwd.s_end, 0.5 * fwd.s_end, 1e-300]:
+        got = D.mirror_phase(fwd, s)
+        assert type(got) is float
+        assert got == float(D.mirror_phase(fwd, np.array([s]))[0])
+
+
 def test_stepping_is_deterministic_across_rate_changes():
     fwd = learned("free", 1)[4]
     rates = np.abs(np.sin(np.arange(2000) * 0.01))  # a new rate on almost every tick

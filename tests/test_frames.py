@@ -54,3 +54,14 @@ def test_tool_frame_points_into_the_surface_with_heading():
     # heading along the normal falls back to a defined frame
     r2 = F.frame_from_normal_heading(n, n)
     assert_allclose(r2.T @ r2, np.eye(3), 1e-12)
+
+
+@settings(max_examples=100, deadline=None)
+@given(quats)
+def test_quat_from_axes_matches_quat_from_matrix(q):
+    m = F.matrix_from_quat(F.check_quaternion(q))
+    want = F.quat_from_matrix(m)
+    got = F.quat_tuple_from_axes(m[:, 0].tolist(), m[:, 2].tolist())
+    assert type(got) is tuple and all(type(c) is float for c in got)
+    assert_allclose(np.array(got), want, 1e-12)
+    assert np.array_equal(F.quat_from_axes(m[:, 0], m[:, 2]), np.array(got))

@@ -81,6 +81,30 @@ def test_scalar_path_equals_vectorised_path():
         assert_allclose(n, S.normals(surf, [u], [v])[0], 1e-12)
 
 
+@pytest.mark.parametrize("deg", [(3, 3), (2, 4), (1, 1)])
+def test_float_paths_equal_the_derivative_tensor(deg):
+    """point_at / frame_at / derivatives_at (Horner on the bicubic patch, the tensor for
+    other degrees) against the vectorised derivatives, clamping included."""
+    surf = random_surface(11, 9, 8, deg)
+    rng = np.random.default_rng(12)
+    uv = rng.random((300, 2)).tolist() + [[0.0, 0.0], [1.0, 1.0], [-0.2, 0.5], [0.4, 1.3]]
+    for u, v in uv:
+        d = S.derivatives(surf, [min(max(u, 0), 1)], [min(max(v, 0), 1)])[0]
+        n = S.normals(surf, [min(max(u, 0), 1)], [min(max(v, 0), 1)])[0]
+        r, ru, rv, ruu, ruv, rvv = S.derivatives_at(surf, u, v)
+        for got, want in [(r, d[0, 0]), (ru, d[1, 0]), (rv, d[0, 1]), (ruu, d[2, 0]),
+                          (ruv, d[1, 1]), (rvv, d[0, 2])]:  # fmt: skip
+            assert type(got) is tuple and all(type(c) is float for c in got)
+            assert_allclose(np.array(got) / max(1.0, np.abs(want).max()),
+                            want / max(1.0, np.abs(want).max()), 1e-12)  # fmt: skip
+        fr = S.frame_at(surf, u, v)
+        assert fr[:3] == (r, ru, rv)
+        assert_allclose(np.array(fr[3]), n, 1e-12)
+        assert S.point_at(surf, u, v) == r
+        pf = S.point_frame(surf, u, v)
+        assert all(np.array_equal(a, b) for a, b in zip(pf, fr, strict=True))
+
+
 @settings(max_examples=200, deadline=None)
 @given(
     u=st.floats(0.0, 1.0),

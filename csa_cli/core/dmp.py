@@ -73,7 +73,7 @@ file); the work is module functions:
 * phase: :func:`phase_of_time`, :func:`time_of_phase`, :func:`mirror_phase`;
 * evaluation: :func:`forcing` (exact f(s));
 * execution: :class:`DMPState`, :func:`start_state`, :func:`step`, :func:`velocity`,
-  :func:`prepare`;
+  :func:`prepare`, and :func:`advance` (step on plain Python floats, for the executor);
 * offline: :func:`rollout`.
 
 Running backward: a spring-damper DMP is not time-reversible, so a segment has a
@@ -106,6 +106,7 @@ __all__ = [
     "DMP",
     "DMPState",
     "TABLE_NODES_PER_BASIS",
+    "advance",
     "backward",
     "basis",
     "forcing",
@@ -351,6 +352,9 @@ def mirror_phase(dmp: DMP, s):
     float or array, like ``s``, in [s_end, 1].
     """
     s_end = math.exp(-dmp.a_s)
+    if type(s) is float:  # the executor's scalar path: same arithmetic, no numpy
+        out = s_end / (s_end if s < s_end else s)
+        return s_end if out < s_end else (1.0 if out > 1.0 else out)
     out = np.clip(s_end / np.maximum(np.asarray(s, dtype=float), s_end), s_end, 1.0)
     return float(out) if out.ndim == 0 else out
 
@@ -872,20 +876,48 @@ def step(dmp: DMP, state: DMPState, dt: float, rate: float = 1.0) -> None:
 
     Notes
     -----
-    Bit-deterministic. Cost is independent of ``n_basis``: the forcing comes from a
-    table (see the module docstring), built on the first call for a DMP object.
+    Bit-deterministic, and bit-identical to :func:`advance` on the same values. Cost
+    is independent of ``n_basis``: the forcing comes from a table (see the module
+    docstring), built on the first call for a DMP object.
     """
     h = dt * rate
     if h <= 0.0:
         if h == 0.0:
             return
         raise ValueError(f"step: expected rate * dt >= 0, got {h!r}; use the backward DMP")
+    xs = state.x.tolist()
+    zs = state.z.tolist()
+    state.s = advance(dmp, state.s, xs, zs, h)
+    state.x[:] = xs
+    state.z[:] = zs
+
+
+def advance(dmp: DMP, s: float, x: list, z: list, h: float) -> float:
+    """:func:`step` on plain Python values: the executor's hot path.
+
+    The caller guarantees ``h > 0`` (no checks here).
+
+    Parameters
+    ----------
+    dmp : DMP
+    s : float
+        Phase in (0, 1].
+    x, z : list of m floats
+        State and scaled velocity (see :class:`DMPState`); updated in place.
+    h : float
+        Virtual time step ``rate * dt``, seconds, > 0.
+
+    Returns
+    -------
+    float
+        The new phase.
+    """
     k = dmp._cache.get("kernel") or _kernel(dmp)
     if h != k.h:
         k.set_h(h)
     m00, m01, m10, m11, n0, n1, eh, ef = k.coeffs
-    s = state.s
     s_mid = s * eh
+    goal = k.goal
     if s_mid >= k.s_end:
         pos = math.log(s_mid) * k.pos_scale
         i = int(pos)
@@ -893,24 +925,22 @@ def step(dmp: DMP, state: DMPState, dt: float, rate: float = 1.0) -> None:
         i *= k.m
         g0 = k.g0
         dg = k.dg
-        gv = [g0[i + j] + fr * dg[i + j] for j in range(k.m)]
-    else:
-        gv = k.zeros  # past the end of the segment: no forcing
-    xs = state.x.tolist()
-    zs = state.z.tolist()
-    goal = k.goal
-    xn = []
-    zn = []
-    for j in range(k.m):
-        gj = goal[j]
-        e = xs[j] - gj
-        q = s_mid * gv[j]
-        zj = zs[j]
-        xn.append(gj + (m00 * e + m01 * zj + n0 * q))
-        zn.append(m10 * e + m11 * zj + n1 * q)
-    state.x[:] = xn
-    state.z[:] = zn
-    state.s = s * ef
+        for j in range(k.m):
+            gj = goal[j]
+            e = x[j] - gj
+            q = s_mid * (g0[i + j] + fr * dg[i + j])
+            zj = z[j]
+            x[j] = gj + (m00 * e + m01 * zj + n0 * q)
+            z[j] = m10 * e + m11 * zj + n1 * q
+    else:  # past the end of the segment: no forcing
+        q = 0.0
+        for j in range(k.m):
+            gj = goal[j]
+            e = x[j] - gj
+            zj = z[j]
+            x[j] = gj + (m00 * e + m01 * zj + n0 * q)
+            z[j] = m10 * e + m11 * zj + n1 * q
+    return s * ef
 
 
 def rollout(dmp: DMP, dt: float, x0=None, goal=None, n_steps: int | None = None, rate=1.0):

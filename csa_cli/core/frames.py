@@ -161,9 +161,15 @@ def frame_from_normal_heading(normal: np.ndarray, heading: np.ndarray) -> np.nda
 def quat_from_axes(x, z) -> np.ndarray:
     """Unit quaternion [x, y, z, w] (w >= 0) of the frame with unit x and z axes.
 
-    The scalar fast path of the executor: ``x`` and ``z`` are orthonormal sequences of
-    3 floats; y = z cross x. Same result as ``quat_from_matrix`` on the column stack.
+    ``x`` and ``z`` are orthonormal sequences of 3 floats; y = z cross x. Same result
+    as ``quat_from_matrix`` on the column stack. Returns an array, shape (4,); see
+    :func:`quat_tuple_from_axes` for the plain-float version.
     """
+    return np.array(quat_tuple_from_axes(x, z))
+
+
+def quat_tuple_from_axes(x, z) -> tuple[float, float, float, float]:
+    """:func:`quat_from_axes` as a tuple of 4 Python floats (the executor's scalar path)."""
     x0, x1, x2 = float(x[0]), float(x[1]), float(x[2])
     z0, z1, z2 = float(z[0]), float(z[1]), float(z[2])
     y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
@@ -171,17 +177,17 @@ def quat_from_axes(x, z) -> np.ndarray:
     tr = x0 + y1 + z2
     if tr > 0.0:
         s = 2.0 * math.sqrt(tr + 1.0)
-        q = [(y2 - z1) / s, (z0 - x2) / s, (x1 - y0) / s, 0.25 * s]
+        q0, q1, q2, q3 = (y2 - z1) / s, (z0 - x2) / s, (x1 - y0) / s, 0.25 * s
     elif x0 > y1 and x0 > z2:
         s = 2.0 * math.sqrt(1.0 + x0 - y1 - z2)
-        q = [0.25 * s, (y0 + x1) / s, (z0 + x2) / s, (y2 - z1) / s]
+        q0, q1, q2, q3 = 0.25 * s, (y0 + x1) / s, (z0 + x2) / s, (y2 - z1) / s
     elif y1 > z2:
         s = 2.0 * math.sqrt(1.0 + y1 - x0 - z2)
-        q = [(y0 + x1) / s, 0.25 * s, (z1 + y2) / s, (z0 - x2) / s]
+        q0, q1, q2, q3 = (y0 + x1) / s, 0.25 * s, (z1 + y2) / s, (z0 - x2) / s
     else:
         s = 2.0 * math.sqrt(1.0 + z2 - x0 - y1)
-        q = [(z0 + x2) / s, (z1 + y2) / s, 0.25 * s, (x1 - y0) / s]
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    if q[3] < 0.0:
+        q0, q1, q2, q3 = (z0 + x2) / s, (z1 + y2) / s, 0.25 * s, (x1 - y0) / s
+    n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    if q3 < 0.0:
         n = -n
-    return np.array([q[0] / n, q[1] / n, q[2] / n, q[3] / n])
+    return q0 / n, q1 / n, q2 / n, q3 / n

@@ -17,6 +17,11 @@ Conventions
   entries with a + b > 2 are left zero.
 - The unit normal is ``r_u x r_v`` normalised: for the bundled work pieces and for
   fitted meshes, it points to the side the mesh's faces point to (the outside).
+- One-point queries in the control loop (:func:`point_at`, :func:`frame_at`,
+  :func:`derivatives_at`, :func:`closest_point`) work on Python floats and return
+  tuples: on a bicubic patch, Horner's scheme in floats costs a third of the
+  equivalent numpy calls on 3-vectors. :func:`point_frame` is :func:`frame_at` as
+  arrays.
 """
 
 from __future__ import annotations
@@ -85,6 +90,14 @@ class Surface:
             breaks_v_list=bv.tolist(),
             coeffs=coeffs,
             coeffs_rows=[[cij.reshape(ku + 1, -1) for cij in ci] for ci in coeffs],
+            # bicubic: per span, per coordinate, the 16 coefficients (u power major) as
+            # Python floats, for the float paths (point_at, frame_at, derivatives_at)
+            cubic=[
+                [tuple(tuple(cij[:, :, k].ravel().tolist()) for k in range(3)) for cij in ci]
+                for ci in coeffs
+            ]
+            if (ku, kv) == (3, 3)
+            else None,
         )
 
     @property
@@ -283,21 +296,145 @@ def point_frame(surf: Surface, u: float, v: float):
     Returns
     -------
     r, r_u, r_v, n : arrays, shape (3,)
+        As :func:`frame_at`, as arrays.
     """
-    d = _derivs_one(surf, float(u), float(v))
-    a = d[1, 0].tolist()
-    b = d[0, 1].tolist()
-    n = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    k = 1.0 / math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
-    return d[0, 0], d[1, 0], d[0, 1], np.array([n[0] * k, n[1] * k, n[2] * k])
+    r, ru, rv, n = frame_at(surf, float(u), float(v))
+    return np.array(r), np.array(ru), np.array(rv), np.array(n)
+
+
+def _span(surf: Surface, u: float, v: float):
+    """Knot span of one (u, v) (clamped to the domain): (i, j, s_u, s_v, 1/h_u, 1/h_v)."""
+    c = surf._cache
+    u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+    v = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
+    bu, bv = c["breaks_u_list"], c["breaks_v_list"]
+    i = bisect.bisect_right(bu, u) - 1
+    i = 0 if i < 0 else (len(bu) - 2 if i > len(bu) - 2 else i)
+    j = bisect.bisect_right(bv, v) - 1
+    j = 0 if j < 0 else (len(bv) - 2 if j > len(bv) - 2 else j)
+    lo_u, lo_v = bu[i], bv[j]
+    hu, hv = bu[i + 1] - lo_u, bv[j + 1] - lo_v
+    return i, j, (u - lo_u) / hu, (v - lo_v) / hv, 1.0 / hu, 1.0 / hv
+
+
+def point_at(surf: Surface, u: float, v: float) -> tuple[float, float, float]:
+    """Surface point r(u, v) at one parameter pair, in Python floats.
+
+    The scalar path of the executor, for points only (no derivatives); ``u``, ``v``
+    are clamped to [0, 1].
+
+    Returns
+    -------
+    tuple of 3 floats
+        Metres.
+    """
+    i, j, su, sv, _, _ = _span(surf, u, v)
+    cubic = surf._cache["cubic"]
+    if cubic is None:
+        return tuple(_derivs_one(surf, u, v)[0, 0].tolist())
+    out = []
+    for coef in cubic[i][j]:  # x, y, z
+        c00, c01, c02, c03, c10, c11, c12, c13, c20, c21, c22, c23, c30, c31, c32, c33 = coef
+        t0 = ((c03 * sv + c02) * sv + c01) * sv + c00
+        t1 = ((c13 * sv + c12) * sv + c11) * sv + c10
+        t2 = ((c23 * sv + c22) * sv + c21) * sv + c20
+        t3 = ((c33 * sv + c32) * sv + c31) * sv + c30
+        out.append(((t3 * su + t2) * su + t1) * su + t0)
+    return out[0], out[1], out[2]
+
+
+def frame_at(surf: Surface, u: float, v: float):
+    """Point, first derivatives and unit normal at one (u, v), in Python floats.
+
+    The scalar path of the executor (:func:`point_frame` returns the same as arrays):
+    Horner's scheme on the span's power-basis patch for bicubic surfaces, the
+    derivative tensor otherwise. ``u``, ``v`` are clamped to [0, 1].
+
+    Returns
+    -------
+    r, r_u, r_v, n : tuples of 3 floats
+        Metres, metres per parameter unit (twice), and the unit normal
+        ``r_u x r_v / |r_u x r_v|``.
+    """
+    i, j, su, sv, iu, iv = _span(surf, u, v)
+    cubic = surf._cache["cubic"]
+    if cubic is None:
+        d = _derivs_one(surf, u, v)
+        r, (ax, ay, az), (bx, by, bz) = d[0, 0].tolist(), d[1, 0].tolist(), d[0, 1].tolist()
+    else:
+        out = []
+        for coef in cubic[i][j]:  # x, y, z
+            c00, c01, c02, c03, c10, c11, c12, c13, c20, c21, c22, c23, c30, c31, c32, c33 = coef
+            t0 = ((c03 * sv + c02) * sv + c01) * sv + c00
+            t1 = ((c13 * sv + c12) * sv + c11) * sv + c10
+            t2 = ((c23 * sv + c22) * sv + c21) * sv + c20
+            t3 = ((c33 * sv + c32) * sv + c31) * sv + c30
+            w0 = (3.0 * c03 * sv + 2.0 * c02) * sv + c01
+            w1 = (3.0 * c13 * sv + 2.0 * c12) * sv + c11
+            w2 = (3.0 * c23 * sv + 2.0 * c22) * sv + c21
+            w3 = (3.0 * c33 * sv + 2.0 * c32) * sv + c31
+            out.append(((t3 * su + t2) * su + t1) * su + t0)
+            out.append(((3.0 * t3 * su + 2.0 * t2) * su + t1) * iu)
+            out.append((((w3 * su + w2) * su + w1) * su + w0) * iv)
+        r = (out[0], out[3], out[6])
+        ax, ay, az = out[1], out[4], out[7]
+        bx, by, bz = out[2], out[5], out[8]
+    nx, ny, nz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    k = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
+    return (r[0], r[1], r[2]), (ax, ay, az), (bx, by, bz), (nx * k, ny * k, nz * k)
+
+
+def derivatives_at(surf: Surface, u: float, v: float):
+    """Point and partial derivatives up to second order at one (u, v), in Python floats.
+
+    The scalar path of :func:`closest_point`; ``u``, ``v`` are clamped to [0, 1].
+
+    Returns
+    -------
+    r, r_u, r_v, r_uu, r_uv, r_vv : tuples of 3 floats
+        Metres per parameter unit^(order).
+    """
+    i, j, su, sv, iu, iv = _span(surf, u, v)
+    cubic = surf._cache["cubic"]
+    if cubic is None:
+        d = _derivs_one(surf, u, v).tolist()
+        return (tuple(d[0][0]), tuple(d[1][0]), tuple(d[0][1]), tuple(d[2][0]),
+                tuple(d[1][1]), tuple(d[0][2]))  # fmt: skip
+    iuu, iuv, ivv = iu * iu, iu * iv, iv * iv
+    out = []
+    for coef in cubic[i][j]:  # x, y, z
+        c00, c01, c02, c03, c10, c11, c12, c13, c20, c21, c22, c23, c30, c31, c32, c33 = coef
+        t0 = ((c03 * sv + c02) * sv + c01) * sv + c00
+        t1 = ((c13 * sv + c12) * sv + c11) * sv + c10
+        t2 = ((c23 * sv + c22) * sv + c21) * sv + c20
+        t3 = ((c33 * sv + c32) * sv + c31) * sv + c30
+        w0 = (3.0 * c03 * sv + 2.0 * c02) * sv + c01
+        w1 = (3.0 * c13 * sv + 2.0 * c12) * sv + c11
+        w2 = (3.0 * c23 * sv + 2.0 * c22) * sv + c21
+        w3 = (3.0 * c33 * sv + 2.0 * c32) * sv + c31
+        x0 = 6.0 * c03 * sv + 2.0 * c02
+        x1 = 6.0 * c13 * sv + 2.0 * c12
+        x2 = 6.0 * c23 * sv + 2.0 * c22
+        x3 = 6.0 * c33 * sv + 2.0 * c32
+        out.append((
+            ((t3 * su + t2) * su + t1) * su + t0,
+            ((3.0 * t3 * su + 2.0 * t2) * su + t1) * iu,
+            (((w3 * su + w2) * su + w1) * su + w0) * iv,
+            (6.0 * t3 * su + 2.0 * t2) * iuu,
+            ((3.0 * w3 * su + 2.0 * w2) * su + w1) * iuv,
+            (((x3 * su + x2) * su + x1) * su + x0) * ivv,
+        ))  # fmt: skip
+    a, b, c = out
+    return tuple(zip(a, b, c, strict=True))
 
 
 def _derivs_one(surf: Surface, u: float, v: float) -> np.ndarray:
     """Derivative tensor at one parameter pair, shape (3, 3, 3).
 
-    ``D[a, b]`` = d^(a+b) r / du^a dv^b (a + b > 2 entries are not meaningful). The
-    scalar fast path of closest-point queries and the executor: one span look-up, the
-    power-basis rows from Python floats, two small matrix products.
+    ``D[a, b]`` = d^(a+b) r / du^a dv^b (a + b > 2 entries are not meaningful): one span
+    look-up, the power-basis rows from Python floats, two small matrix products. The
+    float paths (:func:`point_at`, :func:`frame_at`, :func:`derivatives_at`) use it for
+    surfaces that are not bicubic.
     """
     c = surf._cache
     u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
@@ -351,15 +488,14 @@ def closest_point(surf: Surface, point, uv0=None) -> tuple[float, float, float]:
     ----------
     point : array_like, shape (3,), metres
     uv0 : array_like, shape (2,), optional
-        Starting parameters (e.g. the previous tick's answer).
+        Starting parameters (e.g. the previous tick's answer), clamped to [0, 1].
 
     Returns
     -------
     u, v, distance : float
         distance in metres.
     """
-    p = np.asarray(point, dtype=float)
-    px, py, pz = p.tolist()
+    px, py, pz = map(float, point)
     if uv0 is None:
         lut = surf._plane_seed()
         if lut is not None:
@@ -371,31 +507,14 @@ def closest_point(surf: Surface, point, uv0=None) -> tuple[float, float, float]:
             u, v = table[min(max(i, 0), last)][min(max(j, 0), last)]
         else:
             tree, tuv = surf._seed_tree()
-            _, k = tree.query(p)
+            _, k = tree.query([px, py, pz])
             u, v = float(tuv[k, 0]), float(tuv[k, 1])
     else:
         u, v = float(uv0[0]), float(uv0[1])
-    c = surf._cache
-    bu, bv = c["breaks_u_list"], c["breaks_v_list"]
-    rows_c = c["coeffs_rows"]
-    ku, kv = surf.degree
-    last_u, last_v = len(bu) - 2, len(bv) - 2
+        u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+        v = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
     for _ in range(CLOSEST_POINT_MAX_ITER):
-        # the derivative tensor as in _derivs_one, then the dot products in floats
-        # (cheaper than more numpy calls on 3-vectors)
-        i = min(max(bisect.bisect_right(bu, u) - 1, 0), last_u)
-        j = min(max(bisect.bisect_right(bv, v) - 1, 0), last_v)
-        hu, hv = bu[i + 1] - bu[i], bv[j + 1] - bv[j]
-        if ku == kv:
-            rows_u, rows_v = np.array(
-                [_rows_one((u - bu[i]) / hu, hu, ku), _rows_one((v - bv[j]) / hv, hv, kv)]
-            )
-        else:
-            rows_u = np.array(_rows_one((u - bu[i]) / hu, hu, ku))
-            rows_v = np.array(_rows_one((v - bv[j]) / hv, hv, kv))
-        d = np.matmul(rows_v, (rows_u @ rows_c[i][j]).reshape(3, kv + 1, 3)).tolist()
-        r, rv, rvv = d[0][0], d[0][1], d[0][2]
-        ru, ruv, ruu = d[1][0], d[1][1], d[2][0]
+        r, ru, rv, ruu, ruv, rvv = derivatives_at(surf, u, v)
         ex, ey, ez = r[0] - px, r[1] - py, r[2] - pz
         g0 = ex * ru[0] + ey * ru[1] + ez * ru[2]
         g1 = ex * rv[0] + ey * rv[1] + ez * rv[2]
@@ -422,8 +541,8 @@ def closest_point(surf: Surface, point, uv0=None) -> tuple[float, float, float]:
             ey += ru[1] * du + rv[1] * dv
             ez += ru[2] * du + rv[2] * dv
             return u, v, math.sqrt(ex * ex + ey * ey + ez * ez)
-    e = _derivs_one(surf, u, v)[0, 0] - p
-    return u, v, float(np.sqrt(e @ e))
+    x, y, z = point_at(surf, u, v)
+    return u, v, math.sqrt((x - px) ** 2 + (y - py) ** 2 + (z - pz) ** 2)
 
 
 def closest_points(surf: Surface, points, uv0=None, iterations: int = CLOSEST_POINT_MAX_ITER):
