@@ -61,8 +61,8 @@ import numpy as np
 
 from . import dmp as D
 from .correction import correction_step, discretise, rate_from_correction
-from .frames import quat_from_axes
-from .surface import Surface, closest_point, point_frame
+from .frames import quat_tuple_from_axes
+from .surface import Surface, closest_point, frame_at, point_at, point_frame
 
 # validation flags, one bit each (the logs name them)
 EDGE = 1
@@ -236,17 +236,20 @@ class Command:
     done: bool
 
 
-def _angular_velocity(q0, q1, dt: float) -> np.ndarray:
-    """World angular velocity taking unit quaternion q0 to q1 in dt (small angle)."""
-    x0, y0, z0, w0 = (float(c) for c in q0)
-    x1, y1, z1, w1 = (float(c) for c in q1)
+def _angular_velocity(q0, q1, dt: float) -> tuple[float, float, float]:
+    """World angular velocity (rad/s) taking unit quaternion q0 to q1 in dt (small angle).
+
+    ``q0``, ``q1``: sequences of 4 floats [x, y, z, w].
+    """
+    x0, y0, z0, w0 = q0
+    x1, y1, z1, w1 = q1
     if x0 * x1 + y0 * y1 + z0 * z1 + w0 * w1 < 0.0:
         x1, y1, z1, w1 = -x1, -y1, -z1, -w1
     # q1 * conj(q0): the rotation from q0 to q1 in the world frame
     rx = w0 * x1 - x0 * w1 - (y1 * z0 - z1 * y0)
     ry = w0 * y1 - y0 * w1 - (z1 * x0 - x1 * z0)
     rz = w0 * z1 - z0 * w1 - (x1 * y0 - y1 * x0)
-    return np.array([2.0 * rx / dt, 2.0 * ry / dt, 2.0 * rz / dt])
+    return 2.0 * rx / dt, 2.0 * ry / dt, 2.0 * rz / dt
 
 
 #: Path-time step (s) of the nominal direction table.
@@ -325,6 +328,72 @@ def plans_from_model(model) -> list[SegmentPlan]:
     return plans
 
 
+class _Segment:
+    """Per-segment constants of the tick in plain Python values, built once per plan.
+
+    The tick reads these instead of the plan's arrays: 3-vector and quaternion math on
+    Python floats costs a tenth of the same math on numpy arrays.
+    """
+
+    __slots__ = (
+        "plan",
+        "free",
+        "surface",
+        "near",
+        "motion",
+        "scale",
+        "coeffs",
+        "gamma",
+        "force_cap",
+        "fwd",
+        "bwd",
+        "fwd_duration",
+        "fwd_s_end",
+        "t_fwd",
+        "t_bwd",
+        "bwd_duration",
+        "bwd_a_s",
+        "directions",
+        "orient_t",
+        "orient_q",
+        "heading",
+        "start_dir",
+    )
+
+    def __init__(self, plan: SegmentPlan, coeffs: tuple):
+        f, b = plan.forward, plan.backward
+        self.plan = plan
+        self.free = plan.mode == "free"
+        self.surface = plan.mode == "surface"
+        self.near = plan.near_surface
+        self.motion = plan.orientation_mode == "motion"
+        self.scale = tuple(float(c) for c in plan.scale)
+        self.coeffs = coeffs
+        self.gamma = float(plan.gamma)
+        self.force_cap = float(plan.force_cap)
+        self.fwd, self.bwd = f, b
+        self.fwd_duration = f.duration
+        self.fwd_s_end = f.s_end
+        # path time: forward t = t_fwd ln(s); backward t = T + t_bwd ln(s)
+        self.t_fwd = -f.duration / f.a_s
+        self.t_bwd = b.duration / b.a_s
+        self.bwd_duration, self.bwd_a_s = b.duration, b.a_s
+        self.directions = plan.directions
+        self.orient_t = self.orient_q = None
+        if plan.orient_t is not None:
+            self.orient_t = [float(t) for t in plan.orient_t]
+            qs = [tuple(float(c) for c in q) for q in plan.orient_q]
+            pairs = []
+            for q0, q1 in zip(qs[:-1], qs[1:], strict=True):
+                if q0[0] * q1[0] + q0[1] * q1[1] + q0[2] * q1[2] + q0[3] * q1[3] < 0.0:
+                    q1 = (-q1[0], -q1[1], -q1[2], -q1[3])  # the shorter way round
+                pairs.append((q0, q1))
+            self.orient_q = pairs
+        self.heading = None if plan.heading_list is None else tuple(plan.heading_list)
+        g = (f.goal - f.x0).tolist()
+        self.start_dir = (g[0], g[1]) if len(g) >= 2 else None
+
+
 class Executor:
     """Runs a sequence of segment plans tick by tick (see the module docstring).
 
@@ -334,6 +403,12 @@ class Executor:
     surface : Surface or None
         The work piece's surface in world coordinates (required for surface segments).
     config : ExecutorConfig
+
+    Notes
+    -----
+    The tick works on Python floats and tuples (the DMP state, the corrections, the
+    previous pose) and builds numpy arrays only for the :class:`Command` it returns;
+    per-segment constants are prepared here, once (:class:`_Segment`).
     """
 
     def __init__(self, plans, surface: Surface | None, config: ExecutorConfig):
@@ -342,7 +417,9 @@ class Executor:
         self.plans = list(plans)
         self.surface = surface
         self.config = config
-        self._rin = [list(map(float, row)) for row in config.input_rotation]
+        self._dt = float(config.dt)
+        self._rin = tuple(tuple(map(float, row)) for row in config.input_rotation)
+        self._frame_t = None
         if surface is not None:
             f = np.asarray(surface.frame, dtype=float)
             self._frame_t = [list(map(float, f[:, k])) for k in range(3)]  # rows e_u e_v n
@@ -350,13 +427,14 @@ class Executor:
             # farther than the clearance from the net's bounding box cannot touch it
             pts = surface.control_points.reshape(-1, 3)
             self._box = (pts.min(axis=0).tolist(), pts.max(axis=0).tolist())
-        frame_rows = self._frame_t if surface is not None else None
+        frame_rows = self._frame_t
         self.plans = [
             p if p.directions is not None
             else dataclasses.replace(p, directions=direction_table(p, surface, frame_rows))
             for p in self.plans
         ]  # fmt: skip
         self._coeffs = {}
+        self._segs = [_Segment(p, self._coeff(p.stiffness)) for p in self.plans]
         self.reset()
 
     # -- state ---------------------------------------------------------------------
@@ -373,6 +451,11 @@ class Executor:
         self._pending_events: list[str] = []
         self._start_segment(0, None)
 
+    @property
+    def state(self) -> D.DMPState:
+        """The nominal DMP's current state (a copy; the tick keeps it as Python floats)."""
+        return D.DMPState(self._s, np.array(self._x), np.array(self._z))
+
     def _coeff(self, stiffness: float):
         c = self._coeffs.get(stiffness)
         if c is None:
@@ -383,15 +466,16 @@ class Executor:
         plan = self.plans[k]
         self.k = k
         self.plan = plan
+        self._seg = self._segs[k]
         self.backward = False
         x0 = plan.forward.x0 if start_x is None else np.asarray(start_x, dtype=float)
-        self.state = D.start_state(plan.forward, x0)
+        st = D.start_state(plan.forward, x0)  # validates the start
+        self._s, self._x, self._z = float(st.s), st.x.tolist(), st.z.tolist()
         self.direction_cache = None
         self.onload_done = plan.mode != "surface"
         self.onload_t = 0.0
         self.uv_seed = None
         self.heading_cache = None
-        self._nominal_frame = None
         self._pending_events.extend(plan.start_events)
         if self._prev_mode is not None and self._prev_mode != plan.mode:
             self._prev_pos = None  # no velocity feed-forward across a mode change
@@ -400,57 +484,46 @@ class Executor:
     # -- helpers -------------------------------------------------------------------
     def _path_time(self) -> float:
         """Seconds of nominal time from the segment's start to the current point."""
-        plan, s = self.plan, self.state.s
+        seg = self._seg
         if not self.backward:  # time_of_phase, inlined: this runs every tick
-            f = plan.forward
-            return -f.duration / f.a_s * math.log(s)
-        b = plan.backward
-        return plan.forward.duration + b.duration / b.a_s * math.log(s)
+            return seg.t_fwd * math.log(self._s)
+        return seg.fwd_duration + seg.t_bwd * math.log(self._s)
 
     def _forward_phase(self) -> float:
         if not self.backward:
-            return self.state.s
-        return float(D.mirror_phase(self.plan.backward, self.state.s))
+            return self._s
+        return D.mirror_phase(self._seg.bwd, self._s)
 
     def _switch(self) -> None:
         """Swap between the forward and backward DMP at the same point of the path."""
-        plan, st = self.plan, self.state
-        cur = plan.backward if self.backward else plan.forward
-        nxt = plan.forward if self.backward else plan.backward
-        vel = D.velocity(cur, st)
-        s_new = float(D.mirror_phase(cur, st.s))
-        self.state = D.start_state(nxt, st.x, -vel, s_new)
+        seg = self._seg
+        cur = seg.bwd if self.backward else seg.fwd
+        nxt = seg.fwd if self.backward else seg.bwd
+        # D.velocity, D.mirror_phase and D.start_state on floats: the same arithmetic
+        iv = 1.0 / cur.duration
+        tau = nxt.duration
+        self._z = [tau * -(iv * z) for z in self._z]
+        self._s = D.mirror_phase(cur, self._s)
         self.backward = not self.backward
 
-    def _orientation_free(self, path_time: float) -> np.ndarray:
-        plan = self.plan
-        tw = plan.orient_t
-        j = min(max(bisect.bisect_right(tw.tolist(), path_time) - 1, 0), len(tw) - 2)
+    def _orientation_free(self, path_time: float) -> tuple:
+        seg = self._seg
+        tw = seg.orient_t
+        j = bisect.bisect_right(tw, path_time) - 1
+        last = len(tw) - 2
+        j = 0 if j < 0 else (last if j > last else j)
         s = (path_time - tw[j]) / (tw[j + 1] - tw[j])
         s = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)
         p = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
-        q0, q1 = plan.orient_q[j], plan.orient_q[j + 1]
-        if float(q0 @ q1) < 0.0:
-            q1 = -q1
-        q = (1.0 - p) * q0 + p * q1
-        return q / math.sqrt(float(q @ q))
-
-    def _map_input(self, u) -> list[float]:
-        """Device axes -> the segment's correction frame components."""
-        r = self._rin
-        w = [r[i][0] * u[0] + r[i][1] * u[1] + r[i][2] * u[2] for i in range(3)]
-        if self.plan.mode == "free":
-            return w
-        eu, ev, n = self._frame_t
-        return [
-            eu[0] * w[0] + eu[1] * w[1] + eu[2] * w[2],
-            ev[0] * w[0] + ev[1] * w[1] + ev[2] * w[2],
-            -(n[0] * w[0] + n[1] * w[1] + n[2] * w[2]),  # into the surface = more force
-        ]
+        (a0, a1, a2, a3), (b0, b1, b2, b3) = seg.orient_q[j]
+        r = 1.0 - p
+        q0, q1, q2, q3 = r * a0 + p * b0, r * a1 + p * b1, r * a2 + p * b2, r * a3 + p * b3
+        n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+        return q0 / n, q1 / n, q2 / n, q3 / n
 
     def _forward_direction(self, path_time: float):
         """Unit forward direction of the nominal path here (correction frame), or None."""
-        table = self.plan.directions
+        table = self._seg.directions
         k = int(path_time / DIRECTION_STEP + 0.5)
         k = 0 if k < 0 else (len(table) - 1 if k >= len(table) else k)
         d = table[k]
@@ -478,52 +551,85 @@ class Executor:
         -------
         Command
         """
-        cfg = self.config
-        dt = cfg.dt
-        events: list[str] = self._pending_events
-        self._pending_events = []
-        flags = 0
+        pending = self._pending_events
+        if pending:
+            self._pending_events = []
+            events = tuple(pending)
+        else:
+            events = ()
         if self.done:
             return self._hold(events)
-        plan = self.plan
-        ua = [min(max(float(c), -1.0), 1.0) for c in u]
-        comp = self._map_input(ua)
-        scale = plan.scale
-        target = []
-        for k in range(3):
-            if scale[k] > 0.0:
-                target.append(scale[k] * min(max(comp[k], -1.0), 1.0))
-            else:
-                target.append(0.0)
-                if abs(comp[k]) > INPUT_EPS:
-                    flags |= IGNORED
-        correction_step(self._coeff(plan.stiffness), self.dy, self.dyd, target)
-        dy = self.dy
-        for k in range(3):  # rounding guard: |dy| <= the largest scale it was driven by
-            lim = scale[k] if scale[k] > 0.0 else abs(dy[k])
-            if dy[k] > lim:
-                dy[k] = lim
-            elif dy[k] < -lim:
-                dy[k] = -lim
-
-        st = self.state
-        # execution rate, Eq. 7
-        rate = 1.0
-        if plan.gamma > 0.0:
-            f_d = [dy[k] / scale[k] if scale[k] > 0.0 else 0.0 for k in range(3)]
-            nrm = math.sqrt(f_d[0] ** 2 + f_d[1] ** 2 + f_d[2] ** 2)
-            if nrm > 1.0:
-                f_d = [c / nrm for c in f_d]
-            rate = rate_from_correction(self._forward_direction(self._path_time()), f_d, plan.gamma)
+        dt = self._dt
+        seg = self._seg
+        flags = 0
+        # input: clip, device axes -> world -> the segment's correction frame
+        u0, u1, u2 = float(u[0]), float(u[1]), float(u[2])
+        u0 = -1.0 if u0 < -1.0 else (1.0 if u0 > 1.0 else u0)
+        u1 = -1.0 if u1 < -1.0 else (1.0 if u1 > 1.0 else u1)
+        u2 = -1.0 if u2 < -1.0 else (1.0 if u2 > 1.0 else u2)
+        r0, r1, r2 = self._rin
+        w0 = r0[0] * u0 + r0[1] * u1 + r0[2] * u2
+        w1 = r1[0] * u0 + r1[1] * u1 + r1[2] * u2
+        w2 = r2[0] * u0 + r2[1] * u1 + r2[2] * u2
+        if seg.free:
+            c0, c1, c2 = w0, w1, w2
         else:
-            self._forward_direction(self._path_time())  # keep the heading current
+            eu, ev, n = self._frame_t
+            c0 = eu[0] * w0 + eu[1] * w1 + eu[2] * w2
+            c1 = ev[0] * w0 + ev[1] * w1 + ev[2] * w2
+            c2 = -(n[0] * w0 + n[1] * w1 + n[2] * w2)  # into the surface = more force
+
+        # corrections, Eq. 4: target = scale * input where correctable
+        s0, s1, s2 = seg.scale
+        if s0 > 0.0:
+            t0 = s0 * (-1.0 if c0 < -1.0 else (1.0 if c0 > 1.0 else c0))
+        else:
+            t0 = 0.0
+            if abs(c0) > INPUT_EPS:
+                flags |= IGNORED
+        if s1 > 0.0:
+            t1 = s1 * (-1.0 if c1 < -1.0 else (1.0 if c1 > 1.0 else c1))
+        else:
+            t1 = 0.0
+            if abs(c1) > INPUT_EPS:
+                flags |= IGNORED
+        if s2 > 0.0:
+            t2 = s2 * (-1.0 if c2 < -1.0 else (1.0 if c2 > 1.0 else c2))
+        else:
+            t2 = 0.0
+            if abs(c2) > INPUT_EPS:
+                flags |= IGNORED
+        dy = self.dy
+        dyd = self.dyd
+        correction_step(seg.coeffs, dy, dyd, [t0, t1, t2])
+        d0, d1, d2 = dy
+        # rounding guard: |dy| <= the largest scale it was driven by
+        if s0 > 0.0:
+            d0 = dy[0] = s0 if d0 > s0 else (-s0 if d0 < -s0 else d0)
+        if s1 > 0.0:
+            d1 = dy[1] = s1 if d1 > s1 else (-s1 if d1 < -s1 else d1)
+        if s2 > 0.0:
+            d2 = dy[2] = s2 if d2 > s2 else (-s2 if d2 < -s2 else d2)
+
+        # execution rate, Eq. 7, against the forward direction of the nominal path here
+        direction = self._forward_direction(self._path_time())  # keeps the heading current
+        rate = 1.0
+        gamma = seg.gamma
+        if gamma > 0.0 and direction is not None:
+            f0 = d0 / s0 if s0 > 0.0 else 0.0
+            f1 = d1 / s1 if s1 > 0.0 else 0.0
+            f2 = d2 / s2 if s2 > 0.0 else 0.0
+            nrm = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+            if nrm > 1.0:
+                f0, f1, f2 = f0 / nrm, f1 / nrm, f2 / nrm
+            rate = rate_from_correction(direction, (f0, f1, f2), gamma)
 
         # force on-loading: hold the phase until contact force builds
         if not self.onload_done:
-            f_set = float(st.x[2]) + dy[2]
-            if force_measured is None or force_measured >= cfg.onload_fraction * f_set:
+            f_set = self._x[2] + d2
+            if force_measured is None or force_measured >= self.config.onload_fraction * f_set:
                 self.onload_done = True
-            elif self.onload_t >= cfg.onload_timeout:
+            elif self.onload_t >= self.config.onload_timeout:
                 self.onload_done = True
                 flags |= ONLOAD_TIMEOUT
             else:
@@ -536,15 +642,15 @@ class Executor:
 
         # advance the nominal
         finished = False
-        if rate < 0.0 and not self.backward:
-            self._switch()
+        if rate < 0.0:
+            if not self.backward:
+                self._switch()
         elif rate > 0.0 and self.backward:
             self._switch()
-        st = self.state
         if rate != 0.0:
             if self.backward:
-                bwd = plan.backward
-                left = bwd.duration - float(D.time_of_phase(bwd, st.s))  # to the start
+                # time to the segment's start (D.time_of_phase, inlined)
+                left = seg.bwd_duration - (-seg.bwd_duration * math.log(self._s)) / seg.bwd_a_s
                 if left <= 0.0:  # back at the segment's start: stop there
                     flags |= REVERSE_LIMIT
                     rate = 0.0
@@ -552,10 +658,10 @@ class Executor:
                     if -rate * dt > left:  # land exactly on the start
                         rate = -left / dt
                         flags |= REVERSE_LIMIT
-                    D.step(bwd, st, dt, -rate)
+                    self._s = D.advance(seg.bwd, self._s, self._x, self._z, dt * -rate)
             else:
-                D.step(plan.forward, st, dt, rate)
-                finished = st.s <= plan.forward.s_end
+                self._s = D.advance(seg.fwd, self._s, self._x, self._z, dt * rate)
+                finished = self._s <= seg.fwd_s_end
         self.t += dt
         cmd = self._command(rate, flags, events)
         if finished:
@@ -567,126 +673,132 @@ class Executor:
             self._pending_events = []
         return cmd
 
-    def _command(self, rate: float, flags: int, events: list) -> Command:
-        plan, st, cfg = self.plan, self.state, self.config
-        x = st.x
-        dy = self.dy
-        nominal = (float(x[0]), float(x[1]), float(x[2]))
+    def _command(self, rate: float, flags: int, events: tuple) -> Command:
+        seg, cfg = self._seg, self.config
+        x0, x1, x2 = self._x
+        d0, d1, d2 = self.dy
+        nominal = (x0, x1, x2)
         path_time = self._path_time()
-        normal = None
-        if plan.mode == "free":
-            pos_n = np.array(nominal)
-            pos = pos_n + dy
-            if plan.near_surface:
-                pos, hit = self._diminish(pos_n, pos)
+        if seg.free:
+            pos = (x0 + d0, x1 + d1, x2 + d2)
+            if seg.near:
+                pos, hit = self._diminish(nominal, pos)
                 if hit:
                     flags |= COLLISION
-            commanded = (float(pos[0]), float(pos[1]), float(pos[2]))
-            orientation = self._orientation_free(path_time)
+            commanded = pos
+            quat = self._orientation_free(path_time)
             force = 0.0
+            pos_n = nominal
+            normal = None
         else:
             m = cfg.edge_margin
-            cu = nominal[0] + dy[0]
-            cv = nominal[1] + dy[1]
-            lo_u, hi_u = min(m, nominal[0]), max(1.0 - m, nominal[0])
-            lo_v, hi_v = min(m, nominal[1]), max(1.0 - m, nominal[1])
+            cu = x0 + d0
+            cv = x1 + d1
+            lo_u = m if m < x0 else x0
+            hi_u = 1.0 - m if 1.0 - m > x0 else x0
+            lo_v = m if m < x1 else x1
+            hi_v = 1.0 - m if 1.0 - m > x1 else x1
             if cu < lo_u or cu > hi_u or cv < lo_v or cv > hi_v:
                 flags |= EDGE
-                cu = min(max(cu, lo_u), hi_u)
-                cv = min(max(cv, lo_v), hi_v)
-            force = nominal[2] + dy[2]
-            if force < 0.0 or force > plan.force_cap:
+                cu = lo_u if cu < lo_u else (hi_u if cu > hi_u else cu)
+                cv = lo_v if cv < lo_v else (hi_v if cv > hi_v else cv)
+            force = x2 + d2
+            cap = seg.force_cap
+            if force < 0.0 or force > cap:
                 flags |= FORCE_LIMIT
-                force = min(max(force, 0.0), plan.force_cap)
-            nf = point_frame(self.surface, nominal[0], nominal[1])
-            self._nominal_frame = nf
-            if cu == nominal[0] and cv == nominal[1]:
-                r, ru, rv, normal = nf
+                force = 0.0 if force < 0.0 else cap
+            pos, ru, rv, n = frame_at(self.surface, cu, cv)
+            if cu == x0 and cv == x1:
+                pos_n = pos
             else:
-                r, ru, rv, normal = point_frame(self.surface, cu, cv)
-            pos = r
-            pos_n = nf[0]
+                pos_n = point_at(self.surface, x0, x1)
             commanded = (cu, cv, force)
-            orientation = self._orientation_surface(normal, ru, rv)
-        if self._prev_pos is None:
+            quat = self._orientation_surface(n, ru, rv)
+            normal = np.array(n)
+        dt = cfg.dt
+        prev = self._prev_pos
+        if prev is None:
             vel = np.zeros(6)
         else:
-            vel = np.empty(6)
-            vel[:3] = (pos - self._prev_pos) / cfg.dt
-            vel[3:] = _angular_velocity(self._prev_quat, orientation, cfg.dt)
+            wx, wy, wz = _angular_velocity(self._prev_quat, quat, dt)
+            vel = np.array([(pos[0] - prev[0]) / dt, (pos[1] - prev[1]) / dt,
+                            (pos[2] - prev[2]) / dt, wx, wy, wz])  # fmt: skip
         self._prev_pos = pos
-        self._prev_quat = orientation
+        self._prev_quat = quat
+        position = np.array(pos)
         return Command(
             t=self.t,
             segment=self.k,
-            mode=plan.mode,
+            mode=seg.plan.mode,
             phase=self._forward_phase(),
             path_time=path_time,
             direction=-1 if self.backward else 1,
             rate=rate,
             nominal=nominal,
-            correction=(dy[0], dy[1], dy[2]),
+            correction=(d0, d1, d2),
             commanded=commanded,
-            position=pos,
-            nominal_position=pos_n,
-            orientation=orientation,
+            position=position,
+            nominal_position=position if pos_n is pos else np.array(pos_n),
+            orientation=np.array(quat),
             normal=normal,
             force_setpoint=force,
             velocity=vel,
             flags=flags,
-            events=tuple(events),
+            events=events,
             done=self.done,
         )
 
-    def _orientation_surface(self, n, ru, rv) -> np.ndarray:
+    def _orientation_surface(self, n, ru, rv) -> tuple:
         """Tool z into the surface (-n), x along the heading in the tangent plane."""
-        plan = self.plan
-        if plan.orientation_mode == "motion":
+        seg = self._seg
+        if seg.motion:
             dirn = self.direction_cache
             if dirn is not None:
                 eu, ev, _ = self._frame_t
-                h = [dirn[0] * eu[i] + dirn[1] * ev[i] for i in range(3)]
-                self.heading_cache = h
+                a, b = dirn[0], dirn[1]
+                self.heading_cache = (a * eu[0] + b * ev[0], a * eu[1] + b * ev[1],
+                                      a * eu[2] + b * ev[2])  # fmt: skip
             h = self.heading_cache
             if h is None:  # not moved yet: along the path's start direction
-                g = plan.forward.goal - plan.forward.x0
-                h = (ru * float(g[0]) + rv * float(g[1])).tolist()
+                g0, g1 = seg.start_dir
+                h = (ru[0] * g0 + rv[0] * g1, ru[1] * g0 + rv[1] * g1, ru[2] * g0 + rv[2] * g1)
         else:
-            h = plan.heading_list
-        nn = n.tolist()
-        hn = h[0] * nn[0] + h[1] * nn[1] + h[2] * nn[2]
-        hx = [h[i] - hn * nn[i] for i in range(3)]
-        norm = math.sqrt(hx[0] ** 2 + hx[1] ** 2 + hx[2] ** 2)
+            h = seg.heading
+        n0, n1, n2 = n
+        hn = h[0] * n0 + h[1] * n1 + h[2] * n2
+        x0, x1, x2 = h[0] - hn * n0, h[1] - hn * n1, h[2] - hn * n2
+        norm = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
         if norm < 1e-9:  # heading along the normal: any tangent will do
-            alt = [0.0, 1.0, 0.0] if abs(nn[1]) < 0.9 else [1.0, 0.0, 0.0]
-            an = alt[0] * nn[0] + alt[1] * nn[1] + alt[2] * nn[2]
-            hx = [alt[i] - an * nn[i] for i in range(3)]
-            norm = math.sqrt(hx[0] ** 2 + hx[1] ** 2 + hx[2] ** 2)
-        return quat_from_axes([c / norm for c in hx], [-c for c in nn])
+            a0, a1, a2 = (0.0, 1.0, 0.0) if abs(n1) < 0.9 else (1.0, 0.0, 0.0)
+            an = a0 * n0 + a1 * n1 + a2 * n2
+            x0, x1, x2 = a0 - an * n0, a1 - an * n1, a2 - an * n2
+            norm = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        return quat_tuple_from_axes((x0 / norm, x1 / norm, x2 / norm), (-n0, -n1, -n2))
 
-    def _diminish(self, pos_n: np.ndarray, pos: np.ndarray):
+    def _diminish(self, pos_n: tuple, pos: tuple):
         """Limit a free-space correction that would bring the tool into the surface."""
         lo, hi = self._box
-        p = pos.tolist()
         gap2 = 0.0
         for i in range(3):
-            g = lo[i] - p[i] if p[i] < lo[i] else (p[i] - hi[i] if p[i] > hi[i] else 0.0)
+            p = pos[i]
+            g = lo[i] - p if p < lo[i] else (p - hi[i] if p > hi[i] else 0.0)
             gap2 += g * g
         if gap2 > self.config.clearance**2:  # out of reach of the surface: nothing to do
             return pos, False
         surf = self.surface
         u, v, _ = closest_point(surf, pos, self.uv_seed)
         self.uv_seed = (u, v)
-        r, _, _, n = point_frame(surf, u, v)
-        inside = 0.0 < u < 1.0 and 0.0 < v < 1.0
-        if not inside:
+        if not (0.0 < u < 1.0 and 0.0 < v < 1.0):
             return pos, False
-        d_c = float((pos - r) @ n)
-        d_n = float((pos_n - r) @ n)
+        r, _, _, n = frame_at(surf, u, v)
+        n0, n1, n2 = n
+        d_c = (pos[0] - r[0]) * n0 + (pos[1] - r[1]) * n1 + (pos[2] - r[2]) * n2
+        d_n = (pos_n[0] - r[0]) * n0 + (pos_n[1] - r[1]) * n1 + (pos_n[2] - r[2]) * n2
         d_min = min(d_n, self.config.clearance)
         if d_c >= d_min:
             return pos, False
-        return pos + (d_min - d_c) * n, True
+        k = d_min - d_c
+        return (pos[0] + k * n0, pos[1] + k * n1, pos[2] + k * n2), True
 
     # -- transitions -----------------------------------------------------------------
     def _finish_segment(self) -> None:
@@ -696,7 +808,7 @@ class Executor:
             self.done = True
             return
         nxt = self.plans[self.k + 1]
-        x_end = self.state.x.copy()
+        x_end = np.array(self._x)
         dy = list(self.dy)
         dyd = list(self.dyd)
         surf = self.surface
@@ -725,15 +837,14 @@ class Executor:
             m = self.config.edge_margin
             cu = min(max(x_end[0] + dy[0], min(m, x_end[0])), max(1.0 - m, x_end[0]))
             cv = min(max(x_end[1] + dy[1], min(m, x_end[1])), max(1.0 - m, x_end[1]))
-            moved = point_frame(surf, cu, cv)[0] - point_frame(surf, x_end[0], x_end[1])[0]
+            moved = np.subtract(point_at(surf, cu, cv), point_at(surf, x_end[0], x_end[1]))
             start = nxt.forward.x0 + moved
             self.dy, self.dyd = [0.0] * 3, [0.0] * 3
         self._start_segment(self.k + 1, start)
 
     def _hold(self, events) -> Command:
         """After the last segment: repeat the final command."""
-        cmd = self._command(0.0, 0, events)
-        return cmd
+        return self._command(0.0, 0, events)
 
     # -- convenience -------------------------------------------------------------------
     def run(self, inputs, forces=None, max_ticks: int | None = None) -> list[Command]:
