@@ -291,3 +291,39 @@ def test_events_fire_at_segment_boundaries(tmp_path):
     assert fired[0] == (0, ("gripper_open",))
     assert fired[1][1] == ("gripper_close", "tool_on")
     assert fired[-1][1] == ("tool_off",) and cmds[-1].done
+
+
+def test_fast_command_constructor_matches_the_dataclass():
+    """The tick builds Commands through the slot setters (_make_command): same fields in
+    the same order as Command(...), and the result is still frozen."""
+    import dataclasses
+    import inspect
+
+    names = [f.name for f in dataclasses.fields(E.Command)]
+    assert list(inspect.signature(E._make_command).parameters) == names
+    values = list(range(len(names)))
+    c = E._make_command(*values)
+    assert type(c) is E.Command and c == E.Command(*values)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        c.t = 1.0
+
+
+def test_command_fields_have_the_documented_types(polishing):
+    ex = executor(polishing)
+    rng = np.random.default_rng(5)
+    u = np.repeat(rng.uniform(-1, 1, (40, 3)), 200, axis=0)
+    for c in ex.run(u, forces=lambda c: 6.0):
+        for name in ("nominal", "correction", "commanded"):
+            v = getattr(c, name)
+            assert type(v) is tuple and len(v) == 3 and all(type(x) is float for x in v)
+        for name, shape in (("position", (3,)), ("nominal_position", (3,)),
+                            ("orientation", (4,)), ("velocity", (6,))):  # fmt: skip
+            v = getattr(c, name)
+            assert isinstance(v, np.ndarray) and v.shape == shape and v.dtype == float
+        assert (c.normal is None) == (c.mode == "free")
+        if c.normal is not None:
+            assert isinstance(c.normal, np.ndarray) and c.normal.shape == (3,)
+        for name in ("t", "phase", "path_time", "rate", "force_setpoint"):
+            assert type(getattr(c, name)) is float, name
+        assert type(c.segment) is int and type(c.flags) is int and type(c.direction) is int
+        assert type(c.events) is tuple and type(c.done) is bool

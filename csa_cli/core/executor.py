@@ -60,7 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import dmp as D
-from .correction import correction_step, discretise, rate_from_correction
+from .correction import discretise, rate_from_correction
 from .frames import quat_tuple_from_axes
 from .surface import Surface, closest_point, frame_at, point_at, point_frame
 
@@ -236,6 +236,60 @@ class Command:
     done: bool
 
 
+# Command(...) without the frozen dataclass __init__, which assigns each field through
+# object.__setattr__ (~40 % of the cost of a tick's bookkeeping): the slots' own
+# descriptors set the same fields directly. The result is an ordinary, frozen Command.
+_new_object = object.__new__
+_set_t = Command.t.__set__
+_set_segment = Command.segment.__set__
+_set_mode = Command.mode.__set__
+_set_phase = Command.phase.__set__
+_set_path_time = Command.path_time.__set__
+_set_direction = Command.direction.__set__
+_set_rate = Command.rate.__set__
+_set_nominal = Command.nominal.__set__
+_set_correction = Command.correction.__set__
+_set_commanded = Command.commanded.__set__
+_set_position = Command.position.__set__
+_set_nominal_position = Command.nominal_position.__set__
+_set_orientation = Command.orientation.__set__
+_set_normal = Command.normal.__set__
+_set_force_setpoint = Command.force_setpoint.__set__
+_set_velocity = Command.velocity.__set__
+_set_flags = Command.flags.__set__
+_set_events = Command.events.__set__
+_set_done = Command.done.__set__
+
+
+def _make_command(
+    t, segment, mode, phase, path_time, direction, rate, nominal, correction, commanded,
+    position, nominal_position, orientation, normal, force_setpoint, velocity, flags,
+    events, done,
+) -> Command:  # fmt: skip
+    """``Command(...)`` (positional, in field order), built faster; see above."""
+    c = _new_object(Command)
+    _set_t(c, t)
+    _set_segment(c, segment)
+    _set_mode(c, mode)
+    _set_phase(c, phase)
+    _set_path_time(c, path_time)
+    _set_direction(c, direction)
+    _set_rate(c, rate)
+    _set_nominal(c, nominal)
+    _set_correction(c, correction)
+    _set_commanded(c, commanded)
+    _set_position(c, position)
+    _set_nominal_position(c, nominal_position)
+    _set_orientation(c, orientation)
+    _set_normal(c, normal)
+    _set_force_setpoint(c, force_setpoint)
+    _set_velocity(c, velocity)
+    _set_flags(c, flags)
+    _set_events(c, events)
+    _set_done(c, done)
+    return c
+
+
 def _angular_velocity(q0, q1, dt: float) -> tuple[float, float, float]:
     """World angular velocity (rad/s) taking unit quaternion q0 to q1 in dt (small angle).
 
@@ -354,13 +408,14 @@ class _Segment:
         "bwd_duration",
         "bwd_a_s",
         "directions",
+        "headings",
         "orient_t",
         "orient_q",
         "heading",
         "start_dir",
     )
 
-    def __init__(self, plan: SegmentPlan, coeffs: tuple):
+    def __init__(self, plan: SegmentPlan, coeffs: tuple, frame_rows):
         f, b = plan.forward, plan.backward
         self.plan = plan
         self.free = plan.mode == "free"
@@ -379,6 +434,16 @@ class _Segment:
         self.t_bwd = b.duration / b.a_s
         self.bwd_duration, self.bwd_a_s = b.duration, b.a_s
         self.directions = plan.directions
+        # motion-aligned tool on a surface: the heading (world) of each direction row
+        self.headings = None
+        if self.surface and self.motion:
+            eu, ev, _ = frame_rows
+            self.headings = [
+                None if d is None
+                else (d[0] * eu[0] + d[1] * ev[0], d[0] * eu[1] + d[1] * ev[1],
+                      d[0] * eu[2] + d[1] * ev[2])
+                for d in plan.directions
+            ]  # fmt: skip
         self.orient_t = self.orient_q = None
         if plan.orient_t is not None:
             self.orient_t = [float(t) for t in plan.orient_t]
@@ -434,7 +499,7 @@ class Executor:
             for p in self.plans
         ]  # fmt: skip
         self._coeffs = {}
-        self._segs = [_Segment(p, self._coeff(p.stiffness)) for p in self.plans]
+        self._segs = [_Segment(p, self._coeff(p.stiffness), frame_rows) for p in self.plans]
         self.reset()
 
     # -- state ---------------------------------------------------------------------
@@ -471,7 +536,6 @@ class Executor:
         x0 = plan.forward.x0 if start_x is None else np.asarray(start_x, dtype=float)
         st = D.start_state(plan.forward, x0)  # validates the start
         self._s, self._x, self._z = float(st.s), st.x.tolist(), st.z.tolist()
-        self.direction_cache = None
         self.onload_done = plan.mode != "surface"
         self.onload_t = 0.0
         self.uv_seed = None
@@ -482,18 +546,6 @@ class Executor:
         self._prev_mode = plan.mode
 
     # -- helpers -------------------------------------------------------------------
-    def _path_time(self) -> float:
-        """Seconds of nominal time from the segment's start to the current point."""
-        seg = self._seg
-        if not self.backward:  # time_of_phase, inlined: this runs every tick
-            return seg.t_fwd * math.log(self._s)
-        return seg.fwd_duration + seg.t_bwd * math.log(self._s)
-
-    def _forward_phase(self) -> float:
-        if not self.backward:
-            return self._s
-        return D.mirror_phase(self._seg.bwd, self._s)
-
     def _switch(self) -> None:
         """Swap between the forward and backward DMP at the same point of the path."""
         seg = self._seg
@@ -520,16 +572,6 @@ class Executor:
         q0, q1, q2, q3 = r * a0 + p * b0, r * a1 + p * b1, r * a2 + p * b2, r * a3 + p * b3
         n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
         return q0 / n, q1 / n, q2 / n, q3 / n
-
-    def _forward_direction(self, path_time: float):
-        """Unit forward direction of the nominal path here (correction frame), or None."""
-        table = self._seg.directions
-        k = int(path_time / DIRECTION_STEP + 0.5)
-        k = 0 if k < 0 else (len(table) - 1 if k >= len(table) else k)
-        d = table[k]
-        if d is not None:
-            self.direction_cache = d
-        return d
 
     # -- the tick --------------------------------------------------------------------
     def tick(
@@ -599,30 +641,52 @@ class Executor:
             t2 = 0.0
             if abs(c2) > INPUT_EPS:
                 flags |= IGNORED
+        # (correction_step, inlined: this runs every tick)
+        p00, p01, p10, p11, g0, g1 = seg.coeffs
         dy = self.dy
         dyd = self.dyd
-        correction_step(seg.coeffs, dy, dyd, [t0, t1, t2])
-        d0, d1, d2 = dy
+        y0, y1, y2 = dy
+        v0, v1, v2 = dyd
+        d0 = p00 * y0 + p01 * v0 + g0 * t0
+        d1 = p00 * y1 + p01 * v1 + g0 * t1
+        d2 = p00 * y2 + p01 * v2 + g0 * t2
+        dyd[0] = p10 * y0 + p11 * v0 + g1 * t0
+        dyd[1] = p10 * y1 + p11 * v1 + g1 * t1
+        dyd[2] = p10 * y2 + p11 * v2 + g1 * t2
         # rounding guard: |dy| <= the largest scale it was driven by
         if s0 > 0.0:
-            d0 = dy[0] = s0 if d0 > s0 else (-s0 if d0 < -s0 else d0)
+            d0 = s0 if d0 > s0 else (-s0 if d0 < -s0 else d0)
         if s1 > 0.0:
-            d1 = dy[1] = s1 if d1 > s1 else (-s1 if d1 < -s1 else d1)
+            d1 = s1 if d1 > s1 else (-s1 if d1 < -s1 else d1)
         if s2 > 0.0:
-            d2 = dy[2] = s2 if d2 > s2 else (-s2 if d2 < -s2 else d2)
+            d2 = s2 if d2 > s2 else (-s2 if d2 < -s2 else d2)
+        dy[0] = d0
+        dy[1] = d1
+        dy[2] = d2
 
-        # execution rate, Eq. 7, against the forward direction of the nominal path here
-        direction = self._forward_direction(self._path_time())  # keeps the heading current
+        # execution rate, Eq. 7, against the forward direction of the nominal path here;
+        # path time: seconds of nominal time from the segment's start (D.time_of_phase)
+        if self.backward:
+            path_time = seg.fwd_duration + seg.t_bwd * math.log(self._s)
+        else:
+            path_time = seg.t_fwd * math.log(self._s)
+        table = seg.directions
+        k = int(path_time / DIRECTION_STEP + 0.5)
+        k = 0 if k < 0 else (len(table) - 1 if k >= len(table) else k)
+        direction = table[k]
         rate = 1.0
-        gamma = seg.gamma
-        if gamma > 0.0 and direction is not None:
-            f0 = d0 / s0 if s0 > 0.0 else 0.0
-            f1 = d1 / s1 if s1 > 0.0 else 0.0
-            f2 = d2 / s2 if s2 > 0.0 else 0.0
-            nrm = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
-            if nrm > 1.0:
-                f0, f1, f2 = f0 / nrm, f1 / nrm, f2 / nrm
-            rate = rate_from_correction(direction, (f0, f1, f2), gamma)
+        if direction is not None:
+            if seg.headings is not None:  # the heading follows the path
+                self.heading_cache = seg.headings[k]
+            gamma = seg.gamma
+            if gamma > 0.0:
+                f0 = d0 / s0 if s0 > 0.0 else 0.0
+                f1 = d1 / s1 if s1 > 0.0 else 0.0
+                f2 = d2 / s2 if s2 > 0.0 else 0.0
+                nrm = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+                if nrm > 1.0:
+                    f0, f1, f2 = f0 / nrm, f1 / nrm, f2 / nrm
+                rate = rate_from_correction(direction, (f0, f1, f2), gamma)
 
         # force on-loading: hold the phase until contact force builds
         if not self.onload_done:
@@ -658,9 +722,13 @@ class Executor:
                     if -rate * dt > left:  # land exactly on the start
                         rate = -left / dt
                         flags |= REVERSE_LIMIT
-                    self._s = D.advance(seg.bwd, self._s, self._x, self._z, dt * -rate)
+                    h = dt * -rate
+                    if h > 0.0:  # (as D.step: a step that underflows to 0 is no step)
+                        self._s = D.advance(seg.bwd, self._s, self._x, self._z, h)
             else:
-                self._s = D.advance(seg.fwd, self._s, self._x, self._z, dt * rate)
+                h = dt * rate
+                if h > 0.0:
+                    self._s = D.advance(seg.fwd, self._s, self._x, self._z, h)
                 finished = self._s <= seg.fwd_s_end
         self.t += dt
         cmd = self._command(rate, flags, events)
@@ -678,7 +746,13 @@ class Executor:
         x0, x1, x2 = self._x
         d0, d1, d2 = self.dy
         nominal = (x0, x1, x2)
-        path_time = self._path_time()
+        backward = self.backward
+        if backward:  # path time as in tick; the phase as the forward DMP's
+            path_time = seg.fwd_duration + seg.t_bwd * math.log(self._s)
+            phase = D.mirror_phase(seg.bwd, self._s)
+        else:
+            path_time = seg.t_fwd * math.log(self._s)
+            phase = self._s
         if seg.free:
             pos = (x0 + d0, x1 + d1, x2 + d2)
             if seg.near:
@@ -726,39 +800,33 @@ class Executor:
         self._prev_pos = pos
         self._prev_quat = quat
         position = np.array(pos)
-        return Command(
-            t=self.t,
-            segment=self.k,
-            mode=seg.plan.mode,
-            phase=self._forward_phase(),
-            path_time=path_time,
-            direction=-1 if self.backward else 1,
-            rate=rate,
-            nominal=nominal,
-            correction=(d0, d1, d2),
-            commanded=commanded,
-            position=position,
-            nominal_position=position if pos_n is pos else np.array(pos_n),
-            orientation=np.array(quat),
-            normal=normal,
-            force_setpoint=force,
-            velocity=vel,
-            flags=flags,
-            events=events,
-            done=self.done,
+        return _make_command(
+            self.t,
+            self.k,
+            seg.plan.mode,
+            phase,
+            path_time,
+            -1 if backward else 1,
+            rate,
+            nominal,
+            (d0, d1, d2),
+            commanded,
+            position,
+            position if pos_n is pos else np.array(pos_n),
+            np.array(quat),
+            normal,
+            force,
+            vel,
+            flags,
+            events,
+            self.done,
         )
 
     def _orientation_surface(self, n, ru, rv) -> tuple:
         """Tool z into the surface (-n), x along the heading in the tangent plane."""
         seg = self._seg
         if seg.motion:
-            dirn = self.direction_cache
-            if dirn is not None:
-                eu, ev, _ = self._frame_t
-                a, b = dirn[0], dirn[1]
-                self.heading_cache = (a * eu[0] + b * ev[0], a * eu[1] + b * ev[1],
-                                      a * eu[2] + b * ev[2])  # fmt: skip
-            h = self.heading_cache
+            h = self.heading_cache  # the last moving direction's (set by the tick)
             if h is None:  # not moved yet: along the path's start direction
                 g0, g1 = seg.start_dir
                 h = (ru[0] * g0 + rv[0] * g1, ru[1] * g0 + rv[1] * g1, ru[2] * g0 + rv[2] * g1)
@@ -777,13 +845,14 @@ class Executor:
 
     def _diminish(self, pos_n: tuple, pos: tuple):
         """Limit a free-space correction that would bring the tool into the surface."""
-        lo, hi = self._box
-        gap2 = 0.0
-        for i in range(3):
-            p = pos[i]
-            g = lo[i] - p if p < lo[i] else (p - hi[i] if p > hi[i] else 0.0)
-            gap2 += g * g
-        if gap2 > self.config.clearance**2:  # out of reach of the surface: nothing to do
+        (lx, ly, lz), (hx, hy, hz) = self._box
+        px, py, pz = pos
+        gx = lx - px if px < lx else (px - hx if px > hx else 0.0)
+        gy = ly - py if py < ly else (py - hy if py > hy else 0.0)
+        gz = lz - pz if pz < lz else (pz - hz if pz > hz else 0.0)
+        if (
+            gx * gx + gy * gy + gz * gz > self.config.clearance**2
+        ):  # out of reach of the surface: nothing to do
             return pos, False
         surf = self.surface
         u, v, _ = closest_point(surf, pos, self.uv_seed)

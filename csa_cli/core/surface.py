@@ -90,14 +90,8 @@ class Surface:
             breaks_v_list=bv.tolist(),
             coeffs=coeffs,
             coeffs_rows=[[cij.reshape(ku + 1, -1) for cij in ci] for ci in coeffs],
-            # bicubic: per span, per coordinate, the 16 coefficients (u power major) as
-            # Python floats, for the float paths (point_at, frame_at, derivatives_at)
-            cubic=[
-                [tuple(tuple(cij[:, :, k].ravel().tolist()) for k in range(3)) for cij in ci]
-                for ci in coeffs
-            ]
-            if (ku, kv) == (3, 3)
-            else None,
+            span=(bu.tolist(), bv.tolist(), len(bu) - 2, len(bv) - 2),
+            cubic=_cubic_patches(coeffs) if (ku, kv) == (3, 3) else None,
         )
 
     @property
@@ -302,19 +296,98 @@ def point_frame(surf: Surface, u: float, v: float):
     return np.array(r), np.array(ru), np.array(rv), np.array(n)
 
 
+def _cubic_patches(coeffs: np.ndarray) -> list:
+    """Bicubic power-basis coefficients (n_su, n_sv, 4, 4, 3) as Python floats.
+
+    Per span and coordinate, a tuple of 24: the 16 coefficients c_ab of s_u^a s_v^b
+    (a major), then 3 c_a3 and 2 c_a2 for a = 0..3 (the s_v-derivative's), so that
+    Horner's scheme needs no constant factors on them.
+    """
+    out = []
+    for ci in coeffs:
+        row = []
+        for cij in ci:
+            patch = []
+            for k in range(3):
+                c = cij[:, :, k].tolist()
+                patch.append(
+                    tuple(c[0] + c[1] + c[2] + c[3])
+                    + tuple(3.0 * c[a][3] for a in range(4))
+                    + tuple(2.0 * c[a][2] for a in range(4))
+                )
+            row.append(tuple(patch))
+        out.append(row)
+    return out
+
+
 def _span(surf: Surface, u: float, v: float):
     """Knot span of one (u, v) (clamped to the domain): (i, j, s_u, s_v, 1/h_u, 1/h_v)."""
-    c = surf._cache
+    bu, bv, last_u, last_v = surf._cache["span"]
     u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
     v = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
-    bu, bv = c["breaks_u_list"], c["breaks_v_list"]
     i = bisect.bisect_right(bu, u) - 1
-    i = 0 if i < 0 else (len(bu) - 2 if i > len(bu) - 2 else i)
+    i = 0 if i < 0 else (last_u if i > last_u else i)
     j = bisect.bisect_right(bv, v) - 1
-    j = 0 if j < 0 else (len(bv) - 2 if j > len(bv) - 2 else j)
+    j = 0 if j < 0 else (last_v if j > last_v else j)
     lo_u, lo_v = bu[i], bv[j]
     hu, hv = bu[i + 1] - lo_u, bv[j + 1] - lo_v
     return i, j, (u - lo_u) / hu, (v - lo_v) / hv, 1.0 / hu, 1.0 / hv
+
+
+# Horner's scheme on one coordinate of a bicubic patch (see _cubic_patches): the value
+# and derivatives at local (s_u, s_v); iu, iv = 1 / span length (global units)
+
+
+def _cubic_point(coef, su, sv):
+    c00, c01, c02, c03, c10, c11, c12, c13, c20, c21, c22, c23, c30, c31, c32, c33 = coef[:16]
+    t0 = ((c03 * sv + c02) * sv + c01) * sv + c00
+    t1 = ((c13 * sv + c12) * sv + c11) * sv + c10
+    t2 = ((c23 * sv + c22) * sv + c21) * sv + c20
+    t3 = ((c33 * sv + c32) * sv + c31) * sv + c30
+    return ((t3 * su + t2) * su + t1) * su + t0
+
+
+def _cubic_first(coef, su, sv, iu, iv):
+    (c00, c01, c02, c03, c10, c11, c12, c13, c20, c21, c22, c23, c30, c31, c32, c33,
+     e0, e1, e2, e3, f0, f1, f2, f3) = coef  # fmt: skip
+    t0 = ((c03 * sv + c02) * sv + c01) * sv + c00
+    t1 = ((c13 * sv + c12) * sv + c11) * sv + c10
+    t2 = ((c23 * sv + c22) * sv + c21) * sv + c20
+    t3 = ((c33 * sv + c32) * sv + c31) * sv + c30
+    w0 = (e0 * sv + f0) * sv + c01
+    w1 = (e1 * sv + f1) * sv + c11
+    w2 = (e2 * sv + f2) * sv + c21
+    w3 = (e3 * sv + f3) * sv + c31
+    return (
+        ((t3 * su + t2) * su + t1) * su + t0,
+        ((3.0 * t3 * su + 2.0 * t2) * su + t1) * iu,
+        (((w3 * su + w2) * su + w1) * su + w0) * iv,
+    )
+
+
+def _cubic_second(coef, su, sv, iu, iv):
+    (c00, c01, c02, c03, c10, c11, c12, c13, c20, c21, c22, c23, c30, c31, c32, c33,
+     e0, e1, e2, e3, f0, f1, f2, f3) = coef  # fmt: skip
+    t0 = ((c03 * sv + c02) * sv + c01) * sv + c00
+    t1 = ((c13 * sv + c12) * sv + c11) * sv + c10
+    t2 = ((c23 * sv + c22) * sv + c21) * sv + c20
+    t3 = ((c33 * sv + c32) * sv + c31) * sv + c30
+    w0 = (e0 * sv + f0) * sv + c01
+    w1 = (e1 * sv + f1) * sv + c11
+    w2 = (e2 * sv + f2) * sv + c21
+    w3 = (e3 * sv + f3) * sv + c31
+    x0 = 2.0 * e0 * sv + f0
+    x1 = 2.0 * e1 * sv + f1
+    x2 = 2.0 * e2 * sv + f2
+    x3 = 2.0 * e3 * sv + f3
+    return (
+        ((t3 * su + t2) * su + t1) * su + t0,
+        ((3.0 * t3 * su + 2.0 * t2) * su + t1) * iu,
+        (((w3 * su + w2) * su + w1) * su + w0) * iv,
+        (6.0 * t3 * su + 2.0 * t2) * (iu * iu),
+        ((3.0 * w3 * su + 2.0 * w2) * su + w1) * (iu * iv),
+        (((x3 * su + x2) * su + x1) * su + x0) * (iv * iv),
+    )
 
 
 def point_at(surf: Surface, u: float, v: float) -> tuple[float, float, float]:
@@ -332,15 +405,8 @@ def point_at(surf: Surface, u: float, v: float) -> tuple[float, float, float]:
     cubic = surf._cache["cubic"]
     if cubic is None:
         return tuple(_derivs_one(surf, u, v)[0, 0].tolist())
-    out = []
-    for coef in cubic[i][j]:  # x, y, z
-        c00, c01, c02, c03, c10, c11, c12, c13, c20, c21, c22, c23, c30, c31, c32, c33 = coef
-        t0 = ((c03 * sv + c02) * sv + c01) * sv + c00
-        t1 = ((c13 * sv + c12) * sv + c11) * sv + c10
-        t2 = ((c23 * sv + c22) * sv + c21) * sv + c20
-        t3 = ((c33 * sv + c32) * sv + c31) * sv + c30
-        out.append(((t3 * su + t2) * su + t1) * su + t0)
-    return out[0], out[1], out[2]
+    px, py, pz = cubic[i][j]
+    return _cubic_point(px, su, sv), _cubic_point(py, su, sv), _cubic_point(pz, su, sv)
 
 
 def frame_at(surf: Surface, u: float, v: float):
@@ -360,28 +426,17 @@ def frame_at(surf: Surface, u: float, v: float):
     cubic = surf._cache["cubic"]
     if cubic is None:
         d = _derivs_one(surf, u, v)
-        r, (ax, ay, az), (bx, by, bz) = d[0, 0].tolist(), d[1, 0].tolist(), d[0, 1].tolist()
+        (rx, ry, rz), (ax, ay, az), (bx, by, bz) = (
+            d[0, 0].tolist(), d[1, 0].tolist(), d[0, 1].tolist()
+        )  # fmt: skip
     else:
-        out = []
-        for coef in cubic[i][j]:  # x, y, z
-            c00, c01, c02, c03, c10, c11, c12, c13, c20, c21, c22, c23, c30, c31, c32, c33 = coef
-            t0 = ((c03 * sv + c02) * sv + c01) * sv + c00
-            t1 = ((c13 * sv + c12) * sv + c11) * sv + c10
-            t2 = ((c23 * sv + c22) * sv + c21) * sv + c20
-            t3 = ((c33 * sv + c32) * sv + c31) * sv + c30
-            w0 = (3.0 * c03 * sv + 2.0 * c02) * sv + c01
-            w1 = (3.0 * c13 * sv + 2.0 * c12) * sv + c11
-            w2 = (3.0 * c23 * sv + 2.0 * c22) * sv + c21
-            w3 = (3.0 * c33 * sv + 2.0 * c32) * sv + c31
-            out.append(((t3 * su + t2) * su + t1) * su + t0)
-            out.append(((3.0 * t3 * su + 2.0 * t2) * su + t1) * iu)
-            out.append((((w3 * su + w2) * su + w1) * su + w0) * iv)
-        r = (out[0], out[3], out[6])
-        ax, ay, az = out[1], out[4], out[7]
-        bx, by, bz = out[2], out[5], out[8]
+        px, py, pz = cubic[i][j]
+        rx, ax, bx = _cubic_first(px, su, sv, iu, iv)
+        ry, ay, by = _cubic_first(py, su, sv, iu, iv)
+        rz, az, bz = _cubic_first(pz, su, sv, iu, iv)
     nx, ny, nz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
     k = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
-    return (r[0], r[1], r[2]), (ax, ay, az), (bx, by, bz), (nx * k, ny * k, nz * k)
+    return (rx, ry, rz), (ax, ay, az), (bx, by, bz), (nx * k, ny * k, nz * k)
 
 
 def derivatives_at(surf: Surface, u: float, v: float):
@@ -394,38 +449,22 @@ def derivatives_at(surf: Surface, u: float, v: float):
     r, r_u, r_v, r_uu, r_uv, r_vv : tuples of 3 floats
         Metres per parameter unit^(order).
     """
+    return tuple(zip(*_second_by_coordinate(surf, u, v), strict=True))
+
+
+def _second_by_coordinate(surf: Surface, u: float, v: float):
+    """(r, r_u, r_v, r_uu, r_uv, r_vv) of the x, y and z coordinates: three 6-tuples."""
     i, j, su, sv, iu, iv = _span(surf, u, v)
     cubic = surf._cache["cubic"]
     if cubic is None:
         d = _derivs_one(surf, u, v).tolist()
-        return (tuple(d[0][0]), tuple(d[1][0]), tuple(d[0][1]), tuple(d[2][0]),
-                tuple(d[1][1]), tuple(d[0][2]))  # fmt: skip
-    iuu, iuv, ivv = iu * iu, iu * iv, iv * iv
-    out = []
-    for coef in cubic[i][j]:  # x, y, z
-        c00, c01, c02, c03, c10, c11, c12, c13, c20, c21, c22, c23, c30, c31, c32, c33 = coef
-        t0 = ((c03 * sv + c02) * sv + c01) * sv + c00
-        t1 = ((c13 * sv + c12) * sv + c11) * sv + c10
-        t2 = ((c23 * sv + c22) * sv + c21) * sv + c20
-        t3 = ((c33 * sv + c32) * sv + c31) * sv + c30
-        w0 = (3.0 * c03 * sv + 2.0 * c02) * sv + c01
-        w1 = (3.0 * c13 * sv + 2.0 * c12) * sv + c11
-        w2 = (3.0 * c23 * sv + 2.0 * c22) * sv + c21
-        w3 = (3.0 * c33 * sv + 2.0 * c32) * sv + c31
-        x0 = 6.0 * c03 * sv + 2.0 * c02
-        x1 = 6.0 * c13 * sv + 2.0 * c12
-        x2 = 6.0 * c23 * sv + 2.0 * c22
-        x3 = 6.0 * c33 * sv + 2.0 * c32
-        out.append((
-            ((t3 * su + t2) * su + t1) * su + t0,
-            ((3.0 * t3 * su + 2.0 * t2) * su + t1) * iu,
-            (((w3 * su + w2) * su + w1) * su + w0) * iv,
-            (6.0 * t3 * su + 2.0 * t2) * iuu,
-            ((3.0 * w3 * su + 2.0 * w2) * su + w1) * iuv,
-            (((x3 * su + x2) * su + x1) * su + x0) * ivv,
-        ))  # fmt: skip
-    a, b, c = out
-    return tuple(zip(a, b, c, strict=True))
+        return tuple(zip(d[0][0], d[1][0], d[0][1], d[2][0], d[1][1], d[0][2], strict=True))
+    px, py, pz = cubic[i][j]
+    return (
+        _cubic_second(px, su, sv, iu, iv),
+        _cubic_second(py, su, sv, iu, iv),
+        _cubic_second(pz, su, sv, iu, iv),
+    )
 
 
 def _derivs_one(surf: Surface, u: float, v: float) -> np.ndarray:
@@ -514,16 +553,18 @@ def closest_point(surf: Surface, point, uv0=None) -> tuple[float, float, float]:
         u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
         v = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
     for _ in range(CLOSEST_POINT_MAX_ITER):
-        r, ru, rv, ruu, ruv, rvv = derivatives_at(surf, u, v)
-        ex, ey, ez = r[0] - px, r[1] - py, r[2] - pz
-        g0 = ex * ru[0] + ey * ru[1] + ez * ru[2]
-        g1 = ex * rv[0] + ey * rv[1] + ez * rv[2]
-        a00 = ru[0] * ru[0] + ru[1] * ru[1] + ru[2] * ru[2]
-        a01 = ru[0] * rv[0] + ru[1] * rv[1] + ru[2] * rv[2]
-        a11 = rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2]
-        h00 = a00 + ex * ruu[0] + ey * ruu[1] + ez * ruu[2]
-        h01 = a01 + ex * ruv[0] + ey * ruv[1] + ez * ruv[2]
-        h11 = a11 + ex * rvv[0] + ey * rvv[1] + ez * rvv[2]
+        (rx, ux, vx, uux, uvx, vvx), (ry, uy, vy, uuy, uvy, vvy), (rz, uz, vz, uuz, uvz, vvz) = (
+            _second_by_coordinate(surf, u, v)
+        )
+        ex, ey, ez = rx - px, ry - py, rz - pz
+        g0 = ex * ux + ey * uy + ez * uz
+        g1 = ex * vx + ey * vy + ez * vz
+        a00 = ux * ux + uy * uy + uz * uz
+        a01 = ux * vx + uy * vy + uz * vz
+        a11 = vx * vx + vy * vy + vz * vz
+        h00 = a00 + ex * uux + ey * uuy + ez * uuz
+        h01 = a01 + ex * uvx + ey * uvy + ez * uvz
+        h11 = a11 + ex * vvx + ey * vvy + ez * vvz
         det = h00 * h11 - h01 * h01
         if h00 <= 0.0 or det <= 1e-12 * (a00 * a11):  # not convex here: Gauss-Newton
             h00, h01, h11 = a00, a01, a11
@@ -537,9 +578,9 @@ def closest_point(surf: Surface, point, uv0=None) -> tuple[float, float, float]:
         if abs(du) + abs(dv) < CLOSEST_POINT_TOL:
             # quadratic convergence: the parameter error left is of order step^2; the
             # residual is updated to first order instead of evaluated again
-            ex += ru[0] * du + rv[0] * dv
-            ey += ru[1] * du + rv[1] * dv
-            ez += ru[2] * du + rv[2] * dv
+            ex += ux * du + vx * dv
+            ey += uy * du + vy * dv
+            ez += uz * du + vz * dv
             return u, v, math.sqrt(ex * ex + ey * ey + ez * ez)
     x, y, z = point_at(surf, u, v)
     return u, v, math.sqrt((x - px) ** 2 + (y - py) ** 2 + (z - pz) ** 2)
