@@ -290,22 +290,6 @@ def _make_command(
     return c
 
 
-def _angular_velocity(q0, q1, dt: float) -> tuple[float, float, float]:
-    """World angular velocity (rad/s) taking unit quaternion q0 to q1 in dt (small angle).
-
-    ``q0``, ``q1``: sequences of 4 floats [x, y, z, w].
-    """
-    x0, y0, z0, w0 = q0
-    x1, y1, z1, w1 = q1
-    if x0 * x1 + y0 * y1 + z0 * z1 + w0 * w1 < 0.0:
-        x1, y1, z1, w1 = -x1, -y1, -z1, -w1
-    # q1 * conj(q0): the rotation from q0 to q1 in the world frame
-    rx = w0 * x1 - x0 * w1 - (y1 * z0 - z1 * y0)
-    ry = w0 * y1 - y0 * w1 - (z1 * x0 - x1 * z0)
-    rz = w0 * z1 - z0 * w1 - (x1 * y0 - y1 * x0)
-    return 2.0 * rx / dt, 2.0 * ry / dt, 2.0 * rz / dt
-
-
 #: Path-time step (s) of the nominal direction table.
 DIRECTION_STEP = 0.01
 
@@ -794,9 +778,19 @@ class Executor:
         if prev is None:
             vel = np.zeros(6)
         else:
-            wx, wy, wz = _angular_velocity(self._prev_quat, quat, dt)
-            vel = np.array([(pos[0] - prev[0]) / dt, (pos[1] - prev[1]) / dt,
-                            (pos[2] - prev[2]) / dt, wx, wy, wz])  # fmt: skip
+            # angular velocity (small angle): q1 * conj(q0) takes q0 to q1, world frame
+            x0, y0, z0, w0 = self._prev_quat
+            x1, y1, z1, w1 = quat
+            if x0 * x1 + y0 * y1 + z0 * z1 + w0 * w1 < 0.0:
+                x1, y1, z1, w1 = -x1, -y1, -z1, -w1
+            vel = np.array((
+                (pos[0] - prev[0]) / dt,
+                (pos[1] - prev[1]) / dt,
+                (pos[2] - prev[2]) / dt,
+                2.0 * (w0 * x1 - x0 * w1 - (y1 * z0 - z1 * y0)) / dt,
+                2.0 * (w0 * y1 - y0 * w1 - (z1 * x0 - x1 * z0)) / dt,
+                2.0 * (w0 * z1 - z0 * w1 - (x1 * y0 - y1 * x0)) / dt,
+            ))  # fmt: skip
         self._prev_pos = pos
         self._prev_quat = quat
         position = np.array(pos)

@@ -165,13 +165,16 @@ def quat_from_axes(x, z) -> np.ndarray:
     as ``quat_from_matrix`` on the column stack. Returns an array, shape (4,); see
     :func:`quat_tuple_from_axes` for the plain-float version.
     """
-    return np.array(quat_tuple_from_axes(x, z))
+    x0, x1, x2 = float(x[0]), float(x[1]), float(x[2])
+    z0, z1, z2 = float(z[0]), float(z[1]), float(z[2])
+    return np.array(quat_tuple_from_axes((x0, x1, x2), (z0, z1, z2)))
 
 
 def quat_tuple_from_axes(x, z) -> tuple[float, float, float, float]:
-    """:func:`quat_from_axes` as a tuple of 4 Python floats (the executor's scalar path)."""
-    x0, x1, x2 = float(x[0]), float(x[1]), float(x[2])
-    z0, z1, z2 = float(z[0]), float(z[1]), float(z[2])
+    """:func:`quat_from_axes` on Python floats: ``x``, ``z`` are tuples of 3 floats (not
+    checked; the executor's scalar path), and so is the result, [x, y, z, w]."""
+    x0, x1, x2 = x
+    z0, z1, z2 = z
     y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
     # rotation matrix r[i][j]: columns x, y, z
     tr = x0 + y1 + z2

@@ -422,18 +422,28 @@ def frame_at(surf: Surface, u: float, v: float):
         Metres, metres per parameter unit (twice), and the unit normal
         ``r_u x r_v / |r_u x r_v|``.
     """
-    i, j, su, sv, iu, iv = _span(surf, u, v)
-    cubic = surf._cache["cubic"]
-    if cubic is None:
-        d = _derivs_one(surf, u, v)
-        (rx, ry, rz), (ax, ay, az), (bx, by, bz) = (
-            d[0, 0].tolist(), d[1, 0].tolist(), d[0, 1].tolist()
-        )  # fmt: skip
-    else:
+    c = surf._cache
+    cubic = c["cubic"]
+    if cubic is not None:  # (_span, inlined: this runs every tick)
+        bu, bv, last_u, last_v = c["span"]
+        u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+        v = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
+        i = bisect.bisect_right(bu, u) - 1
+        i = 0 if i < 0 else (last_u if i > last_u else i)
+        j = bisect.bisect_right(bv, v) - 1
+        j = 0 if j < 0 else (last_v if j > last_v else j)
+        lo_u, lo_v = bu[i], bv[j]
+        hu, hv = bu[i + 1] - lo_u, bv[j + 1] - lo_v
+        su, sv, iu, iv = (u - lo_u) / hu, (v - lo_v) / hv, 1.0 / hu, 1.0 / hv
         px, py, pz = cubic[i][j]
         rx, ax, bx = _cubic_first(px, su, sv, iu, iv)
         ry, ay, by = _cubic_first(py, su, sv, iu, iv)
         rz, az, bz = _cubic_first(pz, su, sv, iu, iv)
+    else:
+        d = _derivs_one(surf, u, v)
+        (rx, ry, rz), (ax, ay, az), (bx, by, bz) = (
+            d[0, 0].tolist(), d[1, 0].tolist(), d[0, 1].tolist()
+        )  # fmt: skip
     nx, ny, nz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
     k = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
     return (rx, ry, rz), (ax, ay, az), (bx, by, bz), (nx * k, ny * k, nz * k)
