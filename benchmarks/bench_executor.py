@@ -2,7 +2,14 @@
 
 All three correction variables driven by a changing input, the execution-rate
 heuristic on, surface evaluation (surface segments) and closest-point projection
-(free segments next to the surface) included. Targets: median <= 50 us, p99 <= 200 us.
+(free segments next to the surface) included.
+
+Measured twice: back to back ("warm": the tick's code and data stay in the CPU caches)
+and with 2 MB of memory swept and some unrelated numpy work between ticks ("cold", as
+in ``csa run``, where the simulator's step runs between two ticks; this roughly
+doubles the cost, and matches the executor section of a run's timing split).
+Targets: warm median <= 15 us; cold median <= 20 us (the run's budget for the
+executor, within 100 us a tick for 10x real time); p99 <= 100 us.
 """
 
 from __future__ import annotations
@@ -22,19 +29,28 @@ from csa_cli.core import executor as E  # noqa: E402
 from csa_cli.files.model_file import load_model  # noqa: E402
 from csa_cli.learn import learn_task, model_surface  # noqa: E402
 
+KEYS = ("free", "free+projection", "surface")
+TARGET_MEDIAN = {"warm": 15.0, "cold": 20.0}
+TARGET_P99 = 100.0
 
-def ticks(model, seed: int = 0):
+
+def ticks(model, seed: int = 0, cold: bool = False, max_ticks: int = 500_000):
     cfg = E.ExecutorConfig(input_rotation=model.task.input_rotation)
     ex = E.Executor(E.plans_from_model(model), model_surface(model), cfg)
     rng = np.random.default_rng(seed)
     # a new random input every 50 ms: corrections, slowing and reversing all happen
     u = np.repeat(rng.uniform(-1, 1, (10_000, 3)), 50, axis=0)
-    samples = {"free": [], "free+projection": [], "surface": []}
+    samples = {k: [] for k in KEYS}
+    sweep = np.ones(256 * 1024)  # 2 MB
+    m = rng.random((60, 60))
     k = 0
     clock = time.perf_counter
-    while not ex.done and k < len(u):
+    while not ex.done and k < min(len(u), max_ticks):
         plan = ex.plan
         uk = u[k].tolist()
+        if cold:
+            sweep.sum()
+            np.linalg.inv(m)
         t0 = clock()
         ex.tick(uk, 5.0)
         dt = clock() - t0
@@ -49,25 +65,30 @@ def main() -> dict:
     out = {}
     print("executor (csa_cli.core.executor): one full tick, random corrections")
     with tempfile.TemporaryDirectory() as tmp:
-        all_samples = {"free": [], "free+projection": [], "surface": []}
+        models = []
         for name in ("polishing", "layup", "rivets"):
             path = Path(tmp) / f"{name}.model"
             learn_task(ROOT / "tasks" / f"{name}.yaml", path)
-            model = load_model(path)
-            ticks(model)  # warm-up: tables, caches
-            for key, vals in ticks(model, 1).items():
-                all_samples[key] += vals
-    every = sum(all_samples.values(), [])
-    for key, vals in [*all_samples.items(), ("all ticks", every)]:
-        if not vals:
-            continue
-        d = distribution_us(vals)
-        out[key] = d
-        ok = d["median_us"] <= 50 and d["p99_us"] <= 200
-        print(row(f"{key} ({len(vals):,} ticks)",
-                  f"{d['median_us']:.1f} / {d['p99_us']:.1f} us",
-                  "median / p99; target <= 50 / 200 us", ok))  # fmt: skip
-        print(f"      p90 {d['p90_us']:.1f} us, max {d['max_us']:.1f} us")
+            models.append(load_model(path))
+        for cache in ("warm", "cold"):
+            all_samples = {k: [] for k in KEYS}
+            for model in models:
+                ticks(model, max_ticks=5000)  # warm-up: tables, caches
+                for key, vals in ticks(model, 1, cold=cache == "cold").items():
+                    all_samples[key] += vals
+            every = sum(all_samples.values(), [])
+            print(f"  {cache} caches:")
+            for key, vals in [*all_samples.items(), ("all ticks", every)]:
+                if not vals:
+                    continue
+                d = distribution_us(vals)
+                out[f"{cache} {key}"] = d
+                ok = d["median_us"] <= TARGET_MEDIAN[cache] and d["p99_us"] <= TARGET_P99
+                print(row(f"{key} ({len(vals):,} ticks)",
+                          f"{d['median_us']:.1f} / {d['p99_us']:.1f} us",
+                          f"median / p99; target <= {TARGET_MEDIAN[cache]:g} / "
+                          f"{TARGET_P99:g} us", ok))  # fmt: skip
+                print(f"      p90 {d['p90_us']:.1f} us, max {d['max_us']:.1f} us")
     return out
 
 

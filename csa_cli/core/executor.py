@@ -1,11 +1,19 @@
 """One tick of corrective shared autonomy: nominal + correction (METHOD.md Eq. 1).
 
-The :class:`Executor` is pure and deterministic: numpy/scipy math on the learned DMPs
+The :class:`Executor` is pure and deterministic: math on the learned DMPs
 (:mod:`csa_cli.core.dmp`), the surface (:mod:`csa_cli.core.surface`) and the
 correction layer (:mod:`csa_cli.core.correction`). It never knows whether the input
 came from a file or a hand, nor whether its command goes to pybullet or to a robot.
 Each :meth:`Executor.tick` takes the operator input ``u`` in [-1, 1]^3 (device axes)
 and, optionally, the measured normal force, and returns a :class:`Command`.
+
+The tick runs at 1 kHz inside the simulation loop, so it works on Python floats and
+tuples throughout (a numpy call on a 3-vector costs as much as a few dozen float
+operations): the DMP state, the corrections, the surface queries
+(:func:`~csa_cli.core.surface.frame_at`) and the orientation math; numpy arrays are
+made only for the :class:`Command` it returns. Per-segment constants are prepared
+once, when the executor is built. Inputs are trusted to be what the signatures say
+(validated where they enter: model and task files, devices, the run loop).
 
 What a tick does
 ----------------
