@@ -339,7 +339,8 @@ def _span(surf: Surface, u: float, v: float):
 
 
 def _cubic_point(coef, su, sv):
-    c00, c01, c02, c03, c10, c11, c12, c13, c20, c21, c22, c23, c30, c31, c32, c33 = coef[:16]
+    (c00, c01, c02, c03, c10, c11, c12, c13, c20, c21, c22, c23, c30, c31, c32, c33,
+     _, _, _, _, _, _, _, _) = coef  # fmt: skip
     t0 = ((c03 * sv + c02) * sv + c01) * sv + c00
     t1 = ((c13 * sv + c12) * sv + c11) * sv + c10
     t2 = ((c23 * sv + c22) * sv + c21) * sv + c20
@@ -401,10 +402,18 @@ def point_at(surf: Surface, u: float, v: float) -> tuple[float, float, float]:
     tuple of 3 floats
         Metres.
     """
-    i, j, su, sv, _, _ = _span(surf, u, v)
-    cubic = surf._cache["cubic"]
+    c = surf._cache
+    cubic = c["cubic"]
     if cubic is None:
         return tuple(_derivs_one(surf, u, v)[0, 0].tolist())
+    bu, bv, last_u, last_v = c["span"]  # (_span, inlined)
+    u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+    v = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
+    i = bisect.bisect_right(bu, u) - 1
+    i = 0 if i < 0 else (last_u if i > last_u else i)
+    j = bisect.bisect_right(bv, v) - 1
+    j = 0 if j < 0 else (last_v if j > last_v else j)
+    su, sv = (u - bu[i]) / (bu[i + 1] - bu[i]), (v - bv[j]) / (bv[j + 1] - bv[j])
     px, py, pz = cubic[i][j]
     return _cubic_point(px, su, sv), _cubic_point(py, su, sv), _cubic_point(pz, su, sv)
 
