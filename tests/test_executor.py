@@ -294,13 +294,14 @@ def test_events_fire_at_segment_boundaries(tmp_path):
 
 
 def test_fast_command_constructor_matches_the_dataclass():
-    """The tick builds Commands through the slot setters (_make_command): same fields in
-    the same order as Command(...), and the result is still frozen."""
+    """The tick builds Commands through a twin class with the same slots
+    (_make_command): same fields in the same order as Command(...), and the result is
+    a Command, still frozen."""
     import dataclasses
-    import inspect
 
     names = [f.name for f in dataclasses.fields(E.Command)]
-    assert list(inspect.signature(E._make_command).parameters) == names
+    assert [f.name for f in dataclasses.fields(E._CommandFields)] == names
+    assert E._CommandFields.__slots__ == E.Command.__slots__
     values = list(range(len(names)))
     c = E._make_command(*values)
     assert type(c) is E.Command and c == E.Command(*values)

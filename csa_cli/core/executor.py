@@ -244,57 +244,24 @@ class Command:
     done: bool
 
 
-# Command(...) without the frozen dataclass __init__, which assigns each field through
-# object.__setattr__ (~40 % of the cost of a tick's bookkeeping): the slots' own
-# descriptors set the same fields directly. The result is an ordinary, frozen Command.
-_new_object = object.__new__
-_set_t = Command.t.__set__
-_set_segment = Command.segment.__set__
-_set_mode = Command.mode.__set__
-_set_phase = Command.phase.__set__
-_set_path_time = Command.path_time.__set__
-_set_direction = Command.direction.__set__
-_set_rate = Command.rate.__set__
-_set_nominal = Command.nominal.__set__
-_set_correction = Command.correction.__set__
-_set_commanded = Command.commanded.__set__
-_set_position = Command.position.__set__
-_set_nominal_position = Command.nominal_position.__set__
-_set_orientation = Command.orientation.__set__
-_set_normal = Command.normal.__set__
-_set_force_setpoint = Command.force_setpoint.__set__
-_set_velocity = Command.velocity.__set__
-_set_flags = Command.flags.__set__
-_set_events = Command.events.__set__
-_set_done = Command.done.__set__
+# Command(...) without the frozen dataclass __init__, which assigns each of the 19
+# fields through object.__setattr__ (~2 us, a tenth of a tick in a run): the plain
+# __init__ of a twin class with the same slots sets them, then the object becomes a
+# Command (CPython allows __class__ assignment between classes of identical slot
+# layout). The result is an ordinary, frozen Command; a test pins the twin's fields.
+_CommandFields = dataclasses.make_dataclass(
+    "_CommandFields",
+    [(f.name, f.type) for f in dataclasses.fields(Command)],
+    slots=True,
+    eq=False,
+    repr=False,
+)
 
 
-def _make_command(
-    t, segment, mode, phase, path_time, direction, rate, nominal, correction, commanded,
-    position, nominal_position, orientation, normal, force_setpoint, velocity, flags,
-    events, done,
-) -> Command:  # fmt: skip
-    """``Command(...)`` (positional, in field order), built faster; see above."""
-    c = _new_object(Command)
-    _set_t(c, t)
-    _set_segment(c, segment)
-    _set_mode(c, mode)
-    _set_phase(c, phase)
-    _set_path_time(c, path_time)
-    _set_direction(c, direction)
-    _set_rate(c, rate)
-    _set_nominal(c, nominal)
-    _set_correction(c, correction)
-    _set_commanded(c, commanded)
-    _set_position(c, position)
-    _set_nominal_position(c, nominal_position)
-    _set_orientation(c, orientation)
-    _set_normal(c, normal)
-    _set_force_setpoint(c, force_setpoint)
-    _set_velocity(c, velocity)
-    _set_flags(c, flags)
-    _set_events(c, events)
-    _set_done(c, done)
+def _make_command(*values) -> Command:
+    """``Command(*values)`` (positional, in field order), built faster; see above."""
+    c = _CommandFields(*values)
+    c.__class__ = Command
     return c
 
 
