@@ -60,8 +60,10 @@ def test_tool_frame_points_into_the_surface_with_heading():
 @given(quats)
 def test_quat_from_axes_matches_quat_from_matrix(q):
     m = F.matrix_from_quat(F.check_quaternion(q))
-    want = F.quat_from_matrix(m)
-    got = F.quat_tuple_from_axes(m[:, 0].tolist(), m[:, 2].tolist())
+    got = F.quat_tuple_from_axes(tuple(m[:, 0].tolist()), tuple(m[:, 2].tolist()))
     assert type(got) is tuple and all(type(c) is float for c in got)
-    assert_allclose(np.array(got), want, 1e-12)
+    assert got[3] >= 0.0
+    # the same rotation (at w = 0, q and -q both have w >= 0: compare rotations)
+    assert_allclose(F.matrix_from_quat(np.array(got)), m, 1e-12)
+    assert abs(abs(np.dot(got, F.quat_from_matrix(m))) - 1.0) < 1e-12
     assert np.array_equal(F.quat_from_axes(m[:, 0], m[:, 2]), np.array(got))
