@@ -66,7 +66,7 @@ from csa_cli.sim.controller import (
     ik_iterate,
     pose_twist,
 )
-from csa_cli.sim.tools import ToolSpec, get_tool
+from csa_cli.sim.tools import CONTACT_PROCESSING_THRESHOLD, ToolSpec, get_tool
 from csa_cli.sim.world import GRAVITY, GROUP_TOOL, World
 
 _ORIGIN = [0.0, 0.0, 0.0]
@@ -279,7 +279,11 @@ class Cell:
         for link in r.tool_links:
             self.world.set_group(r.body, link, GROUP_TOOL)
             p.changeDynamics(
-                r.body, link, lateralFriction=self.tool.lateral_friction, physicsClientId=c
+                r.body,
+                link,
+                lateralFriction=self.tool.lateral_friction,
+                contactProcessingThreshold=CONTACT_PROCESSING_THRESHOLD,
+                physicsClientId=c,
             )
         if arm_collision:
             for link in r.arm_links:

@@ -19,9 +19,11 @@ gripper     1.01    z = 0.1034 m, rz = -45 deg  box hand + two box fingers (pris
                                                  fixed constraint, see :mod:`csa_cli.sim.cell`
 pad         0.40    z = 0.120 m                 sphere r = 0.030 m (0.1 kg) on a sprung slide
                                                  along tool z, centre 0.090 m at rest
-roller      0.50    z = 0.120 m                 cylinder r = 0.025 m, length 0.080 m, axis =
-                                                 tool y, friction 0.05, on a sprung slide along
-                                                 tool z, axis 0.095 m at rest
+roller      0.50    z = 0.120 m                 sphere r = 0.025 m at the middle of a roller
+                                                 of r = 0.025 m, length 0.080 m (axis = tool
+                                                 y; inertia and visual are the cylinder's),
+                                                 friction 0.05, on a sprung slide along tool
+                                                 z, axis 0.095 m at rest
 ==========  ======  ==========================  ==============================================
 
 Compliance. The pad and the roller are compliant (2e4 N/m, 60 N s/m: 0.5 mm at 10 N)
@@ -41,6 +43,59 @@ frames between steps, and on a turning cylinder they go stale, so the normal for
 saw-toothed at about 10 Hz by +-1.2 N around an 8 N set-point; locked, it stays within
 about +-0.5 N on the same curved patch.
 
+The roller's collision shape is a sphere of the roller's radius at the middle of its
+axis, not the cylinder, because a straight roller on the bundled wing touches at one
+point anyway and the sphere's narrow phase is several times cheaper. The wing is
+convex along the roller's axis (chordwise radius of curvature 0.48-3.1 m over the ten
+passes), so an 80 mm roller tangent at its middle clears the surface by 0.26-1.7 mm at
+its ends, while the 1 cm facets deviate from the smooth surface by at most 0.03 mm:
+the capsule it replaces touched near its middle too (its force-weighted contact
+centre within 5 mm of the middle 90 % of the time, 14 mm at most). The sphere has the
+roller's curvature along the rolling direction; what it lacks is the line contact on a surface
+that is straight along the axis (a plate, a cylinder along its generators), i.e. the
+contact's moment about the rolling direction, which nothing in csa reads (the hybrid
+law and the scores use the normal force; the arm holds the orientation). Measured on
+the layup task's recorded expert run (replayed trace, 93 s, one core, pybullet 3.2.7,
+variants run alternately in the same period):
+
+=============================  =======  ======  ==========================================
+roller collision               physics  layup   normal force while rolling at 20 N (N):
+                               (us)     score   std / max abs deviation / mean tick step
+=============================  =======  ======  ==========================================
+capsule r 25 mm (before)       120      passed  0.29 / 4.4 / 0.027
+capsule r 10 mm, same bottom   90       passed  0.49 / 10.0 / 0.057
+3 spheres r 25 mm, 4 cm apart  90-96    passed  0.35 / 5.0 / 0.044
+sphere r 25 mm at the middle   51       passed  0.21 / 2.0 / 0.015
+sphere r 10 mm, same bottom    45       passed  0.21 / 2.4 / 0.011
+=============================  =======  ======  ==========================================
+
+(Physics: the cell calls of that run replayed open loop, CPU time per tick, median of
+2000-tick blocks; force: closed-loop replays of the same input, ticks on the surface
+from 0.5 s after each pass's start; every row covers 100 % with no gap.) A cylinder
+costs more still: 214 against the capsule's 105 us of ``stepSimulation`` (wall time,
+averaged over the same run, an earlier measurement).
+
+A capsule (or cylinder) is costly because Bullet runs GJK against every triangle under
+its bounding box (~130 of the 1 cm wing mesh for the capsule; ~40 for the sphere),
+while sphere-triangle has a closed-form test. The sphere also gives the smoother force
+(fewer contact-point switches along a line of facet ridges). A smaller sphere saves a
+little more but changes the rolling-direction curvature; not worth it.
+
+Contact processing. Bullet keeps up to four points per tool-work-piece manifold,
+many of them a fraction of a millimetre apart from the surface (the previous steps'
+points on neighbouring triangles). The solver makes three rows (normal, two friction)
+for every point closer than the body's contact processing threshold (default: all);
+a point at distance d only acts if the tool approaches faster than d / dt. The tool
+links' threshold is :data:`CONTACT_PROCESSING_THRESHOLD` = 0.1 mm, i.e. speculative
+contact up to 0.1 m/s of approach, twice the admittance law's clamp
+(``ControllerConfig.v_normal_max``); faster impacts (a free-space crash) meet the
+contact one step later, at most v dt deep (0.85 mm at the cell's Cartesian speed
+limit), and the spring takes it. Measured: layup run
+bit-identical to the default threshold, physics -8 us; polishing run: forces equal to
+three decimals (the score identical), physics -12 us. A threshold of 0 (only
+penetrating points) is not the same: the roller's force while rolling went from 0.22
+to 0.38 N std, and a 7 N dip appeared.
+
 The TCP lies on the holder at the rest position of the contact element's tip; it
 does not move with the spring, so under 10 N it sits 0.5 mm "inside" the surface.
 
@@ -56,6 +111,8 @@ import numpy as np
 
 #: Names accepted by :func:`get_tool`.
 TOOL_NAMES = ("gripper", "pad", "roller")
+#: m, contact processing threshold of the tool links (see the module docstring).
+CONTACT_PROCESSING_THRESHOLD = 1e-4
 
 
 @dataclass(frozen=True)
@@ -176,6 +233,7 @@ _PAD_URDF = f"""
 """
 
 # --- roller: a fork and a sprung, low-friction cylinder whose axis is the tool y axis --
+# (collision: a sphere of its radius at its middle, see the module docstring)
 _ROLLER_URDF = f"""
 <robot>
   <link name="csa_tool">
@@ -191,8 +249,7 @@ _ROLLER_URDF = f"""
     {_inertial(0.25, "0 0 0", 1.6e-4, 8e-5, 1.6e-4)}
     <visual><origin rpy="1.57079632679 0 0" xyz="0 0 0"/>
       <geometry><cylinder radius="0.025" length="0.08"/></geometry></visual>
-    <collision><origin rpy="1.57079632679 0 0" xyz="0 0 0"/>
-      <geometry><capsule radius="0.025" length="0.08"/></geometry></collision>
+    <collision><geometry><sphere radius="0.025"/></geometry></collision>
   </link>
   <joint name="csa_spring_joint" type="prismatic">
     <parent link="csa_tool"/><child link="csa_roller"/>
