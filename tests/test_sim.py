@@ -20,7 +20,14 @@ from csa_cli.sim import (  # noqa: E402
     ik_solve,
 )
 from csa_cli.sim import panda as sim_panda  # noqa: E402
-from csa_cli.sim.controller import JointLimiter  # noqa: E402
+from csa_cli.sim.controller import (  # noqa: E402
+    JointLimiter,
+    dls_velocity,
+    dls_velocity_f,
+    hybrid_twist,
+    pose_twist,
+    pose_twist_f,
+)
 
 DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # tool z down, tool x = world x
 PLATE_TOP = 0.1
@@ -232,6 +239,61 @@ def test_workpiece_from_an_stl_file(tmp_path):
     trimesh.Trimesh(v, f).export(path)
     with Cell.create("pad", path, PLATE_POSE) as cell:
         assert len(cell.workpieces) == 1
+
+
+# --- the controller's float kernels ---------------------------------------------------------
+def _dls_reference(jac, twist, damping, null, mu=1e-3):
+    """dls_velocity by its formula, with LAPACK solves."""
+    a = jac @ jac.T
+    x = np.linalg.solve(a + damping**2 * np.eye(6), twist)
+    if null is None:
+        return jac.T @ x
+    xn = np.linalg.solve(a + mu**2 * np.eye(6), jac @ null)
+    return jac.T @ (x - xn) + null
+
+
+@pytest.mark.parametrize("rank", [6, 5, 3])
+def test_unrolled_dls_matches_lapack(rank):
+    """The unrolled Cholesky kernel against np.linalg.solve, also at singularities
+    (rank-deficient Jacobians, where only the damping keeps the systems definite)."""
+    rng = np.random.default_rng(rank)
+    for _ in range(50):
+        jac = rng.normal(size=(6, rank)) @ rng.normal(size=(rank, 7)) * rng.uniform(0.1, 2.0)
+        twist, null = rng.normal(size=6), rng.normal(size=7)
+        for damping in (0.05, 0.02):
+            for z in (None, null):
+                ref = _dls_reference(jac, twist, damping, z)
+                got = dls_velocity(jac, twist, damping, z)
+                np.testing.assert_allclose(got, ref, rtol=1e-7, atol=1e-9 * np.abs(ref).max())
+    # the rows may carry more columns (other DOFs): only the first seven count
+    rows = np.c_[jac, rng.normal(size=(6, 2))].tolist()
+    np.testing.assert_array_equal(
+        dls_velocity_f(rows, twist.tolist(), 0.05, null.tolist()),
+        dls_velocity(jac, twist, 0.05, null),
+    )
+
+
+def test_dls_falls_back_to_least_squares_when_not_definite():
+    jac = np.zeros((6, 7))
+    jac[0, 0] = 1.0  # rank 1: without damping J J^T is singular
+    twist = np.array([0.3, 1.0, 0.0, 0.0, 0.0, 0.0])
+    dq = np.array(dls_velocity_f(jac.tolist(), twist.tolist(), 0.0))
+    np.testing.assert_allclose(dq, [0.3, 0, 0, 0, 0, 0, 0], atol=1e-12)
+
+
+def test_float_twists_match_the_array_functions():
+    cfg = ControllerConfig()
+    pos, cmd = np.array([0.4, 0.1, 0.3]), np.array([0.41, 0.09, 0.28])
+    quat = quat_from_matrix(frame_from_normal_heading(np.array([0.0, 0.6, 0.8]), np.ones(3)))
+    ff = np.array([0.01, -0.02, 0.03, 0.1, 0.0, -0.1])
+    n = np.array([0.0, 0.6, 0.8])
+    np.testing.assert_array_equal(
+        pose_twist(cfg, pos, DOWN, cmd, quat, ff),
+        pose_twist_f(cfg, pos.tolist(), DOWN.tolist(), cmd.tolist(), quat.tolist(), ff.tolist()),
+    )
+    twist = hybrid_twist(cfg, pos, DOWN, cmd, quat, n, 10.0, 7.0, ff)
+    # tangential: the normal component is the admittance velocity, k_f (f_set - f)
+    assert twist[:3] @ n == pytest.approx(-cfg.k_f * 3.0 + ff[:3] @ n)
 
 
 # --- limits -----------------------------------------------------------------------------------

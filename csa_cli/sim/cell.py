@@ -48,7 +48,8 @@ still collides with work pieces and other parts, so an insertion meets the surfa
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from operator import le
 
 import numpy as np
 import pybullet as p
@@ -61,10 +62,10 @@ from csa_cli.sim.controller import (
     JointLimiter,
     LimitFlags,
     UnreachableError,
-    dls_velocity,
-    hybrid_twist,
+    dls_velocity_f,
+    hybrid_twist_f,
     ik_iterate,
-    pose_twist,
+    pose_twist_f,
 )
 from csa_cli.sim.tools import CONTACT_PROCESSING_THRESHOLD, ToolSpec, get_tool
 from csa_cli.sim.world import GRAVITY, GROUP_TOOL, World
@@ -111,10 +112,14 @@ class CellState:
     tcp_vel: np.ndarray
     wrench_world: np.ndarray
     limits: LimitFlags
+    #: wrench_world[:3] as floats (normal_force is called every tick)
+    _force: tuple | None = field(default=None, repr=False, compare=False)
 
     def normal_force(self, normal) -> float:
         """Contact force (N) along the unit outward normal (3,); positive when pressing."""
-        return float(self.wrench_world[:3] @ np.asarray(normal, dtype=float))
+        fx, fy, fz = self.wrench_world[:3].tolist() if self._force is None else self._force
+        nx, ny, nz = normal.tolist() if isinstance(normal, np.ndarray) else map(float, normal)
+        return fx * nx + fy * ny + fz * nz
 
 
 @dataclass(frozen=True)
@@ -165,11 +170,34 @@ def _unit(x, n: int, name: str) -> np.ndarray:
     return a / norm
 
 
-def _ff(vel_ff) -> np.ndarray:
+def _ff(vel_ff) -> list:
     a = np.asarray(vel_ff, dtype=float)
     if a.shape not in ((3,), (6,)):
         raise ValueError(f"vel_ff: expected shape (3,) or (6,), got {a.shape}")
-    return a
+    return a.tolist()
+
+
+def _vec_f(x, n: int, name: str) -> list:
+    """:func:`_vec` as a list of floats (the per-tick path)."""
+    a = np.asarray(x, dtype=float)
+    if a.shape != (n,):
+        raise ValueError(f"{name}: expected shape ({n},), got {a.shape}")
+    v = a.tolist()
+    if not math.hypot(*v) < math.inf:
+        raise ValueError(f"{name}: expected finite values, got {v}")
+    return v
+
+
+def _unit_f(x, n: int, name: str) -> list:
+    """:func:`_unit` as a list of floats (the per-tick path)."""
+    a = np.asarray(x, dtype=float)
+    if a.shape != (n,):
+        raise ValueError(f"{name}: expected shape ({n},), got {a.shape}")
+    v = a.tolist()
+    norm = math.hypot(*v)
+    if not 1e-9 < norm < math.inf:
+        raise ValueError(f"{name}: expected a non-zero finite vector, got {v}")
+    return [x / norm for x in v]
 
 
 class Cell:
@@ -212,9 +240,18 @@ class Cell:
         self._rivets: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
         self._grasp: tuple[int, int] | None = None  # (constraint id, body)
         self._tick = 0
-        self._dq_cmd = np.zeros(7)
+        self._dq_cmd = [0.0] * 7  # previous command, rad/s
         self._flags = LimitFlags()
         self._state: CellState | None = None
+        # the current state as plain floats, for the per-tick controller
+        self._q: tuple = ()
+        self._pos: tuple = ()
+        self._quat: tuple = ()
+        # calculateJacobian takes every DOF; the arm's are the first seven for every tool
+        self._arm_first = self._arm_dof == list(range(7))
+        self._dof_tail = [0.0] * (robot.n_dof - 7)
+        self._k_null = config.k_null
+        self._k_null_home_f = (config.k_null * config.q_home).tolist()
         self.workpieces: list[int] = []
 
     # -- construction ------------------------------------------------------------------
@@ -421,7 +458,7 @@ class Cell:
             physicsClientId=c,
         )
         self._tick = 0
-        self._dq_cmd = np.zeros(7)
+        self._dq_cmd = [0.0] * 7
         self._flags = LimitFlags()
         self._read()
         return self._state
@@ -459,20 +496,16 @@ class Cell:
         ls = p.getLinkState(
             r.body, r.tcp_link, computeLinkVelocity=1, computeForwardKinematics=1, physicsClientId=c
         )
-        arm = js[:7]
+        q, dq, _, taus = zip(*js[:7], strict=True)
         if r.spring is not None:
             self._spring_state = js[8][:2]
-        taus = [j[3] for j in arm]
         if self._tick > 0:
-            wrench = np.array(self._wrench(p.getMatrixFromQuaternion(ls[5]), js[7][2]))
+            wrench = self._wrench(p.getMatrixFromQuaternion(ls[5]), js[7][2])
         else:  # no step since the reset: the reaction pybullet holds is the old run's
-            wrench = np.zeros(6)
+            wrench = (0.0,) * 6
         flags = self._flags
-        if any(abs(t) >= m for t, m in zip(taus, self._tau_sat, strict=True)):
+        if any(map(le, self._tau_sat, map(abs, taus))):
             flags = LimitFlags(flags.velocity, flags.acceleration, flags.position, True)
-        q = np.array([j[0] for j in arm])
-        dq = np.array([j[1] for j in arm])
-        tau = np.array(taus)
         a = self._alpha
         if a < 1.0 and self._tick > 0:
             fx, fy, fz = self._f_filt
@@ -482,17 +515,19 @@ class Cell:
                 fz + a * (wrench[2] - fz),
             )
         else:
-            self._f_filt = tuple(wrench[:3].tolist())
+            self._f_filt = wrench[:3]
+        self._q, self._pos, self._quat = q, ls[4], ls[5]
         self._state = CellState(
             self._tick * self.dt,
-            q,
-            dq,
-            tau,
+            np.array(q),
+            np.array(dq),
+            np.array(taus),
             np.array(ls[4]),
             np.array(ls[5]),
             np.array(ls[6] + ls[7]),
-            wrench,
+            np.array(wrench),
             flags,
+            wrench[:3],
         )
 
     def _wrench(self, m, react) -> tuple[float, ...]:
@@ -530,39 +565,50 @@ class Cell:
 
     def _jacobian(self, q: np.ndarray) -> np.ndarray:
         """TCP Jacobian (6, 7) of the arm joints at ``q`` (pybullet calculateJacobian)."""
+        return np.array([row[:7] for row in self._jacobian_rows(q.tolist())])
+
+    def _jacobian_rows(self, q) -> tuple:
+        """The TCP Jacobian at ``q`` (7 floats) as six rows whose first seven entries
+        are the arm joints' columns (the other DOFs' columns, if any, follow)."""
         r = self.robot
-        if r.n_dof == 7:
-            qa = q.tolist()
-        else:  # other DOFs (fingers, spring) do not move the TCP: zeros will do
+        if self._arm_first:  # other DOFs (fingers, spring) do not move the TCP: zeros
+            qa = [*q, *self._dof_tail]
+        else:
             qa = self._dof_zero.copy()
             for k, d in enumerate(self._arm_dof):
                 qa[d] = float(q[k])
         jt, jr = p.calculateJacobian(
             r.body, r.tcp_link, _ORIGIN, qa, self._dof_zero, self._dof_zero, physicsClientId=self._c
         )
-        if r.n_dof == 7:
-            return np.array(jt + jr)
-        return np.array(jt + jr)[:, self._arm_dof]
+        if self._arm_first:
+            return jt + jr
+        return tuple([row[d] for d in self._arm_dof] for row in jt + jr)
 
-    def _check_target(self, pos, quat) -> tuple[np.ndarray, np.ndarray]:
-        pos = _vec(pos, 3, "pos")
-        quat = _unit(quat, 4, "quat")
-        dx, dy, dz = (pos - _panda.SHOULDER).tolist()
+    def _check_target(self, pos, quat) -> tuple[list, list]:
+        pos = _vec_f(pos, 3, "pos")
+        quat = _unit_f(quat, 4, "quat")
+        sx, sy, sz = _panda.SHOULDER.tolist()
+        dx, dy, dz = pos[0] - sx, pos[1] - sy, pos[2] - sz
         if math.sqrt(dx * dx + dy * dy + dz * dz) > self._reach:
             raise UnreachableError(pos, f"farther than {self._reach:.3f} m from the shoulder")
         return pos, quat
 
-    def _send(self, twist: np.ndarray, s: CellState) -> tuple[np.ndarray, LimitFlags]:
-        cfg = self.config
-        jac = self._jacobian(s.q)
-        null = self._k_null_home - cfg.k_null * s.q if cfg.k_null > 0.0 else None
-        dq = dls_velocity(jac, twist, cfg.damping, null)
-        dq, flags = self._limiter(dq, s.q, self._dq_cmd)
+    def _send(self, twist: tuple) -> tuple[list, LimitFlags]:
+        """Joint velocities for a TCP twist (6 floats): DLS IK, limits, the motors."""
+        cfg, q = self.config, self._q
+        rows = self._jacobian_rows(q)
+        if self._k_null > 0.0:
+            kn = self._k_null
+            null = [h - kn * x for h, x in zip(self._k_null_home_f, q, strict=True)]
+        else:
+            null = None
+        dq = list(dls_velocity_f(rows, twist, cfg.damping, null))
+        dq, flags = self._limiter.limit(dq, q, self._dq_cmd)
         p.setJointMotorControlArray(
             self.robot.body,
             self._arm,
             p.VELOCITY_CONTROL,
-            targetVelocities=dq.tolist(),
+            targetVelocities=dq,
             forces=self._forces,
             physicsClientId=self._c,
         )
@@ -589,12 +635,12 @@ class Cell:
         """
         pos, quat = self._check_target(pos, quat)
         ff = None if vel_ff is None else _ff(vel_ff)
-        s = self._state
-        twist = pose_twist(self.config, s.tcp_pos, s.tcp_quat, pos, quat, ff)
-        dq, flags = self._send(twist, s)
-        ex, ey, ez = (pos - s.tcp_pos).tolist()
+        mp = self._pos
+        twist = pose_twist_f(self.config, mp, self._quat, pos, quat, ff)
+        dq, flags = self._send(twist)
+        ex, ey, ez = pos[0] - mp[0], pos[1] - mp[1], pos[2] - mp[2]
         return CommandResult(
-            dq, flags, math.sqrt(ex * ex + ey * ey + ez * ez), _angle(quat, s.tcp_quat)
+            np.array(dq), flags, math.sqrt(ex * ex + ey * ey + ez * ez), _angle(quat, self._quat)
         )
 
     def command_hybrid(self, pos, quat, normal, force_set: float, vel_ff=None) -> CommandResult:
@@ -621,27 +667,25 @@ class Cell:
             If ``pos`` lies outside the arm's reach sphere.
         """
         pos, quat = self._check_target(pos, quat)
-        n = _unit(normal, 3, "normal")
+        n = _unit_f(normal, 3, "normal")
         f_set = float(force_set)
         if not f_set >= 0.0:
             raise ValueError(f"force_set: expected >= 0 N, got {force_set}")
         ff = None if vel_ff is None else _ff(vel_ff)
-        s = self._state
-        nx, ny, nz = n.tolist()
+        nx, ny, nz = n
         fx, fy, fz = self._f_filt
         f = fx * nx + fy * ny + fz * nz
-        twist = hybrid_twist(
-            self.config, s.tcp_pos, s.tcp_quat, pos, quat, (nx, ny, nz), f_set, f, ff
-        )
-        dq, flags = self._send(twist, s)
-        ex, ey, ez = (pos - s.tcp_pos).tolist()
+        mp = self._pos
+        twist = hybrid_twist_f(self.config, mp, self._quat, pos, quat, n, f_set, f, ff)
+        dq, flags = self._send(twist)
+        ex, ey, ez = pos[0] - mp[0], pos[1] - mp[1], pos[2] - mp[2]
         d = ex * nx + ey * ny + ez * nz
         ex, ey, ez = ex - d * nx, ey - d * ny, ez - d * nz
         return CommandResult(
-            dq,
+            np.array(dq),
             flags,
             math.sqrt(ex * ex + ey * ey + ez * ez),
-            _angle(quat, s.tcp_quat),
+            _angle(quat, self._quat),
             f,
             f >= 0.5 * f_set,
         )
@@ -721,9 +765,8 @@ class Cell:
         self.close()
 
 
-def _angle(q1: np.ndarray, q2: np.ndarray) -> float:
-    """Angle (rad) between two unit quaternions' rotations."""
-    a, b = q1.tolist(), q2.tolist()
+def _angle(a, b) -> float:
+    """Angle (rad) between two unit quaternions' rotations (4 floats each)."""
     d = abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3])
     return 2.0 * math.acos(min(d, 1.0))
 
@@ -749,7 +792,7 @@ def ik_solve(
         If the pose is out of reach or the iteration does not converge to the
         tolerances (m, rad).
     """
-    pos, quat = cell._check_target(pos, quat)
+    pos, quat = (np.array(x) for x in cell._check_target(pos, quat))
     rot_t, pos_t = cell._tcp_rot, cell._tcp_pos
 
     def fk(q):

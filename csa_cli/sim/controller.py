@@ -1,7 +1,12 @@
-"""The robot's controller as pure numpy functions: IK, hybrid force/position, limits.
+"""The robot's controller as pure functions: IK, hybrid force/position, limits.
 
 Nothing here calls pybullet; :class:`csa_cli.sim.cell.Cell` feeds it the measured state
-and sends its joint velocities.
+and sends its joint velocities. The public functions take and return numpy arrays; each
+has a ``*_f`` twin on plain float sequences (:func:`pose_twist_f`, :func:`hybrid_twist_f`,
+:func:`dls_velocity_f`, :meth:`JointLimiter.limit`) that the cell uses every tick: on
+vectors of 3-7 entries a numpy operation costs 1-10 us, the same arithmetic on floats a
+fraction of that. The array functions are thin wrappers of the float ones, so both
+compute the same numbers.
 
 One tick (the paper's robot, Sec. V-A):
 
@@ -37,7 +42,6 @@ from dataclasses import dataclass, field
 from operator import gt, lt, mul, sub
 
 import numpy as np
-from scipy.linalg.lapack import dposv as _dposv
 
 from csa_cli.constants import (
     PANDA_CART_V_MAX,
@@ -208,19 +212,26 @@ def pose_twist(cfg: ControllerConfig, pos, quat, pos_cmd, quat_cmd, vel_ff=None)
     vel_ff : array, shape (3,) or (6,), optional
         Feed-forward [v] or [v; w], world frame.
     """
+    ff = None if vel_ff is None else _floats(vel_ff)
+    return np.array(
+        pose_twist_f(cfg, _floats(pos), _floats(quat), _floats(pos_cmd), _floats(quat_cmd), ff)
+    )
+
+
+def pose_twist_f(cfg: ControllerConfig, pos, quat, pos_cmd, quat_cmd, ff=None) -> tuple:
+    """:func:`pose_twist` on plain float sequences; returns a 6-tuple (the cell's tick)."""
     kp = cfg.kp_pos
-    px, py, pz = _floats(pos)
-    cx, cy, cz = _floats(pos_cmd)
+    px, py, pz = pos
+    cx, cy, cz = pos_cmd
     vx, vy, vz = kp * (cx - px), kp * (cy - py), kp * (cz - pz)
-    ex, ey, ez = _rotvec_error(*_floats(quat_cmd), *_floats(quat))
+    ex, ey, ez = _rotvec_error(*quat_cmd, *quat)
     kr = cfg.kp_rot
     wx, wy, wz = kr * ex, kr * ey, kr * ez
-    if vel_ff is not None:
-        ff = vel_ff.tolist() if isinstance(vel_ff, np.ndarray) else list(vel_ff)
+    if ff is not None:
         vx, vy, vz = vx + ff[0], vy + ff[1], vz + ff[2]
         if len(ff) == 6:
             wx, wy, wz = wx + ff[3], wy + ff[4], wz + ff[5]
-    return np.array((*_clip3(vx, vy, vz, cfg.cart_v_max), *_clip3(wx, wy, wz, cfg.cart_w_max)))
+    return (*_clip3(vx, vy, vz, cfg.cart_v_max), *_clip3(wx, wy, wz, cfg.cart_w_max))
 
 
 def hybrid_twist(
@@ -243,36 +254,48 @@ def hybrid_twist(
     force_set, force_meas : float
         N, along the normal, positive when the tool presses on the surface.
     """
+    ff = None if vel_ff is None else _floats(vel_ff)
+    return np.array(
+        hybrid_twist_f(
+            cfg,
+            _floats(pos),
+            _floats(quat),
+            _floats(pos_cmd),
+            _floats(quat_cmd),
+            _floats(normal),
+            force_set,
+            force_meas,
+            ff,
+        )  # fmt: skip
+    )
+
+
+def hybrid_twist_f(
+    cfg: ControllerConfig, pos, quat, pos_cmd, quat_cmd, normal, force_set, force_meas, ff=None
+) -> tuple:
+    """:func:`hybrid_twist` on plain float sequences; returns a 6-tuple (the cell's tick)."""
     kp = cfg.kp_pos
-    px, py, pz = _floats(pos)
-    cx, cy, cz = _floats(pos_cmd)
+    px, py, pz = pos
+    cx, cy, cz = pos_cmd
     vx, vy, vz = kp * (cx - px), kp * (cy - py), kp * (cz - pz)
-    ex, ey, ez = _rotvec_error(*_floats(quat_cmd), *_floats(quat))
+    ex, ey, ez = _rotvec_error(*quat_cmd, *quat)
     kr = cfg.kp_rot
     wx, wy, wz = kr * ex, kr * ey, kr * ez
-    nx, ny, nz = _floats(normal)
+    nx, ny, nz = normal
     # position control only across the normal: drop the error's normal component
     d = vx * nx + vy * ny + vz * nz
     vx, vy, vz = vx - d * nx, vy - d * ny, vz - d * nz
-    if vel_ff is not None:
+    if ff is not None:
         # the feed-forward keeps its normal component: it is the commanded surface
         # point's own motion (the surface rising or falling under a sliding tool), so
         # the admittance only has to correct the force, not chase the geometry
-        ff = vel_ff.tolist() if isinstance(vel_ff, np.ndarray) else list(vel_ff)
         vx, vy, vz = vx + ff[0], vy + ff[1], vz + ff[2]
         if len(ff) == 6:
             wx, wy, wz = wx + ff[3], wy + ff[4], wz + ff[5]
     vx, vy, vz = _clip3(vx, vy, vz, cfg.cart_v_max)
     vn = cfg.k_f * (force_set - force_meas)
     vn = min(max(vn, -cfg.v_normal_max), cfg.v_normal_max)
-    return np.array((vx - vn * nx, vy - vn * ny, vz - vn * nz, *_clip3(wx, wy, wz, cfg.cart_w_max)))
-
-
-def _spd_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    x, info = _dposv(a, b)[1:]
-    if info != 0:  # not positive definite: cannot happen with damping > 0; be safe
-        return np.linalg.lstsq(a, b, rcond=None)[0]
-    return x
+    return (vx - vn * nx, vy - vn * ny, vz - vn * nz, *_clip3(wx, wy, wz, cfg.cart_w_max))
 
 
 def dls_velocity(
@@ -290,12 +313,93 @@ def dls_velocity(
     the task's larger ``damping`` there instead would leak the null-space motion into
     the task and leave a steady-state pose error.
     """
+    z = None if null is None else _floats(null)
+    return np.array(dls_velocity_f(jac.tolist(), _floats(twist), damping, z, null_damping))
+
+
+def dls_velocity_f(rows, twist, damping: float, null=None, null_damping: float = 1e-3) -> tuple:
+    """:func:`dls_velocity` on plain floats: ``rows`` are the Jacobian's six rows (the
+    first seven entries of each are used), ``twist`` 6 and ``null`` 7 floats; returns
+    a 7-tuple.
+
+    The 6 x 6 systems are solved by a Cholesky factorisation unrolled into straight-line
+    float code (:func:`_dls_source`): at this size about 3x faster than numpy and
+    LAPACK, whose per-call overhead dominates (tests compare it with LAPACK). A system
+    that is not positive definite (cannot happen with damping > 0) falls back to
+    least squares.
+    """
+    try:
+        if null is None:
+            return _dls_kernel(rows, twist, damping * damping)
+        return _dls_null_kernel(rows, twist, damping * damping, null, null_damping * null_damping)
+    except (ValueError, ZeroDivisionError):  # sqrt of a negative or zero pivot
+        return tuple(_dls_lstsq(rows, twist, damping, null, null_damping).tolist())
+
+
+def _dls_lstsq(rows, twist, damping, null, null_damping) -> np.ndarray:
+    jac = np.array([r[:7] for r in rows], dtype=float)
     a = jac @ jac.T
-    x = _spd_solve(a + (damping * damping) * _EYE6, twist)
+    x = np.linalg.lstsq(a + damping * damping * _EYE6, np.asarray(twist), rcond=None)[0]
     if null is None:
         return jac.T @ x
-    xn = _spd_solve(a + (null_damping * null_damping) * _EYE6, jac @ null)
-    return jac.T @ (x - xn) + null
+    z = np.asarray(null, dtype=float)
+    xn = np.linalg.lstsq(a + null_damping * null_damping * _EYE6, jac @ z, rcond=None)[0]
+    return jac.T @ (x - xn) + z
+
+
+def _cholesky_solve_lines(shift: str, rhs: list[str], out: str, tag: str, n: int = 6) -> list:
+    """Lines solving ``(A + shift I) out = rhs`` for A given as locals ``a{i}{j}``
+    (i >= j): ``A + shift I = L L^T`` column by column, then ``L y = rhs`` forward and
+    ``L^T out = y`` backward; ``d{tag}{i} = 1 / L_ii``."""
+    lines = []
+    for i in range(n):
+        for j in range(i + 1):
+            terms = "".join(f" - l{tag}{i}{k} * l{tag}{j}{k}" for k in range(j))
+            if i == j:
+                lines.append(f"d{tag}{i} = 1.0 / sqrt(a{i}{i} + {shift}{terms})")
+            else:
+                lines.append(f"l{tag}{i}{j} = (a{i}{j}{terms}) * d{tag}{j}")
+    for i in range(n):
+        terms = "".join(f" - l{tag}{i}{k} * y{tag}{k}" for k in range(i))
+        lines.append(f"y{tag}{i} = ({rhs[i]}{terms}) * d{tag}{i}")
+    for i in reversed(range(n)):
+        terms = "".join(f" - l{tag}{k}{i} * {out}{k}" for k in range(i + 1, n))
+        lines.append(f"{out}{i} = (y{tag}{i}{terms}) * d{tag}{i}")
+    return lines
+
+
+def _dls_source(null: bool, m: int = 6, n: int = 7) -> str:
+    """Source of the unrolled DLS kernel: ``x = (J J^T + lam2 I)^-1 t``, with ``null``
+    also ``w = (J J^T + mu2 I)^-1 J z``; returns ``J^T (x - w) + z`` (or ``J^T x``)."""
+    args = "rows, t, lam2, z, mu2" if null else "rows, t, lam2"
+    body = [", ".join(f"j{i}_{k}" for k in range(n)) + f" = rows[{i}][:{n}]" for i in range(m)]
+    body.append(", ".join(f"t{i}" for i in range(m)) + " = t")
+    for i in range(m):  # A = J J^T, lower triangle
+        for j in range(i + 1):
+            body.append(f"a{i}{j} = " + " + ".join(f"j{i}_{k} * j{j}_{k}" for k in range(n)))
+    body += _cholesky_solve_lines("lam2", [f"t{i}" for i in range(m)], "x", "p", m)
+    if null:
+        body.append(", ".join(f"z{k}" for k in range(n)) + " = z")
+        for i in range(m):  # c = J z
+            body.append(f"c{i} = " + " + ".join(f"j{i}_{k} * z{k}" for k in range(n)))
+        body += _cholesky_solve_lines("mu2", [f"c{i}" for i in range(m)], "w", "q", m)
+        body += [f"x{i} = x{i} - w{i}" for i in range(m)]
+    out = []
+    for k in range(n):  # J^T x (+ z)
+        e = " + ".join(f"j{i}_{k} * x{i}" for i in range(m))
+        out.append(f"{e} + z{k}" if null else e)
+    body.append("return (" + ", ".join(out) + ")")
+    return f"def kernel({args}):\n" + "".join(f"    {line}\n" for line in body)
+
+
+def _compile_kernel(source: str):
+    namespace = {"sqrt": math.sqrt}
+    exec(compile(source, "<csa_cli.sim.controller DLS kernel>", "exec"), namespace)  # noqa: S102
+    return namespace["kernel"]
+
+
+_dls_kernel = _compile_kernel(_dls_source(null=False))
+_dls_null_kernel = _compile_kernel(_dls_source(null=True))
 
 
 class JointLimiter:
@@ -376,15 +480,19 @@ class JointLimiter:
         dq_prev : array, shape (7,)
             Previous tick's command, rad/s.
         """
-        dq = dq_des.tolist()
-        prev = dq_prev.tolist()
+        dq, flags = self.limit(dq_des.tolist(), q.tolist(), dq_prev.tolist())
+        return np.array(dq), flags
+
+    def limit(self, dq: list, q, prev) -> tuple[list, LimitFlags]:
+        """:meth:`__call__` on plain floats: ``dq`` (a list of 7, changed in place and
+        returned), ``q`` and ``prev`` sequences of 7."""
         # 1. velocity
         ratio = max(map(abs, map(mul, dq, self._inv_vmax)))
         vel_active = ratio > 1.0
         if vel_active:
             dq = [v / ratio for v in dq]
         # 2. position
-        v_lo, v_hi = self._bounds(q.tolist())
+        v_lo, v_hi = self._bounds(q)
         pos_active = False
         if v_hi is not _NO_BOUND_HI:
             for i in range(7):
@@ -399,7 +507,7 @@ class JointLimiter:
         if acc_active:
             dq = [w + d / ratio for w, d in zip(prev, delta, strict=True)]
         if not (vel_active or pos_active or acc_active):
-            return np.array(dq), _NO_LIMITS  # untouched: inside every bound already
+            return dq, _NO_LIMITS  # untouched: inside every bound already
         # 4. hard per-joint box (changes only rounding, or position over acceleration)
         for i in range(7):
             step, vmax = self._step[i], self._vmax[i]
@@ -413,7 +521,7 @@ class JointLimiter:
                 pos_active = pos_active or v == v_hi[i] or v == v_lo[i]
                 acc_active = True
                 dq[i] = v
-        return np.array(dq), LimitFlags(vel_active, acc_active, pos_active)
+        return dq, LimitFlags(vel_active, acc_active, pos_active)
 
 
 _NO_BOUND_LO = [-math.inf] * 7
