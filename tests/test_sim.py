@@ -241,6 +241,25 @@ def test_workpiece_from_an_stl_file(tmp_path):
         assert len(cell.workpieces) == 1
 
 
+def test_cell_state_is_immutable_and_reads_like_arrays():
+    import dataclasses
+    import pickle
+
+    with Cell.create("pad") as cell:
+        s = cell.step()
+        for name, n in (("q", 7), ("dq", 7), ("tau", 7), ("tcp_pos", 3), ("tcp_quat", 4)):
+            a = getattr(s, name)
+            assert isinstance(a, np.ndarray) and a.shape == (n,) and a.dtype == float
+            assert getattr(s, name) is a  # made once
+        assert s.tcp_vel.shape == (6,) and s.wrench_world.shape == (6,)
+        assert s.normal_force([0.0, 0.0, 1.0]) == pytest.approx(s.wrench_world[2])
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            s.q = np.zeros(7)
+        again = pickle.loads(pickle.dumps(s))
+        np.testing.assert_array_equal(again.q, s.q)
+        assert again.limits == s.limits and again.t == s.t
+
+
 # --- the controller's float kernels ---------------------------------------------------------
 def _dls_reference(jac, twist, damping, null, mu=1e-3):
     """dls_velocity by its formula, with LAPACK solves."""

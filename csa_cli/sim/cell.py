@@ -30,7 +30,10 @@ Per tick the cell makes five pybullet calls: ``calculateJacobian`` and
 :mod:`csa_cli.sim.tools`). Joints are driven in ``VELOCITY_CONTROL`` with the motor
 force capped at ``PANDA_TAU_MAX``. The admittance law reads the contact force through
 a first-order low-pass (``ControllerConfig.force_filter_hz``); ``CommandResult.force``
-is that filtered value, ``CellState.wrench_world`` the raw sensor.
+is that filtered value, ``CellState.wrench_world`` the raw sensor. Between those calls
+the tick runs on plain floats (the controller's ``*_f`` functions): pybullet returns
+tuples, and small numpy arrays cost more than the arithmetic on them; a
+:class:`CellState` turns its fields into arrays only when they are read.
 
 Limits: every command passes :class:`csa_cli.sim.controller.JointLimiter` (velocity,
 acceleration, position); ``CellState.limits`` and ``CommandResult.limits`` say which
@@ -48,7 +51,7 @@ still collides with work pieces and other parts, so an insertion meets the surfa
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import FrozenInstanceError, dataclass
 from operator import le
 
 import numpy as np
@@ -79,9 +82,18 @@ RIVET_LENGTH = 0.02
 RIVET_MASS = 0.005
 
 
-@dataclass(frozen=True)
+def _lazy_array(k: int, doc: str) -> property:
+    def get(self) -> np.ndarray:
+        a = self._arrays[k]
+        if a is None:
+            a = self._arrays[k] = np.array(self._raw[k])
+        return a
+
+    return property(get, doc=doc)
+
+
 class CellState:
-    """The cell's state at one tick.
+    """The cell's state at one tick (immutable).
 
     Attributes
     ----------
@@ -101,23 +113,55 @@ class CellState:
     limits : LimitFlags
         Limits that shaped the command that led to this state, and torque saturation
         during the step.
+
+    The arrays may be given as float sequences; each becomes an array the first time it
+    is read (a run without logs reads one or two of the seven per tick, and seven small
+    arrays cost several microseconds, every tick).
     """
 
-    t: float
-    q: np.ndarray
-    dq: np.ndarray
-    tau: np.ndarray
-    tcp_pos: np.ndarray
-    tcp_quat: np.ndarray
-    tcp_vel: np.ndarray
-    wrench_world: np.ndarray
-    limits: LimitFlags
-    #: wrench_world[:3] as floats (normal_force is called every tick)
-    _force: tuple | None = field(default=None, repr=False, compare=False)
+    __slots__ = ("t", "limits", "_raw", "_arrays")
+
+    def __init__(self, t, q, dq, tau, tcp_pos, tcp_quat, tcp_vel, wrench_world, limits):
+        raw = (q, dq, tau, tcp_pos, tcp_quat, tcp_vel, wrench_world)
+        arrays = [x if isinstance(x, np.ndarray) else None for x in raw]
+        setattr_ = object.__setattr__
+        setattr_(self, "t", t)
+        setattr_(self, "limits", limits)
+        setattr_(self, "_raw", raw)
+        setattr_(self, "_arrays", arrays)
+
+    q = _lazy_array(0, "Arm joint positions (7,), rad.")
+    dq = _lazy_array(1, "Arm joint velocities (7,), rad/s.")
+    tau = _lazy_array(2, "Arm motor torques (7,), N m.")
+    tcp_pos = _lazy_array(3, "TCP position (3,), metres, world frame.")
+    tcp_quat = _lazy_array(4, "TCP orientation (4,) [x, y, z, w].")
+    tcp_vel = _lazy_array(5, "TCP twist (6,) [v (m/s); w (rad/s)], world frame.")
+    wrench_world = _lazy_array(6, "External wrench on the tool (6,) [F (N); torque (N m)].")
+
+    def __setattr__(self, name, value):
+        raise FrozenInstanceError(f"cannot assign to field {name!r}")
+
+    def __delattr__(self, name):
+        raise FrozenInstanceError(f"cannot delete field {name!r}")
+
+    def __repr__(self) -> str:
+        return (
+            f"CellState(t={self.t!r}, q={self.q!r}, dq={self.dq!r}, tau={self.tau!r}, "
+            f"tcp_pos={self.tcp_pos!r}, tcp_quat={self.tcp_quat!r}, tcp_vel={self.tcp_vel!r}, "
+            f"wrench_world={self.wrench_world!r}, limits={self.limits!r})"
+        )
+
+    def __reduce__(self):
+        return (
+            CellState,
+            (self.t, self.q, self.dq, self.tau, self.tcp_pos, self.tcp_quat, self.tcp_vel,
+             self.wrench_world, self.limits),
+        )  # fmt: skip
 
     def normal_force(self, normal) -> float:
         """Contact force (N) along the unit outward normal (3,); positive when pressing."""
-        fx, fy, fz = self.wrench_world[:3].tolist() if self._force is None else self._force
+        w = self._raw[6]
+        fx, fy, fz = w[:3].tolist() if isinstance(w, np.ndarray) else w[:3]
         nx, ny, nz = normal.tolist() if isinstance(normal, np.ndarray) else map(float, normal)
         return fx * nx + fy * ny + fz * nz
 
@@ -518,16 +562,7 @@ class Cell:
             self._f_filt = wrench[:3]
         self._q, self._pos, self._quat = q, ls[4], ls[5]
         self._state = CellState(
-            self._tick * self.dt,
-            np.array(q),
-            np.array(dq),
-            np.array(taus),
-            np.array(ls[4]),
-            np.array(ls[5]),
-            np.array(ls[6] + ls[7]),
-            np.array(wrench),
-            flags,
-            wrench[:3],
+            self._tick * self.dt, q, dq, taus, ls[4], ls[5], ls[6] + ls[7], wrench, flags
         )
 
     def _wrench(self, m, react) -> tuple[float, ...]:
