@@ -13,8 +13,15 @@ at the cell's 1 kHz rate: ``1 ms / (physics + read + controller)``.
 
 Scenarios: the pad in free space tracking a circle; the pad sliding at 10 N on a flat
 plate mesh (20 x 20 cells, 800 triangles); the roller at 8 N on a curved patch
-(cylinder arc, 560 triangles); and the pad sliding again with the arm links' collision
-meshes kept (``arm_collision=True``), to show what the collision filtering saves.
+(cylinder arc, 560 triangles); the pad sliding again with the arm links' collision
+meshes kept (``arm_collision=True``), to show what the collision filtering saves; and
+one layup pass of the roller at 20 N on the bundled wing mesh (1 cm triangles), for the
+roller's collision shape and for the capsule it replaced (see ``csa_cli/sim/tools.py``),
+with the normal force's spread while rolling.
+
+Times are CPU time of the benchmark's thread (``time.thread_time``, about 0.6 us per
+reading included in each part), so that other processes on the machine disturb them
+less than wall-clock time would.
 """
 
 from __future__ import annotations
@@ -25,7 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
 from csa_cli.core.frames import frame_from_normal_heading, quat_from_matrix  # noqa: E402
 from csa_cli.sim import Cell, ik_solve  # noqa: E402
@@ -63,7 +71,7 @@ def _time(cell: Cell, command, targets: list) -> dict:
     """Run one tick per entry of ``targets`` (precomputed command arguments), timing
     ``command(*args)``, the physics and the read; per-block medians of each part, us."""
     parts = {"physics": [], "read": [], "controller": []}
-    clock = time.perf_counter
+    clock = time.thread_time
     it = iter(targets)
     for _ in range(BLOCKS):
         tc = tp = tr = 0.0
@@ -167,6 +175,61 @@ def roller_on_patch() -> dict:
         return out
 
 
+#: The roller's collision before it became a sphere (tools.py documents the trade-off).
+CAPSULE_ROLLER = (
+    '<collision><origin rpy="1.57079632679 0 0" xyz="0 0 0"/>'
+    '<geometry><capsule radius="0.025" length="0.08"/></geometry></collision>'
+)
+
+
+def roller_on_wing(collision: str | None = None) -> dict:
+    """One layup pass (u = 0.3, v 0.1 -> 0.9 in 6 s) at 20 N on the wing mesh;
+    ``collision``: a URDF ``<collision>`` element replacing the roller's."""
+    import dataclasses
+    import re
+
+    from csa_cli.core.surface import point_frame
+    from csa_cli.files.task_file import load_task
+    from csa_cli.learn import world_surface
+    from csa_cli.sim import get_tool
+
+    task = load_task(ROOT / "tasks" / "layup.yaml")
+    surf = world_surface(task)
+    tool = get_tool("roller")
+    if collision is not None:
+        urdf = re.sub(r"<collision>.*?</collision>", collision, tool.urdf, count=1, flags=re.S)
+        tool = dataclasses.replace(tool, urdf=urdf)
+    pose = (task.workpiece_position, task.workpiece_orientation)
+    u, v0, v1, duration, f_set, onload = 0.3, 0.1, 0.9, 6.0, 20.0, 0.8
+
+    def frame(v):
+        r, _, r_v, n = point_frame(surf, u, v)
+        heading = r_v / np.linalg.norm(r_v)
+        return r, r_v, n, quat_from_matrix(frame_from_normal_heading(n, heading))
+
+    with Cell.create(tool, str(task.mesh_path), pose) as cell:
+        r, _, n, quat = frame(v0)
+        cell.reset(ik_solve(cell, r + 0.002 * n, quat))
+        targets = []
+        rate = (v1 - v0) / duration
+        for t in _times(cell):
+            moving = t > onload
+            v = min(v0 + rate * max(t - onload, 0.0), v1)
+            r, r_v, n, quat = frame(v)
+            targets.append((r, quat, n, r_v * rate if moving and v < v1 else None))
+        forces = []
+
+        def cmd(pos, quat, n, vel):
+            forces.append(cell.command_hybrid(pos, quat, n, f_set, vel_ff=vel).force)
+
+        out = _drive(cell, cmd, targets)
+        f = np.array(forces[SETTLE:]) - f_set
+        out["force_std_N"] = float(f.std())
+        out["force_max_dev_N"] = float(np.abs(f).max())
+        out["force_step_N"] = float(np.abs(np.diff(f)).mean())
+        return out
+
+
 def main() -> dict:
     """Run every scenario; print a table and return {scenario: {figure: value}}."""
     results = {
@@ -174,6 +237,8 @@ def main() -> dict:
         "pad_on_plate": pad_on_plate(),
         "roller_on_patch": roller_on_patch(),
         "pad_on_plate_arm_meshes": pad_on_plate(arm_collision=True),
+        "roller_on_wing": roller_on_wing(),
+        "roller_on_wing_capsule": roller_on_wing(CAPSULE_ROLLER),
     }
     print(
         f"{'scenario':26s} {'physics':>8s} {'read':>8s} {'control':>8s} {'total':>8s}"
@@ -183,6 +248,11 @@ def main() -> dict:
         extra = ""
         if "force_mean_N" in r:
             extra = f"   force {r['force_mean_N']:.2f} N, max dev {r['force_max_dev_N']:.2f} N"
+        elif "force_std_N" in r:
+            extra = (
+                f"   force dev: std {r['force_std_N']:.2f} N, max {r['force_max_dev_N']:.2f} N,"
+                f" mean tick step {r['force_step_N']:.3f} N"
+            )
         print(
             f"{name:26s} {r['physics']:8.1f} {r['read']:8.1f} {r['controller']:8.1f}"
             f" {r['total']:8.1f} {r['realtime_factor']:12.1f}{extra}"

@@ -302,7 +302,7 @@ class Cell:
     @classmethod
     def create(
         cls,
-        tool: str = "pad",
+        tool: str | ToolSpec = "pad",
         workpiece=None,
         workpiece_pose=None,
         *,
@@ -318,7 +318,9 @@ class Cell:
 
         Parameters
         ----------
-        tool : {"gripper", "pad", "roller"}
+        tool : {"gripper", "pad", "roller"} or ToolSpec
+            A tool of the table, or a variant of one (``dataclasses.replace`` of
+            :func:`csa_cli.sim.tools.get_tool`, e.g. another collision shape).
         workpiece : path or (vertices (n, 3), faces (k, 3)), optional
             Static concave mesh, metres.
         workpiece_pose : (pos (3,), quat (4,)), optional
@@ -337,7 +339,7 @@ class Cell:
             Keep the arm links' collision meshes (slower; they then collide with
             work pieces like the tool does).
         """
-        spec = get_tool(tool)
+        spec = tool if isinstance(tool, ToolSpec) else get_tool(tool)
         tcp = spec.tcp_pos if tcp_pos is None else _vec(tcp_pos, 3, "tcp_pos")
         cfg = config if config is not None else ControllerConfig()
         kw = {} if solver_iterations is None else {"solver_iterations": solver_iterations}
