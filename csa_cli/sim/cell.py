@@ -74,6 +74,7 @@ from csa_cli.sim.tools import CONTACT_PROCESSING_THRESHOLD, ToolSpec, get_tool
 from csa_cli.sim.world import GRAVITY, GROUP_TOOL, World
 
 _ORIGIN = [0.0, 0.0, 0.0]
+_SHOULDER = tuple(_panda.SHOULDER.tolist())
 #: A joint's torque counts as saturated from this fraction of PANDA_TAU_MAX.
 TORQUE_SATURATION = 0.99
 #: Default rivet (paper: 6.35 mm rivets): diameter, length (m), mass (kg).
@@ -624,7 +625,7 @@ class Cell:
     def _check_target(self, pos, quat) -> tuple[list, list]:
         pos = _vec_f(pos, 3, "pos")
         quat = _unit_f(quat, 4, "quat")
-        sx, sy, sz = _panda.SHOULDER.tolist()
+        sx, sy, sz = _SHOULDER
         dx, dy, dz = pos[0] - sx, pos[1] - sy, pos[2] - sz
         if math.sqrt(dx * dx + dy * dy + dz * dz) > self._reach:
             raise UnreachableError(pos, f"farther than {self._reach:.3f} m from the shoulder")
