@@ -383,10 +383,13 @@ class CorrectiveRun:
                             scorer.update(uv_seed, f_meas, contact)
                     c5 = clock()
                     if logger is not None:
+                        # plain sequences, not arrays: the logger's child process makes the
+                        # arrays a block at a time, and sequences pickle ~10x faster
+                        sq, sdq, _tau, spos, squat, _vel, swrench = state.sequences
                         pose_k = math.floor(t * pose_rate + 1e-9)
                         links = None
                         if pose_k != last_pose_k:
-                            links, last_pose_k = cell.link_poses(), pose_k
+                            links, last_pose_k = cell.link_poses().tolist(), pose_k
                         logger.tick(
                             t,
                             links=links,
@@ -404,13 +407,13 @@ class CorrectiveRun:
                             else ("u", "v", "force"),
                             nominal=cmd.nominal,
                             commanded=cmd.commanded,
-                            tool_position=state.tcp_pos,
-                            tool_orientation=state.tcp_quat,
-                            commanded_position=cmd.position,
-                            nominal_position=cmd.nominal_position,
-                            q=state.q,
-                            dq=state.dq,
-                            wrench=state.wrench_world,
+                            tool_position=spos,
+                            tool_orientation=squat,
+                            commanded_position=cmd.position.tolist(),
+                            nominal_position=cmd.nominal_position.tolist(),
+                            q=sq,
+                            dq=sdq,
+                            wrench=swrench,
                             force_measured=f_meas,
                             force_setpoint=cmd.force_setpoint,
                             flags=flags,

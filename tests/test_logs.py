@@ -362,7 +362,7 @@ def test_background_writer_failure_is_raised_in_the_run(tmp_path, run):
     d = tmp_path / "fails"
     (d / "log.mcap").mkdir(parents=True)  # the child cannot open a file there
     logger = RunLogger(d, run.config, run.scene, formats=("mcap",), background=True)
-    with pytest.raises(CsaError, match=r"log\.mcap: log writer: IsADirectoryError"):
+    with pytest.raises(CsaError, match=r"log\.mcap: log writer: cannot write the log: IsADir"):
         for t, rec in tick_records(run):
             logger.tick(t, rec)
         logger.close(run.summary)

@@ -271,7 +271,7 @@ def test_a_log_that_cannot_be_written_is_one_error_line(models, tmp_path, capsys
     (out / "log.mcap").mkdir(parents=True)  # the writer cannot create its file
     line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(models["zero"]),
                          "--until", "3", "-o", str(out)])  # fmt: skip
-    assert "log.mcap: log writer: IsADirectoryError" in line
+    assert "log.mcap: log writer: cannot write the log: IsADirectoryError" in line
     assert json.loads((out / "summary.json").read_text())["status"] == "crashed"
 
 

@@ -10,6 +10,7 @@ loses at most the last block plus the MCAP chunk being filled.
 from __future__ import annotations
 
 import operator
+import pickle
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -23,6 +24,8 @@ from . import schema as S
 from .jsonutil import json_bytes
 
 _KNOWN = set(S.TICK_FIELD_BY_NAME) | {"links"}
+_dumps = pickle.dumps
+_PICKLE = pickle.HIGHEST_PROTOCOL
 #: What ``formats`` may name: log.mcap, log.rrd, log.ros2.mcap.
 FORMATS = ("mcap", "rrd", "ros2")
 _MODE_INDEX = {m: i for i, m in enumerate(S.MODES)}
@@ -78,10 +81,11 @@ class RunLogger:
     block_s : float
         Run time between writes of the buffered ticks.
     background : bool
-        Encode and write the files in a child process (:mod:`csa_cli.logs.worker`):
-        the caller then only buffers ticks and builds the columns of each block, and
-        the encoding runs on another core. ``csa run`` does this; the files are the
-        same byte for byte either way.
+        Run the logger itself in a child process (:mod:`csa_cli.logs.worker`): the
+        caller only buffers the tick records and hands them over every ``block_s``; the
+        columns, the blocks and the encoding happen on another core. ``csa run`` does
+        this; the files are the same byte for byte either way. Field errors then come
+        back from the child as one-line errors (at a later call or at ``close``).
     """
 
     def __init__(
@@ -120,36 +124,23 @@ class RunLogger:
             },
         }
         self.writers: list = []
-        specs = []
-        if "mcap" in formats:
-            specs.append(("mcap", {"path": str(self.run_dir / "log.mcap"),
-                                   "start_time_ns": self.start_ns}))  # fmt: skip
-        if "rrd" in formats:
-            rid = str(self.config.get("run_id") or self.run_dir.name)
-            specs.append(("rrd", {"path": str(self.run_dir / "log.rrd"), "recording_id": rid,
-                                  "live": rerun_live}))  # fmt: skip
-        if "ros2" in formats:
-            specs.append(("ros2", {"path": str(self.run_dir / "log.ros2.mcap"),
-                                   "start_time_ns": self.start_ns}))  # fmt: skip
-        try:
-            if background:
-                from .worker import WriterProcess
+        self._remote = None
+        self._keys: tuple | None = None  # background: the field names of value-only rows
+        if background:
+            from .worker import LoggerProcess
 
-                if rerun_live == "spawn":  # fail here, not in the child (as rrd.py would)
-                    import shutil
+            if rerun_live == "spawn":  # fail here, not in the child (as rrd.py would)
+                import shutil
 
-                    if shutil.which("rerun") is None:
-                        raise CsaError("--rerun", "no Rerun viewer ('rerun') found on PATH")
-                self.writers.append(WriterProcess(specs))
-            else:
-                from .worker import open_writer
-
-                for kind, kw in specs:
-                    self.writers.append(open_writer(kind, kw))
-        except BaseException:
-            for w in self.writers:
-                w.abort()
-            raise
+                if shutil.which("rerun") is None:
+                    raise CsaError("--rerun", "no Rerun viewer ('rerun') found on PATH")
+            self._remote = LoggerProcess(
+                self.run_dir, self.config, self.scene, tuple(formats),
+                {"rerun_live": rerun_live, "start_time_ns": self.start_ns,
+                 "block_s": self.block_s},
+            )  # fmt: skip
+        else:
+            self._open_writers(formats, rerun_live)
         self._rows: list[tuple[float, dict]] = []
         self._events: list[S.Event] = []
         self._begun = False
@@ -165,13 +156,49 @@ class RunLogger:
         self._path_pub = _Decimator(S.PATH_RATE_HZ)
         self._path_pending: dict[str, list[np.ndarray]] = {"nominal": [], "executed": []}
 
+    def _open_writers(self, formats, rerun_live) -> None:
+        from .worker import open_writer
+
+        specs = []
+        if "mcap" in formats:
+            specs.append(("mcap", {"path": str(self.run_dir / "log.mcap"),
+                                   "start_time_ns": self.start_ns}))  # fmt: skip
+        if "rrd" in formats:
+            rid = str(self.config.get("run_id") or self.run_dir.name)
+            specs.append(("rrd", {"path": str(self.run_dir / "log.rrd"), "recording_id": rid,
+                                  "live": rerun_live}))  # fmt: skip
+        if "ros2" in formats:
+            specs.append(("ros2", {"path": str(self.run_dir / "log.ros2.mcap"),
+                                   "start_time_ns": self.start_ns}))  # fmt: skip
+        try:
+            for kind, kw in specs:
+                try:
+                    self.writers.append(open_writer(kind, kw))
+                except OSError as exc:
+                    raise CsaError(
+                        kw["path"], f"cannot write the log: {type(exc).__name__}: {exc}"
+                    ) from exc
+        except BaseException:
+            for w in self.writers:
+                w.abort()
+            raise
+
     # --- the per-tick API -------------------------------------------------------------
     def tick(self, t: float, record: Mapping[str, Any] | None = None, **fields: Any) -> None:
         """Log one control tick at run time ``t`` (s); fields as in ``schema.TICK_FIELDS``
         plus ``links`` (n_links, 7). Pass them as keywords or as one ``record`` mapping."""
         if record is not None:
             fields = {**record, **fields} if fields else record  # the record is not copied
-        self._rows.append((t, fields))
+        if self._remote is not None:
+            # for the child, pickled now while the values are still in the CPU's caches;
+            # the values alone when the keys are the first row's, in its order (usual)
+            keys = tuple(fields)
+            if self._keys is None:
+                self._keys = keys
+            row = (t, tuple(fields.values())) if keys == self._keys else (t, fields)
+            self._rows.append(_dumps(row, _PICKLE))
+        else:
+            self._rows.append((t, fields))
         if self._block_t0 is None:
             self._block_t0 = t
             self._check_keys(fields)
@@ -181,6 +208,9 @@ class RunLogger:
     def event(self, t: float, name: str, detail: Any = None) -> None:
         """Log an event (segment change, gripper, watchdog, validation, ...)."""
         json_bytes(detail)
+        if self._remote is not None:  # in call order with the rows (see worker.py)
+            self._remote.event(float(t), str(name), detail)
+            return
         self._events.append(S.Event(float(t), str(name), detail))
 
     def close(self, summary: Mapping[str, Any] | None = None) -> None:
@@ -190,6 +220,14 @@ class RunLogger:
         if self._closed:
             return
         self._closed = True
+        if self._remote is not None:
+            rows, self._rows = self._rows, []
+            try:
+                if rows:
+                    self._remote.rows(self._keys, rows)
+            finally:
+                self._remote.close(dict(summary) if summary is not None else None)
+            return
         try:
             self._flush(final=True)
             msg = {
@@ -226,6 +264,8 @@ class RunLogger:
     def tick_columns(self, columns: Mapping[str, Any]) -> None:
         """Log many ticks given as columns: ``columns[name]`` of length n per field
         (``links`` shape (n, n_links, 7), ``correction_variables`` (n, 3) or one triple)."""
+        if self._remote is not None:
+            raise ValueError("tick_columns: a background logger takes its ticks one by one")
         n = len(columns["t"])
         t = np.asarray(columns["t"], dtype=float)
         step = max(1, int(round(self.block_s / np.median(np.diff(t))))) if n > 1 else 1
@@ -248,6 +288,9 @@ class RunLogger:
     def _flush(self, final: bool = False) -> None:
         rows, self._rows = self._rows, []
         self._block_t0 = None
+        if self._remote is not None:  # the child makes the same blocks of the same rows
+            self._remote.rows(self._keys, rows)
+            return
         if rows:
             times = [t for t, _r in rows]
             recs = [r for _t, r in rows]

@@ -1,28 +1,34 @@
-"""Log writers in a process of their own, so encoding the logs runs beside the control loop.
+"""The run's logger in a process of its own, so the logs are made beside the control loop.
 
-:class:`RunLogger` turns every BLOCK_S of buffered ticks into numpy columns (a
-:class:`~csa_cli.logs.logger.Block`); encoding a block into MCAP (protobuf per tick,
-zstd) and RRD (Arrow, the Rerun SDK's own threads) costs about twice as much again,
-and in the run's process it also competes with the loop for the GIL. With
-``background=True`` the logger hands each block to :class:`WriterProcess` instead: the
-block is pickled in the loop (a few hundred microseconds per second of run time) and a
-feeder thread writes it to the stdin of a child ``python -m csa_cli.logs.worker``,
-which owns the MCAP and RRD writers and does the rest on another core.
+A :class:`~csa_cli.logs.logger.RunLogger` made with ``background=True`` keeps only the
+cheap part in the run's process: it appends each tick's record to a list and, every
+BLOCK_S of run time, pickles the list (a few hundred microseconds per second of run
+time) for a feeder thread that writes it to the stdin of a child ``python -m
+csa_cli.logs.worker``. The child holds an ordinary (in-process) ``RunLogger`` and feeds
+it the same rows, events and summary in the same order, so it cuts the same blocks and
+writes the same bytes; turning records into columns, encoding MCAP (protobuf per tick,
+zstd), RRD (Arrow, the Rerun SDK's own threads) and ROS 2 CDR all happen there, on
+another core, and never contend with the loop for the interpreter lock.
 
-Protocol (private to this module, parent and child are the same installation): on the
-child's stdin, frames of an 8-byte little-endian length and a pickle of a tuple
-``(op, *args)``: ``("open", specs)`` first, then ``("begin", header, scene, t0)``,
-``("block", blk)``, and finally ``("end", summary_msg, t_end)`` or ``("abort",)``. The
-child answers on its stdout with one JSON line once it has finished, ``{"ok": true}``
-or ``{"error": "..."}``; a writer error ends the child early with that line, and the
-parent raises it at its next call. The pickles come only from the parent process over
-a pipe; nothing read from a file is ever unpickled.
+Protocol (private to this module; parent and child are the same installation): on the
+child's stdin, frames of an 8-byte little-endian length and a pickle of a tuple ``(op,
+*args)``: ``("open", run_dir, config, scene, formats, options)`` first, then ``("rows", keys,
+[row, ...])`` (each row pickled by ``RunLogger.tick`` when it was logged, while its
+values are still in the CPU's caches: pickling a whole block of them later costs several
+times more; a row is ``(t, values)`` with the field names ``keys``, or ``(t, fields)``
+when its names differ) and ``("event", t, name, detail)`` in call order, and finally
+``("close", summary)``. The child answers on its stdout with one JSON line when it has
+finished, ``{"ok": true}`` or ``{"error": "...", "path": FILE}``; an error ends the
+child early with that line, and the parent raises it (:class:`WriterError`, a
+``CsaError`` naming the file) at its next call. The pickles come only from the parent
+process over a pipe; nothing read from a file is ever unpickled.
 
-What a run leaves when it dies: Ctrl-C reaches the child too, which ignores it and
-waits for the parent's ``end`` (the run then writes its summary into the logs as
-usual). If the parent is killed, the child reads end-of-file on its stdin and closes
-both files as an aborted run (MCAP with its summary section, ``complete`` false), with
-every block it was handed.
+What a run leaves when it dies: Ctrl-C never reaches the child (a session of its own,
+SIGINT ignored); the run closes the logs with its summary as usual. If the run's
+process is killed, the child reads end-of-file on its stdin and closes the logs as an
+aborted run (MCAP with its summary section and footer, ``complete`` false) with every
+row it had received; rows still queued in the dead process are lost (a few seconds of
+run time at most).
 """
 
 from __future__ import annotations
@@ -53,19 +59,19 @@ class WriterError(CsaError):
         super().__init__(source, f"log writer: {message}")
 
 
-class WriterProcess:
-    """The writers of one run in a child process, with the writers' interface
-    (``begin``, ``block``, ``end``, ``abort``).
+class LoggerProcess:
+    """A :class:`~csa_cli.logs.logger.RunLogger` in a child process: the parent's
+    logger hands it rows (``(t, fields)`` lists), events and the final summary.
 
     Parameters
     ----------
-    specs : list of (kind, kwargs)
-        ``("mcap", {"path", "start_time_ns"})``, ``("rrd", {"path", "recording_id",
-        "live"})``, ``("ros2", {"path", "start_time_ns"})``: the writers the child
-        opens, in this order.
+    run_dir, config, scene, formats :
+        As for ``RunLogger``.
+    options : dict
+        ``rerun_live``, ``start_time_ns``, ``block_s`` of the parent's logger.
     """
 
-    def __init__(self, specs: list[tuple[str, dict]]):
+    def __init__(self, run_dir, config, scene, formats: tuple, options: dict):
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if "PYTHONPATH" in env else "")
@@ -75,7 +81,7 @@ class WriterProcess:
             stdout=subprocess.PIPE,
             env=env,
             # its own session: a terminal's Ctrl-C (and hang-up) reach only the run,
-            # which then closes the logs through ``end``
+            # which then closes the logs through ``close``
             start_new_session=True,
         )
         self._frames: queue.SimpleQueue = queue.SimpleQueue()
@@ -84,30 +90,28 @@ class WriterProcess:
         self._feeder.start()
         self._done = False
         self._error: WriterError | None = None
-        self._put("open", specs)
+        self._put("open", str(run_dir), dict(config), scene, tuple(formats), dict(options))
 
-    # --- the writers' interface ----------------------------------------------------------
-    def begin(self, header: dict, scene, t0: float) -> None:
-        self._put("begin", header, scene, t0)
+    # --- what the parent's RunLogger calls ---------------------------------------------
+    def rows(self, keys: tuple | None, rows: list) -> None:
+        """Hand over the rows of a block, each already pickled (see ``RunLogger.tick``):
+        ``(t, fields)``, or ``(t, values)`` with the field names ``keys``."""
+        self._put("rows", keys, rows)
 
-    def block(self, blk) -> None:
-        self._put("block", blk)
+    def event(self, t: float, name: str, detail) -> None:
+        self._put("event", t, name, detail)
 
-    def end(self, summary_msg: dict, t_end: float) -> None:
-        self._put("end", summary_msg, t_end)
-        self._finish()
-
-    def abort(self) -> None:
+    def close(self, summary: dict | None) -> None:
+        """Finish the logs with ``summary`` (None: ended without one) and wait for the
+        child; raises :class:`WriterError` if it failed at any point."""
         if self._done:
+            if self._error is not None:
+                raise self._error
             return
         try:
-            self._put("abort")
-        except WriterError:
-            pass
-        try:
+            self._put("close", summary)
+        finally:
             self._finish()
-        except WriterError:
-            pass
 
     # --- internals --------------------------------------------------------------------
     def _put(self, *item) -> None:
@@ -122,9 +126,12 @@ class WriterProcess:
     def _check(self) -> None:
         """Raise the child's error if it has already ended (a writer failed)."""
         if self._feed_error is not None or self._proc.poll() is not None:
-            self._done = True
-            self._error = WriterError(*self._report())
-            raise self._error
+            self._fail(*self._report())
+
+    def _fail(self, source: str, message: str) -> None:
+        self._error = WriterError(source, message)
+        self._finish(quiet=True)
+        raise self._error
 
     def _feed(self) -> None:
         stdin = self._proc.stdin
@@ -143,7 +150,9 @@ class WriterProcess:
         except OSError:
             pass
 
-    def _finish(self) -> None:
+    def _finish(self, quiet: bool = False) -> None:
+        if self._done:
+            return
         self._done = True
         self._frames.put(None)
         self._feeder.join(FINISH_TIMEOUT_S)
@@ -152,21 +161,25 @@ class WriterProcess:
         except subprocess.TimeoutExpired:
             self._proc.kill()
             self._proc.wait()
-            raise WriterError(
-                "log writer", f"did not finish within {FINISH_TIMEOUT_S:.0f} s"
-            ) from None
+            if not quiet:
+                self._fail("log writer", f"did not finish within {FINISH_TIMEOUT_S:.0f} s")
+            return
         answer = self._answer()
-        if answer.get("ok") is not True:
-            self._error = WriterError(*self._report(answer))
-            raise self._error
+        if not quiet and answer.get("ok") is not True:
+            self._fail(*self._report(answer))
 
     def _answer(self) -> dict:
+        if self._proc.stdout.closed:
+            return self._last_answer
         try:
             line = self._proc.stdout.readline()
             self._proc.stdout.close()
-            return json.loads(line) if line else {}
+            self._last_answer = json.loads(line) if line else {}
         except (OSError, ValueError):
-            return {}
+            self._last_answer = {}
+        return self._last_answer
+
+    _last_answer: dict = {}
 
     def _report(self, answer: dict | None = None) -> tuple[str, str]:
         if answer is None:
@@ -214,40 +227,53 @@ def _frames(stream):
 
 
 def serve(stdin, stdout) -> int:
-    """The child's loop: open the writers, apply every frame, answer once."""
-    writers: list = []  # (path, writer)
+    """The child's loop: a RunLogger fed with the parent's rows, events and summary."""
+    from .logger import RunLogger
+
+    logger = None
     answer: dict = {"error": "the parent ended before opening the logs"}
-    path = None
     try:
         for op, *args in _frames(stdin):
-            if op == "open":
-                for kind, kw in args[0]:
-                    path = kw["path"]
-                    writers.append((path, open_writer(kind, kw)))
-                continue
-            for where, w in writers:
-                path = where  # named in the error if this writer fails
-                getattr(w, op)(*args)
-            if op in ("end", "abort"):
-                writers = []
+            if op == "rows":
+                keys, rows = args
+                tick = logger.tick
+                for row in rows:
+                    t, fields = pickle.loads(row)  # noqa: S301 - from our parent, see above
+                    if not isinstance(fields, dict):
+                        fields = dict(zip(keys, fields, strict=True))
+                    tick(t, fields)
+            elif op == "event":
+                logger.event(*args)
+            elif op == "open":
+                run_dir, config, scene, formats, options = args
+                logger = RunLogger(run_dir, config, scene, formats, **options)
+            elif op == "close":
+                logger.close(args[0])
                 answer = {"ok": True}
                 break
-        else:  # end of file without end/abort: the run's process died
-            for where, w in writers:
-                path = where
-                w.abort()
-            writers = []
+        else:  # end of file without close: the run's process died
             answer = {"error": "the run's process ended without closing the logs"}
+            if logger is not None:
+                logger.close(None)
     except BaseException as exc:  # noqa: BLE001 - reported to the parent as one line
-        answer = {"error": f"{type(exc).__name__}: {exc}", "path": path}
-        for _path, w in writers:
+        if isinstance(exc, CsaError):
+            answer = {"error": exc.message, "path": exc.source}
+        else:
+            answer = {"error": f"{type(exc).__name__}: {exc}", "path": _path_of(exc)}
+        if logger is not None:
             try:
-                w.abort()
-            except Exception:  # noqa: BLE001 - keep the first error
+                logger.close(None)
+            except BaseException:  # noqa: BLE001 - keep the first error
                 pass
     stdout.write((json.dumps(answer) + "\n").encode())
     stdout.flush()
     return 0 if answer.get("ok") else 1
+
+
+def _path_of(exc: BaseException) -> str | None:
+    """The file an error is about, where the error says (OSError, CsaError)."""
+    name = getattr(exc, "filename", None) or getattr(exc, "source", None)
+    return str(name) if name else None
 
 
 def main() -> int:

@@ -159,6 +159,13 @@ class CellState:
              self.wrench_world, self.limits),
         )  # fmt: skip
 
+    @property
+    def sequences(self) -> tuple:
+        """``(q, dq, tau, tcp_pos, tcp_quat, tcp_vel, wrench_world)`` as they were given
+        (float tuples or lists from pybullet, or arrays): for loggers, which turn a
+        block of them into arrays at once, so no array is made per tick."""
+        return self._raw
+
     def normal_force(self, normal) -> float:
         """Contact force (N) along the unit outward normal (3,); positive when pressing."""
         w = self._raw[6]
