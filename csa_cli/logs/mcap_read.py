@@ -1,10 +1,12 @@
 """Read ``log.mcap`` back: ``check_mcap`` (integrity) and ``read_mcap`` (a RunData).
 
-The only module that imports ``mcap``. Records are streamed with
-``mcap.stream_reader.StreamReader(validate_crcs=True)``; chunks are decompressed and
-CRC-checked here and their records parsed with ``struct`` (much faster than one Python
-object per message), so a reader keeps every message up to the first damaged or missing
-byte: a truncated or killed run reads up to its last complete chunk.
+The only module that imports ``mcap``. The file is read whole and walked record by
+record (``mcap``'s record classes parse the top-level records, as
+``StreamReader(validate_crcs=True)`` would, and the data section CRC is checked the same
+way); chunks are decompressed and CRC-checked here and their records parsed with
+``struct`` (much faster than one Python object per message), so a reader keeps every
+message up to the first damaged or missing byte: a truncated or killed run reads up to
+its last complete chunk.
 """
 
 from __future__ import annotations
@@ -14,12 +16,15 @@ import struct
 import zlib
 from collections import defaultdict
 from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
 
 import numpy as np
 from mcap import records as R
-from mcap.exceptions import McapError
-from mcap.stream_reader import StreamReader
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
+from mcap.opcode import Opcode
+from mcap.stream_reader import CRCValidationError
 
 from ..errors import FormatError
 from . import schema as S
@@ -27,6 +32,24 @@ from .tickcodec import SCHEMA_NAME, decode_block, decode_generic
 
 _MSG_HEAD = struct.Struct("<HIQQ")
 _REC_HEAD = struct.Struct("<BQ")
+MAGIC = b"\x89MCAP0\r\n"
+RECORD_SIZE_LIMIT = 4 * 2**30  # bytes, as mcap's StreamReader
+_READERS = {
+    Opcode.ATTACHMENT: R.Attachment.read,
+    Opcode.ATTACHMENT_INDEX: R.AttachmentIndex.read,
+    Opcode.CHANNEL: R.Channel.read,
+    Opcode.CHUNK: R.Chunk.read,
+    Opcode.CHUNK_INDEX: R.ChunkIndex.read,
+    Opcode.DATA_END: R.DataEnd.read,
+    Opcode.FOOTER: R.Footer.read,
+    Opcode.HEADER: R.Header.read,
+    Opcode.MESSAGE: R.Message.read,
+    Opcode.METADATA: R.Metadata.read,
+    Opcode.METADATA_INDEX: R.MetadataIndex.read,
+    Opcode.SCHEMA: R.Schema.read,
+    Opcode.STATISTICS: R.Statistics.read,
+    Opcode.SUMMARY_OFFSET: R.SummaryOffset.read,
+}
 
 
 @dataclass
@@ -83,42 +106,73 @@ def scan_mcap(path: str | Path) -> McapContents:
     """Read every record that can be read; note problems instead of raising (except for
     a file that is missing or not an MCAP at all)."""
     path = Path(path)
-    out = McapContents()
     try:
-        f = open(path, "rb")  # noqa: SIM115 - closed below
+        data = path.read_bytes()
     except FileNotFoundError:
         raise FormatError(str(path), "file not found") from None
     except IsADirectoryError:
         raise FormatError(str(path), "is a directory, expected an MCAP file") from None
-    with f:
-        magic = f.read(8)
-        if magic != b"\x89MCAP0\r\n":
-            what = "empty file" if not magic else "bad magic bytes"
-            raise FormatError(str(path), f"not an MCAP file ({what})")
-        f.seek(0)
-        records = StreamReader(f, validate_crcs=True, emit_chunks=True).records
-        while True:
-            try:
-                rec = next(records)
-            except StopIteration:
-                break
-            except (McapError, struct.error, ValueError, EOFError, UnicodeDecodeError) as exc:
-                out.truncated = True
-                out.problems.append(f"unreadable after byte {f.tell()}: {_describe(exc)}")
-                break
-            try:
-                _take(out, rec)
-            except _Damaged as exc:
-                out.truncated = True
-                out.problems.append(
-                    f"chunk {out.n_chunks + 1} is damaged ({exc}); nothing after it was read"
-                )
-                break
+    magic = data[:8]
+    if magic != MAGIC:
+        what = "empty file" if not magic else "bad magic bytes"
+        raise FormatError(str(path), f"not an MCAP file ({what})")
+    out = McapContents()
+    pos = len(MAGIC)
+    while not out.has_footer:
+        try:
+            rec, end = _record_at(data, pos)
+        except (McapError, struct.error, ValueError, EOFError, UnicodeDecodeError) as exc:
+            out.truncated = True
+            out.problems.append(f"unreadable after byte {pos}: {_describe(exc)}")
+            break
+        try:
+            _take(out, rec)
+        except _Damaged as exc:
+            out.truncated = True
+            out.problems.append(
+                f"chunk {out.n_chunks + 1} is damaged ({exc}); nothing after it was read"
+            )
+            break
+        pos = end
+    if out.has_footer and data[pos : pos + len(MAGIC)] != MAGIC:
+        out.truncated = True
+        out.problems.append(f"unreadable after byte {pos}: no closing magic bytes")
     if not out.has_footer and not out.truncated:
         out.truncated = True
         out.problems.append("no footer: the file ends early (killed or still being written)")
     _check_references(out)
     return out
+
+
+def _record_at(data: bytes, pos: int):
+    """The top-level record at byte ``pos`` (None for one csa does not use) and where
+    the next one starts. Records are parsed by the ``mcap`` package's classes, except
+    message indexes: csa never reads them, and parsing their entries one ``read8`` at a
+    time cost more than the rest of a report. The data section CRC is checked when the
+    data end record is reached, as ``StreamReader(validate_crcs=True)`` does."""
+    if pos + _REC_HEAD.size > len(data):
+        raise EndOfFile()
+    op, length = _REC_HEAD.unpack_from(data, pos)
+    if length > RECORD_SIZE_LIMIT:
+        raise RecordLengthLimitExceeded(op, length, RECORD_SIZE_LIMIT)
+    body, end = pos + _REC_HEAD.size, pos + _REC_HEAD.size + length
+    if end > len(data):
+        raise EndOfFile()
+    if op == Opcode.MESSAGE_INDEX:
+        _cid, n = struct.unpack_from("<HI", data, body)
+        if n % 16 or 6 + n > length:
+            raise ValueError(f"message index of {n} bytes in a record of {length}")
+        return None, end
+    read = _READERS.get(op)
+    if read is None:
+        return None, end
+    stream = ReadDataStream(BytesIO(memoryview(data)[body:end]))
+    rec = read(stream, length) if op == Opcode.MESSAGE else read(stream)
+    if isinstance(rec, R.DataEnd) and rec.data_section_crc:
+        crc = zlib.crc32(memoryview(data)[:pos])
+        if crc != rec.data_section_crc:
+            raise CRCValidationError(expected=rec.data_section_crc, actual=crc, record=rec)
+    return rec, end
 
 
 class _Damaged(Exception):
