@@ -112,22 +112,30 @@ def input_position(ticks: dict[str, np.ndarray], config: dict) -> tuple[np.ndarr
     return np.asarray(ticks["input"], dtype=float) * rng, f"input x {rng:g} m"
 
 
+def input_activity(
+    ticks: dict[str, np.ndarray], config: dict, condition: str, opts: MeasureOptions
+) -> tuple[np.ndarray, str]:
+    """m(t) of one run: bool array, shape (n,), True while the operator gives input
+    (Eq. 8-9), and a note on the criterion used."""
+    t = ticks["t"]
+    if condition == "corrective":
+        active = np.linalg.norm(np.asarray(ticks["input"], dtype=float), axis=1) > opts.threshold_d
+        active &= ~np.asarray(ticks.get("input_stale", np.zeros(len(t), bool)), dtype=bool)
+        return active, f"||x|| > {opts.threshold_d:.4g}"
+    pos, source = input_position(ticks, config)
+    speed = filtered_speed(t, pos, opts.filter_hz)
+    return (
+        np.nan_to_num(speed, nan=0.0) > opts.v_alpha,
+        f"|v| > {opts.v_alpha:g} m/s ({source}, {opts.filter_hz:g} Hz)",
+    )
+
+
 def input_time(
     ticks: dict[str, np.ndarray], config: dict, condition: str, opts: MeasureOptions
 ) -> tuple[float, str]:
     """Input time of one run (s) and a note on the criterion used."""
-    t = ticks["t"]
-    if condition == "corrective":
-        valid = ~np.asarray(ticks.get("input_stale", np.zeros(len(t), bool)), dtype=bool)
-        return (
-            input_time_displacement(t, ticks["input"], opts.threshold_d, valid),
-            f"||x|| > {opts.threshold_d:.4g}",
-        )
-    pos, source = input_position(ticks, config)
-    return (
-        input_time_speed(t, pos, opts.v_alpha, opts.filter_hz),
-        f"|v| > {opts.v_alpha:g} m/s ({source}, {opts.filter_hz:g} Hz)",
-    )
+    active, criterion = input_activity(ticks, config, condition, opts)
+    return float(np.sum(tick_durations(ticks["t"])[active])), criterion
 
 
 def quality_values(summary: dict | None) -> dict[str, float]:

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..errors import FormatError
 from ..logs.schema import CONDITIONS, RunData
-from .measures import MeasureOptions, input_time, quality_values, total_time
+from .measures import MeasureOptions, input_activity, quality_values, tick_durations
 
 
 def read_run(run_dir: str | Path) -> RunData:
@@ -42,6 +42,7 @@ class RunMeasures:
     complete: bool
     warnings: list[str] = field(default_factory=list)
     run: RunData | None = None
+    active: np.ndarray | None = field(default=None, repr=False)  # m(t) per tick
 
 
 def run_measures(run: RunData, name: str, opts: MeasureOptions) -> RunMeasures:
@@ -59,7 +60,8 @@ def run_measures(run: RunData, name: str, opts: MeasureOptions) -> RunMeasures:
             f"unknown condition {condition!r} (expected one of: {', '.join(CONDITIONS)})",
             "config.condition",
         )
-    t_in, criterion = input_time(run.ticks, cfg, condition, opts)
+    active, criterion = input_activity(run.ticks, cfg, condition, opts)
+    durations = tick_durations(run.ticks["t"])
     participant = cfg.get("participant")
     trial = cfg.get("trial")
     return RunMeasures(
@@ -69,24 +71,17 @@ def run_measures(run: RunData, name: str, opts: MeasureOptions) -> RunMeasures:
         condition=condition,
         participant="" if participant is None else str(participant),
         trial="" if trial is None else str(trial),
-        input_time_s=t_in,
-        total_time_s=total_time(run.ticks["t"]),
+        input_time_s=float(np.sum(durations[active])),
+        total_time_s=float(np.sum(durations)),
         criterion=criterion,
         quality=quality_values(run.summary),
         complete=run.complete,
         warnings=list(run.warnings),
         run=run,
+        active=active,
     )
 
 
 def input_mask(run: RunData, condition: str, opts: MeasureOptions) -> np.ndarray:
     """m(t) per tick (for figures)."""
-    from .measures import filtered_speed, input_position
-
-    ticks = run.ticks
-    if condition == "corrective":
-        return (np.linalg.norm(ticks["input"], axis=1) > opts.threshold_d) & ~ticks[
-            "input_stale"
-        ].astype(bool)
-    pos, _ = input_position(ticks, run.config)
-    return np.nan_to_num(filtered_speed(ticks["t"], pos, opts.filter_hz)) > opts.v_alpha
+    return input_activity(run.ticks, run.config, condition, opts)[0]
