@@ -88,30 +88,93 @@ def _spans(t: np.ndarray, on: np.ndarray) -> list[tuple[float, float]]:
     ]
 
 
-def run_figure(path: Path, name: str, ticks: dict, active: np.ndarray, note: str) -> None:
-    """One run's input axes, correction and force over time; input time shaded."""
-    t = ticks["t"]
-    step = max(1, len(t) // 800)  # the figure is ~630 px wide: more samples add nothing
-    ts = t[::step]
-    fig, axes = plt.subplots(3, 1, figsize=(7, 5), sharex=True)
-    series = (("input", "device axes"), ("correction", "correction"))
-    for ax, (key, label) in zip(axes[:2], series, strict=True):
-        ax.plot(ts, ticks[key][::step], lw=0.8)
-        ax.set_ylabel(label)
-    axes[2].plot(ts, ticks["force_measured"][::step], lw=0.8, label="measured")
-    axes[2].plot(ts, ticks["force_setpoint"][::step], lw=0.8, label="set-point")
-    axes[2].set_ylabel("force (N)")
-    axes[2].set_xlabel("time (s)")
-    axes[2].legend(fontsize=7)
-    if len(t):
-        spans = _spans(ts, active[::step] > 0)
-        for ax in axes:
-            lo, hi = ax.get_ylim()
-            # one collection of (start, width) bars: cheap however often input toggles
-            ax.broken_barh(spans, (lo, hi - lo), color="0.85", zorder=0)
-            ax.set_ylim(lo, hi)
-    fig.suptitle(f"{name}: {note} (grey: providing input)", fontsize=8)
-    # fixed margins: tight_layout costs as much as drawing, for 81 runs that counts
-    fig.subplots_adjust(left=0.11, right=0.98, bottom=0.09, top=0.93, hspace=0.12)
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+class RunFigure:
+    """The per-run figure, built once and redrawn with each run's data.
+
+    Creating the figure (three axes, their ticks, the legend) cost about as much as
+    drawing it; a report draws one per run, so the figure is kept and only its lines,
+    shading, limits and title change. Every limit is recomputed from the run's data in
+    the order a new figure would, so the image is the one a new figure would give,
+    whatever was drawn before (a test compares them).
+    """
+
+    def __init__(self, n_input: int, n_correction: int):
+        fig, axes = plt.subplots(3, 1, figsize=(7, 5), sharex=True)
+        empty = np.zeros(0)
+        self.fig, self.axes = fig, axes
+        self.lines = []
+        for ax, (n, label) in zip(
+            axes[:2], ((n_input, "device axes"), (n_correction, "correction")), strict=True
+        ):
+            self.lines.append(ax.plot(empty, np.zeros((0, n)), lw=0.8))
+            ax.set_ylabel(label)
+        self.lines.append(
+            [
+                axes[2].plot(empty, empty, lw=0.8, label="measured")[0],
+                axes[2].plot(empty, empty, lw=0.8, label="set-point")[0],
+            ]
+        )
+        axes[2].set_ylabel("force (N)")
+        axes[2].set_xlabel("time (s)")
+        axes[2].legend(fontsize=7)
+        self.title = fig.suptitle("", fontsize=8)
+        # fixed margins: tight_layout costs as much as drawing, for 81 runs that counts
+        fig.subplots_adjust(left=0.11, right=0.98, bottom=0.09, top=0.93, hspace=0.12)
+        self.shading: list = []
+
+    def fits(self, ticks: dict) -> bool:
+        """Whether this figure has as many lines as the run has input/correction axes."""
+        return (len(self.lines[0]), len(self.lines[1])) == (
+            _width(ticks["input"]),
+            _width(ticks["correction"]),
+        )
+
+    def draw(self, path, name: str, ticks: dict, active: np.ndarray, note: str) -> None:
+        """Draw one run and save it as PNG to ``path`` (a path or a binary file)."""
+        t = ticks["t"]
+        step = max(1, len(t) // 800)  # the figure is ~630 px wide: more samples add nothing
+        ts = t[::step]
+        for lines, key in zip(self.lines[:2], ("input", "correction"), strict=True):
+            y = np.asarray(ticks[key]).reshape(len(t), -1)[::step]
+            for k, line in enumerate(lines):
+                line.set_data(ts, y[:, k])
+        self.lines[2][0].set_data(ts, ticks["force_measured"][::step])
+        self.lines[2][1].set_data(ts, ticks["force_setpoint"][::step])
+        for bars in self.shading:
+            bars.remove()
+        self.shading = []
+        for ax in self.axes:
+            ax.relim()
+            ax.set_autoscale_on(True)
+            ax.autoscale_view()
+        if len(t):
+            spans = _spans(ts, active[::step] > 0)
+            for ax in self.axes:
+                lo, hi = ax.get_ylim()
+                # one collection of (start, width) bars: cheap however often input toggles
+                self.shading.append(ax.broken_barh(spans, (lo, hi - lo), color="0.85", zorder=0))
+                ax.set_ylim(lo, hi)
+        self.title.set_text(f"{name}: {note} (grey: providing input)")
+        self.fig.savefig(path, dpi=DPI, format="png")
+
+
+def _width(a) -> int:
+    a = np.asarray(a)
+    return a.shape[1] if a.ndim == 2 else 1
+
+
+_RUN_FIGURE: RunFigure | None = None
+
+
+def run_figure(path, name: str, ticks: dict, active: np.ndarray, note: str) -> None:
+    """One run's input axes, correction and force over time; input time shaded.
+
+    ``path``: a path or a binary file the PNG is written to. The figure is kept for the
+    next run (see :class:`RunFigure`).
+    """
+    global _RUN_FIGURE
+    if _RUN_FIGURE is None or not _RUN_FIGURE.fits(ticks):
+        if _RUN_FIGURE is not None:
+            plt.close(_RUN_FIGURE.fig)
+        _RUN_FIGURE = RunFigure(_width(ticks["input"]), _width(ticks["correction"]))
+    _RUN_FIGURE.draw(path, name, ticks, active, note)
