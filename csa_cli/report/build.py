@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import shutil
@@ -11,7 +12,7 @@ from pathlib import Path
 
 from ..errors import CsaError
 from .measures import MeasureOptions
-from .runs import RunMeasures, input_mask, read_run, run_measures
+from .runs import RunMeasures, read_run, run_measures
 from .tables import (
     INPUT,
     TOTAL,
@@ -62,10 +63,7 @@ def make_report(
     """
     out = Path(out_dir)
     _check_out(out)
-    runs: list[RunMeasures] = []
-    names = _names(run_dirs)
-    for rd, name in zip(run_dirs, names, strict=True):
-        runs.append(run_measures(read_run(rd), name, options.measures))
+    runs, pngs = _read_runs(run_dirs, _names(run_dirs), options)
     tasks = {r.task for r in runs}
     tlx = None
     if tlx_path is not None:
@@ -98,7 +96,7 @@ def make_report(
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     try:
-        files = _write(tmp, runs, table, ttable, tlx, tests, warnings, options)
+        files = _write(tmp, runs, pngs, table, ttable, tlx, tests, warnings, options)
         _swap(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -141,7 +139,7 @@ def _swap(tmp: Path, out: Path) -> None:
         os.replace(tmp, out)
 
 
-def _write(tmp, runs, table, ttable, tlx, tests, warnings, options) -> list[str]:
+def _write(tmp, runs, pngs, table, ttable, tlx, tests, warnings, options) -> list[str]:
     from . import figures
 
     files = {}
@@ -174,19 +172,20 @@ def _write(tmp, runs, table, ttable, tlx, tests, warnings, options) -> list[str]
             )
         )
     run_figs = []
-    if options.run_figures:
+    if pngs is not None:
         (tmp / "runs").mkdir()
-        run_figs = _run_figures(runs, tmp, options)
+        for r, png in zip(runs, pngs, strict=True):
+            run_figs.append(f"runs/{r.name}.png")
+            (tmp / run_figs[-1]).write_bytes(png)
     files["report.md"] = _markdown(
-        runs, table, ttable, tlx, tests, warnings, options, figs, run_figs
+        runs, table, ttable, tlx, tests, warnings, options.measures, figs, run_figs
     )
     for name, text in files.items():
         (tmp / name).write_text(text, encoding="utf-8")
     return sorted(list(files) + [f for f, _ in figs] + run_figs)
 
 
-def _markdown(runs, table, ttable, tlx, tests, warnings, options, figs, run_figs) -> str:
-    m = options.measures
+def _markdown(runs, table, ttable, tlx, tests, warnings, m, figs, run_figs) -> str:
     lines = ["# csa report", ""]
     if tlx is not None and tlx.example:
         lines += [EXAMPLE_BANNER, ""]
@@ -263,35 +262,67 @@ def _markdown(runs, table, ttable, tlx, tests, warnings, options, figs, run_figs
     return "\n".join(lines)
 
 
-_FIG_JOB: tuple | None = None  # (runs, tmp, options) for forked figure workers
+_JOB: tuple | None = None  # (run_dirs, names, options) for forked workers
 
 
-def _one_run_figure(i: int) -> str:
-    from . import figures
-
-    runs, tmp, options = _FIG_JOB
-    r = runs[i]
-    fname = f"runs/{r.name}.png"
-    active = input_mask(r.run, r.condition, options.measures)
-    note = f"{r.task}, {r.condition}, input {r.input_time_s:.2f} s of {r.total_time_s:.2f} s"
-    figures.run_figure(tmp / fname, r.name, r.run.ticks, active, note)
-    return fname
-
-
-def _run_figures(runs, tmp: Path, options) -> list[str]:
-    """One PNG per run. Many runs are drawn by forked worker processes (matplotlib is
-    single-threaded and a figure costs ~0.1 s), which inherit the runs' data instead of
-    receiving it; the files are the same either way."""
-    import multiprocessing as mp
-    import os
-
-    global _FIG_JOB
-    _FIG_JOB = (runs, tmp, options)
+def _read_one(i: int):
+    """Read, measure and (with run figures) draw run ``i``: (RunMeasures, PNG bytes or
+    None), or the CsaError's (class, source, message, field) to raise in the parent (a
+    CsaError does not survive pickling)."""
+    run_dirs, names, options = _JOB
     try:
-        workers = min(len(runs) // 8, os.cpu_count() or 1, 4)
+        run = read_run(run_dirs[i])
+        r = run_measures(run, names[i], options.measures)
+    except CsaError as exc:
+        return None, (type(exc), exc.source, exc.message, exc.field)
+    png = None
+    if options.run_figures:
+        from . import figures
+
+        buf = io.BytesIO()
+        note = f"{r.task}, {r.condition}, input {r.input_time_s:.2f} s of {r.total_time_s:.2f} s"
+        figures.run_figure(buf, r.name, run.ticks, r.active, note)
+        png = buf.getvalue()
+    r.run = r.active = None  # the ticks stay in the worker: the report needs the measures
+    return r, png
+
+
+def _read_runs(run_dirs, names, options) -> tuple[list[RunMeasures], list[bytes] | None]:
+    """Every run's measures and, with ``options.run_figures``, its figure as PNG bytes,
+    in the order given; the first bad run (in that order) raises its CsaError.
+
+    Many runs are read, measured and drawn by forked worker processes (reading a 20 s
+    run and drawing its figure cost ~0.15 s of CPU, and matplotlib is single-threaded):
+    they inherit the run list instead of receiving it and send back only the measures
+    and the PNG; matplotlib (and scipy.signal) are imported before forking, once. The
+    results are the same either way.
+    """
+    import multiprocessing as mp
+
+    global _JOB
+    _JOB = (list(run_dirs), names, options)
+    try:
+        workers = min(len(names) // 4, os.cpu_count() or 1, 4)
         if workers >= 2 and "fork" in mp.get_all_start_methods():
+            import scipy.signal  # noqa: F401 - for the workers' filters
+
+            from . import figures  # noqa: F401 - matplotlib, for the workers' figures
+
             with mp.get_context("fork").Pool(workers) as pool:
-                return pool.map(_one_run_figure, range(len(runs)))
-        return [_one_run_figure(i) for i in range(len(runs))]
+                results = _collect(pool.imap(_read_one, range(len(names))))
+        else:
+            results = _collect(map(_read_one, range(len(names))))
     finally:
-        _FIG_JOB = None
+        _JOB = None
+    runs = [r for r, _png in results]
+    return runs, [png for _r, png in results] if options.run_figures else None
+
+
+def _collect(results) -> list:
+    out = []
+    for r, extra in results:
+        if r is None:
+            cls, source, message, field = extra
+            raise cls(source, message, field)
+        out.append((r, extra))
+    return out
