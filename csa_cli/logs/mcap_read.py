@@ -25,10 +25,11 @@ from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
 from mcap.opcode import Opcode
 from mcap.stream_reader import CRCValidationError
+from numpy.lib.stride_tricks import sliding_window_view
 
 from ..errors import FormatError
 from . import schema as S
-from .tickcodec import SCHEMA_NAME, decode_block, decode_generic
+from .tickcodec import MESSAGE_SIZE, SCHEMA_NAME, decode_block, decode_generic
 
 _MSG_HEAD = struct.Struct("<HIQQ")
 _REC_HEAD = struct.Struct("<BQ")
@@ -52,13 +53,65 @@ _READERS = {
 }
 
 
+class ChannelMessages:
+    """One channel's messages in file order, as (log time, payload) pairs.
+
+    Kept as blocks, each the log times and the payloads' start and end offsets into the
+    bytes they came in (a chunk's uncompressed data), so a chunk's 1000 ticks are not
+    1000 Python objects until asked for: :meth:`rows` gives equal-sized payloads as one
+    array.
+    """
+
+    def __init__(self) -> None:
+        self.blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray, bytes]] = []
+        self._n = 0
+
+    def add(self, times, starts, ends, data: bytes) -> None:
+        """Append messages: log times (ns), payload offsets [start, end) into ``data``."""
+        self.blocks.append(
+            (
+                np.asarray(times, dtype=np.uint64),
+                np.asarray(starts, dtype=np.int64),
+                np.asarray(ends, dtype=np.int64),
+                data,
+            )
+        )
+        self._n += len(self.blocks[-1][0])
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __iter__(self):
+        for times, starts, ends, data in self.blocks:
+            for t, a, b in zip(times.tolist(), starts.tolist(), ends.tolist(), strict=True):
+                yield t, data[a:b]
+
+    def log_times(self) -> np.ndarray:
+        """Log times of every message, ns, array of uint64, shape (n,)."""
+        return np.concatenate([b[0] for b in self.blocks] + [np.zeros(0, np.uint64)])
+
+    def rows(self, size: int) -> np.ndarray | None:
+        """Every payload as a row of an (n, size) uint8 array; None unless each payload is
+        ``size`` bytes long."""
+        parts = [np.zeros((0, size), np.uint8)]
+        for _times, starts, ends, data in self.blocks:
+            if not len(starts):
+                continue
+            if np.any(ends - starts != size):
+                return None
+            parts.append(sliding_window_view(np.frombuffer(data, np.uint8), size)[starts])
+        return np.concatenate(parts)
+
+
 @dataclass
 class McapContents:
     """What a scan of an MCAP found."""
 
     schemas: dict[int, tuple[str, str, bytes]] = field(default_factory=dict)  # id: name, enc, data
     channels: dict[int, tuple[str, str, int]] = field(default_factory=dict)  # id: topic, enc, sid
-    messages: dict[int, list[tuple[int, bytes]]] = field(default_factory=lambda: defaultdict(list))
+    messages: dict[int, ChannelMessages] = field(
+        default_factory=lambda: defaultdict(ChannelMessages)
+    )
     problems: list[str] = field(default_factory=list)
     truncated: bool = False
     has_footer: bool = False
@@ -125,13 +178,8 @@ def scan_mcap(path: str | Path) -> McapContents:
             out.truncated = True
             out.problems.append(f"unreadable after byte {pos}: {_describe(exc)}")
             break
-        try:
-            _take(out, rec)
-        except _Damaged as exc:
-            out.truncated = True
-            out.problems.append(
-                f"chunk {out.n_chunks + 1} is damaged ({exc}); nothing after it was read"
-            )
+        _take(out, rec)
+        if out.truncated:
             break
         pos = end
     if out.has_footer and data[pos : pos + len(MAGIC)] != MAGIC:
@@ -175,10 +223,6 @@ def _record_at(data: bytes, pos: int):
     return rec, end
 
 
-class _Damaged(Exception):
-    pass
-
-
 def _describe(exc: BaseException) -> str:
     name = type(exc).__name__
     text = str(exc)
@@ -187,16 +231,40 @@ def _describe(exc: BaseException) -> str:
     return f"{name}: {text[:120]}"
 
 
+_Found = tuple[dict, dict, dict]  # schemas, channels, {channel: (log times, starts, ends)}
+
+
+def _chunk(out: McapContents, rec: R.Chunk) -> None:
+    """Decompress and check a chunk and parse its records; a damaged chunk keeps its
+    records up to the damage and ends the scan."""
+    try:
+        data = _chunk_data(rec)
+    except Exception as exc:  # noqa: BLE001 - zstd, lz4, CRC: all mean damaged
+        _damaged(out, out.n_chunks + 1, exc)
+        return
+    out.n_chunks += 1
+    found: _Found = ({}, {}, {})
+    try:
+        _parse_chunk(data, found)
+    except Exception as exc:  # noqa: BLE001 - struct, bad lengths: all mean damaged
+        _damaged(out, out.n_chunks, exc)
+    schemas, channels, messages = found
+    out.schemas.update(schemas)
+    out.channels.update(channels)
+    for cid, (times, starts, ends) in messages.items():
+        out.messages[cid].add(times, starts, ends, data)
+
+
+def _damaged(out: McapContents, number: int, exc: BaseException) -> None:
+    out.truncated = True
+    out.problems.append(f"chunk {number} is damaged ({_describe(exc)}); nothing after it was read")
+
+
 def _take(out: McapContents, rec) -> None:
     if isinstance(rec, R.Chunk):
-        try:
-            data = _chunk_data(rec)
-            out.n_chunks += 1
-            _parse_chunk(out, data)
-        except Exception as exc:  # noqa: BLE001 - zstd, lz4, struct: all mean damaged
-            raise _Damaged(_describe(exc)) from exc
+        _chunk(out, rec)
     elif isinstance(rec, R.Message):
-        out.messages[rec.channel_id].append((rec.log_time, rec.data))
+        out.messages[rec.channel_id].add([rec.log_time], [0], [len(rec.data)], rec.data)
     elif isinstance(rec, R.Schema):
         out.schemas[rec.id] = (rec.name, rec.encoding, rec.data)
     elif isinstance(rec, R.Channel):
@@ -235,9 +303,11 @@ def _chunk_data(chunk: R.Chunk) -> bytes:
     return data
 
 
-def _parse_chunk(out: McapContents, data: bytes) -> None:
+def _parse_chunk(data: bytes, found: _Found) -> None:
+    """Parse a chunk's records into ``found``: schemas, channels and, per channel, each
+    message's log time and payload offsets (no Python object per message's bytes)."""
+    schemas, channels, messages = found
     pos, end = 0, len(data)
-    msgs = out.messages
     rec_head, msg_head = _REC_HEAD.unpack_from, _MSG_HEAD.unpack_from
     while pos < end:
         op, length = rec_head(data, pos)
@@ -247,18 +317,23 @@ def _parse_chunk(out: McapContents, data: bytes) -> None:
             raise ValueError("record runs past the end of its chunk")
         if op == 0x05:
             cid, _seq, log_time, _pub = msg_head(data, body)
-            msgs[cid].append((log_time, data[body + 22 : pos]))
+            m = messages.get(cid)
+            if m is None:
+                m = messages[cid] = ([], [], [])
+            m[0].append(log_time)
+            m[1].append(body + 22)
+            m[2].append(pos)
         elif op == 0x03:
             sid, p = struct.unpack_from("<H", data, body)[0], body + 2
             name, p = _string(data, p)
             enc, p = _string(data, p)
             n = struct.unpack_from("<I", data, p)[0]
-            out.schemas[sid] = (name, enc, data[p + 4 : p + 4 + n])
+            schemas[sid] = (name, enc, data[p + 4 : p + 4 + n])
         elif op == 0x04:
             cid, sid = struct.unpack_from("<HH", data, body)
             topic, p = _string(data, body + 4)
             enc, p = _string(data, p)
-            out.channels[cid] = (topic, enc, sid)
+            channels[cid] = (topic, enc, sid)
 
 
 def _string(data: bytes, pos: int) -> tuple[str, int]:
@@ -381,11 +456,17 @@ def _read_ticks(c: McapContents, src: str) -> dict[str, np.ndarray]:
                 f"expected protobuf {SCHEMA_NAME}, got {enc} {name or '(no schema)'}",
                 S.TOPIC_TICK,
             )
-    msgs = sorted(c.by_topic(S.TOPIC_TICK), key=lambda m: m[0])
-    if not msgs:
+    chans = [c.messages[cid] for cid in cids if len(c.messages.get(cid, ()))]
+    if not chans:
         raise FormatError(src, "no ticks in the log" + (" (truncated)" if c.truncated else ""))
-    datas = [d for _t, d in msgs]
-    cols = decode_block(b"".join(datas))
+    cols = None
+    if len(chans) == 1 and np.all(np.diff(chans[0].log_times().astype(np.int64)) >= 0):
+        rows = chans[0].rows(MESSAGE_SIZE)  # already in log-time order: no sort needed
+        if rows is not None:
+            cols = decode_block(memoryview(rows).cast("B"))
+    if cols is None:
+        datas = [d for _t, d in sorted(c.by_topic(S.TOPIC_TICK), key=lambda m: m[0])]
+        cols = decode_block(b"".join(datas))
     if cols is None:
         try:
             cols = decode_generic(datas)
