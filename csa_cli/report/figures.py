@@ -99,7 +99,8 @@ class RunFigure:
     """
 
     def __init__(self, n_input: int, n_correction: int):
-        fig, axes = plt.subplots(3, 1, figsize=(7, 5), sharex=True)
+        # at the saving dpi: savefig then need not re-lay the figure out at another dpi
+        fig, axes = plt.subplots(3, 1, figsize=(7, 5), sharex=True, dpi=DPI)
         empty = np.zeros(0)
         self.fig, self.axes = fig, axes
         self.lines = []
