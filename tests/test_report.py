@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib.util
+import io
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -12,19 +14,24 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from csa_cli.errors import CsaError
+from csa_cli.errors import CsaError, FormatError
 from csa_cli.logs.logger import write_logs
+from csa_cli.logs.mcap_read import check_mcap
 from csa_cli.logs.synthetic import Window, synthetic_run
+from csa_cli.report import figures
+from csa_cli.report.build import ReportOptions, make_report
 from csa_cli.report.cli import report_cmd
 from csa_cli.report.measures import (
     DEFAULT_THRESHOLD_D,
     MeasureOptions,
     filtered_speed,
+    input_activity,
     input_time,
     input_time_displacement,
     input_time_speed,
     quality_values,
 )
+from csa_cli.report.runs import read_run
 from csa_cli.report.tlx import PAIRS, SCALES, read_tlx, weights_from_pairs
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -317,6 +324,85 @@ def test_bad_runs_exit_2_without_output(runs, tmp_path, case):
     assert want in msg
     assert not out.exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".r.")]
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
+    }
+
+
+def test_workers_and_one_process_write_the_same_report(runs, tmp_path, monkeypatch):
+    _root, dirs = runs  # 12 runs: drawn by 2 forked workers when 2 CPUs are seen
+    trees = []
+    for cpus in (2, 1):
+        monkeypatch.setattr("csa_cli.report.build.os.cpu_count", lambda n=cpus: n)
+        out = tmp_path / f"r{cpus}"
+        make_report(dirs, out, options=ReportOptions(paired_tests="t"))
+        trees.append(_tree(out))
+    assert len([f for f in trees[0] if f.startswith("runs/")]) == len(dirs)
+    assert trees[0] == trees[1]
+
+
+def test_workers_raise_the_first_bad_run_in_order(runs, tmp_path, monkeypatch):
+    _root, dirs = runs
+    monkeypatch.setattr("csa_cli.report.build.os.cpu_count", lambda: 2)
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "hello").mkdir()
+    (tmp_path / "hello" / "log.mcap").write_bytes(b"hello")
+    bad = [*dirs[:3], tmp_path / "empty", *dirs[3:9], tmp_path / "hello", *dirs[9:]]
+    with pytest.raises(FormatError, match="no log.mcap") as exc:
+        make_report(bad, tmp_path / "r")
+    assert str(tmp_path / "empty") in exc.value.format()
+    assert not (tmp_path / "r").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".r.")]
+
+
+def test_run_figure_redrawn_is_the_figure_drawn_new():
+    """The per-run figure is kept and redrawn; nothing of the previous run may show."""
+    a = synthetic_run(3.0, windows=[Window(0.5, 2.5, (0.6, 0.3, 0), (0.2, 0, 0))])
+    b = synthetic_run(1.2, condition="manual", task="layup", seed=3)
+
+    def png(fig, run, name):
+        active, _ = input_activity(run.ticks, run.config, run.config["condition"], MeasureOptions())
+        buf = io.BytesIO()
+        fig.draw(buf, name, run.ticks, active, "note")
+        return buf.getvalue()
+
+    kept = figures.RunFigure(3, 3)
+    first = png(kept, a, "a")
+    assert png(kept, b, "b") == png(figures.RunFigure(3, 3), b, "b")
+    assert png(kept, a, "a") == first
+
+
+def test_damaged_message_index_is_reported_and_every_tick_kept(tmp_path):
+    """Message indexes are skipped, not trusted: damage in one is caught by the data
+    section CRC, and the ticks are still read from the chunks."""
+    run = synthetic_run(3.0, condition="corrective")
+    write_logs(
+        tmp_path / "ok",
+        run.config,
+        run.scene,
+        run.ticks,
+        run.events,
+        run.summary,
+        formats=("mcap",),
+    )
+    raw = bytearray((tmp_path / "ok" / "log.mcap").read_bytes())
+    pos = 8
+    while raw[pos] != 0x07:  # the first message index record
+        pos += 9 + struct.unpack_from("<Q", raw, pos + 1)[0]
+    raw[pos + 9 + 6 + 3] ^= 0xFF  # inside its first entry's log time
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "log.mcap").write_bytes(bytes(raw))
+    chk = check_mcap(tmp_path / "bad" / "log.mcap")
+    assert not chk.ok and chk.truncated
+    assert any("crc" in p.lower() for p in chk.problems), chk.problems
+    good, bad = read_run(tmp_path / "ok"), read_run(tmp_path / "bad")
+    assert good.complete and not good.warnings
+    assert not bad.complete and any("truncated" in w for w in bad.warnings)
+    for name in ("t", "input", "correction", "force_measured"):
+        np.testing.assert_array_equal(bad.ticks[name], good.ticks[name])
 
 
 def test_failed_report_keeps_previous_report(runs, tmp_path):
