@@ -8,14 +8,22 @@ Figures:
   (target <= 2 s); and ``read_mcap`` of it back, s;
 - report: ``make_report`` over 81 runs (3 tasks x 3 conditions x 9 participants) of
   20 s each at 1 kHz (real-sized: the paper's trials took 6 to 120 s), with and without
-  the per-run figures, s (target <= 10 s).
+  the per-run figures, s (target <= 10 s for the full report, figures included). Each
+  report runs in a fresh process, as ``csa report`` does (its imports of matplotlib and
+  scipy count), three times, interleaved; the median wall time is the figure, with the
+  CPU time of all its processes (workers included) and the load average before it, since
+  other work on the machine stretches the wall time.
 
 Run as ``python benchmarks/bench_logs.py``; ``main()`` prints and returns the figures.
 """
 
 from __future__ import annotations
 
+import json
+import os
 import pathlib
+import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -46,6 +54,32 @@ def logging_cost(tmp: pathlib.Path, formats, seconds: float = 20.0) -> float:
     return (time.perf_counter() - t0) / len(records) * 1e6
 
 
+_REPORT = """
+import json, resource, sys, time
+t0 = time.perf_counter()
+from csa_cli.report.build import ReportOptions, make_report
+out, figs, dirs = sys.argv[1], sys.argv[2] == "1", sys.argv[3:]
+make_report(dirs, out, options=ReportOptions(paired_tests="t", run_figures=figs))
+wall = time.perf_counter() - t0
+cpu = sum(getattr(resource.getrusage(w), f) for w in (resource.RUSAGE_SELF,
+          resource.RUSAGE_CHILDREN) for f in ("ru_utime", "ru_stime"))
+print(json.dumps({"wall": wall, "cpu": cpu}))
+"""
+
+
+def report_once(dirs, out: pathlib.Path, figs: bool) -> dict:
+    """One ``make_report`` in a fresh process: wall and CPU seconds, load before it."""
+    load = os.getloadavg()[0]
+    proc = subprocess.run(
+        [sys.executable, "-c", _REPORT, str(out), "1" if figs else "0", *map(str, dirs)],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=pathlib.Path(__file__).resolve().parents[1],
+    )
+    return json.loads(proc.stdout.splitlines()[-1]) | {"load": load}
+
+
 def main() -> dict:
     out: dict = {}
     with tempfile.TemporaryDirectory() as d:
@@ -65,8 +99,6 @@ def main() -> dict:
         read_mcap(tmp / "two-min" / "log.mcap")
         out["read_2min_s"] = time.perf_counter() - t0
 
-        from csa_cli.report.build import ReportOptions, make_report
-
         dirs = []
         t0 = time.perf_counter()
         for task in ("fasteners", "polishing", "layup"):
@@ -82,14 +114,15 @@ def main() -> dict:
                     )
                     dirs.append(dd)
         out["setup_81_runs_s"] = time.perf_counter() - t0
-        for figs in (False, True):
-            t0 = time.perf_counter()
-            make_report(
-                dirs,
-                tmp / f"report-{figs}",
-                options=ReportOptions(paired_tests="t", run_figures=figs),
-            )
-            out[f"report_81_s{'_with_run_figures' if figs else ''}"] = time.perf_counter() - t0
+        runs: dict[bool, list[dict]] = {False: [], True: []}
+        for k in range(3):
+            for figs in (False, True):
+                runs[figs].append(report_once(dirs, tmp / f"report-{figs}-{k}", figs))
+        for figs, rs in runs.items():
+            key = f"report_81_s{'_with_run_figures' if figs else ''}"
+            out[key] = statistics.median(r["wall"] for r in rs)
+            out[key + "_cpu"] = statistics.median(r["cpu"] for r in rs)
+            out[key + "_load"] = statistics.median(r["load"] for r in rs)
 
     print("logs and report (synthetic runs, 1 kHz)")
     for k in ("mcap", "rrd", "mcap+rrd"):
@@ -120,20 +153,22 @@ def main() -> dict:
     )
     print(_row("  file sizes mcap / rrd", f"{out['mcap_MB']:.1f} / {out['rrd_MB']:.1f} MB"))
     print(_row("read_mcap of the 2-min run", f"{out['read_2min_s']:.2f} s"))
-    print(
-        _row(
-            "report, 81 runs x 20 s, no run figures",
-            f"{out['report_81_s']:.2f} s",
-            "<= 10 s",
-            out["report_81_s"] <= 10,
+    for figs in (False, True):
+        key = f"report_81_s{'_with_run_figures' if figs else ''}"
+        print(
+            _row(
+                f"report, 81 runs x 20 s, {'with' if figs else 'no'} run figures",
+                f"{out[key]:.2f} s",
+                "<= 10 s" if figs else "",
+                out[key] <= 10 if figs else None,
+            )
         )
-    )
-    print(
-        _row(
-            "report, 81 runs x 20 s, with run figures",
-            f"{out['report_81_s_with_run_figures']:.2f} s",
+        print(
+            _row(
+                "  CPU, all processes / load average before",
+                f"{out[key + '_cpu']:.1f} s / {out[key + '_load']:.1f}",
+            )
         )
-    )
     return out
 
 
