@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import importlib.util
 import io
+import os
+import signal
 import struct
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import click
@@ -356,6 +359,43 @@ def test_workers_raise_the_first_bad_run_in_order(runs, tmp_path, monkeypatch):
     assert str(tmp_path / "empty") in exc.value.format()
     assert not (tmp_path / "r").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".r.")]
+
+
+def test_workers_end_when_the_caller_handles_sigterm(runs, tmp_path):
+    """Pool.terminate ends the workers with SIGTERM; a handler the caller installed
+    (SDL's, once pygame is initialised, only queues an event) must not keep them alive,
+    on success or on a bad run. In a subprocess, so that a hang fails by the timeout."""
+    _root, dirs = runs
+    script = textwrap.dedent(f"""
+        import os, signal
+        signal.signal(signal.SIGTERM, lambda *a: None)
+        os.cpu_count = lambda: 2
+        from csa_cli.errors import CsaError
+        from csa_cli.report.build import ReportOptions, make_report
+        dirs = {list(map(str, dirs))!r}
+        make_report(dirs, {str(tmp_path / "ok")!r}, options=ReportOptions(run_figures=False))
+        try:
+            make_report(dirs[:6] + [{str(tmp_path / "nope")!r}] + dirs[6:], {str(tmp_path / "r")!r})
+        except CsaError as exc:
+            print("error:", exc)
+    """)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        start_new_session=True,  # its workers too can be killed if it hangs
+    )
+    try:
+        stdout, stderr = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        pytest.fail("the report's workers did not end")
+    assert proc.returncode == 0, stderr
+    assert (tmp_path / "ok" / "report.md").exists()
+    assert stdout.strip() == f"error: {tmp_path / 'nope'}: no such run directory"
 
 
 def test_run_figure_redrawn_is_the_figure_drawn_new():

@@ -292,7 +292,7 @@ def _read_runs(run_dirs, names, options) -> tuple[list[RunMeasures], list[bytes]
     in the order given; the first bad run (in that order) raises its CsaError.
 
     Many runs are read, measured and drawn by forked worker processes (reading a 20 s
-    run and drawing its figure cost ~0.15 s of CPU, and matplotlib is single-threaded):
+    run and drawing its figure cost ~0.1 s of CPU, and matplotlib is single-threaded):
     they inherit the run list instead of receiving it and send back only the measures
     and the PNG; matplotlib (and scipy.signal) are imported before forking, once. The
     results are the same either way.
@@ -308,7 +308,7 @@ def _read_runs(run_dirs, names, options) -> tuple[list[RunMeasures], list[bytes]
 
             from . import figures  # noqa: F401 - matplotlib, for the workers' figures
 
-            with mp.get_context("fork").Pool(workers) as pool:
+            with mp.get_context("fork").Pool(workers, _init_worker) as pool:
                 results = _collect(pool.imap(_read_one, range(len(names))))
         else:
             results = _collect(map(_read_one, range(len(names))))
@@ -316,6 +316,16 @@ def _read_runs(run_dirs, names, options) -> tuple[list[RunMeasures], list[bytes]
         _JOB = None
     runs = [r for r, _png in results]
     return runs, [png for _r, png in results] if options.run_figures else None
+
+
+def _init_worker() -> None:
+    """Default signal dispositions in a worker: a SIGTERM handler the parent had (SDL
+    installs one once pygame is initialised, turning SIGTERM into an event) must not
+    keep Pool.terminate from ending the worker; Ctrl-C is for the parent to handle."""
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _collect(results) -> list:
