@@ -625,17 +625,9 @@ class BaselineRun:
                 events.append("tool_on" if s.buttons & BUTTON_TOOL else "tool_off")
             buttons_prev = s.buttons
             for ev in events:
-                if ev == "gripper_close" and cell.robot.fingers:
-                    cell.gripper(True)
-                elif ev == "gripper_open" and cell.robot.fingers:
-                    held = cell.grasped
-                    if held is not None and rivets:
-                        scorer.release(cell.body_pose(held)[0])
-                    cell.gripper(False)
-                elif ev == "tool_on":
-                    tool_on = True
-                elif ev == "tool_off":
-                    tool_on = False
+                # the gripper button makes events with any tool: only a gripper acts on them
+                if cell.robot.fingers or not ev.startswith("gripper_"):
+                    tool_on = R.apply_task_event(cell, scorer, ev, tool_on)
                 if logger is not None:
                     logger.event(t, "task_event", {"event": ev, "buttons": s.buttons})
             # orientation and mode from the commanded point's closest surface point

@@ -342,17 +342,7 @@ class CorrectiveRun:
                     cmd = ex.tick(sample.axes, f_meas, hold)
                     c2 = clock()
                     for ev in cmd.events:
-                        if ev == "gripper_close":
-                            cell.gripper(True)
-                        elif ev == "gripper_open":
-                            held = cell.grasped
-                            if held is not None and isinstance(scorer, _rivet_type()):
-                                scorer.release(cell.body_pose(held)[0])
-                            cell.gripper(False)
-                        elif ev == "tool_on":
-                            tool_on = True
-                        elif ev == "tool_off":
-                            tool_on = False
+                        tool_on = apply_task_event(cell, scorer, ev, tool_on)
                         if logger is not None:
                             logger.event(t, "task_event", {"event": ev, "segment": cmd.segment})
                     try:
@@ -606,6 +596,24 @@ def _rivet_type():
     from .core.quality import RivetScore
 
     return RivetScore
+
+
+def apply_task_event(cell, scorer, event: str, tool_on: bool) -> bool:
+    """Carry out a task event in the cell (every condition's loop): close or open the
+    gripper (a rivet let go is scored where it lies), or switch the surface tool on or
+    off. Returns whether the tool is on after the event."""
+    if event == "gripper_close":
+        cell.gripper(True)
+    elif event == "gripper_open":
+        held = cell.grasped
+        if held is not None and isinstance(scorer, _rivet_type()):
+            scorer.release(cell.body_pose(held)[0])
+        cell.gripper(False)
+    elif event == "tool_on":
+        return True
+    elif event == "tool_off":
+        return False
+    return tool_on
 
 
 def _peek_first(ex: E.Executor):
