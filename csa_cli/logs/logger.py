@@ -221,10 +221,8 @@ class RunLogger:
             return
         self._closed = True
         if self._remote is not None:
-            rows, self._rows = self._rows, []
             try:
-                if rows:
-                    self._remote.rows(self._keys, rows)
+                self._flush()
             finally:
                 self._remote.close(dict(summary) if summary is not None else None)
             return
@@ -289,7 +287,8 @@ class RunLogger:
         rows, self._rows = self._rows, []
         self._block_t0 = None
         if self._remote is not None:  # the child makes the same blocks of the same rows
-            self._remote.rows(self._keys, rows)
+            if rows:
+                self._remote.rows(self._keys, rows)
             return
         if rows:
             times = [t for t, _r in rows]

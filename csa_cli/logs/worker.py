@@ -90,6 +90,7 @@ class LoggerProcess:
         self._feeder.start()
         self._done = False
         self._error: WriterError | None = None
+        self._last_answer: dict = {}
         self._put("open", str(run_dir), dict(config), scene, tuple(formats), dict(options))
 
     # --- what the parent's RunLogger calls ---------------------------------------------
@@ -178,8 +179,6 @@ class LoggerProcess:
         except (OSError, ValueError):
             self._last_answer = {}
         return self._last_answer
-
-    _last_answer: dict = {}
 
     def _report(self, answer: dict | None = None) -> tuple[str, str]:
         if answer is None:
