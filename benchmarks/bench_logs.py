@@ -49,12 +49,19 @@ def _row(name: str, value: str, target: str = "", ok: bool | None = None) -> str
     return f"  {name:<44s} {value:>14s}   {target}{mark}"
 
 
+def _plain(v):
+    """A record value as csa run passes it: Python numbers, tuples and lists."""
+    return v.tolist() if hasattr(v, "tolist") else v
+
+
 def logging_cost(
     tmp: pathlib.Path, formats, seconds: float = 20.0, background=False, ros2_rate=None
 ):
     """us per tick in the caller's loop, and s the close waits (the child catching up)."""
     run = synthetic_run(seconds, windows=[Window(2.0, 5.0, (0.3, 0, 0), (0.05, 0, 0))])
     records = list(tick_records(run))
+    if background:  # csa run hands the child plain floats and tuples, not numpy values
+        records = [(t, {k: _plain(v) for k, v in rec.items()}) for t, rec in records]
     tag = f"log-{'-'.join(formats)}-{'bg' if background else 'inline'}-{ros2_rate}"
     logger = RunLogger(tmp / tag, run.config, run.scene, formats, background=background)
     for w in logger.writers:
