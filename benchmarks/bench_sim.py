@@ -5,8 +5,9 @@ times ticks of
 
 * physics: :meth:`Cell.physics_step` (the tool's spring force and ``stepSimulation``),
 * state read: :meth:`Cell.read` (``getJointStates``, ``getLinkState``, F/T wrench),
-* controller: ``command_pose`` / ``command_hybrid`` (pose error, ``calculateJacobian``,
-  damped-least-squares IK, joint limits, ``setJointMotorControlArray``),
+* controller: ``command_pose`` / ``command_hybrid`` (one call of the compiled controller,
+  csa_cli/sim/kernel.py: pose error, Jacobian, damped-least-squares IK, joint limits;
+  then ``setJointMotorControlArray``),
 
 and reports microseconds per tick (median of several blocks) and the real-time factor
 at the cell's 1 kHz rate: ``1 ms / (physics + read + controller)``.

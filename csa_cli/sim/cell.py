@@ -23,17 +23,20 @@ removed. A free tool at rest therefore reads about zero; accelerating it reads i
 inertia (``m a``, about 1 N for 1 kg at 1 m/s^2). Pressing on a surface with outward
 normal ``n`` reads ``wrench_world[:3] @ n > 0`` (:meth:`CellState.normal_force`).
 
-Per tick the cell makes five pybullet calls: ``calculateJacobian`` and
-``setJointMotorControlArray`` (in ``command_*``), ``stepSimulation``,
-``getJointStates`` and ``getLinkState`` (in :meth:`Cell.step`), plus one
-``setJointMotorControlArray(TORQUE_CONTROL)`` for the spring of the pad or roller (see
-:mod:`csa_cli.sim.tools`). Joints are driven in ``VELOCITY_CONTROL`` with the motor
-force capped at ``PANDA_TAU_MAX``. The admittance law reads the contact force through
-a first-order low-pass (``ControllerConfig.force_filter_hz``); ``CommandResult.force``
-is that filtered value, ``CellState.wrench_world`` the raw sensor. Between those calls
-the tick runs on plain floats (the controller's ``*_f`` functions): pybullet returns
-tuples, and small numpy arrays cost more than the arithmetic on them; a
-:class:`CellState` turns its fields into arrays only when they are read.
+Per tick the cell makes four pybullet calls: ``setJointMotorControlArray`` (in
+``command_*``), ``stepSimulation``, ``getJointStates`` and ``getLinkState`` (in
+:meth:`Cell.step`), plus one ``setJointMotorControlArray(TORQUE_CONTROL)`` for the
+spring of the pad or roller (see :mod:`csa_cli.sim.tools`). Joints are driven in
+``VELOCITY_CONTROL`` with the motor force capped at ``PANDA_TAU_MAX``. The admittance
+law reads the contact force through a first-order low-pass
+(``ControllerConfig.force_filter_hz``); ``CommandResult.force`` is that filtered value,
+``CellState.wrench_world`` the raw sensor. ``command_*`` is one call of the compiled
+controller (:func:`csa_cli.sim.kernel.command`: twist, the TCP Jacobian from the
+Panda's kinematic chain, damped least squares, limits), which computes what the
+reference functions of :mod:`csa_cli.sim.controller` compute (tests compare them);
+the read-out runs on plain floats: pybullet returns tuples, and small numpy arrays cost
+more than the arithmetic on them; a :class:`CellState` turns its fields into arrays
+only when they are read.
 
 Limits: every command passes :class:`csa_cli.sim.controller.JointLimiter` (velocity,
 acceleration, position); ``CellState.limits`` and ``CommandResult.limits`` say which
@@ -59,8 +62,10 @@ import pybullet as p
 
 from csa_cli.constants import PANDA_Q_MAX, PANDA_Q_MIN, PANDA_TAU_MAX
 from csa_cli.core.frames import quat_from_matrix
+from csa_cli.sim import kernel as _kernel
 from csa_cli.sim import panda as _panda
 from csa_cli.sim.controller import (
+    NULL_DAMPING,
     ControllerConfig,
     JointLimiter,
     LimitFlags,
@@ -203,6 +208,51 @@ class CommandResult:
     onloaded: bool = False
 
 
+#: LimitFlags of the kernel's limit bits (velocity 1, acceleration 2, position 4).
+_LIMIT_FLAGS = tuple(
+    LimitFlags(
+        bool(b & _kernel.VELOCITY_BIT), bool(b & _kernel.ACCELERATION_BIT),
+        bool(b & _kernel.POSITION_BIT),
+    )
+    for b in range(8)
+)  # fmt: skip
+
+
+def _kernel_tables(cfg: ControllerConfig, lim: JointLimiter, reach: float):
+    """The kernel's ``params`` vector and ``limits`` table (see kernel.PARAMS,
+    kernel.LIMIT_ROWS) for a controller config, its limiter and the reach radius."""
+    values = {
+        "kp_pos": cfg.kp_pos, "kp_rot": cfg.kp_rot, "cart_v_max": cfg.cart_v_max,
+        "cart_w_max": cfg.cart_w_max, "k_f": cfg.k_f, "v_normal_max": cfg.v_normal_max,
+        "lam2": cfg.damping * cfg.damping, "mu2": NULL_DAMPING * NULL_DAMPING, "k_null": cfg.k_null,
+        "dt": lim.dt, "reach": reach, "shoulder_x": _SHOULDER[0],
+        "shoulder_y": _SHOULDER[1], "shoulder_z": _SHOULDER[2],
+    }  # fmt: skip
+    params = np.array([values[k] for k in _kernel.PARAMS], dtype=np.float64)
+    rows = {
+        "vmax": lim._vmax, "inv_vmax": lim._inv_vmax, "step": lim._step,
+        "inv_step": lim._inv_step, "q_hi": lim._q_hi, "q_lo": lim._q_lo, "a2": lim._a2,
+        "far": lim._far, "near_hi": lim._near_hi, "near_lo": lim._near_lo,
+        "null_home": (cfg.k_null * cfg.q_home).tolist(),
+    }  # fmt: skip
+    limits = np.array([rows[k] for k in _kernel.LIMIT_ROWS], dtype=np.float64)
+    return params, limits
+
+
+def _arr(x, n: int, name: str) -> np.ndarray:
+    """``x`` as a contiguous float64 array of shape (n,) (n = 0: (3,) or (6,), the
+    feed-forward), without a copy when it is one already."""
+    a = x if type(x) is np.ndarray and x.dtype == np.float64 else np.asarray(x, dtype=float)
+    if n:
+        if a.shape != (n,):
+            raise ValueError(f"{name}: expected shape ({n},), got {a.shape}")
+    elif a.shape not in ((3,), (6,)):
+        raise ValueError(f"{name}: expected shape (3,) or (6,), got {a.shape}")
+    if not a.flags.c_contiguous:
+        a = np.ascontiguousarray(a)
+    return a
+
+
 def _vec(x, n: int, name: str) -> np.ndarray:
     a = np.asarray(x, dtype=float)
     if a.shape != (n,):
@@ -292,7 +342,7 @@ class Cell:
         self._rivets: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
         self._grasp: tuple[int, int] | None = None  # (constraint id, body)
         self._tick = 0
-        self._dq_cmd = [0.0] * 7  # previous command, rad/s
+        self._dq_cmd = (0.0,) * 7  # previous command, rad/s (a tuple: the kernel's type)
         self._flags = LimitFlags()
         self._state: CellState | None = None
         # the current state as plain floats, for the per-tick controller
@@ -305,6 +355,10 @@ class Cell:
         self._k_null = config.k_null
         self._k_null_home_f = (config.k_null * config.q_home).tolist()
         self.workpieces: list[int] = []
+        # the compiled controller's constant inputs (csa_cli/sim/kernel.py)
+        self._k_params, self._k_limits = _kernel_tables(config, self._limiter, self._reach)
+        self._k_chain = _kernel.chain_table(_panda._arm_chain(), self._tcp_rot, self._tcp_pos)
+        self._ff_none = np.zeros(6)
 
     # -- construction ------------------------------------------------------------------
     @classmethod
@@ -512,7 +566,7 @@ class Cell:
             physicsClientId=c,
         )
         self._tick = 0
-        self._dq_cmd = [0.0] * 7
+        self._dq_cmd = (0.0,) * 7
         self._flags = LimitFlags()
         self._read()
         return self._state
@@ -657,7 +711,7 @@ class Cell:
             forces=self._forces,
             physicsClientId=self._c,
         )
-        self._dq_cmd = dq
+        self._dq_cmd = tuple(dq)
         self._flags = flags
         return dq, flags
 
@@ -678,15 +732,7 @@ class Cell:
         UnreachableError
             If ``pos`` lies outside the arm's reach sphere.
         """
-        pos, quat = self._check_target(pos, quat)
-        ff = None if vel_ff is None else _ff(vel_ff)
-        mp = self._pos
-        twist = pose_twist_f(self.config, mp, self._quat, pos, quat, ff)
-        dq, flags = self._send(twist)
-        ex, ey, ez = pos[0] - mp[0], pos[1] - mp[1], pos[2] - mp[2]
-        return CommandResult(
-            np.array(dq), flags, math.sqrt(ex * ex + ey * ey + ez * ez), _angle(quat, self._quat)
-        )
+        return self._command(False, pos, quat, None, 0.0, vel_ff)
 
     def command_hybrid(self, pos, quat, normal, force_set: float, vel_ff=None) -> CommandResult:
         """One tick of hybrid control: admittance along ``normal``, position across it.
@@ -711,19 +757,80 @@ class Cell:
         UnreachableError
             If ``pos`` lies outside the arm's reach sphere.
         """
-        pos, quat = self._check_target(pos, quat)
-        n = _unit_f(normal, 3, "normal")
         f_set = float(force_set)
         if not f_set >= 0.0:
             raise ValueError(f"force_set: expected >= 0 N, got {force_set}")
+        return self._command(True, pos, quat, normal, f_set, vel_ff)
+
+    def _command(self, hybrid: bool, pos, quat, normal, f_set: float, vel_ff) -> CommandResult:
+        """One tick of the controller through the compiled :func:`kernel.command`; the
+        inputs' shapes are checked here, their values there."""
+        cp = _arr(pos, 3, "pos")
+        cq = _arr(quat, 4, "quat")
+        cn = _arr(normal, 3, "normal") if hybrid else cp
+        if vel_ff is None:
+            ff, n_ff = self._ff_none, 0
+        else:
+            ff = _arr(vel_ff, 0, "vel_ff")
+            n_ff = ff.shape[0]
+        status, dq, bits, pos_err, rot_err, f = _kernel.command(
+            hybrid, cp, cq, cn, f_set, ff, n_ff, self._q, self._pos, self._quat,
+            self._f_filt, self._dq_cmd, self._k_params, self._k_limits, self._k_chain,
+        )  # fmt: skip
+        if status:
+            if status != _kernel.NOT_PD:
+                self._reject(status, cp, cq, cn)
+            # cannot happen with damping > 0: the interpreted path's least squares
+            return self._command_reference(hybrid, cp, cq, cn, f_set, vel_ff)
+        p.setJointMotorControlArray(
+            self.robot.body,
+            self._arm,
+            p.VELOCITY_CONTROL,
+            targetVelocities=dq,
+            forces=self._forces,
+            physicsClientId=self._c,
+        )
+        self._dq_cmd = dq
+        self._flags = flags = _LIMIT_FLAGS[bits]
+        if hybrid:
+            return CommandResult(np.array(dq), flags, pos_err, rot_err, f, f >= 0.5 * f_set)
+        return CommandResult(np.array(dq), flags, pos_err, rot_err)
+
+    def _reject(self, status: int, cp, cq, cn) -> None:
+        """Raise the error :func:`kernel.command` reported for a target."""
+        if status == _kernel.BAD_POS:
+            raise ValueError(f"pos: expected finite values, got {cp.tolist()}")
+        if status == _kernel.BAD_QUAT:
+            raise ValueError(f"quat: expected a non-zero finite vector, got {cq.tolist()}")
+        if status == _kernel.BAD_NORMAL:
+            raise ValueError(f"normal: expected a non-zero finite vector, got {cn.tolist()}")
+        if status == _kernel.UNREACHABLE:
+            raise UnreachableError(cp, f"farther than {self._reach:.3f} m from the shoulder")
+        raise RuntimeError(f"controller kernel: unknown status {status}")
+
+    def _command_reference(self, hybrid: bool, pos, quat, normal, f_set, vel_ff):
+        """The same tick interpreted, from the reference functions of
+        :mod:`csa_cli.sim.controller` and pybullet's ``calculateJacobian`` (what
+        :func:`kernel.command` computes, up to a few ulp); the fallback when its
+        Cholesky factorisation fails, and the tests' reference."""
+        pos, quat = self._check_target(pos, quat)
         ff = None if vel_ff is None else _ff(vel_ff)
-        nx, ny, nz = n
-        fx, fy, fz = self._f_filt
-        f = fx * nx + fy * ny + fz * nz
         mp = self._pos
-        twist = hybrid_twist_f(self.config, mp, self._quat, pos, quat, n, f_set, f, ff)
+        if hybrid:
+            n = _unit_f(normal, 3, "normal")
+            nx, ny, nz = n
+            fx, fy, fz = self._f_filt
+            f = fx * nx + fy * ny + fz * nz
+            twist = hybrid_twist_f(self.config, mp, self._quat, pos, quat, n, f_set, f, ff)
+        else:
+            twist = pose_twist_f(self.config, mp, self._quat, pos, quat, ff)
         dq, flags = self._send(twist)
         ex, ey, ez = pos[0] - mp[0], pos[1] - mp[1], pos[2] - mp[2]
+        if not hybrid:
+            return CommandResult(
+                np.array(dq), flags, math.sqrt(ex * ex + ey * ey + ez * ez),
+                _angle(quat, self._quat),
+            )  # fmt: skip
         d = ex * nx + ey * ny + ez * nz
         ex, ey, ez = ex - d * nx, ey - d * ny, ez - d * nz
         return CommandResult(

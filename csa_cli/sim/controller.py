@@ -1,10 +1,12 @@
 """The robot's controller as pure functions: IK, hybrid force/position, limits.
 
-Nothing here calls pybullet; :class:`csa_cli.sim.cell.Cell` feeds it the measured state
-and sends its joint velocities. The public functions take and return numpy arrays; each
-has a ``*_f`` twin on plain float sequences (:func:`pose_twist_f`, :func:`hybrid_twist_f`,
-:func:`dls_velocity_f`, :meth:`JointLimiter.limit`) that the cell uses every tick: on
-vectors of 3-7 entries a numpy operation costs 1-10 us, the same arithmetic on floats a
+Nothing here calls pybullet. This is the reference implementation of the controller:
+every tick, :class:`csa_cli.sim.cell.Cell` runs the same arithmetic compiled in one call
+(:func:`csa_cli.sim.kernel.command`; tests compare the two), and falls back to these
+functions only if a factorisation fails. The public functions take and return numpy
+arrays; each has a ``*_f`` twin on plain float sequences (:func:`pose_twist_f`,
+:func:`hybrid_twist_f`, :func:`dls_velocity_f`, :meth:`JointLimiter.limit`): on vectors
+of 3-7 entries a numpy operation costs 1-10 us, the same arithmetic on floats a
 fraction of that. The array functions are thin wrappers of the float ones, so both
 compute the same numbers.
 
@@ -162,6 +164,8 @@ class LimitFlags:
 
 
 _EYE6 = np.eye(6)
+#: mu of the null-space projector in :func:`dls_velocity` (see there).
+NULL_DAMPING = 1e-3
 
 
 def rotvec_error(q_cmd, q_meas) -> np.ndarray:
@@ -303,7 +307,7 @@ def dls_velocity(
     twist: np.ndarray,
     damping: float,
     null: np.ndarray | None = None,
-    null_damping: float = 1e-3,
+    null_damping: float = NULL_DAMPING,
 ) -> np.ndarray:
     """Damped-least-squares joint velocity (7,) for ``twist`` (6,) with Jacobian (6, 7).
 
@@ -317,7 +321,9 @@ def dls_velocity(
     return np.array(dls_velocity_f(jac.tolist(), _floats(twist), damping, z, null_damping))
 
 
-def dls_velocity_f(rows, twist, damping: float, null=None, null_damping: float = 1e-3) -> tuple:
+def dls_velocity_f(
+    rows, twist, damping: float, null=None, null_damping: float = NULL_DAMPING
+) -> tuple:
     """:func:`dls_velocity` on plain floats: ``rows`` are the Jacobian's six rows (the
     first seven entries of each are used), ``twist`` 6 and ``null`` 7 floats; returns
     a 7-tuple.

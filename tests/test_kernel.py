@@ -1,0 +1,150 @@
+"""The compiled controller (csa_cli/sim/kernel.py) against its interpreted source and the
+reference functions of csa_cli/sim/controller.py."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from csa_cli.constants import PANDA_Q_MAX, PANDA_Q_MIN
+from csa_cli.sim import Cell, UnreachableError, get_tool, ik_solve
+from csa_cli.sim import kernel as K
+from csa_cli.sim import panda as sim_panda
+
+compiled = pytest.mark.skipif(
+    not hasattr(K.command, "py_func"), reason="numba JIT disabled: nothing compiled to compare"
+)
+
+
+def _same(a: tuple, b: tuple) -> bool:
+    """Bit-equal results (NaN force equal to NaN)."""
+    fa, fb = a[5], b[5]
+    return a[:5] == b[:5] and (fa == fb or (math.isnan(fa) and math.isnan(fb)))
+
+
+def _random_args(rng, params, limits, chain):
+    """Random states; a third of them close to their command (small, unlimited dq)."""
+    q = tuple(rng.uniform(PANDA_Q_MIN, PANDA_Q_MAX).tolist())
+    cp = rng.uniform(-0.4, 0.4, 3) + [0.4, 0.0, 0.4]
+    cq = rng.normal(size=4)
+    cq /= np.linalg.norm(cq)
+    near = rng.random() < 0.33
+    mp = cp + rng.normal(size=3) * (1e-5 if near else 0.3)
+    mq = cq + rng.normal(size=4) * (1e-5 if near else 1.0)
+    return (
+        bool(rng.integers(2)),
+        cp,
+        cq,
+        rng.normal(size=3),
+        float(rng.uniform(0, 0.01 if near else 30)),
+        rng.normal(size=6) * (1e-5 if near else 0.1),
+        int(rng.choice([0, 3, 6])),
+        q,
+        tuple(mp.tolist()),
+        tuple((mq / np.linalg.norm(mq)).tolist()),
+        tuple((rng.normal(size=3) * (1e-3 if near else 1.0)).tolist()),
+        tuple((rng.normal(size=7) * (0.0 if near else rng.choice([0.01, 1.0, 3.0]))).tolist()),
+        params,
+        limits,
+        chain,
+    )
+
+
+@compiled
+def test_compiled_kernel_is_bit_identical_to_its_source():
+    rng = np.random.default_rng(7)
+    with Cell.create("pad") as cell:
+        tables = (cell._k_params, cell._k_limits, cell._k_chain)
+    bits_seen = set()
+    n_ok = 0
+    for _ in range(2000):
+        args = _random_args(rng, *tables)
+        out = K.command(*args)
+        assert _same(out, K.command.py_func(*args))
+        if out[0] == K.OK:
+            n_ok += 1
+            bits_seen.add(out[2])
+        else:  # some random targets lie beyond the reach sphere
+            assert out[0] == K.UNREACHABLE
+    assert n_ok > 1500
+    # every limit and their combinations were exercised, and the untouched case
+    assert {0, K.ACCELERATION_BIT, K.VELOCITY_BIT | K.ACCELERATION_BIT} <= bits_seen
+    assert any(b & K.POSITION_BIT for b in bits_seen)
+
+
+def test_kernel_jacobian_matches_the_numpy_kinematics():
+    rng = np.random.default_rng(2)
+    for tool in ("gripper", "pad", "roller"):
+        rot, pos = sim_panda.tcp_transform(get_tool(tool))
+        chain = K.chain_table(sim_panda._arm_chain(), rot, pos)
+        for _ in range(20):
+            q = rng.uniform(PANDA_Q_MIN, PANDA_Q_MAX)
+            jac = np.empty((6, 7))
+            K.jacobian_into(tuple(q.tolist()), chain, jac)
+            np.testing.assert_allclose(jac, sim_panda.jacobian(q, rot, pos), rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("hybrid", [False, True])
+def test_kernel_command_matches_the_reference_path(hybrid):
+    """Along a real contact trajectory: the compiled tick and the interpreted one through
+    controller.py and pybullet's Jacobian agree to rounding; both set the same state."""
+    rng = np.random.default_rng(5)
+    with Cell.create("pad", (np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0.0]]),
+                             np.array([[0, 1, 2], [0, 2, 3]]))) as cell:  # fmt: skip
+        down = np.array([1.0, 0.0, 0.0, 0.0])
+        start = np.array([0.45, 0.0, 0.003])
+        cell.reset(ik_solve(cell, start, down))
+        n = np.array([0.0, 0.0, 1.0])
+        worst = 0.0
+        for k in range(600):
+            target = start + [0.05 * math.sin(k * 1e-2), 0.02 * k * 1e-3, 0.0]
+            ff = rng.normal(size=6) * 0.01
+            prev = cell._dq_cmd
+            if hybrid:
+                res = cell.command_hybrid(target, down, n, 10.0, ff)
+                cell._dq_cmd = prev
+                ref = cell._command_reference(True, target, down, n, 10.0, ff)
+            else:
+                res = cell.command_pose(target + [0, 0, 0.05], down, ff[:3])
+                cell._dq_cmd = prev
+                ref = cell._command_reference(False, target + [0, 0, 0.05], down, None, 0.0,
+                                              ff[:3])  # fmt: skip
+            worst = max(worst, float(np.abs(res.dq - ref.dq).max()))
+            assert res.limits == ref.limits
+            assert res.pos_error == pytest.approx(ref.pos_error, rel=1e-9, abs=1e-15)
+            assert res.rot_error == pytest.approx(ref.rot_error, rel=1e-6, abs=1e-7)
+            if hybrid:
+                assert res.force == pytest.approx(ref.force, rel=1e-12, abs=1e-12)
+                assert res.onloaded == ref.onloaded
+            cell.step()
+        assert worst < 1e-12
+
+
+def test_bad_targets_are_refused_with_the_field_named():
+    with Cell.create("pad") as cell:
+        s = cell.measure()
+        pos, quat = s.tcp_pos, s.tcp_quat
+        n = np.array([0.0, 0.0, 1.0])
+        with pytest.raises(ValueError, match="pos: expected finite"):
+            cell.command_pose([np.nan, 0.0, 0.5], quat)
+        with pytest.raises(ValueError, match="quat: expected a non-zero finite"):
+            cell.command_pose(pos, [0.0, 0.0, 0.0, 0.0])
+        with pytest.raises(ValueError, match="normal: expected a non-zero finite"):
+            cell.command_hybrid(pos, quat, [0.0, 0.0, 0.0], 5.0)
+        with pytest.raises(ValueError, match=r"pos: expected shape \(3,\)"):
+            cell.command_pose([0.1, 0.2], quat)
+        with pytest.raises(ValueError, match=r"vel_ff: expected shape \(3,\) or \(6,\)"):
+            cell.command_pose(pos, quat, [0.1, 0.2])
+        with pytest.raises(ValueError, match="force_set"):
+            cell.command_hybrid(pos, quat, n, -1.0)
+        with pytest.raises(UnreachableError, match="farther than"):
+            cell.command_pose([3.0, 0.0, 0.5], quat)
+        # nothing was sent: the previous command is still the reset's zero
+        assert cell._dq_cmd == (0.0,) * 7
+        # a target given as a list, a float32 array or a strided view works as an array
+        a = cell.command_pose(pos.tolist(), quat).dq
+        cell.reset(s.q)
+        b = cell.command_pose(np.repeat(pos, 2)[::2], quat.astype(np.float32).astype(float)).dq
+        np.testing.assert_array_equal(a, b)
