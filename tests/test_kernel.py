@@ -148,3 +148,50 @@ def test_bad_targets_are_refused_with_the_field_named():
         cell.reset(s.q)
         b = cell.command_pose(np.repeat(pos, 2)[::2], quat.astype(np.float32).astype(float)).dq
         np.testing.assert_array_equal(a, b)
+
+
+def test_quaternion_matrix_is_pybullets():
+    import pybullet as p
+
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        quat = rng.normal(size=4)
+        quat /= np.linalg.norm(quat)
+        mine = K.matrix_from_quat(*quat.tolist())
+        np.testing.assert_allclose(mine, p.getMatrixFromQuaternion(quat.tolist()), atol=1e-15)
+
+
+@compiled
+def test_compiled_sensor_is_bit_identical_to_its_source():
+    rng = np.random.default_rng(8)
+    with Cell.create("roller") as cell:
+        consts = cell._k_sensor
+    saturated = 0
+    for k in range(1000):
+        quat = rng.normal(size=4)
+        args = (
+            tuple((rng.normal(size=6) * 20).tolist()),
+            tuple((quat / np.linalg.norm(quat)).tolist()),
+            tuple((rng.normal(size=7) * 40).tolist()),
+            tuple(rng.normal(size=3).tolist()),
+            k % 50 == 0,
+            consts,
+        )
+        out = K.sensor(*args)
+        assert out == K.sensor.py_func(*args)
+        saturated += out[2]
+        if args[4]:
+            assert out[:2] == ((0.0,) * 6, (0.0,) * 3)
+    assert 0 < saturated < 1000  # both branches of the torque check were taken
+
+
+def test_free_tool_at_rest_reads_no_wrench():
+    """The sensor's weight compensation: a tool held still in free space reads ~0."""
+    for tool in ("pad", "roller", "gripper"):
+        with Cell.create(tool) as cell:
+            s = cell.measure()
+            for _ in range(300):
+                cell.command_pose(s.tcp_pos, s.tcp_quat)
+                state = cell.step()
+            np.testing.assert_allclose(state.wrench_world[:3], 0.0, atol=0.05)
+            np.testing.assert_allclose(cell._f_filt, state.wrench_world[:3], atol=0.05)

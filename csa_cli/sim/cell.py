@@ -54,8 +54,7 @@ still collides with work pieces and other parts, so an insertion meets the surfa
 from __future__ import annotations
 
 import math
-from dataclasses import FrozenInstanceError, dataclass
-from operator import le
+from dataclasses import FrozenInstanceError
 
 import numpy as np
 import pybullet as p
@@ -179,9 +178,8 @@ class CellState:
         return fx * nx + fy * ny + fz * nz
 
 
-@dataclass(frozen=True)
 class CommandResult:
-    """What one ``command_*`` call sent and why.
+    """What one ``command_*`` call sent and why (immutable).
 
     Attributes
     ----------
@@ -198,14 +196,43 @@ class CommandResult:
     onloaded : bool
         Hybrid: the measured normal force has reached half the set-point (the paper's
         force on-loading gate); False in free space.
+
+    ``dq`` may be given as a float sequence; it becomes an array when first read (a run
+    reads it rarely, and the loop makes one of these every tick).
     """
 
-    dq: np.ndarray
-    limits: LimitFlags
-    pos_error: float
-    rot_error: float
-    force: float = float("nan")
-    onloaded: bool = False
+    __slots__ = ("_dq", "limits", "pos_error", "rot_error", "force", "onloaded")
+
+    def __init__(self, dq, limits, pos_error, rot_error, force=float("nan"), onloaded=False):
+        setattr_ = object.__setattr__
+        setattr_(self, "_dq", dq)
+        setattr_(self, "limits", limits)
+        setattr_(self, "pos_error", pos_error)
+        setattr_(self, "rot_error", rot_error)
+        setattr_(self, "force", force)
+        setattr_(self, "onloaded", onloaded)
+
+    @property
+    def dq(self) -> np.ndarray:
+        """Joint velocity command (7,), rad/s (after limits)."""
+        a = self._dq
+        if not isinstance(a, np.ndarray):
+            a = np.array(a, dtype=float)
+            object.__setattr__(self, "_dq", a)
+        return a
+
+    def __setattr__(self, name, value):
+        raise FrozenInstanceError(f"cannot assign to field {name!r}")
+
+    def __delattr__(self, name):
+        raise FrozenInstanceError(f"cannot delete field {name!r}")
+
+    def __repr__(self) -> str:
+        return (
+            f"CommandResult(dq={self.dq!r}, limits={self.limits!r}, "
+            f"pos_error={self.pos_error!r}, rot_error={self.rot_error!r}, "
+            f"force={self.force!r}, onloaded={self.onloaded!r})"
+        )
 
 
 #: LimitFlags of the kernel's limit bits (velocity 1, acceleration 2, position 4).
@@ -320,9 +347,6 @@ class Cell:
         self.dt = world.dt
         self._c = world.client
         self._tcp_rot, self._tcp_pos = _panda.tcp_transform(tool, tcp_pos)
-        self._tcp_rot_t_rows = self._tcp_rot.T.reshape(-1).tolist()
-        self._com_tcp = (self._tcp_rot.T @ tool.com).tolist()
-        self._ofs_tcp = (self._tcp_rot.T @ self._tcp_pos).tolist()
         self._reach = _panda.reach_radius(self._tcp_pos)
         self._read_joints = [*robot.arm, robot.flange_joint]
         if robot.spring is not None:
@@ -331,13 +355,21 @@ class Cell:
         self._arm = list(robot.arm)
         self._dof_zero = [0.0] * robot.n_dof
         self._arm_dof = list(robot.dof_of_arm)
-        self._weight_z = float(tool.mass * GRAVITY[2])
-        self._tau_sat = (TORQUE_SATURATION * PANDA_TAU_MAX).tolist()
         self._forces = PANDA_TAU_MAX.tolist()
         self._k_null_home = config.k_null * config.q_home
         self._limiter = JointLimiter(config, world.dt)
         fc = config.force_filter_hz
-        self._alpha = 1.0 - math.exp(-2.0 * math.pi * fc * world.dt) if fc > 0 else 1.0
+        alpha = 1.0 - math.exp(-2.0 * math.pi * fc * world.dt) if fc > 0 else 1.0
+        # the F/T read-out's constants (kernel.SENSOR_CONSTS): TCP rotation (transposed,
+        # row-major), the tool's centre of mass and the TCP (TCP frame), its weight
+        self._k_sensor = np.array(
+            [
+                *self._tcp_rot.T.reshape(-1), *(self._tcp_rot.T @ tool.com),
+                *(self._tcp_rot.T @ self._tcp_pos), float(tool.mass * GRAVITY[2]), alpha,
+                *(TORQUE_SATURATION * PANDA_TAU_MAX),
+            ],
+            dtype=np.float64,
+        )  # fmt: skip
         self._f_filt = (0.0, 0.0, 0.0)
         self._rivets: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
         self._grasp: tuple[int, int] | None = None  # (constraint id, body)
@@ -607,60 +639,18 @@ class Cell:
         q, dq, _, taus = zip(*js[:7], strict=True)
         if r.spring is not None:
             self._spring_state = js[8][:2]
-        if self._tick > 0:
-            wrench = self._wrench(p.getMatrixFromQuaternion(ls[5]), js[7][2])
-        else:  # no step since the reset: the reaction pybullet holds is the old run's
-            wrench = (0.0,) * 6
+        # the wrench, the force filter and the torque check (kernel.sensor); on the first
+        # read after a reset the reaction pybullet holds is the old run's: zero instead
+        wrench, self._f_filt, saturated = _kernel.sensor(
+            js[7][2], ls[5], taus, self._f_filt, self._tick == 0, self._k_sensor
+        )
         flags = self._flags
-        if any(map(le, self._tau_sat, map(abs, taus))):
+        if saturated:
             flags = LimitFlags(flags.velocity, flags.acceleration, flags.position, True)
-        a = self._alpha
-        if a < 1.0 and self._tick > 0:
-            fx, fy, fz = self._f_filt
-            self._f_filt = (
-                fx + a * (wrench[0] - fx),
-                fy + a * (wrench[1] - fy),
-                fz + a * (wrench[2] - fz),
-            )
-        else:
-            self._f_filt = wrench[:3]
         self._q, self._pos, self._quat = q, ls[4], ls[5]
         self._state = CellState(
             self._tick * self.dt, q, dq, taus, ls[4], ls[5], ls[6] + ls[7], wrench, flags
         )
-
-    def _wrench(self, m, react) -> tuple[float, ...]:
-        """External wrench on the tool from the flange joint's reaction, plain floats.
-
-        ``react`` is the wrench of link 7 on the flange subtree, flange frame, about the
-        flange origin; ``m`` the TCP rotation (row-major 9-tuple). Statics:
-        reaction + weight + external = 0. Floats, not numpy: ~10x faster at this size.
-        """
-        t = self._tcp_rot_t_rows
-        fx, fy, fz, mx, my, mz = react
-        # flange frame -> TCP frame -> world: R_flange = R_tcp T^T
-        ax = t[0] * fx + t[1] * fy + t[2] * fz
-        ay = t[3] * fx + t[4] * fy + t[5] * fz
-        az = t[6] * fx + t[7] * fy + t[8] * fz
-        bx = t[0] * mx + t[1] * my + t[2] * mz
-        by = t[3] * mx + t[4] * my + t[5] * mz
-        bz = t[6] * mx + t[7] * my + t[8] * mz
-        wz = self._weight_z  # weight = (0, 0, wz)
-        f0 = -(m[0] * ax + m[1] * ay + m[2] * az)
-        f1 = -(m[3] * ax + m[4] * ay + m[5] * az)
-        f2 = -(m[6] * ax + m[7] * ay + m[8] * az) - wz
-        cx, cy, cz = self._com_tcp  # flange->COM, TCP frame
-        ox, oy, oz = self._ofs_tcp  # flange->TCP, TCP frame
-        c0 = m[0] * cx + m[1] * cy + m[2] * cz
-        c1 = m[3] * cx + m[4] * cy + m[5] * cz
-        o0 = m[0] * ox + m[1] * oy + m[2] * oz
-        o1 = m[3] * ox + m[4] * oy + m[5] * oz
-        o2 = m[6] * ox + m[7] * oy + m[8] * oz
-        # torque about the flange origin minus COM x weight, then moved to the TCP
-        t0 = -(m[0] * bx + m[1] * by + m[2] * bz) - c1 * wz - (o1 * f2 - o2 * f1)
-        t1 = -(m[3] * bx + m[4] * by + m[5] * bz) + c0 * wz - (o2 * f0 - o0 * f2)
-        t2 = -(m[6] * bx + m[7] * by + m[8] * bz) - (o0 * f1 - o1 * f0)
-        return f0, f1, f2, t0, t1, t2
 
     def _jacobian(self, q: np.ndarray) -> np.ndarray:
         """TCP Jacobian (6, 7) of the arm joints at ``q`` (pybullet calculateJacobian)."""
@@ -793,8 +783,8 @@ class Cell:
         self._dq_cmd = dq
         self._flags = flags = _LIMIT_FLAGS[bits]
         if hybrid:
-            return CommandResult(np.array(dq), flags, pos_err, rot_err, f, f >= 0.5 * f_set)
-        return CommandResult(np.array(dq), flags, pos_err, rot_err)
+            return CommandResult(dq, flags, pos_err, rot_err, f, f >= 0.5 * f_set)
+        return CommandResult(dq, flags, pos_err, rot_err)
 
     def _reject(self, status: int, cp, cq, cn) -> None:
         """Raise the error :func:`kernel.command` reported for a target."""

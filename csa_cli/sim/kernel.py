@@ -385,7 +385,110 @@ def command(hybrid, cp, cq, cn, f_set, ff, n_ff, q, mp, mq, f_filt, prev, params
     return OK, out, bits, pos_error, rot_error, force
 
 
+#: Names of ``consts`` entries of :func:`sensor`, in order (the rows of the TCP
+#: rotation transposed, the tool's centre of mass and the TCP in the TCP frame, the
+#: tool's weight along z, the force filter's alpha, the torque-saturation levels).
+SENSOR_CONSTS = (
+    *(f"tcp_rot_t{i}" for i in range(9)), "com_x", "com_y", "com_z", "ofs_x", "ofs_y",
+    "ofs_z", "weight_z", "alpha", *(f"tau_sat{i}" for i in range(7)),
+)  # fmt: skip
+_ALPHA = 16
+_TAU_SAT = 17
+
+
+@register_jitable
+def matrix_from_quat(x, y, z, w):
+    """Rotation matrix (row-major 9-tuple) of a quaternion [x, y, z, w], as Bullet's
+    ``btMatrix3x3::setRotation`` (pybullet's ``getMatrixFromQuaternion``) computes it."""
+    s = 2.0 / (x * x + y * y + z * z + w * w)
+    xs, ys, zs = x * s, y * s, z * s
+    wx, wy, wz = w * xs, w * ys, w * zs
+    xx, xy, xz = x * xs, x * ys, x * zs
+    yy, yz, zz = y * ys, y * zs, z * zs
+    return (
+        1.0 - (yy + zz), xy - wz, xz + wy,
+        xy + wz, 1.0 - (xx + zz), yz - wx,
+        xz - wy, yz + wx, 1.0 - (xx + yy),
+    )  # fmt: skip
+
+
+def sensor(react, quat, taus, f_filt, first, consts):
+    """The F/T read-out of one tick: external wrench on the tool, filtered force, torque
+    saturation.
+
+    Parameters
+    ----------
+    react : tuple of 6 floats
+        Reaction wrench of link 7 on the flange subtree (pybullet's joint sensor), flange
+        frame, about the flange origin.
+    quat : tuple of 4 floats
+        TCP orientation [x, y, z, w].
+    taus : tuple of 7 floats
+        Arm motor torques, N m.
+    f_filt : tuple of 3 floats
+        The force filter's previous output.
+    first : bool
+        No step since the reset: the reaction pybullet holds is the old run's (the
+        wrench reads zero, the filter restarts).
+    consts : array
+        See :data:`SENSOR_CONSTS`.
+
+    Returns
+    -------
+    wrench : tuple of 6 floats
+        External wrench on the tool [F (N); torque about the TCP (N m)], world axes,
+        weight compensated (statics: reaction + weight + external = 0).
+    f_filt : tuple of 3 floats
+        The low-passed force (the wrench's force when ``alpha`` is 1 or on ``first``).
+    saturated : bool
+        A motor torque reached its saturation level.
+    """
+    saturated = False
+    for i in range(7):
+        if abs(taus[i]) >= consts[_TAU_SAT + i]:
+            saturated = True
+    if first:
+        zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        return zero, (0.0, 0.0, 0.0), saturated
+    m = matrix_from_quat(quat[0], quat[1], quat[2], quat[3])
+    t = consts
+    fx, fy, fz, mx, my, mz = react[0], react[1], react[2], react[3], react[4], react[5]
+    # flange frame -> TCP frame -> world: R_flange = R_tcp T^T
+    ax = t[0] * fx + t[1] * fy + t[2] * fz
+    ay = t[3] * fx + t[4] * fy + t[5] * fz
+    az = t[6] * fx + t[7] * fy + t[8] * fz
+    bx = t[0] * mx + t[1] * my + t[2] * mz
+    by = t[3] * mx + t[4] * my + t[5] * mz
+    bz = t[6] * mx + t[7] * my + t[8] * mz
+    wz = t[15]  # weight = (0, 0, wz)
+    f0 = -(m[0] * ax + m[1] * ay + m[2] * az)
+    f1 = -(m[3] * ax + m[4] * ay + m[5] * az)
+    f2 = -(m[6] * ax + m[7] * ay + m[8] * az) - wz
+    cx, cy, cz = t[9], t[10], t[11]  # flange->COM, TCP frame
+    ox, oy, oz = t[12], t[13], t[14]  # flange->TCP, TCP frame
+    c0 = m[0] * cx + m[1] * cy + m[2] * cz
+    c1 = m[3] * cx + m[4] * cy + m[5] * cz
+    o0 = m[0] * ox + m[1] * oy + m[2] * oz
+    o1 = m[3] * ox + m[4] * oy + m[5] * oz
+    o2 = m[6] * ox + m[7] * oy + m[8] * oz
+    # torque about the flange origin minus COM x weight, then moved to the TCP
+    t0 = -(m[0] * bx + m[1] * by + m[2] * bz) - c1 * wz - (o1 * f2 - o2 * f1)
+    t1 = -(m[3] * bx + m[4] * by + m[5] * bz) + c0 * wz - (o2 * f0 - o0 * f2)
+    t2 = -(m[6] * bx + m[7] * by + m[8] * bz) - (o0 * f1 - o1 * f0)
+    a = consts[_ALPHA]
+    if a < 1.0:
+        gx, gy, gz = f_filt[0], f_filt[1], f_filt[2]
+        filt = (gx + a * (f0 - gx), gy + a * (f1 - gy), gz + a * (f2 - gz))
+    else:
+        filt = (f0, f1, f2)
+    return (f0, f1, f2, t0, t1, t2), filt, saturated
+
+
 if njit is not None:
     command = njit(cache=True, nogil=True, error_model="numpy")(command)
+    sensor = njit(cache=True, nogil=True, error_model="numpy")(sensor)
 
-__all__ = ["LIMIT_ROWS", "PARAMS", "chain_table", "command", "jacobian_into"]
+__all__ = [
+    "LIMIT_ROWS", "PARAMS", "SENSOR_CONSTS", "chain_table", "command", "jacobian_into",
+    "matrix_from_quat", "sensor",
+]  # fmt: skip
