@@ -143,46 +143,70 @@ def test_bad_targets_are_refused_with_the_field_named():
             cell.command_pose([3.0, 0.0, 0.5], quat)
         # nothing was sent: the previous command is still the reset's zero
         assert cell._dq_cmd == (0.0,) * 7
-        # a target given as a list, a float32 array or a strided view works as an array
-        a = cell.command_pose(pos.tolist(), quat).dq
+        # a target given as a list, a tuple or a strided view works as an array does
+        a = cell.command_pose(pos.tolist(), tuple(quat.tolist())).dq
         cell.reset(s.q)
-        b = cell.command_pose(np.repeat(pos, 2)[::2], quat.astype(np.float32).astype(float)).dq
+        b = cell.command_pose(np.repeat(pos, 2)[::2], quat).dq
         np.testing.assert_array_equal(a, b)
 
 
-def test_quaternion_matrix_is_pybullets():
-    import pybullet as p
-
-    rng = np.random.default_rng(4)
-    for _ in range(200):
-        quat = rng.normal(size=4)
-        quat /= np.linalg.norm(quat)
-        mine = K.matrix_from_quat(*quat.tolist())
-        np.testing.assert_allclose(mine, p.getMatrixFromQuaternion(quat.tolist()), atol=1e-15)
-
-
 @compiled
-def test_compiled_sensor_is_bit_identical_to_its_source():
+def test_compiled_state_is_bit_identical_to_its_source():
     rng = np.random.default_rng(8)
     with Cell.create("roller") as cell:
-        consts = cell._k_sensor
+        consts, chain = cell._k_sensor, cell._k_chain
     saturated = 0
     for k in range(1000):
-        quat = rng.normal(size=4)
         args = (
+            tuple(rng.uniform(PANDA_Q_MIN, PANDA_Q_MAX).tolist()),
+            tuple(rng.normal(size=7).tolist()),
             tuple((rng.normal(size=6) * 20).tolist()),
-            tuple((quat / np.linalg.norm(quat)).tolist()),
             tuple((rng.normal(size=7) * 40).tolist()),
             tuple(rng.normal(size=3).tolist()),
             k % 50 == 0,
             consts,
+            chain,
         )
-        out = K.sensor(*args)
-        assert out == K.sensor.py_func(*args)
-        saturated += out[2]
-        if args[4]:
-            assert out[:2] == ((0.0,) * 6, (0.0,) * 3)
+        out = K.state(*args)
+        assert out == K.state.py_func(*args)
+        saturated += out[5]
+        if args[5]:
+            assert out[3:5] == ((0.0,) * 6, (0.0,) * 3)
     assert 0 < saturated < 1000  # both branches of the torque check were taken
+
+
+def test_quaternion_of_a_rotation_is_the_core_ones():
+    from csa_cli.core.frames import matrix_from_quat, quat_from_matrix
+
+    rng = np.random.default_rng(9)
+    for _ in range(500):
+        quat = rng.normal(size=4)
+        quat[rng.integers(4)] *= rng.choice([1.0, 1e-6])  # near each branch's edge too
+        r = matrix_from_quat(quat / np.linalg.norm(quat))
+        np.testing.assert_allclose(K.quat_from_rot(r), quat_from_matrix(r), rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("tool", ["gripper", "pad", "roller"])
+def test_measured_tcp_pose_and_twist_are_pybullets(tool):
+    """The state's TCP pose and twist (kinematics of the measured joints) are what
+    pybullet's getLinkState says of the simulated TCP link, moving and in contact."""
+    import pybullet as p
+
+    rng = np.random.default_rng(11)
+    with Cell.create(tool) as cell:
+        s = cell.measure()
+        for k in range(400):
+            target = s.tcp_pos + 0.05 * np.array([math.sin(k / 60), math.cos(k / 80) - 1, 0.0])
+            cell.command_pose(target, s.tcp_quat, rng.normal(size=3) * 0.01)
+            state = cell.step()
+            if k % 20:
+                continue
+            ls = p.getLinkState(cell.robot.body, cell.robot.tcp_link, computeLinkVelocity=1,
+                                computeForwardKinematics=1, physicsClientId=cell._c)  # fmt: skip
+            np.testing.assert_allclose(state.tcp_pos, ls[4], atol=1e-7)
+            assert abs(float(state.tcp_quat @ np.asarray(ls[5]))) == pytest.approx(1.0, abs=1e-7)
+            assert state.tcp_quat[3] >= 0.0
+            np.testing.assert_allclose(state.tcp_vel, np.r_[ls[6], ls[7]], atol=1e-6)
 
 
 def test_free_tool_at_rest_reads_no_wrench():

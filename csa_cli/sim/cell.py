@@ -23,10 +23,10 @@ removed. A free tool at rest therefore reads about zero; accelerating it reads i
 inertia (``m a``, about 1 N for 1 kg at 1 m/s^2). Pressing on a surface with outward
 normal ``n`` reads ``wrench_world[:3] @ n > 0`` (:meth:`CellState.normal_force`).
 
-Per tick the cell makes four pybullet calls: ``setJointMotorControlArray`` (in
-``command_*``), ``stepSimulation``, ``getJointStates`` and ``getLinkState`` (in
-:meth:`Cell.step`), plus one ``setJointMotorControlArray(TORQUE_CONTROL)`` for the
-spring of the pad or roller (see :mod:`csa_cli.sim.tools`). Joints are driven in
+Per tick the cell makes three pybullet calls: ``setJointMotorControlArray`` (in
+``command_*``), ``stepSimulation`` and ``getJointStates`` (in :meth:`Cell.step`),
+plus one ``setJointMotorControlArray(TORQUE_CONTROL)`` for the spring of the pad or
+roller (see :mod:`csa_cli.sim.tools`). Joints are driven in
 ``VELOCITY_CONTROL`` with the motor force capped at ``PANDA_TAU_MAX``. The admittance
 law reads the contact force through a first-order low-pass
 (``ControllerConfig.force_filter_hz``); ``CommandResult.force`` is that filtered value,
@@ -34,9 +34,12 @@ law reads the contact force through a first-order low-pass
 controller (:func:`csa_cli.sim.kernel.command`: twist, the TCP Jacobian from the
 Panda's kinematic chain, damped least squares, limits), which computes what the
 reference functions of :mod:`csa_cli.sim.controller` compute (tests compare them);
-the read-out runs on plain floats: pybullet returns tuples, and small numpy arrays cost
-more than the arithmetic on them; a :class:`CellState` turns its fields into arrays
-only when they are read.
+the read-out is one call of :func:`csa_cli.sim.kernel.state`: the TCP pose and twist
+are the forward kinematics of the measured joints (as the Panda's own ``O_T_EE``;
+they match pybullet's TCP link to 1e-7 m, where ``getLinkState`` rounds to single
+precision), then the wrench and the filter. Values stay plain floats: pybullet
+returns tuples, and small numpy arrays cost more than the arithmetic on them; a
+:class:`CellState` turns its fields into arrays only when they are read.
 
 Limits: every command passes :class:`csa_cli.sim.controller.JointLimiter` (velocity,
 acceleration, position); ``CellState.limits`` and ``CommandResult.limits`` say which
@@ -631,26 +634,22 @@ class Cell:
         return self._state
 
     def _read(self) -> None:
-        c, r = self._c, self.robot
-        js = p.getJointStates(r.body, self._read_joints, physicsClientId=c)
-        ls = p.getLinkState(
-            r.body, r.tcp_link, computeLinkVelocity=1, computeForwardKinematics=1, physicsClientId=c
-        )
+        r = self.robot
+        js = p.getJointStates(r.body, self._read_joints, physicsClientId=self._c)
         q, dq, _, taus = zip(*js[:7], strict=True)
         if r.spring is not None:
             self._spring_state = js[8][:2]
-        # the wrench, the force filter and the torque check (kernel.sensor); on the first
-        # read after a reset the reaction pybullet holds is the old run's: zero instead
-        wrench, self._f_filt, saturated = _kernel.sensor(
-            js[7][2], ls[5], taus, self._f_filt, self._tick == 0, self._k_sensor
+        # TCP pose and twist from the measured joints, the wrench, the force filter and
+        # the torque check (kernel.state); on the first read after a reset the reaction
+        # pybullet holds is the old run's: zero instead
+        pos, quat, vel, wrench, self._f_filt, saturated = _kernel.state(
+            q, dq, js[7][2], taus, self._f_filt, self._tick == 0, self._k_sensor, self._k_chain
         )
         flags = self._flags
         if saturated:
             flags = LimitFlags(flags.velocity, flags.acceleration, flags.position, True)
-        self._q, self._pos, self._quat = q, ls[4], ls[5]
-        self._state = CellState(
-            self._tick * self.dt, q, dq, taus, ls[4], ls[5], ls[6] + ls[7], wrench, flags
-        )
+        self._q, self._pos, self._quat = q, pos, quat
+        self._state = CellState(self._tick * self.dt, q, dq, taus, pos, quat, vel, wrench, flags)
 
     def _jacobian(self, q: np.ndarray) -> np.ndarray:
         """TCP Jacobian (6, 7) of the arm joints at ``q`` (pybullet calculateJacobian)."""

@@ -107,9 +107,12 @@ def _rotvec_error(x1, y1, z1, w1, x2, y2, z2, w2):
 
 
 @register_jitable
-def jacobian_into(q, chain, jac):
-    """The TCP Jacobian (6, 7) at ``q`` (7 floats) into ``jac``: rows [v; w], world
-    frame; column i = [z_i x (p_tcp - o_i); z_i] for joint i's axis z_i and origin o_i."""
+def kinematics_into(q, chain, jac, rot):
+    """Forward kinematics and Jacobian of the TCP at ``q`` (7 floats): fills ``jac``
+    (6, 7; rows [v; w], world frame; column i = [z_i x (p_tcp - o_i); z_i] for joint
+    i's axis z_i and origin o_i) and ``rot`` (3, 3; columns the TCP axes, world frame);
+    returns the TCP position (3 floats, m). The same chain as :func:`panda.fk` and
+    :func:`panda.jacobian`."""
     r = np.eye(3)
     t = np.empty((3, 3))
     pos = np.zeros(3)
@@ -140,6 +143,8 @@ def jacobian_into(q, chain, jac):
     tip = np.empty(3)
     for a in range(3):
         tip[a] = pos[a] + (r[a, 0] * c[9] + r[a, 1] * c[10] + r[a, 2] * c[11])
+        for b in range(3):  # the TCP's rotation: R_flange R_tcp
+            rot[a, b] = r[a, 0] * c[b] + r[a, 1] * c[3 + b] + r[a, 2] * c[6 + b]
     for i in range(7):
         zx, zy, zz = axes[i, 0], axes[i, 1], axes[i, 2]
         dx, dy, dz = tip[0] - origins[i, 0], tip[1] - origins[i, 1], tip[2] - origins[i, 2]
@@ -149,6 +154,57 @@ def jacobian_into(q, chain, jac):
         jac[3, i] = zx
         jac[4, i] = zy
         jac[5, i] = zz
+    return tip[0], tip[1], tip[2]
+
+
+@register_jitable
+def jacobian_into(q, chain, jac):
+    """The TCP Jacobian (6, 7) at ``q`` into ``jac`` (see :func:`kinematics_into`)."""
+    kinematics_into(q, chain, jac, np.empty((3, 3)))
+
+
+@register_jitable
+def quat_from_rot(r):
+    """Unit quaternion [x, y, z, w] of a rotation matrix (3, 3), w >= 0, as
+    :func:`csa_cli.core.frames.quat_from_matrix` computes it (Shepperd's method)."""
+    tr = r[0, 0] + r[1, 1] + r[2, 2]
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        x, y, z, w = (
+            (r[2, 1] - r[1, 2]) / s,
+            (r[0, 2] - r[2, 0]) / s,
+            (r[1, 0] - r[0, 1]) / s,
+            s / 4,
+        )
+    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+        x, y, z, w = (
+            s / 4,
+            (r[0, 1] + r[1, 0]) / s,
+            (r[0, 2] + r[2, 0]) / s,
+            (r[2, 1] - r[1, 2]) / s,
+        )
+    elif r[1, 1] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+        x, y, z, w = (
+            (r[0, 1] + r[1, 0]) / s,
+            s / 4,
+            (r[1, 2] + r[2, 1]) / s,
+            (r[0, 2] - r[2, 0]) / s,
+        )
+    else:
+        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+        x, y, z, w = (
+            (r[0, 2] + r[2, 0]) / s,
+            (r[1, 2] + r[2, 1]) / s,
+            s / 4,
+            (r[1, 0] - r[0, 1]) / s,
+        )
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    return x, y, z, w
 
 
 @register_jitable
@@ -385,7 +441,7 @@ def command(hybrid, cp, cq, cn, f_set, ff, n_ff, q, mp, mq, f_filt, prev, params
     return OK, out, bits, pos_error, rot_error, force
 
 
-#: Names of ``consts`` entries of :func:`sensor`, in order (the rows of the TCP
+#: Names of ``consts`` entries of :func:`state`, in order (the rows of the TCP
 #: rotation transposed, the tool's centre of mass and the TCP in the TCP frame, the
 #: tool's weight along z, the force filter's alpha, the torque-saturation levels).
 SENSOR_CONSTS = (
@@ -396,35 +452,18 @@ _ALPHA = 16
 _TAU_SAT = 17
 
 
-@register_jitable
-def matrix_from_quat(x, y, z, w):
-    """Rotation matrix (row-major 9-tuple) of a quaternion [x, y, z, w], as Bullet's
-    ``btMatrix3x3::setRotation`` (pybullet's ``getMatrixFromQuaternion``) computes it."""
-    s = 2.0 / (x * x + y * y + z * z + w * w)
-    xs, ys, zs = x * s, y * s, z * s
-    wx, wy, wz = w * xs, w * ys, w * zs
-    xx, xy, xz = x * xs, x * ys, x * zs
-    yy, yz, zz = y * ys, y * zs, z * zs
-    return (
-        1.0 - (yy + zz), xy - wz, xz + wy,
-        xy + wz, 1.0 - (xx + zz), yz - wx,
-        xz - wy, yz + wx, 1.0 - (xx + yy),
-    )  # fmt: skip
-
-
-def sensor(react, quat, taus, f_filt, first, consts):
-    """The F/T read-out of one tick: external wrench on the tool, filtered force, torque
-    saturation.
+def state(q, dq, react, taus, f_filt, first, consts, chain):
+    """The measured state of one tick from pybullet's joint states: the TCP pose and
+    twist (forward kinematics of the measured joints, as the Panda's own ``O_T_EE``),
+    the F/T read-out (external wrench on the tool, filtered force) and the torque check.
 
     Parameters
     ----------
+    q, dq, taus : tuples of 7 floats
+        Arm joint angles (rad), velocities (rad/s), motor torques (N m).
     react : tuple of 6 floats
         Reaction wrench of link 7 on the flange subtree (pybullet's joint sensor), flange
         frame, about the flange origin.
-    quat : tuple of 4 floats
-        TCP orientation [x, y, z, w].
-    taus : tuple of 7 floats
-        Arm motor torques, N m.
     f_filt : tuple of 3 floats
         The force filter's previous output.
     first : bool
@@ -432,9 +471,13 @@ def sensor(react, quat, taus, f_filt, first, consts):
         wrench reads zero, the filter restarts).
     consts : array
         See :data:`SENSOR_CONSTS`.
+    chain : array
+        See :func:`chain_table`.
 
     Returns
     -------
+    tcp_pos, tcp_quat, tcp_vel : tuples of 3, 4, 6 floats
+        TCP position (m), orientation [x, y, z, w] (w >= 0), twist [v; w] (J dq).
     wrench : tuple of 6 floats
         External wrench on the tool [F (N); torque about the TCP (N m)], world axes,
         weight compensated (statics: reaction + weight + external = 0).
@@ -443,14 +486,25 @@ def sensor(react, quat, taus, f_filt, first, consts):
     saturated : bool
         A motor torque reached its saturation level.
     """
+    jac = np.empty((6, 7))
+    m3 = np.empty((3, 3))
+    px, py, pz = kinematics_into(q, chain, jac, m3)
+    qx, qy, qz, qw = quat_from_rot(m3)
+    v = np.empty(6)
+    for i in range(6):
+        s = jac[i, 0] * dq[0]
+        for k in range(1, 7):
+            s = s + jac[i, k] * dq[k]
+        v[i] = s
+    vel = (v[0], v[1], v[2], v[3], v[4], v[5])
     saturated = False
     for i in range(7):
         if abs(taus[i]) >= consts[_TAU_SAT + i]:
             saturated = True
     if first:
         zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        return zero, (0.0, 0.0, 0.0), saturated
-    m = matrix_from_quat(quat[0], quat[1], quat[2], quat[3])
+        return (px, py, pz), (qx, qy, qz, qw), vel, zero, (0.0, 0.0, 0.0), saturated
+    m = (m3[0, 0], m3[0, 1], m3[0, 2], m3[1, 0], m3[1, 1], m3[1, 2], m3[2, 0], m3[2, 1], m3[2, 2])
     t = consts
     fx, fy, fz, mx, my, mz = react[0], react[1], react[2], react[3], react[4], react[5]
     # flange frame -> TCP frame -> world: R_flange = R_tcp T^T
@@ -481,14 +535,15 @@ def sensor(react, quat, taus, f_filt, first, consts):
         filt = (gx + a * (f0 - gx), gy + a * (f1 - gy), gz + a * (f2 - gz))
     else:
         filt = (f0, f1, f2)
-    return (f0, f1, f2, t0, t1, t2), filt, saturated
+    wrench = (f0, f1, f2, t0, t1, t2)
+    return (px, py, pz), (qx, qy, qz, qw), vel, wrench, filt, saturated
 
 
 if njit is not None:
     command = njit(cache=True, nogil=True, error_model="numpy")(command)
-    sensor = njit(cache=True, nogil=True, error_model="numpy")(sensor)
+    state = njit(cache=True, nogil=True, error_model="numpy")(state)
 
 __all__ = [
     "LIMIT_ROWS", "PARAMS", "SENSOR_CONSTS", "chain_table", "command", "jacobian_into",
-    "matrix_from_quat", "sensor",
+    "kinematics_into", "quat_from_rot", "state",
 ]  # fmt: skip

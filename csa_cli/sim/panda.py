@@ -5,8 +5,10 @@ flange link ``panda_link8``), re-assembled at load time with
 
 * the hand, fingers and grasp target removed and one tool of :mod:`csa_cli.sim.tools`
   mounted on the flange instead (the gripper tool puts a simplified hand back);
-* a massless ``csa_tcp`` link at the tool's TCP, so one ``getLinkState`` gives the TCP
-  pose and velocity and one ``calculateJacobian`` the TCP Jacobian;
+* a massless ``csa_tcp`` link at the tool's TCP: pybullet's own view of the TCP (the
+  cell computes the TCP pose, twist and Jacobian from the kinematic chain in
+  :mod:`csa_cli.sim.kernel`; tests check them against this link's ``getLinkState``
+  and ``calculateJacobian``);
 * the arm links' collision meshes dropped (only the tool collides, see
   :mod:`csa_cli.sim.world`); ``arm_collision=True`` keeps them;
 * mesh paths made absolute, so the assembled file can live in a temporary directory.
