@@ -315,12 +315,18 @@ class CorrectiveRun:
                     pacer = Pacer(self.task.control_rate)
                 lateness = math.nan
                 n_watch = 0
+                # the loop's attribute look-ups, once
+                dt, until, progress = self.dt, self.opts.until, self.opts.progress
+                read_input, write_input, tick = source.read, writer.write, ex.tick
+                command_hybrid, command_pose = cell.command_hybrid, cell.command_pose
+                physics_step, read_state = cell.physics_step, cell.read
+                surface = self.surface
                 while not ex.done:
-                    t = k * self.dt
+                    t = k * dt
                     if t > t_max:
                         outcome.status = "timeout"
                         break
-                    if self.opts.until is not None and t >= self.opts.until:
+                    if until is not None and t >= until:
                         outcome.status = "cut"
                         break
                     if expert is not None:
@@ -329,8 +335,8 @@ class CorrectiveRun:
                     if pacer is not None:
                         lateness = pacer.wait()
                     c0 = clock()
-                    sample = source.read(t)
-                    writer.write(t, sample.axes, sample.buttons)
+                    sample = read_input(t)
+                    write_input(t, sample.axes, sample.buttons)
                     hold = False
                     if pacer is not None:
                         hold = source.paused
@@ -339,7 +345,7 @@ class CorrectiveRun:
                                 logger.event(t, "watchdog", source.events[n_watch])
                             n_watch += 1
                     c1 = clock()
-                    cmd = ex.tick(sample.axes, f_meas, hold)
+                    cmd = tick(sample.axes, f_meas, hold)
                     c2 = clock()
                     for ev in cmd.events:
                         tool_on = apply_task_event(cell, scorer, ev, tool_on)
@@ -347,11 +353,11 @@ class CorrectiveRun:
                             logger.event(t, "task_event", {"event": ev, "segment": cmd.segment})
                     try:
                         if cmd.mode == "surface":
-                            res = cell.command_hybrid(cmd.position, cmd.orientation, cmd.normal,
-                                                      cmd.force_setpoint, cmd.velocity)  # fmt: skip
+                            res = command_hybrid(cmd.position, cmd.orientation, cmd.normal,
+                                                 cmd.force_setpoint, cmd.velocity)  # fmt: skip
                             last_normal = cmd.normal
                         else:
-                            res = cell.command_pose(cmd.position, cmd.orientation, cmd.velocity)
+                            res = command_pose(cmd.position, cmd.orientation, cmd.velocity)
                     except UnreachableError as exc:
                         raise ExecutionError(
                             str(self.model.path),
@@ -359,14 +365,14 @@ class CorrectiveRun:
                             f"unreachable ({exc.reason if hasattr(exc, 'reason') else exc})",
                         ) from None
                     c3 = clock()
-                    cell.physics_step()
+                    physics_step()
                     c4 = clock()
-                    state = cell.read()
+                    state = read_state()
                     f_meas = state.normal_force(last_normal)
                     flags = cmd.flags | (LIMIT_ACTIVE if res.limits.any else 0)
                     contact = f_meas > CONTACT_FORCE
                     if scorer is not None and cmd.mode == "surface" and k % SCORE_EVERY == 0:
-                        uv_seed = _contact_uv(self.surface, state.tcp_pos, uv_seed)
+                        uv_seed = _contact_uv(surface, state.tcp_pos, uv_seed)
                         if hasattr(scorer, "work"):
                             scorer.update(uv_seed, state.tcp_pos, f_meas, contact and tool_on)
                         else:
@@ -417,7 +423,7 @@ class CorrectiveRun:
                     split[4] += c5 - c4
                     split[5] += c6 - c5
                     k += 1
-                    if self.opts.progress and t >= next_progress:
+                    if progress and t >= next_progress:
                         _progress(t, nominal_total, time.perf_counter() - t_wall)
                         next_progress = t + 1.0
         finally:
