@@ -100,7 +100,19 @@ def _lazy_array(k: int, doc: str) -> property:
     return property(get, doc=doc)
 
 
-class CellState:
+class _Frozen:
+    """Immutable slotted instances: fields are set once with ``object.__setattr__``."""
+
+    __slots__ = ()
+
+    def __setattr__(self, name, value):
+        raise FrozenInstanceError(f"cannot assign to field {name!r}")
+
+    def __delattr__(self, name):
+        raise FrozenInstanceError(f"cannot delete field {name!r}")
+
+
+class CellState(_Frozen):
     """The cell's state at one tick (immutable).
 
     Attributes
@@ -146,12 +158,6 @@ class CellState:
     tcp_vel = _lazy_array(5, "TCP twist (6,) [v (m/s); w (rad/s)], world frame.")
     wrench_world = _lazy_array(6, "External wrench on the tool (6,) [F (N); torque (N m)].")
 
-    def __setattr__(self, name, value):
-        raise FrozenInstanceError(f"cannot assign to field {name!r}")
-
-    def __delattr__(self, name):
-        raise FrozenInstanceError(f"cannot delete field {name!r}")
-
     def __repr__(self) -> str:
         return (
             f"CellState(t={self.t!r}, q={self.q!r}, dq={self.dq!r}, tau={self.tau!r}, "
@@ -181,7 +187,7 @@ class CellState:
         return fx * nx + fy * ny + fz * nz
 
 
-class CommandResult:
+class CommandResult(_Frozen):
     """What one ``command_*`` call sent and why (immutable).
 
     Attributes
@@ -223,12 +229,6 @@ class CommandResult:
             a = np.array(a, dtype=float)
             object.__setattr__(self, "_dq", a)
         return a
-
-    def __setattr__(self, name, value):
-        raise FrozenInstanceError(f"cannot assign to field {name!r}")
-
-    def __delattr__(self, name):
-        raise FrozenInstanceError(f"cannot delete field {name!r}")
 
     def __repr__(self) -> str:
         return (
@@ -692,6 +692,12 @@ class Cell:
             null = None
         dq = list(dls_velocity_f(rows, twist, cfg.damping, null))
         dq, flags = self._limiter.limit(dq, q, self._dq_cmd)
+        self._drive(tuple(dq), flags)
+        return dq, flags
+
+    def _drive(self, dq: tuple, flags: LimitFlags) -> None:
+        """Send a joint-velocity command (7 floats) to the arm's motors; it is the next
+        tick's previous command."""
         p.setJointMotorControlArray(
             self.robot.body,
             self._arm,
@@ -700,9 +706,8 @@ class Cell:
             forces=self._forces,
             physicsClientId=self._c,
         )
-        self._dq_cmd = tuple(dq)
+        self._dq_cmd = dq
         self._flags = flags
-        return dq, flags
 
     def command_pose(self, pos, quat, vel_ff=None) -> CommandResult:
         """One tick of free-space tracking of a TCP pose (takes effect at :meth:`step`).
@@ -771,16 +776,8 @@ class Cell:
                 self._reject(status, cp, cq, cn)
             # cannot happen with damping > 0: the interpreted path's least squares
             return self._command_reference(hybrid, cp, cq, cn, f_set, vel_ff)
-        p.setJointMotorControlArray(
-            self.robot.body,
-            self._arm,
-            p.VELOCITY_CONTROL,
-            targetVelocities=dq,
-            forces=self._forces,
-            physicsClientId=self._c,
-        )
-        self._dq_cmd = dq
-        self._flags = flags = _LIMIT_FLAGS[bits]
+        flags = _LIMIT_FLAGS[bits]
+        self._drive(dq, flags)
         if hybrid:
             return CommandResult(dq, flags, pos_err, rot_err, f, f >= 0.5 * f_set)
         return CommandResult(dq, flags, pos_err, rot_err)

@@ -36,6 +36,8 @@ import math
 
 import numpy as np
 
+from csa_cli.sim import controller as _controller
+
 try:  # numba is a dependency; the interpreted source is the fallback (and the reference)
     from numba import njit
     from numba.extending import register_jitable
@@ -80,30 +82,9 @@ def chain_table(chain, tcp_rot, tcp_pos) -> np.ndarray:
     return np.ascontiguousarray(rows, dtype=np.float64)
 
 
-@register_jitable
-def _clip3(x, y, z, vmax):
-    n = math.sqrt(x * x + y * y + z * z)
-    if n > vmax:
-        k = vmax / n
-        return x * k, y * k, z * k
-    return x, y, z
-
-
-@register_jitable
-def _rotvec_error(x1, y1, z1, w1, x2, y2, z2, w2):
-    # as controller._rotvec_error: the rotation vector of q_cmd * conj(q_meas)
-    x2, y2, z2 = -x2, -y2, -z2
-    w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
-    x = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
-    y = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
-    z = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
-    if w < 0.0:
-        w, x, y, z = -w, -x, -y, -z
-    s = math.sqrt(x * x + y * y + z * z)
-    if s < 1e-12:
-        return 2.0 * x, 2.0 * y, 2.0 * z
-    k = 2.0 * math.atan2(s, w) / s
-    return k * x, k * y, k * z
+# the reference's own helpers, compiled where the kernel calls them
+_clip3 = register_jitable(_controller._clip3)
+_rotvec_error = register_jitable(_controller._rotvec_error)
 
 
 @register_jitable
