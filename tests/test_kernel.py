@@ -219,3 +219,33 @@ def test_free_tool_at_rest_reads_no_wrench():
                 state = cell.step()
             np.testing.assert_allclose(state.wrench_world[:3], 0.0, atol=0.05)
             np.testing.assert_allclose(cell._f_filt, state.wrench_world[:3], atol=0.05)
+
+
+def test_kernel_limiter_is_the_reference_limiter():
+    """kernel._limit (its table form) gives the reference JointLimiter's command and
+    flags bit for bit, over every branch: velocity, position and acceleration bounds."""
+    from csa_cli.sim.controller import ControllerConfig, JointLimiter
+
+    cfg = ControllerConfig()
+    ref = JointLimiter(cfg, 1e-3)
+    with Cell.create("pad") as cell:
+        table = cell._k_limits
+    rng = np.random.default_rng(12)
+    seen = set()
+    for _ in range(3000):
+        edge = rng.random() < 0.5  # near a position limit
+        q = rng.uniform(PANDA_Q_MIN, PANDA_Q_MAX)
+        if edge:
+            side = rng.integers(2, size=7).astype(bool)
+            q = np.where(side, PANDA_Q_MAX, PANDA_Q_MIN) + rng.uniform(-0.05, 0.05, 7)
+        dq = rng.normal(size=7) * rng.choice([0.001, 0.5, 3.0])
+        prev = dq + rng.normal(size=7) * rng.choice([0.0, 0.001, 0.1])
+        want, flags = ref.limit(dq.tolist(), q.tolist(), prev.tolist())
+        got = dq.copy()
+        bits = K._limit(got, tuple(q.tolist()), tuple(prev.tolist()), table, 1e-3)
+        assert got.tolist() == list(want)
+        assert bits == (flags.velocity * K.VELOCITY_BIT + flags.acceleration * K.ACCELERATION_BIT
+                        + flags.position * K.POSITION_BIT)  # fmt: skip
+        seen.add(bits)
+    # none, acceleration, position, both, and all three (velocity with them)
+    assert {0, 2, 4, 6, 7} <= seen
