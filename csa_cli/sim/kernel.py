@@ -1,6 +1,7 @@
-"""The cell's per-tick controller as one compiled function (numba).
+"""The cell's per-tick controller and read-out, compiled (numba).
 
-:func:`command` goes from the measured state and the executor's command to the joint
+:func:`state` turns pybullet's joint states into the measured state (TCP pose and
+twist by forward kinematics, the F/T wrench, the force filter); :func:`command` goes from the measured state and the executor's command to the joint
 velocities sent to the motors, in one call: the checks of the targets (finite, unit
 quaternion and normal, inside the reach sphere), the twist of
 :func:`csa_cli.sim.controller.pose_twist` / :func:`~csa_cli.sim.controller.hybrid_twist`,
@@ -15,8 +16,8 @@ Why compiled: interpreted, this is about 25 us of float arithmetic per 1 ms tick
 turns it into about 1 us of machine code and a call of about 1 us. The source is plain
 Python (``math`` and small numpy arrays, helpers marked ``register_jitable``), so
 ``command.py_func`` runs the very same source interpreted: the tests compare the two
-bit for bit, and the reference functions in :mod:`csa_cli.sim.controller` to a few
-ulp (the Jacobian's sums are ordered differently there). Without numba (not
+bit for bit, and the reference functions in :mod:`csa_cli.sim.controller` with
+pybullet's Jacobian to 1e-12 rad/s (the Jacobian's sums are ordered differently). Without numba (not
 installed, or ``NUMBA_DISABLE_JIT=1``) the interpreted source runs, slowly.
 
 Determinism: compiled without ``fastmath`` (no reassociation, no fused multiply-add),
