@@ -1,8 +1,9 @@
 """The cell's per-tick controller and read-out, compiled (numba).
 
 :func:`state` turns pybullet's joint states into the measured state (TCP pose and
-twist by forward kinematics, the F/T wrench, the force filter); :func:`command` goes from the measured state and the executor's command to the joint
-velocities sent to the motors, in one call: the checks of the targets (finite, unit
+twist by forward kinematics, the F/T wrench, the force filter); :func:`command` goes
+from the measured state and the executor's command to the joint velocities sent to the
+motors, in one call: the checks of the targets (finite, unit
 quaternion and normal, inside the reach sphere), the twist of
 :func:`csa_cli.sim.controller.pose_twist` / :func:`~csa_cli.sim.controller.hybrid_twist`,
 the TCP Jacobian from the Panda's kinematic chain (:mod:`csa_cli.sim.panda`), the damped
