@@ -6,10 +6,17 @@ one core. The split per tick: input (trace + recording), executor, command (IK a
 limits), physics (pybullet step), read + scoring, logging (in the run's process: the
 writers encode in a child process, see csa_cli/logs/worker.py). Logging overhead: the
 wall time with logs over the wall time without (target <= 10 %).
+
+The loop itself is one thread; with logs the writer child runs beside it on another
+core. Its CPU time (``RUSAGE_CHILDREN``, imports included) is reported per tick, and
+one more run with logs has the benchmark and the child pinned to a single core
+(``sched_setaffinity``), the figure for a machine with one core to give.
 """
 
 from __future__ import annotations
 
+import os
+import resource
 import sys
 import tempfile
 from pathlib import Path
@@ -20,6 +27,11 @@ from _util import row  # noqa: E402
 
 from csa_cli.learn import learn_task  # noqa: E402
 from csa_cli.run import RunOptions, run_task  # noqa: E402
+
+
+def _child_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def main() -> dict:
@@ -33,15 +45,30 @@ def main() -> dict:
         trace = str(tmp / "expert" / "input.csv")
         # with and without logs, interleaved twice: the best of each pair's conditions
         walls: dict[str, list[float]] = {"logs": [], "none": []}
+        child_us: list[float] = []
         for rep in range(2):
             for label, formats in (("none", ()), ("logs", ("mcap", "rrd"))):
+                c0 = _child_cpu()
                 s = run_task(model, tmp / f"{label}{rep}", RunOptions(trace=trace, formats=formats))
                 assert s["quality"] == first["quality"]
                 walls[label].append(s["wall_time_s"])
+                if formats:
+                    child_us.append((_child_cpu() - c0) / s["ticks"] * 1e6)
                 if rep == 0 or s["wall_time_s"] <= min(walls[label]):
                     out[label] = {"real_time_factor": s["real_time_factor"],
                                   "wall_s": s["wall_time_s"],
                                   "split_us": s["timing_us_per_tick"]}  # fmt: skip
+        # with logs, everything on one core (the child inherits the affinity)
+        one_core = None
+        if hasattr(os, "sched_setaffinity"):
+            cores = os.sched_getaffinity(0)
+            os.sched_setaffinity(0, {min(cores)})
+            try:
+                s = run_task(model, tmp / "one", RunOptions(trace=trace, formats=("mcap", "rrd")))
+            finally:
+                os.sched_setaffinity(0, cores)
+            assert s["quality"] == first["quality"]
+            one_core = s["real_time_factor"]
         for label, text in (("logs", "with logs (mcap+rrd)"), ("none", "no logs")):
             rtf = out[label]["real_time_factor"]
             print(row(f"real-time factor, {text}", f"{rtf:.1f}x", "target >= 10x", rtf >= 10))
@@ -53,6 +80,13 @@ def main() -> dict:
         out["logging_overhead"] = over
         print(row("logging adds to the run time", f"{over * 100:+.1f} %", "target <= 10 %",
                   over <= 0.10))  # fmt: skip
+        out["logger_cpu_us_per_tick"] = min(child_us)
+        print(row("log writer process, CPU per tick", f"{min(child_us):.0f} us",
+                  "(another core; imports included)"))  # fmt: skip
+        if one_core is not None:
+            out["logs_one_core_real_time_factor"] = one_core
+            print(row("real-time factor, with logs, all on one core", f"{one_core:.1f}x",
+                      "target >= 10x", one_core >= 10))  # fmt: skip
     return out
 
 
