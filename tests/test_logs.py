@@ -328,6 +328,41 @@ def test_background_writer_gives_the_same_mcap_byte_for_byte(tmp_path, run, logg
     assert (d / "log.rrd").stat().st_size > 0
 
 
+def test_background_writer_same_bytes_when_the_last_tick_cuts_a_block(tmp_path, run):
+    """close then writes an empty final block, in the child as in the process."""
+    recs = list(tick_records(run))[:2002]  # blocks are cut at t = 1.000 s and 2.001 s
+    files = []
+    for background in (False, True):
+        d = tmp_path / f"cut-{background}"
+        lg = RunLogger(d, run.config, run.scene, formats=("mcap",), start_time_ns=7,
+                       background=background)  # fmt: skip
+        for t, rec in recs:
+            lg.tick(t, rec)
+        lg.close({"passed": True})
+        files.append((d / "log.mcap").read_bytes())
+    assert files[0] == files[1]
+    data = read_mcap(tmp_path / "cut-True" / "log.mcap")
+    assert data.complete and data.n_ticks == 2002 and data.summary == {"passed": True}
+
+
+def test_background_writer_same_bytes_when_the_field_names_vary(tmp_path, run):
+    """Rows whose names differ from the first row's reach the child as mappings."""
+    files = []
+    for background in (False, True):
+        d = tmp_path / f"vary-{background}"
+        lg = RunLogger(d, run.config, run.scene, formats=("mcap",), start_time_ns=7,
+                       background=background)  # fmt: skip
+        for k, (t, rec) in enumerate(list(tick_records(run))[:1500]):
+            if k % 7 == 3:
+                rec = {n: v for n, v in rec.items() if n not in ("rate", "links")}
+            lg.tick(t, rec)
+        lg.close({})
+        files.append((d / "log.mcap").read_bytes())
+    assert files[0] == files[1]
+    data = read_mcap(tmp_path / "vary-True" / "log.mcap")
+    assert np.isnan(data.ticks["rate"][3]) and data.ticks["rate"][4] == run.ticks["rate"][4]
+
+
 def test_background_writer_finishes_the_files_of_a_killed_run(tmp_path):
     d = tmp_path / "killed-bg"
     script = textwrap.dedent(f"""

@@ -145,6 +145,7 @@ class RunLogger:
         self._events: list[S.Event] = []
         self._begun = False
         self._closed = False
+        self._final_flushed = False  # the last block is written (close only ends the files)
         self._block_t0: float | None = None
         self._t_last = 0.0
         self._n = 0
@@ -222,12 +223,13 @@ class RunLogger:
         self._closed = True
         if self._remote is not None:
             try:
-                self._flush()
+                self._flush(final=True)
             finally:
                 self._remote.close(dict(summary) if summary is not None else None)
             return
         try:
-            self._flush(final=True)
+            if not self._final_flushed:
+                self._flush(final=True)
             msg = {
                 "summary": dict(summary) if summary is not None else None,
                 "complete": summary is not None,
@@ -284,24 +286,47 @@ class RunLogger:
             w.begin(self.header, self.scene, t0)
 
     def _flush(self, final: bool = False) -> None:
-        rows, self._rows = self._rows, []
         self._block_t0 = None
-        if self._remote is not None:  # the child makes the same blocks of the same rows
-            if rows:
-                self._remote.rows(self._keys, rows)
+        rows, self._rows = self._rows, []
+        if self._remote is not None:  # the child makes the same block of the same rows
+            self._remote.block("rows", self._keys, rows, final)
             return
+        self._flush_rows(rows, final)
+
+    def _flush_rows(self, rows: list[tuple[float, Mapping]], final: bool) -> None:
+        """Write the block of ``(t, fields)`` rows (none: only events, or the end)."""
+        cols: dict[str, Any] = {}
         if rows:
             times = [t for t, _r in rows]
             recs = [r for _t, r in rows]
             self._check_keys(dict.fromkeys(set().union(recs[0], recs[-1])))
-            n = len(rows)
             cols = _transpose(recs)
             cols["t"] = times
-            blk = self._block_from_columns(cols, n)
-        else:
-            blk = None
+        self._flush_columns(cols, len(rows), final)
+
+    def _flush_columns(self, raw: Mapping[str, Any], n: int, final: bool) -> None:
+        """Write one block of n ticks given as raw columns (n = 0: events, the end)."""
+        blk = self._block_from_columns(raw, n) if n else None
+        if final:
+            self._final_flushed = True
         if blk is not None or final or self._events:
             self._write_block(blk, final=final)
+
+    # --- the child's side of a background logger (worker.py) --------------------------
+    def rows_in(self, keys: tuple | None, rows: list[bytes], final: bool) -> None:
+        """A block of rows pickled by a background logger's ``tick``: ``(t, values)``
+        with the field names ``keys``, or ``(t, fields)``."""
+        loads = pickle.loads
+        parsed = [loads(r) for r in rows]  # noqa: S301 - from our parent, see worker.py
+        if parsed and keys and len(keys) > 1 and all(type(v) is tuple for _t, v in parsed):
+            if "t" not in keys:  # what _transpose makes of dicts with these keys
+                self._check_keys(dict.fromkeys(keys))
+                cols = dict(zip(keys, zip(*[v for _t, v in parsed], strict=True), strict=True))
+                cols["t"] = [t for t, _v in parsed]
+                self._flush_columns(cols, len(parsed), final)
+                return
+        pairs = [(t, v if type(v) is dict else dict(zip(keys, v, strict=True))) for t, v in parsed]
+        self._flush_rows(pairs, final)
 
     def _block_from_columns(self, raw: Mapping[str, Any], n: int) -> Block:
         cols: dict[str, np.ndarray] = {}

@@ -1,27 +1,30 @@
 """The run's logger in a process of its own, so the logs are made beside the control loop.
 
 A :class:`~csa_cli.logs.logger.RunLogger` made with ``background=True`` keeps only the
-cheap part in the run's process: it appends each tick's record to a list and, every
-BLOCK_S of run time, pickles the list (a few hundred microseconds per second of run
-time) for a feeder thread that writes it to the stdin of a child ``python -m
-csa_cli.logs.worker``. The child holds an ordinary (in-process) ``RunLogger`` and feeds
-it the same rows, events and summary in the same order, so it cuts the same blocks and
-writes the same bytes; turning records into columns, encoding MCAP (protobuf per tick,
-zstd), RRD (Arrow, the Rerun SDK's own threads) and ROS 2 CDR all happen there, on
-another core, and never contend with the loop for the interpreter lock.
+cheap part in the run's process: it pickles each tick's record as it is logged and,
+every BLOCK_S of run time, hands the block of them to a feeder thread that writes it to
+the stdin of a child ``python -m csa_cli.logs.worker``. The child holds an ordinary
+(in-process) ``RunLogger`` and writes the same blocks, events and summary in the same
+order, so it writes the same bytes; turning records into columns, encoding MCAP
+(protobuf per tick, zstd), RRD (Arrow, the Rerun SDK's own threads) and ROS 2 CDR all
+happen there, on another core, and never contend with the loop for the interpreter
+lock.
 
 Protocol (private to this module; parent and child are the same installation): on the
 child's stdin, frames of an 8-byte little-endian length and a pickle of a tuple ``(op,
-*args)``: ``("open", run_dir, config, scene, formats, options)`` first, then ``("rows", keys,
-[row, ...])`` (each row pickled by ``RunLogger.tick`` when it was logged, while its
-values are still in the CPU's caches: pickling a whole block of them later costs several
-times more; a row is ``(t, values)`` with the field names ``keys``, or ``(t, fields)``
-when its names differ) and ``("event", t, name, detail)`` in call order, and finally
-``("close", summary)``. The child answers on its stdout with one JSON line when it has
-finished, ``{"ok": true}`` or ``{"error": "...", "path": FILE}``; an error ends the
-child early with that line, and the parent raises it (:class:`WriterError`, a
-``CsaError`` naming the file) at its next call. The pickles come only from the parent
-process over a pipe; nothing read from a file is ever unpickled.
+*args)``: ``("open", run_dir, config, scene, formats, options)`` first, then one frame
+per block, as the parent's logger cut it, and ``("event", t, name, detail)``, in call
+order, and finally ``("close", summary)``. A block is ``("rows", keys, [row, ...],
+final)``: each row pickled by ``RunLogger.tick`` when it was logged, while its values
+are still in the CPU's caches (pickling a whole block of them later costs several times
+more); a row is ``(t, values)`` with the field names ``keys``, or ``(t, fields)`` when
+its names differ. ``final`` marks the block ``close`` writes (it may be empty), so the
+child writes the blocks the inline logger would, the last one included. The child turns
+each block into columns at once (``RunLogger.rows_in``) and writes it. It answers on its
+stdout with one JSON line when it has finished, ``{"ok": true}`` or ``{"error": "...",
+"path": FILE}``; an error ends the child early with that line, and the parent raises it
+(:class:`WriterError`, a ``CsaError`` naming the file) at its next call. The pickles come
+only from the parent process over a pipe; nothing read from a file is ever unpickled.
 
 What a run leaves when it dies: Ctrl-C never reaches the child (a session of its own,
 SIGINT ignored); the run closes the logs with its summary as usual. If the run's
@@ -94,10 +97,12 @@ class LoggerProcess:
         self._put("open", str(run_dir), dict(config), scene, tuple(formats), dict(options))
 
     # --- what the parent's RunLogger calls ---------------------------------------------
-    def rows(self, keys: tuple | None, rows: list) -> None:
-        """Hand over the rows of a block, each already pickled (see ``RunLogger.tick``):
-        ``(t, fields)``, or ``(t, values)`` with the field names ``keys``."""
-        self._put("rows", keys, rows)
+    def block(self, kind: str, *payload) -> None:
+        """Hand over one block as the parent's logger cut it (its last argument: whether
+        it is the final one, written by ``close``): ``("rows", keys, rows, final)``, each
+        row already pickled by ``RunLogger.tick`` (``(t, fields)``, or ``(t, values)``
+        with the field names ``keys``)."""
+        self._put(kind, *payload)
 
     def event(self, t: float, name: str, detail) -> None:
         self._put("event", t, name, detail)
@@ -234,13 +239,7 @@ def serve(stdin, stdout) -> int:
     try:
         for op, *args in _frames(stdin):
             if op == "rows":
-                keys, rows = args
-                tick = logger.tick
-                for row in rows:
-                    t, fields = pickle.loads(row)  # noqa: S301 - from our parent, see above
-                    if not isinstance(fields, dict):
-                        fields = dict(zip(keys, fields, strict=True))
-                    tick(t, fields)
+                logger.rows_in(*args)
             elif op == "event":
                 logger.event(*args)
             elif op == "open":
