@@ -44,6 +44,15 @@ CONTACT_FORCE = 0.5
 SCORE_EVERY = 4
 #: Safety stop: a run may take at most this many times its nominal duration.
 MAX_TIME_FACTOR = 4.0
+#: The log's per-tick fields in the order the loop passes them (RunLogger.ticker).
+LOG_FIELDS = (
+    "links", "segment", "segment_name", "mode", "phase", "direction", "rate", "input",
+    "buttons", "input_stale", "correction", "correction_variables", "nominal", "commanded",
+    "tool_position", "tool_orientation", "commanded_position", "nominal_position", "q", "dq",
+    "wrench", "force_measured", "force_setpoint", "flags", "lateness",
+)  # fmt: skip
+FREE_VARIABLES = ("x", "y", "z")
+SURFACE_VARIABLES = ("u", "v", "force")
 
 
 @dataclass(frozen=True)
@@ -265,7 +274,7 @@ class CorrectiveRun:
         except BaseException:
             cell.close()
             raise
-        logger = None
+        logger = log_tick = None
         writer = TraceWriter(
             self.out / "input.csv",
             comments={"source": source.info()["name"], "task": self.task.name},
@@ -285,6 +294,7 @@ class CorrectiveRun:
                         self.out, cfg, self._scene(cell), self.opts.formats,
                         rerun_live=self.opts.rerun, background=True,
                     )  # fmt: skip
+                    log_tick = logger.ticker(LOG_FIELDS)
                 first = _peek_first(ex)
                 try:
                     q0 = ik_solve(cell, first.position, first.orientation)
@@ -372,42 +382,23 @@ class CorrectiveRun:
                         else:
                             scorer.update(uv_seed, f_meas, contact)
                     c5 = clock()
-                    if logger is not None:
-                        # plain sequences, not arrays: the logger's child process makes the
-                        # arrays a block at a time, and sequences pickle ~10x faster
+                    if log_tick is not None:
+                        # positional values in LOG_FIELDS order, packed at the call (the
+                        # state's sequences as pybullet gave them: no arrays per tick)
                         sq, sdq, _tau, spos, squat, _vel, swrench = state.sequences
                         pose_k = math.floor(t * pose_rate + 1e-9)
                         links = None
                         if pose_k != last_pose_k:
-                            links, last_pose_k = cell.link_poses().tolist(), pose_k
-                        logger.tick(
-                            t,
-                            links=links,
-                            segment=cmd.segment,
-                            segment_name=ex.plans[cmd.segment].name,
-                            mode=cmd.mode,
-                            phase=cmd.phase,
-                            direction=cmd.direction,
-                            rate=cmd.rate,
-                            input=sample.axes,
-                            buttons=sample.buttons,
-                            input_stale=sample.stale,
-                            correction=cmd.correction,
-                            correction_variables=("x", "y", "z") if cmd.mode == "free"
-                            else ("u", "v", "force"),
-                            nominal=cmd.nominal,
-                            commanded=cmd.commanded,
-                            tool_position=spos,
-                            tool_orientation=squat,
-                            commanded_position=cmd.position.tolist(),
-                            nominal_position=cmd.nominal_position.tolist(),
-                            q=sq,
-                            dq=sdq,
-                            wrench=swrench,
-                            force_measured=f_meas,
-                            force_setpoint=cmd.force_setpoint,
-                            flags=flags,
-                            lateness=lateness,
+                            links, last_pose_k = cell.link_poses(), pose_k
+                        mode = cmd.mode
+                        log_tick(
+                            t, links, cmd.segment, ex.plans[cmd.segment].name, mode,
+                            cmd.phase, cmd.direction, cmd.rate, sample.axes, sample.buttons,
+                            sample.stale, cmd.correction,
+                            FREE_VARIABLES if mode == "free" else SURFACE_VARIABLES,
+                            cmd.nominal, cmd.commanded, spos, squat, cmd.position.tolist(),
+                            cmd.nominal_position.tolist(), sq, sdq, swrench, f_meas,
+                            cmd.force_setpoint, flags, lateness,
                         )  # fmt: skip
                     c6 = clock()
                     split[0] += c1 - c0

@@ -401,3 +401,95 @@ def test_background_writer_failure_is_raised_in_the_run(tmp_path, run):
         for t, rec in tick_records(run):
             logger.tick(t, rec)
         logger.close(run.summary)
+
+
+# --- the ticker: a fixed field order, values packed at the call (csa run) ------------
+def _plain(v):
+    """A value as csa run passes it: Python numbers, tuples and lists."""
+    return v.tolist() if hasattr(v, "tolist") else v
+
+
+@pytest.mark.parametrize("background", [False, True])
+def test_ticker_writes_the_same_mcap_as_tick(tmp_path, run, logged, background):
+    names = tuple(next(tick_records(run))[1])
+    d = tmp_path / "ticker"
+    logger = RunLogger(
+        d, run.config, run.scene, start_time_ns=1_700_000_000_000_000_000, background=background
+    )
+    tick = logger.ticker(names)
+    for t, rec in tick_records(run):
+        values = rec.values()
+        tick(t, *(map(_plain, values) if background else values))  # numpy or plain: same
+        if t == 1.2:
+            logger.event(t, "gripper", {"open": True})
+    logger.close(run.summary)
+    assert (d / "log.mcap").read_bytes() == (logged / "log.mcap").read_bytes()
+
+
+def test_ticker_with_some_fields_links_on_pose_ticks_and_a_block_cut_at_the_end(tmp_path, run):
+    """Fields left out are defaults; links only where the pose channel samples; the last
+    tick cuts a block (close then writes an empty final block), as with tick."""
+    names = ("links", "force_measured", "segment_name", "mode", "input_stale")
+    recs = list(tick_records(run))[:2002]  # the block cut at t = 2.001 s is the last tick
+    last_k = None
+    rows = []
+    for t, rec in recs:
+        k = int(np.floor(t * S.POSE_RATE_HZ + 1e-9))
+        links = rec["links"] if k != last_k else None
+        last_k = k
+        rows.append((t, dict(zip(names, (links, *(rec[n] for n in names[1:])), strict=True))))
+    files = []
+    for how in ("tick", "inline", "background"):
+        d = tmp_path / how
+        lg = RunLogger(d, run.config, run.scene, formats=("mcap",), start_time_ns=7,
+                       background=how == "background")  # fmt: skip
+        tick = lg.ticker(names) if how != "tick" else None
+        for t, rec in rows:
+            if tick is None:
+                lg.tick(t, rec)
+            else:
+                tick(t, *rec.values())
+        lg.close({})
+        files.append((d / "log.mcap").read_bytes())
+    assert files[0] == files[1] == files[2]
+    data = read_mcap(tmp_path / "background" / "log.mcap")
+    assert data.n_ticks == 2002 and np.all(np.isnan(data.ticks["rate"]))
+    np.testing.assert_array_equal(data.ticks["input_stale"], run.ticks["input_stale"][:2002])
+    np.testing.assert_array_equal(data.ticks["force_measured"], run.ticks["force_measured"][:2002])
+    assert [s["segment_name"] for s in data.segments] == ["approach", "polish"]
+
+
+@pytest.mark.parametrize("background", [False, True])
+def test_ticker_rejects_bad_values_at_the_call(tmp_path, run, background):
+    lg = RunLogger(tmp_path / "e", run.config, formats=("mcap",), background=background)
+    with pytest.raises(ValueError, match="unknown tick field"):
+        lg.ticker(("forse_measured",))
+    with pytest.raises(ValueError, match="twice"):
+        lg.ticker(("rate", "rate"))
+    tick = lg.ticker(("input", "mode", "rate", "segment", "links"))
+    with pytest.raises(ValueError, match=r"input: expected shape \(3,\)"):
+        tick(0.0, (1.0, 2.0), "free", 1.0, 0, None)
+    with pytest.raises(ValueError, match="mode: expected one of"):
+        tick(0.0, (0.0, 0.0, 0.0), "flying", 1.0, 0, None)
+    with pytest.raises(ValueError, match="rate: expected float"):
+        tick(0.0, (0.0, 0.0, 0.0), "free", "fast", 0, None)
+    with pytest.raises(ValueError, match="segment: expected integer"):
+        tick(0.0, (0.0, 0.0, 0.0), "free", 1.0, 1.5, None)
+    with pytest.raises(ValueError, match=r"links: expected \(n_links, 7\)"):
+        tick(0.0, (0.0, 0.0, 0.0), "free", 1.0, 0, np.zeros((9, 6)))
+    with pytest.raises(TypeError):
+        tick(0.0, (0.0, 0.0, 0.0), "free")  # a value missing
+    tick(0.0, (0.0, 0.5, 0.0), "surface", 0.5, 2, None)  # the logger still works
+    with pytest.raises(ValueError, match="ticker"):
+        lg.tick(0.001, rate=1.0)  # one source of ticks per logger
+    with pytest.raises(ValueError, match="ticker"):
+        lg.ticker(("rate",))
+    lg.close({})
+    data = read_mcap(tmp_path / "e" / "log.mcap")
+    assert data.n_ticks == 1 and data.ticks["mode"][0] == 1 and data.ticks["segment"][0] == 2
+    assert data.ticks["rate"][0] == 0.5 and list(data.ticks["input"][0]) == [0.0, 0.5, 0.0]
+    lg2 = RunLogger(tmp_path / "f", run.config, formats=("mcap",))
+    lg2.tick(0.0, rate=1.0)
+    with pytest.raises(ValueError, match="ticker"):
+        lg2.ticker(("rate",))
+    lg2.close({})

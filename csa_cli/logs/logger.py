@@ -12,7 +12,7 @@ from __future__ import annotations
 import operator
 import pickle
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,6 +22,7 @@ import numpy as np
 from ..errors import CsaError
 from . import schema as S
 from .jsonutil import json_bytes
+from .rowcodec import RowLayout, columns_from_rows, make_ticker
 
 _KNOWN = set(S.TICK_FIELD_BY_NAME) | {"links"}
 _dumps = pickle.dumps
@@ -145,7 +146,11 @@ class RunLogger:
         self._events: list[S.Event] = []
         self._begun = False
         self._closed = False
+        self._ticked = False  # tick() has been called
         self._final_flushed = False  # the last block is written (close only ends the files)
+        self._layout: RowLayout | None = None  # set by ticker(): rows are packed records
+        self._packed: tuple[list, list, list] = ([], [], [])  # records, name changes, links
+        self._layouts: dict[tuple, RowLayout] = {}  # the child's, by field names
         self._block_t0: float | None = None
         self._t_last = 0.0
         self._n = 0
@@ -188,6 +193,8 @@ class RunLogger:
     def tick(self, t: float, record: Mapping[str, Any] | None = None, **fields: Any) -> None:
         """Log one control tick at run time ``t`` (s); fields as in ``schema.TICK_FIELDS``
         plus ``links`` (n_links, 7). Pass them as keywords or as one ``record`` mapping."""
+        if self._layout is not None:
+            raise ValueError("this logger takes its ticks from its ticker()")
         if record is not None:
             fields = {**record, **fields} if fields else record  # the record is not copied
         if self._remote is not None:
@@ -202,7 +209,37 @@ class RunLogger:
             self._rows.append((t, fields))
         if self._block_t0 is None:
             self._block_t0 = t
+            self._ticked = True
             self._check_keys(fields)
+        elif t - self._block_t0 >= self.block_s:
+            self._flush()
+
+    def ticker(self, names: Sequence[str]) -> Callable[..., None]:
+        """A per-tick function for a fixed field order, cheaper than ``tick``: ``tick =
+        logger.ticker(names)`` once, then ``tick(t, *values)`` every tick, one value per
+        name, in the order of ``names`` (fields of ``schema.TICK_FIELDS`` and
+        ``links``; ``t`` is the first value, not named).
+
+        Numeric values are numbers (floats; ints for integer, bitmask and bool fields)
+        or flat sequences of the field's length, ``mode`` one of ``schema.MODES``,
+        ``segment_name`` a str and ``correction_variables`` a tuple of 3 str, ``links``
+        (n_links, 7) or None. The values are packed into bytes at the call (see
+        :mod:`csa_cli.logs.rowcodec`), so a bad value raises ValueError naming the field
+        there, not when its block is written. The logs are the same, byte for byte, as
+        those of ``tick(t, **dict(zip(names, values)))``. A logger takes its ticks from
+        one ticker or from ``tick``, not both.
+        """
+        if self._layout is not None or self._ticked:
+            raise ValueError("ticker(): this logger already has ticks or a ticker")
+        layout = RowLayout(names)
+        self._layout = layout
+        rows, changes, links = self._packed
+        return make_ticker(layout, rows, changes, links, self._row_in)
+
+    def _row_in(self, t: float) -> None:
+        """A packed row is in: start a block, or cut it when its time is up (as tick)."""
+        if self._block_t0 is None:
+            self._block_t0 = t
         elif t - self._block_t0 >= self.block_s:
             self._flush()
 
@@ -287,6 +324,18 @@ class RunLogger:
 
     def _flush(self, final: bool = False) -> None:
         self._block_t0 = None
+        if self._layout is not None:
+            records, changes, links = self._packed
+            data = b"".join(records)
+            changes, links = list(changes), list(links)
+            records.clear()  # in place: the ticker appends to these lists
+            self._packed[1].clear()
+            self._packed[2].clear()
+            if self._remote is not None:
+                self._remote.block("packed", self._layout.names, data, changes, links, final)
+            else:
+                self._flush_columns(*columns_from_rows(self._layout, data, changes, links), final)
+            return
         rows, self._rows = self._rows, []
         if self._remote is not None:  # the child makes the same block of the same rows
             self._remote.block("rows", self._keys, rows, final)
@@ -327,6 +376,13 @@ class RunLogger:
                 return
         pairs = [(t, v if type(v) is dict else dict(zip(keys, v, strict=True))) for t, v in parsed]
         self._flush_rows(pairs, final)
+
+    def packed_in(self, names: tuple, data: bytes, changes: list, links: list, final: bool) -> None:
+        """A block of rows packed by a background logger's ticker."""
+        layout = self._layouts.get(names)
+        if layout is None:
+            layout = self._layouts[names] = RowLayout(names)
+        self._flush_columns(*columns_from_rows(layout, data, changes, links), final)
 
     def _block_from_columns(self, raw: Mapping[str, Any], n: int) -> Block:
         cols: dict[str, np.ndarray] = {}

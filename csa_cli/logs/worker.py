@@ -1,8 +1,9 @@
 """The run's logger in a process of its own, so the logs are made beside the control loop.
 
 A :class:`~csa_cli.logs.logger.RunLogger` made with ``background=True`` keeps only the
-cheap part in the run's process: it pickles each tick's record as it is logged and,
-every BLOCK_S of run time, hands the block of them to a feeder thread that writes it to
+cheap part in the run's process: it pickles each tick's record as it is logged (or, from
+a ``ticker``, packs its values into bytes: :mod:`csa_cli.logs.rowcodec`) and, every
+BLOCK_S of run time, hands the block of them to a feeder thread that writes it to
 the stdin of a child ``python -m csa_cli.logs.worker``. The child holds an ordinary
 (in-process) ``RunLogger`` and writes the same blocks, events and summary in the same
 order, so it writes the same bytes; turning records into columns, encoding MCAP
@@ -18,13 +19,16 @@ order, and finally ``("close", summary)``. A block is ``("rows", keys, [row, ...
 final)``: each row pickled by ``RunLogger.tick`` when it was logged, while its values
 are still in the CPU's caches (pickling a whole block of them later costs several times
 more); a row is ``(t, values)`` with the field names ``keys``, or ``(t, fields)`` when
-its names differ. ``final`` marks the block ``close`` writes (it may be empty), so the
-child writes the blocks the inline logger would, the last one included. The child turns
-each block into columns at once (``RunLogger.rows_in``) and writes it. It answers on its
-stdout with one JSON line when it has finished, ``{"ok": true}`` or ``{"error": "...",
-"path": FILE}``; an error ends the child early with that line, and the parent raises it
-(:class:`WriterError`, a ``CsaError`` naming the file) at its next call. The pickles come
-only from the parent process over a pipe; nothing read from a file is ever unpickled.
+its names differ; or ``("packed", names, data, changes, links, final)`` from a ticker:
+the packed records back to back, the rows where the segment names change, the link
+poses. ``final`` marks the block ``close`` writes (it may be empty), so the child writes
+the blocks the inline logger would, the last one included. The child turns each block
+into columns at once (``RunLogger.rows_in``, ``RunLogger.packed_in``) and writes it.
+It answers on its stdout with one JSON line when it has finished, ``{"ok": true}`` or
+``{"error": "...", "path": FILE}``; an error ends the child early with that line, and
+the parent raises it (:class:`WriterError`, a ``CsaError`` naming the file) at its next
+call. The pickles come only from the parent process over a pipe; nothing read from a
+file is ever unpickled.
 
 What a run leaves when it dies: Ctrl-C never reaches the child (a session of its own,
 SIGINT ignored); the run closes the logs with its summary as usual. If the run's
@@ -101,7 +105,8 @@ class LoggerProcess:
         """Hand over one block as the parent's logger cut it (its last argument: whether
         it is the final one, written by ``close``): ``("rows", keys, rows, final)``, each
         row already pickled by ``RunLogger.tick`` (``(t, fields)``, or ``(t, values)``
-        with the field names ``keys``)."""
+        with the field names ``keys``), or ``("packed", names, data, changes, links,
+        final)`` from a ticker (``rowcodec``)."""
         self._put(kind, *payload)
 
     def event(self, t: float, name: str, detail) -> None:
@@ -238,7 +243,9 @@ def serve(stdin, stdout) -> int:
     answer: dict = {"error": "the parent ended before opening the logs"}
     try:
         for op, *args in _frames(stdin):
-            if op == "rows":
+            if op == "packed":
+                logger.packed_in(*args)
+            elif op == "rows":
                 logger.rows_in(*args)
             elif op == "event":
                 logger.event(*args)
