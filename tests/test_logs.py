@@ -493,3 +493,18 @@ def test_ticker_rejects_bad_values_at_the_call(tmp_path, run, background):
     with pytest.raises(ValueError, match="ticker"):
         lg2.ticker(("rate",))
     lg2.close({})
+
+
+def test_background_writer_imports_this_csa_cli_not_the_working_directorys(
+    tmp_path, run, monkeypatch
+):
+    """The child runs this installation's writer whatever the run's working directory."""
+    other = tmp_path / "elsewhere"
+    (other / "csa_cli" / "logs").mkdir(parents=True)
+    (other / "csa_cli" / "__init__.py").write_text("raise ImportError('the wrong csa_cli')\n")
+    monkeypatch.chdir(other)
+    lg = RunLogger("r", run.config, run.scene, formats=("mcap",), background=True)
+    for t, rec in list(tick_records(run))[:300]:
+        lg.tick(t, rec)
+    lg.close({})
+    assert read_mcap(other / "r" / "log.mcap").n_ticks == 300

@@ -83,7 +83,9 @@ class LoggerProcess:
         root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if "PYTHONPATH" in env else "")
         self._proc = subprocess.Popen(
-            [sys.executable, "-m", "csa_cli.logs.worker"],
+            # -P: no current directory on sys.path, so the child imports this csa_cli
+            # (PYTHONPATH above), never another one in the run's working directory
+            [sys.executable, "-P", "-m", "csa_cli.logs.worker"],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             env=env,
