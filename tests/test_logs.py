@@ -232,6 +232,18 @@ def test_unknown_tick_field_and_bad_shape_are_rejected(tmp_path, run):
         lg2.close({})
 
 
+def test_mesh_world_vertices_agree_with_scipy():
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(5)
+    verts = rng.normal(size=(40, 3))
+    quat = rng.normal(size=4) * 3.0  # not unit: normalised, as scipy does
+    pose = np.concatenate([[0.4, -0.2, 0.1], quat])
+    want = Rotation.from_quat(quat).apply(verts) + pose[:3]
+    np.testing.assert_allclose(S.Mesh(verts, np.zeros((0, 3)), pose).world_vertices(), want,
+                               rtol=0, atol=1e-12)  # fmt: skip
+
+
 def test_missing_fields_are_defaults(tmp_path):
     lg = RunLogger(tmp_path / "m", {"condition": "manual"}, formats=("mcap",))
     for i in range(10):
@@ -508,3 +520,14 @@ def test_background_writer_imports_this_csa_cli_not_the_working_directorys(
         lg.tick(t, rec)
     lg.close({})
     assert read_mcap(other / "r" / "log.mcap").n_ticks == 300
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/environ"), reason="needs /proc")
+def test_background_writer_runs_without_blas_thread_pools(tmp_path, run, monkeypatch):
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "4")
+    lg = RunLogger(tmp_path / "b", run.config, formats=("mcap",), background=True)
+    try:
+        env = open(f"/proc/{lg._remote._proc.pid}/environ", "rb").read().split(b"\0")
+    finally:
+        lg.close({})
+    assert b"OPENBLAS_NUM_THREADS=1" in env and b"OMP_NUM_THREADS=1" in env

@@ -144,11 +144,12 @@ class Mesh:
     pose: np.ndarray = field(default_factory=lambda: np.array([0, 0, 0, 0, 0, 0, 1.0]))
 
     def world_vertices(self) -> np.ndarray:
-        """Vertices in the world frame, shape (n, 3)."""
-        from scipy.spatial.transform import Rotation
+        """Vertices in the world frame, shape (n, 3). (No scipy here: the log writer's
+        process would import it for this alone, about 0.25 s.)"""
+        from ..core.frames import matrix_from_quat
 
         pose = np.asarray(self.pose, dtype=float)
-        rot = Rotation.from_quat(pose[3:7]).as_matrix()
+        rot = matrix_from_quat(pose[3:7] / np.linalg.norm(pose[3:7]))
         return np.asarray(self.vertices, dtype=float) @ rot.T + pose[:3]
 
 

@@ -40,6 +40,7 @@ run time at most).
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import pickle
@@ -54,6 +55,8 @@ from pathlib import Path
 from ..errors import CsaError
 
 _LEN = struct.Struct("<Q")
+#: Thread-pool sizes set to 1 in the child's environment (OpenBLAS, OpenMP, MKL).
+_SINGLE_THREADED = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 #: Seconds ``end``/``abort`` wait for the child to finish its files.
 FINISH_TIMEOUT_S = 300.0
 
@@ -82,6 +85,9 @@ class LoggerProcess:
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if "PYTHONPATH" in env else "")
+        # the child's numpy work is a few small arrays a block: no BLAS thread pools,
+        # whose idle threads spin on the cores the run needs (about 0.2 s a layup run)
+        env.update({k: "1" for k in _SINGLE_THREADED})
         self._proc = subprocess.Popen(
             # -P: no current directory on sys.path, so the child imports this csa_cli
             # (PYTHONPATH above), never another one in the run's working directory
@@ -254,6 +260,9 @@ def serve(stdin, stdout) -> int:
             elif op == "open":
                 run_dir, config, scene, formats, options = args
                 logger = RunLogger(run_dir, config, scene, formats, **options)
+                # the writers' modules are imported: the cyclic collector need not walk
+                # their objects again (its full passes cost ~2 % of the child's CPU)
+                gc.freeze()
             elif op == "close":
                 logger.close(args[0])
                 answer = {"ok": True}
