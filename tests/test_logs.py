@@ -244,6 +244,19 @@ def test_mesh_world_vertices_agree_with_scipy():
                                rtol=0, atol=1e-12)  # fmt: skip
 
 
+def test_force_arrow_quaternion_turns_x_onto_the_force():
+    from scipy.spatial.transform import Rotation
+
+    from csa_cli.logs.mcap_write import _quat_from_x
+
+    rng = np.random.default_rng(2)
+    dirs = [d / np.linalg.norm(d) for d in rng.normal(size=(20, 3))]
+    for d in [*dirs, np.array([1.0, 0, 0]), np.array([-1.0, 0, 0]), np.array([0, 0, -1.0])]:
+        q = _quat_from_x(d.tolist())
+        assert abs(np.linalg.norm(q) - 1) < 1e-12
+        np.testing.assert_allclose(Rotation.from_quat(q).apply([1.0, 0, 0]), d, atol=1e-12)
+
+
 def test_missing_fields_are_defaults(tmp_path):
     lg = RunLogger(tmp_path / "m", {"condition": "manual"}, formats=("mcap",))
     for i in range(10):

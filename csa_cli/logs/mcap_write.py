@@ -21,6 +21,10 @@ from .jsonutil import json_bytes
 from .tickcodec import FILE_DESCRIPTOR_SET, MESSAGE_SIZE, SCHEMA_NAME, encode_block
 
 CHUNK_SIZE = 512 * 1024  # uncompressed bytes per chunk (about 1000 ticks)
+#: zstd level of the chunks. For a 93 s layup run, level 1 instead of the SDK's default
+#: (3) saves ~0.15 s of the log writer's CPU (1.70 -> 1.55 s for log.mcap alone, 10
+#: interleaved repeats) for a 2.5 % larger file (27.7 vs 27.1 MB).
+ZSTD_LEVEL = 1
 FORCE_ARROW_SCALE = 0.005  # metres of arrow per newton
 
 
@@ -34,7 +38,10 @@ class McapLogWriter:
         self.start_ns = int(start_time_ns)
         self.ctx = foxglove.Context()
         opts = MCAPWriteOptions(
-            compression=MCAPCompression.Zstd, chunk_size=CHUNK_SIZE, compression_threads=0
+            compression=MCAPCompression.Zstd,
+            compression_level=ZSTD_LEVEL,
+            chunk_size=CHUNK_SIZE,
+            compression_threads=0,
         )
         self.writer = foxglove.open_mcap(
             str(path), allow_overwrite=True, context=self.ctx, writer_options=opts
@@ -157,7 +164,7 @@ class McapLogWriter:
         elif kind == "pose":
             self._pose_sample(t, arg)
         elif kind == "arrow":
-            self._arrow(t, cols["tool_position"][i], cols["wrench"][i, :3])
+            self._arrow(t, cols["tool_position"][i].tolist(), cols["wrench"][i, :3].tolist())
         elif kind == "path":
             self._path(t, blk.path_points[arg])
 
@@ -177,11 +184,13 @@ class McapLogWriter:
         if tfs:
             self.ch_tf.log(fm.FrameTransforms(transforms=tfs), log_time=self._ns(t))
 
-    def _arrow(self, t: float, origin, force) -> None:
-        mag = float(np.linalg.norm(force)) if np.all(np.isfinite(force)) else 0.0
-        if not np.all(np.isfinite(origin)):
+    def _arrow(self, t: float, origin: list, force: list) -> None:
+        """The force arrow at the tool; ``origin`` and ``force`` as float lists (math on
+        three floats: numpy's per-call cost was ~200 us an arrow)."""
+        if not all(math.isfinite(v) for v in origin):
             return
-        quat = _quat_from_x(force / mag) if mag > 1e-9 else [0.0, 0.0, 0.0, 1.0]
+        mag = math.sqrt(sum(f * f for f in force)) if all(map(math.isfinite, force)) else 0.0
+        quat = _quat_from_x([f / mag for f in force]) if mag > 1e-9 else [0.0, 0.0, 0.0, 1.0]
         length = max(mag * FORCE_ARROW_SCALE, 1e-4)
         arrow = fm.ArrowPrimitive(
             pose=_pose(origin, quat),
@@ -281,12 +290,12 @@ def _tf(stamp, child: str, pos, quat) -> fm.FrameTransform:
 
 
 def _quat_from_x(direction) -> list[float]:
-    """Quaternion [x y z w] rotating +x onto the unit vector ``direction``."""
-    x = np.array([1.0, 0.0, 0.0])
-    d = np.asarray(direction, dtype=float)
-    c = float(np.dot(x, d))
+    """Quaternion [x y z w] rotating +x onto the unit vector ``direction`` (3 floats)."""
+    dx, dy, dz = direction
+    c = dx  # dot(+x, d)
     if c < -1 + 1e-12:
         return [0.0, 0.0, 1.0, 0.0]
-    axis = np.cross(x, d)
-    q = np.array([axis[0], axis[1], axis[2], 1.0 + c])
-    return (q / np.linalg.norm(q)).tolist()
+    # cross(+x, d) = (0, -dz, dy); q = (axis, 1 + c), normalised
+    qx, qy, qz, qw = 0.0, -dz, dy, 1.0 + c
+    norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    return [qx / norm, qy / norm, qz / norm, qw / norm]
