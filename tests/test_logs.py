@@ -314,6 +314,34 @@ def test_rrd_round_trip(logged, run):
     np.testing.assert_array_equal(got, run.ticks["input"])
 
 
+def test_rrd_sends_its_time_series_in_batches_of_run_time(tmp_path):
+    """12 s of ticks in 1 s blocks: the plots and transforms go in a few chunks (one per
+    rrd.BATCH_S of run time), every tick and pose sample in them, in time order."""
+    from rerun.chunk import RrdReader
+
+    from csa_cli.logs.rrd import BATCH_S
+
+    long = synthetic_run(12.0, windows=WINDOWS, seed=4)
+    d = tmp_path / "batches"
+    write_logs(d, long.config, long.scene, long.ticks, long.events, long.summary,
+               formats=("rrd",))  # fmt: skip
+    chunks, rows, times = Counter(), Counter(), []
+    for chunk in RrdReader(str(d / "log.rrd")).stream():
+        if chunk.is_static:
+            continue
+        chunks[chunk.entity_path] += 1
+        rows[chunk.entity_path] += chunk.num_rows
+        if chunk.entity_path == "/plots/force/measured":
+            times.append(chunk.to_record_batch().column("time").to_numpy())
+    n_batches = int(np.ceil(12.0 / (BATCH_S + 1.0)))
+    for entity in ("/plots/input", "/plots/flags", "/world/tool", "/world/robot/panda_hand"):
+        assert chunks[entity] <= n_batches + 1, entity
+    assert rows["/plots/input"] == rows["/plots/force/measured"] == 12000
+    assert rows["/world/tool"] == rows["/world/force"] == rows["/world/robot/panda_link3"] == 600
+    got = np.concatenate(times).astype("timedelta64[ns]").astype(np.int64)
+    np.testing.assert_array_equal(got, (long.ticks["t"] * 1e9).astype(np.int64))  # as rerun
+
+
 def test_links_passed_only_on_pose_ticks(tmp_path, run):
     """The run computes link poses only when the 50 Hz pose channel needs them."""
     lg = RunLogger(tmp_path / "l", run.config, run.scene, formats=("mcap",))

@@ -1,9 +1,9 @@
 """Write ``log.rrd`` with the Rerun SDK (the only module that imports ``rerun``).
 
 A recording stream of our own (never the global one) writes to a file sink; the bulk
-time series go in with ``send_columns`` once per block (BLOCK_S of run time), the 3-D
-transforms at POSE_RATE_HZ, the surface and work piece once as static data. A blueprint
-opens on the 3-D view beside the plots.
+time series go in with ``send_columns`` once per BATCH_S of run time (every block, BLOCK_S,
+when a viewer streams live), the 3-D transforms at POSE_RATE_HZ, the surface and work
+piece once as static data. A blueprint opens on the 3-D view beside the plots.
 """
 
 from __future__ import annotations
@@ -21,6 +21,12 @@ from .jsonutil import json_bytes, json_text
 
 TIMELINE = "time"
 FORCE_ARROW_SCALE = 0.005  # metres of arrow per newton
+#: Run time (s) of the time series sent to the file at once (plots, tool, force, links):
+#: each send_columns is one Arrow chunk per entity with a fixed cost (the SDK's Python
+#: layer and its threads). 5 s instead of every 1 s block: the log writer's CPU for
+#: log.rrd alone 1.71 -> 1.16 s (imports included) for a 93 s layup run (its child input
+#: replayed, medians of 10 interleaved repeats).
+BATCH_S = 5.0
 
 #: (entity path, per-tick column, series names or None for one series)
 PLOTS: tuple[tuple[str, str, tuple[str, ...] | None], ...] = (
@@ -95,6 +101,9 @@ class RrdLogWriter:
             "executed": np.zeros((0, 3)),
         }
         self.piece = 0
+        # a live viewer gets every block as it comes; a file, BATCH_S of run time at once
+        self.batch_s = 0.0 if live else BATCH_S
+        self._pending = _empty_pending()
 
     def begin(self, header: dict, scene: S.Scene, t0: float) -> None:
         rec = self.rec
@@ -128,9 +137,23 @@ class RrdLogWriter:
                 rec.log(path, rr.SeriesLines(names=list(names)), static=True)
 
     def block(self, blk) -> None:
-        rec = self.rec
         cols = blk.cols
-        times = [rr.TimeColumn(TIMELINE, duration=cols["t"])]
+        if len(cols["t"]):
+            self._buffer(blk)
+        for pts in blk.path_points:
+            self._log_path_piece(float(cols["t"][-1]), pts)
+        for _i, tr in blk.transitions:
+            self._text(tr["t"], f"segment {tr['segment']} '{tr['segment_name']}' ({tr['mode']})")
+        for e in blk.events:
+            self._text(e.t, f"{e.name}: {json_bytes(e.detail).decode()}")
+
+    def _buffer(self, blk) -> None:
+        """Keep the block's time series until batch_s of run time is buffered: each
+        send_columns call (an Arrow chunk per entity) has a fixed cost in the SDK's
+        Python layer and its threads, so fewer, longer chunks cost less."""
+        cols, pend = blk.cols, self._pending
+        t = cols["t"]
+        pend["t"].append(t)
         for path, col, _names in PLOTS:
             if col == "_flags":
                 flags = cols["flags"].astype(np.int64)
@@ -138,46 +161,63 @@ class RrdLogWriter:
                 vals = vals.astype(float)
             else:
                 vals = np.asarray(cols[col], dtype=float)
-            rec.send_columns(path, indexes=times, columns=rr.Scalars.columns(scalars=vals))
+            pend[path].append(vals)
         idx = blk.pose_idx
         if len(idx):
-            ptimes = [rr.TimeColumn(TIMELINE, duration=cols["t"][idx])]
             quat = cols["tool_orientation"][idx]
             bad = ~np.all(np.isfinite(quat), axis=1) | ~np.any(quat, axis=1)
-            quat = np.where(bad[:, None], [0.0, 0.0, 0.0, 1.0], quat)
-            pos = np.nan_to_num(cols["tool_position"][idx])
-            rec.send_columns(
-                "world/tool",
-                indexes=ptimes,
-                columns=rr.Transform3D.columns(translation=pos, quaternion=quat),
-            )
-            rec.send_columns(
-                "world/force",
-                indexes=ptimes,
-                columns=rr.Arrows3D.columns(
-                    origins=pos,
-                    vectors=np.nan_to_num(cols["wrench"][idx, :3]) * FORCE_ARROW_SCALE,
-                ),
-            )
+            pend["pose_t"].append(t[idx])
+            pend["tool_quat"].append(np.where(bad[:, None], [0.0, 0.0, 0.0, 1.0], quat))
+            pend["tool_pos"].append(np.nan_to_num(cols["tool_position"][idx]))
+            pend["force"].append(np.nan_to_num(cols["wrench"][idx, :3]) * FORCE_ARROW_SCALE)
             if blk.links is not None and self.link_names:
                 have = [j for j, lk in enumerate(blk.links) if lk is not None]
                 if have:
                     links = np.asarray([blk.links[j] for j in have], dtype=float)
-                    ltimes = [rr.TimeColumn(TIMELINE, duration=cols["t"][idx[have]])]
-                    for j, link in enumerate(self.link_names[: links.shape[1]]):
-                        rec.send_columns(
-                            f"world/robot/{link}",
-                            indexes=ltimes,
-                            columns=rr.Transform3D.columns(
-                                translation=links[:, j, :3], quaternion=links[:, j, 3:7]
-                            ),
-                        )
-        for pts in blk.path_points:
-            self._log_path_piece(float(cols["t"][-1]), pts)
-        for _i, tr in blk.transitions:
-            self._text(tr["t"], f"segment {tr['segment']} '{tr['segment_name']}' ({tr['mode']})")
-        for e in blk.events:
-            self._text(e.t, f"{e.name}: {json_bytes(e.detail).decode()}")
+                    if pend["links"] and pend["links"][-1].shape[1:] != links.shape[1:]:
+                        self._send()  # another number of links: not one column
+                        pend = self._pending
+                    pend["links_t"].append(t[idx[have]])
+                    pend["links"].append(links)
+        if float(t[-1]) - float(pend["t"][0][0]) >= self.batch_s:
+            self._send()
+
+    def _send(self) -> None:
+        """send_columns of everything buffered (one chunk per entity)."""
+        pend, self._pending = self._pending, _empty_pending()
+        if not pend["t"]:
+            return
+        rec = self.rec
+        times = [rr.TimeColumn(TIMELINE, duration=np.concatenate(pend["t"]))]
+        for path, _col, _names in PLOTS:
+            vals = np.concatenate(pend[path])
+            rec.send_columns(path, indexes=times, columns=rr.Scalars.columns(scalars=vals))
+        if pend["pose_t"]:
+            ptimes = [rr.TimeColumn(TIMELINE, duration=np.concatenate(pend["pose_t"]))]
+            pos = np.concatenate(pend["tool_pos"])
+            rec.send_columns(
+                "world/tool",
+                indexes=ptimes,
+                columns=rr.Transform3D.columns(
+                    translation=pos, quaternion=np.concatenate(pend["tool_quat"])
+                ),
+            )
+            rec.send_columns(
+                "world/force",
+                indexes=ptimes,
+                columns=rr.Arrows3D.columns(origins=pos, vectors=np.concatenate(pend["force"])),
+            )
+        if pend["links"]:
+            links = np.concatenate(pend["links"])
+            ltimes = [rr.TimeColumn(TIMELINE, duration=np.concatenate(pend["links_t"]))]
+            for j, link in enumerate(self.link_names[: links.shape[1]]):
+                rec.send_columns(
+                    f"world/robot/{link}",
+                    indexes=ltimes,
+                    columns=rr.Transform3D.columns(
+                        translation=links[:, j, :3], quaternion=links[:, j, 3:7]
+                    ),
+                )
 
     def _text(self, t: float, text: str) -> None:
         self.rec.set_time(TIMELINE, duration=t)
@@ -202,10 +242,19 @@ class RrdLogWriter:
         self.piece += 1
 
     def end(self, summary_msg: dict, t_end: float) -> None:
+        self._send()
         text = json_text(summary_msg)
         self.rec.log("summary", rr.TextDocument(text, media_type="text/plain"), static=True)
         self.abort()
 
     def abort(self) -> None:
-        self.rec.flush()
-        self.rec.disconnect()
+        try:
+            self._send()  # what is buffered (an error elsewhere: keep the ticks logged)
+        finally:
+            self.rec.flush()
+            self.rec.disconnect()
+
+
+def _empty_pending() -> dict[str, list]:
+    keys = ["t", "pose_t", "tool_pos", "tool_quat", "force", "links_t", "links"]
+    return {k: [] for k in keys + [path for path, _c, _n in PLOTS]}
