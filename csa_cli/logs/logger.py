@@ -234,14 +234,7 @@ class RunLogger:
         layout = RowLayout(names)
         self._layout = layout
         rows, changes, links = self._packed
-        return make_ticker(layout, rows, changes, links, self._row_in)
-
-    def _row_in(self, t: float) -> None:
-        """A packed row is in: start a block, or cut it when its time is up (as tick)."""
-        if self._block_t0 is None:
-            self._block_t0 = t
-        elif t - self._block_t0 >= self.block_s:
-            self._flush()
+        return make_ticker(layout, rows, changes, links, self.block_s, self._flush)
 
     def event(self, t: float, name: str, detail: Any = None) -> None:
         """Log an event (segment change, gripper, watchdog, validation, ...)."""

@@ -63,15 +63,21 @@ class RowLayout:
 
 
 def make_ticker(
-    layout: RowLayout, rows: list, changes: list, links: list, begin: Callable[[float], bool]
+    layout: RowLayout,
+    rows: list,
+    changes: list,
+    links: list,
+    block_s: float,
+    flush: Callable[[], None],
 ) -> Callable[..., None]:
     """The per-tick function of ``layout``: ``tick(t, *values)`` (one value per name).
 
     It packs the values (nothing is recorded if one is bad); appends ``(row, field,
     value)`` to ``changes`` when ``segment_name`` or ``correction_variables`` differ
     from the row before (and on every block's first row), ``(row, poses)`` to ``links``
-    when ``links`` is not None, then the record to ``rows``; and calls ``begin(t)``,
-    which starts a block or cuts it when its time is up. Bad values raise ValueError
+    when ``links`` is not None, then the record to ``rows``; and calls ``flush()`` when
+    ``t`` is ``block_s`` or more after the block's first row (as ``RunLogger.tick`` cuts
+    blocks; ``flush`` empties the three lists). Bad values raise ValueError
     naming the field, at this call. (Entries of a row that never reached ``rows``, after
     an interrupt between the two, are ignored by :func:`columns_from_rows`.)
     """
@@ -110,13 +116,20 @@ def make_ticker(
     if "links" in by_name:
         v = by_name["links"]
         lines += [f"    if {v} is not None:", f"        links.append((i, link_array({v})))"]
-    lines.append("    rows.append(record)")
-    lines.append("    begin(t)")
+    lines += [
+        "    rows.append(record)",
+        "    if i == 0:",
+        "        t0[0] = t",
+        "    elif t - t0[0] >= block_s:",
+        "        flush()",
+    ]
     env = {
         "rows": rows,
         "changes": changes,
         "links": links,
-        "begin": begin,
+        "t0": [0.0],  # t of the block's first row
+        "block_s": block_s,
+        "flush": flush,
         "pack": layout.struct.pack,
         "mode_index": _MODE_INDEX,
         "link_array": _link_array,
