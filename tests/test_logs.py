@@ -244,6 +244,36 @@ def test_mesh_world_vertices_agree_with_scipy():
                                rtol=0, atol=1e-12)  # fmt: skip
 
 
+def test_tf_messages_decode_as_the_sdks_own():
+    """/tf is encoded by hand (mcap_write._frame_transforms): a protobuf decoder reads the
+    same FrameTransforms as from the SDK's encoding of the same values (bar -0.0, which the
+    SDK leaves out as a default, so it reads back as +0.0; written here, it keeps its sign)."""
+    from foxglove import messages as fm
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    from csa_cli.logs.mcap_write import _frame_transforms, _tf_schema
+
+    pool = descriptor_pool.DescriptorPool()
+    for f in descriptor_pb2.FileDescriptorSet.FromString(_tf_schema().data).file:
+        pool.Add(f)
+    cls = message_factory.GetMessageClass(pool.FindMessageTypeByName("foxglove.FrameTransforms"))
+    frames = [
+        ("panda_link1", [0.1, -2.0, 3.0], [0.0, 0.0, 0.0, 1.0]),
+        ("tool_commanded", [1e-300, 2.5, -7.25], [0.5, -0.5, 0.5, 0.5]),
+        ("x" * 200, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]),  # a long name, all zeros
+    ]
+    for sec, nsec in ((1_700_000_123, 456_789), (0, 0), (5, 999_999_999)):
+        sdk = fm.FrameTransforms(transforms=[
+            fm.FrameTransform(
+                timestamp=fm.Timestamp(sec=sec, nsec=nsec), parent_frame_id="world",
+                child_frame_id=name, translation=fm.Vector3(x=p[0], y=p[1], z=p[2]),
+                rotation=fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
+            ) for name, p, q in frames
+        ])  # fmt: skip
+        ours = _frame_transforms(sec, nsec, [(name, p + q) for name, p, q in frames])
+        assert cls.FromString(ours) == cls.FromString(sdk.encode())
+
+
 def test_force_arrow_quaternion_turns_x_onto_the_force():
     from scipy.spatial.transform import Rotation
 

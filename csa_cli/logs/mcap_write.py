@@ -9,6 +9,7 @@ complete, and ``close`` writes the summary section (statistics, chunk indexes, f
 from __future__ import annotations
 
 import math
+import struct
 from pathlib import Path
 
 import foxglove
@@ -62,12 +63,13 @@ class McapLogWriter:
         self.ch_tick = foxglove.Channel(
             S.TOPIC_TICK, schema=tick_schema, message_encoding="protobuf", context=ctx
         )
-        from foxglove.channels import (
-            FrameTransformsChannel,
-            SceneUpdateChannel,
-        )
+        from foxglove.channels import SceneUpdateChannel
 
-        self.ch_tf = FrameTransformsChannel(S.TOPIC_TF, context=ctx)
+        # /tf: foxglove.FrameTransforms, encoded here (_frame_transforms), not through
+        # the SDK's message classes (five objects a transform, ~35 us a 12-frame message)
+        self.ch_tf = foxglove.Channel(
+            S.TOPIC_TF, schema=_tf_schema(), message_encoding="protobuf", context=ctx
+        )
         self.ch_scene = SceneUpdateChannel(S.TOPIC_SCENE, context=ctx)
         self.ch_path = SceneUpdateChannel(S.TOPIC_PATH, context=ctx)
         self.ch_force = SceneUpdateChannel(S.TOPIC_FORCE, context=ctx)
@@ -173,16 +175,16 @@ class McapLogWriter:
         self.ch_event.log(json_bytes(msg), log_time=self._ns(e.t))
 
     def _pose_sample(self, t: float, j: int) -> None:
-        stamp = self._stamp(t)
         links, frames = self._poses
         tfs = []
         if links is not None and links[j] is not None:
-            for name, p in zip(self.link_names, links[j], strict=False):
-                tfs.append(_tf(stamp, name, p[:3], p[3:7]))
+            tfs += zip(self.link_names, links[j], strict=False)  # (name, [x y z qx qy qz qw])
         for name, (pos, quat) in frames[j]:
-            tfs.append(_tf(stamp, name, pos, quat))
+            tfs.append((name, pos + quat))
         if tfs:
-            self.ch_tf.log(fm.FrameTransforms(transforms=tfs), log_time=self._ns(t))
+            ns = self._ns(t)
+            self.ch_tf.log(_frame_transforms(ns // 1_000_000_000, ns % 1_000_000_000, tfs),
+                           log_time=ns)  # fmt: skip
 
     def _arrow(self, t: float, origin: list, force: list) -> None:
         """The force arrow at the tool; ``origin`` and ``force`` as float lists (math on
@@ -279,14 +281,55 @@ def _pose(pos, quat) -> fm.Pose:
     )
 
 
-def _tf(stamp, child: str, pos, quat) -> fm.FrameTransform:
-    return fm.FrameTransform(
-        timestamp=stamp,
-        parent_frame_id=S.WORLD_FRAME,
-        child_frame_id=child,
-        translation=fm.Vector3(x=pos[0], y=pos[1], z=pos[2]),
-        rotation=fm.Quaternion(x=quat[0], y=quat[1], z=quat[2], w=quat[3]),
-    )
+_TF_SCHEMA: foxglove.Schema | None = None
+#: translation (field 4: Vector3 x, y, z) and rotation (field 5: Quaternion x, y, z, w) of
+#: a FrameTransform, every double written (proto3 readers take explicit zeros as zeros)
+_TF_POSE = struct.Struct("<BBBdBdBd" + "BBBdBdBdBd")
+_TF_PARENT = b"\x12" + bytes([len(S.WORLD_FRAME)]) + S.WORLD_FRAME.encode()
+_TF_NAMES: dict[str, bytes] = {}  # child frame name -> its field 3 (tag, length, UTF-8)
+
+
+def _tf_schema() -> foxglove.Schema:
+    """The SDK's own schema of ``foxglove.FrameTransforms`` (protobuf)."""
+    global _TF_SCHEMA
+    if _TF_SCHEMA is None:
+        from foxglove.channels import FrameTransformsChannel
+
+        sch = FrameTransformsChannel("/schema", context=foxglove.Context()).schema()
+        _TF_SCHEMA = foxglove.Schema(name=sch.name, encoding=sch.encoding, data=sch.data)
+    return _TF_SCHEMA
+
+
+def _varint(value: int) -> bytes:
+    out = bytearray()
+    while value > 0x7F:
+        out.append((value & 0x7F) | 0x80)
+        value >>= 7
+    out.append(value)
+    return bytes(out)
+
+
+def _frame_transforms(sec: int, nsec: int, frames: list) -> bytes:
+    """A ``foxglove.FrameTransforms`` message (protobuf): for each ``(child, pose)`` of
+    ``frames`` (pose: x, y, z, qx, qy, qz, qw) a FrameTransform from ``world`` stamped
+    ``sec``, ``nsec``.
+    """
+    inner = b"\x08" + _varint(sec) + b"\x10" + _varint(nsec)  # Timestamp seconds, nanos
+    head = b"\x0a" + bytes((len(inner),)) + inner + _TF_PARENT  # len(inner) <= 17
+    size = len(head) + _TF_POSE.size
+    pack = _TF_POSE.pack
+    names = _TF_NAMES
+    out = []
+    for child, p in frames:
+        name = names.get(child)
+        if name is None:
+            raw = child.encode()
+            name = names[child] = b"\x1a" + _varint(len(raw)) + raw
+        out += (b"\x0a", _varint(size + len(name)), head, name, pack(
+            0x22, 27, 0x09, p[0], 0x11, p[1], 0x19, p[2],
+            0x2A, 36, 0x09, p[3], 0x11, p[4], 0x19, p[5], 0x21, p[6],
+        ))  # fmt: skip
+    return b"".join(out)
 
 
 def _quat_from_x(direction) -> list[float]:
