@@ -5,12 +5,13 @@ Figures:
   through ``RunLogger.tick`` + ``close``, records prepared beforehand (the run has them);
   us per tick with the writers in the process (MCAP only, RRD only, both; ROS 2,
   ``log.ros2.mcap``, alone at its rate ros2.RATE_HZ and at every tick), and with the
-  writers in a child process as ``csa run`` has them: the loop's share (target <= 10 us,
-  10 % of a 100 us tick) and how long ``close`` then waits for the child, which in this
-  tight loop is handed 20 s of ticks in well under a second (in a run it keeps pace);
-  bench_run.py measures the overhead on a real run's wall time;
-- export: ``write_logs`` of a two-minute 1 kHz run (120 000 ticks) to both files, s
-  (target <= 2 s); and ``read_mcap`` of it back, s;
+  writers in a child process as ``csa run`` has them (values through
+  ``RunLogger.ticker``; ``tick(t, record)`` beside it): the loop's share (target <= 10
+  us, 10 % of a 100 us tick) and how long ``close`` then waits for the child, which in
+  this tight loop is handed 20 s of ticks in well under a second (in a run it keeps
+  pace); bench_run.py measures the overhead on a real run's wall time;
+- export: ``write_logs`` of a two-minute 1 kHz run (120 000 ticks) to both files, three
+  times, median and slowest, s (target <= 2 s); and ``read_mcap`` of it back, s;
 - report: ``make_report`` over 81 runs (3 tasks x 3 conditions x 9 participants) of
   20 s each at 1 kHz (real-sized: the paper's trials took 6 to 120 s), with and without
   the per-run figures, s (target <= 10 s for the full report, figures included). Each
@@ -55,22 +56,36 @@ def _plain(v):
 
 
 def logging_cost(
-    tmp: pathlib.Path, formats, seconds: float = 20.0, background=False, ros2_rate=None
+    tmp: pathlib.Path,
+    formats,
+    seconds: float = 20.0,
+    background=False,
+    ros2_rate=None,
+    ticker=False,
 ):
-    """us per tick in the caller's loop, and s the close waits (the child catching up)."""
+    """us per tick in the caller's loop, and s the close waits (the child catching up).
+    ``ticker``: the values positionally through ``RunLogger.ticker``, as csa run has them;
+    else ``tick(t, record)``."""
     run = synthetic_run(seconds, windows=[Window(2.0, 5.0, (0.3, 0, 0), (0.05, 0, 0))])
     records = list(tick_records(run))
     if background:  # csa run hands the child plain floats and tuples, not numpy values
         records = [(t, {k: _plain(v) for k, v in rec.items()}) for t, rec in records]
-    tag = f"log-{'-'.join(formats)}-{'bg' if background else 'inline'}-{ros2_rate}"
+    tag = f"log-{'-'.join(formats)}-{'bg' if background else 'inline'}-{ros2_rate}-{ticker}"
     logger = RunLogger(tmp / tag, run.config, run.scene, formats, background=background)
     for w in logger.writers:
         if ros2_rate is not None and isinstance(w, Ros2LogWriter):
             w.rate = ros2_rate
-    tick = logger.tick
-    t0 = time.perf_counter()
-    for t, rec in records:
-        tick(t, rec)
+    if ticker:
+        tick = logger.ticker(tuple(records[0][1]))
+        records = [(t, tuple(rec.values())) for t, rec in records]
+        t0 = time.perf_counter()
+        for t, values in records:
+            tick(t, *values)
+    else:
+        tick = logger.tick
+        t0 = time.perf_counter()
+        for t, rec in records:
+            tick(t, rec)
     t1 = time.perf_counter()
     logger.close(run.summary)
     t2 = time.perf_counter()
@@ -113,19 +128,26 @@ def main() -> dict:
         for formats in (("mcap",), ("rrd",), ("mcap", "rrd"), ("ros2",)):
             out[f"tick_us_{'+'.join(formats)}"] = logging_cost(tmp, formats)[0]
         out["tick_us_ros2_every_tick"] = logging_cost(tmp, ("ros2",), ros2_rate=1000.0)[0]
-        bg, wait = logging_cost(tmp, ("mcap", "rrd"), background=True)
+        bg, wait = logging_cost(tmp, ("mcap", "rrd"), background=True, ticker=True)
         out["tick_us_background"] = bg
         out["background_close_wait_s"] = wait
         out["tick_fraction"] = bg / TICK_US
+        out["tick_us_background_tick"] = logging_cost(tmp, ("mcap", "rrd"), background=True)[0]
 
         run = synthetic_run(120.0, windows=[Window(10.0, 40.0, (0.3, 0, 0), (0.05, 0, 0))])
+        exports = []  # three times: the machine's speed varies from one second to the next
+        for k in range(3):
+            t0 = time.perf_counter()
+            write_logs(
+                tmp / f"two-min-{k}", run.config, run.scene, run.ticks, run.events, run.summary
+            )
+            exports.append(time.perf_counter() - t0)
+        out["export_2min_s"] = statistics.median(exports)
+        out["export_2min_s_max"] = max(exports)
+        out["mcap_MB"] = (tmp / "two-min-0" / "log.mcap").stat().st_size / 1e6
+        out["rrd_MB"] = (tmp / "two-min-0" / "log.rrd").stat().st_size / 1e6
         t0 = time.perf_counter()
-        write_logs(tmp / "two-min", run.config, run.scene, run.ticks, run.events, run.summary)
-        out["export_2min_s"] = time.perf_counter() - t0
-        out["mcap_MB"] = (tmp / "two-min" / "log.mcap").stat().st_size / 1e6
-        out["rrd_MB"] = (tmp / "two-min" / "log.rrd").stat().st_size / 1e6
-        t0 = time.perf_counter()
-        read_mcap(tmp / "two-min" / "log.mcap")
+        read_mcap(tmp / "two-min-0" / "log.mcap")
         out["read_2min_s"] = time.perf_counter() - t0
 
         dirs = []
@@ -158,9 +180,9 @@ def main() -> dict:
         v = out[f"tick_us_{k}"]
         print(_row(f"logging per tick, writers in process, {k}", f"{v:.2f} us"))
     v = out["tick_us_background"]
-    print(
-        _row("logging per tick, writers in a child (csa run)", f"{v:.2f} us", "<= 10 us", v <= 10)
-    )
+    print(_row("logging per tick, ticker, writers in a child", f"{v:.2f} us", "<= 10 us", v <= 10))
+    print(_row("  (what csa run does; tick(t, record) instead)",
+               f"{out['tick_us_background_tick']:.2f} us"))  # fmt: skip
     print(
         _row(
             "  as a fraction of a 100 us tick",
@@ -179,12 +201,14 @@ def main() -> dict:
     print(_row("  ros2 at every tick (1 kHz)", f"{out['tick_us_ros2_every_tick']:.2f} us"))
     print(
         _row(
-            "export 2-min run (mcap + rrd)",
+            "export 2-min run (mcap + rrd), median of 3",
             f"{out['export_2min_s']:.2f} s",
             "<= 2 s",
             out["export_2min_s"] <= 2.0,
         )
     )
+    print(_row("  slowest of the 3", f"{out['export_2min_s_max']:.2f} s", "<= 2 s",
+               out["export_2min_s_max"] <= 2.0))  # fmt: skip
     print(_row("  file sizes mcap / rrd", f"{out['mcap_MB']:.1f} / {out['rrd_MB']:.1f} MB"))
     print(_row("read_mcap of the 2-min run", f"{out['read_2min_s']:.2f} s"))
     for figs in (False, True):

@@ -428,6 +428,31 @@ def test_background_writer_same_bytes_when_the_last_tick_cuts_a_block(tmp_path, 
     assert data.complete and data.n_ticks == 2002 and data.summary == {"passed": True}
 
 
+def test_background_writer_with_a_full_pipe_delivers_every_frame_in_order(
+    tmp_path, run, logged, monkeypatch
+):
+    """The run's thread never waits on the pipe: what does not fit waits in the parent
+    and goes with the next frames (here a 4 KiB pipe, so nearly every frame waits)."""
+    from csa_cli.logs import worker
+
+    monkeypatch.setattr(worker, "PIPE_BYTES", 4096)
+    d = tmp_path / "small-pipe"
+    logger = RunLogger(
+        d, run.config, run.scene, start_time_ns=1_700_000_000_000_000_000, background=True
+    )
+    assert logger._remote._pending is not None
+    tick = logger.ticker(tuple(next(tick_records(run))[1]))
+    waited = 0
+    for t, rec in tick_records(run):
+        tick(t, *rec.values())
+        waited += bool(logger._remote._pending)
+        if t == 1.2:
+            logger.event(t, "gripper", {"open": True})
+    logger.close(run.summary)
+    assert waited > 0
+    assert (d / "log.mcap").read_bytes() == (logged / "log.mcap").read_bytes()
+
+
 def test_background_writer_same_bytes_when_the_field_names_vary(tmp_path, run):
     """Rows whose names differ from the first row's reach the child as mappings."""
     files = []

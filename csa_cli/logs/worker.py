@@ -3,10 +3,13 @@
 A :class:`~csa_cli.logs.logger.RunLogger` made with ``background=True`` keeps only the
 cheap part in the run's process: it pickles each tick's record as it is logged (or, from
 a ``ticker``, packs its values into bytes: :mod:`csa_cli.logs.rowcodec`) and, every
-BLOCK_S of run time, hands the block of them to a feeder thread that writes it to
-the stdin of a child ``python -m csa_cli.logs.worker``. The child holds an ordinary
-(in-process) ``RunLogger`` and writes the same blocks, events and summary in the same
-order, so it writes the same bytes; turning records into columns, encoding MCAP
+BLOCK_S of run time, writes the block to the stdin of a child ``python -m
+csa_cli.logs.worker`` without waiting: the pipe holds PIPE_BYTES (two blocks or more)
+and what does not fit stays in the parent until the next frame (``close`` waits for all
+of it). The parent has no thread of its own (a feeder thread cost the loop ~7 % of its
+time, handing the interpreter lock back and forth at every frame). The child holds an
+ordinary (in-process) ``RunLogger`` and writes the same blocks, events and summary in
+the same order, so it writes the same bytes; turning records into columns, encoding MCAP
 (protobuf per tick, zstd), RRD (Arrow, the Rerun SDK's own threads) and ROS 2 CDR all
 happen there, on another core, and never contend with the loop for the interpreter
 lock.
@@ -34,29 +37,40 @@ What a run leaves when it dies: Ctrl-C never reaches the child (a session of its
 SIGINT ignored); the run closes the logs with its summary as usual. If the run's
 process is killed, the child reads end-of-file on its stdin and closes the logs as an
 aborted run (MCAP with its summary section and footer, ``complete`` false) with every
-row it had received; rows still queued in the dead process are lost (a few seconds of
+row it had received; rows still waiting in the dead process are lost (a few seconds of
 run time at most).
 """
 
 from __future__ import annotations
 
+import collections
 import gc
+import itertools
 import json
 import os
 import pickle
-import queue
+import select
 import signal
 import struct
 import subprocess
 import sys
-import threading
+import time
 from pathlib import Path
 
 from ..errors import CsaError
 
+try:
+    import fcntl
+except ImportError:  # not POSIX
+    fcntl = None
+
 _LEN = struct.Struct("<Q")
 #: Thread-pool sizes set to 1 in the child's environment (OpenBLAS, OpenMP, MKL).
 _SINGLE_THREADED = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+#: Capacity asked for the pipe to the child (Linux allows up to fs.pipe-max-size, 1 MiB
+#: by default): a block of packed ticks is ~0.45 MB a second of run time.
+PIPE_BYTES = 1 << 20
+_IOV_MAX = 512  # buffers a writev takes (Linux: 1024)
 #: Seconds ``end``/``abort`` wait for the child to finish its files.
 FINISH_TIMEOUT_S = 300.0
 
@@ -99,10 +113,22 @@ class LoggerProcess:
             # which then closes the logs through ``close``
             start_new_session=True,
         )
-        self._frames: queue.SimpleQueue = queue.SimpleQueue()
+        # the run's thread writes the frames itself, without blocking: into a pipe of
+        # PIPE_BYTES (two blocks or more), what does not fit waits for the next frame.
+        # (A feeder thread cost the loop ~7 % of its time, measured in a layup run with
+        # logging on and off in alternate 0.5 s windows: each frame handed the GIL back
+        # and forth, the loop waiting each time for the other, often idle, core.)
+        self._fd = self._proc.stdin.fileno()
+        try:
+            fcntl.fcntl(self._fd, fcntl.F_SETPIPE_SZ, PIPE_BYTES)  # Linux
+        except (AttributeError, NameError, OSError):  # not Linux, or a smaller limit
+            pass  # (fs.pipe-max-size): frames wait longer for the child, no more
+        try:
+            os.set_blocking(self._fd, False)
+        except OSError:  # pipes that cannot be non-blocking: the writes wait for the child
+            pass
+        self._pending: collections.deque[memoryview] = collections.deque()
         self._feed_error: BaseException | None = None
-        self._feeder = threading.Thread(target=self._feed, name="csa-log-feed", daemon=True)
-        self._feeder.start()
         self._done = False
         self._error: WriterError | None = None
         self._last_answer: dict = {}
@@ -140,7 +166,34 @@ class LoggerProcess:
             raise WriterError("log writer", "already finished")
         self._check()
         data = pickle.dumps(item, protocol=pickle.HIGHEST_PROTOCOL)
-        self._frames.put(_LEN.pack(len(data)) + data)
+        self._pending += (memoryview(_LEN.pack(len(data))), memoryview(data))
+        self._write()
+
+    def _write(self, timeout: float | None = None) -> bool:
+        """Write the pending frames, as much as the pipe takes now (``timeout`` None) or
+        waiting up to ``timeout`` s for all of it; False if some is left."""
+        pending = self._pending
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while pending:
+            try:
+                n = os.writev(self._fd, list(itertools.islice(pending, _IOV_MAX)))
+            except BlockingIOError:
+                if deadline is None or time.monotonic() >= deadline:
+                    return False
+                select.select([], [self._fd], [], max(0.0, deadline - time.monotonic()))
+                continue
+            except OSError as exc:  # the child ended (BrokenPipeError): _check reports it
+                self._feed_error = exc
+                pending.clear()
+                return False
+            while n:
+                head = pending[0]
+                if n < len(head):
+                    pending[0] = head[n:]
+                    break
+                n -= len(head)
+                pending.popleft()
+        return True
 
     def _check(self) -> None:
         """Raise the child's error if it has already ended (a writer failed)."""
@@ -152,29 +205,18 @@ class LoggerProcess:
         self._finish(quiet=True)
         raise self._error
 
-    def _feed(self) -> None:
-        stdin = self._proc.stdin
-        while True:
-            frame = self._frames.get()
-            if frame is None:
-                break
-            try:
-                stdin.write(frame)
-                stdin.flush()
-            except (BrokenPipeError, OSError) as exc:  # the child ended: _check reports it
-                self._feed_error = exc
-                break
-        try:
-            stdin.close()
-        except OSError:
-            pass
-
     def _finish(self, quiet: bool = False) -> None:
         if self._done:
             return
         self._done = True
-        self._frames.put(None)
-        self._feeder.join(FINISH_TIMEOUT_S)
+        written = quiet or self._write(timeout=FINISH_TIMEOUT_S)
+        self._pending.clear()
+        try:
+            self._proc.stdin.close()  # end of file: the child finishes (or aborts) the logs
+        except OSError:
+            pass
+        if not written and self._feed_error is None:  # the child stopped reading
+            self._proc.kill()
         try:
             self._proc.wait(FINISH_TIMEOUT_S)
         except subprocess.TimeoutExpired:
