@@ -232,6 +232,61 @@ def test_unknown_tick_field_and_bad_shape_are_rejected(tmp_path, run):
         lg2.close({})
 
 
+def test_mesh_world_vertices_agree_with_scipy():
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(5)
+    verts = rng.normal(size=(40, 3))
+    quat = rng.normal(size=4) * 3.0  # not unit: normalised, as scipy does
+    pose = np.concatenate([[0.4, -0.2, 0.1], quat])
+    want = Rotation.from_quat(quat).apply(verts) + pose[:3]
+    np.testing.assert_allclose(S.Mesh(verts, np.zeros((0, 3)), pose).world_vertices(), want,
+                               rtol=0, atol=1e-12)  # fmt: skip
+
+
+def test_tf_messages_decode_as_the_sdks_own():
+    """/tf is encoded by hand (mcap_write._frame_transforms): a protobuf decoder reads the
+    same FrameTransforms as from the SDK's encoding of the same values (bar -0.0, which the
+    SDK leaves out as a default, so it reads back as +0.0; written here, it keeps its sign)."""
+    from foxglove import messages as fm
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    from csa_cli.logs.mcap_write import _frame_transforms, _tf_schema
+
+    pool = descriptor_pool.DescriptorPool()
+    for f in descriptor_pb2.FileDescriptorSet.FromString(_tf_schema().data).file:
+        pool.Add(f)
+    cls = message_factory.GetMessageClass(pool.FindMessageTypeByName("foxglove.FrameTransforms"))
+    frames = [
+        ("panda_link1", [0.1, -2.0, 3.0], [0.0, 0.0, 0.0, 1.0]),
+        ("tool_commanded", [1e-300, 2.5, -7.25], [0.5, -0.5, 0.5, 0.5]),
+        ("x" * 200, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]),  # a long name, all zeros
+    ]
+    for sec, nsec in ((1_700_000_123, 456_789), (0, 0), (5, 999_999_999)):
+        sdk = fm.FrameTransforms(transforms=[
+            fm.FrameTransform(
+                timestamp=fm.Timestamp(sec=sec, nsec=nsec), parent_frame_id="world",
+                child_frame_id=name, translation=fm.Vector3(x=p[0], y=p[1], z=p[2]),
+                rotation=fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
+            ) for name, p, q in frames
+        ])  # fmt: skip
+        ours = _frame_transforms(sec, nsec, [(name, p + q) for name, p, q in frames])
+        assert cls.FromString(ours) == cls.FromString(sdk.encode())
+
+
+def test_force_arrow_quaternion_turns_x_onto_the_force():
+    from scipy.spatial.transform import Rotation
+
+    from csa_cli.logs.mcap_write import _quat_from_x
+
+    rng = np.random.default_rng(2)
+    dirs = [d / np.linalg.norm(d) for d in rng.normal(size=(20, 3))]
+    for d in [*dirs, np.array([1.0, 0, 0]), np.array([-1.0, 0, 0]), np.array([0, 0, -1.0])]:
+        q = _quat_from_x(d.tolist())
+        assert abs(np.linalg.norm(q) - 1) < 1e-12
+        np.testing.assert_allclose(Rotation.from_quat(q).apply([1.0, 0, 0]), d, atol=1e-12)
+
+
 def test_missing_fields_are_defaults(tmp_path):
     lg = RunLogger(tmp_path / "m", {"condition": "manual"}, formats=("mcap",))
     for i in range(10):
@@ -289,6 +344,34 @@ def test_rrd_round_trip(logged, run):
     np.testing.assert_array_equal(got, run.ticks["input"])
 
 
+def test_rrd_sends_its_time_series_in_batches_of_run_time(tmp_path):
+    """12 s of ticks in 1 s blocks: the plots and transforms go in a few chunks (one per
+    rrd.BATCH_S of run time), every tick and pose sample in them, in time order."""
+    from rerun.chunk import RrdReader
+
+    from csa_cli.logs.rrd import BATCH_S
+
+    long = synthetic_run(12.0, windows=WINDOWS, seed=4)
+    d = tmp_path / "batches"
+    write_logs(d, long.config, long.scene, long.ticks, long.events, long.summary,
+               formats=("rrd",))  # fmt: skip
+    chunks, rows, times = Counter(), Counter(), []
+    for chunk in RrdReader(str(d / "log.rrd")).stream():
+        if chunk.is_static:
+            continue
+        chunks[chunk.entity_path] += 1
+        rows[chunk.entity_path] += chunk.num_rows
+        if chunk.entity_path == "/plots/force/measured":
+            times.append(chunk.to_record_batch().column("time").to_numpy())
+    n_batches = int(np.ceil(12.0 / (BATCH_S + 1.0)))
+    for entity in ("/plots/input", "/plots/flags", "/world/tool", "/world/robot/panda_hand"):
+        assert chunks[entity] <= n_batches + 1, entity
+    assert rows["/plots/input"] == rows["/plots/force/measured"] == 12000
+    assert rows["/world/tool"] == rows["/world/force"] == rows["/world/robot/panda_link3"] == 600
+    got = np.concatenate(times).astype("timedelta64[ns]").astype(np.int64)
+    np.testing.assert_array_equal(got, (long.ticks["t"] * 1e9).astype(np.int64))  # as rerun
+
+
 def test_links_passed_only_on_pose_ticks(tmp_path, run):
     """The run computes link poses only when the 50 Hz pose channel needs them."""
     lg = RunLogger(tmp_path / "l", run.config, run.scene, formats=("mcap",))
@@ -326,6 +409,66 @@ def test_background_writer_gives_the_same_mcap_byte_for_byte(tmp_path, run, logg
     data = read_mcap(d / "log.mcap")
     assert data.complete and data.n_ticks == len(run.ticks["t"])
     assert (d / "log.rrd").stat().st_size > 0
+
+
+def test_background_writer_same_bytes_when_the_last_tick_cuts_a_block(tmp_path, run):
+    """close then writes an empty final block, in the child as in the process."""
+    recs = list(tick_records(run))[:2002]  # blocks are cut at t = 1.000 s and 2.001 s
+    files = []
+    for background in (False, True):
+        d = tmp_path / f"cut-{background}"
+        lg = RunLogger(d, run.config, run.scene, formats=("mcap",), start_time_ns=7,
+                       background=background)  # fmt: skip
+        for t, rec in recs:
+            lg.tick(t, rec)
+        lg.close({"passed": True})
+        files.append((d / "log.mcap").read_bytes())
+    assert files[0] == files[1]
+    data = read_mcap(tmp_path / "cut-True" / "log.mcap")
+    assert data.complete and data.n_ticks == 2002 and data.summary == {"passed": True}
+
+
+def test_background_writer_with_a_full_pipe_delivers_every_frame_in_order(
+    tmp_path, run, logged, monkeypatch
+):
+    """The run's thread never waits on the pipe: what does not fit waits in the parent
+    and goes with the next frames (here a 4 KiB pipe, so nearly every frame waits)."""
+    from csa_cli.logs import worker
+
+    monkeypatch.setattr(worker, "PIPE_BYTES", 4096)
+    d = tmp_path / "small-pipe"
+    logger = RunLogger(
+        d, run.config, run.scene, start_time_ns=1_700_000_000_000_000_000, background=True
+    )
+    assert logger._remote._pending is not None
+    tick = logger.ticker(tuple(next(tick_records(run))[1]))
+    waited = 0
+    for t, rec in tick_records(run):
+        tick(t, *rec.values())
+        waited += bool(logger._remote._pending)
+        if t == 1.2:
+            logger.event(t, "gripper", {"open": True})
+    logger.close(run.summary)
+    assert waited > 0
+    assert (d / "log.mcap").read_bytes() == (logged / "log.mcap").read_bytes()
+
+
+def test_background_writer_same_bytes_when_the_field_names_vary(tmp_path, run):
+    """Rows whose names differ from the first row's reach the child as mappings."""
+    files = []
+    for background in (False, True):
+        d = tmp_path / f"vary-{background}"
+        lg = RunLogger(d, run.config, run.scene, formats=("mcap",), start_time_ns=7,
+                       background=background)  # fmt: skip
+        for k, (t, rec) in enumerate(list(tick_records(run))[:1500]):
+            if k % 7 == 3:
+                rec = {n: v for n, v in rec.items() if n not in ("rate", "links")}
+            lg.tick(t, rec)
+        lg.close({})
+        files.append((d / "log.mcap").read_bytes())
+    assert files[0] == files[1]
+    data = read_mcap(tmp_path / "vary-True" / "log.mcap")
+    assert np.isnan(data.ticks["rate"][3]) and data.ticks["rate"][4] == run.ticks["rate"][4]
 
 
 def test_background_writer_finishes_the_files_of_a_killed_run(tmp_path):
@@ -366,3 +509,121 @@ def test_background_writer_failure_is_raised_in_the_run(tmp_path, run):
         for t, rec in tick_records(run):
             logger.tick(t, rec)
         logger.close(run.summary)
+
+
+# --- the ticker: a fixed field order, values packed at the call (csa run) ------------
+def _plain(v):
+    """A value as csa run passes it: Python numbers, tuples and lists."""
+    return v.tolist() if hasattr(v, "tolist") else v
+
+
+@pytest.mark.parametrize("background", [False, True])
+def test_ticker_writes_the_same_mcap_as_tick(tmp_path, run, logged, background):
+    names = tuple(next(tick_records(run))[1])
+    d = tmp_path / "ticker"
+    logger = RunLogger(
+        d, run.config, run.scene, start_time_ns=1_700_000_000_000_000_000, background=background
+    )
+    tick = logger.ticker(names)
+    for t, rec in tick_records(run):
+        values = rec.values()
+        tick(t, *(map(_plain, values) if background else values))  # numpy or plain: same
+        if t == 1.2:
+            logger.event(t, "gripper", {"open": True})
+    logger.close(run.summary)
+    assert (d / "log.mcap").read_bytes() == (logged / "log.mcap").read_bytes()
+
+
+def test_ticker_with_some_fields_links_on_pose_ticks_and_a_block_cut_at_the_end(tmp_path, run):
+    """Fields left out are defaults; links only where the pose channel samples; the last
+    tick cuts a block (close then writes an empty final block), as with tick."""
+    names = ("links", "force_measured", "segment_name", "mode", "input_stale")
+    recs = list(tick_records(run))[:2002]  # the block cut at t = 2.001 s is the last tick
+    last_k = None
+    rows = []
+    for t, rec in recs:
+        k = int(np.floor(t * S.POSE_RATE_HZ + 1e-9))
+        links = rec["links"] if k != last_k else None
+        last_k = k
+        rows.append((t, dict(zip(names, (links, *(rec[n] for n in names[1:])), strict=True))))
+    files = []
+    for how in ("tick", "inline", "background"):
+        d = tmp_path / how
+        lg = RunLogger(d, run.config, run.scene, formats=("mcap",), start_time_ns=7,
+                       background=how == "background")  # fmt: skip
+        tick = lg.ticker(names) if how != "tick" else None
+        for t, rec in rows:
+            if tick is None:
+                lg.tick(t, rec)
+            else:
+                tick(t, *rec.values())
+        lg.close({})
+        files.append((d / "log.mcap").read_bytes())
+    assert files[0] == files[1] == files[2]
+    data = read_mcap(tmp_path / "background" / "log.mcap")
+    assert data.n_ticks == 2002 and np.all(np.isnan(data.ticks["rate"]))
+    np.testing.assert_array_equal(data.ticks["input_stale"], run.ticks["input_stale"][:2002])
+    np.testing.assert_array_equal(data.ticks["force_measured"], run.ticks["force_measured"][:2002])
+    assert [s["segment_name"] for s in data.segments] == ["approach", "polish"]
+
+
+@pytest.mark.parametrize("background", [False, True])
+def test_ticker_rejects_bad_values_at_the_call(tmp_path, run, background):
+    lg = RunLogger(tmp_path / "e", run.config, formats=("mcap",), background=background)
+    with pytest.raises(ValueError, match="unknown tick field"):
+        lg.ticker(("forse_measured",))
+    with pytest.raises(ValueError, match="twice"):
+        lg.ticker(("rate", "rate"))
+    tick = lg.ticker(("input", "mode", "rate", "segment", "links"))
+    with pytest.raises(ValueError, match=r"input: expected shape \(3,\)"):
+        tick(0.0, (1.0, 2.0), "free", 1.0, 0, None)
+    with pytest.raises(ValueError, match="mode: expected one of"):
+        tick(0.0, (0.0, 0.0, 0.0), "flying", 1.0, 0, None)
+    with pytest.raises(ValueError, match="rate: expected float"):
+        tick(0.0, (0.0, 0.0, 0.0), "free", "fast", 0, None)
+    with pytest.raises(ValueError, match="segment: expected integer"):
+        tick(0.0, (0.0, 0.0, 0.0), "free", 1.0, 1.5, None)
+    with pytest.raises(ValueError, match=r"links: expected \(n_links, 7\)"):
+        tick(0.0, (0.0, 0.0, 0.0), "free", 1.0, 0, np.zeros((9, 6)))
+    with pytest.raises(TypeError):
+        tick(0.0, (0.0, 0.0, 0.0), "free")  # a value missing
+    tick(0.0, (0.0, 0.5, 0.0), "surface", 0.5, 2, None)  # the logger still works
+    with pytest.raises(ValueError, match="ticker"):
+        lg.tick(0.001, rate=1.0)  # one source of ticks per logger
+    with pytest.raises(ValueError, match="ticker"):
+        lg.ticker(("rate",))
+    lg.close({})
+    data = read_mcap(tmp_path / "e" / "log.mcap")
+    assert data.n_ticks == 1 and data.ticks["mode"][0] == 1 and data.ticks["segment"][0] == 2
+    assert data.ticks["rate"][0] == 0.5 and list(data.ticks["input"][0]) == [0.0, 0.5, 0.0]
+    lg2 = RunLogger(tmp_path / "f", run.config, formats=("mcap",))
+    lg2.tick(0.0, rate=1.0)
+    with pytest.raises(ValueError, match="ticker"):
+        lg2.ticker(("rate",))
+    lg2.close({})
+
+
+def test_background_writer_imports_this_csa_cli_not_the_working_directorys(
+    tmp_path, run, monkeypatch
+):
+    """The child runs this installation's writer whatever the run's working directory."""
+    other = tmp_path / "elsewhere"
+    (other / "csa_cli" / "logs").mkdir(parents=True)
+    (other / "csa_cli" / "__init__.py").write_text("raise ImportError('the wrong csa_cli')\n")
+    monkeypatch.chdir(other)
+    lg = RunLogger("r", run.config, run.scene, formats=("mcap",), background=True)
+    for t, rec in list(tick_records(run))[:300]:
+        lg.tick(t, rec)
+    lg.close({})
+    assert read_mcap(other / "r" / "log.mcap").n_ticks == 300
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/environ"), reason="needs /proc")
+def test_background_writer_runs_without_blas_thread_pools(tmp_path, run, monkeypatch):
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "4")
+    lg = RunLogger(tmp_path / "b", run.config, formats=("mcap",), background=True)
+    try:
+        env = open(f"/proc/{lg._remote._proc.pid}/environ", "rb").read().split(b"\0")
+    finally:
+        lg.close({})
+    assert b"OPENBLAS_NUM_THREADS=1" in env and b"OMP_NUM_THREADS=1" in env
