@@ -453,6 +453,38 @@ def test_background_writer_with_a_full_pipe_delivers_every_frame_in_order(
     assert (d / "log.mcap").read_bytes() == (logged / "log.mcap").read_bytes()
 
 
+def test_background_writer_far_behind_makes_the_run_wait(tmp_path, run, logged, monkeypatch):
+    """Beyond MAX_PENDING_BYTES waiting in the parent, the run's thread waits for the
+    writer (back-pressure) instead of holding ever more; the logs are the same."""
+    from csa_cli.logs import worker
+
+    monkeypatch.setattr(worker, "PIPE_BYTES", 4096)
+    monkeypatch.setattr(worker, "MAX_PENDING_BYTES", 200_000)
+    waits = []
+    write = worker.LoggerProcess._write
+
+    def counting_write(self, timeout=None):
+        waits.append(timeout is not None and not self._done)
+        return write(self, timeout)
+
+    monkeypatch.setattr(worker.LoggerProcess, "_write", counting_write)
+    d = tmp_path / "behind"
+    logger = RunLogger(
+        d, run.config, run.scene, start_time_ns=1_700_000_000_000_000_000, background=True
+    )
+    tick = logger.ticker(tuple(next(tick_records(run))[1]))
+    most = 0
+    for t, rec in tick_records(run):
+        tick(t, *rec.values())
+        most = max(most, logger._remote._pending_bytes())
+        if t == 1.2:
+            logger.event(t, "gripper", {"open": True})
+    logger.close(run.summary)
+    assert any(waits)  # the run's thread waited for the writer at least once
+    assert most <= 200_000 + 600_000  # the cap, plus at most the frame just handed over
+    assert (d / "log.mcap").read_bytes() == (logged / "log.mcap").read_bytes()
+
+
 def test_background_writer_same_bytes_when_the_field_names_vary(tmp_path, run):
     """Rows whose names differ from the first row's reach the child as mappings."""
     files = []

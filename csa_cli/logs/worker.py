@@ -71,6 +71,9 @@ _SINGLE_THREADED = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"
 #: by default): a block of packed ticks is ~0.45 MB a second of run time.
 PIPE_BYTES = 1 << 20
 _IOV_MAX = 512  # buffers a writev takes (Linux: 1024)
+#: Parent-side bytes beyond which the run's thread waits for the child to read (the
+#: writer is that far behind: ~2 min of run time at 0.45 MB/s).
+MAX_PENDING_BYTES = 64 << 20
 #: Seconds ``end``/``abort`` wait for the child to finish its files.
 FINISH_TIMEOUT_S = 300.0
 
@@ -167,7 +170,12 @@ class LoggerProcess:
         self._check()
         data = pickle.dumps(item, protocol=pickle.HIGHEST_PROTOCOL)
         self._pending += (memoryview(_LEN.pack(len(data))), memoryview(data))
-        self._write()
+        if not self._write() and self._pending_bytes() > MAX_PENDING_BYTES:
+            self._write(timeout=FINISH_TIMEOUT_S)  # the writer is far behind: wait for it
+            self._check()
+
+    def _pending_bytes(self) -> int:
+        return sum(len(m) for m in self._pending)
 
     def _write(self, timeout: float | None = None) -> bool:
         """Write the pending frames, as much as the pipe takes now (``timeout`` None) or
