@@ -422,6 +422,7 @@ class BaselineRun:
 
         self.expert_config = BaselineExpertConfig()
         self.until = getattr(opts, "until", None)
+        self.log_writer = None  # a log writer process started beforehand (run_task)
 
     # -- set-up ----------------------------------------------------------------------
     def config(self) -> dict:
@@ -503,6 +504,7 @@ class BaselineRun:
                     logger = RunLogger(
                         self.out, cfg, self._scene(cell), self.opts.formats,
                         rerun_live=self.opts.rerun, background=True,
+                        process=self.log_writer,
                     )  # fmt: skip
                 loop = self._divisible if divisible else self._manual
                 outcome.status = loop(source, writer, logger, t_wall)

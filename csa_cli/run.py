@@ -175,27 +175,46 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
         )
     if opts.operator not in (None, "expert"):
         raise CsaError("--operator", f"expected 'expert', got '{opts.operator}'")
-    model = load_model(model_path)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    if opts.condition == "corrective":
-        loop = CorrectiveRun(model, out, opts)
-    else:
-        from .baselines import BaselineRun
-
-        loop = BaselineRun(model, out, opts)
-    # the loop allocates little that forms cycles; the cyclic collector's pauses only
-    # cost time (and lateness in live runs), so it is off while the loop runs
-    gc.collect()
-    gc.freeze()
-    enabled = gc.isenabled()
-    gc.disable()
+    writer = _start_log_writer(opts.formats)
     try:
-        return loop.execute()
+        model = load_model(model_path)
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        if opts.condition == "corrective":
+            loop = CorrectiveRun(model, out, opts)
+        else:
+            from .baselines import BaselineRun
+
+            loop = BaselineRun(model, out, opts)
+        loop.log_writer = writer
+        # the loop allocates little that forms cycles; the cyclic collector's pauses only
+        # cost time (and lateness in live runs), so it is off while the loop runs
+        gc.collect()
+        gc.freeze()
+        enabled = gc.isenabled()
+        gc.disable()
+        try:
+            return loop.execute()
+        finally:
+            if enabled:
+                gc.enable()
+            gc.unfreeze()
     finally:
-        if enabled:
-            gc.enable()
-        gc.unfreeze()
+        if writer is not None:
+            writer.discard()  # only if the run failed before its logs began
+
+
+def _start_log_writer(formats):
+    """The log writer's process, started now so that it imports its writers (most of a
+    second of CPU) while the run loads the model and builds the cell; None without
+    logs (or with an unknown format: RunLogger says so)."""
+    from .logs.logger import FORMATS
+
+    if not formats or any(f not in FORMATS for f in formats):
+        return None
+    from .logs.worker import LoggerProcess
+
+    return LoggerProcess(tuple(formats))
 
 
 class CorrectiveRun:
@@ -213,6 +232,7 @@ class CorrectiveRun:
         )
         self.executor = E.Executor(E.plans_from_model(model), self.surface, cfg)
         self.executor_config = cfg
+        self.log_writer = None  # a log writer process started beforehand (run_task)
 
     # -- set-up ----------------------------------------------------------------------
     def config(self) -> dict:
@@ -292,7 +312,7 @@ class CorrectiveRun:
 
                     logger = RunLogger(
                         self.out, cfg, self._scene(cell), self.opts.formats,
-                        rerun_live=self.opts.rerun, background=True,
+                        rerun_live=self.opts.rerun, background=True, process=self.log_writer,
                     )  # fmt: skip
                     log_tick = logger.ticker(LOG_FIELDS)
                 first = _peek_first(ex)

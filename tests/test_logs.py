@@ -485,6 +485,29 @@ def test_background_writer_far_behind_makes_the_run_wait(tmp_path, run, logged, 
     assert (d / "log.mcap").read_bytes() == (logged / "log.mcap").read_bytes()
 
 
+def test_background_writer_started_beforehand(tmp_path, run, logged):
+    """A child started before the logger (as csa run does, to import while it sets up)
+    writes the same bytes; one that is never opened is discarded without a file."""
+    from csa_cli.logs.worker import LoggerProcess
+
+    spare = LoggerProcess(("mcap",))
+    spare.discard()
+    assert spare._proc.returncode is not None
+    early = LoggerProcess(("mcap", "rrd"))
+    d = tmp_path / "early"
+    logger = RunLogger(d, run.config, run.scene, start_time_ns=1_700_000_000_000_000_000,
+                       background=True, process=early)  # fmt: skip
+    early.discard()  # opened: the logger owns it, nothing happens
+    assert early._proc.poll() is None
+    for t, rec in tick_records(run):
+        logger.tick(t, rec)
+        if t == 1.2:
+            logger.event(t, "gripper", {"open": True})
+    logger.close(run.summary)
+    assert (d / "log.mcap").read_bytes() == (logged / "log.mcap").read_bytes()
+    assert sorted(p.name for p in d.iterdir()) == ["log.mcap", "log.rrd"]
+
+
 def test_background_writer_same_bytes_when_the_field_names_vary(tmp_path, run):
     """Rows whose names differ from the first row's reach the child as mappings."""
     files = []

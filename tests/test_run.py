@@ -18,6 +18,7 @@ from conftest import ROOT
 from csa_cli.cli import main
 from csa_cli.constants import PANDA_DQ_MAX, PANDA_Q_MAX, PANDA_Q_MIN
 from csa_cli.core.surface import closest_point
+from csa_cli.errors import CsaError
 from csa_cli.files.model_file import load_model
 from csa_cli.learn import learn_task, model_surface
 from csa_cli.report.runs import read_run
@@ -127,6 +128,26 @@ def test_same_inputs_bit_identical_and_replay_reproduces(models, polishing_run, 
 
 
 # -- bad input -------------------------------------------------------------------------------
+
+
+def test_a_run_that_fails_before_its_logs_leaves_no_log_writer(tmp_path, monkeypatch):
+    """run_task starts the log writer first; a model that cannot be read ends it."""
+    from csa_cli.logs import worker
+
+    started = []
+
+    class Recorded(worker.LoggerProcess):
+        def __init__(self, formats):
+            super().__init__(formats)
+            started.append(self)
+
+    monkeypatch.setattr(worker, "LoggerProcess", Recorded)
+    bad = tmp_path / "bad.model"
+    bad.write_text("not a model\n")
+    with pytest.raises(CsaError):
+        run_task(bad, tmp_path / "r", RunOptions(trace=str(bad)))
+    assert len(started) == 1 and started[0]._proc.poll() is not None
+    assert not (tmp_path / "r").exists()
 
 
 def _err(capsys, args, code=2):

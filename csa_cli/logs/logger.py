@@ -87,6 +87,10 @@ class RunLogger:
         columns, the blocks and the encoding happen on another core. ``csa run`` does
         this; the files are the same byte for byte either way. Field errors then come
         back from the child as one-line errors (at a later call or at ``close``).
+    process : worker.LoggerProcess, optional
+        With ``background``: a child started beforehand for these ``formats``
+        (``LoggerProcess(formats)``, which imports the writers at once), to open instead
+        of starting one now. The logger owns it from here (``close`` ends it).
     """
 
     def __init__(
@@ -100,6 +104,7 @@ class RunLogger:
         start_time_ns: int | None = None,
         block_s: float = S.BLOCK_S,
         background: bool = False,
+        process=None,
     ):
         bad = [f for f in formats if f not in FORMATS]
         if bad or not formats:
@@ -135,7 +140,8 @@ class RunLogger:
 
                 if shutil.which("rerun") is None:
                     raise CsaError("--rerun", "no Rerun viewer ('rerun') found on PATH")
-            self._remote = LoggerProcess(
+            self._remote = process if process is not None else LoggerProcess(tuple(formats))
+            self._remote.open(
                 self.run_dir, self.config, self.scene, tuple(formats),
                 {"rerun_live": rerun_live, "start_time_ns": self.start_ns,
                  "block_s": self.block_s},

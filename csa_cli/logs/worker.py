@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import collections
 import gc
+import importlib
 import itertools
 import json
 import os
@@ -88,17 +89,16 @@ class WriterError(CsaError):
 
 class LoggerProcess:
     """A :class:`~csa_cli.logs.logger.RunLogger` in a child process: the parent's
-    logger hands it rows (``(t, fields)`` lists), events and the final summary.
+    logger hands it blocks of ticks, events and the final summary.
 
-    Parameters
-    ----------
-    run_dir, config, scene, formats :
-        As for ``RunLogger``.
-    options : dict
-        ``rerun_live``, ``start_time_ns``, ``block_s`` of the parent's logger.
+    ``LoggerProcess(formats)`` starts the child, which imports the writers of
+    ``formats`` (numpy, the Foxglove and Rerun SDKs: most of a second of CPU) at once;
+    :meth:`open` then starts the logs. ``csa run`` starts it before it loads the model
+    and builds the cell, so the imports happen beside that, not beside the loop.
+    :meth:`discard` ends a child that was never opened (the run failed first).
     """
 
-    def __init__(self, run_dir, config, scene, formats: tuple, options: dict):
+    def __init__(self, formats: tuple):
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if "PYTHONPATH" in env else "")
@@ -108,7 +108,7 @@ class LoggerProcess:
         self._proc = subprocess.Popen(
             # -P: no current directory on sys.path, so the child imports this csa_cli
             # (PYTHONPATH above), never another one in the run's working directory
-            [sys.executable, "-P", "-m", "csa_cli.logs.worker"],
+            [sys.executable, "-P", "-m", "csa_cli.logs.worker", ",".join(formats)],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             env=env,
@@ -133,9 +133,23 @@ class LoggerProcess:
         self._pending: collections.deque[memoryview] = collections.deque()
         self._feed_error: BaseException | None = None
         self._done = False
+        self._opened = False
         self._error: WriterError | None = None
         self._last_answer: dict = {}
+
+    def open(self, run_dir, config, scene, formats: tuple, options: dict) -> None:
+        """Start the logs: ``run_dir``, ``config``, ``scene``, ``formats`` as for
+        ``RunLogger``; ``options``: ``rerun_live``, ``start_time_ns``, ``block_s``."""
+        if self._opened:
+            raise WriterError("log writer", "already opened")
+        self._opened = True
         self._put("open", str(run_dir), dict(config), scene, tuple(formats), dict(options))
+
+    def discard(self) -> None:
+        """End the child if no logs were opened in it (nothing was written); else
+        nothing: the logger that opened it closes it."""
+        if not self._opened:
+            self._finish(quiet=True)
 
     # --- what the parent's RunLogger calls ---------------------------------------------
     def block(self, kind: str, *payload) -> None:
@@ -344,6 +358,12 @@ def _path_of(exc: BaseException) -> str | None:
 
 def main() -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
+    formats = sys.argv[1].split(",") if len(sys.argv) > 1 else []
+    from . import logger  # noqa: F401 - imported now, while the run sets up
+
+    for kind, module in (("mcap", "mcap_write"), ("rrd", "rrd"), ("ros2", "ros2")):
+        if kind in formats:
+            importlib.import_module(f"{__package__}.{module}")
     return serve(sys.stdin.buffer, sys.stdout.buffer)
 
 
