@@ -328,3 +328,19 @@ def test_command_fields_have_the_documented_types(polishing):
             assert type(getattr(c, name)) is float, name
         assert type(c.segment) is int and type(c.flags) is int and type(c.direction) is int
         assert type(c.events) is tuple and type(c.done) is bool
+
+
+def test_fast_input_samples_are_input_samples():
+    """TraceSource.read builds its samples with core.records.fast_constructor: the same
+    InputSample, all six fields given, still frozen."""
+    import dataclasses
+
+    from csa_cli.devices.base import InputSample
+    from csa_cli.devices.trace import _make_sample
+
+    s = _make_sample(0.5, (0.1, -0.2, 0.3), 2, 7, False, 0.0)
+    assert type(s) is InputSample
+    assert s == InputSample(t=0.5, axes=(0.1, -0.2, 0.3), buttons=2, seq=7, stale=False)
+    assert len(dataclasses.fields(InputSample)) == 6
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.t = 1.0

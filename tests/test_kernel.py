@@ -249,3 +249,50 @@ def test_kernel_limiter_is_the_reference_limiter():
         seen.add(bits)
     # none, acceleration, position, both, and all three (velocity with them)
     assert {0, 2, 4, 6, 7} <= seen
+
+
+@compiled
+def test_the_cell_calls_the_kernel_with_one_type_signature():
+    """kernel.entry skips numba's type dispatch, so the cell must call each kernel with
+    the types of its first call, always: hybrid and free ticks, every feed-forward form,
+    read-only and strided targets, lists, a reset and the pad's spring."""
+    for tool in ("roller", "pad"):
+        cell = Cell.create(tool=tool)
+        seen: dict[str, set] = {"command": set(), "state": set()}
+        for name in seen:
+            fn = getattr(K, name)
+
+            def record(*args, _fn=fn, _name=name, _seen=seen):
+                _seen[_name].add(tuple(_fn.typeof_pyval(a) for a in args))
+                return _fn(*args)
+
+            setattr(cell, f"_k_{name}", record)
+        st = cell.measure()
+        pos, quat = np.array(st.tcp_pos), np.array(st.tcp_quat)
+        ro = pos.copy()
+        ro.flags.writeable = False
+        strided = np.repeat(quat, 2)[::2]
+        for k in range(12):
+            ff = (None, np.zeros(3), np.zeros(6), [0.0, 0.0, 0.01])[k % 4]
+            target = (pos, ro, pos.tolist())[k % 3]
+            if k % 2:
+                cell.command_hybrid(target, strided, [0, 0, 1], 2.0, ff)
+            else:
+                cell.command_pose(target, quat if k % 4 else strided, ff)
+            cell.step()
+            if k == 6:
+                cell.reset(cell.measure().q)
+        assert len(seen["command"]) == 1 and len(seen["state"]) == 1, seen
+        # and the looked-up versions compute what the dispatchers do
+        cell2 = Cell.create(tool=tool)
+        for c in (cell, cell2):
+            c.reset(st.q)
+        cell2._k_command = K.command
+        cell2._k_state = K.state
+        for _ in range(5):
+            a = cell.command_hybrid(pos, quat, np.array([0.0, 0.0, 1.0]), 2.0)
+            b = cell2.command_hybrid(pos, quat, np.array([0.0, 0.0, 1.0]), 2.0)
+            assert a.dq.tolist() == b.dq.tolist()
+            assert cell.step().tcp_pos.tolist() == cell2.step().tcp_pos.tolist()
+        cell.close()
+        cell2.close()

@@ -70,6 +70,7 @@ import numpy as np
 from . import dmp as D
 from .correction import discretise, rate_from_correction
 from .frames import quat_tuple_from_axes
+from .records import fast_constructor
 from .surface import Surface, closest_point, frame_at, point_at, point_frame
 
 # validation flags, one bit each (the logs name them)
@@ -244,25 +245,9 @@ class Command:
     done: bool
 
 
-# Command(...) without the frozen dataclass __init__, which assigns each of the 19
-# fields through object.__setattr__ (~2 us, a tenth of a tick in a run): the plain
-# __init__ of a twin class with the same slots sets them, then the object becomes a
-# Command (CPython allows __class__ assignment between classes of identical slot
-# layout). The result is an ordinary, frozen Command; a test pins the twin's fields.
-_CommandFields = dataclasses.make_dataclass(
-    "_CommandFields",
-    [(f.name, f.type) for f in dataclasses.fields(Command)],
-    slots=True,
-    eq=False,
-    repr=False,
-)
-
-
-def _make_command(*values) -> Command:
-    """``Command(*values)`` (positional, in field order), built faster; see above."""
-    c = _CommandFields(*values)
-    c.__class__ = Command
-    return c
+# Command(...) without the frozen dataclass __init__ (fast_constructor); a test pins the
+# twin's fields.
+_CommandFields, _make_command = fast_constructor(Command)
 
 
 #: Path-time step (s) of the nominal direction table.

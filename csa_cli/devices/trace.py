@@ -19,9 +19,12 @@ from typing import Any
 
 import numpy as np
 
+from ..core.records import fast_constructor
 from ..errors import FormatError
 from ..files.atomic import atomic_path
 from .base import BUTTONS_MAX, ZERO_AXES, InputSample, InputSource
+
+_, _make_sample = fast_constructor(InputSample)
 
 FORMAT = "csa.trace/1"
 MAGIC_LINE = f"# format: {FORMAT}"
@@ -283,12 +286,11 @@ class TraceSource(InputSource):
 
     def read(self, t_run: float) -> InputSample:
         self._reads += 1
-        i = hold_index(self._t, t_run)
+        i = bisect.bisect_right(self._t, t_run) - 1  # (hold_index, inlined: every tick)
         if i < 0:
             return InputSample(t=t_run, axes=ZERO_AXES, buttons=0, seq=-1, stale=False)
-        return InputSample(
-            t=self._t[i], axes=self._axes[i], buttons=self._buttons[i], seq=i, stale=False
-        )
+        # t, axes, buttons, seq, stale, age: InputSample(...) without its frozen __init__
+        return _make_sample(self._t[i], self._axes[i], self._buttons[i], i, False, 0.0)
 
     def close(self) -> None:
         pass

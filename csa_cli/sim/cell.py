@@ -270,16 +270,18 @@ def _kernel_tables(cfg: ControllerConfig, lim: JointLimiter, reach: float):
 
 
 def _arr(x, n: int, name: str) -> np.ndarray:
-    """``x`` as a contiguous float64 array of shape (n,) (n = 0: (3,) or (6,), the
-    feed-forward), without a copy when it is one already."""
+    """``x`` as a contiguous, aligned, writeable float64 array of shape (n,) (n = 0:
+    (3,) or (6,), the feed-forward), without a copy when it is one already: the one
+    array type the compiled controller is called with (kernel.entry)."""
     a = x if type(x) is np.ndarray and x.dtype == np.float64 else np.asarray(x, dtype=float)
     if n:
         if a.shape != (n,):
             raise ValueError(f"{name}: expected shape ({n},), got {a.shape}")
     elif a.shape not in ((3,), (6,)):
         raise ValueError(f"{name}: expected shape (3,) or (6,), got {a.shape}")
-    if not a.flags.c_contiguous:
-        a = np.ascontiguousarray(a)
+    f = a.flags
+    if not (f.c_contiguous and f.aligned and f.writeable):
+        a = np.array(a, dtype=np.float64, order="C")
     return a
 
 
@@ -394,6 +396,9 @@ class Cell:
         self._k_params, self._k_limits = _kernel_tables(config, self._limiter, self._reach)
         self._k_chain = _kernel.chain_table(_panda._arm_chain(), self._tcp_rot, self._tcp_pos)
         self._ff_none = np.zeros(6)
+        # kernel.command and kernel.state, looked up for the cell's argument types at
+        # their first call (kernel.entry)
+        self._k_command = self._k_state = None
 
     # -- construction ------------------------------------------------------------------
     @classmethod
@@ -642,9 +647,14 @@ class Cell:
         # TCP pose and twist from the measured joints, the wrench, the force filter and
         # the torque check (kernel.state); on the first read after a reset the reaction
         # pybullet holds is the old run's: zero instead
-        pos, quat, vel, wrench, self._f_filt, saturated = _kernel.state(
+        args = (
             q, dq, js[7][2], taus, self._f_filt, self._tick == 0, self._k_sensor, self._k_chain
-        )
+        )  # fmt: skip
+        if self._k_state is not None:
+            out = self._k_state(*args)
+        else:
+            out, self._k_state = _kernel.entry(_kernel.state, args)
+        pos, quat, vel, wrench, self._f_filt, saturated = out
         flags = self._flags
         if saturated:
             flags = LimitFlags(flags.velocity, flags.acceleration, flags.position, True)
@@ -767,10 +777,15 @@ class Cell:
         else:
             ff = _arr(vel_ff, 0, "vel_ff")
             n_ff = ff.shape[0]
-        status, dq, bits, pos_err, rot_err, f = _kernel.command(
+        args = (
             hybrid, cp, cq, cn, f_set, ff, n_ff, self._q, self._pos, self._quat,
             self._f_filt, self._dq_cmd, self._k_params, self._k_limits, self._k_chain,
         )  # fmt: skip
+        if self._k_command is not None:
+            out = self._k_command(*args)
+        else:
+            out, self._k_command = _kernel.entry(_kernel.command, args)
+        status, dq, bits, pos_err, rot_err, f = out
         if status:
             if status != _kernel.NOT_PD:
                 self._reject(status, cp, cq, cn)

@@ -526,7 +526,28 @@ if njit is not None:
     command = njit(cache=True, nogil=True, error_model="numpy")(command)
     state = njit(cache=True, nogil=True, error_model="numpy")(state)
 
+
+def entry(fn, args: tuple):
+    """``fn`` (:func:`command` or :func:`state`) called with ``args`` once, and the
+    compiled function for those arguments' types, called without numba's dispatch.
+
+    A dispatcher works out the numba type of every argument on every call (~0.7 us of a
+    ~2.5 us call here); the cell's arguments keep their types from tick to tick (float64
+    C arrays, Python floats, bools and ints, tuples of floats: tests check it), so the
+    cell looks the compiled version up once, with the dispatcher's own typing, and
+    calls it. Returns ``(result of the call, the callable)``: ``fn`` itself when it is
+    not compiled (numba missing) or has no version for those types.
+    """
+    out = fn(*args)
+    overloads = getattr(fn, "overloads", None)
+    if overloads is None:
+        return out, fn
+    sig = tuple(fn.typeof_pyval(a) for a in args)
+    cres = overloads.get(sig)
+    return out, (fn if cres is None else cres.entry_point)
+
+
 __all__ = [
-    "LIMIT_ROWS", "PARAMS", "SENSOR_CONSTS", "chain_table", "command", "jacobian_into",
-    "kinematics_into", "quat_from_rot", "state",
+    "LIMIT_ROWS", "PARAMS", "SENSOR_CONSTS", "chain_table", "command", "entry",
+    "jacobian_into", "kinematics_into", "quat_from_rot", "state",
 ]  # fmt: skip
