@@ -1,16 +1,18 @@
 """Recorded-run benchmark: real-time factor of a layup run and where the time goes.
 
 A layup run (93 s of task time at 1 kHz) replayed from a recorded trace, with logs
-(MCAP + RRD) and without, interleaved twice (best of each); target >= 10x real time on
-one core. The split per tick: input (trace + recording), executor, command (IK and
-limits), physics (pybullet step), read + scoring, logging (in the run's process: the
-writers encode in a child process, see csa_cli/logs/worker.py). Logging overhead: the
+(MCAP + RRD) and without, interleaved three times (best of each: other load on the
+machine only ever slows a run down); target >= 10x real time on one core. The split
+per tick: input (trace + recording), executor, command (IK and limits), physics
+(pybullet step), read + scoring, logging (in the run's process: the writers encode in
+a child process, see csa_cli/logs/worker.py). Logging overhead: the
 wall time with logs over the wall time without (target <= 10 %).
 
 The loop itself is one thread; with logs the writer child runs beside it on another
 core. Its CPU time (``RUSAGE_CHILDREN``, imports included) is reported per tick, and
-one more run with logs has the benchmark and the child pinned to a single core
-(``sched_setaffinity``), the figure for a machine with one core to give.
+two more runs are pinned to a single core (``sched_setaffinity``; the child inherits
+it): one without logs (the loop alone on one core) and one with logs (the loop and the
+writer sharing one core, the figure for a machine with one core to give).
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ def main() -> dict:
         # with and without logs, interleaved twice: the best of each pair's conditions
         walls: dict[str, list[float]] = {"logs": [], "none": []}
         child_us: list[float] = []
-        for rep in range(2):
+        for rep in range(3):
             for label, formats in (("none", ()), ("logs", ("mcap", "rrd"))):
                 c0 = _child_cpu()
                 s = run_task(model, tmp / f"{label}{rep}", RunOptions(trace=trace, formats=formats))
@@ -58,17 +60,20 @@ def main() -> dict:
                     out[label] = {"real_time_factor": s["real_time_factor"],
                                   "wall_s": s["wall_time_s"],
                                   "split_us": s["timing_us_per_tick"]}  # fmt: skip
-        # with logs, everything on one core (the child inherits the affinity)
-        one_core = None
+        # pinned to one core, without and with logs (the child inherits the affinity)
+        one_core: dict[str, float] = {}
         if hasattr(os, "sched_setaffinity"):
             cores = os.sched_getaffinity(0)
             os.sched_setaffinity(0, {min(cores)})
             try:
-                s = run_task(model, tmp / "one", RunOptions(trace=trace, formats=("mcap", "rrd")))
+                for label, formats in (("none", ()), ("logs", ("mcap", "rrd"))):
+                    s = run_task(
+                        model, tmp / f"one_{label}", RunOptions(trace=trace, formats=formats)
+                    )
+                    assert s["quality"] == first["quality"]
+                    one_core[label] = s["real_time_factor"]
             finally:
                 os.sched_setaffinity(0, cores)
-            assert s["quality"] == first["quality"]
-            one_core = s["real_time_factor"]
         for label, text in (("logs", "with logs (mcap+rrd)"), ("none", "no logs")):
             rtf = out[label]["real_time_factor"]
             print(row(f"real-time factor, {text}", f"{rtf:.1f}x", "target >= 10x", rtf >= 10))
@@ -83,10 +88,13 @@ def main() -> dict:
         out["logger_cpu_us_per_tick"] = min(child_us)
         print(row("log writer process, CPU per tick", f"{min(child_us):.0f} us",
                   "(another core; imports included)"))  # fmt: skip
-        if one_core is not None:
-            out["logs_one_core_real_time_factor"] = one_core
-            print(row("real-time factor, with logs, all on one core", f"{one_core:.1f}x",
-                      "target >= 10x", one_core >= 10))  # fmt: skip
+        if one_core:
+            out["one_core_real_time_factor"] = one_core["none"]
+            out["logs_one_core_real_time_factor"] = one_core["logs"]
+            for label, text in (("none", "no logs"), ("logs", "with logs")):
+                rtf = one_core[label]
+                print(row(f"real-time factor, {text}, all on one core", f"{rtf:.1f}x",
+                          "target >= 10x", rtf >= 10))  # fmt: skip
     return out
 
 

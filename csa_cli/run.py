@@ -28,6 +28,7 @@ import numpy as np
 
 from . import __version__
 from .core import executor as E
+from .core.surface import closest_point
 from .errors import CsaError, ExecutionError
 from .files.atomic import write_text
 from .files.model_file import load_model
@@ -666,8 +667,6 @@ def _nominal_uv(plans) -> np.ndarray:
 
 
 def _contact_uv(surface, p, seed):
-    from .core.surface import closest_point
-
     u, v, _ = closest_point(surface, p, seed)
     return (u, v)
 
