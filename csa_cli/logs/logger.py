@@ -324,20 +324,18 @@ class RunLogger:
     def _flush(self, final: bool = False) -> None:
         self._block_t0 = None
         if self._layout is not None:
-            records, changes, links = self._packed
-            data = b"".join(records)
-            changes, links = list(changes), list(links)
-            records.clear()  # in place: the ticker appends to these lists
-            self._packed[1].clear()
-            self._packed[2].clear()
+            records, changes, links = (list(x) for x in self._packed)
+            for x in self._packed:
+                x.clear()  # in place: the ticker appends to these lists
             if self._remote is not None:
-                self._remote.block("packed", self._layout.names, data, changes, links, final)
+                self._remote.packed(self._layout.names, records, changes, links, final)
             else:
+                data = b"".join(records)
                 self._flush_columns(*columns_from_rows(self._layout, data, changes, links), final)
             return
         rows, self._rows = self._rows, []
         if self._remote is not None:  # the child makes the same block of the same rows
-            self._remote.block("rows", self._keys, rows, final)
+            self._remote.rows(self._keys, rows, final)
             return
         self._flush_rows(rows, final)
 

@@ -15,15 +15,17 @@ happen there, on another core, and never contend with the loop for the interpret
 lock.
 
 Protocol (private to this module; parent and child are the same installation): on the
-child's stdin, frames of an 8-byte little-endian length and a pickle of a tuple ``(op,
-*args)``: ``("open", run_dir, config, scene, formats, options)`` first, then one frame
-per block, as the parent's logger cut it, and ``("event", t, name, detail)``, in call
-order, and finally ``("close", summary)``. A block is ``("rows", keys, [row, ...],
+child's stdin, frames of an 8-byte little-endian length, a pickle of a tuple ``(op,
+*args)``, another 8-byte length and that many raw bytes (the payload, empty but for
+packed blocks): ``("open", run_dir, config, scene, formats, options)`` first, then one
+frame per block, as the parent's logger cut it, and ``("event", t, name, detail)``, in
+call order, and finally ``("close", summary)``. A block is ``("rows", keys, [row, ...],
 final)``: each row pickled by ``RunLogger.tick`` when it was logged, while its values
 are still in the CPU's caches (pickling a whole block of them later costs several times
 more); a row is ``(t, values)`` with the field names ``keys``, or ``(t, fields)`` when
-its names differ; or ``("packed", names, data, changes, links, final)`` from a ticker:
-the packed records back to back, the rows where the segment names change, the link
+its names differ; or ``("packed", names, changes, links, final)`` from a ticker, the
+packed records back to back as the payload (written from the records themselves, no
+copy into one buffer), with the rows where the segment names change and the link
 poses. ``final`` marks the block ``close`` writes (it may be empty), so the child writes
 the blocks the inline logger would, the last one included. The child turns each block
 into columns at once (``RunLogger.rows_in``, ``RunLogger.packed_in``) and writes it.
@@ -130,7 +132,7 @@ class LoggerProcess:
             os.set_blocking(self._fd, False)
         except OSError:  # pipes that cannot be non-blocking: the writes wait for the child
             pass
-        self._pending: collections.deque[memoryview] = collections.deque()
+        self._pending: collections.deque = collections.deque()  # bytes, memoryviews
         self._feed_error: BaseException | None = None
         self._done = False
         self._opened = False
@@ -152,13 +154,18 @@ class LoggerProcess:
             self._finish(quiet=True)
 
     # --- what the parent's RunLogger calls ---------------------------------------------
-    def block(self, kind: str, *payload) -> None:
-        """Hand over one block as the parent's logger cut it (its last argument: whether
-        it is the final one, written by ``close``): ``("rows", keys, rows, final)``, each
-        row already pickled by ``RunLogger.tick`` (``(t, fields)``, or ``(t, values)``
-        with the field names ``keys``), or ``("packed", names, data, changes, links,
-        final)`` from a ticker (``rowcodec``)."""
-        self._put(kind, *payload)
+    def rows(self, keys: tuple | None, rows: list[bytes], final: bool) -> None:
+        """Hand over one block of rows as the parent's logger cut it, each row already
+        pickled by ``RunLogger.tick`` (``(t, fields)``, or ``(t, values)`` with the field
+        names ``keys``); ``final``: the block ``close`` writes."""
+        self._put("rows", keys, rows, final)
+
+    def packed(
+        self, names: tuple, records: list[bytes], changes: list, links: list, final: bool
+    ) -> None:
+        """Hand over one block of a ticker's packed records (``rowcodec``): they go to
+        the pipe as they are, after the frame's header (no copy into one buffer)."""
+        self._put("packed", names, changes, links, final, payload=records)
 
     def event(self, t: float, name: str, detail) -> None:
         self._put("event", t, name, detail)
@@ -176,14 +183,16 @@ class LoggerProcess:
             self._finish()
 
     # --- internals --------------------------------------------------------------------
-    def _put(self, *item) -> None:
+    def _put(self, *item, payload: list[bytes] = ()) -> None:
         if self._error is not None:  # the first failure, again: it is what went wrong
             raise self._error
         if self._done:
             raise WriterError("log writer", "already finished")
         self._check()
         data = pickle.dumps(item, protocol=pickle.HIGHEST_PROTOCOL)
-        self._pending += (memoryview(_LEN.pack(len(data))), memoryview(data))
+        size = sum(map(len, payload))
+        self._pending.append(_LEN.pack(len(data)) + data + _LEN.pack(size))
+        self._pending += payload
         if not self._write() and self._pending_bytes() > MAX_PENDING_BYTES:
             self._write(timeout=FINISH_TIMEOUT_S)  # the writer is far behind: wait for it
             self._check()
@@ -211,7 +220,7 @@ class LoggerProcess:
             while n:
                 head = pending[0]
                 if n < len(head):
-                    pending[0] = head[n:]
+                    pending[0] = memoryview(head)[n:]
                     break
                 n -= len(head)
                 pending.popleft()
@@ -295,16 +304,21 @@ def open_writer(kind: str, kw: dict):
 
 
 def _frames(stream):
-    """Yield the unpickled frames of ``stream`` until end of file (a short frame too)."""
+    """Yield ``(item, payload)`` for each frame of ``stream`` until end of file (a short
+    frame too): the unpickled header and the raw bytes after it."""
     while True:
         head = stream.read(_LEN.size)
         if len(head) < _LEN.size:
             return
         (n,) = _LEN.unpack(head)
-        data = stream.read(n)
-        if len(data) < n:
+        data = stream.read(n + _LEN.size)
+        if len(data) < n + _LEN.size:
             return
-        yield pickle.loads(data)  # noqa: S301 - frames come from our parent over a pipe
+        (size,) = _LEN.unpack_from(data, n)
+        payload = stream.read(size) if size else b""
+        if len(payload) < size:
+            return
+        yield pickle.loads(data[:n]), payload  # noqa: S301 - frames come from our parent
 
 
 def serve(stdin, stdout) -> int:
@@ -314,9 +328,10 @@ def serve(stdin, stdout) -> int:
     logger = None
     answer: dict = {"error": "the parent ended before opening the logs"}
     try:
-        for op, *args in _frames(stdin):
+        for (op, *args), payload in _frames(stdin):
             if op == "packed":
-                logger.packed_in(*args)
+                names, changes, links, final = args
+                logger.packed_in(names, payload, changes, links, final)
             elif op == "rows":
                 logger.rows_in(*args)
             elif op == "event":
