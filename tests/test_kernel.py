@@ -296,3 +296,33 @@ def test_the_cell_calls_the_kernel_with_one_type_signature():
             assert cell.step().tcp_pos.tolist() == cell2.step().tcp_pos.tolist()
         cell.close()
         cell2.close()
+
+
+@pytest.mark.parametrize("tool", ["roller", "pad", "gripper"])
+def test_link_poses_are_pybullets_link_frames(tool):
+    """Cell.link_poses (kernel.link_poses, the logs' 3-D views) gives the frames of the
+    links Cell.link_names names, as pybullet's getLinkStates computes them from the
+    joints (to its single precision), with w >= 0. (Without computeForwardKinematics,
+    pybullet's link frames of a moving arm lag its joint state by about a step.)"""
+    import pybullet as p
+
+    cell = Cell.create(tool=tool)
+    rng = np.random.default_rng(3)
+    names = cell.link_names()
+    assert names[-1] == "csa_tcp" and len(names) == 9
+    for _ in range(10):
+        cell.reset(rng.uniform(PANDA_Q_MIN + 0.1, PANDA_Q_MAX - 0.1))
+        for _ in range(3):
+            cell.command_pose(cell.measure().tcp_pos + [0.0, 0.0, 0.01], cell.measure().tcp_quat)
+            cell.step()
+        mine = cell.link_poses()
+        ref = np.array([
+            list(s[4]) + list(s[5])
+            for s in p.getLinkStates(cell.robot.body, cell._pose_links(),
+                                     computeForwardKinematics=1, physicsClientId=cell._c)
+        ])  # fmt: skip
+        assert mine.shape == ref.shape == (9, 7)
+        assert np.all(mine[:, 6] >= 0.0)
+        ref[:, 3:] *= np.sign(np.sum(ref[:, 3:] * mine[:, 3:], axis=1))[:, None]
+        np.testing.assert_allclose(mine, ref, atol=5e-6)
+    cell.close()

@@ -271,10 +271,15 @@ def test_sigint_to_a_real_run_closes_the_logs_with_the_summary(models, tmp_path)
          str(models["zero"]), "-o", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
+    # a few blocks into the loop: the log grows a chunk (~1000 ticks) at a time; the
+    # file itself appears before the loop starts (the writer starts before the set-up,
+    # which on a fresh checkout includes compiling the controller)
     deadline = time.monotonic() + 120
-    while not (out / "log.mcap").exists() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    time.sleep(2.0)  # a few blocks into the run
+    sizes = {0}
+    while len(sizes) < 5 and time.monotonic() < deadline and proc.poll() is None:
+        if (out / "log.mcap").exists():
+            sizes.add((out / "log.mcap").stat().st_size)
+        time.sleep(0.02)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err

@@ -531,12 +531,11 @@ class Cell:
         return [k for k in r.arm_links if k >= 0] + [r.tcp_link]
 
     def link_poses(self) -> np.ndarray:
-        """World poses of the arm links and the TCP, shape (n, 7) [x y z qx qy qz qw]."""
-        states = p.getLinkStates(
-            self.robot.body, self._pose_links(), computeForwardKinematics=0,
-            physicsClientId=self._c,
-        )  # fmt: skip
-        return np.array([list(s[4]) + list(s[5]) for s in states])
+        """World poses of the arm links and the TCP, shape (n, 7) [x y z qx qy qz qw]
+        (w >= 0), of the measured joints: the URDF's link frames by the arm's chain
+        (kernel.link_poses; pybullet's getLinkStates agree to its single precision,
+        ~1e-6, a test checks, at a seventh of the cost)."""
+        return _kernel.link_poses(self._q, self._k_chain)
 
     def add_rivet(
         self,

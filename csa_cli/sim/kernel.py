@@ -190,6 +190,39 @@ def quat_from_rot(r):
     return x, y, z, w
 
 
+def link_poses(q, chain):
+    """World poses of panda_link1..8 and the TCP at ``q`` (7 floats), shape (9, 7)
+    [x y z qx qy qz qw] (w >= 0): the link frames of the URDF, by the chain of
+    :func:`kinematics_into` (for the logs' 3-D views, instead of pybullet's
+    ``getLinkStates``, which costs ~12 us and gives single-precision poses)."""
+    out = np.empty((9, 7))
+    r = np.eye(3)
+    t = np.empty((3, 3))
+    pos = np.zeros(3)
+    for i in range(9):
+        c = chain[i]
+        for a in range(3):  # pos += R jp
+            pos[a] = pos[a] + (r[a, 0] * c[9] + r[a, 1] * c[10] + r[a, 2] * c[11])
+        for a in range(3):  # R = R jr
+            for b in range(3):
+                t[a, b] = r[a, 0] * c[b] + r[a, 1] * c[3 + b] + r[a, 2] * c[6 + b]
+        if i < 7:  # a revolute joint: R = R jr Rz(q_i)
+            cq = math.cos(q[i])
+            sq = math.sin(q[i])
+            for a in range(3):
+                r[a, 0] = t[a, 0] * cq + t[a, 1] * sq
+                r[a, 1] = t[a, 1] * cq - t[a, 0] * sq
+                r[a, 2] = t[a, 2]
+        else:  # the fixed flange joint, then the TCP in the flange frame
+            for a in range(3):
+                for b in range(3):
+                    r[a, b] = t[a, b]
+        x, y, z, w = quat_from_rot(r)
+        out[i, 0], out[i, 1], out[i, 2] = pos[0], pos[1], pos[2]
+        out[i, 3], out[i, 4], out[i, 5], out[i, 6] = x, y, z, w
+    return out
+
+
 @register_jitable
 def _cholesky_solve(a, shift, rhs, out, fac):
     """Solve ``(A + shift I) out = rhs`` (6 x 6, A lower triangle in ``a``) by Cholesky,
@@ -525,6 +558,7 @@ def state(q, dq, react, taus, f_filt, first, consts, chain):
 if njit is not None:
     command = njit(cache=True, nogil=True, error_model="numpy")(command)
     state = njit(cache=True, nogil=True, error_model="numpy")(state)
+    link_poses = njit(cache=True, nogil=True, error_model="numpy")(link_poses)
 
 
 def entry(fn, args: tuple):
@@ -549,5 +583,5 @@ def entry(fn, args: tuple):
 
 __all__ = [
     "LIMIT_ROWS", "PARAMS", "SENSOR_CONSTS", "chain_table", "command", "entry",
-    "jacobian_into", "kinematics_into", "quat_from_rot", "state",
+    "jacobian_into", "kinematics_into", "link_poses", "quat_from_rot", "state",
 ]  # fmt: skip
