@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
@@ -338,19 +339,31 @@ def test_rrd_round_trip(logged, run):
         assert rows[f"/world/robot/{link}"] >= 150
     assert rows["/world/surface"] == 1 and rows["/world/workpiece"] == 1
     pieces = [e for e in rows if e.startswith("/world/path/executed/")]
-    assert len(pieces) >= 3 and rows["/summary"] == 1
+    assert len(pieces) >= 1 and rows["/summary"] == 1
     input_values.sort(key=lambda tv: tv[0])
     got = np.array([v for _t, v in input_values])
     np.testing.assert_array_equal(got, run.ticks["input"])
 
 
-def test_rrd_sends_its_time_series_in_batches_of_run_time(tmp_path):
+def test_rrd_sends_its_time_series_in_batches_of_run_time(tmp_path, monkeypatch):
     """12 s of ticks in 1 s blocks: the plots and transforms go in a few chunks (one per
-    rrd.BATCH_S of run time), every tick and pose sample in them, in time order."""
+    rrd.BATCH_S of run time), every tick and pose sample in them, in time order; the
+    path in one piece per batch."""
     from rerun.chunk import RrdReader
 
+    from csa_cli.logs import rrd
     from csa_cli.logs.rrd import BATCH_S
 
+    given = []  # the executed path's points the writer was given, block by block
+    block = rrd.RrdLogWriter.block
+
+    def spy(self, blk):
+        for pts in blk.path_points:
+            p = pts["executed"]
+            given.append(p[np.all(np.isfinite(p), axis=1)])
+        block(self, blk)
+
+    monkeypatch.setattr(rrd.RrdLogWriter, "block", spy)
     long = synthetic_run(12.0, windows=WINDOWS, seed=4)
     d = tmp_path / "batches"
     write_logs(d, long.config, long.scene, long.ticks, long.events, long.summary,
@@ -370,6 +383,23 @@ def test_rrd_sends_its_time_series_in_batches_of_run_time(tmp_path):
     assert rows["/world/tool"] == rows["/world/force"] == rows["/world/robot/panda_link3"] == 600
     got = np.concatenate(times).astype("timedelta64[ns]").astype(np.int64)
     np.testing.assert_array_equal(got, (long.ticks["t"] * 1e9).astype(np.int64))  # as rerun
+    # one piece of each path per batch, each starting where the last one ended, together
+    # the path's points as the writer was given them
+    pieces = {}
+    for chunk in RrdReader(str(d / "log.rrd")).stream():
+        if chunk.entity_path.startswith("/world/path/executed/"):
+            batch = chunk.to_record_batch()
+            col = [c for c in batch.schema.names if c.endswith(":strips")][0]
+            pieces[int(chunk.entity_path.rsplit("/", 1)[1])] = np.array(
+                batch.column(col).to_pylist()[0][0]
+            )
+    assert len(pieces) == chunks["/plots/input"]
+    strips = [pieces[k] for k in sorted(pieces)]
+    for a, b in itertools.pairwise(strips):
+        np.testing.assert_array_equal(a[-1], b[0])
+    joined = np.concatenate([strips[0]] + [s[1:] for s in strips[1:]])
+    np.testing.assert_array_equal(joined, np.concatenate(given).astype(np.float32))  # (f32)
+    assert len(joined) > 100
 
 
 def test_links_passed_only_on_pose_ticks(tmp_path, run):

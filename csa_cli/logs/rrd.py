@@ -2,8 +2,9 @@
 
 A recording stream of our own (never the global one) writes to a file sink; the bulk
 time series go in with ``send_columns`` once per BATCH_S of run time (every block, BLOCK_S,
-when a viewer streams live), the 3-D transforms at POSE_RATE_HZ, the surface and work
-piece once as static data. A blueprint opens on the 3-D view beside the plots.
+when a viewer streams live), the 3-D transforms at POSE_RATE_HZ, and with them one piece
+of each path (nominal, executed: the points sampled since the last piece), the surface and
+work piece once as static data. A blueprint opens on the 3-D view beside the plots.
 """
 
 from __future__ import annotations
@@ -101,6 +102,7 @@ class RrdLogWriter:
             "executed": np.zeros((0, 3)),
         }
         self.piece = 0
+        self._t_last = 0.0  # run time of the last tick written
         # a live viewer gets every block as it comes; a file, BATCH_S of run time at once
         self.batch_s = 0.0 if live else BATCH_S
         self._pending = _empty_pending()
@@ -139,9 +141,14 @@ class RrdLogWriter:
     def block(self, blk) -> None:
         cols = blk.cols
         if len(cols["t"]):
+            self._t_last = float(cols["t"][-1])
+        if blk.path_points:
+            # the path's pieces go with the batch's time series (_send), one piece per
+            # path and batch, at the batch's last tick: a rr.log each (~0.3 ms), four a
+            # second otherwise
+            self._pending["path"] += blk.path_points
+        if len(cols["t"]):
             self._buffer(blk)
-        for pts in blk.path_points:
-            self._log_path_piece(float(cols["t"][-1]), pts)
         for _i, tr in blk.transitions:
             self._text(tr["t"], f"segment {tr['segment']} '{tr['segment_name']}' ({tr['mode']})")
         for e in blk.events:
@@ -185,6 +192,12 @@ class RrdLogWriter:
     def _send(self) -> None:
         """send_columns of everything buffered (one chunk per entity)."""
         pend, self._pending = self._pending, _empty_pending()
+        if pend["path"]:  # the batch's pieces of each path as one (a rr.log each)
+            merged = {
+                name: np.concatenate([pts[name] for pts in pend["path"]])
+                for name in ("nominal", "executed")
+            }
+            self._log_path_piece(self._t_last, merged)
         if not pend["t"]:
             return
         rec = self.rec
@@ -256,5 +269,5 @@ class RrdLogWriter:
 
 
 def _empty_pending() -> dict[str, list]:
-    keys = ["t", "pose_t", "tool_pos", "tool_quat", "force", "links_t", "links"]
+    keys = ["t", "pose_t", "tool_pos", "tool_quat", "force", "links_t", "links", "path"]
     return {k: [] for k in keys + [path for path, _c, _n in PLOTS]}
