@@ -176,6 +176,12 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
         )
     if opts.operator not in (None, "expert"):
         raise CsaError("--operator", f"expected 'expert', got '{opts.operator}'")
+    if opts.device is not None and opts.condition != "corrective":
+        raise CsaError(
+            "--device",
+            f"a live device drives the corrective condition only, not '{opts.condition}' "
+            "(the baselines replay recorded position traces: --trace FILE)",
+        )
     writer = _start_log_writer(opts.formats)
     try:
         model = load_model(model_path)

@@ -82,3 +82,20 @@ def test_unknown_device_exits_2(tmp_path, capsys):
     rc = main(["run", str(model), "--device", "joystick9", "-o", str(tmp_path / "x")])
     err = capsys.readouterr().err
     assert rc == 2 and err.startswith("error: ") and len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("condition", ["manual", "divisible"])
+def test_a_device_with_a_baseline_condition_exits_2(tmp_path, capsys, condition):
+    """The baselines replay recorded position traces; a live device is refused with one
+    line naming --device, before anything is written."""
+    from csa_cli.cli import main
+
+    model = tmp_path / "r.model"
+    learn_task(ROOT / "tasks/rivets.yaml", model)
+    out = tmp_path / "x"
+    rc = main(["run", str(model), "--condition", condition, "--device", "udp://127.0.0.1:9",
+               "-o", str(out)])  # fmt: skip
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert err.startswith("error: --device: a live device drives the corrective condition")
+    assert "Traceback" not in err and not out.exists()
