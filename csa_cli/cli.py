@@ -286,7 +286,7 @@ def run_cmd(
     as_json,
 ):
     """Run MODEL in the simulated cell (pybullet, Franka Panda) with an operator
-    correcting it: from a recorded --trace or a simulated --operator."""
+    correcting it: from a recorded --trace, a simulated --operator or a live --device."""
     import sys as _sys
 
     from .operators.expert import ExpertConfig
