@@ -11,9 +11,8 @@ wall time with logs over the wall time without (target <= 10 %).
 The loop itself is one thread; with logs the writer child runs beside it on another
 core. Its CPU time (``RUSAGE_CHILDREN``, imports included) is reported per tick, and
 two more runs are pinned to a single core (``sched_setaffinity``; the child inherits
-it): one without logs (the loop alone on one core) and one with logs (the figure for a
-machine with one core to give; csa run then writes the logs in its own process, see
-docs/logs.md).
+it): one without logs (the loop alone on one core) and one with logs (the loop and the
+writer sharing one core, the figure for a machine with one core to give).
 """
 
 from __future__ import annotations

@@ -503,7 +503,7 @@ class BaselineRun:
 
                     logger = RunLogger(
                         self.out, cfg, self._scene(cell), self.opts.formats,
-                        rerun_live=self.opts.rerun, background=self.log_writer is not None,
+                        rerun_live=self.opts.rerun, background=True,
                         process=self.log_writer,
                     )  # fmt: skip
                 loop = self._divisible if divisible else self._manual

@@ -18,7 +18,6 @@ from __future__ import annotations
 import gc
 import json
 import math
-import os
 import platform
 import sys
 import time
@@ -183,7 +182,7 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
             f"a live device drives the corrective condition only, not '{opts.condition}' "
             "(the baselines replay recorded position traces: --trace FILE)",
         )
-    writer = _start_log_writer(opts.formats, paced=opts.device is not None)
+    writer = _start_log_writer(opts.formats)
     try:
         model = load_model(model_path)
         out = Path(out_dir)
@@ -212,35 +211,17 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
             writer.discard()  # only if the run failed before its logs began
 
 
-def _start_log_writer(formats, paced: bool = False):
+def _start_log_writer(formats):
     """The log writer's process, started now so that it imports its writers (most of a
     second of CPU) while the run loads the model and builds the cell; None without
-    logs (or with an unknown format: RunLogger says so), and None when the run may use
-    one CPU only and is not paced: a child then cannot work beside the loop, only take
-    turns with it, and its share (unpickling, columns, its own imports) is CPU the
-    writers in the run's process do not need, so they run there (imported now, as the
-    child would). A paced (live) run keeps the child even on one CPU: it writes in the
-    loop's idle time between ticks, where writers in the loop would stall it for a
-    block's writing (~15 ms) every second."""
+    logs (or with an unknown format: RunLogger says so)."""
     from .logs.logger import FORMATS
 
     if not formats or any(f not in FORMATS for f in formats):
         return None
-    if not paced and usable_cpus() < 2:
-        from .logs.worker import import_writers
-
-        import_writers(tuple(formats))
-        return None
     from .logs.worker import LoggerProcess
 
     return LoggerProcess(tuple(formats))
-
-
-def usable_cpus() -> int:
-    """CPUs this process may run on (its affinity mask where the OS has one)."""
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
 
 
 class CorrectiveRun:
@@ -338,8 +319,7 @@ class CorrectiveRun:
 
                     logger = RunLogger(
                         self.out, cfg, self._scene(cell), self.opts.formats,
-                        rerun_live=self.opts.rerun, background=self.log_writer is not None,
-                        process=self.log_writer,
+                        rerun_live=self.opts.rerun, background=True, process=self.log_writer,
                     )  # fmt: skip
                     log_tick = logger.ticker(LOG_FIELDS)
                 first = _peek_first(ex)

@@ -127,48 +127,6 @@ def test_same_inputs_bit_identical_and_replay_reproduces(models, polishing_run, 
     assert first["input_sha256"] == again["input_sha256"] == replay["input_sha256"]
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("condition", ["corrective", "divisible"])
-def test_on_one_cpu_the_writers_run_in_the_runs_process(models, tmp_path, monkeypatch,
-                                                        condition):  # fmt: skip
-    """With one CPU to run on (and no pacing) no writer process is started; the logs
-    hold the same ticks as those the child writes."""
-    import csa_cli.run as R
-    from csa_cli.logs import worker
-
-    trace = models["zero"]
-    if condition == "divisible":
-        probe = run_task(models["rivets"], tmp_path / "probe",
-                         RunOptions(operator="expert", condition="divisible", until=3.0,
-                                    formats=()))  # fmt: skip
-        assert probe["status"] == "cut"
-        trace = tmp_path / "probe" / "input.csv"
-    opts = RunOptions(trace=str(trace), condition=condition, until=3.0)
-    child = run_task(models["rivets"], tmp_path / "child", opts)
-    monkeypatch.setattr(R, "usable_cpus", lambda: 1)
-
-    def no_child(*a, **k):
-        raise AssertionError("a log writer process was started on one CPU")
-
-    monkeypatch.setattr(worker, "LoggerProcess", no_child)
-    inline = run_task(models["rivets"], tmp_path / "inline", opts)
-    assert child["quality"] == inline["quality"]
-    a, b = read_run(tmp_path / "child"), read_run(tmp_path / "inline")
-    assert a.complete and b.complete and a.n_ticks == b.n_ticks == inline["ticks"]
-    for name in ("q", "dq", "commanded", "force_measured", "input", "flags"):
-        assert np.array_equal(a.ticks[name], b.ticks[name], equal_nan=True), name
-    assert (tmp_path / "inline" / "log.rrd").stat().st_size > 0
-
-
-def test_usable_cpus_counts_the_affinity_mask():
-    import csa_cli.run as R
-
-    n = R.usable_cpus()
-    assert n >= 1
-    if hasattr(os, "sched_getaffinity"):
-        assert n == len(os.sched_getaffinity(0))
-
-
 # -- bad input -------------------------------------------------------------------------------
 
 

@@ -374,18 +374,12 @@ def _path_of(exc: BaseException) -> str | None:
 def main() -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
     formats = sys.argv[1].split(",") if len(sys.argv) > 1 else []
-    import_writers(formats)  # now, while the run sets up
-    return serve(sys.stdin.buffer, sys.stdout.buffer)
-
-
-def import_writers(formats) -> None:
-    """Import the logger and the writer modules of ``formats`` (and so their SDKs: most
-    of a second), ahead of the logs' opening."""
-    from . import logger  # noqa: F401
+    from . import logger  # noqa: F401 - imported now, while the run sets up
 
     for kind, module in (("mcap", "mcap_write"), ("rrd", "rrd"), ("ros2", "ros2")):
         if kind in formats:
             importlib.import_module(f"{__package__}.{module}")
+    return serve(sys.stdin.buffer, sys.stdout.buffer)
 
 
 if __name__ == "__main__":
