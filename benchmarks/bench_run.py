@@ -45,7 +45,7 @@ def main() -> dict:
         learn_task(ROOT / "tasks/layup.yaml", model)
         first = run_task(model, tmp / "expert", RunOptions(operator="expert", formats=()))
         trace = str(tmp / "expert" / "input.csv")
-        # with and without logs, interleaved twice: the best of each pair's conditions
+        # with and without logs, interleaved three times: the best of each condition
         walls: dict[str, list[float]] = {"logs": [], "none": []}
         child_us: list[float] = []
         for rep in range(3):
@@ -81,10 +81,21 @@ def main() -> dict:
             total = sum(split.values())
             parts = ", ".join(f"{k} {v:.0f}" for k, v in split.items())
             print(f"      us per tick: {parts} (sum {total:.0f})")
+            task_s = out[label]["wall_s"] * rtf
+            spread = [task_s / w for w in sorted(walls[label], reverse=True)]
+            out[label]["real_time_factors"] = spread
+            print(
+                f"      all {len(spread)} runs: "
+                + ", ".join(f"{x:.1f}x" for x in spread)
+                + " (the spread is the machine's, not the run's: same inputs, same ticks)"
+            )
         over = min(walls["logs"]) / min(walls["none"]) - 1.0
         out["logging_overhead"] = over
         print(row("logging adds to the run time", f"{over * 100:+.1f} %", "target <= 10 %",
                   over <= 0.10))  # fmt: skip
+        pairs = [b / a - 1.0 for a, b in zip(walls["none"], walls["logs"], strict=True)]
+        out["logging_overhead_pairs"] = pairs
+        print("      each interleaved pair: " + ", ".join(f"{x * 100:+.1f} %" for x in pairs))
         out["logger_cpu_us_per_tick"] = min(child_us)
         print(row("log writer process, CPU per tick", f"{min(child_us):.0f} us",
                   "(another core; imports included)"))  # fmt: skip
