@@ -1,7 +1,7 @@
 """Recorded-run benchmark: real-time factor of a layup run and where the time goes.
 
 A layup run (93 s of task time at 1 kHz) replayed from a recorded trace, with logs
-(MCAP + RRD) and without, interleaved three times (best of each: other load on the
+(MCAP + RRD) and without, interleaved five times (best of each: other load on the
 machine only ever slows a run down); target >= 10x real time on one core. The split
 per tick: input (trace + recording), executor, command (IK and limits), physics
 (pybullet step), read + scoring, logging (in the run's process: the writers encode in
@@ -30,6 +30,10 @@ from _util import row  # noqa: E402
 from csa_cli.learn import learn_task  # noqa: E402
 from csa_cli.run import RunOptions, run_task  # noqa: E402
 
+#: interleaved runs of each condition; the machine only ever adds time (its speed moves by
+#: 10-25 % between minutes here), so the best of more runs is the steadier figure
+REPEATS = 5
+
 
 def _child_cpu() -> float:
     r = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -45,10 +49,10 @@ def main() -> dict:
         learn_task(ROOT / "tasks/layup.yaml", model)
         first = run_task(model, tmp / "expert", RunOptions(operator="expert", formats=()))
         trace = str(tmp / "expert" / "input.csv")
-        # with and without logs, interleaved three times: the best of each condition
+        # with and without logs, interleaved five times: the best of each condition
         walls: dict[str, list[float]] = {"logs": [], "none": []}
         child_us: list[float] = []
-        for rep in range(3):
+        for rep in range(REPEATS):
             for label, formats in (("none", ()), ("logs", ("mcap", "rrd"))):
                 c0 = _child_cpu()
                 s = run_task(model, tmp / f"{label}{rep}", RunOptions(trace=trace, formats=formats))
