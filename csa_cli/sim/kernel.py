@@ -90,6 +90,29 @@ _rotvec_error = register_jitable(_controller._rotvec_error)
 
 
 @register_jitable
+def _joint_origin(r, t, pos, c):
+    """One step down the chain: ``pos += R jp`` and ``t = R jr`` for the frame ``R``
+    (``r``, 3 x 3) reached so far and a row ``c`` of :func:`chain_table` (the joint's
+    origin: rotation row-major, then position)."""
+    for a in range(3):
+        pos[a] = pos[a] + (r[a, 0] * c[9] + r[a, 1] * c[10] + r[a, 2] * c[11])
+    for a in range(3):
+        for b in range(3):
+            t[a, b] = r[a, 0] * c[b] + r[a, 1] * c[3 + b] + r[a, 2] * c[6 + b]
+
+
+@register_jitable
+def _turn(r, t, qi):
+    """``R = t Rz(qi)``: a revolute joint's rotation about its z axis."""
+    cq = math.cos(qi)
+    sq = math.sin(qi)
+    for a in range(3):
+        r[a, 0] = t[a, 0] * cq + t[a, 1] * sq
+        r[a, 1] = t[a, 1] * cq - t[a, 0] * sq
+        r[a, 2] = t[a, 2]
+
+
+@register_jitable
 def kinematics_into(q, chain, jac, rot):
     """Forward kinematics and Jacobian of the TCP at ``q`` (7 floats): fills ``jac``
     (6, 7; rows [v; w], world frame; column i = [z_i x (p_tcp - o_i); z_i] for joint
@@ -101,43 +124,25 @@ def kinematics_into(q, chain, jac, rot):
     pos = np.zeros(3)
     axes = np.empty((7, 3))
     origins = np.empty((7, 3))
-    for i in range(8):
-        c = chain[i]
-        for a in range(3):  # pos += R jp
-            pos[a] = pos[a] + (r[a, 0] * c[9] + r[a, 1] * c[10] + r[a, 2] * c[11])
-        for a in range(3):  # R = R jr
-            for b in range(3):
-                t[a, b] = r[a, 0] * c[b] + r[a, 1] * c[3 + b] + r[a, 2] * c[6 + b]
-        if i == 7:  # the fixed flange joint: no axis, no rotation about z
-            for a in range(3):
-                for b in range(3):
-                    r[a, b] = t[a, b]
-            break
+    for i in range(7):
+        _joint_origin(r, t, pos, chain[i])
         for a in range(3):
             axes[i, a] = t[a, 2]
             origins[i, a] = pos[a]
-        cq = math.cos(q[i])
-        sq = math.sin(q[i])
-        for a in range(3):  # R = R jr Rz(q_i)
-            r[a, 0] = t[a, 0] * cq + t[a, 1] * sq
-            r[a, 1] = t[a, 1] * cq - t[a, 0] * sq
-            r[a, 2] = t[a, 2]
-    c = chain[8]
-    tip = np.empty(3)
-    for a in range(3):
-        tip[a] = pos[a] + (r[a, 0] * c[9] + r[a, 1] * c[10] + r[a, 2] * c[11])
-        for b in range(3):  # the TCP's rotation: R_flange R_tcp
-            rot[a, b] = r[a, 0] * c[b] + r[a, 1] * c[3 + b] + r[a, 2] * c[6 + b]
+        _turn(r, t, q[i])
+    _joint_origin(r, t, pos, chain[7])  # the fixed flange joint: no axis, no rotation
+    r[:, :] = t
+    _joint_origin(r, rot, pos, chain[8])  # the TCP: R_flange R_tcp, and its position
     for i in range(7):
         zx, zy, zz = axes[i, 0], axes[i, 1], axes[i, 2]
-        dx, dy, dz = tip[0] - origins[i, 0], tip[1] - origins[i, 1], tip[2] - origins[i, 2]
+        dx, dy, dz = pos[0] - origins[i, 0], pos[1] - origins[i, 1], pos[2] - origins[i, 2]
         jac[0, i] = zy * dz - zz * dy
         jac[1, i] = zz * dx - zx * dz
         jac[2, i] = zx * dy - zy * dx
         jac[3, i] = zx
         jac[4, i] = zy
         jac[5, i] = zz
-    return tip[0], tip[1], tip[2]
+    return pos[0], pos[1], pos[2]
 
 
 @register_jitable
@@ -200,23 +205,11 @@ def link_poses(q, chain):
     t = np.empty((3, 3))
     pos = np.zeros(3)
     for i in range(9):
-        c = chain[i]
-        for a in range(3):  # pos += R jp
-            pos[a] = pos[a] + (r[a, 0] * c[9] + r[a, 1] * c[10] + r[a, 2] * c[11])
-        for a in range(3):  # R = R jr
-            for b in range(3):
-                t[a, b] = r[a, 0] * c[b] + r[a, 1] * c[3 + b] + r[a, 2] * c[6 + b]
-        if i < 7:  # a revolute joint: R = R jr Rz(q_i)
-            cq = math.cos(q[i])
-            sq = math.sin(q[i])
-            for a in range(3):
-                r[a, 0] = t[a, 0] * cq + t[a, 1] * sq
-                r[a, 1] = t[a, 1] * cq - t[a, 0] * sq
-                r[a, 2] = t[a, 2]
+        _joint_origin(r, t, pos, chain[i])
+        if i < 7:  # a revolute joint
+            _turn(r, t, q[i])
         else:  # the fixed flange joint, then the TCP in the flange frame
-            for a in range(3):
-                for b in range(3):
-                    r[a, b] = t[a, b]
+            r[:, :] = t
         x, y, z, w = quat_from_rot(r)
         out[i, 0], out[i, 1], out[i, 2] = pos[0], pos[1], pos[2]
         out[i, 3], out[i, 4], out[i, 5], out[i, 6] = x, y, z, w
