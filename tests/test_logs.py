@@ -31,16 +31,21 @@ def run():
     return synthetic_run(3.0, windows=WINDOWS, seed=3)
 
 
-@pytest.fixture(scope="module")
-def logged(tmp_path_factory, run):
-    """The synthetic run written tick by tick through RunLogger, as csa run does."""
-    d = tmp_path_factory.mktemp("run") / "r"
-    logger = RunLogger(d, run.config, run.scene, start_time_ns=1_700_000_000_000_000_000)
+def log_run(logger, run):
+    """The synthetic run through ``logger.tick``, a gripper event at 1.2 s, then close."""
     for t, rec in tick_records(run):
         logger.tick(t, rec)
         if t == 1.2:
             logger.event(t, "gripper", {"open": True})
     logger.close(run.summary)
+
+
+@pytest.fixture(scope="module")
+def logged(tmp_path_factory, run):
+    """The synthetic run written tick by tick through RunLogger, as csa run does."""
+    d = tmp_path_factory.mktemp("run") / "r"
+    logger = RunLogger(d, run.config, run.scene, start_time_ns=1_700_000_000_000_000_000)
+    log_run(logger, run)
     return d
 
 
@@ -430,11 +435,7 @@ def test_background_writer_gives_the_same_mcap_byte_for_byte(tmp_path, run, logg
     logger = RunLogger(
         d, run.config, run.scene, start_time_ns=1_700_000_000_000_000_000, background=True
     )
-    for t, rec in tick_records(run):
-        logger.tick(t, rec)
-        if t == 1.2:
-            logger.event(t, "gripper", {"open": True})
-    logger.close(run.summary)
+    log_run(logger, run)
     assert (d / "log.mcap").read_bytes() == (logged / "log.mcap").read_bytes()
     data = read_mcap(d / "log.mcap")
     assert data.complete and data.n_ticks == len(run.ticks["t"])
@@ -529,11 +530,7 @@ def test_background_writer_started_beforehand(tmp_path, run, logged):
                        background=True, process=early)  # fmt: skip
     early.discard()  # opened: the logger owns it, nothing happens
     assert early._proc.poll() is None
-    for t, rec in tick_records(run):
-        logger.tick(t, rec)
-        if t == 1.2:
-            logger.event(t, "gripper", {"open": True})
-    logger.close(run.summary)
+    log_run(logger, run)
     assert (d / "log.mcap").read_bytes() == (logged / "log.mcap").read_bytes()
     assert sorted(p.name for p in d.iterdir()) == ["log.mcap", "log.rrd"]
 
