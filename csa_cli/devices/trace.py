@@ -286,7 +286,7 @@ class TraceSource(InputSource):
 
     def read(self, t_run: float) -> InputSample:
         self._reads += 1
-        i = bisect.bisect_right(self._t, t_run) - 1  # (hold_index, inlined: every tick)
+        i = hold_index(self._t, t_run)
         if i < 0:
             return InputSample(t=t_run, axes=ZERO_AXES, buttons=0, seq=-1, stale=False)
         # t, axes, buttons, seq, stale, age: InputSample(...) without its frozen __init__
