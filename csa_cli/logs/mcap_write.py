@@ -19,7 +19,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from . import schema as S
 from .jsonutil import json_bytes
-from .tickcodec import FILE_DESCRIPTOR_SET, MESSAGE_SIZE, SCHEMA_NAME, encode_block
+from .tickcodec import FILE_DESCRIPTOR_SET, MESSAGE_SIZE, SCHEMA_NAME, encode_block, varint
 
 CHUNK_SIZE = 512 * 1024  # uncompressed bytes per chunk (about 1000 ticks)
 #: zstd level of the chunks. For a 93 s layup run, level 1 instead of the SDK's default
@@ -300,21 +300,12 @@ def _tf_schema() -> foxglove.Schema:
     return _TF_SCHEMA
 
 
-def _varint(value: int) -> bytes:
-    out = bytearray()
-    while value > 0x7F:
-        out.append((value & 0x7F) | 0x80)
-        value >>= 7
-    out.append(value)
-    return bytes(out)
-
-
 def _frame_transforms(sec: int, nsec: int, frames: list) -> bytes:
     """A ``foxglove.FrameTransforms`` message (protobuf): for each ``(child, pose)`` of
     ``frames`` (pose: x, y, z, qx, qy, qz, qw) a FrameTransform from ``world`` stamped
     ``sec``, ``nsec``.
     """
-    inner = b"\x08" + _varint(sec) + b"\x10" + _varint(nsec)  # Timestamp seconds, nanos
+    inner = b"\x08" + varint(sec) + b"\x10" + varint(nsec)  # Timestamp seconds, nanos
     head = b"\x0a" + bytes((len(inner),)) + inner + _TF_PARENT  # len(inner) <= 17
     size = len(head) + _TF_POSE.size
     pack = _TF_POSE.pack
@@ -324,8 +315,8 @@ def _frame_transforms(sec: int, nsec: int, frames: list) -> bytes:
         name = names.get(child)
         if name is None:
             raw = child.encode()
-            name = names[child] = b"\x1a" + _varint(len(raw)) + raw
-        out += (b"\x0a", _varint(size + len(name)), head, name, pack(
+            name = names[child] = b"\x1a" + varint(len(raw)) + raw
+        out += (b"\x0a", varint(size + len(name)), head, name, pack(
             0x22, 27, 0x09, p[0], 0x11, p[1], 0x19, p[2],
             0x2A, 36, 0x09, p[3], 0x11, p[4], 0x19, p[5], 0x21, p[6],
         ))  # fmt: skip

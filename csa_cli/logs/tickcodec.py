@@ -26,7 +26,8 @@ SCHEMA_NAME = "csa.Tick"
 _VARINT, _I64, _LEN, _I32 = 0, 1, 2, 5
 
 
-def _varint(value: int) -> bytes:
+def varint(value: int) -> bytes:
+    """Protobuf base-128 varint of a non-negative int (also /tf's, mcap_write)."""
     out = bytearray()
     while True:
         byte = value & 0x7F
@@ -39,7 +40,7 @@ def _varint(value: int) -> bytes:
 
 
 def _tag(number: int, wire: int) -> bytes:
-    return _varint((number << 3) | wire)
+    return varint((number << 3) | wire)
 
 
 def _wire_of(kind: str, shape: tuple[int, ...]) -> int:
@@ -61,7 +62,7 @@ def _layout() -> tuple[np.dtype, bytes, list[tuple[str, str]]]:
     for name, number, kind, count in _FIELDS:
         head = _tag(number, _LEN if count else _wire_of(kind, ()))
         if count:
-            head += _varint(8 * count)
+            head += varint(8 * count)
         names.append(f"_h_{name}")
         formats.append(("u1", (len(head),)))
         template += head
@@ -199,11 +200,11 @@ def _read_varint(buf: bytes, pos: int) -> tuple[int, int]:
 
 
 def _len_field(number: int, payload: bytes) -> bytes:
-    return _tag(number, _LEN) + _varint(len(payload)) + payload
+    return _tag(number, _LEN) + varint(len(payload)) + payload
 
 
 def _int_field(number: int, value: int) -> bytes:
-    return _tag(number, _VARINT) + _varint(value)
+    return _tag(number, _VARINT) + varint(value)
 
 
 def _field_descriptor(name: str, number: int, kind: str, count: int) -> bytes:
