@@ -140,14 +140,13 @@ class RrdLogWriter:
 
     def block(self, blk) -> None:
         cols = blk.cols
-        if len(cols["t"]):
-            self._t_last = float(cols["t"][-1])
         if blk.path_points:
             # the path's pieces go with the batch's time series (_send), one piece per
             # path and batch, at the batch's last tick: a rr.log each (~0.3 ms), four a
             # second otherwise
             self._pending["path"] += blk.path_points
         if len(cols["t"]):
+            self._t_last = float(cols["t"][-1])
             self._buffer(blk)
         for _i, tr in blk.transitions:
             self._text(tr["t"], f"segment {tr['segment']} '{tr['segment_name']}' ({tr['mode']})")
