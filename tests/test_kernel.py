@@ -175,6 +175,22 @@ def test_compiled_state_is_bit_identical_to_its_source():
     assert 0 < saturated < 1000  # both branches of the torque check were taken
 
 
+@compiled
+def test_compiled_link_poses_are_bit_identical_to_their_source():
+    """kernel.link_poses shares the chain step with the TCP kinematics; compiled and
+    interpreted agree bit for bit, and its last row is kernel.state's TCP pose."""
+    rng = np.random.default_rng(9)
+    with Cell.create("roller") as cell:
+        consts, chain = cell._k_sensor, cell._k_chain
+    zeros = (0.0,) * 7
+    for _ in range(200):
+        q = tuple(rng.uniform(PANDA_Q_MIN, PANDA_Q_MAX).tolist())
+        poses = K.link_poses(q, chain)
+        np.testing.assert_array_equal(poses, K.link_poses.py_func(q, chain))
+        pos, quat = K.state(q, zeros, (0.0,) * 6, zeros, (0.0,) * 3, True, consts, chain)[:2]
+        assert tuple(poses[-1]) == pos + quat
+
+
 def test_quaternion_of_a_rotation_is_the_core_ones():
     from csa_cli.core.frames import matrix_from_quat, quat_from_matrix
 
