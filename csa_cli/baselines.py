@@ -47,6 +47,7 @@ import numpy as np
 
 from . import run as R
 from .core import executor as E
+from .core.quality import ScoreBatch
 from .devices.base import BUTTON_CLUTCH, BUTTON_GRIPPER, BUTTON_TOOL
 from .errors import CsaError, ExecutionError
 from .learn import model_surface
@@ -581,8 +582,11 @@ class BaselineRun:
                 str(self.model.path), f"the task's first pose is unreachable ({exc})"
             ) from None
         cell.reset(q0)
-        scorer = self.scorer = self._scorer()
+        scorer = self._scorer()
         rivets = isinstance(scorer, R._rivet_type())
+        # surface scores: contact samples scored a batch at a time (ScoreBatch)
+        self.scorer = scorer if scorer is None or rivets else ScoreBatch(scorer, self.surface)
+        score_add = None if scorer is None or rivets else self.scorer.add
         mapping = ClutchMapping(x0, self.task.input_rotation, dc.scaling)
         probe = _Probe(self.surface, dc.orient_far_m) if self.has_surface else None
         tool_probe = _Probe(self.surface, SCORE_DISTANCE) if self.has_surface else None
@@ -673,16 +677,12 @@ class BaselineRun:
             f_meas = state.normal_force(last_normal)
             if res.limits.any:
                 flags |= R.LIMIT_ACTIVE
-            if scorer is not None and not rivets:
+            if score_add is not None:
                 near = hit_tool is not None and abs(hit_tool[4]) < SCORE_DISTANCE
                 if near:
                     uv_last = hit_tool[:2]
                 contact = near and f_meas > R.CONTACT_FORCE
-                f_score = f_meas if near else 0.0
-                if hasattr(scorer, "work"):
-                    scorer.update(uv_last, state.tcp_pos, f_score, contact and tool_on)
-                else:
-                    scorer.update(uv_last, f_score, contact)
+                score_add(state.sequences[3], f_meas if near else 0.0, contact, tool_on, uv_last)
             if logger is not None:
                 pose_k = math.floor(t * pose_rate + 1e-9)
                 links = None

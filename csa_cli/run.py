@@ -28,7 +28,6 @@ import numpy as np
 
 from . import __version__
 from .core import executor as E
-from .core.surface import closest_point
 from .errors import CsaError, ExecutionError
 from .files.atomic import write_text
 from .files.model_file import load_model
@@ -289,7 +288,7 @@ class CorrectiveRun:
 
     # -- the loop --------------------------------------------------------------------
     def execute(self) -> dict:
-        from .core.quality import scorer_for
+        from .core.quality import ScoreBatch, scorer_for
         from .devices.trace import TraceWriter
         from .sim import UnreachableError, ik_solve
 
@@ -332,9 +331,13 @@ class CorrectiveRun:
                 cell.reset(q0)
                 nominal_uv = _nominal_uv(ex.plans)
                 scorer = scorer_for(self.task.name, self.task.scenario, self.surface, nominal_uv)
+                # surface scores: contact samples scored a batch at a time (ScoreBatch)
+                scoring = score_add = None
+                if scorer is not None and hasattr(scorer, "update_many"):
+                    scoring = ScoreBatch(scorer, self.surface)
+                    score_add = scoring.add
                 last_normal = _first_normal(ex, self.surface)
                 f_meas = 0.0
-                uv_seed = None
                 tool_on = self.task.tool != "pad"
                 nominal_total = sum(p.forward.duration for p in ex.plans)
                 t_max = MAX_TIME_FACTOR * nominal_total + 10.0
@@ -357,7 +360,6 @@ class CorrectiveRun:
                 read_input, write_input, tick = source.read, writer.write, ex.tick
                 command_hybrid, command_pose = cell.command_hybrid, cell.command_pose
                 physics_step, read_state = cell.physics_step, cell.read
-                surface = self.surface
                 while not ex.done:
                     t = k * dt
                     if t > t_max:
@@ -408,12 +410,8 @@ class CorrectiveRun:
                     f_meas = state.normal_force(last_normal)
                     flags = cmd.flags | (LIMIT_ACTIVE if res.limits.any else 0)
                     contact = f_meas > CONTACT_FORCE
-                    if scorer is not None and cmd.mode == "surface" and k % SCORE_EVERY == 0:
-                        uv_seed = _contact_uv(surface, state.tcp_pos, uv_seed)
-                        if hasattr(scorer, "work"):
-                            scorer.update(uv_seed, state.tcp_pos, f_meas, contact and tool_on)
-                        else:
-                            scorer.update(uv_seed, f_meas, contact)
+                    if score_add is not None and cmd.mode == "surface" and k % SCORE_EVERY == 0:
+                        score_add(state.sequences[3], f_meas, contact, tool_on)
                     c5 = clock()
                     if log_tick is not None:
                         # positional values in LOG_FIELDS order, packed at the call (the
@@ -447,9 +445,8 @@ class CorrectiveRun:
         finally:
             wall = time.perf_counter() - t_wall
             writer.close()
-            summary = self._summary(
-                outcome.status, outcome.error, k, wall, cfg, locals().get("scorer"), source
-            )  # fmt: skip
+            scored = locals().get("scoring") or locals().get("scorer")
+            summary = self._summary(outcome.status, outcome.error, k, wall, cfg, scored, source)
             if locals().get("pacer") is not None:
                 summary["realtime"] = pacer.summary()
                 summary["realtime"]["watchdog_events"] = list(source.events)
@@ -670,11 +667,6 @@ def _nominal_uv(plans) -> np.ndarray:
             _, x, _ = D.rollout(p.forward, p.forward.duration / (n - 1), n_steps=n)
             out.append(x[:, :2])
     return np.concatenate(out) if out else np.zeros((0, 2))
-
-
-def _contact_uv(surface, p, seed):
-    u, v, _ = closest_point(surface, p, seed)
-    return (u, v)
 
 
 def _progress(t: float, total: float, wall: float) -> None:

@@ -1,9 +1,13 @@
 """Task quality scores of the three study tasks (numpy only; fed by a run's ticks).
 
-Each scorer is updated once per control tick with what the robot did (tool position,
-surface coordinates of the contact, measured normal force, events) and returns a dict
-of measures with a boolean ``passed`` at the end. They read the scenario (the world's
-truth, e.g. where the holes really are), never the executor.
+Each scorer is fed what the robot did (tool position, surface coordinates of the
+contact, measured normal force, events) and returns a dict of measures with a boolean
+``passed`` at the end. They read the scenario (the world's truth, e.g. where the holes
+really are), never the executor. The surface scorers (polishing, layup) take their
+contact samples in batches (``update_many``; ``update`` is a batch of one, with the
+same result to the bit): a run's loop hands them to a :class:`ScoreBatch`, which finds
+the samples' surface coordinates and scores them once per SCORE_BATCH samples, in
+numpy, instead of a few dozen small numpy calls every sample.
 
 - rivets: per rivet, the lateral (horizontal) error between the held rivet and its
   true hole when the gripper opens at the end of an insert segment; inserted when it
@@ -25,6 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .surface import closest_points
+
 #: Cells per unit of surface parameter (grid for polishing and layup scores).
 GRID = 200
 #: Largest allowed uncovered gap in the layup (m).
@@ -32,6 +38,8 @@ MAX_GAP = 0.005
 #: Polishing: the scored area is the nominal path's swath within this fraction of the
 #: pad radius of the path (the swath's rim gets little work from a single pass).
 SWATH_CORE = 0.7
+#: Contact samples a ScoreBatch holds before it scores them (~1 s of a run at 250 Hz).
+SCORE_BATCH = 256
 
 
 class RivetScore:
@@ -87,6 +95,34 @@ class _Grid:
         dv = (self.c[None, j0:j1] - v) / hv
         return i0, i1, j0, j1, du * du + dv * dv <= 1.0
 
+    def cells(self, u, v, ru: float, rv: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`footprint` of many centres at once: the flat indices (``i * n + j``)
+        of the cells within the ellipse around each ``(u[k], v[k])``, and each cell's
+        ``k``, in the order of k, then of the footprint's mask (row by row). Same cells
+        as footprint, the same float operations on each."""
+        u = np.asarray(u, dtype=float).reshape(-1)
+        v = np.asarray(v, dtype=float).reshape(-1)
+        n = self.n
+        hu, hv = ru / self.su, rv / self.sv
+        # int() of a float truncates toward zero, as astype(int64) does
+        i0 = np.maximum(((u - hu) * n).astype(np.int64), 0)
+        i1 = np.minimum(((u + hu) * n).astype(np.int64) + 1, n)
+        j0 = np.maximum(((v - hv) * n).astype(np.int64), 0)
+        j1 = np.minimum(((v + hv) * n).astype(np.int64) + 1, n)
+        if not len(u):
+            e = np.zeros(0, dtype=np.int64)
+            return e, e.copy()
+        wi = max(int((i1 - i0).max()), 0)
+        wj = max(int((j1 - j0).max()), 0)
+        ii = i0[:, None] + np.arange(wi)  # (k, wi): the window of each centre
+        jj = j0[:, None] + np.arange(wj)
+        du = (self.c[np.minimum(ii, n - 1)] - u[:, None]) / hu
+        dv = (self.c[np.minimum(jj, n - 1)] - v[:, None]) / hv
+        inside = (du * du)[:, :, None] + (dv * dv)[:, None, :] <= 1.0
+        inside &= (ii < i1[:, None])[:, :, None] & (jj < j1[:, None])[:, None, :]
+        k, a, b = np.nonzero(inside)
+        return ii[k, a] * n + jj[k, b], k
+
 
 def _mean_speeds(surface) -> tuple[float, float]:
     from .surface import derivatives
@@ -127,20 +163,38 @@ class PolishScore:
         self.peak = 0.0
         self._last = None
 
+    #: the pad polishes only while switched on (the task's tool_on / tool_off events)
+    uses_tool = True
+
     def update(self, uv, position, force: float, in_contact: bool) -> None:
-        """One tick: contact (u, v), tool position (m), measured normal force (N)."""
-        self.peak = max(self.peak, force)
-        p = np.asarray(position, dtype=float)
-        if not in_contact or force <= 0.0:
-            self._last = None
+        """One sample: contact (u, v), tool position (m), measured normal force (N)."""
+        self.update_many([uv], [position], [force], [in_contact])
+
+    def update_many(self, uv, position, force, in_contact) -> None:
+        """Samples in order: uv (n, 2), position (n, 3) m, force (n,) N, in_contact (n,).
+        Work at a sample is force x the distance slid since the sample before, when both
+        are in contact with a positive force; it goes to the cells under the pad."""
+        uv, p, f, on = _samples(uv, position, force, in_contact)
+        if not len(f):
             return
+        self.peak = _peak(self.peak, f)
+        on &= f > 0.0
+        prev = np.empty_like(p)
+        prev[1:] = p[:-1]
+        had = np.empty_like(on)
+        had[1:] = on[:-1]
+        had[0] = self._last is not None
         if self._last is not None:
-            ds = float(np.linalg.norm(p - self._last))
-            fp = self.grid.footprint(uv[0], uv[1], self.r, self.r)
-            if fp and ds > 0.0:
-                i0, i1, j0, j1, m = fp
-                self.work[i0:i1, j0:j1] += m * (force * ds)
-        self._last = p
+            prev[0] = self._last
+        self._last = p[-1].copy() if on[-1] else None
+        d = p - prev
+        ds = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+        go = np.flatnonzero(on & had & (ds > 0.0))
+        if not len(go):
+            return
+        cells, k = self.grid.cells(uv[go, 0], uv[go, 1], self.r, self.r)
+        # in sample order, one addition per cell and sample: as a sample at a time
+        np.add.at(self.work.reshape(-1), cells, (f[go] * ds[go])[k])
 
     def summary(self) -> dict:
         cleared = self.work >= self.w_marked
@@ -170,16 +224,24 @@ class LayupScore:
         self.covered = np.zeros((GRID, GRID), dtype=bool)
         self.peak = 0.0
 
+    #: the roller covers whether or not a tool_on event came (it has no switch)
+    uses_tool = False
+
     def update(self, uv, force: float, in_contact: bool) -> None:
-        """One tick: contact (u, v) and measured normal force (N). The roller's axis is
-        across the passes (along u): its footprint is width x 4 mm."""
-        self.peak = max(self.peak, force)
-        if not in_contact or force < self.min_force:
+        """One sample: contact (u, v) and measured normal force (N). The roller's axis
+        is across the passes (along u): its footprint is width x 4 mm."""
+        self.update_many([uv], None, [force], [in_contact])
+
+    def update_many(self, uv, position, force, in_contact) -> None:
+        """Samples: uv (n, 2), force (n,) N, in_contact (n,); ``position`` is not used
+        (the signature is PolishScore's)."""
+        uv, _p, f, on = _samples(uv, None, force, in_contact)
+        if not len(f):
             return
-        fp = self.grid.footprint(uv[0], uv[1], self.width / 2, 0.002)
-        if fp:
-            i0, i1, j0, j1, m = fp
-            self.covered[i0:i1, j0:j1] |= m
+        self.peak = _peak(self.peak, f)
+        go = np.flatnonzero(on & (f >= self.min_force))
+        cells, _k = self.grid.cells(uv[go, 0], uv[go, 1], self.width / 2, 0.002)
+        self.covered.reshape(-1)[cells] = True
 
     def summary(self) -> dict:
         cov = self.covered & self.area
@@ -201,6 +263,70 @@ class LayupScore:
         }
 
 
+def _samples(uv, position, force, in_contact):
+    f = np.asarray(force, dtype=float).reshape(-1)
+    n = len(f)
+    uv = np.asarray(uv, dtype=float).reshape(n, 2)
+    on = np.array(in_contact, dtype=bool).reshape(n)
+    p = None if position is None else np.asarray(position, dtype=float).reshape(n, 3)
+    return uv, p, f, on
+
+
+def _peak(peak: float, force: np.ndarray) -> float:
+    """The running peak force (NaN readings ignored, as max(peak, nan) keeps peak)."""
+    finite = force[~np.isnan(force)]
+    return max(peak, float(finite.max())) if len(finite) else peak
+
+
+class ScoreBatch:
+    """Feeds a polishing or layup scorer its contact samples a batch at a time.
+
+    ``add`` keeps one sample (tool position, measured normal force, in contact, tool
+    on, and the contact's (u, v) if the caller knows it); every ``size`` samples, and
+    in :meth:`flush` / :meth:`summary`, the batch is scored: the (u, v) not given are
+    found by :func:`~csa_cli.core.surface.closest_points` (vectorised Newton from the
+    surface's sample grid) and the scorer's ``update_many`` takes them all. The scores
+    depend on the samples only, not on where the batches end, except for the closest
+    points' last bits, which the fixed batch size keeps deterministic.
+    """
+
+    def __init__(self, scorer, surface, size: int = SCORE_BATCH):
+        self.scorer = scorer
+        self.surface = surface
+        self.size = int(size)
+        self._rows: list = []
+
+    def add(self, position, force: float, contact: bool, tool_on: bool, uv=None) -> None:
+        """One sample; ``position`` 3 floats (m), ``uv`` 2 floats or None (found)."""
+        rows = self._rows
+        rows.append((position, force, contact and (tool_on or not self.scorer.uses_tool), uv))
+        if len(rows) >= self.size:
+            self.flush()
+
+    def flush(self) -> None:
+        """Score the samples held."""
+        rows, self._rows = self._rows, []
+        if not rows:
+            return
+        pos = np.array([r[0] for r in rows], dtype=float).reshape(-1, 3)
+        force = np.array([r[1] for r in rows], dtype=float)
+        contact = np.array([r[2] for r in rows], dtype=bool)
+        uv = np.full((len(rows), 2), np.nan)
+        given = [i for i, r in enumerate(rows) if r[3] is not None]
+        if given:
+            uv[given] = [rows[i][3] for i in given]
+        # only samples that can count need their (u, v)
+        need = np.flatnonzero(np.isnan(uv[:, 0]) & contact)
+        if len(need):
+            uv[need], _dist = closest_points(self.surface, pos[need])
+        self.scorer.update_many(uv, pos, force, contact)
+
+    def summary(self) -> dict:
+        """The scorer's summary, after scoring what is held."""
+        self.flush()
+        return self.scorer.summary()
+
+
 def scorer_for(task_name: str, scenario: dict, surface, nominal_uv=None):
     """The scorer of a bundled study task, or None for other tasks."""
     if task_name == "rivets" and "holes" in scenario:
@@ -212,4 +338,4 @@ def scorer_for(task_name: str, scenario: dict, surface, nominal_uv=None):
     return None
 
 
-__all__ = ["LayupScore", "PolishScore", "RivetScore", "scorer_for"]
+__all__ = ["LayupScore", "PolishScore", "RivetScore", "ScoreBatch", "scorer_for"]
