@@ -507,6 +507,8 @@ class BaselineRun:
                         rerun_live=self.opts.rerun, background=True,
                         process=self.log_writer,
                     )  # fmt: skip
+                    logger.wait_ready()  # the writer has opened the logs: the loop starts
+                    t_wall = time.perf_counter()
                 loop = self._divisible if divisible else self._manual
                 outcome.status = loop(source, writer, logger, t_wall)
         finally:

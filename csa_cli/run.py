@@ -360,6 +360,9 @@ class CorrectiveRun:
                 read_input, write_input, tick = source.read, writer.write, ex.tick
                 command_hybrid, command_pose = cell.command_hybrid, cell.command_pose
                 physics_step, read_state = cell.physics_step, cell.read
+                if logger is not None:  # the writer has opened the logs: the loop starts
+                    logger.wait_ready()
+                t_wall = time.perf_counter()  # the loop's wall time from here
                 while not ex.done:
                     t = k * dt
                     if t > t_max:
@@ -471,7 +474,7 @@ class CorrectiveRun:
         total = n_ticks * self.dt
         trace = self.out / "input.csv"
         input_time = None
-        if trace.exists():
+        if trace.exists() and n_ticks:  # (no rows: the run failed before its first tick)
             from .devices.trace import read_trace
 
             tr = read_trace(trace)

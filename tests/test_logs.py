@@ -593,6 +593,28 @@ def test_background_writer_failure_is_raised_in_the_run(tmp_path, run):
         logger.close(run.summary)
 
 
+def test_background_writer_that_cannot_open_fails_wait_ready_before_any_tick(tmp_path, run):
+    d = tmp_path / "fails"
+    (d / "log.mcap").mkdir(parents=True)
+    logger = RunLogger(d, run.config, run.scene, formats=("mcap",), background=True)
+    with pytest.raises(CsaError, match=r"log\.mcap: log writer: cannot write the log: IsADir"):
+        logger.wait_ready()
+    with pytest.raises(CsaError, match=r"log\.mcap: log writer"):  # and again: the same error
+        logger.wait_ready()
+
+
+def test_wait_ready_returns_once_the_child_has_opened_the_logs(tmp_path, run, logged):
+    d = tmp_path / "ready"
+    logger = RunLogger(d, run.config, run.scene, start_time_ns=1_700_000_000_000_000_000,
+                       background=True)  # fmt: skip
+    logger.wait_ready()
+    assert logger._remote._ready and logger._remote._proc.poll() is None
+    assert (d / "log.mcap").exists()  # begun by the child before it said ready
+    logger.wait_ready()  # once is enough: the second returns at once
+    log_run(logger, run)  # and its final answer still reads as a success
+    assert (d / "log.mcap").read_bytes() == (logged / "log.mcap").read_bytes()
+
+
 # --- the ticker: a fixed field order, values packed at the call (csa run) ------------
 def _plain(v):
     """A value as csa run passes it: Python numbers, tuples and lists."""

@@ -242,6 +242,14 @@ class RunLogger:
         rows, changes, links = self._packed
         return make_ticker(layout, rows, changes, links, self.block_s, self._flush)
 
+    def wait_ready(self) -> None:
+        """Return once the logs are open: at once in process; a background logger waits
+        for its child to have imported its writers and begun the files, and raises
+        :class:`~csa_cli.logs.worker.WriterError` if it could not. Optional (ticks
+        before it wait in the pipe); ``csa run`` calls it before its loop."""
+        if self._remote is not None:
+            self._remote.wait_ready()
+
     def event(self, t: float, name: str, detail: Any = None) -> None:
         """Log an event (segment change, gripper, watchdog, validation, ...)."""
         json_bytes(detail)

@@ -29,11 +29,15 @@ copy into one buffer), with the rows where the segment names change and the link
 poses. ``final`` marks the block ``close`` writes (it may be empty), so the child writes
 the blocks the inline logger would, the last one included. The child turns each block
 into columns at once (``RunLogger.rows_in``, ``RunLogger.packed_in``) and writes it.
-It answers on its stdout with one JSON line when it has finished, ``{"ok": true}`` or
-``{"error": "...", "path": FILE}``; an error ends the child early with that line, and
-the parent raises it (:class:`WriterError`, a ``CsaError`` naming the file) at its next
-call. The pickles come only from the parent process over a pipe; nothing read from a
-file is ever unpickled.
+It answers on its stdout with JSON lines: ``{"ready": true}`` once it has opened the
+logs (its writers imported, the files begun), then, when it has finished, ``{"ok":
+true}``, or ``{"error": "...", "path": FILE}`` instead of either; an error ends the child
+early with that line, and the parent raises it (:class:`WriterError`, a ``CsaError``
+naming the file) at its next call. ``csa run`` waits for the ready line before its loop
+(:meth:`LoggerProcess.wait_ready`): a writer that cannot start fails the run before its
+first tick, and on a machine with one core to give, the child's imports and the files'
+opening (~0.5 s of CPU) are not taken from the loop's first second. The pickles come
+only from the parent process over a pipe; nothing read from a file is ever unpickled.
 
 What a run leaves when it dies: Ctrl-C never reaches the child (a session of its own,
 SIGINT ignored); the run closes the logs with its summary as usual. If the run's
@@ -79,6 +83,8 @@ _IOV_MAX = 512  # buffers a writev takes (Linux: 1024)
 MAX_PENDING_BYTES = 64 << 20
 #: Seconds ``end``/``abort`` wait for the child to finish its files.
 FINISH_TIMEOUT_S = 300.0
+#: Seconds ``wait_ready`` waits for the child to open the logs (imports included).
+READY_TIMEOUT_S = 120.0
 
 
 class WriterError(CsaError):
@@ -136,6 +142,7 @@ class LoggerProcess:
         self._feed_error: BaseException | None = None
         self._done = False
         self._opened = False
+        self._ready = False
         self._error: WriterError | None = None
         self._last_answer: dict = {}
 
@@ -146,6 +153,31 @@ class LoggerProcess:
             raise WriterError("log writer", "already opened")
         self._opened = True
         self._put("open", str(run_dir), dict(config), scene, tuple(formats), dict(options))
+
+    def wait_ready(self, timeout: float = READY_TIMEOUT_S) -> None:
+        """Wait until the child has opened the logs (after :meth:`open`); raises
+        :class:`WriterError` if it failed to, or did not within ``timeout`` s."""
+        if self._error is not None:  # the first failure, again: it is what went wrong
+            raise self._error
+        if self._ready:
+            return
+        if self._done:
+            raise WriterError("log writer", "already finished")
+        if not self._opened:
+            raise WriterError("log writer", "wait_ready before open")
+        self._write(timeout=timeout)  # the open frame may still be waiting for the pipe
+        out = self._proc.stdout
+        ready, _w, _x = select.select([out], [], [], timeout)
+        if not ready:
+            self._fail("log writer", f"did not open the logs within {timeout:.0f} s")
+        line = out.readline()
+        try:
+            answer = json.loads(line) if line else {}
+        except ValueError:
+            answer = {}
+        if answer.get("ready") is not True:  # an error line, or the child died
+            self._fail(*self._report(answer if "error" in answer else None))
+        self._ready = True
 
     def discard(self) -> None:
         """End the child if no logs were opened in it (nothing was written); else
@@ -263,13 +295,20 @@ class LoggerProcess:
     def _answer(self) -> dict:
         if self._proc.stdout.closed:
             return self._last_answer
+        answer: dict = {}
         try:
-            line = self._proc.stdout.readline()
+            for line in self._proc.stdout:  # the ready line (if not read yet), the answer
+                msg = json.loads(line)
+                if msg.get("ready") is True and len(msg) == 1:
+                    self._ready = True
+                    continue
+                answer = msg
+                break
             self._proc.stdout.close()
-            self._last_answer = json.loads(line) if line else {}
         except (OSError, ValueError):
-            self._last_answer = {}
-        return self._last_answer
+            pass
+        self._last_answer = answer
+        return answer
 
     def _report(self, answer: dict | None = None) -> tuple[str, str]:
         if answer is None:
@@ -342,6 +381,8 @@ def serve(stdin, stdout) -> int:
                 # the writers' modules are imported: the cyclic collector need not walk
                 # their objects again (its full passes cost ~2 % of the child's CPU)
                 gc.freeze()
+                stdout.write(b'{"ready": true}\n')
+                stdout.flush()
             elif op == "close":
                 logger.close(args[0])
                 answer = {"ok": True}
