@@ -286,7 +286,9 @@ _TF_SCHEMA: foxglove.Schema | None = None
 #: a FrameTransform, every double written (proto3 readers take explicit zeros as zeros)
 _TF_POSE = struct.Struct("<BBBdBdBd" + "BBBdBdBdBd")
 _TF_PARENT = b"\x12" + bytes([len(S.WORLD_FRAME)]) + S.WORLD_FRAME.encode()
-_TF_NAMES: dict[str, bytes] = {}  # child frame name -> its field 3 (tag, length, UTF-8)
+#: (child frame name, length of the message's head) -> the FrameTransform's own tag and
+#: length, and its field 3 (the name: tag, length, UTF-8): both fixed for a head length
+_TF_FRAME_HEADS: dict[tuple[str, int], tuple[bytes, bytes]] = {}
 
 
 def _tf_schema() -> foxglove.Schema:
@@ -307,16 +309,18 @@ def _frame_transforms(sec: int, nsec: int, frames: list) -> bytes:
     """
     inner = b"\x08" + varint(sec) + b"\x10" + varint(nsec)  # Timestamp seconds, nanos
     head = b"\x0a" + bytes((len(inner),)) + inner + _TF_PARENT  # len(inner) <= 17
-    size = len(head) + _TF_POSE.size
+    n_head = len(head)
     pack = _TF_POSE.pack
-    names = _TF_NAMES
+    heads = _TF_FRAME_HEADS
     out = []
     for child, p in frames:
-        name = names.get(child)
-        if name is None:
+        pre = heads.get((child, n_head))
+        if pre is None:
             raw = child.encode()
-            name = names[child] = b"\x1a" + varint(len(raw)) + raw
-        out += (b"\x0a", varint(size + len(name)), head, name, pack(
+            name = b"\x1a" + varint(len(raw)) + raw
+            pre = heads[child, n_head] = (b"\x0a" + varint(n_head + _TF_POSE.size + len(name)),
+                                          name)  # fmt: skip
+        out += (pre[0], head, pre[1], pack(
             0x22, 27, 0x09, p[0], 0x11, p[1], 0x19, p[2],
             0x2A, 36, 0x09, p[3], 0x11, p[4], 0x19, p[5], 0x21, p[6],
         ))  # fmt: skip
