@@ -10,9 +10,10 @@ wall time with logs over the wall time without (target <= 10 %).
 
 The loop itself is one thread; with logs the writer child runs beside it on another
 core. Its CPU time (``RUSAGE_CHILDREN``, imports included) is reported per tick, and
-two more runs are pinned to a single core (``sched_setaffinity``; the child inherits
-it): one without logs (the loop alone on one core) and one with logs (the loop and the
-writer sharing one core, the figure for a machine with one core to give).
+more runs are pinned to a single core (``sched_setaffinity``; the child inherits it),
+three of each interleaved, the best of each shown: without logs (the loop alone on one
+core) and with logs (the loop and the writer sharing one core, the figure for a machine
+with one core to give).
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ from csa_cli.run import RunOptions, run_task  # noqa: E402
 #: interleaved runs of each condition; the machine only ever adds time (its speed moves by
 #: 10-25 % between minutes here), so the best of more runs is the steadier figure
 REPEATS = 5
+#: interleaved runs of each condition pinned to one core
+ONE_CORE_REPEATS = 3
 
 
 def _child_cpu() -> float:
@@ -64,18 +67,22 @@ def main() -> dict:
                     out[label] = {"real_time_factor": s["real_time_factor"],
                                   "wall_s": s["wall_time_s"],
                                   "split_us": s["timing_us_per_tick"]}  # fmt: skip
-        # pinned to one core, without and with logs (the child inherits the affinity)
-        one_core: dict[str, float] = {}
+        # pinned to one core, without and with logs (the child inherits the affinity),
+        # interleaved ONE_CORE_REPEATS times: the best of each
+        one_core: dict[str, list[float]] = {"none": [], "logs": []}
         if hasattr(os, "sched_setaffinity"):
             cores = os.sched_getaffinity(0)
             os.sched_setaffinity(0, {min(cores)})
             try:
-                for label, formats in (("none", ()), ("logs", ("mcap", "rrd"))):
-                    s = run_task(
-                        model, tmp / f"one_{label}", RunOptions(trace=trace, formats=formats)
-                    )
-                    assert s["quality"] == first["quality"]
-                    one_core[label] = s["real_time_factor"]
+                for rep in range(ONE_CORE_REPEATS):
+                    for label, formats in (("none", ()), ("logs", ("mcap", "rrd"))):
+                        s = run_task(
+                            model,
+                            tmp / f"one_{label}{rep}",
+                            RunOptions(trace=trace, formats=formats),
+                        )
+                        assert s["quality"] == first["quality"]
+                        one_core[label].append(s["real_time_factor"])
             finally:
                 os.sched_setaffinity(0, cores)
         for label, text in (("logs", "with logs (mcap+rrd)"), ("none", "no logs")):
@@ -103,13 +110,15 @@ def main() -> dict:
         out["logger_cpu_us_per_tick"] = min(child_us)
         print(row("log writer process, CPU per tick", f"{min(child_us):.0f} us",
                   "(another core; imports included)"))  # fmt: skip
-        if one_core:
-            out["one_core_real_time_factor"] = one_core["none"]
-            out["logs_one_core_real_time_factor"] = one_core["logs"]
+        if one_core["none"]:
+            out["one_core_real_time_factor"] = max(one_core["none"])
+            out["logs_one_core_real_time_factor"] = max(one_core["logs"])
             for label, text in (("none", "no logs"), ("logs", "with logs")):
-                rtf = one_core[label]
+                rtf = max(one_core[label])
                 print(row(f"real-time factor, {text}, all on one core", f"{rtf:.1f}x",
                           "target >= 10x", rtf >= 10))  # fmt: skip
+                runs = ", ".join(f"{x:.1f}x" for x in sorted(one_core[label]))
+                print(f"      all {len(one_core[label])} runs: {runs}")
     return out
 
 

@@ -236,3 +236,85 @@ def test_a_killed_writer_leaves_a_readable_csv_of_the_flushed_rows(tmp_path):
     assert len(tr) == 200  # two flushes of whole rows; the last 50 were still buffered
     assert tr.axes[199].tolist() == [0.199, -0.199, 0.5] and tr.buttons[199] == 3
     assert math.isclose(tr.t[-1], 0.199)
+
+
+def _both_paths(text: str, strict: bool = False):
+    """parse_trace's at-once path and its row-by-row loop on the same text."""
+    from csa_cli.devices import trace as T
+
+    fast = T._parse_well_formed  # the real one; the loop runs when it returns None
+    try:
+        T._parse_well_formed = lambda *a: None
+        slow = parse_trace(text, "x.csv", strict)
+    finally:
+        T._parse_well_formed = fast
+    return parse_trace(text, "x.csv", strict), slow
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(
+    st.lists(
+        st.tuples(
+            st.floats(1e-9, 1.0),
+            *[st.floats(-1.5, 1.5, allow_subnormal=True)] * 3,
+            *[st.floats(-10.0, 10.0)] * 3,
+            st.integers(0, 2**32 - 1),
+        ),
+        min_size=1,
+        max_size=30,
+    ),
+    st.sampled_from(
+        [
+            "t,ax,ay,az,buttons",
+            "buttons,az,t,ay,ax",
+            "t,px,py,pz",
+            "t,ax,ay,az,px,py,pz",
+            "t, ax ,ay,az",
+        ]
+    ),  # fmt: skip
+    st.sampled_from(["", "\n", "\n\n  \n", "   \n"]),
+    st.booleans(),
+)
+def test_the_at_once_parse_gives_what_the_row_loop_gives(rows, header, tail, spaced):
+    cols = [c.strip() for c in header.split(",")]
+    t = np.cumsum([r[0] for r in rows])
+    lines = [MAGIC_LINE, "# k: v", header]
+    for ti, (_, ax, ay, az, px, py, pz, b) in zip(t, rows, strict=True):
+        val = {"t": repr(float(ti)), "ax": repr(ax), "ay": repr(ay), "az": repr(az),
+               "px": repr(px), "py": repr(py), "pz": repr(pz), "buttons": str(b)}  # fmt: skip
+        cells = [val[c] for c in cols]
+        lines.append(",".join(f" {c} " if spaced and c != "buttons" else c for c in cells))
+    text = "\n".join(lines) + "\n" + tail
+    fast, slow = _both_paths(text)
+    for name in ("t", "axes", "positions", "buttons"):
+        a, b = getattr(fast, name), getattr(slow, name)
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert a.dtype == b.dtype and a.shape == b.shape
+            assert a.tobytes() == b.tobytes()  # bit for bit, -0.0 included
+    assert (fast.kind, fast.clipped, fast.comments) == (slow.kind, slow.clipped, slow.comments)
+
+
+def test_the_at_once_parse_takes_a_written_trace_and_leaves_errors_to_the_loop(tmp_path):
+    from csa_cli.devices import trace as T
+
+    path = tmp_path / "w.csv"
+    with TraceWriter(path) as w:
+        for k in range(1, 200):
+            w.write(k * 1e-3, (0.1 * (k % 3), -0.2, 0.0), k % 4)
+    head, rows = path.read_text().split("t,ax,ay,az,buttons\n")
+    rows = rows.splitlines()
+    assert T._parse_well_formed(rows, {"t": 0, "ax": 1, "ay": 2, "az": 3, "buttons": 4}, 5,
+                                False) is not None  # fmt: skip
+    # anything the loop reports is left to it: its message names the row
+    for bad, what in (
+        ("0.5,nan,0,0,0", "finite"),
+        ("0.5,0,0,0", "expected 5 values"),
+        ("0.0001,0,0,0,0", "strictly increasing"),
+        ("0.5,0,0,0,x", "bitmask"),
+    ):
+        text = head + "t,ax,ay,az,buttons\n" + "\n".join(rows[:50] + [bad] + rows[60:]) + "\n"
+        with pytest.raises(FormatError, match=what) as e:
+            parse_trace(text, "x.csv")
+        row = len(head.splitlines()) + 1 + 50 + 1  # the head, the column names, 50 rows
+        assert f"row {row}" in str(e.value) and f"row {row}0" not in str(e.value)

@@ -120,6 +120,16 @@ def parse_trace(text: str, src: str, strict: bool = False) -> Trace:
     has_pos = "px" in col_index
     has_buttons = "buttons" in col_index
     ncol = len(cols)
+    fast = _parse_well_formed(lines[header_row:], col_index, ncol, strict)
+    if fast is not None:  # (None: something to report, which the loop below finds)
+        t_arr, ax_arr, pos_arr, btn_arr, clipped = fast
+        n = len(t_arr)
+        kind = "axes+positions" if has_axes and has_pos else ("axes" if has_axes else "positions")
+        return Trace(
+            t=t_arr, axes=ax_arr, positions=pos_arr,
+            buttons=btn_arr if btn_arr is not None else np.zeros(n, dtype=np.int64),
+            kind=kind, clipped=clipped, comments=comments, source=src,
+        )  # fmt: skip
 
     t_list: list[float] = []
     ax_list: list[list[float]] = []
@@ -190,6 +200,58 @@ def parse_trace(text: str, src: str, strict: bool = False) -> Trace:
         comments=comments,
         source=src,
     )
+
+
+def _parse_well_formed(rows: list[str], col_index: dict[str, int], ncol: int, strict: bool):
+    """The data rows of a trace parsed at once, or None if anything in them is to be
+    reported (the row-by-row loop of :func:`parse_trace` then finds and names it).
+
+    The same values as that loop (Python's ``float`` and ``int`` of every cell, the same
+    clipping), in a few passes over all cells instead of a dozen calls per row: a
+    recorded run's 94 000-row trace in ~0.1 s instead of ~0.3 s.
+    """
+    end = len(rows)
+    while end and not rows[end - 1].strip():  # empty lines at the end are allowed
+        end -= 1
+    rows = rows[:end]
+    n = len(rows)
+    if not n or not all(rows) or any(r.count(",") != ncol - 1 for r in rows):
+        return None
+    if any(r.lstrip().startswith("#") or not r.strip() for r in rows):
+        return None
+    cells = ",".join(rows).split(",")
+    try:
+        numeric = {
+            name: np.array(list(map(float, cells[j::ncol])), dtype=float)
+            for name, j in col_index.items()
+            if name != "buttons"
+        }
+    except ValueError:
+        return None
+    if not all(np.isfinite(v).all() for v in numeric.values()):
+        return None
+    t = numeric["t"]
+    if t[0] < 0.0 or (n > 1 and not (np.diff(t) > 0.0).all()):
+        return None
+    axes, clipped = None, 0
+    if "ax" in col_index:
+        axes = np.column_stack([numeric[c] for c in AXES_COLUMNS])
+        out = (axes > 1.0) | (axes < -1.0)
+        clipped = int(out.sum())
+        if clipped and strict:
+            return None
+        axes = np.clip(axes, -1.0, 1.0)
+    pos = np.column_stack([numeric[c] for c in POSITION_COLUMNS]) if "px" in col_index else None
+    buttons = None
+    if "buttons" in col_index:
+        bc = cells[col_index["buttons"] :: ncol]
+        joined = "".join(bc)
+        if not (all(bc) and joined.isascii() and joined.isdigit()):
+            return None
+        buttons = np.array(list(map(int, bc)), dtype=np.int64) if max(map(len, bc)) < 12 else None
+        if buttons is None or buttons.max() > BUTTONS_MAX:
+            return None
+    return t, axes, pos, buttons, clipped
 
 
 def _check_header(cols: list[str], src: str, row: int) -> dict[str, int]:
