@@ -90,6 +90,9 @@ RIVET_LENGTH = 0.02
 RIVET_MASS = 0.005
 
 
+_NEW, _SET = object.__new__, object.__setattr__
+
+
 def _lazy_array(k: int, doc: str) -> property:
     def get(self) -> np.ndarray:
         a = self._arrays[k]
@@ -171,6 +174,18 @@ class CellState(_Frozen):
             (self.t, self.q, self.dq, self.tau, self.tcp_pos, self.tcp_quat, self.tcp_vel,
              self.wrench_world, self.limits),
         )  # fmt: skip
+
+    @classmethod
+    def _of_sequences(cls, t: float, raw: tuple, limits) -> CellState:
+        """``CellState(t, *raw, limits)`` for seven float sequences, built without
+        ``__init__``'s look for arrays among them: 0.6 instead of 1.9 us, every tick
+        (an array given here is copied when first read, instead of kept)."""
+        obj = _NEW(cls)
+        _SET(obj, "t", t)
+        _SET(obj, "limits", limits)
+        _SET(obj, "_raw", raw)
+        _SET(obj, "_arrays", [None] * 7)
+        return obj
 
     @property
     def sequences(self) -> tuple:
@@ -658,7 +673,10 @@ class Cell:
         if saturated:
             flags = LimitFlags(flags.velocity, flags.acceleration, flags.position, True)
         self._q, self._pos, self._quat = q, pos, quat
-        self._state = CellState(self._tick * self.dt, q, dq, taus, pos, quat, vel, wrench, flags)
+        # (q, dq, taus: tuples from pybullet; the rest tuples from the kernel)
+        self._state = CellState._of_sequences(
+            self._tick * self.dt, (q, dq, taus, pos, quat, vel, wrench), flags
+        )
 
     def _jacobian(self, q: np.ndarray) -> np.ndarray:
         """TCP Jacobian (6, 7) of the arm joints at ``q`` (pybullet calculateJacobian)."""
