@@ -104,6 +104,11 @@ def main() -> dict:
         out["logging_overhead"] = over
         print(row("logging adds to the run time", f"{over * 100:+.1f} %", "target <= 10 %",
                   over <= 0.10))  # fmt: skip
+        split = out["logs"]["split_us"]
+        share = split["logging"] / (sum(split.values()) - split["logging"])
+        out["logging_share_of_loop"] = share
+        print(f"      the loop's own logging (its split, with logs): {split['logging']:.1f} us a "
+              f"tick, {share * 100:+.1f} % of the rest of the loop")  # fmt: skip
         pairs = [b / a - 1.0 for a, b in zip(walls["none"], walls["logs"], strict=True)]
         out["logging_overhead_pairs"] = pairs
         print("      each interleaved pair: " + ", ".join(f"{x * 100:+.1f} %" for x in pairs))
