@@ -508,7 +508,7 @@ class BaselineRun:
                         process=self.log_writer,
                     )  # fmt: skip
                     logger.wait_ready()  # the writer has opened the logs: the loop starts
-                    t_wall = time.perf_counter()
+                t_wall = time.perf_counter()  # the loop's wall time from here (as run.py)
                 loop = self._divisible if divisible else self._manual
                 outcome.status = loop(source, writer, logger, t_wall)
         finally:

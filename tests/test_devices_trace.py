@@ -318,3 +318,9 @@ def test_the_at_once_parse_takes_a_written_trace_and_leaves_errors_to_the_loop(t
             parse_trace(text, "x.csv")
         row = len(head.splitlines()) + 1 + 50 + 1  # the head, the column names, 50 rows
         assert f"row {row}" in str(e.value) and f"row {row}0" not in str(e.value)
+
+
+def test_a_unicode_digit_in_buttons_is_a_format_error_naming_its_cell():
+    text = f"{MAGIC_LINE}\nt,ax,ay,az,buttons\n0.1,0,0,0,1\n0.2,0,0,0,\u00b2\n"
+    with pytest.raises(FormatError, match=r"row 4, column buttons.*whole number"):
+        parse_trace(text, "x.csv")

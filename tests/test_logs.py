@@ -603,6 +603,24 @@ def test_background_writer_that_cannot_open_fails_wait_ready_before_any_tick(tmp
         logger.wait_ready()
 
 
+def test_wait_ready_gives_up_on_a_hung_child_at_once_and_kills_it(tmp_path, run):
+    import time
+
+    from csa_cli.logs.worker import LoggerProcess
+
+    proc = LoggerProcess(("mcap",))
+    os.kill(proc._proc.pid, signal.SIGSTOP)  # stopped before it could answer
+    logger = RunLogger(tmp_path / "hung", run.config, run.scene, formats=("mcap",),
+                       background=True, process=proc)  # fmt: skip
+    t0 = time.monotonic()
+    with pytest.raises(CsaError, match=r"log writer: did not open the logs within 1 s"):
+        proc.wait_ready(timeout=1.0)
+    assert time.monotonic() - t0 < 30.0  # not FINISH_TIMEOUT_S (300 s) more
+    assert proc._proc.returncode == -signal.SIGKILL
+    with pytest.raises(CsaError, match="did not open"):  # the run's close: the same error
+        logger.close(run.summary)
+
+
 def test_wait_ready_returns_once_the_child_has_opened_the_logs(tmp_path, run, logged):
     d = tmp_path / "ready"
     logger = RunLogger(d, run.config, run.scene, start_time_ns=1_700_000_000_000_000_000,

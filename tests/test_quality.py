@@ -153,3 +153,62 @@ def test_score_batch_applies_the_pads_switch_and_not_the_rollers():
         b.flush()
     assert not pad.work.any()
     assert roller.covered.any()
+
+
+def test_a_sample_whose_position_is_not_finite_counts_as_out_of_contact():
+    s = layup()
+    b = Q.ScoreBatch(s, PLANE)
+    b.add((0.2, 0.1, 0.0), 20.0, True, True)  # r(0.5, 0.5)
+    b.add((float("nan"),) * 3, 20.0, True, True)  # no (u, v) to find
+    out = b.summary()
+    np.testing.assert_array_equal(s.covered, ellipse(0.5, 0.5, 0.04, 0.002))
+    assert out["coverage"] > 0.0
+
+
+def test_a_polishing_slide_across_a_batch_end_keeps_its_distance():
+    whole, cut = polish(), polish()
+    pos = [(0.2, 0.1 + 0.001 * k, 0.0) for k in range(6)]
+    for s, size in ((whole, 100), (cut, 3)):  # cut: the 4th sample starts a new batch
+        b = Q.ScoreBatch(s, PLANE, size=size)
+        for p in pos:
+            b.add(p, 10.0, True, True, (0.5, 0.5))
+        b.flush()
+    pad = ellipse(0.5, 0.5, 0.015, 0.015)
+    np.testing.assert_allclose(whole.work[pad], 10.0 * 0.005, rtol=1e-12)  # 5 slides of 1 mm
+    np.testing.assert_array_equal(cut.work, whole.work)
+
+
+@pytest.mark.parametrize("make", [polish, layup])
+def test_batches_agree_with_the_scorers_own_footprints_sample_by_sample(make):
+    """An independent reference: the per-sample algorithm the scorers had before they
+    took batches (a footprint's slice per sample; the slide by np.linalg.norm, so the
+    work agrees to rounding, the cells exactly)."""
+    uv, pos, force, contact = random_samples(400, 11)
+    s = make()
+    s.update_many(uv, pos, force, contact)
+    ref, g = make(), make().grid
+    last = None
+    for i in range(len(force)):
+        if isinstance(ref, Q.PolishScore):
+            if not contact[i] or force[i] <= 0.0:
+                last = None
+                continue
+            if last is not None:
+                ds = float(np.linalg.norm(pos[i] - last))
+                fp = g.footprint(uv[i, 0], uv[i, 1], ref.r, ref.r)
+                if fp and ds > 0.0:
+                    i0, i1, j0, j1, m = fp
+                    ref.work[i0:i1, j0:j1] += m * (force[i] * ds)
+            last = pos[i]
+        elif contact[i] and force[i] >= ref.min_force:
+            fp = g.footprint(uv[i, 0], uv[i, 1], ref.width / 2, 0.002)
+            if fp:
+                i0, i1, j0, j1, m = fp
+                ref.covered[i0:i1, j0:j1] |= m
+    if isinstance(ref, Q.PolishScore):
+        assert ref.work.any()
+        np.testing.assert_array_equal(s.work > 0.0, ref.work > 0.0)
+        np.testing.assert_allclose(s.work, ref.work, rtol=1e-12, atol=0.0)
+    else:
+        assert ref.covered.any()
+        np.testing.assert_array_equal(s.covered, ref.covered)

@@ -181,11 +181,10 @@ class PolishScore:
         on &= f > 0.0
         prev = np.empty_like(p)
         prev[1:] = p[:-1]
+        prev[0] = self._last if self._last is not None else p[0]
         had = np.empty_like(on)
         had[1:] = on[:-1]
         had[0] = self._last is not None
-        if self._last is not None:
-            prev[0] = self._last
         self._last = p[-1].copy() if on[-1] else None
         d = p - prev
         ds = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
@@ -287,7 +286,9 @@ class ScoreBatch:
     found by :func:`~csa_cli.core.surface.closest_points` (vectorised Newton from the
     surface's sample grid) and the scorer's ``update_many`` takes them all. The scores
     depend on the samples only, not on where the batches end, except for the closest
-    points' last bits, which the fixed batch size keeps deterministic.
+    points' last bits, which the fixed batch size keeps deterministic. A sample whose
+    position is not finite counts as out of contact. An interrupt (Ctrl-C) while a
+    batch is scored loses that batch's samples (up to ``size``, ~1 s of a run).
     """
 
     def __init__(self, scorer, surface, size: int = SCORE_BATCH):
@@ -310,7 +311,8 @@ class ScoreBatch:
             return
         pos = np.array([r[0] for r in rows], dtype=float).reshape(-1, 3)
         force = np.array([r[1] for r in rows], dtype=float)
-        contact = np.array([r[2] for r in rows], dtype=bool)
+        # a tool position that is not finite (a simulation that blew up) touches nothing
+        contact = np.array([r[2] for r in rows], dtype=bool) & np.isfinite(pos).all(axis=1)
         uv = np.full((len(rows), 2), np.nan)
         given = [i for i, r in enumerate(rows) if r[3] is not None]
         if given:

@@ -298,7 +298,7 @@ def _number(cell: str, src: str, row: int, col: str) -> float:
 
 def _buttons(cell: str, src: str, row: int) -> int:
     s = cell.strip()
-    if not s.isdigit():
+    if not (s.isascii() and s.isdigit()):  # ('²'.isdigit() is true; int() refuses it)
         raise FormatError(
             src,
             f"expected a non-negative whole number (bitmask), got '{s[:40]}'",

@@ -165,11 +165,18 @@ class LoggerProcess:
             raise WriterError("log writer", "already finished")
         if not self._opened:
             raise WriterError("log writer", "wait_ready before open")
-        self._write(timeout=timeout)  # the open frame may still be waiting for the pipe
+        deadline = time.monotonic() + timeout
         out = self._proc.stdout
-        ready, _w, _x = select.select([out], [], [], timeout)
+        # the open frame may still be waiting for the pipe; then the child's answer
+        ready = (
+            self._write(timeout=timeout)
+            and select.select([out], [], [], max(0.0, deadline - time.monotonic()))[0]
+        )
         if not ready:
-            self._fail("log writer", f"did not open the logs within {timeout:.0f} s")
+            if self._feed_error is not None or self._proc.poll() is not None:
+                self._fail(*self._report())  # it ended: its own error line says why
+            self._proc.kill()  # hung: _fail would wait FINISH_TIMEOUT_S for it
+            self._fail("log writer", f"did not open the logs within {timeout:g} s")
         line = out.readline()
         try:
             answer = json.loads(line) if line else {}
