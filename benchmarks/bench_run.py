@@ -1,7 +1,7 @@
 """Recorded-run benchmark: real-time factor of a layup run and where the time goes.
 
 A layup run (93 s of task time at 1 kHz) replayed from a recorded trace, with logs
-(MCAP + RRD) and without, interleaved five times (best of each: other load on the
+(MCAP + RRD) and without, interleaved seven times (best of each: other load on the
 machine only ever slows a run down); target >= 10x real time on one core. The split
 per tick: input (trace + recording), executor, command (IK and limits), physics
 (pybullet step), read + scoring, logging (in the run's process: the writers encode in
@@ -11,7 +11,7 @@ wall time with logs over the wall time without (target <= 10 %).
 The loop itself is one thread; with logs the writer child runs beside it on another
 core. Its CPU time (``RUSAGE_CHILDREN``, imports included) is reported per tick, and
 more runs are pinned to a single core (``sched_setaffinity``; the child inherits it),
-three of each interleaved, the best of each shown: without logs (the loop alone on one
+five of each interleaved, the best of each shown: without logs (the loop alone on one
 core) and with logs (the loop and the writer sharing one core, the figure for a machine
 with one core to give).
 """
@@ -33,9 +33,9 @@ from csa_cli.run import RunOptions, run_task  # noqa: E402
 
 #: interleaved runs of each condition; the machine only ever adds time (its speed moves by
 #: 10-25 % between minutes here), so the best of more runs is the steadier figure
-REPEATS = 5
+REPEATS = 7
 #: interleaved runs of each condition pinned to one core
-ONE_CORE_REPEATS = 3
+ONE_CORE_REPEATS = 5
 
 
 def _child_cpu() -> float:
@@ -52,7 +52,7 @@ def main() -> dict:
         learn_task(ROOT / "tasks/layup.yaml", model)
         first = run_task(model, tmp / "expert", RunOptions(operator="expert", formats=()))
         trace = str(tmp / "expert" / "input.csv")
-        # with and without logs, interleaved five times: the best of each condition
+        # with and without logs, interleaved REPEATS times: the best of each condition
         walls: dict[str, list[float]] = {"logs": [], "none": []}
         child_us: list[float] = []
         for rep in range(REPEATS):
