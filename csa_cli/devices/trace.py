@@ -120,14 +120,13 @@ def parse_trace(text: str, src: str, strict: bool = False) -> Trace:
     has_pos = "px" in col_index
     has_buttons = "buttons" in col_index
     ncol = len(cols)
+    kind = "axes+positions" if has_axes and has_pos else ("axes" if has_axes else "positions")
     fast = _parse_well_formed(lines[header_row:], col_index, ncol, strict)
     if fast is not None:  # (None: something to report, which the loop below finds)
         t_arr, ax_arr, pos_arr, btn_arr, clipped = fast
-        n = len(t_arr)
-        kind = "axes+positions" if has_axes and has_pos else ("axes" if has_axes else "positions")
         return Trace(
             t=t_arr, axes=ax_arr, positions=pos_arr,
-            buttons=btn_arr if btn_arr is not None else np.zeros(n, dtype=np.int64),
+            buttons=btn_arr if btn_arr is not None else np.zeros(len(t_arr), dtype=np.int64),
             kind=kind, clipped=clipped, comments=comments, source=src,
         )  # fmt: skip
 
@@ -189,7 +188,6 @@ def parse_trace(text: str, src: str, strict: bool = False) -> Trace:
     if not t_list:
         raise FormatError(src, "no data rows after the header", f"row {header_row}")
     n = len(t_list)
-    kind = "axes+positions" if has_axes and has_pos else ("axes" if has_axes else "positions")
     return Trace(
         t=np.array(t_list, dtype=float),
         axes=np.array(ax_list, dtype=float).reshape(n, 3) if has_axes else None,
@@ -215,9 +213,9 @@ def _parse_well_formed(rows: list[str], col_index: dict[str, int], ncol: int, st
         end -= 1
     rows = rows[:end]
     n = len(rows)
-    if not n or not all(rows) or any(r.count(",") != ncol - 1 for r in rows):
+    if not n or any(r.count(",") != ncol - 1 for r in rows):
         return None
-    if any(r.lstrip().startswith("#") or not r.strip() for r in rows):
+    if any(not r.strip() or r.lstrip().startswith("#") for r in rows):
         return None
     cells = ",".join(rows).split(",")
     try:
@@ -246,10 +244,11 @@ def _parse_well_formed(rows: list[str], col_index: dict[str, int], ncol: int, st
     if "buttons" in col_index:
         bc = cells[col_index["buttons"] :: ncol]
         joined = "".join(bc)
-        if not (all(bc) and joined.isascii() and joined.isdigit()):
+        # every cell ASCII digits, none so long that int64 could not hold it
+        if not (all(bc) and joined.isascii() and joined.isdigit()) or max(map(len, bc)) >= 12:
             return None
-        buttons = np.array(list(map(int, bc)), dtype=np.int64) if max(map(len, bc)) < 12 else None
-        if buttons is None or buttons.max() > BUTTONS_MAX:
+        buttons = np.array(list(map(int, bc)), dtype=np.int64)
+        if buttons.max() > BUTTONS_MAX:
             return None
     return t, axes, pos, buttons, clipped
 
