@@ -47,7 +47,7 @@ import numpy as np
 
 from . import run as R
 from .core import executor as E
-from .core.quality import ScoreBatch
+from .core.quality import batched
 from .devices.base import BUTTON_CLUTCH, BUTTON_GRIPPER, BUTTON_TOOL
 from .errors import CsaError, ExecutionError
 from .learn import model_surface
@@ -585,10 +585,10 @@ class BaselineRun:
             ) from None
         cell.reset(q0)
         scorer = self._scorer()
-        rivets = isinstance(scorer, R._rivet_type())
         # surface scores: contact samples scored a batch at a time (ScoreBatch)
-        self.scorer = scorer if scorer is None or rivets else ScoreBatch(scorer, self.surface)
-        score_add = None if scorer is None or rivets else self.scorer.add
+        scoring = batched(scorer, self.surface)
+        self.scorer = scoring if scoring is not None else scorer
+        score_add = scoring.add if scoring is not None else None
         mapping = ClutchMapping(x0, self.task.input_rotation, dc.scaling)
         probe = _Probe(self.surface, dc.orient_far_m) if self.has_surface else None
         tool_probe = _Probe(self.surface, SCORE_DISTANCE) if self.has_surface else None

@@ -288,7 +288,7 @@ class CorrectiveRun:
 
     # -- the loop --------------------------------------------------------------------
     def execute(self) -> dict:
-        from .core.quality import ScoreBatch, scorer_for
+        from .core.quality import batched, scorer_for
         from .devices.trace import TraceWriter
         from .sim import UnreachableError, ik_solve
 
@@ -332,10 +332,8 @@ class CorrectiveRun:
                 nominal_uv = _nominal_uv(ex.plans)
                 scorer = scorer_for(self.task.name, self.task.scenario, self.surface, nominal_uv)
                 # surface scores: contact samples scored a batch at a time (ScoreBatch)
-                scoring = score_add = None
-                if scorer is not None and hasattr(scorer, "update_many"):
-                    scoring = ScoreBatch(scorer, self.surface)
-                    score_add = scoring.add
+                scoring = batched(scorer, self.surface)
+                score_add = scoring.add if scoring is not None else None
                 last_normal = _first_normal(ex, self.surface)
                 f_meas = 0.0
                 tool_on = self.task.tool != "pad"

@@ -329,6 +329,12 @@ class ScoreBatch:
         return self.scorer.summary()
 
 
+def batched(scorer, surface) -> ScoreBatch | None:
+    """The :class:`ScoreBatch` a run's loop feeds a surface scorer (polishing, layup)
+    through, or None for the others (rivets: scored at release; no scorer)."""
+    return ScoreBatch(scorer, surface) if hasattr(scorer, "update_many") else None
+
+
 def scorer_for(task_name: str, scenario: dict, surface, nominal_uv=None):
     """The scorer of a bundled study task, or None for other tasks."""
     if task_name == "rivets" and "holes" in scenario:
@@ -340,4 +346,4 @@ def scorer_for(task_name: str, scenario: dict, surface, nominal_uv=None):
     return None
 
 
-__all__ = ["LayupScore", "PolishScore", "RivetScore", "ScoreBatch", "scorer_for"]
+__all__ = ["LayupScore", "PolishScore", "RivetScore", "ScoreBatch", "batched", "scorer_for"]
