@@ -177,12 +177,8 @@ class LoggerProcess:
                 self._fail(*self._report())  # it ended: its own error line says why
             self._proc.kill()  # hung: _fail would wait FINISH_TIMEOUT_S for it
             self._fail("log writer", f"did not open the logs within {timeout:g} s")
-        line = out.readline()
-        try:
-            answer = json.loads(line) if line else {}
-        except ValueError:
-            answer = {}
-        if answer.get("ready") is not True:  # an error line, or the child died
+        answer = _parse_answer(out.readline())
+        if not _is_ready(answer):  # an error line, or the child died
             self._fail(*self._report(answer if "error" in answer else None))
         self._ready = True
 
@@ -305,14 +301,13 @@ class LoggerProcess:
         answer: dict = {}
         try:
             for line in self._proc.stdout:  # the ready line (if not read yet), the answer
-                msg = json.loads(line)
-                if msg.get("ready") is True and len(msg) == 1:
-                    self._ready = True
-                    continue
-                answer = msg
-                break
+                answer = _parse_answer(line)
+                if not _is_ready(answer):
+                    break
+                self._ready = True
+                answer = {}
             self._proc.stdout.close()
-        except (OSError, ValueError):
+        except OSError:
             pass
         self._last_answer = answer
         return answer
@@ -329,6 +324,19 @@ class LoggerProcess:
             return answer.get("path") or "log writer", answer["error"]
         code = self._proc.returncode
         return "log writer", f"the writer process ended unexpectedly (exit {code})"
+
+
+def _parse_answer(line: bytes) -> dict:
+    """One JSON line of the child's answers ({} for none, or one that is not JSON)."""
+    try:
+        msg = json.loads(line) if line else {}
+    except ValueError:
+        return {}
+    return msg if isinstance(msg, dict) else {}
+
+
+def _is_ready(msg: dict) -> bool:
+    return msg == {"ready": True}
 
 
 # --- the child ------------------------------------------------------------------------
