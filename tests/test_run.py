@@ -260,8 +260,9 @@ def test_ctrl_c_still_writes_a_readable_record(models, tmp_path):
 
 @pytest.mark.slow
 def test_sigint_to_a_real_run_closes_the_logs_with_the_summary(models, tmp_path):
-    """A terminal's Ctrl-C: SIGINT to the run's process (the log writer runs in a session
-    of its own and only stops when the run closes the logs)."""
+    """A terminal's Ctrl-C: SIGINT to the run's process group, as a terminal sends it to
+    its foreground group (the log writer runs in a process group of its own and only
+    stops when the run closes the logs)."""
     import signal
     import time
 
@@ -269,7 +270,7 @@ def test_sigint_to_a_real_run_closes_the_logs_with_the_summary(models, tmp_path)
     proc = subprocess.Popen(
         [sys.executable, "-m", "csa_cli.cli", "run", str(models["layup"]), "--trace",
          str(models["zero"]), "-o", str(out)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, process_group=0,
     )  # fmt: skip
     # a few blocks into the loop: the log grows a chunk (~1000 ticks) at a time; the
     # file itself appears before the loop starts (the writer starts before the set-up,
@@ -280,7 +281,7 @@ def test_sigint_to_a_real_run_closes_the_logs_with_the_summary(models, tmp_path)
         if (out / "log.mcap").exists():
             sizes.add((out / "log.mcap").stat().st_size)
         time.sleep(0.02)
-    proc.send_signal(signal.SIGINT)
+    os.killpg(proc.pid, signal.SIGINT)  # the run's group: the writer is not in it
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "Traceback" not in err
