@@ -13,7 +13,9 @@ core. Its CPU time (``RUSAGE_CHILDREN``, imports included) is reported per tick,
 more runs are pinned to a single core (``sched_setaffinity``; the child inherits it),
 five of each interleaved, the best of each shown: without logs (the loop alone on one
 core) and with logs (the loop and the writer sharing one core, the figure for a machine
-with one core to give).
+with one core to give). There the writer, at nice 19, takes what the loop leaves and
+finishes after it, so the whole ``run_task`` call (set-up, loop, logs finished) is
+printed beside the loop's real-time factor.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import os
 import resource
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -70,12 +73,14 @@ def main() -> dict:
         # pinned to one core, without and with logs (the child inherits the affinity),
         # interleaved ONE_CORE_REPEATS times: the best of each
         one_core: dict[str, list[float]] = {"none": [], "logs": []}
+        one_core_calls: dict[str, list[float]] = {"none": [], "logs": []}
         if hasattr(os, "sched_setaffinity"):
             cores = os.sched_getaffinity(0)
             os.sched_setaffinity(0, {min(cores)})
             try:
                 for rep in range(ONE_CORE_REPEATS):
                     for label, formats in (("none", ()), ("logs", ("mcap", "rrd"))):
+                        w0 = time.perf_counter()
                         s = run_task(
                             model,
                             tmp / f"one_{label}{rep}",
@@ -83,6 +88,7 @@ def main() -> dict:
                         )
                         assert s["quality"] == first["quality"]
                         one_core[label].append(s["real_time_factor"])
+                        one_core_calls[label].append(time.perf_counter() - w0)
             finally:
                 os.sched_setaffinity(0, cores)
         for label, text in (("logs", "with logs (mcap+rrd)"), ("none", "no logs")):
@@ -124,6 +130,14 @@ def main() -> dict:
                           "target >= 10x", rtf >= 10))  # fmt: skip
                 runs = ", ".join(f"{x:.1f}x" for x in sorted(one_core[label]))
                 print(f"      all {len(one_core[label])} runs: {runs}")
+            # the writer yields the shared core to the loop and finishes after it: the
+            # whole call (set-up, loop, the logs finished) is the honest total
+            calls = {k: min(v) for k, v in one_core_calls.items()}
+            out["one_core_run_task_s"] = calls
+            print(
+                f"      the whole run_task call on one core (set-up, loop, logs finished), "
+                f"best: {calls['logs']:.2f} s with logs, {calls['none']:.2f} s without"
+            )
     return out
 
 
