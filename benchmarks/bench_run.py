@@ -13,9 +13,8 @@ core. Its CPU time (``RUSAGE_CHILDREN``, imports included) is reported per tick,
 more runs are pinned to a single core (``sched_setaffinity``; the child inherits it),
 five of each interleaved, the best of each shown: without logs (the loop alone on one
 core) and with logs (the loop and the writer sharing one core, the figure for a machine
-with one core to give). There the writer, at nice 19, takes what the loop leaves and
-finishes after it, so the whole ``run_task`` call (set-up, loop, logs finished) is
-printed beside the loop's real-time factor.
+with one core to give). The whole ``run_task`` call there (set-up, loop, the logs
+finished) is printed beside the loop's real-time factor.
 """
 
 from __future__ import annotations
@@ -130,8 +129,7 @@ def main() -> dict:
                           "target >= 10x", rtf >= 10))  # fmt: skip
                 runs = ", ".join(f"{x:.1f}x" for x in sorted(one_core[label]))
                 print(f"      all {len(one_core[label])} runs: {runs}")
-            # the writer yields the shared core to the loop and finishes after it: the
-            # whole call (set-up, loop, the logs finished) is the honest total
+            # the whole call (set-up, loop, the logs finished): what a user waits for
             calls = {k: min(v) for k, v in one_core_calls.items()}
             out["one_core_run_task_s"] = calls
             print(

@@ -749,23 +749,3 @@ def test_background_writer_runs_without_blas_thread_pools(tmp_path, run, monkeyp
     finally:
         lg.close({})
     assert b"OPENBLAS_NUM_THREADS=1" in env and b"OMP_NUM_THREADS=1" in env
-
-
-@pytest.mark.skipif(not hasattr(os, "getpgid"), reason="needs POSIX process groups")
-def test_background_writer_yields_the_core_to_the_run(tmp_path, run):
-    """The writer: in the run's session (one autogroup on Linux, so nice values count
-    between the two), in a process group of its own (a terminal's Ctrl-C reaches only
-    the run), at the lowest priority."""
-    from csa_cli.logs.worker import WRITER_NICE
-
-    lg = RunLogger(tmp_path / "n", run.config, formats=("mcap",), background=True)
-    try:
-        lg.wait_ready()  # the child has run its main (nice set) and opened the log
-        pid = lg._remote._proc.pid
-        session, group = os.getsid(pid), os.getpgid(pid)
-        nice = os.getpriority(os.PRIO_PROCESS, pid)
-    finally:
-        lg.close({})
-    assert session == os.getsid(0)
-    assert group == pid != os.getpgid(0)
-    assert nice == min(19, os.getpriority(os.PRIO_PROCESS, 0) + WRITER_NICE)

@@ -261,8 +261,8 @@ def test_ctrl_c_still_writes_a_readable_record(models, tmp_path):
 @pytest.mark.slow
 def test_sigint_to_a_real_run_closes_the_logs_with_the_summary(models, tmp_path):
     """A terminal's Ctrl-C: SIGINT to the run's process group, as a terminal sends it to
-    its foreground group (the log writer runs in a process group of its own and only
-    stops when the run closes the logs)."""
+    its foreground group (the log writer runs in a session of its own and only stops
+    when the run closes the logs)."""
     import signal
     import time
 

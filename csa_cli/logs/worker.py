@@ -39,8 +39,8 @@ first tick, and on a machine with one core to give, the child's imports and the 
 opening (~0.5 s of CPU) are not taken from the loop's first second. The pickles come
 only from the parent process over a pipe; nothing read from a file is ever unpickled.
 
-What a run leaves when it dies: Ctrl-C never reaches the child (a process group of its
-own, SIGINT ignored); the run closes the logs with its summary as usual. If the run's
+What a run leaves when it dies: Ctrl-C never reaches the child (a session of its own,
+SIGINT ignored); the run closes the logs with its summary as usual. If the run's
 process is killed, the child reads end-of-file on its stdin and closes the logs as an
 aborted run (MCAP with its summary section and footer, ``complete`` false) with every
 row it had received; rows still waiting in the dead process are lost (a few seconds of
@@ -85,13 +85,6 @@ MAX_PENDING_BYTES = 64 << 20
 FINISH_TIMEOUT_S = 300.0
 #: Seconds ``wait_ready`` waits for the child to open the logs (imports included).
 READY_TIMEOUT_S = 120.0
-#: The writer's nice value (it and the run are in one session, so one autogroup): 19,
-#: the lowest priority, so a core that the loop and the writer share goes to the loop.
-#: Pinned to one core, a layup replay's loop ran at 10.35x real time with logs against
-#: 8.84x with the writer at the loop's priority (best of 3 interleaved; 11.17x without
-#: logs), and the whole run, the writer finishing after the loop, took 11.1 s against
-#: 12.0 s: one switch between the two at the end instead of thousands in the loop.
-WRITER_NICE = 19
 
 
 class WriterError(CsaError):
@@ -127,12 +120,9 @@ class LoggerProcess:
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             env=env,
-            # a process group of its own: a terminal's Ctrl-C (SIGINT to the foreground
-            # group) reaches only the run, which then closes the logs through ``close``.
-            # Not a session of its own: Linux's autogroup scheduling shares a core
-            # between sessions first, so in another session the writer took half of a
-            # core it shared with the loop, whatever its nice value (see main)
-            process_group=0,
+            # its own session: a terminal's Ctrl-C (and hang-up) reach only the run,
+            # which then closes the logs through ``close``
+            start_new_session=True,
         )
         # the run's thread writes the frames itself, without blocking: into a pipe of
         # PIPE_BYTES (two blocks or more), what does not fit waits for the next frame.
@@ -439,15 +429,6 @@ def _path_of(exc: BaseException) -> str | None:
 
 def main() -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
-    if hasattr(signal, "SIGTTOU"):  # a background group writing to the terminal (a
-        signal.signal(signal.SIGTTOU, signal.SIG_IGN)  # warning) is not stopped for it
-    # the control loop first: where the two share a core, the writer takes what the
-    # loop leaves and catches up once the loop is done (the pipe and the parent's queue
-    # hold its input); on a core of its own it runs as fast as ever
-    try:
-        os.nice(WRITER_NICE)
-    except (AttributeError, OSError):  # not POSIX: the writer competes as an equal
-        pass
     formats = sys.argv[1].split(",") if len(sys.argv) > 1 else []
     from . import logger  # noqa: F401 - imported now, while the run sets up
 
