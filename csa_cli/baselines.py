@@ -559,7 +559,7 @@ class BaselineRun:
                     buttons=s.buttons, input_stale=False, correction=nan3, nominal=nan3,
                     commanded=nan3, tool_position=hand, tool_orientation=np.full(4, np.nan),
                     commanded_position=nan3, nominal_position=self.ref.position[i], q=nan7,
-                    dq=nan7, wrench=np.full(6, np.nan), force_measured=math.nan,
+                    dq=nan7, tau=nan7, wrench=np.full(6, np.nan), force_measured=math.nan,
                     force_setpoint=math.nan, flags=0, hand_position=hand,
                     correction_variables=("x", "y", "z"),
                 )  # fmt: skip
@@ -699,7 +699,7 @@ class BaselineRun:
                     commanded=x_cmd, correction_variables=("x", "y", "z"),
                     tool_position=state.tcp_pos, tool_orientation=state.tcp_quat,
                     commanded_position=target, nominal_position=ref.position[i_cmd],
-                    q=state.q, dq=state.dq, wrench=state.wrench_world,
+                    q=state.q, dq=state.dq, tau=state.tau, wrench=state.wrench_world,
                     force_measured=f_meas, force_setpoint=f_set, flags=flags,
                     hand_position=p_dev,
                 )  # fmt: skip

@@ -49,7 +49,7 @@ LOG_FIELDS = (
     "links", "segment", "segment_name", "mode", "phase", "direction", "rate", "input",
     "buttons", "input_stale", "correction", "correction_variables", "nominal", "commanded",
     "tool_position", "tool_orientation", "commanded_position", "nominal_position", "q", "dq",
-    "wrench", "force_measured", "force_setpoint", "flags", "lateness",
+    "tau", "wrench", "force_measured", "force_setpoint", "flags", "lateness",
 )  # fmt: skip
 FREE_VARIABLES = ("x", "y", "z")
 SURFACE_VARIABLES = ("u", "v", "force")
@@ -417,7 +417,7 @@ class CorrectiveRun:
                     if log_tick is not None:
                         # positional values in LOG_FIELDS order, packed at the call (the
                         # state's sequences as pybullet gave them: no arrays per tick)
-                        sq, sdq, _tau, spos, squat, _vel, swrench = state.sequences
+                        sq, sdq, stau, spos, squat, _vel, swrench = state.sequences
                         pose_k = math.floor(t * pose_rate + 1e-9)
                         links = None
                         if pose_k != last_pose_k:
@@ -429,7 +429,7 @@ class CorrectiveRun:
                             sample.stale, cmd.correction,
                             FREE_VARIABLES if mode == "free" else SURFACE_VARIABLES,
                             cmd.nominal, cmd.commanded, spos, squat, cmd.position.tolist(),
-                            cmd.nominal_position.tolist(), sq, sdq, swrench, f_meas,
+                            cmd.nominal_position.tolist(), sq, sdq, stau, swrench, f_meas,
                             cmd.force_setpoint, flags, lateness,
                         )  # fmt: skip
                     c6 = clock()

@@ -237,6 +237,32 @@ def test_divisible_expert_each_task(divisible_runs, name):
         assert rm[2, 2] < -0.8  # tool z into the surface (roughly down on these parts)
 
 
+@pytest.fixture(scope="module")
+def divisible_full_runs(models, tmp_path_factory):
+    d = tmp_path_factory.mktemp("divfull")
+    return {
+        name: (d / name, run(models, name, d / name, condition="divisible", operator="expert",
+                             formats=("mcap",)))
+        for name in TASKS
+    }  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", TASKS)
+def test_divisible_expert_completes_and_passes_each_task_within_the_limits(
+    models, divisible_full_runs, name
+):
+    """The whole task under the paper's baseline: the expert's clutched, 4:1-scaled
+    position input gets it done, and the robot's limits, the force caps and contact
+    hold every tick (the corrective runs' checks; the tool may leave the surface only
+    where the operator lifts it)."""
+    from test_run import check_invariants
+
+    out, s = divisible_full_runs[name]
+    assert s["status"] == "completed" and s["passed"], s["quality"]
+    check_invariants(out, models[name], s, operator_lifts=True)
+
+
 @pytest.mark.slow
 def test_divisible_same_inputs_identical_and_replay_reproduces(models, divisible_runs, tmp_path):
     a_dir, a = divisible_runs["polishing"]

@@ -87,6 +87,27 @@ def test_generic_decoder_reads_the_same_and_other_encoders(run):
     assert decode_block(other) is None
     g = decode_generic([other])
     assert g["t"][0] == 2.5 and g["segment"][0] == -3 and g["force_measured"][0] == 0.0
+    assert np.isnan(g["tau"][0]).all() and np.isnan(g["q"][0]).all()  # no values: NaN
+
+
+def test_a_log_from_before_a_field_was_added_reads_it_as_nan(run):
+    """csa.Tick before ``tau`` (field 41): the same messages without it read back with
+    every other field as written and tau NaN (docs/formats.md: fields are only added)."""
+    from csa_cli.logs.tickcodec import TICK_DTYPE
+
+    cols = {k: expected_column(run, k)[:20] for k in NUMERIC}
+    data = encode_block(cols)
+    start = TICK_DTYPE.fields["_h_tau"][1]
+    end = TICK_DTYPE.fields["tau"][1] + 7 * 8
+    old = [m[:start] + m[end:] for m in (data[i * MESSAGE_SIZE : (i + 1) * MESSAGE_SIZE]
+                                         for i in range(20))]  # fmt: skip
+    assert old[0][:start] == data[:start] and len(old[0]) == MESSAGE_SIZE - (end - start)
+    assert decode_block(b"".join(old)) is None
+    back = decode_generic(old)
+    assert np.isnan(back["tau"]).all()
+    for name in NUMERIC:
+        if name != "tau":
+            np.testing.assert_array_equal(back[name], cols[name], err_msg=name)
 
 
 def test_protobuf_schema_decodes_with_mcap_protobuf_support(logged, run):

@@ -110,9 +110,10 @@ def test_every_channel_round_trips_at_the_chosen_rate(logged, run):
             np.testing.assert_array_equal(vals, col("wrench"))
         elif topic == ros2.TOPIC_JOINTS:
             assert all(m.name == list(ros2.JOINT_NAMES) for *_, m in got)
-            assert all(m.effort == [] and m.header.frame_id == "" for *_, m in got)
+            assert all(m.header.frame_id == "" for *_, m in got)
             np.testing.assert_array_equal([m.position for *_, m in got], col("q"))
             np.testing.assert_array_equal([m.velocity for *_, m in got], col("dq"))
+            np.testing.assert_array_equal([m.effort for *_, m in got], col("tau"))
         elif topic.startswith("/csa/force"):
             np.testing.assert_array_equal([m.data for *_, m in got], col(cols))
         else:

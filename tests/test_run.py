@@ -16,8 +16,14 @@ import pytest
 from conftest import ROOT
 
 from csa_cli.cli import main
-from csa_cli.constants import PANDA_DQ_MAX, PANDA_Q_MAX, PANDA_Q_MIN
-from csa_cli.core.surface import closest_point
+from csa_cli.constants import (
+    PANDA_DDQ_MAX,
+    PANDA_DQ_MAX,
+    PANDA_Q_MAX,
+    PANDA_Q_MIN,
+    PANDA_TAU_MAX,
+)
+from csa_cli.core.surface import closest_points
 from csa_cli.errors import CsaError
 from csa_cli.files.model_file import load_model
 from csa_cli.learn import learn_task, model_surface
@@ -81,25 +87,39 @@ def polishing_run(models, tmp_path_factory):
     return d / "a", s
 
 
-def check_invariants(run_dir, model_path, summary):
-    """Joint limits, force caps and contact hold every tick of a logged run."""
+def check_invariants(run_dir, model_path, summary, operator_lifts=False):
+    """The Panda's limits (joint position, velocity, acceleration, torque), the force
+    caps (commanded and measured) and contact hold every tick of a logged run.
+
+    Contact: on a surface segment, once on-loaded, the tool stays within 3 mm of the
+    surface every tick. ``operator_lifts``: the operator commands the position (the
+    divisible baseline), so the tool may leave the surface where the operator lifts it;
+    then the check is that wherever the tool presses (measured force > 1 N) it is on
+    the surface."""
     data = read_run(run_dir)
     assert data.complete and not data.warnings
     tk = data.ticks
     assert len(tk["t"]) == summary["ticks"]
     assert np.all(tk["q"] >= PANDA_Q_MIN - 1e-9) and np.all(tk["q"] <= PANDA_Q_MAX + 1e-9)
     assert np.all(np.abs(tk["dq"]) <= PANDA_DQ_MAX + 1e-6)
+    # acceleration between consecutive ticks (what the robot did, not what was asked)
+    dt = float(np.median(np.diff(tk["t"])))
+    assert np.all(np.abs(np.diff(tk["dq"], axis=0)) / dt <= PANDA_DDQ_MAX * (1 + 1e-6))
+    assert np.all(np.isfinite(tk["tau"])) and np.all(np.abs(tk["tau"]) <= PANDA_TAU_MAX)
     model = load_model(model_path)
     caps = {s.name: s.force_cap for s in model.task.segments}
-    names = tk["segment_name"]
-    assert all(f <= caps[n] + 1e-9 for f, n in zip(tk["force_setpoint"], names, strict=True))
-    # on the surface (once on-loaded), the tool stays on it
+    cap = np.array([caps[n] for n in tk["segment_name"]])
+    assert np.all(tk["force_setpoint"] <= cap + 1e-9)
+    surface = tk["mode"] == 1
+    assert np.all(tk["force_measured"][surface] <= cap[surface])
+    # on the surface, once on-loaded, the tool stays on it: every tick, whatever its force
     surf = model_surface(model)
-    on = (tk["mode"] == 1) & (tk["force_measured"] > 1.0) & ((tk["flags"] & 8) == 0)
+    on = surface & ((tk["flags"] & 8) == 0)
+    if operator_lifts:
+        on &= tk["force_measured"] > 1.0
     if surf is not None and on.any():
-        idx = np.flatnonzero(on)[::50]
-        dist = [closest_point(surf, tk["tool_position"][i])[2] for i in idx]
-        assert max(dist) < 0.003
+        _uv, dist = closest_points(surf, tk["tool_position"][on])
+        assert dist.max() < 0.003
     # the run's configuration is in the log, so it can be reproduced from it
     assert data.config["model"]["sha256"] == model.sha256
     assert data.config["operator"]["kind"] == "expert" and data.config["scenario"]

@@ -217,6 +217,7 @@ class Ros2LogWriter:
         wrench = cols["wrench"][idx].tolist()
         q = cols["q"][idx].tolist()
         dq = cols["dq"][idx].tolist()
+        tau = cols["tau"][idx].tolist()
         f_meas = cols["force_measured"][idx].tolist()
         f_set = cols["force_setpoint"][idx].tolist()
         times = t[idx].tolist()
@@ -272,7 +273,7 @@ class Ros2LogWriter:
                     "name": names,
                     "position": q[j],
                     "velocity": dq[j],
-                    "effort": [],
+                    "effort": tau[j] if tau[j][0] == tau[j][0] else [],  # NaN: none
                 },
                 stamp_ns,
             )

@@ -84,6 +84,7 @@ TICK_FIELDS: tuple[TickField, ...] = (
     TickField("nominal_position", "f8", (3,), "m", "nominal tool point, world", 16),
     TickField("q", "f8", (7,), "rad", "joint positions", 17),
     TickField("dq", "f8", (7,), "rad/s", "joint velocities", 18),
+    TickField("tau", "f8", (7,), "N m", "joint motor torques (NaN: none, e.g. older logs)", 41),
     TickField("wrench", "f8", (6,), "N, Nm", "tool wrench [fx fy fz tx ty tz], world", 19),
     TickField("force_measured", "f8", (), "N", "measured normal force", 20),
     TickField("force_setpoint", "f8", (), "N", "commanded normal force", 21),

@@ -87,6 +87,7 @@ def synthetic_run(
     quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
     q = np.tile(np.linspace(-0.5, 0.5, 7), (n, 1)) + 0.01 * np.sin(t)[:, None]
     dq = np.gradient(q, axis=0) * rate_hz
+    tau = np.tile(np.linspace(-8.0, 8.0, 7), (n, 1)) + np.cos(t)[:, None]
     force = np.where(segment == 1, 10.0 + 0.5 * np.sin(2 * np.pi * t), 0.0)
     wrench = np.zeros((n, 6))
     wrench[:, 2] = force
@@ -122,6 +123,7 @@ def synthetic_run(
         "nominal_position": nominal,
         "q": q,
         "dq": dq,
+        "tau": tau,
         "wrench": wrench,
         "force_measured": force,
         "force_setpoint": np.where(segment == 1, 10.0, 0.0),

@@ -137,11 +137,16 @@ def _columns_from(arr) -> dict[str, np.ndarray]:
 def decode_generic(messages: list[bytes]) -> dict[str, np.ndarray]:
     """Decode ``csa.Tick`` messages written by any protobuf encoder (slow path).
 
-    Omitted fields take protobuf defaults (0; vectors of zeros), repeated doubles may be
-    packed or not, unknown fields are skipped.
+    Omitted scalars take protobuf's default (0: proto3 encoders omit zeros); an omitted
+    vector (an empty repeated field: no values, e.g. a field added to ``csa.Tick`` after
+    the writer's version) reads as NaN. Repeated doubles may be packed or not; unknown
+    fields are skipped.
     """
     by_number = {number: (name, kind, count) for name, number, kind, count in _FIELDS}
     arr = np.zeros(len(messages), dtype=TICK_DTYPE)
+    for name, _number, _kind, count in _FIELDS:
+        if count:
+            arr[name] = np.nan
     for row, msg in enumerate(messages):
         pos, end = 0, len(msg)
         seen: dict[str, list[float]] = {}
