@@ -384,7 +384,8 @@ def test_rrd_sends_its_time_series_in_batches_of_run_time(tmp_path, monkeypatch)
     block = rrd.RrdLogWriter.block
 
     def spy(self, blk):
-        for pts in blk.path_points:
+        tail = [blk.path_tail[1]] if blk.path_tail is not None else []
+        for pts in blk.path_points + tail:
             p = pts["executed"]
             given.append(p[np.all(np.isfinite(p), axis=1)])
         block(self, blk)
@@ -419,7 +420,9 @@ def test_rrd_sends_its_time_series_in_batches_of_run_time(tmp_path, monkeypatch)
             pieces[int(chunk.entity_path.rsplit("/", 1)[1])] = np.array(
                 batch.column(col).to_pylist()[0][0]
             )
-    assert len(pieces) == chunks["/plots/input"]
+    # (and the paths' end, at the last tick, after the last batch: an export's final
+    # block has no ticks)
+    assert len(pieces) == chunks["/plots/input"] + 1
     strips = [pieces[k] for k in sorted(pieces)]
     for a, b in itertools.pairwise(strips):
         np.testing.assert_array_equal(a[-1], b[0])
@@ -770,3 +773,372 @@ def test_background_writer_runs_without_blas_thread_pools(tmp_path, run, monkeyp
     finally:
         lg.close({})
     assert b"OPENBLAS_NUM_THREADS=1" in env and b"OMP_NUM_THREADS=1" in env
+
+
+# --- the 3-D channels decoded, the RRD's values and blueprint, --rerun spawn ----------
+START_NS = 1_700_000_000_000_000_000  # the start_time_ns of the `logged` fixture
+
+
+def decoded(path, topic):
+    """``(log time - START_NS, message)`` of each message on ``topic``, decoded with
+    mcap-protobuf-support (the Foxglove schemas the file carries), in log-time order."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        msgs = reader.iter_decoded_messages(topics=[topic], log_time_order=True)
+        return [(m.log_time - START_NS, msg) for _s, _c, m, msg in msgs]
+
+
+def stamp_ns(ts):
+    return ts.seconds * 1_000_000_000 + ts.nanos
+
+
+def xyz(v):
+    return [v.x, v.y, v.z]
+
+
+def xyzw(q):
+    return [q.x, q.y, q.z, q.w]
+
+
+def path_indices(n):
+    """Ticks of a 1 kHz run kept in the path polylines: the 20 Hz samples (every 50th
+    tick) and the run's last tick, which closes the path."""
+    assert S.PATH_SAMPLE_HZ == 20.0
+    return np.append(np.arange(0, n, 50), n - 1)
+
+
+def mcap_path_pieces(path):
+    """``{"nominal": [...], "executed": [...]}``: the points (n, 3) of each piece of each
+    path on /scene/path, in order; checks what every piece and message must be."""
+    pieces = {"nominal": [], "executed": []}
+    last_k = -1
+    for ns, msg in decoded(path, S.TOPIC_PATH):
+        ks = set()
+        for ent in msg.entities:
+            name, k = ent.id.split("/")
+            ks.add(int(k))
+            assert ent.frame_id == S.WORLD_FRAME
+            assert stamp_ns(ent.timestamp) == START_NS + ns
+            (line,) = ent.lines
+            assert line.type == 0  # LINE_STRIP
+            pieces[name].append(np.array([xyz(p) for p in line.points]))
+        assert len(ks) == 1 and min(ks) > last_k, [e.id for e in msg.entities]
+        last_k = min(ks)
+    return pieces
+
+
+def joined(pieces):
+    """A path's pieces as one polyline; each piece starts at the last one's end."""
+    for a, b in itertools.pairwise(pieces):
+        np.testing.assert_array_equal(b[0], a[-1])
+    return np.concatenate([pieces[0]] + [p[1:] for p in pieces[1:]])
+
+
+def test_mcap_scene_path_is_the_runs_nominal_and_executed_path(logged, run):
+    """/scene/path: at 2 Hz (and at the last tick) one LineStrip piece of each path,
+    together the run's nominal and measured tool points at 20 Hz, exactly."""
+    t = run.ticks["t"]
+    n = len(t)
+    times = [ns for ns, _m in decoded(logged / "log.mcap", S.TOPIC_PATH)]
+    # the piece at t = 0 holds one point (no line, so no message); then every 0.5 s
+    assert S.PATH_RATE_HZ == 2.0
+    assert times == [500_000_000 * k for k in range(1, 6)] + [int(round(t[-1] * 1e9))]
+    pieces = mcap_path_pieces(logged / "log.mcap")
+    idx = path_indices(n)
+    for name, col in (("nominal", "nominal_position"), ("executed", "tool_position")):
+        assert len(pieces[name]) == 6, name
+        got = joined(pieces[name])
+        want = np.asarray(run.ticks[col])[idx]
+        assert len(got) == len(want), name
+        np.testing.assert_array_equal(got, want, err_msg=name)
+        np.testing.assert_array_equal(got[-1], run.ticks[col][-1])  # closed at the end
+    # the two paths are not the same points (a swap would show)
+    assert not np.array_equal(joined(pieces["nominal"]), joined(pieces["executed"]))
+
+
+def test_mcap_scene_path_starts_at_the_runs_first_position(logged, run):
+    pieces = mcap_path_pieces(logged / "log.mcap")
+    for name, col in (("nominal", "nominal_position"), ("executed", "tool_position")):
+        np.testing.assert_array_equal(pieces[name][0][0], run.ticks[col][0], err_msg=name)
+
+
+def test_paths_end_at_the_last_tick_when_it_cuts_a_block(tmp_path, run):
+    """701 ticks in 0.7 s blocks: the block cut at t = 0.700 s is the last tick."""
+    from rerun.chunk import RrdReader
+
+    d = tmp_path / "cut"
+    lg = RunLogger(d, run.config, run.scene, block_s=0.7, start_time_ns=START_NS)
+    for t, rec in itertools.islice(tick_records(run), 701):
+        lg.tick(t, rec)
+    lg.close({})
+    last = run.ticks["tool_position"][700]
+    np.testing.assert_array_equal(joined(mcap_path_pieces(d / "log.mcap")["executed"])[-1], last)
+    rrd_path = joined(rrd_path_pieces(RrdReader(str(d / "log.rrd")), "executed"))
+    np.testing.assert_array_equal(rrd_path[-1], last.astype(np.float32))
+
+
+def test_mcap_scene_force_is_an_arrow_at_the_tool_of_5_mm_per_newton(logged, run):
+    """/scene/force at 10 Hz: one arrow at the measured tool point along the measured
+    force, FORCE_ARROW_SCALE (5 mm) per newton long."""
+    from scipy.spatial.transform import Rotation
+
+    from csa_cli.logs.mcap_write import FORCE_ARROW_SCALE
+
+    assert S.FORCE_ARROW_RATE_HZ == 10.0 and FORCE_ARROW_SCALE == 0.005
+    msgs = decoded(logged / "log.mcap", S.TOPIC_FORCE)
+    idx = np.arange(0, len(run.ticks["t"]), 100)  # 10 Hz of a 1 kHz run
+    assert [ns for ns, _m in msgs] == [100_000_000 * k for k in range(len(idx))]
+    with_force = 0
+    for (ns, msg), i in zip(msgs, idx.tolist(), strict=True):
+        (ent,) = msg.entities
+        assert ent.id == "force" and ent.frame_id == S.WORLD_FRAME
+        assert stamp_ns(ent.timestamp) == START_NS + ns
+        (arrow,) = ent.arrows
+        assert xyz(arrow.pose.position) == run.ticks["tool_position"][i].tolist()
+        force = run.ticks["wrench"][i, :3]
+        mag = float(np.linalg.norm(force))
+        length = arrow.shaft_length + arrow.head_length
+        assert length == pytest.approx(FORCE_ARROW_SCALE * mag, rel=1e-12, abs=1e-4), i
+        if mag > 0:
+            with_force += 1
+            along = Rotation.from_quat(xyzw(arrow.pose.orientation)).apply([1.0, 0.0, 0.0])
+            np.testing.assert_allclose(along, force / mag, rtol=0, atol=1e-12)
+    assert 0 < with_force < len(idx)  # both segments: free (no force), surface (~10 N)
+
+
+def test_mcap_tf_has_the_tool_commanded_and_nominal_frames_at_the_pose_rate(logged, run):
+    """/tf at 50 Hz: frames tool, tool_commanded, tool_nominal from world at the run's
+    tool_position, commanded_position, nominal_position (the measured orientation)."""
+    assert S.POSE_RATE_HZ == 50.0
+    msgs = decoded(logged / "log.mcap", S.TOPIC_TF)
+    idx = np.arange(0, len(run.ticks["t"]), 20)  # 50 Hz of a 1 kHz run
+    assert [ns for ns, _m in msgs] == [20_000_000 * k for k in range(len(idx))]
+    differ = 0
+    for (ns, msg), i in zip(msgs, idx.tolist(), strict=True):
+        frames = {tf.child_frame_id: tf for tf in msg.transforms}
+        assert len(frames) == len(msg.transforms) == len(LINK_NAMES) + 3
+        for frame, col in (
+            (S.TOOL_FRAME, "tool_position"),
+            ("tool_commanded", "commanded_position"),
+            ("tool_nominal", "nominal_position"),
+        ):
+            tf = frames[frame]
+            assert tf.parent_frame_id == S.WORLD_FRAME
+            assert stamp_ns(tf.timestamp) == START_NS + ns
+            assert xyz(tf.translation) == run.ticks[col][i].tolist(), (frame, i)
+            assert xyzw(tf.rotation) == run.ticks["tool_orientation"][i].tolist()
+        differ += xyz(frames["tool_commanded"].translation) != xyz(
+            frames["tool_nominal"].translation
+        )
+    assert differ > 0  # the correction window: the two frames would show a swap
+
+
+def rrd_path_pieces(reader, name):
+    """The pieces of ``world/path/NAME/k`` in an RRD, in the order of k, each (n, 3)."""
+    pieces = {}
+    for chunk in reader.stream():
+        if chunk.entity_path.startswith(f"/world/path/{name}/"):
+            batch = chunk.to_record_batch()
+            col = [c for c in batch.schema.names if c.endswith(":strips")][0]
+            (strips,) = batch.column(col).to_pylist()
+            (strip,) = strips
+            pieces[int(chunk.entity_path.rsplit("/", 1)[1])] = np.array(strip)
+    return [pieces[k] for k in sorted(pieces)]
+
+
+def test_rrd_nominal_and_commanded_plots_and_the_paths_are_the_runs_values(logged, run):
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(logged / "log.rrd"))
+    series = {"/plots/nominal": [], "/plots/commanded": []}
+    for chunk in reader.stream():
+        if chunk.entity_path in series and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            col = [c for c in batch.schema.names if c.endswith(":scalars")][0]
+            ns = batch.column("time").to_numpy().astype("timedelta64[ns]").astype(np.int64)
+            series[chunk.entity_path] += zip(ns.tolist(), batch.column(col).to_pylist(),
+                                             strict=True)  # fmt: skip
+    t_ns = (run.ticks["t"] * 1e9).astype(np.int64)  # as rerun makes durations of seconds
+    for entity, col in (("/plots/nominal", "nominal"), ("/plots/commanded", "commanded")):
+        rows = sorted(series[entity], key=lambda tv: tv[0])
+        np.testing.assert_array_equal([tv[0] for tv in rows], t_ns, err_msg=entity)
+        np.testing.assert_array_equal(np.array([tv[1] for tv in rows]), run.ticks[col],
+                                      err_msg=entity)  # fmt: skip
+    # the paths: the 20 Hz samples from the first tick to the last, as float32
+    idx = path_indices(len(run.ticks["t"]))
+    for name, col in (("nominal", "nominal_position"), ("executed", "tool_position")):
+        pieces = rrd_path_pieces(reader, name)
+        assert pieces, name
+        want = np.asarray(run.ticks[col])[idx].astype(np.float32)
+        np.testing.assert_array_equal(joined(pieces), want, err_msg=name)
+
+
+def blueprint_layout(reader):
+    """The blueprint store of an RRD as a tree: a container is ``(kind, [children])``
+    (kind: Tabs, Horizontal, Vertical, Grid), a view ``(class, origin)``."""
+    import uuid
+
+    import rerun.blueprint as rrb
+
+    (store,) = reader.blueprints()
+    rows = {}
+    for chunk in reader.stream(store=store):
+        batch = chunk.to_record_batch()
+        for c in batch.schema.names:
+            if ":" in c:
+                (value,) = batch.column(c).to_pylist()
+                rows.setdefault(chunk.entity_path.lstrip("/"), {})[c.split(":", 1)[1]] = value
+    kinds = {k.value: k.name for k in rrb.components.ContainerKind}  # 1: Tabs, ...
+
+    def node(path):
+        r = rows[path]
+        if path.startswith("container/"):
+            (kind,) = r["container_kind"]
+            return (kinds[kind], [node(p) for p in r["contents"]])
+        ((cls,), (origin,)) = r["class_identifier"], r["space_origin"]
+        return (cls, origin)
+
+    (root,) = rows["viewport"]["root_container"]
+    return store, node(f"container/{uuid.UUID(bytes=bytes(root))}")
+
+
+def test_rrd_carries_the_blueprint_of_the_docs(logged):
+    """The default blueprint is in log.rrd as its own store: the 3-D view of world on
+    the left over events/config/summary tabs, the input, correction and force plots on
+    the right over tabs of rate, phase, segment, flags, nominal, commanded."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(logged / "log.rrd"))
+    store, layout = blueprint_layout(reader)
+    assert store.application_id == "csa"
+    plots = [("TimeSeries", f"plots/{p}") for p in ("input", "correction", "force")]
+    tabs = ["rate", "phase", "segment", "flags", "nominal", "commanded"]
+    assert layout == (
+        "Horizontal",
+        [
+            (
+                "Vertical",
+                [
+                    ("3D", "world"),
+                    (
+                        "Tabs",
+                        [
+                            ("TextLog", "events"),
+                            ("TextDocument", "config"),
+                            ("TextDocument", "summary"),
+                        ],
+                    ),  # fmt: skip
+                ],
+            ),
+            ("Vertical", [*plots, ("Tabs", [("TimeSeries", f"plots/{p}") for p in tabs])]),
+        ],
+    )
+    # every view's origin has data in the recording
+    entities = {chunk.entity_path.lstrip("/") for chunk in reader.stream()}
+
+    def origins(n):
+        return [o for c in n[1] for o in origins(c)] if isinstance(n[1], list) else [n[1]]
+
+    for origin in origins(layout):
+        assert any(e == origin or e.startswith(origin + "/") for e in entities), origin
+
+
+def no_rerun_on_path(monkeypatch):
+    """PATH without the directories that hold a ``rerun`` executable (the venv has one)."""
+    import shutil
+
+    dirs = os.environ.get("PATH", "").split(os.pathsep)
+    keep = [p for p in dirs if not os.path.exists(os.path.join(p, "rerun"))]
+    monkeypatch.setenv("PATH", os.pathsep.join(keep))
+    assert shutil.which("rerun") is None
+
+
+NO_VIEWER = "--rerun: no Rerun viewer ('rerun') found on PATH"
+
+
+@pytest.mark.parametrize("background", [False, True])
+def test_rerun_spawn_without_a_viewer_is_a_csa_error(tmp_path, run, monkeypatch, background):
+    """Nothing is spawned and, in the background, no writer process is started."""
+    import rerun as rr
+
+    from csa_cli.logs import worker
+
+    no_rerun_on_path(monkeypatch)
+    spawned, started = [], []
+    monkeypatch.setattr(rr, "spawn", lambda *a, **k: spawned.append(a))
+
+    class Recorded(worker.LoggerProcess):
+        def __init__(self, formats):
+            super().__init__(formats)
+            started.append(self)
+
+    monkeypatch.setattr(worker, "LoggerProcess", Recorded)
+    with pytest.raises(CsaError) as err:
+        RunLogger(tmp_path / "s", run.config, run.scene, rerun_live="spawn",
+                  background=background)  # fmt: skip
+    assert str(err.value) == NO_VIEWER
+    assert spawned == [] and started == []
+    assert not (tmp_path / "s" / "log.rrd").exists()
+
+
+@pytest.fixture(scope="module")
+def rivets(tmp_path_factory):
+    """A bundled model (rivets) and a trace of no input, for short ``csa run``s."""
+    from csa_cli.learn import learn_task
+
+    d = tmp_path_factory.mktemp("rivets")
+    learn_task(os.path.join(ROOT, "tasks", "rivets.yaml"), d / "rivets.model")
+    (d / "zero.csv").write_text("# format: csa.trace/1\nt,ax,ay,az,buttons\n0.0,0.0,0.0,0.0,0\n")
+    return d / "rivets.model", d / "zero.csv"
+
+
+def test_csa_run_rerun_spawn_without_a_viewer_exits_2_with_one_error_line(
+    tmp_path, monkeypatch, capfd, rivets
+):
+    """In process: exit 2, one ``error:`` line, no traceback; the log writer started
+    before the model was loaded is ended, and no log is left."""
+    import csa_cli.sim  # noqa: F401 - pybullet's banner, printed here under capfd, not below
+    from csa_cli.cli import main
+    from csa_cli.logs import worker
+
+    model, trace = rivets
+    started = []
+
+    class Recorded(worker.LoggerProcess):
+        def __init__(self, formats):
+            super().__init__(formats)
+            started.append(self)
+
+    monkeypatch.setattr(worker, "LoggerProcess", Recorded)
+    no_rerun_on_path(monkeypatch)
+    capfd.readouterr()
+    out = tmp_path / "r"
+    rc = main(["run", str(model), "--trace", str(trace), "--until", "0.5",
+               "--rerun", "spawn", "-o", str(out)])  # fmt: skip
+    stdout, stderr = capfd.readouterr()
+    assert rc == 2, stderr
+    lines = [ln for ln in stderr.splitlines() if ln.strip() and not ln.startswith("warning:")]
+    assert lines == [f"error: {NO_VIEWER}"], stderr
+    assert "Traceback" not in stderr + stdout
+    assert len(started) == 1 and started[0]._proc.poll() is not None
+    assert not (out / "log.mcap").exists() and not (out / "log.rrd").exists()
+
+
+def test_csa_run_rerun_spawn_without_a_viewer_in_a_real_process(tmp_path, rivets):
+    """``python -m csa_cli.cli run ... --rerun spawn`` with no viewer on PATH: exit 2
+    and stderr exactly the one error line (stdout empty)."""
+    model, trace = rivets
+    dirs = os.environ.get("PATH", "").split(os.pathsep)
+    path = os.pathsep.join(p for p in dirs if not os.path.exists(os.path.join(p, "rerun")))
+    proc = subprocess.run(
+        [sys.executable, "-m", "csa_cli.cli", "run", str(model), "--trace", str(trace),
+         "--until", "0.5", "--rerun", "spawn", "-o", str(tmp_path / "r")],
+        capture_output=True, text=True, check=False, timeout=300, cwd=ROOT,
+        env={**os.environ, "PATH": path},
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr == f"error: {NO_VIEWER}\n"
+    assert proc.stdout == ""

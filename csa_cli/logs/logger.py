@@ -44,6 +44,9 @@ class Block:
     path_points: list[dict[str, np.ndarray]]  # one dict per path_pub_idx entry
     transitions: list[tuple[int, dict]]  # (index, segment record)
     events: list[S.Event] = field(default_factory=list)
+    #: the end of the paths, ``(t, {"nominal": points, "executed": points})``, when the
+    #: final block has no tick to close them at (the run's last tick cut the block before)
+    path_tail: tuple[float, dict[str, np.ndarray]] | None = None
 
 
 class _Decimator:
@@ -162,6 +165,7 @@ class RunLogger:
         self._n = 0
         self._seg_key: tuple | None = None
         self._last_links = None
+        self._tail = None  # (t, nominal, tool position) of the last tick written
         self._pose = _Decimator(S.POSE_RATE_HZ)
         self._arrow = _Decimator(S.FORCE_ARROW_RATE_HZ)
         self._path_sample = _Decimator(S.PATH_SAMPLE_HZ)
@@ -494,6 +498,14 @@ class RunLogger:
             blk.path_pub_idx = np.append(blk.path_pub_idx, last)
             blk.path_points.append({k: np.concatenate(v) for k, v in pending.items()})
             self._path_pending = {"nominal": [], "executed": []}
+        elif final and self._tail is not None:
+            # the run's last tick cut the block before: close the paths at that tick
+            t_last, nominal, executed = self._tail
+            pending = self._path_pending
+            pending["nominal"].append(nominal)
+            pending["executed"].append(executed)
+            blk.path_tail = (t_last, {k: np.concatenate(v) for k, v in pending.items()})
+            self._path_pending = {"nominal": [], "executed": []}
         blk.events, self._events = sorted(self._events, key=lambda e: e.t), []
         if not self._begun:
             t0 = float(blk.cols["t"][0]) if len(blk.cols["t"]) else 0.0
@@ -501,6 +513,8 @@ class RunLogger:
         if len(blk.cols["t"]):
             self._n += len(blk.cols["t"])
             self._t_last = float(blk.cols["t"][-1])
+            cols = blk.cols
+            self._tail = (self._t_last, cols["nominal_position"][-1:], cols["tool_position"][-1:])
         for w in self.writers:
             w.block(blk)
 

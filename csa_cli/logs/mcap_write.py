@@ -153,6 +153,8 @@ class McapLogWriter:
                 self._extra(kind, arg, i, blk)
         for k in range(start, n):
             log(data[k * size : (k + 1) * size], log_time=times[k])
+        if blk.path_tail is not None:
+            self._path(*blk.path_tail)
         for e in late:
             self._event(e)
 
@@ -217,9 +219,9 @@ class McapLogWriter:
         for name, pts in points.items():
             pts = [p for p in pts.tolist() if all(math.isfinite(v) for v in p)]
             pts = self._path_last[name][-1:] + pts
-            if len(pts) < 2:
-                continue
             self._path_last[name] = pts
+            if len(pts) < 2:  # a lone point: the next piece starts from it
+                continue
             line = fm.LinePrimitive(
                 type=fm.LinePrimitiveLineType.LineStrip,
                 thickness=0.003,

@@ -145,6 +145,8 @@ class RrdLogWriter:
             # path and batch, at the batch's last tick: a rr.log each (~0.3 ms), four a
             # second otherwise
             self._pending["path"] += blk.path_points
+        if blk.path_tail is not None:
+            self._pending["path"].append(blk.path_tail[1])
         if len(cols["t"]):
             self._t_last = float(cols["t"][-1])
             self._buffer(blk)
