@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from csa_cli.cli import main as csa_main
 from csa_cli.errors import CsaError, FormatError
 from csa_cli.logs.logger import write_logs
 from csa_cli.logs.mcap_read import check_mcap
@@ -33,6 +34,7 @@ from csa_cli.report.measures import (
     input_time_displacement,
     input_time_speed,
     quality_values,
+    total_time,
 )
 from csa_cli.report.runs import read_run
 from csa_cli.report.tlx import PAIRS, SCALES, read_tlx, weights_from_pairs
@@ -58,6 +60,26 @@ def invoke(args):
     if result.exception and not isinstance(result.exception, SystemExit):
         raise result.exception
     return result.exit_code, result.output
+
+
+def csa(args, capsys):
+    """Run csa's own entry point in this process: (exit code, stdout, stderr)."""
+    code = csa_main([str(a) for a in args])
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def assert_refused(code, err, source, needles, out_dir):
+    """Exit 2, one stderr line ``error: SOURCE: ...`` holding every needle, and no
+    report directory (nor a temporary one beside it) left behind."""
+    assert code == 2, err
+    lines = err.splitlines()
+    assert len(lines) == 1, lines
+    assert lines[0].startswith(f"error: {source}: "), lines[0]
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    assert not out_dir.exists()
+    assert not [p for p in out_dir.parent.iterdir() if p.name.startswith(f".{out_dir.name}.")]
 
 
 def _golden():
@@ -211,6 +233,123 @@ def test_tlx_bad_input(tmp_path, row, extra, match):
     assert str(p) in exc.value.format()
 
 
+GOOD_ROW = "P01,polishing,manual,50,40,30,20,10,5"
+W_HEADER = ",w_mental,w_physical,w_temporal,w_performance,w_effort,w_frustration"
+
+
+@pytest.mark.parametrize(
+    "text, needles",
+    [
+        (
+            f"{HEADER.rsplit(',', 1)[0]}\nP01,polishing,manual,50,40,30,20,10\n",
+            ["header: missing column(s): frustration"],
+        ),
+        (
+            "participant,task,mental,physical,temporal,performance,effort\n"
+            "P01,polishing,50,40,30,20,10\n",
+            ["header: missing column(s): condition, frustration"],
+        ),
+        (
+            f"{HEADER},mental\n{GOOD_ROW},50\n",
+            ["header: column(s) given twice: mental"],
+        ),
+        (
+            f"{HEADER}\n{GOOD_ROW}\nP01,polishing,corrective,50,40,30,20,10,105\n",
+            ["row 3.frustration: expected 0 to 100 in steps of 5, got 105"],
+        ),
+        (
+            f"{HEADER}\n{GOOD_ROW}\nP01,polishing,corrective,-5,40,30,20,10,5\n",
+            ["row 3.mental: expected 0 to 100 in steps of 5, got -5"],
+        ),
+        (
+            f"{HEADER}\n{GOOD_ROW}\nP01,polishing,corrective,50,42,30,20,10,5\n",
+            ["row 3.physical: expected 0 to 100 in steps of 5, got 42"],
+        ),
+        (
+            f"{HEADER}\n{GOOD_ROW}\nP01,polishing,corrective,50,40,30,22.5,10,5\n",
+            ["row 3.performance: expected 0 to 100 in steps of 5, got 22.5"],
+        ),
+        (
+            f"{HEADER}\n{GOOD_ROW}\nP01,polishing,corrective,50,40,high,20,10,5\n",
+            ["row 3.temporal: expected a number 0-100, got 'high'"],
+        ),
+        (
+            f"{HEADER}\n{GOOD_ROW}\nP01,polishing,corrective,50,40,30,20,,5\n",
+            ["row 3.effort: expected a number 0-100, got ''"],
+        ),
+        (
+            f"{HEADER}\n{GOOD_ROW}\nP01,polishing,shared,50,40,30,20,10,5\n",
+            ["row 3.condition: unknown condition 'shared'", "manual, divisible, corrective"],
+        ),
+        (
+            f"{HEADER}\n{GOOD_ROW}\nP01,polishng,corrective,50,40,30,20,10,5\n",
+            ["row 3.task: unknown task 'polishng' (the runs have: polishing)"],
+        ),
+        (  # a bundled task, but not one of the runs': no row of the table to join
+            f"{HEADER}\n{GOOD_ROW}\nP01,layup,corrective,50,40,30,20,10,5\n",
+            ["row 3.task: unknown task 'layup' (the runs have: polishing)"],
+        ),
+        (
+            f"{HEADER}\n{GOOD_ROW}\n,polishing,corrective,50,40,30,20,10,5\n",
+            ["row 3.participant: empty cell"],
+        ),
+        (
+            f"{HEADER}\n{GOOD_ROW}\nP01,polishing,corrective,5,5,5,5,5,5\n{GOOD_ROW}\n",
+            ["row 4: duplicate of row 2 (same participant, task, condition, trial)"],
+        ),
+        (
+            f"{HEADER},trial\n{GOOD_ROW},1\n{GOOD_ROW},2\nP01,polishing,manual,5,5,5,5,5,5,2\n",
+            ["row 4: duplicate of row 3"],
+        ),
+        (
+            f"{HEADER}{W_HEADER}\n{GOOD_ROW},5,4,3,2,1,0\n"
+            "P01,polishing,corrective,50,40,30,20,10,5,5,5,5,0,0,1\n",
+            ["row 3.w_*: weights must sum to 15, got 16"],
+        ),
+        (
+            f"{HEADER}\n{GOOD_ROW}\nP01,polishing,corrective,50,40,30,20,10,5,5\n",
+            ["row 3: more cells than header columns"],
+        ),
+        (f"# example\n{HEADER}\n", ["no response rows"]),
+        (  # rows are named by their line in the file, comments and blank lines counted
+            f"# example responses\n{HEADER}\n\n{GOOD_ROW}\n# P01 again\n"
+            "P01,polishing,corrective,50,42,30,20,10,5\n",
+            ["row 6.physical: expected 0 to 100 in steps of 5, got 42"],
+        ),
+    ],
+    ids=[
+        "missing-column",
+        "missing-columns",
+        "column-twice",
+        "above-100",
+        "below-0",
+        "not-steps-of-5",
+        "fraction",
+        "not-a-number",
+        "empty-rating",
+        "unknown-condition",
+        "unknown-task",
+        "task-of-no-run",
+        "empty-participant",
+        "duplicate-row",
+        "duplicate-trial",
+        "weights-sum",
+        "extra-cell",
+        "no-rows",
+        "line-numbers",
+    ],
+)
+def test_bad_tlx_through_csa_exits_2_and_writes_nothing(runs, tmp_path, capsys, text, needles):
+    _root, dirs = runs
+    polishing = [d for d in dirs if d.name.startswith("polishing-")][:3]
+    tlx = tmp_path / "bad.csv"
+    tlx.write_text(text)
+    out = tmp_path / "r"
+    args = ["report", *polishing, "--tlx", tlx, "-o", out, "--paired-tests", "--no-run-figures"]
+    code, _out, err = csa(args, capsys)
+    assert_refused(code, err, tlx, needles, out)
+
+
 # --- the report ------------------------------------------------------------------------
 
 
@@ -271,6 +410,103 @@ def test_full_report_with_tlx_tests_and_figures(runs, tmp_path):
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+# P1 has two corrective trials (averaged before pairing: the first trial alone would
+# change the signed ranks), P6 no manual run (left out). No ties among the differences.
+PAIRED_RUNS = [
+    # participant, condition, trial, duration (s), input window (s)
+    ("P1", "manual", 1, 1.30, 0.50),
+    ("P1", "corrective", 1, 1.25, 0.55),
+    ("P1", "corrective", 2, 0.35, 0.05),
+    ("P2", "manual", 1, 1.10, 0.60),
+    ("P2", "corrective", 1, 1.00, 0.20),
+    ("P3", "manual", 1, 0.80, 0.30),
+    ("P3", "corrective", 1, 0.95, 0.40),
+    ("P4", "manual", 1, 1.40, 0.70),
+    ("P4", "corrective", 1, 0.60, 0.15),
+    ("P5", "manual", 1, 1.20, 0.40),
+    ("P5", "corrective", 1, 0.85, 0.25),
+    ("P6", "corrective", 1, 0.75, 0.05),
+]
+PAIRED_TLX = [
+    ("P1", "manual", 1, (50, 40, 30, 20, 10, 5)),
+    ("P1", "corrective", 1, (40, 30, 30, 30, 25, 25)),
+    ("P1", "corrective", 2, (5, 5, 0, 5, 0, 0)),
+    ("P2", "manual", 1, (60, 55, 40, 35, 50, 45)),
+    ("P2", "corrective", 1, (40, 45, 30, 35, 30, 25)),
+    ("P3", "manual", 1, (20, 20, 25, 30, 25, 20)),
+    ("P3", "corrective", 1, (25, 30, 25, 35, 30, 30)),
+    ("P4", "manual", 1, (80, 75, 70, 60, 85, 70)),
+    ("P4", "corrective", 1, (35, 30, 40, 25, 30, 20)),
+    ("P5", "manual", 1, (45, 50, 40, 30, 35, 40)),
+    ("P5", "corrective", 1, (40, 35, 30, 30, 30, 35)),
+    ("P6", "corrective", 1, (10, 10, 10, 10, 10, 10)),
+]
+
+
+@pytest.fixture(scope="module")
+def paired_runs(tmp_path_factory):
+    """The runs' directories and TLX CSV, and each measure's values computed from the
+    synthetic ticks (not the logs): {measure: {condition: {participant: [values]}}}."""
+    root = tmp_path_factory.mktemp("paired")
+    expected: dict = {}
+
+    def add(measure, cond, participant, v):
+        expected.setdefault(measure, {}).setdefault(cond, {}).setdefault(participant, [])
+        expected[measure][cond][participant].append(v)
+
+    dirs = []
+    for k, (p, cond, trial, dur, win) in enumerate(PAIRED_RUNS):
+        w = [Window(0.1, 0.1 + win, (0.4, 0.0, 0.0), (0.05, 0.0, 0.0))]
+        run = synthetic_run(
+            dur, windows=w, condition=cond, task="polishing", participant=p, trial=trial, seed=k
+        )
+        d = root / f"{p}-{cond}-{trial}"
+        write_logs(d, run.config, run.scene, run.ticks, run.events, run.summary, formats=("mcap",))
+        dirs.append(d)
+        add("input time (s)", cond, p, input_time(run.ticks, run.config, cond, MeasureOptions())[0])
+        add("total time (s)", cond, p, total_time(run.ticks["t"]))
+    lines = [HEADER + ",trial"]
+    for p, cond, trial, ratings in PAIRED_TLX:
+        lines.append(f"{p},polishing,{cond},{','.join(map(str, ratings))},{trial}")
+        add("RTLX", cond, p, sum(ratings) / 6)
+    tlx = root / "tlx.csv"
+    tlx.write_text("\n".join(lines) + "\n")
+    return dirs, tlx, expected
+
+
+@pytest.mark.parametrize("test, name", [("t", "paired t"), ("wilcoxon", "Wilcoxon signed-rank")])
+def test_paired_tests_match_scipy(paired_runs, tmp_path, capsys, test, name):
+    from scipy import stats
+
+    dirs, tlx, expected = paired_runs
+    out = tmp_path / "r"
+    args = ["report", *dirs, "--tlx", tlx, "-o", out, "--no-run-figures"]
+    code, _out, err = csa([*args, "--paired-tests", "--test", test], capsys)
+    assert code == 0, err
+    import csv
+
+    with open(out / "tests.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["measure"] for r in rows] == ["input time (s)", "total time (s)", "RTLX"]
+    for row in rows:
+        assert (row["task"], row["condition_a"], row["condition_b"]) == (
+            "polishing",
+            "manual",
+            "corrective",
+        )
+        per = expected[row["measure"]]
+        common = sorted(set(per["manual"]) & set(per["corrective"]))
+        assert common == ["P1", "P2", "P3", "P4", "P5"]  # P6 has no manual run
+        a = [np.mean(per["manual"][p]) for p in common]
+        b = [np.mean(per["corrective"][p]) for p in common]  # P1's two trials averaged
+        want = stats.ttest_rel(a, b) if test == "t" else stats.wilcoxon(a, b)
+        assert row["test"] == name and row["note"] == ""
+        assert int(row["n"]) == 5
+        # tests.csv keeps 6 significant digits
+        assert float(row["statistic"]) == pytest.approx(want.statistic, rel=1e-5)
+        assert float(row["p"]) == pytest.approx(want.pvalue, rel=1e-5)
+
+
 def test_truncated_run_is_reported_not_aggregated(runs, tmp_path):
     _root, dirs = runs
     cut = tmp_path / "cut"
@@ -327,6 +563,79 @@ def test_bad_runs_exit_2_without_output(runs, tmp_path, case):
     assert want in msg
     assert not out.exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".r.")]
+
+
+def _write_run(path: Path, edit=None, **kw) -> Path:
+    """A 0.5 s synthetic run's MCAP at ``path``, its config changed by ``edit``."""
+    run = synthetic_run(0.5, **kw)
+    if edit is not None:
+        edit(run.config)
+    write_logs(path, run.config, run.scene, run.ticks, run.events, run.summary, formats=("mcap",))
+    return path
+
+
+def _set_task(name):
+    return lambda cfg: cfg["task"].update(name=name)
+
+
+@pytest.mark.parametrize(
+    "edit, needles",
+    [
+        (lambda cfg: cfg.pop("task"), ["config.task.name: missing"]),
+        (lambda cfg: cfg["task"].pop("name"), ["config.task.name: missing"]),
+        (_set_task(""), ["config.task.name: expected the task's name", "got ''"]),
+        (_set_task("   "), ["config.task.name: expected the task's name", "got '   '"]),
+        (_set_task(3), ["config.task.name: expected the task's name", "got 3"]),
+        (_set_task("layup "), ["config.task.name: ", "white space", "got 'layup '"]),
+        (_set_task("lay\nup"), ["config.task.name: ", "control characters", r"'lay\nup'"]),
+        (lambda cfg: cfg.update(task=""), ["config.task: expected the task's name"]),
+        (lambda cfg: cfg.pop("condition"), ["config.condition: missing", "corrective"]),
+        (
+            lambda cfg: cfg.update(condition="Corrective"),
+            ["config.condition: unknown condition 'Corrective'", "manual, divisible, corrective"],
+        ),
+        (lambda cfg: cfg.update(condition=None), ["config.condition: missing"]),
+    ],
+    ids=[
+        "no-task",
+        "task-without-name",
+        "empty-name",
+        "blank-name",
+        "name-not-a-string",
+        "padded-name",
+        "name-with-newline",
+        "empty-task-string",
+        "no-condition",
+        "condition-case",
+        "condition-null",
+    ],
+)
+def test_run_without_a_usable_task_or_condition_name_exits_2(runs, tmp_path, capsys, edit, needles):
+    _root, dirs = runs
+    bad = _write_run(tmp_path / "bad", edit)
+    out = tmp_path / "r"
+    code, _out, err = csa(["report", dirs[0], bad, "-o", out, "--no-run-figures"], capsys)
+    assert_refused(code, err, bad / "log.mcap", needles, out)
+
+
+def test_run_of_a_task_that_is_not_bundled_is_reported(runs, tmp_path, capsys):
+    """Any task name a conforming MCAP carries is reported (a real robot's run may name
+    its own task); the TLX rows must then name the runs' tasks."""
+    _root, dirs = runs
+    bundled = {p.stem for p in (ROOT / "tasks").glob("*.yaml")}
+    assert "deburring" not in bundled and "polishing" in bundled
+    own = _write_run(tmp_path / "own", _set_task("deburring"), condition="manual")
+    tlx = tmp_path / "tlx.csv"
+    tlx.write_text(
+        f"{HEADER}\nP01,deburring,manual,50,40,30,20,5,5\nP01,polishing,corrective,5,5,5,5,5,5\n"
+    )
+    out = tmp_path / "r"
+    args = ["report", dirs[0], own, "--tlx", tlx, "-o", out, "--no-run-figures"]
+    code, _out, err = csa(args, capsys)
+    assert code == 0, err
+    table = (out / "table.csv").read_text().splitlines()
+    assert "polishing,runs (n),0,1" in table and "deburring,runs (n),1,0" in table
+    assert "deburring,RTLX,manual,1,25,\n" in (out / "tlx.csv").read_text()
 
 
 def _tree(root: Path) -> dict[str, bytes]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import unicodedata
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,6 +28,47 @@ def read_run(run_dir: str | Path) -> RunData:
     return read_mcap(p)
 
 
+def check_task_name(config: dict, src: str) -> str:
+    """The run's task name, ``config["task"]["name"]`` (or ``config["task"]`` itself when
+    it is a string).
+
+    Any name is accepted, not only the bundled tasks' (a run converted from a real robot
+    may name its own task), as long as it can name a table row: a non-empty string
+    without leading or trailing white space or control characters, so that two runs of
+    one task cannot form two rows that look alike and no line break splits a table row.
+    """
+    task = config.get("task")
+    where = "config.task.name" if isinstance(task, dict) or task is None else "config.task"
+    name = task.get("name") if isinstance(task, dict) else task
+    if name is None:
+        raise FormatError(src, "missing: expected the task's name, a non-empty string", where)
+    if not isinstance(name, str) or not name.strip():
+        raise FormatError(src, f"expected the task's name, a non-empty string, got {name!r}", where)
+    if name != name.strip() or any(unicodedata.category(ch)[0] == "C" for ch in name):
+        raise FormatError(
+            src,
+            "expected a task name without leading or trailing white space or control "
+            f"characters, got {name!r}",
+            where,
+        )
+    return name
+
+
+def check_condition(config: dict, src: str) -> str:
+    """The run's condition, ``config["condition"]``: one of ``CONDITIONS``."""
+    condition = config.get("condition")
+    expected = ", ".join(CONDITIONS)
+    if condition is None:
+        raise FormatError(src, f"missing: expected one of: {expected}", "config.condition")
+    if condition not in CONDITIONS:
+        raise FormatError(
+            src,
+            f"unknown condition {condition!r} (expected one of: {expected})",
+            "config.condition",
+        )
+    return condition
+
+
 @dataclass
 class RunMeasures:
     name: str
@@ -49,17 +91,8 @@ def run_measures(run: RunData, name: str, opts: MeasureOptions) -> RunMeasures:
     """Validate a run's config (task, condition) and compute its measures."""
     src = run.path
     cfg = run.config
-    task = cfg.get("task")
-    task_name = task.get("name") if isinstance(task, dict) else task
-    if not isinstance(task_name, str) or not task_name:
-        raise FormatError(src, "expected a task name (config.task.name)", "config.task.name")
-    condition = cfg.get("condition")
-    if condition not in CONDITIONS:
-        raise FormatError(
-            src,
-            f"unknown condition {condition!r} (expected one of: {', '.join(CONDITIONS)})",
-            "config.condition",
-        )
+    task_name = check_task_name(cfg, src)
+    condition = check_condition(cfg, src)
     active, criterion = input_activity(run.ticks, cfg, condition, opts)
     durations = tick_durations(run.ticks["t"])
     participant = cfg.get("participant")

@@ -7,7 +7,8 @@ to failure (100), so lower is better on every scale), and optionally the weights
 either as six counts ``w_<scale>`` (0-5, summing to 15) or as the 15 pairwise choices
 ``pair_<a>_<b>`` whose value is the chosen scale's name. Lines starting with ``#`` are
 comments; a comment containing the word "example", or a column ``example`` that is
-true, marks the file as example data (not study results).
+true, marks the file as example data (not study results). Errors name a row by its line
+in the file (comment and blank lines counted).
 """
 
 from __future__ import annotations
@@ -82,12 +83,17 @@ def read_tlx(path: str | Path, tasks: set[str] | None = None) -> TlxData:
     lines = text.splitlines()
     comments = [ln for ln in lines if ln.lstrip().startswith("#")]
     example = any(re.search(r"\bexample\b", c, re.IGNORECASE) for c in comments)
-    body = "\n".join(ln for ln in lines if not ln.lstrip().startswith("#") and ln.strip())
+    # the file's line number of each line kept: rows are named by their line in the file
+    kept = [i for i, ln in enumerate(lines, 1) if not ln.lstrip().startswith("#") and ln.strip()]
+    body = "\n".join(lines[i - 1] for i in kept)
     reader = csv.DictReader(io.StringIO(body))
     header = [h.strip() for h in (reader.fieldnames or [])]
     if not header:
         raise FormatError(src, "empty file: expected a header row")
     reader.fieldnames = header
+    twice = sorted({c for c in header if c and header.count(c) > 1})
+    if twice:
+        raise FormatError(src, f"column(s) given twice: {', '.join(twice)}", "header")
     missing = [c for c in REQUIRED if c not in header]
     if missing:
         raise FormatError(src, f"missing column(s): {', '.join(missing)}", "header")
@@ -101,7 +107,8 @@ def read_tlx(path: str | Path, tasks: set[str] | None = None) -> TlxData:
         raise FormatError(src, f"pairwise columns incomplete, missing: {', '.join(miss)}", "header")
     responses = []
     seen: dict[tuple, int] = {}
-    for rowno, row in enumerate(reader, start=2):
+    for row in reader:
+        rowno = kept[reader.line_num - 1]
         if None in row:
             raise FormatError(src, "more cells than header columns", f"row {rowno}")
         where = f"row {rowno}"
