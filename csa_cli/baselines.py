@@ -460,7 +460,9 @@ class BaselineRun:
             return B.ManualExpert(
                 self.task, self.surface, self.ref, o.expert, self.expert_config, self.dt
             )
-        return PositionTraceSource(o.trace, o.condition, strict=o.strict)
+        src = PositionTraceSource(o.trace, o.condition, strict=o.strict)
+        R.warn_if_logged_elsewhere(src.trace, self.model, o.condition)
+        return src
 
     def _scene(self, cell):
         return R.build_scene(self.model, self.surface, cell)

@@ -174,7 +174,8 @@ def learn_cmd(task, output, demos, plot, as_json):
 @click.option(
     "--trace",
     type=click.Path(dir_okay=False),
-    help="Operator input from a recorded csa.trace/1 file.",
+    help="Operator input from a recorded csa.trace/1 file, or a run's log.mcap (the "
+    "input it logged: reproduces that run).",
 )
 @click.option(
     "--operator",

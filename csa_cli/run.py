@@ -158,6 +158,24 @@ def _dist_version(name: str) -> str:
         return "unknown"
 
 
+def warn_if_logged_elsewhere(trace, model, condition: str) -> None:
+    """A trace read from a run's log (``--trace RUN/log.mcap``) replays that run only
+    with its model and condition: say so on stderr when either differs (replaying one
+    run's input against another model is allowed, and sometimes the point)."""
+    logged_sha = trace.comments.get("log_model_sha256")
+    if logged_sha is not None and logged_sha != model.sha256:
+        sys.stderr.write(
+            f"warning: {trace.source}: logged with another model (sha256 "
+            f"{logged_sha[:12]}..., this one {model.sha256[:12]}...): not a reproduction\n"
+        )
+    logged_condition = trace.comments.get("log_condition")
+    if logged_condition is not None and logged_condition != condition:
+        sys.stderr.write(
+            f"warning: {trace.source}: logged in the {logged_condition} condition, "
+            f"replayed in the {condition} condition\n"
+        )
+
+
 def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> dict:
     """Run a model in the simulated cell and write the run directory.
 
@@ -273,6 +291,7 @@ class CorrectiveRun:
         from .devices.trace import TraceSource
 
         src = TraceSource(o.trace, strict=o.strict)
+        warn_if_logged_elsewhere(src.trace, self.model, o.condition)
         if src.trace.clipped:
             sys.stderr.write(
                 f"warning: {o.trace}: {src.trace.clipped} axis values outside [-1, 1] "

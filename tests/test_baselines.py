@@ -182,13 +182,15 @@ def test_manual_same_inputs_identical_and_replay_reproduces(models, tmp_path):
     a = run(models, "polishing", tmp_path / "a", operator="expert", **kw)
     b = run(models, "polishing", tmp_path / "b", operator="expert", **kw)
     c = run(models, "polishing", tmp_path / "c", trace=str(tmp_path / "a" / "input.csv"), **kw)
+    d = run(models, "polishing", tmp_path / "d", trace=str(tmp_path / "a" / "log.mcap"), **kw)
     assert data_rows(tmp_path / "a" / "input.csv") == data_rows(tmp_path / "b" / "input.csv")
-    for s in (b, c):
+    for s in (b, c, d):
         assert s["total_time_s"] == a["total_time_s"] and s["input_time_s"] == a["input_time_s"]
-    assert c["input_sha256"] == a["input_sha256"] and c["source"]["kind"] == "trace"
+    assert c["input_sha256"] == d["input_sha256"] == a["input_sha256"]
+    assert c["source"]["kind"] == d["source"]["kind"] == "trace"
     ta = read_run(tmp_path / "a").ticks
-    assert_ticks_equal(ta, read_run(tmp_path / "b").ticks)
-    assert_ticks_equal(ta, read_run(tmp_path / "c").ticks)
+    for other in "bcd":  # d: reproduced from the log alone
+        assert_ticks_equal(ta, read_run(tmp_path / other).ticks)
 
 
 # -- divisible ---------------------------------------------------------------------------------
@@ -269,14 +271,16 @@ def test_divisible_same_inputs_identical_and_replay_reproduces(models, divisible
     kw = dict(condition="divisible", formats=("mcap",))
     b = run(models, "polishing", tmp_path / "b", operator="expert", until=UNTIL["polishing"], **kw)
     c = run(models, "polishing", tmp_path / "c", trace=str(a_dir / "input.csv"), **kw)
+    d = run(models, "polishing", tmp_path / "d", trace=str(a_dir / "log.mcap"), **kw)
     assert data_rows(a_dir / "input.csv") == data_rows(tmp_path / "b" / "input.csv")
-    assert c["status"] == "completed" and c["ticks"] == a["ticks"]
-    for s in (b, c):
+    for s in (c, d):
+        assert s["status"] == "completed" and s["ticks"] == a["ticks"]
+    for s in (b, c, d):
         assert s["quality"] == a["quality"] and s["input_time_s"] == a["input_time_s"]
-    assert c["input_sha256"] == a["input_sha256"]
+    assert c["input_sha256"] == d["input_sha256"] == a["input_sha256"]
     ta = read_run(a_dir).ticks
-    assert_ticks_equal(ta, read_run(tmp_path / "b").ticks)
-    assert_ticks_equal(ta, read_run(tmp_path / "c").ticks)
+    for other in "bcd":  # d: reproduced from the log alone
+        assert_ticks_equal(ta, read_run(tmp_path / other).ticks)
 
 
 # -- bad input, CLI ------------------------------------------------------------------------------

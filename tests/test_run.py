@@ -134,17 +134,27 @@ def test_invariants_hold_every_tick(models, polishing_run):
 
 @pytest.mark.slow
 def test_same_inputs_bit_identical_and_replay_reproduces(models, polishing_run, tmp_path):
+    """The expert again, its input.csv replayed, and the run reproduced from its log
+    alone (--trace log.mcap): every tick field bit for bit, the same scores and input."""
     run_dir, first = polishing_run
     again = run_task(models["polishing"], tmp_path / "b", RunOptions(operator="expert"))
     replay = run_task(
         models["polishing"], tmp_path / "c", RunOptions(trace=str(run_dir / "input.csv"))
     )
-    a, b, c = read_run(run_dir), read_run(tmp_path / "b"), read_run(tmp_path / "c")
-    for name in ("nominal", "commanded", "correction", "q", "dq", "force_measured", "input"):
-        assert np.array_equal(a.ticks[name], b.ticks[name]), name
-        assert np.array_equal(a.ticks[name], c.ticks[name]), name
-    assert first["quality"] == again["quality"] == replay["quality"]
-    assert first["input_sha256"] == again["input_sha256"] == replay["input_sha256"]
+    from_log = run_task(
+        models["polishing"], tmp_path / "d", RunOptions(trace=str(run_dir / "log.mcap"))
+    )
+    a = read_run(run_dir).ticks
+    assert len(a) > 30 and len(a["t"]) == first["ticks"]
+    for other in ("b", "c", "d"):
+        b = read_run(tmp_path / other).ticks
+        assert b.keys() == a.keys()
+        for name in a:
+            x, y = np.asarray(a[name]), np.asarray(b[name])
+            assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), (other, name)
+    assert first["quality"] == again["quality"] == replay["quality"] == from_log["quality"]
+    assert len({s["input_sha256"] for s in (first, again, replay, from_log)}) == 1
+    assert from_log["source"]["trace_kind"] == "axes"  # the log's input, no hand positions
 
 
 # -- bad input -------------------------------------------------------------------------------
@@ -212,6 +222,62 @@ def test_out_of_range_trace_is_clipped_with_a_warning(models, tmp_path, capsys):
 def test_one_of_trace_or_operator(models, tmp_path, capsys):
     line = _err(capsys, ["run", str(models["rivets"]), "-o", str(tmp_path / "r")])
     assert "--trace" in line
+
+
+def test_model_whose_surface_file_is_missing_is_refused(tmp_path, capsys):
+    shutil.copytree(ROOT / "tasks", tmp_path / "tasks")
+    shutil.copytree(ROOT / "surfaces", tmp_path / "surfaces")
+    model = tmp_path / "p.model"
+    learn_task(tmp_path / "tasks/polishing.yaml", model)
+    (tmp_path / "surfaces/cowling.surface.yaml").unlink()
+    (tmp_path / "zero.csv").write_text(ZERO)
+    line = _err(capsys, ["run", str(model), "--trace", str(tmp_path / "zero.csv"),
+                         "-o", str(tmp_path / "r")])  # fmt: skip
+    assert line.startswith(f"error: {model}: ") and "surface file is missing" in line
+    assert "cowling.surface.yaml" in line
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_log_as_trace_must_be_a_whole_csa_run_log(models, tmp_path, capsys):
+    """--trace RUN/log.mcap: another MCAP, or a killed run's log, is refused."""
+    from csa_cli.logs.logger import write_logs
+    from csa_cli.logs.synthetic import synthetic_run
+
+    other = tmp_path / "other.mcap"
+    other.write_bytes(b"\x89MCAP0\r\n" + b"\0" * 64)
+    line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(other),
+                         "-o", str(tmp_path / "r1")])  # fmt: skip
+    assert line.startswith(f"error: {other}: ")
+    run = synthetic_run(2.0)
+    write_logs(tmp_path / "syn", run.config, run.scene, run.ticks, run.events, run.summary,
+               formats=("mcap",))  # fmt: skip
+    log = tmp_path / "syn" / "log.mcap"
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(log.read_bytes()[: log.stat().st_size * 2 // 3])  # killed mid-run
+    line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(cut),
+                         "-o", str(tmp_path / "r2")])  # fmt: skip
+    assert line.startswith(f"error: {cut}: ") and "incomplete" in line
+    line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(tmp_path / "no.mcap"),
+                         "-o", str(tmp_path / "r3")])  # fmt: skip
+    assert "file not found" in line
+
+
+def test_a_log_of_another_model_replays_with_a_warning(models, tmp_path, capsys):
+    from csa_cli.logs.logger import write_logs
+    from csa_cli.logs.synthetic import synthetic_run
+
+    run = synthetic_run(1.0)  # model sha256 0...0, corrective
+    write_logs(tmp_path / "syn", run.config, run.scene, run.ticks, run.events, run.summary,
+               formats=("mcap",))  # fmt: skip
+    rc = main(["run", str(models["rivets"]), "--trace", str(tmp_path / "syn" / "log.mcap"),
+               "--until", "0.2", "--no-logs", "-o", str(tmp_path / "r")])  # fmt: skip
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert "logged with another model (sha256 000000000000..." in err
+    assert "not a reproduction" in err
+    assert "logged in the" not in err  # the same condition
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert s["status"] == "cut" and s["source"]["trace_kind"] == "axes+positions"
 
 
 def test_model_whose_surface_changed_is_refused(tmp_path, capsys):

@@ -85,6 +85,8 @@ def read_trace(path: str | os.PathLike, strict: bool = False) -> Trace:
         ``FILE: row N, column C: what is wrong``; row N is the line number in the file.
     """
     src = str(path)
+    if src.endswith(".mcap"):
+        return trace_from_log(path, strict)
     try:
         with open(path, encoding="utf-8", newline="") as f:
             text = f.read()
@@ -95,6 +97,66 @@ def read_trace(path: str | os.PathLike, strict: bool = False) -> Trace:
     except UnicodeDecodeError:
         raise FormatError(src, "not a UTF-8 text file") from None
     return parse_trace(text, src, strict)
+
+
+def trace_from_log(path: str | os.PathLike, strict: bool = False) -> Trace:
+    """The operator input a run logged, as a trace: a run's ``log.mcap`` (``csa.log/1``)
+    replays like its ``input.csv``, so a run can be reproduced from its log alone.
+
+    One row per logged tick: ``t``, the device axes (``input``), the operator's hand or
+    device position (``hand_position``; where every tick has one, as in the divisible
+    and manual conditions) and ``buttons``. ``comments`` carries the log's condition and
+    model sha256 (``log_condition``, ``log_model_sha256``).
+
+    Raises
+    ------
+    FormatError
+        Not a csa run log, or an incomplete one (the run was killed or the file
+        truncated: its input is not all there).
+    """
+    from ..logs.mcap_read import read_mcap
+
+    src = str(path)
+    if not os.path.isfile(path):
+        raise FormatError(src, "file not found")
+    data = read_mcap(path)
+    if not data.complete:
+        raise FormatError(
+            src,
+            "the log is incomplete (its run was killed or the file truncated), so its "
+            "input is not all there; replay the run's input.csv instead",
+        )
+    tk = data.ticks
+    t = np.asarray(tk["t"], dtype=float)
+    if len(t) == 0:
+        raise FormatError(src, "the log has no ticks: no input to replay", "/csa/tick")
+    if t[0] < 0 or not np.all(np.diff(t) > 0):
+        raise FormatError(src, "tick times are not increasing from 0", "/csa/tick.t")
+    axes = np.asarray(tk["input"], dtype=float)
+    if not np.all(np.isfinite(axes)):
+        raise FormatError(src, "non-finite device input", "/csa/tick.input")
+    clipped = 0
+    if np.any(np.abs(axes) > 1.0):
+        if strict:
+            raise FormatError(src, "device input outside [-1, 1] (--strict)", "/csa/tick.input")
+        clipped = int(np.count_nonzero(np.abs(axes) > 1.0))
+        axes = np.clip(axes, -1.0, 1.0)
+    hand = np.asarray(tk["hand_position"], dtype=float)
+    positions = hand if np.all(np.isfinite(hand)) else None
+    buttons = np.asarray(tk["buttons"], dtype=np.int64)
+    if np.any((buttons < 0) | (buttons > BUTTONS_MAX)):
+        raise FormatError(src, f"buttons outside 0..{BUTTONS_MAX}", "/csa/tick.buttons")
+    model = data.config.get("model")
+    comments = {
+        "format": FORMAT,
+        "source": f"the logged input of {src}",
+        "log_condition": str(data.config.get("condition")),
+        "log_model_sha256": str(model.get("sha256")) if isinstance(model, dict) else "",
+    }
+    return Trace(
+        t, axes, positions, buttons, "axes" if positions is None else "axes+positions",
+        clipped, comments, src,
+    )  # fmt: skip
 
 
 def parse_trace(text: str, src: str, strict: bool = False) -> Trace:
