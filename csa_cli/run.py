@@ -540,8 +540,9 @@ class Outcome:
 
     Used as ``with outcome:`` around the loop: Ctrl-C becomes ``interrupted`` and an
     unreachable target (``ExecutionError``) ``stopped``, both held back until the
-    record is written (:meth:`reraise`); any other exception is ``crashed`` and goes on
-    at once (the caller's ``finally`` still writes the record). The loop itself sets
+    record is written (:meth:`reraise`); any other exception is ``crashed`` (its message
+    the summary's ``error``) and goes on at once (the caller's ``finally`` still writes
+    the record). The loop itself sets
     ``cut`` or ``timeout``.
     """
 
@@ -563,6 +564,8 @@ class Outcome:
             self.status, self.error, self._held = "stopped", exc.format(), exc
             return True
         self.status = "crashed"
+        # what went wrong, in the summary too (the error line goes on to stderr)
+        self.error = exc.format() if isinstance(exc, CsaError) else f"{exc_type.__name__}: {exc}"
         return False
 
     def reraise(self) -> None:

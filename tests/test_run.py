@@ -385,7 +385,8 @@ def test_a_log_that_cannot_be_written_is_one_error_line(models, tmp_path, capsys
     line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(models["zero"]),
                          "--until", "3", "-o", str(out)])  # fmt: skip
     assert "log.mcap: log writer: cannot write the log: IsADirectoryError" in line
-    assert json.loads((out / "summary.json").read_text())["status"] == "crashed"
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "crashed" and s["error"] == line.removeprefix("error: ")
 
 
 @pytest.mark.slow
