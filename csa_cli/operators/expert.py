@@ -107,6 +107,8 @@ class ExpertOperator(InputSource):
         self.delay = collections.deque([np.zeros(3)] * n_delay)
         self.noise_state = np.zeros(3)
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * config.noise_hz * dt)
+        # a first-order low-pass keeps alpha / (2 - alpha) of white noise's variance
+        self.noise_gain = math.sqrt((2.0 - self.alpha) / self.alpha) if self.alpha > 0 else 0.0
         self.obs: Observation | None = None
         self.intent = np.zeros(3)
         self.samples = 0
@@ -194,7 +196,8 @@ class ExpertOperator(InputSource):
         self.delay.append(cfg.gain * self.intent)
         out = self.delay.popleft()
         if cfg.noise > 0.0:
-            white = self.rng.standard_normal(3) * cfg.noise / math.sqrt(self.alpha)
+            # white noise scaled so that the filtered noise has std `noise`
+            white = self.rng.standard_normal(3) * cfg.noise * self.noise_gain
             self.noise_state += self.alpha * (white - self.noise_state)
             out = out + (self.noise_state if np.any(out) else 0.0 * self.noise_state)
         axes = tuple(float(min(max(c, -1.0), 1.0)) for c in out)
