@@ -51,10 +51,10 @@ demo: $(STAMP)
 	@for t in $(DEMO_TASKS); do for c in $(DEMO_CONDITIONS); do for s in $(DEMO_SEEDS); do \
 	  echo "csa run $(DEMO)/$$t.model --condition $$c --trace demos/traces/$${t}_$${c}_s$$s.csv"; \
 	  $(BIN)/csa run $(DEMO)/$$t.model --condition $$c \
-	    --trace demos/traces/$${t}_$${c}_s$$s.csv --participant P$$s --trial 1 \
+	    --trace demos/traces/$${t}_$${c}_s$$s.csv --participant P$$((s + 1)) --trial 1 \
 	    -o $(DEMO)/runs/$${t}_$${c}_s$$s > /dev/null || exit 1; \
 	done; done; done
-	$(BIN)/csa report $(DEMO)/runs/* --tlx demos/tlx_example.csv -o $(DEMO)/report
+	$(BIN)/csa report $(DEMO)/runs/* --tlx demos/tlx_example.csv --paired-tests -o $(DEMO)/report
 	@echo "demo outputs in $(DEMO)/ (report: $(DEMO)/report/report.md)"
 
 demos: $(STAMP)

@@ -412,6 +412,7 @@ class BaselineRun:
         self.model = model
         self.out = out
         self.opts = opts
+        self.progress_line = None  # a run.Progress, once a loop shows one
         self.task = model.task
         self.dt = 1.0 / self.task.control_rate
         self.surface = model_surface(model)
@@ -518,7 +519,9 @@ class BaselineRun:
             if writer is not None:
                 writer.close()
             summary = self._summary(outcome.status, outcome.error, wall, cfg, source)
-            R.write_record(self.out, summary, logger, (cell, source), self.opts.progress)
+            if self.progress_line is not None:
+                self.progress_line.finish(summary["total_time_s"], wall)
+            R.write_record(self.out, summary, logger, (cell, source))
         outcome.reraise()
         return summary
 
@@ -541,7 +544,7 @@ class BaselineRun:
         t_max = self._t_max(source)
         nan3, nan7 = np.full(3, np.nan), np.full(7, np.nan)
         k = 0
-        next_progress = 0.0
+        progress = self.progress_line = R.Progress(t_max - 10.0) if self.opts.progress else None
         while True:
             t = k * dt
             stop = self._stop(t, source, t_max)
@@ -566,9 +569,8 @@ class BaselineRun:
                     correction_variables=("x", "y", "z"),
                 )  # fmt: skip
             k += 1
-            if self.opts.progress and t >= next_progress:
-                R._progress(t, t_max - 10.0, time.perf_counter() - t_wall)
-                next_progress = t + 1.0
+            if progress is not None and t >= progress.next:
+                progress.show(t, time.perf_counter() - t_wall)
 
     def _divisible(self, source, writer, logger, t_wall) -> str:
         """Divisible shared control in the pybullet cell."""
@@ -610,7 +612,7 @@ class BaselineRun:
         nan3 = np.full(3, np.nan)
         uv_last = (0.5, 0.5)
         k = 0
-        next_progress = 0.0
+        progress = self.progress_line = R.Progress(t_max - 10.0) if self.opts.progress else None
         while True:
             t = k * dt
             stop = self._stop(t, source, t_max)
@@ -706,9 +708,8 @@ class BaselineRun:
                     hand_position=p_dev,
                 )  # fmt: skip
             k += 1
-            if self.opts.progress and t >= next_progress:
-                R._progress(t, t_max - 10.0, time.perf_counter() - t_wall)
-                next_progress = t + 1.0
+            if progress is not None and t >= progress.next:
+                progress.show(t, time.perf_counter() - t_wall)
 
     def _summary(self, status, error, wall, cfg, source) -> dict:
         from .report.measures import input_time_speed

@@ -327,6 +327,7 @@ class CorrectiveRun:
         outcome = Outcome()
         t_wall = time.perf_counter()
         k = 0
+        progress_line = None
         # seconds in: input (+ trace), executor, command (IK), physics, read + scoring,
         # logging
         split = [0.0] * 6
@@ -360,7 +361,8 @@ class CorrectiveRun:
                 t_max = MAX_TIME_FACTOR * nominal_total + 10.0
                 state = cell.measure()
                 expert = source if isinstance(source, ExpertOperator) else None
-                next_progress = 0.0
+                if progress_line is None and self.opts.progress:
+                    progress_line = Progress(nominal_total)
                 from .logs.schema import POSE_RATE_HZ as pose_rate
 
                 last_pose_k = None
@@ -373,7 +375,7 @@ class CorrectiveRun:
                 lateness = math.nan
                 n_watch = 0
                 # the loop's attribute look-ups, once
-                dt, until, progress = self.dt, self.opts.until, self.opts.progress
+                dt, until, progress = self.dt, self.opts.until, progress_line
                 read_input, write_input, tick = source.read, writer.write, ex.tick
                 command_hybrid, command_pose = cell.command_hybrid, cell.command_pose
                 physics_step, read_state = cell.physics_step, cell.read
@@ -459,11 +461,12 @@ class CorrectiveRun:
                     split[4] += c5 - c4
                     split[5] += c6 - c5
                     k += 1
-                    if progress and t >= next_progress:
-                        _progress(t, nominal_total, time.perf_counter() - t_wall)
-                        next_progress = t + 1.0
+                    if progress is not None and t >= progress.next:
+                        progress.show(t, time.perf_counter() - t_wall)
         finally:
             wall = time.perf_counter() - t_wall
+            if progress_line is not None:  # closed before the warnings below
+                progress_line.finish(k * self.dt, wall)
             writer.close()
             scored = locals().get("scoring") or locals().get("scorer")
             summary = self._summary(outcome.status, outcome.error, k, wall, cfg, scored, source)
@@ -481,7 +484,7 @@ class CorrectiveRun:
             summary["timing_us_per_tick"] = {
                 n: (v / k * 1e6 if k else 0.0) for n, v in zip(names, split, strict=True)
             }
-            write_record(self.out, summary, logger, (cell, source), self.opts.progress)
+            write_record(self.out, summary, logger, (cell, source))
         outcome.reraise()
         return summary
 
@@ -574,7 +577,7 @@ class Outcome:
             raise self._held
 
 
-def write_record(out: Path, summary: dict, logger, closers=(), progress: bool = False) -> None:
+def write_record(out: Path, summary: dict, logger, closers=()) -> None:
     """The end of every run, whatever ended it: close the logs with the summary, write
     ``summary.json`` atomically, release the cell and the input source."""
     try:
@@ -585,8 +588,6 @@ def write_record(out: Path, summary: dict, logger, closers=(), progress: bool = 
         for thing in closers:
             if thing is not None:
                 thing.close()
-        if progress:
-            sys.stderr.write("\n")
 
 
 def build_cell(model, gui: bool, dt: float):
@@ -690,6 +691,29 @@ def _nominal_uv(plans) -> np.ndarray:
             _, x, _ = D.rollout(p.forward, p.forward.duration / (n - 1), n_steps=n)
             out.append(x[:, :2])
     return np.concatenate(out) if out else np.zeros((0, 2))
+
+
+class Progress:
+    """The progress line of a recorded run on stderr (a terminal): task time against the
+    nominal total and the real-time factor so far, rewritten in place once a second of
+    task time (:meth:`show` when ``t >= next``); :meth:`finish` shows where the run
+    ended and closes the line, if one was shown, before any warning is written."""
+
+    def __init__(self, total: float):
+        self.total = total
+        self.next = 0.0
+        self.shown = False
+
+    def show(self, t: float, wall: float) -> None:
+        _progress(t, self.total, wall)
+        self.shown = True
+        self.next = t + 1.0
+
+    def finish(self, t: float, wall: float) -> None:
+        if self.shown:
+            _progress(t, self.total, wall)
+            sys.stderr.write("\n")
+            self.shown = False
 
 
 def _progress(t: float, total: float, wall: float) -> None:

@@ -333,8 +333,26 @@ def test_cli_run_progress_on_stderr(rivets_model, tmp_path, monkeypatch, capsys,
     total = sum(s.duration for s in load_task(ROOT / "tasks/rivets.yaml").segments)
     assert err.endswith("\n") and err.count("\n") == 1  # one newline, at the end
     lines = err[:-1].split("\r")
-    assert lines[0] == "" and len(lines) == 3  # once a simulated second: t = 0, 1
-    for t, line in zip((0.0, 1.0), lines[1:], strict=True):
+    # once a simulated second, t = 0, 1, and where the run ended (1100 ticks: 1.1 s)
+    assert lines[0] == "" and len(lines) == 4
+    for t, line in zip((0.0, 1.0, 1.1), lines[1:], strict=True):
         m = re.fullmatch(r"\s+([\d.]+) / ([\d.]+) s nominal\s+\(\s*([\d.]+)x real time\)\s+", line)
         assert m, line
         assert float(m[1]) == t and float(m[2]) == pytest.approx(total, abs=0.05)
+
+
+def test_progress_finish_closes_the_line_once_and_only_if_shown(capsys):
+    from csa_cli.run import Progress
+
+    never = Progress(10.0)
+    never.finish(3.0, 1.0)  # e.g. a run that failed before its loop: nothing at all
+    assert capsys.readouterr().err == ""
+    line = Progress(10.0)
+    line.show(0.0, 0.0)
+    assert line.next == 1.0 and capsys.readouterr().err.count("\n") == 0
+    line.finish(2.5, 0.5)
+    err = capsys.readouterr().err
+    assert err.startswith("\r") and err.endswith("\n") and "2.5 / 10.0 s nominal" in err
+    assert "5.0x real time" in err
+    line.finish(2.5, 0.5)  # closed: a second finish writes nothing
+    assert capsys.readouterr().err == ""
