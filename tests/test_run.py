@@ -68,8 +68,12 @@ def test_no_input_fails_on_the_injected_error_the_expert_passes(models, tmp_path
     elif name == "polishing":  # the rest is polished, the marked region is not
         assert qz["rest_polished"] >= 0.9 and qz["marked_cleared"] < 0.5
         assert qe["marked_cleared"] >= 0.95
-    else:
+    else:  # one strip is missed (measured: 18 mm, coverage 0.953); the other nine passes
+        # cover theirs: at most about a tenth of the area is left, in a gap narrower
+        # than the 50 mm roller
         assert qz["largest_gap_mm"] > 5.0 and qe["largest_gap_mm"] <= 5.0
+        assert 0.9 <= qz["coverage"] < 0.98 and qz["largest_gap_mm"] < 50.0
+        assert qe["coverage"] >= 0.98
     assert zero["input_time_s"] == 0.0 and expert["input_time_s"] > 0.5
     # the expert's input is written as a trace of its own
     assert (
