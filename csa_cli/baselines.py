@@ -361,10 +361,14 @@ class PositionTraceSource:
             what = {"divisible": "device position in the device frame"}.get(
                 condition, "hand position in the world"
             )
+            if str(path).endswith(".mcap"):  # a run's log: its ticks' hand_position
+                has = "this log has no hand or device position on every tick (hand_position)"
+            else:
+                has = "this trace has axes only (ax, ay, az)"
             raise CsaError(
                 str(path),
                 f"the {condition} condition needs a position trace: columns px, py, pz "
-                f"({what}, m); this trace has axes only (ax, ay, az)",
+                f"({what}, m); {has}",
             )
         self.trace = tr
         self._t = tr.t.tolist()

@@ -164,12 +164,13 @@ def warn_if_logged_elsewhere(trace, model, condition: str) -> None:
     run's input against another model is allowed, and sometimes the point)."""
     logged_sha = trace.comments.get("log_model_sha256")
     if logged_sha is not None and logged_sha != model.sha256:
+        logged_sha = logged_sha or "(none)"
         sys.stderr.write(
             f"warning: {trace.source}: logged with another model (sha256 "
             f"{logged_sha[:12]}..., this one {model.sha256[:12]}...): not a reproduction\n"
         )
     logged_condition = trace.comments.get("log_condition")
-    if logged_condition is not None and logged_condition != condition:
+    if logged_condition not in (None, "", "None") and logged_condition != condition:
         sys.stderr.write(
             f"warning: {trace.source}: logged in the {logged_condition} condition, "
             f"replayed in the {condition} condition\n"
@@ -583,6 +584,11 @@ def write_record(out: Path, summary: dict, logger, closers=()) -> None:
     try:
         if logger is not None:
             logger.close(summary)
+    except Exception as exc:  # the logs failed at the end: the summary says so
+        if summary.get("status") in ("completed", "cut", "timeout"):
+            summary["status"] = "crashed"
+            summary["error"] = exc.format() if isinstance(exc, CsaError) else f"{exc!r}"
+        raise
     finally:  # a log that cannot be finished (disk full) still leaves the summary
         write_text(out / "summary.json", json.dumps(summary, indent=1) + "\n")
         for thing in closers:

@@ -102,12 +102,13 @@ def test_a_log_from_before_a_field_was_added_reads_it_as_nan(run):
     old = [m[:start] + m[end:] for m in (data[i * MESSAGE_SIZE : (i + 1) * MESSAGE_SIZE]
                                          for i in range(20))]  # fmt: skip
     assert old[0][:start] == data[:start] and len(old[0]) == MESSAGE_SIZE - (end - start)
-    assert decode_block(b"".join(old)) is None
-    back = decode_generic(old)
-    assert np.isnan(back["tau"]).all()
-    for name in NUMERIC:
-        if name != "tau":
-            np.testing.assert_array_equal(back[name], cols[name], err_msg=name)
+    fast = decode_block(b"".join(old))  # the earlier writer's fixed layout, known
+    assert fast is not None and list(fast) == list(decode_block(data))
+    for back in (fast, decode_generic(old)):
+        assert np.isnan(back["tau"]).all() and back["tau"].shape == (20, 7)
+        for name in NUMERIC:
+            if name != "tau":
+                np.testing.assert_array_equal(back[name], cols[name], err_msg=name)
 
 
 def test_protobuf_schema_decodes_with_mcap_protobuf_support(logged, run):
@@ -1142,3 +1143,24 @@ def test_csa_run_rerun_spawn_without_a_viewer_in_a_real_process(tmp_path, rivets
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr == f"error: {NO_VIEWER}\n"
     assert proc.stdout == ""
+
+
+def test_a_log_written_before_tau_reads_fast_with_tau_nan():
+    """tests/golden/log_before_tau.mcap: synthetic_run(0.2, seed=3) logged by csa as of
+    commit a6165c5, before ``tau`` (csa.Tick field 41) was added: read through the
+    earlier writer's fixed layout (not the generic decoder), every field as it was
+    written, tau NaN."""
+    from csa_cli.logs import tickcodec
+
+    calls = []
+    generic = tickcodec.decode_generic
+    data = None
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("csa_cli.logs.mcap_read.decode_generic", lambda m: calls.append(1) or generic(m))
+        data = read_mcap(os.path.join(ROOT, "tests", "golden", "log_before_tau.mcap"))
+    assert not calls and data.complete and data.n_ticks == 200
+    assert np.isnan(data.ticks["tau"]).all() and data.ticks["tau"].shape == (200, 7)
+    run = synthetic_run(0.2, seed=3)
+    for name in NUMERIC:
+        if name != "tau":
+            np.testing.assert_array_equal(data.ticks[name], expected_column(run, name), name)

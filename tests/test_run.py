@@ -149,7 +149,8 @@ def test_same_inputs_bit_identical_and_replay_reproduces(models, polishing_run, 
         models["polishing"], tmp_path / "d", RunOptions(trace=str(run_dir / "log.mcap"))
     )
     a = read_run(run_dir).ticks
-    assert len(a) > 30 and len(a["t"]) == first["ticks"]
+    assert {"q", "dq", "tau", "wrench", "flags", "links"} <= a.keys()
+    assert len(a["t"]) == first["ticks"]
     for other in ("b", "c", "d"):
         b = read_run(tmp_path / other).ticks
         assert b.keys() == a.keys()
@@ -404,3 +405,31 @@ def test_cli_run_real_subprocess_json(models, tmp_path):
     assert proc.returncode == 0, proc.stderr
     s = json.loads(proc.stdout)  # stdout carries only the JSON (no pybullet banner)
     assert s["status"] == "cut" and s["task"] == "rivets" and s["ticks"] == 1500
+
+
+def test_the_log_of_a_run_that_ended_early_is_not_replayed(models, tmp_path, capsys):
+    """Its last tick read its input (input.csv has it) but was never logged."""
+    from csa_cli.logs.logger import write_logs
+    from csa_cli.logs.synthetic import synthetic_run
+
+    run = synthetic_run(0.5)
+    write_logs(tmp_path / "syn", run.config, run.scene, run.ticks, run.events,
+               {**run.summary, "status": "stopped"}, formats=("mcap",))  # fmt: skip
+    log = tmp_path / "syn" / "log.mcap"
+    line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(log),
+                         "-o", str(tmp_path / "r")])  # fmt: skip
+    assert line.startswith(f"error: {log}: the run ended stopped") and "input.csv" in line
+
+
+def test_logs_that_fail_to_close_make_the_summary_say_crashed(tmp_path):
+    from csa_cli.run import write_record
+
+    class Failing:
+        def close(self, summary):
+            raise CsaError("log.mcap", "log writer: disk full")
+
+    summary = {"status": "completed", "error": None}
+    with pytest.raises(CsaError):
+        write_record(tmp_path, summary, Failing())
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["status"] == "crashed" and s["error"] == "log.mcap: log writer: disk full"

@@ -126,10 +126,16 @@ def trace_from_log(path: str | os.PathLike, strict: bool = False) -> Trace:
             "the log is incomplete (its run was killed or the file truncated), so its "
             "input is not all there; replay the run's input.csv instead",
         )
+    status = (data.summary or {}).get("status") if isinstance(data.summary, dict) else None
+    if status in ("stopped", "crashed", "interrupted"):
+        # the tick that ended the run read its input (input.csv has it) but was not logged
+        raise FormatError(
+            src,
+            f"the run ended {status}: the input of the tick that ended it is not in the "
+            "log; replay the run's input.csv instead",
+        )
     tk = data.ticks
     t = np.asarray(tk["t"], dtype=float)
-    if len(t) == 0:
-        raise FormatError(src, "the log has no ticks: no input to replay", "/csa/tick")
     if t[0] < 0 or not np.all(np.diff(t) > 0):
         raise FormatError(src, "tick times are not increasing from 0", "/csa/tick.t")
     axes = np.asarray(tk["input"], dtype=float)

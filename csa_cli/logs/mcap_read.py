@@ -29,7 +29,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from ..errors import FormatError
 from . import schema as S
-from .tickcodec import MESSAGE_SIZE, SCHEMA_NAME, decode_block, decode_generic
+from .tickcodec import LAYOUT_SIZES, SCHEMA_NAME, decode_block, decode_generic
 
 _MSG_HEAD = struct.Struct("<HIQQ")
 _REC_HEAD = struct.Struct("<BQ")
@@ -461,9 +461,11 @@ def _read_ticks(c: McapContents, src: str) -> dict[str, np.ndarray]:
         raise FormatError(src, "no ticks in the log" + (" (truncated)" if c.truncated else ""))
     cols = None
     if len(chans) == 1 and np.all(np.diff(chans[0].log_times().astype(np.int64)) >= 0):
-        rows = chans[0].rows(MESSAGE_SIZE)  # already in log-time order: no sort needed
-        if rows is not None:
-            cols = decode_block(memoryview(rows).cast("B"))
+        for size in LAYOUT_SIZES:  # this writer's layout, or an earlier one's
+            rows = chans[0].rows(size)  # already in log-time order: no sort needed
+            if rows is not None:
+                cols = decode_block(memoryview(rows).cast("B"))
+                break
     if cols is None:
         datas = [d for _t, d in sorted(c.by_topic(S.TOPIC_TICK), key=lambda m: m[0])]
         cols = decode_block(b"".join(datas))

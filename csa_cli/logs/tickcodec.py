@@ -55,11 +55,12 @@ _FIELDS: list[tuple[str, int, str, int]] = [
 ] + [(name, FLAG_FIELD_NUMBERS[name], "b1", 0) for name in FLAG_NAMES]
 
 
-def _layout() -> tuple[np.dtype, bytes, list[tuple[str, str]]]:
-    """Structured dtype of one message, its tag template and (name, value field) pairs."""
+def _layout(fields=None) -> tuple[np.dtype, bytes, list[tuple[str, str]]]:
+    """Structured dtype of one message of ``fields`` (all of ``_FIELDS`` by default), its
+    tag template and (name, value field) pairs."""
     names, formats, template = [], [], bytearray()
     values = []
-    for name, number, kind, count in _FIELDS:
+    for name, number, kind, count in _FIELDS if fields is None else fields:
         head = _tag(number, _LEN if count else _wire_of(kind, ()))
         if count:
             head += varint(8 * count)
@@ -105,22 +106,48 @@ def encode_block(columns: dict[str, np.ndarray]) -> bytes:
     return arr.tobytes()
 
 
+def _earlier_layout(added: tuple[str, ...]):
+    """The fixed layout this module wrote before the fields ``added`` were: (dtype,
+    size, tag mask, template bytes, values, the added fields' counts)."""
+    fields = [f for f in _FIELDS if f[0] not in added]
+    dtype, template, values = _layout(fields)
+    mask = np.zeros(dtype.itemsize, dtype=bool)
+    for name, *_rest in fields:
+        off = dtype.fields[f"_h_{name}"][1]
+        mask[off : off + dtype.fields[f"_h_{name}"][0].itemsize] = True
+    missing = {f[0]: f[3] for f in _FIELDS if f[0] in added}
+    return dtype, dtype.itemsize, mask, np.frombuffer(template, dtype=np.uint8), values, missing
+
+
+#: Fixed layouts of earlier csa.log/1 writers (before a field was added), decoded as fast
+#: as the current one, the fields they lack as NaN: a layup log of 94k ticks in ~0.1 s,
+#: not the ~15 s of decode_generic.
+_EARLIER_LAYOUTS = [_earlier_layout(("tau",))]
+#: Message sizes of the fixed layouts decode_block reads (this writer's first).
+LAYOUT_SIZES = (MESSAGE_SIZE, *(lay[1] for lay in _EARLIER_LAYOUTS))
+
+
 def decode_block(data: bytes) -> dict[str, np.ndarray] | None:
-    """Decode back-to-back fixed-layout messages; None if the bytes are not that layout."""
-    if len(data) % MESSAGE_SIZE:
-        return None
-    raw = np.frombuffer(data, dtype=np.uint8).reshape(-1, MESSAGE_SIZE)
-    if not np.array_equal(
-        raw[:, _MASK], np.broadcast_to(_TEMPLATE_ARR[_MASK], raw[:, _MASK].shape)
-    ):
-        return None
-    arr = np.frombuffer(data, dtype=TICK_DTYPE)
-    return _columns_from(arr)
+    """Decode back-to-back fixed-layout messages, of this writer or an earlier one (the
+    fields it lacked: NaN); None if the bytes are neither."""
+    current = (TICK_DTYPE, MESSAGE_SIZE, _MASK, _TEMPLATE_ARR, _VALUES, {})
+    for dtype, size, mask, template, values, missing in [current, *_EARLIER_LAYOUTS]:
+        if len(data) % size:
+            continue
+        raw = np.frombuffer(data, dtype=np.uint8).reshape(-1, size)
+        if not np.array_equal(raw[:, mask], np.broadcast_to(template[mask], raw[:, mask].shape)):
+            continue
+        out = _columns_from(np.frombuffer(data, dtype=dtype), values)
+        n = len(raw)
+        for name, count in missing.items():
+            out[name] = np.full((n, count) if count else n, np.nan)
+        return {name: out[name] for name, *_ in _FIELDS}  # in the current field order
+    return None
 
 
-def _columns_from(arr) -> dict[str, np.ndarray]:
+def _columns_from(arr, values=None) -> dict[str, np.ndarray]:
     out = {}
-    for name, kind in _VALUES:
+    for name, kind in _VALUES if values is None else values:
         col = np.array(arr[name])
         if kind == "b1":
             col = col.astype(bool)

@@ -107,8 +107,10 @@ def read_tlx(path: str | Path, tasks: set[str] | None = None) -> TlxData:
         raise FormatError(src, f"pairwise columns incomplete, missing: {', '.join(miss)}", "header")
     responses = []
     seen: dict[tuple, int] = {}
+    start = reader.line_num  # the body's lines read before the row: the header's
     for row in reader:
-        rowno = kept[reader.line_num - 1]
+        rowno = kept[start]  # the row's first line (a quoted cell may span lines)
+        start = reader.line_num
         if None in row:
             raise FormatError(src, "more cells than header columns", f"row {rowno}")
         where = f"row {rowno}"
