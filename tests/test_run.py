@@ -149,7 +149,7 @@ def test_same_inputs_bit_identical_and_replay_reproduces(models, polishing_run, 
         models["polishing"], tmp_path / "d", RunOptions(trace=str(run_dir / "log.mcap"))
     )
     a = read_run(run_dir).ticks
-    assert {"q", "dq", "tau", "wrench", "flags", "links"} <= a.keys()
+    assert {"q", "dq", "tau", "wrench", "flags", "segment_name"} <= a.keys()
     assert len(a["t"]) == first["ticks"]
     for other in ("b", "c", "d"):
         b = read_run(tmp_path / other).ticks
