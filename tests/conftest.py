@@ -89,3 +89,20 @@ def analytic(request) -> Analytic:
 
 def assert_allclose(a, b, atol, msg=""):
     np.testing.assert_allclose(a, b, rtol=0, atol=atol, err_msg=msg)
+
+
+@pytest.fixture
+def started_writers(monkeypatch) -> list:
+    """The log-writer processes (``worker.LoggerProcess``) started during the test, in
+    order: csa_cli.logs.worker's class replaced by a subclass that records each."""
+    from csa_cli.logs import worker
+
+    started: list = []
+
+    class Recorded(worker.LoggerProcess):
+        def __init__(self, formats):
+            super().__init__(formats)
+            started.append(self)
+
+    monkeypatch.setattr(worker, "LoggerProcess", Recorded)
+    return started

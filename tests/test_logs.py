@@ -1061,22 +1061,15 @@ NO_VIEWER = "--rerun: no Rerun viewer ('rerun') found on PATH"
 
 
 @pytest.mark.parametrize("background", [False, True])
-def test_rerun_spawn_without_a_viewer_is_a_csa_error(tmp_path, run, monkeypatch, background):
+def test_rerun_spawn_without_a_viewer_is_a_csa_error(
+    tmp_path, run, monkeypatch, background, started_writers
+):
     """Nothing is spawned and, in the background, no writer process is started."""
     import rerun as rr
 
-    from csa_cli.logs import worker
-
     no_rerun_on_path(monkeypatch)
-    spawned, started = [], []
+    spawned, started = [], started_writers
     monkeypatch.setattr(rr, "spawn", lambda *a, **k: spawned.append(a))
-
-    class Recorded(worker.LoggerProcess):
-        def __init__(self, formats):
-            super().__init__(formats)
-            started.append(self)
-
-    monkeypatch.setattr(worker, "LoggerProcess", Recorded)
     with pytest.raises(CsaError) as err:
         RunLogger(tmp_path / "s", run.config, run.scene, rerun_live="spawn",
                   background=background)  # fmt: skip
@@ -1097,23 +1090,15 @@ def rivets(tmp_path_factory):
 
 
 def test_csa_run_rerun_spawn_without_a_viewer_exits_2_with_one_error_line(
-    tmp_path, monkeypatch, capfd, rivets
+    tmp_path, monkeypatch, capfd, rivets, started_writers
 ):
     """In process: exit 2, one ``error:`` line, no traceback; the log writer started
     before the model was loaded is ended, and no log is left."""
     import csa_cli.sim  # noqa: F401 - pybullet's banner, printed here under capfd, not below
     from csa_cli.cli import main
-    from csa_cli.logs import worker
 
     model, trace = rivets
-    started = []
-
-    class Recorded(worker.LoggerProcess):
-        def __init__(self, formats):
-            super().__init__(formats)
-            started.append(self)
-
-    monkeypatch.setattr(worker, "LoggerProcess", Recorded)
+    started = started_writers
     no_rerun_on_path(monkeypatch)
     capfd.readouterr()
     out = tmp_path / "r"

@@ -165,18 +165,9 @@ def test_same_inputs_bit_identical_and_replay_reproduces(models, polishing_run, 
 # -- bad input -------------------------------------------------------------------------------
 
 
-def test_a_run_that_fails_before_its_logs_leaves_no_log_writer(tmp_path, monkeypatch):
+def test_a_run_that_fails_before_its_logs_leaves_no_log_writer(tmp_path, started_writers):
     """run_task starts the log writer first; a model that cannot be read ends it."""
-    from csa_cli.logs import worker
-
-    started = []
-
-    class Recorded(worker.LoggerProcess):
-        def __init__(self, formats):
-            super().__init__(formats)
-            started.append(self)
-
-    monkeypatch.setattr(worker, "LoggerProcess", Recorded)
+    started = started_writers
     bad = tmp_path / "bad.model"
     bad.write_text("not a model\n")
     with pytest.raises(CsaError):
