@@ -824,3 +824,249 @@ def test_heavy_modules_not_imported_at_help_time():
         [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60
     )
     assert out.stdout.strip() == "[]", out.stderr
+
+
+# --- figure content ----------------------------------------------------------------------
+
+DECLARED = ["manual", "divisible", "corrective"]
+TLX_LABELS = ["RTLX", "mental", "physical", "temporal", "performance*", "effort", "frustration"]
+
+
+@pytest.fixture
+def saved_figures(monkeypatch):
+    """Every matplotlib Figure saved during the test, as (file name, Figure); the file
+    name is None for a binary file. The figures stay inspectable after plt.close."""
+    from matplotlib.figure import Figure
+
+    saved = []
+    save = Figure.savefig
+
+    def record(self, fname, *args, **kwargs):
+        name = Path(fname).name if isinstance(fname, (str, os.PathLike)) else None
+        saved.append((name, self))
+        return save(self, fname, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", record)
+    return saved
+
+
+def _tlx_csv(path: Path, marker: str | None) -> dict:
+    """Write a TLX CSV (3 participants x layup, polishing x 3 conditions, rows not in
+    the table's task or condition order, means and SDs differing between conditions),
+    marked as example data by a comment, a true ``example`` cell or not at all (a
+    false ``example`` column). Returns {(task, measure, condition): [values]}."""
+    lines = ["# example responses" if marker == "comment" else "# made up for the test"]
+    lines.append(HEADER + ",trial" + (",example" if marker != "comment" else ""))
+    values: dict = {}
+    for ti, task in enumerate(("layup", "polishing")):
+        for j, cond in enumerate(("corrective", "manual", "divisible")):
+            for i, p in enumerate(("P01", "P02", "P03")):
+                shift = 3 * ti + 4 * j + i * (i + 1) * (j + 1 + ti)
+                v = [5 * ((shift + 3 * k) % 21) for k in range(6)]
+                for scale, x in zip(SCALES, v, strict=True):
+                    values.setdefault((task, scale, cond), []).append(x)
+                values.setdefault((task, "RTLX", cond), []).append(sum(v) / 6)
+                ex = {None: ",no", "comment": "", "column": ",yes" if i == 1 else ","}[marker]
+                lines.append(f"{p},{task},{cond},{','.join(map(str, v))},1{ex}")
+    path.write_text("\n".join(lines) + "\n")
+    return values
+
+
+def _long_csv(path: Path) -> dict:
+    """measures.csv / tlx.csv: {(task, measure, condition): (mean, sd)}."""
+    import csv
+
+    with open(path, newline="") as f:
+        return {
+            (r["task"], r["measure"], r["condition"]): (float(r["mean"]), float(r["sd"]))
+            for r in csv.DictReader(f)
+        }
+
+
+def _bars(ax) -> dict:
+    """A bar chart's axes: {legend label: (x centres, bottoms, heights, colours, error bar
+    centres, error bar half-lengths)}, in the order the bar sets were drawn."""
+    from matplotlib.container import BarContainer
+
+    out = {}
+    for bc in ax.containers:
+        if not isinstance(bc, BarContainer):
+            continue
+        rects = bc.patches
+        _data, _caps, barcols = bc.errorbar.lines
+        assert len(barcols) == 1  # y error bars only
+        seg = np.array(barcols[0].get_segments())  # (n bars, 2 ends, (x, y))
+        np.testing.assert_allclose(seg[:, 0, 0], seg[:, 1, 0])  # vertical
+        out[bc.get_label()] = (
+            np.array([r.get_x() + r.get_width() / 2 for r in rects]),
+            np.array([r.get_y() for r in rects]),
+            np.array([r.get_height() for r in rects]),
+            [r.get_facecolor() for r in rects],
+            seg[:, :, 0].mean(axis=1),
+            seg[:, :, 1].mean(axis=1),
+            np.abs(seg[:, 1, 1] - seg[:, 0, 1]) / 2,
+        )
+    return out
+
+
+def assert_bars_show_table(fig, tasks, labels, measures, expected):
+    """One axes per task in ``tasks``' order, titled by it; x ticks ``labels`` at 0, 1,
+    ...; per measure, one bar per condition in the declared order, left to right inside
+    that measure's slot, as high as ``expected[(task, measure, condition)][0]`` with an
+    error bar of half-length ``[1]`` centred on its top; a condition's bars keep one
+    colour, and the legend names the conditions in order with those colours."""
+    from matplotlib.colors import to_rgba
+
+    axes = fig.axes
+    assert [ax.get_title() for ax in axes] == tasks
+    colours = {}
+    for ax, task in zip(axes, tasks, strict=True):
+        np.testing.assert_array_equal(ax.get_xticks(), np.arange(len(labels)))
+        assert [t.get_text() for t in ax.get_xticklabels()] == labels
+        bars = _bars(ax)
+        assert list(bars) == DECLARED
+        xs = np.array([bars[c][0] for c in DECLARED])  # (condition, measure)
+        assert (np.diff(xs, axis=0) > 0).all(), xs
+        assert (np.abs(xs - np.arange(len(labels))) < 0.5).all(), xs
+        for c in DECLARED:
+            x, bottom, height, faces, ex, ey, half = bars[c]
+            want = np.array([expected[(task, m, c)] for m in measures])
+            np.testing.assert_allclose(bottom, 0.0)
+            np.testing.assert_allclose(height, want[:, 0], rtol=1e-5, err_msg=f"{task} {c}")
+            np.testing.assert_allclose(half, want[:, 1], rtol=1e-5, err_msg=f"{task} {c} SD")
+            np.testing.assert_allclose(ex, x)
+            np.testing.assert_allclose(ey, height)
+            assert len(set(faces)) == 1
+            assert colours.setdefault(c, faces[0]) == faces[0]
+    assert len(set(colours.values())) == len(DECLARED)
+    legend = axes[-1].get_legend()
+    assert [t.get_text() for t in legend.get_texts()] == DECLARED
+    handles = legend.legend_handles
+    assert [to_rgba(h.get_facecolor()) for h in handles] == [colours[c] for c in DECLARED]
+
+
+@pytest.mark.parametrize("marker", [None, "comment", "column"])
+def test_tlx_figure_bars_are_the_tlx_table(runs, tmp_path, saved_figures, marker):
+    """tlx.png: per task (table order), the six subscales and RTLX, each condition's bar
+    its mean with SD error bars, y 0-100, 'EXAMPLE DATA' exactly on example data."""
+    _root, dirs = runs
+    values = _tlx_csv(tmp_path / "tlx.csv", marker)
+    out = tmp_path / "r"
+    opts = ReportOptions(run_figures=False)
+    make_report(dirs[:6], out, tmp_path / "tlx.csv", options=opts)  # polishing and layup
+    figs = dict(saved_figures)
+    assert set(figs) == {"times.png", "tlx.png"}
+    fig = figs["tlx.png"]
+    table = _long_csv(out / "tlx.csv")
+    for key, v in values.items():  # the table is the responses' mean and sample SD
+        assert table[key] == pytest.approx((np.mean(v), np.std(v, ddof=1)), rel=1e-5)
+    measures = [m.rstrip("*") for m in TLX_LABELS]
+    assert_bars_show_table(fig, ["polishing", "layup"], TLX_LABELS, measures, table)
+    for ax in fig.axes:
+        assert ax.get_ylim() == (0.0, 100.0)
+    title = fig.get_suptitle()
+    assert "error bars: SD" in title
+    assert ("EXAMPLE DATA" in title) == (marker is not None)
+
+
+def test_times_figure_bars_are_the_run_table(runs, tmp_path, saved_figures):
+    """times.png: per task (table order), input and total time, each condition's bar the
+    mean of its runs with SD error bars."""
+    import csv
+
+    _root, dirs = runs  # 2 participants x polishing, layup x 3 conditions
+    out = tmp_path / "r"
+    make_report(dirs, out, options=ReportOptions(run_figures=False))
+    figs = dict(saved_figures)
+    assert set(figs) == {"times.png"}
+    fig = figs["times.png"]
+    table = _long_csv(out / "measures.csv")
+    with open(out / "runs.csv", newline="") as f:
+        per_run = list(csv.DictReader(f))
+    measures = ["input time (s)", "total time (s)"]
+    for task in ("polishing", "layup"):  # the table is its runs' mean and sample SD
+        for cond in DECLARED:
+            mine = [r for r in per_run if (r["task"], r["condition"]) == (task, cond)]
+            assert len(mine) == 2
+            for m, col in zip(measures, ("input_time_s", "total_time_s"), strict=True):
+                v = [float(r[col]) for r in mine]
+                want = (np.mean(v), np.std(v, ddof=1))
+                assert table[(task, m, cond)] == pytest.approx(want, abs=2e-4)
+    tasks = ["polishing", "layup"]
+    assert_bars_show_table(fig, tasks, ["input time", "total time"], measures, table)
+    assert [ax.get_ylabel() for ax in fig.axes] == ["s", "s"]
+    title = fig.get_suptitle()
+    assert "error bars: SD" in title and "EXAMPLE" not in title
+
+
+def _true_runs(mask) -> list[tuple[int, int]]:
+    """[start, end) index pairs of each run of True in ``mask``."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], np.asarray(mask, np.int8), [0]])))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
+@pytest.mark.parametrize("duration", [0.6, 3.0], ids=["every-tick", "downsampled"])
+def test_run_figure_draws_the_run_and_shades_its_input(saved_figures, duration):
+    """The per-run figure's lines are the run's input axes, correction and measured and
+    set-point force, at the ticks' times (every tick, or every k-th of a long run), and
+    each axes' grey spans are the runs of the given ``active`` mask, full height."""
+    w = [Window(0.1, 0.45, (0.6, 0.3, -0.2), (0.2, 0, 0)), Window(0.5, 2.5, (-0.4, 0.1, 0.5))]
+    run = synthetic_run(duration, windows=w, condition="corrective", seed=2)
+    ticks = run.ticks
+    t = ticks["t"]
+    n = len(t)
+    active = np.zeros(n, bool)  # from the first tick, an unaligned middle run, to the end
+    active[:50] = True
+    active[n // 4 + 1 : n // 2 + 2] = True
+    active[n - n // 6 :] = True
+    figures.run_figure(io.BytesIO(), "run", ticks, active, "note")
+    [(name, fig)] = saved_figures
+    assert name is None
+    assert fig.get_suptitle() == "run: note (grey: providing input)"
+    ax_in, ax_cor, ax_f = fig.axes
+    series = [(ax_in, ticks["input"][:, k]) for k in range(3)]
+    series += [(ax_cor, ticks["correction"][:, k]) for k in range(3)]
+    lines = {ln.get_label(): ln for ln in ax_f.get_lines()}
+    assert list(lines) == ["measured", "set-point"]
+    assert [x.get_text() for x in ax_f.get_legend().get_texts()] == ["measured", "set-point"]
+    assert not np.allclose(ticks["force_measured"], ticks["force_setpoint"])
+    drawn = [ln for ax in (ax_in, ax_cor) for ln in ax.get_lines()] + list(lines.values())
+    assert len(drawn) == 8
+    series += [(ax_f, ticks["force_measured"]), (ax_f, ticks["force_setpoint"])]
+    # the ticks drawn: every tick of a short run; of a long one a fixed stride from the
+    # first, at least 800 and reaching the last stride
+    ts = np.asarray(drawn[0].get_xdata())
+    idx = np.searchsorted(t, ts)
+    np.testing.assert_array_equal(t[idx], ts)
+    stride = np.unique(np.diff(idx))
+    assert len(stride) == 1 and idx[0] == 0 and idx[-1] >= n - stride[0]
+    assert len(ts) >= min(n, 800)
+    if n <= 800:
+        assert stride[0] == 1
+    else:
+        assert stride[0] > 1  # this run is long enough to be downsampled
+    for (ax, y), ln in zip(series, drawn, strict=True):
+        assert ln.axes is ax
+        np.testing.assert_array_equal(ln.get_xdata(), ts)
+        np.testing.assert_array_equal(ln.get_ydata(), y[idx])
+    for a in range(6):  # the six columns differ: a swap would show
+        for b in range(a):
+            assert not np.array_equal(series[a][1], series[b][1])
+    # shading: each drawn run of `active`, from its first drawn tick to the next drawn
+    # tick (or one stride past the last); within a stride of the full-rate runs
+    dt = t[1] - t[0]
+    ends = np.append(ts[1:], ts[-1] + stride[0] * dt)
+    want = [(ts[a], ends[b - 1]) for a, b in _true_runs(active[idx])]
+    full = [(t[a], t[b] if b < n else t[-1] + dt) for a, b in _true_runs(active)]
+    assert len(want) == len(full) == 3
+    np.testing.assert_allclose(want, full, atol=stride[0] * dt * 1.001)
+    for ax in fig.axes:
+        [shade] = ax.collections
+        assert shade.get_transform() == ax.transData
+        assert shade.get_zorder() < min(ln.get_zorder() for ln in ax.get_lines())
+        boxes = [p.vertices for p in shade.get_paths()]
+        got = [(v[:, 0].min(), v[:, 0].max()) for v in boxes]
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+        lo, hi = ax.get_ylim()
+        for v in boxes:
+            assert (v[:, 1].min(), v[:, 1].max()) == pytest.approx((lo, hi))
