@@ -117,6 +117,11 @@ def main() -> dict:
         pairs = [b / a - 1.0 for a, b in zip(walls["none"], walls["logs"], strict=True)]
         out["logging_overhead_pairs"] = pairs
         print("      each interleaved pair: " + ", ".join(f"{x * 100:+.1f} %" for x in pairs))
+        # the pairs ran a minute apart at most, so the machine's drift (10-25 % between
+        # minutes here) cancels within a pair more than between the two bests
+        med = float(sorted(pairs)[len(pairs) // 2])
+        out["logging_overhead_pair_median"] = med
+        print(f"      median of the pairs: {med * 100:+.1f} % (the same runs, paired)")
         out["logger_cpu_us_per_tick"] = min(child_us)
         print(row("log writer process, CPU per tick", f"{min(child_us):.0f} us",
                   "(another core; imports included)"))  # fmt: skip
