@@ -353,6 +353,9 @@ def test_sigint_to_a_real_run_closes_the_logs_with_the_summary(models, tmp_path)
         [sys.executable, "-m", "csa_cli.cli", "run", str(models["layup"]), "--trace",
          str(models["zero"]), "-o", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, process_group=0,
+        # as from a terminal: a shell's background job (CI under nohup ... &) starts with
+        # SIGINT ignored, which Python then keeps, and the run would never see Ctrl-C
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     # a few blocks into the loop: the log grows a chunk (~1000 ticks) at a time; the
     # file itself appears before the loop starts (the writer starts before the set-up,
