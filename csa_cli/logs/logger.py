@@ -471,18 +471,26 @@ class RunLogger:
         samples = self._path_sample.pick(t)
         pub = self._path_pub.pick(t)
         path_points = []
-        pending = self._path_pending
         s = 0
         for p in pub.tolist():
             upto = np.searchsorted(samples, p, side="right")
-            pending["nominal"].append(cols["nominal_position"][samples[s:upto]])
-            pending["executed"].append(cols["tool_position"][samples[s:upto]])
+            picked = samples[s:upto]
+            path_points.append(
+                self._path_piece(cols["nominal_position"][picked], cols["tool_position"][picked])
+            )
             s = upto
-            path_points.append({k: np.concatenate(v) for k, v in pending.items()})
-            self._path_pending = pending = {"nominal": [], "executed": []}
+        pending = self._path_pending
         pending["nominal"].append(cols["nominal_position"][samples[s:]])
         pending["executed"].append(cols["tool_position"][samples[s:]])
         return Block(cols, links, pose_idx, arrow_idx, pub, path_points, transitions)
+
+    def _path_piece(self, nominal: np.ndarray, executed: np.ndarray) -> dict[str, np.ndarray]:
+        """The next piece of each path: the points pending since the last piece, then
+        ``nominal`` / ``executed`` (arrays (k, 3)); none are pending after it."""
+        pending, self._path_pending = self._path_pending, {"nominal": [], "executed": []}
+        pending["nominal"].append(nominal)
+        pending["executed"].append(executed)
+        return {k: np.concatenate(v) for k, v in pending.items()}
 
     def _write_block(self, blk: Block | None, final: bool = False) -> None:
         if blk is None:
@@ -492,20 +500,16 @@ class RunLogger:
         if final and len(blk.cols["t"]):
             # close the path polylines at the last tick
             last = len(blk.cols["t"]) - 1
-            pending = self._path_pending
-            pending["nominal"].append(blk.cols["nominal_position"][last:])
-            pending["executed"].append(blk.cols["tool_position"][last:])
             blk.path_pub_idx = np.append(blk.path_pub_idx, last)
-            blk.path_points.append({k: np.concatenate(v) for k, v in pending.items()})
-            self._path_pending = {"nominal": [], "executed": []}
+            blk.path_points.append(
+                self._path_piece(
+                    blk.cols["nominal_position"][last:], blk.cols["tool_position"][last:]
+                )
+            )
         elif final and self._tail is not None:
             # the run's last tick cut the block before: close the paths at that tick
             t_last, nominal, executed = self._tail
-            pending = self._path_pending
-            pending["nominal"].append(nominal)
-            pending["executed"].append(executed)
-            blk.path_tail = (t_last, {k: np.concatenate(v) for k, v in pending.items()})
-            self._path_pending = {"nominal": [], "executed": []}
+            blk.path_tail = (t_last, self._path_piece(nominal, executed))
         blk.events, self._events = sorted(self._events, key=lambda e: e.t), []
         if not self._begun:
             t0 = float(blk.cols["t"][0]) if len(blk.cols["t"]) else 0.0

@@ -55,12 +55,12 @@ _FIELDS: list[tuple[str, int, str, int]] = [
 ] + [(name, FLAG_FIELD_NUMBERS[name], "b1", 0) for name in FLAG_NAMES]
 
 
-def _layout(fields=None) -> tuple[np.dtype, bytes, list[tuple[str, str]]]:
-    """Structured dtype of one message of ``fields`` (all of ``_FIELDS`` by default), its
-    tag template and (name, value field) pairs."""
+def _layout(fields) -> tuple[np.dtype, bytes, list[tuple[str, str]]]:
+    """Structured dtype of one message of ``fields`` (entries of ``_FIELDS``), its tag
+    template and (name, value field) pairs."""
     names, formats, template = [], [], bytearray()
     values = []
-    for name, number, kind, count in _FIELDS if fields is None else fields:
+    for name, number, kind, count in fields:
         head = _tag(number, _LEN if count else _wire_of(kind, ()))
         if count:
             head += varint(8 * count)
@@ -78,15 +78,29 @@ def _layout(fields=None) -> tuple[np.dtype, bytes, list[tuple[str, str]]]:
     return dtype, bytes(template), values
 
 
-TICK_DTYPE, _TEMPLATE, _VALUES = _layout()
-MESSAGE_SIZE = TICK_DTYPE.itemsize
-_HEADS = {name: np.frombuffer(_TEMPLATE, dtype=TICK_DTYPE)[0][f"_h_{name}"] for name, *_ in _FIELDS}
-# byte mask of the tag/length bytes, to recognise the fixed layout when decoding
-_MASK = np.zeros(MESSAGE_SIZE, dtype=bool)
-for _name, *_rest in _FIELDS:
-    _off = TICK_DTYPE.fields[f"_h_{_name}"][1]
-    _MASK[_off : _off + TICK_DTYPE.fields[f"_h_{_name}"][0].itemsize] = True
-_TEMPLATE_ARR = np.frombuffer(_TEMPLATE, dtype=np.uint8)
+def _decoding(added: tuple[str, ...] = ()):
+    """The fixed layout of every field but ``added`` (this writer's with none; an earlier
+    csa.log/1 writer's, before the fields ``added`` were): (dtype, message size, byte
+    mask of its tag and length bytes, its template bytes, (name, kind) of its values,
+    the count of each field it lacks)."""
+    fields = [f for f in _FIELDS if f[0] not in added]
+    dtype, template, values = _layout(fields)
+    mask = np.zeros(dtype.itemsize, dtype=bool)
+    for name, *_rest in fields:
+        off = dtype.fields[f"_h_{name}"][1]
+        mask[off : off + dtype.fields[f"_h_{name}"][0].itemsize] = True
+    missing = {f[0]: f[3] for f in _FIELDS if f[0] in added}
+    return dtype, dtype.itemsize, mask, np.frombuffer(template, dtype=np.uint8), values, missing
+
+
+#: The fixed layouts decode_block reads: this writer's, then those of earlier csa.log/1
+#: writers (before a field was added), decoded as fast, the fields they lack as NaN (a
+#: layup log of 94k ticks in ~0.1 s, not the ~15 s of decode_generic).
+_DECODINGS = [_decoding(), _decoding(("tau",))]
+TICK_DTYPE, MESSAGE_SIZE, _MASK, _TEMPLATE_ARR, _VALUES, _ = _DECODINGS[0]
+_TEMPLATE = _TEMPLATE_ARR.tobytes()
+#: Message sizes of the fixed layouts decode_block reads (this writer's first).
+LAYOUT_SIZES = tuple(d[1] for d in _DECODINGS)
 
 
 def encode_block(columns: dict[str, np.ndarray]) -> bytes:
@@ -106,32 +120,10 @@ def encode_block(columns: dict[str, np.ndarray]) -> bytes:
     return arr.tobytes()
 
 
-def _earlier_layout(added: tuple[str, ...]):
-    """The fixed layout this module wrote before the fields ``added`` were: (dtype,
-    size, tag mask, template bytes, values, the added fields' counts)."""
-    fields = [f for f in _FIELDS if f[0] not in added]
-    dtype, template, values = _layout(fields)
-    mask = np.zeros(dtype.itemsize, dtype=bool)
-    for name, *_rest in fields:
-        off = dtype.fields[f"_h_{name}"][1]
-        mask[off : off + dtype.fields[f"_h_{name}"][0].itemsize] = True
-    missing = {f[0]: f[3] for f in _FIELDS if f[0] in added}
-    return dtype, dtype.itemsize, mask, np.frombuffer(template, dtype=np.uint8), values, missing
-
-
-#: Fixed layouts of earlier csa.log/1 writers (before a field was added), decoded as fast
-#: as the current one, the fields they lack as NaN: a layup log of 94k ticks in ~0.1 s,
-#: not the ~15 s of decode_generic.
-_EARLIER_LAYOUTS = [_earlier_layout(("tau",))]
-#: Message sizes of the fixed layouts decode_block reads (this writer's first).
-LAYOUT_SIZES = (MESSAGE_SIZE, *(lay[1] for lay in _EARLIER_LAYOUTS))
-
-
 def decode_block(data: bytes) -> dict[str, np.ndarray] | None:
     """Decode back-to-back fixed-layout messages, of this writer or an earlier one (the
     fields it lacked: NaN); None if the bytes are neither."""
-    current = (TICK_DTYPE, MESSAGE_SIZE, _MASK, _TEMPLATE_ARR, _VALUES, {})
-    for dtype, size, mask, template, values, missing in [current, *_EARLIER_LAYOUTS]:
+    for dtype, size, mask, template, values, missing in _DECODINGS:
         if len(data) % size:
             continue
         raw = np.frombuffer(data, dtype=np.uint8).reshape(-1, size)
