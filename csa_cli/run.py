@@ -170,7 +170,7 @@ def warn_if_logged_elsewhere(trace, model, condition: str) -> None:
             f"{logged_sha[:12]}..., this one {model.sha256[:12]}...): not a reproduction\n"
         )
     logged_condition = trace.comments.get("log_condition")
-    if logged_condition not in (None, "", "None") and logged_condition != condition:
+    if logged_condition and logged_condition != condition:
         sys.stderr.write(
             f"warning: {trace.source}: logged in the {logged_condition} condition, "
             f"replayed in the {condition} condition\n"
@@ -328,7 +328,7 @@ class CorrectiveRun:
         outcome = Outcome()
         t_wall = time.perf_counter()
         k = 0
-        progress_line = None
+        progress = None  # the progress line (Progress), when shown
         # seconds in: input (+ trace), executor, command (IK), physics, read + scoring,
         # logging
         split = [0.0] * 6
@@ -362,8 +362,8 @@ class CorrectiveRun:
                 t_max = MAX_TIME_FACTOR * nominal_total + 10.0
                 state = cell.measure()
                 expert = source if isinstance(source, ExpertOperator) else None
-                if progress_line is None and self.opts.progress:
-                    progress_line = Progress(nominal_total)
+                if self.opts.progress:
+                    progress = Progress(nominal_total)
                 from .logs.schema import POSE_RATE_HZ as pose_rate
 
                 last_pose_k = None
@@ -376,7 +376,7 @@ class CorrectiveRun:
                 lateness = math.nan
                 n_watch = 0
                 # the loop's attribute look-ups, once
-                dt, until, progress = self.dt, self.opts.until, progress_line
+                dt, until = self.dt, self.opts.until
                 read_input, write_input, tick = source.read, writer.write, ex.tick
                 command_hybrid, command_pose = cell.command_hybrid, cell.command_pose
                 physics_step, read_state = cell.physics_step, cell.read
@@ -466,8 +466,8 @@ class CorrectiveRun:
                         progress.show(t, time.perf_counter() - t_wall)
         finally:
             wall = time.perf_counter() - t_wall
-            if progress_line is not None:  # closed before the warnings below
-                progress_line.finish(k * self.dt, wall)
+            if progress is not None:  # closed before the warnings below
+                progress.finish(k * self.dt, wall)
             writer.close()
             scored = locals().get("scoring") or locals().get("scorer")
             summary = self._summary(outcome.status, outcome.error, k, wall, cfg, scored, source)
@@ -539,6 +539,12 @@ def _input_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def error_text(exc: BaseException) -> str:
+    """What a crashed run's summary says went wrong: a CsaError's line (without
+    ``error: ``), else the exception's type and message."""
+    return exc.format() if isinstance(exc, CsaError) else f"{type(exc).__name__}: {exc}"
+
+
 class Outcome:
     """How a run's loop ended, as its summary's ``status``.
 
@@ -546,8 +552,7 @@ class Outcome:
     unreachable target (``ExecutionError``) ``stopped``, both held back until the
     record is written (:meth:`reraise`); any other exception is ``crashed`` (its message
     the summary's ``error``) and goes on at once (the caller's ``finally`` still writes
-    the record). The loop itself sets
-    ``cut`` or ``timeout``.
+    the record). The loop itself sets ``cut`` or ``timeout``.
     """
 
     def __init__(self):
@@ -568,8 +573,7 @@ class Outcome:
             self.status, self.error, self._held = "stopped", exc.format(), exc
             return True
         self.status = "crashed"
-        # what went wrong, in the summary too (the error line goes on to stderr)
-        self.error = exc.format() if isinstance(exc, CsaError) else f"{exc_type.__name__}: {exc}"
+        self.error = error_text(exc)  # in the summary too (the error line goes to stderr)
         return False
 
     def reraise(self) -> None:
@@ -586,8 +590,7 @@ def write_record(out: Path, summary: dict, logger, closers=()) -> None:
             logger.close(summary)
     except Exception as exc:  # the logs failed at the end: the summary says so
         if summary.get("status") in ("completed", "cut", "timeout"):
-            summary["status"] = "crashed"
-            summary["error"] = exc.format() if isinstance(exc, CsaError) else f"{exc!r}"
+            summary["status"], summary["error"] = "crashed", error_text(exc)
         raise
     finally:  # a log that cannot be finished (disk full) still leaves the summary
         write_text(out / "summary.json", json.dumps(summary, indent=1) + "\n")

@@ -117,16 +117,14 @@ def trace_from_log(path: str | os.PathLike, strict: bool = False) -> Trace:
     from ..logs.mcap_read import read_mcap
 
     src = str(path)
-    if not os.path.isfile(path):
-        raise FormatError(src, "file not found")
-    data = read_mcap(path)
+    data = read_mcap(path)  # (a missing file, a directory: its FormatError)
     if not data.complete:
         raise FormatError(
             src,
             "the log is incomplete (its run was killed or the file truncated), so its "
             "input is not all there; replay the run's input.csv instead",
         )
-    status = (data.summary or {}).get("status") if isinstance(data.summary, dict) else None
+    status = data.summary.get("status") if isinstance(data.summary, dict) else None
     if status in ("stopped", "crashed", "interrupted"):
         # the tick that ended the run read its input (input.csv has it) but was not logged
         raise FormatError(
@@ -153,11 +151,13 @@ def trace_from_log(path: str | os.PathLike, strict: bool = False) -> Trace:
     if np.any((buttons < 0) | (buttons > BUTTONS_MAX)):
         raise FormatError(src, f"buttons outside 0..{BUTTONS_MAX}", "/csa/tick.buttons")
     model = data.config.get("model")
-    comments = {
+    sha = model.get("sha256") if isinstance(model, dict) else None
+    condition = data.config.get("condition")
+    comments = {  # '' where the log names none
         "format": FORMAT,
         "source": f"the logged input of {src}",
-        "log_condition": str(data.config.get("condition")),
-        "log_model_sha256": str(model.get("sha256")) if isinstance(model, dict) else "",
+        "log_condition": str(condition) if condition is not None else "",
+        "log_model_sha256": str(sha) if sha is not None else "",
     }
     return Trace(
         t, axes, positions, buttons, "axes" if positions is None else "axes+positions",
