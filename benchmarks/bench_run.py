@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import resource
+import statistics
 import sys
 import tempfile
 import time
@@ -119,7 +120,7 @@ def main() -> dict:
         print("      each interleaved pair: " + ", ".join(f"{x * 100:+.1f} %" for x in pairs))
         # the pairs ran a minute apart at most, so the machine's drift (10-25 % between
         # minutes here) cancels within a pair more than between the two bests
-        med = float(sorted(pairs)[len(pairs) // 2])
+        med = statistics.median(pairs)
         out["logging_overhead_pair_median"] = med
         print(f"      median of the pairs: {med * 100:+.1f} % (the same runs, paired)")
         out["logger_cpu_us_per_tick"] = min(child_us)
