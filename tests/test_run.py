@@ -234,20 +234,26 @@ def test_model_whose_surface_file_is_missing_is_refused(tmp_path, capsys):
     assert not (tmp_path / "r").exists()
 
 
-def test_a_log_as_trace_must_be_a_whole_csa_run_log(models, tmp_path, capsys):
-    """--trace RUN/log.mcap: another MCAP, or a killed run's log, is refused."""
+def synthetic_log(directory, seconds: float, **summary):
+    """``directory/log.mcap`` of a synthetic corrective run (model sha256 0...0), its
+    summary updated with ``summary``; returns the log's path."""
     from csa_cli.logs.logger import write_logs
     from csa_cli.logs.synthetic import synthetic_run
 
+    run = synthetic_run(seconds)
+    write_logs(directory, run.config, run.scene, run.ticks, run.events,
+               {**run.summary, **summary}, formats=("mcap",))  # fmt: skip
+    return directory / "log.mcap"
+
+
+def test_a_log_as_trace_must_be_a_whole_csa_run_log(models, tmp_path, capsys):
+    """--trace RUN/log.mcap: another MCAP, or a killed run's log, is refused."""
     other = tmp_path / "other.mcap"
     other.write_bytes(b"\x89MCAP0\r\n" + b"\0" * 64)
     line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(other),
                          "-o", str(tmp_path / "r1")])  # fmt: skip
     assert line.startswith(f"error: {other}: ")
-    run = synthetic_run(2.0)
-    write_logs(tmp_path / "syn", run.config, run.scene, run.ticks, run.events, run.summary,
-               formats=("mcap",))  # fmt: skip
-    log = tmp_path / "syn" / "log.mcap"
+    log = synthetic_log(tmp_path / "syn", 2.0)
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(log.read_bytes()[: log.stat().st_size * 2 // 3])  # killed mid-run
     line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(cut),
@@ -259,13 +265,8 @@ def test_a_log_as_trace_must_be_a_whole_csa_run_log(models, tmp_path, capsys):
 
 
 def test_a_log_of_another_model_replays_with_a_warning(models, tmp_path, capsys):
-    from csa_cli.logs.logger import write_logs
-    from csa_cli.logs.synthetic import synthetic_run
-
-    run = synthetic_run(1.0)  # model sha256 0...0, corrective
-    write_logs(tmp_path / "syn", run.config, run.scene, run.ticks, run.events, run.summary,
-               formats=("mcap",))  # fmt: skip
-    rc = main(["run", str(models["rivets"]), "--trace", str(tmp_path / "syn" / "log.mcap"),
+    log = synthetic_log(tmp_path / "syn", 1.0)  # model sha256 0...0, corrective
+    rc = main(["run", str(models["rivets"]), "--trace", str(log),
                "--until", "0.2", "--no-logs", "-o", str(tmp_path / "r")])  # fmt: skip
     err = capsys.readouterr().err
     assert rc == 0, err
@@ -403,13 +404,7 @@ def test_cli_run_real_subprocess_json(models, tmp_path):
 
 def test_the_log_of_a_run_that_ended_early_is_not_replayed(models, tmp_path, capsys):
     """Its last tick read its input (input.csv has it) but was never logged."""
-    from csa_cli.logs.logger import write_logs
-    from csa_cli.logs.synthetic import synthetic_run
-
-    run = synthetic_run(0.5)
-    write_logs(tmp_path / "syn", run.config, run.scene, run.ticks, run.events,
-               {**run.summary, "status": "stopped"}, formats=("mcap",))  # fmt: skip
-    log = tmp_path / "syn" / "log.mcap"
+    log = synthetic_log(tmp_path / "syn", 0.5, status="stopped")
     line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(log),
                          "-o", str(tmp_path / "r")])  # fmt: skip
     assert line.startswith(f"error: {log}: the run ended stopped") and "input.csv" in line
