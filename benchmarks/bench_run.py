@@ -10,11 +10,13 @@ wall time with logs over the wall time without (target <= 10 %).
 
 The loop itself is one thread; with logs the writer child runs beside it on another
 core. Its CPU time (``RUSAGE_CHILDREN``, imports included) is reported per tick, and
-more runs are pinned to a single core (``sched_setaffinity``; the child inherits it),
-five of each interleaved, the best of each shown: without logs (the loop alone on one
-core) and with logs (the loop and the writer sharing one core, the figure for a machine
-with one core to give). The whole ``run_task`` call there (set-up, loop, the logs
-finished) is printed beside the loop's real-time factor.
+more runs are pinned to a single core (``sched_setaffinity``), five of each
+interleaved, the best of each shown: without logs (the loop alone on one core), with
+logs as ``csa run`` writes them there (``--log-writer auto``: inline, in the run's own
+process, since it may use one CPU only), and with a writer process sharing that core
+(``--log-writer process``, the child inherits the affinity), for comparison. The whole
+``run_task`` call there (set-up, loop, the logs finished) is printed beside the loop's
+real-time factor.
 """
 
 from __future__ import annotations
@@ -39,6 +41,12 @@ from csa_cli.run import RunOptions, run_task  # noqa: E402
 REPEATS = 7
 #: interleaved runs of each condition pinned to one core
 ONE_CORE_REPEATS = 5
+#: the conditions pinned to one core: label -> (formats, log_writer, row text)
+ONE_CORE = {
+    "none": ((), "auto", "no logs"),
+    "logs": (("mcap", "rrd"), "auto", "logs inline"),
+    "logs_process": (("mcap", "rrd"), "process", "logs by process"),
+}
 
 
 def _child_cpu() -> float:
@@ -70,21 +78,22 @@ def main() -> dict:
                     out[label] = {"real_time_factor": s["real_time_factor"],
                                   "wall_s": s["wall_time_s"],
                                   "split_us": s["timing_us_per_tick"]}  # fmt: skip
-        # pinned to one core, without and with logs (the child inherits the affinity),
+        # pinned to one core: without logs, with logs as csa run writes them there (auto:
+        # inline) and with a writer process (the child inherits the affinity),
         # interleaved ONE_CORE_REPEATS times: the best of each
-        one_core: dict[str, list[float]] = {"none": [], "logs": []}
-        one_core_calls: dict[str, list[float]] = {"none": [], "logs": []}
+        one_core: dict[str, list[float]] = {k: [] for k in ONE_CORE}
+        one_core_calls: dict[str, list[float]] = {k: [] for k in ONE_CORE}
         if hasattr(os, "sched_setaffinity"):
             cores = os.sched_getaffinity(0)
             os.sched_setaffinity(0, {min(cores)})
             try:
                 for rep in range(ONE_CORE_REPEATS):
-                    for label, formats in (("none", ()), ("logs", ("mcap", "rrd"))):
+                    for label, (formats, where, _text) in ONE_CORE.items():
                         w0 = time.perf_counter()
                         s = run_task(
                             model,
                             tmp / f"one_{label}{rep}",
-                            RunOptions(trace=trace, formats=formats),
+                            RunOptions(trace=trace, formats=formats, log_writer=where),
                         )
                         assert s["quality"] == first["quality"]
                         one_core[label].append(s["real_time_factor"])
@@ -129,10 +138,13 @@ def main() -> dict:
         if one_core["none"]:
             out["one_core_real_time_factor"] = max(one_core["none"])
             out["logs_one_core_real_time_factor"] = max(one_core["logs"])
-            for label, text in (("none", "no logs"), ("logs", "with logs")):
+            out["logs_process_one_core_real_time_factor"] = max(one_core["logs_process"])
+            for label, (_f, _w, text) in ONE_CORE.items():
                 rtf = max(one_core[label])
-                print(row(f"real-time factor, {text}, all on one core", f"{rtf:.1f}x",
-                          "target >= 10x", rtf >= 10))  # fmt: skip
+                target = "(for comparison)" if label == "logs_process" else "target >= 10x"
+                ok = None if label == "logs_process" else rtf >= 10
+                print(row(f"real-time factor, {text}, one core", f"{rtf:.1f}x", target,
+                          ok))  # fmt: skip
                 runs = ", ".join(f"{x:.1f}x" for x in sorted(one_core[label]))
                 print(f"      all {len(one_core[label])} runs: {runs}")
             # the whole call (set-up, loop, the logs finished): what a user waits for
@@ -140,7 +152,8 @@ def main() -> dict:
             out["one_core_run_task_s"] = calls
             print(
                 f"      the whole run_task call on one core (set-up, loop, logs finished), "
-                f"best: {calls['logs']:.2f} s with logs, {calls['none']:.2f} s without"
+                f"best: {calls['logs']:.2f} s with logs inline, {calls['logs_process']:.2f} s "
+                f"with a writer process, {calls['none']:.2f} s without"
             )
     return out
 

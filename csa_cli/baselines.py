@@ -429,6 +429,7 @@ class BaselineRun:
         self.expert_config = BaselineExpertConfig()
         self.until = getattr(opts, "until", None)
         self.log_writer = None  # a log writer process started beforehand (run_task)
+        self.log_background = True  # the logs written by a writer process (logs_inline)
 
     # -- set-up ----------------------------------------------------------------------
     def config(self) -> dict:
@@ -511,7 +512,7 @@ class BaselineRun:
 
                     logger = RunLogger(
                         self.out, cfg, self._scene(cell), self.opts.formats,
-                        rerun_live=self.opts.rerun, background=True,
+                        rerun_live=self.opts.rerun, background=self.log_background,
                         process=self.log_writer,
                     )  # fmt: skip
                     logger.wait_ready()  # the writer has opened the logs: the loop starts

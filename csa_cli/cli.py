@@ -254,6 +254,15 @@ def learn_cmd(task, output, demos, plot, as_json):
     "(log.ros2.mcap: ROS 2 messages for ros2 bag). Default: mcap,rrd.",
 )
 @click.option(
+    "--log-writer",
+    default="auto",
+    show_default=True,
+    metavar="WHERE",
+    help="Where the logs are written: process (a writer process beside the run), "
+    "inline (the run's own process, recorded runs only) or auto (inline when the run "
+    "may use one CPU only). The logs are the same either way.",
+)
+@click.option(
     "--until",
     default=None,
     type=float,
@@ -281,6 +290,7 @@ def run_cmd(
     gui,
     no_logs,
     log_formats,
+    log_writer,
     until,
     participant,
     trial,
@@ -307,7 +317,7 @@ def run_cmd(
         strict=strict, gui=gui, formats=formats,
         participant=participant, trial=trial, progress=_sys.stderr.isatty() and not as_json,
         until=until, device=device, profile=profile, watchdog=watchdog, deadman=deadman,
-        rerun=rerun_live,
+        rerun=rerun_live, log_writer=log_writer,
     )  # fmt: skip
     s = run_task(model, output, opts)
     if as_json:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import gc
 import json
 import math
+import os
 import platform
 import sys
 import time
@@ -35,6 +36,8 @@ from .learn import model_surface
 from .operators.expert import ExpertConfig, ExpertOperator, Observation
 
 CONDITIONS = ("manual", "divisible", "corrective")
+#: Where a run writes its logs (RunOptions.log_writer, ``csa run --log-writer``).
+LOG_WRITERS = ("auto", "process", "inline")
 #: Executor flag for a joint limit that shaped the command (added by the run loop).
 LIMIT_ACTIVE = 128
 #: Normal force above which the tool counts as in contact (N).
@@ -94,6 +97,12 @@ class RunOptions:
     rerun : str, optional
         Also stream the run to a Rerun viewer: ``spawn`` (start one, where the viewer
         is installed) or a ``rerun+http://HOST:PORT/proxy`` URL to connect to.
+    log_writer : str
+        Where the logs are encoded and written (:data:`LOG_WRITERS`, see
+        :func:`logs_inline`): ``process``, a writer process of their own beside the
+        loop; ``inline``, the loop's own process, a block at a time (recorded runs
+        only); ``auto`` (default), inline when this process may use one CPU only,
+        else a process. The logs are the same bytes either way.
     """
 
     condition: str = "corrective"
@@ -112,6 +121,26 @@ class RunOptions:
     watchdog: float = 0.1
     deadman: bool = False
     rerun: str | None = None
+    log_writer: str = "auto"
+
+
+def logs_inline(opts: RunOptions) -> bool:
+    """Whether a run writes its logs in its own process (see ``RunOptions.log_writer``).
+
+    A writer process costs the loop only the packing of each tick when it has a CPU of
+    its own. On the loop's one CPU the writing costs about the same wherever it runs,
+    and the process's start (a second interpreter, its imports) competes with the
+    run's set-up: 40 s layup replays pinned to one CPU took 4.49 s inline against 4.85 s
+    with a writer process (median of six; docs/run.md). A live run never writes
+    inline: a block's write (several ms) would make its ticks late.
+    """
+    if opts.log_writer != "auto":
+        return opts.log_writer == "inline"
+    if opts.device is not None:
+        return False
+    affinity = getattr(os, "sched_getaffinity", None)
+    cpus = len(affinity(0)) if affinity is not None else (os.cpu_count() or 1)
+    return cpus < 2
 
 
 def versions() -> dict:
@@ -200,7 +229,18 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
             f"a live device drives the corrective condition only, not '{opts.condition}' "
             "(the baselines replay recorded position traces: --trace FILE)",
         )
-    writer = _start_log_writer(opts.formats)
+    if opts.log_writer not in LOG_WRITERS:
+        raise CsaError(
+            "--log-writer", f"expected one of {', '.join(LOG_WRITERS)}, got '{opts.log_writer}'"
+        )
+    if opts.log_writer == "inline" and opts.device is not None:
+        raise CsaError(
+            "--log-writer",
+            "a live run writes its logs in a writer process: a block written inline "
+            "(several ms) would make its ticks late",
+        )
+    inline = logs_inline(opts)
+    writer = None if inline else _start_log_writer(opts.formats)
     try:
         model = load_model(model_path)
         out = Path(out_dir)
@@ -212,6 +252,7 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
 
             loop = BaselineRun(model, out, opts)
         loop.log_writer = writer
+        loop.log_background = not inline
         # the loop allocates little that forms cycles; the cyclic collector's pauses only
         # cost time (and lateness in live runs), so it is off while the loop runs
         gc.collect()
@@ -258,6 +299,7 @@ class CorrectiveRun:
         self.executor = E.Executor(E.plans_from_model(model), self.surface, cfg)
         self.executor_config = cfg
         self.log_writer = None  # a log writer process started beforehand (run_task)
+        self.log_background = True  # the logs written by a writer process (logs_inline)
 
     # -- set-up ----------------------------------------------------------------------
     def config(self) -> dict:
@@ -339,7 +381,8 @@ class CorrectiveRun:
 
                     logger = RunLogger(
                         self.out, cfg, self._scene(cell), self.opts.formats,
-                        rerun_live=self.opts.rerun, background=True, process=self.log_writer,
+                        rerun_live=self.opts.rerun, background=self.log_background,
+                        process=self.log_writer,
                     )  # fmt: skip
                     log_tick = logger.ticker(LOG_FIELDS)
                 first = _peek_first(ex)

@@ -314,7 +314,8 @@ def test_unreachable_waypoint_stops_safely_and_keeps_the_log(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_ctrl_c_still_writes_a_readable_record(models, tmp_path):
+@pytest.mark.parametrize("background", [True, False], ids=["process", "inline"])
+def test_ctrl_c_still_writes_a_readable_record(models, tmp_path, background):
     from csa_cli import run as R
 
     class Interrupting(R.CorrectiveRun):
@@ -332,12 +333,14 @@ def test_ctrl_c_still_writes_a_readable_record(models, tmp_path):
 
     model = load_model(models["rivets"])
     loop = Interrupting(model, tmp_path / "int", RunOptions(trace=str(models["zero"])))
+    loop.log_background = background
     with pytest.raises(KeyboardInterrupt):
         loop.execute()
     s = json.loads((tmp_path / "int" / "summary.json").read_text())
     assert s["status"] == "interrupted" and 490 <= s["ticks"] <= 510
     data = read_run(tmp_path / "int")
-    assert data.n_ticks == s["ticks"]
+    assert data.complete and data.n_ticks == s["ticks"]
+    assert data.summary["status"] == "interrupted"
     assert (tmp_path / "int" / "input.csv").exists()
 
 
@@ -379,14 +382,69 @@ def test_sigint_to_a_real_run_closes_the_logs_with_the_summary(models, tmp_path)
 
 
 @pytest.mark.slow
-def test_a_log_that_cannot_be_written_is_one_error_line(models, tmp_path, capsys):
+@pytest.mark.parametrize("where", ["process", "inline"])
+def test_a_log_that_cannot_be_written_is_one_error_line(models, tmp_path, capsys, where):
     out = tmp_path / "nolog"
     (out / "log.mcap").mkdir(parents=True)  # the writer cannot create its file
     line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(models["zero"]),
-                         "--until", "3", "-o", str(out)])  # fmt: skip
-    assert "log.mcap: log writer: cannot write the log: IsADirectoryError" in line
+                         "--until", "3", "-o", str(out), "--log-writer", where])  # fmt: skip
+    prefix = "log writer: " if where == "process" else ""
+    assert f"log.mcap: {prefix}cannot write the log: IsADirectoryError" in line
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "crashed" and s["error"] == line.removeprefix("error: ")
+
+
+def test_logs_inline_where_the_run_may_use_one_cpu(monkeypatch):
+    from csa_cli.run import logs_inline
+
+    for cpus, inline in (({0}, True), ({0, 1}, False), ({3}, True)):
+        monkeypatch.setattr(os, "sched_getaffinity", lambda _pid, c=cpus: c)
+        assert logs_inline(RunOptions(trace="t.csv")) is inline
+        assert logs_inline(RunOptions(device="udp://127.0.0.1:9")) is False  # live: never
+        assert logs_inline(RunOptions(trace="t.csv", log_writer="inline")) is True
+        assert logs_inline(RunOptions(trace="t.csv", log_writer="process")) is False
+
+
+@pytest.mark.parametrize(
+    "args, expect",
+    [
+        (["--log-writer", "sideways"], "--log-writer: expected one of auto, process, inline"),
+        (["--log-writer", "inline", "--device", "udp://127.0.0.1:9"], "--log-writer: a live run"),
+    ],
+)
+def test_bad_log_writer_exit_2(models, tmp_path, capsys, args, expect):
+    src = [] if "--device" in args else ["--trace", str(models["zero"])]
+    out = tmp_path / "r"
+    line = _err(capsys, ["run", str(models["rivets"]), *src, "-o", str(out), *args])
+    assert expect in line
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_inline_logs_are_the_writer_process_logs(models, tmp_path, started_writers):
+    """--log-writer inline writes the same logs in the run's own process: every tick
+    field, event, the config and the summary (wall-clock fields aside), and no writer
+    process is started."""
+    runs = {}
+    for where in ("process", "inline"):
+        opts = RunOptions(trace=str(models["zero"]), until=2.5, log_writer=where)
+        runs[where] = run_task(models["rivets"], tmp_path / where / "run", opts)
+    assert len(started_writers) == 1  # the process run's only
+    a, b = (read_run(tmp_path / w / "run") for w in ("process", "inline"))
+    assert a.complete and b.complete and a.n_ticks == b.n_ticks == runs["inline"]["ticks"]
+    assert a.ticks.keys() == b.ticks.keys()
+    for name in a.ticks:
+        x, y = np.asarray(a.ticks[name]), np.asarray(b.ticks[name])
+        assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), name
+    assert a.config == b.config
+    assert [(e.t, e.name, e.detail) for e in a.events] == [
+        (e.t, e.name, e.detail) for e in b.events
+    ]
+    wall = {"wall_time_s", "real_time_factor", "timing_us_per_tick", "finished_at"}
+    assert {k: v for k, v in a.summary.items() if k not in wall} == {
+        k: v for k, v in b.summary.items() if k not in wall
+    }
+    assert (tmp_path / "inline" / "run" / "log.rrd").stat().st_size > 0
 
 
 @pytest.mark.slow
