@@ -1130,6 +1130,71 @@ def test_csa_run_rerun_spawn_without_a_viewer_in_a_real_process(tmp_path, rivets
     assert proc.stdout == ""
 
 
+def _rrd_rows(path) -> Counter:
+    from rerun.chunk import RrdReader
+
+    rows: Counter = Counter()
+    for chunk in RrdReader(str(path)).stream():
+        rows[(chunk.entity_path, chunk.is_static)] += chunk.num_rows
+    return rows
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("where", ["process", "inline"])
+def test_csa_run_rerun_to_a_viewer_that_is_not_there_warns_and_writes_the_rrd_in_full(
+    tmp_path, rivets, where
+):
+    """``--rerun URL`` with nothing listening there: the run completes (exit 0), one
+    warning line says the viewer was not reached, and log.rrd holds every row the same
+    run writes without --rerun. (It used to end in a traceback inline and in ``error:
+    log writer: log writer: RuntimeError ...`` and status crashed with a writer process.)"""
+    import socket
+
+    model, trace = rivets
+    with socket.socket() as sock:  # a port nothing listens on
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    outs = {}
+    for live in (None, url):
+        out = tmp_path / ("live" if live else "file") / "r"
+        args = ["--rerun", live] if live else []
+        proc = subprocess.run(
+            [sys.executable, "-m", "csa_cli.cli", "run", str(model), "--trace", str(trace),
+             "--until", "0.5", "--log-writer", where, "-o", str(out), *args],
+            capture_output=True, text=True, check=False, timeout=300, cwd=ROOT,
+        )  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        assert "Traceback" not in proc.stderr
+        outs[live] = (out, proc.stderr)
+    out, err = outs[url]
+    ours = [ln for ln in err.splitlines() if ln.startswith(("warning:", "error:"))]
+    assert len(ours) == 1, err
+    assert ours[0].startswith(f"warning: --rerun {url}: the viewer was not reached ("), err
+    assert ours[0].endswith(f"); {out / 'log.rrd'} is written in full"), err
+    assert json.loads((out / "summary.json").read_text())["status"] == "cut"  # (--until)
+    assert _rrd_rows(out / "log.rrd") == _rrd_rows(outs[None][0] / "log.rrd")
+
+
+@pytest.mark.slow
+def test_rerun_spawn_spawns_for_this_recording(tmp_path, monkeypatch):
+    """rr.spawn is given the writer's own recording: without it, spawn looks for a
+    global recording (csa makes none) and does nothing, and the run then waited for
+    ever for a viewer at close."""
+    import rerun as rr
+
+    from csa_cli.logs import rrd
+
+    calls = []
+    monkeypatch.setattr(rrd, "viewer_binary", lambda: "/usr/bin/rerun")
+    monkeypatch.setattr(rr, "spawn", lambda **kw: calls.append(kw))
+    monkeypatch.setattr(rrd, "LIVE_FLUSH_S", 1.0)
+    w = rrd.RrdLogWriter(tmp_path / "log.rrd", "rec-1", live="spawn")
+    assert calls == [{"connect": False, "recording": w.rec}]
+    w.abort()  # no viewer there: a warning, the file closed
+    assert (tmp_path / "log.rrd").stat().st_size > 0
+
+
 def test_a_log_written_before_tau_reads_fast_with_tau_nan():
     """tests/golden/log_before_tau.mcap: synthetic_run(0.2, seed=3) logged by csa as of
     commit a6165c5, before ``tau`` (csa.Tick field 41) was added: read through the

@@ -10,6 +10,7 @@ work piece once as static data. A blueprint opens on the 3-D view beside the plo
 from __future__ import annotations
 
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +29,9 @@ FORCE_ARROW_SCALE = 0.005  # metres of arrow per newton
 #: log.rrd alone 1.71 -> 1.16 s (imports included) for a 93 s layup run (its child input
 #: replayed, medians of 10 interleaved repeats).
 BATCH_S = 5.0
+#: s the end of a run waits for a live viewer (``--rerun``) to take the rest of its data;
+#: a viewer that cannot be reached costs the run this much, then a warning
+LIVE_FLUSH_S = 10.0
 
 #: (entity path, per-tick column, series names or None for one series)
 PLOTS: tuple[tuple[str, str, tuple[str, ...] | None], ...] = (
@@ -87,11 +91,15 @@ class RrdLogWriter:
 
     def __init__(self, path: str | Path, recording_id: str, live: str | None = None):
         self.rec = rr.RecordingStream("csa", recording_id=recording_id)
+        self.path = Path(path)
+        self.live = live
         sinks = [rr.FileSink(str(path))]
         if live == "spawn":
             if viewer_binary() is None:
                 raise CsaError("--rerun", "no Rerun viewer ('rerun') found on PATH")
-            rr.spawn(connect=False)
+            # (this recording's: with none given, spawn looks for the global recording,
+            # which csa never makes, and silently does nothing)
+            rr.spawn(connect=False, recording=self.rec)
             sinks.append(rr.GrpcSink())
         elif live:
             sinks.append(rr.GrpcSink(live))
@@ -265,7 +273,25 @@ class RrdLogWriter:
         try:
             self._send()  # what is buffered (an error elsewhere: keep the ticks logged)
         finally:
+            self._close_sinks()
+
+    def _close_sinks(self) -> None:
+        """Flush and close the file and, with ``--rerun``, the live viewer's stream: a
+        viewer that cannot be reached (not running, gone, never started) gets
+        LIVE_FLUSH_S and a warning line; log.rrd is written in full either way."""
+        if not self.live:
             self.rec.flush()
+            self.rec.disconnect()
+            return
+        try:
+            self.rec.flush(timeout_sec=LIVE_FLUSH_S)
+        except RuntimeError as exc:
+            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            sys.stderr.write(
+                f"warning: --rerun {self.live}: the viewer was not reached ({reason}); "
+                f"{self.path} is written in full\n"
+            )
+        finally:
             self.rec.disconnect()
 
 
