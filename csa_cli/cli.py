@@ -358,12 +358,28 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         click.echo("error: interrupted", err=True)
         return 130
+    except click.UsageError as exc:  # a bad option or argument: one line, as csa's own
+        msg = " ".join(exc.format_message().split())
+        click.echo(f"error: {msg} (see 'csa {_command_of(argv)}--help')", err=True)
+        return 2
     except click.ClickException as exc:
         exc.show()
         return exc.exit_code
     except click.exceptions.Exit as exc:
         return exc.exit_code
     return 0
+
+
+def _command_of(argv) -> str:
+    """'report ' for ``csa report ...`` (the sub-command a usage error is about), or ''."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    names = set(cli.commands)
+    for a in args:
+        if a in names:
+            return f"{a} "
+        if not a.startswith("-"):
+            break
+    return ""
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import importlib.util
 import io
 import os
@@ -1070,3 +1071,173 @@ def test_run_figure_draws_the_run_and_shades_its_input(saved_figures, duration):
         lo, hi = ax.get_ylim()
         for v in boxes:
             assert (v[:, 1].min(), v[:, 1].max()) == pytest.approx((lo, hi))
+
+
+# --- what a user's run list can hold: cut runs, a run twice, clashing names -------------
+
+
+def _log(d: Path, status: str | None = "completed", **kw) -> Path:
+    """A synthetic run's logs in ``d``; its summary's ``status`` as ``csa run`` writes it."""
+    run = synthetic_run(0.5, **kw)
+    summary = dict(run.summary)
+    if status is not None:
+        summary["status"] = status
+    write_logs(d, run.config, run.scene, run.ticks, run.events, summary)
+    return d
+
+
+@pytest.mark.parametrize("status", ["cut", "interrupted", "stopped", "timeout", "crashed"])
+def test_a_run_that_did_not_complete_is_left_out_with_a_warning(tmp_path, capsys, status):
+    """A whole log of a run cut with --until, ended by Ctrl-C, stopped, timed out or
+    crashed: its times are not the task's (they used to enter Table I as complete)."""
+    done = _log(tmp_path / "done", participant="P1")
+    part = _log(tmp_path / "part", status, participant="P2")
+    out = tmp_path / "rep"
+    code, _out, err = csa(["report", done, part, "-o", out], capsys)
+    assert code == 0, err
+    assert f"warning: {part / 'log.mcap'}: the run ended '{status}', not completed" in err
+    assert "1 incomplete run(s) left out of the aggregates: part" in err
+    rows = list(csv.DictReader(io.StringIO((out / "runs.csv").read_text())))
+    assert [(r["run"], r["complete"]) for r in rows] == [("done", "yes"), ("part", "no")]
+    alone = tmp_path / "alone"
+    assert csa(["report", done, "-o", alone], capsys)[0] == 0
+    assert (out / "table.csv").read_bytes() == (alone / "table.csv").read_bytes()
+
+
+def test_a_log_without_a_status_counts_as_completed(tmp_path, capsys):
+    """A converted log (any conforming MCAP) need not carry csa's status field."""
+    d = _log(tmp_path / "conv", status=None)
+    code, _out, err = csa(["report", d, "-o", tmp_path / "rep"], capsys)
+    assert code == 0 and "warning" not in err, err
+
+
+@pytest.mark.parametrize("second", ["same", "log", "slash", "dotted"])
+def test_the_same_run_given_twice_is_refused(tmp_path, capsys, second):
+    d = _log(tmp_path / "runs" / "r1")
+    again = {
+        "same": d,
+        "log": d / "log.mcap",
+        "slash": f"{d}/",
+        "dotted": tmp_path / "runs" / "." / "r1",
+    }[second]
+    out = tmp_path / "rep"
+    code, _out, err = csa(["report", d, again, "-o", out], capsys)
+    assert_refused(code, err, str(again), [f"the same run log as '{d}', given twice"], out)
+
+
+def test_run_names_are_unique_and_each_run_keeps_its_figure(tmp_path, capsys):
+    """a/X, b/X and X-2: the second X used to be named X-2 too, and one figure was
+    written over the other."""
+    dirs = [
+        _log(tmp_path / "a" / "X", condition="divisible", participant="P1"),
+        _log(tmp_path / "b" / "X", condition="manual", participant="P2"),
+        _log(tmp_path / "X-2", condition="corrective", participant="P3"),
+    ]
+    out = tmp_path / "rep"
+    code, _out, err = csa(["report", *dirs, "-o", out], capsys)
+    assert code == 0, err
+    rows = list(csv.DictReader(io.StringIO((out / "runs.csv").read_text())))
+    assert [(r["run"], r["condition"]) for r in rows] == [
+        ("X", "divisible"), ("X-3", "manual"), ("X-2", "corrective")
+    ]  # fmt: skip
+    assert sorted(p.name for p in (out / "runs").iterdir()) == ["X-2.png", "X-3.png", "X.png"]
+
+
+def test_a_run_figure_does_not_depend_on_the_run_drawn_before(tmp_path):
+    """A manual run has no forces (all NaN): its force axis took the limits of whichever
+    run was drawn before it, so the same report made its PNG differently."""
+    manual = read_run(_log(tmp_path / "m", condition="manual"))
+    for key in ("force_measured", "force_setpoint"):  # as a manual csa run logs them
+        manual.ticks[key] = np.full(len(manual.ticks["t"]), np.nan)
+    other = read_run(_log(tmp_path / "c", condition="corrective", seed=3))
+    f = figures.RunFigure(3, 3)
+    pngs = []
+    for before in (None, other):
+        if before is not None:
+            f.draw(io.BytesIO(), "c", before.ticks, np.zeros(len(before.ticks["t"])), "x")
+        buf = io.BytesIO()
+        f.draw(buf, "m", manual.ticks, np.zeros(len(manual.ticks["t"])), "x")
+        pngs.append(buf.getvalue())
+    assert pngs[0] == pngs[1]
+
+
+# --- where the report goes ----------------------------------------------------------------
+
+
+def test_an_output_that_cannot_be_written_is_one_error_line(tmp_path, capsys):
+    d = _log(tmp_path / "r")
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    out = blocker / "rep"  # under a file: no directory can be made there
+    code, _out, err = csa(["report", d, "-o", out], capsys)
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert err.startswith(f"error: {out}: cannot write the report here: "), err
+    assert "Traceback" not in err and blocker.read_text() == "x"
+
+
+def test_the_current_directory_is_refused_as_the_report(tmp_path, capsys, monkeypatch):
+    d = _log(tmp_path / "r")
+    monkeypatch.chdir(tmp_path / "r")
+    for out in (".", ".."):
+        code, _out, err = csa(["report", d, "-o", out], capsys)
+        assert code == 2 and len(err.splitlines()) == 1, err
+        assert "is the current directory or one of its parents" in err
+    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["log.mcap", "log.rrd"]
+
+
+def test_a_symlinked_output_replaces_its_target_and_leaves_nothing_beside(tmp_path, capsys):
+    d = _log(tmp_path / "r")
+    target = tmp_path / "target"
+    assert csa(["report", d, "-o", target], capsys)[0] == 0
+    (target / "report.md").write_text("stale\n")
+    link = tmp_path / "link"
+    link.symlink_to(target)
+    code, _out, err = csa(["report", d, "-o", link], capsys)
+    assert code == 0, err
+    assert link.is_symlink() and (target / "report.md").read_text() != "stale\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "r", "target"]
+    assert oct(target.stat().st_mode & 0o777) == oct(0o777 & ~_umask())
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+# --- the speed filter's cut-off ----------------------------------------------------------
+
+
+def test_a_cut_off_at_or_above_nyquist_is_refused(tmp_path, capsys):
+    d = _log(tmp_path / "man", condition="manual")
+    for hz in ("500", "1000"):
+        out = tmp_path / f"rep{hz}"
+        code, _out, err = csa(["report", d, "--filter-hz", hz, "-o", out], capsys)
+        assert_refused(code, err, "--filter-hz", ["at or above the Nyquist", "(500 Hz)"], out)
+
+
+def test_filter_hz_0_is_reported_as_unfiltered(tmp_path, capsys):
+    d = _log(tmp_path / "man", condition="manual")
+    out = tmp_path / "rep"
+    assert csa(["report", d, "--filter-hz", "0", "-o", out], capsys)[0] == 0
+    assert "unfiltered" in (out / "runs.csv").read_text()
+    md = (out / "report.md").read_text()
+    assert "(unfiltered: --filter-hz 0)" in md and "low-pass at 0 Hz" not in md
+
+
+# --- click's own usage errors --------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["report", "x", "--test", "foo", "-o", "o"], "Invalid value for '--test'"),
+        (["report", "x", "--threshold-d", "abc", "-o", "o"], "Invalid value for '--threshold-d'"),
+        (["report", "--nonsense"], "No such option '--nonsense'"),
+        (["bogus"], "No such command 'bogus'"),
+    ],
+)
+def test_usage_errors_are_one_error_line(capsys, args, needle):
+    code, out, err = csa(args, capsys)
+    assert code == 2 and out == "", (out, err)
+    assert len(err.splitlines()) == 1 and err.startswith("error: ") and needle in err, err

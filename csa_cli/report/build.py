@@ -62,7 +62,10 @@ def make_report(
     beside ``out_dir`` and renamed onto it, so a failure leaves no partial report.
     """
     out = Path(out_dir)
+    if out.is_symlink():  # the report replaces the directory the link points to
+        out = out.resolve()
     _check_out(out)
+    _check_distinct(run_dirs)
     runs, pngs = _read_runs(run_dirs, _names(run_dirs), options)
     tasks = {r.task for r in runs}
     tlx = None
@@ -93,31 +96,82 @@ def make_report(
                 vals.append((x.task, "RTLX", x.condition, x.participant, x.raw))
         tests = paired_tests(vals, options.paired_tests)
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp's is 0700; a directory's usual mode
+    except OSError as exc:
+        raise CsaError(str(out), f"cannot write the report here: {_os_reason(exc)}") from None
     try:
         files = _write(tmp, runs, pngs, table, ttable, tlx, tests, warnings, options)
         _swap(tmp, out)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise CsaError(str(out), f"cannot write the report: {_os_reason(exc)}") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return ReportResult(out, len(runs), len(incomplete), warnings, files)
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _os_reason(exc: OSError) -> str:
+    return exc.strerror or type(exc).__name__
+
+
 def _names(run_dirs) -> list[str]:
-    names, seen = [], {}
+    """A unique name per run (its directory's, or its .mcap file's stem), in order: a
+    name already taken gets -2, -3, ... (the first free one: a run may itself be named
+    X-2), so no two runs share a table row's name or a figure's file."""
+    bases = []
     for rd in run_dirs:
         p = Path(rd)
         base = (p.stem if p.suffix == ".mcap" else p.name) or "run"
         if p.suffix == ".mcap" and p.stem == "log":
             base = p.parent.name
-        k = seen.get(base, 0)
-        seen[base] = k + 1
-        names.append(base if k == 0 else f"{base}-{k + 1}")
+        bases.append(base)
+    # each name's first run keeps it; the others take the first suffix no run has
+    first = {b: i for i, b in reversed(list(enumerate(bases)))}
+    used, names = set(bases), []
+    for i, base in enumerate(bases):
+        name, k = base, 1
+        if first[base] != i:
+            while name in used:
+                k += 1
+                name = f"{base}-{k}"
+            used.add(name)
+        names.append(name)
     return names
 
 
+def _check_distinct(run_dirs) -> None:
+    """The same log given twice (a run directory and its log.mcap, a path written two
+    ways) would count one run twice: refused."""
+    seen: dict[Path, str] = {}
+    for rd in run_dirs:
+        p = Path(rd)
+        log = p / "log.mcap" if p.is_dir() else p
+        try:
+            key = log.resolve()
+        except OSError:
+            continue  # (read_run names what is wrong with it)
+        if key in seen:
+            raise CsaError(str(rd), f"the same run log as '{seen[key]}', given twice")
+        seen[key] = str(rd)
+
+
 def _check_out(out: Path) -> None:
+    here = Path.cwd().resolve()
+    target = out.resolve()
+    if target == here or target in here.parents:
+        raise CsaError(
+            "-o", f"'{out}' is the current directory or one of its parents: name a new one"
+        )
     if out.exists() and not out.is_dir():
         raise CsaError("-o", f"'{out}' exists and is not a directory")
     if out.is_dir() and any(out.iterdir()) and not (out / "report.md").exists():
@@ -205,9 +259,14 @@ def _markdown(runs, table, ttable, tlx, tests, warnings, m, figs, run_figs) -> s
         f"input while displaced from neutral by more than d = {m.threshold_d:.4g} of its "
         "normalised range (5 mm of the Omega 3's ~75 mm half-range by default; a held, "
         "stationary displacement counts); in the manual and divisible conditions while the "
-        f"hand/device speed exceeds v_alpha = {m.v_alpha:g} m/s after a 2nd-order "
-        f"Butterworth low-pass at {m.filter_hz:g} Hz run forward and backward (zero "
-        "phase). Total time: the time covered by the run's ticks.",
+        f"hand/device speed exceeds v_alpha = {m.v_alpha:g} m/s "
+        + (
+            f"after a 2nd-order Butterworth low-pass at {m.filter_hz:g} Hz run forward "
+            "and backward (zero phase)"
+            if m.filter_hz > 0
+            else "(unfiltered: --filter-hz 0)"
+        )
+        + ". Total time: the time covered by the run's ticks.",
         "",
     ]
     if ttable is not None:

@@ -148,6 +148,10 @@ class RunFigure:
             ax.relim()
             ax.set_autoscale_on(True)
             ax.autoscale_view()
+            if not any(np.isfinite(ln.get_ydata()).any() for ln in ax.get_lines()):
+                # nothing finite to scale to (a manual run's forces): relim keeps the
+                # limits of the run drawn before, so the figure would depend on it
+                ax.set_ylim(-1.0, 1.0)
         if len(t):
             spans = _spans(ts, active[::step] > 0)
             for ax in self.axes:

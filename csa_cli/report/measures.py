@@ -15,6 +15,7 @@ duration (the forward difference of t; the last tick gets the median step):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -124,10 +125,20 @@ def input_activity(
         return active, f"||x|| > {opts.threshold_d:.4g}"
     pos, source = input_position(ticks, config)
     speed = filtered_speed(t, pos, opts.filter_hz)
+    low_pass = f"{opts.filter_hz:g} Hz" if opts.filter_hz > 0 else "unfiltered"
     return (
         np.nan_to_num(speed, nan=0.0) > opts.v_alpha,
-        f"|v| > {opts.v_alpha:g} m/s ({source}, {opts.filter_hz:g} Hz)",
+        f"|v| > {opts.v_alpha:g} m/s ({source}, {low_pass})",
     )
+
+
+def nyquist_hz(t) -> float:
+    """Half the sample rate of ticks at times ``t`` (median step); inf for < 2 ticks."""
+    t = np.asarray(t, dtype=float)
+    if len(t) < 2:
+        return math.inf
+    step = float(np.median(np.diff(t)))
+    return 0.5 / step if step > 0 else math.inf
 
 
 def input_time(

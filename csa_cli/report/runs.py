@@ -8,9 +8,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FormatError
+from ..errors import CsaError, FormatError
 from ..logs.schema import CONDITIONS, RunData
-from .measures import MeasureOptions, input_activity, quality_values, tick_durations
+from .measures import (
+    MeasureOptions,
+    input_activity,
+    nyquist_hz,
+    quality_values,
+    tick_durations,
+)
 
 
 def read_run(run_dir: str | Path) -> RunData:
@@ -93,10 +99,25 @@ def run_measures(run: RunData, name: str, opts: MeasureOptions) -> RunMeasures:
     cfg = run.config
     task_name = check_task_name(cfg, src)
     condition = check_condition(cfg, src)
+    if condition != "corrective" and opts.filter_hz > 0:
+        nyq = nyquist_hz(run.ticks["t"])
+        if opts.filter_hz >= nyq:
+            raise CsaError(
+                "--filter-hz",
+                f"{opts.filter_hz:g} Hz is at or above the Nyquist frequency of {src}'s "
+                f"ticks ({nyq:g} Hz): no low-pass there (0 for none)",
+            )
     active, criterion = input_activity(run.ticks, cfg, condition, opts)
     durations = tick_durations(run.ticks["t"])
     participant = cfg.get("participant")
     trial = cfg.get("trial")
+    complete, warnings = run.complete, list(run.warnings)
+    status = run.summary.get("status") if isinstance(run.summary, dict) else None
+    if complete and status is not None and status != "completed":
+        # a whole log of a run that did not finish its task (cut with --until, Ctrl-C,
+        # stopped, timed out, crashed): its times are not the task's
+        complete = False
+        warnings.append(f"{src}: the run ended '{status}', not completed")
     return RunMeasures(
         name=name,
         path=src,
@@ -108,8 +129,8 @@ def run_measures(run: RunData, name: str, opts: MeasureOptions) -> RunMeasures:
         total_time_s=float(np.sum(durations)),
         criterion=criterion,
         quality=quality_values(run.summary),
-        complete=run.complete,
-        warnings=list(run.warnings),
+        complete=complete,
+        warnings=warnings,
         run=run,
         active=active,
     )
