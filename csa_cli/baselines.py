@@ -531,12 +531,14 @@ class BaselineRun:
         return summary
 
     def _stop(self, t: float, source, t_max: float) -> str | None:
+        # --until first: replaying the log of a run cut at --until T with --until T, its
+        # trace ends at T too, and the replay is cut there, as the run was
+        if self.until is not None and t >= self.until:
+            return "cut"
         if not source.active(t):
             return "completed"
         if t > t_max:
             return "timeout"
-        if self.until is not None and t >= self.until:
-            return "cut"
         return None
 
     def _t_max(self, source) -> float:

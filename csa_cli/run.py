@@ -239,12 +239,35 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
             "a live run writes its logs in a writer process: a block written inline "
             "(several ms) would make its ticks late",
         )
+    if opts.gui and sys.platform.startswith("linux"):
+        if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            # (pybullet's GUI ends the process itself when it cannot reach a display)
+            raise CsaError(
+                "--gui", "no display (DISPLAY is not set): runs are headless without --gui"
+            )
+    if opts.until is not None and not (0.0 < opts.until < math.inf):
+        raise CsaError("--until", f"expected a run time > 0 s, got {opts.until}")
+    if opts.operator == "expert":
+        e = opts.expert
+        if not (isinstance(e.seed, int) and e.seed >= 0):
+            raise CsaError("--seed", f"expected an integer >= 0, got {e.seed}")
+        if not (0.0 <= e.reaction_delay <= MAX_REACTION_DELAY_S):
+            raise CsaError(
+                "--reaction-delay",
+                f"expected a delay in [0, {MAX_REACTION_DELAY_S:g}] s, got {e.reaction_delay}",
+            )
+    if not str(out_dir).strip():
+        raise CsaError("-o", "expected a run directory, got an empty path")
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise CsaError(str(out), "exists and is not a directory (a run directory is made here)")
     inline = logs_inline(opts)
     writer = None if inline else _start_log_writer(opts.formats)
+    made = None  # the run directory, when this run made it (removed if left empty)
     try:
         model = load_model(model_path)
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
+        made = _make_run_dir(out)
+        _drop_stale_logs(out, opts.formats)
         if opts.condition == "corrective":
             loop = CorrectiveRun(model, out, opts)
         else:
@@ -265,9 +288,42 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
             if enabled:
                 gc.enable()
             gc.unfreeze()
+    except BaseException:
+        # a run refused or interrupted before it wrote anything leaves no run directory
+        # (csa report runs/* would then stop at it)
+        if made is not None and made.is_dir() and not any(made.iterdir()):
+            made.rmdir()
+        raise
     finally:
         if writer is not None:
             writer.discard()  # only if the run failed before its logs began
+
+
+#: s, the largest --reaction-delay of the simulated expert (its delay line holds that
+#: many ticks of observations)
+MAX_REACTION_DELAY_S = 10.0
+#: the logs a run may write, by format (older ones of formats not written now are
+#: removed, so a reused run directory never pairs this run's summary with an old log)
+LOG_FILES = {"mcap": "log.mcap", "rrd": "log.rrd", "ros2": "log.ros2.mcap"}
+
+
+def _make_run_dir(out: Path) -> Path | None:
+    """Make the run directory (and its parents); the directory when this call made it."""
+    existed = out.is_dir()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CsaError(
+            str(out), f"cannot make the run directory: {exc.strerror or type(exc).__name__}"
+        ) from None
+    return None if existed else out
+
+
+def _drop_stale_logs(out: Path, formats) -> None:
+    for fmt, name in LOG_FILES.items():
+        old = out / name
+        if fmt not in formats and old.is_file():
+            old.unlink()
 
 
 def _start_log_writer(formats):
@@ -652,8 +708,16 @@ def build_cell(model, gui: bool, dt: float):
     if model.mesh_path is not None:
         wp = str(model.mesh_path)
         pose = (task.workpiece_position, task.workpiece_orientation)
-    cell = Cell.create(tool=task.tool, workpiece=wp, workpiece_pose=pose, gui=gui, dt=dt,
-                       tcp_pos=task.tcp)  # fmt: skip
+    try:
+        cell = Cell.create(tool=task.tool, workpiece=wp, workpiece_pose=pose, gui=gui, dt=dt,
+                           tcp_pos=task.tcp)  # fmt: skip
+    except RuntimeError as exc:
+        if not gui:
+            raise
+        display = os.environ.get("DISPLAY") or "not set"
+        raise CsaError(
+            "--gui", f"pybullet could not open its window (DISPLAY {display}): {exc}"
+        ) from None
     scn = task.scenario
     if task.tool == "gripper" and "holder" in scn:
         from .sim.cell import RIVET_LENGTH

@@ -273,9 +273,14 @@ def test_divisible_same_inputs_identical_and_replay_reproduces(models, divisible
     c = run(models, "polishing", tmp_path / "c", trace=str(a_dir / "input.csv"), **kw)
     d = run(models, "polishing", tmp_path / "d", trace=str(a_dir / "log.mcap"), **kw)
     assert data_rows(a_dir / "input.csv") == data_rows(tmp_path / "b" / "input.csv")
+    # with the run's own --until the replay is cut where the run was (its trace, the
+    # run's input, ends there too: without --until a replay completes with the trace)
+    e = run(models, "polishing", tmp_path / "e", trace=str(a_dir / "log.mcap"),
+            until=UNTIL["polishing"], **kw)  # fmt: skip
+    assert a["status"] == e["status"] == "cut" and e["ticks"] == a["ticks"]
     for s in (c, d):
         assert s["status"] == "completed" and s["ticks"] == a["ticks"]
-    for s in (b, c, d):
+    for s in (b, c, d, e):
         assert s["quality"] == a["quality"] and s["input_time_s"] == a["input_time_s"]
     assert c["input_sha256"] == d["input_sha256"] == a["input_sha256"]
     ta = read_run(a_dir).ticks

@@ -108,6 +108,50 @@ def test_model_refuses_a_surface_changed_after_learning(tmp_path, capsys):
         load_model(out)
 
 
+def _edit(doc, path: str, value):
+    """Set ``doc[a][b]...`` for a path like ``segments.0.orientation.q``."""
+    *head, last = path.split(".")
+    node = doc
+    for key in head:
+        node = node[int(key)] if isinstance(node, list) else node[key]
+    node[int(last) if isinstance(node, list) else last] = value
+
+
+@pytest.mark.parametrize(
+    "path, value, field, needle",
+    [
+        ("segments.0.orientation.q", [[0, 0, 0, 0], [0, 0, 0, 0]],
+         "segments[0].orientation.q", "expected unit quaternions, row 0 has norm 0"),
+        ("segments.0.orientation.t", [0.0, 0.0], "segments[0].orientation.t",
+         "expected strictly increasing times"),
+        ("surface", None, "surface", "the task has surface segments: a surface is required"),
+        ("control_rate", "fast", "control_rate", "expected a number"),
+        ("control_rate", -1000, "control_rate", "expected a value > 0"),
+        ("control_rate", 500, "control_rate", "the embedded task's is 1000 Hz"),
+        ("segments.1.index", 7, "segments[1].index", "expected 1 (the segment's place)"),
+        ("segments.1.duration", -2, "segments[1].duration", "expected a value > 0"),
+        ("segments.1.duration", "2", "segments[1].duration", "expected a number"),
+        ("task_sha256", "abc", "task_sha256", "expected a sha256"),
+    ],
+)  # fmt: skip
+def test_a_model_edited_by_hand_is_refused_naming_the_field(tmp_path, path, value, field, needle):
+    """Fields a run would trip over later (a zero quaternion divided by its norm, a
+    missing surface) or that were never read (control_rate, index, duration) are
+    checked when the model is loaded."""
+    out = tmp_path / "p.model"
+    learn_task(ROOT / "tasks/polishing.yaml", out)
+    doc = json.loads(out.read_text())
+    if path.startswith("segments.0.orientation.q"):
+        value = [value[0]] * len(doc["segments"][0]["orientation"]["t"])
+    if path.startswith("segments.0.orientation.t"):
+        value = [0.0] * len(doc["segments"][0]["orientation"]["t"])
+    _edit(doc, path, value)
+    out.write_text(json.dumps(doc))
+    with pytest.raises(FormatError) as exc:
+        load_model(out)
+    assert exc.value.field == field and needle in str(exc.value), str(exc.value)
+
+
 def test_cli_learn_with_plot(tmp_path):
     out, png = tmp_path / "r.model", tmp_path / "r.png"
     res = CliRunner().invoke(

@@ -201,6 +201,68 @@ def test_bad_traces_exit_2(models, tmp_path, capsys, body, expect):
     line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(p), "--strict",
                          "-o", str(tmp_path / "r")])  # fmt: skip
     assert str(p) in line and expect in line, line
+    assert not (tmp_path / "r").exists()  # refused before anything is written: no run dir
+
+
+@pytest.mark.parametrize(
+    "args, expect",
+    [
+        (["--until", "0"], "--until: expected a run time > 0 s, got 0.0"),
+        (["--until", "-1"], "--until: expected a run time > 0 s, got -1.0"),
+        (["--until", "nan"], "--until: expected a run time > 0 s, got nan"),
+        (["--seed", "-1"], "--seed: expected an integer >= 0, got -1"),
+        (["--reaction-delay", "1e9"], "--reaction-delay: expected a delay in [0, 10] s"),
+    ],
+)
+def test_bad_run_options_exit_2_and_leave_no_run_dir(models, tmp_path, capsys, args, expect):
+    src = ["--operator", "expert"] if args[0] in ("--seed", "--reaction-delay") else [
+        "--trace", str(models["zero"])]  # fmt: skip
+    out = tmp_path / "r"
+    line = _err(capsys, ["run", str(models["rivets"]), *src, *args, "-o", str(out)])
+    assert line == f"error: {expect}" or line.startswith(f"error: {expect}"), line
+    assert not out.exists()
+
+
+def test_bad_run_directories_exit_2(models, tmp_path, capsys):
+    base = ["run", str(models["rivets"]), "--trace", str(models["zero"])]
+    assert (
+        _err(capsys, [*base, "-o", ""]) == "error: -o: expected a run directory, got an empty path"
+    )
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    line = _err(capsys, [*base, "-o", str(blocker / "sub")])
+    assert line == f"error: {blocker / 'sub'}: cannot make the run directory: Not a directory"
+    line = _err(capsys, [*base, "-o", str(blocker)])  # (click's own check, one line too)
+    assert line.startswith("error: Invalid value for '-o'") and "is a file" in line, line
+    with pytest.raises(CsaError, match="exists and is not a directory"):
+        run_task(models["rivets"], blocker, RunOptions(trace=str(models["zero"])))
+    assert blocker.read_text() == "x"
+
+
+def test_gui_without_a_display_is_one_error_line(models, tmp_path, capsys, monkeypatch):
+    """pybullet's GUI ends the whole process when it cannot reach a display (exit 1,
+    and the log writer's broken pipe): refused before anything starts."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    out = tmp_path / "r"
+    line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(models["zero"]), "--gui",
+                         "-o", str(out)])  # fmt: skip
+    assert line == "error: --gui: no display (DISPLAY is not set): runs are headless without --gui"
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_a_reused_run_directory_keeps_no_log_of_an_earlier_run(models, tmp_path):
+    """--no-logs into the directory of an earlier run with logs: the old logs go (csa
+    report would have read the earlier run's log beside this run's summary)."""
+    out = tmp_path / "r"
+    run_task(models["rivets"], out, RunOptions(trace=str(models["zero"]), until=0.3,
+                                               formats=("mcap", "rrd", "ros2")))  # fmt: skip
+    assert {"log.mcap", "log.rrd", "log.ros2.mcap"} <= {p.name for p in out.iterdir()}
+    (out / "notes.txt").write_text("mine\n")
+    run_task(models["rivets"], out, RunOptions(trace=str(models["zero"]), until=0.2, formats=()))
+    assert sorted(p.name for p in out.iterdir()) == ["input.csv", "notes.txt", "summary.json"]
 
 
 @pytest.mark.slow

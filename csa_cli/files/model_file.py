@@ -19,7 +19,9 @@ from ..errors import FormatError
 from .atomic import write_text
 from .fields import (
     check_array,
+    check_float,
     check_format,
+    check_int,
     check_keys,
     check_list,
     check_mapping,
@@ -133,6 +135,17 @@ def load_model(path: str | Path, check_files: bool = True) -> Model:
                 )
         refs[key] = p
     task = task_from_doc(doc["task"], Path(src + "#task"), check_files=False)
+    rate = check_float(doc["control_rate"], src, "control_rate", 0.0, lo_open=True)
+    if rate != task.control_rate:
+        raise FormatError(
+            src, f"{rate:g} Hz, but the embedded task's is {task.control_rate:g} Hz",
+            "control_rate",
+        )  # fmt: skip
+    sha = doc["task_sha256"]
+    if not (isinstance(sha, str) and len(sha) == 64 and all(c in "0123456789abcdef" for c in sha)):
+        raise FormatError(src, "expected a sha256 (64 hex digits)", "task_sha256")
+    if refs["surface"] is None and any(s.mode == "surface" for s in task.segments):
+        raise FormatError(src, "the task has surface segments: a surface is required", "surface")
     segs = check_list(doc["segments"], src, "segments", min_len=1)
     if len(segs) != len(task.segments):
         raise FormatError(
@@ -145,6 +158,9 @@ def load_model(path: str | Path, check_files: bool = True) -> Model:
         check_keys(sd, src, f, _SEG_REQUIRED, _SEG_OPTIONAL)
         if sd["name"] != spec.name or sd["mode"] != spec.mode:
             raise FormatError(src, "does not match the embedded task's segment", join(f, "name"))
+        if check_int(sd["index"], src, join(f, "index")) != i:
+            raise FormatError(src, f"expected {i} (the segment's place)", join(f, "index"))
+        check_float(sd["duration"], src, join(f, "duration"), 0.0, lo_open=True)
         dmps = []
         for key in ("forward", "backward"):
             try:
@@ -161,6 +177,17 @@ def load_model(path: str | Path, check_files: bool = True) -> Model:
             od = check_mapping(sd["orientation"], src, join(f, "orientation"))
             ot = check_array(od.get("t"), src, join(f, "orientation.t"), (None,))
             oq = check_array(od.get("q"), src, join(f, "orientation.q"), (len(ot), 4))
+            if len(ot) and not np.all(np.diff(ot) > 0):
+                raise FormatError(
+                    src, "expected strictly increasing times", join(f, "orientation.t")
+                )
+            norms = np.linalg.norm(oq, axis=1)
+            if not np.all(np.abs(norms - 1.0) < 1e-6):
+                k = int(np.argmax(np.abs(norms - 1.0)))
+                raise FormatError(
+                    src, f"expected unit quaternions, row {k} has norm {norms[k]:g}",
+                    join(f, "orientation.q"),
+                )  # fmt: skip
         out.append(ModelSegment(spec, fwd, bwd, ot, oq))
     return Model(
         path=path.resolve(),

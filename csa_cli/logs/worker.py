@@ -416,8 +416,11 @@ def serve(stdin, stdout) -> int:
                 logger.close(None)
             except BaseException:  # noqa: BLE001 - keep the first error
                 pass
-    stdout.write((json.dumps(answer) + "\n").encode())
-    stdout.flush()
+    try:
+        stdout.write((json.dumps(answer) + "\n").encode())
+        stdout.flush()
+    except BrokenPipeError:  # the run's process is gone: nobody to tell (files are closed)
+        return 1
     return 0 if answer.get("ok") else 1
 
 
