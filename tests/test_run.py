@@ -445,13 +445,22 @@ def test_sigint_to_a_real_run_closes_the_logs_with_the_summary(models, tmp_path)
 
 @pytest.mark.slow
 @pytest.mark.parametrize("where", ["process", "inline"])
-def test_a_log_that_cannot_be_written_is_one_error_line(models, tmp_path, capsys, where):
+@pytest.mark.parametrize(
+    "name, reason",
+    [
+        ("log.mcap", "IsADirectoryError"),
+        ("log.rrd", "OSError: cannot create the file: Is a directory"),  # (rerun's own)
+    ],
+)
+def test_a_log_that_cannot_be_written_is_one_error_line(
+    models, tmp_path, capsys, where, name, reason
+):
     out = tmp_path / "nolog"
-    (out / "log.mcap").mkdir(parents=True)  # the writer cannot create its file
+    (out / name).mkdir(parents=True)  # the writer cannot create its file
     line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(models["zero"]),
                          "--until", "3", "-o", str(out), "--log-writer", where])  # fmt: skip
     prefix = "log writer: " if where == "process" else ""
-    assert f"log.mcap: {prefix}cannot write the log: IsADirectoryError" in line
+    assert line.startswith(f"error: {out / name}: {prefix}cannot write the log: {reason}"), line
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "crashed" and s["error"] == line.removeprefix("error: ")
 

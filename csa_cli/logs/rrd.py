@@ -103,7 +103,13 @@ class RrdLogWriter:
             sinks.append(rr.GrpcSink())
         elif live:
             sinks.append(rr.GrpcSink(live))
-        self.rec.set_sinks(*sinks, default_blueprint=blueprint())
+        try:
+            self.rec.set_sinks(*sinks, default_blueprint=blueprint())
+        except RuntimeError as exc:  # the SDK's for a file it cannot create
+            if "Failed to create file" not in str(exc):
+                raise
+            reason = str(exc).split(", path:")[0].removeprefix("Failed to create file: ")
+            raise OSError(f"cannot create the file: {reason}") from None
         self.link_names: tuple[str, ...] = ()
         self.paths: dict[str, np.ndarray] = {
             "nominal": np.zeros((0, 3)),
