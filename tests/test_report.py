@@ -1241,3 +1241,19 @@ def test_usage_errors_are_one_error_line(capsys, args, needle):
     code, out, err = csa(args, capsys)
     assert code == 2 and out == "", (out, err)
     assert len(err.splitlines()) == 1 and err.startswith("error: ") and needle in err, err
+
+
+def test_a_log_truncated_before_its_ticks_and_a_ros2_log_say_so(tmp_path, capsys):
+    run = synthetic_run(2.0)
+    d = tmp_path / "r"
+    write_logs(d, run.config, run.scene, run.ticks, run.events, run.summary,
+               formats=("mcap", "ros2"))  # fmt: skip
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes((d / "log.mcap").read_bytes()[:50_000])  # the config, no tick chunk
+    for log, needle in (
+        (cut, "truncated before its first complete chunk of ticks"),
+        (d / "log.ros2.mcap", "a ROS 2 log (log.ros2.mcap): csa reads a run's log.mcap"),
+    ):
+        out = tmp_path / f"rep-{log.stem}"
+        code, _out, err = csa(["report", log, "-o", out], capsys)
+        assert_refused(code, err, str(log), [needle], out)

@@ -401,6 +401,10 @@ def read_mcap(path: str | Path) -> S.RunData:
     try:
         header = json.loads(cfg_msgs[0][1])
     except ValueError:
+        if any(enc == "cdr" for _t, enc, _s in c.channels.values()):
+            raise FormatError(
+                src, "a ROS 2 log (log.ros2.mcap): csa reads a run's log.mcap"
+            ) from None
         raise FormatError(src, "not valid JSON", S.TOPIC_CONFIG) from None
     if not isinstance(header, dict) or header.get("format") != S.LOG_FORMAT:
         got = header.get("format") if isinstance(header, dict) else header
@@ -446,6 +450,8 @@ def read_mcap(path: str | Path) -> S.RunData:
 def _read_ticks(c: McapContents, src: str) -> dict[str, np.ndarray]:
     cids = [cid for cid, (topic, _e, _s) in c.channels.items() if topic == S.TOPIC_TICK]
     if not cids:
+        if c.truncated:
+            raise FormatError(src, "truncated before its first complete chunk of ticks")
         raise FormatError(src, f"no {S.TOPIC_TICK} channel: not a csa run log")
     for cid in cids:
         _topic, enc, sid = c.channels[cid]
