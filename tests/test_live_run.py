@@ -22,17 +22,28 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def stream(url: str, stop: threading.Event, dropout=(1.0, 1.4), seconds: float = 4.0):
-    """Send a slow push at 1 kHz on loopback, silent during ``dropout`` (s)."""
+def stream(
+    url: str,
+    stop: threading.Event,
+    dropout=(0.5, 0.9),
+    seconds: float = 30.0,
+    started: threading.Event | None = None,
+):
+    """Send a slow push at 1 kHz on loopback, silent during ``dropout`` (s), timed from
+    ``started`` (the run's loop begins; the run's set-up takes 1-3 s, longer on a busy
+    machine, and a dropout timed from the thread's start could fall before the loop)."""
     sender = UdpSender(url)
     t0 = time.perf_counter()
     k = 0
+    waiting = started is not None
     try:
         while not stop.is_set():
+            if waiting and started.is_set():  # the loop has begun: the schedule starts now
+                waiting, t0, k = False, time.perf_counter(), 0
             t = time.perf_counter() - t0
             if t > seconds:
                 break
-            if not dropout[0] <= t < dropout[1]:
+            if waiting or not dropout[0] <= t < dropout[1]:
                 sender.send((0.6 * np.sin(2.0 * t), -0.4, 0.2))
             k += 1
             time.sleep(max(0.0, t0 + k * 1e-3 - time.perf_counter()))
@@ -41,12 +52,22 @@ def stream(url: str, stop: threading.Event, dropout=(1.0, 1.4), seconds: float =
 
 
 @pytest.mark.slow
-def test_live_udp_run_is_paced_survives_a_dropout_and_replays_identically(tmp_path):
+def test_live_udp_run_is_paced_survives_a_dropout_and_replays_identically(tmp_path, monkeypatch):
+    from csa_cli.devices import realtime
+
     model = tmp_path / "p.model"
     learn_task(ROOT / "tasks/polishing.yaml", model)
     url = f"udp://127.0.0.1:{free_port()}"
-    stop = threading.Event()
-    th = threading.Thread(target=stream, args=(url, stop), daemon=True)
+    stop, started = threading.Event(), threading.Event()
+
+    class Pacer(realtime.Pacer):  # made just before the loop's first tick
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            started.set()
+
+    monkeypatch.setattr(realtime, "Pacer", Pacer)
+    th = threading.Thread(target=stream, args=(url, stop), kwargs={"started": started},
+                          daemon=True)  # fmt: skip
     th.start()
     try:
         live = run_task(model, tmp_path / "live", RunOptions(device=url, until=2.2))
