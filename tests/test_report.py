@@ -1257,3 +1257,25 @@ def test_a_log_truncated_before_its_ticks_and_a_ros2_log_say_so(tmp_path, capsys
         out = tmp_path / f"rep-{log.stem}"
         code, _out, err = csa(["report", log, "-o", out], capsys)
         assert_refused(code, err, str(log), [needle], out)
+
+
+def test_names_with_a_bar_or_a_line_break_keep_the_markdown_tables_whole(tmp_path, capsys):
+    """A task named 'pol|ishing' (any clean name is accepted) and a participant 'P|1\\n'
+    used to add columns to report.md's rows, and the line break split one."""
+    run = synthetic_run(0.5, task="pol|ishing", participant="P|1\n")
+    d = tmp_path / "r|1"
+    write_logs(d, run.config, run.scene, run.ticks, run.events, run.summary)
+    out = tmp_path / "rep"
+    code, _out, err = csa(["report", d, "-o", out], capsys)
+    assert code == 0, err
+    md = (out / "report.md").read_text()
+    runs_head = "| run | task | condition | participant | trial | complete | "
+    runs = md[md.index(runs_head) :].splitlines()
+    assert runs[2].replace("\\|", "").count("|") == runs[0].count("|"), runs[2]
+    assert "pol\\|ishing" in runs[2] and "P\\|1 |" in runs[2]
+    assert "(runs/r%7C1.png)" in runs[2]
+    table = md.splitlines()
+    body = [ln for ln in table if ln.startswith("| pol\\|ishing |")]
+    assert body and body[0].replace("\\|", "").count("|") == table[table.index(body[0]) - 2].count(
+        "|"
+    )

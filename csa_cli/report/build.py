@@ -7,6 +7,7 @@ import math
 import os
 import shutil
 import tempfile
+import urllib.parse
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from .tables import (
     INPUT,
     TOTAL,
     long_csv,
+    md_cell,
     run_table,
     runs_csv,
     table_csv,
@@ -295,8 +297,8 @@ def _markdown(runs, table, ttable, tlx, tests, warnings, m, figs, run_figs) -> s
         for r in tests:
             p = "" if not math.isfinite(r["p"]) else f"{r['p']:.3g}"
             lines.append(
-                f"| {r['task']} | {r['measure']} | {r['a']} vs {r['b']} | {r['n']} | "
-                f"{r['test']} | {p} | {r['note']} |"
+                f"| {md_cell(r['task'])} | {md_cell(r['measure'])} | {r['a']} vs {r['b']} | "
+                f"{r['n']} | {r['test']} | {p} | {md_cell(r['note'])} |"
             )
         lines.append("")
     if figs:
@@ -311,9 +313,12 @@ def _markdown(runs, table, ttable, tlx, tests, warnings, m, figs, run_figs) -> s
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in runs:
-        link = f"[{r.name}](runs/{r.name}.png)" if f"runs/{r.name}.png" in run_figs else r.name
+        name = md_cell(r.name)
+        png = f"runs/{r.name}.png"
+        link = f"[{name}]({urllib.parse.quote(png)})" if png in run_figs else name
         lines.append(
-            f"| {link} | {r.task} | {r.condition} | {r.participant} | {r.trial} | "
+            f"| {link} | {md_cell(r.task)} | {r.condition} | {md_cell(r.participant)} | "
+            f"{md_cell(r.trial)} | "
             f"{'yes' if r.complete else 'NO'} | {r.input_time_s:.2f} | "
             f"{r.total_time_s:.2f} |"
         )

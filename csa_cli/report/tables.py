@@ -147,15 +147,23 @@ def _num(x: float) -> str:
     return "" if not math.isfinite(x) else f"{x:.6g}"
 
 
+def md_cell(value) -> str:
+    """Text for one cell of a Markdown table: ``|`` escaped and line breaks as spaces, so
+    a task, measure or participant name cannot split a row or shift its columns."""
+    return " ".join(str(value).split()).replace("|", "\\|")
+
+
 def table_markdown(table: Table) -> str:
     head = ["task", "measure", *table.conditions]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     last = None
     for task, m, cells in table.rows:
-        shown = task if task != last else ""
+        shown = md_cell(task) if task != last else ""
         last = task
         lines.append(
-            "| " + " | ".join([shown, m, *(fmt(m, cells[c]) for c in table.conditions)]) + " |"
+            "| "
+            + " | ".join([shown, md_cell(m), *(fmt(m, cells[c]) for c in table.conditions)])
+            + " |"
         )
     return "\n".join(lines)
 
