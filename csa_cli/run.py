@@ -302,9 +302,6 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
 #: s, the largest --reaction-delay of the simulated expert (its delay line holds that
 #: many ticks of observations)
 MAX_REACTION_DELAY_S = 10.0
-#: the logs a run may write, by format (older ones of formats not written now are
-#: removed, so a reused run directory never pairs this run's summary with an old log)
-LOG_FILES = {"mcap": "log.mcap", "rrd": "log.rrd", "ros2": "log.ros2.mcap"}
 
 
 def _make_run_dir(out: Path) -> Path | None:
@@ -320,6 +317,10 @@ def _make_run_dir(out: Path) -> Path | None:
 
 
 def _drop_stale_logs(out: Path, formats) -> None:
+    """Remove the logs of formats this run does not write, so a reused run directory
+    never pairs this run's summary with an earlier run's log."""
+    from .logs.logger import LOG_FILES
+
     for fmt, name in LOG_FILES.items():
         old = out / name
         if fmt not in formats and old.is_file():

@@ -20,6 +20,7 @@ from click.testing import CliRunner
 
 from csa_cli.cli import main as csa_main
 from csa_cli.errors import CsaError, FormatError
+from csa_cli.files.atomic import current_umask
 from csa_cli.logs.logger import write_logs
 from csa_cli.logs.mcap_read import check_mcap
 from csa_cli.logs.synthetic import Window, synthetic_run
@@ -1196,13 +1197,7 @@ def test_a_symlinked_output_replaces_its_target_and_leaves_nothing_beside(tmp_pa
     assert code == 0, err
     assert link.is_symlink() and (target / "report.md").read_text() != "stale\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "r", "target"]
-    assert oct(target.stat().st_mode & 0o777) == oct(0o777 & ~_umask())
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+    assert oct(target.stat().st_mode & 0o777) == oct(0o777 & ~current_umask())
 
 
 # --- the speed filter's cut-off ----------------------------------------------------------

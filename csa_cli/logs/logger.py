@@ -28,7 +28,9 @@ _KNOWN = set(S.TICK_FIELD_BY_NAME) | {"links"}
 _dumps = pickle.dumps
 _PICKLE = pickle.HIGHEST_PROTOCOL
 #: What ``formats`` may name: log.mcap, log.rrd, log.ros2.mcap.
-FORMATS = ("mcap", "rrd", "ros2")
+#: The log each format writes into a run directory.
+LOG_FILES = {"mcap": "log.mcap", "rrd": "log.rrd", "ros2": "log.ros2.mcap"}
+FORMATS = tuple(LOG_FILES)
 _MODE_INDEX = {m: i for i, m in enumerate(S.MODES)}
 
 
@@ -176,16 +178,15 @@ class RunLogger:
         from .worker import open_writer
 
         specs = []
+        path = {fmt: str(self.run_dir / name) for fmt, name in LOG_FILES.items()}
         if "mcap" in formats:
-            specs.append(("mcap", {"path": str(self.run_dir / "log.mcap"),
-                                   "start_time_ns": self.start_ns}))  # fmt: skip
+            specs.append(("mcap", {"path": path["mcap"], "start_time_ns": self.start_ns}))
         if "rrd" in formats:
             rid = str(self.config.get("run_id") or self.run_dir.name)
-            specs.append(("rrd", {"path": str(self.run_dir / "log.rrd"), "recording_id": rid,
+            specs.append(("rrd", {"path": path["rrd"], "recording_id": rid,
                                   "live": rerun_live}))  # fmt: skip
         if "ros2" in formats:
-            specs.append(("ros2", {"path": str(self.run_dir / "log.ros2.mcap"),
-                                   "start_time_ns": self.start_ns}))  # fmt: skip
+            specs.append(("ros2", {"path": path["ros2"], "start_time_ns": self.start_ns}))
         try:
             for kind, kw in specs:
                 try:

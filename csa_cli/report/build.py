@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import CsaError
+from ..files.atomic import current_umask
 from .measures import MeasureOptions
 from .runs import RunMeasures, read_run, run_measures
 from .tables import (
@@ -101,7 +102,7 @@ def make_report(
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp's is 0700; a directory's usual mode
+        os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp's is 0700; a directory's usual mode
     except OSError as exc:
         raise CsaError(str(out), f"cannot write the report here: {_os_reason(exc)}") from None
     try:
@@ -114,12 +115,6 @@ def make_report(
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return ReportResult(out, len(runs), len(incomplete), warnings, files)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def _os_reason(exc: OSError) -> str:

@@ -85,9 +85,9 @@ def filtered_speed(t: np.ndarray, pos: np.ndarray, cutoff_hz: float) -> np.ndarr
     if bad.any():
         for k in range(pos.shape[1]):
             pos[bad, k] = np.interp(t[bad], t[~bad], pos[~bad, k])
-    fs = 1.0 / float(np.median(np.diff(t)))
-    if 0 < cutoff_hz < fs / 2:
-        sos = butter(FILTER_ORDER, cutoff_hz, fs=fs, output="sos")
+    nyq = nyquist_hz(t)
+    if 0 < cutoff_hz < nyq:
+        sos = butter(FILTER_ORDER, cutoff_hz, fs=2.0 * nyq, output="sos")
         padlen = min(3 * (2 * len(sos) + 1), n - 1)
         pos = sosfiltfilt(sos, pos, axis=0, padlen=padlen)
     speed = np.linalg.norm(np.gradient(pos, t, axis=0), axis=1)
