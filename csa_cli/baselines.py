@@ -527,7 +527,7 @@ class BaselineRun:
             if self.progress_line is not None:
                 self.progress_line.finish(summary["total_time_s"], wall)
             R.write_record(self.out, summary, logger, (cell, source))
-        outcome.reraise()
+        outcome.reraise(summary)
         return summary
 
     def _stop(self, t: float, source, t_max: float) -> str | None:

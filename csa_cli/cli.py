@@ -319,9 +319,17 @@ def run_cmd(
         until=until, device=device, profile=profile, watchdog=watchdog, deadman=deadman,
         rerun=rerun_live, log_writer=log_writer,
     )  # fmt: skip
-    s = run_task(model, output, opts)
+    try:
+        s = run_task(model, output, opts)
+    except (CsaError, KeyboardInterrupt) as exc:
+        # a run that stopped (unreachable target) or was interrupted wrote its record:
+        # --json still prints its summary, then the error line follows on stderr
+        held = getattr(exc, "run_summary", None)
+        if as_json and held is not None:
+            click.echo(_summary_json(held))
+        raise
     if as_json:
-        click.echo(json.dumps({k: v for k, v in s.items() if k != "config"}, sort_keys=True))
+        click.echo(_summary_json(s))
         return
     q = s["quality"]
     verdict = "n/a" if q is None else ("passed" if q["passed"] else "FAILED")
@@ -332,6 +340,11 @@ def run_cmd(
         f"  quality: {verdict} " + (json.dumps({k: v for k, v in q.items() if k != 'passed'})
                                      if q else "")
     )  # fmt: skip
+
+
+def _summary_json(summary: dict) -> str:
+    """``csa run --json``: the summary as one line, without the (long) configuration."""
+    return json.dumps({k: v for k, v in summary.items() if k != "config"}, sort_keys=True)
 
 
 def _register_subgroups() -> None:

@@ -261,6 +261,12 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise CsaError(str(out), "exists and is not a directory (a run directory is made here)")
+    for name in _run_files(opts.formats):
+        if (out / name).is_dir():  # (the record could not be renamed onto it at the end)
+            raise CsaError(
+                str(out / name),
+                "is a directory where the run writes its file: remove it or choose another -o",
+            )
     inline = logs_inline(opts)
     writer = None if inline else _start_log_writer(opts.formats)
     made = None  # the run directory, when this run made it (removed if left empty)
@@ -314,6 +320,13 @@ def _make_run_dir(out: Path) -> Path | None:
             str(out), f"cannot make the run directory: {exc.strerror or type(exc).__name__}"
         ) from None
     return None if existed else out
+
+
+def _run_files(formats) -> tuple[str, ...]:
+    """The files a run writes into its directory (with logs of ``formats``)."""
+    from .logs.logger import LOG_FILES
+
+    return ("summary.json", "input.csv", *(LOG_FILES[f] for f in formats if f in LOG_FILES))
 
 
 def _drop_stale_logs(out: Path, formats) -> None:
@@ -586,7 +599,7 @@ class CorrectiveRun:
                 n: (v / k * 1e6 if k else 0.0) for n, v in zip(names, split, strict=True)
             }
             write_record(self.out, summary, logger, (cell, source))
-        outcome.reraise()
+        outcome.reraise(summary)
         return summary
 
     def _summary(self, status, error, n_ticks, wall, cfg, scorer, source) -> dict:
@@ -676,9 +689,11 @@ class Outcome:
         self.error = error_text(exc)  # in the summary too (the error line goes to stderr)
         return False
 
-    def reraise(self) -> None:
-        """Raise what ended the run early, once its record is written."""
+    def reraise(self, summary: dict | None = None) -> None:
+        """Raise what ended the run early, once its record is written; the exception
+        carries the run's ``summary`` (``run_summary``: ``csa run --json`` prints it)."""
         if self._held is not None:
+            self._held.run_summary = summary
             raise self._held
 
 

@@ -69,6 +69,9 @@ def test_kind_rules_axes_positions_both_and_columns_in_any_order(tmp_path):
     [
         ("t,ax,ay,az\n0,0,0,0\n0.1,nan,0,0\n", "row 4, column ax", "finite"),
         ("t,ax,ay,az\n0,0,0,0\n0.1,abc,0,0\n", "row 4, column ax", "expected a number, got 'abc'"),
+        # float() takes these, a spreadsheet does not: '0_1' would replay as 1.0
+        ("t,ax,ay,az\n0,0,0,0\n0.1,0_1,0,0\n", "row 4, column ax", "expected a number, got '0_1'"),
+        ("t,ax,ay,az\n0,0,0,0\n0.1,\u0661,0,0\n", "row 4, column ax", "expected a number"),
         ("t,ax,ay,az\n0,0,0,0\n0,0,0,0\n", "row 4, column t", "strictly increasing"),
         ("t,ax,ay,az\n0.2,0,0,0\n0.1,0,0,0\n", "row 4, column t", "strictly increasing"),
         ("t,ax,ay,az\n-0.1,0,0,0\n", "row 3, column t", ">= 0"),

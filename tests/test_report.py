@@ -279,6 +279,14 @@ W_HEADER = ",w_mental,w_physical,w_temporal,w_performance,w_effort,w_frustration
             f"{HEADER}\n{GOOD_ROW}\nP01,polishing,corrective,50,40,30,20,,5\n",
             ["row 3.effort: expected a number 0-100, got ''"],
         ),
+        (  # float('1_0') is 10.0: a typo must not become a rating
+            f"{HEADER}\n{GOOD_ROW}\nP01,polishing,corrective,50,40,30,20,1_0,5\n",
+            ["row 3.effort: expected a number 0-100, got '1_0'"],
+        ),
+        (  # int('0_1') is 1
+            f"{HEADER}{W_HEADER}\n{GOOD_ROW},5,4,3,2,0_1,0\n",
+            ["row 2.w_effort: expected a whole number 0-5, got '0_1'"],
+        ),
         (
             f"{HEADER}\n{GOOD_ROW}\nP01,polishing,shared,50,40,30,20,10,5\n",
             ["row 3.condition: unknown condition 'shared'", "manual, divisible, corrective"],
@@ -329,6 +337,8 @@ W_HEADER = ",w_mental,w_physical,w_temporal,w_performance,w_effort,w_frustration
         "fraction",
         "not-a-number",
         "empty-rating",
+        "underscore-rating",
+        "underscore-weight",
         "unknown-condition",
         "unknown-task",
         "task-of-no-run",

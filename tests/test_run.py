@@ -237,6 +237,21 @@ def test_bad_run_directories_exit_2(models, tmp_path, capsys):
     with pytest.raises(CsaError, match="exists and is not a directory"):
         run_task(models["rivets"], blocker, RunOptions(trace=str(models["zero"])))
     assert blocker.read_text() == "x"
+    # a directory where the run writes a file: refused before the run, not a traceback
+    # when the finished record cannot be renamed onto it
+    for name in ("summary.json", "input.csv", "log.mcap"):
+        run_dir = tmp_path / f"blocked-{name}"
+        (run_dir / name).mkdir(parents=True)
+        line = _err(capsys, [*base, "-o", str(run_dir)])
+        assert line == (
+            f"error: {run_dir / name}: is a directory where the run writes its file: "
+            "remove it or choose another -o"
+        )
+        assert sorted(p.name for p in run_dir.iterdir()) == [name]
+    run_dir = tmp_path / "blocked-log.rrd"  # not a log this run writes: no matter
+    (run_dir / "log.rrd").mkdir(parents=True)
+    assert main([*base, "--log-formats", "mcap", "-o", str(run_dir)]) == 0
+    assert (run_dir / "summary.json").is_file()
 
 
 def test_gui_without_a_display_is_one_error_line(models, tmp_path, capsys, monkeypatch):
@@ -373,6 +388,15 @@ def test_unreachable_waypoint_stops_safely_and_keeps_the_log(tmp_path, capsys):
     assert s["status"] == "stopped" and s["ticks"] > 0
     data = read_run(out)
     assert data.n_ticks == s["ticks"] and data.summary["status"] == "stopped"
+    # --json: the stopped run's summary on stdout, the error line on stderr
+    rc = main(["run", str(tmp_path / "far.model"), "--trace", str(tmp_path / "zero.csv"),
+               "-o", str(tmp_path / "run2"), "--json", "--no-logs"])  # fmt: skip
+    cap = capsys.readouterr()
+    assert rc == 3 and cap.err.startswith("error: ") and "unreachable" in cap.err
+    printed = json.loads(cap.out)
+    s2 = json.loads((tmp_path / "run2" / "summary.json").read_text())
+    assert printed["status"] == "stopped" and printed["ticks"] == s2["ticks"] == s["ticks"]
+    assert printed == {k: v for k, v in s2.items() if k != "config"}
 
 
 @pytest.mark.slow
@@ -448,15 +472,18 @@ def test_sigint_to_a_real_run_closes_the_logs_with_the_summary(models, tmp_path)
 @pytest.mark.parametrize(
     "name, reason",
     [
-        ("log.mcap", "IsADirectoryError"),
-        ("log.rrd", "OSError: cannot create the file: Is a directory"),  # (rerun's own)
+        ("log.mcap", "FileNotFoundError: No such file or directory"),
+        ("log.rrd", "OSError: cannot create the file: No such file or directory"),  # (rerun's)
     ],
 )
 def test_a_log_that_cannot_be_written_is_one_error_line(
     models, tmp_path, capsys, where, name, reason
 ):
     out = tmp_path / "nolog"
-    (out / name).mkdir(parents=True)  # the writer cannot create its file
+    out.mkdir()
+    # the writer cannot create its file: a link into a directory that does not exist (a
+    # directory in its place is refused before the run: test_bad_run_directories_exit_2)
+    (out / name).symlink_to(tmp_path / "missing" / name)
     line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(models["zero"]),
                          "--until", "3", "-o", str(out), "--log-writer", where])  # fmt: skip
     prefix = "log writer: " if where == "process" else ""

@@ -22,6 +22,7 @@ import numpy as np
 from ..core.records import fast_constructor
 from ..errors import FormatError
 from ..files.atomic import atomic_path
+from ..files.fields import csv_number
 from .base import BUTTONS_MAX, ZERO_AXES, InputSample, InputSource
 
 _, _make_sample = fast_constructor(InputSample)
@@ -272,9 +273,9 @@ def _parse_well_formed(rows: list[str], col_index: dict[str, int], ncol: int, st
     """The data rows of a trace parsed at once, or None if anything in them is to be
     reported (the row-by-row loop of :func:`parse_trace` then finds and names it).
 
-    The same values as that loop (Python's ``float`` and ``int`` of every cell, the same
-    clipping), in a few passes over all cells instead of a dozen calls per row: a
-    recorded run's 94 000-row trace in ~0.1 s instead of ~0.3 s.
+    The same values as that loop (:func:`~csa_cli.files.fields.csv_number` and ``int``
+    of every cell, the same clipping), in a few passes over all cells instead of a dozen
+    calls per row: a recorded run's 94 000-row trace in ~0.1 s instead of ~0.3 s.
     """
     end = len(rows)
     while end and not rows[end - 1].strip():  # empty lines at the end are allowed
@@ -285,7 +286,10 @@ def _parse_well_formed(rows: list[str], col_index: dict[str, int], ncol: int, st
         return None
     if any(not r.strip() or r.lstrip().startswith("#") for r in rows):
         return None
-    cells = ",".join(rows).split(",")
+    text = ",".join(rows)
+    if not text.isascii() or "_" in text:  # what float() takes but csv_number does not
+        return None
+    cells = text.split(",")
     try:
         numeric = {
             name: np.array(list(map(float, cells[j::ncol])), dtype=float)
@@ -353,7 +357,7 @@ def _check_header(cols: list[str], src: str, row: int) -> dict[str, int]:
 def _number(cell: str, src: str, row: int, col: str) -> float:
     s = cell.strip()
     try:
-        v = float(s)
+        v = csv_number(s)
     except ValueError:
         raise FormatError(
             src, f"expected a number, got '{s[:40]}'", f"row {row}, column {col}"

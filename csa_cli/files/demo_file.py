@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError
+from .fields import csv_number
 
 FORMAT = "csa.demo/1"
 COLUMNS = ("t", "segment", "x", "y", "z", "qx", "qy", "qz", "qw", "u", "v", "force")
@@ -124,7 +125,7 @@ def _num(cells, idx, col: str, src: str, line_no: int) -> float:
     if col not in idx or not cells[idx[col]]:
         raise FormatError(src, "missing value", f"line {line_no}, column {col}")
     try:
-        x = float(cells[idx[col]])
+        x = csv_number(cells[idx[col]])
     except ValueError:
         raise FormatError(src, f"not a number: '{cells[idx[col]]}'",
                           f"line {line_no}, column {col}") from None  # fmt: skip

@@ -28,6 +28,26 @@ def sha256_file(path: str | Path) -> str:
     return h.hexdigest()
 
 
+def csv_number(text: str) -> float:
+    """A CSV cell as a float: ASCII digits in decimal or exponent notation (``nan`` and
+    ``inf`` pass, for the caller to refuse). Stricter than ``float()``, which also takes
+    underscores between digits (``'1_0'`` is 10) and non-ASCII digits: a cell a
+    spreadsheet would not read as that number is refused (ValueError)."""
+    s = text.strip()
+    if not s.isascii() or "_" in s:
+        raise ValueError(f"not a plain number: {text!r}")
+    return float(s)
+
+
+def csv_whole(text: str) -> int:
+    """A CSV cell as a non-negative whole number: ASCII digits only (``int()`` would
+    also take ``'0_1'``, a sign and non-ASCII digits); ValueError otherwise."""
+    s = text.strip()
+    if not (s.isascii() and s.isdigit()):
+        raise ValueError(f"not a whole number: {text!r}")
+    return int(s)
+
+
 def load_yaml(path: str | Path) -> Any:
     """Parse a YAML file with the safe loader (no tags that construct objects)."""
     path = Path(path)

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import FormatError
+from ..files.fields import csv_number, csv_whole
 from ..logs.schema import CONDITIONS
 
 SCALES: tuple[str, ...] = ("mental", "physical", "temporal", "performance", "effort", "frustration")
@@ -175,7 +176,7 @@ def _nonempty(cells: dict, col: str, src: str, where: str) -> str:
 
 def _rating(text: str, src: str, field: str) -> float:
     try:
-        v = float(text)
+        v = csv_number(text)
     except ValueError:
         raise FormatError(src, f"expected a number 0-100, got '{text}'", field) from None
     if not 0 <= v <= 100 or v % 5:
@@ -185,7 +186,7 @@ def _rating(text: str, src: str, field: str) -> float:
 
 def _weight(text: str, src: str, field: str) -> int:
     try:
-        v = int(text)
+        v = csv_whole(text)
     except ValueError:
         raise FormatError(src, f"expected a whole number 0-5, got '{text}'", field) from None
     if not 0 <= v <= 5:
