@@ -309,6 +309,16 @@ def test_model_whose_surface_file_is_missing_is_refused(tmp_path, capsys):
     assert line.startswith(f"error: {model}: ") and "surface file is missing" in line
     assert "cowling.surface.yaml" in line
     assert not (tmp_path / "r").exists()
+    # a model moved away from its surfaces: the line says why it cannot find them
+    moved = tmp_path / "elsewhere" / "l.model"
+    moved.parent.mkdir()
+    learn_task(tmp_path / "tasks/layup.yaml", tmp_path / "l.model")
+    shutil.move(tmp_path / "l.model", moved)
+    line = _err(capsys, ["run", str(moved), "--trace", str(tmp_path / "zero.csv"),
+                         "-o", str(tmp_path / "r")])  # fmt: skip
+    assert line.startswith(f"error: {moved}: surface.path: the surface file is missing: ")
+    assert line.endswith("(the model names it by a path relative to itself: move the two "
+                         "together, or run `csa learn` again)")  # fmt: skip
 
 
 def synthetic_log(directory, seconds: float, **summary):

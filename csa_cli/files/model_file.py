@@ -125,7 +125,12 @@ def load_model(path: str | Path, check_files: bool = True) -> Model:
         p = (base / check_str(r["path"], src, join(key, "path"))).resolve()
         if check_files:
             if not p.is_file():
-                raise FormatError(src, f"the {key} file is missing: {p}", join(key, "path"))
+                raise FormatError(
+                    src,
+                    f"the {key} file is missing: {p} (the model names it by a path relative "
+                    "to itself: move the two together, or run `csa learn` again)",
+                    join(key, "path"),
+                )
             if sha256_file(p) != r["sha256"]:
                 raise FormatError(
                     src,
