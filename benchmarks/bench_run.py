@@ -1,5 +1,9 @@
 """Recorded-run benchmark: real-time factor of a layup run and where the time goes.
 
+First the machine in the run issue's own terms: the Panda stepping in free space (the
+issue: "about 40 us" on the machine its targets were set on), so figures from
+different machines can be compared.
+
 A layup run (93 s of task time at 1 kHz) replayed from a recorded trace, with logs
 (MCAP + RRD) and without, interleaved seven times (best of each: other load on the
 machine only ever slows a run down); target >= 10x real time on one core. The split
@@ -54,9 +58,31 @@ def _child_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
+def _free_space_step_us() -> float:
+    """This machine's speed in the run issue's own terms ("a Panda in free space steps in
+    about 40 us"): the cell's Panda (pad tool, arm held by its velocity motors, no
+    contact) stepping, best of five blocks of 1000 steps, microseconds."""
+    from csa_cli.sim import Cell
+
+    with Cell.create("pad") as cell:
+        for _ in range(200):
+            cell.physics_step()
+        best = float("inf")
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for _ in range(1000):
+                cell.physics_step()
+            best = min(best, (time.perf_counter() - t0) / 1000)
+    return best * 1e6
+
+
 def main() -> dict:
     out: dict = {}
     print("csa run: a recorded layup run (93 s of task time at 1 kHz)")
+    step = _free_space_step_us()
+    out["free_space_step_us"] = step
+    print(row("this machine: Panda free-space physics step", f"{step:.0f} us",
+              "(the issue's reference machine: about 40 us)"))  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         model = tmp / "layup.model"
