@@ -16,14 +16,17 @@ import click
 from . import __version__
 from .errors import CsaError
 
+#: The largest --smoothing (lambda) accepted.
+MAX_SMOOTHING = 1e9
+
 
 def _pair(value: str, option: str, lo: int, hi: int) -> tuple[int, int]:
     """Parse ``N`` or ``NxM`` into two ints in [lo, hi]."""
-    parts = value.lower().split("x")
-    try:
-        nums = [int(p) for p in parts]
-    except ValueError:
-        raise CsaError(option, f"expected N or NxM with whole numbers, got '{value}'") from None
+    parts = [p.strip() for p in value.lower().split("x")]
+    # ASCII digits only: int() would also take '1_6' and non-ASCII digits
+    if not all(p.isascii() and p.isdigit() for p in parts):
+        raise CsaError(option, f"expected N or NxM with whole numbers, got '{value}'")
+    nums = [int(p) for p in parts]
     if len(nums) == 1:
         nums = nums * 2
     if len(nums) != 2:
@@ -82,7 +85,7 @@ def cli():
     default=1e-6,
     show_default=True,
     type=float,
-    help="Bending-penalty weight lambda (dimensionless, >= 0).",
+    help="Bending-penalty weight lambda (dimensionless, 0 to 1e9).",
 )
 @click.option(
     "--corrections",
@@ -105,8 +108,12 @@ def fit_surface_cmd(mesh, output, degree, control_points, smoothing, corrections
 
     deg = _pair(degree, "--degree", 1, 5)
     net = _pair(control_points, "--control-points", 2, 200)
-    if not (smoothing >= 0.0 and smoothing < float("inf")):
-        raise CsaError("--smoothing", f"expected a finite value >= 0, got {smoothing}")
+    if not (0.0 <= smoothing <= MAX_SMOOTHING):
+        # (far below the limit the fit is already the bending-free surface; far above it
+        # the penalty overflows the normal equations)
+        raise CsaError(
+            "--smoothing", f"expected a value from 0 to {MAX_SMOOTHING:g}, got {smoothing}"
+        )
     t0 = time.perf_counter()
     summary = fit_mesh_file(mesh, output, deg, net, smoothing, corrections, units)
     summary["time_s"] = round(time.perf_counter() - t0, 4)

@@ -17,7 +17,7 @@ import numpy as np
 from . import __version__
 from .core import dmp as D
 from .core.minjerk import minjerk, sample_times
-from .errors import FormatError
+from .errors import CsaError, FormatError
 from .files.demo_file import load_demo
 from .files.fields import sha256_file
 from .files.model_file import FORMAT as MODEL_FORMAT
@@ -74,6 +74,8 @@ def learn_task(
     dict
         Summary (segments, samples, learn time).
     """
+    if not str(out_path).strip():  # (Path("") would be the current directory)
+        raise CsaError("-o", "expected a file path, got an empty path")
     task = load_task(task_path)
     check_transitions(task)
     out_path = Path(out_path)

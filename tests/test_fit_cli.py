@@ -97,9 +97,15 @@ def test_real_subprocess_on_a_bundled_work_piece(tmp_path):
     assert json.loads(proc.stdout)["max_mm"] < 0.01
     committed, _ = load_surface(ROOT / "surfaces/cowling.surface.yaml")
     fresh, _ = load_surface(out)
-    assert np.array_equal(committed.control_points, fresh.control_points), (
-        "surfaces/cowling.surface.yaml is stale: run `make surfaces`"
-    )
+    # bit-identical on the machine that made it; another CPU's BLAS kernels round the
+    # least squares differently (seen: 9e-15 m in the control points, 7e-11 in the
+    # frame, on an AMD EPYC against the machine the file was made on). A change to the
+    # fit itself moves them by micrometres at least.
+    np.testing.assert_allclose(
+        fresh.control_points, committed.control_points, rtol=0, atol=1e-12,
+        err_msg="surfaces/cowling.surface.yaml is stale: run `make surfaces`",
+    )  # fmt: skip
+    np.testing.assert_allclose(fresh.frame, committed.frame, rtol=0, atol=1e-9)
 
 
 def _bad(tmp_path, capsys, args, expect_in):
@@ -180,6 +186,8 @@ def test_bad_input_folded_patch(tmp_path, capsys):
     "value, expect",
     [
         ("16xq", "whole numbers"),
+        ("1_6", "whole numbers"),  # int() would take it as 16
+        ("\u0663", "whole numbers"),  # an Arabic-Indic 3
         ("1x1", "from 2 to 200"),
         ("3x4x5", "expected N or NxM"),
         ("3x3", "too few for degree 3"),
@@ -192,12 +200,13 @@ def test_bad_control_points_option(tmp_path, capsys, value, expect):
     assert "--control-points" in line
 
 
-def test_bad_smoothing_option(tmp_path, capsys):
+@pytest.mark.parametrize("value", ["-1", "nan", "inf", "1e300"])
+def test_bad_smoothing_option(tmp_path, capsys, value):
     _bad(
         tmp_path,
         capsys,
-        [str(ROOT / "surfaces/plate.stl"), "--smoothing", "-1"],
-        "--smoothing: expected a finite value >= 0",
+        [str(ROOT / "surfaces/plate.stl"), "--smoothing", value],
+        f"--smoothing: expected a value from 0 to 1e+09, got {float(value)}",
     )
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime
 import json
 import shutil
 import subprocess
@@ -129,7 +130,19 @@ def _edit(doc, path: str, value):
         ("control_rate", -1000, "control_rate", "expected a value > 0"),
         ("control_rate", 500, "control_rate", "the embedded task's is 1000 Hz"),
         ("segments.1.index", 7, "segments[1].index", "expected 1 (the segment's place)"),
-        ("segments.1.duration", -2, "segments[1].duration", "expected a value > 0"),
+        ("segments.1.duration", -2, "segments[1].duration", "expected a value >= 0.002"),
+        ("segments.1.duration", 1e308, "segments[1].duration", "expected a value <= 3600"),
+        ("segments.1.forward.alpha", 1e300, "segments[1].forward.alpha",
+         "expected magnitudes up to 1000, got 1e+300"),
+        ("segments.1.backward.duration", 1e-300, "segments[1].backward.duration",
+         "expected a duration from 0.002 to 3600 s"),
+        ("segments.1.forward.x0", [1e308, 0.0, 0.0], "segments[1].forward.x0",
+         "expected magnitudes up to 1000"),
+        ("segments.0.orientation.t", [0.0], "segments[0].orientation.t",
+         "expected 2 orientation waypoints or more, got 1"),
+        ("segments.0.orientation.q", [["1", "0", "0", "0"]], "segments[0].orientation.q",
+         "expected numbers, got a string ('1') at index [0, 0]"),
+        ("surface.path", "a\u0000b", "surface.path", "expected a file path"),
         ("segments.1.duration", "2", "segments[1].duration", "expected a number"),
         ("task_sha256", "abc", "task_sha256", "expected a sha256"),
     ],
@@ -141,10 +154,13 @@ def test_a_model_edited_by_hand_is_refused_naming_the_field(tmp_path, path, valu
     out = tmp_path / "p.model"
     learn_task(ROOT / "tasks/polishing.yaml", out)
     doc = json.loads(out.read_text())
+    n_orient = len(doc["segments"][0]["orientation"]["t"])
     if path.startswith("segments.0.orientation.q"):
-        value = [value[0]] * len(doc["segments"][0]["orientation"]["t"])
-    if path.startswith("segments.0.orientation.t"):
-        value = [0.0] * len(doc["segments"][0]["orientation"]["t"])
+        value = [value[0]] * n_orient
+    if path.startswith("segments.0.orientation.t") and len(value) > 1:
+        value = [0.0] * n_orient
+    if path == "segments.0.orientation.t":  # (q follows t's length)
+        _edit(doc, "segments.0.orientation.q", doc["segments"][0]["orientation"]["q"][: len(value)])
     _edit(doc, path, value)
     out.write_text(json.dumps(doc))
     with pytest.raises(FormatError) as exc:
@@ -230,6 +246,10 @@ def test_learn_from_several_demonstrations(tmp_path):
         ("# format: csa.demo/1\nt,segment,x,y,z\n0,nope,0,0,0\n", "line 3, column segment"),
         ("# format: csa.demo/1\nt,segment,x,y,z\n0,approach,0,0,nan\n", "line 3, column z"),
         ("# format: csa.demo/1\nt,segment,x,y,z,colour\n", "line 2"),
+        (
+            "# format: csa.demo/1\nt,segment,x,y,z\n0,approach,0.4,0,0.35\n1,approach,0.4,0,0.3\n",
+            "segment 'approach' has 2 samples, expected >= 3",
+        ),
     ],
 )
 def test_bad_demonstrations(tmp_path, capsys, text, field):
@@ -272,8 +292,8 @@ BAD_TASKS = [
     (lambda d: wps(d, 1)[3].update(uv=[0.5, 1.2]), "segments[1].waypoints[3].uv[1]", "[0, 1]"),
     (
         lambda d: wps(d, 0)[1].update(position=[0.1, float("nan"), 0.2]),
-        "segments[0].waypoints[1].position",
-        "non-finite",
+        "segments[0].waypoints[1].position[1]",
+        "expected a finite number, got nan",
     ),
     (
         lambda d: wps(d, 0)[1].update(orientation=[0, 0, 0, 0]),
@@ -309,6 +329,36 @@ BAD_TASKS = [
         "expected one of",
     ),
     (lambda d: wps(d, 1)[2].update(force=99.0), "segments[1].waypoints", "force_cap"),
+    # what numpy or YAML would turn into something else, and JSON could not hold
+    (
+        lambda d: wps(d, 0)[1].update(position=["0.4", 0.0, 0.3]),
+        "segments[0].waypoints[1].position",
+        "expected numbers, got a string ('0.4') at index [0]",
+    ),
+    (
+        lambda d: wps(d, 1)[1].update(uv=[True, 0.5]),
+        "segments[1].waypoints[1].uv",
+        "expected numbers, got a boolean (True) at index [0]",
+    ),
+    (
+        lambda d: d.update(description=datetime.date(2021, 1, 1)),
+        "description",
+        "expected text, a number, a list or a mapping, got date",
+    ),
+    (lambda d: d.update(scenario={"x": float("nan")}), "scenario.x", "expected a finite number"),
+    (lambda d: d.update(surface="a\0b"), "surface", "expected a file path"),
+    (lambda d: d.update(control_rate=10**400), "control_rate", "a number within 64-bit range"),
+    # at least three control ticks, at most an hour
+    (
+        lambda d: [w.update(t=k * 1e-4) for k, w in enumerate(wps(d, 0))],
+        "segments[0].waypoints[",
+        "expected at least 2 control periods (0.002 s at 1000 Hz)",
+    ),
+    (
+        lambda d: [w.update(t=k * 4000.0) for k, w in enumerate(wps(d, 0))],
+        "segments[0].waypoints[",
+        "expected at most 3600 s",
+    ),
 ]
 
 
@@ -321,7 +371,42 @@ def test_bad_task_files_exit_2_naming_the_field(tmp_path, capsys, change, field,
     err = capsys.readouterr().err
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1, err
-    assert lines[0].startswith(f"error: {p}: {field}: "), lines[0]
+    assert lines[0].startswith(f"error: {p}: {field}"), lines[0]
     if text:
         assert text in lines[0], lines[0]
     assert "Traceback" not in err and not out.exists()
+
+
+@pytest.mark.parametrize(
+    "edit, needle",
+    [
+        # YAML keeps the last of two equal keys silently: the task would learn at 10 Hz
+        (lambda t: t.replace("name: polishing", "name: polishing\ncontrol_rate: 1000\n"
+                             "control_rate: 10", 1),
+         "not valid YAML at line 4, column 1: the key 'control_rate' is given twice"),
+        # a "billion laughs": nine aliases nested nine deep stand for 9^9 values
+        (lambda t: t.replace("\nscenario:\n", "\nscenario:\n  b0: &a0 [1, 1, 1, 1, 1, 1, 1, 1, 1]\n"
+                             + "".join(f"  b{k}: &a{k} [{', '.join([f'*a{k - 1}'] * 9)}]\n"
+                                       for k in range(1, 9)), 1),
+         "more than 1,000,000 values once its aliases (*name) are expanded"),
+    ],
+    ids=["duplicate-key", "alias-bomb"],
+)  # fmt: skip
+def test_yaml_that_would_read_as_something_else_is_refused(tmp_path, capsys, edit, needle):
+    shutil.copytree(ROOT / "surfaces", tmp_path / "surfaces")
+    (tmp_path / "tasks").mkdir()
+    p = tmp_path / "tasks" / "t.yaml"
+    p.write_text(edit((ROOT / "tasks" / "polishing.yaml").read_text()))
+    out = tmp_path / "o.model"
+    code = main(["learn", str(p), "-o", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err == f"error: {p}: {needle}\n", err
+    assert not out.exists()
+
+
+def test_yaml_merge_keys_may_still_be_overridden(tmp_path):
+    from csa_cli.files.fields import load_yaml
+
+    p = tmp_path / "m.yaml"
+    p.write_text("base: &b {x: 1, y: 2}\nother:\n  <<: *b\n  y: 3\n")
+    assert load_yaml(p) == {"base": {"x": 1, "y": 2}, "other": {"x": 1, "y": 3}}

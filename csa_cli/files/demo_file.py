@@ -110,8 +110,8 @@ def load_demo(path: str | Path, task) -> dict:
     out = {}
     for name in order:
         r = rows[name]
-        if len(r) < 2:
-            raise FormatError(src, f"segment '{name}' has {len(r)} samples, expected >= 2")
+        if len(r) < 3:  # (a DMP is fitted to its samples: three at least)
+            raise FormatError(src, f"segment '{name}' has {len(r)} samples, expected >= 3")
         t = np.array([x[0] for x in r])
         qs = [x[2] for x in r]
         q = np.array(qs) if all(v is not None for v in qs) else None

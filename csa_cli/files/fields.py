@@ -60,13 +60,69 @@ def load_yaml(path: str | Path) -> Any:
     except UnicodeDecodeError:
         raise FormatError(str(path), "not a UTF-8 text file") from None
     try:
-        loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-        return yaml.load(text, Loader=loader)  # noqa: S506 - safe loader
+        doc = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a safe loader
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or "invalid YAML"
         raise FormatError(str(path), f"not valid YAML{where}: {problem}") from None
+    except ValueError as exc:  # an integer of more than 4300 digits (int's own limit)
+        raise FormatError(str(path), f"not valid YAML: {exc}") from None
+    if _too_many_values(doc, MAX_YAML_VALUES):
+        raise FormatError(
+            str(path),
+            f"more than {MAX_YAML_VALUES:,} values once its aliases (*name) are expanded",
+        )
+    return doc
+
+
+#: The most values (scalars, lists, mappings) a YAML document may hold with its aliases
+#: expanded: a few aliases nested can stand for billions of values (a "billion laughs"),
+#: which every reader of the document, and the JSON model made from a task, would expand.
+MAX_YAML_VALUES = 1_000_000
+
+
+class _StrictLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
+    """The safe loader, refusing a mapping that names a key twice (YAML keeps the last
+    one silently: ``control_rate: 1000`` then ``control_rate: 10`` would learn at 10 Hz).
+    Keys brought in by a merge (``<<: *base``) may still be overridden."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen = set()
+            for key_node, _value in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    twice = key in seen
+                except TypeError:  # an unhashable key: the constructor says so below
+                    continue
+                if twice:
+                    raise yaml.constructor.ConstructorError(
+                        "while reading a mapping", node.start_mark,
+                        f"the key '{key}' is given twice", key_node.start_mark,
+                    )  # fmt: skip
+                seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+def _too_many_values(doc: Any, limit: int) -> bool:
+    """Whether ``doc`` holds more than ``limit`` values counted as if written out (a
+    list or mapping reached twice through aliases counts twice)."""
+    n = 0
+    stack = [doc]
+    while stack:
+        v = stack.pop()
+        n += 1
+        if n > limit:
+            return True
+        if isinstance(v, dict):
+            stack.extend(v.keys())
+            stack.extend(v.values())
+        elif isinstance(v, list):
+            stack.extend(v)
+    return False
 
 
 def join(path: str, key: str | int) -> str:
@@ -131,7 +187,10 @@ def check_float(
     """A finite real number within [lo, hi] (or (lo, hi] with ``lo_open``)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise FormatError(src, f"expected a number, got {_kind(value)}", field)
-    x = float(value)
+    try:
+        x = float(value)
+    except OverflowError:  # an integer beyond float's range
+        x = math.inf
     if not math.isfinite(x):
         raise FormatError(src, f"expected a finite number, got {x}", field)
     if lo is not None and (x < lo or (lo_open and x == lo)):
@@ -140,6 +199,41 @@ def check_float(
     if hi is not None and x > hi:
         raise FormatError(src, f"expected a value <= {hi:g}, got {x:g}", field)
     return x
+
+
+def check_path(value: Any, src: str, field: str) -> str:
+    """A file path given in a document: a non-empty string without NUL characters."""
+    p = check_str(value, src, field)
+    if not p.strip() or "\0" in p:
+        raise FormatError(src, f"expected a file path, got {p!r}", field)
+    return p
+
+
+def check_plain(value: Any, src: str, field: str) -> None:
+    """Refuse what JSON cannot hold: the value must be nested mappings with string keys,
+    lists, strings, booleans, nothing and finite numbers (YAML also reads dates and
+    ``.nan``, which a task embedded in a model file could not be written with)."""
+    stack: list[tuple[str, Any]] = [(field, value)]
+    while stack:
+        where, v = stack.pop()
+        if isinstance(v, dict):
+            for k, x in v.items():
+                if not isinstance(k, str):
+                    raise FormatError(src, f"expected text keys, got {_kind(k)}", where or None)
+                stack.append((join(where, k), x))
+        elif isinstance(v, list):
+            stack.extend((join(where, i), x) for i, x in enumerate(v))
+        elif isinstance(v, float):
+            if not math.isfinite(v):
+                raise FormatError(src, f"expected a finite number, got {v}", where or None)
+        elif isinstance(v, int) and not isinstance(v, bool):
+            if not -(2**63) <= v < 2**63:
+                raise FormatError(src, "expected a number within 64-bit range", where or None)
+        elif not (v is None or isinstance(v, (str, bool))):
+            raise FormatError(
+                src, f"expected text, a number, a list or a mapping, got {_kind(v)}",
+                where or None,
+            )  # fmt: skip
 
 
 def check_int(
@@ -164,8 +258,18 @@ def check_list(value: Any, src: str, field: str, min_len: int = 0) -> list:
 
 def check_array(value: Any, src: str, field: str, shape: tuple[int | None, ...]) -> np.ndarray:
     """A nested list of finite numbers of the given shape (None: any length)."""
+    bad = _first_non_number(value)
+    if bad is not None:
+        where, v = bad
+        raise FormatError(
+            src, f"expected numbers, got {_kind(v)} at index {where}", field
+        )  # fmt: skip
     try:
         arr = np.asarray(value, dtype=float)
+    except OverflowError:  # an integer beyond float's range
+        raise FormatError(
+            src, "expected finite numbers, got one beyond float range", field
+        ) from None
     except (TypeError, ValueError):
         raise FormatError(
             src,
@@ -185,6 +289,23 @@ def check_array(value: Any, src: str, field: str, shape: tuple[int | None, ...])
         idx = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
         raise FormatError(src, f"non-finite value at index {list(idx)}", field)
     return arr
+
+
+def _first_non_number(value: Any) -> tuple[list[int], Any] | None:
+    """The index and value of the first entry of nested lists that is not a real number
+    (a string, a boolean, nothing, a mapping); None when all are numbers. numpy would
+    turn ``"0.4"`` and ``true`` into 0.4 and 1.0, which no field means."""
+    stack: list[tuple[list[int], Any]] = [([], value)]
+    while stack:
+        where, v = stack.pop()
+        if isinstance(v, (list, tuple)):
+            stack.extend((where + [i], x) for i, x in reversed(list(enumerate(v))))
+        elif isinstance(v, np.ndarray):
+            if v.dtype.kind not in "fiu":
+                return where, v
+        elif isinstance(v, bool) or not isinstance(v, (int, float, np.number)):
+            return where, v
+    return None
 
 
 def _shape_text(shape: Sequence[int | None]) -> str:

@@ -25,11 +25,11 @@ from .fields import (
     check_keys,
     check_list,
     check_mapping,
-    check_str,
+    check_path,
     join,
     sha256_file,
 )
-from .task_file import Segment, Task, task_from_doc
+from .task_file import MAX_SEGMENT_S, Segment, Task, task_from_doc
 
 FORMAT = "csa.model/1"
 _REQUIRED = (
@@ -92,6 +92,30 @@ def save_model(path: str | Path, doc: dict) -> None:
     write_text(path, json.dumps(doc, separators=(",", ":"), allow_nan=False) + "\n")
 
 
+#: Ranges of a model's DMP parameters that ``csa learn`` writes (it learns with alpha up
+#: to 1000, beta = alpha / 4, a_s ~4.6; positions in metres, (u, v) in [0, 1], forces in
+#: newtons); beyond them a hand-edited file would overflow the integration.
+DMP_RANGES = {
+    "alpha": 1000.0, "beta": 1000.0, "a_s": 100.0,
+    "x0": 1e3, "goal": 1e3, "weights": 1e12, "widths": 1e15, "centers": 1.0,
+}  # fmt: skip
+
+
+def _check_dmp_range(dmp: DMP, src: str, field: str, rate: float) -> None:
+    """A DMP's parameters inside the ranges ``csa learn`` produces (DMP_RANGES)."""
+    if not 2.0 / rate <= dmp.duration <= MAX_SEGMENT_S:
+        raise FormatError(
+            src, f"expected a duration from {2.0 / rate:g} to {MAX_SEGMENT_S:g} s, "
+            f"got {dmp.duration:g}", join(field, "duration"),
+        )  # fmt: skip
+    for name, top in DMP_RANGES.items():
+        v = np.abs(np.asarray(getattr(dmp, name), dtype=float)).max()
+        if not v <= top:
+            raise FormatError(
+                src, f"expected magnitudes up to {top:g}, got {v:g}", join(field, name)
+            )  # fmt: skip
+
+
 def load_model(path: str | Path, check_files: bool = True) -> Model:
     """Read and validate a model file.
 
@@ -110,6 +134,10 @@ def load_model(path: str | Path, check_files: bool = True) -> Model:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
         raise FormatError(src, f"not valid JSON (line {exc.lineno}): {exc.msg}") from None
+    except ValueError as exc:  # an integer of more than 4300 digits (int's own limit)
+        raise FormatError(src, f"not valid JSON: {exc}") from None
+    except RecursionError:
+        raise FormatError(src, "not valid JSON: nested too deeply") from None
     check_mapping(doc, src, "")
     check_format(doc, src, FORMAT)
     check_keys(doc, src, "", _REQUIRED, ())
@@ -122,7 +150,7 @@ def load_model(path: str | Path, check_files: bool = True) -> Model:
             continue
         check_mapping(r, src, key)
         check_keys(r, src, key, ("path", "sha256"), ())
-        p = (base / check_str(r["path"], src, join(key, "path"))).resolve()
+        p = (base / check_path(r["path"], src, join(key, "path"))).resolve()
         if check_files:
             if not p.is_file():
                 raise FormatError(
@@ -165,13 +193,14 @@ def load_model(path: str | Path, check_files: bool = True) -> Model:
             raise FormatError(src, "does not match the embedded task's segment", join(f, "name"))
         if check_int(sd["index"], src, join(f, "index")) != i:
             raise FormatError(src, f"expected {i} (the segment's place)", join(f, "index"))
-        check_float(sd["duration"], src, join(f, "duration"), 0.0, lo_open=True)
+        check_float(sd["duration"], src, join(f, "duration"), 2.0 / rate, MAX_SEGMENT_S)
         dmps = []
         for key in ("forward", "backward"):
             try:
                 dmps.append(DMP.from_dict(check_mapping(sd[key], src, join(f, key))))
-            except (ValueError, TypeError, KeyError) as exc:
+            except (ValueError, TypeError, KeyError, OverflowError) as exc:
                 raise FormatError(src, f"invalid DMP: {exc}", join(f, key)) from None
+            _check_dmp_range(dmps[-1], src, join(f, key), rate)
         fwd, bwd = dmps
         if fwd.n_vars != 3 or bwd.n_vars != 3:
             raise FormatError(src, "expected DMPs of 3 variables", join(f, "forward"))
@@ -181,6 +210,11 @@ def load_model(path: str | Path, check_files: bool = True) -> Model:
                 raise FormatError(src, "missing required field", join(f, "orientation"))
             od = check_mapping(sd["orientation"], src, join(f, "orientation"))
             ot = check_array(od.get("t"), src, join(f, "orientation.t"), (None,))
+            if len(ot) < 2:
+                raise FormatError(
+                    src, f"expected 2 orientation waypoints or more, got {len(ot)}",
+                    join(f, "orientation.t"),
+                )  # fmt: skip
             oq = check_array(od.get("q"), src, join(f, "orientation.q"), (len(ot), 4))
             if len(ot) and not np.all(np.diff(ot) > 0):
                 raise FormatError(

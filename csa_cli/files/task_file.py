@@ -24,12 +24,16 @@ from .fields import (
     check_keys,
     check_list,
     check_mapping,
+    check_path,
+    check_plain,
     check_str,
     join,
     load_yaml,
 )
 
 FORMAT = "csa.task/1"
+#: The longest segment a task may have, s (its reference is sampled at the control rate).
+MAX_SEGMENT_S = 3600.0
 MODES = ("free", "surface")
 VARIABLES = {"free": ("x", "y", "z"), "surface": ("u", "v", "force")}
 TOOLS = ("gripper", "pad", "roller")
@@ -204,12 +208,15 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
     check_mapping(doc, src, "")
     check_format(doc, src, FORMAT)
     check_keys(doc, src, "", _TOP_REQUIRED, _TOP_OPTIONAL)
+    check_plain(doc, src, "")  # (the model file embeds the task as JSON)
     name = check_str(doc["name"], src, "name")
+    if "description" in doc:
+        check_str(doc["description"], src, "description")
     base = path.parent
 
     surface_path = None
     if "surface" in doc:
-        surface_path = (base / check_str(doc["surface"], src, "surface")).resolve()
+        surface_path = (base / check_path(doc["surface"], src, "surface")).resolve()
         if check_files and not surface_path.is_file():
             raise FormatError(src, f"surface file not found: {surface_path}", "surface")
 
@@ -222,7 +229,7 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
         if "orientation" in wp:
             orientation = _quat(wp["orientation"], src, "workpiece.orientation")
         if "mesh" in wp:
-            mesh_path = (base / check_str(wp["mesh"], src, "workpiece.mesh")).resolve()
+            mesh_path = (base / check_path(wp["mesh"], src, "workpiece.mesh")).resolve()
             if check_files and not mesh_path.is_file():
                 raise FormatError(src, f"mesh file not found: {mesh_path}", "workpiece.mesh")
 
@@ -273,6 +280,20 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
         if seg.orientations is not None:
             prev_q = seg.orientations[-1]
         segments.append(seg)
+    for i, seg in enumerate(segments):
+        # at least three samples at the control rate to learn from; at most an hour
+        duration = float(seg.t[-1])
+        last = join(join(f"segments[{i}]", "waypoints"), len(seg.t) - 1)
+        if duration * rate < 2.0:
+            raise FormatError(
+                src, f"the segment lasts {duration:g} s: expected at least 2 control "
+                f"periods ({2.0 / rate:g} s at {rate:g} Hz)", join(last, "t"),
+            )  # fmt: skip
+        if duration > MAX_SEGMENT_S:
+            raise FormatError(
+                src, f"the segment lasts {duration:g} s: expected at most {MAX_SEGMENT_S:g} s",
+                join(last, "t"),
+            )  # fmt: skip
     names = [s.name for s in segments]
     for i, n in enumerate(names):
         if names.index(n) != i:
@@ -322,6 +343,8 @@ def _segment(sd, src: str, fld: str, prev_q: np.ndarray) -> Segment:
     check_keys(sd, src, fld, _SEG_REQUIRED, _SEG_OPTIONAL)
     name = check_str(sd["name"], src, join(fld, "name"))
     mode = check_str(sd["mode"], src, join(fld, "mode"), MODES)
+    if "description" in sd:
+        check_str(sd["description"], src, join(fld, "description"))
     wps = check_list(sd["waypoints"], src, join(fld, "waypoints"), min_len=2)
     ts, vals, quats = [], [], []
     for j, wd in enumerate(wps):
