@@ -488,6 +488,7 @@ class BaselineRun:
 
         cfg = self.config()
         source = self._source()
+        R.drop_stale_logs(self.out, self.opts.formats)  # (the input is good: the run starts)
         divisible = self.opts.condition == "divisible"
         cell = self.cell = None
         logger = None
@@ -522,7 +523,7 @@ class BaselineRun:
         finally:
             wall = time.perf_counter() - t_wall
             if writer is not None:
-                writer.close()
+                R.close_input_record(writer, outcome)
             summary = self._summary(outcome.status, outcome.error, wall, cfg, source)
             if self.progress_line is not None:
                 self.progress_line.finish(summary["total_time_s"], wall)

@@ -14,7 +14,7 @@ import time
 import click
 
 from . import __version__
-from .errors import CsaError
+from .errors import CsaError, one_line
 
 #: The largest --smoothing (lambda) accepted.
 MAX_SMOOTHING = 1e9
@@ -310,13 +310,6 @@ def run_cmd(
     from .operators.expert import ExpertConfig
     from .run import RunOptions, run_task
 
-    for name, value, lo in (
-        ("--reaction-delay", reaction_delay, 0.0),
-        ("--noise", noise, 0.0),
-        ("--gain", gain, 0.0),
-    ):
-        if not (value >= lo and value < float("inf")):
-            raise CsaError(name, f"expected a finite value >= {lo:g}, got {value}")
     formats = _log_formats(log_formats, no_logs)
     opts = RunOptions(
         condition=condition, trace=trace, operator=operator,
@@ -370,7 +363,7 @@ def main(argv=None) -> int:
     try:
         cli.main(args=argv, prog_name="csa", standalone_mode=False)
     except CsaError as exc:
-        click.echo(f"error: {exc.format()}", err=True)
+        click.echo(f"error: {one_line(exc.format())}", err=True)
         return exc.exit_code
     except click.exceptions.Abort:
         click.echo("error: interrupted", err=True)

@@ -7,6 +7,20 @@ code trusts its inputs; only the edges (file readers, CLI option parsers) raise 
 
 from __future__ import annotations
 
+#: What would break an error line: control characters and Unicode line separators
+#: (an option or a cell may carry them), as escapes.
+_LINE_BREAKERS = {
+    **{c: f"\\x{c:02x}" for c in range(0x20) if c != 0x09},
+    0x0A: "\\n", 0x0D: "\\r", 0x7F: "\\x7f", 0x85: "\\x85",
+    0x2028: "\\u2028", 0x2029: "\\u2029",
+}  # fmt: skip
+
+
+def one_line(text: str) -> str:
+    """``text`` on one line: a line break or other control character inside it (from a
+    file name, an option or a CSV cell the message quotes) written as an escape."""
+    return text.translate(_LINE_BREAKERS)
+
 
 class CsaError(Exception):
     """Bad input, described for the user.

@@ -256,10 +256,27 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
                 "--reaction-delay",
                 f"expected a delay in [0, {MAX_REACTION_DELAY_S:g}] s, got {e.reaction_delay}",
             )
+        for name, value, top in (("--noise", e.noise, MAX_NOISE), ("--gain", e.gain, MAX_GAIN)):
+            if not 0.0 <= value <= top:
+                raise CsaError(name, f"expected a value in [0, {top:g}], got {value}")
+    if opts.device is not None and not 0.0 < opts.watchdog <= MAX_WATCHDOG_S:
+        raise CsaError(
+            "--watchdog", f"expected seconds in (0, {MAX_WATCHDOG_S:g}], got {opts.watchdog}"
+        )
+    if opts.rerun is not None and not (
+        opts.rerun == "spawn" or opts.rerun.startswith(("rerun+http://", "rerun+https://"))
+    ):
+        raise CsaError(
+            "--rerun", f"expected 'spawn' or a rerun+http://HOST:PORT/proxy URL, got '{opts.rerun}'"
+        )
     if not str(out_dir).strip():
         raise CsaError("-o", "expected a run directory, got an empty path")
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
+    try:
+        exists = out.exists()
+    except OSError as exc:  # a name too long for the file system, ...
+        raise CsaError(str(out), f"not a usable path: {exc.strerror}") from None
+    if exists and not out.is_dir():
         raise CsaError(str(out), "exists and is not a directory (a run directory is made here)")
     for name in _run_files(opts.formats):
         if (out / name).is_dir():  # (the record could not be renamed onto it at the end)
@@ -273,7 +290,6 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
     try:
         model = load_model(model_path)
         made = _make_run_dir(out)
-        _drop_stale_logs(out, opts.formats)
         if opts.condition == "corrective":
             loop = CorrectiveRun(model, out, opts)
         else:
@@ -308,6 +324,12 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
 #: s, the largest --reaction-delay of the simulated expert (its delay line holds that
 #: many ticks of observations)
 MAX_REACTION_DELAY_S = 10.0
+#: The largest --noise (standard deviation, device units: the axes span [-1, 1]) and
+#: --gain of the simulated expert; beyond, its input is only ever clipped to the limits.
+MAX_NOISE = 1.0
+MAX_GAIN = 100.0
+#: s, the longest --watchdog of a live device (as ``csa device check --timeout``).
+MAX_WATCHDOG_S = 60.0
 
 
 def _make_run_dir(out: Path) -> Path | None:
@@ -329,9 +351,10 @@ def _run_files(formats) -> tuple[str, ...]:
     return ("summary.json", "input.csv", *(LOG_FILES[f] for f in formats if f in LOG_FILES))
 
 
-def _drop_stale_logs(out: Path, formats) -> None:
+def drop_stale_logs(out: Path, formats) -> None:
     """Remove the logs of formats this run does not write, so a reused run directory
-    never pairs this run's summary with an earlier run's log."""
+    never pairs this run's summary with an earlier run's log; called once the run's
+    input has been read and found good (a refused run leaves the directory as it was)."""
     from .logs.logger import LOG_FILES
 
     for fmt, name in LOG_FILES.items():
@@ -432,6 +455,7 @@ class CorrectiveRun:
         except BaseException:
             cell.close()
             raise
+        drop_stale_logs(self.out, self.opts.formats)  # (the input is good: the run starts)
         logger = log_tick = None
         writer = TraceWriter(
             self.out / "input.csv",
@@ -581,7 +605,7 @@ class CorrectiveRun:
             wall = time.perf_counter() - t_wall
             if progress is not None:  # closed before the warnings below
                 progress.finish(k * self.dt, wall)
-            writer.close()
+            close_input_record(writer, outcome)
             scored = locals().get("scoring") or locals().get("scorer")
             summary = self._summary(outcome.status, outcome.error, k, wall, cfg, scored, source)
             if locals().get("pacer") is not None:
@@ -689,12 +713,30 @@ class Outcome:
         self.error = error_text(exc)  # in the summary too (the error line goes to stderr)
         return False
 
+    def fail(self, exc: CsaError) -> None:
+        """A part of the record could not be written (``input.csv`` on a full disk): the
+        run is ``crashed`` if nothing else ended it, and ``exc`` is raised once the rest
+        of the record is written (unless something already is)."""
+        if self.status in ("completed", "cut", "timeout"):
+            self.status, self.error = "crashed", exc.format()
+        if self._held is None:
+            self._held = exc
+
     def reraise(self, summary: dict | None = None) -> None:
         """Raise what ended the run early, once its record is written; the exception
         carries the run's ``summary`` (``run_summary``: ``csa run --json`` prints it)."""
         if self._held is not None:
             self._held.run_summary = summary
             raise self._held
+
+
+def close_input_record(writer, outcome: Outcome) -> None:
+    """Close ``input.csv``; when it cannot be finished (a full disk), the run's outcome
+    says so and the summary is still written (see :meth:`Outcome.fail`)."""
+    try:
+        writer.close()
+    except CsaError as exc:
+        outcome.fail(exc)
 
 
 def write_record(out: Path, summary: dict, logger, closers=()) -> None:

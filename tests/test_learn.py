@@ -143,6 +143,13 @@ def _edit(doc, path: str, value):
         ("segments.0.orientation.q", [["1", "0", "0", "0"]], "segments[0].orientation.q",
          "expected numbers, got a string ('1') at index [0, 0]"),
         ("surface.path", "a\u0000b", "surface.path", "expected a file path"),
+        ("segments.1.forward.alpha", "25", "segments[1].forward.alpha", "expected a number"),
+        ("segments.1.forward.x0", [True, False, True], "segments[1].forward.x0",
+         "expected numbers, got a boolean"),
+        ("segments.1.variables", 5, "segments[1].variables", "expected a list"),
+        ("segments.1.variables", ["x", "y", "z"], "segments[1].variables",
+         "expected the embedded task's"),
+        ("segments.1.duration", 50.0, "segments[1].duration", "but the DMPs last"),
         ("segments.1.duration", "2", "segments[1].duration", "expected a number"),
         ("task_sha256", "abc", "task_sha256", "expected a sha256"),
     ],
@@ -348,6 +355,25 @@ BAD_TASKS = [
     (lambda d: d.update(scenario={"x": float("nan")}), "scenario.x", "expected a finite number"),
     (lambda d: d.update(surface="a\0b"), "surface", "expected a file path"),
     (lambda d: d.update(control_rate=10**400), "control_rate", "a number within 64-bit range"),
+    # the study task's scenario, as its scorer and simulated operators read it
+    (
+        lambda d: d["scenario"].update(marked_region="x"),
+        "scenario.marked_region",
+        "expected a mapping",
+    ),
+    (
+        lambda d: d["scenario"].update(marked_region={}),
+        "scenario.marked_region.center_uv",
+        "missing required field",
+    ),
+    (lambda d: d["scenario"].update(pad_radius=-1), "scenario.pad_radius", "expected a value >"),
+    (lambda d: d["scenario"].update(pad_radius="x"), "scenario.pad_radius", "expected a number"),
+    (lambda d: d["scenario"].update(colour=1), "scenario.colour", "unknown field"),
+    (
+        lambda d: d["scenario"]["marked_region"].update(center_uv=[0.5, 1.5]),
+        "scenario.marked_region.center_uv",
+        "expected surface coordinates in [0, 1]",
+    ),
     # at least three control ticks, at most an hour
     (
         lambda d: [w.update(t=k * 1e-4) for k, w in enumerate(wps(d, 0))],
@@ -410,3 +436,29 @@ def test_yaml_merge_keys_may_still_be_overridden(tmp_path):
     p = tmp_path / "m.yaml"
     p.write_text("base: &b {x: 1, y: 2}\nother:\n  <<: *b\n  y: 3\n")
     assert load_yaml(p) == {"base": {"x": 1, "y": 2}, "other": {"x": 1, "y": 3}}
+
+
+@pytest.mark.parametrize(
+    "name, key, value, field, needle",
+    [
+        ("rivets", "insert_tolerance", "loose", "scenario.insert_tolerance", "expected a number"),
+        ("rivets", "holes", [[1, 2]], "scenario.holes", "expected shape (n, 3), got (1, 2)"),
+        ("rivets", "holes", [], "scenario.holes", "expected"),
+        ("rivets", "holder", [[0.4, 0.3, 0.2]], "scenario.holder", "expected shape (3, 3)"),
+        ("rivets", "hole_errors", [[1]], "scenario.hole_errors", "expected shape (3, 3)"),
+        ("layup", "layup_area_uv", [[0, 0]], "scenario.layup_area_uv", "expected shape (2, 2)"),
+        ("layup", "layup_area_uv", [[0.9, 0.1], [0.1, 0.9]], "scenario.layup_area_uv",
+         "u0 < u1 and v0 < v1"),
+        ("layup", "misaligned_segment", "roll_99", "scenario.misaligned_segment",
+         "expected one of"),
+    ],
+)  # fmt: skip
+def test_a_study_scenario_of_the_wrong_kind_is_refused(tmp_path, capsys, name, key, value,
+                                                       field, needle):  # fmt: skip
+    """What the scorer, the operators or the cell would trip over mid-run (a string
+    tolerance, two coordinates a hole) is refused when the task is read."""
+    shutil.copytree(ROOT / "surfaces", tmp_path / "surfaces")
+    p = mutate(tmp_path, lambda d: d["scenario"].update({key: value}), name)
+    code = main(["learn", str(p), "-o", str(tmp_path / "o.model")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith(f"error: {p}: {field}: ") and needle in err, err

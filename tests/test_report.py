@@ -1221,6 +1221,24 @@ def test_a_cut_off_at_or_above_nyquist_is_refused(tmp_path, capsys):
         assert_refused(code, err, "--filter-hz", ["at or above the Nyquist", "(500 Hz)"], out)
 
 
+def test_a_cut_off_below_a_hundredth_of_a_hertz_is_refused(tmp_path, capsys):
+    d = _log(tmp_path / "man", condition="manual")
+    for hz in ("1e-8", "0.001", "-1"):  # (1e-8: scipy's Butterworth is singular there)
+        out = tmp_path / f"rep{hz}"
+        code, _out, err = csa(["report", d, "--filter-hz", hz, "-o", out], capsys)
+        assert_refused(code, err, "--filter-hz", ["expected 0 (unfiltered) or a cut-off >= "
+                                                  "0.01 Hz, got"], out)  # fmt: skip
+
+
+def test_a_tlx_cell_beyond_the_csv_limit_is_one_error_line(runs, tmp_path, capsys):
+    _root, dirs = runs
+    tlx = tmp_path / "big.csv"
+    tlx.write_text(f"{HEADER}\n{'P' * 200_000},polishing,manual,5,5,5,5,5,5\n")
+    out = tmp_path / "r"
+    code, _out, err = csa(["report", dirs[0], "--tlx", tlx, "-o", out], capsys)
+    assert_refused(code, err, tlx, ["not a readable CSV file (field larger than field limit"], out)
+
+
 def test_filter_hz_0_is_reported_as_unfiltered(tmp_path, capsys):
     d = _log(tmp_path / "man", condition="manual")
     out = tmp_path / "rep"

@@ -212,15 +212,47 @@ def test_bad_traces_exit_2(models, tmp_path, capsys, body, expect):
         (["--until", "nan"], "--until: expected a run time > 0 s, got nan"),
         (["--seed", "-1"], "--seed: expected an integer >= 0, got -1"),
         (["--reaction-delay", "1e9"], "--reaction-delay: expected a delay in [0, 10] s"),
+        (["--noise", "1e308"], "--noise: expected a value in [0, 1], got 1e+308"),
+        (["--noise", "-0.1"], "--noise: expected a value in [0, 1], got -0.1"),
+        (["--gain", "nan"], "--gain: expected a value in [0, 100], got nan"),
+        (["--rerun", "bogus"], "--rerun: expected 'spawn' or a rerun+http://HOST:PORT/proxy URL"),
+        (["-o", "x" * 300], "not a usable path: File name too long"),
     ],
 )
 def test_bad_run_options_exit_2_and_leave_no_run_dir(models, tmp_path, capsys, args, expect):
-    src = ["--operator", "expert"] if args[0] in ("--seed", "--reaction-delay") else [
-        "--trace", str(models["zero"])]  # fmt: skip
+    expert = ("--seed", "--reaction-delay", "--noise", "--gain")
+    src = ["--operator", "expert"] if args[0] in expert else ["--trace", str(models["zero"])]
+    if args[0] == "-o":
+        args = ["-o", str(tmp_path / args[1])]
+        expect = f"{tmp_path / ('x' * 300)}: {expect}"
     out = tmp_path / "r"
-    line = _err(capsys, ["run", str(models["rivets"]), *src, *args, "-o", str(out)])
+    line = _err(capsys, ["run", str(models["rivets"]), *src, "-o", str(out), *args])
     assert line == f"error: {expect}" or line.startswith(f"error: {expect}"), line
     assert not out.exists()
+
+
+def test_a_refused_run_leaves_an_earlier_run_directory_as_it_was(models, tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(["run", str(models["rivets"]), "--trace", str(models["zero"]), "--until", "0.2",
+                 "-o", str(out)]) == 0  # fmt: skip
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert {"log.mcap", "log.rrd", "summary.json", "input.csv"} <= set(before)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("# format: csa.trace/1\nt,ax,ay,az\n0,0,nan,0\n")
+    for extra in ([], ["--log-formats", "mcap"], ["--no-logs"]):
+        line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(bad), *extra,
+                             "-o", str(out)])  # fmt: skip
+        assert "column ay" in line
+        assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    capsys.readouterr()
+
+
+def test_watchdog_of_a_live_run_is_checked(models, tmp_path, capsys):
+    for value in ("0", "-1", "nan", "inf", "61"):
+        line = _err(capsys, ["run", str(models["rivets"]), "--device", "udp://127.0.0.1:9",
+                             "--watchdog", value, "-o", str(tmp_path / "r")])  # fmt: skip
+        assert line.startswith("error: --watchdog: expected seconds in (0, 60], got "), line
+    assert not (tmp_path / "r").exists()
 
 
 def test_bad_run_directories_exit_2(models, tmp_path, capsys):
@@ -500,6 +532,40 @@ def test_a_log_that_cannot_be_written_is_one_error_line(
     assert line.startswith(f"error: {out / name}: {prefix}cannot write the log: {reason}"), line
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "crashed" and s["error"] == line.removeprefix("error: ")
+
+
+def test_a_full_disk_under_input_csv_is_one_error_line_and_the_summary_says_so(
+    models, tmp_path, capsys, monkeypatch
+):
+    from csa_cli.devices import trace as T
+
+    class FullDisk:
+        def __init__(self, f):
+            self.f = f
+
+        def write(self, data):
+            raise OSError(28, "No space left on device")
+
+        def flush(self):
+            pass
+
+        def close(self):
+            self.f.close()
+
+    real_init = T.TraceWriter.__init__
+
+    def init(self, *a, **kw):
+        real_init(self, *a, **kw)
+        self._f = FullDisk(self._f)
+
+    monkeypatch.setattr(T.TraceWriter, "__init__", init)
+    out = tmp_path / "r"
+    line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(models["zero"]),
+                         "--until", "2", "--no-logs", "-o", str(out)])  # fmt: skip
+    assert line == f"error: {out / 'input.csv'}: cannot write the file: No space left on device"
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "crashed" and s["error"] == line.removeprefix("error: ")
+    assert sorted(p.name for p in out.iterdir()) == ["summary.json"]
 
 
 def test_logs_inline_where_the_run_may_use_one_cpu(monkeypatch):

@@ -12,7 +12,7 @@ import time
 
 import click
 
-from ..errors import CsaError
+from ..errors import CsaError, one_line
 
 #: Refresh rate of the live bars, Hz (terminal); without a terminal one block per second.
 REFRESH_HZ = 20.0
@@ -55,7 +55,7 @@ class _DeviceGroup(click.Group):
         try:
             super().main(args, prog_name or "csa device", complete_var, False, **extra)
         except CsaError as exc:
-            click.echo(f"error: {exc.format()}", err=True)
+            click.echo(f"error: {one_line(exc.format())}", err=True)
             sys.exit(exc.exit_code)
         except click.exceptions.Abort:
             click.echo("error: interrupted", err=True)

@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 
 from ..core.records import fast_constructor
-from ..errors import FormatError
+from ..errors import CsaError, FormatError
 from ..files.atomic import atomic_path
-from ..files.fields import csv_number
+from ..files.fields import csv_lines, csv_number
 from .base import BUTTONS_MAX, ZERO_AXES, InputSample, InputSource
 
 _, _make_sample = fast_constructor(InputSample)
@@ -168,7 +168,7 @@ def trace_from_log(path: str | os.PathLike, strict: bool = False) -> Trace:
 
 def parse_trace(text: str, src: str, strict: bool = False) -> Trace:
     """Validate trace text (see :func:`read_trace`)."""
-    lines = text.splitlines()
+    lines = csv_lines(text)
     if not lines or lines[0].strip() != MAGIC_LINE:
         got = lines[0].strip()[:60] if lines else "an empty file"
         raise FormatError(src, f"first line must be '{MAGIC_LINE}', got '{got}'", "row 1")
@@ -524,16 +524,26 @@ class TraceWriter:
 
     def flush(self) -> None:
         """Write the pending rows in one system call (whole lines only)."""
-        if self._pending:
-            self._f.write("".join(self._pending).encode())
-            self._pending.clear()
-        self._f.flush()
+        try:
+            if self._pending:
+                self._f.write("".join(self._pending).encode())
+                self._pending.clear()
+            self._f.flush()
+        except OSError as exc:  # a full disk, ...: the path's one error line
+            raise CsaError(
+                str(self.path), f"cannot write the file: {exc.strerror or exc}"
+            ) from None
 
     def close(self) -> None:
-        """Flush and rename onto ``path`` (idempotent)."""
+        """Flush and rename onto ``path`` (idempotent); if the last rows cannot be
+        written, the temporary file is removed and ``path`` left as it was."""
         if not self._closed:
             self._closed = True
-            self.flush()
+            try:
+                self.flush()
+            except BaseException as exc:
+                self._stack.__exit__(type(exc), exc, exc.__traceback__)
+                raise
             self._stack.close()
 
     def discard(self) -> None:

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError
-from .fields import csv_number
+from .fields import csv_lines, csv_number
 
 FORMAT = "csa.demo/1"
 COLUMNS = ("t", "segment", "x", "y", "z", "qx", "qy", "qz", "qw", "u", "v", "force")
@@ -40,7 +40,7 @@ def load_demo(path: str | Path, task) -> dict:
     path = Path(path)
     src = str(path)
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
+        lines = csv_lines(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise FormatError(src, "file not found") from None
     except UnicodeDecodeError:

@@ -28,6 +28,16 @@ def sha256_file(path: str | Path) -> str:
     return h.hexdigest()
 
 
+def csv_lines(text: str) -> list[str]:
+    """The lines of a CSV file's text, split at ``\n``, ``\r\n`` and ``\r`` only
+    (``str.splitlines`` also splits at form feeds, ``\x1c``-``\x1e``, ``\x85`` and
+    U+2028, which would make rows of one line and put row numbers off the file's)."""
+    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+    if lines and lines[-1] == "":
+        lines.pop()
+    return lines
+
+
 def csv_number(text: str) -> float:
     """A CSV cell as a float: ASCII digits in decimal or exponent notation (``nan`` and
     ``inf`` pass, for the caller to refuse). Stricter than ``float()``, which also takes

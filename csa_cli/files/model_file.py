@@ -193,15 +193,33 @@ def load_model(path: str | Path, check_files: bool = True) -> Model:
             raise FormatError(src, "does not match the embedded task's segment", join(f, "name"))
         if check_int(sd["index"], src, join(f, "index")) != i:
             raise FormatError(src, f"expected {i} (the segment's place)", join(f, "index"))
-        check_float(sd["duration"], src, join(f, "duration"), 2.0 / rate, MAX_SEGMENT_S)
+        duration = check_float(sd["duration"], src, join(f, "duration"), 2.0 / rate, MAX_SEGMENT_S)
+        variables = check_list(sd["variables"], src, join(f, "variables"))
+        if variables != list(spec.variables):
+            raise FormatError(
+                src, f"expected the embedded task's {list(spec.variables)}", join(f, "variables")
+            )  # fmt: skip
         dmps = []
         for key in ("forward", "backward"):
+            dd = check_mapping(sd[key], src, join(f, key))
+            for k in ("duration", "alpha", "beta", "a_s"):  # (numpy would take "2.0", true)
+                if k in dd:
+                    check_float(dd[k], src, join(join(f, key), k))
+            for k, shape in (("x0", (None,)), ("goal", (None,)), ("centers", (None,)),
+                             ("widths", (None,)), ("weights", (None, None))):  # fmt: skip
+                if k in dd:
+                    check_array(dd[k], src, join(join(f, key), k), shape)
             try:
-                dmps.append(DMP.from_dict(check_mapping(sd[key], src, join(f, key))))
+                dmps.append(DMP.from_dict(dd))
             except (ValueError, TypeError, KeyError, OverflowError) as exc:
                 raise FormatError(src, f"invalid DMP: {exc}", join(f, key)) from None
             _check_dmp_range(dmps[-1], src, join(f, key), rate)
         fwd, bwd = dmps
+        if not (fwd.duration == bwd.duration == duration):
+            raise FormatError(
+                src, f"{duration:g} s, but the DMPs last {fwd.duration:g} s (forward) and "
+                f"{bwd.duration:g} s (backward)", join(f, "duration"),
+            )  # fmt: skip
         if fwd.n_vars != 3 or bwd.n_vars != 3:
             raise FormatError(src, "expected DMPs of 3 variables", join(f, "forward"))
         ot = oq = None

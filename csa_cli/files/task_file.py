@@ -304,6 +304,7 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
             src, "a surface segment needs the task's 'surface' file", f"segments[{k}].mode"
         )
     _check_continuity(segments, src)
+    check_scenario(name, scenario, names, src)
     return Task(
         name=name,
         path=path.resolve(),
@@ -484,3 +485,80 @@ def _check_continuity(segments, src: str) -> None:
                     f"does not continue from the end of segments[{i - 1}] (uv off by {gap:.3g})",
                     f"segments[{i}].waypoints[0].uv",
                 )
+
+
+def _uv(value, src: str, field: str, shape: tuple) -> np.ndarray:
+    a = check_array(value, src, field, shape)
+    if np.any(a < 0.0) or np.any(a > 1.0):
+        raise FormatError(src, "expected surface coordinates in [0, 1]", field)
+    return a
+
+
+def _points(value, src: str, field: str, n: int | None = None) -> np.ndarray:
+    """Points (k, 3) in metres, k >= 1 (k = n when given), within 10 m of the robot."""
+    a = check_array(value, src, field, (n, 3))
+    if len(a) == 0:
+        raise FormatError(src, "expected at least one point", field)
+    if np.abs(a).max() > 10.0:
+        raise FormatError(src, "expected points within 10 m of the robot's base", field)
+    return a
+
+
+def check_scenario(task: str, scn: dict, segment_names: list[str], src: str) -> None:
+    """The scenario of a study task (rivets, polishing, layup): the keys its scorer,
+    its simulated operators and its cell read (docs/run.md), each of the right kind; a
+    task of another name, or one without a scenario, may carry any JSON data there
+    (nothing reads it)."""
+    if not scn:
+        return
+    f = "scenario"
+    if task == "rivets":
+        check_keys(scn, src, f, ("holes",),
+                   ("hole_errors", "holder", "rivet_diameter", "insert_tolerance"))  # fmt: skip
+        holes = _points(scn["holes"], src, join(f, "holes"))
+        n = len(holes)
+        if "hole_errors" in scn:
+            err = check_array(scn["hole_errors"], src, join(f, "hole_errors"), (n, 3))
+            if np.abs(err).max() > 0.1:
+                raise FormatError(src, "expected errors of 0.1 m at most", join(f, "hole_errors"))
+        if "holder" in scn:
+            _points(scn["holder"], src, join(f, "holder"), n)
+        for key in ("rivet_diameter", "insert_tolerance"):
+            if key in scn:
+                check_float(scn[key], src, join(f, key), 0.0, 0.1, lo_open=True)
+    elif task == "polishing":
+        check_keys(scn, src, f, ("marked_region",),
+                   ("work_to_clear_normal", "work_to_clear_marked", "pad_radius"))  # fmt: skip
+        mf = join(f, "marked_region")
+        mark = check_mapping(scn["marked_region"], src, mf)
+        check_keys(mark, src, mf, ("center_uv", "radius_uv"), ())
+        _uv(mark["center_uv"], src, join(mf, "center_uv"), (2,))
+        check_float(mark["radius_uv"], src, join(mf, "radius_uv"), 0.0, 1.0, lo_open=True)
+        for key in ("work_to_clear_normal", "work_to_clear_marked"):
+            if key in scn:
+                check_float(scn[key], src, join(f, key), 0.0, lo_open=True)
+        if "pad_radius" in scn:
+            check_float(scn["pad_radius"], src, join(f, "pad_radius"), 0.0, 0.5, lo_open=True)
+    elif task == "layup":
+        check_keys(scn, src, f, ("layup_area_uv",),
+                   ("roller_width", "min_pressure", "misaligned_segment",
+                    "misalignment_uv"))  # fmt: skip
+        area = _uv(scn["layup_area_uv"], src, join(f, "layup_area_uv"), (2, 2))
+        if not (area[0, 0] < area[1, 0] and area[0, 1] < area[1, 1]):
+            raise FormatError(
+                src, "expected [[u0, v0], [u1, v1]] with u0 < u1 and v0 < v1",
+                join(f, "layup_area_uv"),
+            )  # fmt: skip
+        if "roller_width" in scn:
+            check_float(scn["roller_width"], src, join(f, "roller_width"), 0.0, 1.0, lo_open=True)
+        if "min_pressure" in scn:
+            check_float(scn["min_pressure"], src, join(f, "min_pressure"), 0.0)
+        if "misaligned_segment" in scn:
+            check_str(scn["misaligned_segment"], src, join(f, "misaligned_segment"),
+                      segment_names)  # fmt: skip
+        if "misalignment_uv" in scn:
+            d = check_array(scn["misalignment_uv"], src, join(f, "misalignment_uv"), (2,))
+            if np.abs(d).max() > 1.0:
+                raise FormatError(
+                    src, "expected offsets of 1 at most", join(f, "misalignment_uv")
+                )  # fmt: skip

@@ -65,8 +65,12 @@ def make_report(
     beside ``out_dir`` and renamed onto it, so a failure leaves no partial report.
     """
     out = Path(out_dir)
-    if out.is_symlink():  # the report replaces the directory the link points to
-        out = out.resolve()
+    try:
+        if out.is_symlink():  # the report replaces the directory the link points to
+            out = out.resolve()
+        out.exists()
+    except OSError as exc:  # a name too long for the file system, ...
+        raise CsaError(str(out), f"not a usable path: {exc.strerror}") from None
     _check_out(out)
     _check_distinct(run_dirs)
     runs, pngs = _read_runs(run_dirs, _names(run_dirs), options)

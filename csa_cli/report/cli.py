@@ -65,15 +65,18 @@ def report_cmd(
 ):
     """Tables (Markdown, CSV, LaTeX) and figures from run logs RUN_DIR... (+ NASA-TLX)."""
     from .build import ReportOptions, make_report
-    from .measures import DEFAULT_THRESHOLD_D, MeasureOptions
+    from .measures import DEFAULT_THRESHOLD_D, MIN_FILTER_HZ, MeasureOptions
 
     d = DEFAULT_THRESHOLD_D if threshold_d is None else threshold_d
     if not (0 < d < 1.8):
         raise CsaError("--threshold-d", f"expected a value in (0, 1.8) device units, got {d}")
     if not (0 < v_alpha < float("inf")):
         raise CsaError("--v-alpha", f"expected a positive speed in m/s, got {v_alpha}")
-    if not (0 <= filter_hz < float("inf")):
-        raise CsaError("--filter-hz", f"expected a cut-off >= 0 Hz, got {filter_hz}")
+    if not (filter_hz == 0 or MIN_FILTER_HZ <= filter_hz < float("inf")):
+        raise CsaError(
+            "--filter-hz",
+            f"expected 0 (unfiltered) or a cut-off >= {MIN_FILTER_HZ:g} Hz, got {filter_hz}",
+        )
     opts = ReportOptions(
         MeasureOptions(d, v_alpha, filter_hz), test if paired else None, run_figures
     )

@@ -65,6 +65,11 @@ def input_time_displacement(
     return float(np.sum(tick_durations(t)[active]))
 
 
+#: Hz, the lowest --filter-hz cut-off (a minute's period; lower ones are numerically
+#: singular at 1 kHz and would flatten any task's motion anyway).
+MIN_FILTER_HZ = 0.01
+
+
 def filtered_speed(t: np.ndarray, pos: np.ndarray, cutoff_hz: float) -> np.ndarray:
     """Speed of ``pos`` (n, 3) after a zero-phase Butterworth low-pass, shape (n,).
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import FormatError
-from ..files.fields import csv_number, csv_whole
+from ..files.fields import csv_lines, csv_number, csv_whole
 from ..logs.schema import CONDITIONS
 
 SCALES: tuple[str, ...] = ("mental", "physical", "temporal", "performance", "effort", "frustration")
@@ -81,7 +81,15 @@ def read_tlx(path: str | Path, tasks: set[str] | None = None) -> TlxData:
         raise FormatError(src, "is a directory, expected a CSV file") from None
     except UnicodeDecodeError:
         raise FormatError(src, "not a UTF-8 text file") from None
-    lines = text.splitlines()
+    try:
+        return _read_text(text, src, tasks)
+    except csv.Error as exc:  # a cell beyond the csv module's size limit, a NUL, ...
+        raise FormatError(src, f"not a readable CSV file ({exc})") from None
+
+
+def _read_text(text: str, src: str, tasks: set[str] | None) -> TlxData:
+    """:func:`read_tlx` on the file's text."""
+    lines = csv_lines(text)
     comments = [ln for ln in lines if ln.lstrip().startswith("#")]
     example = any(re.search(r"\bexample\b", c, re.IGNORECASE) for c in comments)
     # the file's line number of each line kept: rows are named by their line in the file
