@@ -272,3 +272,24 @@ def test_surface_file_rejects_non_yaml_and_python_tags(tmp_path):
     p.write_text("{{{")
     with pytest.raises(FormatError, match="not valid YAML"):
         load_surface(p)
+
+
+@pytest.mark.parametrize(
+    "prefix",
+    [b"# caf\xe9 (a Latin-1 comment)\n", b"\xef\xbb\xbf"],
+    ids=["latin-1-comment", "utf-8-bom"],
+)
+def test_obj_files_that_are_not_plain_utf8_still_load(tmp_path, prefix):
+    """An OBJ with a Latin-1 comment was refused as unreadable (trimesh needs
+    charset-normalizer to decode it) and one with a byte-order mark lost its first
+    vertex line (trimesh read the mark as text)."""
+    from csa_cli.files.mesh import load_mesh
+
+    patch = Analytic("cylinder", rotation([0.2, 0.1, 0.3]), np.array([0.3, 0.0, 0.2]), n=10)
+    text = trimesh.Trimesh(patch.vertices, patch.faces, process=False).export(file_type="obj")
+    p = tmp_path / "patch.obj"
+    p.write_bytes(prefix + text.encode())
+    mesh = load_mesh(p)
+    assert mesh.faces.shape == patch.faces.shape
+    np.testing.assert_allclose(np.sort(mesh.vertices, axis=0), np.sort(patch.vertices, axis=0),
+                               atol=1e-6)  # (OBJ keeps 8 digits)  # fmt: skip

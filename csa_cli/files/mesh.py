@@ -5,6 +5,7 @@ trimesh is imported here and only here (it is not needed for ``csa --help``).
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,7 +56,15 @@ def load_mesh(path: str | Path, units: str = "m") -> Mesh:
             src, f"unsupported mesh format '.{ext}' (expected .stl, .obj, .ply, .off, .glb)"
         )
     try:
-        loaded = trimesh.load(str(path), force="mesh", process=False)
+        source = str(path)
+        if ext in ("obj", "off"):
+            head = path.open("rb").read(3)
+            if head == b"\xef\xbb\xbf":  # a UTF-8 byte-order mark: trimesh reads it as text
+                source = io.BytesIO(path.read_bytes()[3:])
+        if isinstance(source, str):
+            loaded = trimesh.load(source, force="mesh", process=False)
+        else:
+            loaded = trimesh.load(source, file_type=ext, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many kinds on bad bytes
         raise FormatError(src, f"not a readable {ext.upper()} mesh ({_short(exc)})") from None
     vertices = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))), dtype=float)
