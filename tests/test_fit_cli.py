@@ -244,6 +244,14 @@ def _mutated(tmp_path, change):
         (lambda d: d.update(degree=[3, 9]), "degree[1]", "<= 5"),
         (lambda d: d["knots_u"].pop(), "knots_u", "expected 20 knots"),
         (lambda d: d["knots_v"].reverse(), "knots_v", "non-decreasing"),
+        (lambda d: d["knots_u"].__setitem__(4, 0.0), "knots_u", "exactly 4 zeros and 4 ones"),
+        (lambda d: d["knots_u"].__setitem__(-5, 1.0), "knots_u", "exactly 4 zeros and 4 ones"),
+        (lambda d: d["knots_u"].__setitem__(5, False), "knots_u", "got a boolean"),
+        (
+            lambda d: d["control_points"][0][0].__setitem__(0, "0.1"),
+            "control_points",
+            "got a string ('0.1') at index [0, 0, 0]",
+        ),
         (
             lambda d: d["control_points"][2][3].__setitem__(1, float("nan")),
             "control_points",

@@ -253,6 +253,11 @@ def test_learn_from_several_demonstrations(tmp_path):
         ("# format: csa.demo/1\nt,segment,x,y,z\n0,nope,0,0,0\n", "line 3, column segment"),
         ("# format: csa.demo/1\nt,segment,x,y,z\n0,approach,0,0,nan\n", "line 3, column z"),
         ("# format: csa.demo/1\nt,segment,x,y,z,colour\n", "line 2"),
+        ("# format: csa.demo/1\nt,segment,x,y,z,x\n", "line 2: column(s) given twice: x"),
+        (
+            "# format: csa.demo/1\nt,segment,x,y,z,u\n0,approach,0.4,0,0.35,abc\n",
+            "line 3, column u: not a number: 'abc'",
+        ),
         (
             "# format: csa.demo/1\nt,segment,x,y,z\n0,approach,0.4,0,0.35\n1,approach,0.4,0,0.3\n",
             "segment 'approach' has 2 samples, expected >= 3",

@@ -61,6 +61,9 @@ def load_demo(path: str | Path, task) -> dict:
                 src, f"unknown column '{col}' (expected {', '.join(COLUMNS)})",
                 f"line {header_line}",
             )  # fmt: skip
+    twice = sorted({c for c in header if header.count(c) > 1})
+    if twice:
+        raise FormatError(src, f"column(s) given twice: {', '.join(twice)}", f"line {header_line}")
     idx = {c: header.index(c) for c in header}
     modes = {s.name: s.mode for s in task.segments}
     order = [s.name for s in task.segments]
@@ -82,6 +85,9 @@ def load_demo(path: str | Path, task) -> dict:
             if name in seen:
                 raise FormatError(src, f"segment '{name}' appears twice", f"line {line_no}")
             seen.append(name)
+        for col in header:  # a cell the row does not need may be empty, not anything else
+            if col != "segment" and cells[idx[col]]:
+                _num(cells, idx, col, src, line_no)
         t = _num(cells, idx, "t", src, line_no)
         if t <= last_t:
             raise FormatError(src, f"times must increase ({t:g} after {last_t:g})",

@@ -113,6 +113,12 @@ def _check_knots(t: np.ndarray, k: int, n: int, src: str, field: str) -> None:
             src, f"expected a clamped knot vector on [0, 1] ({k + 1} zeros, {k + 1} ones)", field
         )
     inner = t[k + 1 : -(k + 1)]
+    if len(inner) and not (inner[0] > 0.0 and inner[-1] < 1.0):
+        # (a zero or one more would make basis functions of zero support)
+        raise FormatError(
+            src, f"expected exactly {k + 1} zeros and {k + 1} ones (interior knots in (0, 1))",
+            field,
+        )  # fmt: skip
     if len(inner):
         _, counts = np.unique(inner, return_counts=True)
         if counts.max() > k:

@@ -225,7 +225,7 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
         wp = check_mapping(doc["workpiece"], src, "workpiece")
         check_keys(wp, src, "workpiece", (), ("mesh", "position", "orientation"))
         if "position" in wp:
-            position = check_array(wp["position"], src, "workpiece.position", (3,))
+            position = _position(wp["position"], src, "workpiece.position")
         if "orientation" in wp:
             orientation = _quat(wp["orientation"], src, "workpiece.orientation")
         if "mesh" in wp:
@@ -240,7 +240,7 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
         check_keys(td, src, "tool", ("name",), ("tcp",))
         tool = check_str(td["name"], src, "tool.name", TOOLS)
         if "tcp" in td:
-            tcp = check_array(td["tcp"], src, "tool.tcp", (3,))
+            tcp = _position(td["tcp"], src, "tool.tcp")
 
     input_rotation = np.eye(3)
     if "input" in doc:
@@ -249,7 +249,11 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
         if "rotation" in ind:
             input_rotation = check_array(ind["rotation"], src, "input.rotation", (3, 3))
             r = input_rotation
-            if not np.allclose(r.T @ r, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
+            if (
+                np.abs(r).max() > 1.0 + 1e-6
+                or not np.allclose(r.T @ r, np.eye(3), atol=1e-6)
+                or np.linalg.det(r) < 0
+            ):
                 raise FormatError(
                     src, "expected a proper rotation matrix (orthonormal, det +1)",
                     "input.rotation",
@@ -327,8 +331,24 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
     )
 
 
+#: m, how far from the robot's base a position in a task may be (the Panda reaches 0.86).
+MAX_POSITION_M = 10.0
+
+
+def _position(value, src, fld) -> np.ndarray:
+    a = check_array(value, src, fld, (3,))
+    if np.abs(a).max() > MAX_POSITION_M:
+        raise FormatError(
+            src, f"expected a position within {MAX_POSITION_M:g} m of the robot's base, "
+            f"got {a.tolist()}", fld,
+        )  # fmt: skip
+    return a
+
+
 def _quat(value, src, fld) -> np.ndarray:
     q = check_array(value, src, fld, (4,))
+    if np.abs(q).max() > 2.0:  # (not near unit; and its norm could overflow)
+        raise FormatError(src, f"expected a unit quaternion [x, y, z, w], got {q.tolist()}", fld)
     n = float(np.linalg.norm(q))
     if n < 1e-9:
         raise FormatError(src, "quaternion of zero norm (expected [x, y, z, w], unit)", fld)
@@ -353,7 +373,7 @@ def _segment(sd, src: str, fld: str, prev_q: np.ndarray) -> Segment:
         check_mapping(wd, src, wf)
         if mode == "free":
             check_keys(wd, src, wf, ("t", "position"), ("orientation",))
-            vals.append(check_array(wd["position"], src, join(wf, "position"), (3,)))
+            vals.append(_position(wd["position"], src, join(wf, "position")))
             if "orientation" in wd:
                 prev_q = _quat(wd["orientation"], src, join(wf, "orientation"))
             quats.append(prev_q)
