@@ -255,6 +255,15 @@ def test_learn_from_several_demonstrations(tmp_path):
         ("# format: csa.demo/1\nt,segment,x,y,z,colour\n", "line 2"),
         ("# format: csa.demo/1\nt,segment,x,y,z,x\n", "line 2: column(s) given twice: x"),
         (
+            "# format: csa.demo/1\nt,segment,x,y,z\n0,approach,0.4,0,0.35\n0.0001,approach,0.4,0,"
+            "0.34\n0.0002,approach,0.4,0,0.33\n",
+            "segment 'approach' lasts 0.0002 s: expected 0.002",
+        ),
+        (
+            "# format: csa.demo/1\nt,segment,x,y,z\n0,approach,40,0,0.35\n",
+            "line 3, column x: expected a position within 10 m",
+        ),
+        (
             "# format: csa.demo/1\nt,segment,x,y,z,u\n0,approach,0.4,0,0.35,abc\n",
             "line 3, column u: not a number: 'abc'",
         ),

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..errors import FormatError
 from .fields import csv_lines, csv_number
+from .task_file import MAX_POSITION_M, MAX_SEGMENT_S
 
 FORMAT = "csa.demo/1"
 COLUMNS = ("t", "segment", "x", "y", "z", "qx", "qy", "qz", "qw", "u", "v", "force")
@@ -95,6 +96,12 @@ def load_demo(path: str | Path, task) -> dict:
         last_t = t
         if modes[name] == "free":
             y = [_num(cells, idx, c, src, line_no) for c in ("x", "y", "z")]
+            for c, val in zip(("x", "y", "z"), y, strict=True):
+                if abs(val) > MAX_POSITION_M:
+                    raise FormatError(
+                        src, f"expected a position within {MAX_POSITION_M:g} m of the "
+                        f"robot's base, got {val:g}", f"line {line_no}, column {c}",
+                    )  # fmt: skip
             q = None
             if all(c in idx and cells[idx[c]] for c in ("qx", "qy", "qz", "qw")):
                 q = [_num(cells, idx, c, src, line_no) for c in ("qx", "qy", "qz", "qw")]
@@ -119,6 +126,13 @@ def load_demo(path: str | Path, task) -> dict:
         if len(r) < 3:  # (a DMP is fitted to its samples: three at least)
             raise FormatError(src, f"segment '{name}' has {len(r)} samples, expected >= 3")
         t = np.array([x[0] for x in r])
+        span = float(t[-1] - t[0])
+        lo = 2.0 / task.control_rate
+        if not lo <= span <= MAX_SEGMENT_S:  # (as a task's segment)
+            raise FormatError(
+                src, f"segment '{name}' lasts {span:g} s: expected {lo:g} to "
+                f"{MAX_SEGMENT_S:g} s (2 control periods to an hour)",
+            )  # fmt: skip
         qs = [x[2] for x in r]
         q = np.array(qs) if all(v is not None for v in qs) else None
         out[name] = Reference(t - t[0], np.array([x[1] for x in r]), q)
