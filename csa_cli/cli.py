@@ -310,6 +310,7 @@ def run_cmd(
     from .operators.expert import ExpertConfig
     from .run import RunOptions, run_task
 
+    _refuse_options_that_do_not_apply(operator, device)
     formats = _log_formats(log_formats, no_logs)
     opts = RunOptions(
         condition=condition, trace=trace, operator=operator,
@@ -340,6 +341,30 @@ def run_cmd(
         f"  quality: {verdict} " + (json.dumps({k: v for k, v in q.items() if k != 'passed'})
                                      if q else "")
     )  # fmt: skip
+
+
+#: ``csa run`` options that only one input source reads: (parameter, option, source)
+_SOURCE_OPTIONS = (
+    ("seed", "--seed", "operator"), ("reaction_delay", "--reaction-delay", "operator"),
+    ("noise", "--noise", "operator"), ("gain", "--gain", "operator"),
+    ("profile", "--profile", "device"), ("watchdog", "--watchdog", "device"),
+    ("deadman", "--deadman", "device"),
+)  # fmt: skip
+
+
+def _refuse_options_that_do_not_apply(operator, device) -> None:
+    """An option given on the command line that the run's input source never reads
+    (``--seed`` with a recorded trace, ``--watchdog`` without a device) is a mistake
+    about what the run does: refused rather than ignored."""
+    ctx = click.get_current_context()
+    for param, option, needs in _SOURCE_OPTIONS:
+        if ctx.get_parameter_source(param) is not click.core.ParameterSource.COMMANDLINE:
+            continue
+        if needs == "operator" and operator is None:
+            raise CsaError(option, "applies to --operator expert only (a trace or a device "
+                           "is replayed as it came)")  # fmt: skip
+        if needs == "device" and device is None:
+            raise CsaError(option, "applies to a live --device only")
 
 
 def _summary_json(summary: dict) -> str:

@@ -247,6 +247,24 @@ def test_a_refused_run_leaves_an_earlier_run_directory_as_it_was(models, tmp_pat
     capsys.readouterr()
 
 
+@pytest.mark.parametrize(
+    "args, expect",
+    [
+        (["--seed", "3"], "--seed: applies to --operator expert only"),
+        (["--noise", "0.1"], "--noise: applies to --operator expert only"),
+        (["--watchdog", "0.2"], "--watchdog: applies to a live --device only"),
+        (["--deadman"], "--deadman: applies to a live --device only"),
+        (["--profile", "devices/udp.yaml"], "--profile: applies to a live --device only"),
+    ],
+)
+def test_options_the_input_source_never_reads_are_refused(models, tmp_path, capsys, args,
+                                                          expect):  # fmt: skip
+    line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(models["zero"]), *args,
+                         "-o", str(tmp_path / "r")])  # fmt: skip
+    assert line.startswith(f"error: {expect}"), line
+    assert not (tmp_path / "r").exists()
+
+
 def test_watchdog_of_a_live_run_is_checked(models, tmp_path, capsys):
     for value in ("0", "-1", "nan", "inf", "61"):
         line = _err(capsys, ["run", str(models["rivets"]), "--device", "udp://127.0.0.1:9",
