@@ -22,11 +22,12 @@ MAX_SMOOTHING = 1e9
 
 def _pair(value: str, option: str, lo: int, hi: int) -> tuple[int, int]:
     """Parse ``N`` or ``NxM`` into two ints in [lo, hi]."""
-    parts = [p.strip() for p in value.lower().split("x")]
-    # ASCII digits only: int() would also take '1_6' and non-ASCII digits
-    if not all(p.isascii() and p.isdigit() for p in parts):
-        raise CsaError(option, f"expected N or NxM with whole numbers, got '{value}'")
-    nums = [int(p) for p in parts]
+    from .files.fields import csv_whole  # (ASCII digits: int() also takes '1_6')
+
+    try:
+        nums = [csv_whole(p) for p in value.lower().split("x")]
+    except ValueError:
+        raise CsaError(option, f"expected N or NxM with whole numbers, got '{value}'") from None
     if len(nums) == 1:
         nums = nums * 2
     if len(nums) != 2:

@@ -40,3 +40,8 @@ PANDA_CONTROL_PERIOD = 1e-3  # s
 DEFAULT_FORCE_CAP = 40.0
 #: Default margin kept from the (u, v) domain edge by surface corrections (paper: 2 %).
 DEFAULT_EDGE_MARGIN = 0.02
+
+# --- live input -----------------------------------------------------------------------
+#: s, the longest stale-input timeout of a live device (``csa run --watchdog``, ``csa
+#: device check --timeout``).
+MAX_WATCHDOG_S = 60.0

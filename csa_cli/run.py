@@ -28,9 +28,10 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .constants import MAX_WATCHDOG_S
 from .core import executor as E
 from .errors import CsaError, ExecutionError
-from .files.atomic import write_text
+from .files.atomic import exists, os_reason, write_text
 from .files.model_file import load_model
 from .learn import model_surface
 from .operators.expert import ExpertConfig, ExpertOperator, Observation
@@ -272,11 +273,7 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
     if not str(out_dir).strip():
         raise CsaError("-o", "expected a run directory, got an empty path")
     out = Path(out_dir)
-    try:
-        exists = out.exists()
-    except OSError as exc:  # a name too long for the file system, ...
-        raise CsaError(str(out), f"not a usable path: {exc.strerror}") from None
-    if exists and not out.is_dir():
+    if exists(out) and not out.is_dir():
         raise CsaError(str(out), "exists and is not a directory (a run directory is made here)")
     for name in _run_files(opts.formats):
         if (out / name).is_dir():  # (the record could not be renamed onto it at the end)
@@ -328,8 +325,6 @@ MAX_REACTION_DELAY_S = 10.0
 #: --gain of the simulated expert; beyond, its input is only ever clipped to the limits.
 MAX_NOISE = 1.0
 MAX_GAIN = 100.0
-#: s, the longest --watchdog of a live device (as ``csa device check --timeout``).
-MAX_WATCHDOG_S = 60.0
 
 
 def _make_run_dir(out: Path) -> Path | None:
@@ -338,9 +333,7 @@ def _make_run_dir(out: Path) -> Path | None:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise CsaError(
-            str(out), f"cannot make the run directory: {exc.strerror or type(exc).__name__}"
-        ) from None
+        raise CsaError(str(out), f"cannot make the run directory: {os_reason(exc)}") from None
     return None if existed else out
 
 

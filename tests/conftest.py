@@ -10,6 +10,22 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+class FullDisk:
+    """Wraps an open file so that its writes fail as on a full disk (ENOSPC)."""
+
+    def __init__(self, f):
+        self._f = f
+
+    def write(self, data):
+        raise OSError(28, "No space left on device")
+
+    def flush(self):
+        pass
+
+    def close(self):
+        self._f.close()
+
+
 def grid_faces(nu: int, nv: int) -> np.ndarray:
     idx = np.arange(nu * nv).reshape(nu, nv)
     a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()

@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import FullDisk
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -329,29 +330,13 @@ def test_a_unicode_digit_in_buttons_is_a_format_error_naming_its_cell():
         parse_trace(text, "x.csv")
 
 
-class _FullDisk:
-    """A file whose writes fail as on a full disk."""
-
-    def __init__(self, f):
-        self._f = f
-
-    def write(self, data):
-        raise OSError(28, "No space left on device")
-
-    def flush(self):
-        pass
-
-    def close(self):
-        self._f.close()
-
-
 def test_a_trace_that_cannot_be_written_is_one_error_and_leaves_nothing(tmp_path):
     from csa_cli.devices.trace import TraceWriter
     from csa_cli.errors import CsaError
 
     out = tmp_path / "input.csv"
     w = TraceWriter(out, flush_every=2)
-    w._f = _FullDisk(w._f)
+    w._f = FullDisk(w._f)
     w.write(0.0, (0.0, 0.0, 0.0))
     with pytest.raises(CsaError) as exc:
         w.write(0.001, (0.0, 0.0, 0.0))

@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, FullDisk
 
 from csa_cli.cli import main
 from csa_cli.constants import (
@@ -556,19 +556,6 @@ def test_a_full_disk_under_input_csv_is_one_error_line_and_the_summary_says_so(
     models, tmp_path, capsys, monkeypatch
 ):
     from csa_cli.devices import trace as T
-
-    class FullDisk:
-        def __init__(self, f):
-            self.f = f
-
-        def write(self, data):
-            raise OSError(28, "No space left on device")
-
-        def flush(self):
-            pass
-
-        def close(self):
-            self.f.close()
 
     real_init = T.TraceWriter.__init__
 

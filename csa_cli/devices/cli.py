@@ -88,12 +88,13 @@ def device():
 def check_cmd(spec, profile, seconds, rate, timeout, as_json):
     """Show DEVICE's axes as live bars (udp://HOST:PORT, gamepad[:N], spacemouse[:N],
     trace:FILE, sine)."""
+    from ..constants import MAX_WATCHDOG_S
     from .realtime import Pacer
     from .registry import open_device
 
     _positive(seconds, "--seconds", 1e6)
     _positive(rate, "--rate", 10000.0)
-    _positive(timeout, "--timeout", 60.0)
+    _positive(timeout, "--timeout", MAX_WATCHDOG_S)
     tty = sys.stdout.isatty() and not as_json
     src = open_device(spec, profile, timeout=timeout)
     lo, hi = [math.inf] * 3, [-math.inf] * 3

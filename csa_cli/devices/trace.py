@@ -21,8 +21,8 @@ import numpy as np
 
 from ..core.records import fast_constructor
 from ..errors import CsaError, FormatError
-from ..files.atomic import atomic_path
-from ..files.fields import csv_lines, csv_number
+from ..files.atomic import atomic_path, os_reason
+from ..files.fields import csv_lines, csv_number, csv_whole
 from .base import BUTTONS_MAX, ZERO_AXES, InputSample, InputSource
 
 _, _make_sample = fast_constructor(InputSample)
@@ -368,14 +368,14 @@ def _number(cell: str, src: str, row: int, col: str) -> float:
 
 
 def _buttons(cell: str, src: str, row: int) -> int:
-    s = cell.strip()
-    if not (s.isascii() and s.isdigit()):  # ('²'.isdigit() is true; int() refuses it)
+    try:
+        v = csv_whole(cell)
+    except ValueError:
         raise FormatError(
             src,
-            f"expected a non-negative whole number (bitmask), got '{s[:40]}'",
+            f"expected a non-negative whole number (bitmask), got '{cell.strip()[:40]}'",
             f"row {row}, column buttons",
-        )
-    v = int(s)
+        ) from None
     if v > BUTTONS_MAX:
         raise FormatError(
             src, f"bitmask must fit in 32 bits, got {v}", f"row {row}, column buttons"
@@ -530,9 +530,7 @@ class TraceWriter:
                 self._pending.clear()
             self._f.flush()
         except OSError as exc:  # a full disk, ...: the path's one error line
-            raise CsaError(
-                str(self.path), f"cannot write the file: {exc.strerror or exc}"
-            ) from None
+            raise CsaError(str(self.path), f"cannot write the file: {os_reason(exc)}") from None
 
     def close(self) -> None:
         """Flush and rename onto ``path`` (idempotent); if the last rows cannot be

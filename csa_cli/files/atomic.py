@@ -38,12 +38,12 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         ) from None
     except OSError as exc:
         raise CsaError(
-            str(path), f"cannot make its directory {path.parent}: {_reason(exc)}"
+            str(path), f"cannot make its directory {path.parent}: {os_reason(exc)}"
         ) from None
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     except OSError as exc:
-        raise CsaError(str(path), f"cannot write the file: {_reason(exc)}") from None
+        raise CsaError(str(path), f"cannot write the file: {os_reason(exc)}") from None
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -54,13 +54,23 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         with contextlib.suppress(OSError):
             tmp_path.unlink()
         if isinstance(exc, OSError):  # the temporary file or the rename: full disk, ...
-            raise CsaError(str(path), f"cannot write the file: {_reason(exc)}") from None
+            raise CsaError(str(path), f"cannot write the file: {os_reason(exc)}") from None
         raise
 
 
-def _reason(exc: OSError) -> str:
-    """An OSError in a few words: its strerror (``Read-only file system``)."""
-    return exc.strerror or f"{type(exc).__name__}: {exc}"
+def os_reason(exc: OSError) -> str:
+    """An OSError in a few words: its strerror (``Read-only file system``), else its
+    type's name."""
+    return exc.strerror or type(exc).__name__
+
+
+def exists(path: Path) -> bool:
+    """``path.exists()``, with a path the file system cannot take (a name too long) as a
+    :class:`~csa_cli.errors.CsaError` naming it rather than an OSError."""
+    try:
+        return path.exists()
+    except OSError as exc:
+        raise CsaError(str(path), f"not a usable path: {exc.strerror}") from None
 
 
 def write_text(path: str | os.PathLike, text: str) -> None:

@@ -86,16 +86,17 @@ def load_demo(path: str | Path, task) -> dict:
             if name in seen:
                 raise FormatError(src, f"segment '{name}' appears twice", f"line {line_no}")
             seen.append(name)
-        for col in header:  # a cell the row does not need may be empty, not anything else
-            if col != "segment" and cells[idx[col]]:
-                _num(cells, idx, col, src, line_no)
-        t = _num(cells, idx, "t", src, line_no)
+        # every number of the row, read once: a cell the row does not need may be empty,
+        # not anything else
+        nums = {c: _num(cells, idx, c, src, line_no) for c in header
+                if c != "segment" and cells[idx[c]]}  # fmt: skip
+        t = _need(nums, "t", src, line_no)
         if t <= last_t:
             raise FormatError(src, f"times must increase ({t:g} after {last_t:g})",
                               f"line {line_no}, column t")  # fmt: skip
         last_t = t
         if modes[name] == "free":
-            y = [_num(cells, idx, c, src, line_no) for c in ("x", "y", "z")]
+            y = [_need(nums, c, src, line_no) for c in ("x", "y", "z")]
             for c, val in zip(("x", "y", "z"), y, strict=True):
                 if abs(val) > MAX_POSITION_M:
                     raise FormatError(
@@ -103,14 +104,14 @@ def load_demo(path: str | Path, task) -> dict:
                         f"robot's base, got {val:g}", f"line {line_no}, column {c}",
                     )  # fmt: skip
             q = None
-            if all(c in idx and cells[idx[c]] for c in ("qx", "qy", "qz", "qw")):
-                q = [_num(cells, idx, c, src, line_no) for c in ("qx", "qy", "qz", "qw")]
+            if all(c in nums for c in ("qx", "qy", "qz", "qw")):
+                q = [nums[c] for c in ("qx", "qy", "qz", "qw")]
                 n = math.sqrt(sum(c * c for c in q))
                 if n < 1e-9:
                     raise FormatError(src, "quaternion of zero norm", f"line {line_no}, column qx")
                 q = [c / n for c in q]
         else:
-            y = [_num(cells, idx, c, src, line_no) for c in ("u", "v", "force")]
+            y = [_need(nums, c, src, line_no) for c in ("u", "v", "force")]
             for c, val in zip(("u", "v"), y[:2], strict=True):
                 if not 0.0 <= val <= 1.0:
                     raise FormatError(src, f"expected a value in [0, 1], got {val:g}",
@@ -139,6 +140,13 @@ def load_demo(path: str | Path, task) -> dict:
     if seen != order:
         raise FormatError(src, f"segments must follow the task's order ({', '.join(order)})")
     return out
+
+
+def _need(nums: dict, col: str, src: str, line_no: int) -> float:
+    """The row's number in ``col``, which the row needs (``nums``: its non-empty cells)."""
+    if col not in nums:
+        raise FormatError(src, "missing value", f"line {line_no}, column {col}")
+    return nums[col]
 
 
 def _num(cells, idx, col: str, src: str, line_no: int) -> float:

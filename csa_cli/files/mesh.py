@@ -56,15 +56,13 @@ def load_mesh(path: str | Path, units: str = "m") -> Mesh:
             src, f"unsupported mesh format '.{ext}' (expected .stl, .obj, .ply, .off, .glb)"
         )
     try:
-        source = str(path)
+        source, kind = str(path), {}
         if ext in ("obj", "off"):
-            head = path.open("rb").read(3)
-            if head == b"\xef\xbb\xbf":  # a UTF-8 byte-order mark: trimesh reads it as text
-                source = io.BytesIO(path.read_bytes()[3:])
-        if isinstance(source, str):
-            loaded = trimesh.load(source, force="mesh", process=False)
-        else:
-            loaded = trimesh.load(source, file_type=ext, force="mesh", process=False)
+            with path.open("rb") as f:
+                bom = f.read(3) == b"\xef\xbb\xbf"
+            if bom:  # a UTF-8 byte-order mark: trimesh would read it as text
+                source, kind = io.BytesIO(path.read_bytes()[3:]), {"file_type": ext}
+        loaded = trimesh.load(source, force="mesh", process=False, **kind)
     except Exception as exc:  # trimesh raises many kinds on bad bytes
         raise FormatError(src, f"not a readable {ext.upper()} mesh ({_short(exc)})") from None
     vertices = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))), dtype=float)

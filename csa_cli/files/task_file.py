@@ -519,8 +519,10 @@ def _points(value, src: str, field: str, n: int | None = None) -> np.ndarray:
     a = check_array(value, src, field, (n, 3))
     if len(a) == 0:
         raise FormatError(src, "expected at least one point", field)
-    if np.abs(a).max() > 10.0:
-        raise FormatError(src, "expected points within 10 m of the robot's base", field)
+    if np.abs(a).max() > MAX_POSITION_M:
+        raise FormatError(
+            src, f"expected points within {MAX_POSITION_M:g} m of the robot's base", field
+        )  # fmt: skip
     return a
 
 

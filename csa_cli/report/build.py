@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import CsaError
-from ..files.atomic import current_umask
+from ..files.atomic import current_umask, exists, os_reason
 from .measures import MeasureOptions
 from .runs import RunMeasures, read_run, run_measures
 from .tables import (
@@ -65,12 +65,9 @@ def make_report(
     beside ``out_dir`` and renamed onto it, so a failure leaves no partial report.
     """
     out = Path(out_dir)
-    try:
-        if out.is_symlink():  # the report replaces the directory the link points to
-            out = out.resolve()
-        out.exists()
-    except OSError as exc:  # a name too long for the file system, ...
-        raise CsaError(str(out), f"not a usable path: {exc.strerror}") from None
+    exists(out)  # (a name too long for the file system: one error line)
+    if out.is_symlink():  # the report replaces the directory the link points to
+        out = out.resolve()
     _check_out(out)
     _check_distinct(run_dirs)
     runs, pngs = _read_runs(run_dirs, _names(run_dirs), options)
@@ -108,21 +105,17 @@ def make_report(
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
         os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp's is 0700; a directory's usual mode
     except OSError as exc:
-        raise CsaError(str(out), f"cannot write the report here: {_os_reason(exc)}") from None
+        raise CsaError(str(out), f"cannot write the report here: {os_reason(exc)}") from None
     try:
         files = _write(tmp, runs, pngs, table, ttable, tlx, tests, warnings, options)
         _swap(tmp, out)
     except OSError as exc:
         shutil.rmtree(tmp, ignore_errors=True)
-        raise CsaError(str(out), f"cannot write the report: {_os_reason(exc)}") from None
+        raise CsaError(str(out), f"cannot write the report: {os_reason(exc)}") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return ReportResult(out, len(runs), len(incomplete), warnings, files)
-
-
-def _os_reason(exc: OSError) -> str:
-    return exc.strerror or type(exc).__name__
 
 
 def _names(run_dirs) -> list[str]:
