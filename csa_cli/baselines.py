@@ -496,7 +496,7 @@ class BaselineRun:
         self.t_list: list[float] = []
         self.hand_list: list[tuple] = []
         writer = None
-        outcome = R.Outcome()
+        outcome = self.outcome = R.Outcome()
         t_wall = time.perf_counter()
         try:
             with outcome:
@@ -553,7 +553,10 @@ class BaselineRun:
         nan3, nan7 = np.full(3, np.nan), np.full(7, np.nan)
         k = 0
         progress = self.progress_line = R.Progress(t_max - 10.0) if self.opts.progress else None
+        self.outcome.stop_at_tick()  # Ctrl-C: the loop stops between two ticks
         while True:
+            if self.outcome.interrupt_requested:
+                raise KeyboardInterrupt
             t = k * dt
             stop = self._stop(t, source, t_max)
             if stop is not None:
@@ -621,7 +624,10 @@ class BaselineRun:
         uv_last = (0.5, 0.5)
         k = 0
         progress = self.progress_line = R.Progress(t_max - 10.0) if self.opts.progress else None
+        self.outcome.stop_at_tick()  # Ctrl-C: the loop stops between two ticks
         while True:
+            if self.outcome.interrupt_requested:
+                raise KeyboardInterrupt
             t = k * dt
             stop = self._stop(t, source, t_max)
             if stop is not None:

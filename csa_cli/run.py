@@ -20,7 +20,9 @@ import json
 import math
 import os
 import platform
+import signal
 import sys
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -513,7 +515,10 @@ class CorrectiveRun:
                 if logger is not None:  # the writer has opened the logs: the loop starts
                     logger.wait_ready()
                 t_wall = time.perf_counter()  # the loop's wall time from here
+                outcome.stop_at_tick()  # Ctrl-C: the loop stops between two ticks
                 while not ex.done:
+                    if outcome.interrupt_requested:
+                        raise KeyboardInterrupt
                     t = k * dt
                     if t > t_max:
                         outcome.status = "timeout"
@@ -689,12 +694,39 @@ class Outcome:
         self.status = "completed"
         self.error: str | None = None
         self._held: BaseException | None = None
+        #: Ctrl-C came while the loop ran (see :meth:`stop_at_tick`): the loop stops at
+        #: its next tick's start
+        self.interrupt_requested = False
+        self._sigint = None  # the SIGINT handler stop_at_tick replaced
 
     def __enter__(self) -> Outcome:
         return self
 
+    def stop_at_tick(self) -> None:
+        """From here until the ``with`` block ends, a first Ctrl-C only sets
+        :attr:`interrupt_requested`; the loop checks it at the top of each tick and
+        raises ``KeyboardInterrupt`` there, so the logs, ``input.csv`` and the summary all
+        end on the same whole tick. A second Ctrl-C interrupts at once (a tick that
+        hangs). Only in the main thread, and only over Python's own Ctrl-C handler (a
+        caller's handler, or SIGINT ignored, is left as it is)."""
+        if threading.current_thread() is not threading.main_thread():
+            return
+        if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+            return
+        self._sigint = signal.signal(signal.SIGINT, self._on_sigint)
+
+    def _on_sigint(self, signum, frame) -> None:
+        if self.interrupt_requested:
+            raise KeyboardInterrupt
+        self.interrupt_requested = True
+
     def __exit__(self, exc_type, exc, tb) -> bool:
+        if self._sigint is not None:
+            signal.signal(signal.SIGINT, self._sigint)
+            self._sigint = None
         if exc_type is None:
+            if self.interrupt_requested:  # Ctrl-C during the last tick: it was whole
+                self.status, self._held = "interrupted", KeyboardInterrupt()
             return False
         if issubclass(exc_type, KeyboardInterrupt):
             self.status, self._held = "interrupted", exc

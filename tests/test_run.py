@@ -10,6 +10,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -490,13 +491,98 @@ def test_ctrl_c_still_writes_a_readable_record(models, tmp_path, background):
     assert (tmp_path / "int" / "input.csv").exists()
 
 
+def test_ctrl_c_in_the_loop_waits_for_the_tick_a_second_interrupts_at_once():
+    import signal
+
+    from csa_cli import run as R
+
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        outcome = R.Outcome()
+        with outcome:
+            outcome.stop_at_tick()
+            os.kill(os.getpid(), signal.SIGINT)  # first: noted, the tick goes on
+            assert outcome.interrupt_requested
+            with pytest.raises(KeyboardInterrupt):
+                os.kill(os.getpid(), signal.SIGINT)  # second: at once
+                time.sleep(1.0)  # (the handler runs before this returns)
+        # Python's own handler is back once the loop's block ends
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        # Ctrl-C during the last tick: the run is whole, and still interrupted
+        outcome = R.Outcome()
+        with outcome:
+            outcome.stop_at_tick()
+            os.kill(os.getpid(), signal.SIGINT)
+        assert outcome.status == "interrupted"
+        with pytest.raises(KeyboardInterrupt):
+            outcome.reraise({})
+        # a caller's own SIGINT handler is left alone
+        seen = []
+        signal.signal(signal.SIGINT, lambda *a: seen.append(1))
+        outcome = R.Outcome()
+        with outcome:
+            outcome.stop_at_tick()
+            os.kill(os.getpid(), signal.SIGINT)
+        assert seen == [1] and not outcome.interrupt_requested
+        assert outcome.status == "completed"
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("condition", ["corrective", "divisible", "manual"])
+def test_sigint_mid_tick_ends_logs_input_and_summary_on_the_same_tick(models, tmp_path, condition):
+    """A real SIGINT arriving inside a tick (from the input read, after the tick's input
+    row is written): the tick finishes, the next one does not start, and log.mcap,
+    input.csv and summary.json all hold the same ticks."""
+    import signal
+
+    from csa_cli import baselines as B
+    from csa_cli import run as R
+    from csa_cli.devices.trace import read_trace
+
+    base = R.CorrectiveRun if condition == "corrective" else B.BaselineRun
+
+    class Signalling(base):
+        def _source(self, cell=None):
+            src = super()._source(cell) if condition == "corrective" else super()._source()
+            read = src.read
+
+            def read_then_signal(t):
+                sample = read(t)
+                if abs(t - 0.5) < 1e-9:
+                    os.kill(os.getpid(), signal.SIGINT)
+                return sample
+
+            src.read = read_then_signal
+            return src
+
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        out = tmp_path / "sig"
+        model = load_model(models["rivets"])
+        if condition == "corrective":
+            loop = Signalling(model, out, RunOptions(trace=str(models["zero"])))
+        else:
+            loop = Signalling(model, out, RunOptions(condition=condition, operator="expert"))
+        with pytest.raises(KeyboardInterrupt):
+            loop.execute()
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, before)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "interrupted" and s["ticks"] == 501  # t = 0 .. 0.5 s, whole
+    data = read_run(out)
+    assert data.complete and data.n_ticks == s["ticks"]
+    assert len(read_trace(out / "input.csv").t) == s["ticks"]
+
+
 @pytest.mark.slow
 def test_sigint_to_a_real_run_closes_the_logs_with_the_summary(models, tmp_path):
     """A terminal's Ctrl-C: SIGINT to the run's process group, as a terminal sends it to
     its foreground group (the log writer runs in a session of its own and only stops
     when the run closes the logs)."""
     import signal
-    import time
 
     out = tmp_path / "sigint"
     proc = subprocess.Popen(
