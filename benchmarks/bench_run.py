@@ -20,7 +20,10 @@ logs as ``csa run`` writes them there (``--log-writer auto``: inline, in the run
 process, since it may use one CPU only), and with a writer process sharing that core
 (``--log-writer process``, the child inherits the affinity), for comparison. The whole
 ``run_task`` call there (set-up, loop, the logs finished) is printed beside the loop's
-real-time factor.
+real-time factor. Last, the ceiling of the executor's share: the same run on one core,
+no logs, with the executor's ticks replayed from a list of its recorded commands (the
+physics follow the same path bit for bit, so the scores are the same): what the loop
+would reach if the executor cost nothing, e.g. compiled like the controller.
 """
 
 from __future__ import annotations
@@ -76,6 +79,60 @@ def _free_space_step_us() -> float:
     return best * 1e6
 
 
+#: runs of the ceiling (the executor's commands replayed), pinned to one core: the best
+CEILING_REPEATS = 3
+
+
+class _Replayed:
+    """An executor that replays another's recorded commands: the run loop's tick with
+    the executor's cost taken out (a list look-up). The physics follow the same path,
+    bit for bit, so the commands fit the states they meet (the scores are checked)."""
+
+    def __init__(self, executor, commands):
+        self.plans, self.plan = executor.plans, executor.plan
+        self._commands, self._i, self.done = commands, 0, False
+
+    def tick(self, u=None, force_measured=None, hold=False):
+        cmd = self._commands[self._i]
+        self._i += 1
+        self.done = cmd.done
+        return cmd
+
+    def reset(self):  # the run peeks at the first command, then resets
+        self._i, self.done = 1, False
+
+
+def _ceiling(model_path, trace: str, out: Path, quality) -> float:
+    """Real-time factor of the recorded run, no logs, on one core, with the executor's
+    ticks replayed from a list: the most that compiling the executor could give here."""
+    from csa_cli import run as R
+    from csa_cli.files.model_file import load_model
+
+    model = load_model(model_path)
+    opts = RunOptions(trace=trace, formats=())
+    loop = R.CorrectiveRun(model, out / "ceiling_rec", opts)
+    commands = []
+    tick = loop.executor.tick
+
+    def recording(*a):
+        cmd = tick(*a)
+        commands.append(cmd)
+        return cmd
+
+    loop.executor.tick = recording
+    loop.execute()
+    # commands[0] is the run's peek at the start pose (a tick, then reset: _Replayed.reset
+    # goes on from commands[1]), the loop's ticks follow
+    best = 0.0
+    for rep in range(CEILING_REPEATS):
+        loop = R.CorrectiveRun(model, out / f"ceiling{rep}", opts)
+        loop.executor = _Replayed(loop.executor, commands)
+        s = loop.execute()
+        assert s["quality"] == quality
+        best = max(best, s["real_time_factor"])
+    return best
+
+
 def main() -> dict:
     out: dict = {}
     print("csa run: a recorded layup run (93 s of task time at 1 kHz)")
@@ -124,6 +181,7 @@ def main() -> dict:
                         assert s["quality"] == first["quality"]
                         one_core[label].append(s["real_time_factor"])
                         one_core_calls[label].append(time.perf_counter() - w0)
+                ceiling = _ceiling(model, trace, tmp, first["quality"])
             finally:
                 os.sched_setaffinity(0, cores)
         for label, text in (("logs", "with logs (mcap+rrd)"), ("none", "no logs")):
@@ -173,6 +231,9 @@ def main() -> dict:
                           ok))  # fmt: skip
                 runs = ", ".join(f"{x:.1f}x" for x in sorted(one_core[label]))
                 print(f"      all {len(one_core[label])} runs: {runs}")
+            out["ceiling_one_core_real_time_factor"] = ceiling
+            print(row("  the same, executor ticks replayed (cost ~0)", f"{ceiling:.1f}x",
+                      "(the ceiling of a compiled executor)"))  # fmt: skip
             # the whole call (set-up, loop, the logs finished): what a user waits for
             calls = {k: min(v) for k, v in one_core_calls.items()}
             out["one_core_run_task_s"] = calls
