@@ -43,6 +43,9 @@ CONDITIONS = ("manual", "divisible", "corrective")
 LOG_WRITERS = ("auto", "process", "inline")
 #: Executor flag for a joint limit that shaped the command (added by the run loop).
 LIMIT_ACTIVE = 128
+#: Ticks the run loop keeps before packing them into the logs (see _row_logger): a
+#: tenth of a block, a fraction of a millisecond to pack, so paced live runs keep time.
+LOG_BATCH = 64
 #: Normal force above which the tool counts as in contact (N).
 CONTACT_FORCE = 0.5
 #: Surface scorers sample the contact every this many ticks (250 Hz at 1 kHz: the tool
@@ -451,7 +454,8 @@ class CorrectiveRun:
             cell.close()
             raise
         drop_stale_logs(self.out, self.opts.formats)  # (the input is good: the run starts)
-        logger = log_tick = None
+        logger = log_rows = None
+        deferred: list[tuple] = []  # ticks not yet packed into the logs (_row_logger)
         writer = TraceWriter(
             self.out / "input.csv",
             comments={"source": source.info()["name"], "task": self.task.name},
@@ -473,7 +477,7 @@ class CorrectiveRun:
                         rerun_live=self.opts.rerun, background=self.log_background,
                         process=self.log_writer,
                     )  # fmt: skip
-                    log_tick = logger.ticker(LOG_FIELDS)
+                    log_rows = _row_logger(logger.ticker(LOG_FIELDS), ex.plans, deferred)
                 first = _peek_first(ex)
                 try:
                     q0 = ik_solve(cell, first.position, first.orientation)
@@ -539,6 +543,8 @@ class CorrectiveRun:
                         hold = source.paused
                         while n_watch < len(source.events):
                             if logger is not None:
+                                if deferred:  # (rows and events reach the logs in order)
+                                    log_rows()
                                 logger.event(t, "watchdog", source.events[n_watch])
                             n_watch += 1
                     c1 = clock()
@@ -547,6 +553,8 @@ class CorrectiveRun:
                     for ev in cmd.events:
                         tool_on = apply_task_event(cell, scorer, ev, tool_on)
                         if logger is not None:
+                            if deferred:  # (rows and events reach the logs in order)
+                                log_rows()
                             logger.event(t, "task_event", {"event": ev, "segment": cmd.segment})
                     try:
                         if cmd.mode == "surface":
@@ -571,24 +579,15 @@ class CorrectiveRun:
                     if score_add is not None and cmd.mode == "surface" and k % SCORE_EVERY == 0:
                         score_add(state.sequences[3], f_meas, contact, tool_on)
                     c5 = clock()
-                    if log_tick is not None:
-                        # positional values in LOG_FIELDS order, packed at the call (the
-                        # state's sequences as pybullet gave them: no arrays per tick)
-                        sq, sdq, stau, spos, squat, _vel, swrench = state.sequences
+                    if log_rows is not None:
+                        # the tick's (immutable) values now, packed LOG_BATCH at a time
                         pose_k = math.floor(t * pose_rate + 1e-9)
                         links = None
                         if pose_k != last_pose_k:
                             links, last_pose_k = cell.link_poses(), pose_k
-                        mode = cmd.mode
-                        log_tick(
-                            t, links, cmd.segment, ex.plans[cmd.segment].name, mode,
-                            cmd.phase, cmd.direction, cmd.rate, sample.axes, sample.buttons,
-                            sample.stale, cmd.correction,
-                            FREE_VARIABLES if mode == "free" else SURFACE_VARIABLES,
-                            cmd.nominal, cmd.commanded, spos, squat, cmd.position.tolist(),
-                            cmd.nominal_position.tolist(), sq, sdq, stau, swrench, f_meas,
-                            cmd.force_setpoint, flags, lateness,
-                        )  # fmt: skip
+                        deferred.append((t, links, cmd, sample, state, f_meas, flags, lateness))
+                        if len(deferred) >= LOG_BATCH:
+                            log_rows()
                     c6 = clock()
                     split[0] += c1 - c0
                     split[1] += c2 - c1
@@ -600,6 +599,11 @@ class CorrectiveRun:
                     if progress is not None and t >= progress.next:
                         progress.show(t, time.perf_counter() - t_wall)
         finally:
+            if deferred:  # the last ticks, whatever ended the loop
+                try:
+                    log_rows()
+                except Exception as exc:  # noqa: BLE001 - a value the logs refused: a bug
+                    outcome.crash(exc)
             wall = time.perf_counter() - t_wall
             if progress is not None:  # closed before the warnings below
                 progress.finish(k * self.dt, wall)
@@ -738,6 +742,15 @@ class Outcome:
         self.error = error_text(exc)  # in the summary too (the error line goes to stderr)
         return False
 
+    def crash(self, exc: Exception) -> None:
+        """The run's record could not be finished (a value the logs refused): the run is
+        ``crashed`` unless it already is, and ``exc`` is raised once the rest of the
+        record is written (unless something else already is)."""
+        if self.status != "crashed":
+            self.status, self.error = "crashed", error_text(exc)
+        if self._held is None:
+            self._held = exc
+
     def fail(self, exc: CsaError) -> None:
         """A part of the record could not be written (``input.csv`` on a full disk): the
         run is ``crashed`` if nothing else ended it, and ``exc`` is raised once the rest
@@ -858,6 +871,41 @@ def apply_task_event(cell, scorer, event: str, tool_on: bool) -> bool:
     elif event == "tool_off":
         return False
     return tool_on
+
+
+def _row_logger(log_tick, plans, deferred: list):
+    """``log_rows()``: pack the ``deferred`` ticks into the logs with ``log_tick`` (a
+    ``RunLogger.ticker(LOG_FIELDS)``), in order, and empty the list.
+
+    A deferred tick is ``(t, links, command, sample, state, f_meas, flags, lateness)``:
+    the loop keeps references to values no later tick changes (a new Command, input
+    sample and cell state each tick; tuples and fresh arrays inside) and packs them
+    LOG_BATCH at a time. The bytes are those of packing each tick at once; a batch
+    packs in about half the time, its code and data staying in the caches, where one
+    row between two physics steps finds them cold. Ticks still waiting when the loop
+    ends are packed before the logs close (the logger keeps a whole block in memory
+    anyway, so a killed run loses no more than before).
+    """
+
+    def log_rows() -> None:
+        batch = deferred[:]
+        deferred.clear()  # (before packing: a failing row is not packed twice)
+        for t, links, cmd, sample, state, f_meas, flags, lateness in batch:
+            # positional values in LOG_FIELDS order (the state's sequences as pybullet
+            # gave them: no arrays)
+            sq, sdq, stau, spos, squat, _vel, swrench = state.sequences
+            mode = cmd.mode
+            log_tick(
+                t, links, cmd.segment, plans[cmd.segment].name, mode,
+                cmd.phase, cmd.direction, cmd.rate, sample.axes, sample.buttons,
+                sample.stale, cmd.correction,
+                FREE_VARIABLES if mode == "free" else SURFACE_VARIABLES,
+                cmd.nominal, cmd.commanded, spos, squat, cmd.position.tolist(),
+                cmd.nominal_position.tolist(), sq, sdq, stau, swrench, f_meas,
+                cmd.force_setpoint, flags, lateness,
+            )  # fmt: skip
+
+    return log_rows
 
 
 def _peek_first(ex: E.Executor):

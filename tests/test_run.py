@@ -745,3 +745,42 @@ def test_logs_that_fail_to_close_make_the_summary_say_crashed(tmp_path):
         write_record(tmp_path, summary, Failing())
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["status"] == "crashed" and s["error"] == "log.mcap: log writer: disk full"
+
+
+@pytest.mark.slow
+def test_ticks_packed_in_batches_all_reach_the_log_and_a_refused_one_is_a_crash(
+    models, tmp_path, monkeypatch
+):
+    """The loop packs its ticks into the logs LOG_BATCH at a time (run._row_logger): a run
+    cut between two batches still logs every tick, each event lands after the rows before
+    it; a row the logs refuse while the last ticks are packed makes the run ``crashed``,
+    with the summary written and the error raised."""
+    from csa_cli import run as R
+
+    until = (3 * R.LOG_BATCH + 5) * 1e-3  # not a whole number of batches
+    out = tmp_path / "cut"
+    s = run_task(models["rivets"], out, RunOptions(trace=str(models["zero"]), until=until,
+                                                   formats=("mcap",)))  # fmt: skip
+    data = read_run(out)
+    assert s["status"] == "cut" and data.n_ticks == s["ticks"] == 3 * R.LOG_BATCH + 5
+    assert np.array_equal(data.ticks["t"], np.arange(s["ticks"]) * 1e-3)
+    # the run's start events come at t = 0, before any row; none is out of order
+    assert [e.t for e in data.events] == sorted(e.t for e in data.events)
+
+    real = R._row_logger
+
+    def refusing(log_tick, plans, deferred):
+        def bad_at_the_end(*values):
+            if values[0] >= until - 2e-3:
+                raise ValueError("tick field flags: refused")
+            return log_tick(*values)
+
+        return real(bad_at_the_end, plans, deferred)
+
+    monkeypatch.setattr(R, "_row_logger", refusing)
+    out = tmp_path / "refused"
+    with pytest.raises(ValueError, match="refused"):
+        run_task(models["rivets"], out, RunOptions(trace=str(models["zero"]), until=until,
+                                                   formats=("mcap",)))  # fmt: skip
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "crashed" and "ValueError: tick field flags: refused" in s["error"]
