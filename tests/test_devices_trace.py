@@ -185,6 +185,22 @@ def test_write_read_round_trip_is_bit_exact(tmp_path_factory, rows):
     assert tr.comments["source"] == "hypothesis"
 
 
+def test_writer_keeps_what_was_written_when_the_caller_reuses_its_buffer(tmp_path):
+    """Rows are formatted a batch at a time: a list or array the caller changes after
+    write() still gives the row it wrote."""
+    path = tmp_path / "reuse.csv"
+    buf = [0.25, -0.5, 0.0]
+    arr = np.array([1.0, 2.0, 3.0])
+    with TraceWriter(path, positions=True, flush_every=50) as w:
+        for k in range(3):
+            buf[0], arr[2] = 0.25 * k, 3.0 + k
+            w.write(0.1 * k, buf, k, positions=arr)
+    tr = read_trace(path)
+    assert tr.axes[:, 0].tolist() == [0.0, 0.25, 0.5]
+    assert tr.positions[:, 2].tolist() == [3.0, 4.0, 5.0]
+    assert tr.buttons.tolist() == [0, 1, 2]
+
+
 def test_write_trace_positions_round_trip_and_writer_checks_time(tmp_path):
     path = write(tmp_path, f"{MAGIC_LINE}\nt,ax,ay,az,px,py,pz,buttons\n0,0.1,0,0,1e-3,2,3,1\n")
     tr = read_trace(path)

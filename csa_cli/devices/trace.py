@@ -504,29 +504,49 @@ class TraceWriter:
         buttons: int = 0,
         positions: tuple[float, float, float] | None = None,
     ) -> None:
-        """Append one row. ``t`` must increase strictly (s, >= 0); values are finite."""
+        """Append one row. ``t`` must increase strictly (s, >= 0); values are finite.
+
+        The row is kept as its values (a list or an array: a copy) and formatted when
+        the rows are written, ``flush_every`` at a time: a value that is not a number
+        raises there, in :meth:`flush` or :meth:`close`."""
         if not t > self._t_last or t < 0.0:
             raise ValueError(f"trace time must be >= 0 and increase strictly: {t!r}")
-        line = repr(float(t))
-        if self._axes:
-            a = axes if axes is not None else ZERO_AXES
-            line += f",{float(a[0])!r},{float(a[1])!r},{float(a[2])!r}"
-        if self._pos:
-            p = positions if positions is not None else ZERO_AXES
-            line += f",{float(p[0])!r},{float(p[1])!r},{float(p[2])!r}"
-        if self._btn:
-            line += f",{int(buttons)}"
-        self._pending.append(line + "\n")
+        # (tuple(): a snapshot of a list or an array; a tuple is kept as it is)
+        self._pending.append((
+            t,
+            None if axes is None else tuple(axes),
+            None if positions is None else tuple(positions),
+            buttons,
+        ))  # fmt: skip
         self._t_last = t
         self.rows += 1
         if len(self._pending) >= self._flush_every:
             self.flush()
 
+    def _lines(self, rows) -> str:
+        """The CSV lines of rows kept by :meth:`write` (formatted a batch at a time: one
+        row between two physics steps would find this code out of the caches)."""
+        out = []
+        add = out.append
+        ax, ps, bt = self._axes, self._pos, self._btn
+        for t, axes, positions, buttons in rows:
+            line = repr(float(t))
+            if ax:
+                a = axes if axes is not None else ZERO_AXES
+                line += f",{float(a[0])!r},{float(a[1])!r},{float(a[2])!r}"
+            if ps:
+                p = positions if positions is not None else ZERO_AXES
+                line += f",{float(p[0])!r},{float(p[1])!r},{float(p[2])!r}"
+            if bt:
+                line += f",{int(buttons)}"
+            add(line + "\n")
+        return "".join(out)
+
     def flush(self) -> None:
         """Write the pending rows in one system call (whole lines only)."""
         try:
             if self._pending:
-                self._f.write("".join(self._pending).encode())
+                self._f.write(self._lines(self._pending).encode())
                 self._pending.clear()
             self._f.flush()
         except OSError as exc:  # a full disk, ...: the path's one error line
