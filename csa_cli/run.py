@@ -24,6 +24,7 @@ import signal
 import sys
 import threading
 import time
+from collections import deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -442,7 +443,7 @@ class CorrectiveRun:
     # -- the loop --------------------------------------------------------------------
     def execute(self) -> dict:
         from .core.quality import batched, scorer_for
-        from .devices.trace import TraceWriter
+        from .devices.trace import TraceSource, TraceWriter
         from .sim import UnreachableError, ik_solve
 
         ex = self.executor
@@ -518,9 +519,11 @@ class CorrectiveRun:
                 physics_step, read_state = cell.physics_step, cell.read
                 if logger is not None:  # the writer has opened the logs: the loop starts
                     logger.wait_ready()
+                # a recorded trace: the executor runs ahead of the cell (see _ahead)
+                ahead = deque() if isinstance(source, TraceSource) else None
                 t_wall = time.perf_counter()  # the loop's wall time from here
                 outcome.stop_at_tick()  # Ctrl-C: the loop stops between two ticks
-                while not ex.done:
+                while not ex.done or ahead:
                     if outcome.interrupt_requested:
                         raise KeyboardInterrupt
                     t = k * dt
@@ -530,26 +533,43 @@ class CorrectiveRun:
                     if until is not None and t >= until:
                         outcome.status = "cut"
                         break
-                    if expert is not None:
-                        plan = ex.plan
-                        expert.observe(Observation(t, plan.name, plan.mode, state.tcp_pos, f_meas))
-                    if pacer is not None:
-                        lateness = pacer.wait()
-                    c0 = clock()
-                    sample = read_input(t)
-                    write_input(t, sample.axes, sample.buttons)
-                    hold = False
-                    if pacer is not None:
-                        hold = source.paused
-                        while n_watch < len(source.events):
-                            if logger is not None:
-                                if deferred:  # (rows and events reach the logs in order)
-                                    log_rows()
-                                logger.event(t, "watchdog", source.events[n_watch])
-                            n_watch += 1
-                    c1 = clock()
-                    cmd = tick(sample.axes, f_meas, hold)
-                    c2 = clock()
+                    if ahead is not None:
+                        if not ahead:
+                            # (its time: input and executor, in the split's shares)
+                            c0 = clock()
+                            s_in, s_ex = _ahead(ex, read_input, ahead, k, dt, f_meas,
+                                                t_max, until, clock)  # fmt: skip
+                            split[0] += s_in
+                            split[1] += s_ex
+                            if not ahead:  # (the executor ended at this tick's start)
+                                continue
+                        c0 = clock()
+                        sample, cmd = ahead.popleft()
+                        write_input(t, sample.axes, sample.buttons)
+                        c1 = c2 = clock()
+                    else:
+                        if expert is not None:
+                            plan = ex.plan
+                            expert.observe(
+                                Observation(t, plan.name, plan.mode, state.tcp_pos, f_meas)
+                            )
+                        if pacer is not None:
+                            lateness = pacer.wait()
+                        c0 = clock()
+                        sample = read_input(t)
+                        write_input(t, sample.axes, sample.buttons)
+                        hold = False
+                        if pacer is not None:
+                            hold = source.paused
+                            while n_watch < len(source.events):
+                                if logger is not None:
+                                    if deferred:  # (rows and events reach the logs in order)
+                                        log_rows()
+                                    logger.event(t, "watchdog", source.events[n_watch])
+                                n_watch += 1
+                        c1 = clock()
+                        cmd = tick(sample.axes, f_meas, hold)
+                        c2 = clock()
                     for ev in cmd.events:
                         tool_on = apply_task_event(cell, scorer, ev, tool_on)
                         if logger is not None:
@@ -871,6 +891,44 @@ def apply_task_event(cell, scorer, event: str, tool_on: bool) -> bool:
     elif event == "tool_off":
         return False
     return tool_on
+
+
+#: Ticks the executor runs ahead of the cell on a recorded trace (see _ahead).
+AHEAD_TICKS = 64
+
+
+def _ahead(ex, read_input, queue, k, dt, f_meas, t_max, until, clock) -> tuple:
+    """Tick the executor ahead of the cell, for ticks ``k, k+1, ...``, up to AHEAD_TICKS
+    of them: ``(input sample, command)`` pairs onto ``queue``; returns the seconds spent
+    reading the input and in the executor.
+
+    Only for a recorded trace: its input at any tick is known beforehand (reading it is
+    pure), and the executor's command depends on the cell only through the measured
+    force, which it reads only while a surface segment's force builds up (on-loading).
+    So the first tick here gets the force the cell measured last, and the batch ends at
+    the first tick after which the executor waits for force again, the tick that then
+    gets the cell's next measurement; nor does it pass the run's end (``until``, the
+    time-out, the task done). The commands are those of ticking in step with the cell,
+    bit for bit (the replay tests compare every tick with the expert's run, which ticks
+    in step). Why: ticked in a run of 64, the executor's code and data stay in the
+    caches, where one tick between two physics steps finds them cold (25 against 17 us
+    a tick, measured on the layup replay).
+    """
+    s_in = s_ex = 0.0
+    tick = ex.tick
+    for j in range(k, k + AHEAD_TICKS):
+        t = j * dt
+        if ex.done or t > t_max or (until is not None and t >= until):
+            break
+        c0 = clock()
+        sample = read_input(t)
+        c1 = clock()
+        queue.append((sample, tick(sample.axes, f_meas, False)))
+        s_in += c1 - c0
+        s_ex += clock() - c1
+        if not ex.onload_done:  # the next tick needs the force this one makes
+            break
+    return s_in, s_ex
 
 
 def _row_logger(log_tick, plans, deferred: list):

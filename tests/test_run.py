@@ -25,6 +25,7 @@ from csa_cli.constants import (
     PANDA_TAU_MAX,
 )
 from csa_cli.core.surface import closest_points
+from csa_cli.devices.trace import read_trace
 from csa_cli.errors import CsaError
 from csa_cli.files.model_file import load_model
 from csa_cli.learn import learn_task, model_surface
@@ -466,17 +467,21 @@ def test_ctrl_c_still_writes_a_readable_record(models, tmp_path, background):
     from csa_cli import run as R
 
     class Interrupting(R.CorrectiveRun):
-        def _source(self, cell=None):
-            src = super()._source(cell)
-            read = src.read
+        # Ctrl-C as Python raises it, in the middle of tick 500 (t = 0.5 s): its input
+        # row written, its physics step not (the executor reads a trace ahead of the
+        # cell, so a hook on the read would fire ticks early)
+        def _cell(self):
+            cell = super()._cell()
+            step, n = cell.physics_step, [0]
 
-            def read_then_stop(t):
-                if t >= 0.5:
+            def step_or_stop():
+                n[0] += 1
+                if n[0] == 501:
                     raise KeyboardInterrupt
-                return read(t)
+                step()
 
-            src.read = read_then_stop
-            return src
+            cell.physics_step = step_or_stop
+            return cell
 
     model = load_model(models["rivets"])
     loop = Interrupting(model, tmp_path / "int", RunOptions(trace=str(models["zero"])))
@@ -484,11 +489,12 @@ def test_ctrl_c_still_writes_a_readable_record(models, tmp_path, background):
     with pytest.raises(KeyboardInterrupt):
         loop.execute()
     s = json.loads((tmp_path / "int" / "summary.json").read_text())
-    assert s["status"] == "interrupted" and 490 <= s["ticks"] <= 510
+    assert s["status"] == "interrupted" and s["ticks"] == 500
     data = read_run(tmp_path / "int")
     assert data.complete and data.n_ticks == s["ticks"]
     assert data.summary["status"] == "interrupted"
-    assert (tmp_path / "int" / "input.csv").exists()
+    # the interrupted tick read its input: input.csv has it, the log does not
+    assert len(read_trace(tmp_path / "int" / "input.csv").t) == 501
 
 
 def test_ctrl_c_in_the_loop_waits_for_the_tick_a_second_interrupts_at_once():
@@ -544,8 +550,13 @@ def test_sigint_mid_tick_ends_logs_input_and_summary_on_the_same_tick(models, tm
     base = R.CorrectiveRun if condition == "corrective" else B.BaselineRun
 
     class Signalling(base):
+        # the baselines read their input in step with the cell; a corrective run on a
+        # recorded trace reads it ahead (run._ahead): there the signal comes from the
+        # physics step of tick 500 (t = 0.5 s), after its input row was written
         def _source(self, cell=None):
-            src = super()._source(cell) if condition == "corrective" else super()._source()
+            if condition == "corrective":
+                return super()._source(cell)
+            src = super()._source()
             read = src.read
 
             def read_then_signal(t):
@@ -556,6 +567,19 @@ def test_sigint_mid_tick_ends_logs_input_and_summary_on_the_same_tick(models, tm
 
             src.read = read_then_signal
             return src
+
+        def _cell(self):
+            cell = super()._cell()
+            step, n = cell.physics_step, [0]
+
+            def step_then_signal():
+                step()
+                n[0] += 1
+                if n[0] == 501:
+                    os.kill(os.getpid(), signal.SIGINT)
+
+            cell.physics_step = step_then_signal
+            return cell
 
     before = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
@@ -784,3 +808,30 @@ def test_ticks_packed_in_batches_all_reach_the_log_and_a_refused_one_is_a_crash(
                                                    formats=("mcap",)))  # fmt: skip
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "crashed" and "ValueError: tick field flags: refused" in s["error"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["rivets", "layup"])
+def test_executor_ticked_ahead_of_the_cell_gives_the_in_step_run(models, tmp_path, monkeypatch,
+                                                                 name):  # fmt: skip
+    """On a recorded trace the executor ticks up to AHEAD_TICKS ahead of the cell
+    (run._ahead); one tick at a time is the in-step loop. Both give the same run, every
+    tick field bit for bit, on-loading (where the measured force gates the phase)
+    included."""
+    from csa_cli import run as R
+
+    until = {"rivets": 12.0, "layup": 9.0}[name]
+    expert = run_task(models[name], tmp_path / "expert",
+                      RunOptions(operator="expert", until=until, formats=()))  # fmt: skip
+    trace = str(tmp_path / "expert" / "input.csv")
+    ahead = run_task(models[name], tmp_path / "ahead", RunOptions(trace=trace, until=until))
+    monkeypatch.setattr(R, "AHEAD_TICKS", 1)
+    in_step = run_task(models[name], tmp_path / "step", RunOptions(trace=trace, until=until))
+    a, b = read_run(tmp_path / "ahead").ticks, read_run(tmp_path / "step").ticks
+    assert a.keys() == b.keys() and len(a["t"]) == expert["ticks"] == round(until * 1000)
+    for field in a:
+        x, y = np.asarray(a[field]), np.asarray(b[field])
+        assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), field
+    assert ahead["quality"] == in_step["quality"]
+    if name == "layup":  # the cut includes a surface segment's on-loading
+        assert ((a["flags"] & 8) != 0).sum() > 10
