@@ -91,6 +91,9 @@ class _Replayed:
     def __init__(self, executor, commands):
         self.plans, self.plan = executor.plans, executor.plan
         self._commands, self._i, self.done = commands, 0, False
+        # the run ticks a trace's executor ahead of the cell while no force gates it
+        # (run._ahead): the recorded commands need none
+        self.onload_done = True
 
     def tick(self, u=None, force_measured=None, hold=False):
         cmd = self._commands[self._i]
