@@ -6,10 +6,14 @@ Figures:
   us per tick with the writers in the process (MCAP only, RRD only, both; ROS 2,
   ``log.ros2.mcap``, alone at its rate ros2.RATE_HZ and at every tick), and with the
   writers in a child process as ``csa run`` has them (values through
-  ``RunLogger.ticker``; ``tick(t, record)`` beside it): the loop's share (target <= 10
-  us, 10 % of a 100 us tick) and how long ``close`` then waits for the child, which in
-  this tight loop is handed 20 s of ticks in well under a second (in a run it keeps
-  pace); bench_run.py measures the overhead on a real run's wall time;
+  ``RunLogger.ticker``, the link poses at their 50 Hz, ``schema.POSE_RATE_HZ``;
+  ``tick(t, record)`` beside it, the poses every tick): the loop's share (target <= 10
+  us, 10 % of a 100 us tick) at a run's pace, one tick every 100 us with the loop
+  spinning in between and only the ticker's calls timed, and how long ``close`` then
+  waits for the child; beside it the same with the ticks back to back, where the child
+  is handed 20 s of ticks in well under a second, falls behind and its frames wait in
+  the loop's process (no run does that: its loop is busy with physics between ticks);
+  bench_run.py measures the overhead on a real run's wall time;
 - export: ``write_logs`` of a two-minute 1 kHz run (120 000 ticks) to both files, three
   times, median and slowest, s (target <= 2 s); and ``read_mcap`` of it back, s;
 - report: ``make_report`` over 81 runs (3 tasks x 3 conditions x 9 participants) of
@@ -26,6 +30,7 @@ Run as ``python benchmarks/bench_logs.py``; ``main()`` prints and returns the fi
 from __future__ import annotations
 
 import json
+import math
 import os
 import pathlib
 import statistics
@@ -40,6 +45,7 @@ from csa_cli.logs.logger import RunLogger, write_logs  # noqa: E402
 from csa_cli.logs.mcap_read import read_mcap  # noqa: E402
 from csa_cli.logs.ros2 import RATE_HZ as ROS2_RATE_HZ  # noqa: E402
 from csa_cli.logs.ros2 import Ros2LogWriter  # noqa: E402
+from csa_cli.logs.schema import POSE_RATE_HZ  # noqa: E402
 from csa_cli.logs.synthetic import Window, synthetic_run, tick_records  # noqa: E402
 
 TICK_US = 100.0
@@ -62,10 +68,14 @@ def logging_cost(
     background=False,
     ros2_rate=None,
     ticker=False,
+    pace_us=None,
 ):
     """us per tick in the caller's loop, and s the close waits (the child catching up).
     ``ticker``: the values positionally through ``RunLogger.ticker``, as csa run has them;
-    else ``tick(t, record)``."""
+    else ``tick(t, record)``. ``pace_us``: one tick every this many microseconds, the
+    loop spinning in between (as a run's loop is busy with its physics), and only the
+    ticker's calls timed; without it the ticks come back to back, far faster than the
+    child encodes them."""
     run = synthetic_run(seconds, windows=[Window(2.0, 5.0, (0.3, 0, 0), (0.05, 0, 0))])
     records = list(tick_records(run))
     if background:  # csa run hands the child plain floats and tuples, not numpy values
@@ -76,8 +86,33 @@ def logging_cost(
         if ros2_rate is not None and isinstance(w, Ros2LogWriter):
             w.rate = ros2_rate
     if ticker:
-        tick = logger.ticker(tuple(records[0][1]))
+        names = tuple(records[0][1])
+        tick = logger.ticker(names)
         records = [(t, tuple(rec.values())) for t, rec in records]
+        if "links" in names:  # the link poses at their own rate, as csa run gives them
+            i_links = names.index("links")
+            last, paced = None, []
+            for t, values in records:
+                k = math.floor(t * POSE_RATE_HZ + 1e-9)
+                if k == last:
+                    values = values[:i_links] + (None,) + values[i_links + 1 :]
+                last = k
+                paced.append((t, values))
+            records = paced
+        if pace_us is not None:
+            clock, spent, step = time.perf_counter, 0.0, pace_us * 1e-6
+            t_next = clock()
+            for t, values in records:
+                while clock() < t_next:  # the rest of a run's tick
+                    pass
+                c0 = clock()
+                tick(t, *values)
+                c1 = clock()
+                spent += c1 - c0
+                t_next = c0 + step
+            t1 = clock()
+            logger.close(run.summary)
+            return spent / len(records) * 1e6, clock() - t1
         t0 = time.perf_counter()
         for t, values in records:
             tick(t, *values)
@@ -128,10 +163,16 @@ def main() -> dict:
         for formats in (("mcap",), ("rrd",), ("mcap", "rrd"), ("ros2",)):
             out[f"tick_us_{'+'.join(formats)}"] = logging_cost(tmp, formats)[0]
         out["tick_us_ros2_every_tick"] = logging_cost(tmp, ("ros2",), ros2_rate=1000.0)[0]
-        bg, wait = logging_cost(tmp, ("mcap", "rrd"), background=True, ticker=True)
+        # at a run's pace (a tick every TICK_US, the child keeping up): the target
+        bg, wait = logging_cost(tmp, ("mcap", "rrd"), background=True, ticker=True, pace_us=TICK_US)
         out["tick_us_background"] = bg
         out["background_close_wait_s"] = wait
         out["tick_fraction"] = bg / TICK_US
+        # back to back (20 s of ticks in a fraction of a second: the child falls behind
+        # and the frames wait in the run's process)
+        bg_fast, wait_fast = logging_cost(tmp, ("mcap", "rrd"), background=True, ticker=True)
+        out["tick_us_background_back_to_back"] = bg_fast
+        out["background_back_to_back_close_wait_s"] = wait_fast
         out["tick_us_background_tick"] = logging_cost(tmp, ("mcap", "rrd"), background=True)[0]
 
         run = synthetic_run(120.0, windows=[Window(10.0, 40.0, (0.3, 0, 0), (0.05, 0, 0))])
@@ -180,8 +221,11 @@ def main() -> dict:
         v = out[f"tick_us_{k}"]
         print(_row(f"logging per tick, writers in process, {k}", f"{v:.2f} us"))
     v = out["tick_us_background"]
-    print(_row("logging per tick, ticker, writers in a child", f"{v:.2f} us", "<= 10 us", v <= 10))
-    print(_row("  (what csa run does; tick(t, record) instead)",
+    print(_row("logging per tick, ticker, child, run's pace",
+               f"{v:.2f} us", "<= 10 us", v <= 10))  # fmt: skip
+    print(_row("  (ticks back to back, child behind)",
+               f"{out['tick_us_background_back_to_back']:.2f} us"))  # fmt: skip
+    print(_row("  (tick(t, record), back to back)",
                f"{out['tick_us_background_tick']:.2f} us"))  # fmt: skip
     print(
         _row(
@@ -193,8 +237,9 @@ def main() -> dict:
     )
     print(
         _row(
-            "  close waits for the child (20 s of ticks)",
-            f"{out['background_close_wait_s']:.2f} s",
+            "  close waits for the child, paced / not",
+            f"{out['background_close_wait_s']:.2f} / "
+            f"{out['background_back_to_back_close_wait_s']:.2f} s",
         )
     )
     print(_row(f"logging per tick, ros2 at {ROS2_RATE_HZ:g} Hz", f"{out['tick_us_ros2']:.2f} us"))
