@@ -534,15 +534,12 @@ class CorrectiveRun:
                         outcome.status = "cut"
                         break
                     if ahead is not None:
-                        if not ahead:
+                        if not ahead:  # (never empty after: this tick passed the checks)
                             # (its time: input and executor, in the split's shares)
-                            c0 = clock()
                             s_in, s_ex = _ahead(ex, read_input, ahead, k, dt, f_meas,
                                                 t_max, until, clock)  # fmt: skip
                             split[0] += s_in
                             split[1] += s_ex
-                            if not ahead:  # (the executor ended at this tick's start)
-                                continue
                         c0 = clock()
                         sample, cmd = ahead.popleft()
                         write_input(t, sample.axes, sample.buttons)
@@ -623,7 +620,7 @@ class CorrectiveRun:
                 try:
                     log_rows()
                 except Exception as exc:  # noqa: BLE001 - a value the logs refused: a bug
-                    outcome.crash(exc)
+                    outcome.fail(exc)
             wall = time.perf_counter() - t_wall
             if progress is not None:  # closed before the warnings below
                 progress.finish(k * self.dt, wall)
@@ -762,21 +759,13 @@ class Outcome:
         self.error = error_text(exc)  # in the summary too (the error line goes to stderr)
         return False
 
-    def crash(self, exc: Exception) -> None:
-        """The run's record could not be finished (a value the logs refused): the run is
-        ``crashed`` unless it already is, and ``exc`` is raised once the rest of the
-        record is written (unless something else already is)."""
-        if self.status != "crashed":
-            self.status, self.error = "crashed", error_text(exc)
-        if self._held is None:
-            self._held = exc
-
-    def fail(self, exc: CsaError) -> None:
-        """A part of the record could not be written (``input.csv`` on a full disk): the
-        run is ``crashed`` if nothing else ended it, and ``exc`` is raised once the rest
-        of the record is written (unless something already is)."""
+    def fail(self, exc: Exception) -> None:
+        """A part of the record could not be written (``input.csv`` on a full disk, a
+        log row the logs refused): the run is ``crashed`` if nothing else ended it, and
+        ``exc`` is raised once the rest of the record is written (unless something
+        already is)."""
         if self.status in ("completed", "cut", "timeout"):
-            self.status, self.error = "crashed", exc.format()
+            self.status, self.error = "crashed", error_text(exc)
         if self._held is None:
             self._held = exc
 
