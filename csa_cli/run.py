@@ -388,7 +388,10 @@ class CorrectiveRun:
         cfg = E.ExecutorConfig(
             dt=self.dt, input_rotation=self.task.input_rotation, edge_margin=self.task.edge_margin
         )
-        self.executor = E.Executor(E.plans_from_model(model), self.surface, cfg)
+        from .accel.executor import CompiledExecutor
+
+        # the core executor with its steady tick compiled: the same commands, bit for bit
+        self.executor = CompiledExecutor(E.plans_from_model(model), self.surface, cfg)
         self.executor_config = cfg
         self.log_writer = None  # a log writer process started beforehand (run_task)
         self.log_background = True  # the logs written by a writer process (logs_inline)

@@ -38,17 +38,10 @@ import math
 
 import numpy as np
 
+# numba is a dependency; the interpreted source is the fallback (and the reference).
+# entry: the compiled function called without numba's type dispatch
+from csa_cli.accel import entry, njit, register_jitable
 from csa_cli.sim import controller as _controller
-
-try:  # numba is a dependency; the interpreted source is the fallback (and the reference)
-    from numba import njit
-    from numba.extending import register_jitable
-except ImportError:  # pragma: no cover - exercised only where numba is missing
-    njit = None
-
-    def register_jitable(fn):
-        return fn
-
 
 #: Names of ``params`` entries, in order.
 PARAMS = (
@@ -552,26 +545,6 @@ if njit is not None:
     command = njit(cache=True, nogil=True, error_model="numpy")(command)
     state = njit(cache=True, nogil=True, error_model="numpy")(state)
     link_poses = njit(cache=True, nogil=True, error_model="numpy")(link_poses)
-
-
-def entry(fn, args: tuple):
-    """``fn`` (:func:`command` or :func:`state`) called with ``args`` once, and the
-    compiled function for those arguments' types, called without numba's dispatch.
-
-    A dispatcher works out the numba type of every argument on every call (~0.7 us of a
-    ~2.5 us call here); the cell's arguments keep their types from tick to tick (float64
-    C arrays, Python floats, bools and ints, tuples of floats: tests check it), so the
-    cell looks the compiled version up once, with the dispatcher's own typing, and
-    calls it. Returns ``(result of the call, the callable)``: ``fn`` itself when it is
-    not compiled (numba missing) or has no version for those types.
-    """
-    out = fn(*args)
-    overloads = getattr(fn, "overloads", None)
-    if overloads is None:
-        return out, fn
-    sig = tuple(fn.typeof_pyval(a) for a in args)
-    cres = overloads.get(sig)
-    return out, (fn if cres is None else cres.entry_point)
 
 
 __all__ = [
