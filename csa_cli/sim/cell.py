@@ -91,6 +91,8 @@ RIVET_MASS = 0.005
 
 
 _NEW, _SET = object.__new__, object.__setattr__
+_F64 = np.dtype(np.float64)
+_FF_SHAPES = ((3,), (6,))
 
 
 def _lazy_array(k: int, doc: str) -> property:
@@ -288,6 +290,10 @@ def _arr(x, n: int, name: str) -> np.ndarray:
     """``x`` as a contiguous, aligned, writeable float64 array of shape (n,) (n = 0:
     (3,) or (6,), the feed-forward), without a copy when it is one already: the one
     array type the compiled controller is called with (kernel.entry)."""
+    if type(x) is np.ndarray and x.dtype is _F64:  # (the usual case: the executor's)
+        shape = x.shape
+        if (shape == (n,) if n else shape in _FF_SHAPES) and x.flags.carray:
+            return x
     a = x if type(x) is np.ndarray and x.dtype == np.float64 else np.asarray(x, dtype=float)
     if n:
         if a.shape != (n,):
