@@ -12,7 +12,9 @@ Targets: warm median <= 15 us; cold median <= 25 us; p99 <= 100 us. This input i
 worst case (a correction on every tick: two surface evaluations, clamps, a new
 execution rate each tick); a run's budget for the executor is 20 us a tick (of 100 us
 for 10x real time), measured by ``csa run``'s timing split on a recorded layup run,
-where most ticks are uncorrected.
+where most ticks are uncorrected. ``csa run`` ticks the compiled twin
+(``csa_cli.accel.executor``, the same commands bit for bit), measured last on the
+same input.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _util import distribution_us, row  # noqa: E402
 
+from csa_cli.accel.executor import CompiledExecutor  # noqa: E402
 from csa_cli.core import executor as E  # noqa: E402
 from csa_cli.files.model_file import load_model  # noqa: E402
 from csa_cli.learn import learn_task, model_surface  # noqa: E402
@@ -37,9 +40,9 @@ TARGET_MEDIAN = {"warm": 15.0, "cold": 25.0}
 TARGET_P99 = 100.0
 
 
-def ticks(model, seed: int = 0, cold: bool = False, max_ticks: int = 500_000):
+def ticks(model, seed: int = 0, cold: bool = False, max_ticks: int = 500_000, cls=E.Executor):
     cfg = E.ExecutorConfig(input_rotation=model.task.input_rotation)
-    ex = E.Executor(E.plans_from_model(model), model_surface(model), cfg)
+    ex = cls(E.plans_from_model(model), model_surface(model), cfg)
     rng = np.random.default_rng(seed)
     # a new random input every 50 ms: corrections, slowing and reversing all happen
     u = np.repeat(rng.uniform(-1, 1, (10_000, 3)), 50, axis=0)
@@ -92,6 +95,21 @@ def main() -> dict:
                           f"median / p99; target <= {TARGET_MEDIAN[cache]:g} / "
                           f"{TARGET_P99:g} us", ok))  # fmt: skip
                 print(f"      p90 {d['p90_us']:.1f} us, max {d['max_us']:.1f} us")
+        # the compiled twin csa run uses (csa_cli.accel.executor): the same commands
+        print("compiled executor (csa_cli.accel.executor, what csa run ticks): the same input")
+        for cache in ("warm", "cold"):
+            every = []
+            for model in models:
+                ticks(model, max_ticks=5000, cls=CompiledExecutor)  # warm-up, compiling
+                for vals in ticks(model, 1, cache == "cold", cls=CompiledExecutor).values():
+                    every += vals
+            d = distribution_us(every)
+            out[f"compiled {cache} all ticks"] = d
+            core = out[f"{cache} all ticks"]["median_us"]
+            ratio = core / d["median_us"]
+            print(row(f"{cache} caches, all ticks ({len(every):,})",
+                      f"{d['median_us']:.1f} / {d['p99_us']:.1f} us",
+                      f"median / p99; {ratio:.1f}x faster than the core"))  # fmt: skip
     return out
 
 

@@ -23,7 +23,8 @@ process, since it may use one CPU only), and with a writer process sharing that 
 real-time factor. Last, the ceiling of the executor's share: the same run on one core,
 no logs, with the executor's ticks replayed from a list of its recorded commands (the
 physics follow the same path bit for bit, so the scores are the same): what the loop
-would reach if the executor cost nothing, e.g. compiled like the controller.
+would reach if the executor cost nothing. (``csa run`` ticks the compiled executor,
+``csa_cli.accel.executor``; its cost, call and Command included, is the difference.)
 """
 
 from __future__ import annotations
@@ -107,7 +108,7 @@ class _Replayed:
 
 def _ceiling(model_path, trace: str, out: Path, quality) -> float:
     """Real-time factor of the recorded run, no logs, on one core, with the executor's
-    ticks replayed from a list: the most that compiling the executor could give here."""
+    ticks replayed from a list: the loop with the executor's cost taken out."""
     from csa_cli import run as R
     from csa_cli.files.model_file import load_model
 
@@ -236,7 +237,7 @@ def main() -> dict:
                 print(f"      all {len(one_core[label])} runs: {runs}")
             out["ceiling_one_core_real_time_factor"] = ceiling
             print(row("  the same, executor ticks replayed (cost ~0)", f"{ceiling:.1f}x",
-                      "(the ceiling of a compiled executor)"))  # fmt: skip
+                      "(what the compiled executor still costs)"))  # fmt: skip
             # the whole call (set-up, loop, the logs finished): what a user waits for
             calls = {k: min(v) for k, v in one_core_calls.items()}
             out["one_core_run_task_s"] = calls
