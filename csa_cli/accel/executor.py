@@ -69,6 +69,11 @@ DMP_F, DMP_B = 29, 40  # a DMP's block (forward, backward), offsets within it:
 GOAL, K_S_END, POS_SCALE, ALPHA, BETA, TAU, A_S, MIRROR_S_END, DURATION = 0, 3, 4, 5, 6, 7, 8, 9, 10
 N_SEG = 51
 
+# -- the command's arrays (the kernel's ``out``) -------------------------------------------
+OUT_POS, OUT_POS_N, OUT_QUAT, OUT_NORMAL, OUT_VEL = 0, 3, 6, 10, 13
+N_OUT = 19
+_empty = np.empty
+
 # -- the run's constants ---------------------------------------------------------------
 DT, MARGIN, CLEAR, CLEAR2, ONLOAD_FRAC, ONLOAD_TO, RIN, FRAME, BOX = 0, 1, 2, 3, 4, 5, 6, 15, 24
 N_CONF = 30
@@ -323,7 +328,6 @@ def _switch(w, sp):
 
 # -- the tick ---------------------------------------------------------------------------
 _Z3 = (0.0, 0.0, 0.0)
-_Z4 = (0.0, 0.0, 0.0, 0.0)
 _Z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
@@ -345,13 +349,14 @@ def _orientation_free(ori, n_ori, path_time):
     return q0 / n, q1 / n, q2 / n, q3 / n
 
 
-def tick(st, sp, dc, dirs, gf, gb, ori, cf, bu, bv, cubic, u0, u1, u2, f_meas, has_f, hold):
+def tick(st, sp, dc, dirs, gf, gb, ori, cf, bu, bv, cubic, out, u0, u1, u2, f_meas, has_f, hold):
     """One steady tick of :meth:`Executor.tick` on the state array ``st``.
 
     Returns ``(status, t, flags, rate, phase, path_time, backward, nominal, correction,
-    commanded, position, same, nominal_position, orientation, normal, force, velocity,
-    has_velocity, onload_done)``; with status ``FALLBACK`` nothing was written (and the
-    rest is placeholders): the core code runs this tick.
+    commanded, same, force, onload_done)`` and writes the command's arrays into ``out``
+    (:data:`N_OUT`: position, nominal position, orientation, normal, velocity; ``same``:
+    the nominal position is the position); with status ``FALLBACK`` nothing was written
+    (and the rest is placeholders): the core code runs this tick.
     """
     w = st.copy()
     dt = cf[DT]
@@ -585,21 +590,24 @@ def tick(st, sp, dc, dirs, gf, gb, ori, cf, bu, bv, cubic, u0, u1, u2, f_meas, h
     w[PREV] = 1.0
     for j in range(3):
         w[PREV_POS + j] = pos[j]
+        out[OUT_POS + j] = pos[j]
+        out[OUT_POS_N + j] = pos_n[j]
+        out[OUT_NORMAL + j] = normal[j]
     for j in range(4):
         w[PREV_QUAT + j] = quat[j]
+        out[OUT_QUAT + j] = quat[j]
+    for j in range(6):
+        out[OUT_VEL + j] = vel[j]
     st[:] = w
     return (
         OK, w[T], flags, rate, phase, path_time, backward, nominal, (d0, d1, d2), commanded,
-        pos, same, pos_n, quat, normal, force, vel, has_vel, w[ONLOAD_DONE] != 0.0,
+        same, force, w[ONLOAD_DONE] != 0.0,
     )  # fmt: skip
 
 
 @register_jitable
 def _fallback():
-    return (
-        FALLBACK, 0.0, 0, 0.0, 0.0, 0.0, False, _Z3, _Z3, _Z3, _Z3, False, _Z3, _Z4, _Z3,
-        0.0, _Z6, False, False,
-    )  # fmt: skip
+    return FALLBACK, 0.0, 0, 0.0, 0.0, 0.0, False, _Z3, _Z3, _Z3, False, 0.0, False
 
 
 if njit is not None:
@@ -653,10 +661,11 @@ class CompiledExecutor(Executor):
         else:
             bu = bv = _f64([0.0, 1.0])
             cubic = np.zeros((1, 1, 3, 24))
-        self._shared = (cf, bu, bv, cubic)
-        self._tables = [self._segment_tables(seg) for seg in self._segs]
-        self._fn = None  # the compiled tick, looked up on the first call (entry)
         self._st = np.zeros(N_STATE)
+        # per segment, the kernel's arguments before the tick's own
+        self._args = [(self._st, *self._segment_tables(seg), cf, bu, bv, cubic)
+                      for seg in self._segs]  # fmt: skip
+        self._fn = None  # the compiled tick, looked up on the first call (entry)
         self._push()
 
     def _covered(self) -> bool:
@@ -753,29 +762,29 @@ class CompiledExecutor(Executor):
     def tick(self, u=(0.0, 0.0, 0.0), force_measured: float | None = None, hold: bool = False):
         if self._st is None or self._pending_events or self.done:
             return self._core_tick(u, force_measured, hold)
-        args = (
-            self._st, *self._tables[self.k], *self._shared, float(u[0]), float(u[1]),
-            float(u[2]), 0.0 if force_measured is None else float(force_measured),
-            force_measured is not None, bool(hold),
-        )  # fmt: skip
-        if self._fn is None:
+        # the command's arrays: views of one new array per tick (one allocation, not five)
+        buf = _empty(N_OUT)
+        f = 0.0 if force_measured is None else float(force_measured)
+        fn = self._fn
+        if fn is None:
+            args = (*self._args[self.k], buf, float(u[0]), float(u[1]), float(u[2]), f,
+                    force_measured is not None, bool(hold))  # fmt: skip
             out, self._fn = entry(tick, args)
         else:
-            out = self._fn(*args)
+            out = fn(*self._args[self.k], buf, float(u[0]), float(u[1]), float(u[2]), f,
+                     force_measured is not None, bool(hold))  # fmt: skip
         (status, t, flags, rate, phase, path_time, backward, nominal, correction, commanded,
-         pos, same, pos_n, quat, normal, force, vel, has_vel, onload_done) = out  # fmt: skip
+         same, force, onload_done) = out  # fmt: skip
         if status != OK:
             return self._core_tick(u, force_measured, hold)
         self.t = t
         self.onload_done = onload_done
-        position = np.array(pos)
-        surface = self._seg.surface
+        position = buf[0:3]
         return _make_command(
             t, self.k, self.plan.mode, phase, path_time, -1 if backward else 1, rate,
-            nominal, correction, commanded, position,
-            position if same else np.array(pos_n), np.array(quat),
-            np.array(normal) if surface else None, force,
-            np.array(vel) if has_vel else np.zeros(6), flags, (), False,
+            nominal, correction, commanded, position, position if same else buf[3:6],
+            buf[6:10], buf[10:13] if self._seg.surface else None, force, buf[13:19], flags,
+            (), False,
         )  # fmt: skip
 
     def _core_tick(self, u, force_measured, hold):
