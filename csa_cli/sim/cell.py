@@ -660,7 +660,8 @@ class Cell:
 
     def _read(self) -> None:
         r = self.robot
-        js = p.getJointStates(r.body, self._read_joints, physicsClientId=self._c)
+        # (the client positionally: pybullet parses keywords by name, ~0.3 us a call)
+        js = p.getJointStates(r.body, self._read_joints, self._c)
         q, dq, _, taus = zip(*js[:7], strict=True)
         if r.spring is not None:
             self._spring_state = js[8][:2]

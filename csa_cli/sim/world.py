@@ -233,7 +233,7 @@ class World:
     # -- time --------------------------------------------------------------------------
     def step(self) -> None:
         """Advance physics one time step."""
-        p.stepSimulation(physicsClientId=self.client)
+        p.stepSimulation(self.client)  # (positionally: no keyword look-up, every tick)
 
     def close(self) -> None:
         """Disconnect the client (idempotent)."""
