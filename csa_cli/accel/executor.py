@@ -11,8 +11,9 @@ How it stays the core executor's twin:
 * :func:`tick` is the core tick's arithmetic (:meth:`Executor.tick`,
   :meth:`Executor._command` and the helpers they call: ``dmp.advance`` and its
   ``_Kernel.set_h``, ``mirror_phase``, ``rate_from_correction``, ``surface.frame_at``,
-  ``point_at`` and ``closest_point``, ``frames.quat_tuple_from_axes``), written again
-  as the same operations in the same order on float64 arrays and compiled without
+  ``point_at`` and ``closest_point``), written again as the same operations in the
+  same order on float64 arrays (``frames.quat_tuple_from_axes`` and
+  ``dmp.step_coeffs``, plain floats already, compiled as they are), and compiled without
   ``fastmath`` (no reassociation, no fused multiply-add), so each rounds as CPython
   rounds it; the ``math`` functions are the same C library's.
 * It runs only the steady tick. Anything else, the tick that ends a segment (the
@@ -51,6 +52,7 @@ from ..core.executor import (
     Executor,
     _make_command,
 )
+from ..core.frames import quat_tuple_from_axes
 from . import entry, njit, register_jitable
 
 # -- the state array (the executor's per-tick state, float64) --------------------------
@@ -217,60 +219,18 @@ def _closest_point(bu, bv, cubic, px, py, pz, u, v):
     return u, v
 
 
-# -- frames.quat_tuple_from_axes --------------------------------------------------------
-@register_jitable
-def _quat_from_axes(x0, x1, x2, z0, z1, z2):
-    y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
-    tr = x0 + y1 + z2
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q0, q1, q2, q3 = (y2 - z1) / s, (z0 - x2) / s, (x1 - y0) / s, 0.25 * s
-    elif x0 > y1 and x0 > z2:
-        s = 2.0 * math.sqrt(1.0 + x0 - y1 - z2)
-        q0, q1, q2, q3 = 0.25 * s, (y0 + x1) / s, (z0 + x2) / s, (y2 - z1) / s
-    elif y1 > z2:
-        s = 2.0 * math.sqrt(1.0 + y1 - x0 - z2)
-        q0, q1, q2, q3 = (y0 + x1) / s, 0.25 * s, (z1 + y2) / s, (z0 - x2) / s
-    else:
-        s = 2.0 * math.sqrt(1.0 + z2 - x0 - y1)
-        q0, q1, q2, q3 = (z0 + x2) / s, (z1 + y2) / s, 0.25 * s, (x1 - y0) / s
-    n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
-    if q3 < 0.0:
-        n = -n
-    return q0 / n, q1 / n, q2 / n, q3 / n
+# -- the core's own helpers, compiled where the kernel calls them ------------------------
+_quat_from_axes = register_jitable(quat_tuple_from_axes)
+_step_coeffs = register_jitable(D.step_coeffs)
 
 
-# -- dmp.advance, _Kernel.set_h, mirror_phase -------------------------------------------
 @register_jitable
 def _set_h(dc, row, h, alpha, beta, tau, a_s):
-    a = h / tau
-    half = -0.5 * alpha * a
-    disc = 0.25 * alpha * alpha - alpha * beta
-    mu = a * math.sqrt(abs(disc))
-    if mu < 1e-4:
-        c = 1.0 + (0.5 * mu * mu if disc > 0 else -0.5 * mu * mu)
-        sq = mu * mu / 6.0
-        sfac = 1.0 + (sq if disc > 0 else -sq)
-    elif disc > 0:
-        c, sfac = math.cosh(mu), math.sinh(mu) / mu
-    else:
-        c, sfac = math.cos(mu), math.sin(mu) / mu
-    e = math.exp(half)
-    m00 = e * (c - sfac * half)
-    m01 = e * sfac * a
-    m10 = -e * sfac * a * alpha * beta
-    m11 = e * (c + sfac * (-alpha * a - half))
-    n0 = (1.0 - m11 - alpha * m01) / (alpha * beta)
-    eh = math.exp(-0.5 * a_s * a)
+    """_Kernel.set_h into row ``row`` of the coefficient cache ``dc``."""
     dc[row, 0] = h
-    dc[row, 1] = m00
-    dc[row, 2] = m01
-    dc[row, 3] = m10
-    dc[row, 4] = m11
-    dc[row, 5] = n0
-    dc[row, 6] = m01
-    dc[row, 7] = eh
-    dc[row, 8] = eh * eh
+    coeffs = _step_coeffs(h, tau, alpha, beta, a_s)
+    for j in range(8):
+        dc[row, 1 + j] = coeffs[j]
 
 
 @register_jitable
@@ -571,7 +531,7 @@ def tick(st, sp, dc, dirs, gf, gb, ori, cf, bu, bv, cubic, out, u0, u1, u2, f_me
             an = b0 * n0 + b1 * n1 + b2 * n2
             a0, a1, a2 = b0 - an * n0, b1 - an * n1, b2 - an * n2
             norm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-        quat = _quat_from_axes(a0 / norm, a1 / norm, a2 / norm, -n0, -n1, -n2)
+        quat = _quat_from_axes((a0 / norm, a1 / norm, a2 / norm), (-n0, -n1, -n2))
     has_vel = w[PREV] != 0.0
     vel = _Z6
     if has_vel:

@@ -813,30 +813,46 @@ class _Kernel:
 
     def set_h(self, h: float) -> None:
         """Exact discretisation of the spring-damper over virtual time step h."""
-        a = h / self.tau
-        alpha, beta = self.alpha, self.beta
-        # B = a [[0, 1], [-alpha beta, -alpha]];  e^B = e^{tr/2} (C I + S (B - tr/2 I))
-        half = -0.5 * alpha * a
-        disc = 0.25 * alpha * alpha - alpha * beta
-        mu = a * math.sqrt(abs(disc))
-        if mu < 1e-4:
-            c = 1.0 + (0.5 * mu * mu if disc > 0 else -0.5 * mu * mu)
-            sq = mu * mu / 6.0
-            sfac = 1.0 + (sq if disc > 0 else -sq)
-        elif disc > 0:
-            c, sfac = math.cosh(mu), math.sinh(mu) / mu
-        else:
-            c, sfac = math.cos(mu), math.sin(mu) / mu
-        e = math.exp(half)
-        m00 = e * (c - sfac * half)
-        m01 = e * sfac * a
-        m10 = -e * sfac * a * alpha * beta
-        m11 = e * (c + sfac * (-alpha * a - half))
-        n0 = (1.0 - m11 - alpha * m01) / (alpha * beta)
-        n1 = m01
-        eh = math.exp(-0.5 * self.a_s * a)
-        self.coeffs = (m00, m01, m10, m11, n0, n1, eh, eh * eh)
+        self.coeffs = step_coeffs(h, self.tau, self.alpha, self.beta, self.a_s)
         self.h = h
+
+
+def step_coeffs(h: float, tau: float, alpha: float, beta: float, a_s: float) -> tuple:
+    """The coefficients of :func:`advance` for virtual time step ``h``: the exact
+    discretisation of the transformation system (duration ``tau``, gains ``alpha``,
+    ``beta``) and the phase factors of the canonical system (``a_s``).
+
+    Plain floats and ``math`` only: :mod:`csa_cli.accel.executor` compiles this very
+    function, so the compiled executor's steps are these, bit for bit.
+
+    Returns
+    -------
+    tuple of 8 floats
+        ``(m00, m01, m10, m11, n0, n1, eh, ef)``: the state map, the forcing input, the
+        phase factor over half the step and over the whole step.
+    """
+    a = h / tau
+    # B = a [[0, 1], [-alpha beta, -alpha]];  e^B = e^{tr/2} (C I + S (B - tr/2 I))
+    half = -0.5 * alpha * a
+    disc = 0.25 * alpha * alpha - alpha * beta
+    mu = a * math.sqrt(abs(disc))
+    if mu < 1e-4:
+        c = 1.0 + (0.5 * mu * mu if disc > 0 else -0.5 * mu * mu)
+        sq = mu * mu / 6.0
+        sfac = 1.0 + (sq if disc > 0 else -sq)
+    elif disc > 0:
+        c, sfac = math.cosh(mu), math.sinh(mu) / mu
+    else:
+        c, sfac = math.cos(mu), math.sin(mu) / mu
+    e = math.exp(half)
+    m00 = e * (c - sfac * half)
+    m01 = e * sfac * a
+    m10 = -e * sfac * a * alpha * beta
+    m11 = e * (c + sfac * (-alpha * a - half))
+    n0 = (1.0 - m11 - alpha * m01) / (alpha * beta)
+    n1 = m01
+    eh = math.exp(-0.5 * a_s * a)
+    return (m00, m01, m10, m11, n0, n1, eh, eh * eh)
 
 
 def _kernel(dmp: DMP) -> _Kernel:
