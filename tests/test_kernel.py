@@ -205,7 +205,9 @@ def test_quaternion_of_a_rotation_is_the_core_ones():
 @pytest.mark.parametrize("tool", ["gripper", "pad", "roller"])
 def test_measured_tcp_pose_and_twist_are_pybullets(tool):
     """The state's TCP pose and twist (kinematics of the measured joints) are what
-    pybullet's getLinkState says of the simulated TCP link, moving and in contact."""
+    pybullet's getLinkState says of the simulated flange link carried to the TCP (the
+    tool's fixed links are merged into the flange: it is the tool's rigid body), moving
+    and in contact."""
     import pybullet as p
 
     rng = np.random.default_rng(11)
@@ -217,12 +219,18 @@ def test_measured_tcp_pose_and_twist_are_pybullets(tool):
             state = cell.step()
             if k % 20:
                 continue
-            ls = p.getLinkState(cell.robot.body, cell.robot.tcp_link, computeLinkVelocity=1,
+            ls = p.getLinkState(cell.robot.body, cell.robot.flange_joint, computeLinkVelocity=1,
                                 computeForwardKinematics=1, physicsClientId=cell._c)  # fmt: skip
-            np.testing.assert_allclose(state.tcp_pos, ls[4], atol=1e-7)
-            assert abs(float(state.tcp_quat @ np.asarray(ls[5]))) == pytest.approx(1.0, abs=1e-7)
+            # the TCP frame on the flange link's frame (ls[4], ls[5]); the link's velocity
+            # is its centre of mass's (ls[0]), carried to the TCP point by the rigid body
+            tcp_quat = p.getQuaternionFromEuler(cell.tool.tcp_rpy.tolist())
+            pos, quat = p.multiplyTransforms(ls[4], ls[5], cell._tcp_pos.tolist(), tcp_quat)
+            np.testing.assert_allclose(state.tcp_pos, pos, atol=1e-7)
+            assert abs(float(state.tcp_quat @ np.asarray(quat))) == pytest.approx(1.0, abs=1e-7)
             assert state.tcp_quat[3] >= 0.0
-            np.testing.assert_allclose(state.tcp_vel, np.r_[ls[6], ls[7]], atol=1e-6)
+            w = np.asarray(ls[7])
+            v = np.asarray(ls[6]) + np.cross(w, np.asarray(pos) - np.asarray(ls[0]))
+            np.testing.assert_allclose(state.tcp_vel, np.r_[v, w], atol=1e-6)
 
 
 def test_free_tool_at_rest_reads_no_wrench():
@@ -337,6 +345,12 @@ def test_link_poses_are_pybullets_link_frames(tool):
             for s in p.getLinkStates(cell.robot.body, cell._pose_links(),
                                      computeForwardKinematics=1, physicsClientId=cell._c)
         ])  # fmt: skip
+        # the TCP frame (no pybullet link of its own): on the flange link's frame
+        tcp_quat = p.getQuaternionFromEuler(cell.tool.tcp_rpy.tolist())
+        tcp = p.multiplyTransforms(
+            ref[-1, :3].tolist(), ref[-1, 3:].tolist(), cell._tcp_pos.tolist(), tcp_quat
+        )
+        ref = np.vstack([ref, list(tcp[0]) + list(tcp[1])])
         assert mine.shape == ref.shape == (9, 7)
         assert np.all(mine[:, 6] >= 0.0)
         ref[:, 3:] *= np.sign(np.sum(ref[:, 3:] * mine[:, 3:], axis=1))[:, None]

@@ -133,6 +133,106 @@ def test_numpy_kinematics_match_pybullet(tool):
             )
 
 
+def _loaded(urdf: str):
+    """A DIRECT client with ``urdf`` loaded as csa loads the Panda: (client, body)."""
+    import os
+    import tempfile
+
+    import pybullet as p
+
+    c = p.connect(p.DIRECT)
+    fd, path = tempfile.mkstemp(suffix=".urdf")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(urdf)
+    try:
+        body = p.loadURDF(
+            path, useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c
+        )
+    finally:
+        os.unlink(path)
+    return c, body
+
+
+@pytest.mark.parametrize("tool", ["gripper", "pad", "roller"])
+def test_merged_tool_links_are_the_same_rigid_bodies(tool, monkeypatch):
+    """Merging the tool's fixed links into the flange (panda.merge_fixed_links) changes
+    no dynamics: pybullet's joint-space mass matrix and gravity torques of the merged
+    robot are those of the robot as the URDF gives it, over random configurations; the
+    merged file has a link fewer (the tool's holder or the hand), and no TCP link."""
+    import pybullet as p
+
+    spec = get_tool(tool)
+    merged = sim_panda.assemble_urdf(spec, visual=False)
+    monkeypatch.setattr(sim_panda, "merge_fixed_links", lambda *a, **k: None)
+    plain = sim_panda.assemble_urdf(spec, visual=False)
+    (cm, bm), (cp, bp) = _loaded(merged), _loaded(plain)
+    try:
+        assert p.getNumJoints(bp, physicsClientId=cp) - p.getNumJoints(bm, physicsClientId=cm) == 1
+        names = {p.getJointInfo(bm, j, physicsClientId=cm)[12].decode()
+                 for j in range(p.getNumJoints(bm, physicsClientId=cm))}  # fmt: skip
+        assert "csa_tool" not in names and "panda_hand" not in names and "csa_tcp" not in names
+        n_dof = sum(
+            p.getJointInfo(bm, j, physicsClientId=cm)[2] != p.JOINT_FIXED
+            for j in range(p.getNumJoints(bm, physicsClientId=cm))
+        )
+        rng = np.random.default_rng(5)
+        for _ in range(5):
+            q = [*rng.uniform(PANDA_Q_MIN, PANDA_Q_MAX).tolist(), *[0.01] * (n_dof - 7)]
+            dq = rng.normal(size=n_dof).tolist()
+            zero = [0.0] * n_dof
+            mm = np.array(p.calculateMassMatrix(bm, q, physicsClientId=cm))
+            mp = np.array(p.calculateMassMatrix(bp, q, physicsClientId=cp))
+            np.testing.assert_allclose(mm, mp, rtol=1e-9, atol=1e-12)
+            gm = p.calculateInverseDynamics(bm, q, dq, zero, physicsClientId=cm)
+            gp = p.calculateInverseDynamics(bp, q, dq, zero, physicsClientId=cp)
+            np.testing.assert_allclose(gm, gp, rtol=1e-9, atol=1e-9)
+    finally:
+        p.disconnect(cm)
+        p.disconnect(cp)
+
+
+def test_merge_fixed_links_combines_inertia_and_moves_parts():
+    """A child fixed 1 m up the parent's z and turned 90 deg about it: the merged link
+    keeps the total mass, the joint centre of mass, the inertia about any point (here
+    the parent's origin, summed part by part), the child's collision and its joints."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(
+        '<robot><link name="a"><inertial><origin xyz="0 0 0"/><mass value="1"/>'
+        '<inertia ixx="1" ixy="0" ixz="0" iyy="2" iyz="0" izz="3"/></inertial></link>'
+        '<joint name="ab" type="fixed"><parent link="a"/><child link="b"/>'
+        '<origin xyz="0 0 1" rpy="0 0 1.5707963267948966"/></joint>'
+        '<link name="b"><inertial><origin xyz="1 0 0"/><mass value="2"/>'
+        '<inertia ixx="0.1" ixy="0" ixz="0" iyy="0.2" iyz="0" izz="0.3"/></inertial>'
+        '<collision><origin xyz="1 0 0"/><geometry><sphere radius="0.1"/></geometry>'
+        "</collision></link>"
+        '<joint name="bc" type="revolute"><parent link="b"/><child link="c"/>'
+        '<origin xyz="0 1 0"/><axis xyz="0 0 1"/></joint>'
+        '<link name="c"><inertial><mass value="1"/>'
+        '<inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>'
+        "</robot>"
+    )
+    sim_panda.merge_fixed_links(root, "a")
+    assert [el.get("name") for el in root.findall("link")] == ["a", "c"]
+    mass, com, inertia = sim_panda._inertial_of(root.find("link"))
+    assert mass == 3.0
+    np.testing.assert_allclose(com, [0.0, 2.0 / 3.0, 2.0 / 3.0], atol=1e-15)
+    # about a's origin, part by part: a's own tensor; b's tensor turned 90 deg about z
+    # (its x and y swap) plus its mass at (0, 1, 1)
+    b_at = np.array([0.0, 1.0, 1.0])
+    want = np.diag([1.0, 2.0, 3.0]) + np.diag([0.2, 0.1, 0.3])
+    want += 2.0 * (b_at @ b_at * np.eye(3) - np.outer(b_at, b_at))
+    got = inertia + mass * (com @ com * np.eye(3) - np.outer(com, com))
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    col = root.find("link").find("collision")
+    rot, pos = sim_panda._origin(col)
+    np.testing.assert_allclose(pos, [0.0, 1.0, 1.0], atol=1e-15)
+    np.testing.assert_allclose(rot @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], atol=1e-15)
+    bc = root.find("joint")
+    assert bc.get("name") == "bc" and bc.find("parent").get("link") == "a"
+    np.testing.assert_allclose(sim_panda._origin(bc)[1], [-1.0, 0.0, 1.0], atol=1e-15)
+
+
 def test_tcp_offsets_follow_the_tool_table():
     for tool in ("gripper", "pad", "roller"):
         with Cell.create(tool) as cell:
@@ -401,7 +501,7 @@ def test_ft_measures_an_applied_force_in_the_world_frame():
         pos, quat = s.tcp_pos.copy(), s.tcp_quat.copy()
         force = np.array([3.0, -2.0, 5.0])
         lever = np.array([0.0, 0.02, 0.0])
-        holder = cell.robot.tool_links[0]
+        holder = cell.robot.flange_joint  # the flange link: the pad's holder is merged in
         for _ in range(300):
             cell.command_pose(pos, quat)
             p.applyExternalForce(

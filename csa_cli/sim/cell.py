@@ -36,10 +36,11 @@ Panda's kinematic chain, damped least squares, limits), which computes what the
 reference functions of :mod:`csa_cli.sim.controller` compute (tests compare them);
 the read-out is one call of :func:`csa_cli.sim.kernel.state`: the TCP pose and twist
 are the forward kinematics of the measured joints (as the Panda's own ``O_T_EE``;
-they match pybullet's TCP link to 1e-7 m, where ``getLinkState`` rounds to single
-precision), then the wrench and the filter. Values stay plain floats: pybullet
-returns tuples, and small numpy arrays cost more than the arithmetic on them; a
-:class:`CellState` turns its fields into arrays only when they are read.
+they match pybullet's flange link carried to the TCP to 1e-7 m, where
+``getLinkState`` rounds to single precision), then the wrench and the filter. Values
+stay plain floats: pybullet returns tuples, and small numpy arrays cost more than the
+arithmetic on them; a :class:`CellState` turns its fields into arrays only when they
+are read.
 
 Limits: every command passes :class:`csa_cli.sim.controller.JointLimiter` (velocity,
 acceleration, position); ``CellState.limits`` and ``CommandResult.limits`` say which
@@ -80,7 +81,6 @@ from csa_cli.sim.controller import (
 from csa_cli.sim.tools import CONTACT_PROCESSING_THRESHOLD, ToolSpec, get_tool
 from csa_cli.sim.world import GRAVITY, GROUP_TOOL, World
 
-_ORIGIN = [0.0, 0.0, 0.0]
 _SHOULDER = tuple(_panda.SHOULDER.tolist())
 #: A joint's torque counts as saturated from this fraction of PANDA_TAU_MAX.
 TORQUE_SATURATION = 0.99
@@ -386,13 +386,19 @@ class Cell:
         self._limiter = JointLimiter(config, world.dt)
         fc = config.force_filter_hz
         alpha = 1.0 - math.exp(-2.0 * math.pi * fc * world.dt) if fc > 0 else 1.0
-        # the F/T read-out's constants (kernel.SENSOR_CONSTS): TCP rotation (transposed,
-        # row-major), the tool's centre of mass and the TCP (TCP frame), its weight
+        # the F/T read-out's constants (kernel.SENSOR_CONSTS): sensor frame to TCP frame
+        # (row-major), the tool's centre of mass and the TCP (TCP frame), its weight, ...,
+        # the sensor's reference point. pybullet reports the flange joint's reaction in
+        # the flange link's centre-of-mass frame, about that centre (the tool's fixed
+        # parts are merged into the link, panda.merge_fixed_links)
+        info = p.getDynamicsInfo(robot.body, robot.flange_joint, physicsClientId=world.client)
+        com_rot = np.array(p.getMatrixFromQuaternion(info[4])).reshape(3, 3)
+        tt = self._tcp_rot.T
         self._k_sensor = np.array(
             [
-                *self._tcp_rot.T.reshape(-1), *(self._tcp_rot.T @ tool.com),
-                *(self._tcp_rot.T @ self._tcp_pos), float(tool.mass * GRAVITY[2]), alpha,
-                *(TORQUE_SATURATION * PANDA_TAU_MAX),
+                *(tt @ com_rot).reshape(-1), *(tt @ tool.com), *(tt @ self._tcp_pos),
+                float(tool.mass * GRAVITY[2]), alpha, *(TORQUE_SATURATION * PANDA_TAU_MAX),
+                *(tt @ np.asarray(info[3])),
             ],
             dtype=np.float64,
         )  # fmt: skip
@@ -545,11 +551,11 @@ class Cell:
         for link in self._pose_links():
             info = p.getJointInfo(r.body, link, physicsClientId=self._c)
             names.append(info[12].decode())
-        return names
+        return [*names, _panda.TCP_LINK]
 
     def _pose_links(self) -> list[int]:
-        r = self.robot
-        return [k for k in r.arm_links if k >= 0] + [r.tcp_link]
+        """The pybullet links of :meth:`link_poses` (all but the last, the TCP frame)."""
+        return [k for k in self.robot.arm_links if k >= 0]
 
     def link_poses(self) -> np.ndarray:
         """World poses of the arm links and the TCP, shape (n, 7) [x y z qx qy qz qw]
@@ -686,7 +692,8 @@ class Cell:
         )
 
     def _jacobian(self, q: np.ndarray) -> np.ndarray:
-        """TCP Jacobian (6, 7) of the arm joints at ``q`` (pybullet calculateJacobian)."""
+        """TCP Jacobian (6, 7) of the arm joints at ``q`` (pybullet calculateJacobian at
+        the TCP point of the flange link)."""
         return np.array([row[:7] for row in self._jacobian_rows(q.tolist())])
 
     def _jacobian_rows(self, q) -> tuple:
@@ -700,7 +707,13 @@ class Cell:
             for k, d in enumerate(self._arm_dof):
                 qa[d] = float(q[k])
         jt, jr = p.calculateJacobian(
-            r.body, r.tcp_link, _ORIGIN, qa, self._dof_zero, self._dof_zero, physicsClientId=self._c
+            r.body,
+            r.flange_joint,
+            r.tcp_local,
+            qa,
+            self._dof_zero,
+            self._dof_zero,
+            physicsClientId=self._c,
         )
         if self._arm_first:
             return jt + jr
@@ -908,7 +921,7 @@ class Cell:
             self._set_fingers(0.0)
             return None
         body, diam = best
-        hand = r.tool_links[0]
+        hand = r.flange_joint  # the flange link, the hand merged into it (panda.py)
         hs = p.getLinkState(r.body, hand, computeForwardKinematics=1, physicsClientId=c)
         bpos, bquat = p.getBasePositionAndOrientation(body, physicsClientId=c)
         inv_pos, inv_quat = p.invertTransform(hs[0], hs[1])

@@ -443,15 +443,19 @@ def command(hybrid, cp, cq, cn, f_set, ff, n_ff, q, mp, mq, f_filt, prev, params
     return OK, out, bits, pos_error, rot_error, force
 
 
-#: Names of ``consts`` entries of :func:`state`, in order (the rows of the TCP
-#: rotation transposed, the tool's centre of mass and the TCP in the TCP frame, the
-#: tool's weight along z, the force filter's alpha, the torque-saturation levels).
+#: Names of ``consts`` entries of :func:`state`, in order (the rotation from the
+#: sensor's frame to the TCP frame, row-major; the tool's centre of mass and the TCP in
+#: the TCP frame, from the flange origin; the tool's weight along z, the force filter's
+#: alpha, the torque-saturation levels; the point the sensor's torque is about, in the
+#: TCP frame from the flange origin).
 SENSOR_CONSTS = (
-    *(f"tcp_rot_t{i}" for i in range(9)), "com_x", "com_y", "com_z", "ofs_x", "ofs_y",
-    "ofs_z", "weight_z", "alpha", *(f"tau_sat{i}" for i in range(7)),
+    *(f"sensor_to_tcp{i}" for i in range(9)), "com_x", "com_y", "com_z", "ofs_x", "ofs_y",
+    "ofs_z", "weight_z", "alpha", *(f"tau_sat{i}" for i in range(7)), "react_x",
+    "react_y", "react_z",
 )  # fmt: skip
 _ALPHA = 16
 _TAU_SAT = 17
+_REACT = 24
 
 
 def state(q, dq, react, taus, f_filt, first, consts, chain):
@@ -464,8 +468,9 @@ def state(q, dq, react, taus, f_filt, first, consts, chain):
     q, dq, taus : tuples of 7 floats
         Arm joint angles (rad), velocities (rad/s), motor torques (N m).
     react : tuple of 6 floats
-        Reaction wrench of link 7 on the flange subtree (pybullet's joint sensor), flange
-        frame, about the flange origin.
+        Reaction wrench of link 7 on the flange subtree (pybullet's joint sensor) in the
+        flange link's centre-of-mass frame, about its centre of mass (``react_*``;
+        pybullet's frame of a link).
     f_filt : tuple of 3 floats
         The force filter's previous output.
     first : bool
@@ -509,13 +514,15 @@ def state(q, dq, react, taus, f_filt, first, consts, chain):
     m = (m3[0, 0], m3[0, 1], m3[0, 2], m3[1, 0], m3[1, 1], m3[1, 2], m3[2, 0], m3[2, 1], m3[2, 2])
     t = consts
     fx, fy, fz, mx, my, mz = react[0], react[1], react[2], react[3], react[4], react[5]
-    # flange frame -> TCP frame -> world: R_flange = R_tcp T^T
+    # sensor frame -> TCP frame -> world: R_flange = R_tcp T^T
     ax = t[0] * fx + t[1] * fy + t[2] * fz
     ay = t[3] * fx + t[4] * fy + t[5] * fz
     az = t[6] * fx + t[7] * fy + t[8] * fz
-    bx = t[0] * mx + t[1] * my + t[2] * mz
-    by = t[3] * mx + t[4] * my + t[5] * mz
-    bz = t[6] * mx + t[7] * my + t[8] * mz
+    rx, ry, rz = t[_REACT], t[_REACT + 1], t[_REACT + 2]
+    # the torque about the flange origin: about the sensor's point, plus r x F
+    bx = t[0] * mx + t[1] * my + t[2] * mz + (ry * az - rz * ay)
+    by = t[3] * mx + t[4] * my + t[5] * mz + (rz * ax - rx * az)
+    bz = t[6] * mx + t[7] * my + t[8] * mz + (rx * ay - ry * ax)
     wz = t[15]  # weight = (0, 0, wz)
     f0 = -(m[0] * ax + m[1] * ay + m[2] * az)
     f1 = -(m[3] * ax + m[4] * ay + m[5] * az)

@@ -5,10 +5,13 @@ flange link ``panda_link8``), re-assembled at load time with
 
 * the hand, fingers and grasp target removed and one tool of :mod:`csa_cli.sim.tools`
   mounted on the flange instead (the gripper tool puts a simplified hand back);
-* a massless ``csa_tcp`` link at the tool's TCP: pybullet's own view of the TCP (the
-  cell computes the TCP pose, twist and Jacobian from the kinematic chain in
-  :mod:`csa_cli.sim.kernel`; tests check them against this link's ``getLinkState``
-  and ``calculateJacobian``);
+* the tool's fixed links merged into the flange link (:func:`merge_fixed_links`): one
+  rigid body, its inertia combined, the same physics with fewer multibody links (each
+  fixed link costs Bullet ~1.1-1.3 us a step, a few per cent of a tick). The TCP
+  (``csa_tcp``) is a frame, not a link: the cell computes its pose, twist and Jacobian
+  from the kinematic chain in :mod:`csa_cli.sim.kernel`; tests check them against
+  pybullet's flange link (``getLinkState``) carried to the TCP, and against
+  ``calculateJacobian`` at the TCP point (``LoadedPanda.tcp_local``);
 * the arm links' collision meshes dropped (only the tool collides, see
   :mod:`csa_cli.sim.world`); ``arm_collision=True`` keeps them;
 * mesh paths made absolute, so the assembled file can live in a temporary directory.
@@ -44,7 +47,7 @@ ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 FLANGE_JOINT = "panda_joint8"
 #: Name of the flange link (the sensor frame and the tools' mounting frame).
 FLANGE_LINK = "panda_link8"
-#: Name of the link added at the TCP.
+#: Name of the TCP frame (the last of Cell.link_names; a frame, not a pybullet link).
 TCP_LINK = "csa_tcp"
 
 _PANDA_DIR = os.path.join(pybullet_data.getDataPath(), "franka_panda")
@@ -167,7 +170,9 @@ class LoadedPanda:
     body: int
     arm: tuple[int, ...]
     flange_joint: int
-    tcp_link: int
+    #: the TCP point in the flange link's frame: pybullet's
+    #: ``calculateJacobian(body, flange_joint, tcp_local, ...)`` is the TCP's Jacobian
+    tcp_local: tuple[float, float, float]
     tool_links: tuple[int, ...]
     arm_links: tuple[int, ...]
     fingers: tuple[int, ...]
@@ -177,10 +182,138 @@ class LoadedPanda:
     dof_of_arm: tuple[int, ...]
 
 
-def assemble_urdf(
-    tool: ToolSpec, tcp_pos=None, arm_collision: bool = False, visual: bool = True
-) -> str:
-    """URDF text of the Panda arm with ``tool`` on the flange and the ``csa_tcp`` link.
+def _matrix_rpy(r: np.ndarray) -> np.ndarray:
+    """URDF roll-pitch-yaw of a rotation matrix (the inverse of :func:`_rpy_matrix`)."""
+    sp = -float(r[2, 0])
+    if abs(sp) >= 1.0 - 1e-12:  # gimbal lock: the roll is folded into the yaw
+        pitch = np.copysign(np.pi / 2, sp)
+        return np.array([0.0, pitch, np.arctan2(-r[0, 1], r[1, 1])])
+    return np.array([np.arctan2(r[2, 1], r[2, 2]), np.arcsin(sp), np.arctan2(r[1, 0], r[0, 0])])
+
+
+def _origin(el) -> tuple[np.ndarray, np.ndarray]:
+    """(R, p) of an element's ``<origin>`` (identity where it has none)."""
+    o = el.find("origin") if el is not None else None
+    if o is None:
+        return np.eye(3), np.zeros(3)
+    xyz = np.array([float(v) for v in o.get("xyz", "0 0 0").split()])
+    rpy = np.array([float(v) for v in o.get("rpy", "0 0 0").split()])
+    return _rpy_matrix(rpy), xyz
+
+
+def _set_origin(el, rot: np.ndarray, pos: np.ndarray) -> None:
+    o = el.find("origin")
+    if o is None:
+        o = ET.Element("origin")
+        el.insert(0, o)
+    o.set("xyz", " ".join(repr(float(v)) for v in pos))
+    o.set("rpy", " ".join(repr(float(v)) for v in _matrix_rpy(rot)))
+
+
+def _inertial_of(link) -> tuple[float, np.ndarray, np.ndarray]:
+    """(mass, centre of mass, inertia tensor about it) of a link, in the link frame."""
+    el = link.find("inertial")
+    if el is None:
+        raise ValueError(f"URDF link {link.get('name')}: no <inertial> to merge")
+    rot, com = _origin(el)
+    mass = float(el.find("mass").get("value"))
+    i = el.find("inertia")
+    v = {k: float(i.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+    tensor = np.array(
+        [
+            [v["ixx"], v["ixy"], v["ixz"]],
+            [v["ixy"], v["iyy"], v["iyz"]],
+            [v["ixz"], v["iyz"], v["izz"]],
+        ]
+    )
+    return mass, com, rot @ tensor @ rot.T
+
+
+def _combined_inertial(parts) -> ET.Element:
+    """The ``<inertial>`` of rigidly joined (mass, com, tensor) parts, one frame."""
+    total = sum(m for m, _c, _i in parts)
+    if total > 0.0:
+        com = sum(m * c for m, c, _i in parts) / total
+    else:
+        com = parts[0][1]
+    tensor = np.zeros((3, 3))
+    for m, c, inertia in parts:
+        d = c - com
+        tensor += inertia + m * (float(d @ d) * np.eye(3) - np.outer(d, d))
+    el = ET.Element("inertial")
+    ET.SubElement(el, "origin", xyz=" ".join(repr(float(v)) for v in com), rpy="0 0 0")
+    ET.SubElement(el, "mass", value=repr(float(total)))
+    ET.SubElement(
+        el,
+        "inertia",
+        {
+            k: repr(float(tensor[a, b]))
+            for k, (a, b) in {
+                "ixx": (0, 0), "ixy": (0, 1), "ixz": (0, 2),
+                "iyy": (1, 1), "iyz": (1, 2), "izz": (2, 2),
+            }.items()
+        },
+    )  # fmt: skip
+    return el
+
+
+def merge_fixed_links(root, base: str, keep: frozenset = frozenset()) -> None:
+    """Merge, in place, every link fixed (transitively) to the link ``base`` by a
+    ``fixed`` joint into its parent: its inertia combined with the parent's (parallel
+    axis theorem, one tensor about the joint centre of mass), its visuals and collisions
+    and the joints it parents moved into the parent's frame. Joints named in ``keep``
+    stay. What Bullet simulates is the same rigid body with fewer links.
+    """
+    links = {el.get("name"): el for el in root.findall("link")}
+    while True:
+        below = {base}  # base and the links hanging from it
+        grew = True
+        while grew:
+            grew = False
+            for j in root.findall("joint"):
+                if (
+                    j.find("parent").get("link") in below
+                    and j.find("child").get("link") not in below
+                ):
+                    below.add(j.find("child").get("link"))
+                    grew = True
+        joint = next(
+            (
+                j
+                for j in root.findall("joint")
+                if j.get("type") == "fixed"
+                and j.get("name") not in keep
+                and j.find("parent").get("link") in below
+            ),
+            None,
+        )
+        if joint is None:
+            return
+        parent = links[joint.find("parent").get("link")]
+        child = links.pop(joint.find("child").get("link"))
+        rot, pos = _origin(joint)
+        m, c, inertia = _inertial_of(child)
+        mp, cp, ip = _inertial_of(parent)
+        parent.remove(parent.find("inertial"))
+        parent.insert(
+            0, _combined_inertial([(mp, cp, ip), (m, rot @ c + pos, rot @ inertia @ rot.T)])
+        )
+        for el in list(child):
+            if el.tag in ("visual", "collision"):
+                r, p = _origin(el)
+                _set_origin(el, rot @ r, rot @ p + pos)
+                parent.append(el)
+        for j in root.findall("joint"):
+            if j.find("parent").get("link") == child.get("name"):
+                j.find("parent").set("link", parent.get("name"))
+                r, p = _origin(j)
+                _set_origin(j, rot @ r, rot @ p + pos)
+        root.remove(joint)
+        root.remove(child)
+
+
+def assemble_urdf(tool: ToolSpec, arm_collision: bool = False, visual: bool = True) -> str:
+    """URDF text of the Panda arm with ``tool`` on the flange, its fixed links merged.
 
     ``visual=False`` drops every visual element (loading the visual meshes costs
     50-150 ms and nothing in a headless run looks at them).
@@ -198,22 +331,7 @@ def assemble_urdf(
     tool_root = ET.fromstring(tool.urdf.replace("@MESHES@", "package://meshes"))
     for el in tool_root:
         root.append(el)
-    rot_rpy = " ".join(repr(float(v)) for v in tool.tcp_rpy)
-    pos = tool.tcp_pos if tcp_pos is None else np.asarray(tcp_pos, dtype=float)
-    xyz = " ".join(repr(float(v)) for v in pos)
-    root.append(
-        ET.fromstring(
-            f'<link name="{TCP_LINK}"><inertial><origin rpy="0 0 0" xyz="0 0 0"/>'
-            '<mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>'
-            "</inertial></link>"
-        )
-    )
-    root.append(
-        ET.fromstring(
-            f'<joint name="{TCP_LINK}_joint" type="fixed"><parent link="{FLANGE_LINK}"/>'
-            f'<child link="{TCP_LINK}"/><origin rpy="{rot_rpy}" xyz="{xyz}"/></joint>'
-        )
-    )
+    merge_fixed_links(root, FLANGE_LINK)
     if not visual:
         for link in root.findall("link"):
             for vis in link.findall("visual"):
@@ -228,10 +346,11 @@ def assemble_urdf(
 def load(
     client: int, tool: ToolSpec, tcp_pos=None, arm_collision: bool = False, visual: bool = False
 ) -> LoadedPanda:
-    """Load the assembled Panda into pybullet ``client`` (fixed base at the origin)."""
+    """Load the assembled Panda into pybullet ``client`` (fixed base at the origin);
+    ``tcp_pos`` (flange frame, default the tool's) places ``LoadedPanda.tcp_local``."""
     import pybullet as p
 
-    text = assemble_urdf(tool, tcp_pos, arm_collision, visual)
+    text = assemble_urdf(tool, arm_collision, visual)
     fd, path = tempfile.mkstemp(suffix=".urdf", prefix="csa_panda_")
     try:
         with os.fdopen(fd, "w") as fh:
@@ -257,16 +376,20 @@ def load(
     arm = tuple(names[n] for n in ARM_JOINTS)
     flange_link = names["link:" + FLANGE_LINK]
     arm_links = tuple(range(-1, flange_link + 1))
+    # the links that touch things: the flange (which carries the tool's fixed parts,
+    # merge_fixed_links) when it has a collision shape, and the tool's moving links
     tool_links = tuple(
         j
-        for j in range(flange_link + 1, p.getNumJoints(body, physicsClientId=client))
-        if j != names["link:" + TCP_LINK]
+        for j in range(flange_link, p.getNumJoints(body, physicsClientId=client))
+        if j > flange_link or p.getCollisionShapeData(body, j, physicsClientId=client)
     )
+    pos = tool.tcp_pos if tcp_pos is None else np.asarray(tcp_pos, dtype=float)
+    tcp_local = tuple(float(v) for v in pos)
     return LoadedPanda(
         body=body,
         arm=arm,
         flange_joint=names[FLANGE_JOINT],
-        tcp_link=names["link:" + TCP_LINK],
+        tcp_local=tcp_local,
         tool_links=tool_links,
         arm_links=arm_links,
         fingers=tuple(names[n] for n in tool.finger_joints),

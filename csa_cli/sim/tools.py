@@ -1,8 +1,9 @@
 """The three task tools: one place for each tool's mass, TCP offset and collision shape.
 
 Every tool is mounted on the Panda's flange (URDF link ``panda_link8``, 0.107 m beyond
-joint 7; its z axis points out of the flange). Each tool adds a massless ``csa_tcp``
-link whose frame *is* the tool-centre point (TCP): for the surface tools its z axis
+joint 7; its z axis points out of the flange); its fixed links are merged into the
+flange link on load. Each tool defines the ``csa_tcp`` frame, the tool-centre point
+(TCP; a frame of the kinematic chain, not a link): for the surface tools its z axis
 points out of the tool, i.e. *into* the surface when the tool is in contact (the
 convention of :func:`csa_cli.core.frames.frame_from_normal_heading`).
 
@@ -134,7 +135,7 @@ class ToolSpec:
         Coulomb friction coefficient of the tool's contact.
     urdf : str
         URDF ``<link>``/``<joint>`` elements of the tool, parent ``panda_link8``; must
-        contain no ``csa_tcp`` link (the loader adds it from ``tcp_pos``/``tcp_rpy``).
+        contain no ``csa_tcp`` link (the TCP is the frame ``tcp_pos``/``tcp_rpy``).
     finger_joints : tuple of str
         Names of prismatic finger joints (gripper only).
     spring_joint : str or None
