@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
+import tempfile
 
 import numpy as np
 import pytest
@@ -231,6 +233,127 @@ def test_merge_fixed_links_combines_inertia_and_moves_parts():
     bc = root.find("joint")
     assert bc.get("name") == "bc" and bc.find("parent").get("link") == "a"
     np.testing.assert_allclose(sim_panda._origin(bc)[1], [-1.0, 0.0, 1.0], atol=1e-15)
+
+
+def _random_tree(rng, bare_child: bool):
+    """A URDF tree of a revolute joint, then a link with two fixed links below it
+    (``b``, then ``b2``; ``b`` without ``<inertial>`` when ``bare_child``), then a
+    revolute grandchild: every origin (joints, inertias, collisions) turned at random."""
+    import xml.etree.ElementTree as ET
+
+    def s(v):
+        return " ".join(repr(float(x)) for x in v)
+
+    def origin():
+        return f'<origin xyz="{s(rng.normal(size=3) * 0.1)}" rpy="{s(rng.uniform(-3, 3, 3))}"/>'
+
+    def inertial(mass):
+        a = rng.normal(size=(3, 3))
+        sym = a @ a.T * 0.01 + np.eye(3) * 0.002
+        i = np.trace(sym) * np.eye(3) - sym  # principal moments obey the triangle rule
+        return (
+            f'<inertial>{origin()}<mass value="{mass}"/><inertia ixx="{i[0, 0]}" '
+            f'ixy="{i[0, 1]}" ixz="{i[0, 2]}" iyy="{i[1, 1]}" iyz="{i[1, 2]}" '
+            f'izz="{i[2, 2]}"/></inertial>'
+        )
+
+    def box():
+        return f'<collision>{origin()}<geometry><box size="0.05 0.02 0.01"/></geometry></collision>'
+
+    lim = '<limit lower="-3" upper="3" effort="1" velocity="1"/>'
+    return ET.fromstring(
+        f'<robot name="r"><link name="root">{inertial(1.0)}</link>'
+        f'<joint name="j0" type="revolute"><parent link="root"/><child link="a"/>{origin()}'
+        f'<axis xyz="0 0 1"/>{lim}</joint><link name="a">{inertial(0.5)}{box()}</link>'
+        f'<joint name="ab" type="fixed"><parent link="a"/><child link="b"/>{origin()}</joint>'
+        f'<link name="b">{"" if bare_child else inertial(0.7)}{box()}{box()}</link>'
+        f'<joint name="bb2" type="fixed"><parent link="b"/><child link="b2"/>{origin()}</joint>'
+        f'<link name="b2">{inertial(0.2)}{box()}</link>'
+        f'<joint name="bc" type="revolute"><parent link="b2"/><child link="c"/>{origin()}'
+        f'<axis xyz="0 1 0"/>{lim}</joint><link name="c">{inertial(0.3)}{box()}</link></robot>'
+    )
+
+
+def test_merge_fixed_links_keeps_turned_parts_in_place():
+    """Random trees with every origin turned (joints, inertial frames, collisions), a
+    chain of two fixed links, one without <inertial>, and a moving grandchild: merged,
+    pybullet gives the same mass matrix and inverse dynamics, the same collision boxes
+    at the same world poses, and the grandchild at the same pose as the tree as written.
+    (A rotation composed in the wrong order, or an inertial frame's turn left out,
+    moves the boxes by centimetres and the inertias by far more than the tolerances.)"""
+    import copy
+    import xml.etree.ElementTree as ET
+
+    import pybullet as p
+
+    def load(c, root):
+        fd, path = tempfile.mkstemp(suffix=".urdf")
+        os.write(fd, ET.tostring(root))
+        os.close(fd)
+        try:
+            return p.loadURDF(path, useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE,
+                              physicsClientId=c)  # fmt: skip
+        finally:
+            os.unlink(path)
+
+    def boxes(c, b):  # world pose (position, rotation matrix) of every collision shape
+        out = []
+        for j in range(-1, p.getNumJoints(b, physicsClientId=c)):
+            if j == -1:
+                lp, lq = p.getBasePositionAndOrientation(b, physicsClientId=c)
+            else:
+                lp, lq = p.getLinkState(b, j, computeForwardKinematics=1, physicsClientId=c)[:2]
+            for d in p.getCollisionShapeData(b, j, physicsClientId=c):
+                wp, wq = p.multiplyTransforms(lp, lq, d[5], d[6])
+                out.append(np.r_[wp, p.getMatrixFromQuaternion(wq)])
+        return np.array(sorted(out, key=lambda v: tuple(np.round(v, 4))))
+
+    rng = np.random.default_rng(11)
+    for trial in range(4):
+        written = _random_tree(rng, bare_child=trial % 2 == 1)
+        merged = copy.deepcopy(written)
+        sim_panda.merge_fixed_links(merged, "a")
+        assert [el.get("name") for el in merged.findall("link")] == ["root", "a", "c"]
+        c0, c1 = p.connect(p.DIRECT), p.connect(p.DIRECT)
+        try:
+            b0, b1 = load(c0, written), load(c1, merged)
+            for _ in range(3):
+                q, dq = rng.uniform(-2, 2, 2).tolist(), rng.normal(size=2).tolist()
+                for c, b, moving in ((c0, b0, (0, 3)), (c1, b1, (0, 1))):
+                    for j, v in zip(moving, q, strict=True):
+                        p.resetJointState(b, j, v, physicsClientId=c)
+                m0 = np.array(p.calculateMassMatrix(b0, q, physicsClientId=c0))
+                m1 = np.array(p.calculateMassMatrix(b1, q, physicsClientId=c1))
+                np.testing.assert_allclose(m1, m0, rtol=1e-8, atol=1e-10)
+                t0 = p.calculateInverseDynamics(b0, q, dq, [0.0, 0.0], physicsClientId=c0)
+                t1 = p.calculateInverseDynamics(b1, q, dq, [0.0, 0.0], physicsClientId=c1)
+                np.testing.assert_allclose(t1, t0, rtol=1e-8, atol=1e-10)
+                # (pybullet's shape data and link states are single precision)
+                np.testing.assert_allclose(boxes(c1, b1), boxes(c0, b0), atol=2e-6)
+                g0 = p.getLinkState(b0, 3, computeForwardKinematics=1, physicsClientId=c0)
+                g1 = p.getLinkState(b1, 1, computeForwardKinematics=1, physicsClientId=c1)
+                np.testing.assert_allclose(g1[4], g0[4], atol=1e-9)
+                np.testing.assert_allclose(
+                    p.getMatrixFromQuaternion(g1[5]), p.getMatrixFromQuaternion(g0[5]), atol=1e-9
+                )
+        finally:
+            p.disconnect(c0)
+            p.disconnect(c1)
+
+
+def test_urdf_rpy_round_trip_up_to_gimbal_lock():
+    """_matrix_rpy inverts _rpy_matrix to rounding, pitches near +-90 deg included."""
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for k in range(3000):
+        a = rng.uniform(-np.pi, np.pi, 3)
+        if k % 3 == 0:  # within 1e-13 to 1e-5 rad of gimbal lock, or on it
+            a[1] = np.copysign(np.pi / 2, a[1]) - np.copysign(10 ** rng.uniform(-13, -5), a[1])
+        if k % 100 == 0:
+            a[1] = np.pi / 2
+        r = sim_panda._rpy_matrix(a)
+        worst = max(worst, float(np.abs(sim_panda._rpy_matrix(sim_panda._matrix_rpy(r)) - r).max()))
+    assert worst < 1e-12
 
 
 def test_tcp_offsets_follow_the_tool_table():

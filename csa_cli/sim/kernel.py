@@ -514,7 +514,8 @@ def state(q, dq, react, taus, f_filt, first, consts, chain):
     m = (m3[0, 0], m3[0, 1], m3[0, 2], m3[1, 0], m3[1, 1], m3[1, 2], m3[2, 0], m3[2, 1], m3[2, 2])
     t = consts
     fx, fy, fz, mx, my, mz = react[0], react[1], react[2], react[3], react[4], react[5]
-    # sensor frame -> TCP frame -> world: R_flange = R_tcp T^T
+    # the reaction's frame (the flange link's centre-of-mass frame, where pybullet
+    # reports it) -> TCP frame: sensor_to_tcp = R_tcp^T R_com (cell._k_sensor)
     ax = t[0] * fx + t[1] * fy + t[2] * fz
     ay = t[3] * fx + t[4] * fy + t[5] * fz
     az = t[6] * fx + t[7] * fy + t[8] * fz

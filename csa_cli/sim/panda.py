@@ -184,11 +184,13 @@ class LoadedPanda:
 
 def _matrix_rpy(r: np.ndarray) -> np.ndarray:
     """URDF roll-pitch-yaw of a rotation matrix (the inverse of :func:`_rpy_matrix`)."""
-    sp = -float(r[2, 0])
-    if abs(sp) >= 1.0 - 1e-12:  # gimbal lock: the roll is folded into the yaw
-        pitch = np.copysign(np.pi / 2, sp)
-        return np.array([0.0, pitch, np.arctan2(-r[0, 1], r[1, 1])])
-    return np.array([np.arctan2(r[2, 1], r[2, 2]), np.arcsin(sp), np.arctan2(r[1, 0], r[0, 0])])
+    # the yaw first, then pitch and roll from Rz(yaw)^T r = Ry(pitch) Rx(roll): exact to
+    # rounding right up to +-90 deg of pitch (at it, yaw 0 and the roll takes the turn)
+    yaw = float(np.arctan2(r[1, 0], r[0, 0]))
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    pitch = np.arctan2(-r[2, 0], cy * r[0, 0] + sy * r[1, 0])
+    roll = np.arctan2(sy * r[0, 2] - cy * r[1, 2], cy * r[1, 1] - sy * r[0, 1])
+    return np.array([roll, pitch, yaw]) + 0.0  # (-0.0 written as 0.0)
 
 
 def _origin(el) -> tuple[np.ndarray, np.ndarray]:
@@ -213,8 +215,8 @@ def _set_origin(el, rot: np.ndarray, pos: np.ndarray) -> None:
 def _inertial_of(link) -> tuple[float, np.ndarray, np.ndarray]:
     """(mass, centre of mass, inertia tensor about it) of a link, in the link frame."""
     el = link.find("inertial")
-    if el is None:
-        raise ValueError(f"URDF link {link.get('name')}: no <inertial> to merge")
+    if el is None:  # what pybullet gives a link without one (it warns so): 1 kg, I = 1
+        return 1.0, np.zeros(3), np.eye(3)
     rot, com = _origin(el)
     mass = float(el.find("mass").get("value"))
     i = el.find("inertia")
@@ -258,11 +260,13 @@ def _combined_inertial(parts) -> ET.Element:
 
 
 def merge_fixed_links(root, base: str, keep: frozenset = frozenset()) -> None:
-    """Merge, in place, every link fixed (transitively) to the link ``base`` by a
-    ``fixed`` joint into its parent: its inertia combined with the parent's (parallel
-    axis theorem, one tensor about the joint centre of mass), its visuals and collisions
-    and the joints it parents moved into the parent's frame. Joints named in ``keep``
-    stay. What Bullet simulates is the same rigid body with fewer links.
+    """Merge, in place, every link below the link ``base`` (at any depth, also below
+    moving joints) that hangs from its parent by a ``fixed`` joint into that parent:
+    its inertia combined with the parent's (parallel axis theorem, one tensor about the
+    joint centre of mass; a link without ``<inertial>`` counts as pybullet loads it,
+    1 kg with a unit inertia), its visuals and collisions and the joints it parents
+    moved into the parent's frame. Joints named in ``keep`` stay. What Bullet simulates
+    is the same rigid bodies with fewer links.
     """
     links = {el.get("name"): el for el in root.findall("link")}
     while True:
