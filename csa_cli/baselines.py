@@ -257,30 +257,39 @@ def _smoothstep(x: float) -> float:
 
 
 def _nlerp(q0: np.ndarray, q1: np.ndarray, w: float) -> np.ndarray:
+    """Normalised linear interpolation of two unit quaternions (arrays (4,)), the
+    shorter way; on Python floats (numpy's calls on 4-vectors cost ~5 us a tick)."""
     if w <= 0.0:
         return q0
     if w >= 1.0:
         return q1
-    if float(q0 @ q1) < 0.0:
-        q1 = -q1
-    q = (1.0 - w) * q0 + w * q1
-    return q / math.sqrt(float(q @ q))
+    a0, a1, a2, a3 = q0.tolist()
+    b0, b1, b2, b3 = q1.tolist()
+    if a0 * b0 + a1 * b1 + a2 * b2 + a3 * b3 < 0.0:
+        b0, b1, b2, b3 = -b0, -b1, -b2, -b3
+    v = 1.0 - w
+    c0, c1, c2, c3 = v * a0 + w * b0, v * a1 + w * b1, v * a2 + w * b2, v * a3 + w * b3
+    k = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2 + c3 * c3)
+    return np.array([c0 / k, c1 / k, c2 / k, c3 / k])
 
 
 def surface_orientation(normal, heading) -> np.ndarray:
     """Tool quaternion with z into the surface (-normal), x along ``heading`` projected
-    into the tangent plane (any tangent if the heading is along the normal)."""
-    from .core.frames import quat_from_axes
+    into the tangent plane (any tangent if the heading is along the normal). On Python
+    floats: numpy's calls on 3-vectors cost the divisible loop ~30 us a tick."""
+    from .core.frames import quat_tuple_from_axes
 
-    n = np.asarray(normal, dtype=float)
-    h = np.asarray(heading, dtype=float)
-    hx = h - float(h @ n) * n
-    nrm = float(np.linalg.norm(hx))
+    n0, n1, n2 = (float(c) for c in normal)
+    h0, h1, h2 = (float(c) for c in heading)
+    d = h0 * n0 + h1 * n1 + h2 * n2
+    x0, x1, x2 = h0 - d * n0, h1 - d * n1, h2 - d * n2
+    nrm = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
     if nrm < 1e-9:
-        alt = np.array([0.0, 1.0, 0.0]) if abs(n[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
-        hx = alt - float(alt @ n) * n
-        nrm = float(np.linalg.norm(hx))
-    return quat_from_axes(hx / nrm, -n)
+        a0, a1, a2 = (0.0, 1.0, 0.0) if abs(n1) < 0.9 else (1.0, 0.0, 0.0)
+        d = a0 * n0 + a1 * n1 + a2 * n2
+        x0, x1, x2 = a0 - d * n0, a1 - d * n1, a2 - d * n2
+        nrm = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    return np.array(quat_tuple_from_axes((x0 / nrm, x1 / nrm, x2 / nrm), (-n0, -n1, -n2)))
 
 
 class _Probe:
@@ -288,44 +297,62 @@ class _Probe:
     points farther than ``reach`` from the control net's bounding box."""
 
     def __init__(self, surface, reach: float):
+        from .accel.spatial import SurfaceProbe
+
         self.surface = surface
         pts = surface.control_points.reshape(-1, 3)
-        self.lo, self.hi = pts.min(axis=0), pts.max(axis=0)
+        self.lo, self.hi = pts.min(axis=0).tolist(), pts.max(axis=0).tolist()
         self.reach = reach
         self.seed = None
+        # from a seed, the compiled twin of closest_point and point_frame (none: the
+        # surface is not a bicubic net, or numba is missing)
+        compiled = SurfaceProbe(surface)
+        self._compiled = compiled if compiled.args is not None else None
 
     def __call__(self, p):
         """(u, v, r, n, signed distance along n) or None (far, or off the domain)."""
         from .core.surface import closest_point, point_frame
 
-        gap = np.maximum(np.maximum(self.lo - p, p - self.hi), 0.0)
-        if float(gap @ gap) > self.reach * self.reach:
+        px, py, pz = float(p[0]), float(p[1]), float(p[2])
+        (lx, ly, lz), (hx, hy, hz) = self.lo, self.hi
+        gx = max(lx - px, px - hx, 0.0)
+        gy = max(ly - py, py - hy, 0.0)
+        gz = max(lz - pz, pz - hz, 0.0)
+        if gx * gx + gy * gy + gz * gz > self.reach * self.reach:
             self.seed = None
             return None
-        u, v, _ = closest_point(self.surface, p, self.seed)
+        if self.seed is not None and self._compiled is not None:
+            u, v, r, n, dist = self._compiled(px, py, pz, *self.seed)
+            self.seed = (u, v)
+            if not (0.0 < u < 1.0 and 0.0 < v < 1.0):
+                return None
+            return u, v, np.array(r), np.array(n), dist
+        u, v, _ = closest_point(self.surface, (px, py, pz), self.seed)
         self.seed = (u, v)
         if not (0.0 < u < 1.0 and 0.0 < v < 1.0):
             return None
         r, _, _, n = point_frame(self.surface, u, v)
-        return u, v, r, n, float((p - r) @ n)
+        return u, v, r, n, (px - r[0]) * n[0] + (py - r[1]) * n[1] + (pz - r[2]) * n[2]
 
 
 class _Nearest:
     """Nearest sample of the nominal reference (all samples; surface samples)."""
 
     def __init__(self, ref: Reference):
-        from scipy.spatial import cKDTree
+        from .accel.spatial import NearestSample
 
+        # (scipy's cKDTree.query costs ~50 us a call in the loop, its set-up; the
+        # compiled grid ~4 us: two or three queries a tick)
         self.ref = ref
-        self.tree = cKDTree(ref.position)
+        self.tree = NearestSample(ref.position)
         self.surf_idx = np.flatnonzero(ref.surface)
-        self.surf_tree = cKDTree(ref.position[self.surf_idx]) if len(self.surf_idx) else None
+        self.surf_tree = NearestSample(ref.position[self.surf_idx]) if len(self.surf_idx) else None
 
     def sample(self, p) -> int:
-        return int(self.tree.query(p)[1])
+        return self.tree(p)
 
     def surface_sample(self, p) -> int:
-        return int(self.surf_idx[self.surf_tree.query(p)[1]])
+        return int(self.surf_idx[self.surf_tree(p)])
 
 
 # -- position input ------------------------------------------------------------------------

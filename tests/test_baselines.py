@@ -115,6 +115,22 @@ def test_surface_orientation_z_into_the_surface_x_along_the_heading(seed):
     assert_allclose(rm[:, 2], -n, 1e-12)
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_nlerp_the_shorter_way_normalised(seed):
+    """baselines._nlerp: the ends at w <= 0 and >= 1, between them the normalised blend
+    of q0 and the q1 of q0's hemisphere (numpy's reference)."""
+    from csa_cli.baselines import _nlerp
+
+    rng = np.random.default_rng(seed)
+    q0, q1 = (q / np.linalg.norm(q) for q in rng.normal(size=(2, 4)))
+    assert _nlerp(q0, q1, 0.0) is q0 and _nlerp(q0, q1, 1.0) is q1
+    for w in (0.1, 0.5, 0.9):
+        for b in (q1, -q1):
+            near = b if q0 @ b >= 0.0 else -b
+            want = (1.0 - w) * q0 + w * near
+            assert_allclose(_nlerp(q0, b, w), want / np.linalg.norm(want), atol=1e-15)
+
+
 def test_divisible_expert_reaches_the_true_holes_through_clutches(models):
     """Offline (no simulation): a robot that tracks the mapped device perfectly follows
     the expert's intended path, also with a small workspace that forces clutching."""

@@ -1,0 +1,199 @@
+"""Compiled per-tick geometry of the baseline conditions: the nearest sample of a point
+set, and the closest surface point from a seed.
+
+The divisible loop (``csa_cli/baselines.py``) asks, every tick, for the nominal
+reference's sample nearest to the tool and to the commanded point, and for the closest
+surface point of each. Through scipy's ``cKDTree.query`` and the core's scalar Newton
+these cost ~50 us a call in a run (the call's own set-up, not the search: the tree
+answers in a microsecond or two); compiled here, a few microseconds.
+
+- :class:`NearestSample`: the exact nearest point of a fixed set (Euclidean, the lowest
+  index among equally near points), by a uniform grid searched in rings of cells until
+  no farther cell can hold a nearer point. Where numba is missing, ``cKDTree`` answers
+  (the same point but for exact ties).
+- :func:`probe`: ``surface.closest_point`` from a seed and the frame there: the twins
+  of :mod:`csa_cli.accel.executor` (``_closest_point``, ``_frame_at``), tested there bit
+  for bit against the core's.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import entry, njit, register_jitable
+from .executor import _closest_point, _frame_at
+
+#: grid cells at most (a few per point of a reference path of ~100k samples)
+MAX_CELLS = 1 << 18
+#: rings of cells searched at most (33^3 cells, ~40 us) before a query is the tree's
+MAX_RINGS = 16
+
+
+def _grid(points: np.ndarray):
+    """(lo (3,), cell size, dims (3,) int64, cell start (n_cells + 1,) int64, point
+    order (n,) int64, sorted points (n, 3)) of a uniform grid over ``points``."""
+    lo = points.min(axis=0)
+    ext = np.maximum(points.max(axis=0) - lo, 1e-9)
+    n = len(points)
+    # about two points a cell, at most MAX_CELLS cells
+    cells = min(MAX_CELLS, max(1, n // 2))
+    h = float((np.prod(ext) / cells) ** (1.0 / 3.0))
+    h = max(h, float(ext.max()) / 256.0)  # (flat or thin sets: not too many cells)
+    dims = np.minimum(np.floor(ext / h).astype(np.int64) + 1, 1 << 20)
+    while int(np.prod(dims)) > MAX_CELLS:
+        h *= 1.25
+        dims = np.floor(ext / h).astype(np.int64) + 1
+    idx = np.minimum(np.floor((points - lo) / h).astype(np.int64), dims - 1)
+    cell = (idx[:, 0] * dims[1] + idx[:, 1]) * dims[2] + idx[:, 2]
+    order = np.argsort(cell, kind="stable")  # (within a cell: ascending point index)
+    start = np.zeros(int(np.prod(dims)) + 1, dtype=np.int64)
+    np.add.at(start, cell + 1, 1)
+    np.cumsum(start, out=start)
+    return lo.astype(np.float64), h, dims, start, order.astype(np.int64), points[order].copy()
+
+
+@register_jitable
+def _ring_bound(g, c, n, r):
+    """Cells (of size 1) from p's grid coordinate ``g`` to the cells of one axis more
+    than ``r`` from p's cell ``c`` (of ``n``): inf when there are none."""
+    b = np.inf
+    if c - r - 1 >= 0:
+        b = r + (g - c)
+    if c + r + 1 <= n - 1:
+        b = min(b, r + 1 - (g - c))
+    return b
+
+
+@register_jitable
+def _outside(g, n):
+    """Cells p's grid coordinate ``g`` lies outside [0, n] (0 inside)."""
+    return max(0.0, max(-g, g - n))
+
+
+def _nearest(lo, h, dims, start, order, pts, px, py, pz):
+    """Index of the point of ``pts`` (sorted by cell; ``order`` their indices) nearest
+    to (px, py, pz), the lowest index among equally near ones; -1 when MAX_RINGS rings
+    of cells did not settle it (a point far from the set: the caller asks its tree)."""
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    gx, gy, gz = (px - lo[0]) / h, (py - lo[1]) / h, (pz - lo[2]) / h
+    cx = min(max(int(math.floor(gx)), 0), nx - 1)
+    cy = min(max(int(math.floor(gy)), 0), ny - 1)
+    cz = min(max(int(math.floor(gz)), 0), nz - 1)
+    # (a point outside the grid along one axis is at least that far from every point)
+    ox2, oy2, oz2 = _outside(gx, nx) ** 2, _outside(gy, ny) ** 2, _outside(gz, nz) ** 2
+    best, best_i = np.inf, -1
+    r = 0
+    while True:
+        for ix in range(max(cx - r, 0), min(cx + r, nx - 1) + 1):
+            edge_x = ix == cx - r or ix == cx + r
+            for iy in range(max(cy - r, 0), min(cy + r, ny - 1) + 1):
+                base = (ix * ny + iy) * nz
+                if edge_x or iy == cy - r or iy == cy + r:  # a face: the whole column
+                    z0, step = max(cz - r, 0), 1
+                    z1 = min(cz + r, nz - 1)
+                else:  # inside the faces: the column's two ends
+                    z0, z1, step = cz - r, cz + r, max(2 * r, 1)
+                iz = z0
+                while iz <= z1:
+                    if 0 <= iz < nz:
+                        c = base + iz
+                        for k in range(start[c], start[c + 1]):
+                            dx, dy, dz = pts[k, 0] - px, pts[k, 1] - py, pts[k, 2] - pz
+                            d = dx * dx + dy * dy + dz * dz
+                            i = order[k]
+                            if d < best or (d == best and i < best_i):
+                                best, best_i = d, i
+                    iz += step
+        # a point in a cell beyond this ring along an axis is at least that axis's
+        # bound away along it, and outside the grid's span along the other two
+        bx = _ring_bound(gx, cx, nx, r)
+        by = _ring_bound(gy, cy, ny, r)
+        bz = _ring_bound(gz, cz, nz, r)
+        if bx == np.inf and by == np.inf and bz == np.inf:
+            break  # every cell searched
+        lb = min(bx * bx + oy2 + oz2, min(by * by + ox2 + oz2, bz * bz + ox2 + oy2))
+        if best < lb * (h * h):
+            break
+        r += 1
+        if r > MAX_RINGS:
+            return -1
+    return best_i
+
+
+if njit is not None:
+    _nearest = njit(cache=True, nogil=True)(_nearest)
+
+
+class NearestSample:
+    """The nearest of a fixed set of 3-D points, exactly: the grid's answer (the lowest
+    index among equally near points), or ``cKDTree``'s for a point far from the set
+    (more than MAX_RINGS cells from any; also where numba is missing), which may pick
+    another of equally near points.
+
+    points : array, shape (n, 3)
+    """
+
+    def __init__(self, points):
+        from scipy.spatial import cKDTree
+
+        pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        if len(pts) == 0:
+            raise ValueError("NearestSample: no points")
+        self._tree = cKDTree(pts)
+        self._query = None
+        self._args = _grid(pts) if njit is not None else None
+
+    def __call__(self, p) -> int:
+        """Index of the point nearest to ``p`` (3 floats or an array (3,))."""
+        if self._args is None:
+            return int(self._tree.query(p)[1])
+        x, y, z = float(p[0]), float(p[1]), float(p[2])
+        if self._query is None:
+            i, self._query = entry(_nearest, (*self._args, x, y, z))
+        else:
+            i = self._query(*self._args, x, y, z)
+        return int(i) if i >= 0 else int(self._tree.query((x, y, z))[1])
+
+
+def _probe(bu, bv, cubic, px, py, pz, u, v):
+    """Closest point from the seed (u, v) and the frame there: (u, v, r, n, signed
+    distance of p along n)."""
+    u, v = _closest_point(bu, bv, cubic, px, py, pz, u, v)
+    r, _ru, _rv, n = _frame_at(bu, bv, cubic, u, v)
+    dist = (px - r[0]) * n[0] + (py - r[1]) * n[1] + (pz - r[2]) * n[2]
+    return u, v, r, n, dist
+
+
+if njit is not None:
+    _probe = njit(cache=True, nogil=True)(_probe)
+
+
+class SurfaceProbe:
+    """``surface.closest_point`` from a seed, and the point and normal there, compiled;
+    None when the surface is not a bicubic patch net or numba is missing (the caller
+    then uses the core's functions)."""
+
+    def __init__(self, surface):
+        self._call = None
+        self.args = None
+        c = getattr(surface, "_cache", None)
+        if njit is None or c is None or c.get("cubic") is None:  # (as CompiledExecutor)
+            return
+        f64 = np.ascontiguousarray
+        self.args = (
+            f64(c["span"][0], dtype=np.float64),
+            f64(c["span"][1], dtype=np.float64),
+            f64(c["cubic"], dtype=np.float64),
+        )
+
+    def __call__(self, px: float, py: float, pz: float, u: float, v: float):
+        args = (*self.args, px, py, pz, u, v)
+        if self._call is None:
+            out, self._call = entry(_probe, args)
+            return out
+        return self._call(*args)
+
+
+__all__ = ["NearestSample", "SurfaceProbe"]

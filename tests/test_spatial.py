@@ -1,0 +1,131 @@
+"""csa_cli.accel.spatial: the compiled nearest sample and surface probe of the baselines."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import ROOT
+from scipy.spatial import cKDTree
+
+from csa_cli.accel import spatial as SP
+from csa_cli.core.surface import closest_point, point_frame
+from csa_cli.learn import learn_task, model_surface
+
+compiled = pytest.mark.skipif(SP.njit is None, reason="numba is not installed")
+
+
+def _d2(pts, i, p):
+    d = pts[i] - p
+    return float(d @ d)
+
+
+def _path_with_pauses(rng):
+    """A reference-like path (a sine over a strip) that stands still twice (the same
+    point repeated: ties), with scattered points beside it."""
+    t = np.linspace(0.0, 1.0, 40_000)
+    pts = np.c_[0.3 * np.sin(20 * t), 0.8 * t, 0.05 * np.cos(7 * t)]
+    pts[1000:1400] = pts[1000]
+    pts[30_000:30_050] = pts[30_000]
+    return np.r_[pts, rng.normal(size=(2000, 3)) * 0.2]
+
+
+@compiled
+def test_nearest_sample_is_the_nearest_and_the_lowest_index_on_ties():
+    """Against scipy's tree: the same distance for every query (near the path, off it,
+    on its very points, far outside the grid: the tree's answer there); on a point
+    repeated along the path (the pauses), the grid's answer is its first index."""
+    rng = np.random.default_rng(1)
+    pts = _path_with_pauses(rng)
+    near = SP.NearestSample(pts)
+    tree = cKDTree(pts)
+    queries = np.r_[
+        rng.normal(size=(4000, 3)) * 0.3,
+        pts[rng.integers(0, len(pts), 1000)] + rng.normal(size=(1000, 3)) * 1e-4,
+        rng.normal(size=(100, 3)) * 5.0,  # far: more than MAX_RINGS cells from any point
+    ]
+    for p in queries:
+        i, j = near(p), int(tree.query(p)[1])
+        assert _d2(pts, i, p) == _d2(pts, j, p), (p, i, j)
+    # exactly on a repeated point (and near it): the first of its copies
+    assert near(pts[1200]) == 1000
+    assert near(pts[30_020] + 1e-9) == 30_000
+    for i in rng.integers(1400, 29_000, 200):  # distinct points: their own index
+        if not np.any(np.all(pts[:i] == pts[i], axis=1)):
+            assert near(pts[i]) == i
+
+
+@compiled
+@pytest.mark.parametrize(
+    "kind", ["one point", "same point", "a line", "a plane", "few points", "far cloud"]
+)
+def test_nearest_sample_on_degenerate_sets(kind):
+    rng = np.random.default_rng(2)
+    pts = {
+        "one point": np.array([[0.1, -0.2, 0.3]]),
+        "same point": np.tile([0.5, 0.5, 0.5], (20, 1)),
+        "a line": np.c_[np.linspace(0, 1, 500), np.zeros(500), np.zeros(500)],
+        "a plane": np.c_[rng.uniform(0, 1, (3000, 2)), np.zeros(3000)],
+        "few points": rng.normal(size=(5, 3)),
+        "far cloud": rng.normal(size=(300, 3)) + 100.0,
+    }[kind]
+    near = SP.NearestSample(pts)
+    tree = cKDTree(pts)
+    for p in np.r_[rng.normal(size=(500, 3)), pts[:50]]:
+        i, j = near(p), int(tree.query(p)[1])
+        assert _d2(pts, i, p) == _d2(pts, j, p), (kind, p)
+    if kind == "same point":
+        assert near([0.0, 0.0, 0.0]) == 0
+
+
+@compiled
+def test_nearest_sample_ties_across_cells_go_to_the_lowest_index():
+    """Two points equally near the query, in different cells (the grid scans the one
+    with the higher index first): the lower index wins."""
+    filler = np.c_[np.zeros(200), np.linspace(1.0, 5.0, 200), np.zeros(200)]
+    pts = np.r_[[[0.01, 0.0, 0.0], [-0.01, 0.0, 0.0]], filler]
+    near = SP.NearestSample(pts)
+    lo, h, dims = near._args[:3]
+    cells = np.floor((pts[:2] - lo) / h).astype(int)
+    assert cells[1, 0] < cells[0, 0]  # (the higher index in the cell scanned first)
+    assert near([0.0, 0.0, 0.0]) == 0
+    assert near(np.zeros(3)) == 0  # (floats or an array)
+
+
+def test_nearest_sample_refuses_an_empty_set():
+    with pytest.raises(ValueError, match="no points"):
+        SP.NearestSample(np.zeros((0, 3)))
+
+
+@compiled
+@pytest.mark.parametrize("task", ["layup", "polishing"])
+def test_surface_probe_is_the_cores_closest_point_bit_for_bit(task, tmp_path):
+    """From a seed, the compiled probe's (u, v), point and normal are the core's
+    closest_point and point_frame, bit for bit, and its distance the signed distance
+    along the normal; over points near and off the task's surface, seeds anywhere."""
+    model = tmp_path / f"{task}.model"
+    learn_task(ROOT / "tasks" / f"{task}.yaml", model)
+    from csa_cli.files.model_file import load_model
+
+    surf = model_surface(load_model(model))
+    probe = SP.SurfaceProbe(surf)
+    assert probe.args is not None  # the bundled surfaces are bicubic nets
+    rng = np.random.default_rng(3)
+    pts = surf.control_points.reshape(-1, 3)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    for _ in range(500):
+        p = rng.uniform(lo - 0.05, hi + 0.05)
+        seed = tuple(rng.uniform(-0.1, 1.1, 2).tolist())
+        u, v, r, n, dist = probe(*p.tolist(), *seed)
+        cu, cv, _ = closest_point(surf, p, seed)
+        assert (u, v) == (cu, cv)
+        cr, _, _, cn = point_frame(surf, cu, cv)
+        assert r == tuple(cr.tolist()) and n == tuple(cn.tolist())
+        want = (p[0] - cr[0]) * cn[0] + (p[1] - cr[1]) * cn[1] + (p[2] - cr[2]) * cn[2]
+        assert dist == want
+
+
+def test_surface_probe_stands_aside_for_a_surface_it_does_not_cover():
+    class NotBicubic:
+        _cache = {"cubic": None}
+
+    assert SP.SurfaceProbe(NotBicubic()).args is None
