@@ -248,6 +248,18 @@ def _interp(arr: np.ndarray, dt: float, tau: float) -> np.ndarray:
     return arr[i] * (1.0 - f) + arr[i + 1] * f
 
 
+def _interp3(rows: list, dt: float, tau: float) -> tuple:
+    """:func:`_interp` of rows of three floats, on floats (the same bits)."""
+    x = tau / dt
+    i = int(x)
+    if i >= len(rows) - 1:
+        return rows[-1]
+    f = x - i
+    g = 1.0 - f
+    (a0, a1, a2), (b0, b1, b2) = rows[i], rows[i + 1]
+    return (a0 * g + b0 * f, a1 * g + b1 * f, a2 * g + b2 * f)
+
+
 _BUTTON_OF_EVENT = {
     "gripper_close": (BUTTON_GRIPPER, 0),
     "gripper_open": (0, BUTTON_GRIPPER),
@@ -423,7 +435,7 @@ class DivisibleExpert(_Scripted):
         self.rt = np.asarray(task.input_rotation, dtype=float).T / mapping.scaling
         self.push_ref = self.intended.normal * (self.intended.force / mapping.k_virtual)[:, None]
         self.limit = config.workspace_use * mapping.device_range_m
-        self.push = np.zeros(3)
+        self.push = (0.0, 0.0, 0.0)  # (floats: see _interp3)
         self.a_push = 1.0 - math.exp(-dt / config.push_tau) if config.push_tau > 0 else 1.0
         self.c = -self.rt @ self.intended.position[0]  # device at its centre at the start
         n_delay = max(0, int(round(expert.reaction_delay / dt)))
@@ -432,6 +444,13 @@ class DivisibleExpert(_Scripted):
         self.just_clutched = False
         self.clutches = 0
         self.timeouts = 0
+        # the per-tick path on Python floats, every operation as numpy did it on arrays
+        # (elementwise, so the same bits; the device mapping's matrix product stays
+        # numpy's): numpy's calls on 3-vectors cost the loop ~60 us a tick
+        self._pos_rows = [tuple(r) for r in self.intended.position.tolist()]
+        self._push_rows = [tuple(r) for r in self.push_ref.tolist()]
+        self._noise_state = [0.0, 0.0, 0.0]
+        self._noise_out = [0.0, 0.0, 0.0]
 
     def _segment_steps(self, i: int) -> list:
         ref = self.ref
@@ -459,10 +478,34 @@ class DivisibleExpert(_Scripted):
 
     def _target(self, tau: float) -> np.ndarray:
         """The robot point meant now (noise-free): the path minus the current push."""
-        return _interp(self.intended.position, self.ref.dt, tau) - self.push
+        return np.array(self._target_f(tau))
+
+    def _target_f(self, tau: float) -> tuple:
+        x0, x1, x2 = _interp3(self._pos_rows, self.ref.dt, tau)
+        p0, p1, p2 = self.push
+        return (x0 - p0, x1 - p1, x2 - p2)
 
     def _device(self, x: np.ndarray) -> np.ndarray:
         return self.c + self.rt @ x
+
+    def _device_f(self, x: tuple) -> tuple:
+        """:meth:`_device` of a float triple, as floats."""
+        m0, m1, m2 = (self.rt @ np.array(x)).tolist()
+        c0, c1, c2 = self.c.tolist()
+        return (c0 + m0, c1 + m1, c2 + m2)
+
+    def _noise_f(self) -> tuple:
+        """:meth:`_noise` on floats (its own filter state; the same random draws)."""
+        cfg = self.expert
+        if cfg.noise <= 0.0 or self.alpha <= 0.0:
+            return (0.0, 0.0, 0.0)
+        k, s, a = cfg.noise, math.sqrt(self.alpha), self.alpha
+        ns, no = self._noise_state, self._noise_out
+        for i, w in enumerate(self.rng.standard_normal(3).tolist()):
+            ns[i] += a * (w * k / s - ns[i])
+            no[i] += a * (ns[i] - no[i])
+        g = self.config.position_noise_m
+        return (no[0] * g, no[1] * g, no[2] * g)
 
     def _run_step(self, step) -> bool:
         cfg = self.config
@@ -494,8 +537,8 @@ class DivisibleExpert(_Scripted):
                 self._clutch_tick()
                 return False
             tau_next = min(self.tau + self.speed * self.dt, step[2])
-            p_next = self._device(self._target(tau_next))
-            if not self.just_clutched and float(np.max(np.abs(p_next))) > self.limit:
+            p_next = self._device_f(self._target_f(tau_next))
+            if not self.just_clutched and max(abs(v) for v in p_next) > self.limit:
                 self._start_clutch()
                 self._clutch_tick()
                 return False
@@ -549,16 +592,18 @@ class DivisibleExpert(_Scripted):
     # -- InputSource-like --------------------------------------------------------------
     def read(self, t: float) -> PositionSample:
         self._advance()
-        push_ref = _interp(self.push_ref, self.ref.dt, self.tau)
-        self.push = self.push + self.a_push * (push_ref - self.push)
+        r0, r1, r2 = _interp3(self._push_rows, self.ref.dt, self.tau)
+        p0, p1, p2 = self.push
+        a = self.a_push
+        self.push = (p0 + a * (r0 - p0), p1 + a * (r1 - p1), p2 + a * (r2 - p2))
         p = self._clutch_device()
-        if p is None:
-            p = self._device(self._target(self.tau))
-        p = p + self._noise()
+        p = self._device_f(self._target_f(self.tau)) if p is None else p.tolist()
+        n0, n1, n2 = self._noise_f()
         self.samples += 1
         return PositionSample(
-            t=t, position=tuple(p.tolist()), buttons=self.buttons, seq=self.samples
-        )
+            t=t, position=(p[0] + n0, p[1] + n1, p[2] + n2), buttons=self.buttons,
+            seq=self.samples,
+        )  # fmt: skip
 
     def _counters(self) -> dict:
         return {"samples": self.samples, "clutches": self.clutches, "timeouts": self.timeouts}
