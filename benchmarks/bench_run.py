@@ -25,6 +25,11 @@ no logs, with the executor's ticks replayed from a list of its recorded commands
 physics follow the same path bit for bit, so the scores are the same): what the loop
 would reach if the executor cost nothing. (``csa run`` ticks the compiled executor,
 ``csa_cli.accel.executor``; its cost, call and Command included, is the difference.)
+
+Then the baseline conditions (docs/conditions.md): the layup's whole divisible and
+manual runs with the simulated expert, logs as ``csa run`` writes them (MCAP + RRD, a
+writer process), best of BASELINE_REPEATS: real-time factor and wall time. No target:
+the figures show what an automated study's baseline runs cost.
 """
 
 from __future__ import annotations
@@ -49,6 +54,8 @@ from csa_cli.run import RunOptions, run_task  # noqa: E402
 REPEATS = 7
 #: interleaved runs of each condition pinned to one core
 ONE_CORE_REPEATS = 5
+#: runs of each baseline condition (the expert's whole layup run, with logs)
+BASELINE_REPEATS = 2
 #: the conditions pinned to one core: label -> (formats, log_writer, row text)
 ONE_CORE = {
     "none": ((), "auto", "no logs"),
@@ -246,6 +253,26 @@ def main() -> dict:
                 f"best: {calls['logs']:.2f} s with logs inline, {calls['logs_process']:.2f} s "
                 f"with a writer process, {calls['none']:.2f} s without"
             )
+        out["baselines"] = _baselines(model, tmp)
+    return out
+
+
+def _baselines(model: Path, tmp: Path) -> dict:
+    """The expert's whole layup run in the divisible and manual conditions, with logs:
+    best of BASELINE_REPEATS (real-time factor, wall s)."""
+    out: dict = {}
+    for cond in ("divisible", "manual"):
+        best = None
+        for rep in range(BASELINE_REPEATS):
+            s = run_task(model, tmp / f"{cond}{rep}", RunOptions(condition=cond, operator="expert"))
+            assert s["status"] == "completed", s["status"]
+            if best is None or s["wall_time_s"] < best["wall_time_s"]:
+                best = s
+        out[cond] = {"real_time_factor": best["real_time_factor"], "wall_s": best["wall_time_s"],
+                     "task_s": best["total_time_s"]}  # fmt: skip
+        print(row(f"{cond} (expert, with logs), layup", f"{best['real_time_factor']:.1f}x",
+                  f"({best['total_time_s']:.1f} s of task in {best['wall_time_s']:.1f} s; "
+                  f"best of {BASELINE_REPEATS})"))  # fmt: skip
     return out
 
 
