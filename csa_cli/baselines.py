@@ -298,7 +298,9 @@ class _Probe:
 
     def __init__(self, surface, reach: float):
         from .accel.spatial import SurfaceProbe
+        from .core.surface import closest_point, point_frame
 
+        self._closest_point, self._point_frame = closest_point, point_frame
         self.surface = surface
         pts = surface.control_points.reshape(-1, 3)
         self.lo, self.hi = pts.min(axis=0).tolist(), pts.max(axis=0).tolist()
@@ -311,8 +313,6 @@ class _Probe:
 
     def __call__(self, p):
         """(u, v, r, n, signed distance along n) or None (far, or off the domain)."""
-        from .core.surface import closest_point, point_frame
-
         px, py, pz = float(p[0]), float(p[1]), float(p[2])
         (lx, ly, lz), (hx, hy, hz) = self.lo, self.hi
         gx = max(lx - px, px - hx, 0.0)
@@ -327,11 +327,11 @@ class _Probe:
             if not (0.0 < u < 1.0 and 0.0 < v < 1.0):
                 return None
             return u, v, np.array(r), np.array(n), dist
-        u, v, _ = closest_point(self.surface, (px, py, pz), self.seed)
+        u, v, _ = self._closest_point(self.surface, (px, py, pz), self.seed)
         self.seed = (u, v)
         if not (0.0 < u < 1.0 and 0.0 < v < 1.0):
             return None
-        r, _, _, n = point_frame(self.surface, u, v)
+        r, _, _, n = self._point_frame(self.surface, u, v)
         return u, v, r, n, (px - r[0]) * n[0] + (py - r[1]) * n[1] + (pz - r[2]) * n[2]
 
 

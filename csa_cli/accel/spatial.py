@@ -11,7 +11,7 @@ answers in a microsecond or two); compiled here, a few microseconds.
   index among equally near points), by a uniform grid searched in rings of cells until
   no farther cell can hold a nearer point. Where numba is missing, ``cKDTree`` answers
   (the same point but for exact ties).
-- :func:`probe`: ``surface.closest_point`` from a seed and the frame there: the twins
+- :class:`SurfaceProbe`: ``surface.closest_point`` from a seed and the frame there: the twins
   of :mod:`csa_cli.accel.executor` (``_closest_point``, ``_frame_at``), tested there bit
   for bit against the core's.
 """
@@ -136,25 +136,31 @@ class NearestSample:
     """
 
     def __init__(self, points):
-        from scipy.spatial import cKDTree
-
         pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
         if len(pts) == 0:
             raise ValueError("NearestSample: no points")
-        self._tree = cKDTree(pts)
+        self._pts = pts
+        self._tree = None  # built at the first query the grid leaves to it
         self._query = None
         self._args = _grid(pts) if njit is not None else None
+
+    def _tree_query(self, p) -> int:
+        if self._tree is None:
+            from scipy.spatial import cKDTree
+
+            self._tree = cKDTree(self._pts)
+        return int(self._tree.query(p)[1])
 
     def __call__(self, p) -> int:
         """Index of the point nearest to ``p`` (3 floats or an array (3,))."""
         if self._args is None:
-            return int(self._tree.query(p)[1])
+            return self._tree_query(p)
         x, y, z = float(p[0]), float(p[1]), float(p[2])
         if self._query is None:
             i, self._query = entry(_nearest, (*self._args, x, y, z))
         else:
             i = self._query(*self._args, x, y, z)
-        return int(i) if i >= 0 else int(self._tree.query((x, y, z))[1])
+        return int(i) if i >= 0 else self._tree_query((x, y, z))
 
 
 def _probe(bu, bv, cubic, px, py, pz, u, v):

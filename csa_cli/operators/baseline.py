@@ -285,8 +285,11 @@ class _Scripted(abc.ABC):
         )  # fmt: skip
         self.rng = np.random.default_rng(expert.seed)
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * expert.noise_hz * dt)
-        self.noise_state = np.zeros(3)
-        self.noise_out = np.zeros(3)
+        # the per-tick path on Python floats, every operation as numpy's elementwise ones
+        # (the same bits): numpy's calls on 3-vectors cost a run's loop ~60 us a tick
+        self._pos_rows = [tuple(r) for r in self.intended.position.tolist()]
+        self.noise_state = [0.0, 0.0, 0.0]
+        self.noise_out = [0.0, 0.0, 0.0]
         self.steps = self._steps()
         self.i = 0
         self.entered = False
@@ -357,14 +360,19 @@ class _Scripted(abc.ABC):
             return self.tau >= step[2]
         raise ValueError(step[0])
 
-    def _noise(self) -> np.ndarray:
+    def _noise(self) -> tuple:
+        """The hand's position noise now, m (3 floats): white noise through two
+        first-order low-passes at ``noise_hz``."""
         cfg = self.expert
         if cfg.noise <= 0.0 or self.alpha <= 0.0:
-            return np.zeros(3)
-        white = self.rng.standard_normal(3) * cfg.noise / math.sqrt(self.alpha)
-        self.noise_state += self.alpha * (white - self.noise_state)
-        self.noise_out += self.alpha * (self.noise_state - self.noise_out)
-        return self.noise_out * self.config.position_noise_m
+            return (0.0, 0.0, 0.0)
+        k, s, a = cfg.noise, math.sqrt(self.alpha), self.alpha
+        ns, no = self.noise_state, self.noise_out
+        for i, w in enumerate(self.rng.standard_normal(3).tolist()):
+            ns[i] += a * (w * k / s - ns[i])
+            no[i] += a * (ns[i] - no[i])
+        g = self.config.position_noise_m
+        return (no[0] * g, no[1] * g, no[2] * g)
 
     def observe(self, obs) -> None:  # noqa: B027 - scripted: it follows its plan
         pass
@@ -406,9 +414,11 @@ class ManualExpert(_Scripted):
 
     def read(self, t: float) -> PositionSample:
         self._advance()
-        p = _interp(self.intended.position, self.ref.dt, self.tau) + self._noise()
+        x0, x1, x2 = _interp3(self._pos_rows, self.ref.dt, self.tau)
+        n0, n1, n2 = self._noise()
         self.samples += 1
-        return PositionSample(t=t, position=tuple(p.tolist()), buttons=0, seq=self.samples)
+        return PositionSample(t=t, position=(x0 + n0, x1 + n1, x2 + n2), buttons=0,
+                              seq=self.samples)  # fmt: skip
 
 
 class DivisibleExpert(_Scripted):
@@ -435,7 +445,7 @@ class DivisibleExpert(_Scripted):
         self.rt = np.asarray(task.input_rotation, dtype=float).T / mapping.scaling
         self.push_ref = self.intended.normal * (self.intended.force / mapping.k_virtual)[:, None]
         self.limit = config.workspace_use * mapping.device_range_m
-        self.push = (0.0, 0.0, 0.0)  # (floats: see _interp3)
+        self.push = (0.0, 0.0, 0.0)  # (floats: see _pos_rows)
         self.a_push = 1.0 - math.exp(-dt / config.push_tau) if config.push_tau > 0 else 1.0
         self.c = -self.rt @ self.intended.position[0]  # device at its centre at the start
         n_delay = max(0, int(round(expert.reaction_delay / dt)))
@@ -444,13 +454,7 @@ class DivisibleExpert(_Scripted):
         self.just_clutched = False
         self.clutches = 0
         self.timeouts = 0
-        # the per-tick path on Python floats, every operation as numpy did it on arrays
-        # (elementwise, so the same bits; the device mapping's matrix product stays
-        # numpy's): numpy's calls on 3-vectors cost the loop ~60 us a tick
-        self._pos_rows = [tuple(r) for r in self.intended.position.tolist()]
-        self._push_rows = [tuple(r) for r in self.push_ref.tolist()]
-        self._noise_state = [0.0, 0.0, 0.0]
-        self._noise_out = [0.0, 0.0, 0.0]
+        self._push_rows = [tuple(r) for r in self.push_ref.tolist()]  # (see _pos_rows)
 
     def _segment_steps(self, i: int) -> list:
         ref = self.ref
@@ -476,36 +480,18 @@ class DivisibleExpert(_Scripted):
     def _seen(self):
         return self.seen[0] if len(self.seen) == self.seen.maxlen else None
 
-    def _target(self, tau: float) -> np.ndarray:
-        """The robot point meant now (noise-free): the path minus the current push."""
-        return np.array(self._target_f(tau))
-
-    def _target_f(self, tau: float) -> tuple:
+    def _target(self, tau: float) -> tuple:
+        """The robot point meant now (noise-free, 3 floats): the path minus the push."""
         x0, x1, x2 = _interp3(self._pos_rows, self.ref.dt, tau)
         p0, p1, p2 = self.push
         return (x0 - p0, x1 - p1, x2 - p2)
 
-    def _device(self, x: np.ndarray) -> np.ndarray:
-        return self.c + self.rt @ x
-
-    def _device_f(self, x: tuple) -> tuple:
-        """:meth:`_device` of a float triple, as floats."""
+    def _device(self, x) -> tuple:
+        """The device point (3 floats) that maps to the robot point ``x`` (3 floats): the
+        matrix product numpy's (its BLAS rounds its own way), the sum elementwise."""
         m0, m1, m2 = (self.rt @ np.array(x)).tolist()
         c0, c1, c2 = self.c.tolist()
         return (c0 + m0, c1 + m1, c2 + m2)
-
-    def _noise_f(self) -> tuple:
-        """:meth:`_noise` on floats (its own filter state; the same random draws)."""
-        cfg = self.expert
-        if cfg.noise <= 0.0 or self.alpha <= 0.0:
-            return (0.0, 0.0, 0.0)
-        k, s, a = cfg.noise, math.sqrt(self.alpha), self.alpha
-        ns, no = self._noise_state, self._noise_out
-        for i, w in enumerate(self.rng.standard_normal(3).tolist()):
-            ns[i] += a * (w * k / s - ns[i])
-            no[i] += a * (ns[i] - no[i])
-        g = self.config.position_noise_m
-        return (no[0] * g, no[1] * g, no[2] * g)
 
     def _run_step(self, step) -> bool:
         cfg = self.config
@@ -537,7 +523,7 @@ class DivisibleExpert(_Scripted):
                 self._clutch_tick()
                 return False
             tau_next = min(self.tau + self.speed * self.dt, step[2])
-            p_next = self._device_f(self._target_f(tau_next))
+            p_next = self._device(self._target(tau_next))
             if not self.just_clutched and max(abs(v) for v in p_next) > self.limit:
                 self._start_clutch()
                 self._clutch_tick()
@@ -561,7 +547,7 @@ class DivisibleExpert(_Scripted):
         m = max(m, 1)
         c_new = -0.5 * (hi[m - 1] + lo[m - 1])
         x = self._target(self.tau)
-        p_from, p_to = self._device(x), c_new + self.rt @ x
+        p_from, p_to = np.array(self._device(x)), c_new + self.rt @ np.array(x)
         dist = float(np.linalg.norm(p_to - p_from))
         self.clutch = {
             "elapsed": 0.0, "from": p_from, "to": p_to, "c": c_new,
@@ -597,8 +583,8 @@ class DivisibleExpert(_Scripted):
         a = self.a_push
         self.push = (p0 + a * (r0 - p0), p1 + a * (r1 - p1), p2 + a * (r2 - p2))
         p = self._clutch_device()
-        p = self._device_f(self._target_f(self.tau)) if p is None else p.tolist()
-        n0, n1, n2 = self._noise_f()
+        p = self._device(self._target(self.tau)) if p is None else p.tolist()
+        n0, n1, n2 = self._noise()
         self.samples += 1
         return PositionSample(
             t=t, position=(p[0] + n0, p[1] + n1, p[2] + n2), buttons=self.buttons,
