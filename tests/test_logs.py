@@ -302,6 +302,53 @@ def test_tf_messages_decode_as_the_sdks_own():
         assert cls.FromString(ours) == cls.FromString(sdk.encode())
 
 
+def test_tf_messages_of_a_block_are_the_per_frame_encoding():
+    """mcap_write.tf_messages builds a block's /tf messages with numpy: each must be the
+    bytes _frame_transforms makes of that sample's frames (links as far as there are
+    names, then the tool, commanded and nominal points where finite, with the tool's
+    orientation or identity), across second boundaries and stamps of every length."""
+    from csa_cli.logs.logger import Block
+    from csa_cli.logs.mcap_write import _frame_transforms, tf_messages
+
+    rng = np.random.default_rng(7)
+    n = 400
+    t = np.sort(rng.uniform(0.0, 3.0, n))
+    t[:3] = [0.0, 1e-9, 0.999_999_999]
+    cols = {"t": t}
+    for key in ("tool_position", "commanded_position", "nominal_position"):
+        cols[key] = rng.normal(size=(n, 3))
+        cols[key][rng.random(n) < 0.2, rng.integers(0, 3)] = np.nan
+    quat = rng.normal(size=(n, 4))
+    quat[rng.random(n) < 0.1] = 0.0
+    quat[rng.random(n) < 0.1, 2] = np.inf
+    cols["tool_orientation"] = quat
+    pose_idx = np.unique(rng.integers(0, n, 150))
+    names = tuple(f"panda_link{i}" for i in range(5))
+    links = []
+    for _ in pose_idx:
+        k = int(rng.integers(0, 8))  # none, fewer than the names, as many, more
+        links.append(None if k == 0 else rng.normal(size=(k, 7)))
+    empty = np.zeros(0, dtype=np.int64)
+    start_ns = 1_700_000_000_123_456_789
+    for lk in (links, None):
+        blk = Block(cols, lk, pose_idx, empty, empty, [], [])
+        got = tf_messages(start_ns, names, blk)
+        assert len(got) == len(pose_idx)
+        for j, i in enumerate(pose_idx.tolist()):
+            q = quat[i] if np.all(np.isfinite(quat[i])) and np.any(quat[i]) else [0, 0, 0, 1.0]
+            frames = []
+            if lk is not None and lk[j] is not None:
+                frames += [(nm, pose.tolist()) for nm, pose in zip(names, lk[j], strict=False)]
+            for name, key in (("tool", "tool_position"), ("tool_commanded", "commanded_position"),
+                              ("tool_nominal", "nominal_position")):  # fmt: skip
+                if np.all(np.isfinite(cols[key][i])):
+                    frames.append((name, [*cols[key][i].tolist(), *np.asarray(q, float).tolist()]))
+            ns = start_ns + int(round(float(t[i]) * 1e9))
+            want = _frame_transforms(ns // 10**9, ns % 10**9, frames) if frames else None
+            assert got[j] == want, (j, i)
+    assert tf_messages(start_ns, names, Block(cols, None, empty, empty, empty, [], [])) == []
+
+
 def test_force_arrow_quaternion_turns_x_onto_the_force():
     from scipy.spatial.transform import Rotation
 

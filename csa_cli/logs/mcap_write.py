@@ -2,7 +2,7 @@
 ``csa.Tick`` protobuf messages for every tick, JSON for config, events and summary.
 
 This is the only module that imports ``foxglove``. The SDK writes chunked, indexed MCAP
-as it goes (zstd chunks of CHUNK_SIZE bytes): a killed run keeps every chunk that was
+as it goes (LZ4 chunks of CHUNK_SIZE bytes): a killed run keeps every chunk that was
 complete, and ``close`` writes the summary section (statistics, chunk indexes, footer).
 """
 
@@ -22,10 +22,12 @@ from .jsonutil import json_bytes
 from .tickcodec import FILE_DESCRIPTOR_SET, MESSAGE_SIZE, SCHEMA_NAME, encode_block, varint
 
 CHUNK_SIZE = 512 * 1024  # uncompressed bytes per chunk (about 1000 ticks)
-#: zstd level of the chunks. For a 93 s layup run, level 1 instead of the SDK's default
-#: (3) saves ~0.15 s of the log writer's CPU (1.70 -> 1.55 s for log.mcap alone, 10
-#: interleaved repeats) for a 2.5 % larger file (27.7 vs 27.1 MB).
-ZSTD_LEVEL = 1
+#: Chunk compression: LZ4, not the SDK's default zstd. Measured on a 93 s layup run's
+#: blocks replayed into this writer: 3.81 against 4.66 us a tick with zstd level 1 (the
+#: SDK's per-message cost itself, uncompressed, is 1.25 us), for a 10 % larger file
+#: (41.0 vs 37.4 MB); with the logs written inline on one core the loop's whole tick is
+#: about 100 us, so that is nearly 1 % of the run. Every MCAP reader takes LZ4 chunks.
+COMPRESSION = MCAPCompression.Lz4
 FORCE_ARROW_SCALE = 0.005  # metres of arrow per newton
 
 
@@ -39,8 +41,7 @@ class McapLogWriter:
         self.start_ns = int(start_time_ns)
         self.ctx = foxglove.Context()
         opts = MCAPWriteOptions(
-            compression=MCAPCompression.Zstd,
-            compression_level=ZSTD_LEVEL,
+            compression=COMPRESSION,
             chunk_size=CHUNK_SIZE,
             compression_threads=0,
         )
@@ -120,7 +121,7 @@ class McapLogWriter:
         data = encode_block(cols)
         times = (self.start_ns + np.round(cols["t"] * 1e9).astype(np.int64)).tolist()
         extras: dict[int, list] = {}
-        self._poses = _pose_lists(blk)
+        self._tf = tf_messages(self.start_ns, self.link_names, blk)
         for j, i in enumerate(blk.pose_idx.tolist()):
             extras.setdefault(i, []).append(("pose", j))
         for j, i in enumerate(blk.arrow_idx.tolist()):
@@ -138,21 +139,22 @@ class McapLogWriter:
                 extras.setdefault(i, []).append(("event", e))
         base = getattr(self.ch_tick, "base", None)  # skips a Python wrapper per message
         if base is not None:
-
-            def log(msg: bytes, log_time: int, _log=base.log) -> None:
-                _log(msg, log_time, None)
+            log = base.log  # (message, log time, sink id)
         else:
-            log = self.ch_tick.log
+
+            def log(msg: bytes, log_time: int, _sink, _log=self.ch_tick.log) -> None:
+                _log(msg, log_time=log_time)
+
         size = MESSAGE_SIZE
         start = 0
         for i in sorted(extras):
             for k in range(start, i):
-                log(data[k * size : (k + 1) * size], log_time=times[k])
+                log(data[k * size : (k + 1) * size], times[k], None)
             start = i
             for kind, arg in extras[i]:
                 self._extra(kind, arg, i, blk)
         for k in range(start, n):
-            log(data[k * size : (k + 1) * size], log_time=times[k])
+            log(data[k * size : (k + 1) * size], times[k], None)
         if blk.path_tail is not None:
             self._path(*blk.path_tail)
         for e in late:
@@ -177,16 +179,9 @@ class McapLogWriter:
         self.ch_event.log(json_bytes(msg), log_time=self._ns(e.t))
 
     def _pose_sample(self, t: float, j: int) -> None:
-        links, frames = self._poses
-        tfs = []
-        if links is not None and links[j] is not None:
-            tfs += zip(self.link_names, links[j], strict=False)  # (name, [x y z qx qy qz qw])
-        for name, (pos, quat) in frames[j]:
-            tfs.append((name, pos + quat))
-        if tfs:
-            ns = self._ns(t)
-            self.ch_tf.log(_frame_transforms(ns // 1_000_000_000, ns % 1_000_000_000, tfs),
-                           log_time=ns)  # fmt: skip
+        msg = self._tf[j]
+        if msg is not None:
+            self.ch_tf.log(msg, log_time=self._ns(t))
 
     def _arrow(self, t: float, origin: list, force: list) -> None:
         """The force arrow at the tool; ``origin`` and ``force`` as float lists (math on
@@ -249,29 +244,106 @@ class McapLogWriter:
         self.writer.close()
 
 
-def _pose_lists(blk) -> tuple[list | None, list[list]]:
-    """Per pose sample of a block: link poses and the (frame, (pos, quat)) of the tool,
-    commanded and nominal points, as Python lists (numpy work done once per block)."""
+def tf_messages(start_ns: int, link_names: tuple, blk) -> list[bytes | None]:
+    """The /tf message (``foxglove.FrameTransforms``, protobuf) of each pose sample of a
+    block (None where it has no frame), stamped with its tick's time.
+
+    A sample's frames: its links (as many as both the names and the sample have), then
+    the tool, commanded and nominal points where their positions are finite, all three
+    with the tool's orientation (identity where that is not finite or all zero). The
+    bytes are those of :func:`_frame_transforms` of these frames (a test compares them),
+    built for the whole block at once: samples with the same frames and the same length
+    of timestamp are one numpy array of messages, a copy of their constant bytes each
+    (``_TfLayout``) with the stamps and the doubles written in column by column (about
+    7 us a message, against 33 us packing each frame in Python).
+    """
     idx = blk.pose_idx
+    m = len(idx)
+    if not m:
+        return []
     cols = blk.cols
     quat = cols["tool_orientation"][idx]
     bad = ~np.all(np.isfinite(quat), axis=1) | ~np.any(quat, axis=1)
-    quat = np.where(bad[:, None], [0.0, 0.0, 0.0, 1.0], quat).tolist()
-    frames: list[list] = [[] for _ in range(len(idx))]
-    for name, key in (
-        (S.TOOL_FRAME, "tool_position"),
-        ("tool_commanded", "commanded_position"),
-        ("tool_nominal", "nominal_position"),
-    ):
-        pos = cols[key][idx]
-        ok = np.all(np.isfinite(pos), axis=1).tolist()
-        for j, (p, good) in enumerate(zip(pos.tolist(), ok, strict=True)):
+    quat = np.where(bad[:, None], [0.0, 0.0, 0.0, 1.0], quat)
+    points = [
+        (name, np.concatenate([cols[key][idx], quat], axis=1))
+        for name, key in (
+            (S.TOOL_FRAME, "tool_position"),
+            ("tool_commanded", "commanded_position"),
+            ("tool_nominal", "nominal_position"),
+        )
+    ]
+    finite = np.stack([np.all(np.isfinite(pose[:, :3]), axis=1) for _n, pose in points], 1)
+    links = blk.links if blk.links is not None else [None] * m
+    n_names = len(link_names)
+    t = cols["t"][idx].tolist()
+    heads = []
+    groups: dict[tuple, list[int]] = {}
+    for j, ok in enumerate(finite.tolist()):
+        ns = start_ns + int(round(t[j] * 1e9))
+        inner = b"\x08" + varint(ns // 1_000_000_000) + b"\x10" + varint(ns % 1_000_000_000)
+        head = b"\x0a" + bytes((len(inner),)) + inner + _TF_PARENT
+        heads.append(head)
+        lk = links[j]
+        n_links = 0 if lk is None else min(len(lk), n_names)
+        groups.setdefault((n_links, tuple(ok), len(head)), []).append(j)
+    out: list[bytes | None] = [None] * m
+    for (n_links, ok, n_head), js in groups.items():
+        names = link_names[:n_links]
+        parts = []
+        if n_links:
+            parts.append(np.stack([np.asarray(links[j], dtype=float)[:n_links] for j in js]))
+        for (name, pose), good in zip(points, ok, strict=True):
             if good:
-                frames[j].append((name, (p, quat[j])))
-    links = None
-    if blk.links is not None:
-        links = [None if lk is None else np.asarray(lk, dtype=float).tolist() for lk in blk.links]
-    return links, frames
+                names += (name,)
+                parts.append(pose[js][:, None, :])
+        if not names:
+            continue
+        poses = np.concatenate(parts, axis=1)  # (samples, frames, 7)
+        layout = _tf_layout(names, n_head)
+        msgs = np.tile(layout.template, (len(js), 1))
+        hd = np.frombuffer(b"".join([heads[j] for j in js]), dtype=np.uint8)
+        hd = hd.reshape(len(js), n_head)
+        rec_u8 = np.tile(_TF_POSE_TAGS, (len(js), len(names), 1))  # (.., 67) bytes
+        rec = rec_u8.view(_TF_POSE_DTYPE)[..., 0]
+        for c in range(7):
+            rec[f"v{c}"] = poses[:, :, c]
+        for f, (at_head, at_pose) in enumerate(layout.offsets):
+            msgs[:, at_head : at_head + n_head] = hd
+            msgs[:, at_pose : at_pose + _TF_POSE.size] = rec_u8[:, f]
+        for j, msg in zip(js, msgs, strict=True):
+            out[j] = msg.tobytes()
+    return out
+
+
+class _TfLayout:
+    """A FrameTransforms message of given frames and timestamp length: its bytes with
+    the constant parts written (tags, lengths, names; zeros for stamps and doubles) and,
+    per frame, where its copy of the message head and its pose record start."""
+
+    def __init__(self, names: tuple, n_head: int):
+        parts, offsets, at = [], [], 0
+        for child in names:
+            raw = child.encode()
+            name = b"\x1a" + varint(len(raw)) + raw
+            pre = b"\x0a" + varint(n_head + _TF_POSE.size + len(name))
+            offsets.append((at + len(pre), at + len(pre) + n_head + len(name)))
+            parts += (pre, bytes(n_head), name, _TF_POSE_TAGS.tobytes())
+            at += len(pre) + n_head + len(name) + _TF_POSE.size
+        self.template = np.frombuffer(b"".join(parts), dtype=np.uint8)
+        self.offsets = offsets
+
+
+_TF_LAYOUTS: dict[tuple, _TfLayout] = {}
+
+
+def _tf_layout(names: tuple, n_head: int) -> _TfLayout:
+    layout = _TF_LAYOUTS.get((names, n_head))
+    if layout is None:
+        if len(_TF_LAYOUTS) > 256:  # (a cache, not a leak: runs have a few)
+            _TF_LAYOUTS.clear()
+        layout = _TF_LAYOUTS[names, n_head] = _TfLayout(names, n_head)
+    return layout
 
 
 def _pose(pos, quat) -> fm.Pose:
@@ -287,6 +359,16 @@ _TF_SCHEMA: foxglove.Schema | None = None
 #: translation (field 4: Vector3 x, y, z) and rotation (field 5: Quaternion x, y, z, w) of
 #: a FrameTransform, every double written (proto3 readers take explicit zeros as zeros)
 _TF_POSE = struct.Struct("<BBBdBdBd" + "BBBdBdBdBd")
+#: the same record as a numpy dtype: tag bytes, then the doubles v0..v6 (unaligned)
+_TF_POSE_DTYPE = np.dtype({
+    "names": [f"v{c}" for c in range(7)],
+    "formats": ["<f8"] * 7,
+    "offsets": [3, 12, 21, 32, 41, 50, 59],
+    "itemsize": 67,
+})  # fmt: skip
+_TF_POSE_TAGS = np.frombuffer(_TF_POSE.pack(
+    0x22, 27, 0x09, 0.0, 0x11, 0.0, 0x19, 0.0, 0x2A, 36, 0x09, 0.0, 0x11, 0.0, 0x19, 0.0, 0x21, 0.0
+), dtype=np.uint8)  # fmt: skip
 _TF_PARENT = b"\x12" + bytes([len(S.WORLD_FRAME)]) + S.WORLD_FRAME.encode()
 #: (child frame name, length of the message's head) -> the FrameTransform's own tag and
 #: length, and its field 3 (the name: tag, length, UTF-8): both fixed for a head length

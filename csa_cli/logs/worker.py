@@ -10,7 +10,7 @@ of it). The parent has no thread of its own (a feeder thread cost the loop ~7 % 
 time, handing the interpreter lock back and forth at every frame). The child holds an
 ordinary (in-process) ``RunLogger`` and writes the same blocks, events and summary in
 the same order, so it writes the same bytes; turning records into columns, encoding MCAP
-(protobuf per tick, zstd), RRD (Arrow, the Rerun SDK's own threads) and ROS 2 CDR all
+(protobuf per tick, LZ4), RRD (Arrow, the Rerun SDK's own threads) and ROS 2 CDR all
 happen there, on another core, and never contend with the loop for the interpreter
 lock.
 
