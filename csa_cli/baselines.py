@@ -628,7 +628,7 @@ class BaselineRun:
         cell.reset(q0)
         scorer = self._scorer()
         # surface scores: contact samples scored a batch at a time (ScoreBatch)
-        scoring = batched(scorer, self.surface)
+        scoring = batched(scorer, self.surface, R._compiled_closest(self.surface))
         self.scorer = scoring if scoring is not None else scorer
         score_add = scoring.add if scoring is not None else None
         mapping = ClutchMapping(x0, self.task.input_rotation, dc.scaling)

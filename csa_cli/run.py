@@ -493,7 +493,7 @@ class CorrectiveRun:
                 nominal_uv = _nominal_uv(ex.plans)
                 scorer = scorer_for(self.task.name, self.task.scenario, self.surface, nominal_uv)
                 # surface scores: contact samples scored a batch at a time (ScoreBatch)
-                scoring = batched(scorer, self.surface)
+                scoring = batched(scorer, self.surface, _compiled_closest(self.surface))
                 score_add = scoring.add if scoring is not None else None
                 last_normal = _first_normal(ex, self.surface)
                 f_meas = 0.0
@@ -956,6 +956,18 @@ def _row_logger(log_tick, plans, deferred: list):
             )  # fmt: skip
 
     return log_rows
+
+
+def _compiled_closest(surface):
+    """The scorers' closest points compiled (``accel.spatial.ClosestPoints``: 1-3 us a
+    point against 8-10 with the core's vectorised Newton, 2.6 us a tick of a layup run),
+    or None (no surface, not a patch net, no numba: the core's)."""
+    if surface is None:
+        return None
+    from .accel.spatial import ClosestPoints
+
+    closest = ClosestPoints(surface)
+    return closest if closest.available else None
 
 
 def _peek_first(ex: E.Executor):

@@ -124,6 +124,62 @@ def test_surface_probe_is_the_cores_closest_point_bit_for_bit(task, tmp_path):
         assert dist == want
 
 
+@compiled
+@pytest.mark.parametrize("task", ["layup", "polishing"])
+def test_closest_points_batch_is_the_cores_newton_from_the_tree_seed(task, tmp_path):
+    """The scorers' compiled batch (ClosestPoints): each (u, v) is the core's scalar
+    closest_point from the KD-tree seed the core's batch function starts from, bit for
+    bit, and within a few ulp of that batch function (the same steps on arrays); a
+    ScoreBatch fed through it scores as through the core's."""
+    from csa_cli.core.quality import LayupScore, PolishScore, ScoreBatch
+    from csa_cli.core.surface import closest_points
+    from csa_cli.files.model_file import load_model
+
+    model = tmp_path / f"{task}.model"
+    learn_task(ROOT / "tasks" / f"{task}.yaml", model)
+    m = load_model(model)
+    surf = model_surface(m)
+    batch = SP.ClosestPoints(surf)
+    assert batch.available
+    rng = np.random.default_rng(5)
+    pts = surf.control_points.reshape(-1, 3)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    p = rng.uniform(lo - 0.02, hi + 0.02, size=(400, 3))
+    uv = batch(p)
+    tree, tuv = surf._seed_tree()
+    _, k = tree.query(p)
+    for i in range(len(p)):
+        assert tuple(uv[i].tolist()) == closest_point(surf, p[i], tuv[k[i]])[:2]
+    np.testing.assert_allclose(uv, closest_points(surf, p)[0], rtol=0, atol=1e-14)
+    # a scorer fed through either: the same summary
+    scenario = m.task.scenario
+    nominal_uv = np.column_stack([np.linspace(0.1, 0.9, 50), np.full(50, 0.5)])
+    on = surf.control_points.reshape(-1, 3)[rng.integers(0, len(pts), 300)]
+    samples = on + rng.normal(0, 1e-3, on.shape)
+    summaries = []
+    for closest in (None, batch):
+        if task == "layup":
+            scorer = LayupScore(scenario, surf)
+        else:
+            scorer = PolishScore(scenario, surf, nominal_uv)
+        sb = ScoreBatch(scorer, surf, size=64, closest=closest)
+        for q in samples:
+            sb.add(tuple(q.tolist()), 20.0, True, True)
+        summaries.append(sb.summary())
+    assert summaries[0] == summaries[1]
+    empty = (
+        LayupScore(scenario, surf) if task == "layup" else PolishScore(scenario, surf, nominal_uv)
+    )
+    assert summaries[0] != ScoreBatch(empty, surf).summary()  # (the samples count)
+
+
+def test_closest_points_batch_stands_aside_for_a_surface_it_does_not_cover():
+    class NotBicubic:
+        _cache = {"cubic": None}
+
+    assert not SP.ClosestPoints(NotBicubic()).available
+
+
 def test_surface_probe_stands_aside_for_a_surface_it_does_not_cover():
     class NotBicubic:
         _cache = {"cubic": None}

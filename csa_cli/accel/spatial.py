@@ -176,6 +176,57 @@ if njit is not None:
     _probe = njit(cache=True, nogil=True)(_probe)
 
 
+def _closest_many(bu, bv, cubic, points, seeds):
+    """(u, v) of the closest surface point of each point (n, 3) from its seed (n, 2)."""
+    out = np.empty((points.shape[0], 2))
+    for k in range(points.shape[0]):
+        u, v = _closest_point(
+            bu, bv, cubic, points[k, 0], points[k, 1], points[k, 2], seeds[k, 0], seeds[k, 1]
+        )
+        out[k, 0] = u
+        out[k, 1] = v
+    return out
+
+
+if njit is not None:
+    _closest_many = njit(cache=True, nogil=True)(_closest_many)
+
+
+class ClosestPoints:
+    """``surface.closest_points(surface, points)[0]`` for a batch of points, compiled:
+    each point's seed from the same KD-tree of surface samples, then the compiled twin
+    of the core's scalar Newton (``closest_point`` from that seed) point by point.
+
+    ``ClosestPoints(surface).available`` is False when the surface is not a bicubic
+    patch net or numba is missing (the caller then uses the core's function). The core's
+    batch function takes the same Newton steps on arrays; its (u, v) can differ from the
+    scalar's in the last bits (tests bound it)."""
+
+    def __init__(self, surface):
+        self.surface = surface
+        self.args = None
+        c = getattr(surface, "_cache", None)
+        if njit is None or c is None or c.get("cubic") is None:  # (as CompiledExecutor)
+            return
+        f64 = np.ascontiguousarray
+        self.args = (
+            f64(c["span"][0], dtype=np.float64),
+            f64(c["span"][1], dtype=np.float64),
+            f64(c["cubic"], dtype=np.float64),
+        )
+
+    @property
+    def available(self) -> bool:
+        return self.args is not None
+
+    def __call__(self, points) -> np.ndarray:
+        """(u, v) (n, 2) of the closest surface points of ``points`` (n, 3)."""
+        p = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        tree, tuv = self.surface._seed_tree()
+        _, k = tree.query(p)
+        return _closest_many(*self.args, p, np.ascontiguousarray(tuv[k]))
+
+
 class SurfaceProbe:
     """``surface.closest_point`` from a seed, and the point and normal there, compiled;
     None when the surface is not a bicubic patch net or numba is missing (the caller
@@ -202,4 +253,4 @@ class SurfaceProbe:
         return self._call(*args)
 
 
-__all__ = ["NearestSample", "SurfaceProbe"]
+__all__ = ["ClosestPoints", "NearestSample", "SurfaceProbe"]

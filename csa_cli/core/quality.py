@@ -284,17 +284,20 @@ class ScoreBatch:
     on, and the contact's (u, v) if the caller knows it); every ``size`` samples, and
     in :meth:`flush` / :meth:`summary`, the batch is scored: the (u, v) not given are
     found by :func:`~csa_cli.core.surface.closest_points` (vectorised Newton from the
-    surface's sample grid) and the scorer's ``update_many`` takes them all. The scores
-    depend on the samples only, not on where the batches end, except for the closest
-    points' last bits, which the fixed batch size keeps deterministic. A sample whose
+    surface's sample grid) and the scorer's ``update_many`` takes them all; or by
+    ``closest`` when given: a function of the points (m, 3) giving their (u, v) (m, 2),
+    such as the run's compiled ``accel.spatial.ClosestPoints``. The scores depend on the
+    samples only, not on where the batches end, except for the closest points' last
+    bits, which the fixed batch size keeps deterministic. A sample whose
     position is not finite counts as out of contact. An interrupt (Ctrl-C) while a
     batch is scored loses that batch's samples (up to ``size``, ~1 s of a run).
     """
 
-    def __init__(self, scorer, surface, size: int = SCORE_BATCH):
+    def __init__(self, scorer, surface, size: int = SCORE_BATCH, closest=None):
         self.scorer = scorer
         self.surface = surface
         self.size = int(size)
+        self.closest = closest
         self._rows: list = []
 
     def add(self, position, force: float, contact: bool, tool_on: bool, uv=None) -> None:
@@ -320,7 +323,10 @@ class ScoreBatch:
         # only samples that can count need their (u, v)
         need = np.flatnonzero(np.isnan(uv[:, 0]) & contact)
         if len(need):
-            uv[need], _dist = closest_points(self.surface, pos[need])
+            if self.closest is not None:
+                uv[need] = self.closest(pos[need])
+            else:
+                uv[need], _dist = closest_points(self.surface, pos[need])
         self.scorer.update_many(uv, pos, force, contact)
 
     def summary(self) -> dict:
@@ -329,10 +335,13 @@ class ScoreBatch:
         return self.scorer.summary()
 
 
-def batched(scorer, surface) -> ScoreBatch | None:
+def batched(scorer, surface, closest=None) -> ScoreBatch | None:
     """The :class:`ScoreBatch` a run's loop feeds a surface scorer (polishing, layup)
-    through, or None for the others (rivets: scored at release; no scorer)."""
-    return ScoreBatch(scorer, surface) if hasattr(scorer, "update_many") else None
+    through (its closest points by ``closest`` if given), or None for the others
+    (rivets: scored at release; no scorer)."""
+    if not hasattr(scorer, "update_many"):
+        return None
+    return ScoreBatch(scorer, surface, closest=closest)
 
 
 def scorer_for(task_name: str, scenario: dict, surface, nominal_uv=None):
