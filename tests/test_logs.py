@@ -272,14 +272,35 @@ def test_mesh_world_vertices_agree_with_scipy():
                                rtol=0, atol=1e-12)  # fmt: skip
 
 
+def _frame_transforms(sec: int, nsec: int, frames: list) -> bytes:
+    """The tests' reference /tf encoding, one frame at a time: a ``foxglove.FrameTransforms``
+    message (protobuf) with, for each ``(child, pose)`` of ``frames`` (pose: x, y, z, qx,
+    qy, qz, qw), a FrameTransform from ``world`` stamped ``sec``, ``nsec``, every double
+    written (mcap_write.tf_messages builds the same bytes for a block at once)."""
+    from csa_cli.logs.mcap_write import _TF_PARENT, _TF_POSE
+    from csa_cli.logs.tickcodec import varint
+
+    inner = b"\x08" + varint(sec) + b"\x10" + varint(nsec)  # Timestamp seconds, nanos
+    head = b"\x0a" + bytes((len(inner),)) + inner + _TF_PARENT  # len(inner) <= 17
+    out = []
+    for child, p in frames:
+        raw = child.encode()
+        name = b"\x1a" + varint(len(raw)) + raw
+        out += (b"\x0a" + varint(len(head) + _TF_POSE.size + len(name)), head, name, _TF_POSE.pack(
+            0x22, 27, 0x09, p[0], 0x11, p[1], 0x19, p[2],
+            0x2A, 36, 0x09, p[3], 0x11, p[4], 0x19, p[5], 0x21, p[6],
+        ))  # fmt: skip
+    return b"".join(out)
+
+
 def test_tf_messages_decode_as_the_sdks_own():
-    """/tf is encoded by hand (mcap_write._frame_transforms): a protobuf decoder reads the
+    """/tf is encoded by hand (the reference _frame_transforms): a protobuf decoder reads the
     same FrameTransforms as from the SDK's encoding of the same values (bar -0.0, which the
     SDK leaves out as a default, so it reads back as +0.0; written here, it keeps its sign)."""
     from foxglove import messages as fm
     from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
-    from csa_cli.logs.mcap_write import _frame_transforms, _tf_schema
+    from csa_cli.logs.mcap_write import _tf_schema
 
     pool = descriptor_pool.DescriptorPool()
     for f in descriptor_pb2.FileDescriptorSet.FromString(_tf_schema().data).file:
@@ -308,7 +329,7 @@ def test_tf_messages_of_a_block_are_the_per_frame_encoding():
     names, then the tool, commanded and nominal points where finite, with the tool's
     orientation or identity), across second boundaries and stamps of every length."""
     from csa_cli.logs.logger import Block
-    from csa_cli.logs.mcap_write import _frame_transforms, tf_messages
+    from csa_cli.logs.mcap_write import tf_messages
 
     rng = np.random.default_rng(7)
     n = 400

@@ -176,6 +176,21 @@ if njit is not None:
     _probe = njit(cache=True, nogil=True)(_probe)
 
 
+def _patch_net(surface) -> tuple | None:
+    """The compiled surface functions' arguments of ``surface``: its spans in u and v
+    and its bicubic patches, as float64 C arrays; None when it is not a bicubic patch
+    net or numba is missing (as CompiledExecutor decides)."""
+    c = getattr(surface, "_cache", None)
+    if njit is None or c is None or c.get("cubic") is None:
+        return None
+    f64 = np.ascontiguousarray
+    return (
+        f64(c["span"][0], dtype=np.float64),
+        f64(c["span"][1], dtype=np.float64),
+        f64(c["cubic"], dtype=np.float64),
+    )
+
+
 def _closest_many(bu, bv, cubic, points, seeds):
     """(u, v) of the closest surface point of each point (n, 3) from its seed (n, 2)."""
     out = np.empty((points.shape[0], 2))
@@ -204,16 +219,7 @@ class ClosestPoints:
 
     def __init__(self, surface):
         self.surface = surface
-        self.args = None
-        c = getattr(surface, "_cache", None)
-        if njit is None or c is None or c.get("cubic") is None:  # (as CompiledExecutor)
-            return
-        f64 = np.ascontiguousarray
-        self.args = (
-            f64(c["span"][0], dtype=np.float64),
-            f64(c["span"][1], dtype=np.float64),
-            f64(c["cubic"], dtype=np.float64),
-        )
+        self.args = _patch_net(surface)
 
     @property
     def available(self) -> bool:
@@ -234,16 +240,7 @@ class SurfaceProbe:
 
     def __init__(self, surface):
         self._call = None
-        self.args = None
-        c = getattr(surface, "_cache", None)
-        if njit is None or c is None or c.get("cubic") is None:  # (as CompiledExecutor)
-            return
-        f64 = np.ascontiguousarray
-        self.args = (
-            f64(c["span"][0], dtype=np.float64),
-            f64(c["span"][1], dtype=np.float64),
-            f64(c["cubic"], dtype=np.float64),
-        )
+        self.args = _patch_net(surface)
 
     def __call__(self, px: float, py: float, pz: float, u: float, v: float):
         args = (*self.args, px, py, pz, u, v)

@@ -66,7 +66,7 @@ class McapLogWriter:
         )
         from foxglove.channels import SceneUpdateChannel
 
-        # /tf: foxglove.FrameTransforms, encoded here (_frame_transforms), not through
+        # /tf: foxglove.FrameTransforms, encoded here (tf_messages), not through
         # the SDK's message classes (five objects a transform, ~35 us a 12-frame message)
         self.ch_tf = foxglove.Channel(
             S.TOPIC_TF, schema=_tf_schema(), message_encoding="protobuf", context=ctx
@@ -251,11 +251,12 @@ def tf_messages(start_ns: int, link_names: tuple, blk) -> list[bytes | None]:
     A sample's frames: its links (as many as both the names and the sample have), then
     the tool, commanded and nominal points where their positions are finite, all three
     with the tool's orientation (identity where that is not finite or all zero). The
-    bytes are those of :func:`_frame_transforms` of these frames (a test compares them),
-    built for the whole block at once: samples with the same frames and the same length
-    of timestamp are one numpy array of messages, a copy of their constant bytes each
-    (``_TfLayout``) with the stamps and the doubles written in column by column (about
-    7 us a message, against 33 us packing each frame in Python).
+    bytes are those of encoding each frame in turn (the tests' reference, itself checked
+    against the SDK's own encoding), built for the whole block at once: samples with the
+    same frames and the same length of timestamp are one numpy array of messages, a copy
+    of their constant bytes each (``_TfLayout``) with the stamps and the doubles written
+    in column by column (about 10 us a message, against 33 us packing each frame in
+    Python).
     """
     idx = blk.pose_idx
     m = len(idx)
@@ -370,9 +371,6 @@ _TF_POSE_TAGS = np.frombuffer(_TF_POSE.pack(
     0x22, 27, 0x09, 0.0, 0x11, 0.0, 0x19, 0.0, 0x2A, 36, 0x09, 0.0, 0x11, 0.0, 0x19, 0.0, 0x21, 0.0
 ), dtype=np.uint8)  # fmt: skip
 _TF_PARENT = b"\x12" + bytes([len(S.WORLD_FRAME)]) + S.WORLD_FRAME.encode()
-#: (child frame name, length of the message's head) -> the FrameTransform's own tag and
-#: length, and its field 3 (the name: tag, length, UTF-8): both fixed for a head length
-_TF_FRAME_HEADS: dict[tuple[str, int], tuple[bytes, bytes]] = {}
 
 
 def _tf_schema() -> foxglove.Schema:
@@ -384,31 +382,6 @@ def _tf_schema() -> foxglove.Schema:
         sch = FrameTransformsChannel("/schema", context=foxglove.Context()).schema()
         _TF_SCHEMA = foxglove.Schema(name=sch.name, encoding=sch.encoding, data=sch.data)
     return _TF_SCHEMA
-
-
-def _frame_transforms(sec: int, nsec: int, frames: list) -> bytes:
-    """A ``foxglove.FrameTransforms`` message (protobuf): for each ``(child, pose)`` of
-    ``frames`` (pose: x, y, z, qx, qy, qz, qw) a FrameTransform from ``world`` stamped
-    ``sec``, ``nsec``.
-    """
-    inner = b"\x08" + varint(sec) + b"\x10" + varint(nsec)  # Timestamp seconds, nanos
-    head = b"\x0a" + bytes((len(inner),)) + inner + _TF_PARENT  # len(inner) <= 17
-    n_head = len(head)
-    pack = _TF_POSE.pack
-    heads = _TF_FRAME_HEADS
-    out = []
-    for child, p in frames:
-        pre = heads.get((child, n_head))
-        if pre is None:
-            raw = child.encode()
-            name = b"\x1a" + varint(len(raw)) + raw
-            pre = heads[child, n_head] = (b"\x0a" + varint(n_head + _TF_POSE.size + len(name)),
-                                          name)  # fmt: skip
-        out += (pre[0], head, pre[1], pack(
-            0x22, 27, 0x09, p[0], 0x11, p[1], 0x19, p[2],
-            0x2A, 36, 0x09, p[3], 0x11, p[4], 0x19, p[5], 0x21, p[6],
-        ))  # fmt: skip
-    return b"".join(out)
 
 
 def _quat_from_x(direction) -> list[float]:
