@@ -276,21 +276,30 @@ def test_kernel_limiter_is_the_reference_limiter():
 
 
 @compiled
-def test_the_cell_calls_the_kernel_with_one_type_signature():
+@pytest.mark.parametrize("c_api", ["1", "0"])
+def test_the_cell_calls_the_kernel_with_one_type_signature(monkeypatch, c_api):
     """kernel.entry skips numba's type dispatch, so the cell must call each kernel with
     the types of its first call, always: hybrid and free ticks, every feed-forward form,
-    read-only and strided targets, lists, a reset and the pad's spring."""
+    read-only and strided targets, lists, a reset and the pad's spring; the kernels and,
+    where the cell uses pybullet's C API, its compiled calls (csa_cli/sim/capi.py)."""
+    from csa_cli.sim import capi
+
+    monkeypatch.setenv("CSA_PYBULLET_CAPI", c_api)
     for tool in ("roller", "pad"):
         cell = Cell.create(tool=tool)
-        seen: dict[str, set] = {"command": set(), "state": set()}
-        for name in seen:
-            fn = getattr(K, name)
+        hooks = [(cell, "command", K.command)]
+        if cell._io is None:
+            hooks.append((cell, "state", K.state))
+        else:
+            hooks += [(cell._io, n, getattr(capi, f"_{n}")) for n in ("drive", "step", "read")]
+        seen: dict[str, set] = {name: set() for _obj, name, _fn in hooks}
+        for obj, name, fn in hooks:
 
             def record(*args, _fn=fn, _name=name, _seen=seen):
                 _seen[_name].add(tuple(_fn.typeof_pyval(a) for a in args))
                 return _fn(*args)
 
-            setattr(cell, f"_k_{name}", record)
+            setattr(obj, f"_k_{name}", record)
         st = cell.measure()
         pos, quat = np.array(st.tcp_pos), np.array(st.tcp_quat)
         ro = pos.copy()
@@ -306,13 +315,16 @@ def test_the_cell_calls_the_kernel_with_one_type_signature():
             cell.step()
             if k == 6:
                 cell.reset(cell.measure().q)
-        assert len(seen["command"]) == 1 and len(seen["state"]) == 1, seen
+        assert all(len(v) == 1 for v in seen.values()), seen
         # and the looked-up versions compute what the dispatchers do
         cell2 = Cell.create(tool=tool)
         for c in (cell, cell2):
             c.reset(st.q)
         cell2._k_command = K.command
         cell2._k_state = K.state
+        if cell2._io is not None:
+            cell2._io._k_drive, cell2._io._k_step = capi._drive, capi._step
+            cell2._io._k_read = capi._read
         for _ in range(5):
             a = cell.command_hybrid(pos, quat, np.array([0.0, 0.0, 1.0]), 2.0)
             b = cell2.command_hybrid(pos, quat, np.array([0.0, 0.0, 1.0]), 2.0)

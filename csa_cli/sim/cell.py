@@ -26,7 +26,9 @@ normal ``n`` reads ``wrench_world[:3] @ n > 0`` (:meth:`CellState.normal_force`)
 Per tick the cell makes three pybullet calls: ``setJointMotorControlArray`` (in
 ``command_*``), ``stepSimulation`` and ``getJointStates`` (in :meth:`Cell.step`),
 plus one ``setJointMotorControlArray(TORQUE_CONTROL)`` for the spring of the pad or
-roller (see :mod:`csa_cli.sim.tools`). Joints are driven in
+roller (see :mod:`csa_cli.sim.tools`); where pybullet's C API can be reached
+(:mod:`csa_cli.sim.capi`) it makes the same calls through it from compiled code, the
+same simulation bit for bit. Joints are driven in
 ``VELOCITY_CONTROL`` with the motor force capped at ``PANDA_TAU_MAX``. The admittance
 law reads the contact force through a first-order low-pass
 (``ControllerConfig.force_filter_hz``); ``CommandResult.force`` is that filtered value,
@@ -65,6 +67,7 @@ import pybullet as p
 
 from csa_cli.constants import PANDA_Q_MAX, PANDA_Q_MIN, PANDA_TAU_MAX
 from csa_cli.core.frames import quat_from_matrix
+from csa_cli.sim import capi as _capi
 from csa_cli.sim import kernel as _kernel
 from csa_cli.sim import panda as _panda
 from csa_cli.sim.controller import (
@@ -426,6 +429,12 @@ class Cell:
         # kernel.command and kernel.state, looked up for the cell's argument types at
         # their first call (kernel.entry)
         self._k_command = self._k_state = None
+        # the per-tick pybullet calls through its C API where available (capi.CellIO;
+        # None: pybullet's Python functions, the same simulation)
+        self._io = _capi.CellIO.create(
+            self._c, robot.body, self._arm, self._read_joints, robot.spring
+        )
+        self._forces_arr = np.array(self._forces, dtype=np.float64)
 
     # -- construction ------------------------------------------------------------------
     @classmethod
@@ -650,6 +659,14 @@ class Cell:
     def physics_step(self) -> None:
         """First half of :meth:`step`: the tool's spring force, then ``stepSimulation``."""
         r = self.robot
+        if self._io is not None:
+            f = 0.0
+            if r.spring is not None:
+                x, v = self._spring_state
+                f = -self.tool.spring_stiffness * x - self.tool.spring_damping * v
+            self._io.step(f)
+            self._tick += 1
+            return
         if r.spring is not None:
             x, v = self._spring_state
             f = -self.tool.spring_stiffness * x - self.tool.spring_damping * v
@@ -666,6 +683,14 @@ class Cell:
 
     def _read(self) -> None:
         r = self.robot
+        if self._io is not None:
+            q, dq, taus, spring, pos, quat, vel, wrench, self._f_filt, saturated = self._io.read(
+                self._f_filt, self._tick == 0, self._k_sensor, self._k_chain
+            )
+            if r.spring is not None:
+                self._spring_state = spring
+            self._store(q, dq, taus, pos, quat, vel, wrench, saturated)
+            return
         # (the client positionally: pybullet parses keywords by name, ~0.3 us a call)
         js = p.getJointStates(r.body, self._read_joints, self._c)
         q, dq, _, taus = zip(*js[:7], strict=True)
@@ -682,6 +707,10 @@ class Cell:
         else:
             out, self._k_state = _kernel.entry(_kernel.state, args)
         pos, quat, vel, wrench, self._f_filt, saturated = out
+        self._store(q, dq, taus, pos, quat, vel, wrench, saturated)
+
+    def _store(self, q, dq, taus, pos, quat, vel, wrench, saturated) -> None:
+        """The tick's state from the read-out (tuples of floats)."""
         flags = self._flags
         if saturated:
             flags = LimitFlags(flags.velocity, flags.acceleration, flags.position, True)
@@ -745,6 +774,11 @@ class Cell:
     def _drive(self, dq: tuple, flags: LimitFlags) -> None:
         """Send a joint-velocity command (7 floats) to the arm's motors; it is the next
         tick's previous command."""
+        if self._io is not None:
+            self._io.drive(dq, self._forces_arr)
+            self._dq_cmd = dq
+            self._flags = flags
+            return
         p.setJointMotorControlArray(
             self.robot.body,
             self._arm,
@@ -945,7 +979,9 @@ class Cell:
 
     # -- lifetime ----------------------------------------------------------------------
     def close(self) -> None:
-        """Disconnect the physics client."""
+        """Disconnect the physics client (a closed cell's calls raise pybullet's error:
+        the C path's handle goes with the client)."""
+        self._io = None
         self.world.close()
 
     def __enter__(self) -> Cell:
