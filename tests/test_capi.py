@@ -137,8 +137,8 @@ def test_the_elf_reader_finds_an_exported_function_where_the_loader_put_it():
     table, funcs = capi._library()
     base = int(funcs[0]) - capi._elf_symbols(p.__file__, {capi.FUNCTIONS[0]})[capi.FUNCTIONS[0]][0]
     lib = ctypes.CDLL(p.__file__)
-    for name, (value, _size, kind, _sec) in syms.items():
-        assert kind == 2  # STT_FUNC
+    for name, (value, _size, kind, sec_type) in syms.items():
+        assert kind == 2 and sec_type == 1  # STT_FUNC, in SHT_PROGBITS (.text)
         assert base + value == ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
 
 

@@ -64,8 +64,8 @@ _ENV = "CSA_PYBULLET_CAPI"
 
 
 def _elf_symbols(path: str, names: set[str]) -> dict[str, tuple[int, int, int, int]]:
-    """``name -> (value, size, type, section index)`` of the named symbols in the ELF
-    symbol table (.symtab) of a little-endian 64-bit file; {} if it has none."""
+    """``name -> (value, size, symbol type, type of its section)`` of the named symbols
+    in the ELF symbol table (.symtab) of a little-endian 64-bit file; {} if it has none."""
     out: dict[str, tuple[int, int, int, int]] = {}
     with open(path, "rb") as fh:
         head = fh.read(64)
@@ -90,7 +90,7 @@ def _elf_symbols(path: str, names: set[str]) -> dict[str, tuple[int, int, int, i
                         ("shndx", "<u2"),
                         ("value", "<u8"),
                         ("size", "<u8"),
-                    ]  # fmt: skip
+                    ]
                 ),
             )
             s_off, s_size = sections[link][4], sections[link][5]
@@ -103,8 +103,10 @@ def _elf_symbols(path: str, names: set[str]) -> dict[str, tuple[int, int, int, i
                     hit = table[table["name"] == at + 1]
                     if len(hit):
                         r = hit[0]
+                        sec = int(r["shndx"])
+                        sec_type = sections[sec][1] if sec < shnum else -1
                         out[name] = (int(r["value"]), int(r["size"]), int(r["info"]) & 0xF,
-                                     int(r["shndx"]))  # fmt: skip
+                                     sec_type)  # fmt: skip
                         break
                     at = strings.find(key, at + 1)
     return out
@@ -125,8 +127,10 @@ def _library() -> tuple[int, np.ndarray] | None:
         return None
     if _TABLE not in syms or FUNCTIONS[0] not in syms:
         return None
-    value, size, kind, _shndx = syms[_TABLE]
-    if size != 8 * _TABLE_SLOTS or kind != 1:  # STT_OBJECT: the table as pybullet.c has it
+    value, size, kind, sec_type = syms[_TABLE]
+    # the table as pybullet.c declares it: an object (STT_OBJECT) of 1024 pointers,
+    # zero-initialised (in a SHT_NOBITS section, .bss)
+    if size != 8 * _TABLE_SLOTS or kind != 1 or sec_type != 8:
         return None
     base = int(funcs[0]) - syms[FUNCTIONS[0]][0]
     return base + value, funcs
@@ -146,7 +150,8 @@ def client_handle(client: int) -> int | None:
         if bool(slots[i]) != bool(p.getConnectionInfo(i)["isConnected"]):
             return None
     handle = int(slots[client])
-    num_bodies = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p)(int(funcs[-1]))
+    at = int(funcs[FUNCTIONS.index("b3GetNumBodies")])
+    num_bodies = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p)(at)
     if num_bodies(handle) != p.getNumBodies(physicsClientId=client):
         return None
     return handle
