@@ -309,7 +309,7 @@ class _Probe:
         # from a seed, the compiled twin of closest_point and point_frame (none: the
         # surface is not a bicubic net, or numba is missing)
         compiled = SurfaceProbe(surface)
-        self._compiled = compiled if compiled.args is not None else None
+        self._compiled = compiled if compiled.available else None
 
     def __call__(self, p):
         """(u, v, r, n, signed distance along n) or None (far, or off the domain)."""

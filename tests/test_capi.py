@@ -134,7 +134,7 @@ def test_a_file_that_is_not_elf_has_no_symbols(tmp_path):
 @here
 def test_the_elf_reader_finds_an_exported_function_where_the_loader_put_it():
     syms = capi._elf_symbols(p.__file__, {"b3GetNumBodies", "b3InitStepSimulationCommand"})
-    table, funcs = capi._library()
+    _table, funcs = capi._library()
     base = int(funcs[0]) - capi._elf_symbols(p.__file__, {capi.FUNCTIONS[0]})[capi.FUNCTIONS[0]][0]
     lib = ctypes.CDLL(p.__file__)
     for name, (value, _size, kind, sec_type) in syms.items():

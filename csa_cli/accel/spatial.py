@@ -14,6 +14,8 @@ answers in a microsecond or two); compiled here, a few microseconds.
 - :class:`SurfaceProbe`: ``surface.closest_point`` from a seed and the frame there: the twins
   of :mod:`csa_cli.accel.executor` (``_closest_point``, ``_frame_at``), tested there bit
   for bit against the core's.
+- :class:`ClosestPoints`: the scorers' batch of closest points (the run loops' score
+  batches): each point's seed from the surface's KD-tree, then the same scalar twin.
 """
 
 from __future__ import annotations
@@ -234,13 +236,18 @@ class ClosestPoints:
 
 
 class SurfaceProbe:
-    """``surface.closest_point`` from a seed, and the point and normal there, compiled;
-    None when the surface is not a bicubic patch net or numba is missing (the caller
-    then uses the core's functions)."""
+    """``surface.closest_point`` from a seed, and the point and normal there, compiled.
+
+    ``SurfaceProbe(surface).available`` is False when the surface is not a bicubic patch
+    net or numba is missing (the caller then uses the core's functions)."""
 
     def __init__(self, surface):
         self._call = None
         self.args = _patch_net(surface)
+
+    @property
+    def available(self) -> bool:
+        return self.args is not None
 
     def __call__(self, px: float, py: float, pz: float, u: float, v: float):
         args = (*self.args, px, py, pz, u, v)

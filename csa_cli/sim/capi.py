@@ -60,6 +60,7 @@ _TABLE_SLOTS = 1024
 _KD = 1.0
 #: doubles of a b3JointSensorState: position, velocity, reaction wrench (6), torque.
 _JOINT_STATE = 9
+_JOINT_STATE_BYTES = 8 * _JOINT_STATE
 _ENV = "CSA_PYBULLET_CAPI"
 
 
@@ -244,7 +245,7 @@ if njit is not None:
         ok = True
         addr = buf.ctypes.data
         for i in range(joints.shape[0]):
-            if _c_joint(fn[_F_JOINT], h, st, joints[i], addr + i * 72) == 0:
+            if _c_joint(fn[_F_JOINT], h, st, joints[i], addr + i * _JOINT_STATE_BYTES) == 0:
                 ok = False
         b = buf
         q = (b[0, 0], b[1, 0], b[2, 0], b[3, 0], b[4, 0], b[5, 0], b[6, 0])
@@ -275,9 +276,11 @@ class CellIO:
         spring joint last when there is one.
     spring : int or None
         The spring joint (driven in TORQUE_CONTROL each step), or None.
+    forces : sequence of 7 float
+        N m, the arm motors' force cap (``setJointMotorControlArray``'s ``forces``).
     """
 
-    def __init__(self, handle: int, client: int, body: int, arm, read_joints, spring):
+    def __init__(self, handle: int, client: int, body: int, arm, read_joints, spring, forces):
         _lib = _library()
         assert _lib is not None
         self._fn = _lib[1]
@@ -289,21 +292,22 @@ class CellIO:
 
         self._dofs = np.array([dof(j) for j in arm], dtype=np.int32)
         self._spring = np.int32(-1 if spring is None else dof(spring))
+        self._forces = np.array(forces, dtype=np.float64)
         self._joints = np.array(read_joints, dtype=np.int32)
         self._buf = np.zeros((len(read_joints), _JOINT_STATE))
         self._k_drive = self._k_step = self._k_read = None
 
     @classmethod
-    def create(cls, client: int, body: int, arm, read_joints, spring) -> CellIO | None:
+    def create(cls, client: int, body: int, arm, read_joints, spring, forces) -> CellIO | None:
         """A CellIO for the client, or None where the C path is not available."""
         handle = client_handle(client)
         if handle is None:
             return None
-        return cls(handle, client, body, arm, read_joints, spring)
+        return cls(handle, client, body, arm, read_joints, spring, forces)
 
-    def drive(self, dq: tuple, forces: np.ndarray) -> None:
-        """The arm's joint-velocity command (7 floats), motor forces capped at forces."""
-        args = (self._fn, self._h, self._body, self._dofs, dq, forces)
+    def drive(self, dq: tuple) -> None:
+        """The arm's joint-velocity command (7 floats), the motors' force capped."""
+        args = (self._fn, self._h, self._body, self._dofs, dq, self._forces)
         if self._k_drive is not None:
             self._k_drive(*args)
         else:

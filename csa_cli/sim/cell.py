@@ -432,9 +432,8 @@ class Cell:
         # the per-tick pybullet calls through its C API where available (capi.CellIO;
         # None: pybullet's Python functions, the same simulation)
         self._io = _capi.CellIO.create(
-            self._c, robot.body, self._arm, self._read_joints, robot.spring
+            self._c, robot.body, self._arm, self._read_joints, robot.spring, self._forces
         )
-        self._forces_arr = np.array(self._forces, dtype=np.float64)
 
     # -- construction ------------------------------------------------------------------
     @classmethod
@@ -659,21 +658,18 @@ class Cell:
     def physics_step(self) -> None:
         """First half of :meth:`step`: the tool's spring force, then ``stepSimulation``."""
         r = self.robot
-        if self._io is not None:
-            f = 0.0
-            if r.spring is not None:
-                x, v = self._spring_state
-                f = -self.tool.spring_stiffness * x - self.tool.spring_damping * v
-            self._io.step(f)
-            self._tick += 1
-            return
+        f = 0.0
         if r.spring is not None:
             x, v = self._spring_state
             f = -self.tool.spring_stiffness * x - self.tool.spring_damping * v
-            p.setJointMotorControlArray(
-                r.body, [r.spring], p.TORQUE_CONTROL, forces=[f], physicsClientId=self._c
-            )
-        self.world.step()
+        if self._io is not None:
+            self._io.step(f)
+        else:
+            if r.spring is not None:
+                p.setJointMotorControlArray(
+                    r.body, [r.spring], p.TORQUE_CONTROL, forces=[f], physicsClientId=self._c
+                )
+            self.world.step()
         self._tick += 1
 
     def read(self) -> CellState:
@@ -775,18 +771,16 @@ class Cell:
         """Send a joint-velocity command (7 floats) to the arm's motors; it is the next
         tick's previous command."""
         if self._io is not None:
-            self._io.drive(dq, self._forces_arr)
-            self._dq_cmd = dq
-            self._flags = flags
-            return
-        p.setJointMotorControlArray(
-            self.robot.body,
-            self._arm,
-            p.VELOCITY_CONTROL,
-            targetVelocities=dq,
-            forces=self._forces,
-            physicsClientId=self._c,
-        )
+            self._io.drive(dq)
+        else:
+            p.setJointMotorControlArray(
+                self.robot.body,
+                self._arm,
+                p.VELOCITY_CONTROL,
+                targetVelocities=dq,
+                forces=self._forces,
+                physicsClientId=self._c,
+            )
         self._dq_cmd = dq
         self._flags = flags
 
