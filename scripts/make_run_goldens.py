@@ -1,0 +1,113 @@
+"""Record the bundled traces' runs as golden files: tests/golden/runs.json.
+
+    .venv/bin/python scripts/make_run_goldens.py [--check]
+
+For each bundled task and condition, the first simulated participant's trace
+(``demos/traces/TASK_CONDITION_s0.csv``) is replayed with ``csa run`` on the model that
+``csa learn`` makes of the bundled task file. What is kept of each run:
+
+- the summary's outcome: status, ticks, total and input time, the quality block and
+  ``passed``, the input's sha256;
+- a sha256 of each per-tick column of its MCAP log that says what the robot was told
+  and did (commanded position and force, measured joints, tool pose, wrench, flags),
+  over the column's float64 (or int64) bytes.
+
+``tests/test_golden_runs.py`` makes the same runs and compares: the scores must be the
+same, and, where the maths is unchanged, the columns bit for bit. ``--check`` compares
+instead of writing (the test does the same).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+GOLDEN = ROOT / "tests" / "golden" / "runs.json"
+TASKS = ("rivets", "polishing", "layup")
+CONDITIONS = ("corrective", "divisible", "manual")
+#: The log's per-tick columns whose bytes are pinned.
+COLUMNS = (
+    "t", "q", "dq", "tau", "tool_position", "tool_orientation", "commanded_position",
+    "force_setpoint", "force_measured", "wrench", "flags", "phase", "rate", "segment",
+)  # fmt: skip
+#: The summary's outcome fields that are pinned.
+SUMMARY = ("status", "ticks", "total_time_s", "input_time_s", "quality", "passed", "input_sha256")
+
+
+def _csa() -> list[str]:
+    return [str(Path(sys.executable).with_name("csa"))]
+
+
+def column_digest(values) -> str:
+    """sha256 of a column's values as little-endian float64 (NaN kept as its bits)."""
+    import numpy as np
+
+    a = np.ascontiguousarray(np.asarray(values, dtype=np.float64))
+    return hashlib.sha256(a.astype("<f8").tobytes()).hexdigest()
+
+
+def record(task: str, condition: str, work: Path) -> dict:
+    """Learn ``task`` (once per ``work`` folder), replay its s0 trace, and return what
+    is pinned of the run."""
+    from csa_cli.logs.mcap_read import read_mcap
+
+    model = work / f"{task}.model"
+    if not model.exists():
+        subprocess.run(
+            [*_csa(), "learn", str(ROOT / "tasks" / f"{task}.yaml"), "-o", str(model)],
+            check=True, capture_output=True,
+        )  # fmt: skip
+    out = work / f"{task}_{condition}"
+    trace = ROOT / "demos" / "traces" / f"{task}_{condition}_s0.csv"
+    subprocess.run(
+        [*_csa(), "run", str(model), "--condition", condition, "--trace", str(trace),
+         "--participant", "P1", "--trial", "1", "--log-formats", "mcap", "-o", str(out)],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    summary = json.loads((out / "summary.json").read_text())
+    data = read_mcap(out / "log.mcap")
+    cols = {}
+    for name in COLUMNS:
+        if name in data.ticks:
+            cols[name] = column_digest(data.ticks[name])
+    return {
+        "summary": {k: summary.get(k) for k in SUMMARY},
+        "columns": cols,
+        "n_ticks": data.n_ticks,
+    }
+
+
+def record_all(work: Path) -> dict:
+    return {f"{t}_{c}": record(t, c, work) for t in TASKS for c in CONDITIONS}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="compare with the golden file")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        runs = record_all(Path(tmp))
+    doc = {
+        "format": "csa.golden-runs/1",
+        "about": "the bundled s0 traces replayed; written by scripts/make_run_goldens.py",
+        "runs": runs,
+    }
+    if args.check:
+        old = json.loads(GOLDEN.read_text())
+        bad = [k for k in runs if old["runs"].get(k) != runs[k]]
+        for k in bad:
+            print(f"differs: {k}")
+        return 1 if bad else 0
+    GOLDEN.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {GOLDEN.relative_to(ROOT)} ({len(runs)} runs)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
