@@ -1,68 +1,34 @@
 """``csa run``: a learned task in the simulated cell, with an operator correcting it.
 
-The loop, once per control tick (1 kHz by default)::
-
-    measure the cell  ->  the operator looks and gives input  ->  executor tick
-        ->  gripper / tool events  ->  joint-velocity command (IK, hybrid on surfaces)
-        ->  physics step  ->  quality scorer  ->  logs
-
-Conditions (Sec. V-B): ``corrective`` (Eq. 1, the default), ``divisible`` (the operator
-drives position with 4:1 robot-to-input scaling and a clutch; the robot sets the tool
-orientation from the closest surface normal; the input is a position trace) and
-``manual`` (a tracked hand or tool path is replayed for the input- and total-time
-measures: no robot).
+:func:`run_task` checks the options, loads the model, makes the run directory and puts
+the run together: the condition (:mod:`csa_cli.conditions`), the robot cell (the
+pybullet cell, or a tracked hand for a condition without a robot), the input source (a
+trace, a live device or the condition's simulated operator), the scores and the logs;
+:class:`~csa_cli.loop.loop.RunLoop` ticks them until the run ends, and the record
+(``summary.json``, ``input.csv``, the logs) is written whatever ended it.
 """
 
 from __future__ import annotations
 
-import gc
-import json
 import math
 import os
-import platform
-import signal
 import sys
-import threading
 import time
-from collections import deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import numpy as np
-
-from . import __version__
 from .constants import MAX_WATCHDOG_S
-from .core import executor as E
-from .errors import CsaError, ExecutionError
-from .files.atomic import exists, os_reason, write_text
+from .errors import CsaError
+from .files.atomic import exists, os_reason
 from .files.model_file import load_model
 from .learn import model_surface
-from .operators.expert import ExpertConfig, ExpertOperator, Observation
+from .loop import record as rec
+from .loop.record import Outcome, write_record  # noqa: F401 - the record's API, re-exported
+from .operators.expert import ExpertConfig
 
 CONDITIONS = ("manual", "divisible", "corrective")
 #: Where a run writes its logs (RunOptions.log_writer, ``csa run --log-writer``).
 LOG_WRITERS = ("auto", "process", "inline")
-#: Executor flag for a joint limit that shaped the command (added by the run loop).
-LIMIT_ACTIVE = 128
-#: Ticks the run loop keeps before packing them into the logs (see _row_logger): a
-#: tenth of a block, a fraction of a millisecond to pack, so paced live runs keep time.
-LOG_BATCH = 64
-#: Normal force above which the tool counts as in contact (N).
-CONTACT_FORCE = 0.5
-#: Surface scorers sample the contact every this many ticks (250 Hz at 1 kHz: the tool
-#: moves ~0.3 mm between samples, against a 15-25 mm footprint).
-SCORE_EVERY = 4
-#: Safety stop: a run may take at most this many times its nominal duration.
-MAX_TIME_FACTOR = 4.0
-#: The log's per-tick fields in the order the loop passes them (RunLogger.ticker).
-LOG_FIELDS = (
-    "links", "segment", "segment_name", "mode", "phase", "direction", "rate", "input",
-    "buttons", "input_stale", "correction", "correction_variables", "nominal", "commanded",
-    "tool_position", "tool_orientation", "commanded_position", "nominal_position", "q", "dq",
-    "tau", "wrench", "force_measured", "force_setpoint", "flags", "lateness",
-)  # fmt: skip
-FREE_VARIABLES = ("x", "y", "z")
-SURFACE_VARIABLES = ("u", "v", "force")
 
 
 @dataclass(frozen=True)
@@ -150,17 +116,6 @@ def logs_inline(opts: RunOptions) -> bool:
     return cpus < 2
 
 
-def versions() -> dict:
-    """Versions of what shapes a run's numbers."""
-    return {
-        "csa": __version__,
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "scipy": _dist_version("scipy"),
-        "pybullet": _dist_version("pybullet"),
-    }
-
-
 def base_config(model, out: Path, opts) -> dict:
     """The part of a run's configuration every condition shares (first keys)."""
     surface = model.doc["surface"]
@@ -181,17 +136,8 @@ def tail_config(opts) -> dict:
         "until": opts.until,
         "participant": opts.participant,
         "trial": opts.trial,
-        "versions": versions(),
+        "versions": rec.versions(),
     }
-
-
-def _dist_version(name: str) -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version(name)
-    except PackageNotFoundError:
-        return "unknown"
 
 
 def warn_if_logged_elsewhere(trace, model, condition: str) -> None:
@@ -293,26 +239,7 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
     try:
         model = load_model(model_path)
         made = _make_run_dir(out)
-        if opts.condition == "corrective":
-            loop = CorrectiveRun(model, out, opts)
-        else:
-            from .baselines import BaselineRun
-
-            loop = BaselineRun(model, out, opts)
-        loop.log_writer = writer
-        loop.log_background = not inline
-        # the loop allocates little that forms cycles; the cyclic collector's pauses only
-        # cost time (and lateness in live runs), so it is off while the loop runs
-        gc.collect()
-        gc.freeze()
-        enabled = gc.isenabled()
-        gc.disable()
-        try:
-            return loop.execute()
-        finally:
-            if enabled:
-                gc.enable()
-            gc.unfreeze()
+        return execute(model, out, opts, writer, background=not inline)
     except BaseException:
         # a run refused or interrupted before it wrote anything leaves no run directory
         # (csa report runs/* would then stop at it)
@@ -375,478 +302,90 @@ def _start_log_writer(formats):
     return LoggerProcess(tuple(formats))
 
 
-class CorrectiveRun:
-    """The corrective condition in the pybullet cell."""
+def run_config(run, condition) -> dict:
+    """The run's full configuration (written into every log and the summary)."""
+    o = run.opts
+    live = o.device is not None
+    return {
+        **base_config(run.model, run.out, o),
+        "operator": {
+            "kind": o.operator or ("device" if live else "trace"),
+            "trace": o.trace, "device": o.device, "profile": o.profile,
+            "watchdog_s": o.watchdog if live else None,
+            "deadman": o.deadman if live else None,
+            "expert": asdict(o.expert) if o.operator == "expert" else None,
+        },
+        **condition.config(),
+        **tail_config(o),
+    }  # fmt: skip
 
-    def __init__(self, model, out: Path, opts: RunOptions):
-        self.model = model
-        self.out = out
-        self.opts = opts
-        self.task = model.task
-        self.dt = 1.0 / self.task.control_rate
-        self.surface = model_surface(model)
-        cfg = E.ExecutorConfig(
-            dt=self.dt, input_rotation=self.task.input_rotation, edge_margin=self.task.edge_margin
-        )
-        from .accel.executor import CompiledExecutor
 
-        # the core executor with its steady tick compiled: the same commands, bit for bit
-        self.executor = CompiledExecutor(E.plans_from_model(model), self.surface, cfg)
-        self.executor_config = cfg
-        self.log_writer = None  # a log writer process started beforehand (run_task)
-        self.log_background = True  # the logs written by a writer process (logs_inline)
-
-    # -- set-up ----------------------------------------------------------------------
-    def config(self) -> dict:
-        """The run's full configuration (written into every log)."""
-        o = self.opts
-        return {
-            **base_config(self.model, self.out, o),
-            "operator": {"kind": o.operator or ("device" if o.device else "trace"),
-                         "trace": o.trace, "device": o.device, "profile": o.profile,
-                         "watchdog_s": o.watchdog if o.device else None,
-                         "deadman": o.deadman if o.device else None,
-                         "expert": asdict(o.expert) if o.operator == "expert" else None},
-            "executor": {k: (v.tolist() if isinstance(v, np.ndarray) else v)
-                         for k, v in asdict(self.executor_config).items()},
-            **tail_config(o),
-        }  # fmt: skip
-
-    def _source(self, cell=None):
-        o = self.opts
-        if o.operator == "expert":
-            return ExpertOperator(self.task, self.surface, o.expert, self.dt)
-        if o.device is not None:
-            from .devices.realtime import Watchdog
-            from .devices.registry import open_device
-
-            kw = {}
-            if o.device == "keyboard":
-                if not o.gui or cell is None:
-                    raise CsaError("--device", "keyboard input needs the --gui window")
-                kw["poll_keys"] = cell.keyboard_events
-            return Watchdog(open_device(o.device, o.profile, **kw), o.watchdog, o.deadman)
-        from .devices.trace import TraceSource
-
-        src = TraceSource(o.trace, strict=o.strict)
-        warn_if_logged_elsewhere(src.trace, self.model, o.condition)
-        if src.trace.clipped:
-            sys.stderr.write(
-                f"warning: {o.trace}: {src.trace.clipped} axis values outside [-1, 1] "
-                "were clipped (--strict refuses them)\n"
+def _source(run, condition, cell):
+    """The run's input source: the condition's simulated operator, a live device (with
+    its watchdog) or a recorded trace."""
+    o = run.opts
+    if o.operator == "expert":
+        op = condition.simulated_operator()
+        if op is None:
+            raise CsaError(
+                "--operator", f"the {condition.name} condition has no simulated operator"
             )
-        return src
+        return op
+    if o.device is not None:
+        from .devices.realtime import Watchdog
+        from .devices.registry import open_device
 
-    def _cell(self):
-        return build_cell(self.model, self.opts.gui, self.dt)
+        kw = {}
+        if o.device == "keyboard":
+            if not o.gui or not hasattr(cell, "keyboard_events"):
+                raise CsaError("--device", "keyboard input needs the --gui window")
+            kw["poll_keys"] = cell.keyboard_events
+        return Watchdog(open_device(o.device, o.profile, **kw), o.watchdog, o.deadman)
+    from .devices.trace import TraceSource, read_trace
 
-    def _scene(self, cell):
-        return build_scene(self.model, self.surface, cell)
-
-    # -- the loop --------------------------------------------------------------------
-    def execute(self) -> dict:
-        from .core.quality import batched, scorer_for
-        from .devices.trace import TraceSource, TraceWriter
-        from .sim import UnreachableError, ik_solve
-
-        ex = self.executor
-        cfg = self.config()
-        cell = self._cell()
-        try:
-            source = self._source(cell)
-        except BaseException:
-            cell.close()
-            raise
-        drop_stale_logs(self.out, self.opts.formats)  # (the input is good: the run starts)
-        logger = log_rows = None
-        deferred: list[tuple] = []  # ticks not yet packed into the logs (_row_logger)
-        writer = TraceWriter(
-            self.out / "input.csv",
-            comments={"source": source.info()["name"], "task": self.task.name},
-        )
-        outcome = Outcome()
-        t_wall = time.perf_counter()
-        k = 0
-        progress = None  # the progress line (Progress), when shown
-        # seconds in: input (+ trace), executor, command (IK), physics, read + scoring,
-        # logging
-        split = [0.0] * 6
-        try:
-            with outcome:
-                if self.opts.formats:
-                    from .logs.logger import RunLogger
-
-                    logger = RunLogger(
-                        self.out, cfg, self._scene(cell), self.opts.formats,
-                        rerun_live=self.opts.rerun, background=self.log_background,
-                        process=self.log_writer,
-                    )  # fmt: skip
-                    log_rows = _row_logger(logger.ticker(LOG_FIELDS), ex.plans, deferred)
-                first = _peek_first(ex)
-                try:
-                    q0 = ik_solve(cell, first.position, first.orientation)
-                except UnreachableError as exc:
-                    raise ExecutionError(
-                        str(self.model.path), f"the task's first pose is unreachable ({exc})"
-                    ) from None
-                cell.reset(q0)
-                nominal_uv = _nominal_uv(ex.plans)
-                scorer = scorer_for(self.task.name, self.task.scenario, self.surface, nominal_uv)
-                # surface scores: contact samples scored a batch at a time (ScoreBatch)
-                scoring = batched(scorer, self.surface, _compiled_closest(self.surface))
-                score_add = scoring.add if scoring is not None else None
-                last_normal = _first_normal(ex, self.surface)
-                f_meas = 0.0
-                tool_on = self.task.tool != "pad"
-                nominal_total = sum(p.forward.duration for p in ex.plans)
-                t_max = MAX_TIME_FACTOR * nominal_total + 10.0
-                state = cell.measure()
-                expert = source if isinstance(source, ExpertOperator) else None
-                if self.opts.progress:
-                    progress = Progress(nominal_total)
-                from .logs.schema import POSE_RATE_HZ as pose_rate
-
-                last_pose_k = None
-                clock = time.perf_counter
-                pacer = None
-                if self.opts.device is not None:
-                    from .devices.realtime import Pacer
-
-                    pacer = Pacer(self.task.control_rate)
-                lateness = math.nan
-                n_watch = 0
-                # the loop's attribute look-ups, once
-                dt, until = self.dt, self.opts.until
-                read_input, write_input, tick = source.read, writer.write, ex.tick
-                command_hybrid, command_pose = cell.command_hybrid, cell.command_pose
-                physics_step, read_state = cell.physics_step, cell.read
-                if logger is not None:  # the writer has opened the logs: the loop starts
-                    logger.wait_ready()
-                # a recorded trace: the executor runs ahead of the cell (see _ahead)
-                ahead = deque() if isinstance(source, TraceSource) else None
-                t_wall = time.perf_counter()  # the loop's wall time from here
-                outcome.stop_at_tick()  # Ctrl-C: the loop stops between two ticks
-                while not ex.done or ahead:
-                    if outcome.interrupt_requested:
-                        raise KeyboardInterrupt
-                    t = k * dt
-                    if t > t_max:
-                        outcome.status = "timeout"
-                        break
-                    if until is not None and t >= until:
-                        outcome.status = "cut"
-                        break
-                    if ahead is not None:
-                        if not ahead:  # (never empty after: this tick passed the checks)
-                            # (its time: input and executor, in the split's shares)
-                            s_in, s_ex = _ahead(ex, read_input, ahead, k, dt, f_meas,
-                                                t_max, until, clock)  # fmt: skip
-                            split[0] += s_in
-                            split[1] += s_ex
-                        c0 = clock()
-                        sample, cmd = ahead.popleft()
-                        write_input(t, sample.axes, sample.buttons)
-                        c1 = c2 = clock()
-                    else:
-                        if expert is not None:
-                            plan = ex.plan
-                            expert.observe(
-                                Observation(t, plan.name, plan.mode, state.tcp_pos, f_meas)
-                            )
-                        if pacer is not None:
-                            lateness = pacer.wait()
-                        c0 = clock()
-                        sample = read_input(t)
-                        write_input(t, sample.axes, sample.buttons)
-                        hold = False
-                        if pacer is not None:
-                            hold = source.paused
-                            while n_watch < len(source.events):
-                                if logger is not None:
-                                    if deferred:  # (rows and events reach the logs in order)
-                                        log_rows()
-                                    logger.event(t, "watchdog", source.events[n_watch])
-                                n_watch += 1
-                        c1 = clock()
-                        cmd = tick(sample.axes, f_meas, hold)
-                        c2 = clock()
-                    for ev in cmd.events:
-                        tool_on = apply_task_event(cell, scorer, ev, tool_on)
-                        if logger is not None:
-                            if deferred:  # (rows and events reach the logs in order)
-                                log_rows()
-                            logger.event(t, "task_event", {"event": ev, "segment": cmd.segment})
-                    try:
-                        if cmd.mode == "surface":
-                            res = command_hybrid(cmd.position, cmd.orientation, cmd.normal,
-                                                 cmd.force_setpoint, cmd.velocity)  # fmt: skip
-                            last_normal = cmd.normal
-                        else:
-                            res = command_pose(cmd.position, cmd.orientation, cmd.velocity)
-                    except UnreachableError as exc:
-                        raise ExecutionError(
-                            str(self.model.path),
-                            f"segment {ex.plans[cmd.segment].name} at t = {t:.3f} s: "
-                            f"unreachable ({exc.reason if hasattr(exc, 'reason') else exc})",
-                        ) from None
-                    c3 = clock()
-                    physics_step()
-                    c4 = clock()
-                    state = read_state()
-                    f_meas = state.normal_force(last_normal)
-                    flags = cmd.flags | (LIMIT_ACTIVE if res.limits.any else 0)
-                    contact = f_meas > CONTACT_FORCE
-                    if score_add is not None and cmd.mode == "surface" and k % SCORE_EVERY == 0:
-                        score_add(state.sequences[3], f_meas, contact, tool_on)
-                    c5 = clock()
-                    if log_rows is not None:
-                        # the tick's (immutable) values now, packed LOG_BATCH at a time
-                        pose_k = math.floor(t * pose_rate + 1e-9)
-                        links = None
-                        if pose_k != last_pose_k:
-                            links, last_pose_k = cell.link_poses(), pose_k
-                        deferred.append((t, links, cmd, sample, state, f_meas, flags, lateness))
-                        if len(deferred) >= LOG_BATCH:
-                            log_rows()
-                    c6 = clock()
-                    split[0] += c1 - c0
-                    split[1] += c2 - c1
-                    split[2] += c3 - c2
-                    split[3] += c4 - c3
-                    split[4] += c5 - c4
-                    split[5] += c6 - c5
-                    k += 1
-                    if progress is not None and t >= progress.next:
-                        progress.show(t, time.perf_counter() - t_wall)
-        finally:
-            if deferred:  # the last ticks, whatever ended the loop
-                try:
-                    log_rows()
-                except Exception as exc:  # noqa: BLE001 - a value the logs refused: a bug
-                    outcome.fail(exc)
-            wall = time.perf_counter() - t_wall
-            if progress is not None:  # closed before the warnings below
-                progress.finish(k * self.dt, wall)
-            close_input_record(writer, outcome)
-            scored = locals().get("scoring") or locals().get("scorer")
-            summary = self._summary(outcome.status, outcome.error, k, wall, cfg, scored, source)
-            if locals().get("pacer") is not None:
-                summary["realtime"] = pacer.summary()
-                summary["realtime"]["watchdog_events"] = list(source.events)
-                summary["realtime"]["stale_ticks"] = source.stale_ticks
-                if pacer.overruns:
-                    sys.stderr.write(
-                        f"warning: {pacer.overruns} of {pacer.ticks} ticks overran the "
-                        f"{1e3 / self.task.control_rate:g} ms period "
-                        f"(max lateness {pacer.summary()['lateness_max_s'] * 1e3:.1f} ms)\n"
-                    )
-            names = ("input", "executor", "command_ik", "physics", "read_score", "logging")
-            summary["timing_us_per_tick"] = {
-                n: (v / k * 1e6 if k else 0.0) for n, v in zip(names, split, strict=True)
-            }
-            write_record(self.out, summary, logger, (cell, source))
-        outcome.reraise(summary)
-        return summary
-
-    def _summary(self, status, error, n_ticks, wall, cfg, scorer, source) -> dict:
-        from .report.measures import DEFAULT_THRESHOLD_D
-
-        total = n_ticks * self.dt
-        trace = self.out / "input.csv"
-        input_time = None
-        if trace.exists() and n_ticks:  # (no rows: the run failed before its first tick)
-            from .devices.trace import read_trace
-
-            tr = read_trace(trace)
-            if len(tr):
-                ax = np.asarray(tr.axes, dtype=float)
-                active = np.linalg.norm(ax, axis=1) > DEFAULT_THRESHOLD_D
-                input_time = float(active.sum() * self.dt)
-        quality = scorer.summary() if scorer is not None else None
-        return {
-            "format": "csa.summary/1",
-            "status": status,
-            "error": error,
-            "task": self.task.name,
-            "condition": self.opts.condition,
-            "total_time_s": total,
-            "input_time_s": input_time,
-            "input_threshold": DEFAULT_THRESHOLD_D,
-            "quality": quality,
-            "passed": None if quality is None else bool(quality["passed"]),
-            "ticks": n_ticks,
-            "wall_time_s": wall,
-            "real_time_factor": total / wall if wall > 0 else math.inf,
-            "input_sha256": _input_sha256(trace) if trace.exists() else None,
-            "source": source.info(),
-            "versions": cfg["versions"],
-            "config": cfg,
-        }
-
-
-def _input_sha256(path: Path) -> str:
-    """sha256 of a trace's data (header row and rows, not the ``#`` comment lines): the
-    same input gives the same hash whether it came from a device, an operator model or
-    a replayed file."""
-    import hashlib
-
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for line in f:
-            if not line.startswith(b"#"):
-                h.update(line)
-    return h.hexdigest()
-
-
-def error_text(exc: BaseException) -> str:
-    """What a crashed run's summary says went wrong: a CsaError's line (without
-    ``error: ``), else the exception's type and message."""
-    return exc.format() if isinstance(exc, CsaError) else f"{type(exc).__name__}: {exc}"
-
-
-class Outcome:
-    """How a run's loop ended, as its summary's ``status``.
-
-    Used as ``with outcome:`` around the loop: Ctrl-C becomes ``interrupted`` and an
-    unreachable target (``ExecutionError``) ``stopped``, both held back until the
-    record is written (:meth:`reraise`); any other exception is ``crashed`` (its message
-    the summary's ``error``) and goes on at once (the caller's ``finally`` still writes
-    the record). The loop itself sets ``cut`` or ``timeout``.
-    """
-
-    def __init__(self):
-        self.status = "completed"
-        self.error: str | None = None
-        self._held: BaseException | None = None
-        #: Ctrl-C came while the loop ran (see :meth:`stop_at_tick`): the loop stops at
-        #: its next tick's start
-        self.interrupt_requested = False
-        self._sigint = None  # the SIGINT handler stop_at_tick replaced
-
-    def __enter__(self) -> Outcome:
-        return self
-
-    def stop_at_tick(self) -> None:
-        """From here until the ``with`` block ends, a first Ctrl-C only sets
-        :attr:`interrupt_requested`; the loop checks it at the top of each tick and
-        raises ``KeyboardInterrupt`` there, so the logs, ``input.csv`` and the summary all
-        end on the same whole tick. A second Ctrl-C interrupts at once (a tick that
-        hangs). Only in the main thread, and only over Python's own Ctrl-C handler (a
-        caller's handler, or SIGINT ignored, is left as it is)."""
-        if threading.current_thread() is not threading.main_thread():
-            return
-        if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-            return
-        self._sigint = signal.signal(signal.SIGINT, self._on_sigint)
-
-    def _on_sigint(self, signum, frame) -> None:
-        if self.interrupt_requested:
-            raise KeyboardInterrupt
-        self.interrupt_requested = True
-
-    def __exit__(self, exc_type, exc, tb) -> bool:
-        if self._sigint is not None:
-            signal.signal(signal.SIGINT, self._sigint)
-            self._sigint = None
-        if exc_type is None:
-            if self.interrupt_requested:  # Ctrl-C during the last tick: it was whole
-                self.status, self._held = "interrupted", KeyboardInterrupt()
-            return False
-        if issubclass(exc_type, KeyboardInterrupt):
-            self.status, self._held = "interrupted", exc
-            return True
-        if issubclass(exc_type, ExecutionError):
-            self.status, self.error, self._held = "stopped", exc.format(), exc
-            return True
-        self.status = "crashed"
-        self.error = error_text(exc)  # in the summary too (the error line goes to stderr)
-        return False
-
-    def fail(self, exc: Exception) -> None:
-        """A part of the record could not be written (``input.csv`` on a full disk, a
-        log row the logs refused): the run is ``crashed`` if nothing else ended it, and
-        ``exc`` is raised once the rest of the record is written (unless something
-        already is)."""
-        if self.status in ("completed", "cut", "timeout"):
-            self.status, self.error = "crashed", error_text(exc)
-        if self._held is None:
-            self._held = exc
-
-    def reraise(self, summary: dict | None = None) -> None:
-        """Raise what ended the run early, once its record is written; the exception
-        carries the run's ``summary`` (``run_summary``: ``csa run --json`` prints it)."""
-        if self._held is not None:
-            self._held.run_summary = summary
-            raise self._held
-
-
-def close_input_record(writer, outcome: Outcome) -> None:
-    """Close ``input.csv``; when it cannot be finished (a full disk), the run's outcome
-    says so and the summary is still written (see :meth:`Outcome.fail`)."""
-    try:
-        writer.close()
-    except CsaError as exc:
-        outcome.fail(exc)
-
-
-def write_record(out: Path, summary: dict, logger, closers=()) -> None:
-    """The end of every run, whatever ended it: close the logs with the summary, write
-    ``summary.json`` atomically, release the cell and the input source."""
-    try:
-        if logger is not None:
-            logger.close(summary)
-    except Exception as exc:  # the logs failed at the end: the summary says so
-        if summary.get("status") in ("completed", "cut", "timeout"):
-            summary["status"], summary["error"] = "crashed", error_text(exc)
-        raise
-    finally:  # a log that cannot be finished (disk full) still leaves the summary
-        write_text(out / "summary.json", json.dumps(summary, indent=1) + "\n")
-        for thing in closers:
-            if thing is not None:
-                thing.close()
-
-
-def build_cell(model, gui: bool, dt: float):
-    """The simulated cell of a model's task: the tool, the work piece at its pose, and for
-    the rivets task the rivets standing in their holder."""
-    from .sim import Cell
-
-    task = model.task
-    wp = pose = None
-    if model.mesh_path is not None:
-        wp = str(model.mesh_path)
-        pose = (task.workpiece_position, task.workpiece_orientation)
-    try:
-        cell = Cell.create(tool=task.tool, workpiece=wp, workpiece_pose=pose, gui=gui, dt=dt,
-                           tcp_pos=task.tcp)  # fmt: skip
-    except RuntimeError as exc:
-        if not gui:
-            raise
-        display = os.environ.get("DISPLAY") or "not set"
+    trace = read_trace(o.trace, o.strict)
+    if condition.input_kind == "positions" and trace.positions is None:
+        if str(o.trace).endswith(".mcap"):  # a run's log: its ticks' hand_position
+            has = "this log has no hand or device position on every tick (hand_position)"
+        else:
+            has = "this trace has axes only (ax, ay, az)"
         raise CsaError(
-            "--gui", f"pybullet could not open its window (DISPLAY {display}): {exc}"
-        ) from None
-    scn = task.scenario
-    if task.tool == "gripper" and "holder" in scn:
-        from .sim.cell import RIVET_LENGTH
-
-        holders = np.asarray(scn["holder"], dtype=float)
-        for h in holders:  # rivet heads at the holder points, standing upright
-            cell.add_rivet(h - np.array([0.0, 0.0, RIVET_LENGTH / 2]))
-        cell.add_box(
-            center=holders.mean(axis=0) - np.array([0.0, 0.0, RIVET_LENGTH + 0.005]),
-            half_extents=(0.03, np.ptp(holders[:, 1]) / 2 + 0.03, 0.005),
+            str(o.trace),
+            f"the {condition.name} condition needs a position trace: columns px, py, pz "
+            f"({condition.position_help}, m); {has}",
         )
-    return cell
+    src = TraceSource(trace, columns=condition.input_kind)
+    warn_if_logged_elsewhere(src.trace, run.model, o.condition)
+    if condition.input_kind == "axes" and src.trace.clipped:
+        sys.stderr.write(
+            f"warning: {o.trace}: {src.trace.clipped} axis values outside [-1, 1] "
+            "were clipped (--strict refuses them)\n"
+        )
+    return src
 
 
-def build_scene(model, surface, cell=None):
+def _input_writer(run, condition, source):
+    """``input.csv``: what the run reads, as the condition takes it."""
+    from .devices.trace import TraceWriter
+
+    comments = {"source": source.info()["name"], "task": run.task.name}
+    if condition.input_kind == "axes":
+        return TraceWriter(run.out / "input.csv", comments=comments)
+    comments.update(condition=condition.name, positions=condition.position_comment)
+    return TraceWriter(
+        run.out / "input.csv", axes=False, positions=True, buttons=True, comments=comments
+    )
+
+
+def build_scene(model, surface, cell):
     """What the logs show that never changes: link names, the work piece, the surface."""
     from .logs.schema import Mesh, Scene
 
     task = model.task
     wp = sf = None
     if model.mesh_path is not None:
+        import numpy as np
+
         from .files.mesh import load_mesh
 
         m = load_mesh(model.mesh_path)
@@ -857,149 +396,102 @@ def build_scene(model, surface, cell=None):
 
         v, f = to_mesh(surface, 48, 48)
         sf = Mesh(v, f)
-    links = tuple(cell.link_names()) if cell is not None else ()
-    return Scene(link_names=links, workpiece=wp, surface=sf)
+    return Scene(link_names=tuple(cell.link_names()), workpiece=wp, surface=sf)
 
 
-def _rivet_type():
-    from .core.quality import RivetScore
+def execute(model, out: Path, opts: RunOptions, log_writer=None, background: bool = True):
+    """Run ``model`` under ``opts`` into the run directory ``out`` (which exists);
+    returns the summary. ``log_writer``: a log writer process started beforehand;
+    ``background``: the logs are written by a writer process (:func:`logs_inline`)."""
+    from .conditions import CONDITIONS as KINDS
+    from .loop.cell import TrackedHand
+    from .loop.context import RunContext
+    from .loop.loop import RunLoop
+    from .loop.scores import Scores
 
-    return RivetScore
+    run = RunContext(model, model_surface(model), opts, out)
+    condition = KINDS[opts.condition](run)
+    cfg = run_config(run, condition)
+    if condition.uses_robot:
+        from .sim.robot_cell import build_cell
 
+        cell = build_cell(model, opts.gui, run.dt)
+    else:
+        cell = TrackedHand(run.dt)
+    try:
+        source = _source(run, condition, cell)
+    except BaseException:
+        cell.close()
+        raise
+    drop_stale_logs(out, opts.formats)  # (the input is good: the run starts)
+    writer = _input_writer(run, condition, source)
+    outcome = Outcome()
+    logger = loop = pacer = progress = None
+    t_wall = time.perf_counter()
+    try:
+        with outcome:
+            if opts.formats:
+                from .logs.logger import RunLogger
 
-def apply_task_event(cell, scorer, event: str, tool_on: bool) -> bool:
-    """Carry out a task event in the cell (every condition's loop): close or open the
-    gripper (a rivet let go is scored where it lies), or switch the surface tool on or
-    off. Returns whether the tool is on after the event."""
-    if event == "gripper_close":
-        cell.gripper(True)
-    elif event == "gripper_open":
-        held = cell.grasped
-        if held is not None and isinstance(scorer, _rivet_type()):
-            scorer.release(cell.body_pose(held)[0])
-        cell.gripper(False)
-    elif event == "tool_on":
-        return True
-    elif event == "tool_off":
-        return False
-    return tool_on
+                logger = RunLogger(
+                    out, cfg, build_scene(model, run.surface, cell), opts.formats,
+                    rerun_live=opts.rerun, background=background, process=log_writer,
+                )  # fmt: skip
+            scores = Scores(run) if condition.uses_robot else None
+            loop = RunLoop(run, condition, cell, source, writer, outcome, logger, scores)
+            loop.begin()
+            if opts.device is not None:
+                from .devices.realtime import Pacer
 
-
-#: Ticks the executor runs ahead of the cell on a recorded trace (see _ahead).
-AHEAD_TICKS = 64
-
-
-def _ahead(ex, read_input, queue, k, dt, f_meas, t_max, until, clock) -> tuple:
-    """Tick the executor ahead of the cell, for ticks ``k, k+1, ...``, up to AHEAD_TICKS
-    of them: ``(input sample, command)`` pairs onto ``queue``; returns the seconds spent
-    reading the input and in the executor.
-
-    Only for a recorded trace: its input at any tick is known beforehand (reading it is
-    pure), and the executor's command depends on the cell only through the measured
-    force, which it reads only while a surface segment's force builds up (on-loading).
-    So the first tick here gets the force the cell measured last, and the batch ends at
-    the first tick after which the executor waits for force again, the tick that then
-    gets the cell's next measurement; nor does it pass the run's end (``until``, the
-    time-out, the task done). The commands are those of ticking in step with the cell,
-    bit for bit (the replay tests compare every tick with the expert's run, which ticks
-    in step). Why: ticked in a run of 64, the executor's code and data stay in the
-    caches, where one tick between two physics steps finds them cold (25 against 17 us
-    a tick, measured on the layup replay).
-    """
-    s_in = s_ex = 0.0
-    tick = ex.tick
-    for j in range(k, k + AHEAD_TICKS):
-        t = j * dt
-        if ex.done or t > t_max or (until is not None and t >= until):
-            break
-        c0 = clock()
-        sample = read_input(t)
-        c1 = clock()
-        queue.append((sample, tick(sample.axes, f_meas, False)))
-        s_in += c1 - c0
-        s_ex += clock() - c1
-        if not ex.onload_done:  # the next tick needs the force this one makes
-            break
-    return s_in, s_ex
-
-
-def _row_logger(log_tick, plans, deferred: list):
-    """``log_rows()``: pack the ``deferred`` ticks into the logs with ``log_tick`` (a
-    ``RunLogger.ticker(LOG_FIELDS)``), in order, and empty the list.
-
-    A deferred tick is ``(t, links, command, sample, state, f_meas, flags, lateness)``:
-    the loop keeps references to values no later tick changes (a new Command, input
-    sample and cell state each tick; tuples and fresh arrays inside) and packs them
-    LOG_BATCH at a time. The bytes are those of packing each tick at once; a batch
-    packs in about half the time, its code and data staying in the caches, where one
-    row between two physics steps finds them cold. Ticks still waiting when the loop
-    ends are packed before the logs close (the logger keeps a whole block in memory
-    anyway, so a killed run loses no more than before).
-    """
-
-    def log_rows() -> None:
-        batch = deferred[:]
-        deferred.clear()  # (before packing: a failing row is not packed twice)
-        for t, links, cmd, sample, state, f_meas, flags, lateness in batch:
-            # positional values in LOG_FIELDS order (the state's sequences as pybullet
-            # gave them: no arrays)
-            sq, sdq, stau, spos, squat, _vel, swrench = state.sequences
-            mode = cmd.mode
-            log_tick(
-                t, links, cmd.segment, plans[cmd.segment].name, mode,
-                cmd.phase, cmd.direction, cmd.rate, sample.axes, sample.buttons,
-                sample.stale, cmd.correction,
-                FREE_VARIABLES if mode == "free" else SURFACE_VARIABLES,
-                cmd.nominal, cmd.commanded, spos, squat, cmd.position.tolist(),
-                cmd.nominal_position.tolist(), sq, sdq, stau, swrench, f_meas,
-                cmd.force_setpoint, flags, lateness,
-            )  # fmt: skip
-
-    return log_rows
+                pacer = loop.pacer = Pacer(run.task.control_rate)
+            if logger is not None:  # the writer has opened the logs: the loop starts
+                logger.wait_ready()
+            t_wall = time.perf_counter()  # the loop's wall time from here
+            if opts.progress:
+                progress = loop.progress = Progress(condition.expected_duration(source), t_wall)
+            outcome.stop_at_tick()  # Ctrl-C: the loop stops between two ticks
+            outcome.status = loop.run()
+    finally:
+        if loop is not None:
+            try:  # the last ticks, whatever ended the loop
+                loop.flush_logs()
+            except Exception as exc:  # noqa: BLE001 - a value the logs refused: a bug
+                outcome.fail(exc)
+        wall = time.perf_counter() - t_wall
+        ticks = loop.k if loop is not None else 0
+        if progress is not None:  # closed before the warnings below
+            progress.finish(ticks * run.dt, wall)
+        rec.close_input_record(writer, outcome)
+        scores = loop.scores if loop is not None else None
+        quality = scores.summary() if scores is not None else None
+        note = condition.quality_note
+        if note is None and quality is None and condition.name != "corrective":
+            note = "no scorer for this task"
+        summary = rec.summary(
+            status=outcome.status, error=outcome.error, run=run, condition=condition.name,
+            ticks=ticks, wall=wall, cfg=cfg, quality=quality, source=source,
+            input_fields=condition.input_time(out) if ticks else {}, quality_note=note,
+        )  # fmt: skip
+        if pacer is not None:
+            summary["realtime"] = _realtime(pacer, source, run)
+        summary["timing_us_per_tick"] = loop.timing() if loop is not None else {}
+        write_record(out, summary, logger, (cell, source))
+    outcome.reraise(summary)
+    return summary
 
 
-def _compiled_closest(surface):
-    """The scorers' closest points compiled (``accel.spatial.ClosestPoints``: 1-3 us a
-    point against 8-10 with the core's vectorised Newton, 2.6 us a tick of a layup run),
-    or None (no surface, not a patch net, no numba: the core's)."""
-    if surface is None:
-        return None
-    from .accel.spatial import ClosestPoints
-
-    closest = ClosestPoints(surface)
-    return closest if closest.available else None
-
-
-def _peek_first(ex: E.Executor):
-    """The first command of a fresh executor (then reset): the start pose."""
-    cmd = ex.tick((0.0, 0.0, 0.0))
-    ex.reset()
-    return cmd
-
-
-def _first_normal(ex: E.Executor, surface):
-    if surface is None:
-        return np.array([0.0, 0.0, 1.0])
-    from .core.surface import point_frame
-
-    for p in ex.plans:
-        if p.mode == "surface":
-            return point_frame(surface, float(p.forward.x0[0]), float(p.forward.x0[1]))[3]
-    return np.array([0.0, 0.0, 1.0])
-
-
-def _nominal_uv(plans) -> np.ndarray:
-    """(u, v) of the nominal path on the surface, sampled every 10 ms, for the scorers
-    (each surface segment's forward DMP from its own start)."""
-    from .core import dmp as D
-
-    out = []
-    for p in plans:
-        if p.mode == "surface":
-            n = int(math.ceil(p.forward.duration / 0.01)) + 1
-            _, x, _ = D.rollout(p.forward, p.forward.duration / (n - 1), n_steps=n)
-            out.append(x[:, :2])
-    return np.concatenate(out) if out else np.zeros((0, 2))
+def _realtime(pacer, source, run) -> dict:
+    """The summary's ``realtime`` block of a live run (and a warning on overruns)."""
+    out = pacer.summary()
+    out["watchdog_events"] = list(source.events)
+    out["stale_ticks"] = source.stale_ticks
+    if pacer.overruns:
+        sys.stderr.write(
+            f"warning: {pacer.overruns} of {pacer.ticks} ticks overran the "
+            f"{1e3 / run.task.control_rate:g} ms period "
+            f"(max lateness {out['lateness_max_s'] * 1e3:.1f} ms)\n"
+        )
+    return out
 
 
 class Progress:
@@ -1008,10 +500,15 @@ class Progress:
     task time (:meth:`show` when ``t >= next``); :meth:`finish` shows where the run
     ended and closes the line, if one was shown, before any warning is written."""
 
-    def __init__(self, total: float):
+    def __init__(self, total: float, t0: float | None = None):
         self.total = total
         self.next = 0.0
         self.shown = False
+        self.t0 = time.perf_counter() if t0 is None else t0
+
+    def wall(self) -> float:
+        """Wall-clock seconds since the loop started."""
+        return time.perf_counter() - self.t0
 
     def show(self, t: float, wall: float) -> None:
         _progress(t, self.total, wall)

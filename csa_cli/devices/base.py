@@ -49,6 +49,10 @@ class InputSample:
         Seconds since the source received this sample, on the local clock, at the time
         of the read (0 for sources that are defined at every instant, e.g. a trace;
         ``inf`` when nothing was received yet). :class:`~.realtime.Watchdog` uses it.
+    position : tuple of 3 float or None
+        A position input's reading (a position device, m, in the device frame; or a
+        tracked hand, m, in the world), for the conditions that take positions; None
+        for a pure axes device.
     """
 
     t: float
@@ -57,6 +61,7 @@ class InputSample:
     seq: int = -1
     stale: bool = False
     age: float = 0.0
+    position: tuple[float, float, float] | None = None
 
 
 def no_input(t: float = 0.0) -> InputSample:
@@ -91,6 +96,15 @@ class InputSource(abc.ABC):
         (the device spec or file), ``profile`` (the profile document or None) and
         ``counters`` (a dict of ints, e.g. packets received, lost, malformed).
         """
+
+    def observe(self, obs) -> None:  # noqa: B027 - only a simulated operator looks
+        """What the operator sees at this tick (an ``Observation``), before :meth:`read`;
+        a simulated operator acts on it, a device or a trace does not."""
+
+    def active(self, t_run: float) -> bool:
+        """Whether the input goes on at ``t_run`` (a recorded hand path ends; the
+        conditions that follow positions end with it)."""
+        return True
 
     def __enter__(self):
         return self

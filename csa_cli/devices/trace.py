@@ -19,13 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from ..core.records import fast_constructor
 from ..errors import CsaError, FormatError
 from ..files.atomic import atomic_path, os_reason
 from ..files.fields import csv_lines, csv_number, csv_whole
 from .base import BUTTONS_MAX, ZERO_AXES, InputSample, InputSource
-
-_, _make_sample = fast_constructor(InputSample)
 
 FORMAT = "csa.trace/1"
 MAGIC_LINE = f"# format: {FORMAT}"
@@ -389,30 +386,43 @@ def hold_index(t: list[float] | np.ndarray, t_query: float) -> int:
 
 
 class TraceSource(InputSource):
-    """Replay a trace's axes: the last row at or before ``t_run`` (zeros before the
-    first row; the last row is held after the end).
+    """Replay a trace: the last row at or before ``t_run``.
 
-    Samples have ``t`` = the row's time, ``seq`` = the row index, ``age`` = 0 and
-    ``stale`` False: a trace is defined at every instant, so it never goes stale.
+    Axes (``columns="axes"``): zeros before the first row, the last row held after the
+    end. Positions (``columns="positions"``: a position device or a tracked hand, for
+    the baseline conditions): the first row before it, and the input ends after the
+    last row (:meth:`active`). Samples have ``t`` = the row's time, ``seq`` = the row
+    index, ``age`` = 0 and ``stale`` False: a trace is defined at every instant, so it
+    never goes stale.
 
     Parameters
     ----------
     path : str or path, or a :class:`Trace`
     strict : bool
         Passed to :func:`read_trace`.
+    columns : str
+        ``axes`` or ``positions``: what the samples carry.
     """
 
-    def __init__(self, path: str | os.PathLike | Trace, strict: bool = False):
+    def __init__(
+        self, path: str | os.PathLike | Trace, strict: bool = False, columns: str = "axes"
+    ):
         trace = path if isinstance(path, Trace) else read_trace(path, strict)
-        if trace.axes is None:
+        if columns == "axes" and trace.axes is None:
             raise FormatError(
                 trace.source,
                 "this trace has positions only (px, py, pz); replaying operator input "
                 "needs axis columns ax, ay, az",
             )
+        if columns == "positions" and trace.positions is None:
+            raise FormatError(trace.source, "this trace has no position columns px, py, pz")
         self.trace = trace
+        self.columns = columns
         self._t = trace.t.tolist()
-        self._axes = [tuple(row) for row in trace.axes.tolist()]
+        if columns == "axes":
+            self._axes = [tuple(row) for row in trace.axes.tolist()]
+        else:
+            self._pos = [tuple(row) for row in trace.positions.tolist()]
         self._buttons = trace.buttons.tolist()
         self.duration = float(trace.t[-1])
         self._reads = 0
@@ -420,10 +430,15 @@ class TraceSource(InputSource):
     def read(self, t_run: float) -> InputSample:
         self._reads += 1
         i = hold_index(self._t, t_run)
+        if self.columns == "positions":
+            i = max(i, 0)
+            return InputSample(self._t[i], ZERO_AXES, self._buttons[i], i, False, 0.0, self._pos[i])
         if i < 0:
             return InputSample(t=t_run, axes=ZERO_AXES, buttons=0, seq=-1, stale=False)
-        # t, axes, buttons, seq, stale, age: InputSample(...) without its frozen __init__
-        return _make_sample(self._t[i], self._axes[i], self._buttons[i], i, False, 0.0)
+        return InputSample(self._t[i], self._axes[i], self._buttons[i], i, False, 0.0)
+
+    def active(self, t_run: float) -> bool:
+        return self.columns == "axes" or t_run <= self.duration
 
     def close(self) -> None:
         pass

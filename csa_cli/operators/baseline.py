@@ -1,7 +1,7 @@
 """The simulated expert for the two baseline conditions (position input, Sec. V-B).
 
 Both policies follow the task's *intended* path: the nominal path of the model (a
-:class:`csa_cli.baselines.Reference`) plus the scenario's known corrections, which the
+:class:`csa_cli.core.reference.Reference`) plus the scenario's known corrections, which the
 person at the cell can see (:func:`intended_path`):
 
 - rivets: the true hole of each rivet (hole + registration error), aimed at from the
@@ -55,7 +55,8 @@ from typing import Any
 
 import numpy as np
 
-from ..baselines import BUTTON_CLUTCH, BUTTON_GRIPPER, BUTTON_TOOL, PositionSample, _smoothstep
+from ..core.divisible import smoothstep as _smoothstep
+from ..devices.base import BUTTON_CLUTCH, BUTTON_GRIPPER, BUTTON_TOOL, ZERO_AXES, InputSample
 
 #: The paper's manual total times (Table I, mean, s).
 PAPER_MANUAL_TIME_S = (("rivets", 8.5), ("polishing", 7.7), ("layup", 47.2))
@@ -412,12 +413,12 @@ class ManualExpert(_Scripted):
             out.append(("wait", pause))  # grasp / release
         return out
 
-    def read(self, t: float) -> PositionSample:
+    def read(self, t: float) -> InputSample:
         self._advance()
         x0, x1, x2 = _interp3(self._pos_rows, self.ref.dt, self.tau)
         n0, n1, n2 = self._noise()
         self.samples += 1
-        return PositionSample(t=t, position=(x0 + n0, x1 + n1, x2 + n2), buttons=0,
+        return InputSample(t=t, axes=ZERO_AXES, position=(x0 + n0, x1 + n1, x2 + n2), buttons=0,
                               seq=self.samples)  # fmt: skip
 
 
@@ -576,7 +577,7 @@ class DivisibleExpert(_Scripted):
         return c["from"] + (c["to"] - c["from"]) * _smoothstep(s)
 
     # -- InputSource-like --------------------------------------------------------------
-    def read(self, t: float) -> PositionSample:
+    def read(self, t: float) -> InputSample:
         self._advance()
         r0, r1, r2 = _interp3(self._push_rows, self.ref.dt, self.tau)
         p0, p1, p2 = self.push
@@ -586,8 +587,8 @@ class DivisibleExpert(_Scripted):
         p = self._device(self._target(self.tau)) if p is None else p.tolist()
         n0, n1, n2 = self._noise()
         self.samples += 1
-        return PositionSample(
-            t=t, position=(p[0] + n0, p[1] + n1, p[2] + n2), buttons=self.buttons,
+        return InputSample(
+            t=t, axes=ZERO_AXES, position=(p[0] + n0, p[1] + n1, p[2] + n2), buttons=self.buttons,
             seq=self.samples,
         )  # fmt: skip
 

@@ -1,0 +1,80 @@
+"""What a run is made of, shared by the loop and the conditions."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from ..core import executor as E
+
+
+@dataclass
+class RunContext:
+    """A run's fixed inputs.
+
+    Attributes
+    ----------
+    model : Model
+        The learned model (:func:`csa_cli.files.model_file.load_model`).
+    surface : Surface or None
+        The work piece's surface in world coordinates.
+    opts : RunOptions
+        How the run is made (:class:`csa_cli.run.RunOptions`).
+    out : Path
+        The run directory.
+    """
+
+    model: object
+    surface: object
+    opts: object
+    out: object
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def task(self):
+        return self.model.task
+
+    @property
+    def dt(self) -> float:
+        """The control period, s."""
+        return 1.0 / self.model.task.control_rate
+
+    def executor_config(self) -> E.ExecutorConfig:
+        t = self.task
+        return E.ExecutorConfig(
+            dt=self.dt, input_rotation=t.input_rotation, edge_margin=t.edge_margin
+        )
+
+    @cached_property
+    def plans(self) -> list:
+        """The model's segment plans (:func:`csa_cli.core.executor.plans_from_model`)."""
+        return E.plans_from_model(self.model)
+
+    @property
+    def nominal_duration(self) -> float:
+        """The nominal task's duration, s (the sum of its forward DMPs')."""
+        return sum(p.forward.duration for p in self.plans)
+
+    @cached_property
+    def nominal_uv(self) -> np.ndarray:
+        """(u, v) of the nominal path on the surface, shape (n, 2), sampled every 10 ms
+        (each surface segment's forward DMP from its own start)."""
+        from ..core import dmp as D
+
+        out = []
+        for p in self.plans:
+            if p.mode == "surface":
+                n = int(math.ceil(p.forward.duration / 0.01)) + 1
+                _, x, _ = D.rollout(p.forward, p.forward.duration / (n - 1), n_steps=n)
+                out.append(x[:, :2])
+        return np.concatenate(out) if out else np.zeros((0, 2))
+
+    @cached_property
+    def reference(self):
+        """The nominal path sampled with zero input (:class:`csa_cli.core.reference.Reference`)."""
+        from ..core.reference import nominal_reference
+
+        return nominal_reference(self.model, self.surface)
