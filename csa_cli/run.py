@@ -159,8 +159,20 @@ def warn_if_logged_elsewhere(trace, model, condition: str) -> None:
         )
 
 
-def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> dict:
-    """Run a model in the simulated cell and write the run directory.
+def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions, cell=None) -> dict:
+    """Run a model in the simulated cell (or in ``cell``) and write the run directory.
+
+    Parameters
+    ----------
+    model_path : str or Path
+        A ``csa.model/1`` file (``csa learn``).
+    out_dir : str or Path
+        The run directory (made if missing).
+    opts : RunOptions
+    cell : RobotCell, optional
+        The robot cell to drive (:class:`csa_cli.loop.cell.RobotCell`; owned: closed at
+        the end). Default: the task's simulated pybullet cell (a tracked hand for a
+        condition without a robot).
 
     Returns
     -------
@@ -239,7 +251,7 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions) -> d
     try:
         model = load_model(model_path)
         made = _make_run_dir(out)
-        return execute(model, out, opts, writer, background=not inline)
+        return execute(model, out, opts, writer, background=not inline, cell=cell)
     except BaseException:
         # a run refused or interrupted before it wrote anything leaves no run directory
         # (csa report runs/* would then stop at it)
@@ -399,10 +411,12 @@ def build_scene(model, surface, cell):
     return Scene(link_names=tuple(cell.link_names()), workpiece=wp, surface=sf)
 
 
-def execute(model, out: Path, opts: RunOptions, log_writer=None, background: bool = True):
+def execute(model, out: Path, opts: RunOptions, log_writer=None, background: bool = True,
+            cell=None):  # fmt: skip
     """Run ``model`` under ``opts`` into the run directory ``out`` (which exists);
     returns the summary. ``log_writer``: a log writer process started beforehand;
-    ``background``: the logs are written by a writer process (:func:`logs_inline`)."""
+    ``background``: the logs are written by a writer process (:func:`logs_inline`);
+    ``cell``: the robot cell to drive (default: the simulated one)."""
     from .conditions import CONDITIONS as KINDS
     from .loop.cell import TrackedHand
     from .loop.context import RunContext
@@ -412,11 +426,11 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
     run = RunContext(model, model_surface(model), opts, out)
     condition = KINDS[opts.condition](run)
     cfg = run_config(run, condition)
-    if condition.uses_robot:
-        from .sim.robot_cell import build_cell
+    if cell is None and condition.uses_robot:
+        from .sim import robot_cell
 
-        cell = build_cell(model, opts.gui, run.dt)
-    else:
+        cell = robot_cell.build_cell(model, opts.gui, run.dt)
+    elif cell is None:
         cell = TrackedHand(run.dt)
     try:
         source = _source(run, condition, cell)

@@ -1,4 +1,4 @@
-"""The baseline conditions: divisible shared control and manual (csa_cli.baselines).
+"""The baseline conditions: divisible shared control and manual (csa_cli.conditions).
 
 Simulation tests are marked slow; the divisible runs are cut (``until``) after the
 part of each task that shows its behaviour, so the file stays well under a minute.
@@ -12,17 +12,12 @@ import numpy as np
 import pytest
 from conftest import ROOT, assert_allclose
 
-from csa_cli.baselines import (
-    BUTTON_CLUTCH,
-    BUTTON_GRIPPER,
-    ClutchMapping,
-    DivisibleConfig,
-    force_setpoint,
-    nominal_reference,
-    surface_orientation,
-)
 from csa_cli.cli import main
+from csa_cli.conditions.divisible import DivisibleConfig
+from csa_cli.core.divisible import ClutchMapping, force_setpoint, surface_orientation
 from csa_cli.core.frames import matrix_from_quat
+from csa_cli.core.reference import nominal_reference
+from csa_cli.devices.base import BUTTON_CLUTCH, BUTTON_GRIPPER
 from csa_cli.devices.trace import read_trace
 from csa_cli.errors import CsaError
 from csa_cli.files.model_file import load_model
@@ -117,9 +112,9 @@ def test_surface_orientation_z_into_the_surface_x_along_the_heading(seed):
 
 @pytest.mark.parametrize("seed", range(3))
 def test_nlerp_the_shorter_way_normalised(seed):
-    """baselines._nlerp: the ends at w <= 0 and >= 1, between them the normalised blend
+    """core.divisible.nlerp: the ends at w <= 0 and >= 1, between them the normalised blend
     of q0 and the q1 of q0's hemisphere (numpy's reference)."""
-    from csa_cli.baselines import _nlerp
+    from csa_cli.core.divisible import nlerp as _nlerp
 
     rng = np.random.default_rng(seed)
     q0, q1 = (q / np.linalg.norm(q) for q in rng.normal(size=(2, 4)))

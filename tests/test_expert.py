@@ -203,8 +203,9 @@ def csa_imports(module: str) -> set[str]:
 
 
 def test_csa_imports_sees_relative_and_nested_imports():
-    """The helper below must be able to see an import of the executor at all."""
-    assert "csa_cli.core.executor" in csa_imports("csa_cli.run")
+    """The helper below must be able to see an import of the executor at all (the
+    run context imports it as `from ..core import executor`)."""
+    assert "csa_cli.core.executor" in csa_imports("csa_cli.loop.context")
     # expert.py imports core.surface inside a method (the polishing policy)
     assert "csa_cli.core.surface" in csa_imports("csa_cli.operators.expert")
 

@@ -461,33 +461,45 @@ def test_unreachable_waypoint_stops_safely_and_keeps_the_log(tmp_path, capsys):
     assert printed == {k: v for k, v in s2.items() if k != "config"}
 
 
+class _StepHook:
+    """A robot cell whose ``n``-th step calls ``hook`` (before the step when
+    ``before``), otherwise the simulated cell it wraps."""
+
+    def __init__(self, cell, n, hook, before=False):
+        self._cell, self._n, self._hook, self._before, self._k = cell, n, hook, before, 0
+        self.has_gripper = cell.has_gripper
+
+    def __getattr__(self, name):
+        return getattr(self._cell, name)
+
+    def step(self):
+        self._k += 1
+        if self._before and self._k == self._n:
+            self._hook()
+        state = self._cell.step()
+        if not self._before and self._k == self._n:
+            self._hook()
+        return state
+
+
+def _hooked_cell(model_path, n, hook, before=False):
+    from csa_cli.sim.robot_cell import build_cell
+
+    return _StepHook(build_cell(load_model(model_path), False, 1e-3), n, hook, before)
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("background", [True, False], ids=["process", "inline"])
-def test_ctrl_c_still_writes_a_readable_record(models, tmp_path, background):
-    from csa_cli import run as R
+@pytest.mark.parametrize("writer", ["process", "inline"])
+def test_ctrl_c_still_writes_a_readable_record(models, tmp_path, writer):
+    def interrupt():
+        raise KeyboardInterrupt
 
-    class Interrupting(R.CorrectiveRun):
-        # Ctrl-C as Python raises it, in the middle of tick 500 (t = 0.5 s): its input
-        # row written, its physics step not (the executor reads a trace ahead of the
-        # cell, so a hook on the read would fire ticks early)
-        def _cell(self):
-            cell = super()._cell()
-            step, n = cell.physics_step, [0]
-
-            def step_or_stop():
-                n[0] += 1
-                if n[0] == 501:
-                    raise KeyboardInterrupt
-                step()
-
-            cell.physics_step = step_or_stop
-            return cell
-
-    model = load_model(models["rivets"])
-    loop = Interrupting(model, tmp_path / "int", RunOptions(trace=str(models["zero"])))
-    loop.log_background = background
+    # Ctrl-C as Python raises it, in the middle of tick 500 (t = 0.5 s): its input row
+    # written, its physics step not
+    cell = _hooked_cell(models["rivets"], 501, interrupt, before=True)
+    opts = RunOptions(trace=str(models["zero"]), log_writer=writer)
     with pytest.raises(KeyboardInterrupt):
-        loop.execute()
+        run_task(models["rivets"], tmp_path / "int", opts, cell=cell)
     s = json.loads((tmp_path / "int" / "summary.json").read_text())
     assert s["status"] == "interrupted" and s["ticks"] == 500
     data = read_run(tmp_path / "int")
@@ -537,60 +549,42 @@ def test_ctrl_c_in_the_loop_waits_for_the_tick_a_second_interrupts_at_once():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("condition", ["corrective", "divisible", "manual"])
-def test_sigint_mid_tick_ends_logs_input_and_summary_on_the_same_tick(models, tmp_path, condition):
+def test_sigint_mid_tick_ends_logs_input_and_summary_on_the_same_tick(
+    models, tmp_path, condition, monkeypatch
+):
     """A real SIGINT arriving inside a tick (from the input read, after the tick's input
     row is written): the tick finishes, the next one does not start, and log.mcap,
     input.csv and summary.json all hold the same ticks."""
     import signal
 
-    from csa_cli import baselines as B
     from csa_cli import run as R
-    from csa_cli.devices.trace import read_trace
 
-    base = R.CorrectiveRun if condition == "corrective" else B.BaselineRun
+    real = R._source
 
-    class Signalling(base):
-        # the baselines read their input in step with the cell; a corrective run on a
-        # recorded trace reads it ahead (run._ahead): there the signal comes from the
-        # physics step of tick 500 (t = 0.5 s), after its input row was written
-        def _source(self, cell=None):
-            if condition == "corrective":
-                return super()._source(cell)
-            src = super()._source()
-            read = src.read
+    def signalling(run, condition, cell):
+        # the signal comes from the input read of tick 500 (t = 0.5 s), after its row
+        src = real(run, condition, cell)
+        read = src.read
 
-            def read_then_signal(t):
-                sample = read(t)
-                if abs(t - 0.5) < 1e-9:
-                    os.kill(os.getpid(), signal.SIGINT)
-                return sample
+        def read_then_signal(t):
+            sample = read(t)
+            if abs(t - 0.5) < 1e-9:
+                os.kill(os.getpid(), signal.SIGINT)
+            return sample
 
-            src.read = read_then_signal
-            return src
+        src.read = read_then_signal
+        return src
 
-        def _cell(self):
-            cell = super()._cell()
-            step, n = cell.physics_step, [0]
-
-            def step_then_signal():
-                step()
-                n[0] += 1
-                if n[0] == 501:
-                    os.kill(os.getpid(), signal.SIGINT)
-
-            cell.physics_step = step_then_signal
-            return cell
-
+    monkeypatch.setattr(R, "_source", signalling)
     before = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         out = tmp_path / "sig"
-        model = load_model(models["rivets"])
         if condition == "corrective":
-            loop = Signalling(model, out, RunOptions(trace=str(models["zero"])))
+            opts = RunOptions(trace=str(models["zero"]))
         else:
-            loop = Signalling(model, out, RunOptions(condition=condition, operator="expert"))
+            opts = RunOptions(condition=condition, operator="expert")
         with pytest.raises(KeyboardInterrupt):
-            loop.execute()
+            run_task(models["rivets"], out, opts)
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     finally:
         signal.signal(signal.SIGINT, before)
@@ -775,63 +769,39 @@ def test_logs_that_fail_to_close_make_the_summary_say_crashed(tmp_path):
 def test_ticks_packed_in_batches_all_reach_the_log_and_a_refused_one_is_a_crash(
     models, tmp_path, monkeypatch
 ):
-    """The loop packs its ticks into the logs LOG_BATCH at a time (run._row_logger): a run
-    cut between two batches still logs every tick, each event lands after the rows before
-    it; a row the logs refuse while the last ticks are packed makes the run ``crashed``,
-    with the summary written and the error raised."""
-    from csa_cli import run as R
+    """The loop packs its ticks into the logs LOG_BATCH at a time (RunLoop.flush_logs):
+    a run cut between two batches still logs every tick, each event lands after the
+    rows before it; a row the logs refuse while the last ticks are packed makes the run
+    ``crashed``, with the summary written and the error raised."""
+    from csa_cli.logs.logger import RunLogger
+    from csa_cli.loop.loop import LOG_BATCH
 
-    until = (3 * R.LOG_BATCH + 5) * 1e-3  # not a whole number of batches
+    until = (3 * LOG_BATCH + 5) * 1e-3  # not a whole number of batches
     out = tmp_path / "cut"
     s = run_task(models["rivets"], out, RunOptions(trace=str(models["zero"]), until=until,
                                                    formats=("mcap",)))  # fmt: skip
     data = read_run(out)
-    assert s["status"] == "cut" and data.n_ticks == s["ticks"] == 3 * R.LOG_BATCH + 5
+    assert s["status"] == "cut" and data.n_ticks == s["ticks"] == 3 * LOG_BATCH + 5
     assert np.array_equal(data.ticks["t"], np.arange(s["ticks"]) * 1e-3)
     # the run's start events come at t = 0, before any row; none is out of order
     assert [e.t for e in data.events] == sorted(e.t for e in data.events)
 
-    real = R._row_logger
+    real = RunLogger.ticker
 
-    def refusing(log_tick, plans, deferred):
+    def refusing(self, names):
+        log_tick = real(self, names)
+
         def bad_at_the_end(*values):
             if values[0] >= until - 2e-3:
                 raise ValueError("tick field flags: refused")
             return log_tick(*values)
 
-        return real(bad_at_the_end, plans, deferred)
+        return bad_at_the_end
 
-    monkeypatch.setattr(R, "_row_logger", refusing)
+    monkeypatch.setattr(RunLogger, "ticker", refusing)
     out = tmp_path / "refused"
     with pytest.raises(ValueError, match="refused"):
         run_task(models["rivets"], out, RunOptions(trace=str(models["zero"]), until=until,
                                                    formats=("mcap",)))  # fmt: skip
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "crashed" and "ValueError: tick field flags: refused" in s["error"]
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("name", ["rivets", "layup"])
-def test_executor_ticked_ahead_of_the_cell_gives_the_in_step_run(models, tmp_path, monkeypatch,
-                                                                 name):  # fmt: skip
-    """On a recorded trace the executor ticks up to AHEAD_TICKS ahead of the cell
-    (run._ahead); one tick at a time is the in-step loop. Both give the same run, every
-    tick field bit for bit, on-loading (where the measured force gates the phase)
-    included."""
-    from csa_cli import run as R
-
-    until = {"rivets": 12.0, "layup": 9.0}[name]
-    expert = run_task(models[name], tmp_path / "expert",
-                      RunOptions(operator="expert", until=until, formats=()))  # fmt: skip
-    trace = str(tmp_path / "expert" / "input.csv")
-    ahead = run_task(models[name], tmp_path / "ahead", RunOptions(trace=trace, until=until))
-    monkeypatch.setattr(R, "AHEAD_TICKS", 1)
-    in_step = run_task(models[name], tmp_path / "step", RunOptions(trace=trace, until=until))
-    a, b = read_run(tmp_path / "ahead").ticks, read_run(tmp_path / "step").ticks
-    assert a.keys() == b.keys() and len(a["t"]) == expert["ticks"] == round(until * 1000)
-    for field in a:
-        x, y = np.asarray(a[field]), np.asarray(b[field])
-        assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), field
-    assert ahead["quality"] == in_step["quality"]
-    if name == "layup":  # the cut includes a surface segment's on-loading
-        assert ((a["flags"] & 8) != 0).sum() > 10
