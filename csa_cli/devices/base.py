@@ -97,9 +97,14 @@ class InputSource(abc.ABC):
         ``counters`` (a dict of ints, e.g. packets received, lost, malformed).
         """
 
+    #: Whether :meth:`observe` is wanted: a simulated operator that looks at the cell
+    #: sets it (the run loop then builds an observation each tick).
+    observes = False
+
     def observe(self, obs) -> None:  # noqa: B027 - only a simulated operator looks
         """What the operator sees at this tick (an ``Observation``), before :meth:`read`;
-        a simulated operator acts on it, a device or a trace does not."""
+        a simulated operator acts on it (and sets :attr:`observes`), a device or a
+        trace does not."""
 
     def active(self, t_run: float) -> bool:
         """Whether the input goes on at ``t_run`` (a recorded hand path ends; the

@@ -81,7 +81,7 @@ class RunLoop:
         self.force = 0.0
         self.lateness = math.nan
         self.split = [0.0] * len(SPLIT)
-        self._observe = getattr(source, "observe", None)
+        self._observe = source.observe if getattr(source, "observes", False) else None
         if condition.input_kind == "axes":
             self._record = lambda t, s: writer.write(t, s.axes, s.buttons)
         else:

@@ -375,6 +375,9 @@ class _Scripted(abc.ABC):
         g = self.config.position_noise_m
         return (no[0] * g, no[1] * g, no[2] * g)
 
+    #: Scripted: it follows its plan (the divisible expert also looks at the cell).
+    observes = False
+
     def observe(self, obs) -> None:  # noqa: B027 - scripted: it follows its plan
         pass
 
@@ -473,6 +476,8 @@ class DivisibleExpert(_Scripted):
             elif ev in _BUTTON_OF_EVENT:
                 out.append(("buttons", *_BUTTON_OF_EVENT[ev]))
         return out
+
+    observes = True
 
     def observe(self, obs) -> None:
         """Look at the cell (once per tick, before :meth:`read`); seen with the delay."""

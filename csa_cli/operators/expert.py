@@ -115,6 +115,8 @@ class ExpertOperator(InputSource):
         self._rivet_k = None
 
     # -- the policy ------------------------------------------------------------------
+    observes = True
+
     def observe(self, obs: Observation) -> None:
         """Look at the cell (once per tick, before :meth:`read`)."""
         self.obs = obs
