@@ -173,7 +173,7 @@ def learn_segments(task: Task, demos=()) -> tuple[list[dict], list[Reference]]:
             bwd, _ = D.imitate_many(
                 [(r.t, r.y[::-1]) for r in runs], n_basis=task.n_basis, alpha=task.alpha
             )
-            ref = runs[0]
+            ref = Reference(runs[0].t, runs[0].y, runs[0].q)
         else:
             ref = reference(seg, task.control_rate)
             fwd, bwd = D.imitate_pair(

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -27,17 +28,48 @@ FORMAT = "csa.demo/1"
 COLUMNS = ("t", "segment", "x", "y", "z", "qx", "qy", "qz", "qw", "u", "v", "force")
 
 
-def load_demo(path: str | Path, task) -> dict:
+@dataclass(frozen=True)
+class DemoSegment:
+    """One segment of a demonstration, as sampled.
+
+    Attributes
+    ----------
+    t : array, shape (n,), seconds
+        Sample times from the segment's first sample (``t[0] == 0``), increasing.
+    y : array, shape (n, 3)
+        Free segments: position ``x, y, z`` (m); surface segments: ``u, v`` (in
+        [0, 1]) and ``force`` (N).
+    q : array, shape (n, 4), or None
+        Free segments whose every row gives one: unit orientation quaternions
+        ``qx, qy, qz, qw``; else None.
+    """
+
+    t: np.ndarray
+    y: np.ndarray
+    q: np.ndarray | None
+
+
+def load_demo(path: str | Path, task) -> dict[str, DemoSegment]:
     """Read one demonstration of ``task``.
+
+    Parameters
+    ----------
+    path : path
+        The ``csa.demo/1`` file.
+    task : Task
+        The task it demonstrates (:func:`csa_cli.files.task_file.load_task`): its
+        segments' names, order and modes, and its control rate.
 
     Returns
     -------
     dict
-        segment name -> Reference(t (n,) from the segment's first sample, y (n, 3),
-        q (n, 4) or None).
-    """
-    from ..learn import Reference
+        Segment name -> :class:`DemoSegment`, in the task's order.
 
+    Raises
+    ------
+    FormatError
+        Naming the file, line and column of the first thing that is not as above.
+    """
     path = Path(path)
     src = str(path)
     try:
@@ -136,7 +168,7 @@ def load_demo(path: str | Path, task) -> dict:
             )  # fmt: skip
         qs = [x[2] for x in r]
         q = np.array(qs) if all(v is not None for v in qs) else None
-        out[name] = Reference(t - t[0], np.array([x[1] for x in r]), q)
+        out[name] = DemoSegment(t - t[0], np.array([x[1] for x in r]), q)
     if seen != order:
         raise FormatError(src, f"segments must follow the task's order ({', '.join(order)})")
     return out
