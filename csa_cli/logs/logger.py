@@ -23,6 +23,7 @@ from ..errors import CsaError
 from . import schema as S
 from .jsonutil import json_bytes
 from .rowcodec import RowLayout, columns_from_rows, make_ticker
+from .writers import open_writer
 
 _KNOWN = set(S.TICK_FIELD_BY_NAME) | {"links"}
 _dumps = pickle.dumps
@@ -175,8 +176,6 @@ class RunLogger:
         self._path_pending: dict[str, list[np.ndarray]] = {"nominal": [], "executed": []}
 
     def _open_writers(self, formats, rerun_live) -> None:
-        from .worker import open_writer
-
         specs = []
         path = {fmt: str(self.run_dir / name) for fmt, name in LOG_FILES.items()}
         if "mcap" in formats:

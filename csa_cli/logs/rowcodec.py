@@ -77,68 +77,83 @@ def make_ticker(
     from the row before (and on every block's first row), ``(row, poses)`` to ``links``
     when ``links`` is not None, then the record to ``rows``; and calls ``flush()`` when
     ``t`` is ``block_s`` or more after the block's first row (as ``RunLogger.tick`` cuts
-    blocks; ``flush`` empties the three lists). Bad values raise ValueError
-    naming the field, at this call. (Entries of a row that never reached ``rows``, after
-    an interrupt between the two, are ignored by :func:`columns_from_rows`.)
+    blocks; ``flush`` empties the three lists). Bad values raise ValueError naming the
+    field, a wrong number of values TypeError, at this call. (Entries of a row that
+    never reached ``rows``, after an interrupt between the two, are ignored by
+    :func:`columns_from_rows`.)
     """
-    args = [f"v{i}" for i in range(len(layout.names))]
-    by_name = dict(zip(layout.names, args, strict=True))
-    packed, checks = ["t"], []
+    names = layout.names
+    n_values = len(names)
+    index = {name: i for i, name in enumerate(names)}
+    plan = _pack_plan(layout, index)
+    pack = layout.struct.pack
+    mode_index = _MODE_INDEX
+    # the names sent where they change: (position among the values, field, last value)
+    watched = [[index[n], n, None] for n in ("segment_name", "correction_variables") if n in index]
+    links_at = index.get("links")
+    t0 = 0.0  # t of the block's first row
+
+    def tick(t, /, *values):
+        nonlocal t0
+        if len(values) != n_values:
+            raise TypeError(
+                f"tick() takes t and {n_values} values ({', '.join(names)}), got {len(values)}"
+            )
+        flat = [t]
+        try:
+            for kind, a, b in plan:
+                if kind is _NUMBERS:
+                    flat.extend(values[a:b])
+                elif kind is _MODE:
+                    flat.append(mode_index[values[a]])
+                elif len(values[a]) == b:
+                    flat.extend(values[a])  # (not +=: numpy would add an array)
+                else:
+                    raise ValueError
+            record = pack(*flat)
+        except Exception:
+            raise _bad(layout, values) from None
+        i = len(rows)
+        for w in watched:
+            v = values[w[0]]
+            if i == 0 or v != w[2]:
+                w[2] = v
+                changes.append((i, w[1], v))
+        if links_at is not None and values[links_at] is not None:
+            links.append((i, _link_array(values[links_at])))
+        rows.append(record)
+        if i == 0:
+            t0 = t
+        elif t - t0 >= block_s:
+            flush()
+
+    return tick
+
+
+#: Steps of a packing plan (:func:`_pack_plan`).
+_NUMBERS, _MODE, _VECTOR = "numbers", "mode", "vector"
+
+
+def _pack_plan(layout: RowLayout, index: dict[str, int]) -> tuple[tuple[str, int, int], ...]:
+    """How a ticker's values become the struct's arguments, in record order.
+
+    Each step is ``(_NUMBERS, a, b)``: the values ``a:b``, numbers as they are;
+    ``(_MODE, a, 0)``: value ``a``, a mode, packed as its index; or ``(_VECTOR, a, n)``:
+    value ``a``, a sequence of ``n`` numbers, packed one by one. Runs of numbers are
+    one step, so a tick packs with a few list operations, not one per field.
+    """
+    plan: list[tuple[str, int, int]] = []
     for f in layout.numeric[1:]:
-        v = by_name[f.name]
+        at = index[f.name]
         if f.kind == "mode":
-            packed.append(f"mode_index[{v}]")
+            plan.append((_MODE, at, 0))
         elif f.shape:
-            packed.append(f"*{v}")
-            checks.append(f"len({v}) != {f.shape[0]}")
+            plan.append((_VECTOR, at, f.shape[0]))
+        elif plan and plan[-1][0] is _NUMBERS and plan[-1][2] == at:
+            plan[-1] = (_NUMBERS, plan[-1][1], at + 1)
         else:
-            packed.append(v)
-    lines = [f"def tick(t, {', '.join(args)}, /):"]
-    if checks:
-        lines.append(f"    if {' or '.join(checks)}:")
-        lines.append(f"        raise bad(({', '.join(args)},))")
-    lines += [
-        "    try:",
-        f"        record = pack({', '.join(packed)})",
-        "    except Exception:",
-        f"        raise bad(({', '.join(args)},)) from None",
-        "    i = len(rows)",
-    ]
-    first = "i == 0"
-    for name in ("segment_name", "correction_variables"):
-        if name in by_name:
-            v = by_name[name]
-            lines += [
-                f"    if {first} or {v} != last_{name}[0]:",
-                f"        last_{name}[0] = {v}",
-                f"        changes.append((i, {name!r}, {v}))",
-            ]
-    if "links" in by_name:
-        v = by_name["links"]
-        lines += [f"    if {v} is not None:", f"        links.append((i, link_array({v})))"]
-    lines += [
-        "    rows.append(record)",
-        "    if i == 0:",
-        "        t0[0] = t",
-        "    elif t - t0[0] >= block_s:",
-        "        flush()",
-    ]
-    env = {
-        "rows": rows,
-        "changes": changes,
-        "links": links,
-        "t0": [0.0],  # t of the block's first row
-        "block_s": block_s,
-        "flush": flush,
-        "pack": layout.struct.pack,
-        "mode_index": _MODE_INDEX,
-        "link_array": _link_array,
-        "bad": lambda values: _bad(layout, values),
-        "last_segment_name": [None],
-        "last_correction_variables": [None],
-    }
-    exec("\n".join(lines), env)  # noqa: S102 - code generated from the fixed schema only
-    return env["tick"]
+            plan.append((_NUMBERS, at, at + 1))
+    return tuple(plan)
 
 
 def _link_array(value: Any) -> np.ndarray:

@@ -3,41 +3,39 @@
 A :class:`~csa_cli.logs.logger.RunLogger` made with ``background=True`` keeps only the
 cheap part in the run's process: it pickles each tick's record as it is logged (or, from
 a ``ticker``, packs its values into bytes: :mod:`csa_cli.logs.rowcodec`) and, every
-BLOCK_S of run time, writes the block to the stdin of a child ``python -m
-csa_cli.logs.worker`` without waiting: the pipe holds PIPE_BYTES (two blocks or more)
-and what does not fit stays in the parent until the next frame (``close`` waits for all
-of it). The parent has no thread of its own (a feeder thread cost the loop ~7 % of its
-time, handing the interpreter lock back and forth at every frame). The child holds an
-ordinary (in-process) ``RunLogger`` and writes the same blocks, events and summary in
-the same order, so it writes the same bytes; turning records into columns, encoding MCAP
-(protobuf per tick, LZ4), RRD (Arrow, the Rerun SDK's own threads) and ROS 2 CDR all
-happen there, on another core, and never contend with the loop for the interpreter
-lock.
+BLOCK_S of run time, writes the block to the stdin of the log-writer process
+(``python -m csa_cli.logs.child``, :mod:`csa_cli.logs.child`) without waiting: the pipe
+holds PIPE_BYTES (two blocks or more) and what does not fit stays in the parent until
+the next frame (``close`` waits for all of it). The parent has no thread of its own
+(docs/decisions/0003-log-writer-process.md says why). The child holds an ordinary
+(in-process) ``RunLogger`` and writes the same blocks, events and summary in the same
+order, so it writes the same bytes; turning records into columns, encoding MCAP
+(protobuf per tick, LZ4), RRD (Arrow) and ROS 2 CDR all happen there, on another core.
 
-Protocol (private to this module; parent and child are the same installation): on the
-child's stdin, frames of an 8-byte little-endian length, a pickle of a tuple ``(op,
-*args)``, another 8-byte length and that many raw bytes (the payload, empty but for
-packed blocks): ``("open", run_dir, config, scene, formats, options)`` first, then one
-frame per block, as the parent's logger cut it, and ``("event", t, name, detail)``, in
-call order, and finally ``("close", summary)``. A block is ``("rows", keys, [row, ...],
-final)``: each row pickled by ``RunLogger.tick`` when it was logged, while its values
-are still in the CPU's caches (pickling a whole block of them later costs several times
-more); a row is ``(t, values)`` with the field names ``keys``, or ``(t, fields)`` when
-its names differ; or ``("packed", names, changes, links, final)`` from a ticker, the
-packed records back to back as the payload (written from the records themselves, no
-copy into one buffer), with the rows where the segment names change and the link
-poses. ``final`` marks the block ``close`` writes (it may be empty), so the child writes
-the blocks the inline logger would, the last one included. The child turns each block
-into columns at once (``RunLogger.rows_in``, ``RunLogger.packed_in``) and writes it.
-It answers on its stdout with JSON lines: ``{"ready": true}`` once it has opened the
-logs (its writers imported, the files begun), then, when it has finished, ``{"ok":
-true}``, or ``{"error": "...", "path": FILE}`` instead of either; an error ends the child
-early with that line, and the parent raises it (:class:`WriterError`, a ``CsaError``
-naming the file) at its next call. ``csa run`` waits for the ready line before its loop
+Protocol (private to this module and :mod:`csa_cli.logs.child`; parent and child are
+the same installation): on the child's stdin, frames of an 8-byte little-endian length,
+a pickle of a tuple ``(op, *args)``, another 8-byte length and that many raw bytes (the
+payload, empty but for packed blocks): ``("open", run_dir, config, scene, formats,
+options)`` first, then one frame per block, as the parent's logger cut it, and
+``("event", t, name, detail)``, in call order, and finally ``("close", summary)``. A
+block is ``("rows", keys, [row, ...], final)``: each row pickled by ``RunLogger.tick``
+when it was logged, while its values are still in the CPU's caches; a row is ``(t,
+values)`` with the field names ``keys``, or ``(t, fields)`` when its names differ; or
+``("packed", names, changes, links, final)`` from a ticker, the packed records back to
+back as the payload (written from the records themselves, no copy into one buffer),
+with the rows where the segment names change and the link poses. ``final`` marks the
+block ``close`` writes (it may be empty), so the child writes the blocks the inline
+logger would, the last one included. The child turns each block into columns at once
+(``RunLogger.rows_in``, ``RunLogger.packed_in``) and writes it. It answers on its
+stdout with JSON lines: ``{"ready": true}`` once it has opened the logs (its writers
+imported, the files begun), then, when it has finished, ``{"ok": true}``, or
+``{"error": "...", "path": FILE}`` instead of either; an error ends the child early
+with that line, and the parent raises it (:class:`WriterError`, a ``CsaError`` naming
+the file) at its next call. ``csa run`` waits for the ready line before its loop
 (:meth:`LoggerProcess.wait_ready`): a writer that cannot start fails the run before its
-first tick, and on a machine with one core to give, the child's imports and the files'
-opening (~0.5 s of CPU) are not taken from the loop's first second. The pickles come
-only from the parent process over a pipe; nothing read from a file is ever unpickled.
+first tick, and the child's imports and the files' opening are not taken from the
+loop's first second. The pickles come only from the parent process over a pipe;
+nothing read from a file is ever unpickled.
 
 What a run leaves when it dies: Ctrl-C never reaches the child (a session of its own,
 SIGINT ignored); the run closes the logs with its summary as usual. If the run's
@@ -50,14 +48,11 @@ run time at most).
 from __future__ import annotations
 
 import collections
-import gc
-import importlib
 import itertools
 import json
 import os
 import pickle
 import select
-import signal
 import struct
 import subprocess
 import sys
@@ -111,12 +106,12 @@ class LoggerProcess:
         root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if "PYTHONPATH" in env else "")
         # the child's numpy work is a few small arrays a block: no BLAS thread pools,
-        # whose idle threads spin on the cores the run needs (about 0.2 s a layup run)
+        # whose idle threads would spin on the cores the run needs
         env.update({k: "1" for k in _SINGLE_THREADED})
         self._proc = subprocess.Popen(
             # -P: no current directory on sys.path, so the child imports this csa_cli
             # (PYTHONPATH above), never another one in the run's working directory
-            [sys.executable, "-P", "-m", "csa_cli.logs.worker", ",".join(formats)],
+            [sys.executable, "-P", "-m", "csa_cli.logs.child", ",".join(formats)],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             env=env,
@@ -125,10 +120,8 @@ class LoggerProcess:
             start_new_session=True,
         )
         # the run's thread writes the frames itself, without blocking: into a pipe of
-        # PIPE_BYTES (two blocks or more), what does not fit waits for the next frame.
-        # (A feeder thread cost the loop ~7 % of its time, measured in a layup run with
-        # logging on and off in alternate 0.5 s windows: each frame handed the GIL back
-        # and forth, the loop waiting each time for the other, often idle, core.)
+        # PIPE_BYTES (two blocks or more), what does not fit waits for the next frame
+        # (no feeder thread: see docs/decisions/0003-log-writer-process.md)
         self._fd = self._proc.stdin.fileno()
         try:
             fcntl.fcntl(self._fd, fcntl.F_SETPIPE_SZ, PIPE_BYTES)  # Linux
@@ -339,25 +332,8 @@ def _is_ready(msg: dict) -> bool:
     return msg == {"ready": True}
 
 
-# --- the child ------------------------------------------------------------------------
-def open_writer(kind: str, kw: dict):
-    """A writer of one format (``mcap``, ``rrd`` or ``ros2``) from its spec."""
-    if kind == "mcap":
-        from .mcap_write import McapLogWriter
-
-        return McapLogWriter(kw["path"], kw["start_time_ns"])
-    if kind == "rrd":
-        from .rrd import RrdLogWriter
-
-        return RrdLogWriter(kw["path"], kw["recording_id"], kw.get("live"))
-    if kind == "ros2":
-        from .ros2 import Ros2LogWriter
-
-        return Ros2LogWriter(kw["path"], kw["start_time_ns"])
-    raise ValueError(f"unknown log format {kind!r}")
-
-
-def _frames(stream):
+# --- the protocol's reading side (used by csa_cli.logs.child) ------------------------
+def read_frames(stream):
     """Yield ``(item, payload)`` for each frame of ``stream`` until end of file (a short
     frame too): the unpickled header and the raw bytes after it."""
     while True:
@@ -373,73 +349,3 @@ def _frames(stream):
         if len(payload) < size:
             return
         yield pickle.loads(data[:n]), payload  # noqa: S301 - frames come from our parent
-
-
-def serve(stdin, stdout) -> int:
-    """The child's loop: a RunLogger fed with the parent's rows, events and summary."""
-    from .logger import RunLogger
-
-    logger = None
-    answer: dict = {"error": "the parent ended before opening the logs"}
-    try:
-        for (op, *args), payload in _frames(stdin):
-            if op == "packed":
-                names, changes, links, final = args
-                logger.packed_in(names, payload, changes, links, final)
-            elif op == "rows":
-                logger.rows_in(*args)
-            elif op == "event":
-                logger.event(*args)
-            elif op == "open":
-                run_dir, config, scene, formats, options = args
-                logger = RunLogger(run_dir, config, scene, formats, **options)
-                # the writers' modules are imported: the cyclic collector need not walk
-                # their objects again (its full passes cost ~2 % of the child's CPU)
-                gc.freeze()
-                stdout.write(b'{"ready": true}\n')
-                stdout.flush()
-            elif op == "close":
-                logger.close(args[0])
-                answer = {"ok": True}
-                break
-        else:  # end of file without close: the run's process died
-            answer = {"error": "the run's process ended without closing the logs"}
-            if logger is not None:
-                logger.close(None)
-    except BaseException as exc:  # noqa: BLE001 - reported to the parent as one line
-        if isinstance(exc, CsaError):
-            answer = {"error": exc.message, "path": exc.source}
-        else:
-            answer = {"error": f"{type(exc).__name__}: {exc}", "path": _path_of(exc)}
-        if logger is not None:
-            try:
-                logger.close(None)
-            except BaseException:  # noqa: BLE001 - keep the first error
-                pass
-    try:
-        stdout.write((json.dumps(answer) + "\n").encode())
-        stdout.flush()
-    except BrokenPipeError:  # the run's process is gone: nobody to tell (files are closed)
-        return 1
-    return 0 if answer.get("ok") else 1
-
-
-def _path_of(exc: BaseException) -> str | None:
-    """The file an error is about, where the error says (OSError, CsaError)."""
-    name = getattr(exc, "filename", None) or getattr(exc, "source", None)
-    return str(name) if name else None
-
-
-def main() -> int:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
-    formats = sys.argv[1].split(",") if len(sys.argv) > 1 else []
-    from . import logger  # noqa: F401 - imported now, while the run sets up
-
-    for kind, module in (("mcap", "mcap_write"), ("rrd", "rrd"), ("ros2", "ros2")):
-        if kind in formats:
-            importlib.import_module(f"{__package__}.{module}")
-    return serve(sys.stdin.buffer, sys.stdout.buffer)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
