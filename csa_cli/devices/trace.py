@@ -5,6 +5,10 @@ before t (zero-order hold); before the first row it is zero. That rule is causal
 a live device, so a run's recorded per-tick input replays bit-identically through
 :class:`TraceSource` at the same tick times. Floats are written with ``repr`` and so
 round-trip exactly.
+
+Why this module is long: the format's reader, its writer (:class:`TraceWriter`, used
+by live runs) and its replaying source share the columns, the number rules and the
+zero-order hold that makes a replay bit-identical; kept together so they cannot drift.
 """
 
 from __future__ import annotations

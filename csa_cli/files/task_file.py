@@ -4,6 +4,10 @@
 the file names code. Positions are metres in the robot's world frame, quaternions
 scalar-last ``[x, y, z, w]``, surface coordinates (u, v) in [0, 1], forces newtons,
 times seconds from the segment's start.
+
+Why this module is long: it is the whole ``csa.task/1`` contract, every field checked
+at the edge with a message naming the file and the field; split over modules, the
+rules of one format would have to be read in several places.
 """
 
 from __future__ import annotations

@@ -1,10 +1,16 @@
 """RunLogger: what ``csa run`` calls once per tick to write ``log.mcap`` and ``log.rrd``.
 
-``tick`` only appends the record to a list (about 1 us). Every BLOCK_S of run time the
-buffered ticks are turned into columns once and handed to each writer, which writes
-every tick (MCAP ``/csa/tick``, Rerun ``plots/*`` via ``send_columns``) and the 3-D
-channels at their decimated rates (schema.POSE_RATE_HZ, ...). A killed run therefore
-loses at most the last block plus the MCAP chunk being filled.
+``tick`` (or a ``ticker``'s function) only appends the record to a list. Every BLOCK_S
+of run time the buffered ticks are turned into columns once and handed to each writer
+(:mod:`csa_cli.logs.writers`), which writes every tick (MCAP ``/csa/tick``, Rerun
+``plots/*`` via ``send_columns``) and the 3-D channels at their decimated rates
+(schema.POSE_RATE_HZ, ...). A killed run therefore loses at most the last block plus
+the MCAP chunk being filled. With ``background=True`` the blocks go to the log-writer
+process instead (:mod:`csa_cli.logs.worker`), whose own ``RunLogger`` writes them.
+
+Why this module is long: one class cuts the blocks and turns them into columns for
+both the run's process and the log-writer process (``rows_in``, ``packed_in``); the
+logs are byte-identical either way only because both sides run this same code.
 """
 
 from __future__ import annotations
