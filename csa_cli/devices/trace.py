@@ -279,7 +279,7 @@ def _parse_well_formed(rows: list[str], col_index: dict[str, int], ncol: int, st
 
     The same values as that loop (:func:`~csa_cli.files.fields.csv_number` and ``int``
     of every cell, the same clipping), in a few passes over all cells instead of a dozen
-    calls per row: a recorded run's 94 000-row trace in ~0.1 s instead of ~0.3 s.
+    calls per row.
     """
     end = len(rows)
     while end and not rows[end - 1].strip():  # empty lines at the end are allowed

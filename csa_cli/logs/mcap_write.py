@@ -22,11 +22,9 @@ from .jsonutil import json_bytes
 from .tickcodec import FILE_DESCRIPTOR_SET, MESSAGE_SIZE, SCHEMA_NAME, encode_block, varint
 
 CHUNK_SIZE = 512 * 1024  # uncompressed bytes per chunk (about 1000 ticks)
-#: Chunk compression: LZ4, not the SDK's default zstd. Measured on a 93 s layup run's
-#: blocks replayed into this writer: 3.81 against 4.66 us a tick with zstd level 1 (the
-#: SDK's per-message cost itself, uncompressed, is 1.25 us), for a 10 % larger file
-#: (41.0 vs 37.4 MB); with the logs written inline on one core the loop's whole tick is
-#: about 100 us, so that is nearly 1 % of the run. Every MCAP reader takes LZ4 chunks.
+#: Chunk compression: LZ4, not the SDK's default zstd: cheaper to write and read, for a
+#: somewhat larger file (docs/decisions/0004-mcap-lz4-chunks.md). Every MCAP reader
+#: takes LZ4 chunks.
 COMPRESSION = MCAPCompression.Lz4
 FORCE_ARROW_SCALE = 0.005  # metres of arrow per newton
 
@@ -66,8 +64,8 @@ class McapLogWriter:
         )
         from foxglove.channels import SceneUpdateChannel
 
-        # /tf: foxglove.FrameTransforms, encoded here (tf_messages), not through
-        # the SDK's message classes (five objects a transform, ~35 us a 12-frame message)
+        # /tf: foxglove.FrameTransforms, encoded here a block at a time (tf_messages),
+        # not through the SDK's message classes (five Python objects per transform)
         self.ch_tf = foxglove.Channel(
             S.TOPIC_TF, schema=_tf_schema(), message_encoding="protobuf", context=ctx
         )
@@ -184,8 +182,8 @@ class McapLogWriter:
             self.ch_tf.log(msg, log_time=self._ns(t))
 
     def _arrow(self, t: float, origin: list, force: list) -> None:
-        """The force arrow at the tool; ``origin`` and ``force`` as float lists (math on
-        three floats: numpy's per-call cost was ~200 us an arrow)."""
+        """The force arrow at the tool; ``origin`` and ``force`` as float lists (plain
+        float math: three floats are not worth numpy's per-call overhead)."""
         if not all(math.isfinite(v) for v in origin):
             return
         mag = math.sqrt(sum(f * f for f in force)) if all(map(math.isfinite, force)) else 0.0
@@ -255,8 +253,7 @@ def tf_messages(start_ns: int, link_names: tuple, blk) -> list[bytes | None]:
     against the SDK's own encoding), built for the whole block at once: samples with the
     same frames and the same length of timestamp are one numpy array of messages, a copy
     of their constant bytes each (``_TfLayout``) with the stamps and the doubles written
-    in column by column (about 10 us a message, against 33 us packing each frame in
-    Python).
+    in column by column, instead of packing each frame in Python.
     """
     idx = blk.pose_idx
     m = len(idx)

@@ -156,8 +156,8 @@ class RrdLogWriter:
         cols = blk.cols
         if blk.path_points:
             # the path's pieces go with the batch's time series (_send), one piece per
-            # path and batch, at the batch's last tick: a rr.log each (~0.3 ms), four a
-            # second otherwise
+            # path and batch, at the batch's last tick: each rr.log of a new entity has
+            # a fixed cost (docs/decisions/0005-decimated-log-channels.md)
             self._pending["path"] += blk.path_points
         if blk.path_tail is not None:
             self._pending["path"].append(blk.path_tail[1])

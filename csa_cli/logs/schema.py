@@ -146,7 +146,7 @@ class Mesh:
 
     def world_vertices(self) -> np.ndarray:
         """Vertices in the world frame, shape (n, 3). (No scipy here: the log writer's
-        process would import it for this alone, about 0.25 s.)"""
+        process would import it for this alone.)"""
         from ..core.frames import matrix_from_quat
 
         pose = np.asarray(self.pose, dtype=float)

@@ -94,8 +94,8 @@ def _decoding(added: tuple[str, ...] = ()):
 
 
 #: The fixed layouts decode_block reads: this writer's, then those of earlier csa.log/1
-#: writers (before a field was added), decoded as fast, the fields they lack as NaN (a
-#: layup log of 94k ticks in ~0.1 s, not the ~15 s of decode_generic).
+#: writers (before a field was added), decoded as fast, the fields they lack as NaN
+#: (one numpy view of the block, not decode_generic's message-by-message walk).
 _DECODINGS = [_decoding(), _decoding(("tau",))]
 TICK_DTYPE, MESSAGE_SIZE, _MASK, _TEMPLATE_ARR, _VALUES, _ = _DECODINGS[0]
 _TEMPLATE = _TEMPLATE_ARR.tobytes()

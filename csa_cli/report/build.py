@@ -347,8 +347,8 @@ def _read_runs(run_dirs, names, options) -> tuple[list[RunMeasures], list[bytes]
     """Every run's measures and, with ``options.run_figures``, its figure as PNG bytes,
     in the order given; the first bad run (in that order) raises its CsaError.
 
-    Many runs are read, measured and drawn by forked worker processes (reading a 20 s
-    run and drawing its figure cost ~0.1 s of CPU, and matplotlib is single-threaded):
+    Many runs are read, measured and drawn by forked worker processes (reading a run
+    and drawing its figure is CPU-bound, and matplotlib is single-threaded):
     they inherit the run list instead of receiving it and send back only the measures
     and the PNG; matplotlib (and scipy.signal) are imported before forking, once. The
     results are the same either way.
