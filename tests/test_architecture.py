@@ -4,9 +4,10 @@ The graph is read statically: every module of ``csa_cli`` is parsed with :mod:`a
 and each ``import`` / ``from ... import`` becomes an edge, relative imports resolved
 against the importing module. Imports inside functions count too (they form cycles
 at run time just the same); imports under ``if TYPE_CHECKING:`` do not (they never
-run). An import of ``csa_cli.a.b`` is an edge to ``csa_cli.a.b`` when that is a module
-and to the package ``csa_cli.a`` otherwise; ``from csa_cli.a import b`` is an edge to
-``csa_cli.a.b`` when ``b`` is a module, else to ``csa_cli.a``.
+run). Imports by computed name (``importlib.import_module(name)``, as in the lazy
+exports of ``csa_cli.devices``) are not seen. An import of ``csa_cli.a.b`` is an edge
+to the longest prefix of that name that is a module or package: ``from csa_cli.a
+import b`` to ``csa_cli.a.b`` when ``b`` is a module, else to ``csa_cli.a``.
 
 The rules (STYLE.md, issue 21):
 
@@ -19,9 +20,9 @@ The rules (STYLE.md, issue 21):
 - no module is over 500 lines unless its docstring has a line starting with
   "Why this module is long:".
 
-``PENDING`` lists today's violations in files that are being restructured by others
-(issue 21); each entry is matched exactly, so an entry that is fixed makes its test
-fail until it is removed from the list.
+``PENDING`` lists today's violations in files this change does not own (issue 21),
+each with what it needs; an entry that no longer holds makes its test fail until it is
+removed from the list, so the list only shrinks.
 """
 
 from __future__ import annotations
@@ -78,8 +79,9 @@ PYBULLET = frozenset({"pybullet", "pybullet_data", "pybullet_utils", "pybullet_e
 # after the issue-21 merge: every rule is then 0.
 PENDING: frozenset[tuple[str, str]] = frozenset(
     {
-        # operators/baseline.py takes Reference and friends from baselines.py, which
-        # builds its operators from operators/baseline.py: one of them must own both.
+        # operators/baseline.py takes the button bits, PositionSample and _smoothstep
+        # from baselines.py, which imports operators.baseline inside its functions:
+        # what both use must live in one of them (or below both).
         ("cycle", "csa_cli.baselines -> csa_cli.operators.baseline -> csa_cli.baselines"),
         # run.py and baselines.py take the input-time maths from the report: switch
         # them to csa_cli.core.metrics (same names).

@@ -1302,3 +1302,13 @@ def test_names_with_a_bar_or_a_line_break_keep_the_markdown_tables_whole(tmp_pat
     assert body and body[0].replace("\\|", "").count("|") == table[table.index(body[0]) - 2].count(
         "|"
     )
+
+
+def test_report_measures_are_the_core_metrics():
+    """One source for Eq. 8-9: the report re-exports core.metrics' very objects."""
+    import csa_cli.core.metrics as core_metrics
+    import csa_cli.report.measures as report_measures
+
+    assert "input_time_speed" in core_metrics.__all__
+    for name in core_metrics.__all__:
+        assert getattr(report_measures, name) is getattr(core_metrics, name), name
