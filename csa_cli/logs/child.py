@@ -24,7 +24,20 @@ from .writers import import_writers
 
 
 def serve(stdin, stdout) -> int:
-    """The child's loop: a RunLogger fed with the parent's rows, events and summary."""
+    """The child's loop: a RunLogger fed with the parent's rows, events and summary.
+
+    Parameters
+    ----------
+    stdin, stdout : binary streams
+        The parent's frames (:func:`~csa_cli.logs.worker.read_frames`) in; the JSON
+        answer lines out.
+
+    Returns
+    -------
+    int
+        0 when the logs were closed by a ``close`` frame, else 1 (an error, or end of
+        file first: the logs are then closed as an aborted run).
+    """
     logger = None
     answer: dict = {"error": "the parent ended before opening the logs"}
     try:
@@ -74,6 +87,8 @@ def _path_of(exc: BaseException) -> str | None:
 
 
 def main() -> int:
+    """The process's entry point: ``sys.argv[1]`` the comma-separated formats; returns
+    the exit code (0 when the logs were closed with the parent's ``close``)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
     formats = sys.argv[1].split(",") if len(sys.argv) > 1 else []
     import_writers(formats)  # now, while the run sets up: opening the logs is then quick
