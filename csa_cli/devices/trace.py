@@ -5,6 +5,10 @@ before t (zero-order hold); before the first row it is zero. That rule is causal
 a live device, so a run's recorded per-tick input replays bit-identically through
 :class:`TraceSource` at the same tick times. Floats are written with ``repr`` and so
 round-trip exactly.
+
+Why this module is long: the format's reader, its writer (:class:`TraceWriter`, used
+by live runs) and its replaying source share the columns, the number rules and the
+zero-order hold that makes a replay bit-identical; kept together so they cannot drift.
 """
 
 from __future__ import annotations
@@ -272,7 +276,7 @@ def _parse_well_formed(rows: list[str], col_index: dict[str, int], ncol: int, st
 
     The same values as that loop (:func:`~csa_cli.files.fields.csv_number` and ``int``
     of every cell, the same clipping), in a few passes over all cells instead of a dozen
-    calls per row: a recorded run's 94 000-row trace in ~0.1 s instead of ~0.3 s.
+    calls per row.
     """
     end = len(rows)
     while end and not rows[end - 1].strip():  # empty lines at the end are allowed
