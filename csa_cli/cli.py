@@ -14,6 +14,7 @@ import time
 import click
 
 from . import __version__
+from .conditions import BUNDLED
 from .errors import CsaError, one_line
 
 #: The largest --smoothing (lambda) accepted.
@@ -225,7 +226,7 @@ def learn_cmd(task, output, demos, plot, as_json):
     "--condition",
     default="corrective",
     show_default=True,
-    type=click.Choice(["corrective", "divisible", "manual"]),
+    type=click.Choice(sorted(BUNDLED, key=lambda n: n != "corrective")),
 )
 @click.option(
     "--seed", default=0, show_default=True, type=int, help="Seed of the simulated operator's noise."

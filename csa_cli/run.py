@@ -26,7 +26,6 @@ from .loop import record as rec
 from .loop.record import Outcome, write_record  # noqa: F401 - the record's API, re-exported
 from .operators.expert import ExpertConfig
 
-CONDITIONS = ("manual", "divisible", "corrective")
 #: Where a run writes its logs (RunOptions.log_writer, ``csa run --log-writer``).
 LOG_WRITERS = ("auto", "process", "inline")
 
@@ -179,8 +178,10 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions, cell
     dict
         The summary (also written to ``summary.json``).
     """
-    if opts.condition not in CONDITIONS:
-        raise CsaError("--condition", f"expected one of {', '.join(CONDITIONS)}")
+    from . import conditions
+
+    if opts.condition not in conditions.names():
+        raise CsaError("--condition", f"expected one of {', '.join(conditions.names())}")
     given = [x for x in (opts.trace, opts.operator, opts.device) if x is not None]
     if len(given) != 1:
         raise CsaError(
@@ -188,11 +189,12 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions, cell
         )
     if opts.operator not in (None, "expert"):
         raise CsaError("--operator", f"expected 'expert', got '{opts.operator}'")
-    if opts.device is not None and opts.condition != "corrective":
+    live = [n for n in conditions.names() if conditions.condition_class(n).live]
+    if opts.device is not None and opts.condition not in live:
         raise CsaError(
             "--device",
-            f"a live device drives the corrective condition only, not '{opts.condition}' "
-            "(the baselines replay recorded position traces: --trace FILE)",
+            f"a live device drives the {', '.join(live)} condition only, not "
+            f"'{opts.condition}' (the baselines replay recorded position traces: --trace FILE)",
         )
     if opts.log_writer not in LOG_WRITERS:
         raise CsaError(
@@ -417,14 +419,14 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
     returns the summary. ``log_writer``: a log writer process started beforehand;
     ``background``: the logs are written by a writer process (:func:`logs_inline`);
     ``cell``: the robot cell to drive (default: the simulated one)."""
-    from .conditions import CONDITIONS as KINDS
+    from .conditions import condition_class
     from .loop.cell import TrackedHand
     from .loop.context import RunContext
     from .loop.loop import RunLoop
     from .loop.scores import Scores
 
     run = RunContext(model, model_surface(model), opts, out)
-    condition = KINDS[opts.condition](run)
+    condition = condition_class(opts.condition)(run)
     cfg = run_config(run, condition)
     if cell is None and condition.uses_robot:
         from .sim import robot_cell
@@ -542,4 +544,4 @@ def _progress(t: float, total: float, wall: float) -> None:
     sys.stderr.flush()
 
 
-__all__ = ["CONDITIONS", "RunOptions", "run_task"]
+__all__ = ["RunOptions", "run_task"]

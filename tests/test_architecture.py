@@ -79,20 +79,11 @@ PYBULLET = frozenset({"pybullet", "pybullet_data", "pybullet_utils", "pybullet_e
 # after the issue-21 merge: every rule is then 0.
 PENDING: frozenset[tuple[str, str]] = frozenset(
     {
-        # operators/baseline.py takes the button bits, PositionSample and _smoothstep
-        # from baselines.py, which imports operators.baseline inside its functions:
-        # what both use must live in one of them (or below both).
-        ("cycle", "csa_cli.baselines -> csa_cli.operators.baseline -> csa_cli.baselines"),
-        # run.py and baselines.py take the input-time maths from the report: switch
-        # them to csa_cli.core.metrics (same names).
-        ("running->report", "csa_cli.baselines imports csa_cli.report.measures"),
-        ("running->report", "csa_cli.run imports csa_cli.report.measures"),
         # core/surface.py takes its closest-point tolerances from csa_cli.constants
         # (numpy only, but outside core): move them into core, or constants.py under it.
         ("core", "csa_cli.core.surface imports csa_cli.constants"),
         # Over 500 lines without a "Why this module is long:" line: split, or say why.
         ("long", "csa_cli.accel.executor"),
-        ("long", "csa_cli.baselines"),
         ("long", "csa_cli.core.dmp"),
         ("long", "csa_cli.core.executor"),
         ("long", "csa_cli.core.surface"),

@@ -7,7 +7,7 @@ divisible condition through a clutched position mapping, the manual condition by
 passing the tracked hand through. The loop (:mod:`csa_cli.loop.loop`) does the rest the
 same way for all of them: reading the input, recording it, carrying out task events,
 the cell, the scores and the logs. A new condition is one new module with a subclass of
-:class:`Condition`, registered in :data:`csa_cli.conditions.CONDITIONS`
+:class:`Condition`, made known with :func:`csa_cli.conditions.register`
 (docs/conditions.md, "Writing a condition").
 
 The contract, per tick ``t`` (s from the run's start)::
