@@ -88,7 +88,6 @@ PENDING: frozenset[tuple[str, str]] = frozenset(
         ("long", "csa_cli.core.executor"),
         ("long", "csa_cli.core.surface"),
         ("long", "csa_cli.operators.baseline"),
-        ("long", "csa_cli.run"),
         ("long", "csa_cli.sim.cell"),
         ("long", "csa_cli.sim.controller"),
         ("long", "csa_cli.sim.kernel"),
