@@ -286,8 +286,8 @@ class _Scripted(abc.ABC):
         )  # fmt: skip
         self.rng = np.random.default_rng(expert.seed)
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * expert.noise_hz * dt)
-        # the per-tick path on Python floats, every operation as numpy's elementwise ones
-        # (the same bits as numpy's elementwise operations, without its per-call cost)
+        # the per-tick path on Python floats: every operation as numpy's elementwise one
+        # (the same bits), without numpy's per-call cost on 3-vectors
         self._pos_rows = [tuple(r) for r in self.intended.position.tolist()]
         self.noise_state = [0.0, 0.0, 0.0]
         self.noise_out = [0.0, 0.0, 0.0]
