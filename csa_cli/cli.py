@@ -154,11 +154,14 @@ def fit_surface_cmd(mesh, output, degree, control_points, smoothing, corrections
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
 def learn_cmd(task, output, demos, plot, as_json):
-    """Learn the nominal behaviour of TASK (a csa.task/1 file): forward and backward
-    DMPs for every segment, written to a csa.model/1 file."""
+    """Learn the nominal behaviour of TASK (a csa.task/1 or /2 file): forward and
+    backward DMPs for every segment, written to a csa.model/1 file. Tool orientations
+    that will fight the surface are reported as warnings on stderr."""
     from .learn import learn_task
 
     summary = learn_task(task, output, tuple(demos), plot)
+    for w in summary["warnings"]:
+        click.echo(f"warning: {one_line(w)}", err=True)
     if as_json:
         click.echo(json.dumps(summary, sort_keys=True))
     else:
@@ -367,6 +370,54 @@ def _refuse_options_that_do_not_apply(operator, device) -> None:
                            "is replayed as it came)")  # fmt: skip
         if needs == "device" and device is None:
             raise CsaError(option, "applies to a live --device only")
+
+
+@cli.group("surface")
+def surface_group():
+    """Inspect a surface model (csa.surface/1): points, normals, tool orientations and
+    the correction frame, for writing tasks."""
+
+
+_TASK_OPTION = click.option(
+    "--task",
+    "task_file",
+    type=click.Path(dir_okay=False),
+    help="Give world coordinates: the work-piece pose of this task (on this surface).",
+)
+
+
+@surface_group.command("eval", context_settings={"ignore_unknown_options": True})
+@click.argument("surface_file", type=click.Path(dir_okay=False))
+@click.argument("uv", nargs=-1)
+@click.option(
+    "--heading",
+    nargs=3,
+    type=float,
+    default=None,
+    metavar="HX HY HZ",
+    help="Tool x direction, projected into the tangent plane (default: r_u).",
+)
+@_TASK_OPTION
+@click.option("--json", "as_json", is_flag=True, help="Print the result as one JSON object.")
+def surface_eval_cmd(surface_file, uv, heading, task_file, as_json):
+    """Point r(u, v), normal, r_u, r_v and tool orientation (z into the surface,
+    quaternion xyzw) of SURFACE_FILE at each U V in [0, 1]."""
+    from .surface_cmd import eval_text, evaluate_points
+
+    res = evaluate_points(surface_file, uv, heading, task_file)
+    click.echo(json.dumps(res, sort_keys=True) if as_json else eval_text(res))
+
+
+@surface_group.command("info")
+@click.argument("surface_file", type=click.Path(dir_okay=False))
+@_TASK_OPTION
+@click.option("--json", "as_json", is_flag=True, help="Print the result as one JSON object.")
+def surface_info_cmd(surface_file, task_file, as_json):
+    """Degrees, control net, bounding box and Eq. 6 frame of SURFACE_FILE."""
+    from .surface_cmd import info_text, surface_info
+
+    res = surface_info(surface_file, task_file)
+    click.echo(json.dumps(res, sort_keys=True) if as_json else info_text(res))
 
 
 def _summary_json(summary: dict) -> str:

@@ -4,10 +4,18 @@ Per segment: a reference trajectory (minimum-jerk through the waypoints, or the
 demonstrations), sampled at the control rate; one forward and one backward DMP per
 state variable (:mod:`csa_cli.core.dmp`); in free space, the orientation waypoints
 (nlerp with the min-jerk timing, the paper's scheme).
+
+Surface-relative waypoints (``csa.task/2``) are resolved when the task is loaded
+(:mod:`csa_cli.files.task_surface`), so the model holds world positions and
+quaternions only. :func:`orientation_warnings` reports tool orientations that will
+fight the surface: a free waypoint at or near the surface with its tool axis far from
+the normal, and a contact whose start (or end) orientation differs from what the
+executor commands there.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -72,12 +80,14 @@ def learn_task(
     Returns
     -------
     dict
-        Summary (segments, samples, learn time).
+        Summary (segments, samples, learn time, and ``warnings``: the lines of
+        :func:`orientation_warnings`, ``FILE: FIELD: ...``).
     """
     if not str(out_path).strip():  # (Path("") would be the current directory)
         raise CsaError("-o", "expected a file path, got an empty path")
     task = load_task(task_path)
     check_transitions(task)
+    warnings = orientation_warnings(task, world_surface(task))
     out_path = Path(out_path)
     demo_data = [load_demo(p, task) for p in demos]
     t0 = time.perf_counter()
@@ -96,6 +106,7 @@ def learn_task(
         "samples": int(sum(len(r.t) for r in refs)),
         "source": "demonstrations" if demos else "waypoints",
         "learn_ms": learn_s * 1e3,
+        "warnings": warnings,
     }
 
 
@@ -112,12 +123,11 @@ def world_surface(task: Task, surface_path=None):
     path = task.surface_path if surface_path is None else surface_path
     if path is None:
         return None
-    from .core.frames import matrix_from_quat
-    from .core.surface import transformed
     from .files.surface_file import load_surface
+    from .files.task_surface import world_surface as placed
 
     surf, _ = load_surface(path)
-    return transformed(surf, matrix_from_quat(task.workpiece_orientation), task.workpiece_position)
+    return placed(surf, task.workpiece_position, task.workpiece_orientation)
 
 
 def model_surface(model):
@@ -151,6 +161,117 @@ def check_transitions(task: Task) -> None:
                 f"meets (at most {SURFACE_GAP_TOL * 1e3:.0f} mm)",
                 fld + ".position",
             )
+
+
+#: m: a free waypoint this close to the surface has its tool axis checked against the normal.
+NEAR_SURFACE_M = 0.02
+#: degrees: largest angle between a tool axis near the surface and the inward normal.
+TOOL_AXIS_WARN_DEG = 15.0
+#: degrees: largest turn of the tool where a free segment meets a surface segment.
+CONTACT_TURN_WARN_DEG = 5.0
+
+
+def orientation_warnings(task: Task, surf) -> list[str]:
+    """Tool orientations that will fight the surface, as ``FILE: FIELD: ...`` lines.
+
+    - A free waypoint within :data:`NEAR_SURFACE_M` of the surface whose tool z axis is
+      more than :data:`TOOL_AXIS_WARN_DEG` from the inward normal at its closest point
+      (the suggested quaternion keeps the tool x axis as near as it can).
+    - A free segment that ends (starts) next to a surface segment with an orientation
+      more than :data:`CONTACT_TURN_WARN_DEG` from the one the executor commands at that
+      segment's first (last) (u, v): tool z into the surface, x along the segment's
+      heading (``orientation.mode: fixed``) or its direction of motion (``motion``).
+
+    Parameters
+    ----------
+    task : Task
+    surf : Surface or None
+        The task's surface in the world (:func:`world_surface`); None: no warnings.
+    """
+    if surf is None:
+        return []
+    from .core.frames import matrix_from_quat
+    from .core.surface import closest_point
+    from .files.task_surface import surface_point
+
+    src, out = str(task.path), []
+    segs = task.segments
+    for i, seg in enumerate(segs):
+        if seg.mode != "free":
+            continue
+        for j, (p, q) in enumerate(zip(seg.values, seg.orientations, strict=True)):
+            u, v, dist = closest_point(surf, p)
+            if dist > NEAR_SURFACE_M:
+                continue
+            rot = matrix_from_quat(q)
+            sp = _tool_pose(surface_point, surf, u, v, rot[:, 0])
+            angle = math.degrees(math.acos(min(1.0, max(-1.0, float(-sp.normal @ rot[:, 2])))))
+            if angle > TOOL_AXIS_WARN_DEG:
+                out.append(
+                    f"{src}: segments[{i}].waypoints[{j}]: the tool axis is {angle:.1f} degrees "
+                    f"from the surface normal at uv {_fmt(sp.uv, 3)}, {dist * 1e3:.1f} mm from "
+                    f"the surface (more than {TOOL_AXIS_WARN_DEG:g}); suggested orientation "
+                    f"{_fmt(sp.orientation, 6)} (or orientation: {{along_normal: true}})"
+                )
+    for i, seg in enumerate(segs):
+        if seg.mode != "surface":
+            continue
+        for k, at_start in ((i - 1, True), (i + 1, False)):
+            if not 0 <= k < len(segs) or segs[k].mode != "free":
+                continue
+            q_free = segs[k].orientations[-1 if at_start else 0]
+            uv, heading = _contact_heading(surf, seg, at_start)
+            sp = _tool_pose(surface_point, surf, uv[0], uv[1], heading)
+            turn = _angle_deg(q_free, sp.orientation)
+            if turn > CONTACT_TURN_WARN_DEG:
+                end = "starts" if at_start else "ends"
+                wp = f"segments[{k}].waypoints[{-1 if at_start else 0}]"
+                out.append(
+                    f"{src}: segments[{i}]: the contact {end} {turn:.1f} degrees from the "
+                    f"orientation of {wp} (more than {CONTACT_TURN_WARN_DEG:g}): the executor "
+                    f"commands {_fmt(sp.orientation, 6)} at uv {_fmt(uv, 3)}; suggested "
+                    f"orientation for {wp}: that quaternion, or {{along_normal: true, "
+                    f"heading: {_fmt(sp.heading, 6)}}}"
+                )
+    return out
+
+
+def _tool_pose(surface_point, surf, u, v, heading):
+    """:func:`surface_point` with ``heading``, or with the u direction where the heading
+    is along the normal."""
+    try:
+        return surface_point(surf, u, v, heading)
+    except ValueError:
+        return surface_point(surf, u, v)
+
+
+def _contact_heading(surf, seg, at_start: bool):
+    """The (u, v) where a surface segment starts (ends) and the heading the executor
+    gives the tool there: the segment's own (fixed) or the world direction of its first
+    (last) move, in the correction frame's (e_u, e_v) plane (motion)."""
+    from .core.surface import point_frame
+
+    uv = seg.values[0 if at_start else -1][:2]
+    if seg.orientation_mode != "motion":
+        return uv, seg.heading
+    steps = np.diff(seg.values[:, :2], axis=0)
+    moving = [d for d in (steps if at_start else steps[::-1]) if np.linalg.norm(d) > 0.0]
+    if not moving:
+        return uv, None
+    _, ru, rv, _ = point_frame(surf, *uv)
+    w = ru * moving[0][0] + rv * moving[0][1]
+    eu, ev = surf.frame[:, 0], surf.frame[:, 1]
+    return uv, eu * float(w @ eu) + ev * float(w @ ev)
+
+
+def _angle_deg(q0, q1) -> float:
+    """Angle of the rotation between two unit quaternions, degrees."""
+    c = min(1.0, abs(float(np.dot(q0, q1))))
+    return math.degrees(2.0 * math.acos(c))
+
+
+def _fmt(a, digits: int) -> str:
+    return "[" + ", ".join(f"{float(x):.{digits}g}" for x in a) + "]"
 
 
 def learn_segments(task: Task, demos=()) -> tuple[list[dict], list[Reference]]:
@@ -239,4 +360,11 @@ def _relative(p: Path, base: Path) -> str:
         return str(Path(p).resolve())
 
 
-__all__ = ["FormatError", "learn_segments", "learn_task", "model_doc", "reference"]
+__all__ = [
+    "FormatError",
+    "learn_segments",
+    "learn_task",
+    "model_doc",
+    "orientation_warnings",
+    "reference",
+]

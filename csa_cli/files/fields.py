@@ -164,18 +164,22 @@ def check_keys(
             )
 
 
-def check_format(doc: Mapping, src: str, expected: str) -> None:
-    """``format:`` must be exactly the expected ``name/version``."""
+def check_format(doc: Mapping, src: str, expected: str | Sequence[str]) -> str:
+    """``format:`` must be exactly one of the expected ``name/version`` strings (one
+    string, or several versions of one format); returns the one found."""
+    versions = (expected,) if isinstance(expected, str) else tuple(expected)
+    reads = ", ".join(f"'{v}'" for v in versions)
     got = doc.get("format")
     if got is None:
-        raise FormatError(src, f"missing required field (expected '{expected}')", "format")
-    if got != expected:
-        name = expected.split("/")[0]
+        raise FormatError(src, f"missing required field (expected {reads})", "format")
+    if got not in versions:
+        name = versions[0].split("/")[0]
         if isinstance(got, str) and got.split("/")[0] == name:
             raise FormatError(
-                src, f"unsupported version '{got}' (this csa reads '{expected}')", "format"
+                src, f"unsupported version '{got}' (this csa reads {reads})", "format"
             )
-        raise FormatError(src, f"expected '{expected}', got {got!r}", "format")
+        raise FormatError(src, f"expected {' or '.join(reads.split(', '))}, got {got!r}", "format")
+    return got
 
 
 def check_str(value: Any, src: str, field: str, choices: Sequence[str] | None = None) -> str:

@@ -1,11 +1,17 @@
-"""The task file, ``csa.task/1``: what a researcher writes by hand (docs/formats.md).
+"""The task file, ``csa.task/1`` and ``csa.task/2``: what a researcher writes by hand
+(docs/formats.md).
 
 :func:`load_task` validates every field and returns a frozen :class:`Task`; nothing in
-the file names code. Positions are metres in the robot's world frame, quaternions
-scalar-last ``[x, y, z, w]``, surface coordinates (u, v) in [0, 1], forces newtons,
-times seconds from the segment's start.
+the file names code. ``csa.task/2`` reads everything ``csa.task/1`` does, plus free-space
+waypoints given relative to the surface (:mod:`csa_cli.files.task_surface`), which are
+resolved here, at load, to world positions and quaternions: a :class:`Task` holds only
+resolved values, and its ``doc`` the document with those forms replaced by them.
 
-Why this module is long: it is the whole ``csa.task/1`` contract, every field checked
+Positions are metres in the robot's world frame, quaternions scalar-last
+``[x, y, z, w]``, surface coordinates (u, v) in [0, 1], forces newtons, times seconds
+from the segment's start.
+
+Why this module is long: it is the whole task-file contract, every field checked
 at the edge with a message naming the file and the field; split over modules, the
 rules of one format would have to be read in several places.
 """
@@ -34,8 +40,21 @@ from .fields import (
     join,
     load_yaml,
 )
+from .task_surface import (
+    AlongNormal,
+    SurfaceRef,
+    check_along_normal,
+    check_on_surface,
+    check_uv,
+    resolve_orientation,
+    resolve_position,
+    resolved_doc,
+)
 
 FORMAT = "csa.task/1"
+FORMAT_V2 = "csa.task/2"
+#: The versions this csa reads; /2 accepts everything /1 does.
+FORMATS = (FORMAT, FORMAT_V2)
 #: The longest segment a task may have, s (its reference is sampled at the control rate).
 MAX_SEGMENT_S = 3600.0
 MODES = ("free", "surface")
@@ -146,7 +165,10 @@ class Task:
     scenario : dict
         Free-form, validated by the simulation (injected errors of the study tasks).
     doc : dict
-        The parsed document, for the model file.
+        The parsed document, for the model file; surface-relative waypoints
+        (``csa.task/2``) replaced by the positions and quaternions they resolved to.
+    format : str
+        The file's ``format`` (one of :data:`FORMATS`).
     """
 
     name: str
@@ -167,10 +189,11 @@ class Task:
     segments: tuple
     scenario: dict = field(default_factory=dict)
     doc: dict = field(default_factory=dict)
+    format: str = FORMAT
 
 
 _TOP_REQUIRED = ("format", "name", "segments")
-_TOP_OPTIONAL = (
+_TOP_OPTIONAL_V1 = (
     "description",
     "surface",
     "workpiece",
@@ -182,6 +205,9 @@ _TOP_OPTIONAL = (
     "edge_margin",
     "scenario",
 )
+#: Optional top-level blocks per version. A new ``csa.task/2`` block: its key here and
+#: one ``_block(value, src, field)`` function called from :func:`task_from_doc`.
+_TOP_OPTIONAL = {FORMAT: _TOP_OPTIONAL_V1, FORMAT_V2: _TOP_OPTIONAL_V1}
 _SEG_REQUIRED = ("name", "mode", "waypoints")
 _SEG_OPTIONAL = ("corrections", "orientation", "force_cap", "events", "description")
 
@@ -200,18 +226,19 @@ def load_task(path: str | Path) -> Task:
 
 
 def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
-    """Validate a parsed ``csa.task/1`` document.
+    """Validate a parsed ``csa.task/1`` or ``csa.task/2`` document.
 
     ``path`` resolves relative paths; ``check_files=False`` skips checking that the
     surface and mesh files exist (for a task embedded in a model file, whose own
-    references are checked instead).
+    references are checked instead; its waypoints are already resolved, and a
+    surface-relative one left in it needs the surface file all the same).
     """
     src = str(path)
     if doc is None:
         raise FormatError(src, "file is empty")
     check_mapping(doc, src, "")
-    check_format(doc, src, FORMAT)
-    check_keys(doc, src, "", _TOP_REQUIRED, _TOP_OPTIONAL)
+    version = check_format(doc, src, FORMATS)
+    check_keys(doc, src, "", _TOP_REQUIRED, _TOP_OPTIONAL[version])
     check_plain(doc, src, "")  # (the model file embeds the task as JSON)
     name = check_str(doc["name"], src, "name")
     if "description" in doc:
@@ -281,13 +308,16 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
         scenario = dict(check_mapping(doc["scenario"], src, "scenario"))
 
     raw = check_list(doc["segments"], src, "segments", min_len=1)
-    segments = []
+    where = SurfaceRef(version, surface_path, position, orientation, src)
+    segments, resolved = [], {}
     prev_q = np.array(DOWN)
     for i, sd in enumerate(raw):
-        seg = _segment(sd, src, f"segments[{i}]", prev_q)
+        seg = _segment(sd, src, f"segments[{i}]", prev_q, where)
         if seg.orientations is not None:
             prev_q = seg.orientations[-1]
         segments.append(seg)
+        resolved.update({(i, j): w for j, w in where.resolved.items()})
+        where.resolved.clear()
     for i, seg in enumerate(segments):
         # at least three samples at the control rate to learn from; at most an hour
         duration = float(seg.t[-1])
@@ -331,7 +361,8 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
         dmp_weights=dmp_weights,
         segments=tuple(segments),
         scenario=scenario,
-        doc=doc,
+        doc=resolved_doc(doc, resolved),
+        format=version,
     )
 
 
@@ -363,7 +394,7 @@ def _quat(value, src, fld) -> np.ndarray:
     return q / n
 
 
-def _segment(sd, src: str, fld: str, prev_q: np.ndarray) -> Segment:
+def _segment(sd, src: str, fld: str, prev_q: np.ndarray, where: SurfaceRef) -> Segment:
     check_mapping(sd, src, fld)
     check_keys(sd, src, fld, _SEG_REQUIRED, _SEG_OPTIONAL)
     name = check_str(sd["name"], src, join(fld, "name"))
@@ -376,20 +407,14 @@ def _segment(sd, src: str, fld: str, prev_q: np.ndarray) -> Segment:
         wf = join(join(fld, "waypoints"), j)
         check_mapping(wd, src, wf)
         if mode == "free":
-            check_keys(wd, src, wf, ("t", "position"), ("orientation",))
-            vals.append(_position(wd["position"], src, join(wf, "position")))
-            if "orientation" in wd:
-                prev_q = _quat(wd["orientation"], src, join(wf, "orientation"))
+            p, q = _free_waypoint(wd, src, wf, where, j)
+            vals.append(p)
+            if q is not None:
+                prev_q = q
             quats.append(prev_q)
         else:
             check_keys(wd, src, wf, ("t", "uv", "force"), ())
-            uv = check_array(wd["uv"], src, join(wf, "uv"), (2,))
-            for k, c in enumerate(uv):
-                if not 0.0 <= c <= 1.0:
-                    raise FormatError(
-                        src, f"surface coordinates must be in [0, 1], got {c:g}",
-                        join(join(wf, "uv"), k),
-                    )  # fmt: skip
+            uv = check_uv(wd["uv"], src, join(wf, "uv"))
             force = check_float(wd["force"], src, join(wf, "force"), lo=0.0)
             vals.append(np.array([uv[0], uv[1], force]))
         t = check_float(wd["t"], src, join(wf, "t"), lo=0.0)
@@ -483,6 +508,52 @@ def _segment(sd, src: str, fld: str, prev_q: np.ndarray) -> Segment:
         start_events=start_ev,
         end_events=end_ev,
     )
+
+
+def _free_waypoint(wd, src: str, wf: str, where: SurfaceRef, j: int):
+    """A free waypoint's position (3,) and orientation (4,) or None (not given).
+
+    ``csa.task/1``: ``position`` and an optional quaternion. ``csa.task/2`` also takes
+    ``on_surface`` instead of ``position`` and ``{along_normal: ...}`` instead of a
+    quaternion, resolved on the surface (``where``), which records them.
+    """
+    v2 = where.version == FORMAT_V2
+    if not v2 and "on_surface" in wd:
+        raise FormatError(
+            src, f"unknown field in {FORMAT} (surface-relative waypoints need "
+            f"format: {FORMAT_V2})", join(wf, "on_surface"),
+        )  # fmt: skip
+    optional = ("position", "orientation", "on_surface") if v2 else ("orientation",)
+    check_keys(wd, src, wf, ("t",) if v2 else ("t", "position"), optional)
+    uv = None
+    if "on_surface" in wd:
+        if "position" in wd:
+            raise FormatError(
+                src, "give either 'position' or 'on_surface', not both", join(wf, "on_surface")
+            )  # fmt: skip
+        spec = check_on_surface(wd["on_surface"], src, join(wf, "on_surface"))
+        surf = where.get(join(wf, "on_surface"))
+        p, uv = resolve_position(surf, spec), spec.uv
+        p = _position(p.tolist(), src, join(wf, "on_surface"))
+        where.resolved.setdefault(j, {})["position"] = p.tolist()
+    elif "position" in wd:
+        p = _position(wd["position"], src, join(wf, "position"))
+    else:
+        raise FormatError(src, "missing required field (or on_surface)", join(wf, "position"))
+    if "orientation" not in wd:
+        return p, None
+    of = join(wf, "orientation")
+    if not isinstance(wd["orientation"], dict):
+        return p, _quat(wd["orientation"], src, of)
+    if not v2:
+        raise FormatError(
+            src, f"expected a quaternion [x, y, z, w] (along_normal needs format: "
+            f"{FORMAT_V2})", of,
+        )  # fmt: skip
+    spec_q: AlongNormal = check_along_normal(wd["orientation"], src, of)
+    q = resolve_orientation(where.get(of), spec_q, p, uv, src, of)
+    where.resolved.setdefault(j, {})["orientation"] = q.tolist()
+    return p, q
 
 
 #: Largest jump (m) allowed between consecutive free segments' end and start positions.
