@@ -302,7 +302,7 @@ def wps(doc, i):
 BAD_TASKS = [
     (lambda d: d.pop("segments"), "segments", "missing required field"),
     (lambda d: d.update(speed=3), "speed", "unknown field"),
-    (lambda d: d.update(format="csa.task/2"), "format", "unsupported version"),
+    (lambda d: d.update(format="csa.task/3"), "format", "unsupported version"),
     (lambda d: wps(d, 1)[2].update(t=0.1), "segments[1].waypoints[2].t", "times must increase"),
     (lambda d: wps(d, 1)[0].update(t=0.5), "segments[1].waypoints[0].t", "must be at t: 0"),
     (
