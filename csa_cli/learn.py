@@ -229,9 +229,10 @@ def orientation_warnings(task: Task, surf) -> list[str]:
                 out.append(
                     f"{src}: segments[{i}]: the contact {end} {turn:.1f} degrees from the "
                     f"orientation of {wp} (more than {CONTACT_TURN_WARN_DEG:g}): the executor "
-                    f"commands {_fmt(sp.orientation, 6)} at uv {_fmt(uv, 3)}; suggested "
-                    f"orientation for {wp}: that quaternion, or {{along_normal: true, "
-                    f"heading: {_fmt(sp.heading, 6)}}}"
+                    f"turns the tool at uv {_fmt(uv, 3)} to z into the surface, x along "
+                    f"{_fmt(sp.heading, 3)}; suggested orientation for {wp}: "
+                    f"{_fmt(sp.orientation, 6)} (or {{along_normal: true, heading: "
+                    f"{_fmt(sp.heading, 6)}}})"
                 )
     return out
 

@@ -62,7 +62,9 @@ def check_heading(heading) -> np.ndarray | None:
         return None
     h = np.asarray(heading, dtype=float)
     if not np.all(np.isfinite(h)) or np.linalg.norm(h) < 1e-9:
-        raise CsaError("--heading", f"expected a finite direction of non-zero length, got {h.tolist()}")
+        raise CsaError(
+            "--heading", f"expected a finite direction of non-zero length, got {h.tolist()}"
+        )
     return h
 
 

@@ -1,0 +1,281 @@
+"""csa.task/2: surface-relative free waypoints (resolve, learn, run), their bad input, and
+csa learn's warnings about tool orientations that fight the surface."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+from conftest import ROOT, assert_allclose, rotation
+
+from csa_cli.cli import main
+from csa_cli.core.frames import matrix_from_quat
+from csa_cli.core.surface import Surface, point_frame, transformed
+from csa_cli.files.model_file import load_model
+from csa_cli.files.surface_file import load_surface, save_surface
+from csa_cli.files.task_file import load_task
+from csa_cli.learn import CONTACT_TURN_WARN_DEG, TOOL_AXIS_WARN_DEG, learn_task
+
+PLANE = Surface(
+    (1, 1), [0, 0, 1, 1], [0, 0, 1, 1],
+    [[[-0.15, -0.1, 0.0], [-0.15, 0.1, 0.0]], [[0.15, -0.1, 0.0], [0.15, 0.1, 0.0]]],
+)  # fmt: skip
+TILT_DEG = 30.0
+POSE = [0.5, 0.0, 0.2]
+DOWN = [1.0, 0.0, 0.0, 0.0]
+ALONG = {"along_normal": True, "heading": [1.0, 0.0, 0.0]}
+
+
+def tilted_task(tmp_path, approach_orientation, tilt=TILT_DEG):
+    """A sanding task on a plane tilted ``tilt`` degrees about y: approach to uv (0.5, 0.5),
+    4 mm off the surface, then a pass along u."""
+    surf = transformed(PLANE, rotation([0.0, np.radians(tilt), 0.0]), np.zeros(3))
+    save_surface(tmp_path / "tilted.surface.yaml", surf)
+    last = {"t": 1.5, "on_surface": {"uv": [0.5, 0.5], "standoff": 0.004}}
+    last["orientation"] = approach_orientation
+    doc = {
+        "format": "csa.task/2",
+        "name": "sanding",
+        "surface": "tilted.surface.yaml",
+        "workpiece": {"position": POSE},
+        "segments": [
+            {"name": "approach", "mode": "free",
+             "waypoints": [{"t": 0.0, "position": [0.4, 0.0, 0.45], "orientation": DOWN}, last]},
+            {"name": "sand", "mode": "surface",
+             "orientation": {"mode": "fixed", "heading": [1.0, 0.0, 0.0]},
+             "waypoints": [{"t": 0.0, "uv": [0.5, 0.5], "force": 5.0},
+                           {"t": 1.0, "uv": [0.7, 0.5], "force": 5.0}]},
+        ],
+    }  # fmt: skip
+    p = tmp_path / "sanding.yaml"
+    p.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return p
+
+
+def world(tmp_path):
+    surf, _ = load_surface(tmp_path / "tilted.surface.yaml")
+    return transformed(surf, np.eye(3), POSE)
+
+
+def test_on_surface_resolves_to_the_point_plus_standoff_along_the_normal(tmp_path):
+    task = load_task(tilted_task(tmp_path, ALONG))
+    r, _, _, n = point_frame(world(tmp_path), 0.5, 0.5)
+    assert_allclose(task.segments[0].values[1], r + 0.004 * n, 1e-15)
+    tilt = np.radians(TILT_DEG)
+    assert_allclose(n, [np.sin(tilt), 0.0, np.cos(tilt)], 1e-12)
+    m = matrix_from_quat(task.segments[0].orientations[1])
+    assert_allclose(m[:, 2], -n, 1e-12)  # tool z into the surface
+    x = np.array([1.0, 0.0, 0.0]) - np.sin(tilt) * n  # heading in the tangent plane
+    assert_allclose(m[:, 0], x / np.linalg.norm(x), 1e-12)
+    # the task's document holds the resolved values (what the model embeds)
+    wp = task.doc["segments"][0]["waypoints"][1]
+    assert "on_surface" not in wp and wp["position"] == task.segments[0].values[1].tolist()
+    assert wp["orientation"] == task.segments[0].orientations[1].tolist()
+
+
+def test_along_normal_without_on_surface_uses_the_closest_surface_point(tmp_path):
+    p = tilted_task(tmp_path, ALONG)
+    doc = yaml.safe_load(p.read_text())
+    resolved = load_task(p).segments[0]
+    wp = doc["segments"][0]["waypoints"][1]
+    wp["position"] = resolved.values[1].tolist()
+    del wp["on_surface"]
+    p.write_text(yaml.safe_dump(doc, sort_keys=False))
+    again = load_task(p).segments[0]
+    assert_allclose(again.orientations[1], resolved.orientations[1], 1e-9)
+
+
+def test_heading_defaults_to_the_u_direction(tmp_path):
+    q = load_task(tilted_task(tmp_path, {"along_normal": True})).segments[0].orientations[1]
+    _, ru, _, _ = point_frame(world(tmp_path), 0.5, 0.5)
+    assert_allclose(matrix_from_quat(q)[:, 0], ru / np.linalg.norm(ru), 1e-12)
+
+
+def test_version_1_loads_as_before_and_version_2_reads_it_the_same(tmp_path):
+    doc = yaml.safe_load((ROOT / "tasks/polishing.yaml").read_text())
+    doc["format"] = "csa.task/2"
+    (tmp_path / "tasks").mkdir()
+    shutil.copytree(ROOT / "surfaces", tmp_path / "surfaces")
+    p = tmp_path / "tasks" / "polishing.yaml"
+    p.write_text(yaml.safe_dump(doc, sort_keys=False))
+    v1, v2 = load_task(ROOT / "tasks/polishing.yaml"), load_task(p)
+    assert v1.format == "csa.task/1" and v2.format == "csa.task/2"
+    for a, b in zip(v1.segments, v2.segments, strict=True):
+        assert np.array_equal(a.values, b.values)
+        assert (a.orientations is None) == (b.orientations is None)
+        if a.orientations is not None:
+            assert np.array_equal(a.orientations, b.orientations)
+    assert v2.doc == doc  # nothing resolved, nothing rewritten
+
+
+def polishing_v2(tmp_path):
+    """The bundled polishing task with its approach written relative to the surface."""
+    doc = yaml.safe_load((ROOT / "tasks/polishing.yaml").read_text())
+    doc["format"] = "csa.task/2"
+    w = doc["segments"][0]["waypoints"]
+    w[2] = {"t": w[2]["t"], "on_surface": {"uv": [0.48, 0.5], "standoff": 0.004},
+            "orientation": ALONG}  # fmt: skip
+    (tmp_path / "tasks").mkdir(exist_ok=True)
+    if not (tmp_path / "surfaces").exists():
+        shutil.copytree(ROOT / "surfaces", tmp_path / "surfaces")
+    p = tmp_path / "tasks" / "polishing2.yaml"
+    p.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return p
+
+
+def test_the_bundled_approach_written_on_the_surface_resolves_to_its_numbers(tmp_path):
+    """scripts/make_tasks.py computed the approach by hand (rounded to 6 digits)."""
+    a = load_task(ROOT / "tasks/polishing.yaml").segments[0]
+    b = load_task(polishing_v2(tmp_path)).segments[0]
+    assert_allclose(b.values, a.values, 1e-6)
+    dots = np.abs(np.sum(a.orientations * b.orientations, axis=1))
+    assert np.all(dots > 1.0 - 1e-10), dots
+
+
+def test_a_task_with_on_surface_learns_and_runs(tmp_path, capsys):
+    task = polishing_v2(tmp_path)
+    model = tmp_path / "p.model"
+    assert main(["learn", str(task), "-o", str(model)]) == 0
+    assert "warning" not in capsys.readouterr().err
+    m = load_model(model)
+    # the model embeds the resolved task: run reads world positions and quaternions only
+    wps = m.doc["task"]["segments"][0]["waypoints"]
+    assert all("on_surface" not in w and isinstance(w["orientation"], list) for w in wps)
+    assert_allclose(m.task.segments[0].values, load_task(task).segments[0].values, 0)
+    trace = tmp_path / "zero.csv"
+    trace.write_text("# format: csa.trace/1\nt,ax,ay,az,buttons\n0.0,0.0,0.0,0.0,0\n")
+    out = tmp_path / "run"
+    code = main(["run", str(model), "--trace", str(trace), "--until", "3", "--no-logs",
+                 "-o", str(out), "--json"])  # fmt: skip
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "cut" and summary["task"] == "polishing"
+
+
+# -- bad input ---------------------------------------------------------------------------
+
+WP = "segments[0].waypoints[1]"
+
+
+def _set(key, value):
+    return lambda w: w.update({key: value})
+
+
+BAD = [
+    (lambda w: w["on_surface"].update(depth=1), f"{WP}.on_surface.depth", "unknown field"),
+    (lambda w: w["on_surface"].update(uv=[1.2, 0.5]), f"{WP}.on_surface.uv[0]", "[0, 1]"),
+    (lambda w: w["on_surface"].update(uv=[0.5]), f"{WP}.on_surface.uv", "expected shape (2)"),
+    (lambda w: w["on_surface"].update(standoff=-0.01), f"{WP}.on_surface.standoff", ">= 0"),
+    (lambda w: w["on_surface"].update(standoff=float("inf")), f"{WP}.on_surface.standoff",
+     "finite"),
+    (lambda w: w["on_surface"].update(standoff="5 cm"), f"{WP}.on_surface.standoff",
+     "expected a number"),
+    (lambda w: w["on_surface"].pop("uv"), f"{WP}.on_surface.uv", "missing required field"),
+    (_set("on_surface", [0.5, 0.5]), f"{WP}.on_surface", "expected a mapping"),
+    (_set("position", [0.5, 0.0, 0.3]), f"{WP}.on_surface", "either 'position' or 'on_surface'"),
+    (lambda w: w.pop("on_surface"), f"{WP}.position", "missing required field (or on_surface)"),
+    (_set("orientation", {"along_normal": False}), f"{WP}.orientation.along_normal",
+     "expected true"),
+    (_set("orientation", {"along_normal": True, "roll": 3}), f"{WP}.orientation.roll",
+     "unknown field"),
+    (_set("orientation", {"heading": [1, 0, 0]}), f"{WP}.orientation.along_normal",
+     "missing required field"),
+    (_set("orientation", {"along_normal": True, "heading": [0, 0, 0]}),
+     f"{WP}.orientation.heading", "zero length"),
+    (_set("orientation", {"along_normal": True, "heading": [0.5, 0, 0.866025]}),
+     f"{WP}.orientation", "along the surface normal"),
+    (_set("uv", [0.5, 0.5]), f"{WP}.uv", "unknown field"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("change, field, text", BAD)
+def test_bad_surface_relative_waypoints_exit_2_naming_the_field(tmp_path, capsys, change,
+                                                                field, text):  # fmt: skip
+    p = tilted_task(tmp_path, ALONG)
+    doc = yaml.safe_load(p.read_text())
+    change(doc["segments"][0]["waypoints"][1])
+    p.write_text(yaml.safe_dump(doc, sort_keys=False))
+    out = tmp_path / "o.model"
+    code = main(["learn", str(p), "-o", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    assert err.startswith(f"error: {p}: {field}: ") and text in err, err
+    assert not out.exists()
+
+
+def test_on_surface_needs_a_surface_and_version_2(tmp_path, capsys):
+    p = tilted_task(tmp_path, DOWN)
+    doc = yaml.safe_load(p.read_text())
+    for change, field, text in [
+        (lambda d: d.pop("surface"), f"{WP}.on_surface", "needs the task's 'surface' file"),
+        (lambda d: d.update(format="csa.task/1"), f"{WP}.on_surface", "need format: csa.task/2"),
+    ]:
+        d = json.loads(json.dumps(doc))
+        change(d)
+        if "surface" not in d:
+            d["segments"] = d["segments"][:1]
+        p.write_text(yaml.safe_dump(d, sort_keys=False))
+        code = main(["learn", str(p), "-o", str(tmp_path / "o.model")])
+        err = capsys.readouterr().err
+        assert code == 2 and err.startswith(f"error: {p}: {field}: ") and text in err, err
+    d = json.loads(json.dumps(doc))
+    d["format"] = "csa.task/1"
+    d["segments"][0]["waypoints"][0]["orientation"] = ALONG
+    d["segments"][0]["waypoints"][1] = {"t": 1.5, "position": [0.5, 0.0, 0.21]}
+    p.write_text(yaml.safe_dump(d, sort_keys=False))
+    assert main(["learn", str(p), "-o", str(tmp_path / "o.model")]) == 2
+    err = capsys.readouterr().err
+    assert "segments[0].waypoints[0].orientation: " in err and "csa.task/2" in err, err
+    assert not (tmp_path / "o.model").exists()
+
+
+# -- warnings ----------------------------------------------------------------------------
+
+
+def test_tool_down_on_a_tilted_plane_warns_with_the_angle_and_a_quaternion(tmp_path, capsys):
+    p = tilted_task(tmp_path, DOWN)
+    out = tmp_path / "o.model"
+    assert main(["learn", str(p), "-o", str(out)]) == 0
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 2, lines
+    near, contact = lines
+    assert near.startswith(f"warning: {p}: {WP}: the tool axis is 30.0 degrees")
+    assert f"more than {TOOL_AXIS_WARN_DEG:g}" in near and "along_normal" in near
+    assert contact.startswith(f"warning: {p}: segments[1]: the contact starts 30.0 degrees")
+    assert f"more than {CONTACT_TURN_WARN_DEG:g}" in contact
+    # the suggested quaternion is the along_normal one (what the executor commands)
+    q = np.array(json.loads(contact.split("suggested orientation for ")[1].split(": ")[1]
+                            .split(" (or")[0]))  # fmt: skip
+    (tmp_path / "along").mkdir()
+    want = load_task(tilted_task(tmp_path / "along", ALONG)).segments[0].orientations[1]
+    assert abs(q @ want) > 1.0 - 1e-10
+    assert out.exists()  # a warning, not an error
+
+
+def test_along_normal_gives_no_warning(tmp_path, capsys):
+    summary = learn_task(tilted_task(tmp_path, ALONG), tmp_path / "o.model")
+    assert summary["warnings"] == []
+    assert main(["learn", str(tilted_task(tmp_path, ALONG)), "-o", str(tmp_path / "p")]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_a_small_tilt_is_not_warned(tmp_path):
+    """Below both thresholds: a 4 degree tilt of a tool-down approach."""
+    p = tilted_task(tmp_path, DOWN, tilt=4.0)
+    assert learn_task(p, tmp_path / "o.model")["warnings"] == []
+
+
+def test_bundled_tasks_learn_without_warnings(tmp_path):
+    for name in ("rivets", "polishing", "layup"):
+        proc = subprocess.run(
+            [sys.executable, "-m", "csa_cli.cli", "learn", str(ROOT / f"tasks/{name}.yaml"),
+             "-o", str(tmp_path / f"{name}.model")],
+            capture_output=True, text=True, check=False,
+        )  # fmt: skip
+        assert proc.returncode == 0 and proc.stderr == "", proc.stderr
