@@ -251,56 +251,13 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
         if check_files and not surface_path.is_file():
             raise FormatError(src, f"surface file not found: {surface_path}", "surface")
 
-    position, orientation, mesh_path = np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), None
-    if "workpiece" in doc:
-        wp = check_mapping(doc["workpiece"], src, "workpiece")
-        check_keys(wp, src, "workpiece", (), ("mesh", "position", "orientation"))
-        if "position" in wp:
-            position = _position(wp["position"], src, "workpiece.position")
-        if "orientation" in wp:
-            orientation = _quat(wp["orientation"], src, "workpiece.orientation")
-        if "mesh" in wp:
-            mesh_path = (base / check_path(wp["mesh"], src, "workpiece.mesh")).resolve()
-            if check_files and not mesh_path.is_file():
-                raise FormatError(src, f"mesh file not found: {mesh_path}", "workpiece.mesh")
-
+    workpiece = doc.get("workpiece", _ABSENT)
+    position, orientation, mesh_path = _workpiece(workpiece, src, base, check_files)
     robot = check_str(doc.get("robot", "panda"), src, "robot", ROBOTS)
-    tool, tcp = "pad", None
-    if "tool" in doc:
-        td = check_mapping(doc["tool"], src, "tool")
-        check_keys(td, src, "tool", ("name",), ("tcp",))
-        tool = check_str(td["name"], src, "tool.name", TOOLS)
-        if "tcp" in td:
-            tcp = _position(td["tcp"], src, "tool.tcp")
-
-    input_rotation = np.eye(3)
-    if "input" in doc:
-        ind = check_mapping(doc["input"], src, "input")
-        check_keys(ind, src, "input", (), ("rotation",))
-        if "rotation" in ind:
-            input_rotation = check_array(ind["rotation"], src, "input.rotation", (3, 3))
-            r = input_rotation
-            if (
-                np.abs(r).max() > 1.0 + 1e-6
-                or not np.allclose(r.T @ r, np.eye(3), atol=1e-6)
-                or np.linalg.det(r) < 0
-            ):
-                raise FormatError(
-                    src, "expected a proper rotation matrix (orthonormal, det +1)",
-                    "input.rotation",
-                )  # fmt: skip
-
+    tool, tcp = _tool(doc.get("tool", _ABSENT), src, "tool")
+    input_rotation = _input(doc.get("input", _ABSENT), src, "input")
     rate = check_float(doc.get("control_rate", 1000.0), src, "control_rate", 10.0, 10000.0)
-    n_basis, alpha, dmp_weights = 100, 25.0, "least_squares"
-    if "dmp" in doc:
-        dd = check_mapping(doc["dmp"], src, "dmp")
-        check_keys(dd, src, "dmp", (), ("n_basis", "alpha", "weights"))
-        if "weights" in dd:
-            dmp_weights = check_str(dd["weights"], src, "dmp.weights", ("least_squares", "lwr"))
-        if "n_basis" in dd:
-            n_basis = check_int(dd["n_basis"], src, "dmp.n_basis", 2, 1000)
-        if "alpha" in dd:
-            alpha = check_float(dd["alpha"], src, "dmp.alpha", 0.0, 1000.0, lo_open=True)
+    n_basis, alpha, dmp_weights = _dmp(doc.get("dmp", _ABSENT), src, "dmp")
     margin = check_float(doc.get("edge_margin", DEFAULT_EDGE_MARGIN), src, "edge_margin", 0.0, 0.25)
 
     scenario = {}
@@ -364,6 +321,77 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
         doc=resolved_doc(doc, resolved),
         format=version,
     )
+
+
+# -- the top-level blocks: one function each, (value, src, field) -> values -----------
+
+#: A block the document does not give (its defaults apply; an explicit null is refused).
+_ABSENT = object()
+
+
+def _workpiece(wp, src: str, base: Path, check_files: bool):
+    """``workpiece``: position (3,), orientation (4,) and mesh path (or None)."""
+    position, orientation, mesh_path = np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), None
+    if wp is _ABSENT:
+        return position, orientation, mesh_path
+    check_mapping(wp, src, "workpiece")
+    check_keys(wp, src, "workpiece", (), ("mesh", "position", "orientation"))
+    if "position" in wp:
+        position = _position(wp["position"], src, "workpiece.position")
+    if "orientation" in wp:
+        orientation = _quat(wp["orientation"], src, "workpiece.orientation")
+    if "mesh" in wp:
+        mesh_path = (base / check_path(wp["mesh"], src, "workpiece.mesh")).resolve()
+        if check_files and not mesh_path.is_file():
+            raise FormatError(src, f"mesh file not found: {mesh_path}", "workpiece.mesh")
+    return position, orientation, mesh_path
+
+
+def _tool(td, src: str, fld: str):
+    """``tool``: name and tool-centre-point offset (3,) or None."""
+    if td is _ABSENT:
+        return "pad", None
+    check_mapping(td, src, fld)
+    check_keys(td, src, fld, ("name",), ("tcp",))
+    tool = check_str(td["name"], src, join(fld, "name"), TOOLS)
+    tcp = _position(td["tcp"], src, join(fld, "tcp")) if "tcp" in td else None
+    return tool, tcp
+
+
+def _input(ind, src: str, fld: str) -> np.ndarray:
+    """``input``: the device-to-world rotation, shape (3, 3)."""
+    if ind is _ABSENT:
+        return np.eye(3)
+    check_mapping(ind, src, fld)
+    check_keys(ind, src, fld, (), ("rotation",))
+    if "rotation" not in ind:
+        return np.eye(3)
+    r = check_array(ind["rotation"], src, join(fld, "rotation"), (3, 3))
+    if (
+        np.abs(r).max() > 1.0 + 1e-6
+        or not np.allclose(r.T @ r, np.eye(3), atol=1e-6)
+        or np.linalg.det(r) < 0
+    ):
+        raise FormatError(
+            src, "expected a proper rotation matrix (orthonormal, det +1)", join(fld, "rotation")
+        )  # fmt: skip
+    return r
+
+
+def _dmp(dd, src: str, fld: str):
+    """``dmp``: n_basis, alpha and the weights method."""
+    n_basis, alpha, dmp_weights = 100, 25.0, "least_squares"
+    if dd is _ABSENT:
+        return n_basis, alpha, dmp_weights
+    check_mapping(dd, src, fld)
+    check_keys(dd, src, fld, (), ("n_basis", "alpha", "weights"))
+    if "weights" in dd:
+        dmp_weights = check_str(dd["weights"], src, join(fld, "weights"), ("least_squares", "lwr"))
+    if "n_basis" in dd:
+        n_basis = check_int(dd["n_basis"], src, join(fld, "n_basis"), 2, 1000)
+    if "alpha" in dd:
+        alpha = check_float(dd["alpha"], src, join(fld, "alpha"), 0.0, 1000.0, lo_open=True)
+    return n_basis, alpha, dmp_weights
 
 
 #: m, how far from the robot's base a position in a task may be (the Panda reaches 0.86).
