@@ -386,9 +386,13 @@ _TASK_OPTION = click.option(
 )
 
 
-@surface_group.command("eval", context_settings={"ignore_unknown_options": True})
+@surface_group.command(
+    "eval",
+    context_settings={"ignore_unknown_options": True},  # (so that "-0.1" is a value)
+    short_help="Point, normal, derivatives and tool orientation at (u, v).",
+)
 @click.argument("surface_file", type=click.Path(dir_okay=False))
-@click.argument("uv", nargs=-1)
+@click.argument("uv", nargs=-1, metavar="U V [U V]...")
 @click.option(
     "--heading",
     nargs=3,
@@ -408,7 +412,9 @@ def surface_eval_cmd(surface_file, uv, heading, task_file, as_json):
     click.echo(json.dumps(res, sort_keys=True) if as_json else eval_text(res))
 
 
-@surface_group.command("info")
+@surface_group.command(
+    "info", short_help="Degrees, control net, bounding box and correction frame."
+)
 @click.argument("surface_file", type=click.Path(dir_okay=False))
 @_TASK_OPTION
 @click.option("--json", "as_json", is_flag=True, help="Print the result as one JSON object.")

@@ -219,10 +219,11 @@ def info_text(res: dict) -> str:
         f"  frame (Eq. 6)   e_u {_vec(fr['e_u'], 4)}",
         f"                  e_v {_vec(fr['e_v'], 4)}",
         f"                  n   {_vec(fr['n'], 4)}",
-        f"  centre (0.5, 0.5)  point {_vec(c['point'], 4)}, normal {_vec(c['normal'], 4)}",
+        f"  centre          uv [0.5, 0.5]: point {_vec(c['point'], 4)}",
+        f"                  normal {_vec(c['normal'], 4)}",
     ]
     fit = res["fit"]
     if isinstance(fit, dict) and "rms_m" in fit:
-        extra = f", max {fit['max_m'] * 1e3:.4f} mm" if "max_m" in fit else ""
-        lines.append(f"  fit             RMS {fit['rms_m'] * 1e3:.4f} mm{extra}")
+        extra = f", max {fit['max_m'] * 1e3:.3g} mm" if "max_m" in fit else ""
+        lines.append(f"  fit             RMS {fit['rms_m'] * 1e3:.3g} mm{extra}")
     return "\n".join(lines)
