@@ -192,7 +192,6 @@ def orientation_warnings(task: Task, surf) -> list[str]:
         return []
     from .core.frames import matrix_from_quat
     from .core.surface import closest_point
-    from .files.task_surface import surface_point
 
     src, out = str(task.path), []
     segs = task.segments
@@ -204,7 +203,7 @@ def orientation_warnings(task: Task, surf) -> list[str]:
             if dist > NEAR_SURFACE_M:
                 continue
             rot = matrix_from_quat(q)
-            sp = _tool_pose(surface_point, surf, u, v, rot[:, 0])
+            sp = _tool_pose(surf, u, v, rot[:, 0])
             angle = math.degrees(math.acos(min(1.0, max(-1.0, float(-sp.normal @ rot[:, 2])))))
             if angle > TOOL_AXIS_WARN_DEG:
                 out.append(
@@ -220,8 +219,8 @@ def orientation_warnings(task: Task, surf) -> list[str]:
             if not 0 <= k < len(segs) or segs[k].mode != "free":
                 continue
             q_free = segs[k].orientations[-1 if at_start else 0]
-            uv, heading = _contact_heading(surf, seg, at_start)
-            sp = _tool_pose(surface_point, surf, uv[0], uv[1], heading)
+            sp = contact_pose(surf, seg, at_start)
+            uv = sp.uv
             turn = _angle_deg(q_free, sp.orientation)
             if turn > CONTACT_TURN_WARN_DEG:
                 end = "starts" if at_start else "ends"
@@ -237,32 +236,51 @@ def orientation_warnings(task: Task, surf) -> list[str]:
     return out
 
 
-def _tool_pose(surface_point, surf, u, v, heading):
-    """:func:`surface_point` with ``heading``, or with the u direction where the heading
-    is along the normal."""
+def _tool_pose(surf, u, v, heading):
+    """:func:`~csa_cli.files.task_surface.surface_point` with ``heading``, or with the
+    u direction where the heading is along the normal."""
+    from .files.task_surface import surface_point
+
     try:
         return surface_point(surf, u, v, heading)
     except ValueError:
         return surface_point(surf, u, v)
 
 
-def _contact_heading(surf, seg, at_start: bool):
-    """The (u, v) where a surface segment starts (ends) and the heading the executor
-    gives the tool there: the segment's own (fixed) or the world direction of its first
-    (last) move, in the correction frame's (e_u, e_v) plane (motion)."""
+def contact_pose(surf, seg, at_start: bool = True):
+    """The tool pose the executor commands where a surface segment starts (or ends).
+
+    Tool z into the surface at the segment's first (last) (u, v); x along the segment's
+    ``heading`` (``orientation.mode: fixed``) or, for ``motion``, along the world
+    direction of its first (last) move in the correction frame's (e_u, e_v) plane.
+
+    Parameters
+    ----------
+    surf : Surface
+        The task's surface in the world.
+    seg : Segment
+        A surface segment of the task.
+
+    Returns
+    -------
+    SurfacePoint
+        :class:`~csa_cli.files.task_surface.SurfacePoint`; its ``orientation`` is the
+        quaternion [x, y, z, w].
+    """
     from .core.surface import point_frame
 
     uv = seg.values[0 if at_start else -1][:2]
-    if seg.orientation_mode != "motion":
-        return uv, seg.heading
-    steps = np.diff(seg.values[:, :2], axis=0)
-    moving = [d for d in (steps if at_start else steps[::-1]) if np.linalg.norm(d) > 0.0]
-    if not moving:
-        return uv, None
-    _, ru, rv, _ = point_frame(surf, *uv)
-    w = ru * moving[0][0] + rv * moving[0][1]
-    eu, ev = surf.frame[:, 0], surf.frame[:, 1]
-    return uv, eu * float(w @ eu) + ev * float(w @ ev)
+    heading = seg.heading
+    if seg.orientation_mode == "motion":
+        steps = np.diff(seg.values[:, :2], axis=0)
+        moving = [d for d in (steps if at_start else steps[::-1]) if np.linalg.norm(d) > 0.0]
+        heading = None
+        if moving:
+            _, ru, rv, _ = point_frame(surf, *uv)
+            w = ru * moving[0][0] + rv * moving[0][1]
+            eu, ev = surf.frame[:, 0], surf.frame[:, 1]
+            heading = eu * float(w @ eu) + ev * float(w @ ev)
+    return _tool_pose(surf, uv[0], uv[1], heading)
 
 
 def _angle_deg(q0, q1) -> float:
@@ -365,6 +383,7 @@ __all__ = [
     "FormatError",
     "learn_segments",
     "learn_task",
+    "contact_pose",
     "model_doc",
     "orientation_warnings",
     "reference",

@@ -279,3 +279,38 @@ def test_bundled_tasks_learn_without_warnings(tmp_path):
             capture_output=True, text=True, check=False,
         )  # fmt: skip
         assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+
+
+def _first_and_last_surface_commands(model_path):
+    """The executor's commands of the first surface segment: its first and last tick."""
+    from csa_cli.core import executor as E
+    from csa_cli.learn import model_surface
+
+    model = load_model(model_path)
+    k = next(i for i, s in enumerate(model.segments) if s.mode == "surface")
+    ex = E.Executor(E.plans_from_model(model), model_surface(model), E.ExecutorConfig())
+    on = []
+    while not ex.done:
+        cmd = ex.tick((0.0, 0.0, 0.0), None if not on else on[-1].force_setpoint)
+        if cmd.segment == k:
+            on.append(cmd)
+        elif on:
+            break
+    return model, k, on[0], on[-1]
+
+
+@pytest.mark.parametrize("which", ["tilted-fixed", "layup-motion"])
+def test_the_contact_pose_is_what_the_executor_commands(tmp_path, which):
+    """learn's contact warning compares with what the executor really commands, at the
+    start and at the end of a surface segment (fixed heading, and motion-aligned)."""
+    from csa_cli.learn import contact_pose, model_surface
+
+    task = tilted_task(tmp_path, ALONG) if which == "tilted-fixed" else ROOT / "tasks/layup.yaml"
+    learn_task(task, tmp_path / "m.model")
+    model, k, first, last = _first_and_last_surface_commands(tmp_path / "m.model")
+    surf, seg = model_surface(model), model.task.segments[k]
+    tol = 1e-9 if which == "tilted-fixed" else 0.01  # degrees (motion: from the path)
+    for cmd, at_start in ((first, True), (last, False)):
+        q = contact_pose(surf, seg, at_start).orientation
+        angle = np.degrees(2 * np.arccos(min(1.0, abs(float(q @ cmd.orientation)))))
+        assert angle < tol, (at_start, angle)
