@@ -290,7 +290,7 @@ def _angle_deg(q0, q1) -> float:
 
 
 def _fmt(a, digits: int) -> str:
-    return "[" + ", ".join(f"{float(x):.{digits}g}" for x in a) + "]"
+    return "[" + ", ".join(f"{round(float(x), digits) + 0.0:.{digits}g}" for x in a) + "]"
 
 
 def learn_segments(task: Task, demos=()) -> tuple[list[dict], list[Reference]]:

@@ -314,3 +314,27 @@ def test_the_contact_pose_is_what_the_executor_commands(tmp_path, which):
         q = contact_pose(surf, seg, at_start).orientation
         angle = np.degrees(2 * np.arccos(min(1.0, abs(float(q @ cmd.orientation)))))
         assert angle < tol, (at_start, angle)
+
+
+@pytest.mark.slow
+def test_what_the_warning_is_about_joint_limits_on_a_tilted_plane(tmp_path, capsys):
+    """The reported case: a tool-down approach to a tilted surface runs the arm into its
+    limits at the contact; along_normal does not."""
+    from csa_cli.logs.mcap_read import read_mcap
+    from csa_cli.logs.schema import FLAG_BITS
+
+    trace = tmp_path / "zero.csv"
+    trace.write_text("# format: csa.trace/1\nt,ax,ay,az,buttons\n0.0,0.0,0.0,0.0,0\n")
+    limits = {}
+    for name, orientation in (("down", DOWN), ("along", ALONG)):
+        d = tmp_path / name
+        d.mkdir()
+        assert main(["learn", str(tilted_task(d, orientation)), "-o", str(d / "m.model")]) == 0
+        code = main(["run", str(d / "m.model"), "--trace", str(trace), "--log-formats", "mcap",
+                     "-o", str(d / "run")])  # fmt: skip
+        assert code == 0, capsys.readouterr().err
+        flags = np.asarray(read_mcap(d / "run" / "log.mcap").ticks["flags"]).astype(int)
+        limits[name] = int(np.count_nonzero(flags & FLAG_BITS["limit_active"]))
+    err = capsys.readouterr().err
+    assert err.count("warning: ") == 2 and str(tmp_path / "down") in err, err
+    assert limits["down"] > 4 * max(limits["along"], 1), limits
