@@ -210,7 +210,8 @@ def orientation_warnings(task: Task, surf) -> list[str]:
                     f"{src}: segments[{i}].waypoints[{j}]: the tool axis is {angle:.1f} degrees "
                     f"from the surface normal at uv {_fmt(sp.uv, 3)}, {dist * 1e3:.1f} mm from "
                     f"the surface (more than {TOOL_AXIS_WARN_DEG:g}); suggested orientation "
-                    f"{_fmt(sp.orientation, 6)} (or orientation: {{along_normal: true}})"
+                    f"{_fmt(sp.orientation, 6)} (or {{along_normal: true, heading: "
+                    f"{_fmt(sp.heading, 6)}}})"
                 )
     for i, seg in enumerate(segs):
         if seg.mode != "surface":
