@@ -47,8 +47,8 @@ COMMAND_MODULES = frozenset(
         "csa_cli.learn",
         "csa_cli.run",
         "csa_cli.fit",
-        "csa_cli.baselines",
         "csa_cli.plots",
+        "csa_cli.surface_cmd",
         "csa_cli.report.cli",
         "csa_cli.report.build",
         "csa_cli.devices.cli",
@@ -58,7 +58,6 @@ COMMAND_MODULES = frozenset(
 # Running: everything a run executes. None of it may import csa_cli.report.
 RUNNING_PREFIXES = (
     "csa_cli.run",
-    "csa_cli.baselines",
     "csa_cli.loop",
     "csa_cli.conditions",
     "csa_cli.operators",
