@@ -17,10 +17,14 @@ work-piece meshes and rivets, stepped at 1 kHz and commanded one tick at a time:
     cell.close()
 
 Modules: :mod:`~csa_cli.sim.world` (client, settings, determinism, collision groups),
-:mod:`~csa_cli.sim.panda` (URDF assembly, numpy kinematics), :mod:`~csa_cli.sim.tools`
-(tool table), :mod:`~csa_cli.sim.controller` (IK, hybrid law, limits; numpy only),
-:mod:`~csa_cli.sim.cell` (the cell). Importing this package imports pybullet, so
-nothing outside it should import it at CLI start-up.
+:mod:`~csa_cli.sim.panda` (URDF assembly, numpy kinematics for the IK),
+:mod:`~csa_cli.sim.tools` (tool table), :mod:`~csa_cli.sim.controller` (configuration,
+limit flags, tables), :mod:`~csa_cli.sim.kernel` (the controller's equations, compiled),
+:mod:`~csa_cli.sim.kinematics` (the arm's chain, compiled), :mod:`~csa_cli.sim.readout`
+(joints, TCP and F/T read-out, compiled), :mod:`~csa_cli.sim.records` (CellState,
+CommandResult), :mod:`~csa_cli.sim.parts` (work pieces, rivets, grasp),
+:mod:`~csa_cli.sim.ik` (IK), :mod:`~csa_cli.sim.cell` (the cell). Importing this package
+imports pybullet, so nothing outside it should import it at CLI start-up.
 """
 
 import os as _os
@@ -57,8 +61,11 @@ def _import_pybullet_quietly() -> None:
 
 _import_pybullet_quietly()
 
-from csa_cli.sim.cell import Cell, CellState, CommandResult, ik_solve  # noqa: E402
+from csa_cli.sim.cell import Cell  # noqa: E402
 from csa_cli.sim.controller import ControllerConfig, LimitFlags, UnreachableError  # noqa: E402
+from csa_cli.sim.ik import ik_solve  # noqa: E402
+from csa_cli.sim.parts import RIVET_LENGTH  # noqa: E402
+from csa_cli.sim.records import CellState, CommandResult  # noqa: E402
 from csa_cli.sim.tools import TOOL_NAMES, ToolSpec, get_tool  # noqa: E402
 
 __all__ = [
@@ -67,6 +74,7 @@ __all__ = [
     "CommandResult",
     "ControllerConfig",
     "LimitFlags",
+    "RIVET_LENGTH",
     "TOOL_NAMES",
     "ToolSpec",
     "UnreachableError",
