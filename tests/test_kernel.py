@@ -1,5 +1,6 @@
-"""The compiled controller (csa_cli/sim/kernel.py) against its interpreted source and the
-reference functions of csa_cli/sim/controller.py."""
+"""The compiled controller, kinematics and read-out (csa_cli/sim/kernel.py, kinematics.py,
+readout.py) against the interpreted run of the same source (``fn.py_func``), bit for bit,
+and against pybullet's own kinematics to a tolerance."""
 
 from __future__ import annotations
 
@@ -11,17 +12,13 @@ import pytest
 from csa_cli.constants import PANDA_Q_MAX, PANDA_Q_MIN
 from csa_cli.sim import Cell, UnreachableError, get_tool, ik_solve
 from csa_cli.sim import kernel as K
+from csa_cli.sim import kinematics as KIN
 from csa_cli.sim import panda as sim_panda
+from csa_cli.sim import readout as R
 
 compiled = pytest.mark.skipif(
     not hasattr(K.command, "py_func"), reason="numba JIT disabled: nothing compiled to compare"
 )
-
-
-def _same(a: tuple, b: tuple) -> bool:
-    """Bit-equal results (NaN force equal to NaN)."""
-    fa, fb = a[5], b[5]
-    return a[:5] == b[:5] and (fa == fb or (math.isnan(fa) and math.isnan(fb)))
 
 
 def _random_args(rng, params, limits, chain):
@@ -41,11 +38,11 @@ def _random_args(rng, params, limits, chain):
         float(rng.uniform(0, 0.01 if near else 30)),
         rng.normal(size=6) * (1e-5 if near else 0.1),
         int(rng.choice([0, 3, 6])),
-        q,
-        tuple(mp.tolist()),
-        tuple((mq / np.linalg.norm(mq)).tolist()),
+        np.array(q),
+        mp,
+        mq / np.linalg.norm(mq),
         tuple((rng.normal(size=3) * (1e-3 if near else 1.0)).tolist()),
-        tuple((rng.normal(size=7) * (0.0 if near else rng.choice([0.01, 1.0, 3.0]))).tolist()),
+        rng.normal(size=7) * (0.0 if near else rng.choice([0.01, 1.0, 3.0])),
         params,
         limits,
         chain,
@@ -61,11 +58,16 @@ def test_compiled_kernel_is_bit_identical_to_its_source():
     n_ok = 0
     for _ in range(2000):
         args = _random_args(rng, *tables)
-        out = K.command(*args)
-        assert _same(out, K.command.py_func(*args))
+        dq, dq_ref = np.empty(7), np.empty(7)
+        out = K.command(*args, dq)
+        ref = K.command.py_func(*args, dq_ref)
+        assert out[:4] == ref[:4] and (
+            out[4] == ref[4] or math.isnan(out[4]) and math.isnan(ref[4])
+        )
         if out[0] == K.OK:
+            assert dq.tobytes() == dq_ref.tobytes()
             n_ok += 1
-            bits_seen.add(out[2])
+            bits_seen.add(out[1])
         else:  # some random targets lie beyond the reach sphere
             assert out[0] == K.UNREACHABLE
     assert n_ok > 1500
@@ -75,21 +77,29 @@ def test_compiled_kernel_is_bit_identical_to_its_source():
 
 
 def test_kernel_jacobian_matches_the_numpy_kinematics():
+    """The chain of kinematics.py and the IK's numpy kinematics (panda.fk, panda.jacobian)
+    agree to rounding."""
     rng = np.random.default_rng(2)
     for tool in ("gripper", "pad", "roller"):
         rot, pos = sim_panda.tcp_transform(get_tool(tool))
-        chain = K.chain_table(sim_panda._arm_chain(), rot, pos)
+        chain = KIN.chain_table(sim_panda._arm_chain(), rot, pos)
         for _ in range(20):
             q = rng.uniform(PANDA_Q_MIN, PANDA_Q_MAX)
-            jac = np.empty((6, 7))
-            K.jacobian_into(tuple(q.tolist()), chain, jac)
+            jac, m3 = np.empty((6, 7)), np.empty((3, 3))
+            tip = KIN.kinematics_into(q, chain, jac, m3)
             np.testing.assert_allclose(jac, sim_panda.jacobian(q, rot, pos), rtol=0, atol=1e-15)
+            x, r = sim_panda.fk(q, rot, pos)
+            np.testing.assert_allclose(tip, x, rtol=0, atol=1e-15)
+            np.testing.assert_allclose(m3, r, rtol=0, atol=1e-15)
 
 
 @pytest.mark.parametrize("hybrid", [False, True])
-def test_kernel_command_matches_the_reference_path(hybrid):
-    """Along a real contact trajectory: the compiled tick and the interpreted one through
-    controller.py and pybullet's Jacobian agree to rounding; both set the same state."""
+def test_kernel_command_is_its_equations_on_pybullets_jacobian(hybrid):
+    """Along a real contact trajectory: the tick's command is the kernel's twist, the
+    damped least squares on pybullet's own Jacobian (calculateJacobian at the TCP) and
+    the limits, to rounding (the Jacobian's sums are ordered differently)."""
+    from test_sim import pybullet_jacobian
+
     rng = np.random.default_rng(5)
     with Cell.create("pad", (np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0.0]]),
                              np.array([[0, 1, 2], [0, 2, 3]]))) as cell:  # fmt: skip
@@ -97,29 +107,39 @@ def test_kernel_command_matches_the_reference_path(hybrid):
         start = np.array([0.45, 0.0, 0.003])
         cell.reset(ik_solve(cell, start, down))
         n = np.array([0.0, 0.0, 1.0])
+        params, lim = cell._k_params, cell._k_limits
         worst = 0.0
         for k in range(600):
             target = start + [0.05 * math.sin(k * 1e-2), 0.02 * k * 1e-3, 0.0]
             ff = rng.normal(size=6) * 0.01
-            prev = cell._dq_cmd
+            s, prev, f_filt = cell.measure(), cell._dq_cmd.copy(), cell._f_filt
+            force = float(np.dot(f_filt, n)) if hybrid else math.nan
             if hybrid:
                 res = cell.command_hybrid(target, down, n, 10.0, ff)
-                cell._dq_cmd = prev
-                ref = cell._command_reference(True, target, down, n, 10.0, ff)
             else:
-                res = cell.command_pose(target + [0, 0, 0.05], down, ff[:3])
-                cell._dq_cmd = prev
-                ref = cell._command_reference(False, target + [0, 0, 0.05], down, None, 0.0,
-                                              ff[:3])  # fmt: skip
-            worst = max(worst, float(np.abs(res.dq - ref.dq).max()))
-            assert res.limits == ref.limits
-            assert res.pos_error == pytest.approx(ref.pos_error, rel=1e-9, abs=1e-15)
-            assert res.rot_error == pytest.approx(ref.rot_error, rel=1e-6, abs=1e-7)
+                target = target + [0, 0, 0.05]
+                res = cell.command_pose(target, down, ff[:3])
+            twist = np.empty(6)
+            K.twist_into(twist, hybrid, target, down, n, force, 10.0, ff, 6 if hybrid else 3,
+                         s.tcp_pos, s.tcp_quat, params)  # fmt: skip
+            z = lim[K.NULL_HOME] - params[K.K_NULL] * s.q
+            dq = np.empty(7)
+            jac = pybullet_jacobian(cell, s.q)
+            assert K.dls_into(jac, twist, params[K.LAM2], z, params[K.MU2], True, dq)
+            bits = K.limit_into(dq, s.q, prev, lim, cell.dt)
+            worst = max(worst, float(np.abs(res.dq - dq).max()))
+            assert res.limits == cell_flags(bits)
             if hybrid:
-                assert res.force == pytest.approx(ref.force, rel=1e-12, abs=1e-12)
-                assert res.onloaded == ref.onloaded
+                assert res.force == pytest.approx(force, rel=1e-12, abs=1e-12)
+                assert res.onloaded == (force >= 5.0)
             cell.step()
         assert worst < 1e-12
+
+
+def cell_flags(bits: int):
+    from csa_cli.sim.controller import LIMIT_FLAGS
+
+    return LIMIT_FLAGS[bits]
 
 
 def test_bad_targets_are_refused_with_the_field_named():
@@ -142,12 +162,22 @@ def test_bad_targets_are_refused_with_the_field_named():
         with pytest.raises(UnreachableError, match="farther than"):
             cell.command_pose([3.0, 0.0, 0.5], quat)
         # nothing was sent: the previous command is still the reset's zero
-        assert cell._dq_cmd == (0.0,) * 7
+        assert cell._dq_cmd.tolist() == [0.0] * 7
         # a target given as a list, a tuple or a strided view works as an array does
         a = cell.command_pose(pos.tolist(), tuple(quat.tolist())).dq
         cell.reset(s.q)
         b = cell.command_pose(np.repeat(pos, 2)[::2], quat).dq
         np.testing.assert_array_equal(a, b)
+
+
+def _joint_states(rng, q) -> tuple:
+    """Random read-out inputs as the cell passes them: q, dq, reaction, torques (tuples)."""
+    return (
+        tuple(q.tolist()),
+        tuple(rng.normal(size=7).tolist()),
+        tuple((rng.normal(size=6) * 20).tolist()),
+        tuple((rng.normal(size=7) * 40).tolist()),
+    )
 
 
 @compiled
@@ -157,38 +187,34 @@ def test_compiled_state_is_bit_identical_to_its_source():
         consts, chain = cell._k_sensor, cell._k_chain
     saturated = 0
     for k in range(1000):
-        args = (
-            tuple(rng.uniform(PANDA_Q_MIN, PANDA_Q_MAX).tolist()),
-            tuple(rng.normal(size=7).tolist()),
-            tuple((rng.normal(size=6) * 20).tolist()),
-            tuple((rng.normal(size=7) * 40).tolist()),
-            tuple(rng.normal(size=3).tolist()),
-            k % 50 == 0,
-            consts,
-            chain,
-        )
-        out = K.state(*args)
-        assert out == K.state.py_func(*args)
-        saturated += out[5]
-        if args[5]:
-            assert out[3:5] == ((0.0,) * 6, (0.0,) * 3)
+        q, dq, react, taus = _joint_states(rng, rng.uniform(PANDA_Q_MIN, PANDA_Q_MAX))
+        first = k % 50 == 0
+        args = (q, dq, react, taus, tuple(rng.normal(size=3).tolist()), first, consts, chain)
+        values, ref = np.full(R.N_VALUES, np.nan), np.full(R.N_VALUES, np.nan)
+        filt, sat = R.state(*args, values)
+        assert (filt, sat) == R.state.py_func(*args, ref)
+        assert values.tobytes() == ref.tobytes()
+        saturated += sat
+        assert values[:21].tolist() == [*q, *dq, *taus]
+        if first:
+            assert values[34:].tolist() == [0.0] * 6 and filt == (0.0,) * 3
     assert 0 < saturated < 1000  # both branches of the torque check were taken
 
 
 @compiled
 def test_compiled_link_poses_are_bit_identical_to_their_source():
-    """kernel.link_poses shares the chain step with the TCP kinematics; compiled and
-    interpreted agree bit for bit, and its last row is kernel.state's TCP pose."""
+    """kinematics.link_poses shares the chain step with the TCP kinematics; compiled and
+    interpreted agree bit for bit, and its last row is the read-out's TCP pose."""
     rng = np.random.default_rng(9)
     with Cell.create("roller") as cell:
         consts, chain = cell._k_sensor, cell._k_chain
-    zeros = (0.0,) * 7
     for _ in range(200):
-        q = tuple(rng.uniform(PANDA_Q_MIN, PANDA_Q_MAX).tolist())
-        poses = K.link_poses(q, chain)
-        np.testing.assert_array_equal(poses, K.link_poses.py_func(q, chain))
-        pos, quat = K.state(q, zeros, (0.0,) * 6, zeros, (0.0,) * 3, True, consts, chain)[:2]
-        assert tuple(poses[-1]) == pos + quat
+        q = rng.uniform(PANDA_Q_MIN, PANDA_Q_MAX)
+        poses = KIN.link_poses(q, chain)
+        np.testing.assert_array_equal(poses, KIN.link_poses.py_func(q, chain))
+        values = np.empty(R.N_VALUES)
+        R.state(*_joint_states(rng, q), (0.0,) * 3, True, consts, chain, values)
+        assert poses[-1].tolist() == values[21:28].tolist()
 
 
 def test_quaternion_of_a_rotation_is_the_core_ones():
@@ -199,7 +225,7 @@ def test_quaternion_of_a_rotation_is_the_core_ones():
         quat = rng.normal(size=4)
         quat[rng.integers(4)] *= rng.choice([1.0, 1e-6])  # near each branch's edge too
         r = matrix_from_quat(quat / np.linalg.norm(quat))
-        np.testing.assert_allclose(K.quat_from_rot(r), quat_from_matrix(r), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(KIN.quat_from_rot(r), quat_from_matrix(r), rtol=0, atol=1e-15)
 
 
 @pytest.mark.parametrize("tool", ["gripper", "pad", "roller"])
@@ -245,13 +271,10 @@ def test_free_tool_at_rest_reads_no_wrench():
             np.testing.assert_allclose(cell._f_filt, state.wrench_world[:3], atol=0.05)
 
 
-def test_kernel_limiter_is_the_reference_limiter():
-    """kernel._limit (its table form) gives the reference JointLimiter's command and
-    flags bit for bit, over every branch: velocity, position and acceleration bounds."""
-    from csa_cli.sim.controller import ControllerConfig, JointLimiter
-
-    cfg = ControllerConfig()
-    ref = JointLimiter(cfg, 1e-3)
+@compiled
+def test_compiled_limiter_is_bit_identical_to_its_source():
+    """kernel.limit (limit_into compiled) and limit_into interpreted give the same command
+    and flags bit for bit over every branch: velocity, position and acceleration."""
     with Cell.create("pad") as cell:
         table = cell._k_limits
     rng = np.random.default_rng(12)
@@ -264,42 +287,51 @@ def test_kernel_limiter_is_the_reference_limiter():
             q = np.where(side, PANDA_Q_MAX, PANDA_Q_MIN) + rng.uniform(-0.05, 0.05, 7)
         dq = rng.normal(size=7) * rng.choice([0.001, 0.5, 3.0])
         prev = dq + rng.normal(size=7) * rng.choice([0.0, 0.001, 0.1])
-        want, flags = ref.limit(dq.tolist(), q.tolist(), prev.tolist())
-        got = dq.copy()
-        bits = K._limit(got, tuple(q.tolist()), tuple(prev.tolist()), table, 1e-3)
-        assert got.tolist() == list(want)
-        assert bits == (flags.velocity * K.VELOCITY_BIT + flags.acceleration * K.ACCELERATION_BIT
-                        + flags.position * K.POSITION_BIT)  # fmt: skip
+        want, got = dq.copy(), dq.copy()
+        bits = K.limit(got, q, prev, table, 1e-3)
+        assert bits == K.limit.py_func(want, q, prev, table, 1e-3)
+        assert got.tobytes() == want.tobytes()
         seen.add(bits)
     # none, acceleration, position, both, and all three (velocity with them)
     assert {0, 2, 4, 6, 7} <= seen
 
 
 @compiled
-@pytest.mark.parametrize("c_api", ["1", "0"])
-def test_the_cell_calls_the_kernel_with_one_type_signature(monkeypatch, c_api):
-    """kernel.entry skips numba's type dispatch, so the cell must call each kernel with
-    the types of its first call, always: hybrid and free ticks, every feed-forward form,
-    read-only and strided targets, lists, a reset and the pad's spring; the kernels and,
-    where the cell uses pybullet's C API, its compiled calls (csa_cli/sim/capi.py)."""
-    from csa_cli.sim import capi
+def test_compiled_dls_is_bit_identical_to_its_source():
+    rng = np.random.default_rng(13)
+    for rank in (7, 5, 2):
+        for _ in range(100):
+            jac = rng.normal(size=(6, rank)) @ rng.normal(size=(rank, 7))
+            twist, z = rng.normal(size=6), rng.normal(size=7)
+            null = bool(rng.integers(2))
+            got, want = np.empty(7), np.empty(7)
+            assert K.dls(jac, twist, 0.0025, z, 1e-6, null, got)
+            assert K.dls.py_func(jac, twist, 0.0025, z, 1e-6, null, want)
+            assert got.tobytes() == want.tobytes()
 
-    monkeypatch.setenv("CSA_PYBULLET_CAPI", c_api)
-    for tool in ("roller", "pad"):
+
+@compiled
+def test_the_cell_calls_each_compiled_function_with_one_type_signature(monkeypatch):
+    """The cell passes the same numba types on every call (else numba compiles another
+    version): hybrid and free ticks, every feed-forward form, read-only and strided
+    targets, lists, a reset, the pad's and roller's spring."""
+    import numba
+
+    from csa_cli.sim import cell as cell_module
+
+    for tool in ("roller", "pad", "gripper"):
         cell = Cell.create(tool=tool)
-        hooks = [(cell, "command", K.command)]
-        if cell._io is None:
-            hooks.append((cell, "state", K.state))
-        else:
-            hooks += [(cell._io, n, getattr(capi, f"_{n}")) for n in ("drive", "step", "read")]
-        seen: dict[str, set] = {name: set() for _obj, name, _fn in hooks}
-        for obj, name, fn in hooks:
+        seen: dict[str, set] = {"command": set(), "state": set()}
 
-            def record(*args, _fn=fn, _name=name, _seen=seen):
-                _seen[_name].add(tuple(_fn.typeof_pyval(a) for a in args))
-                return _fn(*args)
+        def spy(fn, name, seen=seen):
+            def record(*args):
+                seen[name].add(tuple(numba.typeof(a) for a in args))
+                return fn(*args)
 
-            setattr(obj, f"_k_{name}", record)
+            return record
+
+        monkeypatch.setattr(K, "command", spy(K.command, "command"))
+        monkeypatch.setattr(cell_module, "_read_state", spy(R.state, "state"))
         st = cell.measure()
         pos, quat = np.array(st.tcp_pos), np.array(st.tcp_quat)
         ro = pos.copy()
@@ -315,23 +347,9 @@ def test_the_cell_calls_the_kernel_with_one_type_signature(monkeypatch, c_api):
             cell.step()
             if k == 6:
                 cell.reset(cell.measure().q)
+        monkeypatch.undo()
         assert all(len(v) == 1 for v in seen.values()), seen
-        # and the looked-up versions compute what the dispatchers do
-        cell2 = Cell.create(tool=tool)
-        for c in (cell, cell2):
-            c.reset(st.q)
-        cell2._k_command = K.command
-        cell2._k_state = K.state
-        if cell2._io is not None:
-            cell2._io._k_drive, cell2._io._k_step = capi._drive, capi._step
-            cell2._io._k_read = capi._read
-        for _ in range(5):
-            a = cell.command_hybrid(pos, quat, np.array([0.0, 0.0, 1.0]), 2.0)
-            b = cell2.command_hybrid(pos, quat, np.array([0.0, 0.0, 1.0]), 2.0)
-            assert a.dq.tolist() == b.dq.tolist()
-            assert cell.step().tcp_pos.tolist() == cell2.step().tcp_pos.tolist()
         cell.close()
-        cell2.close()
 
 
 @pytest.mark.parametrize("tool", ["roller", "pad", "gripper"])

@@ -21,15 +21,9 @@ from csa_cli.sim import (  # noqa: E402
     get_tool,
     ik_solve,
 )
+from csa_cli.sim import kernel as K  # noqa: E402
 from csa_cli.sim import panda as sim_panda  # noqa: E402
-from csa_cli.sim.controller import (  # noqa: E402
-    JointLimiter,
-    dls_velocity,
-    dls_velocity_f,
-    hybrid_twist,
-    pose_twist,
-    pose_twist_f,
-)
+from csa_cli.sim.controller import JointLimiter, controller_tables, dls_velocity  # noqa: E402
 
 DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # tool z down, tool x = world x
 PLATE_TOP = 0.1
@@ -131,8 +125,23 @@ def test_numpy_kinematics_match_pybullet(tool):
             np.testing.assert_allclose(s.tcp_pos, x, atol=1e-7)
             np.testing.assert_allclose(abs(s.tcp_quat @ quat_from_matrix(r)), 1.0, atol=1e-7)
             np.testing.assert_allclose(
-                cell._jacobian(s.q), sim_panda.jacobian(q, rot, pos), atol=1e-7
+                pybullet_jacobian(cell, s.q), sim_panda.jacobian(q, rot, pos), atol=1e-7
             )
+
+
+def pybullet_jacobian(cell: Cell, q) -> np.ndarray:
+    """pybullet's calculateJacobian (6, 7) of the arm joints at the TCP point at ``q``."""
+    import pybullet as p
+
+    r = cell.robot
+    qa = [0.0] * r.n_dof
+    for k, d in enumerate(r.dof_of_arm):
+        qa[d] = float(q[k])
+    zero = [0.0] * r.n_dof
+    jt, jr = p.calculateJacobian(
+        r.body, r.flange_joint, r.tcp_local, qa, zero, zero, physicsClientId=cell._c
+    )
+    return np.array([[row[d] for d in r.dof_of_arm] for row in (*jt, *jr)])
 
 
 def _loaded(urdf: str):
@@ -495,8 +504,8 @@ def _dls_reference(jac, twist, damping, null, mu=1e-3):
 
 
 @pytest.mark.parametrize("rank", [6, 5, 3])
-def test_unrolled_dls_matches_lapack(rank):
-    """The unrolled Cholesky kernel against np.linalg.solve, also at singularities
+def test_dls_matches_lapack(rank):
+    """The kernel's Cholesky solves against np.linalg.solve, also at singularities
     (rank-deficient Jacobians, where only the damping keeps the systems definite)."""
     rng = np.random.default_rng(rank)
     for _ in range(50):
@@ -507,35 +516,43 @@ def test_unrolled_dls_matches_lapack(rank):
                 ref = _dls_reference(jac, twist, damping, z)
                 got = dls_velocity(jac, twist, damping, z)
                 np.testing.assert_allclose(got, ref, rtol=1e-7, atol=1e-9 * np.abs(ref).max())
-    # the rows may carry more columns (other DOFs): only the first seven count
-    rows = np.c_[jac, rng.normal(size=(6, 2))].tolist()
-    np.testing.assert_array_equal(
-        dls_velocity_f(rows, twist.tolist(), 0.05, null.tolist()),
-        dls_velocity(jac, twist, 0.05, null),
-    )
 
 
-def test_dls_falls_back_to_least_squares_when_not_definite():
+def test_dls_refuses_a_system_that_is_not_definite():
     jac = np.zeros((6, 7))
     jac[0, 0] = 1.0  # rank 1: without damping J J^T is singular
     twist = np.array([0.3, 1.0, 0.0, 0.0, 0.0, 0.0])
-    dq = np.array(dls_velocity_f(jac.tolist(), twist.tolist(), 0.0))
-    np.testing.assert_allclose(dq, [0.3, 0, 0, 0, 0, 0, 0], atol=1e-12)
+    with pytest.raises(ValueError, match="not positive definite"):
+        dls_velocity(jac, twist, 0.0)
+    np.testing.assert_allclose(dls_velocity(jac, twist, 1e-6)[0], 0.3, rtol=1e-9)
 
 
-def test_float_twists_match_the_array_functions():
+def test_twists_follow_the_control_law():
+    """kernel.twist_into against the law of its docstring: free space, v = kp e + v_ff;
+    on a surface the normal component is the admittance velocity plus the feed-forward's,
+    the tangential one the position term's; w as in free space; and the clips."""
     cfg = ControllerConfig()
+    params = controller_tables(cfg, 1e-3, 1.0, np.zeros(3))[0]
     pos, cmd = np.array([0.4, 0.1, 0.3]), np.array([0.41, 0.09, 0.28])
     quat = quat_from_matrix(frame_from_normal_heading(np.array([0.0, 0.6, 0.8]), np.ones(3)))
     ff = np.array([0.01, -0.02, 0.03, 0.1, 0.0, -0.1])
     n = np.array([0.0, 0.6, 0.8])
-    np.testing.assert_array_equal(
-        pose_twist(cfg, pos, DOWN, cmd, quat, ff),
-        pose_twist_f(cfg, pos.tolist(), DOWN.tolist(), cmd.tolist(), quat.tolist(), ff.tolist()),
-    )
-    twist = hybrid_twist(cfg, pos, DOWN, cmd, quat, n, 10.0, 7.0, ff)
-    # tangential: the normal component is the admittance velocity, k_f (f_set - f)
-    assert twist[:3] @ n == pytest.approx(-cfg.k_f * 3.0 + ff[:3] @ n)
+    free, hyb = np.empty(6), np.empty(6)
+    K.twist_into(free, False, cmd, quat, n, np.nan, 0.0, ff, 6, pos, DOWN, params)
+    K.twist_into(hyb, True, cmd, quat, n, 7.0, 10.0, ff, 6, pos, DOWN, params)
+    np.testing.assert_allclose(free[:3], cfg.kp_pos * (cmd - pos) + ff[:3], rtol=1e-12)
+    rot = cfg.kp_rot * np.asarray(K.rotvec_error(*quat, *DOWN)) + ff[3:]
+    assert np.linalg.norm(rot) > cfg.cart_w_max  # the angular clip binds here
+    np.testing.assert_allclose(free[3:], rot * cfg.cart_w_max / np.linalg.norm(rot), rtol=1e-12)
+    np.testing.assert_array_equal(hyb[3:], free[3:])
+    assert hyb[:3] @ n == pytest.approx(-cfg.k_f * 3.0 + ff[:3] @ n, rel=1e-12)
+    tangent = free[:3] - ff[:3] - (free[:3] - ff[:3]) @ n * n
+    np.testing.assert_allclose(hyb[:3] - hyb[:3] @ n * n, tangent + ff[:3] - ff[:3] @ n * n,
+                               atol=1e-15)  # fmt: skip
+    # a far target: the linear clip
+    K.twist_into(free, False, cmd + 10.0, DOWN, n, np.nan, 0.0, ff, 0, pos, DOWN, params)
+    assert np.linalg.norm(free[:3]) == pytest.approx(cfg.cart_v_max, rel=1e-12)
+    np.testing.assert_array_equal(free[3:], 0.0)
 
 
 # --- limits -----------------------------------------------------------------------------------

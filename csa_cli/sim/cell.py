@@ -66,6 +66,7 @@ from csa_cli.sim.controller import (
 from csa_cli.sim.ik import ik_solve  # noqa: F401  (csa_cli.sim.cell.ik_solve, as before)
 from csa_cli.sim.kinematics import chain_table, link_poses
 from csa_cli.sim.parts import RIVET_DIAMETER, RIVET_LENGTH, RIVET_MASS, Parts
+from csa_cli.sim.readout import N_VALUES
 from csa_cli.sim.readout import state as _read_state
 from csa_cli.sim.records import CellState, CommandResult, check_vector
 from csa_cli.sim.tools import CONTACT_PROCESSING_THRESHOLD, ToolSpec, get_tool
@@ -359,14 +360,17 @@ class Cell:
         r = self.robot
         # (the client positionally: pybullet parses keywords by name)
         js = p.getJointStates(r.body, self._read_joints, self._c)
+        q, dq, _, taus = zip(*js[:7], strict=True)
         if r.spring is not None:
             self._spring_state = js[8][:2]
         # TCP pose and twist from the measured joints, the wrench, the force filter and
         # the torque check; on the first read after a reset the reaction pybullet holds
         # is the old run's: zero instead
-        v, self._f_filt, saturated = _read_state(
-            js, self._f_filt, self._tick == 0, self._k_sensor, self._k_chain
-        )
+        v = np.empty(N_VALUES)
+        self._f_filt, saturated = _read_state(
+            q, dq, js[7][2], taus, self._f_filt, self._tick == 0, self._k_sensor,
+            self._k_chain, v,
+        )  # fmt: skip
         v.flags.writeable = False
         flags = self._flags
         if saturated:
@@ -437,9 +441,10 @@ class Cell:
             ff = check_vector(vel_ff, _FF_SIZES, "vel_ff", None)
             n_ff = ff.shape[0]
         s = self._state
-        status, dq, bits, pos_err, rot_err, f = _kernel.command(
+        dq = np.empty(7)
+        status, bits, pos_err, rot_err, f = _kernel.command(
             hybrid, cp, cq, cn, f_set, ff, n_ff, s.q, s.tcp_pos, s.tcp_quat, self._f_filt,
-            self._dq_cmd, self._k_params, self._k_limits, self._k_chain,
+            self._dq_cmd, self._k_params, self._k_limits, self._k_chain, dq,
         )  # fmt: skip
         if status:
             self._reject(status, cp, cq, cn)

@@ -368,7 +368,7 @@ def _unit_into(out, v, k):
     return True
 
 
-def command(hybrid, cp, cq, cn, f_set, ff, n_ff, q, mp, mq, f_filt, prev, params, lim, chain):
+def command(hybrid, cp, cq, cn, f_set, ff, n_ff, q, mp, mq, f_filt, prev, params, lim, chain, dq):
     """One tick of the cell's controller: checks, twist, DLS, limits.
 
     Parameters
@@ -391,13 +391,13 @@ def command(hybrid, cp, cq, cn, f_set, ff, n_ff, q, mp, mq, f_filt, prev, params
     params, lim, chain : array
         See :data:`PARAMS`, :data:`LIMIT_ROWS`,
         :func:`csa_cli.sim.kinematics.chain_table`.
+    dq : array, shape (7,)
+        Filled with the joint velocity command, rad/s, after the limits.
 
     Returns
     -------
     status : int
         :data:`OK`, or what was wrong (then nothing else is meaningful).
-    dq : array, shape (7,)
-        Joint velocity command, rad/s, after the limits.
     flags : int
         Bits of the limits that shaped it.
     pos_error, rot_error : float
@@ -405,20 +405,19 @@ def command(hybrid, cp, cq, cn, f_set, ff, n_ff, q, mp, mq, f_filt, prev, params
     force : float
         N, filtered contact force along the normal (NaN in free space).
     """
-    dq = np.zeros(7)
     if not (math.isfinite(cp[0]) and math.isfinite(cp[1]) and math.isfinite(cp[2])):
-        return BAD_POS, dq, 0, 0.0, 0.0, 0.0
+        return BAD_POS, 0, 0.0, 0.0, 0.0
     unit_q = np.empty(4)
     if not _unit_into(unit_q, cq, 4):
-        return BAD_QUAT, dq, 0, 0.0, 0.0, 0.0
+        return BAD_QUAT, 0, 0.0, 0.0, 0.0
     dx, dy, dz = cp[0] - params[SX], cp[1] - params[SY], cp[2] - params[SZ]
     if math.sqrt(dx * dx + dy * dy + dz * dz) > params[REACH]:
-        return UNREACHABLE, dq, 0, 0.0, 0.0, 0.0
+        return UNREACHABLE, 0, 0.0, 0.0, 0.0
     n = np.zeros(3)
     force = math.nan
     if hybrid:
         if not _unit_into(n, cn, 3):
-            return BAD_NORMAL, dq, 0, 0.0, 0.0, 0.0
+            return BAD_NORMAL, 0, 0.0, 0.0, 0.0
         force = f_filt[0] * n[0] + f_filt[1] * n[1] + f_filt[2] * n[2]
     twist = np.empty(6)
     twist_into(twist, hybrid, cp, unit_q, n, force, f_set, ff, n_ff, mp, mq, params)
@@ -430,7 +429,7 @@ def command(hybrid, cp, cq, cn, f_set, ff, n_ff, q, mp, mq, f_filt, prev, params
         for k in range(7):
             z[k] = lim[NULL_HOME, k] - kn * q[k]
     if not dls_into(jac, twist, params[LAM2], z, params[MU2], kn > 0.0, dq):
-        return NOT_PD, dq, 0, 0.0, 0.0, 0.0
+        return NOT_PD, 0, 0.0, 0.0, 0.0
     bits = limit_into(dq, q, prev, lim, params[DT])
     # what was sent and why
     ex, ey, ez = cp[0] - mp[0], cp[1] - mp[1], cp[2] - mp[2]
@@ -440,7 +439,7 @@ def command(hybrid, cp, cq, cn, f_set, ff, n_ff, q, mp, mq, f_filt, prev, params
     pos_error = math.sqrt(ex * ex + ey * ey + ez * ez)
     dot = abs(unit_q[0] * mq[0] + unit_q[1] * mq[1] + unit_q[2] * mq[2] + unit_q[3] * mq[3])
     rot_error = 2.0 * math.acos(min(dot, 1.0))
-    return OK, dq, bits, pos_error, rot_error, force
+    return OK, bits, pos_error, rot_error, force
 
 
 # the entry points: numba.njit over the very functions above (``.py_func`` runs them

@@ -27,7 +27,8 @@ STATE_FIELDS = (
     ("q", 7), ("dq", 7), ("tau", 7), ("tcp_pos", 3), ("tcp_quat", 4), ("tcp_vel", 6),
     ("wrench_world", 6),
 )  # fmt: skip
-_N_VALUES = sum(n for _, n in STATE_FIELDS)
+#: The length of :func:`state`'s ``out``.
+N_VALUES = sum(n for _, n in STATE_FIELDS)
 
 
 #: Names of ``consts`` entries of :func:`state`, in order: the rotation from the
@@ -45,7 +46,7 @@ _TAU_SAT = 17
 _REACT = 24
 
 
-def state(joints, f_filt, first, consts, chain):
+def state(q, dq, react, taus, f_filt, first, consts, chain, out):
     """The measured state of one tick from pybullet's joint states.
 
     The TCP pose and twist (forward kinematics of the measured joints, as the Panda's
@@ -54,11 +55,13 @@ def state(joints, f_filt, first, consts, chain):
 
     Parameters
     ----------
-    joints : tuple
-        ``getJointStates`` of the seven arm joints, then the flange joint (its reaction
-        wrench: link 7 on the flange subtree, in the flange link's centre-of-mass frame,
-        about its centre of mass, ``react_*``), then any others (ignored): per joint
-        (position, velocity, reaction wrench (6 floats), motor torque).
+    q, dq, taus : tuple of 7 floats
+        Arm joint angles (rad), velocities (rad/s), motor torques (N m), as pybullet's
+        ``getJointStates`` gives them.
+    react : tuple of 6 floats
+        Reaction wrench of link 7 on the flange subtree (pybullet's joint sensor of the
+        flange joint) in the flange link's centre-of-mass frame, about its centre of
+        mass (``react_*``; pybullet's frame of a link).
     f_filt : tuple of 3 floats
         N, the force filter's previous output.
     first : bool
@@ -68,24 +71,22 @@ def state(joints, f_filt, first, consts, chain):
         See :data:`SENSOR_CONSTS`.
     chain : array
         See :func:`csa_cli.sim.kinematics.chain_table`.
+    out : array, shape (40,)
+        Filled with the fields of :data:`STATE_FIELDS` one after the other: q (rad), dq
+        (rad/s), tau (N m), TCP position (m), orientation [x, y, z, w] (w >= 0), twist
+        [v; w] (J dq), and the external wrench on the tool [F (N); torque about the TCP
+        (N m)], world axes, weight compensated (statics: reaction + weight + external =
+        0).
 
     Returns
     -------
-    values : array, shape (40,)
-        The fields of :data:`STATE_FIELDS` one after the other: q (rad), dq (rad/s), tau
-        (N m), TCP position (m), orientation [x, y, z, w] (w >= 0), twist [v; w] (J dq),
-        and the external wrench on the tool [F (N); torque about the TCP (N m)], world
-        axes, weight compensated (statics: reaction + weight + external = 0).
     f_filt : tuple of 3 floats
         The low-passed force (the wrench's force when ``alpha`` is 1 or on ``first``).
     saturated : bool
         A motor torque reached its saturation level.
     """
-    out = np.zeros(_N_VALUES)
-    q = out[0:7]
     for i in range(7):
-        js = joints[i]
-        out[i], out[7 + i], out[14 + i] = js[0], js[1], js[3]
+        out[i], out[7 + i], out[14 + i] = q[i], dq[i], taus[i]
     jac = np.empty((6, 7))
     m3 = np.empty((3, 3))
     out[21], out[22], out[23] = kinematics_into(q, chain, jac, m3)
@@ -100,10 +101,12 @@ def state(joints, f_filt, first, consts, chain):
         if abs(out[14 + i]) >= consts[_TAU_SAT + i]:
             saturated = True
     if first:
-        return out, (0.0, 0.0, 0.0), saturated
+        for i in range(34, 40):
+            out[i] = 0.0
+        return (0.0, 0.0, 0.0), saturated
     m = m3.ravel()
     t = consts
-    fx, fy, fz, mx, my, mz = joints[7][2]
+    fx, fy, fz, mx, my, mz = react
     # the reaction's frame (the flange link's centre-of-mass frame, where pybullet
     # reports it) -> TCP frame: sensor_to_tcp = R_tcp^T R_com
     ax = t[0] * fx + t[1] * fy + t[2] * fz
@@ -133,12 +136,12 @@ def state(joints, f_filt, first, consts, chain):
     a = consts[_ALPHA]
     if a < 1.0:
         gx, gy, gz = f_filt[0], f_filt[1], f_filt[2]
-        return out, (gx + a * (f0 - gx), gy + a * (f1 - gy), gz + a * (f2 - gz)), saturated
-    return out, (f0, f1, f2), saturated
+        return (gx + a * (f0 - gx), gy + a * (f1 - gy), gz + a * (f2 - gz)), saturated
+    return (f0, f1, f2), saturated
 
 
 if njit is not None:
     state = njit(cache=True, nogil=True, error_model="numpy")(state)
 
 
-__all__ = ["SENSOR_CONSTS", "STATE_FIELDS", "state"]
+__all__ = ["N_VALUES", "SENSOR_CONSTS", "STATE_FIELDS", "state"]
