@@ -23,13 +23,18 @@ compiled = pytest.mark.skipif(
 
 def _random_args(rng, params, limits, chain):
     """Random states; a third of them close to their command (small, unlimited dq)."""
-    q = tuple(rng.uniform(PANDA_Q_MIN, PANDA_Q_MAX).tolist())
+    q = rng.uniform(PANDA_Q_MIN, PANDA_Q_MAX)
     cp = rng.uniform(-0.4, 0.4, 3) + [0.4, 0.0, 0.4]
     cq = rng.normal(size=4)
     cq /= np.linalg.norm(cq)
     near = rng.random() < 0.33
     mp = cp + rng.normal(size=3) * (1e-5 if near else 0.3)
     mq = cq + rng.normal(size=4) * (1e-5 if near else 1.0)
+    meas = np.full(R.N_VALUES, np.nan)  # (what the controller must not read stays NaN)
+    meas[R.Q_AT : R.Q_AT + 7] = q
+    meas[R.POS_AT : R.POS_AT + 3] = mp
+    meas[R.QUAT_AT : R.QUAT_AT + 4] = mq / np.linalg.norm(mq)
+    meas.flags.writeable = False
     return (
         bool(rng.integers(2)),
         cp,
@@ -38,9 +43,7 @@ def _random_args(rng, params, limits, chain):
         float(rng.uniform(0, 0.01 if near else 30)),
         rng.normal(size=6) * (1e-5 if near else 0.1),
         int(rng.choice([0, 3, 6])),
-        np.array(q),
-        mp,
-        mq / np.linalg.norm(mq),
+        meas,
         tuple((rng.normal(size=3) * (1e-3 if near else 1.0)).tolist()),
         rng.normal(size=7) * (0.0 if near else rng.choice([0.01, 1.0, 3.0])),
         params,

@@ -477,15 +477,26 @@ def test_cell_state_is_immutable_and_reads_like_arrays():
     import dataclasses
     import pickle
 
+    import pybullet as p
+
     with Cell.create("pad") as cell:
         s = cell.step()
-        for name, n in (("q", 7), ("dq", 7), ("tau", 7), ("tcp_pos", 3), ("tcp_quat", 4)):
+        fields = (("q", 7), ("dq", 7), ("tau", 7), ("tcp_pos", 3), ("tcp_quat", 4),
+                  ("tcp_vel", 6), ("wrench_world", 6))  # fmt: skip
+        for (name, n), seq in zip(fields, s.sequences, strict=True):
             a = getattr(s, name)
             assert isinstance(a, np.ndarray) and a.shape == (n,) and a.dtype == float
-            assert getattr(s, name) is a  # made once
-        assert s.tcp_vel.shape == (6,) and s.wrench_world.shape == (6,)
+            assert not a.flags.writeable
+            with pytest.raises(ValueError, match="read-only"):
+                a[0] = 1.0
+            assert seq == a.tolist()
+        assert s.q.tolist() == [
+            x[0] for x in p.getJointStates(cell.robot.body, cell.robot.arm, physicsClientId=cell._c)
+        ]
         assert s.normal_force([0.0, 0.0, 1.0]) == pytest.approx(s.wrench_world[2])
         with pytest.raises(dataclasses.FrozenInstanceError):
+            s.values = np.zeros(7)
+        with pytest.raises((AttributeError, TypeError)):  # (TypeError: CPython 3.11's slots)
             s.q = np.zeros(7)
         again = pickle.loads(pickle.dumps(s))
         np.testing.assert_array_equal(again.q, s.q)

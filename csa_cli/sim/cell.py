@@ -375,10 +375,7 @@ class Cell:
         flags = self._flags
         if saturated:
             flags = LimitFlags(flags.velocity, flags.acceleration, flags.position, True)
-        self._state = CellState(
-            self._tick * self.dt, v[0:7], v[7:14], v[14:21], v[21:24], v[24:28], v[28:34],
-            v[34:40], flags,
-        )  # fmt: skip
+        self._state = CellState(self._tick * self.dt, v, flags)
         return self._state
 
     def command_pose(self, pos, quat, vel_ff=None) -> CommandResult:
@@ -443,8 +440,8 @@ class Cell:
         s = self._state
         dq = np.empty(7)
         status, bits, pos_err, rot_err, f = _kernel.command(
-            hybrid, cp, cq, cn, f_set, ff, n_ff, s.q, s.tcp_pos, s.tcp_quat, self._f_filt,
-            self._dq_cmd, self._k_params, self._k_limits, self._k_chain, dq,
+            hybrid, cp, cq, cn, f_set, ff, n_ff, s.values, self._f_filt, self._dq_cmd,
+            self._k_params, self._k_limits, self._k_chain, dq,
         )  # fmt: skip
         if status:
             self._reject(status, cp, cq, cn)

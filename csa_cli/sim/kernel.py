@@ -60,6 +60,7 @@ import numpy as np
 
 from csa_cli.accel import njit, register_jitable
 from csa_cli.sim.kinematics import jacobian_into
+from csa_cli.sim.readout import POS_AT, Q_AT, QUAT_AT
 
 #: Names of ``params`` entries, in order.
 PARAMS = (
@@ -368,7 +369,7 @@ def _unit_into(out, v, k):
     return True
 
 
-def command(hybrid, cp, cq, cn, f_set, ff, n_ff, q, mp, mq, f_filt, prev, params, lim, chain, dq):
+def command(hybrid, cp, cq, cn, f_set, ff, n_ff, meas, f_filt, prev, params, lim, chain, dq):
     """One tick of the cell's controller: checks, twist, DLS, limits.
 
     Parameters
@@ -382,8 +383,9 @@ def command(hybrid, cp, cq, cn, f_set, ff, n_ff, q, mp, mq, f_filt, prev, params
         N, normal-force set-point (hybrid).
     ff : array, shape (6,)
         Feed-forward twist; its first ``n_ff`` (0, 3 or 6) entries are used.
-    q, mp, mq : array, shapes (7,), (3,), (4,)
-        Measured joint angles (rad), TCP position (m) and orientation.
+    meas : array, shape (readout.N_VALUES,)
+        The measured state (:func:`csa_cli.sim.readout.state`): joint angles (rad), TCP
+        position (m) and orientation are read from it.
     f_filt : tuple of 3 floats
         N, the filtered contact force, world frame.
     prev : array, shape (7,)
@@ -405,6 +407,9 @@ def command(hybrid, cp, cq, cn, f_set, ff, n_ff, q, mp, mq, f_filt, prev, params
     force : float
         N, filtered contact force along the normal (NaN in free space).
     """
+    q = meas[Q_AT : Q_AT + 7]
+    mp = meas[POS_AT : POS_AT + 3]
+    mq = meas[QUAT_AT : QUAT_AT + 4]
     if not (math.isfinite(cp[0]) and math.isfinite(cp[1]) and math.isfinite(cp[2])):
         return BAD_POS, 0, 0.0, 0.0, 0.0
     unit_q = np.empty(4)

@@ -7,9 +7,9 @@ flange link ``panda_link8``), re-assembled at load time with
   mounted on the flange instead (the gripper tool puts a simplified hand back);
 * the tool's fixed links merged into the flange link (:func:`merge_fixed_links`): one
   rigid body, its inertia combined, the same physics with fewer multibody links (each
-  fixed link costs Bullet ~1.1-1.3 us a step, a few per cent of a tick). The TCP
-  (``csa_tcp``) is a frame, not a link: the cell computes its pose, twist and Jacobian
-  from the kinematic chain in :mod:`csa_cli.sim.kernel`; tests check them against
+  fixed link adds to Bullet's work every step). The TCP (``csa_tcp``) is a frame, not
+  a link: the cell computes its pose, twist and Jacobian from the kinematic chain in
+  :mod:`csa_cli.sim.kinematics`; tests check them against
   pybullet's flange link (``getLinkState``) carried to the TCP, and against
   ``calculateJacobian`` at the TCP point (``LoadedPanda.tcp_local``);
 * the arm links' collision meshes dropped (only the tool collides, see
@@ -17,10 +17,10 @@ flange link ``panda_link8``), re-assembled at load time with
 * mesh paths made absolute, so the assembled file can live in a temporary directory.
 
 Inertias are taken from the file (``URDF_USE_INERTIA_FROM_FILE``): without collision
-shapes pybullet could not compute them. :func:`fk` and :func:`jacobian` reproduce
-pybullet's kinematics of the same file in numpy (a test checks that they agree), so
-:func:`csa_cli.sim.cell.ik_solve` can search configurations without touching the
-simulated robot.
+shapes pybullet could not compute them. :func:`fk` and :func:`jacobian` compute the
+same chain in numpy (tests check them against pybullet's and
+:mod:`csa_cli.sim.kinematics`), for :func:`csa_cli.sim.ik.ik_solve`, which searches
+configurations without touching the simulated robot.
 
 Joint order is always the seven arm joints ``panda_joint1..7``; other movable joints
 (fingers, the tools' spring joints) are never commanded by the arm controller.

@@ -27,6 +27,10 @@ STATE_FIELDS = (
     ("q", 7), ("dq", 7), ("tau", 7), ("tcp_pos", 3), ("tcp_quat", 4), ("tcp_vel", 6),
     ("wrench_world", 6),
 )  # fmt: skip
+#: Where each field of :data:`STATE_FIELDS` starts in ``out``.
+Q_AT, DQ_AT, TAU_AT, POS_AT, QUAT_AT, VEL_AT, WRENCH_AT = (
+    sum(n for _, n in STATE_FIELDS[:i]) for i in range(len(STATE_FIELDS))
+)
 #: The length of :func:`state`'s ``out``.
 N_VALUES = sum(n for _, n in STATE_FIELDS)
 
@@ -86,23 +90,24 @@ def state(q, dq, react, taus, f_filt, first, consts, chain, out):
         A motor torque reached its saturation level.
     """
     for i in range(7):
-        out[i], out[7 + i], out[14 + i] = q[i], dq[i], taus[i]
+        out[Q_AT + i], out[DQ_AT + i], out[TAU_AT + i] = q[i], dq[i], taus[i]
     jac = np.empty((6, 7))
     m3 = np.empty((3, 3))
-    out[21], out[22], out[23] = kinematics_into(q, chain, jac, m3)
-    out[24], out[25], out[26], out[27] = quat_from_rot(m3)
+    out[POS_AT], out[POS_AT + 1], out[POS_AT + 2] = kinematics_into(q, chain, jac, m3)
+    x, y, z, w = quat_from_rot(m3)
+    out[QUAT_AT], out[QUAT_AT + 1], out[QUAT_AT + 2], out[QUAT_AT + 3] = x, y, z, w
     for i in range(6):
-        s = jac[i, 0] * out[7]
+        s = jac[i, 0] * dq[0]
         for k in range(1, 7):
-            s = s + jac[i, k] * out[7 + k]
-        out[28 + i] = s
+            s = s + jac[i, k] * dq[k]
+        out[VEL_AT + i] = s
     saturated = False
     for i in range(7):
-        if abs(out[14 + i]) >= consts[_TAU_SAT + i]:
+        if abs(taus[i]) >= consts[_TAU_SAT + i]:
             saturated = True
     if first:
-        for i in range(34, 40):
-            out[i] = 0.0
+        for i in range(6):
+            out[WRENCH_AT + i] = 0.0
         return (0.0, 0.0, 0.0), saturated
     m = m3.ravel()
     t = consts
@@ -129,10 +134,11 @@ def state(q, dq, react, taus, f_filt, first, consts, chain, out):
     o1 = m[3] * ox + m[4] * oy + m[5] * oz
     o2 = m[6] * ox + m[7] * oy + m[8] * oz
     # torque about the flange origin minus COM x weight, then moved to the TCP
-    out[34], out[35], out[36] = f0, f1, f2
-    out[37] = -(m[0] * bx + m[1] * by + m[2] * bz) - c1 * wz - (o1 * f2 - o2 * f1)
-    out[38] = -(m[3] * bx + m[4] * by + m[5] * bz) + c0 * wz - (o2 * f0 - o0 * f2)
-    out[39] = -(m[6] * bx + m[7] * by + m[8] * bz) - (o0 * f1 - o1 * f0)
+    k = WRENCH_AT
+    out[k], out[k + 1], out[k + 2] = f0, f1, f2
+    out[k + 3] = -(m[0] * bx + m[1] * by + m[2] * bz) - c1 * wz - (o1 * f2 - o2 * f1)
+    out[k + 4] = -(m[3] * bx + m[4] * by + m[5] * bz) + c0 * wz - (o2 * f0 - o0 * f2)
+    out[k + 5] = -(m[6] * bx + m[7] * by + m[8] * bz) - (o0 * f1 - o1 * f0)
     a = consts[_ALPHA]
     if a < 1.0:
         gx, gy, gz = f_filt[0], f_filt[1], f_filt[2]
@@ -144,4 +150,7 @@ if njit is not None:
     state = njit(cache=True, nogil=True, error_model="numpy")(state)
 
 
-__all__ = ["N_VALUES", "SENSOR_CONSTS", "STATE_FIELDS", "state"]
+__all__ = [
+    "DQ_AT", "N_VALUES", "POS_AT", "QUAT_AT", "Q_AT", "SENSOR_CONSTS", "STATE_FIELDS",
+    "TAU_AT", "VEL_AT", "WRENCH_AT", "state",
+]  # fmt: skip

@@ -9,8 +9,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from csa_cli.sim.controller import LimitFlags
+from csa_cli.sim.readout import (
+    DQ_AT,
+    POS_AT,
+    Q_AT,
+    QUAT_AT,
+    STATE_FIELDS,
+    TAU_AT,
+    VEL_AT,
+    WRENCH_AT,
+)
 
 _F64 = np.dtype(np.float64)
+#: (start, length) of each field of a CellState's values
+_SPANS = tuple((sum(n for _, n in STATE_FIELDS[:i]), n) for i, (_, n) in enumerate(STATE_FIELDS))
 
 
 def check_vector(x, n, name: str, values: str | None = "finite") -> np.ndarray:
@@ -60,12 +72,21 @@ def check_vector(x, n, name: str, values: str | None = "finite") -> np.ndarray:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class CellState:
-    """The cell's state at one tick (immutable; the arrays are read-only).
+    """The cell's state at one tick (immutable; its arrays are read-only).
 
     Attributes
     ----------
     t : float
         s since the last reset.
+    values : array, shape (readout.N_VALUES,)
+        The read-out (:func:`csa_cli.sim.readout.state`): the fields below one after the
+        other, in the order of :data:`csa_cli.sim.readout.STATE_FIELDS`.
+    limits : LimitFlags
+        Limits that shaped the command that led to this state, and torque saturation
+        during the step.
+
+    The fields, each a read-only view of ``values``:
+
     q, dq, tau : array, shape (7,)
         Arm joint positions (rad), velocities (rad/s), motor torques (N m).
     tcp_pos : array, shape (3,)
@@ -77,33 +98,57 @@ class CellState:
     wrench_world : array, shape (6,)
         External wrench on the tool [F (N); torque about the TCP (N m)], world axes,
         tool weight compensated.
-    limits : LimitFlags
-        Limits that shaped the command that led to this state, and torque saturation
-        during the step.
     """
 
     t: float
-    q: np.ndarray
-    dq: np.ndarray
-    tau: np.ndarray
-    tcp_pos: np.ndarray
-    tcp_quat: np.ndarray
-    tcp_vel: np.ndarray
-    wrench_world: np.ndarray
+    values: np.ndarray
     limits: LimitFlags
+
+    @property
+    def q(self) -> np.ndarray:
+        """Arm joint positions (7,), rad."""
+        return self.values[Q_AT : Q_AT + 7]
+
+    @property
+    def dq(self) -> np.ndarray:
+        """Arm joint velocities (7,), rad/s."""
+        return self.values[DQ_AT : DQ_AT + 7]
+
+    @property
+    def tau(self) -> np.ndarray:
+        """Arm motor torques (7,), N m."""
+        return self.values[TAU_AT : TAU_AT + 7]
+
+    @property
+    def tcp_pos(self) -> np.ndarray:
+        """TCP position (3,), metres, world frame."""
+        return self.values[POS_AT : POS_AT + 3]
+
+    @property
+    def tcp_quat(self) -> np.ndarray:
+        """TCP orientation (4,) [x, y, z, w], w >= 0."""
+        return self.values[QUAT_AT : QUAT_AT + 4]
+
+    @property
+    def tcp_vel(self) -> np.ndarray:
+        """TCP twist (6,) [v (m/s); w (rad/s)], world frame."""
+        return self.values[VEL_AT : VEL_AT + 6]
+
+    @property
+    def wrench_world(self) -> np.ndarray:
+        """External wrench on the tool (6,) [F (N); torque about the TCP (N m)], world axes."""
+        return self.values[WRENCH_AT : WRENCH_AT + 6]
 
     @property
     def sequences(self) -> tuple:
         """``(q, dq, tau, tcp_pos, tcp_quat, tcp_vel, wrench_world)`` as lists of floats,
         for loggers that pack values (``struct`` packs floats faster than array items)."""
-        return (
-            self.q.tolist(), self.dq.tolist(), self.tau.tolist(), self.tcp_pos.tolist(),
-            self.tcp_quat.tolist(), self.tcp_vel.tolist(), self.wrench_world.tolist(),
-        )  # fmt: skip
+        v = self.values.tolist()
+        return tuple(v[a : a + n] for a, n in _SPANS)
 
     def normal_force(self, normal) -> float:
         """Contact force (N) along the unit outward normal (3,); positive when pressing."""
-        fx, fy, fz = self.wrench_world[:3].tolist()
+        fx, fy, fz = self.values[WRENCH_AT : WRENCH_AT + 3].tolist()
         nx, ny, nz = normal.tolist() if isinstance(normal, np.ndarray) else map(float, normal)
         return fx * nx + fy * ny + fz * nz
 

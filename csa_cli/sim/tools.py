@@ -17,7 +17,7 @@ tool        mass    TCP (flange frame)          collision
 ==========  ======  ==========================  ==============================================
 gripper     1.01    z = 0.1034 m, rz = -45 deg  box hand + two box fingers (prismatic, driven
                                                  in position control); rivets are held by a
-                                                 fixed constraint, see :mod:`csa_cli.sim.cell`
+                                                 fixed constraint, see :mod:`csa_cli.sim.parts`
 pad         0.40    z = 0.120 m                 sphere r = 0.030 m (0.1 kg) on a sprung slide
                                                  along tool z, centre 0.090 m at rest
 roller      0.50    z = 0.120 m                 sphere r = 0.025 m at the middle of a roller
@@ -55,26 +55,10 @@ centre within 5 mm of the middle 90 % of the time, 14 mm at most). The sphere ha
 roller's curvature along the rolling direction; what it lacks is the line contact on a surface
 that is straight along the axis (a plate, a cylinder along its generators), i.e. the
 contact's moment about the rolling direction, which nothing in csa reads (the hybrid
-law and the scores use the normal force; the arm holds the orientation). Measured on
-the layup task's recorded expert run (replayed trace, 93 s, one core, pybullet 3.2.7,
-variants run alternately in the same period):
-
-=============================  =======  ======  ==========================================
-roller collision               physics  layup   normal force while rolling at 20 N (N):
-                               (us)     score   std / max abs deviation / mean tick step
-=============================  =======  ======  ==========================================
-capsule r 25 mm (before)       120      passed  0.29 / 4.4 / 0.027
-capsule r 10 mm, same bottom   90       passed  0.49 / 10.0 / 0.057
-3 spheres r 25 mm, 4 cm apart  90-96    passed  0.35 / 5.0 / 0.044
-sphere r 25 mm at the middle   51       passed  0.21 / 2.0 / 0.015
-sphere r 10 mm, same bottom    45       passed  0.21 / 2.4 / 0.011
-=============================  =======  ======  ==========================================
-
-(Physics: the cell calls of that run replayed open loop, CPU time per tick, median of
-2000-tick blocks; force: closed-loop replays of the same input, ticks on the surface
-from 0.5 s after each pass's start; every row covers 100 % with no gap.) A cylinder
-costs more still: 214 against the capsule's 105 us of ``stepSimulation`` (wall time,
-averaged over the same run, an earlier measurement).
+law and the scores use the normal force; the arm holds the orientation). On the layup
+task's recorded expert run the sphere steps in about half the capsule's time, with the
+same scores and a smaller spread of the normal force while rolling
+(``benchmarks/bench_sim.py`` runs the roller with either shape).
 
 A capsule (or cylinder) is costly because Bullet runs GJK against every triangle under
 its bounding box (~130 of the 1 cm wing mesh for the capsule; ~40 for the sphere),
@@ -91,11 +75,11 @@ links' threshold is :data:`CONTACT_PROCESSING_THRESHOLD` = 0.1 mm, i.e. speculat
 contact up to 0.1 m/s of approach, twice the admittance law's clamp
 (``ControllerConfig.v_normal_max``); faster impacts (a free-space crash) meet the
 contact one step later, at most v dt deep (0.85 mm at the cell's Cartesian speed
-limit), and the spring takes it. Measured: layup run
-bit-identical to the default threshold, physics -8 us; polishing run: forces equal to
-three decimals (the score identical), physics -12 us. A threshold of 0 (only
-penetrating points) is not the same: the roller's force while rolling went from 0.22
-to 0.38 N std, and a 7 N dip appeared.
+limit), and the spring takes it. Against the default threshold the layup run is
+bit-identical and the polishing run's forces agree to three decimals (the same score),
+with less work for the solver; a threshold of 0 (only penetrating points) is not the
+same: the roller's normal force while rolling grew noisier, with a dip of several
+newtons.
 
 The TCP lies on the holder at the rest position of the contact element's tip; it
 does not move with the spring, so under 10 N it sits 0.5 mm "inside" the surface.
