@@ -5,7 +5,8 @@ times ticks of
 
 * physics: :meth:`Cell.physics_step` (the tool's spring force and ``stepSimulation``),
 * state read: :meth:`Cell.read` (``getJointStates``, then one call of the compiled
-  read-out: TCP pose and twist by forward kinematics, F/T wrench, force filter),
+  read-out, csa_cli/sim/readout.py: TCP pose and twist by forward kinematics, F/T
+  wrench, force filter),
 * controller: ``command_pose`` / ``command_hybrid`` (one call of the compiled controller,
   csa_cli/sim/kernel.py: pose error, Jacobian, damped-least-squares IK, joint limits;
   then ``setJointMotorControlArray``),

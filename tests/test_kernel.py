@@ -357,7 +357,7 @@ def test_the_cell_calls_each_compiled_function_with_one_type_signature(monkeypat
 
 @pytest.mark.parametrize("tool", ["roller", "pad", "gripper"])
 def test_link_poses_are_pybullets_link_frames(tool):
-    """Cell.link_poses (kernel.link_poses, the logs' 3-D views) gives the frames of the
+    """Cell.link_poses (kinematics.link_poses, the logs' 3-D views) gives the frames of the
     links Cell.link_names names, as pybullet's getLinkStates computes them from the
     joints (to its single precision), with w >= 0. (Without computeForwardKinematics,
     pybullet's link frames of a moving arm lag its joint state by about a step.)"""

@@ -42,10 +42,9 @@ the helpers are marked ``register_jitable`` and the entry points (:func:`command
 ``numba.njit`` over the very same function objects. So ``command.py_func`` runs the
 whole tick interpreted, helpers included; the tests compare the two bit for bit.
 Compiled without ``fastmath`` (no reassociation, no fused multiply-add), every operation
-rounds as IEEE double arithmetic does in CPython. The
-compiled code is cached beside this file (or in numba's user cache) and built once per
-machine. Without numba (not installed, or ``NUMBA_DISABLE_JIT=1``) the interpreted
-source runs, slowly.
+rounds as IEEE double arithmetic does in CPython. The compiled code is cached beside
+this file (or in numba's user cache) and built once per machine. Without numba (not
+installed, or ``NUMBA_DISABLE_JIT=1``) the interpreted source runs, slowly.
 
 The cell builds the constant inputs once: ``params`` (:data:`PARAMS`), the limit table
 (:data:`LIMIT_ROWS`, :func:`csa_cli.sim.controller.controller_tables`), the chain

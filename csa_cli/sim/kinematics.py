@@ -2,7 +2,7 @@
 link frames.
 
 One source for the arm's forward kinematics in the per-tick path: the controller
-(:func:`csa_cli.sim.kernel.command`) and the read-out (:func:`csa_cli.sim.kernel.state`)
+(:func:`csa_cli.sim.kernel.command`) and the read-out (:func:`csa_cli.sim.readout.state`)
 call :func:`kinematics_into` / :func:`jacobian_into`, the logs' 3-D views
 :func:`link_poses`. The chain is a table (:func:`chain_table`) of the joint origins read
 from the URDF (:func:`csa_cli.sim.panda._arm_chain`) and the TCP in the flange frame.
