@@ -1,4 +1,4 @@
-"""The robot's controller: its configuration, limit flags, tables, and the IK iteration.
+"""The robot's controller: its configuration, limit flags and constant tables.
 
 The controller's equations are written once, in :mod:`csa_cli.sim.kernel` (twist,
 damped least squares, joint limits; its docstring states them), and run compiled in
