@@ -78,7 +78,7 @@ _FF_SIZES = (3, 6)
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
-    a.flags.writeable = False
+    a.setflags(write=False)
     return a
 
 
@@ -371,7 +371,7 @@ class Cell:
             q, dq, js[7][2], taus, self._f_filt, self._tick == 0, self._k_sensor,
             self._k_chain, v,
         )  # fmt: skip
-        v.flags.writeable = False
+        v.setflags(write=False)
         flags = self._flags
         if saturated:
             flags = LimitFlags(flags.velocity, flags.acceleration, flags.position, True)
@@ -445,7 +445,7 @@ class Cell:
         )  # fmt: skip
         if status:
             self._reject(status, cp, cq, cn)
-        dq.flags.writeable = False
+        dq.setflags(write=False)
         flags = LIMIT_FLAGS[bits]
         p.setJointMotorControlArray(
             self.robot.body,
