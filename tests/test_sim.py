@@ -16,6 +16,7 @@ from csa_cli.constants import PANDA_DDQ_MAX, PANDA_DQ_MAX, PANDA_Q_MAX, PANDA_Q_
 from csa_cli.core.frames import frame_from_normal_heading, quat_from_matrix  # noqa: E402
 from csa_cli.sim import (  # noqa: E402
     Cell,
+    CellState,
     ControllerConfig,
     UnreachableError,
     get_tool,
@@ -498,6 +499,10 @@ def test_cell_state_is_immutable_and_reads_like_arrays():
             s.values = np.zeros(7)
         with pytest.raises((AttributeError, TypeError)):  # (TypeError: CPython 3.11's slots)
             s.q = np.zeros(7)
+        same = CellState.from_fields(s.t, *(x for x in s.sequences), s.limits)
+        assert same.values.tobytes() == s.values.tobytes() and not same.values.flags.writeable
+        with pytest.raises(ValueError, match=r"tcp_quat: expected shape \(4,\)"):
+            CellState.from_fields(0.0, *s.sequences[:4], [1.0, 0.0, 0.0], *s.sequences[5:], None)
         again = pickle.loads(pickle.dumps(s))
         np.testing.assert_array_equal(again.q, s.q)
         assert again.limits == s.limits and again.t == s.t

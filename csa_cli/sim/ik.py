@@ -30,7 +30,6 @@ def ik_iterate(
     tol_pos=1e-4,
     tol_rot=1e-3,
     max_iter=500,
-    quat_from_rot=None,
 ):
     """Kinematic IK by damped least squares, joint limits respected; no dynamics.
 

@@ -11,6 +11,7 @@ import numpy as np
 from csa_cli.sim.controller import LimitFlags
 from csa_cli.sim.readout import (
     DQ_AT,
+    N_VALUES,
     POS_AT,
     Q_AT,
     QUAT_AT,
@@ -103,6 +104,19 @@ class CellState:
     t: float
     values: np.ndarray
     limits: LimitFlags
+
+    @classmethod
+    def from_fields(
+        cls, t, q, dq, tau, tcp_pos, tcp_quat, tcp_vel, wrench_world, limits
+    ) -> CellState:
+        """A state from its fields (arrays or float sequences of the sizes above), e.g.
+        for another robot backend or a test; the values are copied."""
+        parts = (q, dq, tau, tcp_pos, tcp_quat, tcp_vel, wrench_world)
+        values = np.empty(N_VALUES)
+        for (name, n), (at, _), x in zip(STATE_FIELDS, _SPANS, parts, strict=True):
+            values[at : at + n] = check_vector(x, n, name, None)
+        values.setflags(write=False)
+        return cls(float(t), values, limits)
 
     @property
     def q(self) -> np.ndarray:
