@@ -293,18 +293,16 @@ def test_events_fire_at_segment_boundaries(tmp_path):
     assert fired[-1][1] == ("tool_off",) and cmds[-1].done
 
 
-def test_fast_command_constructor_matches_the_dataclass():
-    """The tick builds Commands through a twin class with the same slots
-    (_make_command): same fields in the same order as Command(...), and the result is
-    a Command, still frozen."""
+def test_commands_are_frozen_dataclasses():
+    """Command is a frozen, slotted dataclass built normally: positional and keyword
+    construction agree, and it cannot be changed."""
     import dataclasses
 
     names = [f.name for f in dataclasses.fields(E.Command)]
-    assert [f.name for f in dataclasses.fields(E._CommandFields)] == names
-    assert E._CommandFields.__slots__ == E.Command.__slots__
     values = list(range(len(names)))
-    c = E._make_command(*values)
-    assert type(c) is E.Command and c == E.Command(*values)
+    c = E.Command(*values)
+    assert c == E.Command(**dict(zip(names, values, strict=True)))
+    assert not hasattr(c, "__dict__")
     with pytest.raises(dataclasses.FrozenInstanceError):
         c.t = 1.0
 
@@ -330,17 +328,19 @@ def test_command_fields_have_the_documented_types(polishing):
         assert type(c.events) is tuple and type(c.done) is bool
 
 
-def test_fast_input_samples_are_input_samples():
-    """TraceSource.read builds its samples with core.records.fast_constructor: the same
-    InputSample, all six fields given, still frozen."""
+def test_trace_samples_are_input_samples():
+    """TraceSource.read returns ordinary, frozen InputSamples, all six fields set."""
     import dataclasses
 
     from csa_cli.devices.base import InputSample
-    from csa_cli.devices.trace import _make_sample
+    from csa_cli.devices.trace import Trace, TraceSource
 
-    s = _make_sample(0.5, (0.1, -0.2, 0.3), 2, 7, False, 0.0)
+    t = np.arange(5) * 0.01
+    axes = np.tile([0.1, -0.2, 0.3], (5, 1))
+    trace = Trace(t=t, axes=axes, positions=None, buttons=np.full(5, 2), kind="axes")
+    src = TraceSource(trace)
+    s = src.read(0.025)
     assert type(s) is InputSample
-    assert s == InputSample(t=0.5, axes=(0.1, -0.2, 0.3), buttons=2, seq=7, stale=False)
-    assert len(dataclasses.fields(InputSample)) == 6
+    assert s == InputSample(t=0.02, axes=(0.1, -0.2, 0.3), buttons=2, seq=2, stale=False)
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.t = 1.0

@@ -1,14 +1,22 @@
-"""Compiled twins of :mod:`csa_cli.core`'s per-tick code (numba), tested bit for bit.
+"""The per-tick functions of :mod:`csa_cli.core`, compiled (numba): the very function
+objects, not rewritten.
 
 ``core`` imports nothing but numpy and scipy, so that a real-robot backend or a study
-script can use the method's math anywhere; this package holds what the run loop swaps
-in for speed, each twin the same arithmetic in the same order as the core code it
-stands for, and falling back to that code wherever it does not apply.
+script can use the method's maths anywhere; its per-tick functions are plain Python on
+floats and float64 arrays, written so that numba compiles them as they are. This
+package does that: :func:`compile_reference` compiles a core function, and the core
+helpers it calls are registered with ``register_jitable`` (the function objects
+themselves: called from Python they stay interpreted, called from compiled code they
+are compiled into it). :class:`CompiledExecutor` is the core executor calling its tick
+compiled; the tests compare interpreted and compiled runs of the same code bit for bit.
+
+Without numba (not installed, or ``NUMBA_DISABLE_JIT=1``) the same functions run
+interpreted.
 """
 
 from __future__ import annotations
 
-try:  # numba is a dependency; without it each twin's core code runs instead
+try:  # numba is a dependency; without it the core functions run interpreted
     from numba import njit
     from numba.extending import register_jitable
 except ImportError:  # pragma: no cover - exercised only where numba is missing
@@ -18,17 +26,22 @@ except ImportError:  # pragma: no cover - exercised only where numba is missing
         return fn
 
 
-def entry(fn, args: tuple):
-    """``fn`` (a compiled function) called with ``args`` once, and the compiled
-    function for those arguments' types, called without numba's dispatch.
+def compile_reference(fn):
+    """``fn`` compiled by numba as it is (no ``fastmath``: every operation rounds as
+    CPython's does; cached beside its source), or ``fn`` itself without numba.
 
-    A dispatcher works out the numba type of every argument on every call (~0.7 us of a
-    ~2.5 us call); callers whose arguments keep their types from call to call (float64
-    C arrays, Python floats, bools and ints, tuples of floats: tests check it) look the
-    compiled version up once, with the dispatcher's own typing, and call it. Returns
-    ``(result of the call, the callable)``: ``fn`` itself when it is not compiled (numba
-    missing) or has no version for those types.
+    The helpers ``fn`` calls must be registered with ``register_jitable`` first.
+    Numba's cache is keyed on ``fn``'s own source file: after editing a helper in
+    another file, remove that cache (``__pycache__/*.nbi``, ``*.nbc``) to recompile.
     """
+    if njit is None:
+        return fn
+    return njit(cache=True, nogil=True, error_model="numpy")(fn)
+
+
+def entry(fn, args: tuple):
+    """Deprecated (kept for csa_cli.sim until it stops using it): ``fn`` called once
+    with ``args``, and the compiled version for those argument types."""
     out = fn(*args)
     overloads = getattr(fn, "overloads", None)
     if overloads is None:
@@ -38,4 +51,13 @@ def entry(fn, args: tuple):
     return out, (fn if cres is None else cres.entry_point)
 
 
-__all__ = ["entry", "njit", "register_jitable"]
+from .tick import CompiledExecutor, compiled_executor  # noqa: E402
+
+__all__ = [
+    "CompiledExecutor",
+    "compile_reference",
+    "compiled_executor",
+    "entry",
+    "njit",
+    "register_jitable",
+]

@@ -11,11 +11,12 @@ answers in a microsecond or two); compiled here, a few microseconds.
   index among equally near points), by a uniform grid searched in rings of cells until
   no farther cell can hold a nearer point. Where numba is missing, ``cKDTree`` answers
   (the same point but for exact ties).
-- :class:`SurfaceProbe`: ``surface.closest_point`` from a seed and the frame there: the twins
-  of :mod:`csa_cli.accel.executor` (``_closest_point``, ``_frame_at``), tested there bit
-  for bit against the core's.
+- :class:`SurfaceProbe`: ``surface.closest_point`` from a seed and the frame there:
+  the core's :func:`~csa_cli.core.surface.patch_closest_point` and
+  :func:`~csa_cli.core.surface.patch_frame` compiled.
 - :class:`ClosestPoints`: the scorers' batch of closest points (the run loops' score
-  batches): each point's seed from the surface's KD-tree, then the same scalar twin.
+  batches): each point's seed from the surface's KD-tree, then the same compiled
+  function.
 """
 
 from __future__ import annotations
@@ -24,8 +25,8 @@ import math
 
 import numpy as np
 
-from . import entry, njit, register_jitable
-from .executor import _closest_point, _frame_at
+from ..core.surface import patch_closest_point, patch_frame
+from . import njit, register_jitable
 
 #: grid cells at most (a few per point of a reference path of ~100k samples)
 MAX_CELLS = 1 << 18
@@ -143,7 +144,6 @@ class NearestSample:
             raise ValueError("NearestSample: no points")
         self._pts = pts
         self._tree = None  # built at the first query the grid leaves to it
-        self._query = None
         self._args = _grid(pts) if njit is not None else None
 
     def _tree_query(self, p) -> int:
@@ -158,18 +158,15 @@ class NearestSample:
         if self._args is None:
             return self._tree_query(p)
         x, y, z = float(p[0]), float(p[1]), float(p[2])
-        if self._query is None:
-            i, self._query = entry(_nearest, (*self._args, x, y, z))
-        else:
-            i = self._query(*self._args, x, y, z)
+        i = _nearest(*self._args, x, y, z)
         return int(i) if i >= 0 else self._tree_query((x, y, z))
 
 
-def _probe(bu, bv, cubic, px, py, pz, u, v):
+def _probe(bu, bv, coeffs, px, py, pz, u, v):
     """Closest point from the seed (u, v) and the frame there: (u, v, r, n, signed
     distance of p along n)."""
-    u, v = _closest_point(bu, bv, cubic, px, py, pz, u, v)
-    r, _ru, _rv, n = _frame_at(bu, bv, cubic, u, v)
+    u, v, _ = patch_closest_point(bu, bv, coeffs, px, py, pz, u, v)
+    r, _ru, _rv, n = patch_frame(bu, bv, coeffs, u, v)
     dist = (px - r[0]) * n[0] + (py - r[1]) * n[1] + (pz - r[2]) * n[2]
     return u, v, r, n, dist
 
@@ -179,26 +176,19 @@ if njit is not None:
 
 
 def _patch_net(surface) -> tuple | None:
-    """The compiled surface functions' arguments of ``surface``: its spans in u and v
-    and its bicubic patches, as float64 C arrays; None when it is not a bicubic patch
-    net or numba is missing (as CompiledExecutor decides)."""
-    c = getattr(surface, "_cache", None)
-    if njit is None or c is None or c.get("cubic") is None:
+    """The compiled surface functions' arguments of ``surface``: its patch net
+    (:attr:`~csa_cli.core.surface.Surface.patches`); None when numba is missing."""
+    if njit is None:
         return None
-    f64 = np.ascontiguousarray
-    return (
-        f64(c["span"][0], dtype=np.float64),
-        f64(c["span"][1], dtype=np.float64),
-        f64(c["cubic"], dtype=np.float64),
-    )
+    return surface.patches
 
 
-def _closest_many(bu, bv, cubic, points, seeds):
+def _closest_many(bu, bv, coeffs, points, seeds):
     """(u, v) of the closest surface point of each point (n, 3) from its seed (n, 2)."""
     out = np.empty((points.shape[0], 2))
     for k in range(points.shape[0]):
-        u, v = _closest_point(
-            bu, bv, cubic, points[k, 0], points[k, 1], points[k, 2], seeds[k, 0], seeds[k, 1]
+        u, v, _ = patch_closest_point(
+            bu, bv, coeffs, points[k, 0], points[k, 1], points[k, 2], seeds[k, 0], seeds[k, 1]
         )
         out[k, 0] = u
         out[k, 1] = v
@@ -211,13 +201,13 @@ if njit is not None:
 
 class ClosestPoints:
     """``surface.closest_points(surface, points)[0]`` for a batch of points, compiled:
-    each point's seed from the same KD-tree of surface samples, then the compiled twin
-    of the core's scalar Newton (``closest_point`` from that seed) point by point.
+    each point's seed from the same KD-tree of surface samples, then the core's scalar
+    Newton (``patch_closest_point`` from that seed), compiled, point by point.
 
-    ``ClosestPoints(surface).available`` is False when the surface is not a bicubic
-    patch net or numba is missing (the caller then uses the core's function). The core's
-    batch function takes the same Newton steps on arrays; its (u, v) can differ from the
-    scalar's in the last bits (tests bound it)."""
+    ``ClosestPoints(surface).available`` is False when numba is missing (the caller
+    then uses the core's function). The core's batch function takes the same Newton
+    steps on arrays; its (u, v) can differ from the scalar's in the last bits (tests
+    bound it)."""
 
     def __init__(self, surface):
         self.surface = surface
@@ -238,11 +228,10 @@ class ClosestPoints:
 class SurfaceProbe:
     """``surface.closest_point`` from a seed, and the point and normal there, compiled.
 
-    ``SurfaceProbe(surface).available`` is False when the surface is not a bicubic patch
-    net or numba is missing (the caller then uses the core's functions)."""
+    ``SurfaceProbe(surface).available`` is False when numba is missing (the caller then
+    uses the core's functions)."""
 
     def __init__(self, surface):
-        self._call = None
         self.args = _patch_net(surface)
 
     @property
@@ -250,11 +239,8 @@ class SurfaceProbe:
         return self.args is not None
 
     def __call__(self, px: float, py: float, pz: float, u: float, v: float):
-        args = (*self.args, px, py, pz, u, v)
-        if self._call is None:
-            out, self._call = entry(_probe, args)
-            return out
-        return self._call(*args)
+        """(u, v, r, n, signed distance of p along n) of the closest point from the seed."""
+        return _probe(*self.args, float(px), float(py), float(pz), float(u), float(v))
 
 
 __all__ = ["ClosestPoints", "NearestSample", "SurfaceProbe"]

@@ -35,6 +35,31 @@ from __future__ import annotations
 
 import math
 
+#: Input magnitudes below this count as no input (for the executor's IGNORED flag).
+INPUT_EPS = 1e-9
+
+
+def correction_target(scale: float, c: float):
+    """Target ``s u`` of one variable's correction for the input component ``c``.
+
+    Parameters
+    ----------
+    scale : float
+        The variable's correction at full input (0: not correctable).
+    c : float
+        Input along the variable, clipped to [-1, 1].
+
+    Returns
+    -------
+    target : float
+        ``scale * clip(c)``, or 0 where the variable is not correctable.
+    ignored : bool
+        Input (above ``INPUT_EPS``) on a variable that is not correctable.
+    """
+    if scale > 0.0:
+        return scale * (-1.0 if c < -1.0 else (1.0 if c > 1.0 else c)), False
+    return 0.0, abs(c) > INPUT_EPS
+
 
 def discretise(stiffness: float, dt: float) -> tuple[float, ...]:
     """Exact zero-order-hold discretisation of the critically damped correction system.
@@ -67,16 +92,18 @@ def discretise(stiffness: float, dt: float) -> tuple[float, ...]:
     )
 
 
-def correction_step(coeffs, dy: list, dyd: list, target: list) -> None:
-    """Advance the correction states one tick, in place.
+def correction_step(coeffs, dy, dyd, target) -> None:
+    """Advance the correction states one tick, in place (Eq. 4, discretised).
+
+    Plain Python that numba compiles as it is (the executor's tick calls it).
 
     Parameters
     ----------
-    coeffs : tuple
+    coeffs : sequence of 6 floats
         From :func:`discretise`.
-    dy, dyd : list of float
+    dy, dyd : list or float64 array, shape (m,)
         Correction and its rate per variable (physical units); updated in place.
-    target : list of float
+    target : sequence of m floats
         ``s u`` per variable: the scale times the input (0 where not correctable).
     """
     p00, p01, p10, p11, g0, g1 = coeffs
@@ -93,6 +120,7 @@ def rate_from_correction(direction, f_d, gamma: float) -> float:
     ----------
     direction : sequence of 3 floats or None
         Unit direction of the forward nominal motion (None: not moving, rate 1).
+        Plain Python that numba compiles as it is (the executor's tick calls it).
     f_d : sequence of 3 floats
         Correction direction, norm <= 1.
     gamma : float

@@ -105,20 +105,25 @@ __all__ = [
     "DEFAULT_REG",
     "DMP",
     "DMPState",
+    "STEP",
     "TABLE_NODES_PER_BASIS",
     "advance",
+    "advance_on",
     "backward",
     "basis",
     "forcing",
+    "forcing_table",
     "imitate",
     "imitate_many",
     "imitate_pair",
+    "mirror_of",
     "mirror_phase",
     "phase_of_time",
     "prepare",
     "rollout",
     "start_state",
     "step",
+    "step_coeffs",
     "time_of_phase",
     "velocity",
 ]
@@ -352,11 +357,17 @@ def mirror_phase(dmp: DMP, s):
     float or array, like ``s``, in [s_end, 1].
     """
     s_end = math.exp(-dmp.a_s)
-    if type(s) is float:  # the executor's scalar path: same arithmetic, no numpy
-        out = s_end / (s_end if s < s_end else s)
-        return s_end if out < s_end else (1.0 if out > 1.0 else out)
+    if type(s) is float:
+        return mirror_of(s, s_end)
     out = np.clip(s_end / np.maximum(np.asarray(s, dtype=float), s_end), s_end, 1.0)
     return float(out) if out.ndim == 0 else out
+
+
+def mirror_of(s: float, s_end: float) -> float:
+    """:func:`mirror_phase` of one float phase, given the DMP's ``s_end``: plain Python
+    that numba compiles as it is (the executor's tick calls it)."""
+    out = s_end / (s_end if s < s_end else s)
+    return s_end if out < s_end else (1.0 if out > 1.0 else out)
 
 
 # --- learning -------------------------------------------------------------------------
@@ -908,8 +919,8 @@ def step(dmp: DMP, state: DMPState, dt: float, rate: float = 1.0) -> None:
     state.z[:] = zs
 
 
-def advance(dmp: DMP, s: float, x: list, z: list, h: float) -> float:
-    """:func:`step` on plain Python values: the executor's hot path.
+def advance(dmp: DMP, s: float, x, z, h: float) -> float:
+    """:func:`step` on plain values (:func:`advance_on` with ``dmp``'s table).
 
     The caller guarantees ``h > 0`` (no checks here).
 
@@ -918,7 +929,7 @@ def advance(dmp: DMP, s: float, x: list, z: list, h: float) -> float:
     dmp : DMP
     s : float
         Phase in (0, 1].
-    x, z : list of m floats
+    x, z : list or array of m floats
         State and scaled velocity (see :class:`DMPState`); updated in place.
     h : float
         Virtual time step ``rate * dt``, seconds, > 0.
@@ -931,32 +942,84 @@ def advance(dmp: DMP, s: float, x: list, z: list, h: float) -> float:
     k = dmp._cache.get("kernel") or _kernel(dmp)
     if h != k.h:
         k.set_h(h)
-    m00, m01, m10, m11, n0, n1, eh, ef = k.coeffs
+    return advance_on(s, x, z, k.coeffs, k.goal, k.g0, k.dg, k.s_end, k.pos_scale)
+
+
+def advance_on(s: float, x, z, coeffs, goal, g0, dg, s_end: float, pos_scale: float) -> float:
+    """One step of the phase and the transformation system, in place: the step's
+    arithmetic, on floats and sequences (lists, ``array.array`` or float64 arrays).
+
+    Plain Python that numba compiles as it is (the executor's compiled tick calls it).
+
+    Parameters
+    ----------
+    s : float
+        Phase in (0, 1].
+    x, z : sequences of m floats
+        State and scaled velocity; updated in place.
+    coeffs : tuple of 8 floats
+        :func:`step_coeffs` of the step.
+    goal : sequence of m floats
+    g0, dg : sequences of floats, length (n_nodes + 1) m
+        The forcing table (:func:`forcing_table`): the normalised weight sum at each
+        node and its difference to the next node, node-major.
+    s_end : float
+        exp(-a_s): past it the forcing is off.
+    pos_scale : float
+        Node position per unit of ln(s).
+
+    Returns
+    -------
+    float
+        The new phase.
+    """
+    m00, m01, m10, m11, n0, n1, eh, ef = coeffs
+    m = len(x)
     s_mid = s * eh
-    goal = k.goal
-    if s_mid >= k.s_end:
-        pos = math.log(s_mid) * k.pos_scale
+    forced = s_mid >= s_end
+    i = 0
+    fr = 0.0
+    if forced:
+        pos = math.log(s_mid) * pos_scale
         i = int(pos)
         fr = pos - i
-        i *= k.m
-        g0 = k.g0
-        dg = k.dg
-        for j in range(k.m):
-            gj = goal[j]
-            e = x[j] - gj
-            q = s_mid * (g0[i + j] + fr * dg[i + j])
-            zj = z[j]
-            x[j] = gj + (m00 * e + m01 * zj + n0 * q)
-            z[j] = m10 * e + m11 * zj + n1 * q
-    else:  # past the end of the segment: no forcing
-        q = 0.0
-        for j in range(k.m):
-            gj = goal[j]
-            e = x[j] - gj
-            zj = z[j]
-            x[j] = gj + (m00 * e + m01 * zj + n0 * q)
-            z[j] = m10 * e + m11 * zj + n1 * q
+        i *= m
+    for j in range(m):
+        gj = goal[j]
+        e = x[j] - gj
+        q = s_mid * (g0[i + j] + fr * dg[i + j]) if forced else 0.0
+        zj = z[j]
+        x[j] = gj + (m00 * e + m01 * zj + n0 * q)
+        z[j] = m10 * e + m11 * zj + n1 * q
     return s * ef
+
+
+#: The step constants of a 3-variable DMP as the executor's tick reads them (one
+#: record; :func:`forcing_table` gives the table that goes with it).
+STEP = np.dtype([
+    ("goal", "f8", 3),
+    ("s_end", "f8"),  # exp(-a_s)
+    ("pos_scale", "f8"),  # forcing-table node position per unit of ln(s)
+    ("alpha", "f8"),
+    ("beta", "f8"),
+    ("tau", "f8"),  # the duration, s
+    ("a_s", "f8"),
+])  # fmt: skip
+
+
+def forcing_table(dmp: DMP):
+    """The step forcing table of ``dmp`` and its constants, as float64 arrays.
+
+    Returns
+    -------
+    table : array, shape (2, (n_nodes + 1) m)
+        Rows ``g0`` and ``dg`` of :func:`advance_on`.
+    goal : array, shape (m,)
+    s_end, pos_scale : float
+    """
+    k = _kernel(dmp)
+    table = np.array([np.frombuffer(k.g0, dtype=np.float64), np.frombuffer(k.dg, dtype=np.float64)])
+    return table, np.array(k.goal, dtype=np.float64), k.s_end, k.pos_scale
 
 
 def rollout(dmp: DMP, dt: float, x0=None, goal=None, n_steps: int | None = None, rate=1.0):

@@ -1,19 +1,14 @@
 """One tick of corrective shared autonomy: nominal + correction (METHOD.md Eq. 1).
 
 The :class:`Executor` is pure and deterministic: math on the learned DMPs
-(:mod:`csa_cli.core.dmp`), the surface (:mod:`csa_cli.core.surface`) and the
-correction layer (:mod:`csa_cli.core.correction`). It never knows whether the input
-came from a file or a hand, nor whether its command goes to pybullet or to a robot.
-Each :meth:`Executor.tick` takes the operator input ``u`` in [-1, 1]^3 (device axes)
-and, optionally, the measured normal force, and returns a :class:`Command`.
-
-The tick runs at 1 kHz inside the simulation loop, so it works on Python floats and
-tuples throughout (a numpy call on a 3-vector costs as much as a few dozen float
-operations): the DMP state, the corrections, the surface queries
-(:func:`~csa_cli.core.surface.frame_at`) and the orientation math; numpy arrays are
-made only for the :class:`Command` it returns. Per-segment constants are prepared
-once, when the executor is built. Inputs are trusted to be what the signatures say
-(validated where they enter: model and task files, devices, the run loop).
+(:mod:`csa_cli.core.dmp`), the surface (:mod:`csa_cli.core.surface`), the correction
+layer (:mod:`csa_cli.core.correction`) and the tool's frames
+(:mod:`csa_cli.core.frames`). It never knows whether the input came from a file or a
+hand, nor whether its command goes to pybullet or to a robot. Each
+:meth:`Executor.tick` takes the operator input ``u`` in [-1, 1]^3 (device axes) and,
+optionally, the measured normal force, and returns a :class:`Command`. Inputs are
+trusted to be what the signatures say (validated where they enter: model and task
+files, devices, the run loop).
 
 What a tick does
 ----------------
@@ -21,13 +16,15 @@ What a tick does
    In free space the world components drive ``x, y, z``; on a surface the Eq. 6 frame
    (columns e_u, e_v, n) turns them into ``(u, v, force)``, with pushing *into* the
    surface (along -n) raising the force.
-2. **Corrections** (Eq. 4): per variable, the critically damped system driven by
-   ``scale * input``; a variable the segment does not correct (scale 0 or absent) gets
-   no input, so bumps do nothing there.
-3. **Execution rate** (Eq. 7) from the correction direction against the forward
-   nominal motion; a negative rate runs the segment's backward DMP (switching at the
-   mirrored phase with the same state and reversed velocity), which stops at the
-   segment's start (flag ``REVERSE_LIMIT``): reversal never leaves the segment.
+2. **Corrections** (Eq. 4, :func:`~csa_cli.core.correction.correction_step`): per
+   variable, the critically damped system driven by ``scale * input``; a variable the
+   segment does not correct (scale 0 or absent) gets no input, so bumps do nothing
+   there.
+3. **Execution rate** (Eq. 7, :func:`~csa_cli.core.correction.rate_from_correction`)
+   from the correction direction against the forward nominal motion; a negative rate
+   runs the segment's backward DMP (switching at the mirrored phase with the same state
+   and reversed velocity), which stops at the segment's start (flag ``REVERSE_LIMIT``):
+   reversal never leaves the segment.
 4. **Nominal** state: the DMP advanced by ``|rate| dt``; at the start of a surface
    segment the phase is held until the measured force reaches half the set-point
    (force on-loading, flag ``ONLOADING``) when a force is given.
@@ -56,11 +53,23 @@ At a segment's end, for each variable of the next segment:
 
 The residual of the previous DMP at its end (within the learning tolerance) is also
 moved into the next start, so the nominal is continuous across boundaries.
+
+How it is built
+---------------
+The tick itself is two module functions, :func:`tick` (steps 1-4 and then
+:func:`pose`) and :func:`pose` (step 5 and the command's pose), in plain Python over
+floats and float64 arrays: the mutable state is one record of the :data:`STATE`
+dtype, the per-segment constants records of :data:`SEGMENT` and
+:data:`~csa_cli.core.dmp.STEP` and a few arrays (direction table, orientation
+waypoints, DMP forcing tables, the surface's patch net). Numba compiles these very
+functions (:class:`csa_cli.accel.CompiledExecutor`); interpreted, they are the
+reference, and the two runs agree bit for bit. Segment transitions, events and the
+first (cold) closest-point seed stay in Python in :class:`Executor`, calling the same
+helpers.
 """
 
 from __future__ import annotations
 
-import bisect
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -68,35 +77,52 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import dmp as D
-from .correction import discretise, rate_from_correction
-from .frames import quat_tuple_from_axes
-from .records import fast_constructor
-from .surface import Surface, closest_point, frame_at, point_at, point_frame
+from .correction import INPUT_EPS, discretise
+from .surface import Surface, closest_point, closest_point_seed, point_at, point_frame
+from .tick import (
+    COLLISION,
+    CONFIG,
+    DIRECTION_STEP,
+    EDGE,
+    FLAG_NAMES,
+    FORCE_LIMIT,
+    IGNORED,
+    NEED_SEED,
+    ONLOAD_TIMEOUT,
+    ONLOADING,
+    OUT,
+    REVERSE_LIMIT,
+    SEGMENT,
+    STATE,
+    pose,
+    tick,
+)
 
-# validation flags, one bit each (the logs name them)
-EDGE = 1
-FORCE_LIMIT = 2
-COLLISION = 4
-ONLOADING = 8
-REVERSE_LIMIT = 16
-IGNORED = 32
-ONLOAD_TIMEOUT = 64
-FLAG_NAMES = {
-    EDGE: "edge_clamped",
-    FORCE_LIMIT: "force_limited",
-    COLLISION: "collision_limited",
-    ONLOADING: "onloading",
-    REVERSE_LIMIT: "reverse_limit",
-    IGNORED: "input_ignored",
-    ONLOAD_TIMEOUT: "onload_timeout",
-}
+__all__ = [
+    "COLLISION",
+    "DIRECTION_STEP",
+    "EDGE",
+    "FLAG_NAMES",
+    "FORCE_LIMIT",
+    "IGNORED",
+    "INPUT_EPS",
+    "ONLOAD_TIMEOUT",
+    "ONLOADING",
+    "REVERSE_LIMIT",
+    "SPEED_EPS",
+    "Command",
+    "Executor",
+    "ExecutorConfig",
+    "SegmentPlan",
+    "direction_table",
+    "flag_names",
+    "plans_from_model",
+]
 
 #: Below this nominal speed (m/s; on a surface, of the surface point) the direction of
 #: motion is taken from the last faster tick: at rest, and in the first ticks of a
 #: segment where a learned DMP may creep either way, the direction is not defined.
 SPEED_EPS = 1e-3
-#: Input magnitudes below this count as no input (for the IGNORED flag).
-INPUT_EPS = 1e-9
 
 
 def flag_names(flags: int) -> list[str]:
@@ -245,15 +271,6 @@ class Command:
     done: bool
 
 
-# Command(...) without the frozen dataclass __init__ (fast_constructor); a test pins the
-# twin's fields.
-_CommandFields, _make_command = fast_constructor(Command)
-
-
-#: Path-time step (s) of the nominal direction table.
-DIRECTION_STEP = 0.01
-
-
 def direction_table(plan: SegmentPlan, surface: Surface | None, frame_rows) -> list:
     """Forward direction of the nominal path along the segment, in the correction frame.
 
@@ -326,81 +343,77 @@ def plans_from_model(model) -> list[SegmentPlan]:
     return plans
 
 
-class _Segment:
-    """Per-segment constants of the tick in plain Python values, built once per plan.
+def _record(dtype: np.dtype) -> np.ndarray:
+    """An array of one zeroed record of ``dtype``."""
+    return np.zeros(1, dtype=dtype)
 
-    The tick reads these instead of the plan's arrays: 3-vector and quaternion math on
-    Python floats costs a tenth of the same math on numpy arrays.
-    """
 
-    __slots__ = (
-        "plan",
-        "free",
-        "surface",
-        "near",
-        "motion",
-        "scale",
-        "coeffs",
-        "gamma",
-        "force_cap",
-        "fwd",
-        "bwd",
-        "fwd_duration",
-        "fwd_s_end",
-        "t_fwd",
-        "t_bwd",
-        "bwd_duration",
-        "bwd_a_s",
-        "directions",
-        "headings",
-        "orient_t",
-        "orient_q",
-        "heading",
-        "start_dir",
-    )
+def _frozen(a) -> np.ndarray:
+    """A read-only float64 C array (the tick's constant arrays, one type each)."""
+    out = np.array(a, dtype=np.float64, order="C")
+    out.setflags(write=False)
+    return out
 
-    def __init__(self, plan: SegmentPlan, coeffs: tuple, frame_rows):
-        f, b = plan.forward, plan.backward
-        self.plan = plan
-        self.free = plan.mode == "free"
-        self.surface = plan.mode == "surface"
-        self.near = plan.near_surface
-        self.motion = plan.orientation_mode == "motion"
-        self.scale = tuple(float(c) for c in plan.scale)
-        self.coeffs = coeffs
-        self.gamma = float(plan.gamma)
-        self.force_cap = float(plan.force_cap)
-        self.fwd, self.bwd = f, b
-        self.fwd_duration = f.duration
-        self.fwd_s_end = f.s_end
-        # path time: forward t = t_fwd ln(s); backward t = T + t_bwd ln(s)
-        self.t_fwd = -f.duration / f.a_s
-        self.t_bwd = b.duration / b.a_s
-        self.bwd_duration, self.bwd_a_s = b.duration, b.a_s
-        self.directions = plan.directions
-        # motion-aligned tool on a surface: the heading (world) of each direction row
-        self.headings = None
-        if self.surface and self.motion:
+
+def _dmp_step(dmp: D.DMP):
+    """The step record and forcing table of a (3-variable) DMP."""
+    table, goal, s_end, pos_scale = D.forcing_table(dmp)
+    rec = _record(D.STEP)
+    r = rec[0]
+    r["goal"], r["s_end"], r["pos_scale"] = goal, s_end, pos_scale
+    r["alpha"], r["beta"], r["tau"], r["a_s"] = dmp.alpha, dmp.beta, dmp.duration, dmp.a_s
+    rec.setflags(write=False)
+    return rec, _frozen(table)
+
+
+def _segment_args(plan: SegmentPlan, dt: float, frame_rows) -> tuple:
+    """A segment's constants for :func:`tick`: (seg, fwd, fwd_table, bwd, bwd_table,
+    directions, headings, orient_t, orient_q)."""
+    f, b = plan.forward, plan.backward
+    if f.n_vars != 3 or b.n_vars != 3:
+        raise ValueError(f"segment {plan.name!r}: expected 3 variables, got {f.n_vars}")
+    seg = _record(SEGMENT)
+    r = seg[0]
+    surface = plan.mode == "surface"
+    r["free"] = plan.mode == "free"
+    r["near"] = plan.near_surface
+    r["motion"] = surface and plan.orientation_mode == "motion"
+    rows = plan.directions
+    r["moves"] = rows[0] is not None
+    r["scale"] = [float(c) for c in plan.scale]
+    r["coeffs"] = discretise(plan.stiffness, dt)
+    r["gamma"], r["force_cap"] = float(plan.gamma), float(plan.force_cap)
+    r["t_fwd"] = -f.duration / f.a_s
+    r["t_bwd"] = b.duration / b.a_s
+    if plan.heading_list is not None:
+        r["heading"] = plan.heading_list
+    g = (f.goal - f.x0).tolist()
+    r["start_dir"] = g[:2]
+    directions = np.zeros((len(rows), 3))
+    headings = np.zeros((len(rows), 3))
+    if r["moves"]:
+        directions[:] = rows
+        if r["motion"]:  # the heading (world) of each direction row
             eu, ev, _ = frame_rows
-            self.headings = [
-                None if d is None
-                else (d[0] * eu[0] + d[1] * ev[0], d[0] * eu[1] + d[1] * ev[1],
-                      d[0] * eu[2] + d[1] * ev[2])
-                for d in plan.directions
+            headings[:] = [
+                (d[0] * eu[0] + d[1] * ev[0], d[0] * eu[1] + d[1] * ev[1],
+                 d[0] * eu[2] + d[1] * ev[2])
+                for d in rows
             ]  # fmt: skip
-        self.orient_t = self.orient_q = None
-        if plan.orient_t is not None:
-            self.orient_t = [float(t) for t in plan.orient_t]
-            qs = [tuple(float(c) for c in q) for q in plan.orient_q]
-            pairs = []
-            for q0, q1 in zip(qs[:-1], qs[1:], strict=True):
-                if q0[0] * q1[0] + q0[1] * q1[1] + q0[2] * q1[2] + q0[3] * q1[3] < 0.0:
-                    q1 = (-q1[0], -q1[1], -q1[2], -q1[3])  # the shorter way round
-                pairs.append((q0, q1))
-            self.orient_q = pairs
-        self.heading = None if plan.heading_list is None else tuple(plan.heading_list)
-        g = (f.goal - f.x0).tolist()
-        self.start_dir = (g[0], g[1]) if len(g) >= 2 else None
+    orient_t, orient_q = [0.0, 1.0], [[[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 1.0]]]
+    if plan.orient_t is not None:
+        orient_t = [float(t) for t in plan.orient_t]
+        qs = [[float(c) for c in q] for q in plan.orient_q]
+        orient_q = []
+        for q0, q1 in zip(qs[:-1], qs[1:], strict=True):
+            if q0[0] * q1[0] + q0[1] * q1[1] + q0[2] * q1[2] + q0[3] * q1[3] < 0.0:
+                q1 = [-c for c in q1]  # the shorter way round
+            orient_q.append([q0, q1])
+    seg.setflags(write=False)
+    return (
+        seg, *_dmp_step(f), *_dmp_step(b), _frozen(directions), _frozen(headings),
+        _frozen(orient_t), _frozen(orient_q),
+    )  # fmt: skip
 
 
 class Executor:
@@ -409,113 +422,105 @@ class Executor:
     Parameters
     ----------
     plans : list of SegmentPlan
+        Three variables each (x, y, z in free space; u, v, force on a surface).
     surface : Surface or None
         The work piece's surface in world coordinates (required for surface segments).
     config : ExecutorConfig
 
     Notes
     -----
-    The tick works on Python floats and tuples (the DMP state, the corrections, the
-    previous pose) and builds numpy arrays only for the :class:`Command` it returns;
-    per-segment constants are prepared here, once (:class:`_Segment`).
+    :meth:`tick` calls the module functions :func:`tick` and :func:`pose` on the
+    executor's records; :class:`csa_cli.accel.CompiledExecutor` is this class calling
+    the same functions compiled.
     """
+
+    #: the tick's functions (compiled ones in csa_cli.accel.CompiledExecutor)
+    _tick = staticmethod(tick)
+    _pose = staticmethod(pose)
 
     def __init__(self, plans, surface: Surface | None, config: ExecutorConfig):
         if any(p.mode == "surface" for p in plans) and surface is None:
             raise ValueError("surface segments need a surface")
-        self.plans = list(plans)
         self.surface = surface
         self.config = config
-        self._dt = float(config.dt)
-        self._rin = tuple(tuple(map(float, row)) for row in config.input_rotation)
-        self._frame_t = None
+        self._conf = conf = _record(CONFIG)
+        c = conf[0]
+        c["dt"], c["edge_margin"], c["clearance"] = config.dt, config.edge_margin, config.clearance
+        c["onload_fraction"], c["onload_timeout"] = config.onload_fraction, config.onload_timeout
+        c["input_rotation"] = config.input_rotation
+        frame_rows = None
         if surface is not None:
             f = np.asarray(surface.frame, dtype=float)
-            self._frame_t = [list(map(float, f[:, k])) for k in range(3)]  # rows e_u e_v n
-            # the surface lies inside the convex hull of its control net, so a point
-            # farther than the clearance from the net's bounding box cannot touch it
+            frame_rows = [list(map(float, f[:, k])) for k in range(3)]  # rows e_u e_v n
+            c["frame_rows"] = frame_rows
             pts = surface.control_points.reshape(-1, 3)
-            self._box = (pts.min(axis=0).tolist(), pts.max(axis=0).tolist())
-        frame_rows = self._frame_t
+            c["box_lo"], c["box_hi"] = pts.min(axis=0), pts.max(axis=0)
+            net = surface.patches
+        else:  # (no surface segment reads it)
+            net = (_frozen([0.0, 1.0]), _frozen([0.0, 1.0]), _frozen(np.zeros((1, 1, 3, 1, 1))))
+        conf.setflags(write=False)
         self.plans = [
             p if p.directions is not None
             else dataclasses.replace(p, directions=direction_table(p, surface, frame_rows))
-            for p in self.plans
+            for p in plans
         ]  # fmt: skip
-        self._coeffs = {}
-        self._segs = [_Segment(p, self._coeff(p.stiffness), frame_rows) for p in self.plans]
+        self._state = _record(STATE)
+        self._out = _record(OUT)
+        self._args = [
+            (self._state, conf, *_segment_args(p, float(config.dt), frame_rows), *net, self._out)
+            for p in self.plans
+        ]
         self.reset()
 
     # -- state ---------------------------------------------------------------------
     def reset(self) -> None:
         """Back to the start of the first segment, no correction."""
-        self.t = 0.0
+        self._state[0] = 0
         self.k = 0
         self.done = False
-        self.dy = [0.0, 0.0, 0.0]
-        self.dyd = [0.0, 0.0, 0.0]
-        self._prev_pos = None
-        self._prev_quat = None
         self._prev_mode = None
         self._pending_events: list[str] = []
         self._start_segment(0, None)
 
     @property
-    def state(self) -> D.DMPState:
-        """The nominal DMP's current state (a copy; the tick keeps it as Python floats)."""
-        return D.DMPState(self._s, np.array(self._x), np.array(self._z))
+    def t(self) -> float:
+        """Executor time, s (ticks * dt)."""
+        return float(self._state[0]["t"])
 
-    def _coeff(self, stiffness: float):
-        c = self._coeffs.get(stiffness)
-        if c is None:
-            c = self._coeffs[stiffness] = discretise(stiffness, self.config.dt)
-        return c
+    @property
+    def onload_done(self) -> bool:
+        """The current surface segment's force on-loading is over (always, in free space)."""
+        return bool(self._state[0]["onload_done"])
+
+    @property
+    def backward(self) -> bool:
+        """The segment's backward DMP runs."""
+        return bool(self._state[0]["backward"])
+
+    @property
+    def state(self) -> D.DMPState:
+        """The nominal DMP's current state (a copy)."""
+        st = self._state[0]
+        return D.DMPState(float(st["s"]), st["x"].copy(), st["z"].copy())
 
     def _start_segment(self, k: int, start_x) -> None:
         plan = self.plans[k]
         self.k = k
         self.plan = plan
-        self._seg = self._segs[k]
-        self.backward = False
+        self._seg_args = self._args[k]
         x0 = plan.forward.x0 if start_x is None else np.asarray(start_x, dtype=float)
-        st = D.start_state(plan.forward, x0)  # validates the start
-        self._s, self._x, self._z = float(st.s), st.x.tolist(), st.z.tolist()
-        self.onload_done = plan.mode != "surface"
-        self.onload_t = 0.0
-        self.uv_seed = None
-        self.heading_cache = None
+        start = D.start_state(plan.forward, x0)  # validates the start
+        st = self._state[0]
+        st["s"], st["x"], st["z"] = start.s, start.x, start.z
+        st["backward"] = False
+        st["onload_done"] = plan.mode != "surface"
+        st["onload_t"] = 0.0
+        st["has_seed"] = False
+        st["has_heading"] = False
         self._pending_events.extend(plan.start_events)
         if self._prev_mode is not None and self._prev_mode != plan.mode:
-            self._prev_pos = None  # no velocity feed-forward across a mode change
+            st["has_prev"] = False  # no velocity feed-forward across a mode change
         self._prev_mode = plan.mode
-
-    # -- helpers -------------------------------------------------------------------
-    def _switch(self) -> None:
-        """Swap between the forward and backward DMP at the same point of the path."""
-        seg = self._seg
-        cur = seg.bwd if self.backward else seg.fwd
-        nxt = seg.fwd if self.backward else seg.bwd
-        # D.velocity, D.mirror_phase and D.start_state on floats: the same arithmetic
-        iv = 1.0 / cur.duration
-        tau = nxt.duration
-        self._z = [tau * -(iv * z) for z in self._z]
-        self._s = D.mirror_phase(cur, self._s)
-        self.backward = not self.backward
-
-    def _orientation_free(self, path_time: float) -> tuple:
-        seg = self._seg
-        tw = seg.orient_t
-        j = bisect.bisect_right(tw, path_time) - 1
-        last = len(tw) - 2
-        j = 0 if j < 0 else (last if j > last else j)
-        s = (path_time - tw[j]) / (tw[j + 1] - tw[j])
-        s = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)
-        p = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
-        (a0, a1, a2, a3), (b0, b1, b2, b3) = seg.orient_q[j]
-        r = 1.0 - p
-        q0, q1, q2, q3 = r * a0 + p * b0, r * a1 + p * b1, r * a2 + p * b2, r * a3 + p * b3
-        n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
-        return q0 / n, q1 / n, q2 / n, q3 / n
 
     # -- the tick --------------------------------------------------------------------
     def tick(
@@ -545,137 +550,14 @@ class Executor:
             events = ()
         if self.done:
             return self._hold(events)
-        dt = self._dt
-        seg = self._seg
-        flags = 0
-        # input: clip, device axes -> world -> the segment's correction frame
-        u0, u1, u2 = float(u[0]), float(u[1]), float(u[2])
-        u0 = -1.0 if u0 < -1.0 else (1.0 if u0 > 1.0 else u0)
-        u1 = -1.0 if u1 < -1.0 else (1.0 if u1 > 1.0 else u1)
-        u2 = -1.0 if u2 < -1.0 else (1.0 if u2 > 1.0 else u2)
-        r0, r1, r2 = self._rin
-        w0 = r0[0] * u0 + r0[1] * u1 + r0[2] * u2
-        w1 = r1[0] * u0 + r1[1] * u1 + r1[2] * u2
-        w2 = r2[0] * u0 + r2[1] * u1 + r2[2] * u2
-        if seg.free:
-            c0, c1, c2 = w0, w1, w2
-        else:
-            eu, ev, n = self._frame_t
-            c0 = eu[0] * w0 + eu[1] * w1 + eu[2] * w2
-            c1 = ev[0] * w0 + ev[1] * w1 + ev[2] * w2
-            c2 = -(n[0] * w0 + n[1] * w1 + n[2] * w2)  # into the surface = more force
-
-        # corrections, Eq. 4: target = scale * input where correctable
-        s0, s1, s2 = seg.scale
-        if s0 > 0.0:
-            t0 = s0 * (-1.0 if c0 < -1.0 else (1.0 if c0 > 1.0 else c0))
-        else:
-            t0 = 0.0
-            if abs(c0) > INPUT_EPS:
-                flags |= IGNORED
-        if s1 > 0.0:
-            t1 = s1 * (-1.0 if c1 < -1.0 else (1.0 if c1 > 1.0 else c1))
-        else:
-            t1 = 0.0
-            if abs(c1) > INPUT_EPS:
-                flags |= IGNORED
-        if s2 > 0.0:
-            t2 = s2 * (-1.0 if c2 < -1.0 else (1.0 if c2 > 1.0 else c2))
-        else:
-            t2 = 0.0
-            if abs(c2) > INPUT_EPS:
-                flags |= IGNORED
-        # (correction_step, inlined: this runs every tick)
-        p00, p01, p10, p11, g0, g1 = seg.coeffs
-        dy = self.dy
-        dyd = self.dyd
-        y0, y1, y2 = dy
-        v0, v1, v2 = dyd
-        d0 = p00 * y0 + p01 * v0 + g0 * t0
-        d1 = p00 * y1 + p01 * v1 + g0 * t1
-        d2 = p00 * y2 + p01 * v2 + g0 * t2
-        dyd[0] = p10 * y0 + p11 * v0 + g1 * t0
-        dyd[1] = p10 * y1 + p11 * v1 + g1 * t1
-        dyd[2] = p10 * y2 + p11 * v2 + g1 * t2
-        # rounding guard: |dy| <= the largest scale it was driven by
-        if s0 > 0.0:
-            d0 = s0 if d0 > s0 else (-s0 if d0 < -s0 else d0)
-        if s1 > 0.0:
-            d1 = s1 if d1 > s1 else (-s1 if d1 < -s1 else d1)
-        if s2 > 0.0:
-            d2 = s2 if d2 > s2 else (-s2 if d2 < -s2 else d2)
-        dy[0] = d0
-        dy[1] = d1
-        dy[2] = d2
-
-        # execution rate, Eq. 7, against the forward direction of the nominal path here;
-        # path time: seconds of nominal time from the segment's start (D.time_of_phase)
-        if self.backward:
-            path_time = seg.fwd_duration + seg.t_bwd * math.log(self._s)
-        else:
-            path_time = seg.t_fwd * math.log(self._s)
-        table = seg.directions
-        k = int(path_time / DIRECTION_STEP + 0.5)
-        k = 0 if k < 0 else (len(table) - 1 if k >= len(table) else k)
-        direction = table[k]
-        rate = 1.0
-        if direction is not None:
-            if seg.headings is not None:  # the heading follows the path
-                self.heading_cache = seg.headings[k]
-            gamma = seg.gamma
-            if gamma > 0.0:
-                f0 = d0 / s0 if s0 > 0.0 else 0.0
-                f1 = d1 / s1 if s1 > 0.0 else 0.0
-                f2 = d2 / s2 if s2 > 0.0 else 0.0
-                nrm = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
-                if nrm > 1.0:
-                    f0, f1, f2 = f0 / nrm, f1 / nrm, f2 / nrm
-                rate = rate_from_correction(direction, (f0, f1, f2), gamma)
-
-        # force on-loading: hold the phase until contact force builds
-        if not self.onload_done:
-            f_set = self._x[2] + d2
-            if force_measured is None or force_measured >= self.config.onload_fraction * f_set:
-                self.onload_done = True
-            elif self.onload_t >= self.config.onload_timeout:
-                self.onload_done = True
-                flags |= ONLOAD_TIMEOUT
-            else:
-                self.onload_t += dt
-                flags |= ONLOADING
-                rate = 0.0
-
-        if hold:
-            rate = 0.0
-
-        # advance the nominal
-        finished = False
-        if rate < 0.0:
-            if not self.backward:
-                self._switch()
-        elif rate > 0.0 and self.backward:
-            self._switch()
-        if rate != 0.0:
-            if self.backward:
-                # time to the segment's start (D.time_of_phase, inlined)
-                left = seg.bwd_duration - (-seg.bwd_duration * math.log(self._s)) / seg.bwd_a_s
-                if left <= 0.0:  # back at the segment's start: stop there
-                    flags |= REVERSE_LIMIT
-                    rate = 0.0
-                else:
-                    if -rate * dt > left:  # land exactly on the start
-                        rate = -left / dt
-                        flags |= REVERSE_LIMIT
-                    h = dt * -rate
-                    if h > 0.0:  # (as D.step: a step that underflows to 0 is no step)
-                        self._s = D.advance(seg.bwd, self._s, self._x, self._z, h)
-            else:
-                h = dt * rate
-                if h > 0.0:
-                    self._s = D.advance(seg.fwd, self._s, self._x, self._z, h)
-                finished = self._s <= seg.fwd_s_end
-        self.t += dt
-        cmd = self._command(rate, flags, events)
+        f = 0.0 if force_measured is None else float(force_measured)
+        rate, finished, res = self._tick(
+            *self._seg_args, float(u[0]), float(u[1]), float(u[2]), f,
+            force_measured is not None, bool(hold),
+        )  # fmt: skip
+        if res[0] == NEED_SEED:
+            res = self._seeded_pose(res[1])
+        cmd = self._command(rate, res, events)
         if finished:
             # end events of this segment and start events of the next fire this tick
             self._finish_segment()
@@ -685,143 +567,48 @@ class Executor:
             self._pending_events = []
         return cmd
 
-    def _command(self, rate: float, flags: int, events: tuple) -> Command:
-        seg, cfg = self._seg, self.config
-        x0, x1, x2 = self._x
-        d0, d1, d2 = self.dy
-        nominal = (x0, x1, x2)
-        backward = self.backward
-        if backward:  # path time as in tick; the phase as the forward DMP's
-            path_time = seg.fwd_duration + seg.t_bwd * math.log(self._s)
-            phase = D.mirror_phase(seg.bwd, self._s)
-        else:
-            path_time = seg.t_fwd * math.log(self._s)
-            phase = self._s
-        if seg.free:
-            pos = (x0 + d0, x1 + d1, x2 + d2)
-            if seg.near:
-                pos, hit = self._diminish(nominal, pos)
-                if hit:
-                    flags |= COLLISION
-            commanded = pos
-            quat = self._orientation_free(path_time)
-            force = 0.0
-            pos_n = nominal
-            normal = None
-        else:
-            m = cfg.edge_margin
-            cu = x0 + d0
-            cv = x1 + d1
-            lo_u = m if m < x0 else x0
-            hi_u = 1.0 - m if 1.0 - m > x0 else x0
-            lo_v = m if m < x1 else x1
-            hi_v = 1.0 - m if 1.0 - m > x1 else x1
-            if cu < lo_u or cu > hi_u or cv < lo_v or cv > hi_v:
-                flags |= EDGE
-                cu = lo_u if cu < lo_u else (hi_u if cu > hi_u else cu)
-                cv = lo_v if cv < lo_v else (hi_v if cv > hi_v else cv)
-            force = x2 + d2
-            cap = seg.force_cap
-            if force < 0.0 or force > cap:
-                flags |= FORCE_LIMIT
-                force = 0.0 if force < 0.0 else cap
-            pos, ru, rv, n = frame_at(self.surface, cu, cv)
-            if cu == x0 and cv == x1:
-                pos_n = pos
-            else:
-                pos_n = point_at(self.surface, x0, x1)
-            commanded = (cu, cv, force)
-            quat = self._orientation_surface(n, ru, rv)
-            normal = np.array(n)
-        dt = cfg.dt
-        prev = self._prev_pos
-        if prev is None:
-            vel = np.zeros(6)
-        else:
-            # angular velocity (small angle): q1 * conj(q0) takes q0 to q1, world frame
-            x0, y0, z0, w0 = self._prev_quat
-            x1, y1, z1, w1 = quat
-            if x0 * x1 + y0 * y1 + z0 * z1 + w0 * w1 < 0.0:
-                x1, y1, z1, w1 = -x1, -y1, -z1, -w1
-            vel = np.array((
-                (pos[0] - prev[0]) / dt,
-                (pos[1] - prev[1]) / dt,
-                (pos[2] - prev[2]) / dt,
-                2.0 * (w0 * x1 - x0 * w1 - (y1 * z0 - z1 * y0)) / dt,
-                2.0 * (w0 * y1 - y0 * w1 - (z1 * x0 - x1 * z0)) / dt,
-                2.0 * (w0 * z1 - z0 * w1 - (x1 * y0 - y1 * x0)) / dt,
-            ))  # fmt: skip
-        self._prev_pos = pos
-        self._prev_quat = quat
-        position = np.array(pos)
-        return _make_command(
-            self.t,
+    def _seeded_pose(self, flags: int) -> tuple:
+        """:func:`pose` again, after the first closest-point query of the segment was
+        seeded (:func:`~csa_cli.core.surface.closest_point_seed`)."""
+        st = self._state[0]
+        st["seed"] = closest_point_seed(self.surface, self._out[0]["seed_point"])
+        st["has_seed"] = True
+        return self._pose(*self._seg_args, flags)
+
+    def _hold(self, events) -> Command:
+        """After the last segment: repeat the final command."""
+        res = self._pose(*self._seg_args, 0)
+        if res[0] == NEED_SEED:
+            res = self._seeded_pose(res[1])
+        return self._command(0.0, res, events)
+
+    def _command(self, rate: float, res: tuple, events: tuple) -> Command:
+        _, flags, phase, path_time, nominal, correction, commanded, force, same = res
+        o = self._out[0]
+        position = o["position"].copy()
+        st = self._state[0]
+        surface = self.plan.mode == "surface"
+        return Command(
+            float(st["t"]),
             self.k,
-            seg.plan.mode,
-            phase,
-            path_time,
-            -1 if backward else 1,
-            rate,
-            nominal,
-            (d0, d1, d2),
-            commanded,
+            self.plan.mode,
+            float(phase),
+            float(path_time),
+            -1 if st["backward"] else 1,
+            float(rate),
+            (float(nominal[0]), float(nominal[1]), float(nominal[2])),
+            (float(correction[0]), float(correction[1]), float(correction[2])),
+            (float(commanded[0]), float(commanded[1]), float(commanded[2])),
             position,
-            position if pos_n is pos else np.array(pos_n),
-            np.array(quat),
-            normal,
-            force,
-            vel,
-            flags,
+            position if same else o["nominal_position"].copy(),
+            o["orientation"].copy(),
+            o["normal"].copy() if surface else None,
+            float(force),
+            o["velocity"].copy(),
+            int(flags),
             events,
             self.done,
         )
-
-    def _orientation_surface(self, n, ru, rv) -> tuple:
-        """Tool z into the surface (-n), x along the heading in the tangent plane."""
-        seg = self._seg
-        if seg.motion:
-            h = self.heading_cache  # the last moving direction's (set by the tick)
-            if h is None:  # not moved yet: along the path's start direction
-                g0, g1 = seg.start_dir
-                h = (ru[0] * g0 + rv[0] * g1, ru[1] * g0 + rv[1] * g1, ru[2] * g0 + rv[2] * g1)
-        else:
-            h = seg.heading
-        n0, n1, n2 = n
-        hn = h[0] * n0 + h[1] * n1 + h[2] * n2
-        x0, x1, x2 = h[0] - hn * n0, h[1] - hn * n1, h[2] - hn * n2
-        norm = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
-        if norm < 1e-9:  # heading along the normal: any tangent will do
-            a0, a1, a2 = (0.0, 1.0, 0.0) if abs(n1) < 0.9 else (1.0, 0.0, 0.0)
-            an = a0 * n0 + a1 * n1 + a2 * n2
-            x0, x1, x2 = a0 - an * n0, a1 - an * n1, a2 - an * n2
-            norm = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
-        return quat_tuple_from_axes((x0 / norm, x1 / norm, x2 / norm), (-n0, -n1, -n2))
-
-    def _diminish(self, pos_n: tuple, pos: tuple):
-        """Limit a free-space correction that would bring the tool into the surface."""
-        (lx, ly, lz), (hx, hy, hz) = self._box
-        px, py, pz = pos
-        gx = lx - px if px < lx else (px - hx if px > hx else 0.0)
-        gy = ly - py if py < ly else (py - hy if py > hy else 0.0)
-        gz = lz - pz if pz < lz else (pz - hz if pz > hz else 0.0)
-        if (
-            gx * gx + gy * gy + gz * gz > self.config.clearance**2
-        ):  # out of reach of the surface: nothing to do
-            return pos, False
-        surf = self.surface
-        u, v, _ = closest_point(surf, pos, self.uv_seed)
-        self.uv_seed = (u, v)
-        if not (0.0 < u < 1.0 and 0.0 < v < 1.0):
-            return pos, False
-        r, _, _, n = frame_at(surf, u, v)
-        n0, n1, n2 = n
-        d_c = (pos[0] - r[0]) * n0 + (pos[1] - r[1]) * n1 + (pos[2] - r[2]) * n2
-        d_n = (pos_n[0] - r[0]) * n0 + (pos_n[1] - r[1]) * n1 + (pos_n[2] - r[2]) * n2
-        d_min = min(d_n, self.config.clearance)
-        if d_c >= d_min:
-            return pos, False
-        k = d_min - d_c
-        return (pos[0] + k * n0, pos[1] + k * n1, pos[2] + k * n2), True
 
     # -- transitions -----------------------------------------------------------------
     def _finish_segment(self) -> None:
@@ -831,14 +618,15 @@ class Executor:
             self.done = True
             return
         nxt = self.plans[self.k + 1]
-        x_end = np.array(self._x)
-        dy = list(self.dy)
-        dyd = list(self.dyd)
+        st = self._state[0]
+        x_end = np.array(st["x"])
+        dy = st["dy"].tolist()
+        dyd = st["dyd"].tolist()
         surf = self.surface
+        new_dy, new_dyd = [0.0] * 3, [0.0] * 3
         if plan.mode == nxt.mode:
             # the DMP's residual at its end goes into the next start (nominal continuity)
             start = nxt.forward.x0 + (x_end - plan.forward.goal)
-            new_dy, new_dyd = [0.0] * 3, [0.0] * 3
             for k in range(3):
                 s = nxt.scale[k]
                 if s > 0.0:
@@ -849,25 +637,19 @@ class Executor:
                     start[k] += dy[k]  # calibrated phase: the DMP brings it back
             if nxt.mode == "surface":
                 start[:2] = np.clip(start[:2], 0.0, 1.0)
-            self.dy, self.dyd = new_dy, new_dyd
         elif plan.mode == "free":  # free -> surface
             corrected = x_end + np.array(dy)
             u, v, _ = closest_point(surf, corrected)
             start = nxt.forward.x0.copy()
             start[0], start[1] = u, v
-            self.dy, self.dyd = [0.0] * 3, [0.0] * 3
         else:  # surface -> free
             m = self.config.edge_margin
             cu = min(max(x_end[0] + dy[0], min(m, x_end[0])), max(1.0 - m, x_end[0]))
             cv = min(max(x_end[1] + dy[1], min(m, x_end[1])), max(1.0 - m, x_end[1]))
             moved = np.subtract(point_at(surf, cu, cv), point_at(surf, x_end[0], x_end[1]))
             start = nxt.forward.x0 + moved
-            self.dy, self.dyd = [0.0] * 3, [0.0] * 3
+        st["dy"], st["dyd"] = new_dy, new_dyd
         self._start_segment(self.k + 1, start)
-
-    def _hold(self, events) -> Command:
-        """After the last segment: repeat the final command."""
-        return self._command(0.0, 0, events)
 
     # -- convenience -------------------------------------------------------------------
     def run(self, inputs, forces=None, max_ticks: int | None = None) -> list[Command]:

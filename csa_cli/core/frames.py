@@ -12,6 +12,8 @@ import math
 
 import numpy as np
 
+from .scalar import bisect_right
+
 
 def check_quaternion(q) -> np.ndarray:
     """Return ``q`` as a unit float array, shape (..., 4), scalar-last.
@@ -194,3 +196,85 @@ def quat_tuple_from_axes(x, z) -> tuple[float, float, float, float]:
     if q3 < 0.0:
         n = -n
     return q0 / n, q1 / n, q2 / n, q3 / n
+
+
+# -- the tool's pose along a task, one tick at a time (plain floats; compiled by accel) --
+
+
+def quat_blend(times, pairs, t: float):
+    """Tool orientation at time ``t`` between orientation waypoints: each pair blended
+    by a minimum-jerk (quintic) progress, normalised linear interpolation.
+
+    Parameters
+    ----------
+    times : sequence or array, shape (n,)
+        Waypoint times, s, increasing (n >= 2).
+    pairs : array, shape (n - 1, 2, 4)
+        Per stretch, the start and end quaternions [x, y, z, w] (the end's sign chosen
+        for the shorter way round).
+    t : float
+        s; before the first or after the last waypoint the orientation is held.
+
+    Returns
+    -------
+    tuple of 4 floats
+        Unit quaternion [x, y, z, w].
+    """
+    j = bisect_right(times, t) - 1
+    last = len(times) - 2
+    j = 0 if j < 0 else (last if j > last else j)
+    s = (t - times[j]) / (times[j + 1] - times[j])
+    s = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)
+    p = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+    a = pairs[j][0]
+    b = pairs[j][1]
+    r = 1.0 - p
+    q0 = r * a[0] + p * b[0]
+    q1 = r * a[1] + p * b[1]
+    q2 = r * a[2] + p * b[2]
+    q3 = r * a[3] + p * b[3]
+    n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    return q0 / n, q1 / n, q2 / n, q3 / n
+
+
+def quat_tool_on_surface(h0: float, h1: float, h2: float, n0: float, n1: float, n2: float):
+    """Tool orientation on a surface: z into the surface (-n), x along the heading
+    (h0, h1, h2) projected into the tangent plane (any tangent when the heading is
+    along the unit normal (n0, n1, n2)). Returns [x, y, z, w] (tuple of 4 floats)."""
+    hn = h0 * n0 + h1 * n1 + h2 * n2
+    x0, x1, x2 = h0 - hn * n0, h1 - hn * n1, h2 - hn * n2
+    norm = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    if norm < 1e-9:  # heading along the normal: any tangent will do
+        a0, a1, a2 = (0.0, 1.0, 0.0) if abs(n1) < 0.9 else (1.0, 0.0, 0.0)
+        an = a0 * n0 + a1 * n1 + a2 * n2
+        x0, x1, x2 = a0 - an * n0, a1 - an * n1, a2 - an * n2
+        norm = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    return quat_tuple_from_axes((x0 / norm, x1 / norm, x2 / norm), (-n0, -n1, -n2))
+
+
+def pose_rate(p0, q0, p1, q1, dt: float):
+    """Twist taking pose (p0, q0) to (p1, q1) over ``dt``: [v (m/s); w (rad/s)], world
+    frame, the angular part to first order (small angle: q1 conj(q0), the shorter way).
+
+    Parameters
+    ----------
+    p0, p1 : sequences of 3 floats, metres
+    q0, q1 : sequences of 4 floats, [x, y, z, w]
+    dt : float, s
+
+    Returns
+    -------
+    tuple of 6 floats
+    """
+    x0, y0, z0, w0 = q0[0], q0[1], q0[2], q0[3]
+    x1, y1, z1, w1 = q1[0], q1[1], q1[2], q1[3]
+    if x0 * x1 + y0 * y1 + z0 * z1 + w0 * w1 < 0.0:
+        x1, y1, z1, w1 = -x1, -y1, -z1, -w1
+    return (
+        (p1[0] - p0[0]) / dt,
+        (p1[1] - p0[1]) / dt,
+        (p1[2] - p0[2]) / dt,
+        2.0 * (w0 * x1 - x0 * w1 - (y1 * z0 - z1 * y0)) / dt,
+        2.0 * (w0 * y1 - y0 * w1 - (z1 * x0 - x1 * z0)) / dt,
+        2.0 * (w0 * z1 - z0 * w1 - (x1 * y0 - y1 * x0)) / dt,
+    )

@@ -17,16 +17,15 @@ Conventions
   entries with a + b > 2 are left zero.
 - The unit normal is ``r_u x r_v`` normalised: for the bundled work pieces and for
   fitted meshes, it points to the side the mesh's faces point to (the outside).
-- One-point queries in the control loop (:func:`point_at`, :func:`frame_at`,
-  :func:`derivatives_at`, :func:`closest_point`) work on Python floats and return
-  tuples: on a bicubic patch, Horner's scheme in floats costs a third of the
-  equivalent numpy calls on 3-vectors. :func:`point_frame` is :func:`frame_at` as
-  arrays.
+- One-point queries (:func:`point_at`, :func:`frame_at`, :func:`derivatives_at`,
+  :func:`closest_point`) return tuples of floats. They call the ``patch_*`` functions,
+  which work on the patch net (:attr:`Surface.patches`) in plain Python that numba
+  compiles as it is: the executor's tick runs them compiled (:mod:`csa_cli.accel`).
+  :func:`point_frame` is :func:`frame_at` as arrays.
 """
 
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass, field
 
@@ -40,6 +39,7 @@ from ..constants import (
     CLOSEST_POINT_TOL,
 )
 from ..constants import CLOSEST_POINT_SEED_TABLE as SEED_TABLE
+from .scalar import bisect_right
 
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(8)
 
@@ -82,17 +82,39 @@ class Surface:
             for j, (b, mb) in enumerate(zip(sv, mv, strict=True)):
                 block = p[a : a + ku + 1, b : b + kv + 1]
                 coeffs[i, j] = np.einsum("ia,abk,jb->ijk", ma, block, mb)
+        for arr in (bu, bv, coeffs):
+            arr.setflags(write=False)
+        net = np.ascontiguousarray(coeffs.transpose(0, 1, 4, 2, 3))
+        net.setflags(write=False)
         self._cache.update(
             spline=NdBSpline((self.knots_u, self.knots_v), p, self.degree),
             breaks_u=bu,
             breaks_v=bv,
-            breaks_u_list=bu.tolist(),
-            breaks_v_list=bv.tolist(),
             coeffs=coeffs,
-            coeffs_rows=[[cij.reshape(ku + 1, -1) for cij in ci] for ci in coeffs],
-            span=(bu.tolist(), bv.tolist(), len(bu) - 2, len(bv) - 2),
-            cubic=_cubic_patches(coeffs) if (ku, kv) == (3, 3) else None,
+            patches=(bu, bv, net),
+            # the same values as lists: indexing them is several times faster than
+            # indexing arrays in interpreted Python (the one-point functions below)
+            patch_lists=(bu.tolist(), bv.tolist(), net.tolist()),
         )
+
+    @property
+    def patches(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The surface as a net of power-basis polynomial patches, one per knot span.
+
+        Returns
+        -------
+        breaks_u : array, shape (n_su + 1,)
+            Span boundaries in u (0 ... 1); likewise ``breaks_v``, shape (n_sv + 1,).
+        breaks_v : array, shape (n_sv + 1,)
+        coeffs : array, shape (n_su, n_sv, 3, ku + 1, kv + 1)
+            ``coeffs[i, j, k, a, b]``: the coefficient (metres) of ``s_u^a s_v^b`` in
+            coordinate k of patch (i, j), ``s_u``, ``s_v`` the local parameters in
+            [0, 1] of the span.
+
+        The ``patch_*`` functions of this module take these three arrays (float64,
+        C-contiguous, read-only), or the same values as nested lists.
+        """
+        return self._cache["patches"]
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -285,295 +307,151 @@ def normals(surf: Surface, u, v) -> np.ndarray:
 
 
 def point_frame(surf: Surface, u: float, v: float):
-    """Point, first derivatives and unit normal at one (u, v), fast scalar path.
+    """Point, first derivatives and unit normal at one (u, v), as arrays.
 
     Returns
     -------
     r, r_u, r_v, n : arrays, shape (3,)
-        As :func:`frame_at`, as arrays.
+        As :func:`frame_at`.
     """
     r, ru, rv, n = frame_at(surf, float(u), float(v))
     return np.array(r), np.array(ru), np.array(rv), np.array(n)
 
 
-def _cubic_patches(coeffs: np.ndarray) -> list:
-    """Bicubic power-basis coefficients (n_su, n_sv, 4, 4, 3) as Python floats.
-
-    Per span and coordinate, a tuple of 24: the 16 coefficients c_ab of s_u^a s_v^b
-    (a major), then 3 c_a3 and 2 c_a2 for a = 0..3 (the s_v-derivative's), so that
-    Horner's scheme needs no constant factors on them.
-    """
-    out = []
-    for ci in coeffs:
-        row = []
-        for cij in ci:
-            patch = []
-            for k in range(3):
-                c = cij[:, :, k].tolist()
-                patch.append(
-                    tuple(c[0] + c[1] + c[2] + c[3])
-                    + tuple(3.0 * c[a][3] for a in range(4))
-                    + tuple(2.0 * c[a][2] for a in range(4))
-                )
-            row.append(tuple(patch))
-        out.append(row)
-    return out
+# ------------------------------------------------------------------------------------
+# one point on the patch net: plain Python on floats and float64 arrays
+#
+# These functions take the surface as its patch net, ``(breaks_u, breaks_v, coeffs)``
+# (:attr:`Surface.patches`), and are written so that numba compiles them as they are
+# (:mod:`csa_cli.accel` does, for the executor's tick): loops, float arithmetic and
+# ``math``, tuples of floats out.
 
 
-def _span(surf: Surface, u: float, v: float):
-    """Knot span of one (u, v) (clamped to the domain): (i, j, s_u, s_v, 1/h_u, 1/h_v)."""
-    bu, bv, last_u, last_v = surf._cache["span"]
+def _row(row, sv: float):
+    """One row of a patch coordinate's coefficients (of ``s_v^b``, b = 0..kv) at local
+    s_v, by Horner's scheme: (value, d/ds_v, d^2/ds_v^2)."""
+    kv = len(row) - 1
+    c = row[kv]
+    t = c
+    w = float(kv) * c
+    x = float(kv * (kv - 1)) * c
+    for b in range(kv - 1, -1, -1):
+        c = row[b]
+        t = t * sv + c
+        if b >= 1:
+            w = w * sv + float(b) * c
+        if b >= 2:
+            x = x * sv + float(b * (b - 1)) * c
+    return t, w, x
+
+
+def patch_value(coef, su: float, sv: float) -> float:
+    """One coordinate of a patch at local (s_u, s_v), by Horner's scheme; ``coef``:
+    its coefficients, ``coef[a][b]`` of ``s_u^a s_v^b`` (``coeffs[i][j][k]`` of
+    :attr:`Surface.patches`)."""
+    ku = len(coef) - 1
+    r = 0.0
+    for a in range(ku, -1, -1):
+        t = _row(coef[a], sv)[0]
+        r = t if a == ku else r * su + t
+    return r
+
+
+def patch_derivatives(coef, su: float, sv: float):
+    """One coordinate of a patch (as :func:`patch_value`) and its partial derivatives
+    in the *local* parameters at (s_u, s_v): (r, r_u, r_v, r_uu, r_uv, r_vv), Horner's
+    scheme in s_u over the rows' values and derivatives in s_v."""
+    ku = len(coef) - 1
+    r = ru = rv = ruu = ruv = rvv = 0.0
+    for a in range(ku, -1, -1):
+        t, w, x = _row(coef[a], sv)
+        fa, fa2 = float(a), float(a * (a - 1))
+        if a == ku:
+            r, rv, rvv = t, w, x
+            ru, ruv, ruu = fa * t, fa * w, fa2 * t
+        else:
+            r = r * su + t
+            rv = rv * su + w
+            rvv = rvv * su + x
+            if a >= 1:
+                ru = ru * su + fa * t
+                ruv = ruv * su + fa * w
+            if a >= 2:
+                ruu = ruu * su + fa2 * t
+    return r, ru, rv, ruu, ruv, rvv
+
+
+def patch_span(breaks_u, breaks_v, u: float, v: float):
+    """Patch of one (u, v), clamped to the domain: (i, j, s_u, s_v, 1/h_u, 1/h_v), the
+    local parameters in [0, 1] and the reciprocal span lengths."""
     u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
     v = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
-    i = bisect.bisect_right(bu, u) - 1
+    last_u = len(breaks_u) - 2
+    last_v = len(breaks_v) - 2
+    i = bisect_right(breaks_u, u) - 1
     i = 0 if i < 0 else (last_u if i > last_u else i)
-    j = bisect.bisect_right(bv, v) - 1
+    j = bisect_right(breaks_v, v) - 1
     j = 0 if j < 0 else (last_v if j > last_v else j)
-    lo_u, lo_v = bu[i], bv[j]
-    hu, hv = bu[i + 1] - lo_u, bv[j + 1] - lo_v
+    lo_u, lo_v = breaks_u[i], breaks_v[j]
+    hu, hv = breaks_u[i + 1] - lo_u, breaks_v[j + 1] - lo_v
     return i, j, (u - lo_u) / hu, (v - lo_v) / hv, 1.0 / hu, 1.0 / hv
 
 
-# Horner's scheme on one coordinate of a bicubic patch (see _cubic_patches): the value
-# and derivatives at local (s_u, s_v); iu, iv = 1 / span length (global units)
-
-
-def _cubic_point(coef, su, sv):
-    (c00, c01, c02, c03, c10, c11, c12, c13, c20, c21, c22, c23, c30, c31, c32, c33,
-     _, _, _, _, _, _, _, _) = coef  # fmt: skip
-    t0 = ((c03 * sv + c02) * sv + c01) * sv + c00
-    t1 = ((c13 * sv + c12) * sv + c11) * sv + c10
-    t2 = ((c23 * sv + c22) * sv + c21) * sv + c20
-    t3 = ((c33 * sv + c32) * sv + c31) * sv + c30
-    return ((t3 * su + t2) * su + t1) * su + t0
-
-
-def _cubic_first(coef, su, sv, iu, iv):
-    (c00, c01, c02, c03, c10, c11, c12, c13, c20, c21, c22, c23, c30, c31, c32, c33,
-     e0, e1, e2, e3, f0, f1, f2, f3) = coef  # fmt: skip
-    t0 = ((c03 * sv + c02) * sv + c01) * sv + c00
-    t1 = ((c13 * sv + c12) * sv + c11) * sv + c10
-    t2 = ((c23 * sv + c22) * sv + c21) * sv + c20
-    t3 = ((c33 * sv + c32) * sv + c31) * sv + c30
-    w0 = (e0 * sv + f0) * sv + c01
-    w1 = (e1 * sv + f1) * sv + c11
-    w2 = (e2 * sv + f2) * sv + c21
-    w3 = (e3 * sv + f3) * sv + c31
+def patch_point(breaks_u, breaks_v, coeffs, u: float, v: float):
+    """Surface point r(u, v), (u, v) clamped to [0, 1]: a tuple of 3 floats, metres."""
+    i, j, su, sv, _iu, _iv = patch_span(breaks_u, breaks_v, u, v)
+    p = coeffs[i][j]
     return (
-        ((t3 * su + t2) * su + t1) * su + t0,
-        ((3.0 * t3 * su + 2.0 * t2) * su + t1) * iu,
-        (((w3 * su + w2) * su + w1) * su + w0) * iv,
+        patch_value(p[0], su, sv),
+        patch_value(p[1], su, sv),
+        patch_value(p[2], su, sv),
     )
 
 
-def _cubic_second(coef, su, sv, iu, iv):
-    (c00, c01, c02, c03, c10, c11, c12, c13, c20, c21, c22, c23, c30, c31, c32, c33,
-     e0, e1, e2, e3, f0, f1, f2, f3) = coef  # fmt: skip
-    t0 = ((c03 * sv + c02) * sv + c01) * sv + c00
-    t1 = ((c13 * sv + c12) * sv + c11) * sv + c10
-    t2 = ((c23 * sv + c22) * sv + c21) * sv + c20
-    t3 = ((c33 * sv + c32) * sv + c31) * sv + c30
-    w0 = (e0 * sv + f0) * sv + c01
-    w1 = (e1 * sv + f1) * sv + c11
-    w2 = (e2 * sv + f2) * sv + c21
-    w3 = (e3 * sv + f3) * sv + c31
-    x0 = 2.0 * e0 * sv + f0
-    x1 = 2.0 * e1 * sv + f1
-    x2 = 2.0 * e2 * sv + f2
-    x3 = 2.0 * e3 * sv + f3
+def patch_second(breaks_u, breaks_v, coeffs, u: float, v: float):
+    """(r, r_u, r_v, r_uu, r_uv, r_vv) of the x, y and z coordinates at (u, v): three
+    tuples of 6 floats, metres per parameter unit^(order)."""
+    i, j, su, sv, iu, iv = patch_span(breaks_u, breaks_v, u, v)
+    p = coeffs[i][j]
+    rx, ux, vx, uux, uvx, vvx = patch_derivatives(p[0], su, sv)
+    ry, uy, vy, uuy, uvy, vvy = patch_derivatives(p[1], su, sv)
+    rz, uz, vz, uuz, uvz, vvz = patch_derivatives(p[2], su, sv)
+    iuu, iuv, ivv = iu * iu, iu * iv, iv * iv
     return (
-        ((t3 * su + t2) * su + t1) * su + t0,
-        ((3.0 * t3 * su + 2.0 * t2) * su + t1) * iu,
-        (((w3 * su + w2) * su + w1) * su + w0) * iv,
-        (6.0 * t3 * su + 2.0 * t2) * (iu * iu),
-        ((3.0 * w3 * su + 2.0 * w2) * su + w1) * (iu * iv),
-        (((x3 * su + x2) * su + x1) * su + x0) * (iv * iv),
+        (rx, ux * iu, vx * iv, uux * iuu, uvx * iuv, vvx * ivv),
+        (ry, uy * iu, vy * iv, uuy * iuu, uvy * iuv, vvy * ivv),
+        (rz, uz * iu, vz * iv, uuz * iuu, uvz * iuv, vvz * ivv),
     )
 
 
-def point_at(surf: Surface, u: float, v: float) -> tuple[float, float, float]:
-    """Surface point r(u, v) at one parameter pair, in Python floats.
-
-    The scalar path of the executor, for points only (no derivatives); ``u``, ``v``
-    are clamped to [0, 1].
-
-    Returns
-    -------
-    tuple of 3 floats
-        Metres.
-    """
-    c = surf._cache
-    cubic = c["cubic"]
-    if cubic is None:
-        return tuple(_derivs_one(surf, u, v)[0, 0].tolist())
-    bu, bv, last_u, last_v = c["span"]  # (_span, inlined)
-    u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
-    v = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
-    i = bisect.bisect_right(bu, u) - 1
-    i = 0 if i < 0 else (last_u if i > last_u else i)
-    j = bisect.bisect_right(bv, v) - 1
-    j = 0 if j < 0 else (last_v if j > last_v else j)
-    su, sv = (u - bu[i]) / (bu[i + 1] - bu[i]), (v - bv[j]) / (bv[j + 1] - bv[j])
-    px, py, pz = cubic[i][j]
-    return _cubic_point(px, su, sv), _cubic_point(py, su, sv), _cubic_point(pz, su, sv)
-
-
-def frame_at(surf: Surface, u: float, v: float):
-    """Point, first derivatives and unit normal at one (u, v), in Python floats.
-
-    The scalar path of the executor (:func:`point_frame` returns the same as arrays):
-    Horner's scheme on the span's power-basis patch for bicubic surfaces, the
-    derivative tensor otherwise. ``u``, ``v`` are clamped to [0, 1].
-
-    Returns
-    -------
-    r, r_u, r_v, n : tuples of 3 floats
-        Metres, metres per parameter unit (twice), and the unit normal
-        ``r_u x r_v / |r_u x r_v|``.
-    """
-    c = surf._cache
-    cubic = c["cubic"]
-    if cubic is not None:  # (_span, inlined: this runs every tick)
-        bu, bv, last_u, last_v = c["span"]
-        u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
-        v = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
-        i = bisect.bisect_right(bu, u) - 1
-        i = 0 if i < 0 else (last_u if i > last_u else i)
-        j = bisect.bisect_right(bv, v) - 1
-        j = 0 if j < 0 else (last_v if j > last_v else j)
-        lo_u, lo_v = bu[i], bv[j]
-        hu, hv = bu[i + 1] - lo_u, bv[j + 1] - lo_v
-        su, sv, iu, iv = (u - lo_u) / hu, (v - lo_v) / hv, 1.0 / hu, 1.0 / hv
-        px, py, pz = cubic[i][j]
-        rx, ax, bx = _cubic_first(px, su, sv, iu, iv)
-        ry, ay, by = _cubic_first(py, su, sv, iu, iv)
-        rz, az, bz = _cubic_first(pz, su, sv, iu, iv)
-    else:
-        d = _derivs_one(surf, u, v)
-        (rx, ry, rz), (ax, ay, az), (bx, by, bz) = (
-            d[0, 0].tolist(), d[1, 0].tolist(), d[0, 1].tolist()
-        )  # fmt: skip
+def patch_frame(breaks_u, breaks_v, coeffs, u: float, v: float):
+    """Point, first derivatives and unit normal ``r_u x r_v / |r_u x r_v|`` at (u, v):
+    four tuples of 3 floats."""
+    (rx, ax, bx, _, _, _), (ry, ay, by, _, _, _), (rz, az, bz, _, _, _) = patch_second(
+        breaks_u, breaks_v, coeffs, u, v
+    )
     nx, ny, nz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
     k = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
     return (rx, ry, rz), (ax, ay, az), (bx, by, bz), (nx * k, ny * k, nz * k)
 
 
-def derivatives_at(surf: Surface, u: float, v: float):
-    """Point and partial derivatives up to second order at one (u, v), in Python floats.
+def patch_closest_point(breaks_u, breaks_v, coeffs, px, py, pz, u, v):
+    """Closest surface point to (px, py, pz) from the seed (u, v) (clamped to [0, 1]).
 
-    The scalar path of :func:`closest_point`; ``u``, ``v`` are clamped to [0, 1].
-
-    Returns
-    -------
-    r, r_u, r_v, r_uu, r_uv, r_vv : tuples of 3 floats
-        Metres per parameter unit^(order).
-    """
-    return tuple(zip(*_second_by_coordinate(surf, u, v), strict=True))
-
-
-def _second_by_coordinate(surf: Surface, u: float, v: float):
-    """(r, r_u, r_v, r_uu, r_uv, r_vv) of the x, y and z coordinates: three 6-tuples."""
-    i, j, su, sv, iu, iv = _span(surf, u, v)
-    cubic = surf._cache["cubic"]
-    if cubic is None:
-        d = _derivs_one(surf, u, v).tolist()
-        return tuple(zip(d[0][0], d[1][0], d[0][1], d[2][0], d[1][1], d[0][2], strict=True))
-    px, py, pz = cubic[i][j]
-    return (
-        _cubic_second(px, su, sv, iu, iv),
-        _cubic_second(py, su, sv, iu, iv),
-        _cubic_second(pz, su, sv, iu, iv),
-    )
-
-
-def _derivs_one(surf: Surface, u: float, v: float) -> np.ndarray:
-    """Derivative tensor at one parameter pair, shape (3, 3, 3).
-
-    ``D[a, b]`` = d^(a+b) r / du^a dv^b (a + b > 2 entries are not meaningful): one span
-    look-up, the power-basis rows from Python floats, two small matrix products. The
-    float paths (:func:`point_at`, :func:`frame_at`, :func:`derivatives_at`) use it for
-    surfaces that are not bicubic.
-    """
-    c = surf._cache
-    u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
-    v = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
-    bu, bv = c["breaks_u_list"], c["breaks_v_list"]
-    i = min(max(bisect.bisect_right(bu, u) - 1, 0), len(bu) - 2)
-    j = min(max(bisect.bisect_right(bv, v) - 1, 0), len(bv) - 2)
-    ku, kv = surf.degree
-    hu, hv = bu[i + 1] - bu[i], bv[j + 1] - bv[j]
-    if ku == kv:
-        rows_u, rows_v = np.array(
-            [_rows_one((u - bu[i]) / hu, hu, ku), _rows_one((v - bv[j]) / hv, hv, kv)]
-        )
-    else:
-        rows_u = np.array(_rows_one((u - bu[i]) / hu, hu, ku))
-        rows_v = np.array(_rows_one((v - bv[j]) / hv, hv, kv))
-    t = (rows_u @ c["coeffs_rows"][i][j]).reshape(3, kv + 1, 3)
-    return np.matmul(rows_v, t)
-
-
-def _rows_one(s: float, h: float, k: int) -> list[list[float]]:
-    """Power-basis rows and their first two derivatives (global units) at local s."""
-    ih = 1.0 / h
-    if k == 3:
-        s2 = s * s
-        return [
-            [1.0, s, s2, s2 * s],
-            [0.0, ih, 2.0 * s * ih, 3.0 * s2 * ih],
-            [0.0, 0.0, 2.0 * ih * ih, 6.0 * s * ih * ih],
-        ]
-    p = [1.0]
-    for _ in range(k):
-        p.append(p[-1] * s)
-    d1 = [0.0] + [e * p[e - 1] * ih for e in range(1, k + 1)]
-    d2 = [0.0, 0.0] + [e * (e - 1) * p[e - 2] * ih * ih for e in range(2, k + 1)]
-    return [p, d1, d2[: k + 1]]
-
-
-# ------------------------------------------------------------------------------------
-# closest point
-
-
-def closest_point(surf: Surface, point, uv0=None) -> tuple[float, float, float]:
-    """Closest surface point to one 3-D point.
-
-    Newton's method on the squared distance (falling back to Gauss-Newton where the
-    Hessian is not positive definite), clamped to the domain, from ``uv0`` or, when
-    none is given, from the nearest of a grid of surface samples (KD-tree).
-
-    Parameters
-    ----------
-    point : array_like, shape (3,), metres
-    uv0 : array_like, shape (2,), optional
-        Starting parameters (e.g. the previous tick's answer), clamped to [0, 1].
+    Newton's method on the squared distance (Gauss-Newton where the Hessian is not
+    positive definite), each step clamped to the domain, until a step is shorter than
+    ``CLOSEST_POINT_TOL`` or after ``CLOSEST_POINT_MAX_ITER`` steps.
 
     Returns
     -------
     u, v, distance : float
         distance in metres.
     """
-    px, py, pz = map(float, point)
-    if uv0 is None:
-        lut = surf._plane_seed()
-        if lut is not None:
-            (ox, oy, oz), eu, ev, lo, scale, table = lut
-            qx, qy, qz = px - ox, py - oy, pz - oz
-            i = int(((qx * eu[0] + qy * eu[1] + qz * eu[2]) - lo[0]) * scale[0])
-            j = int(((qx * ev[0] + qy * ev[1] + qz * ev[2]) - lo[1]) * scale[1])
-            last = SEED_TABLE - 1
-            u, v = table[min(max(i, 0), last)][min(max(j, 0), last)]
-        else:
-            tree, tuv = surf._seed_tree()
-            _, k = tree.query([px, py, pz])
-            u, v = float(tuv[k, 0]), float(tuv[k, 1])
-    else:
-        u, v = float(uv0[0]), float(uv0[1])
-        u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
-        v = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
+    u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+    v = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
     for _ in range(CLOSEST_POINT_MAX_ITER):
         (rx, ux, vx, uux, uvx, vvx), (ry, uy, vy, uuy, uvy, vvy), (rz, uz, vz, uuz, uvz, vvz) = (
-            _second_by_coordinate(surf, u, v)
+            patch_second(breaks_u, breaks_v, coeffs, u, v)
         )
         ex, ey, ez = rx - px, ry - py, rz - pz
         g0 = ex * ux + ey * uy + ez * uz
@@ -601,8 +479,88 @@ def closest_point(surf: Surface, point, uv0=None) -> tuple[float, float, float]:
             ey += uy * du + vy * dv
             ez += uz * du + vz * dv
             return u, v, math.sqrt(ex * ex + ey * ey + ez * ez)
-    x, y, z = point_at(surf, u, v)
+    x, y, z = patch_point(breaks_u, breaks_v, coeffs, u, v)
     return u, v, math.sqrt((x - px) ** 2 + (y - py) ** 2 + (z - pz) ** 2)
+
+
+# ------------------------------------------------------------------------------------
+# one point on a Surface
+
+
+def point_at(surf: Surface, u: float, v: float) -> tuple[float, float, float]:
+    """Surface point r(u, v) at one parameter pair (clamped to [0, 1]).
+
+    Returns
+    -------
+    tuple of 3 floats
+        Metres.
+    """
+    return patch_point(*surf._cache["patch_lists"], float(u), float(v))
+
+
+def frame_at(surf: Surface, u: float, v: float):
+    """Point, first derivatives and unit normal at one (u, v) (clamped to [0, 1]).
+
+    Returns
+    -------
+    r, r_u, r_v, n : tuples of 3 floats
+        Metres, metres per parameter unit (twice), and the unit normal
+        ``r_u x r_v / |r_u x r_v|``.
+    """
+    return patch_frame(*surf._cache["patch_lists"], float(u), float(v))
+
+
+def derivatives_at(surf: Surface, u: float, v: float):
+    """Point and partial derivatives up to second order at one (u, v) (clamped).
+
+    Returns
+    -------
+    r, r_u, r_v, r_uu, r_uv, r_vv : tuples of 3 floats
+        Metres per parameter unit^(order).
+    """
+    return tuple(zip(*patch_second(*surf._cache["patch_lists"], float(u), float(v)), strict=True))
+
+
+def closest_point_seed(surf: Surface, point) -> tuple[float, float]:
+    """Starting (u, v) for a cold closest-point query of one 3-D point.
+
+    Where the surface is a height field over its frame's plane, the look-up table of
+    :meth:`Surface._plane_seed`; otherwise the nearest of a grid of surface samples
+    (KD-tree).
+    """
+    px, py, pz = float(point[0]), float(point[1]), float(point[2])
+    lut = surf._plane_seed()
+    if lut is not None:
+        (ox, oy, oz), eu, ev, lo, scale, table = lut
+        qx, qy, qz = px - ox, py - oy, pz - oz
+        i = int(((qx * eu[0] + qy * eu[1] + qz * eu[2]) - lo[0]) * scale[0])
+        j = int(((qx * ev[0] + qy * ev[1] + qz * ev[2]) - lo[1]) * scale[1])
+        last = SEED_TABLE - 1
+        u, v = table[min(max(i, 0), last)][min(max(j, 0), last)]
+        return u, v
+    tree, tuv = surf._seed_tree()
+    _, k = tree.query([px, py, pz])
+    return float(tuv[k, 0]), float(tuv[k, 1])
+
+
+def closest_point(surf: Surface, point, uv0=None) -> tuple[float, float, float]:
+    """Closest surface point to one 3-D point (:func:`patch_closest_point`).
+
+    Parameters
+    ----------
+    point : array_like, shape (3,), metres
+    uv0 : array_like, shape (2,), optional
+        Starting parameters (e.g. the previous tick's answer), clamped to [0, 1];
+        default :func:`closest_point_seed`.
+
+    Returns
+    -------
+    u, v, distance : float
+        distance in metres.
+    """
+    px, py, pz = float(point[0]), float(point[1]), float(point[2])
+    u, v = closest_point_seed(surf, (px, py, pz)) if uv0 is None else uv0
+    return patch_closest_point(*surf._cache["patch_lists"], px, py, pz, float(u), float(v))
 
 
 def closest_points(surf: Surface, points, uv0=None, iterations: int = CLOSEST_POINT_MAX_ITER):

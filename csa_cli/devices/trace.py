@@ -19,13 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from ..core.records import fast_constructor
 from ..errors import CsaError, FormatError
 from ..files.atomic import atomic_path, os_reason
 from ..files.fields import csv_lines, csv_number, csv_whole
 from .base import BUTTONS_MAX, ZERO_AXES, InputSample, InputSource
-
-_, _make_sample = fast_constructor(InputSample)
 
 FORMAT = "csa.trace/1"
 MAGIC_LINE = f"# format: {FORMAT}"
@@ -422,8 +419,7 @@ class TraceSource(InputSource):
         i = hold_index(self._t, t_run)
         if i < 0:
             return InputSample(t=t_run, axes=ZERO_AXES, buttons=0, seq=-1, stale=False)
-        # t, axes, buttons, seq, stale, age: InputSample(...) without its frozen __init__
-        return _make_sample(self._t[i], self._axes[i], self._buttons[i], i, False, 0.0)
+        return InputSample(self._t[i], self._axes[i], self._buttons[i], i, False, 0.0)
 
     def close(self) -> None:
         pass
