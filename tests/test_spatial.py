@@ -173,15 +173,28 @@ def test_closest_points_batch_is_the_cores_newton_from_the_tree_seed(task, tmp_p
     assert summaries[0] != ScoreBatch(empty, surf).summary()  # (the samples count)
 
 
-def test_closest_points_batch_stands_aside_for_a_surface_it_does_not_cover():
-    class NotBicubic:
-        _cache = {"cubic": None}
+@compiled
+def test_surface_probe_covers_every_degree():
+    """The compiled surface functions are the core's generic Horner scheme: on a
+    biquadratic patch net the probe is the core's closest_point and point_frame, bit for
+    bit, and the batch is available."""
+    from csa_cli.core.surface import Surface, clamped_uniform_knots
 
-    assert not SP.ClosestPoints(NotBicubic()).available
-
-
-def test_surface_probe_stands_aside_for_a_surface_it_does_not_cover():
-    class NotBicubic:
-        _cache = {"cubic": None}
-
-    assert SP.SurfaceProbe(NotBicubic()).args is None
+    k = clamped_uniform_knots(5, 2)
+    g = np.linspace(0.0, 0.2, 5)
+    pts = np.zeros((5, 5, 3))
+    pts[..., 0] = g[:, None]
+    pts[..., 1] = g[None, :]
+    pts[..., 2] = 0.01 * np.sin(10 * g[:, None]) * np.cos(7 * g[None, :])
+    surf = Surface((2, 2), k, k, pts)
+    probe = SP.SurfaceProbe(surf)
+    assert probe.available and SP.ClosestPoints(surf).available
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        p = rng.uniform([-0.01, -0.01, -0.02], [0.21, 0.21, 0.02])
+        seed = tuple(rng.uniform(0.0, 1.0, 2).tolist())
+        u, v, r, n, _ = probe(*p.tolist(), *seed)
+        cu, cv, _ = closest_point(surf, p, seed)
+        assert (u, v) == (cu, cv)
+        cr, _, _, cn = point_frame(surf, cu, cv)
+        assert r == tuple(cr.tolist()) and n == tuple(cn.tolist())
