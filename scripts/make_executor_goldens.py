@@ -18,7 +18,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import hashlib
 import json
 import sys
@@ -94,7 +93,7 @@ def digests(commands) -> dict:
     """{"ticks": n, "fields": {name: sha256 hex}} over a sequence of Commands."""
     from csa_cli.core.executor import Command
 
-    names = [f.name for f in dataclasses.fields(Command)]
+    names = Command._fields
     hashes = {name: hashlib.sha256() for name in names}
     n = 0
     for cmd in commands:

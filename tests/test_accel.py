@@ -4,7 +4,6 @@ scripts/make_executor_goldens.py)."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 
@@ -37,17 +36,17 @@ def golden():
 
 def assert_commands_identical(a: E.Command, b: E.Command, where: str) -> None:
     """Every field equal with ``==`` and of the same type (arrays: dtype, shape, bytes)."""
-    for f in dataclasses.fields(E.Command):
-        x, y = getattr(a, f.name), getattr(b, f.name)
-        assert type(x) is type(y), f"{where}: {f.name}: {type(x)} against {type(y)}"
+    for name in E.Command._fields:
+        x, y = getattr(a, name), getattr(b, name)
+        assert type(x) is type(y), f"{where}: {name}: {type(x)} against {type(y)}"
         if isinstance(x, np.ndarray):
-            assert x.dtype == y.dtype and x.shape == y.shape, f"{where}: {f.name}"
-            assert x.tobytes() == y.tobytes(), f"{where}: {f.name}: {x} against {y}"
+            assert x.dtype == y.dtype and x.shape == y.shape, f"{where}: {name}"
+            assert x.tobytes() == y.tobytes(), f"{where}: {name}: {x} against {y}"
         elif isinstance(x, tuple):
-            assert [type(c) for c in x] == [type(c) for c in y], f"{where}: {f.name}"
-            assert x == y, f"{where}: {f.name}: {x} against {y}"
+            assert [type(c) for c in x] == [type(c) for c in y], f"{where}: {name}"
+            assert x == y, f"{where}: {name}: {x} against {y}"
         else:
-            assert x == y, f"{where}: {f.name}: {x!r} against {y!r}"
+            assert x == y, f"{where}: {name}: {x!r} against {y!r}"
 
 
 def lockstep(a, b, seed: int, max_ticks: int = G.MAX_TICKS):

@@ -293,17 +293,15 @@ def test_events_fire_at_segment_boundaries(tmp_path):
     assert fired[-1][1] == ("tool_off",) and cmds[-1].done
 
 
-def test_commands_are_frozen_dataclasses():
-    """Command is a frozen, slotted dataclass built normally: positional and keyword
-    construction agree, and it cannot be changed."""
-    import dataclasses
-
-    names = [f.name for f in dataclasses.fields(E.Command)]
+def test_commands_are_immutable_named_records():
+    """Command is a named tuple built normally: positional and keyword construction
+    agree, fields are read by name, and it cannot be changed."""
+    names = E.Command._fields
     values = list(range(len(names)))
     c = E.Command(*values)
     assert c == E.Command(**dict(zip(names, values, strict=True)))
-    assert not hasattr(c, "__dict__")
-    with pytest.raises(dataclasses.FrozenInstanceError):
+    assert c.flags == names.index("flags") and c._replace(done=True).done is True
+    with pytest.raises(AttributeError):
         c.t = 1.0
 
 

@@ -73,6 +73,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -211,9 +212,8 @@ class SegmentPlan:
             object.__setattr__(self, "heading_list", [float(c) for c in self.heading])
 
 
-@dataclass(frozen=True, slots=True)
-class Command:
-    """The executor's output for one tick.
+class Command(NamedTuple):
+    """The executor's output for one tick (an immutable named tuple).
 
     Attributes
     ----------
@@ -466,6 +466,13 @@ class Executor:
         ]  # fmt: skip
         self._state = _record(STATE)
         self._out = _record(OUT)
+        # views of the fields the command reads (a record's fields are slow to read
+        # one by one from Python)
+        self._state_fields = (self._state["t"], self._state["backward"])
+        self._out_fields = tuple(
+            self._out[name][0]
+            for name in ("position", "nominal_position", "orientation", "normal", "velocity")
+        )
         self._args = [
             (self._state, conf, *_segment_args(p, float(config.dt), frame_rows), *net, self._out)
             for p in self.plans
@@ -561,9 +568,7 @@ class Executor:
         if finished:
             # end events of this segment and start events of the next fire this tick
             self._finish_segment()
-            cmd = dataclasses.replace(
-                cmd, events=cmd.events + tuple(self._pending_events), done=self.done
-            )
+            cmd = cmd._replace(events=cmd.events + tuple(self._pending_events), done=self.done)
             self._pending_events = []
         return cmd
 
@@ -584,28 +589,27 @@ class Executor:
 
     def _command(self, rate: float, res: tuple, events: tuple) -> Command:
         _, flags, phase, path_time, nominal, correction, commanded, force, same = res
-        o = self._out[0]
-        position = o["position"].copy()
-        st = self._state[0]
-        surface = self.plan.mode == "surface"
+        position, nominal_position, orientation, normal, velocity = self._out_fields
+        position = position.copy()
+        t, backward = self._state_fields
         return Command(
-            float(st["t"]),
+            float(t[0]),
             self.k,
             self.plan.mode,
-            float(phase),
-            float(path_time),
-            -1 if st["backward"] else 1,
+            phase,
+            path_time,
+            -1 if backward[0] else 1,
             float(rate),
-            (float(nominal[0]), float(nominal[1]), float(nominal[2])),
-            (float(correction[0]), float(correction[1]), float(correction[2])),
-            (float(commanded[0]), float(commanded[1]), float(commanded[2])),
+            nominal,
+            correction,
+            commanded,
             position,
-            position if same else o["nominal_position"].copy(),
-            o["orientation"].copy(),
-            o["normal"].copy() if surface else None,
-            float(force),
-            o["velocity"].copy(),
-            int(flags),
+            position if same else nominal_position.copy(),
+            orientation.copy(),
+            normal.copy() if self.plan.mode == "surface" else None,
+            force,
+            velocity.copy(),
+            flags,
             events,
             self.done,
         )

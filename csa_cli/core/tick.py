@@ -314,7 +314,7 @@ def _keep_clear(st, cf, breaks_u, breaks_v, coeffs, nominal, pos):
     if d_c >= d_min:
         return OK, pos, False
     k = d_min - d_c
-    return OK, (px + k * n0, py + k * n1, pz + k * n2), True
+    return OK, (float(px + k * n0), float(py + k * n1), float(pz + k * n2)), True
 
 
 def pose(state, conf, seg, fwd, fwd_table, bwd, bwd_table, directions, headings, orient_t,
@@ -340,17 +340,18 @@ def pose(state, conf, seg, fwd, fwd_table, bwd, bwd_table, directions, headings,
     st = state[0]
     cf = conf[0]
     sg = seg[0]
+    # (float(): a no-op compiled; interpreted, Python floats rather than numpy scalars)
     x = st["x"]
     dy = st["dy"]
-    x0, x1, x2 = x[0], x[1], x[2]
-    d0, d1, d2 = dy[0], dy[1], dy[2]
+    x0, x1, x2 = float(x[0]), float(x[1]), float(x[2])
+    d0, d1, d2 = float(dy[0]), float(dy[1]), float(dy[2])
     nominal = (x0, x1, x2)
-    s = st["s"]
+    s = float(st["s"])
     if st["backward"]:  # path time as in tick; the phase as the forward DMP's
-        path_time = fwd[0]["tau"] + sg["t_bwd"] * math.log(s)
-        phase = D.mirror_of(s, bwd[0]["s_end"])
+        path_time = float(fwd[0]["tau"]) + float(sg["t_bwd"]) * math.log(s)
+        phase = D.mirror_of(s, float(bwd[0]["s_end"]))
     else:
-        path_time = sg["t_fwd"] * math.log(s)
+        path_time = float(sg["t_fwd"]) * math.log(s)
         phase = s
     same = False
     normal = (0.0, 0.0, 0.0)
@@ -369,7 +370,7 @@ def pose(state, conf, seg, fwd, fwd_table, bwd, bwd_table, directions, headings,
         force = 0.0
         pos_n = nominal
     else:
-        m = cf["edge_margin"]
+        m = float(cf["edge_margin"])
         cu = x0 + d0
         cv = x1 + d1
         lo_u = m if m < x0 else x0
@@ -381,7 +382,7 @@ def pose(state, conf, seg, fwd, fwd_table, bwd, bwd_table, directions, headings,
             cu = clip(cu, lo_u, hi_u)
             cv = clip(cv, lo_v, hi_v)
         force = x2 + d2
-        cap = sg["force_cap"]
+        cap = float(sg["force_cap"])
         if force < 0.0 or force > cap:
             flags |= FORCE_LIMIT
             force = 0.0 if force < 0.0 else cap
