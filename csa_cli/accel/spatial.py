@@ -3,9 +3,9 @@ set, and the closest surface point from a seed.
 
 The divisible loop (``csa_cli/baselines.py``) asks, every tick, for the nominal
 reference's sample nearest to the tool and to the commanded point, and for the closest
-surface point of each. Through scipy's ``cKDTree.query`` and the core's scalar Newton
-these cost ~50 us a call in a run (the call's own set-up, not the search: the tree
-answers in a microsecond or two); compiled here, a few microseconds.
+surface point of each. Through scipy's ``cKDTree.query`` (whose per-call set-up
+dominates) and the interpreted scalar Newton that is slow for a per-tick query;
+compiled here, it is not.
 
 - :class:`NearestSample`: the exact nearest point of a fixed set (Euclidean, the lowest
   index among equally near points), by a uniform grid searched in rings of cells until
@@ -30,7 +30,7 @@ from . import njit, register_jitable
 
 #: grid cells at most (a few per point of a reference path of ~100k samples)
 MAX_CELLS = 1 << 18
-#: rings of cells searched at most (33^3 cells, ~40 us) before a query is the tree's
+#: rings of cells searched at most (33^3 cells) before a query is the tree's
 MAX_RINGS = 16
 
 

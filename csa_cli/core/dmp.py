@@ -33,36 +33,27 @@ Choices (and why)
   The normalisation is evaluated stably (largest exponent subtracted), so many basis
   functions do not underflow to 0/0 near the end of the phase.
 * **Weights by regularised least squares** on the normalised-basis design matrix (all
-  basis functions jointly; a tiny ridge ``reg`` relative to the mean diagonal). Classic
-  per-basis LWR is 30x less accurate here: on a 10 s, 12-waypoint polishing circle with
-  50 basis functions it reproduced (u, v) to 2e-2 where joint least squares gives 7e-4.
+  basis functions jointly; a tiny ridge ``reg`` relative to the mean diagonal), which
+  reproduces the demonstrations far more closely than classic per-basis LWR.
   Velocities and accelerations come from second-order finite differences, so sensor
-  noise is amplified: white noise of 1e-5 m on 1 kHz demonstrations costs ~3 mm at 100
-  basis functions (1e-6 m: 0.3 mm). Smooth noisy demonstrations before learning.
-* **Default n_basis = 100** (:data:`DEFAULT_N_BASIS`). The tolerances (0.5 mm, 0.1 N,
-  1e-3 in (u, v)) on min-jerk references are met by 50 for free-space moves of 2-4 s and
-  for 10 s roller passes, but not for polishing patterns of 10-14 waypoints in 8-12 s
-  with a force changing at every waypoint (worst case over 16 to 26 such patterns:
-  1.5x the tolerance at 50, 0.9x at 60, 0.5x at 80, 0.3x at 100). Rule of thumb: 7 basis
-  functions per waypoint-to-waypoint stretch. The step cost does not depend on
-  ``n_basis`` (see below); learning a 10 s segment at 100 stays at ~30 ms.
+  noise is amplified: smooth noisy demonstrations before learning.
+* **Default n_basis = 100** (:data:`DEFAULT_N_BASIS`): enough for the learning
+  tolerances (0.5 mm, 0.1 N, 1e-3 in (u, v)) on polishing patterns with a waypoint
+  every second or so and a force changing at each; rule of thumb, 7 basis functions
+  per waypoint-to-waypoint stretch. The step's cost does not depend on ``n_basis``.
 * **Integrator**: the linear spring-damper is discretised exactly (2x2 matrix
-  exponential, closed form) with the forcing term held at its mid-step phase value:
-  second order in the forcing, unconditionally stable, exact when ``f = 0`` (a constant
-  trajectory stays bit-exactly constant) and exactly frozen at rate 0. At 1 kHz a
-  150-basis fit of a 10 s polishing circle rolls out to 1.1e-5 in (u, v) with it, and
-  to 9.6e-5 with semi-implicit Euler.
+  exponential, closed form, :func:`step_coeffs`) with the forcing term held at its
+  mid-step phase value: second order in the forcing, unconditionally stable, exact
+  when ``f = 0`` (a constant trajectory stays bit-exactly constant) and exactly frozen
+  at rate 0.
 * **Forcing lookup in step()**: :func:`step` interpolates the normalised weight sum
-  ``sum psi w / sum psi`` linearly in a table over the time fraction ``-ln(s) / a_s`` in
-  [0, 1] (``TABLE_NODES_PER_BASIS`` = 32 nodes per basis spacing; values and
-  differences as raw doubles, 50 kB per variable at 100 basis functions), built once
-  per DMP object from the exact :func:`forcing` (:func:`prepare`, ~5 ms at 100 basis
-  functions). Measured on a 10 s polishing circle: the table deviates from the exact f
-  by 1e-4 of max |f|, which moves the rollout by 4e-6 in (u, v) and 1e-4 N, under 1/250
-  of the tolerances. A step is then a fixed handful of Python float operations per
-  variable, whatever ``n_basis``: ~2 us for 3 variables; the leanest exact numpy
-  evaluation measured 3.3 us at 50 and 3.5-5.3 us at 100 basis functions.
-  :func:`rollout` is a loop of :func:`step`, so the two agree bit for bit.
+  ``sum psi w / sum psi`` linearly in a table over the time fraction ``-ln(s) / a_s``
+  in [0, 1] (``TABLE_NODES_PER_BASIS`` nodes per basis spacing), built once per DMP
+  object from the exact :func:`forcing` (:func:`prepare`). The table's deviation from
+  the exact f moves a rollout by a small fraction of the learning tolerances (a test
+  bounds it). :func:`rollout` is a loop of :func:`step`, and :func:`step` is
+  :func:`advance_on`, plain Python that numba compiles as it is (the executor's
+  compiled tick runs it).
 
 API, as a split of parameters and functions
 -------------------------------------------
@@ -73,7 +64,9 @@ file); the work is module functions:
 * phase: :func:`phase_of_time`, :func:`time_of_phase`, :func:`mirror_phase`;
 * evaluation: :func:`forcing` (exact f(s));
 * execution: :class:`DMPState`, :func:`start_state`, :func:`step`, :func:`velocity`,
-  :func:`prepare`, and :func:`advance` (step on plain Python floats, for the executor);
+  :func:`prepare`, :func:`advance` (a step on plain values) and the compilable
+  :func:`step_coeffs`, :func:`advance_on`, :func:`mirror_of`, :func:`forcing_table`
+  with the :data:`STEP` record;
 * offline: :func:`rollout`.
 
 Running backward: a spring-damper DMP is not time-reversible, so a segment has a
@@ -833,8 +826,8 @@ def step_coeffs(h: float, tau: float, alpha: float, beta: float, a_s: float) -> 
     discretisation of the transformation system (duration ``tau``, gains ``alpha``,
     ``beta``) and the phase factors of the canonical system (``a_s``).
 
-    Plain floats and ``math`` only: :mod:`csa_cli.accel.executor` compiles this very
-    function, so the compiled executor's steps are these, bit for bit.
+    Plain floats and ``math`` only: :mod:`csa_cli.accel` compiles this very function
+    into the executor's tick.
 
     Returns
     -------
