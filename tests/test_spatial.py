@@ -198,3 +198,23 @@ def test_surface_probe_covers_every_degree():
         assert (u, v) == (cu, cv)
         cr, _, _, cn = point_frame(surf, cu, cv)
         assert r == tuple(cr.tolist()) and n == tuple(cn.tolist())
+
+
+@compiled
+def test_compiled_one_point_functions_are_the_cores(tmp_path):
+    """accel.spatial.closest_point / point_frame: the core's, bit for bit, seeded or cold."""
+    from csa_cli.files.model_file import load_model
+
+    model = tmp_path / "polishing.model"
+    learn_task(ROOT / "tasks" / "polishing.yaml", model)
+    surf = model_surface(load_model(model))
+    rng = np.random.default_rng(8)
+    pts = surf.control_points.reshape(-1, 3)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    for _ in range(200):
+        p = rng.uniform(lo - 0.02, hi + 0.02)
+        seed = None if rng.random() < 0.3 else tuple(rng.uniform(0.0, 1.0, 2).tolist())
+        got = SP.closest_point(surf, p, seed)
+        assert got == closest_point(surf, p, seed)
+        a, b = SP.point_frame(surf, *got[:2]), point_frame(surf, *got[:2])
+        assert all(x.tobytes() == y.tobytes() for x, y in zip(a, b, strict=True))

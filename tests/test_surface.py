@@ -83,8 +83,8 @@ def test_scalar_path_equals_vectorised_path():
 
 @pytest.mark.parametrize("deg", [(3, 3), (2, 4), (1, 1)])
 def test_float_paths_equal_the_derivative_tensor(deg):
-    """point_at / frame_at / derivatives_at (Horner on the bicubic patch, the tensor for
-    other degrees) against the vectorised derivatives, clamping included."""
+    """point_at / frame_at / derivatives_at (the patch_* Horner scheme, for every
+    degree) against the vectorised derivatives, clamping included."""
     surf = random_surface(11, 9, 8, deg)
     rng = np.random.default_rng(12)
     uv = rng.random((300, 2)).tolist() + [[0.0, 0.0], [1.0, 1.0], [-0.2, 0.5], [0.4, 1.3]]

@@ -14,6 +14,8 @@ compiled here, it is not.
 - :class:`SurfaceProbe`: ``surface.closest_point`` from a seed and the frame there:
   the core's :func:`~csa_cli.core.surface.patch_closest_point` and
   :func:`~csa_cli.core.surface.patch_frame` compiled.
+- :func:`closest_point`, :func:`point_frame`: the core's one-point functions of the
+  same names with the same results, their arithmetic compiled (for per-tick callers).
 - :class:`ClosestPoints`: the scorers' batch of closest points (the run loops' score
   batches): each point's seed from the surface's KD-tree, then the same compiled
   function.
@@ -25,8 +27,8 @@ import math
 
 import numpy as np
 
-from ..core.surface import patch_closest_point, patch_frame
-from . import njit, register_jitable
+from ..core.surface import closest_point_seed, patch_closest_point, patch_frame
+from . import compile_reference, njit, register_jitable
 
 #: grid cells at most (a few per point of a reference path of ~100k samples)
 MAX_CELLS = 1 << 18
@@ -243,4 +245,23 @@ class SurfaceProbe:
         return _probe(*self.args, float(px), float(py), float(pz), float(u), float(v))
 
 
-__all__ = ["ClosestPoints", "NearestSample", "SurfaceProbe"]
+_patch_closest_point = compile_reference(patch_closest_point)
+_patch_frame = compile_reference(patch_frame)
+
+
+def closest_point(surface, point, uv0=None) -> tuple[float, float, float]:
+    """:func:`csa_cli.core.surface.closest_point` (the same (u, v, distance), bit for
+    bit) with the Newton iteration compiled."""
+    px, py, pz = float(point[0]), float(point[1]), float(point[2])
+    u, v = closest_point_seed(surface, (px, py, pz)) if uv0 is None else uv0
+    return _patch_closest_point(*surface.patches, px, py, pz, float(u), float(v))
+
+
+def point_frame(surface, u: float, v: float):
+    """:func:`csa_cli.core.surface.point_frame` (the same arrays, bit for bit) with the
+    evaluation compiled: r, r_u, r_v, n, arrays of shape (3,)."""
+    r, ru, rv, n = _patch_frame(*surface.patches, float(u), float(v))
+    return np.array(r), np.array(ru), np.array(rv), np.array(n)
+
+
+__all__ = ["ClosestPoints", "NearestSample", "SurfaceProbe", "closest_point", "point_frame"]

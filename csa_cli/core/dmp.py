@@ -76,6 +76,10 @@ DMP at ``mirror_phase(dmp, s_f)`` with the same ``x`` and velocity ``-velocity``
 ``z`` is minus the forward ``z``): ``start_state(bwd, x, -velocity(fwd, st), s_b)``.
 
 Everything here is deterministic: the same inputs give bit-identical outputs.
+
+This module is longer than most (about 1000 lines): learning (the design matrices and
+fits), phase arithmetic and execution share the :class:`DMP` record and its basis,
+and splitting them would make the learning code import the execution code and back.
 """
 
 from __future__ import annotations

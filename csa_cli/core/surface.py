@@ -22,6 +22,10 @@ Conventions
   which work on the patch net (:attr:`Surface.patches`) in plain Python that numba
   compiles as it is: the executor's tick runs them compiled (:mod:`csa_cli.accel`).
   :func:`point_frame` is :func:`frame_at` as arrays.
+
+The module is about 700 lines: the batch (vectorised) and one-point evaluations and
+projections share the patch-net representation built in :class:`Surface`, and are
+tested against each other.
 """
 
 from __future__ import annotations
