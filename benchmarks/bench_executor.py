@@ -5,7 +5,7 @@ heuristic on, surface evaluation (surface segments) and closest-point projection
 (free segments next to the surface) included: the worst case (a correction on every
 tick).
 
-Measured for the compiled executor ``csa run`` ticks (:class:`csa_cli.accel.
+Measured for the compiled executor ``csa run`` ticks (:class:`csa_cli.accel.tick.
 CompiledExecutor`: the core tick's functions compiled, call and Command included) and
 for the same functions interpreted (:class:`csa_cli.core.executor.Executor`, the
 reference; no target). Each back to back ("warm": code and data stay in the CPU
@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _util import distribution_us, row  # noqa: E402
 
-from csa_cli.accel import CompiledExecutor  # noqa: E402
+from csa_cli.accel.tick import CompiledExecutor  # noqa: E402
 from csa_cli.core import executor as E  # noqa: E402
 from csa_cli.files.model_file import load_model  # noqa: E402
 from csa_cli.learn import learn_task, model_surface  # noqa: E402
@@ -85,7 +85,7 @@ def main() -> dict:
             path = Path(tmp) / f"{name}.model"
             learn_task(ROOT / "tasks" / f"{name}.yaml", path)
             models.append(load_model(path))
-        print("compiled executor (csa_cli.accel.CompiledExecutor, what csa run ticks)")
+        print("compiled executor (csa_cli.accel.tick.CompiledExecutor, what csa run ticks)")
         for cache in ("warm", "cold"):
             print(f"  {cache} caches:")
             for key, vals in _measure(models, CompiledExecutor, cache).items():

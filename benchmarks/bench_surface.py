@@ -76,34 +76,34 @@ def main() -> dict:
     uv = rng.uniform(0.02, 0.98, (m, 2))
     q = S.evaluate(surf, uv[:, 0], uv[:, 1]) + 0.005 * S.normals(surf, uv[:, 0], uv[:, 1])
     S.closest_point(surf, q[0])  # builds the seed tree
-    t0 = time.perf_counter()
-    for p in q:
-        S.closest_point(surf, p)
-    t_cold = (time.perf_counter() - t0) / m
     # warm start as in a 1 kHz control loop: the previous tick's answer, ~0.1 mm away
     prev = uv + rng.normal(0, 3e-4, uv.shape)
-    t0 = time.perf_counter()
-    for p, w in zip(q, prev, strict=True):
-        S.closest_point(surf, p, w)
-    t_warm = (time.perf_counter() - t0) / m
-    out["closest_cold_us"] = t_cold * 1e6
-    out["closest_warm_us"] = t_warm * 1e6
-    print(
-        row(
-            "closest point, single, cold (no seed given)",
-            f"{t_cold * 1e6:.1f} us",
-            "target <= 20 us",
-            t_cold <= 20e-6,
-        )
-    )
-    print(
-        row(
-            "closest point, single, warm start",
-            f"{t_warm * 1e6:.1f} us",
-            "target <= 20 us",
-            t_warm <= 20e-6,
-        )
-    )
+    # the core's function interpreted (the reference), and its arithmetic compiled
+    # (csa_cli.accel.spatial.closest_point, the same results: what per-tick callers use)
+    from csa_cli.accel import spatial as SP
+
+    SP.closest_point(surf, q[0], prev[0])  # (compiles, or loads the cache)
+    for label, fn, target in (("interpreted", S.closest_point, None),
+                              ("compiled", SP.closest_point, 20e-6)):  # fmt: skip
+        t0 = time.perf_counter()
+        for p in q:
+            fn(surf, p)
+        t_cold = (time.perf_counter() - t0) / m
+        t0 = time.perf_counter()
+        for p, w in zip(q, prev, strict=True):
+            fn(surf, p, w)
+        t_warm = (time.perf_counter() - t0) / m
+        out[f"closest_cold_{label}_us"] = t_cold * 1e6
+        out[f"closest_warm_{label}_us"] = t_warm * 1e6
+        for case, t in (("cold (no seed given)", t_cold), ("warm start", t_warm)):
+            print(
+                row(
+                    f"closest point, single, {case}, {label}",
+                    f"{t * 1e6:.1f} us",
+                    "" if target is None else f"target <= {target * 1e6:g} us",
+                    None if target is None else t <= target,
+                )
+            )
     big = np.repeat(q, 40, axis=0)
     t_batch = median_time(lambda: S.closest_points(surf, big), repeat=3)
     out["closest_batched_k_s"] = len(big) / t_batch / 1e3

@@ -388,7 +388,7 @@ class CorrectiveRun:
         cfg = E.ExecutorConfig(
             dt=self.dt, input_rotation=self.task.input_rotation, edge_margin=self.task.edge_margin
         )
-        from .accel import CompiledExecutor
+        from .accel.tick import CompiledExecutor
 
         # the core executor with its steady tick compiled: the same commands, bit for bit
         self.executor = CompiledExecutor(E.plans_from_model(model), self.surface, cfg)

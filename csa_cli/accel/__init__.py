@@ -7,8 +7,10 @@ floats and float64 arrays, written so that numba compiles them as they are. This
 package does that: :func:`compile_reference` compiles a core function, and the core
 helpers it calls are registered with ``register_jitable`` (the function objects
 themselves: called from Python they stay interpreted, called from compiled code they
-are compiled into it). :class:`CompiledExecutor` is the core executor calling its tick
-compiled; the tests compare interpreted and compiled runs of the same code bit for bit.
+are compiled into it). :class:`csa_cli.accel.tick.CompiledExecutor` is the core
+executor calling its tick compiled; :mod:`csa_cli.accel.spatial` holds the compiled
+geometry queries. The tests compare interpreted and compiled runs of the same code bit
+for bit.
 
 Without numba (not installed, or ``NUMBA_DISABLE_JIT=1``) the same functions run
 interpreted.
@@ -51,13 +53,4 @@ def entry(fn, args: tuple):
     return out, (fn if cres is None else cres.entry_point)
 
 
-from .tick import CompiledExecutor, compiled_executor  # noqa: E402
-
-__all__ = [
-    "CompiledExecutor",
-    "compile_reference",
-    "compiled_executor",
-    "entry",
-    "njit",
-    "register_jitable",
-]
+__all__ = ["compile_reference", "entry", "njit", "register_jitable"]

@@ -27,8 +27,25 @@ import math
 
 import numpy as np
 
+from ..core import scalar, surface
 from ..core.surface import closest_point_seed, patch_closest_point, patch_frame
 from . import compile_reference, njit, register_jitable
+
+#: The core's one-point surface functions and the helpers they call, registered for
+#: compiled callers (these queries and the executor's tick, csa_cli.accel.tick).
+SURFACE_HELPERS = (
+    scalar.bisect_right,
+    surface._row,
+    surface.patch_value,
+    surface.patch_derivatives,
+    surface.patch_span,
+    surface.patch_point,
+    surface.patch_second,
+    surface.patch_frame,
+    surface.patch_closest_point,
+)
+for _fn in SURFACE_HELPERS:
+    register_jitable(_fn)
 
 #: grid cells at most (a few per point of a reference path of ~100k samples)
 MAX_CELLS = 1 << 18

@@ -8,15 +8,16 @@ are, with every core helper they call registered for compiled callers; the
 
 from __future__ import annotations
 
-from ..core import correction, dmp, frames, scalar, surface
+from ..core import correction, dmp, frames, scalar
 from ..core import tick as core_tick
 from ..core.executor import Executor
 from . import compile_reference, njit, register_jitable
+from .spatial import SURFACE_HELPERS
 
-#: The core helpers the tick calls (directly or through each other), compiled into it.
+#: The core helpers the tick calls (directly or through each other), compiled into it
+#: (besides the surface's, SURFACE_HELPERS, registered by csa_cli.accel.spatial).
 HELPERS = (
     scalar.clip,
-    scalar.bisect_right,
     correction.correction_target,
     correction.correction_step,
     correction.rate_from_correction,
@@ -27,14 +28,6 @@ HELPERS = (
     frames.quat_blend,
     frames.quat_tool_on_surface,
     frames.pose_rate,
-    surface._row,
-    surface.patch_value,
-    surface.patch_derivatives,
-    surface.patch_span,
-    surface.patch_point,
-    surface.patch_second,
-    surface.patch_frame,
-    surface.patch_closest_point,
     core_tick._switch,
     core_tick._step_dmp,
     core_tick._keep_clear,
@@ -42,6 +35,8 @@ HELPERS = (
 )
 for _fn in HELPERS:
     register_jitable(_fn)
+#: Everything compiled into the tick.
+ALL_HELPERS = (*SURFACE_HELPERS, *HELPERS)
 
 tick = compile_reference(core_tick.tick)
 pose = compile_reference(core_tick.pose)
@@ -57,10 +52,4 @@ class CompiledExecutor(Executor):
     _pose = staticmethod(pose)
 
 
-def compiled_executor(plans, surface_, config) -> Executor:
-    """The run's executor: a :class:`CompiledExecutor` (arguments as
-    :class:`~csa_cli.core.executor.Executor`)."""
-    return CompiledExecutor(plans, surface_, config)
-
-
-__all__ = ["HELPERS", "CompiledExecutor", "compiled_executor", "pose", "tick"]
+__all__ = ["ALL_HELPERS", "HELPERS", "CompiledExecutor", "pose", "tick"]

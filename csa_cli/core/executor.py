@@ -62,7 +62,7 @@ floats and float64 arrays: the mutable state is one record of the :data:`STATE`
 dtype, the per-segment constants records of :data:`SEGMENT` and
 :data:`~csa_cli.core.dmp.STEP` and a few arrays (direction table, orientation
 waypoints, DMP forcing tables, the surface's patch net). Numba compiles these very
-functions (:class:`csa_cli.accel.CompiledExecutor`); interpreted, they are the
+functions (:class:`csa_cli.accel.tick.CompiledExecutor`); interpreted, they are the
 reference, and the two runs agree bit for bit. Segment transitions, events and the
 first (cold) closest-point seed stay in Python in :class:`Executor`, calling the same
 helpers.
@@ -240,11 +240,11 @@ class Executor:
     Notes
     -----
     :meth:`tick` calls the module functions :func:`tick` and :func:`pose` on the
-    executor's records; :class:`csa_cli.accel.CompiledExecutor` is this class calling
+    executor's records; :class:`csa_cli.accel.tick.CompiledExecutor` is this class calling
     the same functions compiled.
     """
 
-    #: the tick's functions (compiled ones in csa_cli.accel.CompiledExecutor)
+    #: the tick's functions (compiled ones in csa_cli.accel.tick.CompiledExecutor)
     _tick = staticmethod(tick)
     _pose = staticmethod(pose)
 

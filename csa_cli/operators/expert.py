@@ -152,7 +152,7 @@ class ExpertOperator(InputSource):
     def _polishing(self, obs: Observation) -> np.ndarray:
         if obs.mode != "surface" or self.surface is None:
             return np.zeros(3)
-        from ..accel.spatial import closest_point, point_frame
+        from ..core.surface import closest_point, point_frame
 
         mark = self.scn["marked_region"]
         u, v, _ = closest_point(self.surface, obs.tool_position, getattr(self, "_uv", None))
