@@ -5,6 +5,8 @@ scripts/make_executor_goldens.py)."""
 from __future__ import annotations
 
 import json
+import os
+import subprocess
 import sys
 
 import numpy as np
@@ -25,8 +27,13 @@ compiled = pytest.mark.skipif(accel.njit is None, reason="numba is not installed
 
 
 @pytest.fixture(scope="module")
-def models(tmp_path_factory):
-    return G.learn_models(tmp_path_factory.mktemp("models"))
+def model_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("models")
+
+
+@pytest.fixture(scope="module")
+def models(model_dir):
+    return G.learn_models(model_dir)
 
 
 @pytest.fixture(scope="module")
@@ -164,3 +171,28 @@ def test_the_compiled_functions_are_the_core_functions():
         assert A.tick.py_func is T.tick and A.pose.py_func is T.pose
     assert A.CompiledExecutor._tick is A.tick
     assert issubclass(A.CompiledExecutor, E.Executor)
+
+
+def test_without_the_jit_the_same_code_runs_interpreted(models, model_dir):
+    """NUMBA_DISABLE_JIT=1: CompiledExecutor runs the core functions interpreted and
+    gives the core executor's commands (``models``: the learned model files)."""
+    code = f"""
+import sys
+sys.path.insert(0, {str(ROOT / "scripts")!r})
+import make_executor_goldens as G
+from csa_cli.accel import tick as A
+from csa_cli.core import tick as T
+from csa_cli.files.model_file import load_model
+assert A.tick is T.tick or A.tick.py_func is T.tick
+m = load_model({str(model_dir / "rivets.model")!r})
+a, b = G.executor_of(m), G.executor_of(m, A.CompiledExecutor)
+n = 0
+for ca, cb in zip(G.drive(a, 5, 1500), G.drive(b, 5, 1500), strict=True):
+    assert G.encode(tuple(ca)) == G.encode(tuple(cb)), n
+    n += 1
+print(n)
+"""
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["1500"]
