@@ -23,7 +23,7 @@ from csa_cli.learn import model_surface
 sys.path.insert(0, str(ROOT / "scripts"))
 import make_executor_goldens as G  # noqa: E402
 
-compiled = pytest.mark.skipif(accel.njit is None, reason="numba is not installed")
+compiled = pytest.mark.skipif(not accel.JIT, reason="numba is not installed or disabled")
 
 
 @pytest.fixture(scope="module")
@@ -165,7 +165,7 @@ def test_a_biquadratic_surface_runs_compiled_as_interpreted(models):
 
 def test_the_compiled_functions_are_the_core_functions():
     """accel compiles the core's function objects, it does not rewrite them."""
-    if accel.njit is None:
+    if not accel.JIT:
         assert A.tick is T.tick and A.pose is T.pose
     else:
         assert A.tick.py_func is T.tick and A.pose.py_func is T.pose
@@ -183,7 +183,7 @@ import make_executor_goldens as G
 from csa_cli.accel import tick as A
 from csa_cli.core import tick as T
 from csa_cli.files.model_file import load_model
-assert A.tick is T.tick or A.tick.py_func is T.tick
+assert A.tick is T.tick and not A.CompiledExecutor.compiled
 m = load_model({str(model_dir / "rivets.model")!r})
 a, b = G.executor_of(m), G.executor_of(m, A.CompiledExecutor)
 n = 0

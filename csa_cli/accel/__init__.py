@@ -19,13 +19,20 @@ interpreted.
 from __future__ import annotations
 
 try:  # numba is a dependency; without it the core functions run interpreted
+    from numba import config as _numba_config
     from numba import njit
     from numba.extending import register_jitable
 except ImportError:  # pragma: no cover - exercised only where numba is missing
     njit = None
+    _numba_config = None
 
     def register_jitable(fn):
         return fn
+
+
+#: Whether compile_reference compiles: numba is there and not disabled
+#: (``NUMBA_DISABLE_JIT=1``).
+JIT = njit is not None and not _numba_config.DISABLE_JIT
 
 
 def compile_reference(fn):
@@ -36,7 +43,7 @@ def compile_reference(fn):
     Numba's cache is keyed on ``fn``'s own source file: after editing a helper in
     another file, remove that cache (``__pycache__/*.nbi``, ``*.nbc``) to recompile.
     """
-    if njit is None:
+    if not JIT:
         return fn
     return njit(cache=True, nogil=True, error_model="numpy")(fn)
 
@@ -53,4 +60,4 @@ def entry(fn, args: tuple):
     return out, (fn if cres is None else cres.entry_point)
 
 
-__all__ = ["compile_reference", "entry", "njit", "register_jitable"]
+__all__ = ["JIT", "compile_reference", "entry", "njit", "register_jitable"]

@@ -11,7 +11,7 @@ from __future__ import annotations
 from ..core import correction, dmp, frames, scalar
 from ..core import tick as core_tick
 from ..core.executor import Executor
-from . import compile_reference, njit, register_jitable
+from . import JIT, compile_reference, register_jitable
 from .spatial import SURFACE_HELPERS
 
 #: The core helpers the tick calls (directly or through each other), compiled into it
@@ -44,10 +44,10 @@ pose = compile_reference(core_tick.pose)
 
 class CompiledExecutor(Executor):
     """:class:`~csa_cli.core.executor.Executor` whose tick runs compiled: the same
-    functions, the same commands bit for bit. ``compiled`` is False without numba
-    (then it is the core executor)."""
+    functions, the same commands bit for bit. ``compiled`` is False without numba or
+    with ``NUMBA_DISABLE_JIT=1`` (then it is the core executor)."""
 
-    compiled = njit is not None
+    compiled = JIT
     _tick = staticmethod(tick)
     _pose = staticmethod(pose)
 
