@@ -95,7 +95,7 @@ def main() -> dict:
         t_warm = (time.perf_counter() - t0) / m
         out[f"closest_cold_{label}_us"] = t_cold * 1e6
         out[f"closest_warm_{label}_us"] = t_warm * 1e6
-        for case, t in (("cold (no seed given)", t_cold), ("warm start", t_warm)):
+        for case, t in (("cold", t_cold), ("warm start", t_warm)):
             print(
                 row(
                     f"closest point, single, {case}, {label}",
