@@ -164,8 +164,7 @@ def dmp_step(dmp: D.DMP):
 
 def segment_records(plan: SegmentPlan, dt: float, frame_rows) -> tuple:
     """A segment's constants for :func:`~csa_cli.core.tick.tick`: (seg, fwd, fwd_table,
-    bwd, bwd_table,
-    directions, headings, orient_t, orient_q)."""
+    bwd, bwd_table, directions, headings, orient_t, orient_q)."""
     f, b = plan.forward, plan.backward
     if f.n_vars != 3 or b.n_vars != 3:
         raise ValueError(f"segment {plan.name!r}: expected 3 variables, got {f.n_vars}")
