@@ -26,7 +26,7 @@ SCORE_EVERY = 4
 
 def make_executor(run):
     """The run's executor, its steady tick compiled (the same commands, bit for bit)."""
-    from ..accel.executor import CompiledExecutor
+    from ..accel.tick import CompiledExecutor
 
     return CompiledExecutor(run.plans, run.surface, run.executor_config())
 

@@ -33,36 +33,27 @@ Choices (and why)
   The normalisation is evaluated stably (largest exponent subtracted), so many basis
   functions do not underflow to 0/0 near the end of the phase.
 * **Weights by regularised least squares** on the normalised-basis design matrix (all
-  basis functions jointly; a tiny ridge ``reg`` relative to the mean diagonal). Classic
-  per-basis LWR is 30x less accurate here: on a 10 s, 12-waypoint polishing circle with
-  50 basis functions it reproduced (u, v) to 2e-2 where joint least squares gives 7e-4.
+  basis functions jointly; a tiny ridge ``reg`` relative to the mean diagonal), which
+  reproduces the demonstrations far more closely than classic per-basis LWR.
   Velocities and accelerations come from second-order finite differences, so sensor
-  noise is amplified: white noise of 1e-5 m on 1 kHz demonstrations costs ~3 mm at 100
-  basis functions (1e-6 m: 0.3 mm). Smooth noisy demonstrations before learning.
-* **Default n_basis = 100** (:data:`DEFAULT_N_BASIS`). The tolerances (0.5 mm, 0.1 N,
-  1e-3 in (u, v)) on min-jerk references are met by 50 for free-space moves of 2-4 s and
-  for 10 s roller passes, but not for polishing patterns of 10-14 waypoints in 8-12 s
-  with a force changing at every waypoint (worst case over 16 to 26 such patterns:
-  1.5x the tolerance at 50, 0.9x at 60, 0.5x at 80, 0.3x at 100). Rule of thumb: 7 basis
-  functions per waypoint-to-waypoint stretch. The step cost does not depend on
-  ``n_basis`` (see below); learning a 10 s segment at 100 stays at ~30 ms.
+  noise is amplified: smooth noisy demonstrations before learning.
+* **Default n_basis = 100** (:data:`DEFAULT_N_BASIS`): enough for the learning
+  tolerances (0.5 mm, 0.1 N, 1e-3 in (u, v)) on polishing patterns with a waypoint
+  every second or so and a force changing at each; rule of thumb, 7 basis functions
+  per waypoint-to-waypoint stretch. The step's cost does not depend on ``n_basis``.
 * **Integrator**: the linear spring-damper is discretised exactly (2x2 matrix
-  exponential, closed form) with the forcing term held at its mid-step phase value:
-  second order in the forcing, unconditionally stable, exact when ``f = 0`` (a constant
-  trajectory stays bit-exactly constant) and exactly frozen at rate 0. At 1 kHz a
-  150-basis fit of a 10 s polishing circle rolls out to 1.1e-5 in (u, v) with it, and
-  to 9.6e-5 with semi-implicit Euler.
+  exponential, closed form, :func:`step_coeffs`) with the forcing term held at its
+  mid-step phase value: second order in the forcing, unconditionally stable, exact
+  when ``f = 0`` (a constant trajectory stays bit-exactly constant) and exactly frozen
+  at rate 0.
 * **Forcing lookup in step()**: :func:`step` interpolates the normalised weight sum
-  ``sum psi w / sum psi`` linearly in a table over the time fraction ``-ln(s) / a_s`` in
-  [0, 1] (``TABLE_NODES_PER_BASIS`` = 32 nodes per basis spacing; values and
-  differences as raw doubles, 50 kB per variable at 100 basis functions), built once
-  per DMP object from the exact :func:`forcing` (:func:`prepare`, ~5 ms at 100 basis
-  functions). Measured on a 10 s polishing circle: the table deviates from the exact f
-  by 1e-4 of max |f|, which moves the rollout by 4e-6 in (u, v) and 1e-4 N, under 1/250
-  of the tolerances. A step is then a fixed handful of Python float operations per
-  variable, whatever ``n_basis``: ~2 us for 3 variables; the leanest exact numpy
-  evaluation measured 3.3 us at 50 and 3.5-5.3 us at 100 basis functions.
-  :func:`rollout` is a loop of :func:`step`, so the two agree bit for bit.
+  ``sum psi w / sum psi`` linearly in a table over the time fraction ``-ln(s) / a_s``
+  in [0, 1] (``TABLE_NODES_PER_BASIS`` nodes per basis spacing), built once per DMP
+  object from the exact :func:`forcing` (:func:`prepare`). The table's deviation from
+  the exact f moves a rollout by a small fraction of the learning tolerances (a test
+  bounds it). :func:`rollout` is a loop of :func:`step`, and :func:`step` is
+  :func:`advance_on`, plain Python that numba compiles as it is (the executor's
+  compiled tick runs it).
 
 API, as a split of parameters and functions
 -------------------------------------------
@@ -73,7 +64,9 @@ file); the work is module functions:
 * phase: :func:`phase_of_time`, :func:`time_of_phase`, :func:`mirror_phase`;
 * evaluation: :func:`forcing` (exact f(s));
 * execution: :class:`DMPState`, :func:`start_state`, :func:`step`, :func:`velocity`,
-  :func:`prepare`, and :func:`advance` (step on plain Python floats, for the executor);
+  :func:`prepare`, :func:`advance` (a step on plain values) and the compilable
+  :func:`step_coeffs`, :func:`advance_on`, :func:`mirror_of`, :func:`forcing_table`
+  with the :data:`STEP` record;
 * offline: :func:`rollout`.
 
 Running backward: a spring-damper DMP is not time-reversible, so a segment has a
@@ -83,6 +76,10 @@ DMP at ``mirror_phase(dmp, s_f)`` with the same ``x`` and velocity ``-velocity``
 ``z`` is minus the forward ``z``): ``start_state(bwd, x, -velocity(fwd, st), s_b)``.
 
 Everything here is deterministic: the same inputs give bit-identical outputs.
+
+This module is longer than most (about 1000 lines): learning (the design matrices and
+fits), phase arithmetic and execution share the :class:`DMP` record and its basis,
+and splitting them would make the learning code import the execution code and back.
 """
 
 from __future__ import annotations
@@ -105,20 +102,25 @@ __all__ = [
     "DEFAULT_REG",
     "DMP",
     "DMPState",
+    "STEP",
     "TABLE_NODES_PER_BASIS",
     "advance",
+    "advance_on",
     "backward",
     "basis",
     "forcing",
+    "forcing_table",
     "imitate",
     "imitate_many",
     "imitate_pair",
+    "mirror_of",
     "mirror_phase",
     "phase_of_time",
     "prepare",
     "rollout",
     "start_state",
     "step",
+    "step_coeffs",
     "time_of_phase",
     "velocity",
 ]
@@ -352,11 +354,17 @@ def mirror_phase(dmp: DMP, s):
     float or array, like ``s``, in [s_end, 1].
     """
     s_end = math.exp(-dmp.a_s)
-    if type(s) is float:  # the executor's scalar path: same arithmetic, no numpy
-        out = s_end / (s_end if s < s_end else s)
-        return s_end if out < s_end else (1.0 if out > 1.0 else out)
+    if type(s) is float:
+        return mirror_of(s, s_end)
     out = np.clip(s_end / np.maximum(np.asarray(s, dtype=float), s_end), s_end, 1.0)
     return float(out) if out.ndim == 0 else out
+
+
+def mirror_of(s: float, s_end: float) -> float:
+    """:func:`mirror_phase` of one float phase, given the DMP's ``s_end``: plain Python
+    that numba compiles as it is (the executor's tick calls it)."""
+    out = s_end / (s_end if s < s_end else s)
+    return s_end if out < s_end else (1.0 if out > 1.0 else out)
 
 
 # --- learning -------------------------------------------------------------------------
@@ -822,8 +830,8 @@ def step_coeffs(h: float, tau: float, alpha: float, beta: float, a_s: float) -> 
     discretisation of the transformation system (duration ``tau``, gains ``alpha``,
     ``beta``) and the phase factors of the canonical system (``a_s``).
 
-    Plain floats and ``math`` only: :mod:`csa_cli.accel.executor` compiles this very
-    function, so the compiled executor's steps are these, bit for bit.
+    Plain floats and ``math`` only: :mod:`csa_cli.accel` compiles this very function
+    into the executor's tick.
 
     Returns
     -------
@@ -908,8 +916,8 @@ def step(dmp: DMP, state: DMPState, dt: float, rate: float = 1.0) -> None:
     state.z[:] = zs
 
 
-def advance(dmp: DMP, s: float, x: list, z: list, h: float) -> float:
-    """:func:`step` on plain Python values: the executor's hot path.
+def advance(dmp: DMP, s: float, x, z, h: float) -> float:
+    """:func:`step` on plain values (:func:`advance_on` with ``dmp``'s table).
 
     The caller guarantees ``h > 0`` (no checks here).
 
@@ -918,7 +926,7 @@ def advance(dmp: DMP, s: float, x: list, z: list, h: float) -> float:
     dmp : DMP
     s : float
         Phase in (0, 1].
-    x, z : list of m floats
+    x, z : list or array of m floats
         State and scaled velocity (see :class:`DMPState`); updated in place.
     h : float
         Virtual time step ``rate * dt``, seconds, > 0.
@@ -931,32 +939,84 @@ def advance(dmp: DMP, s: float, x: list, z: list, h: float) -> float:
     k = dmp._cache.get("kernel") or _kernel(dmp)
     if h != k.h:
         k.set_h(h)
-    m00, m01, m10, m11, n0, n1, eh, ef = k.coeffs
+    return advance_on(s, x, z, k.coeffs, k.goal, k.g0, k.dg, k.s_end, k.pos_scale)
+
+
+def advance_on(s: float, x, z, coeffs, goal, g0, dg, s_end: float, pos_scale: float) -> float:
+    """One step of the phase and the transformation system, in place: the step's
+    arithmetic, on floats and sequences (lists, ``array.array`` or float64 arrays).
+
+    Plain Python that numba compiles as it is (the executor's compiled tick calls it).
+
+    Parameters
+    ----------
+    s : float
+        Phase in (0, 1].
+    x, z : sequences of m floats
+        State and scaled velocity; updated in place.
+    coeffs : tuple of 8 floats
+        :func:`step_coeffs` of the step.
+    goal : sequence of m floats
+    g0, dg : sequences of floats, length (n_nodes + 1) m
+        The forcing table (:func:`forcing_table`): the normalised weight sum at each
+        node and its difference to the next node, node-major.
+    s_end : float
+        exp(-a_s): past it the forcing is off.
+    pos_scale : float
+        Node position per unit of ln(s).
+
+    Returns
+    -------
+    float
+        The new phase.
+    """
+    m00, m01, m10, m11, n0, n1, eh, ef = coeffs
+    m = len(x)
     s_mid = s * eh
-    goal = k.goal
-    if s_mid >= k.s_end:
-        pos = math.log(s_mid) * k.pos_scale
+    forced = s_mid >= s_end
+    i = 0
+    fr = 0.0
+    if forced:
+        pos = math.log(s_mid) * pos_scale
         i = int(pos)
         fr = pos - i
-        i *= k.m
-        g0 = k.g0
-        dg = k.dg
-        for j in range(k.m):
-            gj = goal[j]
-            e = x[j] - gj
-            q = s_mid * (g0[i + j] + fr * dg[i + j])
-            zj = z[j]
-            x[j] = gj + (m00 * e + m01 * zj + n0 * q)
-            z[j] = m10 * e + m11 * zj + n1 * q
-    else:  # past the end of the segment: no forcing
-        q = 0.0
-        for j in range(k.m):
-            gj = goal[j]
-            e = x[j] - gj
-            zj = z[j]
-            x[j] = gj + (m00 * e + m01 * zj + n0 * q)
-            z[j] = m10 * e + m11 * zj + n1 * q
+        i *= m
+    for j in range(m):
+        gj = goal[j]
+        e = x[j] - gj
+        q = s_mid * (g0[i + j] + fr * dg[i + j]) if forced else 0.0
+        zj = z[j]
+        x[j] = gj + (m00 * e + m01 * zj + n0 * q)
+        z[j] = m10 * e + m11 * zj + n1 * q
     return s * ef
+
+
+#: The step constants of a 3-variable DMP as the executor's tick reads them (one
+#: record; :func:`forcing_table` gives the table that goes with it).
+STEP = np.dtype([
+    ("goal", "f8", 3),
+    ("s_end", "f8"),  # exp(-a_s)
+    ("pos_scale", "f8"),  # forcing-table node position per unit of ln(s)
+    ("alpha", "f8"),
+    ("beta", "f8"),
+    ("tau", "f8"),  # the duration, s
+    ("a_s", "f8"),
+])  # fmt: skip
+
+
+def forcing_table(dmp: DMP):
+    """The step forcing table of ``dmp`` and its constants, as float64 arrays.
+
+    Returns
+    -------
+    table : array, shape (2, (n_nodes + 1) m)
+        Rows ``g0`` and ``dg`` of :func:`advance_on`.
+    goal : array, shape (m,)
+    s_end, pos_scale : float
+    """
+    k = _kernel(dmp)
+    table = np.array([np.frombuffer(k.g0, dtype=np.float64), np.frombuffer(k.dg, dtype=np.float64)])
+    return table, np.array(k.goal, dtype=np.float64), k.s_end, k.pos_scale
 
 
 def rollout(dmp: DMP, dt: float, x0=None, goal=None, n_steps: int | None = None, rate=1.0):
