@@ -14,9 +14,50 @@ for bit.
 
 Without numba (not installed, or ``NUMBA_DISABLE_JIT=1``) the same functions run
 interpreted.
+
+The compiled code is cached (numba's ``cache=True``). Numba keys a cached function on
+its own source file only, so a compiled tick would outlive an edit of a helper in
+another file: unless the user set ``NUMBA_CACHE_DIR``, the cache goes to a folder
+named by a hash of every source file that compiled code is built from
+(:data:`COMPILED_SOURCES`), in the user's cache directory
+(``$XDG_CACHE_HOME/csa/numba-HASH``, default ``~/.cache``): any edit, or another
+version of csa, compiles afresh.
 """
 
 from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+_PACKAGE = Path(__file__).resolve().parents[1]
+#: The folders whose sources compiled code is built from (the cache's key).
+COMPILED_SOURCES = ("core", "accel", "sim")
+
+
+def _cache_dir() -> Path:
+    h = hashlib.sha256()
+    for sub in COMPILED_SOURCES:
+        for path in sorted((_PACKAGE / sub).glob("*.py")):
+            h.update(path.name.encode() + b"\0" + path.read_bytes())
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "csa" / f"numba-{h.hexdigest()[:16]}"
+
+
+def _use_keyed_cache() -> None:
+    """Point numba's cache at :func:`_cache_dir` (before numba is imported), unless the
+    user chose one or the folder cannot be made (numba then caches beside the sources)."""
+    if "NUMBA_CACHE_DIR" in os.environ:
+        return
+    try:
+        d = _cache_dir()
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return
+    os.environ["NUMBA_CACHE_DIR"] = str(d)
+
+
+_use_keyed_cache()
 
 try:  # numba is a dependency; without it the core functions run interpreted
     from numba import config as _numba_config
@@ -39,25 +80,12 @@ def compile_reference(fn):
     """``fn`` compiled by numba as it is (no ``fastmath``: every operation rounds as
     CPython's does; cached beside its source), or ``fn`` itself without numba.
 
-    The helpers ``fn`` calls must be registered with ``register_jitable`` first.
-    Numba's cache is keyed on ``fn``'s own source file: after editing a helper in
-    another file, remove that cache (``__pycache__/*.nbi``, ``*.nbc``) to recompile.
+    The helpers ``fn`` calls must be registered with ``register_jitable`` first. The
+    cache is keyed on every compiled source (see the module docstring).
     """
     if not JIT:
         return fn
     return njit(cache=True, nogil=True, error_model="numpy")(fn)
 
 
-def entry(fn, args: tuple):
-    """Deprecated (kept for csa_cli.sim until it stops using it): ``fn`` called once
-    with ``args``, and the compiled version for those argument types."""
-    out = fn(*args)
-    overloads = getattr(fn, "overloads", None)
-    if overloads is None:
-        return out, fn
-    sig = tuple(fn.typeof_pyval(a) for a in args)
-    cres = overloads.get(sig)
-    return out, (fn if cres is None else cres.entry_point)
-
-
-__all__ = ["JIT", "compile_reference", "entry", "njit", "register_jitable"]
+__all__ = ["JIT", "compile_reference", "njit", "register_jitable"]
