@@ -1,25 +1,33 @@
-"""The simulated expert operator: an input source that knows the scenario's errors.
+"""The simulated operator of the corrective condition, for any task.
 
 It watches what a person at the cell can see (the running segment of the plan, where
-the tool is, the measured contact force) and knows the study scenario's injected
-errors (where the holes really are, where the marked region is, which pass is
-misaligned). It never reads the executor's internals. Like a person it reacts late,
-imprecisely and with its own gain; every parameter is in :class:`ExpertConfig`.
+the tool is, the measured contact force) and knows how the real cell differs from the
+model: the task's drawn variability (:class:`csa_cli.core.variability.World`). It never
+reads the executor's internals. From the difference between what the nominal behaviour
+will do and the real world it forms the correction it wants, in the segment's own
+correction variables, and moves the device through the task's input mapping (Eq. 1:
+``input.rotation``, the surface frame of Eq. 6, the segment's scales) to hold it:
 
-Policies (corrective condition, device axes mapped to the world by the task's
-``input.rotation``):
+- **a target off its nominal position** (``target_offset``): in the segments that work
+  at the target, hold the offset as the correction; in the segment before them, from
+  the moment the tool comes within ``notice_radius`` of the true target (a prior
+  correction);
+- **a region that needs another force** (``region``): on a surface, while the tool is
+  within the region (seen ``anticipation`` ahead, plus the tool's ``footprint``), push
+  for the region's force instead of the nominal; where the segment allows reversing
+  (gamma > 1) and the operator saw the region's force missed over part of it (it
+  reacted late), it pushes against the motion to run back over the region and redo it
+  (a posterior correction, Sec. IV-D), then goes on;
+- **a path offset** (``path_offset``): in the offset segments and the one before them,
+  hold the offset ((u, v) on a surface, or metres in free space);
+- **the part's pose off its model** (``part_pose``): on a surface, hold the (u, v)
+  correction that puts the tool on the real part's point of the nominal path; in the
+  free segment before a surface segment, the world displacement of the contact point.
 
-- rivets: from the moment the rivet comes within ``notice_radius`` of its hole during
-  the transfer, hold the device so that the correction equals the hole's registration
-  error; release after the insert.
-- polishing: while the pad is over the marked region (seen ``anticipation`` metres
-  ahead), push into the surface for ``marked_force`` newtons instead of the nominal.
-- layup: on the misaligned pass, hold the correction that moves the roller back onto
-  its line, starting in the approach before it (a prior correction: the landing point
-  moves too), released at the end of the pass.
-
-The output goes through a reaction delay (a delay line), is scaled by ``gain``, gets
-low-pass filtered Gaussian noise from a seeded generator, and is clipped to [-1, 1].
+Several at once add up. Like a person it reacts late, imprecisely and with its own
+gain: the intended input goes through a reaction delay (a delay line), is scaled by
+``gain``, gets low-pass filtered Gaussian noise from a seeded generator, and is clipped
+to [-1, 1]. Every parameter is in :class:`ExpertConfig`.
 """
 
 from __future__ import annotations
@@ -51,11 +59,20 @@ class ExpertConfig:
     seed : int
         Seed of the noise generator (same seed, same trace).
     notice_radius : float
-        m: rivets: the registration error is noticed within this distance of the hole.
+        m: a target's offset is noticed within this distance of the true target.
     anticipation : float
-        m: polishing: the marked region is seen this far before the pad reaches it.
+        m: a region is seen this far before the tool reaches it.
     marked_force : float
-        N: polishing: the force the expert applies over the marked region.
+        N: the force pressed over a region that declares none (csa.task/1 files).
+    footprint : float
+        m: how far around its centre the tool works (a region counts as reached this
+        much earlier).
+    redo_fraction : float
+        Below this fraction of a region's passage at its force (90 % of it), the
+        operator runs back over the region to redo it, where the segment allows
+        reversing (gamma > 1); 0 never redoes.
+    redo_time : float
+        s: the longest it pushes back for one redo.
     """
 
     reaction_delay: float = 0.25
@@ -66,6 +83,9 @@ class ExpertConfig:
     notice_radius: float = 0.06
     anticipation: float = 0.04
     marked_force: float = 18.0
+    footprint: float = 0.015
+    redo_fraction: float = 0.5
+    redo_time: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -80,28 +100,38 @@ class Observation:
 
 
 class ExpertOperator(InputSource):
-    """Expert input for a bundled study task (see the module docstring).
+    """The simulated operator (see the module docstring).
 
     Parameters
     ----------
     task : Task
-        The task (segment names, corrections' scales, input rotation, scenario).
+        The task (segments, their modes and correction scales, the input rotation).
     surface : Surface or None
-        The work piece's surface in the world.
+        The work piece's (model) surface in the world.
     config : ExpertConfig
     dt : float
         Control tick, s.
+    world : World, optional
+        How the real cell differs from the model; default: the task's variability drawn
+        for trial 1 with seed 0.
     """
 
-    def __init__(self, task, surface, config: ExpertConfig, dt: float = 1e-3):
+    observes = True
+
+    def __init__(self, task, surface, config: ExpertConfig, dt: float = 1e-3, world=None):
+        if world is None:
+            from ..core.variability import world_of
+
+            world = world_of(task.variability)
         self.task = task
         self.surface = surface
+        self.world = world
         self.config = config
         self.dt = dt
-        self.scn = task.scenario
         self.rin = np.asarray(task.input_rotation, dtype=float)
+        self.names = [s.name for s in task.segments]
+        self.segments = {s.name: s for s in task.segments}
         self.scales = {s.name: s.corrections.scale for s in task.segments}
-        self.modes = {s.name: s.mode for s in task.segments}
         self.rng = np.random.default_rng(config.seed)
         n_delay = max(0, int(round(config.reaction_delay / dt)))
         self.delay = collections.deque([np.zeros(3)] * n_delay)
@@ -112,85 +142,166 @@ class ExpertOperator(InputSource):
         self.obs: Observation | None = None
         self.intent = np.zeros(3)
         self.samples = 0
-        self._rivet_k = None
+        self._uv = None  # the last closest point on the surface (a seed)
+        self._real = None  # (R, t): a point x of the model part is at R x + t really
+        if world.part_pose is not None and surface is not None:
+            self._real = world.part_pose.transform(task.workpiece_position)
+        self._regions = {name: _RegionWatch() for name in world.regions}
+        self._last_pos = None
+        self._heading = None  # the tool's last direction of motion (world, unit)
 
     # -- the policy ------------------------------------------------------------------
-    observes = True
-
     def observe(self, obs: Observation) -> None:
         """Look at the cell (once per tick, before :meth:`read`)."""
         self.obs = obs
-        name = self.task.name
-        if name == "rivets":
-            self.intent = self._rivets(obs)
-        elif name == "polishing":
-            self.intent = self._polishing(obs)
-        elif name == "layup":
-            self.intent = self._layup(obs)
-        else:
-            self.intent = np.zeros(3)
+        self._track_motion(obs)
+        frame = None
+        if obs.mode == "surface" and self.surface is not None:
+            frame = self._surface_frame(obs)
+        parts = []
+        for tg in self.world.targets.values():
+            parts.append(self._target(obs, tg))
+        for name, rg in self.world.regions.items():
+            parts.append(self._region(obs, rg, self._regions[name], frame))
+        for off in self.world.path_offsets.values():
+            parts.append(self._path_offset(obs, off))
+        if self._real is not None:
+            parts.append(self._part_pose(obs, frame))
+        parts = [p for p in parts if p is not None]
+        self.intent = parts[0] if len(parts) == 1 else sum(parts, np.zeros(3))
 
     def _device(self, world: np.ndarray) -> np.ndarray:
         """Device axes that map to the world direction ``world`` (R_in^T w)."""
         return self.rin.T @ world
 
-    def _rivets(self, obs: Observation) -> np.ndarray:
-        seg = obs.segment
-        if not (seg.startswith("transfer_") or seg.startswith("insert_")):
-            return np.zeros(3)
-        k = int(seg.rsplit("_", 1)[1]) - 1
-        holes = np.asarray(self.scn["holes"], dtype=float)
-        err = np.asarray(self.scn.get("hole_errors", np.zeros_like(holes)), dtype=float)[k]
-        true = holes[k] + err
-        near = float(np.hypot(*(obs.tool_position[:2] - true[:2]))) < self.config.notice_radius
-        if seg.startswith("transfer_") and not near:
-            return np.zeros(3)
+    def _before(self, segments) -> str | None:
+        """The segment before the first of ``segments`` (where a prior correction
+        starts), or None."""
+        i = self.names.index(segments[0])
+        return self.names[i - 1] if i > 0 else None
+
+    def _free(self, seg: str, world_offset) -> np.ndarray:
+        """Device axes holding ``world_offset`` (m) as a free segment's correction."""
         scale = self.scales[seg]
         want = np.array(
-            [err[i] / scale[v] if scale.get(v, 0.0) > 0 else 0.0 for i, v in enumerate("xyz")]
-        )
+            [world_offset[i] / scale[v] if scale.get(v, 0.0) > 0 else 0.0
+             for i, v in enumerate("xyz")]
+        )  # fmt: skip
         return self._device(want)
 
-    def _polishing(self, obs: Observation) -> np.ndarray:
-        if obs.mode != "surface" or self.surface is None:
-            return np.zeros(3)
-        from ..core.surface import closest_point, point_frame
-
-        mark = self.scn["marked_region"]
-        u, v, _ = closest_point(self.surface, obs.tool_position, getattr(self, "_uv", None))
-        self._uv = (u, v)
-        cu, cv = mark["center_uv"]
-        r_uv = float(mark["radius_uv"])
-        _, ru, rv, n = point_frame(self.surface, u, v)
-        # distance to the region in metres (mean parameter speed), minus anticipation
-        d = math.hypot((u - cu) * np.linalg.norm(ru), (v - cv) * np.linalg.norm(rv))
-        reach = r_uv * 0.5 * (np.linalg.norm(ru) + np.linalg.norm(rv))
-        reach += self.config.anticipation + float(self.scn.get("pad_radius", 0.015))
-        if d > reach:
-            return np.zeros(3)
-        seg = self.task.segments[[s.name for s in self.task.segments].index(obs.segment)]
-        nominal = float(np.max(seg.values[:, 2]))
-        scale = self.scales[obs.segment].get("force", 0.0)
-        if scale <= 0.0:
-            return np.zeros(3)
-        push = min((self.config.marked_force - nominal) / scale, 1.0)
-        return self._device(-push * n)  # into the surface
-
-    def _layup(self, obs: Observation) -> np.ndarray:
-        target = self.scn.get("misaligned_segment")
-        if target is None or self.surface is None:
-            return np.zeros(3)
-        k = target.rsplit("_", 1)[1]
-        if obs.segment not in (f"approach_{k}", target):
-            return np.zeros(3)
-        du, dv = self.scn.get("misalignment_uv", [0.0, 0.0])
-        scale = self.scales[target]
+    def _uv_device(self, seg: str, du: float, dv: float) -> np.ndarray:
+        """Device axes holding a (u, v) correction on a surface segment ``seg``, or in
+        the free segment before it (the same device direction: the landing moves)."""
+        scale = self.scales[seg]
         eu, ev = self.surface.frame[:, 0], self.surface.frame[:, 1]
         comp = []
         for d, var in ((du, "u"), (dv, "v")):
             s = scale.get(var, 0.0)
-            comp.append(-d / s if s > 0 else 0.0)
+            comp.append(d / s if s > 0 else 0.0)
         return self._device(comp[0] * eu + comp[1] * ev)
+
+    def _surface_frame(self, obs):
+        """(u, v, r_u, r_v, n) of the model surface under the tool."""
+        from ..core.surface import closest_point, point_frame
+
+        u, v, _ = closest_point(self.surface, obs.tool_position, self._uv)
+        self._uv = (u, v)
+        _, ru, rv, n = point_frame(self.surface, u, v)
+        return u, v, ru, rv, n
+
+    def _track_motion(self, obs) -> None:
+        p = np.asarray(obs.tool_position, dtype=float)
+        if self._last_pos is not None:
+            d = p - self._last_pos
+            speed = float(np.linalg.norm(d)) / self.dt
+            if speed > 1e-3:
+                self._heading = d / (speed * self.dt)
+        self._last_pos = p
+
+    def _target(self, obs, tg):
+        seg = obs.segment
+        before = self._before(tg.segments)
+        if seg not in tg.segments and seg != before:
+            return None
+        if self.segments[seg].mode != "free":
+            return None
+        true = np.asarray(tg.true, dtype=float)
+        err = true - np.asarray(tg.nominal, dtype=float)
+        if seg == before:
+            near = float(np.hypot(*(obs.tool_position[:2] - true[:2])))
+            if near >= self.config.notice_radius:
+                return None
+        return self._free(seg, err)
+
+    def _region(self, obs, rg, watch, frame):
+        if frame is None:
+            watch.leave()
+            return None
+        u, v, ru, rv, n = frame
+        cu, cv = rg.center_uv
+        # distance to the region in metres (mean parameter speed), minus anticipation
+        d = math.hypot((u - cu) * np.linalg.norm(ru), (v - cv) * np.linalg.norm(rv))
+        r_m = float(rg.radius_uv) * 0.5 * (np.linalg.norm(ru) + np.linalg.norm(rv))
+        reach = r_m + self.config.anticipation + self.config.footprint
+        seg = self.segments[obs.segment]
+        scale = self.scales[obs.segment].get("force", 0.0)
+        redo = watch.step(obs, d <= r_m, rg.force, self.config, self.dt)
+        if redo and seg.corrections.gamma > 1.0 and self._heading is not None:
+            return self._redo(obs, rg, seg, scale, n, watch)
+        if d > reach or scale <= 0.0:
+            return None
+        nominal = float(np.max(seg.values[:, 2]))
+        push = min((rg.force - nominal) / scale, 1.0)
+        return self._device(-push * n)  # into the surface
+
+    def _redo(self, obs, rg, seg, scale, n, watch):
+        """Push against the motion (and for the region's force) to run back over it."""
+        if watch.back_heading is None:
+            watch.back_heading = -self._heading
+        h = watch.back_heading - np.dot(watch.back_heading, n) * n
+        norm = float(np.linalg.norm(h))
+        push = 0.0
+        if scale > 0.0:
+            push = min((rg.force - float(np.max(seg.values[:, 2]))) / scale, 1.0)
+        back = h / norm if norm > 0 else np.zeros(3)
+        return self._device(back - push * n)
+
+    def _path_offset(self, obs, off):
+        seg = obs.segment
+        if seg not in off.segments and seg != self._before(off.segments):
+            return None
+        if off.offset_uv is not None:
+            if self.surface is None:
+                return None
+            du, dv = (float(x) for x in off.offset_uv)
+            return self._uv_device(off.segments[0], du, dv)
+        if self.segments[seg].mode != "free":
+            return None
+        return self._free(seg, np.asarray(off.offset, dtype=float))
+
+    def _part_pose(self, obs, frame):
+        """Hold the tool on the real part: the (u, v) of the model that the real part's
+        point under the nominal path lies at; before a contact, its world move."""
+        rot, trans = self._real
+        seg = obs.segment
+        if frame is not None:
+            from ..core.surface import closest_point, point_at
+
+            u, v = frame[0], frame[1]
+            p = np.asarray(point_at(self.surface, u, v), dtype=float)
+            real = rot @ p + trans
+            u2, v2, _ = closest_point(self.surface, real, (u, v))
+            return self._uv_device(seg, u2 - u, v2 - v)
+        i = self.names.index(seg)
+        nxt = self.task.segments[i + 1] if i + 1 < len(self.task.segments) else None
+        if nxt is None or nxt.mode != "surface" or self.segments[seg].mode != "free":
+            return None
+        from ..core.surface import point_at
+
+        u0, v0 = float(nxt.values[0, 0]), float(nxt.values[0, 1])
+        p = np.asarray(point_at(self.surface, u0, v0), dtype=float)
+        move = rot @ p + trans - p
+        return self._free(seg, move)
 
     # -- InputSource -------------------------------------------------------------------
     def read(self, t_run: float) -> InputSample:
@@ -213,7 +324,48 @@ class ExpertOperator(InputSource):
         return {
             "kind": "expert",
             "name": f"expert:{self.task.name}",
+            "world": self.world.drawn,
             "profile": None,
             "config": asdict(self.config),
             "counters": {"samples": self.samples},
         }
+
+
+class _RegionWatch:
+    """What the operator saw of one region on its way over it: whether it pressed the
+    region's force there, and whether to run back and redo it."""
+
+    def __init__(self):
+        self.inside = False
+        self.ticks = 0
+        self.good = 0
+        self.back_heading = None
+        self.back_t = 0.0
+        self.redone = False
+
+    def leave(self) -> None:
+        self.inside = False
+        self.back_heading = None
+
+    def step(self, obs, inside: bool, force: float, cfg, dt: float) -> bool:
+        """Account for this tick; True while the operator is running back to redo."""
+        if self.back_heading is not None:  # running back: until inside again, or time
+            self.back_t += dt
+            if inside or self.back_t >= cfg.redo_time:
+                self.back_heading = None
+                self.inside, self.ticks, self.good = inside, 0, 0
+                return False
+            return True
+        if inside:
+            self.inside = True
+            self.ticks += 1
+            self.good += obs.force >= 0.9 * force
+            return False
+        if self.inside:  # just left the region: was it worked?
+            self.inside = False
+            frac = self.good / self.ticks if self.ticks else 1.0
+            if frac < cfg.redo_fraction and not self.redone:
+                self.redone = True
+                self.back_t = 0.0
+                return True
+        return False
