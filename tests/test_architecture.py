@@ -78,18 +78,10 @@ PYBULLET = frozenset({"pybullet", "pybullet_data", "pybullet_utils", "pybullet_e
 # after the issue-21 merge: every rule is then 0.
 PENDING: frozenset[tuple[str, str]] = frozenset(
     {
-        # core/surface.py takes its closest-point tolerances from csa_cli.constants
-        # (numpy only, but outside core): move them into core, or constants.py under it.
-        ("core", "csa_cli.core.surface imports csa_cli.constants"),
         # Over 500 lines without a "Why this module is long:" line: split, or say why.
-        ("long", "csa_cli.accel.executor"),
         ("long", "csa_cli.core.dmp"),
-        ("long", "csa_cli.core.executor"),
         ("long", "csa_cli.core.surface"),
         ("long", "csa_cli.operators.baseline"),
-        ("long", "csa_cli.sim.cell"),
-        ("long", "csa_cli.sim.controller"),
-        ("long", "csa_cli.sim.kernel"),
     }
 )
 

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from csa_cli.constants import PANDA_Q_MAX, PANDA_Q_MIN
+from csa_cli.core.constants import PANDA_Q_MAX, PANDA_Q_MIN
 from csa_cli.sim import Cell, UnreachableError, get_tool, ik_solve
 from csa_cli.sim import kernel as K
 from csa_cli.sim import kinematics as KIN

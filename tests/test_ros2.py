@@ -333,7 +333,7 @@ def test_cli_log_formats_default_stays_mcap_rrd():
 def test_csa_run_subprocess_writes_ros2_that_agrees_with_log_mcap(tmp_path):
     from conftest import ROOT
 
-    from csa_cli.constants import PANDA_Q_MAX, PANDA_Q_MIN
+    from csa_cli.core.constants import PANDA_Q_MAX, PANDA_Q_MIN
     from csa_cli.learn import learn_task
     from csa_cli.report.runs import read_run
 

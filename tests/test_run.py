@@ -17,7 +17,7 @@ import pytest
 from conftest import ROOT, FullDisk
 
 from csa_cli.cli import main
-from csa_cli.constants import (
+from csa_cli.core.constants import (
     PANDA_DDQ_MAX,
     PANDA_DQ_MAX,
     PANDA_Q_MAX,

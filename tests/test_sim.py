@@ -12,7 +12,7 @@ import pytest
 
 pytest.importorskip("pybullet")
 
-from csa_cli.constants import PANDA_DDQ_MAX, PANDA_DQ_MAX, PANDA_Q_MAX, PANDA_Q_MIN  # noqa: E402
+from csa_cli.core.constants import PANDA_DDQ_MAX, PANDA_DQ_MAX, PANDA_Q_MAX, PANDA_Q_MIN  # noqa: E402
 from csa_cli.core.frames import frame_from_normal_heading, quat_from_matrix  # noqa: E402
 from csa_cli.sim import (  # noqa: E402
     Cell,
@@ -812,7 +812,7 @@ def test_runs_in_separate_processes_are_bit_identical(pad_cell):
 # --- packaging --------------------------------------------------------------------------------
 def test_importing_csa_core_does_not_import_pybullet():
     code = (
-        "import sys, csa_cli, csa_cli.constants, csa_cli.core.frames;"
+        "import sys, csa_cli, csa_cli.core.constants, csa_cli.core.frames;"
         "print('pybullet' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

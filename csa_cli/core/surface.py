@@ -37,12 +37,12 @@ import numpy as np
 from scipy.interpolate import BSpline, NdBSpline
 from scipy.spatial import cKDTree
 
-from ..constants import (
+from .constants import (
     CLOSEST_POINT_MAX_ITER,
     CLOSEST_POINT_SEED_GRID,
     CLOSEST_POINT_TOL,
 )
-from ..constants import CLOSEST_POINT_SEED_TABLE as SEED_TABLE
+from .constants import CLOSEST_POINT_SEED_TABLE as SEED_TABLE
 from .scalar import bisect_right
 
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(8)

@@ -88,7 +88,7 @@ def device():
 def check_cmd(spec, profile, seconds, rate, timeout, as_json):
     """Show DEVICE's axes as live bars (udp://HOST:PORT, gamepad[:N], spacemouse[:N],
     trace:FILE, sine)."""
-    from ..constants import MAX_WATCHDOG_S
+    from ..core.constants import MAX_WATCHDOG_S
     from .realtime import Pacer
     from .registry import open_device
 

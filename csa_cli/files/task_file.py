@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from ..constants import DEFAULT_EDGE_MARGIN, DEFAULT_FORCE_CAP
+from ..core.constants import DEFAULT_EDGE_MARGIN, DEFAULT_FORCE_CAP
 from ..errors import FormatError
 from .fields import (
     check_array,

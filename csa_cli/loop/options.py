@@ -9,7 +9,7 @@ import os
 import sys
 from dataclasses import dataclass, field
 
-from ..constants import MAX_WATCHDOG_S
+from ..core.constants import MAX_WATCHDOG_S
 from ..errors import CsaError
 from ..operators.expert import ExpertConfig
 

@@ -68,11 +68,13 @@ class ExpertConfig:
         m: how far around its centre the tool works (a region counts as reached this
         much earlier).
     redo_fraction : float
-        Below this fraction of a region's passage at its force (90 % of it), the
-        operator runs back over the region to redo it, where the segment allows
-        reversing (gamma > 1); 0 never redoes.
+        Below this fraction of a region's passage pressed for it (over halfway from the
+        nominal force to the region's), the operator runs back over the region to redo
+        it, where the segment allows reversing (gamma > 1); 0 never redoes.
     redo_time : float
-        s: the longest it pushes back for one redo.
+        s: the longest it runs back for one redo.
+    redo_rate : float
+        The execution rate it slows the task to while it redoes a region.
     """
 
     reaction_delay: float = 0.25
@@ -84,8 +86,9 @@ class ExpertConfig:
     anticipation: float = 0.04
     marked_force: float = 18.0
     footprint: float = 0.015
-    redo_fraction: float = 0.5
+    redo_fraction: float = 0.3
     redo_time: float = 3.0
+    redo_rate: float = 0.3
 
 
 @dataclass(frozen=True)
@@ -143,6 +146,7 @@ class ExpertOperator(InputSource):
         self.intent = np.zeros(3)
         self.samples = 0
         self._uv = None  # the last closest point on the surface (a seed)
+        self._uv_heading = None  # the tool's direction of motion in (u, v)
         self._real = None  # (R, t): a point x of the model part is at R x + t really
         if world.part_pose is not None and surface is not None:
             self._real = world.part_pose.transform(task.workpiece_position)
@@ -205,6 +209,11 @@ class ExpertOperator(InputSource):
         from ..core.surface import closest_point, point_frame
 
         u, v, _ = closest_point(self.surface, obs.tool_position, self._uv)
+        if self._uv is not None:  # the direction of motion in (u, v), where it moves
+            du, dv = u - self._uv[0], v - self._uv[1]
+            step = math.hypot(du, dv)
+            if step > 1e-6:
+                self._uv_heading = (du / step, dv / step)
         self._uv = (u, v)
         _, ru, rv, n = point_frame(self.surface, u, v)
         return u, v, ru, rv, n
@@ -234,8 +243,10 @@ class ExpertOperator(InputSource):
         return self._free(seg, err)
 
     def _region(self, obs, rg, watch, frame):
-        if frame is None:
-            watch.leave()
+        if frame is None:  # (off the surface: a redo ends with the segment)
+            if watch.state != "watch":
+                watch.state = "done"
+            watch.was_inside = False
             return None
         u, v, ru, rv, n = frame
         cu, cv = rg.center_uv
@@ -245,26 +256,29 @@ class ExpertOperator(InputSource):
         reach = r_m + self.config.anticipation + self.config.footprint
         seg = self.segments[obs.segment]
         scale = self.scales[obs.segment].get("force", 0.0)
-        redo = watch.step(obs, d <= r_m, rg.force, self.config, self.dt)
-        if redo and seg.corrections.gamma > 1.0 and self._heading is not None:
-            return self._redo(obs, rg, seg, scale, n, watch)
+        nominal = float(np.max(seg.values[:, 2]))
+        push = min((rg.force - nominal) / scale, 1.0) if scale > 0.0 else 0.0
+        # pressed for the region when over halfway from the nominal force to its own
+        heading = self._uv_heading if seg.corrections.gamma > 1.0 else None
+        state = watch.step(obs, d <= r_m, 0.5 * (nominal + rg.force), heading, self.config,
+                           self.dt)  # fmt: skip
+        if state in ("back_in", "back_out", "slow"):
+            return self._redo(state, seg, push, n, watch)
         if d > reach or scale <= 0.0:
             return None
-        nominal = float(np.max(seg.values[:, 2]))
-        push = min((rg.force - nominal) / scale, 1.0)
         return self._device(-push * n)  # into the surface
 
-    def _redo(self, obs, rg, seg, scale, n, watch):
-        """Push against the motion (and for the region's force) to run back over it."""
-        if watch.back_heading is None:
-            watch.back_heading = -self._heading
-        h = watch.back_heading - np.dot(watch.back_heading, n) * n
-        norm = float(np.linalg.norm(h))
-        push = 0.0
-        if scale > 0.0:
-            push = min((rg.force - float(np.max(seg.values[:, 2]))) / scale, 1.0)
-        back = h / norm if norm > 0 else np.zeros(3)
-        return self._device(back - push * n)
+    def _redo(self, state, seg, push, n, watch):
+        """The redo's input: against the motion of when it began, in (u, v) (where the
+        execution rate of Eq. 7 reads it), fully to run back, partly to go forward at
+        ``redo_rate`` pressing the force."""
+        fu, fv = watch.forward
+        back = -(fu * self.surface.frame[:, 0] + fv * self.surface.frame[:, 1])
+        if state != "slow":
+            return self._device(back)
+        # Eq. 7: rate = 1 + gamma (v_n . f_d); pushing back by m gives 1 - gamma m
+        m = min(max((1.0 - self.config.redo_rate) / seg.corrections.gamma, 0.0), 1.0)
+        return self._device(m * back - push * n)
 
     def _path_offset(self, obs, off):
         seg = obs.segment
@@ -332,40 +346,49 @@ class ExpertOperator(InputSource):
 
 
 class _RegionWatch:
-    """What the operator saw of one region on its way over it: whether it pressed the
-    region's force there, and whether to run back and redo it."""
+    """What the operator saw of one region on its way over it, and its redo.
+
+    ``watch``: counts the ticks inside the region and those pressed for it; on leaving
+    with too few pressed (``redo_fraction``), and where the segment can reverse, the
+    redo starts: ``back_in`` (push against the motion: the task runs backward) until
+    the tool is seen inside the region again, ``back_out`` until it is seen past its
+    start, then ``slow`` (push less against the motion, so the task goes forward at
+    ``redo_rate``, and press the region's force) until it is seen past the region's
+    end; then ``done`` (a region is redone once). The operator acts on what it sees
+    with its reaction delay, as always."""
 
     def __init__(self):
-        self.inside = False
+        self.state = "watch"
+        self.was_inside = False
         self.ticks = 0
         self.good = 0
-        self.back_heading = None
-        self.back_t = 0.0
-        self.redone = False
+        self.forward = None  # the direction of motion in (u, v) when the redo began
+        self.t = 0.0
 
-    def leave(self) -> None:
-        self.inside = False
-        self.back_heading = None
-
-    def step(self, obs, inside: bool, force: float, cfg, dt: float) -> bool:
-        """Account for this tick; True while the operator is running back to redo."""
-        if self.back_heading is not None:  # running back: until inside again, or time
-            self.back_t += dt
-            if inside or self.back_t >= cfg.redo_time:
-                self.back_heading = None
-                self.inside, self.ticks, self.good = inside, 0, 0
-                return False
-            return True
-        if inside:
-            self.inside = True
-            self.ticks += 1
-            self.good += obs.force >= 0.9 * force
-            return False
-        if self.inside:  # just left the region: was it worked?
-            self.inside = False
-            frac = self.good / self.ticks if self.ticks else 1.0
-            if frac < cfg.redo_fraction and not self.redone:
-                self.redone = True
-                self.back_t = 0.0
-                return True
-        return False
+    def step(self, obs, inside: bool, force: float, heading, cfg, dt: float) -> str:
+        """Account for this tick (``force``: what counts as pressed for the region, N;
+        ``heading``: the tool's direction of motion in (u, v), or None where the
+        segment cannot reverse); the state after it."""
+        was, self.was_inside = self.was_inside, inside
+        if self.state == "watch":
+            if inside:
+                self.ticks += 1
+                self.good += obs.force >= force
+            elif was:  # just left the region: was it worked?
+                frac = self.good / self.ticks if self.ticks else 1.0
+                if frac < cfg.redo_fraction and heading is not None:
+                    self.state, self.forward, self.t = "back_in", heading, 0.0
+                else:
+                    self.ticks = self.good = 0
+            return self.state
+        if self.state in ("back_in", "back_out"):
+            self.t += dt
+            if self.t >= cfg.redo_time:
+                self.state = "slow"
+            elif self.state == "back_in" and inside:
+                self.state = "back_out"
+            elif self.state == "back_out" and not inside:
+                self.state = "slow"
+        elif self.state == "slow" and was and not inside:
+            self.state = "done"
+        return self.state

@@ -53,7 +53,7 @@ import math
 import numpy as np
 import pybullet as p
 
-from csa_cli.constants import PANDA_Q_MAX, PANDA_Q_MIN, PANDA_TAU_MAX
+from csa_cli.core.constants import PANDA_Q_MAX, PANDA_Q_MIN, PANDA_TAU_MAX
 from csa_cli.sim import kernel as _kernel
 from csa_cli.sim import panda as _panda
 from csa_cli.sim.controller import (

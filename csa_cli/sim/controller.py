@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from csa_cli.constants import (
+from csa_cli.core.constants import (
     PANDA_CART_V_MAX,
     PANDA_CART_W_MAX,
     PANDA_DDQ_MAX,

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from csa_cli.constants import PANDA_Q_MAX, PANDA_Q_MIN
+from csa_cli.core.constants import PANDA_Q_MAX, PANDA_Q_MIN
 from csa_cli.core.frames import quat_from_matrix
 from csa_cli.sim import kernel as _kernel
 from csa_cli.sim import panda as _panda
