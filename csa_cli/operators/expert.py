@@ -269,10 +269,11 @@ class ExpertOperator(InputSource):
         return self._device(-push * n)  # into the surface
 
     def _redo(self, state, seg, push, n, watch):
-        """The redo's input: against the motion of when it began, in (u, v) (where the
-        execution rate of Eq. 7 reads it), fully to run back, partly to go forward at
-        ``redo_rate`` pressing the force."""
-        fu, fv = watch.forward
+        """The redo's input: against the planned motion where the tool is, in (u, v)
+        (where the execution rate of Eq. 7 reads it; the plan's direction, not the
+        tool's, which turns round while it runs back), fully to run back, partly to go
+        forward at ``redo_rate`` pressing the force."""
+        fu, fv = _plan_tangent(seg, *self._uv)
         back = -(fu * self.surface.frame[:, 0] + fv * self.surface.frame[:, 1])
         if state != "slow":
             return self._device(back)
@@ -343,6 +344,19 @@ class ExpertOperator(InputSource):
             "config": asdict(self.config),
             "counters": {"samples": self.samples},
         }
+
+
+def _plan_tangent(seg, u: float, v: float) -> tuple[float, float]:
+    """The direction of a surface segment's planned path (its waypoints' polyline in
+    (u, v)) at its point nearest (u, v)."""
+    p = np.asarray(seg.values[:, :2], dtype=float)
+    d = p[1:] - p[:-1]
+    length2 = np.maximum((d * d).sum(axis=1), 1e-18)
+    w = np.clip(((np.array([u, v]) - p[:-1]) * d).sum(axis=1) / length2, 0.0, 1.0)
+    near = p[:-1] + w[:, None] * d
+    k = int(np.argmin(((near - [u, v]) ** 2).sum(axis=1)))
+    t = d[k] / math.sqrt(length2[k])
+    return float(t[0]), float(t[1])
 
 
 class _RegionWatch:
