@@ -50,6 +50,7 @@ from .task_surface import (
     resolve_position,
     resolved_doc,
 )
+from .task_world import Fixture, check_fixtures, check_variability, from_scenario
 
 FORMAT = "csa.task/1"
 FORMAT_V2 = "csa.task/2"
@@ -164,6 +165,11 @@ class Task:
     segments : tuple of Segment
     scenario : dict
         Free-form, validated by the simulation (injected errors of the study tasks).
+    variability : tuple of Variability
+        How the real cell differs from the model (:mod:`csa_cli.core.variability`);
+        for a ``csa.task/1`` file, its scenario converted (:func:`from_scenario`).
+    fixtures : tuple of Fixture
+        The cell's fixtures (a part holder).
     doc : dict
         The parsed document, for the model file; surface-relative waypoints
         (``csa.task/2``) replaced by the positions and quaternions they resolved to.
@@ -188,6 +194,8 @@ class Task:
     dmp_weights: str
     segments: tuple
     scenario: dict = field(default_factory=dict)
+    variability: tuple = ()
+    fixtures: tuple = ()
     doc: dict = field(default_factory=dict)
     format: str = FORMAT
 
@@ -207,7 +215,8 @@ _TOP_OPTIONAL_V1 = (
 )
 #: Optional top-level blocks per version. A new ``csa.task/2`` block: its key here and
 #: one ``_block(value, src, field)`` function called from :func:`task_from_doc`.
-_TOP_OPTIONAL = {FORMAT: _TOP_OPTIONAL_V1, FORMAT_V2: _TOP_OPTIONAL_V1}
+_TOP_OPTIONAL = {FORMAT: _TOP_OPTIONAL_V1,
+                 FORMAT_V2: (*_TOP_OPTIONAL_V1, "variability", "fixtures")}  # fmt: skip
 _SEG_REQUIRED = ("name", "mode", "waypoints")
 _SEG_OPTIONAL = ("corrections", "orientation", "force_cap", "events", "description")
 
@@ -300,6 +309,8 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
         )
     _check_continuity(segments, src)
     check_scenario(name, scenario, names, src)
+    variability, fixtures = _variability(doc, version, scenario, src, segments,
+                                         surface_path, mesh_path)  # fmt: skip
     return Task(
         name=name,
         path=path.resolve(),
@@ -318,6 +329,8 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
         dmp_weights=dmp_weights,
         segments=tuple(segments),
         scenario=scenario,
+        variability=variability,
+        fixtures=fixtures,
         doc=resolved_doc(doc, resolved),
         format=version,
     )
@@ -327,6 +340,23 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
 
 #: A block the document does not give (its defaults apply; an explicit null is refused).
 _ABSENT = object()
+
+
+def _variability(doc, version: str, scenario: dict, src: str, segments, surface_path,
+                 mesh_path) -> tuple[tuple, tuple[Fixture, ...]]:  # fmt: skip
+    """``variability`` and ``fixtures`` (:mod:`csa_cli.files.task_world`); a
+    ``csa.task/1`` file's scenario converted into them."""
+    if version == FORMAT:
+        return from_scenario(scenario, segments)
+    variability, fixtures = (), ()
+    if "variability" in doc:
+        variability = check_variability(
+            doc["variability"], src, "variability", segments, surface_path is not None,
+            surface_path is not None or mesh_path is not None,
+        )  # fmt: skip
+    if "fixtures" in doc:
+        fixtures = check_fixtures(doc["fixtures"], src, "fixtures")
+    return variability, fixtures
 
 
 def _workpiece(wp, src: str, base: Path, check_files: bool):
