@@ -281,7 +281,8 @@ def learn_cmd(task, output, demos, plot, as_json):
     help="Stop after this much run time (s); the summary says 'cut'.",
 )
 @click.option("--participant", default=None, help="Participant label for the report.")
-@click.option("--trial", default=None, type=int, help="Trial number for the report.")
+@click.option("--trial", default=1, type=int, help="Trial (>= 1): a label; draws the variability.")
+@click.option("--variability-seed", default=0, type=int, help="Seed of the variability draw.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
 def run_cmd(
     model,
@@ -306,6 +307,7 @@ def run_cmd(
     until,
     participant,
     trial,
+    variability_seed,
     as_json,
 ):
     """Run MODEL in the simulated cell (pybullet, Franka Panda) with an operator
@@ -321,7 +323,8 @@ def run_cmd(
         condition=condition, trace=trace, operator=operator,
         expert=ExpertConfig(reaction_delay=reaction_delay, gain=gain, noise=noise, seed=seed),
         strict=strict, gui=gui, formats=formats,
-        participant=participant, trial=trial, progress=_sys.stderr.isatty() and not as_json,
+        participant=participant, trial=trial, variability_seed=variability_seed,
+        progress=_sys.stderr.isatty() and not as_json,
         until=until, device=device, profile=profile, watchdog=watchdog, deadman=deadman,
         rerun=rerun_live, log_writer=log_writer,
     )  # fmt: skip

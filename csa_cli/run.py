@@ -49,6 +49,7 @@ def tail_config(opts) -> dict:
         "until": opts.until,
         "participant": opts.participant,
         "trial": opts.trial,
+        "variability_seed": opts.variability_seed,
         "versions": rec.versions(),
     }
 
@@ -178,6 +179,7 @@ def run_config(run, condition) -> dict:
             "expert": asdict(o.expert) if o.operator == "expert" else None,
         },
         **condition.config(),
+        "variability": run.world.drawn,
         **tail_config(o),
     }  # fmt: skip
 
@@ -279,7 +281,7 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
     if cell is None and condition.uses_robot:
         from .sim import robot_cell
 
-        cell = robot_cell.build_cell(model, opts.gui, run.dt)
+        cell = robot_cell.build_cell(model, opts.gui, run.dt, world=run.world)
     elif cell is None:
         cell = TrackedHand(run.dt)
     try:

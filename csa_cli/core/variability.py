@@ -26,9 +26,10 @@ are in :data:`KINDS`):
     task's work piece pose.
 ``part_shape``
     ``bump`` {``center_uv`` (2,), ``radius_uv``, ``height`` m} or ``scale`` (3,): the
-    real part's shape (see :func:`bump_height`).
+    real part's shape (:func:`csa_cli.core.part.bump_height`).
 
-Pure: numpy only.
+The real part's mesh and surface from a World: :mod:`csa_cli.core.part`. Pure: numpy
+only.
 """
 
 from __future__ import annotations
@@ -428,72 +429,6 @@ def _json(x):
     return x
 
 
-# -- the real part ---------------------------------------------------------------------
-
-#: The bump is cut off beyond this many radii (exactly zero there).
-BUMP_CUTOFF = 3.0
-
-
-def bump_height(bump: dict, uv) -> np.ndarray:
-    """The bump's displacement along the normal at surface coordinates ``uv``.
-
-    A Gaussian of (u, v): ``height * exp(-d^2 / (2 radius_uv^2))`` with d the distance
-    from ``center_uv`` in (u, v) units, zero beyond :data:`BUMP_CUTOFF` radii.
-
-    Parameters
-    ----------
-    bump : dict
-        ``center_uv`` (2,), ``radius_uv``, ``height`` (m).
-    uv : array, shape (n, 2)
-
-    Returns
-    -------
-    array, shape (n,), metres
-    """
-    uv = np.asarray(uv, dtype=float).reshape(-1, 2)
-    d2 = np.sum((uv - np.asarray(bump["center_uv"], float)) ** 2, axis=1)
-    s2 = float(bump["radius_uv"]) ** 2
-    h = float(bump["height"]) * np.exp(-0.5 * d2 / s2)
-    return np.where(d2 <= (BUMP_CUTOFF**2) * s2, h, 0.0)
-
-
-def real_surface(world: World, surface, position, orientation_matrix):
-    """The real part's surface in the world: ``surface`` (the model's, in the world)
-    scaled by ``world.part_shape.scale`` about the work piece's origin in its own
-    axes, then moved by ``world.part_pose``. A bump is not applied (the model's (u, v)
-    stand for the bumped part's). ``surface`` itself when the part is as modelled.
-
-    Parameters
-    ----------
-    world : World
-    surface : Surface
-        The model's surface, world coordinates.
-    position : array, shape (3,), metres
-        The work piece's position (its origin) in the world.
-    orientation_matrix : array, shape (3, 3)
-        The work piece's orientation.
-    """
-    from .surface import Surface
-
-    shape = world.part_shape
-    scaled = shape is not None and shape.scale is not None
-    if world.part_pose is None and not scaled:
-        return surface
-    o = np.asarray(position, dtype=float)
-    m = np.eye(3)
-    if scaled:
-        r = np.asarray(orientation_matrix, dtype=float)
-        m = r @ np.diag(shape.scale) @ r.T
-    t = o - m @ o
-    if world.part_pose is not None:
-        rp, tp = world.part_pose.transform(o)
-        m, t = rp @ m, rp @ t + tp
-    frame = surface.frame if world.part_pose is None else (
-        matrix_from_rotvec(world.part_pose.rotation) @ surface.frame)  # fmt: skip
-    return Surface(surface.degree, surface.knots_u, surface.knots_v,
-                   surface.control_points @ m.T + t, frame)  # fmt: skip
-
-
 __all__ = [
     "BUMP_FIELDS",
     "DISTRIBUTIONS",
@@ -507,8 +442,6 @@ __all__ = [
     "Target",
     "Variability",
     "World",
-    "bump_height",
     "draw",
-    "real_surface",
     "world_of",
 ]

@@ -49,6 +49,28 @@ class RunContext:
         )
 
     @cached_property
+    def world(self):
+        """The run's drawn variability (:class:`csa_cli.core.variability.World`), from
+        the task's ``variability`` with ``opts.variability_seed`` and ``opts.trial``."""
+        from ..core.variability import world_of
+
+        o = self.opts
+        return world_of(self.task.variability, o.variability_seed, o.trial)
+
+    @cached_property
+    def real_surface(self):
+        """The real part's surface in the world (the model's moved by the world's part
+        pose and scale; :func:`csa_cli.core.part.real_surface`), or None."""
+        if self.surface is None:
+            return None
+        from ..core.frames import matrix_from_quat
+        from ..core.part import real_surface
+
+        t = self.task
+        rot = matrix_from_quat(t.workpiece_orientation)
+        return real_surface(self.world, self.surface, t.workpiece_position, rot)
+
+    @cached_property
     def plans(self) -> list:
         """The model's segment plans (:func:`csa_cli.core.executor.plans_from_model`)."""
         return E.plans_from_model(self.model)

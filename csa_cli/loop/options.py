@@ -36,7 +36,13 @@ class RunOptions:
         pybullet GUI instead of DIRECT.
     formats : tuple
         Logs to write ("mcap", "rrd", "ros2"); empty for none.
-    participant, trial : optional labels for the report.
+    participant : str, optional
+        A label for the report.
+    trial : int
+        The trial (>= 1): a label for the report, and with ``variability_seed`` what
+        draws the task's declared variability (:func:`csa_cli.core.variability.draw`).
+    variability_seed : int
+        The variability draw's seed (>= 0).
     progress : bool
         A progress line on stderr.
     until : float, optional
@@ -72,7 +78,8 @@ class RunOptions:
     gui: bool = False
     formats: tuple = ("mcap", "rrd")
     participant: str | None = None
-    trial: int | None = None
+    trial: int = 1
+    variability_seed: int = 0
     progress: bool = False
     until: float | None = None
     device: str | None = None
@@ -147,6 +154,12 @@ def check_options(opts: RunOptions) -> None:
             raise CsaError(
                 "--gui", "no display (DISPLAY is not set): runs are headless without --gui"
             )
+    if not (isinstance(opts.trial, int) and opts.trial >= 1):
+        raise CsaError("--trial", f"expected an integer >= 1, got {opts.trial}")
+    if not (isinstance(opts.variability_seed, int) and opts.variability_seed >= 0):
+        raise CsaError(
+            "--variability-seed", f"expected an integer >= 0, got {opts.variability_seed}"
+        )
     if opts.until is not None and not (0.0 < opts.until < math.inf):
         raise CsaError("--until", f"expected a run time > 0 s, got {opts.until}")
     if opts.operator == "expert":

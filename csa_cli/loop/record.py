@@ -185,6 +185,7 @@ def summary(
         "real_time_factor": total / wall if wall > 0 else math.inf,
         "input_sha256": input_sha256(trace) if trace.exists() else None,
         "source": source.info(),
+        "variability": run.world.drawn,
         "versions": cfg["versions"],
         "config": cfg,
     }

@@ -31,9 +31,10 @@ class Scores:
 
     def __init__(self, run):
         task = run.task
-        self.scorer = scorer_for(task.name, task.scenario, run.surface, run.nominal_uv)
+        surface = run.real_surface  # contacts are scored on the real part (its (u, v))
+        self.scorer = scorer_for(task.name, task.scenario, surface, run.nominal_uv)
         # surface scores: contact samples scored a batch at a time (ScoreBatch)
-        self.batch = batched(self.scorer, run.surface, compiled_closest(run.surface))
+        self.batch = batched(self.scorer, surface, compiled_closest(surface))
         self.tool_on = task.tool != "pad"
 
     @property

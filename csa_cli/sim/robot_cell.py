@@ -3,7 +3,9 @@
 :class:`PybulletCell` is :class:`csa_cli.loop.cell.RobotCell` over
 :class:`csa_cli.sim.cell.Cell` (a simulated Franka Panda with the task's tool, the work
 piece and, for a pick-and-place task, the parts in their holder); :func:`build_cell`
-makes one from a model.
+makes one from a model and the run's drawn variability: the cell holds the *real* part
+(:func:`real_workpiece`: moved by the world's part pose, deformed by its part shape)
+while the model and the executor keep the nominal one.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from ..errors import CsaError
 from ..loop.cell import Unreachable
 from .cell import RIVET_LENGTH, Cell, ik_solve
 from .controller import UnreachableError
+from .world import check_mesh
 
 
 class PybulletCell:
@@ -73,14 +76,24 @@ class PybulletCell:
         self.cell.close()
 
 
-def build_cell(model, gui: bool, dt: float) -> PybulletCell:
-    """The simulated cell of a model's task: the tool, the work piece at its pose, and
-    for a gripper task with a ``holder`` in its scenario the parts standing in it."""
+def build_cell(model, gui: bool, dt: float, world=None) -> PybulletCell:
+    """The simulated cell of a model's task: the tool, the *real* work piece (see
+    :func:`real_workpiece`) and the task's fixtures (a part holder: the parts standing
+    in it).
+
+    Parameters
+    ----------
+    model : Model
+    gui : bool
+    dt : float
+        s, the control period.
+    world : csa_cli.core.variability.World, optional
+        The run's drawn variability (default: none, the part as modelled).
+    """
     task = model.task
     wp = pose = None
     if model.mesh_path is not None:
-        wp = str(model.mesh_path)
-        pose = (task.workpiece_position, task.workpiece_orientation)
+        wp, pose = real_workpiece(model, world)
     try:
         cell = Cell.create(tool=task.tool, workpiece=wp, workpiece_pose=pose, gui=gui, dt=dt,
                            tcp_pos=task.tcp)  # fmt: skip
@@ -91,16 +104,71 @@ def build_cell(model, gui: bool, dt: float) -> PybulletCell:
         raise CsaError(
             "--gui", f"pybullet could not open its window (DISPLAY {display}): {exc}"
         ) from None
-    scn = task.scenario
-    if task.tool == "gripper" and "holder" in scn:
-        holders = np.asarray(scn["holder"], dtype=float)
-        for h in holders:  # rivet heads at the holder points, standing upright
-            cell.add_rivet(h - np.array([0.0, 0.0, RIVET_LENGTH / 2]))
-        cell.add_box(
-            center=holders.mean(axis=0) - np.array([0.0, 0.0, RIVET_LENGTH + 0.005]),
-            half_extents=(0.03, np.ptp(holders[:, 1]) / 2 + 0.03, 0.005),
-        )
+    for fixture in task.fixtures:
+        if fixture.kind == "part_holder" and task.tool == "gripper":
+            _add_holder(cell, np.asarray(fixture.positions, dtype=float))
     return PybulletCell(cell)
 
 
-__all__ = ["PybulletCell", "build_cell"]
+def _add_holder(cell: Cell, holders: np.ndarray) -> None:
+    """Rivets with their heads at ``holders`` (n, 3), standing upright on a plate."""
+    for h in holders:
+        cell.add_rivet(h - np.array([0.0, 0.0, RIVET_LENGTH / 2]))
+    cell.add_box(
+        center=holders.mean(axis=0) - np.array([0.0, 0.0, RIVET_LENGTH + 0.005]),
+        half_extents=(0.03, np.ptp(holders[:, 1]) / 2 + 0.03, 0.005),
+    )
+
+
+#: A bumped part is meshed with edges no longer than this fraction of the bump's
+#: radius (and no shorter than :data:`BUMP_MIN_EDGE_M`), so that its shape is there.
+BUMP_EDGE_FRACTION = 0.25
+BUMP_MIN_EDGE_M = 0.004
+
+
+def real_workpiece(model, world=None):
+    """The real part: its mesh and its pose in the world.
+
+    The model's mesh (part coordinates) is deformed by ``world.part_shape``
+    (:func:`csa_cli.core.part.shaped_vertices`; a bumped mesh is first
+    subdivided so that its edges resolve the bump) and placed at the task's work piece
+    pose composed with ``world.part_pose`` (rotation about the work piece's origin,
+    then translation, world axes). The model, and the executor, keep the nominal part.
+
+    Returns
+    -------
+    mesh : str or (vertices (n, 3), faces (k, 3))
+        The model's mesh file (a part as modelled), or the deformed mesh, m, part
+        coordinates.
+    pose : (position (3,), quaternion (4,) [x, y, z, w])
+    """
+    from ..core.frames import matrix_from_quat, matrix_from_rotvec, quat_from_matrix
+
+    task = model.task
+    mesh = str(model.mesh_path)  # (read by the cell as it always is)
+    position = np.asarray(task.workpiece_position, dtype=float)
+    quat = np.asarray(task.workpiece_orientation, dtype=float)
+    shape = None if world is None else world.part_shape
+    if shape is not None:
+        vertices, faces = check_mesh(mesh)
+        surface = None
+        if shape.bump is not None:
+            import trimesh.remesh
+
+            from ..core.part import bump_radius_m
+            from ..files.surface_file import load_surface
+
+            surface, _ = load_surface(model.surface_path)  # (part coordinates)
+            edge = max(BUMP_EDGE_FRACTION * bump_radius_m(shape.bump, surface), BUMP_MIN_EDGE_M)
+            vertices, faces = trimesh.remesh.subdivide_to_size(vertices, faces, edge, max_iter=8)
+        from ..core.part import shaped_vertices
+
+        mesh = (shaped_vertices(shape, vertices, surface), np.asarray(faces, dtype=np.int64))
+    part_pose = None if world is None else world.part_pose
+    if part_pose is not None:
+        r = matrix_from_rotvec(part_pose.rotation) @ matrix_from_quat(quat)
+        position, quat = position + part_pose.translation, quat_from_matrix(r)
+    return mesh, (position, quat)
+
+
+__all__ = ["PybulletCell", "build_cell", "real_workpiece"]
