@@ -401,3 +401,15 @@ def test_a_raised_part_is_touched_higher_and_earlier_and_its_draw_is_logged(pres
     z1, first1 = contact(runs["raised"][1])
     assert z1 - z0 == pytest.approx(0.004, abs=0.001)  # the tool rides on the real part
     assert first1 < first0  # and meets it earlier on the way down
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [(["--trial", "0"], "--trial: expected an integer >= 1"),
+     (["--variability-seed", "-1"], "--variability-seed: expected an integer >= 0")],
+)  # fmt: skip
+def test_bad_trial_or_seed_exit_2_and_make_no_run_dir(press_models, tmp_path, capsys, args, says):
+    out = tmp_path / "run"
+    cmd = ["run", str(press_models["raised"]), "--trace", str(press_models["zero"]), "-o", str(out)]
+    assert main(cmd + args) == 2
+    assert says in capsys.readouterr().err and not out.exists()
