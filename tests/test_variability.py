@@ -413,3 +413,22 @@ def test_bad_trial_or_seed_exit_2_and_make_no_run_dir(press_models, tmp_path, ca
     cmd = ["run", str(press_models["raised"]), "--trace", str(press_models["zero"]), "-o", str(out)]
     assert main(cmd + args) == 2
     assert says in capsys.readouterr().err and not out.exists()
+
+
+def test_the_real_part_is_bumped_and_scaled_in_part_coordinates(press_models):
+    from csa_cli.files.model_file import load_model
+    from csa_cli.sim.robot_cell import real_workpiece
+    from csa_cli.sim.world import check_mesh
+
+    model = load_model(press_models["nominal"])
+    assert real_workpiece(model, World())[0] == str(model.mesh_path)  # as modelled: the file
+    v0, f0 = check_mesh(str(model.mesh_path))
+    bump = {"center_uv": np.array([0.5, 0.5]), "radius_uv": 0.05, "height": 0.003}
+    (v, f), (pos, quat) = real_workpiece(model, World(part_shape=PartShape(bump, None)))
+    assert len(f) > len(f0)  # subdivided to resolve the bump
+    dz = v[:, 2] - v0[0, 2]  # (the plate is flat: z = const)
+    assert dz.max() == pytest.approx(0.003, abs=2e-4) and dz.min() >= 0.0
+    assert np.mean(dz > 1e-6) < 0.5  # only around the centre
+    assert_allclose(pos, model.task.workpiece_position, 0.0)
+    (v, f), _ = real_workpiece(model, World(part_shape=PartShape(None, np.array([1.1, 1, 1]))))
+    assert_allclose(v, v0 * [1.1, 1.0, 1.0], 1e-12) and len(f) == len(f0)
