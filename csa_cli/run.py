@@ -327,7 +327,7 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
             progress.finish(ticks * run.dt, wall)
         rec.close_input_record(writer, outcome)
         scores = loop.scores if loop is not None else None
-        quality = scores.summary() if scores is not None else None
+        quality = scores.summary(outcome.status) if scores is not None else None
         note = condition.quality_note
         if note is None and quality is None and condition.name != "corrective":
             note = "no scorer for this task"

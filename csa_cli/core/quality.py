@@ -1,358 +1,525 @@
-"""Task quality scores of the three study tasks (numpy only; fed by a run's ticks).
+"""Task quality as data: declared measures, one class per kind (numpy and scipy only).
 
-Each scorer is fed what the robot did (tool position, surface coordinates of the
-contact, measured normal force, events) and returns a dict of measures with a boolean
-``passed`` at the end. They read the scenario (the world's truth, e.g. where the holes
-really are), never the executor. The surface scorers (polishing, layup) take their
-contact samples in batches (``update_many``; ``update`` is a batch of one, with the
-same result to the bit): a run's loop hands them to a :class:`ScoreBatch`, which finds
-the samples' surface coordinates and scores them once per SCORE_BATCH samples, in
-numpy, instead of a few dozen small numpy calls every sample.
+A task declares its measures (docs/tasks.md, "Quality measures"); each is a
+:class:`Measure` (name, kind, fields, pass criterion) and is scored by the class
+:data:`MEASURES` registers under its kind, built from its fields and the run's drawn
+:class:`~csa_cli.core.variability.World` (where the targets and regions really are).
+Nothing here knows a task by its name. :class:`Quality` builds a task's measures and
+the general ones (:class:`General`) and writes the summary's quality block.
 
-- rivets: per rivet, the lateral (horizontal) error between the held rivet and its
-  true hole when the gripper opens at the end of an insert segment; inserted when it
-  is within ``insert_tolerance``. Passed: every rivet inserted.
-- polishing: removal is accumulated work, force x sliding distance, spread over the
-  pad's footprint on a grid of surface cells; a cell is polished once its work reaches
-  ``work_to_clear_normal`` (``work_to_clear_marked`` inside the marked region).
-  Measures: fraction of the marked region cleared, fraction of the rest of the polished
-  area (the core of the nominal path's swath, ``SWATH_CORE`` of the pad radius)
-  polished, peak force. Passed: >= 95 % cleared,
-  >= 90 % polished.
-- layup: coverage of the layup area by the roller at sufficient pressure (normal force
-  >= ``min_pressure`` newtons), on a grid of surface cells; the largest gap is the
-  longest uncovered run across the passes (along u), in metres. Passed: >= 98 % covered
-  and no gap wider than 5 mm.
+The surface measures read accumulated fields over a grid of surface cells, shared by
+the measures that need the same one (a work field per tool radius, a coverage field per
+footprint and force): polishing's ``marked_cleared`` and ``rest_polished`` read one work
+field, as one scorer did before (:mod:`csa_cli.core.scoring`: the grid, the fields and
+the batches of contact samples that feed them).
 """
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, ClassVar
+
 import numpy as np
 
-from .surface import closest_points
+from .scoring import (
+    GRID,
+    CoverageField,
+    Grid,
+    PeakField,
+    WorkField,
+    mean_speeds,
+    polyline_distance,
+    true_path,
+)
 
-#: Cells per unit of surface parameter (grid for polishing and layup scores).
-GRID = 200
-#: Largest allowed uncovered gap in the layup (m).
-MAX_GAP = 0.005
-#: Polishing: the scored area is the nominal path's swath within this fraction of the
-#: pad radius of the path (the swath's rim gets little work from a single pass).
-SWATH_CORE = 0.7
-#: Contact samples a ScoreBatch holds before it scores them (~1 s of a run at 250 Hz).
-SCORE_BATCH = 256
+#: The keys of the quality block that no measure may take.
+RESERVED_KEYS = ("passed", "general")
 
 
-class RivetScore:
-    """Lateral error of each rivet at release against its true hole."""
+@dataclass(frozen=True)
+class Measure:
+    """A declared quality measure (one entry of a task's ``quality`` block).
 
-    def __init__(self, scenario: dict):
-        holes = np.asarray(scenario["holes"], dtype=float)
-        errors = np.asarray(scenario.get("hole_errors", np.zeros_like(holes)), dtype=float)
-        self.true_holes = holes + errors
-        self.tol = float(scenario.get("insert_tolerance", 0.001))
-        self.results: list[dict] = []
+    Attributes
+    ----------
+    name : str
+        The measure's key in the summary's quality block.
+    kind : str
+        A key of :data:`MEASURES`.
+    fields : dict
+        The kind's fields, validated, defaults filled (:attr:`Scorer.FIELDS`).
+    criterion : dict or None
+        The pass criterion, one entry (``{"min_fraction": 0.95}``, ``{"max": 5.0}``,
+        ``{"all": True}``); None: the measure is reported, not passed.
+    """
 
-    def release(self, rivet_position) -> None:
-        """The gripper opened at the end of an insert segment, holding a rivet at
-        ``rivet_position`` (world, m)."""
-        k = len(self.results)
-        if k >= len(self.true_holes):
-            return
-        p = np.asarray(rivet_position, dtype=float)
-        lateral = float(np.hypot(*(p[:2] - self.true_holes[k, :2])))
-        self.results.append(
-            {"hole": k + 1, "lateral_error_mm": lateral * 1e3, "inserted": lateral <= self.tol}
-        )
+    name: str
+    kind: str
+    fields: dict = field(default_factory=dict)
+    criterion: dict | None = None
+
+
+@dataclass(frozen=True)
+class Field:
+    """One field of a measure kind, as the task file gives it (checked at load).
+
+    Attributes
+    ----------
+    type : str
+        ``float``; ``names`` (a list of variability names) / ``name`` (one), of the
+        variability kind ``refers``; ``measure`` (the name of a measure of kind
+        ``refers``); ``segments`` (segment names, at least one); ``uv_box``
+        (``[[u0, v0], [u1, v1]]``); ``widths`` ([2] m, > 0); ``event``; ``key`` (a key
+        of the quality block); ``choice`` (one of ``choices``).
+    default : object
+        None: the field is required.
+    lo, hi, lo_open : float
+        Bounds of a ``float`` (``lo_open``: lo itself is refused).
+    unit : str
+    refers : str or None
+    choices : tuple of str
+    """
+
+    type: str
+    default: Any = None
+    lo: float = -math.inf
+    hi: float = math.inf
+    lo_open: bool = False
+    unit: str = ""
+    refers: str | None = None
+    choices: tuple = ()
+
+
+class Context:
+    """What measures are built from: the drawn world and the model's surface and path.
+
+    Parameters
+    ----------
+    world : World
+        The run's drawn variability (:func:`csa_cli.core.variability.world_of`).
+    surface : Surface or None
+        The work piece's surface, world coordinates.
+    nominal_uv : array, shape (n, 2), optional
+        The nominal path's (u, v) on the surface.
+    reference : Reference, optional
+        The nominal path sampled with zero input (path deviation).
+    origin : array, shape (3,), optional
+        The work piece's origin, world, m (the part pose turns about it).
+    """
+
+    def __init__(self, world, surface=None, nominal_uv=None, reference=None, origin=None):
+        self.world = world
+        self.surface = surface
+        self.nominal_uv = np.zeros((0, 2)) if nominal_uv is None else np.asarray(nominal_uv)
+        self.reference = reference
+        self.origin = np.zeros(3) if origin is None else np.asarray(origin, dtype=float)
+        self._shared: dict = {}
+        self.built: dict = {}  # measures built so far, by name
+
+    @cached_property
+    def grid(self) -> Grid:
+        return Grid(*mean_speeds(self.surface))
+
+    def shared(self, key: tuple, make):
+        """The accumulator of ``key``, made by ``make()`` the first time."""
+        if key not in self._shared:
+            self._shared[key] = make()
+        return self._shared[key]
+
+    @property
+    def sinks(self) -> list:
+        """The contact accumulators made, in the order they were made."""
+        return list(self._shared.values())
+
+
+# -- the measure kinds --------------------------------------------------------------------
+
+_M = "m"
+_TOOL_RADIUS = Field("float", 0.015, 0.0, 0.5, True, _M)
+
+
+class Scorer:
+    """A measure being scored (base of the kinds).
+
+    Class attributes: ``kind``; ``FIELDS`` (field name -> :class:`Field`);
+    ``CRITERIA`` (the pass criteria it takes); ``derived`` (built after the others: it
+    reads another measure).
+    """
+
+    kind: ClassVar[str]
+    FIELDS: ClassVar[dict[str, Field]] = {}
+    CRITERIA: ClassVar[tuple[str, ...]] = ("max",)
+    derived: ClassVar[bool] = False
+    #: the task event whose position it scores (None: none)
+    event: str | None = None
+
+    def __init__(self, measure: Measure, ctx: Context):
+        self.measure = measure
+        self.name = measure.name
+        self.f = measure.fields
+
+    @classmethod
+    def keys(cls, measure: Measure) -> tuple[str, ...]:
+        """The keys it writes into the quality block."""
+        return (measure.name,)
+
+    def value(self):
+        """The measure's value (its key's), or None (nothing to measure)."""
+        raise NotImplementedError
 
     def summary(self) -> dict:
-        n = len(self.true_holes)
-        inserted = sum(r["inserted"] for r in self.results)
+        return {self.name: self.value()}
+
+    def passed(self) -> bool | None:
+        """Whether the criterion holds (None: the measure has none)."""
+        c = self.measure.criterion
+        if c is None:
+            return None
+        (op, limit), = c.items()  # fmt: skip
+        v = self.value()
+        if v is None or (isinstance(v, float) and math.isnan(v)):
+            return False
+        return bool(v <= limit) if op == "max" else bool(v >= limit)
+
+
+class TargetsReached(Scorer):
+    """Lateral (world x-y) distance of a released part from its target's true position,
+    at each ``event`` in turn (the k-th release against the k-th target)."""
+
+    kind = "targets_reached"
+    FIELDS = {
+        "targets": Field("names", refers="target_offset"),
+        "event": Field("event", "gripper_open"),
+        "tolerance": Field("float", 0.001, 0.0, 0.1, True, _M),
+        "of_key": Field("key", "of"),
+        "list_key": Field("key", "targets"),
+        "index_key": Field("key", "target"),
+    }
+    CRITERIA = ("all",)
+
+    def __init__(self, measure, ctx):
+        super().__init__(measure, ctx)
+        self.event = self.f["event"]
+        self.true = np.array([ctx.world.targets[n].true for n in self.f["targets"]], dtype=float)
+        self.tol = float(self.f["tolerance"])
+        self.results: list[dict] = []
+
+    @classmethod
+    def keys(cls, measure):
+        f = measure.fields
+        return (measure.name, f["of_key"], f["list_key"])
+
+    def release(self, position) -> None:
+        """The event came with the part at ``position`` (world, m)."""
+        k = len(self.results)
+        if k >= len(self.true):
+            return
+        p = np.asarray(position, dtype=float)
+        lateral = float(np.hypot(*(p[:2] - self.true[k, :2])))
+        self.results.append(
+            {self.f["index_key"]: k + 1, "lateral_error_mm": lateral * 1e3,
+             self.name: lateral <= self.tol}
+        )  # fmt: skip
+
+    def value(self) -> int:
+        return int(sum(r[self.name] for r in self.results))
+
+    def summary(self):
         return {
-            "rivets": self.results,
-            "inserted": int(inserted),
-            "of": n,
-            "passed": bool(inserted == n and len(self.results) == n),
+            self.name: self.value(),
+            self.f["of_key"]: len(self.true),
+            self.f["list_key"]: self.results,
         }
 
-
-class _Grid:
-    """A grid of surface cells over (u, v), with the metric size of a parameter step."""
-
-    def __init__(self, speed_u: float, speed_v: float):
-        self.n = GRID
-        self.c = (np.arange(GRID) + 0.5) / GRID
-        self.su, self.sv = float(speed_u), float(speed_v)  # metres per unit u, v
-
-    def footprint(self, u: float, v: float, ru: float, rv: float):
-        """Index ranges and mask of the cells within an ellipse of half-axes
-        (ru, rv) metres around (u, v)."""
-        hu, hv = ru / self.su, rv / self.sv
-        i0, i1 = max(int((u - hu) * self.n), 0), min(int((u + hu) * self.n) + 1, self.n)
-        j0, j1 = max(int((v - hv) * self.n), 0), min(int((v + hv) * self.n) + 1, self.n)
-        if i0 >= i1 or j0 >= j1:
+    def passed(self):
+        if self.measure.criterion is None:
             return None
-        du = (self.c[i0:i1, None] - u) / hu
-        dv = (self.c[None, j0:j1] - v) / hv
-        return i0, i1, j0, j1, du * du + dv * dv <= 1.0
-
-    def cells(self, u, v, ru: float, rv: float) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`footprint` of many centres at once: the flat indices (``i * n + j``)
-        of the cells within the ellipse around each ``(u[k], v[k])``, and each cell's
-        ``k``, in the order of k, then of the footprint's mask (row by row). Same cells
-        as footprint, the same float operations on each."""
-        u = np.asarray(u, dtype=float).reshape(-1)
-        v = np.asarray(v, dtype=float).reshape(-1)
-        n = self.n
-        hu, hv = ru / self.su, rv / self.sv
-        # int() of a float truncates toward zero, as astype(int64) does
-        i0 = np.maximum(((u - hu) * n).astype(np.int64), 0)
-        i1 = np.minimum(((u + hu) * n).astype(np.int64) + 1, n)
-        j0 = np.maximum(((v - hv) * n).astype(np.int64), 0)
-        j1 = np.minimum(((v + hv) * n).astype(np.int64) + 1, n)
-        if not len(u):
-            e = np.zeros(0, dtype=np.int64)
-            return e, e.copy()
-        wi = max(int((i1 - i0).max()), 0)
-        wj = max(int((j1 - j0).max()), 0)
-        ii = i0[:, None] + np.arange(wi)  # (k, wi): the window of each centre
-        jj = j0[:, None] + np.arange(wj)
-        du = (self.c[np.minimum(ii, n - 1)] - u[:, None]) / hu
-        dv = (self.c[np.minimum(jj, n - 1)] - v[:, None]) / hv
-        inside = (du * du)[:, :, None] + (dv * dv)[:, None, :] <= 1.0
-        inside &= (ii < i1[:, None])[:, :, None] & (jj < j1[:, None])[:, None, :]
-        k, a, b = np.nonzero(inside)
-        return ii[k, a] * n + jj[k, b], k
+        n = len(self.true)
+        return bool(self.value() == n and len(self.results) == n)
 
 
-def _mean_speeds(surface) -> tuple[float, float]:
-    from .surface import derivatives
+class _WorkFraction(Scorer):
+    """Fraction of an area's cells whose work reached ``work``."""
 
-    g = np.linspace(0.05, 0.95, 7)
-    uu, vv = np.meshgrid(g, g, indexing="ij")
-    d = derivatives(surface, uu.ravel(), vv.ravel(), order=1)
-    return (
-        float(np.linalg.norm(d[:, 1, 0], axis=1).mean()),
-        float(np.linalg.norm(d[:, 0, 1], axis=1).mean()),
-    )
+    CRITERIA = ("min_fraction",)
+
+    def __init__(self, measure, ctx):
+        super().__init__(measure, ctx)
+        r = float(self.f["tool_radius"])
+        self.field = ctx.shared(("work", r), lambda: WorkField(ctx.grid, r))
+        self.area = np.zeros((GRID, GRID), dtype=bool)
+
+    def value(self) -> float:
+        done = self.field.work >= float(self.f["work"])
+        return float(done[self.area].mean()) if self.area.any() else 1.0
 
 
-class PolishScore:
-    """Accumulated work (force x sliding distance) per surface cell."""
+class RegionWork(_WorkFraction):
+    """Work reached in a region variability's (drawn) disc."""
 
-    def __init__(self, scenario: dict, surface, nominal_uv: np.ndarray):
-        self.grid = _Grid(*_mean_speeds(surface))
-        self.r = float(scenario.get("pad_radius", 0.015))
-        mark = scenario["marked_region"]
-        cu, cv = mark["center_uv"]
-        rad = float(mark["radius_uv"])
-        c = self.grid.c
-        self.marked = (c[:, None] - cu) ** 2 + (c[None, :] - cv) ** 2 <= rad * rad
-        self.w_normal = float(scenario.get("work_to_clear_normal", 0.1))
-        self.w_marked = float(scenario.get("work_to_clear_marked", 0.3))
-        self.work = np.zeros((GRID, GRID))
-        # the polished area: the core of the nominal path's swath (a cell at the swath's
-        # edge is under the pad only briefly, however hard it presses)
+    kind = "region_work"
+    FIELDS = {
+        "region": Field("name", refers="region"),
+        "work": Field("float", None, 0.0, math.inf, True, "N m"),
+        "tool_radius": _TOOL_RADIUS,
+    }
+
+    def __init__(self, measure, ctx):
+        super().__init__(measure, ctx)
+        reg = ctx.world.regions[self.f["region"]]
+        self.area = ctx.grid.disc(reg.center_uv, float(reg.radius_uv))
+
+
+#: A path swath subsampled to at most about this many footprints.
+_SWATH_SAMPLES = 4000
+
+
+class PathWork(_WorkFraction):
+    """Work reached in the core of the nominal path's swath (``core`` x the tool radius
+    of the path; its rim gets little work from one pass), the ``exclude`` regions left
+    out."""
+
+    kind = "path_work"
+    FIELDS = {
+        "work": Field("float", None, 0.0, math.inf, True, "N m"),
+        "tool_radius": _TOOL_RADIUS,
+        "core": Field("float", 0.7, 0.0, 1.0, True),
+        "exclude": Field("names", (), refers="region"),
+    }
+
+    def __init__(self, measure, ctx):
+        super().__init__(measure, ctx)
+        g = ctx.grid
         area = np.zeros((GRID, GRID), dtype=bool)
-        core = SWATH_CORE * self.r
-        for u, v in nominal_uv[:: max(1, len(nominal_uv) // 4000)]:
-            fp = self.grid.footprint(u, v, core, core)
+        core = float(self.f["core"]) * self.field.r
+        nominal = ctx.nominal_uv
+        for u, v in nominal[:: max(1, len(nominal) // _SWATH_SAMPLES)]:
+            fp = g.footprint(u, v, core, core)
             if fp:
                 i0, i1, j0, j1, m = fp
                 area[i0:i1, j0:j1] |= m
-        self.rest = area & ~self.marked
-        self.peak = 0.0
-        self._last = None
-
-    #: the pad polishes only while switched on (the task's tool_on / tool_off events)
-    uses_tool = True
-
-    def update(self, uv, position, force: float, in_contact: bool) -> None:
-        """One sample: contact (u, v), tool position (m), measured normal force (N)."""
-        self.update_many([uv], [position], [force], [in_contact])
-
-    def update_many(self, uv, position, force, in_contact) -> None:
-        """Samples in order: uv (n, 2), position (n, 3) m, force (n,) N, in_contact (n,).
-        Work at a sample is force x the distance slid since the sample before, when both
-        are in contact with a positive force; it goes to the cells under the pad."""
-        uv, p, f, on = _samples(uv, position, force, in_contact)
-        if not len(f):
-            return
-        self.peak = _peak(self.peak, f)
-        on &= f > 0.0
-        prev = np.empty_like(p)
-        prev[1:] = p[:-1]
-        prev[0] = self._last if self._last is not None else p[0]
-        had = np.empty_like(on)
-        had[1:] = on[:-1]
-        had[0] = self._last is not None
-        self._last = p[-1].copy() if on[-1] else None
-        d = p - prev
-        ds = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
-        go = np.flatnonzero(on & had & (ds > 0.0))
-        if not len(go):
-            return
-        cells, k = self.grid.cells(uv[go, 0], uv[go, 1], self.r, self.r)
-        # in sample order, one addition per cell and sample: as a sample at a time
-        np.add.at(self.work.reshape(-1), cells, (f[go] * ds[go])[k])
-
-    def summary(self) -> dict:
-        cleared = self.work >= self.w_marked
-        polished = self.work >= self.w_normal
-        fm = float(cleared[self.marked].mean()) if self.marked.any() else 1.0
-        fr = float(polished[self.rest].mean()) if self.rest.any() else 1.0
-        return {
-            "marked_cleared": fm,
-            "rest_polished": fr,
-            "peak_force_n": self.peak,
-            "passed": bool(fm >= 0.95 and fr >= 0.90),
-        }
+        for name in self.f["exclude"]:
+            reg = ctx.world.regions[name]
+            area &= ~g.disc(reg.center_uv, float(reg.radius_uv))
+        self.area = area
 
 
-class LayupScore:
-    """Roller coverage of the layup area at sufficient pressure."""
+class Coverage(Scorer):
+    """Fraction of ``area_uv`` covered by the footprint at ``min_force`` or more."""
 
-    def __init__(self, scenario: dict, surface):
-        self.grid = _Grid(*_mean_speeds(surface))
-        (u0, v0), (u1, v1) = scenario["layup_area_uv"]
-        c = self.grid.c
+    kind = "coverage"
+    FIELDS = {
+        "area_uv": Field("uv_box"),
+        "min_force": Field("float", 10.0, 0.0, math.inf, False, "N"),
+        "footprint": Field("widths", unit=_M),
+    }
+    CRITERIA = ("min_fraction",)
+
+    def __init__(self, measure, ctx):
+        super().__init__(measure, ctx)
+        g = ctx.grid
+        wu, wv = self.f["footprint"]
+        ru, rv, fmin = wu / 2, wv / 2, float(self.f["min_force"])
+        self.field = ctx.shared(("cover", ru, rv, fmin), lambda: CoverageField(g, ru, rv, fmin))
+        (u0, v0), (u1, v1) = self.f["area_uv"]
+        c = g.c
         self.area = (
             (c[:, None] >= u0) & (c[:, None] <= u1) & (c[None, :] >= v0) & (c[None, :] <= v1)
         )
-        self.width = float(scenario.get("roller_width", 0.08))
-        self.min_force = float(scenario.get("min_pressure", 10.0))
-        self.covered = np.zeros((GRID, GRID), dtype=bool)
-        self.peak = 0.0
+        self.grid = g
 
-    #: the roller covers whether or not a tool_on event came (it has no switch)
-    uses_tool = False
+    def value(self) -> float:
+        return float((self.field.covered & self.area).sum() / self.area.sum())
 
-    def update(self, uv, force: float, in_contact: bool) -> None:
-        """One sample: contact (u, v) and measured normal force (N). The roller's axis
-        is across the passes (along u): its footprint is width x 4 mm."""
-        self.update_many([uv], None, [force], [in_contact])
 
-    def update_many(self, uv, position, force, in_contact) -> None:
-        """Samples: uv (n, 2), force (n,) N, in_contact (n,); ``position`` is not used
-        (the signature is PolishScore's)."""
-        uv, _p, f, on = _samples(uv, None, force, in_contact)
-        if not len(f):
-            return
-        self.peak = _peak(self.peak, f)
-        go = np.flatnonzero(on & (f >= self.min_force))
-        cells, _k = self.grid.cells(uv[go, 0], uv[go, 1], self.width / 2, 0.002)
-        self.covered.reshape(-1)[cells] = True
+class LargestGap(Scorer):
+    """The longest run of uncovered cells of a coverage measure's area along ``along``
+    (``u``: across passes that run along v), in mm."""
 
-    def summary(self) -> dict:
-        cov = self.covered & self.area
-        frac = float(cov.sum() / self.area.sum())
+    kind = "largest_gap"
+    FIELDS = {
+        "of": Field("measure", refers="coverage"),
+        "along": Field("choice", "u", choices=("u", "v")),
+    }
+    derived = True
+
+    def __init__(self, measure, ctx):
+        super().__init__(measure, ctx)
+        self.cover = ctx.built[self.f["of"]]
+
+    def value(self) -> float:
+        cov = self.cover
+        area, covered, step = cov.area, cov.field.covered, cov.grid.su
+        if self.f["along"] == "v":
+            area, covered, step = area.T, covered.T, cov.grid.sv
         gap = 0
-        for j in np.flatnonzero(self.area.any(axis=0)):
-            col = self.area[:, j] & ~self.covered[:, j]
+        for j in np.flatnonzero(area.any(axis=0)):
+            col = area[:, j] & ~covered[:, j]
             run = best = 0
             for x in col:
                 run = run + 1 if x else 0
                 best = max(best, run)
             gap = max(gap, best)
-        gap_m = gap * self.grid.su / GRID
+        return gap * step / GRID * 1e3
+
+
+class PeakForce(Scorer):
+    """The largest normal force (N) of the contact samples the surface measures take."""
+
+    kind = "peak_force"
+
+    def __init__(self, measure, ctx):
+        super().__init__(measure, ctx)
+        self.field = ctx.shared(("peak",), PeakField)
+
+    def value(self) -> float:
+        return self.field.peak
+
+
+class PathDeviation(Scorer):
+    """The largest distance (mm) of the tool from the true path of ``segments``: the
+    nominal path moved by the segments' path offsets and the part's pose."""
+
+    kind = "path_deviation"
+    FIELDS = {"segments": Field("segments")}
+
+    def __init__(self, measure, ctx):
+        super().__init__(measure, ctx)
+        ref = ctx.reference
+        index = {n: k for k, n in enumerate(ref.names)}
+        self.segments = frozenset(index[s] for s in self.f["segments"])
+        self.path = true_path(ctx, [index[s] for s in self.f["segments"]])
+        self.points: list = []
+
+    def add(self, position) -> None:
+        """A tool position (3,) m during one of the segments."""
+        self.points.append(position)
+
+    def value(self) -> float | None:
+        if not self.points:
+            return None
+        p = np.asarray(self.points, dtype=float).reshape(-1, 3)
+        return float(polyline_distance(self.path, p).max() * 1e3)
+
+
+#: The measure kinds, by the name a task file gives them.
+MEASURES: dict[str, type[Scorer]] = {
+    c.kind: c
+    for c in (
+        TargetsReached,
+        RegionWork,
+        PathWork,
+        Coverage,
+        LargestGap,
+        PeakForce,
+        PathDeviation,
+    )  # fmt: skip
+}
+
+
+# -- the general measures, and a task's quality ----------------------------------------
+
+
+class General:
+    """The measures every scored run gets, fed every tick.
+
+    Parameters
+    ----------
+    flag_names : sequence of str
+        The per-tick flag bits' names, bit 0 first.
+    limit_flag : str
+        The flag of a joint limit that shaped the command.
+    contact_force : float
+        N: a surface tick counts as in contact above it.
+    """
+
+    def __init__(self, flag_names, limit_flag: str = "limit_active", contact_force: float = 0.5):
+        self.names = tuple(flag_names)
+        self.limit = self.names.index(limit_flag)
+        self.contact = float(contact_force)
+        self.counts = [0] * len(self.names)
+        self.peak = 0.0
+        self.sq, self.n = 0.0, 0
+
+    def tick(self, surface: bool, setpoint: float, force: float, flags: int) -> None:
+        """One tick: whether it is on the surface, the force set-point and the measured
+        normal force (N), the tick's flags."""
+        if force > self.peak:  # (NaN: not)
+            self.peak = force
+        if surface and force > self.contact:
+            e = force - setpoint
+            self.sq += e * e
+            self.n += 1
+        if flags:
+            counts = self.counts
+            for i in range(len(counts)):
+                if flags >> i & 1:
+                    counts[i] += 1
+
+    def summary(self, completed: bool) -> dict:
         return {
-            "coverage": frac,
-            "largest_gap_mm": gap_m * 1e3,
-            "peak_force_n": self.peak,
-            "passed": bool(frac >= 0.98 and gap_m <= MAX_GAP),
+            "completed": bool(completed),
+            "peak_force_n": float(self.peak),
+            "force_tracking_rms_n": math.sqrt(self.sq / self.n) if self.n else None,
+            "limit_active_ticks": self.counts[self.limit],
+            "flag_ticks": dict(zip(self.names, self.counts, strict=True)),
         }
 
 
-def _samples(uv, position, force, in_contact):
-    f = np.asarray(force, dtype=float).reshape(-1)
-    n = len(f)
-    uv = np.asarray(uv, dtype=float).reshape(n, 2)
-    on = np.array(in_contact, dtype=bool).reshape(n)
-    p = None if position is None else np.asarray(position, dtype=float).reshape(n, 3)
-    return uv, p, f, on
+class Quality:
+    """A task's measures built for one run, and its general measures.
 
+    Parameters
+    ----------
+    measures : sequence of Measure
+        The task's declared measures (``Task.quality``).
+    ctx : Context
+    general : General
 
-def _peak(peak: float, force: np.ndarray) -> float:
-    """The running peak force (NaN readings ignored, as max(peak, nan) keeps peak)."""
-    finite = force[~np.isnan(force)]
-    return max(peak, float(finite.max())) if len(finite) else peak
-
-
-class ScoreBatch:
-    """Feeds a polishing or layup scorer its contact samples a batch at a time.
-
-    ``add`` keeps one sample (tool position, measured normal force, in contact, tool
-    on, and the contact's (u, v) if the caller knows it); every ``size`` samples, and
-    in :meth:`flush` / :meth:`summary`, the batch is scored: the (u, v) not given are
-    found by :func:`~csa_cli.core.surface.closest_points` (vectorised Newton from the
-    surface's sample grid) and the scorer's ``update_many`` takes them all; or by
-    ``closest`` when given: a function of the points (m, 3) giving their (u, v) (m, 2),
-    such as the run's compiled ``accel.spatial.ClosestPoints``. The scores depend on the
-    samples only, not on where the batches end, except for the closest points' last
-    bits, which the fixed batch size keeps deterministic. A sample whose
-    position is not finite counts as out of contact. An interrupt (Ctrl-C) while a
-    batch is scored loses that batch's samples (up to ``size``, ~1 s of a run).
+    Attributes
+    ----------
+    scorers : list of Scorer
+        In the order declared.
+    sinks : list
+        The contact accumulators (``update_many``) the surface measures read.
     """
 
-    def __init__(self, scorer, surface, size: int = SCORE_BATCH, closest=None):
-        self.scorer = scorer
-        self.surface = surface
-        self.size = int(size)
-        self.closest = closest
-        self._rows: list = []
+    def __init__(self, measures, ctx: Context, general: General):
+        for m in sorted(measures, key=lambda m: MEASURES[m.kind].derived):
+            ctx.built[m.name] = MEASURES[m.kind](m, ctx)
+        self.scorers = [ctx.built[m.name] for m in measures]
+        self.sinks = ctx.sinks
+        self.general = general
 
-    def add(self, position, force: float, contact: bool, tool_on: bool, uv=None) -> None:
-        """One sample; ``position`` 3 floats (m), ``uv`` 2 floats or None (found)."""
-        rows = self._rows
-        rows.append((position, force, contact and (tool_on or not self.scorer.uses_tool), uv))
-        if len(rows) >= self.size:
-            self.flush()
-
-    def flush(self) -> None:
-        """Score the samples held."""
-        rows, self._rows = self._rows, []
-        if not rows:
-            return
-        pos = np.array([r[0] for r in rows], dtype=float).reshape(-1, 3)
-        force = np.array([r[1] for r in rows], dtype=float)
-        # a tool position that is not finite (a simulation that blew up) touches nothing
-        contact = np.array([r[2] for r in rows], dtype=bool) & np.isfinite(pos).all(axis=1)
-        uv = np.full((len(rows), 2), np.nan)
-        given = [i for i, r in enumerate(rows) if r[3] is not None]
-        if given:
-            uv[given] = [rows[i][3] for i in given]
-        # only samples that can count need their (u, v)
-        need = np.flatnonzero(np.isnan(uv[:, 0]) & contact)
-        if len(need):
-            if self.closest is not None:
-                uv[need] = self.closest(pos[need])
-            else:
-                uv[need], _dist = closest_points(self.surface, pos[need])
-        self.scorer.update_many(uv, pos, force, contact)
-
-    def summary(self) -> dict:
-        """The scorer's summary, after scoring what is held."""
-        self.flush()
-        return self.scorer.summary()
+    def summary(self, completed: bool) -> dict:
+        """The quality block: each measure's keys, ``passed`` (completed, and every
+        measure with a criterion passed), ``general``."""
+        out: dict = {}
+        ok = bool(completed)
+        for s in self.scorers:
+            out.update(s.summary())
+            ok &= s.passed() is not False
+        out["passed"] = ok
+        out["general"] = self.general.summary(completed)
+        return out
 
 
-def batched(scorer, surface, closest=None) -> ScoreBatch | None:
-    """The :class:`ScoreBatch` a run's loop feeds a surface scorer (polishing, layup)
-    through (its closest points by ``closest`` if given), or None for the others
-    (rivets: scored at release; no scorer)."""
-    if not hasattr(scorer, "update_many"):
-        return None
-    return ScoreBatch(scorer, surface, closest=closest)
-
-
-def scorer_for(task_name: str, scenario: dict, surface, nominal_uv=None):
-    """The scorer of a bundled study task, or None for other tasks."""
-    if task_name == "rivets" and "holes" in scenario:
-        return RivetScore(scenario)
-    if task_name == "polishing" and "marked_region" in scenario:
-        return PolishScore(scenario, surface, nominal_uv)
-    if task_name == "layup" and "layup_area_uv" in scenario:
-        return LayupScore(scenario, surface)
-    return None
-
-
-__all__ = ["LayupScore", "PolishScore", "RivetScore", "ScoreBatch", "batched", "scorer_for"]
+__all__ = [
+    "MEASURES",
+    "RESERVED_KEYS",
+    "Context",
+    "Coverage",
+    "Field",
+    "General",
+    "LargestGap",
+    "Measure",
+    "PathDeviation",
+    "PathWork",
+    "PeakForce",
+    "Quality",
+    "RegionWork",
+    "Scorer",
+    "TargetsReached",
+]

@@ -40,6 +40,7 @@ from .fields import (
     join,
     load_yaml,
 )
+from .task_quality import check_quality, quality_of_scenario
 from .task_surface import (
     AlongNormal,
     SurfaceRef,
@@ -164,6 +165,9 @@ class Task:
     segments : tuple of Segment
     scenario : dict
         Free-form, validated by the simulation (injected errors of the study tasks).
+    quality : tuple of Measure
+        The declared quality measures (``csa.task/2`` ``quality``; a ``csa.task/1``
+        scenario's converted), in file order (:mod:`csa_cli.core.quality`).
     doc : dict
         The parsed document, for the model file; surface-relative waypoints
         (``csa.task/2``) replaced by the positions and quaternions they resolved to.
@@ -188,6 +192,7 @@ class Task:
     dmp_weights: str
     segments: tuple
     scenario: dict = field(default_factory=dict)
+    quality: tuple = ()
     doc: dict = field(default_factory=dict)
     format: str = FORMAT
 
@@ -207,7 +212,7 @@ _TOP_OPTIONAL_V1 = (
 )
 #: Optional top-level blocks per version. A new ``csa.task/2`` block: its key here and
 #: one ``_block(value, src, field)`` function called from :func:`task_from_doc`.
-_TOP_OPTIONAL = {FORMAT: _TOP_OPTIONAL_V1, FORMAT_V2: _TOP_OPTIONAL_V1}
+_TOP_OPTIONAL = {FORMAT: _TOP_OPTIONAL_V1, FORMAT_V2: (*_TOP_OPTIONAL_V1, "quality")}
 _SEG_REQUIRED = ("name", "mode", "waypoints")
 _SEG_OPTIONAL = ("corrections", "orientation", "force_cap", "events", "description")
 
@@ -300,6 +305,7 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
         )
     _check_continuity(segments, src)
     check_scenario(name, scenario, names, src)
+    quality = _quality(doc.get("quality", _ABSENT), src, "quality", version, scenario, names)
     return Task(
         name=name,
         path=path.resolve(),
@@ -318,6 +324,7 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
         dmp_weights=dmp_weights,
         segments=tuple(segments),
         scenario=scenario,
+        quality=quality,
         doc=resolved_doc(doc, resolved),
         format=version,
     )
@@ -392,6 +399,19 @@ def _dmp(dd, src: str, fld: str):
     if "alpha" in dd:
         alpha = check_float(dd["alpha"], src, join(fld, "alpha"), 0.0, 1000.0, lo_open=True)
     return n_basis, alpha, dmp_weights
+
+
+def _quality(value, src: str, fld: str, version: str, scenario: dict, segment_names,
+             variabilities=None) -> tuple:  # fmt: skip
+    """``quality`` (``csa.task/2``): the declared measures; a ``csa.task/1`` file's are
+    its scenario's (:func:`~csa_cli.files.task_quality.quality_of_scenario`).
+    ``variabilities``: the task's, which the measures' references must name (None:
+    not checked)."""
+    if version == FORMAT:
+        return quality_of_scenario(scenario, src, EVENTS, segment_names)
+    if value is _ABSENT:
+        return ()
+    return check_quality(value, src, fld, EVENTS, segment_names, variabilities)
 
 
 #: m, how far from the robot's base a position in a task may be (the Panda reaches 0.86).

@@ -160,8 +160,10 @@ class RunLoop:
         state = self.state = cell.step()
         c4 = clock()
         f = self.force = cond.measured_force(act, state)
+        flags = act.flags | (LIMIT_ACTIVE if limited else 0)
         if self.scores is not None:
             cond.score(self.k, act, state, f, self.scores)
+            self.scores.tick(act, state, f, flags)
         c5 = clock()
         if self._log_tick is not None:
             links = None
@@ -169,7 +171,6 @@ class RunLoop:
                 pose_k = math.floor(t * self._pose_rate + 1e-9)
                 if pose_k != self._last_pose_k:
                     links, self._last_pose_k = cell.link_poses(), pose_k
-            flags = act.flags | (LIMIT_ACTIVE if limited else 0)
             self._deferred.append((t, links, act, sample, state, f, flags, self.lateness))
             if len(self._deferred) >= LOG_BATCH:
                 self.flush_logs()

@@ -1,8 +1,12 @@
-"""A run's quality scores, fed from the loop: contact samples, task events, the end."""
+"""A run's quality scores, fed from the loop: every tick, contact samples, task events,
+the end."""
 
 from __future__ import annotations
 
-from ..core.quality import batched, scorer_for
+from ..conditions.base import CONTACT_FORCE
+from ..core.quality import Context, General, PathDeviation, Quality
+from ..core.scoring import ScoreBatch
+from ..logs.schema import FLAG_NAMES
 
 
 def compiled_closest(surface):
@@ -17,29 +21,54 @@ def compiled_closest(surface):
 
 
 class Scores:
-    """The task's scorer and what the loop feeds it.
+    """The task's declared measures (``task.quality``), the general ones, and what the
+    loop feeds them.
 
     Parameters
     ----------
     run : RunContext
+        Its ``world`` is the drawn variability the measures score against.
 
     Attributes
     ----------
+    quality : Quality
     tool_on : bool
         Whether the surface tool works (a pad is off until ``tool_on``; other tools on).
     """
 
     def __init__(self, run):
         task = run.task
-        self.scorer = scorer_for(task.name, task.scenario, run.surface, run.nominal_uv)
-        # surface scores: contact samples scored a batch at a time (ScoreBatch)
-        self.batch = batched(self.scorer, run.surface, compiled_closest(run.surface))
+        measures = task.quality
+        deviation = any(m.kind == PathDeviation.kind for m in measures)
+        ctx = Context(
+            run.world, run.surface, run.nominal_uv if run.surface is not None else None,
+            run.reference if deviation else None, task.workpiece_position,
+        )  # fmt: skip
+        self.quality = Quality(measures, ctx, General(FLAG_NAMES, contact_force=CONTACT_FORCE))
+        # surface measures: contact samples scored a batch at a time (ScoreBatch)
+        sinks = self.quality.sinks
+        self.batch = (
+            ScoreBatch(sinks, run.surface, closest=compiled_closest(run.surface)) if sinks else None
+        )
+        self._events = [s for s in self.quality.scorers if s.event is not None]
+        self._tracks = [s for s in self.quality.scorers if isinstance(s, PathDeviation)]
+        self._general = self.quality.general.tick
         self.tool_on = task.tool != "pad"
+        self.tool_position = None
 
     @property
     def samples_contact(self) -> bool:
-        """Whether the scorer takes contact samples (:meth:`add`)."""
+        """Whether the measures take contact samples (:meth:`add`)."""
         return self.batch is not None
+
+    def tick(self, action, state, force: float, flags: int) -> None:
+        """Every tick, after the step: the action, the cell's state, the measured
+        normal force (N) and the tick's flags (the action's and the loop's)."""
+        self._general(action.mode == "surface", action.force_setpoint, force, flags)
+        self.tool_position = state.tcp_pos
+        for s in self._tracks:
+            if action.segment in s.segments:
+                s.add(state.tcp_pos)
 
     def add(self, position, force: float, contact: bool, uv=None) -> None:
         """A contact sample: the tool point (3,) m, the normal force N, whether it
@@ -47,18 +76,23 @@ class Scores:
         self.batch.add(position, force, contact, self.tool_on, uv)
 
     def event(self, event: str, cell) -> None:
-        """A task event, before the cell carries it out: a part about to be let go is
-        scored where it lies; the tool switched on or off."""
+        """A task event, before the cell carries it out: the measures of the event score
+        where it happens (``gripper_open``: where the held part is let go, nothing if
+        none is held; other events: the tool point); the tool switched on or off."""
         if event == "tool_on":
             self.tool_on = True
         elif event == "tool_off":
             self.tool_on = False
-        elif event == "gripper_open" and hasattr(self.scorer, "release"):
-            held = cell.held_position()
-            if held is not None:
-                self.scorer.release(held)
+        scorers = [s for s in self._events if s.event == event]
+        if not scorers:
+            return
+        where = cell.held_position() if event == "gripper_open" else self.tool_position
+        if where is not None:
+            for s in scorers:
+                s.release(where)
 
-    def summary(self) -> dict | None:
-        """The quality block of the summary (None: the task has no scorer)."""
-        s = self.batch if self.batch is not None else self.scorer
-        return None if s is None else s.summary()
+    def summary(self, status: str | None) -> dict:
+        """The quality block of the summary, for a run that ended with ``status``."""
+        if self.batch is not None:
+            self.batch.flush()
+        return self.quality.summary(status == "completed")

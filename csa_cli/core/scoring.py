@@ -1,0 +1,286 @@
+"""What the surface measures accumulate, and the batches that feed them (numpy and
+scipy only).
+
+A grid of surface cells over (u, v) (:data:`GRID` cells per unit), the fields the
+measures of :mod:`csa_cli.core.quality` read from it (:class:`WorkField`: work, force x
+sliding distance, per cell under a tool; :class:`CoverageField`: cells covered by a
+footprint pressed hard enough; :class:`PeakField`: the largest force), and
+:class:`ScoreBatch`, which gives them a run's contact samples a batch at a time: the
+samples' surface coordinates are found and scored once per :data:`SCORE_BATCH`
+samples, in numpy; a batch gives the same result, to the bit, as its samples one by one.
+Also the geometry of path deviation (:func:`true_path`, :func:`polyline_distance`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .surface import closest_points
+
+#: Cells per unit of surface parameter (grid of the surface measures).
+GRID = 200
+#: Contact samples a ScoreBatch holds before it scores them (~1 s of a run at 250 Hz).
+SCORE_BATCH = 256
+
+
+class Grid:
+    """A grid of surface cells over (u, v), with the metric size of a parameter step."""
+
+    def __init__(self, speed_u: float, speed_v: float):
+        self.n = GRID
+        self.c = (np.arange(GRID) + 0.5) / GRID
+        self.su, self.sv = float(speed_u), float(speed_v)  # metres per unit u, v
+
+    def footprint(self, u: float, v: float, ru: float, rv: float):
+        """Index ranges and mask of the cells within an ellipse of half-axes
+        (ru, rv) metres around (u, v)."""
+        hu, hv = ru / self.su, rv / self.sv
+        i0, i1 = max(int((u - hu) * self.n), 0), min(int((u + hu) * self.n) + 1, self.n)
+        j0, j1 = max(int((v - hv) * self.n), 0), min(int((v + hv) * self.n) + 1, self.n)
+        if i0 >= i1 or j0 >= j1:
+            return None
+        du = (self.c[i0:i1, None] - u) / hu
+        dv = (self.c[None, j0:j1] - v) / hv
+        return i0, i1, j0, j1, du * du + dv * dv <= 1.0
+
+    def cells(self, u, v, ru: float, rv: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`footprint` of many centres at once: the flat indices (``i * n + j``)
+        of the cells within the ellipse around each ``(u[k], v[k])``, and each cell's
+        ``k``, in the order of k, then of the footprint's mask (row by row). Same cells
+        as footprint, the same float operations on each."""
+        u = np.asarray(u, dtype=float).reshape(-1)
+        v = np.asarray(v, dtype=float).reshape(-1)
+        n = self.n
+        hu, hv = ru / self.su, rv / self.sv
+        # int() of a float truncates toward zero, as astype(int64) does
+        i0 = np.maximum(((u - hu) * n).astype(np.int64), 0)
+        i1 = np.minimum(((u + hu) * n).astype(np.int64) + 1, n)
+        j0 = np.maximum(((v - hv) * n).astype(np.int64), 0)
+        j1 = np.minimum(((v + hv) * n).astype(np.int64) + 1, n)
+        if not len(u):
+            e = np.zeros(0, dtype=np.int64)
+            return e, e.copy()
+        wi = max(int((i1 - i0).max()), 0)
+        wj = max(int((j1 - j0).max()), 0)
+        ii = i0[:, None] + np.arange(wi)  # (k, wi): the window of each centre
+        jj = j0[:, None] + np.arange(wj)
+        du = (self.c[np.minimum(ii, n - 1)] - u[:, None]) / hu
+        dv = (self.c[np.minimum(jj, n - 1)] - v[:, None]) / hv
+        inside = (du * du)[:, :, None] + (dv * dv)[:, None, :] <= 1.0
+        inside &= (ii < i1[:, None])[:, :, None] & (jj < j1[:, None])[:, None, :]
+        k, a, b = np.nonzero(inside)
+        return ii[k, a] * n + jj[k, b], k
+
+    def disc(self, center_uv, radius_uv: float) -> np.ndarray:
+        """Cells whose centre is within ``radius_uv`` of ``center_uv`` in (u, v)."""
+        cu, cv = center_uv
+        c = self.c
+        return (c[:, None] - cu) ** 2 + (c[None, :] - cv) ** 2 <= radius_uv * radius_uv
+
+
+def mean_speeds(surface) -> tuple[float, float]:
+    """Mean metres per unit u and per unit v over the surface (7 x 7 samples)."""
+    from .surface import derivatives
+
+    g = np.linspace(0.05, 0.95, 7)
+    uu, vv = np.meshgrid(g, g, indexing="ij")
+    d = derivatives(surface, uu.ravel(), vv.ravel(), order=1)
+    return (
+        float(np.linalg.norm(d[:, 1, 0], axis=1).mean()),
+        float(np.linalg.norm(d[:, 0, 1], axis=1).mean()),
+    )
+
+
+class WorkField:
+    """Accumulated work (force x sliding distance) per surface cell, under a tool of
+    radius ``radius`` m."""
+
+    needs_uv = True
+
+    def __init__(self, grid: Grid, radius: float):
+        self.grid, self.r = grid, float(radius)
+        self.work = np.zeros((GRID, GRID))
+        self._last = None
+
+    def update_many(self, uv, position, force, in_contact) -> None:
+        """Samples in order: uv (n, 2), position (n, 3) m, force (n,) N, in_contact (n,).
+        Work at a sample is force x the distance slid since the sample before, when both
+        are in contact with a positive force; it goes to the cells under the tool."""
+        uv, p, f, on = _samples(uv, position, force, in_contact)
+        if not len(f):
+            return
+        on &= f > 0.0
+        prev = np.empty_like(p)
+        prev[1:] = p[:-1]
+        prev[0] = self._last if self._last is not None else p[0]
+        had = np.empty_like(on)
+        had[1:] = on[:-1]
+        had[0] = self._last is not None
+        self._last = p[-1].copy() if on[-1] else None
+        d = p - prev
+        ds = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+        go = np.flatnonzero(on & had & (ds > 0.0))
+        if not len(go):
+            return
+        cells, k = self.grid.cells(uv[go, 0], uv[go, 1], self.r, self.r)
+        # in sample order, one addition per cell and sample: as a sample at a time
+        np.add.at(self.work.reshape(-1), cells, (f[go] * ds[go])[k])
+
+
+class CoverageField:
+    """Surface cells covered by an elliptic footprint (half-axes ``ru`` along u, ``rv``
+    along v, m) pressed with at least ``min_force`` N."""
+
+    needs_uv = True
+
+    def __init__(self, grid: Grid, ru: float, rv: float, min_force: float):
+        self.grid, self.ru, self.rv, self.min_force = grid, float(ru), float(rv), float(min_force)
+        self.covered = np.zeros((GRID, GRID), dtype=bool)
+
+    def update_many(self, uv, position, force, in_contact) -> None:
+        """Samples: uv (n, 2), force (n,) N, in_contact (n,); ``position`` unused."""
+        uv, _p, f, on = _samples(uv, None, force, in_contact)
+        go = np.flatnonzero(on & (f >= self.min_force))
+        cells, _k = self.grid.cells(uv[go, 0], uv[go, 1], self.ru, self.rv)
+        self.covered.reshape(-1)[cells] = True
+
+
+class PeakField:
+    """The largest force of the contact samples (in contact or not; NaN ignored)."""
+
+    needs_uv = False
+
+    def __init__(self):
+        self.peak = 0.0
+
+    def update_many(self, uv, position, force, in_contact) -> None:
+        f = np.asarray(force, dtype=float).reshape(-1)
+        finite = f[~np.isnan(f)]
+        if len(finite):
+            self.peak = max(self.peak, float(finite.max()))
+
+
+def _samples(uv, position, force, in_contact):
+    f = np.asarray(force, dtype=float).reshape(-1)
+    n = len(f)
+    uv = np.asarray(uv, dtype=float).reshape(n, 2)
+    on = np.array(in_contact, dtype=bool).reshape(n)
+    p = None if position is None else np.asarray(position, dtype=float).reshape(n, 3)
+    return uv, p, f, on
+
+
+class ScoreBatch:
+    """Feeds contact accumulators their samples a batch at a time.
+
+    ``add`` keeps one sample (tool position, measured normal force, in contact, tool
+    on, and the contact's (u, v) if the caller knows it); every ``size`` samples, and
+    in :meth:`flush`, the batch is scored: the (u, v) not given are found by
+    :func:`~csa_cli.core.surface.closest_points` (vectorised Newton from the surface's
+    sample grid), or by ``closest`` when given (a function of the points (m, 3) giving
+    their (u, v) (m, 2), such as the run's compiled ``accel.spatial.ClosestPoints``),
+    and each sink's ``update_many`` takes them all. The scores depend on the samples
+    only, not on where the batches end, except for the closest points' last bits, which
+    the fixed batch size keeps deterministic. A sample whose position is not finite, or
+    taken with the tool off, counts as out of contact. An interrupt (Ctrl-C) while a
+    batch is scored loses that batch's samples (up to ``size``, ~1 s of a run).
+    """
+
+    def __init__(self, sinks, surface, size: int = SCORE_BATCH, closest=None):
+        self.sinks = list(sinks)
+        self.surface = surface
+        self.size = int(size)
+        self.closest = closest
+        self.needs_uv = any(s.needs_uv for s in self.sinks)
+        self._rows: list = []
+
+    def add(self, position, force: float, contact: bool, tool_on: bool, uv=None) -> None:
+        """One sample; ``position`` 3 floats (m), ``uv`` 2 floats or None (found)."""
+        rows = self._rows
+        rows.append((position, force, contact and tool_on, uv))
+        if len(rows) >= self.size:
+            self.flush()
+
+    def flush(self) -> None:
+        """Score the samples held."""
+        rows, self._rows = self._rows, []
+        if not rows:
+            return
+        pos = np.array([r[0] for r in rows], dtype=float).reshape(-1, 3)
+        force = np.array([r[1] for r in rows], dtype=float)
+        # a tool position that is not finite (a simulation that blew up) touches nothing
+        contact = np.array([r[2] for r in rows], dtype=bool) & np.isfinite(pos).all(axis=1)
+        uv = np.full((len(rows), 2), np.nan)
+        given = [i for i, r in enumerate(rows) if r[3] is not None]
+        if given:
+            uv[given] = [rows[i][3] for i in given]
+        # only samples that can count need their (u, v)
+        need = np.flatnonzero(np.isnan(uv[:, 0]) & contact) if self.needs_uv else ()
+        if len(need):
+            if self.closest is not None:
+                uv[need] = self.closest(pos[need])
+            else:
+                uv[need], _dist = closest_points(self.surface, pos[need])
+        for s in self.sinks:
+            s.update_many(uv, pos, force, contact)
+
+
+def true_path(ctx, segments) -> np.ndarray:
+    """The true path of the given segments (indices): the nominal reference path with
+    each segment's path offsets added ((u, v) offsets on the surface, metric offsets in
+    space), moved by the part's pose; shape (n, 3), m."""
+    from .surface import evaluate
+
+    ref, world = ctx.reference, ctx.world
+    parts = []
+    for k in segments:
+        sl = slice(int(ref.starts[k]), int(ref.starts[k + 1]))
+        name = ref.names[k]
+        p, uv = ref.position[sl].copy(), ref.uv[sl].copy()
+        for off in world.path_offsets.values():
+            if name not in off.segments:
+                continue
+            if off.offset_uv is not None and ref.modes[k] == "surface":
+                uv = uv + np.asarray(off.offset_uv, dtype=float)
+                p = evaluate(ctx.surface, uv[:, 0], uv[:, 1])
+            if off.offset is not None:
+                p = p + np.asarray(off.offset, dtype=float)
+        parts.append(p)
+    path = np.concatenate(parts)
+    pose = world.part_pose
+    if pose is not None:
+        from scipy.spatial.transform import Rotation
+
+        r = Rotation.from_rotvec(np.asarray(pose.rotation, dtype=float)).as_matrix()
+        path = (path - ctx.origin) @ r.T + ctx.origin + np.asarray(pose.translation, dtype=float)
+    return path
+
+
+def polyline_distance(path: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Distance (m) of each point (m, 3) from the polyline ``path`` (n, 3): to the
+    pieces either side of its nearest vertex."""
+    from scipy.spatial import cKDTree
+
+    if len(path) == 1:
+        return np.linalg.norm(points - path[0], axis=1)
+    _, k = cKDTree(path).query(points)
+    best = np.full(len(points), np.inf)
+    for a in (np.maximum(k - 1, 0), np.minimum(k, len(path) - 2)):
+        p0, d = path[a], path[a + 1] - path[a]
+        dd = np.einsum("ij,ij->i", d, d)
+        s = np.clip(np.einsum("ij,ij->i", points - p0, d) / np.where(dd > 0, dd, 1.0), 0, 1)
+        best = np.minimum(best, np.linalg.norm(points - (p0 + s[:, None] * d), axis=1))
+    return best
+
+
+__all__ = [
+    "GRID",
+    "SCORE_BATCH",
+    "CoverageField",
+    "Grid",
+    "PeakField",
+    "ScoreBatch",
+    "WorkField",
+    "mean_speeds",
+    "polyline_distance",
+    "true_path",
+]
