@@ -51,6 +51,7 @@ from .task_surface import (
     resolve_position,
     resolved_doc,
 )
+from .task_world import Fixture, check_fixtures, check_variability, from_scenario
 
 FORMAT = "csa.task/1"
 FORMAT_V2 = "csa.task/2"
@@ -165,6 +166,11 @@ class Task:
     segments : tuple of Segment
     scenario : dict
         Free-form, validated by the simulation (injected errors of the study tasks).
+    variability : tuple of Variability
+        How the real cell differs from the model (:mod:`csa_cli.core.variability`);
+        for a ``csa.task/1`` file, its scenario converted (:func:`from_scenario`).
+    fixtures : tuple of Fixture
+        The cell's fixtures (a part holder).
     quality : tuple of Measure
         The declared quality measures (``csa.task/2`` ``quality``; a ``csa.task/1``
         scenario's converted), in file order (:mod:`csa_cli.core.quality`).
@@ -192,6 +198,8 @@ class Task:
     dmp_weights: str
     segments: tuple
     scenario: dict = field(default_factory=dict)
+    variability: tuple = ()
+    fixtures: tuple = ()
     quality: tuple = ()
     doc: dict = field(default_factory=dict)
     format: str = FORMAT
@@ -212,7 +220,8 @@ _TOP_OPTIONAL_V1 = (
 )
 #: Optional top-level blocks per version. A new ``csa.task/2`` block: its key here and
 #: one ``_block(value, src, field)`` function called from :func:`task_from_doc`.
-_TOP_OPTIONAL = {FORMAT: _TOP_OPTIONAL_V1, FORMAT_V2: (*_TOP_OPTIONAL_V1, "quality")}
+_TOP_OPTIONAL = {FORMAT: _TOP_OPTIONAL_V1,
+                 FORMAT_V2: (*_TOP_OPTIONAL_V1, "variability", "fixtures", "quality")}  # fmt: skip
 _SEG_REQUIRED = ("name", "mode", "waypoints")
 _SEG_OPTIONAL = ("corrections", "orientation", "force_cap", "events", "description")
 
@@ -305,7 +314,10 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
         )
     _check_continuity(segments, src)
     check_scenario(name, scenario, names, src)
-    quality = _quality(doc.get("quality", _ABSENT), src, "quality", version, scenario, names)
+    variability, fixtures = _variability(doc, version, scenario, src, segments,
+                                         surface_path, mesh_path)  # fmt: skip
+    quality = _quality(doc.get("quality", _ABSENT), src, "quality", version, scenario, names,
+                       variability)  # fmt: skip
     return Task(
         name=name,
         path=path.resolve(),
@@ -324,6 +336,8 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
         dmp_weights=dmp_weights,
         segments=tuple(segments),
         scenario=scenario,
+        variability=variability,
+        fixtures=fixtures,
         quality=quality,
         doc=resolved_doc(doc, resolved),
         format=version,
@@ -334,6 +348,23 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
 
 #: A block the document does not give (its defaults apply; an explicit null is refused).
 _ABSENT = object()
+
+
+def _variability(doc, version: str, scenario: dict, src: str, segments, surface_path,
+                 mesh_path) -> tuple[tuple, tuple[Fixture, ...]]:  # fmt: skip
+    """``variability`` and ``fixtures`` (:mod:`csa_cli.files.task_world`); a
+    ``csa.task/1`` file's scenario converted into them."""
+    if version == FORMAT:
+        return from_scenario(scenario, segments)
+    variability, fixtures = (), ()
+    if "variability" in doc:
+        variability = check_variability(
+            doc["variability"], src, "variability", segments, surface_path is not None,
+            surface_path is not None or mesh_path is not None,
+        )  # fmt: skip
+    if "fixtures" in doc:
+        fixtures = check_fixtures(doc["fixtures"], src, "fixtures")
+    return variability, fixtures
 
 
 def _workpiece(wp, src: str, base: Path, check_files: bool):
@@ -408,7 +439,7 @@ def _quality(value, src: str, fld: str, version: str, scenario: dict, segment_na
     ``variabilities``: the task's, which the measures' references must name (None:
     not checked)."""
     if version == FORMAT:
-        return quality_of_scenario(scenario, src, EVENTS, segment_names)
+        return quality_of_scenario(scenario, src, EVENTS, segment_names, variabilities)
     if value is _ABSENT:
         return ()
     return check_quality(value, src, fld, EVENTS, segment_names, variabilities)

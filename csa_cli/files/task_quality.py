@@ -174,7 +174,7 @@ def _criterion(value, criteria, src: str, fld: str) -> dict:
     return {op: check_float(limit, src, cf)}
 
 
-def quality_of_scenario(scn: dict, src: str, events, segment_names) -> tuple:
+def quality_of_scenario(scn: dict, src: str, events, segment_names, variabilities=None) -> tuple:
     """The measures a ``csa.task/1`` scenario stands for, by the keys it has:
 
     - ``holes`` (+ ``insert_tolerance``): ``inserted``, a targets_reached of the holes'
@@ -187,7 +187,8 @@ def quality_of_scenario(scn: dict, src: str, events, segment_names) -> tuple:
       (footprint roller width x 4 mm), ``largest_gap_mm``, ``peak_force_n``.
 
     The criteria are the ones the study tasks were scored by. Checked as a quality
-    block (the scenario's own keys are checked where it is read).
+    block, against ``variabilities`` (the scenario's converted,
+    :func:`csa_cli.files.task_world.from_scenario`) when given.
     """
     doc: list[dict] = []
     if "holes" in scn:
@@ -219,4 +220,4 @@ def quality_of_scenario(scn: dict, src: str, events, segment_names) -> tuple:
         ]  # fmt: skip
     if "marked_region" in scn or "layup_area_uv" in scn:
         doc.append({"name": "peak_force_n", "kind": "peak_force"})
-    return check_quality(doc, src, "scenario", events, segment_names)
+    return check_quality(doc, src, "scenario", events, segment_names, variabilities)
