@@ -12,6 +12,7 @@ import pytest
 from csa_cli.core import quality as Q
 from csa_cli.core import scoring as SC
 from csa_cli.core import surface as S
+from csa_cli.core.variability import PartPose, PathOffset, Region, Target, World
 from csa_cli.errors import FormatError
 from csa_cli.files.task_file import EVENTS
 from csa_cli.files.task_quality import check_quality, quality_of_scenario
@@ -25,44 +26,6 @@ PLANE = S.Surface(
     np.array([[[0.0, 0.0, 0.0], [0.0, 0.2, 0.0]], [[0.4, 0.0, 0.0], [0.4, 0.2, 0.0]]]),
 )
 CENTRES = (np.arange(SC.GRID) + 0.5) / SC.GRID
-
-
-# -- a minimal stand-in of the drawn World (core/variability.py's interface) -----------
-@dataclass(frozen=True)
-class Target:
-    nominal: np.ndarray
-    true: np.ndarray
-    segments: tuple
-
-
-@dataclass(frozen=True)
-class Region:
-    center_uv: np.ndarray
-    radius_uv: float
-    force: float
-
-
-@dataclass(frozen=True)
-class PathOffset:
-    segments: tuple
-    offset_uv: np.ndarray | None
-    offset: np.ndarray | None
-
-
-@dataclass(frozen=True)
-class PartPose:
-    translation: np.ndarray
-    rotation: np.ndarray
-
-
-@dataclass(frozen=True)
-class World:
-    targets: dict
-    regions: dict
-    path_offsets: dict
-    part_pose: PartPose | None = None
-    part_shape: object = None
-    drawn: dict | None = None
 
 
 @dataclass(frozen=True)

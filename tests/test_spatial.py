@@ -131,8 +131,10 @@ def test_closest_points_batch_is_the_cores_newton_from_the_tree_seed(task, tmp_p
     closest_point from the KD-tree seed the core's batch function starts from, bit for
     bit, and within a few ulp of that batch function (the same steps on arrays); a
     ScoreBatch fed through it scores as through the core's."""
-    from csa_cli.core.quality import LayupScore, PolishScore, ScoreBatch
+    from csa_cli.core.quality import Context, General, Quality
+    from csa_cli.core.scoring import ScoreBatch
     from csa_cli.core.surface import closest_points
+    from csa_cli.core.variability import world_of
     from csa_cli.files.model_file import load_model
 
     model = tmp_path / f"{task}.model"
@@ -152,25 +154,24 @@ def test_closest_points_batch_is_the_cores_newton_from_the_tree_seed(task, tmp_p
         assert tuple(uv[i].tolist()) == closest_point(surf, p[i], tuv[k[i]])[:2]
     np.testing.assert_allclose(uv, closest_points(surf, p)[0], rtol=0, atol=1e-14)
     # a scorer fed through either: the same summary
-    scenario = m.task.scenario
     nominal_uv = np.column_stack([np.linspace(0.1, 0.9, 50), np.full(50, 0.5)])
+
+    def quality():
+        ctx = Context(world_of(m.task.variability), surf, nominal_uv)
+        return Quality(m.task.quality, ctx, General(["limit_active"]))
+
     on = surf.control_points.reshape(-1, 3)[rng.integers(0, len(pts), 300)]
     samples = on + rng.normal(0, 1e-3, on.shape)
     summaries = []
     for closest in (None, batch):
-        if task == "layup":
-            scorer = LayupScore(scenario, surf)
-        else:
-            scorer = PolishScore(scenario, surf, nominal_uv)
-        sb = ScoreBatch(scorer, surf, size=64, closest=closest)
-        for q in samples:
-            sb.add(tuple(q.tolist()), 20.0, True, True)
-        summaries.append(sb.summary())
+        q = quality()
+        sb = ScoreBatch(q.sinks, surf, size=64, closest=closest)
+        for x in samples:
+            sb.add(tuple(x.tolist()), 20.0, True, True)
+        sb.flush()
+        summaries.append(q.summary(True))
     assert summaries[0] == summaries[1]
-    empty = (
-        LayupScore(scenario, surf) if task == "layup" else PolishScore(scenario, surf, nominal_uv)
-    )
-    assert summaries[0] != ScoreBatch(empty, surf).summary()  # (the samples count)
+    assert summaries[0] != quality().summary(True)  # (the samples count)
 
 
 @compiled

@@ -246,12 +246,9 @@ def true_path(ctx, segments) -> np.ndarray:
                 p = p + np.asarray(off.offset, dtype=float)
         parts.append(p)
     path = np.concatenate(parts)
-    pose = world.part_pose
-    if pose is not None:
-        from scipy.spatial.transform import Rotation
-
-        r = Rotation.from_rotvec(np.asarray(pose.rotation, dtype=float)).as_matrix()
-        path = (path - ctx.origin) @ r.T + ctx.origin + np.asarray(pose.translation, dtype=float)
+    if world.part_pose is not None:
+        r, t = world.part_pose.transform(ctx.origin)
+        path = path @ r.T + t
     return path
 
 
