@@ -44,7 +44,7 @@ def build(doc, world=WORLD, surface=PLANE, nominal_uv=None, reference=None, segm
     vs += [Var(n, "region") for n in world.regions]
     measures = check_quality(doc, "t.yaml", "quality", EVENTS, segments, vs)
     ctx = Q.Context(world, surface, nominal_uv, reference)
-    return Q.Quality(measures, ctx, Q.General(FLAG_NAMES))
+    return Q.Quality(measures, ctx, SC.General(FLAG_NAMES))
 
 
 def ellipse(u, v, ru, rv) -> np.ndarray:
@@ -269,7 +269,7 @@ def test_polyline_distance_measures_to_the_pieces_not_only_the_vertices():
 
 
 def test_general_measures_count_ticks_flags_and_force_tracking():
-    g = Q.General(FLAG_NAMES)
+    g = SC.General(FLAG_NAMES)
     bits = dict(zip(FLAG_NAMES, (1 << i for i in range(len(FLAG_NAMES))), strict=True))
     g.tick(False, 0.0, 0.2, 0)  # free space: not tracked
     g.tick(True, 10.0, 13.0, bits["force_capped"] | bits["limit_active"])
@@ -283,7 +283,7 @@ def test_general_measures_count_ticks_flags_and_force_tracking():
     assert out["limit_active_ticks"] == 2
     assert out["flag_ticks"]["force_capped"] == 1 and out["flag_ticks"]["limit_active"] == 2
     assert sum(out["flag_ticks"].values()) == 3
-    assert Q.General(FLAG_NAMES).summary(True)["force_tracking_rms_n"] is None
+    assert SC.General(FLAG_NAMES).summary(True)["force_tracking_rms_n"] is None
 
 
 def test_a_task_without_measures_gets_the_general_ones_and_passes_when_completed():

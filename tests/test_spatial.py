@@ -131,8 +131,8 @@ def test_closest_points_batch_is_the_cores_newton_from_the_tree_seed(task, tmp_p
     closest_point from the KD-tree seed the core's batch function starts from, bit for
     bit, and within a few ulp of that batch function (the same steps on arrays); a
     ScoreBatch fed through it scores as through the core's."""
-    from csa_cli.core.quality import Context, General, Quality
-    from csa_cli.core.scoring import ScoreBatch
+    from csa_cli.core.quality import Context, Quality
+    from csa_cli.core.scoring import General, ScoreBatch
     from csa_cli.core.surface import closest_points
     from csa_cli.core.variability import world_of
     from csa_cli.files.model_file import load_model

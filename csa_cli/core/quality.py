@@ -5,7 +5,8 @@ A task declares its measures (docs/tasks.md, "Quality measures"); each is a
 :data:`MEASURES` registers under its kind, built from its fields and the run's drawn
 :class:`~csa_cli.core.variability.World` (where the targets and regions really are).
 Nothing here knows a task by its name. :class:`Quality` builds a task's measures and
-the general ones (:class:`General`) and writes the summary's quality block.
+the general ones (:class:`~csa_cli.core.scoring.General`) and writes the summary's
+quality block.
 
 The surface measures read accumulated fields over a grid of surface cells, shared by
 the measures that need the same one (a work field per tool radius, a coverage field per
@@ -419,53 +420,7 @@ MEASURES: dict[str, type[Scorer]] = {
 }
 
 
-# -- the general measures, and a task's quality ----------------------------------------
-
-
-class General:
-    """The measures every scored run gets, fed every tick.
-
-    Parameters
-    ----------
-    flag_names : sequence of str
-        The per-tick flag bits' names, bit 0 first.
-    limit_flag : str
-        The flag of a joint limit that shaped the command.
-    contact_force : float
-        N: a surface tick counts as in contact above it.
-    """
-
-    def __init__(self, flag_names, limit_flag: str = "limit_active", contact_force: float = 0.5):
-        self.names = tuple(flag_names)
-        self.limit = self.names.index(limit_flag)
-        self.contact = float(contact_force)
-        self.counts = [0] * len(self.names)
-        self.peak = 0.0
-        self.sq, self.n = 0.0, 0
-
-    def tick(self, surface: bool, setpoint: float, force: float, flags: int) -> None:
-        """One tick: whether it is on the surface, the force set-point and the measured
-        normal force (N), the tick's flags."""
-        if force > self.peak:  # (NaN: not)
-            self.peak = force
-        if surface and force > self.contact:
-            e = force - setpoint
-            self.sq += e * e
-            self.n += 1
-        if flags:
-            counts = self.counts
-            for i in range(len(counts)):
-                if flags >> i & 1:
-                    counts[i] += 1
-
-    def summary(self, completed: bool) -> dict:
-        return {
-            "completed": bool(completed),
-            "peak_force_n": float(self.peak),
-            "force_tracking_rms_n": math.sqrt(self.sq / self.n) if self.n else None,
-            "limit_active_ticks": self.counts[self.limit],
-            "flag_ticks": dict(zip(self.names, self.counts, strict=True)),
-        }
+# -- a task's quality ------------------------------------------------------------------
 
 
 class Quality:
@@ -476,7 +431,7 @@ class Quality:
     measures : sequence of Measure
         The task's declared measures (``Task.quality``).
     ctx : Context
-    general : General
+    general : csa_cli.core.scoring.General
 
     Attributes
     ----------
@@ -486,7 +441,7 @@ class Quality:
         The contact accumulators (``update_many``) the surface measures read.
     """
 
-    def __init__(self, measures, ctx: Context, general: General):
+    def __init__(self, measures, ctx: Context, general):
         for m in sorted(measures, key=lambda m: MEASURES[m.kind].derived):
             ctx.built[m.name] = MEASURES[m.kind](m, ctx)
         self.scorers = [ctx.built[m.name] for m in measures]
@@ -512,7 +467,6 @@ __all__ = [
     "Context",
     "Coverage",
     "Field",
-    "General",
     "LargestGap",
     "Measure",
     "PathDeviation",

@@ -8,10 +8,13 @@ footprint pressed hard enough; :class:`PeakField`: the largest force), and
 :class:`ScoreBatch`, which gives them a run's contact samples a batch at a time: the
 samples' surface coordinates are found and scored once per :data:`SCORE_BATCH`
 samples, in numpy; a batch gives the same result, to the bit, as its samples one by one.
-Also the geometry of path deviation (:func:`true_path`, :func:`polyline_distance`).
+Also the geometry of path deviation (:func:`true_path`, :func:`polyline_distance`)
+and the general measures every scored run gets, tick by tick (:class:`General`).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -269,10 +272,57 @@ def polyline_distance(path: np.ndarray, points: np.ndarray) -> np.ndarray:
     return best
 
 
+class General:
+    """The measures every scored run gets, fed every tick.
+
+    Parameters
+    ----------
+    flag_names : sequence of str
+        The per-tick flag bits' names, bit 0 first.
+    limit_flag : str
+        The flag of a joint limit that shaped the command.
+    contact_force : float
+        N: a surface tick counts as in contact above it.
+    """
+
+    def __init__(self, flag_names, limit_flag: str = "limit_active", contact_force: float = 0.5):
+        self.names = tuple(flag_names)
+        self.limit = self.names.index(limit_flag)
+        self.contact = float(contact_force)
+        self.counts = [0] * len(self.names)
+        self.peak = 0.0
+        self.sq, self.n = 0.0, 0
+
+    def tick(self, surface: bool, setpoint: float, force: float, flags: int) -> None:
+        """One tick: whether it is on the surface, the force set-point and the measured
+        normal force (N), the tick's flags."""
+        if force > self.peak:  # (NaN: not)
+            self.peak = force
+        if surface and force > self.contact:
+            e = force - setpoint
+            self.sq += e * e
+            self.n += 1
+        if flags:
+            counts = self.counts
+            for i in range(len(counts)):
+                if flags >> i & 1:
+                    counts[i] += 1
+
+    def summary(self, completed: bool) -> dict:
+        return {
+            "completed": bool(completed),
+            "peak_force_n": float(self.peak),
+            "force_tracking_rms_n": math.sqrt(self.sq / self.n) if self.n else None,
+            "limit_active_ticks": self.counts[self.limit],
+            "flag_ticks": dict(zip(self.names, self.counts, strict=True)),
+        }
+
+
 __all__ = [
     "GRID",
     "SCORE_BATCH",
     "CoverageField",
+    "General",
     "Grid",
     "PeakField",
     "ScoreBatch",

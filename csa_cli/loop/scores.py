@@ -4,8 +4,8 @@ the end."""
 from __future__ import annotations
 
 from ..conditions.base import CONTACT_FORCE
-from ..core.quality import Context, General, PathDeviation, Quality
-from ..core.scoring import ScoreBatch
+from ..core.quality import Context, PathDeviation, Quality
+from ..core.scoring import General, ScoreBatch
 from ..logs.schema import FLAG_NAMES
 
 
