@@ -12,6 +12,7 @@ import pytest
 from csa_cli.core import quality as Q
 from csa_cli.core import scoring as SC
 from csa_cli.core import surface as S
+from csa_cli.core.part import real_surface
 from csa_cli.core.variability import PartPose, PathOffset, Region, Target, World
 from csa_cli.errors import FormatError
 from csa_cli.files.task_file import EVENTS
@@ -252,14 +253,24 @@ def test_path_deviation_is_the_tools_largest_distance_from_the_true_path():
     assert not q.summary(True)["passed"]
 
 
-def test_the_true_path_moves_with_the_part_pose():
-    world = World({}, {}, {}, PartPose(np.array([0.0, 0.0, 0.004]), np.array([0.0, 0.0, 0.1])))
-    ctx = Q.Context(world, PLANE, None, Ref(), origin=np.array([0.1, 0.1, 0.0]))
-    path = SC.true_path(ctx, [1])
+def test_the_true_path_is_on_the_real_part():
+    pose = PartPose(np.array([0.0, 0.0, 0.004]), np.array([0.0, 0.0, 0.1]))
+    world = World({}, {}, {"ply": PathOffset(("pass",), np.array([0.1, 0.0]), None)}, pose)
+    origin = np.array([0.1, 0.1, 0.0])
+    real = real_surface(world, PLANE, origin, np.eye(3))
+    ctx = Q.Context(world, real, None, Ref(), origin=origin)
     c, s = np.cos(0.1), np.sin(0.1)
-    p = Ref().position[21:] - [0.1, 0.1, 0.0]
-    want = np.column_stack([c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1], p[:, 2]])
-    np.testing.assert_allclose(path, want + [0.1, 0.1, 0.004], rtol=0, atol=1e-15)
+
+    def posed(p):
+        p = p - origin
+        return np.column_stack([c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1], p[:, 2]]) + [
+            0.1, 0.1, 0.004]  # fmt: skip
+
+    free, surf = SC.true_path(ctx, [0]), SC.true_path(ctx, [1])
+    np.testing.assert_allclose(free, posed(Ref().position[:21]), rtol=0, atol=1e-15)
+    uv = Ref().uv[21:] + [0.1, 0.0]  # the ply's offset, on the moved part
+    want = posed(S.evaluate(PLANE, uv[:, 0], uv[:, 1]))
+    np.testing.assert_allclose(surf, want, rtol=0, atol=1e-15)
 
 
 def test_polyline_distance_measures_to_the_pieces_not_only_the_vertices():

@@ -228,31 +228,27 @@ class ScoreBatch:
 
 
 def true_path(ctx, segments) -> np.ndarray:
-    """The true path of the given segments (indices): the nominal reference path with
-    each segment's path offsets added ((u, v) offsets on the surface, metric offsets in
-    space), moved by the part's pose; shape (n, 3), m."""
+    """The true path of the given segments (indices into ``ctx.reference``), shape
+    (n, 3), m: on a surface segment, the nominal (u, v) plus the segment's (u, v) path
+    offsets, on the real part's surface (``ctx.surface``); in free space, the nominal
+    positions moved with the part (its pose about ``ctx.origin``); metric path offsets
+    added to both."""
     from .surface import evaluate
 
     ref, world = ctx.reference, ctx.world
+    pose = None if world.part_pose is None else world.part_pose.transform(ctx.origin)
     parts = []
     for k in segments:
         sl = slice(int(ref.starts[k]), int(ref.starts[k + 1]))
-        name = ref.names[k]
-        p, uv = ref.position[sl].copy(), ref.uv[sl].copy()
-        for off in world.path_offsets.values():
-            if name not in off.segments:
-                continue
-            if off.offset_uv is not None and ref.modes[k] == "surface":
-                uv = uv + np.asarray(off.offset_uv, dtype=float)
-                p = evaluate(ctx.surface, uv[:, 0], uv[:, 1])
-            if off.offset is not None:
-                p = p + np.asarray(off.offset, dtype=float)
-        parts.append(p)
-    path = np.concatenate(parts)
-    if world.part_pose is not None:
-        r, t = world.part_pose.transform(ctx.origin)
-        path = path @ r.T + t
-    return path
+        offsets = [o for o in world.path_offsets.values() if ref.names[k] in o.segments]
+        if ref.modes[k] == "surface":
+            uv = ref.uv[sl] + sum((o.offset_uv for o in offsets if o.offset_uv is not None),
+                                  np.zeros(2))  # fmt: skip
+            p = evaluate(ctx.surface, uv[:, 0], uv[:, 1])
+        else:
+            p = ref.position[sl] if pose is None else ref.position[sl] @ pose[0].T + pose[1]
+        parts.append(p + sum((o.offset for o in offsets if o.offset is not None), np.zeros(3)))
+    return np.concatenate(parts)
 
 
 def polyline_distance(path: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -39,16 +39,17 @@ class Scores:
     def __init__(self, run):
         task = run.task
         measures = task.quality
+        surface = run.real_surface  # contacts are scored on the real part (its (u, v))
         deviation = any(m.kind == PathDeviation.kind for m in measures)
         ctx = Context(
-            run.world, run.surface, run.nominal_uv if run.surface is not None else None,
+            run.world, surface, run.nominal_uv if surface is not None else None,
             run.reference if deviation else None, task.workpiece_position,
         )  # fmt: skip
         self.quality = Quality(measures, ctx, General(FLAG_NAMES, contact_force=CONTACT_FORCE))
         # surface measures: contact samples scored a batch at a time (ScoreBatch)
         sinks = self.quality.sinks
         self.batch = (
-            ScoreBatch(sinks, run.surface, closest=compiled_closest(run.surface)) if sinks else None
+            ScoreBatch(sinks, surface, closest=compiled_closest(surface)) if sinks else None
         )
         self._events = [s for s in self.quality.scorers if s.event is not None]
         self._tracks = [s for s in self.quality.scorers if isinstance(s, PathDeviation)]
