@@ -471,6 +471,8 @@ GOOD = {"name": "m", "kind": "peak_force"}
         ([GOOD, GOOD], "quality[1]", "writes the key 'm'"),
         ([{"name": "passed", "kind": "peak_force"}], "quality[0]", "quality block itself"),
         ([{**GOOD, "size": 3}], "quality[0].size", "unknown"),
+        ([{"name": "m", "kind": "region_work", "region": "marked", "work": 0.3,
+           "tool_radius": None}], "quality[0].tool_radius", "expected a number"),
         ([{**GOOD, "pass": {"min_fraction": 0.9}}], "quality[0].pass", "expected one criterion"),
         ([{**GOOD, "pass": {"max": "high"}}], "quality[0].pass.max", "expected a number"),
         ([{**GOOD, "pass": {"max": 1, "min": 0}}], "quality[0].pass", "one criterion"),

@@ -70,7 +70,7 @@ def check_quality(value, src: str, fld: str, events, segment_names, variabilitie
         cls = MEASURES[kind]
         check_keys(md, src, mf, ("name", "kind"), ("pass", *cls.FIELDS))
         fields = {
-            k: _field(md.get(k), f, src, join(mf, k), events, segment_names, kinds)
+            k: _field(md.get(k, _ABSENT), f, src, join(mf, k), events, segment_names, kinds)
             for k, f in cls.FIELDS.items()
         }
         for k, f in cls.FIELDS.items():
@@ -92,8 +92,12 @@ def check_quality(value, src: str, fld: str, events, segment_names, variabilitie
     return tuple(out)
 
 
+#: A field the measure does not give (its default applies; an explicit null is refused).
+_ABSENT = object()
+
+
 def _field(value, f: Field, src, fld, events, segment_names, kinds):
-    if value is None:
+    if value is _ABSENT:
         if f.default is None:
             raise FormatError(src, "missing required field", fld)
         value = f.default
