@@ -291,8 +291,9 @@ def test_divisible_same_inputs_identical_and_replay_reproduces(models, divisible
     assert a["status"] == e["status"] == "cut" and e["ticks"] == a["ticks"]
     for s in (c, d):
         assert s["status"] == "completed" and s["ticks"] == a["ticks"]
-    for s in (b, c, d, e):
-        assert s["quality"] == a["quality"] and s["input_time_s"] == a["input_time_s"]
+    for s in (b, c, d, e):  # (the same scores; general.completed says how each ended)
+        q = {**s["quality"], "general": {**s["quality"]["general"], "completed": False}}
+        assert q == a["quality"] and s["input_time_s"] == a["input_time_s"]
     assert c["input_sha256"] == d["input_sha256"] == a["input_sha256"]
     ta = read_run(a_dir).ticks
     for other in "bcd":  # d: reproduced from the log alone

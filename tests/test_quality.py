@@ -170,7 +170,7 @@ def test_region_and_path_work_share_one_field_and_split_the_area():
     assert not out["passed"]
     w.reshape(-1)[cells] = 0.1
     assert q.summary(completed=True)["passed"]
-    assert not q.summary(completed=False)["passed"]  # a run that did not complete
+    assert q.summary(completed=False)["passed"]  # (a cut run is judged by its measures)
 
 
 def test_a_drawn_region_moves_the_scored_area():

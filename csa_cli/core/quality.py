@@ -449,14 +449,16 @@ class Quality:
         self.general = general
 
     def summary(self, completed: bool) -> dict:
-        """The quality block: each measure's keys, ``passed`` (completed, and every
-        measure with a criterion passed), ``general``."""
+        """The quality block: each measure's keys, ``passed`` (every measure with a
+        criterion passed; for a task with none, whether the run completed),
+        ``general``."""
         out: dict = {}
-        ok = bool(completed)
+        verdicts = []
         for s in self.scorers:
             out.update(s.summary())
-            ok &= s.passed() is not False
-        out["passed"] = ok
+            verdicts.append(s.passed())
+        judged = [v for v in verdicts if v is not None]
+        out["passed"] = all(judged) if judged else bool(completed)
         out["general"] = self.general.summary(completed)
         return out
 
