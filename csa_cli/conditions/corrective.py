@@ -70,7 +70,8 @@ class Corrective(Condition):
     def simulated_operator(self):
         from ..operators.expert import ExpertOperator
 
-        return ExpertOperator(self.run.task, self.run.surface, self.run.opts.expert, self.run.dt)
+        r = self.run
+        return ExpertOperator(r.task, r.surface, r.opts.expert, r.dt, r.world)
 
     def observation(self, t, state, force):
         from ..operators.expert import Observation

@@ -249,7 +249,7 @@ class Divisible(PositionCondition):
 
         r = self.run
         return DivisibleExpert(r.task, r.surface, self.ref, r.opts.expert, BaselineExpertConfig(),
-                               self.cfg, r.dt)  # fmt: skip
+                               self.cfg, r.dt, r.world)  # fmt: skip
 
     def observation(self, t, state, force):
         from ..operators.expert import Observation

@@ -1,19 +1,21 @@
 """The simulated expert for the two baseline conditions (position input, Sec. V-B).
 
 Both policies follow the task's *intended* path: the nominal path of the model (a
-:class:`csa_cli.core.reference.Reference`) plus the scenario's known corrections, which the
-person at the cell can see (:func:`intended_path`):
+:class:`csa_cli.core.reference.Reference`) plus the corrections that the drawn
+variability calls for (a :class:`csa_cli.core.variability.World`), which the person at
+the cell can see (:func:`intended_path`):
 
-- rivets: the true hole of each rivet (hole + registration error), aimed at from the
-  moment the rivet comes within ``notice_radius`` of it during the transfer (a smooth
-  blend to the end of the transfer), held through the insert and the retreat, blended
-  out over the way back to the holder;
-- polishing: ``marked_force`` instead of the nominal force wherever the pad is within
-  reach of the marked region (its radius + ``anticipation`` + the pad radius, as the
-  corrective expert sees it);
-- layup: the misaligned pass moved back onto its line, in (u, v); the approach to it
-  lands on the corrected line (blended in over the approach) and the offset is held
-  through the lift and blended out over the next approach.
+- a target off its nominal position: aimed at from the moment the path comes within
+  ``notice_radius`` of it in the segment before the ones that work at it (a smooth
+  blend to that segment's end), held through them and the segment after, blended out
+  over the one after that;
+- a region that needs another force: that force instead of the nominal wherever the
+  tool is within reach of the region (its radius + ``anticipation`` + ``footprint``,
+  as the corrective operator sees it);
+- a path offset: the segments moved by it, in (u, v) or in space, the segment before
+  blended in (a landing on the moved line), the one after held, the next blended out;
+- the part's pose off its model: every surface sample moved to the (u, v) of the real
+  part's point, the free segments around them as for a path offset.
 
 ``ExpertConfig.gain`` scales these corrections (1: exact). The expert is a script of
 steps (move along the path, wait, press or release buttons) derived from the plan's
@@ -149,22 +151,27 @@ class Intended:
     force: np.ndarray
 
 
-def intended_path(ref, task, surface, gain: float, notice_radius: float, anticipation: float,
-                  marked_force: float) -> Intended:  # fmt: skip
-    """The nominal path plus the scenario's corrections (see the module docstring)."""
-    from ..core.surface import point_frame
+def intended_path(ref, task, surface, world, gain: float, notice_radius: float,
+                  anticipation: float, footprint: float) -> Intended:  # fmt: skip
+    """The nominal path plus the corrections the drawn variability (``world``, a
+    :class:`csa_cli.core.variability.World`) calls for (see the module docstring).
+
+    Each correction follows the plan's segments around the ones it concerns: blended in
+    over the segment before them (for a target, from where the path comes within
+    ``notice_radius`` of it), held through them and the segment after, blended out
+    over the one after that.
+    """
+    from ..core.surface import closest_point, point_frame
 
     n = len(ref.segment)
     offset = np.zeros((n, 3))  # world offset of free samples
     duv = np.zeros((n, 2))  # (u, v) offset of surface samples
     force = ref.force.copy()
-    scn = task.scenario
     names = list(ref.names)
 
-    def span(name):
-        if name not in names:
+    def span(i):
+        if not 0 <= i < len(names):
             return None
-        i = names.index(name)
         return int(ref.starts[i]), int(ref.starts[i + 1])
 
     def ramp(a, b, k0=None):
@@ -173,64 +180,78 @@ def intended_path(ref, task, surface, gain: float, notice_radius: float, anticip
         x = (k - k0) / max(b - 1 - k0, 1)
         return np.array([_smoothstep(v) for v in x])
 
-    if task.name == "rivets" and "holes" in scn:
-        holes = np.asarray(scn["holes"], dtype=float)
-        errs = np.asarray(scn.get("hole_errors", np.zeros_like(holes)), dtype=float)
-        for j in range(len(holes)):
-            e = gain * errs[j]
-            true = holes[j] + errs[j]
-            sp = span(f"transfer_{j + 1}")
-            if sp:
-                a, b = sp
-                d = np.hypot(*(ref.position[a:b, :2] - true[:2]).T)
-                near = np.flatnonzero(d < notice_radius)
-                offset[a:b] += ramp(a, b, a + int(near[0]) if len(near) else a)[:, None] * e
-            for name in (f"insert_{j + 1}", f"retreat_{j + 1}"):
-                sp = span(name)
-                if sp:
-                    offset[sp[0] : sp[1]] += e
-            sp = span(f"to_holder_{j + 2}")
-            if sp:
-                offset[sp[0] : sp[1]] += (1.0 - ramp(*sp))[:, None] * e
-    elif task.name == "polishing" and "marked_region" in scn and surface is not None:
-        mark = scn["marked_region"]
-        cu, cv = mark["center_uv"]
-        r_uv = float(mark["radius_uv"])
-        pad = float(scn.get("pad_radius", 0.015))
-        for k in np.flatnonzero(ref.surface):
-            u, v = ref.uv[k]
-            _, ru, rv, _ = point_frame(surface, float(u), float(v))
-            lu, lv = float(np.linalg.norm(ru)), float(np.linalg.norm(rv))
-            d = math.hypot((u - cu) * lu, (v - cv) * lv)
-            if d <= r_uv * 0.5 * (lu + lv) + anticipation + pad:
-                force[k] = ref.force[k] + gain * (marked_force - ref.force[k])
-    elif task.name == "layup" and scn.get("misaligned_segment") and surface is not None:
-        target = scn["misaligned_segment"]
-        kk = target.rsplit("_", 1)[1]
-        d = gain * np.asarray(scn.get("misalignment_uv", [0.0, 0.0]), dtype=float)
-        sp = span(target)
+    def around(segments, start, end, k_notice=None):
+        """Free samples: ``start`` (3,) blended in over the segment before
+        ``segments`` (from ``k_notice``), held through them (their free samples) and the
+        segment after, ``end`` blended out over the one after that."""
+        i0, i1 = names.index(segments[0]), names.index(segments[-1])
+        sp = span(i0 - 1)
         if sp:
-            a, b = sp
-            duv[a:b] = -d
+            k0 = sp[0] if k_notice is None else k_notice(*sp)
+            offset[sp[0] : sp[1]] += ramp(*sp, k0)[:, None] * start
+        for i in range(i0, i1 + 1):
+            a, b = span(i)
+            free = ~ref.surface[a:b]
+            offset[a:b][free] += start if i < i1 else end
+        sp = span(i1 + 1)
+        if sp:
+            offset[sp[0] : sp[1]] += end
+        sp = span(i1 + 2)
+        if sp:
+            offset[sp[0] : sp[1]] += (1.0 - ramp(*sp))[:, None] * end
 
-            def moved(k):
-                uv = ref.uv[k]
-                c = np.clip(uv - d, 0.0, 1.0)
-                return (
-                    point_frame(surface, *map(float, c))[0]
-                    - point_frame(surface, *map(float, uv))[0]
-                )
+    for tg in world.targets.values():
+        e = gain * (np.asarray(tg.true, dtype=float) - np.asarray(tg.nominal, dtype=float))
+        true = np.asarray(tg.true, dtype=float)
 
-            start, end = moved(a), moved(b - 1)
-            spa = span(f"approach_{kk}")
-            if spa:
-                offset[spa[0] : spa[1]] += ramp(*spa)[:, None] * start
-            spl = span(f"lift_{kk}")
-            if spl:
-                offset[spl[0] : spl[1]] += end
-                spn = span(f"approach_{int(kk) + 1}")
-                if spn:
-                    offset[spn[0] : spn[1]] += (1.0 - ramp(*spn))[:, None] * end
+        def notice(a, b, true=true):
+            d = np.hypot(*(ref.position[a:b, :2] - true[:2]).T)
+            near = np.flatnonzero(d < notice_radius)
+            return a + int(near[0]) if len(near) else a
+
+        around(tg.segments, e, e, notice)
+    if surface is not None:
+        for rg in world.regions.values():
+            cu, cv = rg.center_uv
+            for k in np.flatnonzero(ref.surface):
+                u, v = ref.uv[k]
+                _, ru, rv, _ = point_frame(surface, float(u), float(v))
+                lu, lv = float(np.linalg.norm(ru)), float(np.linalg.norm(rv))
+                d = math.hypot((u - cu) * lu, (v - cv) * lv)
+                if d <= float(rg.radius_uv) * 0.5 * (lu + lv) + anticipation + footprint:
+                    force[k] = ref.force[k] + gain * (rg.force - ref.force[k])
+
+    def moved(k, d_uv):
+        uv = ref.uv[k]
+        c = np.clip(uv + d_uv, 0.0, 1.0)
+        return point_frame(surface, *map(float, c))[0] - point_frame(surface, *map(float, uv))[0]
+
+    for off in world.path_offsets.values():
+        segs = [names.index(s) for s in off.segments]
+        a, b = span(segs[0])[0], span(segs[-1])[1]
+        if off.offset_uv is not None and surface is not None:
+            d = gain * np.asarray(off.offset_uv, dtype=float)
+            duv[a:b][ref.surface[a:b]] = d
+            around(off.segments, moved(a, d), moved(b - 1, d))
+        elif off.offset is not None:
+            e = gain * np.asarray(off.offset, dtype=float)
+            around(off.segments, e, e)
+    if world.part_pose is not None and surface is not None:
+        rot, trans = world.part_pose.transform(task.workpiece_position)
+        groups: list[list[int]] = []  # runs of consecutive surface segments
+        for i, mode in enumerate(ref.modes):
+            if mode == "surface":
+                if groups and groups[-1][-1] == i - 1:
+                    groups[-1].append(i)
+                else:
+                    groups.append([i])
+        for g in groups:
+            a, b = span(g[0])[0], span(g[-1])[1]
+            for k in range(a, b):
+                r = point_frame(surface, *map(float, ref.uv[k]))[0]
+                u2, v2, _ = closest_point(surface, rot @ r + trans, tuple(ref.uv[k]))
+                duv[k] = gain * (np.array([u2, v2]) - ref.uv[k])
+            around([names[i] for i in g], moved(a, duv[a]), moved(b - 1, duv[b - 1]))
     pos = ref.position + offset
     normal = np.zeros((n, 3))
     for k in np.flatnonzero(ref.surface):
@@ -277,12 +298,18 @@ class _Scripted(abc.ABC):
 
     kind = ""
 
-    def __init__(self, task, surface, ref, expert, config: BaselineExpertConfig, dt: float):
+    def __init__(self, task, surface, ref, expert, config: BaselineExpertConfig, dt: float,
+                 world=None):  # fmt: skip
         self.task, self.surface, self.ref = task, surface, ref
         self.expert, self.config, self.dt = expert, config, dt
+        if world is None:
+            from ..core.variability import world_of
+
+            world = world_of(task.variability)
+        self.world = world
         self.intended = intended_path(
-            ref, task, surface, expert.gain, expert.notice_radius, expert.anticipation,
-            expert.marked_force,
+            ref, task, surface, world, expert.gain, expert.notice_radius, expert.anticipation,
+            expert.footprint,
         )  # fmt: skip
         self.rng = np.random.default_rng(expert.seed)
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * expert.noise_hz * dt)
@@ -402,8 +429,9 @@ class ManualExpert(_Scripted):
 
     kind = "manual"
 
-    def __init__(self, task, surface, ref, expert, config: BaselineExpertConfig, dt: float):
-        super().__init__(task, surface, ref, expert, config, dt)
+    def __init__(self, task, surface, ref, expert, config: BaselineExpertConfig, dt: float,
+                 world=None):  # fmt: skip
+        super().__init__(task, surface, ref, expert, config, dt, world)
         self.speed = self._speed(config.manual_times_s, config.manual_speedup)
 
     def _segment_steps(self, i: int) -> list:
@@ -442,9 +470,9 @@ class DivisibleExpert(_Scripted):
 
     kind = "divisible"
 
-    def __init__(self, task, surface, ref, expert, config, mapping, dt: float):
+    def __init__(self, task, surface, ref, expert, config, mapping, dt: float, world=None):
         self.mapping = mapping
-        super().__init__(task, surface, ref, expert, config, dt)
+        super().__init__(task, surface, ref, expert, config, dt, world)
         self.speed = self._speed(config.divisible_times_s, 1.0 / config.slowdown)
         self.rt = np.asarray(task.input_rotation, dtype=float).T / mapping.scaling
         self.push_ref = self.intended.normal * (self.intended.force / mapping.k_virtual)[:, None]
