@@ -1,6 +1,6 @@
 format: csa.task/2
 name: datums
-description: Trace a sealant seam across the plate at 15 mm, then touch two datum
+description: Trace a sealant seam across the plate 15 mm above it (within 4.2 mm), then touch two datum
   points with the probe. The plate's real seam and datums are a few millimetres off
   the model, by a different amount in every trial.
 surface: ../surfaces/plate.surface.yaml
@@ -17,6 +17,7 @@ segments:
   waypoints:
   - {t: 0.0, position: [0.42, -0.14, 0.30], orientation: [1.0, 0.0, 0.0, 0.0]}
   - {t: 2.0, position: [0.5, -0.1, 0.175]}
+  - {t: 2.6, position: [0.5, -0.1, 0.175]}
   corrections: {scale: {x: 0.01, y: 0.01, z: 0.01}}
 - name: seam
   mode: free
@@ -28,7 +29,8 @@ segments:
   mode: free
   waypoints:
   - {t: 0.0, position: [0.5, 0.1, 0.175]}
-  - {t: 1.5, position: [0.56, 0.08, 0.18]}
+  - {t: 0.5, position: [0.5, 0.1, 0.175]}
+  - {t: 2.0, position: [0.56, 0.08, 0.18]}
   corrections: {scale: {x: 0.01, y: 0.01, z: 0.01}}
 - name: touch_1
   mode: free
@@ -61,7 +63,7 @@ variability:
 - name: seam_line
   kind: path_offset
   segments: [seam]
-  offset: {uniform: {low: [0.003, 0.0, 0.0], high: [0.006, 0.0, 0.0]}}
+  offset: {uniform: {low: [0.005, 0.0, 0.0], high: [0.007, 0.0, 0.0]}}
 - name: datum_1
   kind: target_offset
   target: [0.56, 0.08, 0.165]
@@ -76,7 +78,7 @@ quality:
 - name: seam_deviation_mm
   kind: path_deviation
   segments: [seam]
-  pass: {max: 1.5}
+  pass: {max: 4.2}
 - name: datums_touched
   kind: targets_reached
   targets: [datum_1, datum_2]

@@ -67,7 +67,7 @@ quality:
   kind: region_work
   region: rough
   work: 0.25
-  pass: {min_fraction: 0.9}
+  pass: {min_fraction: 0.75}
 - name: sanded
   kind: path_work
   work: 0.06

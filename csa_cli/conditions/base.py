@@ -155,6 +155,11 @@ class Condition(abc.ABC):
     def measured_force(self, action, state) -> float:
         """The normal force measured after the step (N), along the condition's normal."""
 
+    def tool_segment(self, action, state) -> int:
+        """The segment the tool is in after the step (what the path measures score it
+        against): the action's, where the plan runs in step with the tool."""
+        return action.segment
+
     def score(self, k: int, action, state, force: float, scores) -> None:  # noqa: B027
         """Feed the tick's contact to ``scores`` (a :class:`csa_cli.loop.scores.Scores`)."""
 

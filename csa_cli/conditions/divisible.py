@@ -34,6 +34,9 @@ from .base import CONTACT_FORCE, MAX_TIME_FACTOR, NAN3, Action, Condition
 
 #: The measured tool counts as at the surface (scored) within this distance of it (m).
 SCORE_DISTANCE = 0.01
+#: Samples of the nominal path (10 ms each) behind and ahead of the tool's last nearest
+#: sample within which its next one is searched (Divisible.tool_segment).
+TRACK_WINDOW = (100, 400)
 
 
 @dataclass(frozen=True)
@@ -233,6 +236,7 @@ class Divisible(PositionCondition):
         self.force = 0.0
         self.uv_last = (0.5, 0.5)
         self.hit_tool = None
+        self._tool_k = 0
 
     def config(self) -> dict:
         return {
@@ -297,6 +301,16 @@ class Divisible(PositionCondition):
         seg = int(ref.segment[i_cmd])
         return Action(mode, target, quat, normal, f_set, self.v_ff, tuple(events), flags, seg,
                       {"i": i_cmd, "x": x_cmd, "p": p_dev})  # fmt: skip
+
+    def tool_segment(self, action, state) -> int:
+        # the operator, not a plan, moves the tool: its segment is that of its nearest
+        # sample of the nominal path, searched near the last one (TRACK_WINDOW), so that
+        # a path that passes close to another part of itself is not taken for it
+        lo = max(self._tool_k - TRACK_WINDOW[0], 0)
+        hi = min(self._tool_k + TRACK_WINDOW[1], len(self.ref.segment))
+        d = self.ref.position[lo:hi] - state.tcp_pos
+        self._tool_k = lo + int(np.argmin((d * d).sum(axis=1)))
+        return int(self.ref.segment[self._tool_k])
 
     def measured_force(self, action, state) -> float:
         hit = self.hit_tool = (

@@ -163,7 +163,7 @@ class RunLoop:
         flags = act.flags | (LIMIT_ACTIVE if limited else 0)
         if self.scores is not None:
             cond.score(self.k, act, state, f, self.scores)
-            self.scores.tick(act, state, f, flags)
+            self.scores.tick(act, state, f, flags, cond.tool_segment(act, state))
         c5 = clock()
         if self._log_tick is not None:
             links = None

@@ -62,13 +62,15 @@ class Scores:
         """Whether the measures take contact samples (:meth:`add`)."""
         return self.batch is not None
 
-    def tick(self, action, state, force: float, flags: int) -> None:
+    def tick(self, action, state, force: float, flags: int, segment: int | None = None) -> None:
         """Every tick, after the step: the action, the cell's state, the measured
-        normal force (N) and the tick's flags (the action's and the loop's)."""
+        normal force (N), the tick's flags (the action's and the loop's) and the segment
+        the tool is in (default: the action's)."""
         self._general(action.mode == "surface", action.force_setpoint, force, flags)
         self.tool_position = state.tcp_pos
+        seg = action.segment if segment is None else segment
         for s in self._tracks:
-            if action.segment in s.segments:
+            if seg in s.segments:
                 s.add(state.tcp_pos)
 
     def add(self, position, force: float, contact: bool, uv=None) -> None:

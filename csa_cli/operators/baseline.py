@@ -359,11 +359,19 @@ class _Scripted(abc.ABC):
         return not self.finished
 
     def _advance(self) -> None:
-        """Run the script for one tick."""
+        """Run the script for one tick. Button steps take no time, but two that change
+        the buttons never fall in one tick (a press and a release at a segment boundary
+        would cancel, and the task event between them never fire)."""
+        pressed = False
         while self.i < len(self.steps):
             step = self.steps[self.i]
             if step[0] == "buttons":
-                self.buttons = (self.buttons | step[1]) & ~step[2]
+                new = (self.buttons | step[1]) & ~step[2]
+                if new != self.buttons:
+                    if pressed:
+                        return  # (the next change on the next tick)
+                    pressed = True
+                self.buttons = new
                 self.i += 1
                 continue
             if not self.entered:
