@@ -433,3 +433,68 @@ def test_cli_help_does_not_import_heavy_modules():
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]"
+
+
+# ---------------------------------------------------------------- data, not names
+
+#: The bundled tasks' names and the prefixes of their segments' names: code must never
+#: branch on them (a task's variability, measures and operator are data).
+BUNDLED_TASKS = tuple(sorted(p.stem for p in (PACKAGE_DIR.parent / "tasks").glob("*.yaml")))
+SEGMENT_PREFIXES = ("approach_", "transfer_", "insert_", "retreat_", "roll_", "lift_",
+                    "circle_", "pick_", "to_holder_", "touch_", "to_datum_")  # fmt: skip
+#: Name branches left for issue 22 (the baseline expert's speeds from the paper's table,
+#: keyed by task name, are replaced there by a human motor model).
+NAME_PENDING = frozenset({"csa_cli.operators.baseline:_speed"})
+
+
+def _name_branches(tree: ast.AST, module: str) -> dict[str, list[str]]:
+    found: dict[str, list[str]] = {}
+
+    def note(node, func: str, what: str) -> None:
+        found.setdefault(f"{module}:{func}", []).append(f"line {node.lineno}: {what}")
+
+    for func in ast.walk(tree):
+        if not isinstance(func, ast.FunctionDef | ast.AsyncFunctionDef):
+            continue
+        for node in ast.walk(func):
+            if isinstance(node, ast.Compare):
+                for side in (node.left, *node.comparators):
+                    if isinstance(side, ast.Constant) and side.value in BUNDLED_TASKS:
+                        note(node, func.name, f"compares with the task name {side.value!r}")
+                    if (isinstance(side, ast.Attribute) and side.attr == "name"
+                            and isinstance(side.value, ast.Attribute | ast.Name)
+                            and getattr(side.value, "attr", getattr(side.value, "id", ""))
+                            == "task"):  # fmt: skip
+                        note(node, func.name, "compares the task's name")
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                    and node.func.attr in ("startswith", "endswith")):  # fmt: skip
+                for arg in node.args:
+                    vals = arg.elts if isinstance(arg, ast.Tuple) else [arg]
+                    for v in vals:
+                        if isinstance(v, ast.Constant) and v.value in SEGMENT_PREFIXES:
+                            note(node, func.name, f"matches segment names {v.value!r}")
+    return found
+
+
+def test_no_code_branches_on_a_task_or_segment_name():
+    assert {"rivets", "polishing", "layup"} <= set(BUNDLED_TASKS)
+    found: dict[str, list[str]] = {}
+    for module, path in MODULES.items():
+        found.update(_name_branches(ast.parse(path.read_text(encoding="utf-8")), module))
+    new = sorted(set(found) - NAME_PENDING)
+    fixed = sorted(NAME_PENDING - set(found))
+    assert not new, "\n".join(f"{k}: {'; '.join(found[k])}" for k in new)
+    assert not fixed, f"NAME_PENDING entries that no longer hold: {fixed}"
+
+
+def test_the_name_branch_finder_sees_branches():
+    src = (
+        "def f(task, seg):\n"
+        "    if task.name == 'x':\n"
+        "        pass\n"
+        "    if seg.startswith('insert_'):\n"
+        "        pass\n"
+        "    return 'rivets' == seg\n"
+    )
+    found = _name_branches(ast.parse(src), "m")
+    assert len(found["m:f"]) == 3, found

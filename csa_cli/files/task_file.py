@@ -681,16 +681,25 @@ def _points(value, src: str, field: str, n: int | None = None) -> np.ndarray:
 
 
 def check_scenario(task: str, scn: dict, segment_names: list[str], src: str) -> None:
-    """The scenario of a study task (rivets, polishing, layup): the keys its scorer,
-    its simulated operators and its cell read (docs/run.md), each of the right kind; a
-    task of another name, or one without a scenario, may carry any JSON data there
-    (nothing reads it)."""
+    """A ``csa.task/1`` scenario: the blocks the bundled study tasks' scenarios are made
+    of, recognised by their own keys (``holes``: targets off their nominal positions;
+    ``marked_region``: a region that needs more force; ``layup_area_uv``: an area to
+    cover, with a misaligned segment), each of the right kind; a scenario with none of
+    them may carry any JSON data (nothing reads it). ``task`` is not read: a block means
+    the same in a task of any name."""
     if not scn:
         return
     f = "scenario"
-    if task == "rivets":
-        check_keys(scn, src, f, ("holes",),
-                   ("hole_errors", "holder", "rivet_diameter", "insert_tolerance"))  # fmt: skip
+    blocks = {
+        "holes": ("hole_errors", "holder", "rivet_diameter", "insert_tolerance"),
+        "marked_region": ("work_to_clear_normal", "work_to_clear_marked", "pad_radius"),
+        "layup_area_uv": ("roller_width", "min_pressure", "misaligned_segment", "misalignment_uv"),
+    }
+    present = [k for k in blocks if k in scn]
+    if not present:
+        return
+    check_keys(scn, src, f, (), tuple(k for b in present for k in (b, *blocks[b])))
+    if "holes" in scn:
         holes = _points(scn["holes"], src, join(f, "holes"))
         n = len(holes)
         if "hole_errors" in scn:
@@ -702,9 +711,7 @@ def check_scenario(task: str, scn: dict, segment_names: list[str], src: str) -> 
         for key in ("rivet_diameter", "insert_tolerance"):
             if key in scn:
                 check_float(scn[key], src, join(f, key), 0.0, 0.1, lo_open=True)
-    elif task == "polishing":
-        check_keys(scn, src, f, ("marked_region",),
-                   ("work_to_clear_normal", "work_to_clear_marked", "pad_radius"))  # fmt: skip
+    if "marked_region" in scn:
         mf = join(f, "marked_region")
         mark = check_mapping(scn["marked_region"], src, mf)
         check_keys(mark, src, mf, ("center_uv", "radius_uv"), ())
@@ -715,10 +722,7 @@ def check_scenario(task: str, scn: dict, segment_names: list[str], src: str) -> 
                 check_float(scn[key], src, join(f, key), 0.0, lo_open=True)
         if "pad_radius" in scn:
             check_float(scn["pad_radius"], src, join(f, "pad_radius"), 0.0, 0.5, lo_open=True)
-    elif task == "layup":
-        check_keys(scn, src, f, ("layup_area_uv",),
-                   ("roller_width", "min_pressure", "misaligned_segment",
-                    "misalignment_uv"))  # fmt: skip
+    if "layup_area_uv" in scn:
         area = _uv(scn["layup_area_uv"], src, join(f, "layup_area_uv"), (2, 2))
         if not (area[0, 0] < area[1, 0] and area[0, 1] < area[1, 1]):
             raise FormatError(
