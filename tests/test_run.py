@@ -128,7 +128,8 @@ def check_invariants(run_dir, model_path, summary, operator_lifts=False):
         assert dist.max() < 0.003
     # the run's configuration is in the log, so it can be reproduced from it
     assert data.config["model"]["sha256"] == model.sha256
-    assert data.config["operator"]["kind"] == "expert" and data.config["scenario"]
+    assert data.config["operator"]["kind"] == "expert"
+    assert data.config["scenario"] or data.config["variability"]  # what the world was
     assert data.summary["passed"] == summary["passed"]
 
 
