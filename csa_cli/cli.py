@@ -3,6 +3,9 @@
 Every :class:`~csa_cli.errors.CsaError` becomes exit code 2 (or its own code) and one
 line ``error: FILE: what is wrong`` on stderr. Heavy modules are imported inside the
 commands so ``csa --help`` stays fast.
+
+Why this module is long: every command's options are declared here, where click
+reads them; the work of each command is in its own module.
 """
 
 from __future__ import annotations
@@ -129,6 +132,25 @@ def fit_surface_cmd(mesh, output, degree, control_points, smoothing, corrections
             f"  fit RMS {summary['rms_mm']:.4f} mm, max {summary['max_mm']:.4f} mm "
             f"({summary['time_s']:.2f} s)"
         )
+
+
+@cli.command("migrate")
+@click.argument("task", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="The csa.task/2 file to write.")  # fmt: skip
+@click.option("--force", is_flag=True, help="Replace OUTPUT if it exists.")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
+def migrate_cmd(task, output, force, as_json):
+    """Rewrite a csa.task/1 file as csa.task/2: its scenario becomes the variability,
+    fixtures and quality blocks it stands for (the same task once loaded)."""
+    from .migrate import migrate_task
+
+    s = migrate_task(task, output, force)
+    if as_json:
+        click.echo(json.dumps(s, sort_keys=True))
+    else:
+        click.echo(f"migrated {s['source']} -> {s['output']} ({s['format']}: "
+                   f"{s['variabilities']} variabilities, {s['measures']} measures)")  # fmt: skip
 
 
 @cli.command("learn")

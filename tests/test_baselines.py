@@ -148,13 +148,19 @@ def test_divisible_expert_reaches_the_true_holes_through_clutches(models):
         if prev & BUTTON_GRIPPER and not s.buttons & BUTTON_GRIPPER:
             releases.append(x.copy())
         prev, k = s.buttons, k + 1
-    scn = task.scenario
-    true = np.asarray(scn["holes"]) + np.asarray(scn["hole_errors"])
+    true = _true_holes(task)
     assert ex.clutches >= 3
     assert worst < 0.002  # noise only (m at the robot)
     assert len(releases) == 3
     for x_rel, hole in zip(releases, true, strict=True):
         assert np.hypot(*(x_rel[:2] - hole[:2])) < 5e-4
+
+
+def _true_holes(task) -> np.ndarray:
+    """Where the rivets' holes really are (the task's drawn target offsets)."""
+    from csa_cli.core.variability import world_of
+
+    return np.array([t.true for t in world_of(task.variability).targets.values()])
 
 
 # -- manual ------------------------------------------------------------------------------------
@@ -181,9 +187,7 @@ def test_manual_expert_each_task(models, tmp_path, name):
     t_in, _ = input_time(tk, run_log.config, "manual", MeasureOptions())
     assert t_in == s["input_time_s"]
     if name == "rivets":  # the hand goes to the true holes, not the registered ones
-        scn = load_model(models[name]).task.scenario
-        true = np.asarray(scn["holes"]) + np.asarray(scn["hole_errors"])
-        for hole in true:
+        for hole in _true_holes(load_model(models[name]).task):
             d = np.hypot(*(tk["hand_position"][:, :2] - hole[:2]).T)
             assert d.min() < 5e-4
 

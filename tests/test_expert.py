@@ -35,8 +35,9 @@ def rivets():
 
 
 def true_hole(task, k: int) -> np.ndarray:
-    scn = task.scenario
-    return np.asarray(scn["holes"][k], dtype=float) + np.asarray(scn["hole_errors"][k], dtype=float)
+    from csa_cli.core.variability import world_of
+
+    return np.asarray(world_of(task.variability).targets[f"hole_{k + 1}"].true, dtype=float)
 
 
 def transfer(task, n: int, hole: int = 0, seen: int = SEEN):
@@ -109,7 +110,8 @@ def test_reaction_delay_also_delays_the_release(rivets):
 def test_gain_one_holds_the_registration_error_as_the_correction(rivets, hole):
     axes = drive(expert(rivets, reaction_delay=0.0, noise=0.0), transfer(rivets, 400, hole))
     target = correction(rivets, f"transfer_{hole + 1}", axes[-1])
-    np.testing.assert_allclose(target, rivets.scenario["hole_errors"][hole], rtol=0, atol=1e-15)
+    t = next(v for v in rivets.variability if v.name == f"hole_{hole + 1}")
+    np.testing.assert_allclose(target, t.fields["offset"], rtol=0, atol=1e-15)
     assert np.all(axes[:SEEN] == 0.0) and np.all(axes[SEEN:] == axes[-1])
 
 

@@ -286,8 +286,19 @@ def test_bad_demonstrations(tmp_path, capsys, text, field):
 # -- bad task files ---------------------------------------------------------------------
 
 
+def v1_doc(name: str) -> dict:
+    """The bundled study task ``name`` as its csa.task/1 document (with its scenario),
+    from scripts/make_tasks.py (the bundled files are its csa.task/2 migrations)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_tasks", ROOT / "scripts/make_tasks.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return getattr(mod, name)()
+
+
 def mutate(tmp_path, change, name="polishing"):
-    doc = yaml.safe_load((ROOT / "tasks" / f"{name}.yaml").read_text())
+    doc = v1_doc(name)
     change(doc)
     p = tmp_path / "tasks" / "t.yaml"
     p.parent.mkdir(exist_ok=True)
@@ -436,7 +447,7 @@ def test_yaml_that_would_read_as_something_else_is_refused(tmp_path, capsys, edi
     shutil.copytree(ROOT / "surfaces", tmp_path / "surfaces")
     (tmp_path / "tasks").mkdir()
     p = tmp_path / "tasks" / "t.yaml"
-    p.write_text(edit((ROOT / "tasks" / "polishing.yaml").read_text()))
+    p.write_text(edit(yaml.safe_dump(v1_doc("polishing"), sort_keys=False)))
     out = tmp_path / "o.model"
     code = main(["learn", str(p), "-o", str(out)])
     err = capsys.readouterr().err

@@ -16,6 +16,7 @@ from conftest import ROOT, assert_allclose, rotation
 from csa_cli.cli import main
 from csa_cli.core.frames import matrix_from_quat
 from csa_cli.core.surface import Surface, point_frame, transformed
+from csa_cli.errors import CsaError
 from csa_cli.files.model_file import load_model
 from csa_cli.files.surface_file import load_surface, save_surface
 from csa_cli.files.task_file import load_task
@@ -96,21 +97,56 @@ def test_heading_defaults_to_the_u_direction(tmp_path):
     assert_allclose(matrix_from_quat(q)[:, 0], ru / np.linalg.norm(ru), 1e-12)
 
 
-def test_version_1_loads_as_before_and_version_2_reads_it_the_same(tmp_path):
-    doc = yaml.safe_load((ROOT / "tasks/polishing.yaml").read_text())
-    doc["format"] = "csa.task/2"
-    (tmp_path / "tasks").mkdir()
-    shutil.copytree(ROOT / "surfaces", tmp_path / "surfaces")
-    p = tmp_path / "tasks" / "polishing.yaml"
+def _make_tasks():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_tasks", ROOT / "scripts/make_tasks.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _v1(tmp_path, name: str):
+    """The bundled study task ``name`` as its csa.task/1 document (a scenario), written
+    where its relative paths hold."""
+    doc = getattr(_make_tasks(), name)()
+    assert doc["format"] == "csa.task/1" and doc["scenario"]
+    (tmp_path / "tasks").mkdir(exist_ok=True)
+    if not (tmp_path / "surfaces").exists():
+        shutil.copytree(ROOT / "surfaces", tmp_path / "surfaces")
+    p = tmp_path / "tasks" / f"{name}.yaml"
     p.write_text(yaml.safe_dump(doc, sort_keys=False))
-    v1, v2 = load_task(ROOT / "tasks/polishing.yaml"), load_task(p)
-    assert v1.format == "csa.task/1" and v2.format == "csa.task/2"
+    return p, doc
+
+
+@pytest.mark.parametrize("name", ["rivets", "polishing", "layup"])
+def test_version_1_loads_as_the_bundled_version_2_and_migrates_to_it(tmp_path, name):
+    """A csa.task/1 file (its scenario) loads to the same task as the bundled csa.task/2
+    file made from it, and ``csa migrate`` writes that file."""
+    p, doc = _v1(tmp_path, name)
+    v1, v2 = load_task(p), load_task(ROOT / "tasks" / f"{name}.yaml")
+    assert v1.format == "csa.task/1" and v2.format == "csa.task/2" and not v2.scenario
     for a, b in zip(v1.segments, v2.segments, strict=True):
         assert np.array_equal(a.values, b.values)
         assert (a.orientations is None) == (b.orientations is None)
         if a.orientations is not None:
             assert np.array_equal(a.orientations, b.orientations)
-    assert v2.doc == doc  # nothing resolved, nothing rewritten
+    assert [m.name for m in v1.quality] == [m.name for m in v2.quality]
+    assert [(v.name, v.kind) for v in v1.variability] == [(v.name, v.kind) for v in v2.variability]
+    from csa_cli.migrate import migrate_task
+
+    out = tmp_path / "tasks" / f"{name}.v2.yaml"
+    migrate_task(p, out)
+    assert yaml.safe_load(out.read_text()) == yaml.safe_load(
+        (ROOT / "tasks" / f"{name}.yaml").read_text()
+    )
+    # the file it wrote is never replaced without --force, nor the source itself
+    with pytest.raises(CsaError, match="exists"):
+        migrate_task(p, out)
+    with pytest.raises(CsaError, match="source"):
+        migrate_task(p, p, force=True)
+    with pytest.raises(CsaError, match="already csa.task/2"):
+        migrate_task(out, tmp_path / "again.yaml")
 
 
 def polishing_v2(tmp_path):
