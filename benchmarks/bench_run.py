@@ -225,7 +225,11 @@ def main() -> dict:
                 if tree is not None:
                     for cond in ("corrective", "divisible"):
                         b = _before(tree, model, tmp / f"before_{cond}{rep}", cond, traces[cond])
-                        assert b["quality"] == quality[cond], ("before", cond)
+                        # (the same run: the scores it had then, without today's general block)
+                        assert all(quality[cond][k] == v for k, v in b["quality"].items()), (
+                            "before",
+                            cond,
+                        )
                         one.setdefault(f"before: {cond}, logs inline", []).append(b)
             _Recording.commands.clear()
             for cls in (_Recording, _Replayed):

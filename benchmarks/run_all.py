@@ -22,6 +22,7 @@ BENCHES = [
     "bench_executor",
     "bench_sim",
     "bench_run",
+    "bench_task",
     "bench_logs",
     "bench_devices",
 ]
