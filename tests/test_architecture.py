@@ -76,14 +76,7 @@ PYBULLET = frozenset({"pybullet", "pybullet_data", "pybullet_utils", "pybullet_e
 # belong to no one on it. Each entry is (rule, key) as the tests below report it; an
 # entry that no longer holds fails its test too, so the list can only shrink. Empty it
 # after the issue-21 merge: every rule is then 0.
-PENDING: frozenset[tuple[str, str]] = frozenset(
-    {
-        # Over 500 lines without a "Why this module is long:" line: split, or say why.
-        ("long", "csa_cli.core.dmp"),
-        ("long", "csa_cli.core.surface"),
-        ("long", "csa_cli.operators.baseline"),
-    }
-)
+PENDING: frozenset[tuple[str, str]] = frozenset()
 
 
 @dataclass(frozen=True)

@@ -80,6 +80,11 @@ Everything here is deterministic: the same inputs give bit-identical outputs.
 This module is longer than most (about 1000 lines): learning (the design matrices and
 fits), phase arithmetic and execution share the :class:`DMP` record and its basis,
 and splitting them would make the learning code import the execution code and back.
+
+Why this module is long: one model, and every operation on it (the basis, the
+weights' fits, the phase mirror, the step and its coefficients, rollouts), with the
+reasons for each choice beside it; split, the choices would be read apart from the
+code they explain.
 """
 
 from __future__ import annotations

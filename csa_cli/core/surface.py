@@ -26,6 +26,10 @@ Conventions
 The module is about 700 lines: the batch (vectorised) and one-point evaluations and
 projections share the patch-net representation built in :class:`Surface`, and are
 tested against each other.
+
+Why this module is long: the surface model and every query the method makes of it
+(points, derivatives, normals, the Eq. 6 frame, closest points, edges), written once on
+the patch functions that the compiled tick also uses.
 """
 
 from __future__ import annotations

@@ -45,6 +45,10 @@ twice at ``noise_hz`` (second order: a hand's jitter has a bounded velocity, and
 first-order filtered white noise would make the velocity feed-forward chatter against
 the joint acceleration limits), ``noise`` device units scaled by ``position_noise_m``
 metres per unit (default 0.02 x 2.5 mm).
+
+Why this module is long: the two scripted experts of the baseline conditions
+share the intended path and their script machinery; the intended path's corrections
+for each kind of variability are in one function, as the corrective operator's are.
 """
 
 from __future__ import annotations
