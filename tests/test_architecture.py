@@ -70,12 +70,9 @@ CORE_ALLOWED_THIRD_PARTY = frozenset({"numpy", "scipy"})
 #: Top-level names of the pybullet distribution: only csa_cli.sim may import them.
 PYBULLET = frozenset({"pybullet", "pybullet_data", "pybullet_utils", "pybullet_envs"})
 
-# Today's violations, all in files this change does not own: the run loop (run.py,
-# baselines.py, operators/), the executor (core/executor.py, accel/) and the simulator
-# (sim/) are being restructured for issue 21, and core/dmp.py and core/surface.py
-# belong to no one on it. Each entry is (rule, key) as the tests below report it; an
-# entry that no longer holds fails its test too, so the list can only shrink. Empty it
-# after the issue-21 merge: every rule is then 0.
+# Violations known and left for later, each as (rule, key) as the tests below report
+# it; an entry that no longer holds fails its test too, so the list can only shrink.
+# None today: every rule is 0.
 PENDING: frozenset[tuple[str, str]] = frozenset()
 
 
