@@ -59,9 +59,14 @@ GOAL_ONE_CORE = 8.0
 
 BEFORE_SCRIPT = """
 import json, sys
+from pathlib import Path
 sys.path.insert(0, sys.argv[1])
+from csa_cli.learn import learn_task
 from csa_cli.run import RunOptions, run_task
-s = run_task(sys.argv[2], sys.argv[3], RunOptions(condition=sys.argv[4], trace=sys.argv[5],
+model = Path(sys.argv[2])
+if not model.exists():  # the model of the task file at that revision, learned by its code
+    learn_task(Path(sys.argv[1]) / "tasks" / (model.stem.removesuffix("_before") + ".yaml"), model)
+s = run_task(model, sys.argv[3], RunOptions(condition=sys.argv[4], trace=sys.argv[5],
              formats=("mcap", "rrd"), log_writer="inline", until=float(sys.argv[6]) or None))
 print(json.dumps({"rtf": s["real_time_factor"], "quality": s["quality"]}))
 """
@@ -139,6 +144,8 @@ def _before_tree() -> Path | None:
 
 
 def _before(tree: Path, model: Path, out: Path, condition: str, trace: str, until=0.0) -> dict:
+    """A run of the code at BEFORE_REV, on its own model of the same task."""
+    model = model.with_name(model.stem + "_before.model")
     proc = subprocess.run(
         [sys.executable, "-c", BEFORE_SCRIPT, str(tree), str(model), str(out), condition,
          trace, str(until)], capture_output=True, text=True, check=True,

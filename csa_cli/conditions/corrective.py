@@ -31,6 +31,11 @@ def make_executor(run):
     return CompiledExecutor(run.plans, run.surface, run.executor_config())
 
 
+def _seq(x):
+    """A command's vector as the logs pack it fastest (a list of floats)."""
+    return x.tolist() if hasattr(x, "tolist") else x
+
+
 class Corrective(Condition):
     """Nominal + correction (see the module docstring)."""
 
@@ -98,9 +103,10 @@ class Corrective(Condition):
     def log_row(self, cmd, sample) -> tuple:
         return (
             cmd.segment, self._names[cmd.segment], cmd.mode, cmd.phase, cmd.direction,
-            cmd.rate, sample.axes, sample.buttons, sample.stale, cmd.correction,
-            FREE_VARIABLES if cmd.mode == "free" else SURFACE_VARIABLES, cmd.nominal,
-            cmd.commanded, cmd.position, cmd.nominal_position, cmd.force_setpoint, NAN3,
+            cmd.rate, sample.axes, sample.buttons, sample.stale, _seq(cmd.correction),
+            FREE_VARIABLES if cmd.mode == "free" else SURFACE_VARIABLES, _seq(cmd.nominal),
+            _seq(cmd.commanded), cmd.position.tolist(), cmd.nominal_position.tolist(),
+            cmd.force_setpoint, NAN3,
         )  # fmt: skip
 
     def input_time(self, out) -> dict:

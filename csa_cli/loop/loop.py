@@ -221,8 +221,10 @@ class RunLoop:
         self._deferred.clear()  # (before packing: a failing row is not packed twice)
         log_tick, row = self._log_tick, self.condition.log_row
         for t, links, act, sample, st, f, flags, lateness in batch:
-            log_tick(t, links, *row(act, sample), st.tcp_pos, st.tcp_quat, st.q, st.dq,
-                     st.tau, st.wrench_world, f, flags, lateness)  # fmt: skip
+            # (arrays as lists: the packing takes Python floats fastest)
+            log_tick(t, links, *row(act, sample), st.tcp_pos.tolist(), st.tcp_quat.tolist(),
+                     st.q.tolist(), st.dq.tolist(), st.tau.tolist(), st.wrench_world.tolist(),
+                     f, flags, lateness)  # fmt: skip
 
     def timing(self) -> dict:
         """Microseconds a tick in each share of :data:`SPLIT`."""

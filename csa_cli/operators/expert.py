@@ -137,8 +137,8 @@ class ExpertOperator(InputSource):
         self.scales = {s.name: s.corrections.scale for s in task.segments}
         self.rng = np.random.default_rng(config.seed)
         n_delay = max(0, int(round(config.reaction_delay / dt)))
-        self.delay = collections.deque([np.zeros(3)] * n_delay)
-        self.noise_state = np.zeros(3)
+        self.delay = collections.deque([(0.0, 0.0, 0.0)] * n_delay)
+        self.noise_state = (0.0, 0.0, 0.0)
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * config.noise_hz * dt)
         # a first-order low-pass keeps alpha / (2 - alpha) of white noise's variance
         self.noise_gain = math.sqrt((2.0 - self.alpha) / self.alpha) if self.alpha > 0 else 0.0
@@ -151,16 +151,21 @@ class ExpertOperator(InputSource):
         if world.part_pose is not None and surface is not None:
             self._real = world.part_pose.transform(task.workpiece_position)
         self._regions = {name: _RegionWatch() for name in world.regions}
-        self._last_pos = None
-        self._heading = None  # the tool's last direction of motion (world, unit)
+        #: a surface segment's largest nominal force, N (what a region's force replaces)
+        self._nominal_force = {s.name: float(np.max(s.values[:, 2])) for s in task.segments
+                               if s.mode == "surface"}  # fmt: skip
+        # the surface under the tool: only what regions and the part's pose need
+        self._needs_frame = surface is not None and bool(world.regions or self._real)
+        from ..accel.spatial import closest_point, point_frame
+
+        self._closest_point, self._point_frame = closest_point, point_frame
 
     # -- the policy ------------------------------------------------------------------
     def observe(self, obs: Observation) -> None:
         """Look at the cell (once per tick, before :meth:`read`)."""
         self.obs = obs
-        self._track_motion(obs)
         frame = None
-        if obs.mode == "surface" and self.surface is not None:
+        if self._needs_frame and obs.mode == "surface":
             frame = self._surface_frame(obs)
         parts = []
         for tg in self.world.targets.values():
@@ -205,9 +210,9 @@ class ExpertOperator(InputSource):
         return self._device(comp[0] * eu + comp[1] * ev)
 
     def _surface_frame(self, obs):
-        """(u, v, r_u, r_v, n) of the model surface under the tool."""
-        from ..core.surface import closest_point, point_frame
-
+        """(u, v, r_u, r_v, n) of the model surface under the tool (the core's
+        closest point and frame, compiled: :mod:`csa_cli.accel.spatial`)."""
+        closest_point, point_frame = self._closest_point, self._point_frame
         u, v, _ = closest_point(self.surface, obs.tool_position, self._uv)
         if self._uv is not None:  # the direction of motion in (u, v), where it moves
             du, dv = u - self._uv[0], v - self._uv[1]
@@ -217,15 +222,6 @@ class ExpertOperator(InputSource):
         self._uv = (u, v)
         _, ru, rv, n = point_frame(self.surface, u, v)
         return u, v, ru, rv, n
-
-    def _track_motion(self, obs) -> None:
-        p = np.asarray(obs.tool_position, dtype=float)
-        if self._last_pos is not None:
-            d = p - self._last_pos
-            speed = float(np.linalg.norm(d)) / self.dt
-            if speed > 1e-3:
-                self._heading = d / (speed * self.dt)
-        self._last_pos = p
 
     def _target(self, obs, tg):
         seg = obs.segment
@@ -250,13 +246,14 @@ class ExpertOperator(InputSource):
             return None
         u, v, ru, rv, n = frame
         cu, cv = rg.center_uv
+        lu, lv = math.hypot(*ru), math.hypot(*rv)  # metres per unit u, v here
         # distance to the region in metres (mean parameter speed), minus anticipation
-        d = math.hypot((u - cu) * np.linalg.norm(ru), (v - cv) * np.linalg.norm(rv))
-        r_m = float(rg.radius_uv) * 0.5 * (np.linalg.norm(ru) + np.linalg.norm(rv))
+        d = math.hypot((u - cu) * lu, (v - cv) * lv)
+        r_m = float(rg.radius_uv) * 0.5 * (lu + lv)
         reach = r_m + self.config.anticipation + self.config.footprint
         seg = self.segments[obs.segment]
         scale = self.scales[obs.segment].get("force", 0.0)
-        nominal = float(np.max(seg.values[:, 2]))
+        nominal = self._nominal_force[obs.segment]
         push = min((rg.force - nominal) / scale, 1.0) if scale > 0.0 else 0.0
         # pressed for the region when over halfway from the nominal force to its own
         heading = self._uv_heading if seg.corrections.gamma > 1.0 else None
@@ -300,12 +297,12 @@ class ExpertOperator(InputSource):
         rot, trans = self._real
         seg = obs.segment
         if frame is not None:
-            from ..core.surface import closest_point, point_at
+            from ..core.surface import point_at
 
             u, v = frame[0], frame[1]
             p = np.asarray(point_at(self.surface, u, v), dtype=float)
             real = rot @ p + trans
-            u2, v2, _ = closest_point(self.surface, real, (u, v))
+            u2, v2, _ = self._closest_point(self.surface, real, (u, v))
             return self._uv_device(seg, u2 - u, v2 - v)
         i = self.names.index(seg)
         nxt = self.task.segments[i + 1] if i + 1 < len(self.task.segments) else None
@@ -320,15 +317,22 @@ class ExpertOperator(InputSource):
 
     # -- InputSource -------------------------------------------------------------------
     def read(self, t_run: float) -> InputSample:
+        # on Python floats (3-vectors: numpy's per-call cost would dominate)
         cfg = self.config
-        self.delay.append(cfg.gain * self.intent)
-        out = self.delay.popleft()
+        g = cfg.gain
+        i0, i1, i2 = self.intent.tolist()
+        self.delay.append((g * i0, g * i1, g * i2))
+        o0, o1, o2 = self.delay.popleft()
         if cfg.noise > 0.0:
             # white noise scaled so that the filtered noise has std `noise`
-            white = self.rng.standard_normal(3) * cfg.noise * self.noise_gain
-            self.noise_state += self.alpha * (white - self.noise_state)
-            out = out + (self.noise_state if np.any(out) else 0.0 * self.noise_state)
-        axes = tuple(float(min(max(c, -1.0), 1.0)) for c in out)
+            k, a = cfg.noise * self.noise_gain, self.alpha
+            w0, w1, w2 = self.rng.standard_normal(3).tolist()
+            n0, n1, n2 = self.noise_state
+            n0, n1, n2 = n0 + a * (w0 * k - n0), n1 + a * (w1 * k - n1), n2 + a * (w2 * k - n2)
+            self.noise_state = (n0, n1, n2)
+            if o0 or o1 or o2:  # (noise only on a hand that is moving the device)
+                o0, o1, o2 = o0 + n0, o1 + n1, o2 + n2
+        axes = (min(max(o0, -1.0), 1.0), min(max(o1, -1.0), 1.0), min(max(o2, -1.0), 1.0))
         self.samples += 1
         return InputSample(t=t_run, axes=axes, buttons=0, seq=self.samples, stale=False, age=0.0)
 
