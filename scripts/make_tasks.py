@@ -254,20 +254,10 @@ def layup() -> dict:
 
 
 def main() -> None:
-    """Write the three study tasks: made as csa.task/1 documents (their scenarios), then
-    written as csa.task/2 by ``csa migrate``'s converter (variability, fixtures and
-    quality blocks), so the bundled files say their variability and measures as data."""
-    from csa_cli.migrate import migrate_task
-
     out = ROOT / "tasks"
     out.mkdir(exist_ok=True)
     for name, make in (("rivets", rivets), ("polishing", polishing), ("layup", layup)):
-        v1 = out / f".{name}.v1.yaml"  # (beside it: its relative paths hold)
-        try:
-            write_text(v1, dump_yaml(make()))
-            migrate_task(v1, out / f"{name}.yaml", force=True)
-        finally:
-            v1.unlink(missing_ok=True)
+        write_text(out / f"{name}.yaml", dump_yaml(make()))
         print(f"tasks/{name}.yaml")
 
 

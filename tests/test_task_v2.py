@@ -120,26 +120,26 @@ def _v1(tmp_path, name: str):
 
 
 @pytest.mark.parametrize("name", ["rivets", "polishing", "layup"])
-def test_version_1_loads_as_the_bundled_version_2_and_migrates_to_it(tmp_path, name):
-    """A csa.task/1 file (its scenario) loads to the same task as the bundled csa.task/2
-    file made from it, and ``csa migrate`` writes that file."""
-    p, doc = _v1(tmp_path, name)
-    v1, v2 = load_task(p), load_task(ROOT / "tasks" / f"{name}.yaml")
+def test_csa_migrate_writes_version_2_that_loads_to_the_same_task(tmp_path, name):
+    """``csa migrate`` turns a bundled csa.task/1 file (its scenario) into a csa.task/2
+    file (variability, fixtures and quality blocks, no scenario) that loads to the same
+    segments, variabilities and measures."""
+    from csa_cli.migrate import migrate_task
+
+    p, _doc = _v1(tmp_path, name)
+    out = tmp_path / "tasks" / f"{name}.v2.yaml"
+    migrate_task(p, out)
+    v1, v2 = load_task(p), load_task(out)
     assert v1.format == "csa.task/1" and v2.format == "csa.task/2" and not v2.scenario
     for a, b in zip(v1.segments, v2.segments, strict=True):
         assert np.array_equal(a.values, b.values)
         assert (a.orientations is None) == (b.orientations is None)
         if a.orientations is not None:
             assert np.array_equal(a.orientations, b.orientations)
-    assert [m.name for m in v1.quality] == [m.name for m in v2.quality]
+    assert [(m.name, m.kind, m.criterion) for m in v1.quality] == [
+        (m.name, m.kind, m.criterion) for m in v2.quality
+    ]
     assert [(v.name, v.kind) for v in v1.variability] == [(v.name, v.kind) for v in v2.variability]
-    from csa_cli.migrate import migrate_task
-
-    out = tmp_path / "tasks" / f"{name}.v2.yaml"
-    migrate_task(p, out)
-    assert yaml.safe_load(out.read_text()) == yaml.safe_load(
-        (ROOT / "tasks" / f"{name}.yaml").read_text()
-    )
     # the file it wrote is never replaced without --force, nor the source itself
     with pytest.raises(CsaError, match="exists"):
         migrate_task(p, out)
