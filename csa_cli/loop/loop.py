@@ -163,7 +163,8 @@ class RunLoop:
         flags = act.flags | (LIMIT_ACTIVE if limited else 0)
         if self.scores is not None:
             cond.score(self.k, act, state, f, self.scores)
-            self.scores.tick(act, state, f, flags, cond.tool_segment(act, state))
+            seg = cond.tool_segment(act, state) if self.scores.tracks_path else None
+            self.scores.tick(act, state, f, flags, seg)
         c5 = clock()
         if self._log_tick is not None:
             links = None

@@ -58,6 +58,11 @@ class Scores:
         self.tool_position = None
 
     @property
+    def tracks_path(self) -> bool:
+        """Whether a measure follows the tool along segments (:meth:`tick`'s segment)."""
+        return bool(self._tracks)
+
+    @property
     def samples_contact(self) -> bool:
         """Whether the measures take contact samples (:meth:`add`)."""
         return self.batch is not None
