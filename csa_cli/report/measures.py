@@ -45,14 +45,19 @@ def quality_values(summary: dict | None) -> dict[str, float]:
     dict
         ``passed`` (0/1) and each entry of ``summary["quality"]`` (bools as 0/1, lists
         by their mean, mappings flattened with dotted names); non-numeric and
-        non-finite entries are left out. Empty for no summary.
+        non-finite entries are left out, and so is the ``general`` block (the run's
+        general measures: flag counts and the like, not the task's scores). Empty for no
+        summary.
     """
     if not summary:
         return {}
     out: dict[str, float] = {}
     if isinstance(summary.get("passed"), bool):
         out["passed"] = float(summary["passed"])
-    _flatten(summary.get("quality"), "", out)
+    quality = summary.get("quality")
+    if isinstance(quality, dict):
+        quality = {k: v for k, v in quality.items() if k != "general"}
+    _flatten(quality, "", out)
     return out
 
 
