@@ -330,13 +330,11 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
         rec.close_input_record(writer, outcome)
         scores = loop.scores if loop is not None else None
         quality = scores.summary(outcome.status) if scores is not None else None
-        note = condition.quality_note
-        if note is None and quality is None and condition.name != "corrective":
-            note = "no scorer for this task"
         summary = rec.summary(
             status=outcome.status, error=outcome.error, run=run, condition=condition.name,
             ticks=ticks, wall=wall, cfg=cfg, quality=quality, source=source,
-            input_fields=condition.input_time(out) if ticks else {}, quality_note=note,
+            input_fields=condition.input_time(out) if ticks else {},
+            quality_note=condition.quality_note,
         )  # fmt: skip
         if pacer is not None:
             summary["realtime"] = _realtime(pacer, source, run)
