@@ -139,10 +139,10 @@ def check_variability(value, src: str, fld: str, segments, has_surface: bool,
                 bd = check_mapping(item[key], src, kf)
                 check_keys(bd, src, kf, tuple(BUMP_FIELDS))
                 fields[key] = {
-                    k: _number(bd[k], src, join(kf, k), s) for k, s in BUMP_FIELDS.items()
+                    k: number_field(bd[k], src, join(kf, k), s) for k, s in BUMP_FIELDS.items()
                 }
             else:
-                fields[key] = _number(item[key], src, kf, spec)
+                fields[key] = number_field(item[key], src, kf, spec)
         if kind == "part_pose":  # both written out, so the summary shows the pair
             for key in ("translation", "rotation"):
                 fields.setdefault(key, np.zeros(3))
@@ -194,7 +194,7 @@ def _check_bounds(lo: np.ndarray, hi: np.ndarray, src: str, fld: str, spec: Fiel
         raise FormatError(src, f"{what} {shown}: expected {_bounds_text(spec)}", fld)
 
 
-def _number(value, src: str, fld: str, spec: FieldSpec):
+def number_field(value, src: str, fld: str, spec: FieldSpec):
     """A numeric field: a value of the field's shape within its bounds, or a
     distribution all of whose draws are."""
     if not isinstance(value, dict):
