@@ -41,6 +41,7 @@ class ReportOptions:
     measures: MeasureOptions = MeasureOptions()
     paired_tests: str | None = None  # None, "t" or "wilcoxon"
     run_figures: bool = True
+    compare: str | None = None  # a csa.reference/1 table printed beside the runs'
 
 
 @dataclass
@@ -84,6 +85,11 @@ def make_report(
             f"{len(incomplete)} incomplete run(s) left out of the aggregates: "
             + ", ".join(r.name for r in incomplete)
         )
+    reference = None
+    if options.compare is not None:
+        from .compare import read_reference
+
+        reference = read_reference(options.compare)
     table = run_table(runs)
     ttable = tlx_table(tlx, sorted(tasks)) if tlx else None
     tests = None
@@ -107,7 +113,8 @@ def make_report(
     except OSError as exc:
         raise CsaError(str(out), f"cannot write the report here: {os_reason(exc)}") from None
     try:
-        files = _write(tmp, runs, pngs, table, ttable, tlx, tests, warnings, options)
+        files = _write(tmp, runs, pngs, table, ttable, tlx, tests, warnings, options,
+                       reference)  # fmt: skip
         _swap(tmp, out)
     except OSError as exc:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -187,10 +194,18 @@ def _swap(tmp: Path, out: Path) -> None:
         os.replace(tmp, out)
 
 
-def _write(tmp, runs, pngs, table, ttable, tlx, tests, warnings, options) -> list[str]:
+def _write(tmp, runs, pngs, table, ttable, tlx, tests, warnings, options,
+           reference=None) -> list[str]:  # fmt: skip
     from . import figures
 
     files = {}
+    compared = None
+    if reference is not None:
+        from .compare import comparison, comparison_csv, comparison_markdown
+
+        rows = comparison(table, reference)
+        files["comparison.csv"] = comparison_csv(rows)
+        compared = comparison_markdown(rows, reference)
     files["table.csv"] = table_csv(table)
     files["table.tex"] = table_tex(table, CAPTION)
     files["measures.csv"] = long_csv(table)
@@ -226,14 +241,15 @@ def _write(tmp, runs, pngs, table, ttable, tlx, tests, warnings, options) -> lis
             run_figs.append(f"runs/{r.name}.png")
             (tmp / run_figs[-1]).write_bytes(png)
     files["report.md"] = _markdown(
-        runs, table, ttable, tlx, tests, warnings, options.measures, figs, run_figs
+        runs, table, ttable, tlx, tests, warnings, options.measures, figs, run_figs, compared
     )
     for name, text in files.items():
         (tmp / name).write_text(text, encoding="utf-8")
     return sorted(list(files) + [f for f, _ in figs] + run_figs)
 
 
-def _markdown(runs, table, ttable, tlx, tests, warnings, m, figs, run_figs) -> str:
+def _markdown(runs, table, ttable, tlx, tests, warnings, m, figs, run_figs,
+              compared=None) -> str:  # fmt: skip
     lines = ["# csa report", ""]
     if tlx is not None and tlx.example:
         lines += [EXAMPLE_BANNER, ""]
@@ -263,6 +279,8 @@ def _markdown(runs, table, ttable, tlx, tests, warnings, m, figs, run_figs) -> s
         + ". Total time: the time covered by the run's ticks.",
         "",
     ]
+    if compared is not None:
+        lines += compared
     if ttable is not None:
         lines += ["## NASA-TLX", ""]
         if tlx.example:

@@ -55,14 +55,22 @@ from ..errors import CsaError
     help="Paired test: paired t-test or Wilcoxon signed-rank.",
 )
 @click.option(
+    "--compare",
+    "compare",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="A published table (csa.reference/1 CSV) to print beside the runs' own.",
+)
+@click.option(
     "--run-figures/--no-run-figures",
     default=True,
     show_default=True,
     help="One time-series PNG per run.",
 )
 def report_cmd(
-    run_dirs, tlx_path, out_dir, threshold_d, v_alpha, filter_hz, paired, test, run_figures
-):
+    run_dirs, tlx_path, out_dir, threshold_d, v_alpha, filter_hz, paired, test, compare,
+    run_figures,
+):  # fmt: skip
     """Tables (Markdown, CSV, LaTeX) and figures from run logs RUN_DIR... (+ NASA-TLX)."""
     from .build import ReportOptions, make_report
     from .measures import DEFAULT_THRESHOLD_D, MIN_FILTER_HZ, MeasureOptions
@@ -78,7 +86,7 @@ def report_cmd(
             f"expected 0 (unfiltered) or a cut-off >= {MIN_FILTER_HZ:g} Hz, got {filter_hz}",
         )
     opts = ReportOptions(
-        MeasureOptions(d, v_alpha, filter_hz), test if paired else None, run_figures
+        MeasureOptions(d, v_alpha, filter_hz), test if paired else None, run_figures, compare
     )
     res = make_report(list(run_dirs), out_dir, tlx_path, opts)
     for w in res.warnings:
