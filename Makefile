@@ -12,7 +12,7 @@ DEMO   := build/demo
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev,bench,devices]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,bench,devices,study]'
 	@touch $(STAMP)
 
 lint: $(STAMP)
@@ -34,28 +34,20 @@ surfaces: $(STAMP)
 tasks: $(STAMP)
 	$(BIN)/python scripts/make_tasks.py
 
-# The whole pipeline on the bundled tasks: fit the work pieces, learn the tasks, replay
-# the simulated expert's bundled traces under the three conditions, report.
-DEMO_TASKS      := rivets polishing layup
-DEMO_CONDITIONS := manual divisible corrective
-DEMO_SEEDS      := 0 1 2
-
+# The whole pipeline on the bundled tasks: fit the work pieces, learn the tasks (with
+# their plots), then the bundled simulated study (demos/study.yaml: 3 tasks x 3
+# conditions x 6 participants x 2 trials, on every CPU) and its report beside the
+# paper's Table I. A second `make demo` resumes the study: only missing runs are made.
 demo: $(STAMP)
-	@mkdir -p $(DEMO)/runs
+	@mkdir -p $(DEMO)
 	$(BIN)/csa fit-surface surfaces/cowling.stl -o $(DEMO)/cowling.surface.yaml
 	$(BIN)/csa fit-surface surfaces/wing.stl -o $(DEMO)/wing.surface.yaml
 	$(BIN)/csa fit-surface surfaces/plate.stl -o $(DEMO)/plate.surface.yaml
-	@for t in $(DEMO_TASKS); do \
+	@for t in rivets polishing layup; do \
 	  $(BIN)/csa learn tasks/$$t.yaml -o $(DEMO)/$$t.model --plot $(DEMO)/$$t.png || exit 1; \
 	done
-	@for t in $(DEMO_TASKS); do for c in $(DEMO_CONDITIONS); do for s in $(DEMO_SEEDS); do \
-	  echo "csa run $(DEMO)/$$t.model --condition $$c --trace demos/traces/$${t}_$${c}_s$$s.csv"; \
-	  $(BIN)/csa run $(DEMO)/$$t.model --condition $$c \
-	    --trace demos/traces/$${t}_$${c}_s$$s.csv --participant P$$((s + 1)) --trial 1 \
-	    -o $(DEMO)/runs/$${t}_$${c}_s$$s > /dev/null || exit 1; \
-	done; done; done
-	$(BIN)/csa report $(DEMO)/runs/* --tlx demos/tlx_example.csv --paired-tests -o $(DEMO)/report
-	@echo "demo outputs in $(DEMO)/ (report: $(DEMO)/report/report.md)"
+	$(BIN)/csa study run demos/study.yaml -o $(DEMO)/study
+	@echo "demo outputs in $(DEMO)/ (report: $(DEMO)/study/report/report.md)"
 
 demos: $(STAMP)
 	$(BIN)/python scripts/make_demos.py

@@ -23,6 +23,7 @@ BENCHES = [
     "bench_sim",
     "bench_run",
     "bench_task",
+    "bench_study",
     "bench_logs",
     "bench_devices",
 ]

@@ -459,9 +459,11 @@ def _summary_json(summary: dict) -> str:
 def _register_subgroups() -> None:
     from .devices.cli import device
     from .report.cli import report_cmd
+    from .study.cli import study_group
 
     cli.add_command(device, "device")
     cli.add_command(report_cmd, "report")
+    cli.add_command(study_group, "study")
 
 
 _register_subgroups()

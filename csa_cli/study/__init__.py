@@ -1,0 +1,4 @@
+"""Simulated studies (``csa study``): a design of participants x tasks x conditions x
+trials (:mod:`.design`), participants drawn from a population (:mod:`.population`), the
+study file (:mod:`.spec`), and the runs made on a local pool or a Ray cluster and resumed
+(:mod:`.engine`, :mod:`.worker`, :mod:`.runner`). docs/study.md is the manual."""
