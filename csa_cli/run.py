@@ -177,6 +177,7 @@ def run_config(run, condition) -> dict:
             "watchdog_s": o.watchdog if live else None,
             "deadman": o.deadman if live else None,
             "expert": asdict(o.expert) if o.operator == "expert" else None,
+            "baseline": asdict(o.baseline) if o.operator == "expert" else None,
         },
         **condition.config(),
         "variability": run.world.drawn,

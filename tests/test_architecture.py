@@ -432,9 +432,9 @@ def test_cli_help_does_not_import_heavy_modules():
 BUNDLED_TASKS = tuple(sorted(p.stem for p in (PACKAGE_DIR.parent / "tasks").glob("*.yaml")))
 SEGMENT_PREFIXES = ("approach_", "transfer_", "insert_", "retreat_", "roll_", "lift_",
                     "circle_", "pick_", "to_holder_", "touch_", "to_datum_")  # fmt: skip
-#: Name branches left for issue 22 (the baseline expert's speeds from the paper's table,
-#: keyed by task name, are replaced there by a human motor model).
-NAME_PENDING = frozenset({"csa_cli.operators.baseline:_speed"})
+#: Name branches left to remove (none: the baseline experts' speeds come from a motor
+#: model, docs/decisions/0013).
+NAME_PENDING: frozenset = frozenset()
 
 
 def _name_branches(tree: ast.AST, module: str) -> dict[str, list[str]]:

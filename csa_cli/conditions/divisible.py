@@ -249,10 +249,10 @@ class Divisible(PositionCondition):
         }  # fmt: skip
 
     def simulated_operator(self):
-        from ..operators.baseline import BaselineExpertConfig, DivisibleExpert
+        from ..operators.baseline import DivisibleExpert
 
         r = self.run
-        return DivisibleExpert(r.task, r.surface, self.ref, r.opts.expert, BaselineExpertConfig(),
+        return DivisibleExpert(r.task, r.surface, self.ref, r.opts.expert, r.opts.baseline,
                                self.cfg, r.dt, r.world)  # fmt: skip
 
     def observation(self, t, state, force):

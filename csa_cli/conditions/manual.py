@@ -44,12 +44,11 @@ class Manual(PositionCondition):
         }  # fmt: skip
 
     def simulated_operator(self):
-        from ..operators.baseline import BaselineExpertConfig, ManualExpert
+        from ..operators.baseline import ManualExpert
 
         r = self.run
-        return ManualExpert(
-            r.task, r.surface, self.ref, r.opts.expert, BaselineExpertConfig(), r.dt
-        )
+        return ManualExpert(r.task, r.surface, self.ref, r.opts.expert, r.opts.baseline, r.dt,
+                            r.world)  # fmt: skip
 
     def step(self, t, sample, hold):
         self.inputs.add(t, sample.position)

@@ -421,6 +421,43 @@ def world_of(variabilities, seed: int = 0, trial: int = 1) -> World:
     return World(targets, regions, paths, pose, shape, _json(drawn))
 
 
+def perceived(world: World, sigma: float, rng: np.random.Generator, surface=None) -> World:
+    """The world as an operator perceives it: each declared deviation seen with a
+    Gaussian error of standard deviation ``sigma`` m per component, drawn from ``rng``
+    (the operator's own stream) in the order targets, path offsets, regions, pose.
+
+    Perturbed: targets' true positions (3,); path offsets (``offset`` (3,) m, or
+    ``offset_uv`` (2,) by ``sigma`` m in surface units at the surface's centre);
+    regions' centres (2,) (in surface units there); the part pose's translation (3,).
+    Kept: nominal positions, radii, forces, the pose's rotation, the part's shape and
+    ``drawn`` (the true draw, as the run records it). ``sigma`` 0 returns ``world``
+    itself (no draw); without a ``surface`` the (u, v) quantities are kept.
+    """
+    if sigma <= 0.0:
+        return world
+
+    def uv(x, at):
+        if surface is None:
+            return x
+        from .surface import point_frame
+
+        _, ru, rv, _ = point_frame(surface, *map(float, np.clip(at, 0.0, 1.0)))
+        m = np.array([np.linalg.norm(ru), np.linalg.norm(rv)])  # m per unit u, v there
+        return _vec(np.asarray(x, float) + rng.normal(0.0, sigma, 2) / np.maximum(m, 1e-9), 2)
+
+    def m3(x):
+        return _vec(np.asarray(x, float) + rng.normal(0.0, sigma, 3), 3)
+
+    targets = {k: Target(t.nominal, m3(t.true), t.segments) for k, t in world.targets.items()}
+    paths = {k: PathOffset(p.segments, None if p.offset_uv is None else uv(p.offset_uv, (0.5,) * 2),
+                           None if p.offset is None else m3(p.offset))
+             for k, p in world.path_offsets.items()}  # fmt: skip
+    regions = {k: Region(uv(r.center_uv, r.center_uv), r.radius_uv, r.force)
+               for k, r in world.regions.items()}  # fmt: skip
+    pose = world.part_pose and PartPose(m3(world.part_pose.translation), world.part_pose.rotation)
+    return World(targets, regions, paths, pose, world.part_shape, world.drawn)
+
+
 def _json(x):
     if isinstance(x, dict):
         return {k: _json(v) for k, v in x.items()}
@@ -443,5 +480,6 @@ __all__ = [
     "Variability",
     "World",
     "draw",
+    "perceived",
     "world_of",
 ]

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 from ..core.constants import MAX_WATCHDOG_S
 from ..errors import CsaError
+from ..operators.baseline import BaselineExpertConfig
 from ..operators.expert import ExpertConfig
 
 #: Where a run writes its logs (RunOptions.log_writer, ``csa run --log-writer``).
@@ -30,6 +31,9 @@ class RunOptions:
     operator : str or None
         ``expert``: the simulated expert (writes its input as a trace).
     expert : ExpertConfig
+    baseline : BaselineExpertConfig
+        The divisible and manual conditions' simulated operators beyond ``expert``
+        (their motor models, waits and device handling).
     strict : bool
         Refuse (rather than clip) trace values outside [-1, 1].
     gui : bool
@@ -74,6 +78,7 @@ class RunOptions:
     trace: str | None = None
     operator: str | None = None
     expert: ExpertConfig = field(default_factory=ExpertConfig)
+    baseline: BaselineExpertConfig = field(default_factory=BaselineExpertConfig)
     strict: bool = False
     gui: bool = False
     formats: tuple = ("mcap", "rrd")

@@ -17,14 +17,24 @@ the cell can see (:func:`intended_path`):
 - the part's pose off its model: every surface sample moved to the (u, v) of the real
   part's point, the free segments around them as for a path offset.
 
-``ExpertConfig.gain`` scales these corrections (1: exact). The expert is a script of
-steps (move along the path, wait, press or release buttons) derived from the plan's
-segments and events.
+``ExpertConfig.gain`` scales these corrections (1: exact); with
+``ExpertConfig.perception_noise`` the deviations are seen with an error
+(:func:`csa_cli.operators.expert.perceived_world`). The expert is a script of steps
+(move along the path, wait, press or release buttons) derived from the plan's segments
+and events.
+
+Each move (one segment of the path) takes the time a human motor model gives for the
+intended path's own geometry (:func:`move_rate`, :mod:`csa_cli.core.motor`): the
+steering law over its length where it follows a path within a tube (a surface pass, or
+a segment a declared ``path_deviation`` criterion holds to a tube of twice its
+``max``), else Fitts' law over its length to a target of the width the task asks there
+(twice a ``targets_reached`` tolerance, for the segments of its targets) or the model's
+own ``width``; never faster than the model's speed cap. The path's own timing is run
+uniformly faster or slower to take that time.
 
 divisible (:class:`DivisibleExpert`)
-    Moves the device so that the 4:1 mapping puts the robot on the intended path at
-    teleoperation speed: the paper's divisible times (Table I: 64.0 s fasteners,
-    24.1 s polishing, 82.7 s layup; other tasks ``slowdown`` times the nominal). On
+    Moves the device so that the 4:1 mapping puts the robot on the intended path, each
+    move timed by ``divisible_motor`` (teleoperation: slower than the hand). On
     surfaces it pushes the device "into" the surface by the depth that the virtual
     stiffness turns into the intended force (a first-order push, ``push_tau``), and at
     the start of a pass waits until it sees the force build. It closes and opens the
@@ -36,9 +46,9 @@ divisible (:class:`DivisibleExpert`)
     in the workspace, releases. Everything it sees (the tool, the force) reaches it
     ``reaction_delay`` late; it also starts that late.
 manual (:class:`ManualExpert`)
-    A hand path (world, m) along the intended path at human speed: the paper's manual
-    times (Table I: 8.5 s fasteners, 7.7 s polishing, 47.2 s layup; other tasks the
-    nominal / ``manual_speedup``), with pauses at each grasp, release and touch-down.
+    A hand path (world, m) along the intended path, each move timed by
+    ``manual_motor`` (the direct hand), with pauses at each grasp, release and
+    touch-down.
 
 Both add Gaussian noise from a generator seeded with ``seed``, low-pass filtered
 twice at ``noise_hz`` (second order: a hand's jitter has a bounded velocity, and a
@@ -62,12 +72,9 @@ from typing import Any
 import numpy as np
 
 from ..core.divisible import smoothstep as _smoothstep
+from ..core.motor import HAND, TELEOPERATION, MotorModel, move_time, peak_speed
 from ..devices.base import BUTTON_CLUTCH, BUTTON_GRIPPER, BUTTON_TOOL, ZERO_AXES, InputSample
-
-#: The paper's manual total times (Table I, mean, s).
-PAPER_MANUAL_TIME_S = (("rivets", 8.5), ("polishing", 7.7), ("layup", 47.2))
-#: The paper's divisible total times (Table I, mean, s).
-PAPER_DIVISIBLE_TIME_S = (("rivets", 64.0), ("polishing", 24.1), ("layup", 82.7))
+from .expert import perceived_world
 
 
 @dataclass(frozen=True)
@@ -76,12 +83,12 @@ class BaselineExpertConfig:
 
     Attributes
     ----------
-    divisible_times_s : tuple of (task, s)
-        divisible: total time aimed at per bundled task (the moving speed is set so
-        that the moves and the fixed waits add up to it; the waits for the tool to
-        settle, for the force to build and the clutching come on top).
-    slowdown : float
-        divisible, other tasks: expert time per nominal time while moving.
+    manual_motor : MotorModel
+        manual: the hand's movement times (default :data:`csa_cli.core.motor.HAND`).
+    divisible_motor : MotorModel
+        divisible: the movement times through the device, in the robot's (task's)
+        frame (default :data:`csa_cli.core.motor.TELEOPERATION`). The waits for the tool
+        to settle, for the force to build and the clutching come on top.
     workspace_use : float
         divisible: fraction of the device half-range used before clutching.
     clutch_press_s : float
@@ -106,16 +113,12 @@ class BaselineExpertConfig:
         s at rest after the last segment.
     position_noise_m : float
         m of position noise per device unit of ``ExpertConfig.noise``.
-    manual_times_s : tuple of (task, s)
-        manual: total time of the hand path per bundled task.
-    manual_speedup : float
-        manual: nominal time per hand time for other tasks.
     manual_pause_s : float
         manual: pause at each grasp, release and touch-down.
     """
 
-    divisible_times_s: tuple = PAPER_DIVISIBLE_TIME_S
-    slowdown: float = 1.6
+    manual_motor: MotorModel = HAND
+    divisible_motor: MotorModel = TELEOPERATION
     workspace_use: float = 0.9
     clutch_press_s: float = 0.15
     recentre_speed: float = 0.2
@@ -128,8 +131,6 @@ class BaselineExpertConfig:
     push_tau: float = 0.15
     final_dwell_s: float = 0.2
     position_noise_m: float = 0.0025
-    manual_times_s: tuple = PAPER_MANUAL_TIME_S
-    manual_speedup: float = 3.0
     manual_pause_s: float = 0.1
 
 
@@ -265,6 +266,57 @@ def intended_path(ref, task, surface, world, gain: float, notice_radius: float,
     return Intended(pos, normal, force)
 
 
+# -- how long each move takes ---------------------------------------------------------
+
+
+def declared_widths(task) -> tuple[dict, dict]:
+    """The tolerances a task's declared measures ask of its segments, as widths (m).
+
+    Returns
+    -------
+    ends : dict
+        segment name -> the width of the target its move ends at: twice the tolerance
+        of a ``targets_reached`` measure, for every segment of each of its targets.
+    tubes : dict
+        segment name -> the width of the tube its path is held to: twice the ``max``
+        (mm) of a ``path_deviation`` measure's criterion.
+    """
+    segments_of = {v.name: tuple(v.fields.get("segments", ())) for v in task.variability}
+    ends: dict = {}
+    tubes: dict = {}
+    for m in task.quality:
+        if m.kind == "targets_reached":
+            w = 2.0 * float(m.fields["tolerance"])
+            for target in m.fields["targets"]:
+                for seg in segments_of.get(target, ()):
+                    ends[seg] = min(ends.get(seg, math.inf), w)
+        elif m.kind == "path_deviation" and m.criterion and "max" in m.criterion:
+            w = 2.0 * float(m.criterion["max"]) * 1e-3
+            for seg in m.fields["segments"]:
+                tubes[seg] = min(tubes.get(seg, math.inf), w)
+    return ends, tubes
+
+
+def move_rate(motor: MotorModel, ref, intended: Intended, i: int, ends: dict,
+              tubes: dict) -> float:  # fmt: skip
+    """Nominal time per operator time while moving through segment ``i``: the
+    segment's nominal duration over the time ``motor`` takes for the intended path's
+    samples of it (:func:`csa_cli.core.motor.move_time`; the steering law on a surface
+    or in a declared tube, Fitts' law otherwise; ``ends`` and ``tubes`` from
+    :func:`declared_widths`). The speed cap reads the segment's own samples: the step
+    into the next segment's first sample (where the tool may leave or meet a surface,
+    a jump of its standoff) is not a speed of the hand's choosing."""
+    a, b = int(ref.starts[i]), min(int(ref.starts[i + 1]), len(ref.segment) - 1)
+    if b <= a:
+        return 1.0
+    name = ref.names[i]
+    steer = ref.modes[i] == "surface" or name in tubes
+    width = tubes.get(name) if steer else ends.get(name)
+    path = intended.position[a : b + 1]
+    t = move_time(motor, path, ref.dt, width, steer, peak_speed(path[:-1], ref.dt))
+    return (b - a) * ref.dt / max(t, 1e-9)
+
+
 def _interp(arr: np.ndarray, dt: float, tau: float) -> np.ndarray:
     x = tau / dt
     i = int(x)
@@ -310,7 +362,9 @@ class _Scripted(abc.ABC):
             from ..core.variability import world_of
 
             world = world_of(task.variability)
-        self.world = world
+        self.world = perceived_world(world, expert, surface)
+        world = self.world
+        self._ends, self._tubes = declared_widths(task)
         self.intended = intended_path(
             ref, task, surface, world, expert.gain, expert.notice_radius, expert.anticipation,
             expert.footprint,
@@ -332,6 +386,11 @@ class _Scripted(abc.ABC):
         self.samples = 0
         self.duration = None  # the run's time-out: the nominal's
 
+    @property
+    @abc.abstractmethod
+    def motor(self) -> MotorModel:
+        """The motor model that times the moves."""
+
     @abc.abstractmethod
     def _segment_steps(self, i: int) -> list:
         """The scripted steps of segment ``i`` (each subclass's own policy)."""
@@ -345,19 +404,11 @@ class _Scripted(abc.ABC):
         return steps
 
     def _move(self, i: int) -> tuple:
+        """("move", from tau, to tau, rate): segment ``i`` at :func:`move_rate`."""
         ref = self.ref
         b = min(int(ref.starts[i + 1]), len(ref.segment) - 1)
-        return ("move", int(ref.starts[i]) * ref.dt, b * ref.dt)
-
-    def _speed(self, times, default: float) -> float:
-        """Nominal time per expert time while moving: the task's total time in
-        ``times`` less the script's fixed waits, or ``default``."""
-        times = dict(times)
-        if self.task.name not in times:
-            return float(default)
-        total = float(times[self.task.name])
-        moving = total - sum(s[1] for s in self.steps if s[0] == "wait")
-        return self.ref.duration / (moving if moving > 0.1 * total else 0.5 * total)
+        rate = move_rate(self.motor, ref, self.intended, i, self._ends, self._tubes)
+        return ("move", int(ref.starts[i]) * ref.dt, b * ref.dt, rate)
 
     def active(self, t: float) -> bool:
         return not self.finished
@@ -396,7 +447,7 @@ class _Scripted(abc.ABC):
         if step[0] == "wait":
             return self.elapsed >= step[1] - 1e-9
         if step[0] == "move":
-            self.tau = min(self.tau + self.speed * self.dt, step[2])
+            self.tau = min(self.tau + step[3] * self.dt, step[2])
             return self.tau >= step[2]
         raise ValueError(step[0])
 
@@ -444,7 +495,10 @@ class ManualExpert(_Scripted):
     def __init__(self, task, surface, ref, expert, config: BaselineExpertConfig, dt: float,
                  world=None):  # fmt: skip
         super().__init__(task, surface, ref, expert, config, dt, world)
-        self.speed = self._speed(config.manual_times_s, config.manual_speedup)
+
+    @property
+    def motor(self) -> MotorModel:
+        return self.config.manual_motor
 
     def _segment_steps(self, i: int) -> list:
         ref, pause = self.ref, self.config.manual_pause_s
@@ -482,10 +536,13 @@ class DivisibleExpert(_Scripted):
 
     kind = "divisible"
 
+    @property
+    def motor(self) -> MotorModel:
+        return self.config.divisible_motor
+
     def __init__(self, task, surface, ref, expert, config, mapping, dt: float, world=None):
         self.mapping = mapping
         super().__init__(task, surface, ref, expert, config, dt, world)
-        self.speed = self._speed(config.divisible_times_s, 1.0 / config.slowdown)
         self.rt = np.asarray(task.input_rotation, dtype=float).T / mapping.scaling
         self.push_ref = self.intended.normal * (self.intended.force / mapping.k_virtual)[:, None]
         self.limit = config.workspace_use * mapping.device_range_m
@@ -568,7 +625,7 @@ class DivisibleExpert(_Scripted):
             if self.clutch is not None:
                 self._clutch_tick()
                 return False
-            tau_next = min(self.tau + self.speed * self.dt, step[2])
+            tau_next = min(self.tau + step[3] * self.dt, step[2])
             p_next = self._device(self._target(tau_next))
             if not self.just_clutched and max(abs(v) for v in p_next) > self.limit:
                 self._start_clutch()
@@ -646,5 +703,7 @@ __all__ = [
     "DivisibleExpert",
     "Intended",
     "ManualExpert",
+    "declared_widths",
     "intended_path",
+    "move_rate",
 ]

@@ -75,6 +75,12 @@ class ExpertConfig:
         s: the longest it runs back for one redo.
     redo_rate : float
         The execution rate it slows the task to while it redoes a region.
+    perception_noise : float
+        m: standard deviation of the operator's error in perceiving each declared
+        deviation (targets' true positions, path offsets, regions' centres, the part
+        pose's translation; :func:`csa_cli.core.variability.perceived`), drawn once per
+        run from :func:`perception_rng` of ``seed`` (a stream apart from the input
+        noise's: 0 leaves every trace as it was).
     """
 
     reaction_delay: float = 0.25
@@ -89,6 +95,25 @@ class ExpertConfig:
     redo_fraction: float = 0.3
     redo_time: float = 3.0
     redo_rate: float = 0.3
+    perception_noise: float = 0.0
+
+
+#: The perception stream's tag: :func:`perception_rng` seeds with (seed, 0, tag), apart
+#: from the input noise's ``default_rng(seed)`` and the variability draw's (seed, trial).
+PERCEPTION_STREAM = 0x70657263
+
+
+def perception_rng(seed: int) -> np.random.Generator:
+    """The generator an operator of ``ExpertConfig.seed`` perceives the world with."""
+    return np.random.default_rng([int(seed), 0, PERCEPTION_STREAM])
+
+
+def perceived_world(world, config: ExpertConfig, surface):
+    """The world as an operator of ``config`` perceives it (``world`` itself when its
+    ``perception_noise`` is 0): :func:`csa_cli.core.variability.perceived`."""
+    from ..core.variability import perceived
+
+    return perceived(world, config.perception_noise, perception_rng(config.seed), surface)
 
 
 @dataclass(frozen=True)
@@ -128,7 +153,8 @@ class ExpertOperator(InputSource):
             world = world_of(task.variability)
         self.task = task
         self.surface = surface
-        self.world = world
+        self.true_world = world
+        self.world = world = perceived_world(world, config, surface)
         self.config = config
         self.dt = dt
         self.rin = np.asarray(task.input_rotation, dtype=float)
@@ -343,7 +369,7 @@ class ExpertOperator(InputSource):
         return {
             "kind": "expert",
             "name": f"expert:{self.task.name}",
-            "world": self.world.drawn,
+            "world": self.true_world.drawn,
             "profile": None,
             "config": asdict(self.config),
             "counters": {"samples": self.samples},
