@@ -19,7 +19,15 @@ from csa_cli.core.motor import (
     peak_speed,
 )
 from csa_cli.core.reference import nominal_reference
-from csa_cli.core.variability import Target, perceived, world_of
+from csa_cli.core.variability import (
+    PartPose,
+    PathOffset,
+    Region,
+    Target,
+    World,
+    perceived,
+    world_of,
+)
 from csa_cli.files.model_file import load_model
 from csa_cli.learn import learn_task, model_surface
 from csa_cli.operators.baseline import (
@@ -229,3 +237,39 @@ def test_perception_noise_changes_the_operators_deterministically_per_seed(rivet
         assert np.array_equal(seen.targets[name].nominal, t.nominal)
         assert 0.0 < np.abs(seen.targets[name].true - t.true).max() < 0.01
     assert seen.drawn == w.drawn  # the run records the true draw
+
+
+def test_perceived_moves_each_declared_deviation_and_keeps_the_rest():
+    ro = np.zeros(3)
+    w = World(
+        targets={"t": Target(np.zeros(3), np.array([0.1, 0.0, 0.0]), ("s",))},
+        regions={"r": Region(np.array([0.5, 0.5]), 0.1, 12.0)},
+        path_offsets={"p": PathOffset(("s",), None, np.array([0.0, 0.01, 0.0]))},
+        part_pose=PartPose(np.array([0.005, 0.0, 0.0]), np.array([0.0, 0.0, 0.1])),
+        drawn={"t": {"offset": [0.1, 0.0, 0.0]}},
+    )
+    a = perceived(w, 0.001, np.random.default_rng(7))
+    b = perceived(w, 0.001, np.random.default_rng(7))
+    for x, y in ((a.targets["t"].true, w.targets["t"].true),
+                 (a.path_offsets["p"].offset, w.path_offsets["p"].offset),
+                 (a.part_pose.translation, w.part_pose.translation)):  # fmt: skip
+        assert 0.0 < np.abs(x - y).max() < 0.006
+    assert np.array_equal(a.targets["t"].true, b.targets["t"].true)
+    assert np.array_equal(a.part_pose.rotation, w.part_pose.rotation)
+    assert np.array_equal(a.targets["t"].nominal, ro)
+    # no surface: the (u, v) centre is kept; the force and radius always
+    assert np.array_equal(a.regions["r"].center_uv, w.regions["r"].center_uv)
+    assert a.regions["r"].force == 12.0 and a.regions["r"].radius_uv == 0.1
+    assert a.drawn == w.drawn
+    with pytest.raises(ValueError, match="perception noise"):
+        perceived(w, -0.001, np.random.default_rng(0))
+
+
+def test_perceived_region_centre_moves_in_surface_units(rivets):
+    _, surf, _ = rivets
+    w = World(regions={"r": Region(np.array([0.5, 0.5]), 0.1, 12.0)})
+    a = perceived(w, 0.002, np.random.default_rng(1), surf)
+    from csa_cli.core.surface import point_at
+
+    moved = np.asarray(point_at(surf, *a.regions["r"].center_uv)) - point_at(surf, 0.5, 0.5)
+    assert 1e-5 < np.linalg.norm(moved) < 0.012  # metres on the part: a few sigma

@@ -433,7 +433,9 @@ def perceived(world: World, sigma: float, rng: np.random.Generator, surface=None
     ``drawn`` (the true draw, as the run records it). ``sigma`` 0 returns ``world``
     itself (no draw); without a ``surface`` the (u, v) quantities are kept.
     """
-    if sigma <= 0.0:
+    if not (math.isfinite(sigma) and sigma >= 0.0):
+        raise ValueError(f"perception noise: expected a standard deviation >= 0 m, got {sigma}")
+    if sigma == 0.0:
         return world
 
     def uv(x, at):
