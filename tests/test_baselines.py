@@ -22,11 +22,7 @@ from csa_cli.devices.trace import read_trace
 from csa_cli.errors import CsaError
 from csa_cli.files.model_file import load_model
 from csa_cli.learn import learn_task, model_surface
-from csa_cli.operators.baseline import (
-    PAPER_MANUAL_TIME_S,
-    BaselineExpertConfig,
-    DivisibleExpert,
-)
+from csa_cli.operators.baseline import BaselineExpertConfig, DivisibleExpert, ManualExpert
 from csa_cli.operators.expert import ExpertConfig, Observation
 from csa_cli.report.measures import MeasureOptions, input_time
 from csa_cli.report.runs import read_run
@@ -35,7 +31,7 @@ from csa_cli.run import RunOptions, run_task
 TASKS = ("rivets", "polishing", "layup")
 #: Divisible runs are cut here: rivets after the first (mis-registered) insert, the
 #: surface tasks a few seconds into their first pass.
-UNTIL = {"rivets": 20.5, "polishing": 6.0, "layup": 8.0}
+UNTIL = {"rivets": 12.0, "polishing": 6.0, "layup": 8.0}
 SUMMARY_KEYS = {
     "format", "status", "task", "condition", "total_time_s", "input_time_s", "quality",
     "passed", "input_sha256", "source", "versions", "config",
@@ -174,7 +170,15 @@ def test_manual_expert_each_task(models, tmp_path, name):
     assert s["status"] == "completed" and s["condition"] == "manual" and s["task"] == name
     assert s["quality"] is None and s["passed"] is None
     assert "not measured in simulation" in s["quality_note"]
-    assert s["total_time_s"] == pytest.approx(dict(PAPER_MANUAL_TIME_S)[name], abs=0.5)
+    # the hand's time is its motor model's over the intended path, faster than the robot
+    model = load_model(models[name])
+    surf = model_surface(model)
+    ref = nominal_reference(model, surf)
+    ex = ManualExpert(model.task, surf, ref, ExpertConfig(), BaselineExpertConfig(), 1e-3)
+    script = sum(st[1] if st[0] == "wait" else (st[2] - st[1]) / st[3] for st in ex.steps
+                 if st[0] in ("wait", "move"))  # fmt: skip
+    assert s["total_time_s"] == pytest.approx(script, abs=0.02)
+    assert s["total_time_s"] < 0.6 * ref.duration
     assert 0.7 * s["total_time_s"] < s["input_time_s"] < s["total_time_s"]  # with pauses
     run_log = read_run(tmp_path / "m")
     tk = run_log.ticks

@@ -273,3 +273,13 @@ def test_perceived_region_centre_moves_in_surface_units(rivets):
 
     moved = np.asarray(point_at(surf, *a.regions["r"].center_uv)) - point_at(surf, 0.5, 0.5)
     assert 1e-5 < np.linalg.norm(moved) < 0.012  # metres on the part: a few sigma
+
+
+def test_every_operator_parameter_is_in_the_operators_manual():
+    doc = (ROOT / "docs" / "operators.md").read_text()
+    for cls in (ExpertConfig, BaselineExpertConfig, MotorModel):
+        for f in dataclasses.fields(cls):
+            assert f"| `{f.name}` |" in doc, f"{cls.__name__}.{f.name}"
+    hand, tele = (dataclasses.asdict(m) for m in (HAND, TELEOPERATION))
+    for name in hand:  # the manual's table gives both defaults
+        assert f"| `{name}` | {hand[name]:g} | {tele[name]:g} |" in doc, name
