@@ -57,8 +57,9 @@ the joint acceleration limits), ``noise`` device units scaled by ``position_nois
 metres per unit (default 0.02 x 2.5 mm).
 
 Why this module is long: the two scripted experts of the baseline conditions
-share the intended path and their script machinery; the intended path's corrections
-for each kind of variability are in one function, as the corrective operator's are.
+share the intended path, the timing of its moves and their script machinery; the
+intended path's corrections for each kind of variability are in one function, as the
+corrective operator's are.
 """
 
 from __future__ import annotations
