@@ -70,7 +70,6 @@ helpers.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -86,6 +85,8 @@ from .plans import (
     plans_from_model,
     record,
     segment_records,
+    surface_frame_rows,
+    with_directions,
 )
 from .surface import Surface, closest_point, closest_point_seed, point_at
 from .tick import (
@@ -258,10 +259,8 @@ class Executor:
         c["dt"], c["edge_margin"], c["clearance"] = config.dt, config.edge_margin, config.clearance
         c["onload_fraction"], c["onload_timeout"] = config.onload_fraction, config.onload_timeout
         c["input_rotation"] = config.input_rotation
-        frame_rows = None
+        frame_rows = surface_frame_rows(surface)  # rows e_u e_v n
         if surface is not None:
-            f = np.asarray(surface.frame, dtype=float)
-            frame_rows = [list(map(float, f[:, k])) for k in range(3)]  # rows e_u e_v n
             c["frame_rows"] = frame_rows
             pts = surface.control_points.reshape(-1, 3)
             c["box_lo"], c["box_hi"] = pts.min(axis=0), pts.max(axis=0)
@@ -269,11 +268,7 @@ class Executor:
         else:  # (no surface segment reads it)
             net = (frozen([0.0, 1.0]), frozen([0.0, 1.0]), frozen(np.zeros((1, 1, 3, 1, 1))))
         conf.setflags(write=False)
-        self.plans = [
-            p if p.directions is not None
-            else dataclasses.replace(p, directions=direction_table(p, surface, frame_rows))
-            for p in plans
-        ]  # fmt: skip
+        self.plans = with_directions(plans, surface)
         self._state = record(STATE)
         self._out = record(OUT)
         # views of the fields the command reads (a record's fields are slow to read

@@ -4,6 +4,7 @@ the tick reads (:mod:`csa_cli.core.tick`), built from them once.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -65,6 +66,26 @@ class SegmentPlan:
     def __post_init__(self):
         if self.heading is not None and self.heading_list is None:
             object.__setattr__(self, "heading_list", [float(c) for c in self.heading])
+
+
+def surface_frame_rows(surface: Surface | None) -> list | None:
+    """The correction frame's axes e_u, e_v, n as rows of three floats (None without a
+    surface)."""
+    if surface is None:
+        return None
+    f = np.asarray(surface.frame, dtype=float)
+    return [list(map(float, f[:, k])) for k in range(3)]
+
+
+def with_directions(plans: list, surface: Surface | None) -> list:
+    """``plans`` with every plan's :func:`direction_table` filled in (a plan that has
+    one already is kept as it is)."""
+    rows = surface_frame_rows(surface)
+    return [
+        p if p.directions is not None
+        else dataclasses.replace(p, directions=direction_table(p, surface, rows))
+        for p in plans
+    ]  # fmt: skip
 
 
 def direction_table(plan: SegmentPlan, surface: Surface | None, frame_rows) -> list:

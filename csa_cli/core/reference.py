@@ -70,10 +70,11 @@ class Reference:
         return (len(self.segment) - 1) * self.dt
 
 
-def nominal_reference(model, surface, dt: float = REF_DT) -> Reference:
-    """Roll a model's nominal path out with zero input (see :class:`Reference`)."""
+def nominal_reference(model, surface, dt: float = REF_DT, plans=None) -> Reference:
+    """Roll a model's nominal path out with zero input (see :class:`Reference`);
+    ``plans``: the model's (:func:`csa_cli.core.executor.plans_from_model`), if made."""
     task = model.task
-    plans = E.plans_from_model(model)
+    plans = E.plans_from_model(model) if plans is None else plans
     cfg = E.ExecutorConfig(dt=dt, input_rotation=task.input_rotation, edge_margin=task.edge_margin)
     cmds = E.Executor(plans, surface, cfg).run(np.zeros((0, 3)))
     n = len(cmds)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -9,6 +10,34 @@ from functools import cached_property
 import numpy as np
 
 from ..core import executor as E
+
+#: What a model gives that no run changes (its plans with their direction tables, its
+#: nominal reference), kept per process by the model's sha256 (which covers its
+#: surface's): a study's worker runs the same few models many times, and making them
+#: is most of a run's set-up. At most MEMO_MODELS models are kept.
+_MEMO: collections.OrderedDict = collections.OrderedDict()
+MEMO_MODELS = 8
+
+
+def model_derived(model, what: str, make):
+    """``make()`` for ``model`` (a :class:`csa_cli.files.model_file.Model`), made once
+    per process (see :data:`_MEMO`); the value must never be changed by its users."""
+    key = (model.sha256, what)
+    if key in _MEMO:
+        _MEMO.move_to_end(key)
+        return _MEMO[key]
+    value = _MEMO[key] = make()
+    while len(_MEMO) > 2 * MEMO_MODELS:
+        _MEMO.popitem(last=False)
+    return value
+
+
+def _read_only(ref):
+    """A Reference whose arrays refuse writes (it is shared by the runs of a process)."""
+    for v in vars(ref).values():
+        if isinstance(v, np.ndarray):
+            v.setflags(write=False)
+    return ref
 
 
 @dataclass
@@ -72,8 +101,14 @@ class RunContext:
 
     @cached_property
     def plans(self) -> list:
-        """The model's segment plans (:func:`csa_cli.core.executor.plans_from_model`)."""
-        return E.plans_from_model(self.model)
+        """The model's segment plans (:func:`csa_cli.core.executor.plans_from_model`),
+        with their direction tables (:func:`csa_cli.core.plans.with_directions`)."""
+        from ..core.plans import with_directions
+
+        return model_derived(
+            self.model, "plans",
+            lambda: with_directions(E.plans_from_model(self.model), self.surface),
+        )  # fmt: skip
 
     @property
     def nominal_duration(self) -> float:
@@ -99,4 +134,7 @@ class RunContext:
         """The nominal path sampled with zero input (:class:`csa_cli.core.reference.Reference`)."""
         from ..core.reference import nominal_reference
 
-        return nominal_reference(self.model, self.surface)
+        return model_derived(
+            self.model, "reference",
+            lambda: _read_only(nominal_reference(self.model, self.surface, plans=self.plans)),
+        )  # fmt: skip
