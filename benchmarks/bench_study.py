@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import socket
 import subprocess
 import sys
@@ -72,6 +73,7 @@ def _ray_cluster(cpus: int):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     ray = str(Path(sys.executable).parent / "ray")
+    os.environ.setdefault("RAY_AUTH_TOKEN", secrets.token_hex(16))  # (Ray's token auth)
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
     subprocess.run([ray, "start", "--head", "--node-ip-address", "127.0.0.1", "--port",
                     str(port), "--num-cpus", str(cpus), "--include-dashboard", "false",

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -48,7 +49,7 @@ def results(study_dir: Path) -> dict:
         s = json.loads((d / "summary.json").read_text())
         for k in WALL:
             s.pop(k, None)
-        s.get("config", {}).pop("versions", None)
+        s["config"]["model"].pop("path")  # (each study directory has its own models/)
         out[d.name] = (s, (d / "input.csv").read_bytes())
     return out
 
@@ -83,7 +84,7 @@ def test_a_study_makes_every_run_and_its_report(one_worker, capsys):
     assert (st["total"], st["done"], st["missing"]) == (4, 4, [])
 
 
-def test_the_same_results_on_two_workers_and_on_ray(one_worker, tmp_path):
+def test_the_same_results_on_two_workers_and_on_ray(one_worker, tmp_path, monkeypatch):
     study, out1 = one_worker
     ref = results(out1)
     rc = main(["study", "run", str(study), "-o", str(tmp_path / "w2"), "--workers", "2",
@@ -95,6 +96,8 @@ def test_the_same_results_on_two_workers_and_on_ray(one_worker, tmp_path):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     ray = str(Path(sys.executable).parent / "ray")
+    # Ray's token authentication (its default): the cluster and this client share a token
+    monkeypatch.setenv("RAY_AUTH_TOKEN", secrets.token_hex(16))
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
     subprocess.run([ray, "start", "--head", "--node-ip-address", "127.0.0.1", "--port",
                     str(port), "--num-cpus", "2", "--include-dashboard", "false",
