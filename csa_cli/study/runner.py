@@ -46,8 +46,11 @@ def _digest(obj) -> str:
 
 
 def study_digest(study: Study, models: dict) -> str:
-    """sha256 of the study file's document and of its tasks' and models' contents."""
-    return _digest({"doc": study.doc, "models": models})
+    """sha256 of the study file's document and of its tasks' and models' contents (not
+    of where the models are)."""
+    return _digest({"doc": study.doc,
+                    "models": {k: {f: v for f, v in m.items() if f != "path"}
+                               for k, m in models.items()}})  # fmt: skip
 
 
 def job_digest(row: dict, options: dict, model_sha256: str) -> str:
