@@ -55,8 +55,9 @@ class PybulletCell:
                                    action.force_setpoint, action.velocity)  # fmt: skip
             else:
                 res = self._pose(action.position, action.orientation, action.velocity)
-        except UnreachableError as exc:
-            raise Unreachable(getattr(exc, "reason", str(exc))) from None
+        except UnreachableError as exc:  # the reason names the point: a drawn offset may be why
+            where = np.round(exc.pos, 4).tolist()
+            raise Unreachable(f"the commanded TCP point {where} m is {exc.reason}") from None
         return res.limits.any
 
     def step(self):
