@@ -241,26 +241,37 @@ def _input_writer(run, condition, source):
     )
 
 
-def build_scene(model, surface, cell):
-    """What the logs show that never changes: link names, the work piece, the surface."""
+def build_scene(model, surface, cell, world=None):
+    """What the logs show that never changes: link names, the work piece, the surface.
+
+    The work piece is the real part (:func:`csa_cli.sim.robot_cell.real_workpiece`:
+    where ``world``, the run's drawn variability, moves or deforms it), with the part
+    as modelled beside it where the two differ; the surface is the model's."""
+    import numpy as np
+
     from .logs.schema import Mesh, Scene
 
     task = model.task
-    wp = sf = None
+    wp = nominal = sf = None
     if model.mesh_path is not None:
-        import numpy as np
-
         from .files.mesh import load_mesh
 
         m = load_mesh(model.mesh_path)
         pose = np.concatenate([task.workpiece_position, task.workpiece_orientation])
         wp = Mesh(m.vertices, m.faces, pose)
+        if world is not None and (world.part_pose is not None or world.part_shape is not None):
+            from .sim.robot_cell import real_workpiece
+
+            mesh, (position, quat) = real_workpiece(model, world)
+            v, f = (m.vertices, m.faces) if isinstance(mesh, str) else mesh
+            wp, nominal = Mesh(v, f, np.concatenate([position, quat])), wp
     if surface is not None:
         from .core.surface import to_mesh
 
         v, f = to_mesh(surface, 48, 48)
         sf = Mesh(v, f)
-    return Scene(link_names=tuple(cell.link_names()), workpiece=wp, surface=sf)
+    return Scene(link_names=tuple(cell.link_names()), workpiece=wp, surface=sf,
+                 workpiece_model=nominal)  # fmt: skip
 
 
 def execute(model, out: Path, opts: RunOptions, log_writer=None, background: bool = True,
@@ -300,7 +311,7 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
                 from .logs.logger import RunLogger
 
                 logger = RunLogger(
-                    out, cfg, build_scene(model, run.surface, cell), opts.formats,
+                    out, cfg, build_scene(model, run.surface, cell, run.world), opts.formats,
                     rerun_live=opts.rerun, background=background, process=log_writer,
                 )  # fmt: skip
             scores = Scores(run) if condition.uses_robot else None

@@ -92,6 +92,7 @@ class McapLogWriter:
         entities = []
         for name, mesh, color in (
             ("workpiece", scene.workpiece, fm.Color(r=0.6, g=0.6, b=0.65, a=1.0)),
+            ("workpiece_model", scene.workpiece_model, fm.Color(r=0.9, g=0.6, b=0.2, a=0.25)),
             ("surface", scene.surface, fm.Color(r=0.2, g=0.6, b=1.0, a=0.5)),
         ):
             if mesh is None:

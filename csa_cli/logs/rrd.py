@@ -128,6 +128,7 @@ class RrdLogWriter:
         rec.log("config", rr.TextDocument(text, media_type="text/plain"), static=True)
         for name, mesh, color in (
             ("world/workpiece", scene.workpiece, [150, 150, 165, 255]),
+            ("world/workpiece_model", scene.workpiece_model, [230, 150, 50, 64]),
             ("world/surface", scene.surface, [50, 150, 255, 128]),
         ):
             if mesh is None:

@@ -160,13 +160,18 @@ class Scene:
 
     link_names : names of the robot links whose world poses the run passes per tick in
         the ``links`` field, shape (n_links, 7) ``[x y z qx qy qz qw]``
-    workpiece : the part's mesh (or None)
-    surface : the fitted surface, tessellated (or None), world frame (pose applies)
+    workpiece : the real part, as the cell holds it (or None): where the task's drawn
+        variability moves or deforms the part, its real pose and shape
+    surface : the fitted surface, tessellated (or None), world frame (pose applies): the
+        model's, which the executor follows
+    workpiece_model : the part as modelled (nominal pose and shape), only where the real
+        part differs from it (else None); the logs draw it faint, beside the real one
     """
 
     link_names: tuple[str, ...] = ()
     workpiece: Mesh | None = None
     surface: Mesh | None = None
+    workpiece_model: Mesh | None = None
 
 
 @dataclass(frozen=True)
