@@ -1,15 +1,16 @@
 """Generate the bundled task files (tasks/*.yaml), designed like the paper's (Sec. V-C).
 
-The files are ordinary hand-writable ``csa.task/1`` YAML; this script only does the
+The files are ordinary hand-writable ``csa.task/2`` YAML (made as ``csa.task/1``
+documents and converted by ``csa migrate``'s converter); this script only does the
 arithmetic (surface points and tool orientations at the ends of approaches) so the
 bundled tasks are exact and consistent with the bundled surfaces. Deterministic.
 
 - rivets: pick three 6.35 mm rivets from a holder right of the cowling and place each
   into its hole on the cowling's top ridge. Free-space segments with gripper events;
   the holder is calibrated (corrections scaled to zero while picking); two of the
-  three holes are 3 mm off where the model believes (scenario.hole_errors).
+  three holes are 3 mm off where the model believes (target_offset variabilities).
 - polishing: three overlapping circles over the cowling's exterior at a light 5 N;
-  a marked region needs about 15 N to clear (scenario.marked_region).
+  a marked region needs about 15 N to clear (a region variability).
 - layup: ten roller passes along the span of the wing-like surface at 20 N, one of
   them (roll_6) misaligned so that a strip is missed without a correction.
 
@@ -50,11 +51,29 @@ def world_surface(name: str, position) -> S.Surface:
     )  # fmt: skip
 
 
+#: |w| below this: the rotation is a half-turn, whose sign :func:`stable_quat` fixes
+HALF_TURN_W = 1e-9
+
+
+def stable_quat(rot: np.ndarray) -> np.ndarray:
+    """The quaternion [x, y, z, w] of a rotation matrix, its sign fixed whatever the
+    round-off: w >= 0 (:func:`quat_from_matrix`), and for a half-turn (w = 0 to
+    round-off; q and -q are both w = 0) the first non-zero component positive. Without
+    the second rule the sign of a tool-down orientation followed the sign of a 1e-17
+    residue of the surface normal, and the files' quaternions flipped with it."""
+    q = quat_from_matrix(rot)
+    if abs(q[3]) < HALF_TURN_W:
+        q[3] = 0.0
+        lead = next(c for c in q if abs(c) > HALF_TURN_W)
+        q = q if lead > 0 else -q
+    return q
+
+
 def contact_pose(surf: S.Surface, u: float, v: float, heading, standoff: float = STANDOFF):
     """Point above (u, v) and the tool orientation there (z into the surface)."""
     r, _, _, n = S.point_frame(surf, u, v)
     rot = frame_from_normal_heading(n, np.asarray(heading, dtype=float))
-    return r + standoff * n, quat_from_matrix(rot)
+    return r + standoff * n, stable_quat(rot)
 
 
 def wp(t, position, orientation=None) -> dict:
@@ -254,10 +273,21 @@ def layup() -> dict:
 
 
 def main() -> None:
+    """Write the three study tasks: made as csa.task/1 documents (their scenarios), then
+    written as csa.task/2 by ``csa migrate``'s converter (variability, fixtures and
+    quality blocks), so the bundled files declare their variability and measures as
+    data."""
+    from csa_cli.migrate import migrate_task
+
     out = ROOT / "tasks"
     out.mkdir(exist_ok=True)
     for name, make in (("rivets", rivets), ("polishing", polishing), ("layup", layup)):
-        write_text(out / f"{name}.yaml", dump_yaml(make()))
+        v1 = out / f".{name}.v1.yaml"  # (beside it: its relative paths hold)
+        try:
+            write_text(v1, dump_yaml(make()))
+            migrate_task(v1, out / f"{name}.yaml", force=True)
+        finally:
+            v1.unlink(missing_ok=True)
         print(f"tasks/{name}.yaml")
 
 

@@ -1,4 +1,4 @@
-format: csa.task/1
+format: csa.task/2
 name: layup
 description: Ten unidirectional roller passes along the span of a wing-like surface at 20 N. Pass 6 is
   misaligned in the nominal model, so a strip is missed without a correction.
@@ -520,11 +520,27 @@ segments:
       y: 0.02
       z: 0.01
     gamma: 0.0
-scenario:
-  layup_area_uv:
+variability:
+- name: misaligned
+  kind: path_offset
+  segments:
+  - roll_6
+  offset_uv: [-0.075, 0.0]
+quality:
+- name: coverage
+  kind: coverage
+  area_uv:
   - [0.06, 0.06]
   - [0.94, 0.94]
-  roller_width: 0.05
-  min_pressure: 10.0
-  misaligned_segment: roll_6
-  misalignment_uv: [0.075, 0.0]
+  min_force: 10.0
+  footprint: [0.05, 0.004]
+  pass:
+    min_fraction: 0.98
+- name: largest_gap_mm
+  kind: largest_gap
+  of: coverage
+  along: u
+  pass:
+    max: 5.0
+- name: peak_force_n
+  kind: peak_force

@@ -1,4 +1,4 @@
-format: csa.task/1
+format: csa.task/2
 name: polishing
 description: Polish the exterior of the cowling with three overlapping circles at a light, constant 5
   N. A marked region needs about three times that force to clear.
@@ -27,10 +27,10 @@ segments:
     orientation: [1.0, 0.0, 0.0, 0.0]
   - t: 1.2
     position: [0.491135, -0.0, 0.313148]
-    orientation: [-0.999848, 0.0, -0.017442, 0.0]
+    orientation: [0.999848, 0.0, 0.017442, 0.0]
   - t: 2.2
     position: [0.491135, -0.0, 0.263148]
-    orientation: [-0.999848, 0.0, -0.017442, 0.0]
+    orientation: [0.999848, 0.0, 0.017442, 0.0]
   corrections:
     scale:
       x: 0.02
@@ -207,10 +207,10 @@ segments:
   waypoints:
   - t: 0.0
     position: [0.609593, -0.0, 0.234002]
-    orientation: [-0.974372, -0.0, 0.224944, 0.0]
+    orientation: [0.974372, -0.0, -0.224944, 0.0]
   - t: 1.5
     position: [0.609593, -0.0, 0.334002]
-    orientation: [-0.974372, -0.0, 0.224944, 0.0]
+    orientation: [0.974372, -0.0, -0.224944, 0.0]
   corrections:
     scale:
       x: 0.02
@@ -220,10 +220,28 @@ segments:
   events:
     start:
     - tool_off
-scenario:
-  marked_region:
-    center_uv: [0.5, 0.62]
-    radius_uv: 0.03
-  work_to_clear_normal: 0.08
-  work_to_clear_marked: 0.3
-  pad_radius: 0.015
+variability:
+- name: marked
+  kind: region
+  center_uv: [0.5, 0.62]
+  radius_uv: 0.03
+  force: 18.0
+quality:
+- name: marked_cleared
+  kind: region_work
+  region: marked
+  work: 0.3
+  tool_radius: 0.015
+  pass:
+    min_fraction: 0.95
+- name: rest_polished
+  kind: path_work
+  work: 0.08
+  tool_radius: 0.015
+  core: 0.7
+  exclude:
+  - marked
+  pass:
+    min_fraction: 0.9
+- name: peak_force_n
+  kind: peak_force

@@ -1,4 +1,4 @@
-format: csa.task/1
+format: csa.task/2
 name: rivets
 description: Pick three 6.35 mm rivets from a holder and insert each into its hole on the cowling's top
   ridge. Two of the three holes are 3 mm off where the model believes (registration error).
@@ -284,18 +284,42 @@ segments:
       y: 0.0
       z: 0.0
     gamma: 0.0
-scenario:
-  holes:
-  - [0.5, -0.09, 0.259303]
-  - [0.5, 0.0, 0.259303]
-  - [0.5, 0.09, 0.259303]
-  hole_errors:
-  - [0.003, 0.0, 0.0]
-  - [0.0, 0.0, 0.0]
-  - [0.0, -0.003, 0.0]
-  holder:
+variability:
+- name: hole_1
+  kind: target_offset
+  target: [0.5, -0.09, 0.259303]
+  offset: [0.003, 0.0, 0.0]
+  segments:
+  - insert_1
+- name: hole_2
+  kind: target_offset
+  target: [0.5, 0.0, 0.259303]
+  offset: [0.0, 0.0, 0.0]
+  segments:
+  - insert_2
+- name: hole_3
+  kind: target_offset
+  target: [0.5, 0.09, 0.259303]
+  offset: [0.0, -0.003, 0.0]
+  segments:
+  - insert_3
+fixtures:
+- kind: part_holder
+  positions:
   - [0.45, -0.3, 0.17]
   - [0.45, -0.34, 0.17]
   - [0.45, -0.38, 0.17]
-  rivet_diameter: 0.00635
-  insert_tolerance: 0.001
+quality:
+- name: inserted
+  kind: targets_reached
+  targets:
+  - hole_1
+  - hole_2
+  - hole_3
+  event: gripper_open
+  tolerance: 0.001
+  of_key: of
+  list_key: rivets
+  index_key: hole
+  pass:
+    all: true

@@ -107,6 +107,41 @@ def test_interpreted_and_compiled_ticks_agree_and_match_the_golden(models, golde
     assert not missing, missing
 
 
+#: polishing's orientation digest recorded before its csa.task/2 file (the approach's
+#: and the retreat's half-turn quaternions were written with the other sign then;
+#: docs/tasks.md, "The bundled study tasks in csa.task/2")
+POLISHING_ORIENTATION_BEFORE = "53af5c5b000311425fa7a9f478895f8cc12b99c74cc44af4e3ad2a8944dabeb7"
+
+
+def test_polishings_orientation_moved_only_by_its_sign(models, golden):
+    """What the csa.task/2 polishing file moved in the executor golden: where the
+    approach holds its last orientation and over the retreat, the commanded orientation
+    is its waypoint's quaternion as written (to round-off), now written with the other
+    sign (the same rotation): negated back there, the commands hash to the digest
+    recorded before. (Before, the command flipped sign at those points; now it is
+    continuous with the orientation interpolated before them.)"""
+    import hashlib
+
+    model = models["polishing"]
+    half_turns = {i: [q for q in (() if seg.orient_q is None else np.asarray(seg.orient_q))
+                      if q[3] == 0.0 and q[0] != 1.0]  # (not the written tool-down)
+                  for i, seg in enumerate(model.segments)}  # fmt: skip
+    ex = G.executor_of(model)
+    h, flipped, prev = hashlib.sha256(), [], None
+    for cmd in G.drive(ex, G.seed_of("polishing")):
+        q = cmd.orientation
+        if any(np.abs(q - w).max() < 1e-12 for w in half_turns[cmd.segment]):
+            flipped.append(cmd.segment)
+            q = np.where(q != 0.0, -q, q)  # (zeros as they were written: 0.0 and -0.0)
+        elif prev is not None and cmd.segment == prev[0] and cmd.mode == "free":
+            assert float(q @ prev[1]) > 0.0  # continuous in sign now
+        prev = (cmd.segment, cmd.orientation)
+        h.update(G.encode(q))
+    assert h.hexdigest() == POLISHING_ORIENTATION_BEFORE
+    assert golden["polishing"]["fields"]["orientation"] != POLISHING_ORIENTATION_BEFORE
+    assert len(flipped) == 2532 and set(flipped) == {0, len(model.segments) - 1}
+
+
 @compiled
 def test_the_compiled_tick_is_one_specialisation(models):
     """Every segment's records and tables, inputs as tuples, lists or arrays, forces

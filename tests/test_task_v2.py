@@ -149,6 +149,36 @@ def test_csa_migrate_writes_version_2_that_loads_to_the_same_task(tmp_path, name
         migrate_task(out, tmp_path / "again.yaml")
 
 
+@pytest.mark.parametrize("name", ["rivets", "polishing", "layup"])
+def test_the_bundled_study_tasks_are_the_generators_csa_task_2_files(tmp_path, name):
+    """tasks/NAME.yaml is, text for text, what scripts/make_tasks.py writes: its
+    csa.task/1 document converted by csa migrate (so regenerating moves nothing)."""
+    from csa_cli.migrate import migrate_task
+
+    p, _doc = _v1(tmp_path, name)
+    migrate_task(p, tmp_path / "tasks" / f"{name}.v2.yaml")
+    bundled = (ROOT / "tasks" / f"{name}.yaml").read_text()
+    assert (tmp_path / "tasks" / f"{name}.v2.yaml").read_text() == bundled
+    assert load_task(ROOT / "tasks" / f"{name}.yaml").format == "csa.task/2"
+
+
+def test_a_half_turn_gets_one_sign_whatever_the_round_off():
+    """The generator's tool orientations: q and -q are one rotation; for a half-turn
+    (w = 0) the sign is fixed by the first non-zero component, not by a 1e-17 residue."""
+    from csa_cli.core.frames import matrix_from_quat
+
+    mt = _make_tasks()
+    q = np.array([0.999848, 0.0, 0.017442, 0.0]) / np.linalg.norm([0.999848, 0.017442])
+    m = matrix_from_quat(q)
+    for eps in (-1e-16, 0.0, 1e-16):  # the residue's sign flipped quat_from_matrix's answer
+        m2 = m.copy()
+        m2[2, 1] += eps
+        got = mt.stable_quat(m2)
+        assert got[0] > 0 and got[3] == 0.0
+        np.testing.assert_allclose(got, q, atol=1e-12)
+    assert mt.stable_quat(np.eye(3))[3] == 1.0  # (w > 0: quat_from_matrix's sign)
+
+
 def polishing_v2(tmp_path):
     """The bundled polishing task with its approach written relative to the surface."""
     doc = yaml.safe_load((ROOT / "tasks/polishing.yaml").read_text())
