@@ -52,9 +52,9 @@ def column_digest(values) -> str:
     return hashlib.sha256(a.astype("<f8").tobytes()).hexdigest()
 
 
-def record(task: str, condition: str, work: Path) -> dict:
-    """Learn ``task`` (once per ``work`` folder), replay its s0 trace, and return what
-    is pinned of the run."""
+def replay(task: str, condition: str, work: Path):
+    """Learn ``task`` (once per ``work`` folder) and replay its s0 trace; returns the
+    run's summary (dict) and its log as read back (:class:`csa_cli.logs.schema.RunData`)."""
     from csa_cli.logs.mcap_read import read_mcap
 
     model = work / f"{task}.model"
@@ -70,8 +70,13 @@ def record(task: str, condition: str, work: Path) -> dict:
          "--participant", "P1", "--trial", "1", "--log-formats", "mcap", "-o", str(out)],
         check=True, capture_output=True,
     )  # fmt: skip
-    summary = json.loads((out / "summary.json").read_text())
-    data = read_mcap(out / "log.mcap")
+    return json.loads((out / "summary.json").read_text()), read_mcap(out / "log.mcap")
+
+
+def record(task: str, condition: str, work: Path) -> dict:
+    """Replay ``task`` under ``condition`` (:func:`replay`) and return what is pinned of
+    the run."""
+    summary, data = replay(task, condition, work)
     cols = {}
     for name in COLUMNS:
         if name in data.ticks:

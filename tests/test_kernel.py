@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from csa_cli.core.constants import PANDA_Q_MAX, PANDA_Q_MIN
-from csa_cli.sim import Cell, UnreachableError, get_tool, ik_solve
+from csa_cli.sim import Cell, UnreachableError, ik_solve
 from csa_cli.sim import kernel as K
 from csa_cli.sim import kinematics as KIN
 from csa_cli.sim import panda as sim_panda
@@ -79,21 +79,31 @@ def test_compiled_kernel_is_bit_identical_to_its_source():
     assert any(b & K.POSITION_BIT for b in bits_seen)
 
 
-def test_kernel_jacobian_matches_the_numpy_kinematics():
-    """The chain of kinematics.py and the IK's numpy kinematics (panda.fk, panda.jacobian)
-    agree to rounding."""
-    rng = np.random.default_rng(2)
-    for tool in ("gripper", "pad", "roller"):
-        rot, pos = sim_panda.tcp_transform(get_tool(tool))
-        chain = KIN.chain_table(sim_panda._arm_chain(), rot, pos)
-        for _ in range(20):
-            q = rng.uniform(PANDA_Q_MIN, PANDA_Q_MAX)
-            jac, m3 = np.empty((6, 7)), np.empty((3, 3))
-            tip = KIN.kinematics_into(q, chain, jac, m3)
-            np.testing.assert_allclose(jac, sim_panda.jacobian(q, rot, pos), rtol=0, atol=1e-15)
-            x, r = sim_panda.fk(q, rot, pos)
-            np.testing.assert_allclose(tip, x, rtol=0, atol=1e-15)
-            np.testing.assert_allclose(m3, r, rtol=0, atol=1e-15)
+def test_ik_solves_on_the_controllers_chain():
+    """The IK iterates on the controller's own kinematics (no second copy of the chain):
+    the pose it returns is the pose the cell's read-out measures there, to the IK's
+    tolerance, and the chain it uses is the cell's table."""
+    from csa_cli.sim import ik as IK
+
+    with Cell.create("pad") as cell:
+        target, down = np.array([0.5, 0.1, 0.3]), np.array([1.0, 0.0, 0.0, 0.0])
+        seen = []
+        real = IK.kinematics_into
+
+        def spy(q, chain, jac, rot):
+            seen.append(chain)
+            return real(q, chain, jac, rot)
+
+        IK.kinematics_into = spy
+        try:
+            q = ik_solve(cell, target, down)
+        finally:
+            IK.kinematics_into = real
+        assert seen and all(c is cell._k_chain for c in seen)
+        s = cell.reset(q)
+        assert np.linalg.norm(s.tcp_pos - target) < 1e-4
+        assert abs(float(s.tcp_quat @ down)) > math.cos(0.5e-3)
+    assert not hasattr(sim_panda, "fk") and not hasattr(sim_panda, "jacobian")
 
 
 @pytest.mark.parametrize("hybrid", [False, True])

@@ -1,15 +1,34 @@
 """The bundled runs' quality blocks (tests/golden/runs.json) against the ones recorded
 before the measures were declared as data (tests/golden/quality_before.json): every
-key and value there is unchanged; the only addition is the ``general`` block."""
+key and value there is unchanged; the only addition is the ``general`` block.
+
+Unchanged means equal, except that a continuous value (a float: a peak force) may move
+by round-off, :data:`ROUND_OFF` of itself: the IK's start pose on the one kinematic
+chain moved the contact physics at round-off level (decision 0013); a count, a
+fraction of cells, a gap, a pass is still equal."""
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = json.loads((ROOT / "tests" / "golden" / "runs.json").read_text())["runs"]
 BEFORE = json.loads((ROOT / "tests" / "golden" / "quality_before.json").read_text())["runs"]
+#: The relative change a continuous value may show (docs/decisions/0013).
+ROUND_OFF = 1e-12
+
+
+def same(now, before) -> bool:
+    """Equal; a float within :data:`ROUND_OFF` of itself (a bool or int exactly)."""
+    if isinstance(before, float) and isinstance(now, float):
+        return math.isclose(now, before, rel_tol=ROUND_OFF, abs_tol=0.0)
+    if isinstance(before, list) and isinstance(now, list):
+        return len(now) == len(before) and all(map(same, now, before))
+    if isinstance(before, dict) and isinstance(now, dict):
+        return set(now) == set(before) and all(same(now[k], before[k]) for k in before)
+    return type(now) is type(before) and now == before
 
 
 def test_every_run_recorded_before_is_in_the_golden_file():
@@ -25,7 +44,7 @@ def test_every_quality_key_and_value_recorded_before_is_unchanged():
             continue
         q = now["quality"]
         for key, value in before["quality"].items():
-            assert q[key] == value, (run, key)
+            assert same(q[key], value), (run, key, q[key], value)
         assert set(q) == set(before["quality"]) | {"general"}, run
 
 

@@ -23,6 +23,7 @@ from csa_cli.sim import (  # noqa: E402
     ik_solve,
 )
 from csa_cli.sim import kernel as K  # noqa: E402
+from csa_cli.sim import kinematics as KIN  # noqa: E402
 from csa_cli.sim import panda as sim_panda  # noqa: E402
 from csa_cli.sim.controller import JointLimiter, controller_tables, dls_velocity  # noqa: E402
 
@@ -31,7 +32,18 @@ PLATE_TOP = 0.1
 PLATE_POSE = ([0.5, 0.0, PLATE_TOP], [0.0, 0.0, 0.0, 1.0])
 
 
+def tcp_kinematics(q, tcp_rot, tcp_pos):
+    """The TCP's position (3,), orientation matrix (3, 3) and Jacobian (6, 7) at ``q`` by
+    the arm's one kinematic chain (:func:`csa_cli.sim.kinematics.kinematics_into`)."""
+    chain = KIN.chain_table(sim_panda._arm_chain(), tcp_rot, tcp_pos)
+    jac, rot = np.empty((6, 7)), np.empty((3, 3))
+    pos = KIN.kinematics_into(np.asarray(q, dtype=float), chain, jac, rot)
+    return np.array(pos), rot, jac
+
+
 # --- meshes made here -------------------------------------------------------------------
+
+
 def plate_mesh(n: int = 20, size: float = 0.6):
     """Flat square plate in z = 0, n x n cells, two triangles each."""
     x = np.linspace(-size / 2, size / 2, n + 1)
@@ -115,19 +127,17 @@ def pad_cell():
 
 # --- kinematics -----------------------------------------------------------------------------
 @pytest.mark.parametrize("tool", ["gripper", "pad", "roller"])
-def test_numpy_kinematics_match_pybullet(tool):
+def test_the_kinematic_chain_matches_pybullet(tool):
     rng = np.random.default_rng(3)
     with Cell.create(tool) as cell:
         rot, pos = sim_panda.tcp_transform(get_tool(tool))
         for _ in range(5):
             q = rng.uniform(PANDA_Q_MIN + 0.1, PANDA_Q_MAX - 0.1)
             s = cell.reset(q)
-            x, r = sim_panda.fk(q, rot, pos)
+            x, r, jac = tcp_kinematics(q, rot, pos)
             np.testing.assert_allclose(s.tcp_pos, x, atol=1e-7)
             np.testing.assert_allclose(abs(s.tcp_quat @ quat_from_matrix(r)), 1.0, atol=1e-7)
-            np.testing.assert_allclose(
-                pybullet_jacobian(cell, s.q), sim_panda.jacobian(q, rot, pos), atol=1e-7
-            )
+            np.testing.assert_allclose(pybullet_jacobian(cell, s.q), jac, atol=1e-7)
 
 
 def pybullet_jacobian(cell: Cell, q) -> np.ndarray:
@@ -370,13 +380,13 @@ def test_tcp_offsets_follow_the_tool_table():
     for tool in ("gripper", "pad", "roller"):
         with Cell.create(tool) as cell:
             s = cell.measure()
-            flange, _ = sim_panda.fk(s.q, np.eye(3), np.zeros(3))
+            flange, _, _ = tcp_kinematics(s.q, np.eye(3), np.zeros(3))
             assert np.linalg.norm(s.tcp_pos - flange) == pytest.approx(
                 np.linalg.norm(get_tool(tool).tcp_pos), abs=1e-7
             )
     with Cell.create("pad", tcp_pos=[0.0, 0.0, 0.2]) as cell:
         s = cell.measure()
-        flange, _ = sim_panda.fk(s.q, np.eye(3), np.zeros(3))
+        flange, _, _ = tcp_kinematics(s.q, np.eye(3), np.zeros(3))
         assert np.linalg.norm(s.tcp_pos - flange) == pytest.approx(0.2, abs=1e-7)
 
 
@@ -612,7 +622,7 @@ def test_joint_limits_hold_when_the_target_needs_more():
         beyond = q0.copy()
         beyond[6] += 1.0
         rot, pos = sim_panda.tcp_transform(get_tool("pad"))
-        target, r = sim_panda.fk(beyond, rot, pos)
+        target, r, _ = tcp_kinematics(beyond, rot, pos)
         cell.reset(q0)
         _, log = run(cell, 1500, lambda k, s: cell.command_pose(target, quat_from_matrix(r)))
         assert any(f.position for f in log.flags)

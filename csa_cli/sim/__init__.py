@@ -17,7 +17,7 @@ work-piece meshes and rivets, stepped at 1 kHz and commanded one tick at a time:
     cell.close()
 
 Modules: :mod:`~csa_cli.sim.world` (client, settings, determinism, collision groups),
-:mod:`~csa_cli.sim.panda` (URDF assembly, numpy kinematics for the IK),
+:mod:`~csa_cli.sim.panda` (URDF assembly, the chain's joint origins, the reach),
 :mod:`~csa_cli.sim.tools` (tool table), :mod:`~csa_cli.sim.controller` (configuration,
 limit flags, tables), :mod:`~csa_cli.sim.kernel` (the controller's equations, compiled),
 :mod:`~csa_cli.sim.kinematics` (the arm's chain, compiled), :mod:`~csa_cli.sim.readout`

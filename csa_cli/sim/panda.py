@@ -1,4 +1,4 @@
-"""The Franka Emika Panda: URDF assembly with a tool, and kinematics in numpy.
+"""The Franka Emika Panda: URDF assembly with a tool, its kinematic chain and reach.
 
 The arm is ``franka_panda/panda.urdf`` from ``pybullet_data`` (links 0-7 and the
 flange link ``panda_link8``), re-assembled at load time with
@@ -17,10 +17,9 @@ flange link ``panda_link8``), re-assembled at load time with
 * mesh paths made absolute, so the assembled file can live in a temporary directory.
 
 Inertias are taken from the file (``URDF_USE_INERTIA_FROM_FILE``): without collision
-shapes pybullet could not compute them. :func:`fk` and :func:`jacobian` compute the
-same chain in numpy (tests check them against pybullet's and
-:mod:`csa_cli.sim.kinematics`), for :func:`csa_cli.sim.ik.ik_solve`, which searches
-configurations without touching the simulated robot.
+shapes pybullet could not compute them. The chain's joint origins (:func:`_arm_chain`)
+feed :mod:`csa_cli.sim.kinematics`, the one source of the arm's kinematics (the
+controller, the read-out and :func:`csa_cli.sim.ik.ik_solve` all compute on it).
 
 Joint order is always the seven arm joints ``panda_joint1..7``; other movable joints
 (fingers, the tools' spring joints) are never commanded by the arm controller.
@@ -86,61 +85,6 @@ def tcp_transform(tool: ToolSpec, tcp_pos=None) -> tuple[np.ndarray, np.ndarray]
     """Rotation (3, 3) and position (3,) of the TCP in the flange frame."""
     pos = tool.tcp_pos if tcp_pos is None else np.asarray(tcp_pos, dtype=float)
     return _rpy_matrix(tool.tcp_rpy), pos
-
-
-def fk(q: np.ndarray, tcp_rot: np.ndarray, tcp_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Forward kinematics of the TCP, base frame = world frame.
-
-    Parameters
-    ----------
-    q : array, shape (7,)
-        Arm joint angles, rad.
-    tcp_rot, tcp_pos : array, shapes (3, 3) and (3,)
-        TCP in the flange frame (see :func:`tcp_transform`).
-
-    Returns
-    -------
-    pos : array, shape (3,), metres
-    rot : array, shape (3, 3)
-        Columns are the TCP axes in the world frame.
-    """
-    r = np.eye(3)
-    p = np.zeros(3)
-    chain = _arm_chain()
-    for i in range(7):
-        jr, jp = chain[i]
-        p = p + r @ jp
-        c, s = np.cos(q[i]), np.sin(q[i])
-        r = r @ jr @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    jr, jp = chain[7]
-    p = p + r @ jp
-    r = r @ jr
-    return p + r @ tcp_pos, r @ tcp_rot
-
-
-def jacobian(q: np.ndarray, tcp_rot: np.ndarray, tcp_pos: np.ndarray) -> np.ndarray:
-    """Geometric Jacobian of the TCP, shape (6, 7): rows [v (m/s); w (rad/s)], world frame."""
-    r = np.eye(3)
-    p = np.zeros(3)
-    chain = _arm_chain()
-    axes = np.empty((7, 3))
-    origins = np.empty((7, 3))
-    for i in range(7):
-        jr, jp = chain[i]
-        p = p + r @ jp
-        r = r @ jr
-        axes[i] = r[:, 2]
-        origins[i] = p
-        c, s = np.cos(q[i]), np.sin(q[i])
-        r = r @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    jr, jp = chain[7]
-    p = p + r @ jp
-    r = r @ jr
-    tip = p + r @ tcp_pos
-    jac = np.empty((6, 7))
-    jac[:3] = np.cross(axes, tip - origins).T
-    jac[3:] = axes.T
-    return jac
 
 
 def reach_radius(tcp_pos: np.ndarray) -> float:
