@@ -54,6 +54,21 @@ def results(study_dir: Path) -> dict:
     return out
 
 
+def live_in_group(pgid: int) -> list[int]:
+    """The processes of a process group that are alive (not zombies), from /proc."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            out.append(int(d.name))
+    return out
+
+
 @pytest.fixture(scope="module")
 def one_worker(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("study1")
@@ -126,8 +141,15 @@ def test_resumed_after_sigkill_redoes_only_what_is_missing(one_worker, tmp_path)
         if done and partial:
             break
         time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGKILL)
+    os.kill(proc.pid, signal.SIGKILL)  # the study's process only: its worker must follow
     proc.wait()
+    for _ in range(100):  # the worker ends with it (no orphan writing into the study)
+        if not live_in_group(proc.pid):
+            break
+        time.sleep(0.05)
+    else:
+        os.killpg(proc.pid, signal.SIGKILL)
+        pytest.fail("a worker outlived the study's process")
     assert done, "no run finished before the deadline"
     n_before = len([p for p in runs.iterdir() if not p.name.startswith(".")])
     assert 1 <= n_before < 4
@@ -152,3 +174,24 @@ def test_another_study_file_is_refused_in_a_study_directory(one_worker, tmp_path
     err = capsys.readouterr().err
     assert rc == 2 and "another study" in err
     assert sorted(p.name for p in (out1 / "runs").iterdir()) == before
+
+
+def test_a_run_that_stops_is_recorded_and_the_study_goes_on(tmp_path, capsys):
+    from test_unreachable import TASK  # a target drawn beyond the arm's reach
+
+    (tmp_path / "reach.yaml").write_text(TASK)
+    study = write_study(tmp_path / "s.yaml", tasks=["reach.yaml"], conditions=["corrective"],
+                        until=None)  # fmt: skip
+    out = tmp_path / "out"
+    assert main(["study", "run", str(study), "-o", str(out), "--workers", "2", "--json"]) == 0
+    outcome = json.loads(capsys.readouterr().out)
+    assert (outcome["ran"], outcome["stopped"], outcome["passed"]) == (2, 2, 0)
+    for p in ("P01", "P02"):
+        d = out / "runs" / f"{p}-reach-corrective-t1"
+        rec = json.loads((d / "study-row.json").read_text())
+        assert rec["status"] == "stopped" and "unreachable" in rec["error"]
+        assert json.loads((d / "summary.json").read_text())["status"] == "stopped"
+        assert (d / "log.mcap").is_file()
+    assert main(["study", "status", str(out)]) == 0
+    assert "2 stopped" in capsys.readouterr().out
+    assert (out / "report" / "report.md").is_file()

@@ -46,7 +46,8 @@ def run_cmd(study_file, out_dir, engine, workers, address, no_report, rerun_cras
         click.echo(json.dumps({
             "study_dir": str(res.out), "engine": res.engine, "skipped": res.skipped,
             "ran": res.ran, "total": p.total, "passed": p.passed, "failed": p.failed,
-            "stopped": p.stopped, "crashed": p.crashed, "wall_s": res.wall_s,
+            "unscored": p.unscored, "stopped": p.stopped, "crashed": p.crashed,
+            "wall_s": res.wall_s,
             "report": None if res.report is None else str(res.report),
         }))  # fmt: skip
         return
@@ -69,8 +70,8 @@ def status_cmd(study_dir, as_json):
     if as_json:
         click.echo(json.dumps({
             "study": s["study"], "total": p.total, "done": p.done, "passed": p.passed,
-            "failed": p.failed, "stopped": p.stopped, "crashed": p.crashed,
-            "missing": p.missing,
+            "failed": p.failed, "unscored": p.unscored, "stopped": p.stopped,
+            "crashed": p.crashed, "missing": p.missing,
             "conditions": {c: {"total": q.total, "done": q.done, "passed": q.passed}
                            for c, q in s["conditions"].items()},
         }))  # fmt: skip

@@ -8,7 +8,8 @@ and where a run happens, never what it gives.
   started by ``spawn``: a fresh interpreter each, nothing inherited from the parent). A
   worker process that dies (a crash of the simulator, the out-of-memory killer) breaks
   the pool; the runs it held are tried once more in a fresh pool, then recorded as
-  crashed.
+  crashed. On Linux a worker is told to end when the study's process does (SIGTERM,
+  SIGKILL): no orphan goes on writing into a study that is being resumed.
 - :class:`RayEngine`: the runs as Ray tasks of one CPU each, on the cluster at
   ``address``, or on a local Ray instance of ``workers`` CPUs started for the study and
   stopped after it.
@@ -16,8 +17,11 @@ and where a run happens, never what it gives.
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
+import signal
 import socket
+import sys
 from collections.abc import Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -28,6 +32,18 @@ from .worker import Job, run_job
 ENGINES = ("local", "ray")
 #: s to wait for a Ray cluster's address to answer before refusing it.
 RAY_CONNECT_TIMEOUT_S = 3.0
+
+
+#: prctl(2)'s option that sends this process a signal when its parent ends (Linux)
+PR_SET_PDEATHSIG = 1
+
+
+def _worker_init() -> None:
+    """A local worker's start: end with the study's process (Linux), and take SIGTERM's
+    default action whatever the parent had installed."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def _crashed(job: Job, why: str) -> dict:
@@ -52,7 +68,8 @@ class LocalPool:
         while todo:
             broken: list[Job] = []
             ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx) as pool:
+            with ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx,
+                                     initializer=_worker_init) as pool:  # fmt: skip
                 futures = {pool.submit(run_job, j): j for j in todo}
                 pending = set(futures)
                 while pending:

@@ -66,7 +66,8 @@ class Progress:
     total: int = 0
     done: int = 0
     passed: int = 0
-    failed: int = 0  # completed but not passed (or no score)
+    failed: int = 0  # completed, its score not passed
+    unscored: int = 0  # completed without a score (the manual condition's runs)
     stopped: int = 0
     crashed: int = 0
     missing: list = field(default_factory=list)
@@ -79,6 +80,8 @@ class Progress:
             self.crashed += 1
         elif status != "completed":
             self.stopped += 1
+        elif record["passed"] is None:
+            self.unscored += 1
         elif record["passed"]:
             self.passed += 1
         else:
@@ -86,7 +89,8 @@ class Progress:
 
     def line(self) -> str:
         return (f"{self.done}/{self.total} runs done: {self.passed} passed, {self.failed} "
-                f"failed, {self.stopped} stopped, {self.crashed} crashed")  # fmt: skip
+                f"failed, {self.unscored} without a score, {self.stopped} stopped, "
+                f"{self.crashed} crashed")  # fmt: skip
 
 
 @dataclass(frozen=True)
