@@ -175,8 +175,36 @@ def _check_out(out: Path) -> None:
         )
     if out.exists() and not out.is_dir():
         raise CsaError("-o", f"'{out}' exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()) and not (out / "report.md").exists():
-        raise CsaError("-o", f"'{out}' is a non-empty directory that is not a csa report")
+    if out.is_dir() and any(out.iterdir()):
+        if not (out / "report.md").exists():
+            raise CsaError("-o", f"'{out}' is a non-empty directory that is not a csa report")
+        foreign = _foreign(out)
+        if foreign is not None:
+            raise CsaError(
+                "-o", f"'{out}' holds '{foreign}', which is not a file of a csa report: the "
+                "report replaces its directory whole, so choose a new one (or move the file)",
+            )  # fmt: skip
+
+
+#: What a report directory holds (a file of another name there is the user's).
+REPORT_FILES = frozenset({
+    "report.md", "table.csv", "table.tex", "measures.csv", "runs.csv", "tlx.csv",
+    "tests.csv", "comparison.csv", "times.png", "tlx.png", "runs",
+})  # fmt: skip
+
+
+def _foreign(out: Path) -> str | None:
+    """The first entry of an existing report directory that a report does not write
+    (sorted), or None: only a report's own files may be replaced."""
+    for p in sorted(out.iterdir()):
+        if p.name not in REPORT_FILES or (p.name == "runs") != p.is_dir():
+            return p.name
+    runs = out / "runs"
+    if runs.is_dir():
+        for p in sorted(runs.iterdir()):
+            if p.suffix != ".png" or not p.is_file():
+                return f"runs/{p.name}"
+    return None
 
 
 def _swap(tmp: Path, out: Path) -> None:

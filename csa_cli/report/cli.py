@@ -61,6 +61,7 @@ from ..errors import CsaError
     default=None,
     help="A published table (csa.reference/1 CSV) to print beside the runs' own.",
 )
+@click.option("--json", "as_json", is_flag=True, help="Print the outcome as one JSON object.")
 @click.option(
     "--run-figures/--no-run-figures",
     default=True,
@@ -69,7 +70,7 @@ from ..errors import CsaError
 )
 def report_cmd(
     run_dirs, tlx_path, out_dir, threshold_d, v_alpha, filter_hz, paired, test, compare,
-    run_figures,
+    as_json, run_figures,
 ):  # fmt: skip
     """Tables (Markdown, CSV, LaTeX) and figures from run logs RUN_DIR... (+ NASA-TLX)."""
     from .build import ReportOptions, make_report
@@ -89,6 +90,14 @@ def report_cmd(
         MeasureOptions(d, v_alpha, filter_hz), test if paired else None, run_figures, compare
     )
     res = make_report(list(run_dirs), out_dir, tlx_path, opts)
+    if as_json:
+        import json
+
+        click.echo(json.dumps({
+            "report_dir": str(res.out_dir), "runs": res.n_runs,
+            "incomplete": res.n_incomplete, "files": res.files, "warnings": res.warnings,
+        }))  # fmt: skip
+        return
     for w in res.warnings:
         click.echo(f"warning: {w}", err=True)
     click.echo(f"report of {res.n_runs} run(s) -> {res.out_dir} ({len(res.files)} files)")
