@@ -28,7 +28,7 @@ FIELDS: dict[str, tuple[FieldSpec, object, str]] = {
     ),
     "perception_noise": (
         FieldSpec((), 0.0, 0.05, "m"),
-        Distribution("normal", {"mean": 0.001, "sd": 0.0005}, (0.0, 0.003)),
+        Distribution("normal", {"mean": 0.0003, "sd": 0.0001}, (0.0001, 0.0006)),
         "s.d. of the error in judging each deviation of the real cell from the model",
     ),
     "motor_noise": (
@@ -38,7 +38,7 @@ FIELDS: dict[str, tuple[FieldSpec, object, str]] = {
     ),
     "correction_gain": (
         FieldSpec((), 0.0, 3.0),
-        Distribution("normal", {"mean": 1.0, "sd": 0.08}, (0.8, 1.2)),
+        Distribution("normal", {"mean": 1.0, "sd": 0.04}, (0.9, 1.1)),
         "how much of a needed correction is made (< 1 under-corrects, > 1 over-corrects)",
     ),
     "speed": (
