@@ -20,9 +20,23 @@ from .cell import RIVET_LENGTH, Cell, ik_solve
 from .controller import UnreachableError
 from .world import check_mesh
 
+#: m: the controller's position error (across the normal on a surface) beyond which
+#: the tool counts as not following its command
+STALL_DISTANCE_M = 0.05
+#: s: a tool that does not follow its command this long stops the run (Unreachable)
+STALL_TIME_S = 0.5
+
 
 class PybulletCell:
     """A :class:`~csa_cli.loop.cell.RobotCell` in pybullet (see the module docstring).
+
+    A commanded point beyond the arm's reach sphere is refused at once. A point inside
+    it that the arm still cannot reach (a joint limit, a wrist that cannot turn that
+    far) leaves the tool short of its command: when the controller's position error
+    stays above :data:`STALL_DISTANCE_M` for :data:`STALL_TIME_S`, :meth:`command`
+    raises :class:`~csa_cli.loop.cell.Unreachable` too (as a real arm's reflex would
+    stop it), so that the run ends ``stopped`` instead of completing with its tool
+    elsewhere.
 
     Parameters
     ----------
@@ -37,6 +51,8 @@ class PybulletCell:
         self._pose = cell.command_pose
         self._hybrid = cell.command_hybrid
         self._step = cell.step
+        self._far = 0  # ticks in a row the tool has been farther than STALL_DISTANCE_M
+        self._far_max = max(int(round(STALL_TIME_S / cell.dt)), 1)
 
     def link_names(self) -> tuple[str, ...]:
         return tuple(self.cell.link_names())
@@ -46,6 +62,7 @@ class PybulletCell:
             q0 = ik_solve(self.cell, position, orientation)
         except UnreachableError as exc:
             raise Unreachable(str(exc)) from None
+        self._far = 0
         return self.cell.reset(q0)
 
     def command(self, action) -> bool:
@@ -58,7 +75,24 @@ class PybulletCell:
         except UnreachableError as exc:  # the reason names the point: a drawn offset may be why
             where = np.round(exc.pos, 4).tolist()
             raise Unreachable(f"the commanded TCP point {where} m is {exc.reason}") from None
+        if res.pos_error > STALL_DISTANCE_M:
+            self._far += 1
+            if self._far >= self._far_max:
+                self._stalled(action, res)
+        else:
+            self._far = 0
         return res.limits.any
+
+    def _stalled(self, action, res) -> None:
+        """Raise Unreachable for a tool that has not followed its command."""
+        where = np.round(np.asarray(action.position, dtype=float), 4).tolist()
+        lim = res.limits
+        limits = [n for n in ("velocity", "acceleration", "position", "torque") if getattr(lim, n)]
+        raise Unreachable(
+            f"the tool has stayed more than {STALL_DISTANCE_M * 1e3:.0f} mm from the "
+            f"commanded TCP point {where} m for {STALL_TIME_S:g} s ({res.pos_error * 1e3:.0f} mm "
+            f"now; limits active: {', '.join(limits) or 'none'}): the arm cannot reach it"
+        )
 
     def step(self):
         return self._step()
