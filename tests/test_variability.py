@@ -301,8 +301,28 @@ def test_fixtures_block(tmp_path):
         _load(tmp_path, _doc(fixtures=[dict(fx[0], positions=[0.4, 0.3, 0.1])]))
 
 
-def test_v1_scenarios_are_converted_into_variabilities_and_fixtures():
-    rivets = load_task(ROOT / "tasks/rivets.yaml")
+def _study_v1(tmp_path, name: str):
+    """The study task ``name`` as its csa.task/1 document (a scenario), as
+    scripts/make_tasks.py makes it before converting it, loaded from a file where its
+    relative paths hold."""
+    import importlib.util
+    import shutil
+
+    spec = importlib.util.spec_from_file_location("make_tasks", ROOT / "scripts/make_tasks.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    if not (tmp_path / "surfaces").exists():
+        shutil.copytree(ROOT / "surfaces", tmp_path / "surfaces")
+        (tmp_path / "tasks").mkdir()
+    p = tmp_path / "tasks" / f"{name}.yaml"
+    p.write_text(yaml.safe_dump(getattr(mod, name)(), sort_keys=False))
+    task = load_task(p)
+    assert task.format == "csa.task/1" and task.scenario
+    return task
+
+
+def test_v1_scenarios_are_converted_into_variabilities_and_fixtures(tmp_path):
+    rivets = _study_v1(tmp_path, "rivets")
     w = world_of(rivets.variability)
     assert list(w.targets) == ["hole_1", "hole_2", "hole_3"]
     for k, (name, t) in enumerate(w.targets.items()):
@@ -310,10 +330,10 @@ def test_v1_scenarios_are_converted_into_variabilities_and_fixtures():
         assert_allclose(t.nominal, rivets.scenario["holes"][k], 0.0)
         assert_allclose(t.true - t.nominal, rivets.scenario["hole_errors"][k], 1e-15, name)
     assert_allclose(rivets.fixtures[0].positions, rivets.scenario["holder"], 0.0)
-    polishing = world_of(load_task(ROOT / "tasks/polishing.yaml").variability)
+    polishing = world_of(_study_v1(tmp_path, "polishing").variability)
     m = polishing.regions["marked"]
     assert m.force == 18.0 and m.radius_uv == 0.03 and list(m.center_uv) == [0.5, 0.62]
-    layup = load_task(ROOT / "tasks/layup.yaml")
+    layup = _study_v1(tmp_path, "layup")
     p = world_of(layup.variability).path_offsets["misaligned"]
     assert p.segments == ("roll_6",) and p.offset is None
     assert list(p.offset_uv) == [-x for x in layup.scenario["misalignment_uv"]]
