@@ -285,7 +285,7 @@ class General:
         self.names = tuple(flag_names)
         self.limit = self.names.index(limit_flag)
         self.contact = float(contact_force)
-        self.counts = [0] * len(self.names)
+        self.by_flags: dict[int, int] = {}  # ticks per non-zero flags word
         self.peak = 0.0
         self.sq, self.n = 0.0, 0
 
@@ -298,19 +298,28 @@ class General:
             e = force - setpoint
             self.sq += e * e
             self.n += 1
-        if flags:
-            counts = self.counts
-            for i in range(len(counts)):
+        if flags:  # (counted per flags word; split into bits by counts())
+            by = self.by_flags
+            by[flags] = by.get(flags, 0) + 1
+
+    @property
+    def counts(self) -> list[int]:
+        """Ticks with each flag bit set, bit 0 first."""
+        out = [0] * len(self.names)
+        for flags, n in self.by_flags.items():
+            for i in range(len(out)):
                 if flags >> i & 1:
-                    counts[i] += 1
+                    out[i] += n
+        return out
 
     def summary(self, completed: bool) -> dict:
+        counts = self.counts
         return {
             "completed": bool(completed),
             "peak_force_n": float(self.peak),
             "force_tracking_rms_n": math.sqrt(self.sq / self.n) if self.n else None,
-            "limit_active_ticks": self.counts[self.limit],
-            "flag_ticks": dict(zip(self.names, self.counts, strict=True)),
+            "limit_active_ticks": counts[self.limit],
+            "flag_ticks": dict(zip(self.names, counts, strict=True)),
         }
 
 
