@@ -22,6 +22,7 @@ import numpy as np
 
 from ..errors import FormatError
 from .fields import csv_lines, csv_number
+from .reading import read_text
 from .task_file import MAX_POSITION_M, MAX_SEGMENT_S
 
 FORMAT = "csa.demo/1"
@@ -72,12 +73,7 @@ def load_demo(path: str | Path, task) -> dict[str, DemoSegment]:
     """
     path = Path(path)
     src = str(path)
-    try:
-        lines = csv_lines(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FormatError(src, "file not found") from None
-    except UnicodeDecodeError:
-        raise FormatError(src, "not a UTF-8 text file") from None
+    lines = csv_lines(read_text(path))
     if not lines or lines[0].replace(" ", "") != f"#format:{FORMAT}":
         raise FormatError(src, f"expected a first line '# format: {FORMAT}'", "line 1")
     body = [(i + 1, ln) for i, ln in enumerate(lines) if ln.strip() and not ln.startswith("#")]

@@ -17,15 +17,12 @@ import numpy as np
 import yaml
 
 from ..errors import FormatError
+from .reading import read_bytes, read_text
 
 
 def sha256_file(path: str | Path) -> str:
-    """Hex sha256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    """Hex sha256 of a file's bytes (a file that cannot be read: ``FormatError``)."""
+    return hashlib.sha256(read_bytes(path)).hexdigest()
 
 
 def csv_lines(text: str) -> list[str]:
@@ -61,14 +58,7 @@ def csv_whole(text: str) -> int:
 def load_yaml(path: str | Path) -> Any:
     """Parse a YAML file with the safe loader (no tags that construct objects)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FormatError(str(path), "file not found") from None
-    except IsADirectoryError:
-        raise FormatError(str(path), "is a directory, expected a file") from None
-    except UnicodeDecodeError:
-        raise FormatError(str(path), "not a UTF-8 text file") from None
+    text = read_text(path, MAX_YAML_BYTES)
     try:
         doc = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a safe loader
     except yaml.YAMLError as exc:
@@ -85,6 +75,15 @@ def load_yaml(path: str | Path) -> Any:
         )
     return doc
 
+
+#: m: the workspace. Every coordinate a file gives (a task's positions, a surface's
+#: control points, a mesh's vertices in metres) lies within this distance of its origin
+#: on each axis; beyond it a value is a typo (and 1e308 would overflow what uses it).
+WORKSPACE_M = 10.0
+
+#: The largest YAML file read, bytes (a task, surface, profile or study file is far
+#: smaller; beyond it the parsed document alone would take gigabytes).
+MAX_YAML_BYTES = 64_000_000
 
 #: The most values (scalars, lists, mappings) a YAML document may hold with its aliases
 #: expanded: a few aliases nested can stand for billions of values (a "billion laughs"),

@@ -12,8 +12,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError, GeometryError
+from .fields import WORKSPACE_M
+from .reading import read_bytes
 
 UNITS = {"m": 1.0, "mm": 1e-3}
+#: The largest mesh file read, bytes.
+MAX_MESH_BYTES = 1_000_000_000
 
 
 @dataclass(frozen=True)
@@ -46,23 +50,18 @@ def load_mesh(path: str | Path, units: str = "m") -> Mesh:
     src = str(path)
     if units not in UNITS:
         raise FormatError("--units", f"expected one of m, mm; got '{units}'")
-    if not path.is_file():
-        raise FormatError(src, "file not found")
-    if path.stat().st_size == 0:
-        raise FormatError(src, "file is empty")
     ext = path.suffix.lower().lstrip(".")
+    data = read_bytes(path, MAX_MESH_BYTES)
+    if not data:
+        raise FormatError(src, "file is empty")
     if ext not in trimesh.available_formats():
         raise FormatError(
             src, f"unsupported mesh format '.{ext}' (expected .stl, .obj, .ply, .off, .glb)"
         )
+    if ext in ("obj", "off") and data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]  # a UTF-8 byte-order mark: trimesh would read it as text
     try:
-        source, kind = str(path), {}
-        if ext in ("obj", "off"):
-            with path.open("rb") as f:
-                bom = f.read(3) == b"\xef\xbb\xbf"
-            if bom:  # a UTF-8 byte-order mark: trimesh would read it as text
-                source, kind = io.BytesIO(path.read_bytes()[3:]), {"file_type": ext}
-        loaded = trimesh.load(source, force="mesh", process=False, **kind)
+        loaded = trimesh.load(io.BytesIO(data), file_type=ext, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many kinds on bad bytes
         raise FormatError(src, f"not a readable {ext.upper()} mesh ({_short(exc)})") from None
     vertices = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))), dtype=float)
@@ -76,7 +75,14 @@ def load_mesh(path: str | Path, units: str = "m") -> Mesh:
             f"{int(bad.sum())} vertices have NaN or infinite coordinates "
             f"(first: vertex {int(np.argmax(bad))})",
         )
-    mesh = trimesh.Trimesh(vertices * UNITS[units], faces, process=False)
+    vertices = vertices * UNITS[units]
+    big = np.abs(vertices).max()
+    if big > WORKSPACE_M:
+        raise FormatError(
+            src, f"a vertex lies {big:.3g} m from the mesh's origin: expected coordinates "
+            f"within {WORKSPACE_M:g} m (the workspace; give --units mm for a mesh in mm)",
+        )  # fmt: skip
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
     mesh.merge_vertices()
     mesh.update_faces(mesh.nondegenerate_faces())
     mesh.remove_unreferenced_vertices()

@@ -8,6 +8,7 @@ so ``run`` refuses a surface that changed after learning.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,9 +30,12 @@ from .fields import (
     join,
     sha256_file,
 )
+from .reading import check_file, read_bytes, resolve
 from .task_file import MAX_SEGMENT_S, Segment, Task, task_from_doc
 
 FORMAT = "csa.model/1"
+#: The largest model file read, bytes (an hour's segment at 10 kHz learns to far less).
+MAX_MODEL_BYTES = 256_000_000
 _REQUIRED = (
     "format", "csa_version", "task_name", "task_file", "task_sha256", "task", "surface",
     "mesh", "control_rate", "source", "demos", "segments",
@@ -124,11 +128,10 @@ def load_model(path: str | Path, check_files: bool = True) -> Model:
     """
     path = Path(path)
     src = str(path)
+    data = read_bytes(path, MAX_MODEL_BYTES)
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FormatError(src, "file not found") from None
-    except (IsADirectoryError, UnicodeDecodeError):
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
         raise FormatError(src, "not a model file (expected JSON text)") from None
     try:
         doc = json.loads(text)
@@ -141,7 +144,7 @@ def load_model(path: str | Path, check_files: bool = True) -> Model:
     check_mapping(doc, src, "")
     check_format(doc, src, FORMAT)
     check_keys(doc, src, "", _REQUIRED, ())
-    base = path.resolve().parent
+    base = resolve(path, src).parent
     refs = {}
     for key in ("surface", "mesh"):
         r = doc[key]
@@ -150,15 +153,16 @@ def load_model(path: str | Path, check_files: bool = True) -> Model:
             continue
         check_mapping(r, src, key)
         check_keys(r, src, key, ("path", "sha256"), ())
-        p = (base / check_path(r["path"], src, join(key, "path"))).resolve()
+        p = resolve(base / check_path(r["path"], src, join(key, "path")), src, join(key, "path"))
         if check_files:
-            if not p.is_file():
+            if not p.exists():
                 raise FormatError(
                     src,
                     f"the {key} file is missing: {p} (the model names it by a path relative "
                     "to itself: move the two together, or run `csa learn` again)",
                     join(key, "path"),
                 )
+            check_file(p, src, join(key, "path"), f"{key} file")
             if sha256_file(p) != r["sha256"]:
                 raise FormatError(
                     src,
@@ -247,11 +251,11 @@ def load_model(path: str | Path, check_files: bool = True) -> Model:
                 )  # fmt: skip
         out.append(ModelSegment(spec, fwd, bwd, ot, oq))
     return Model(
-        path=path.resolve(),
+        path=resolve(path, src),
         doc=doc,
         task=task,
         segments=tuple(out),
         surface_path=refs["surface"],
         mesh_path=refs["mesh"],
-        sha256=sha256_file(path),
+        sha256=hashlib.sha256(data).hexdigest(),
     )

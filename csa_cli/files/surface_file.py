@@ -10,6 +10,7 @@ from ..core.surface import Surface
 from ..errors import FormatError
 from .atomic import write_text
 from .fields import (
+    WORKSPACE_M,
     check_array,
     check_float,
     check_format,
@@ -85,6 +86,13 @@ def surface_from_doc(doc, src: str) -> Surface:
     tu = check_array(doc["knots_u"], src, "knots_u", (None,))
     tv = check_array(doc["knots_v"], src, "knots_v", (None,))
     ctrl = check_array(doc["control_points"], src, "control_points", (None, None, 3))
+    big = np.abs(ctrl).max()
+    if big > WORKSPACE_M:
+        idx = [int(i) for i in np.unravel_index(np.argmax(np.abs(ctrl)), ctrl.shape)]
+        raise FormatError(
+            src, f"expected coordinates within {WORKSPACE_M:g} m (the workspace), got "
+            f"{big:.3g} at index {idx}", "control_points",
+        )  # fmt: skip
     nu, nv = ctrl.shape[:2]
     _check_knots(tu, ku, nu, src, "knots_u")
     _check_knots(tv, kv, nv, src, "knots_v")

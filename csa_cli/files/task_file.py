@@ -27,6 +27,7 @@ import numpy as np
 from ..core.constants import DEFAULT_EDGE_MARGIN, DEFAULT_FORCE_CAP
 from ..errors import FormatError
 from .fields import (
+    WORKSPACE_M,
     check_array,
     check_float,
     check_format,
@@ -40,6 +41,7 @@ from .fields import (
     join,
     load_yaml,
 )
+from .reading import check_file, resolve
 from .task_quality import check_quality, quality_of_scenario
 from .task_surface import (
     AlongNormal,
@@ -261,9 +263,9 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
 
     surface_path = None
     if "surface" in doc:
-        surface_path = (base / check_path(doc["surface"], src, "surface")).resolve()
-        if check_files and not surface_path.is_file():
-            raise FormatError(src, f"surface file not found: {surface_path}", "surface")
+        surface_path = resolve(base / check_path(doc["surface"], src, "surface"), src, "surface")
+        if check_files:
+            check_file(surface_path, src, "surface", "surface file")
 
     workpiece = doc.get("workpiece", _ABSENT)
     position, orientation, mesh_path = _workpiece(workpiece, src, base, check_files)
@@ -320,7 +322,7 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
                        variability)  # fmt: skip
     return Task(
         name=name,
-        path=path.resolve(),
+        path=resolve(path, src),
         surface_path=surface_path,
         workpiece_position=position,
         workpiece_orientation=orientation,
@@ -379,9 +381,10 @@ def _workpiece(wp, src: str, base: Path, check_files: bool):
     if "orientation" in wp:
         orientation = _quat(wp["orientation"], src, "workpiece.orientation")
     if "mesh" in wp:
-        mesh_path = (base / check_path(wp["mesh"], src, "workpiece.mesh")).resolve()
-        if check_files and not mesh_path.is_file():
-            raise FormatError(src, f"mesh file not found: {mesh_path}", "workpiece.mesh")
+        mesh_path = resolve(base / check_path(wp["mesh"], src, "workpiece.mesh"), src,
+                            "workpiece.mesh")  # fmt: skip
+        if check_files:
+            check_file(mesh_path, src, "workpiece.mesh", "mesh file")
     return position, orientation, mesh_path
 
 
@@ -446,7 +449,7 @@ def _quality(value, src: str, fld: str, version: str, scenario: dict, segment_na
 
 
 #: m, how far from the robot's base a position in a task may be (the Panda reaches 0.86).
-MAX_POSITION_M = 10.0
+MAX_POSITION_M = WORKSPACE_M
 
 
 def _position(value, src, fld) -> np.ndarray:

@@ -28,6 +28,7 @@ from ..core.frames import frame_from_normal_heading, matrix_from_quat, quat_from
 from ..core.surface import Surface, closest_point, point_frame, transformed
 from ..errors import FormatError
 from .fields import check_array, check_float, check_keys, check_mapping, join
+from .reading import check_file
 
 #: Largest stand-off (m) along the normal a surface-relative waypoint may give.
 MAX_STANDOFF_M = 2.0
@@ -198,8 +199,7 @@ def load_world_surface(path: Path, position, orientation, src: str, fld: str) ->
     """The task's surface file read and placed in the world (for resolving waypoints)."""
     from .surface_file import load_surface
 
-    if not path.is_file():
-        raise FormatError(src, f"surface file not found: {path}", fld)
+    check_file(path, src, fld, "surface file")
     surf, _ = load_surface(path)
     return world_surface(surf, position, orientation)
 

@@ -1,0 +1,170 @@
+"""Bad files given to csa's readers: every case one ``error:`` line and exit 2, never a
+traceback, never a partial output (issue 26)."""
+
+from __future__ import annotations
+
+import errno
+import os
+import shutil
+
+import pytest
+import yaml
+from conftest import ROOT
+
+from csa_cli.cli import main
+from csa_cli.errors import FormatError
+from csa_cli.files import reading
+from csa_cli.files.fields import load_yaml
+
+
+def _error(capsys, argv, code=2) -> str:
+    """Run the CLI in-process; the one ``error:`` line it printed."""
+    got = main([str(a) for a in argv])
+    err = capsys.readouterr().err
+    assert got == code, err
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    return lines[0]
+
+
+@pytest.fixture
+def project(tmp_path):
+    """The bundled layout in a temporary folder: tasks/ beside surfaces/."""
+    (tmp_path / "tasks").mkdir()
+    shutil.copytree(ROOT / "surfaces", tmp_path / "surfaces")
+    shutil.copy(ROOT / "tasks" / "rivets.yaml", tmp_path / "tasks" / "rivets.yaml")
+    return tmp_path
+
+
+def _task(project, **changes):
+    p = project / "tasks" / "rivets.yaml"
+    doc = yaml.safe_load(p.read_text())
+    doc.update(changes)
+    p.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return p
+
+
+def _loop(path):
+    """A symbolic link loop at ``path`` (a -> b -> a)."""
+    other = path.with_name(path.name + ".other")
+    os.symlink(other, path)
+    os.symlink(path, other)
+    return path
+
+
+# -- 1. tracebacks: link loops, unreadable files, magnitudes ----------------------------
+
+
+def test_a_link_loop_as_the_task_model_mesh_or_yaml_file_is_one_error(tmp_path, capsys):
+    loop = _loop(tmp_path / "loop.yaml")
+    out = tmp_path / "o.model"
+    line = _error(capsys, ["learn", loop, "-o", out])
+    assert "symbolic link loop" in line and str(loop) in line
+    assert not out.exists()
+    line = _error(
+        capsys, ["run", _loop(tmp_path / "m.model"), "-o", tmp_path / "run", "--operator", "expert"]
+    )
+    assert "symbolic link loop" in line
+    assert not (tmp_path / "run").exists()
+    mesh = _loop(tmp_path / "x.stl")
+    line = _error(capsys, ["fit-surface", mesh, "-o", tmp_path / "s.surface.yaml"])
+    assert "symbolic link loop" in line
+    line = _error(capsys, ["surface", "info", _loop(tmp_path / "s.surface.yaml")])
+    assert "symbolic link loop" in line
+    # a device profile is read by the same reader
+    with pytest.raises(FormatError, match="symbolic link loop"):
+        load_yaml(_loop(tmp_path / "profile.yaml"))
+
+
+def test_a_link_loop_named_by_a_task_names_the_task_and_its_field(project, capsys):
+    loop = _loop(project / "surfaces" / "loop.surface.yaml")
+    task = _task(project, surface=f"../surfaces/{loop.name}")
+    out = project / "o.model"
+    line = _error(capsys, ["learn", task, "-o", out])
+    assert f"{task}: surface: " in line and "symbolic link loop" in line
+    assert not out.exists()
+    task = _task(
+        project,
+        surface="../surfaces/cowling.surface.yaml",
+        workpiece={"mesh": f"../surfaces/{_loop(project / 'surfaces' / 'l.stl').name}"},
+    )
+    line = _error(capsys, ["learn", task, "-o", out])
+    assert f"{task}: workpiece.mesh: " in line and "symbolic link loop" in line
+
+
+@pytest.mark.parametrize("kind", ["directory", "fifo", "device"])
+def test_a_surface_that_is_not_a_regular_file_says_what_it_is(project, capsys, kind):
+    if kind == "directory":
+        where, what = project / "surfaces" / "dir.surface.yaml", "is a directory"
+        where.mkdir()
+    elif kind == "fifo":
+        where, what = project / "surfaces" / "fifo.surface.yaml", "a FIFO"
+        os.mkfifo(where)
+    else:
+        where, what = "/dev/zero", "a device"
+    task = _task(project, surface=os.path.relpath(where, project / "tasks"))
+    line = _error(capsys, ["learn", task, "-o", project / "o.model"])
+    assert f"{task}: surface: " in line and what in line and "not found" not in line
+    # given directly, it is refused before a byte is read (a FIFO would block)
+    line = _error(capsys, ["surface", "info", where])
+    assert what in line and "not found" not in line
+
+
+def test_a_surface_without_read_permission_is_one_error(project, capsys, monkeypatch):
+    """Tests run as root, who may read anything: the open is made to fail as it would
+    for another user."""
+    target = str(project / "surfaces" / "cowling.surface.yaml")
+    real_open = os.open
+
+    def no_permission(path, *args, **kw):
+        if os.fspath(path).endswith("cowling.surface.yaml"):
+            raise PermissionError(errno.EACCES, "Permission denied", os.fspath(path))
+        return real_open(path, *args, **kw)
+
+    monkeypatch.setattr(reading.os, "open", no_permission)
+    task = project / "tasks" / "rivets.yaml"
+    out = project / "o.model"
+    line = _error(capsys, ["learn", task, "-o", out])
+    assert target in line and "permission denied" in line
+    assert not out.exists()
+
+
+def test_every_oserror_is_named(tmp_path):
+    for code, text in ((errno.ELOOP, "link loop"), (errno.EACCES, "permission denied"),
+                       (errno.EISDIR, "is a directory"), (errno.ENXIO, "not a regular file"),
+                       (errno.EIO, "cannot be read (input/output error)")):  # fmt: skip
+        assert text in reading.os_reason(OSError(code, "x"))
+    with pytest.raises(FormatError, match="not a valid path"):
+        reading.read_bytes("a\0b")
+    big = tmp_path / "big"
+    big.write_bytes(b"x" * 2000)
+    with pytest.raises(FormatError, match="more than"):
+        reading.read_bytes(big, max_bytes=1000)
+
+
+def test_a_control_point_beyond_the_workspace_is_refused_where_it_is_read(project, capsys):
+    p = project / "surfaces" / "cowling.surface.yaml"
+    doc = yaml.safe_load(p.read_text())
+    doc["control_points"][1][2][0] = 1e308
+    p.write_text(yaml.safe_dump(doc))
+    task = project / "tasks" / "rivets.yaml"
+    out = project / "o.model"
+    line = _error(capsys, ["learn", task, "-o", out])
+    assert f"{p}: control_points: " in line and "within 10 m" in line and "[1, 2, 0]" in line
+    assert not out.exists()
+
+
+def test_a_mesh_beyond_the_workspace_is_refused(tmp_path, capsys):
+    import numpy as np
+    from conftest import grid_faces
+
+    from csa_cli.files.mesh import save_mesh
+
+    g = np.stack(np.meshgrid(np.linspace(0, 1, 5), np.linspace(0, 1, 5), indexing="ij"), -1)
+    v = np.concatenate([g.reshape(-1, 2), np.zeros((25, 1))], 1)
+    v[3, 2] = 1e308
+    save_mesh(tmp_path / "m.obj", v, grid_faces(5, 5))
+    line = _error(capsys, ["fit-surface", tmp_path / "m.obj", "-o", tmp_path / "s.surface.yaml"])
+    assert "expected coordinates within 10 m" in line
+    assert not (tmp_path / "s.surface.yaml").exists()
