@@ -16,6 +16,21 @@ _LINE_BREAKERS = {
 }  # fmt: skip
 
 
+#: The most characters of a value an error message quotes (then ``...``).
+MAX_SHOWN = 200
+#: The most characters of an error's file, field and message (a path or a message may
+#: carry a long value that was not cut with :func:`shown`).
+MAX_SOURCE, MAX_FIELD, MAX_MESSAGE = 300, 200, 600
+
+
+def shown(value, limit: int = MAX_SHOWN) -> str:
+    """A value as an error message quotes it: a string as it is, anything else as its
+    ``repr``, cut to ``limit`` characters followed by ``...`` (a 10 MB cell or an
+    integer of 4000 digits is not echoed whole)."""
+    text = value if isinstance(value, str) else repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
 def one_line(text: str) -> str:
     """``text`` on one line: a line break or other control character inside it (from a
     file name, an option or a CSV cell the message quotes) written as an escape."""
@@ -44,9 +59,11 @@ class CsaError(Exception):
         super().__init__(self.format())
 
     def format(self) -> str:
+        """``FILE: FIELD: message``, each part bounded (:data:`MAX_SOURCE`, ...)."""
+        source, message = shown(self.source, MAX_SOURCE), shown(self.message, MAX_MESSAGE)
         if self.field:
-            return f"{self.source}: {self.field}: {self.message}"
-        return f"{self.source}: {self.message}"
+            return f"{source}: {shown(self.field, MAX_FIELD)}: {message}"
+        return f"{source}: {message}"
 
 
 class FormatError(CsaError):

@@ -168,3 +168,46 @@ def test_a_mesh_beyond_the_workspace_is_refused(tmp_path, capsys):
     line = _error(capsys, ["fit-surface", tmp_path / "m.obj", "-o", tmp_path / "s.surface.yaml"])
     assert "expected coordinates within 10 m" in line
     assert not (tmp_path / "s.surface.yaml").exists()
+
+
+# -- 2. messages: bounded, never a foreign file's lines, YAML 1.2 numbers ---------------
+
+
+def test_an_echoed_value_is_bounded(project, capsys):
+    task = _task(project, robot="x" * 100_000)
+    line = _error(capsys, ["learn", task, "-o", project / "o.model"])
+    assert "robot: " in line and "xxx..." in line and len(line) < 1200
+    task = _task(project, robot="panda", dmp={"n_basis": 10**4000})
+    line = _error(capsys, ["learn", task, "-o", project / "o.model"])
+    assert "dmp.n_basis: " in line and len(line) < 1200
+    # a path of thousands of characters as the file: its name is cut too
+    long = project / ("d" * 200) / ("e" * 200) / ("f" * 200) / "t.yaml"
+    line = _error(capsys, ["learn", long, "-o", project / "o.model"])
+    assert "..." in line and len(line) < 1200
+
+
+def test_a_foreign_file_as_the_surface_is_never_quoted(project, capsys):
+    secret = project / "tasks" / "passwd"
+    secret.write_text("root:x:0:0:root:/root:/bin/bash\ndaemon:x:1:1::/:/sbin/nologin\n")
+    task = _task(project, surface=os.path.relpath(secret, project / "tasks"))
+    line = _error(capsys, ["learn", task, "-o", project / "o.model"])
+    assert str(secret) in line and "root" not in line.replace(str(secret), "")
+    assert "expected a mapping, got a string (not a csa file?)" in line
+    secret.write_text("- root: [x, 0, 0]\n")  # YAML that parses: not quoted either
+    line = _error(capsys, ["learn", task, "-o", project / "o.model"])
+    assert "root" not in line.replace(str(secret), "")
+
+
+def test_yaml_1_2_numbers_are_numbers(project):
+    from csa_cli.files.task_file import load_task
+
+    text = (project / "tasks" / "rivets.yaml").read_text()
+    p = project / "tasks" / "rivets.yaml"
+    p.write_text(text.replace("control_rate: 1000", "control_rate: 1e3"))
+    assert load_task(p).control_rate == 1000.0
+    p.write_text(text.replace("control_rate: 1000", "control_rate: 1.0e308"))
+    with pytest.raises(FormatError, match=r"control_rate: expected a value <= 10000"):
+        load_task(p)
+    p.write_text(text.replace("control_rate: 1000", "control_rate: 1.0e309"))
+    with pytest.raises(FormatError, match=r"control_rate: expected a finite number"):
+        load_task(p)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -16,7 +17,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..errors import FormatError
+from ..errors import FormatError, shown
 from .reading import read_bytes, read_text
 
 
@@ -116,6 +117,17 @@ class _StrictLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
         return super().construct_mapping(node, deep=deep)
 
 
+# YAML 1.2 reads ``1e3`` and ``1.0e308`` as numbers; YAML 1.1 (PyYAML) needs a dot and a
+# signed exponent (``1.0e+3``) and reads the others as strings, which a number field
+# would then refuse. The strict loader also reads a number with an exponent and without
+# a dot or a sign as a float (1.2's core schema); all else stays as YAML 1.1 reads it.
+_StrictLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+.0123456789"),
+)
+
+
 def _too_many_values(doc: Any, limit: int) -> bool:
     """Whether ``doc`` holds more than ``limit`` values counted as if written out (a
     list or mapping reached twice through aliases counts twice)."""
@@ -142,8 +154,12 @@ def join(path: str, key: str | int) -> str:
 
 
 def check_mapping(value: Any, src: str, field: str) -> Mapping:
+    """A mapping. The whole document (``field`` empty) that is not one is not quoted: it
+    may be a file that is not csa's (a task's ``surface: /etc/passwd``)."""
     if not isinstance(value, Mapping):
-        raise FormatError(src, f"expected a mapping, got {_kind(value)}", field or None)
+        kind = _kind(value) if field else _kind(value).split(" (")[0]
+        what = "" if field else " (not a csa file?)"
+        raise FormatError(src, f"expected a mapping, got {kind}{what}", field or None)
     return value
 
 
@@ -177,7 +193,9 @@ def check_format(doc: Mapping, src: str, expected: str | Sequence[str]) -> str:
             raise FormatError(
                 src, f"unsupported version '{got}' (this csa reads {reads})", "format"
             )
-        raise FormatError(src, f"expected {' or '.join(reads.split(', '))}, got {got!r}", "format")
+        raise FormatError(
+            src, f"expected {' or '.join(reads.split(', '))}, got {shown(repr(got))}", "format"
+        )
     return got
 
 
@@ -185,7 +203,7 @@ def check_str(value: Any, src: str, field: str, choices: Sequence[str] | None = 
     if not isinstance(value, str) or not value:
         raise FormatError(src, f"expected a non-empty string, got {_kind(value)}", field)
     if choices is not None and value not in choices:
-        raise FormatError(src, f"expected one of {', '.join(choices)}; got '{value}'", field)
+        raise FormatError(src, f"expected one of {', '.join(choices)}; got '{shown(value)}'", field)
     return value
 
 
@@ -218,7 +236,7 @@ def check_path(value: Any, src: str, field: str) -> str:
     """A file path given in a document: a non-empty string without NUL characters."""
     p = check_str(value, src, field)
     if not p.strip() or "\0" in p:
-        raise FormatError(src, f"expected a file path, got {p!r}", field)
+        raise FormatError(src, f"expected a file path, got {shown(repr(p))}", field)
     return p
 
 
@@ -255,9 +273,9 @@ def check_int(
     if isinstance(value, bool) or not isinstance(value, int):
         raise FormatError(src, f"expected an integer, got {_kind(value)}", field)
     if lo is not None and value < lo:
-        raise FormatError(src, f"expected an integer >= {lo}, got {value}", field)
+        raise FormatError(src, f"expected an integer >= {lo}, got {shown(value)}", field)
     if hi is not None and value > hi:
-        raise FormatError(src, f"expected an integer <= {hi}, got {value}", field)
+        raise FormatError(src, f"expected an integer <= {hi}, got {shown(value)}", field)
     return value
 
 
@@ -336,4 +354,4 @@ def _kind(value: Any) -> str:
         return "a mapping"
     if isinstance(value, list):
         return "a list"
-    return f"{type(value).__name__} ({value!r})"
+    return f"{type(value).__name__} ({shown(value)})"
