@@ -44,7 +44,7 @@ demo: $(STAMP)
 	$(BIN)/csa fit-surface surfaces/wing.stl -o $(DEMO)/wing.surface.yaml
 	$(BIN)/csa fit-surface surfaces/plate.stl -o $(DEMO)/plate.surface.yaml
 	@for t in rivets polishing layup; do \
-	  $(BIN)/csa learn tasks/$$t.yaml -o $(DEMO)/$$t.model --plot $(DEMO)/$$t.png || exit 1; \
+	  $(BIN)/csa learn --allow-outside tasks/$$t.yaml -o $(DEMO)/$$t.model --plot $(DEMO)/$$t.png || exit 1; \
 	done
 	$(BIN)/csa study run demos/study.yaml -o $(DEMO)/study
 	@echo "demo outputs in $(DEMO)/ (report: $(DEMO)/study/report/report.md)"

@@ -174,14 +174,20 @@ def migrate_cmd(task, output, force, as_json):
     type=click.Path(dir_okay=False),
     help="Write a PNG of waypoints, reference and forward/backward rollouts.",
 )
+@click.option(
+    "--allow-outside",
+    is_flag=True,
+    help="Read the surface and mesh the task names even where they lie outside the task "
+    "file's folder (refused by default).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
-def learn_cmd(task, output, demos, plot, as_json):
+def learn_cmd(task, output, demos, plot, allow_outside, as_json):
     """Learn the nominal behaviour of TASK (a csa.task/1 or /2 file): forward and
     backward DMPs for every segment, written to a csa.model/1 file. Tool orientations
     that will fight the surface are reported as warnings on stderr."""
     from .learn import learn_task
 
-    summary = learn_task(task, output, tuple(demos), plot)
+    summary = learn_task(task, output, tuple(demos), plot, allow_outside=allow_outside)
     for w in summary["warnings"]:
         click.echo(f"warning: {one_line(w)}", err=True)
     if as_json:

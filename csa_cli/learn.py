@@ -62,6 +62,7 @@ def learn_task(
     out_path: str | Path,
     demos: tuple[str, ...] = (),
     plot: str | Path | None = None,
+    allow_outside: bool = True,
 ) -> dict:
     """Learn a task's model and write it atomically.
 
@@ -76,6 +77,10 @@ def learn_task(
         them (time-normalised, jointly) instead of from its waypoints.
     plot : path, optional
         PNG of each variable's waypoints, reference and forward/backward rollouts.
+    allow_outside : bool
+        Whether the task may name files (surface, mesh) outside its own folder. The
+        command line gives False unless ``--allow-outside``; a program calling this
+        names its own files (the study, the tests), hence the default.
 
     Returns
     -------
@@ -85,7 +90,7 @@ def learn_task(
     """
     if not str(out_path).strip():  # (Path("") would be the current directory)
         raise CsaError("-o", "expected a file path, got an empty path")
-    task = load_task(task_path)
+    task = load_task(task_path, inside_only=not allow_outside)
     check_transitions(task)
     warnings = orientation_warnings(task, world_surface(task))
     out_path = Path(out_path)

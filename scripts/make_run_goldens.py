@@ -60,7 +60,8 @@ def replay(task: str, condition: str, work: Path):
     model = work / f"{task}.model"
     if not model.exists():
         subprocess.run(
-            [*_csa(), "learn", str(ROOT / "tasks" / f"{task}.yaml"), "-o", str(model)],
+            [*_csa(), "learn", "--allow-outside", str(ROOT / "tasks" / f"{task}.yaml"),
+             "-o", str(model)],
             check=True, capture_output=True,
         )  # fmt: skip
     out = work / f"{task}_{condition}"

@@ -80,14 +80,25 @@ def test_fit_surface_and_learn_name_an_output_path_they_cannot_write(tmp_path, c
     line = _one_error_line(capsys, ["fit-surface", mesh, "-o", tmp_path / "f" / "o.yaml"])
     assert line == f"error: {tmp_path / 'f' / 'o.yaml'}: cannot make its directory " \
         f"{tmp_path / 'f'}: a file is in the way"  # fmt: skip
-    line = _one_error_line(capsys, ["learn", task, "-o", tmp_path / "f" / "p.model"])
+    line = _one_error_line(
+        capsys, ["learn", "--allow-outside", task, "-o", tmp_path / "f" / "p.model"]
+    )
     assert line.startswith(f"error: {tmp_path / 'f' / 'p.model'}: cannot make its directory")
-    line = _one_error_line(capsys, ["learn", task, "-o", ""])
+    line = _one_error_line(capsys, ["learn", "--allow-outside", task, "-o", ""])
     assert line == "error: -o: expected a file path, got an empty path"
     line = _one_error_line(capsys, ["fit-surface", mesh, "-o", "/dev/null"])
     assert line == "error: /dev/null: exists and is not a regular file: choose another path"
     line = _one_error_line(
-        capsys, ["learn", task, "-o", tmp_path / "p.model", "--plot", tmp_path / "f" / "x.png"]
+        capsys,
+        [
+            "learn",
+            "--allow-outside",
+            task,
+            "-o",
+            tmp_path / "p.model",
+            "--plot",
+            tmp_path / "f" / "x.png",
+        ],
     )
     assert line.startswith(f"error: {tmp_path / 'f' / 'x.png'}: cannot make its directory")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f"]

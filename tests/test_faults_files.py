@@ -81,7 +81,7 @@ def test_a_link_loop_named_by_a_task_names_the_task_and_its_field(project, capsy
     loop = _loop(project / "surfaces" / "loop.surface.yaml")
     task = _task(project, surface=f"../surfaces/{loop.name}")
     out = project / "o.model"
-    line = _error(capsys, ["learn", task, "-o", out])
+    line = _error(capsys, ["learn", task, "-o", out, "--allow-outside"])
     assert f"{task}: surface: " in line and "symbolic link loop" in line
     assert not out.exists()
     task = _task(
@@ -89,7 +89,7 @@ def test_a_link_loop_named_by_a_task_names_the_task_and_its_field(project, capsy
         surface="../surfaces/cowling.surface.yaml",
         workpiece={"mesh": f"../surfaces/{_loop(project / 'surfaces' / 'l.stl').name}"},
     )
-    line = _error(capsys, ["learn", task, "-o", out])
+    line = _error(capsys, ["learn", task, "-o", out, "--allow-outside"])
     assert f"{task}: workpiece.mesh: " in line and "symbolic link loop" in line
 
 
@@ -104,7 +104,7 @@ def test_a_surface_that_is_not_a_regular_file_says_what_it_is(project, capsys, k
     else:
         where, what = "/dev/zero", "a device"
     task = _task(project, surface=os.path.relpath(where, project / "tasks"))
-    line = _error(capsys, ["learn", task, "-o", project / "o.model"])
+    line = _error(capsys, ["learn", task, "-o", project / "o.model", "--allow-outside"])
     assert f"{task}: surface: " in line and what in line and "not found" not in line
     # given directly, it is refused before a byte is read (a FIFO would block)
     line = _error(capsys, ["surface", "info", where])
@@ -125,7 +125,7 @@ def test_a_surface_without_read_permission_is_one_error(project, capsys, monkeyp
     monkeypatch.setattr(reading.os, "open", no_permission)
     task = project / "tasks" / "rivets.yaml"
     out = project / "o.model"
-    line = _error(capsys, ["learn", task, "-o", out])
+    line = _error(capsys, ["learn", task, "-o", out, "--allow-outside"])
     assert target in line and "permission denied" in line
     assert not out.exists()
 
@@ -150,7 +150,7 @@ def test_a_control_point_beyond_the_workspace_is_refused_where_it_is_read(projec
     p.write_text(yaml.safe_dump(doc))
     task = project / "tasks" / "rivets.yaml"
     out = project / "o.model"
-    line = _error(capsys, ["learn", task, "-o", out])
+    line = _error(capsys, ["learn", task, "-o", out, "--allow-outside"])
     assert f"{p}: control_points: " in line and "within 10 m" in line and "[1, 2, 0]" in line
     assert not out.exists()
 
@@ -175,14 +175,14 @@ def test_a_mesh_beyond_the_workspace_is_refused(tmp_path, capsys):
 
 def test_an_echoed_value_is_bounded(project, capsys):
     task = _task(project, robot="x" * 100_000)
-    line = _error(capsys, ["learn", task, "-o", project / "o.model"])
+    line = _error(capsys, ["learn", task, "-o", project / "o.model", "--allow-outside"])
     assert "robot: " in line and "xxx..." in line and len(line) < 1200
     task = _task(project, robot="panda", dmp={"n_basis": 10**4000})
-    line = _error(capsys, ["learn", task, "-o", project / "o.model"])
+    line = _error(capsys, ["learn", task, "-o", project / "o.model", "--allow-outside"])
     assert "dmp.n_basis: " in line and len(line) < 1200
     # a path of thousands of characters as the file: its name is cut too
     long = project / ("d" * 200) / ("e" * 200) / ("f" * 200) / "t.yaml"
-    line = _error(capsys, ["learn", long, "-o", project / "o.model"])
+    line = _error(capsys, ["learn", long, "-o", project / "o.model", "--allow-outside"])
     assert "..." in line and len(line) < 1200
 
 
@@ -190,11 +190,11 @@ def test_a_foreign_file_as_the_surface_is_never_quoted(project, capsys):
     secret = project / "tasks" / "passwd"
     secret.write_text("root:x:0:0:root:/root:/bin/bash\ndaemon:x:1:1::/:/sbin/nologin\n")
     task = _task(project, surface=os.path.relpath(secret, project / "tasks"))
-    line = _error(capsys, ["learn", task, "-o", project / "o.model"])
+    line = _error(capsys, ["learn", task, "-o", project / "o.model", "--allow-outside"])
     assert str(secret) in line and "root" not in line.replace(str(secret), "")
     assert "expected a mapping, got a string (not a csa file?)" in line
     secret.write_text("- root: [x, 0, 0]\n")  # YAML that parses: not quoted either
-    line = _error(capsys, ["learn", task, "-o", project / "o.model"])
+    line = _error(capsys, ["learn", task, "-o", project / "o.model", "--allow-outside"])
     assert "root" not in line.replace(str(secret), "")
 
 
@@ -211,3 +211,37 @@ def test_yaml_1_2_numbers_are_numbers(project):
     p.write_text(text.replace("control_rate: 1000", "control_rate: 1.0e309"))
     with pytest.raises(FormatError, match=r"control_rate: expected a finite number"):
         load_task(p)
+
+
+# -- 3. paths that leave the task's folder ----------------------------------------------
+
+
+def test_files_outside_the_task_folder_need_allow_outside(project, capsys, monkeypatch):
+    task = project / "tasks" / "rivets.yaml"
+    out = project / "o.model"
+    line = _error(capsys, ["learn", task, "-o", out])
+    assert f"{task}: surface: '../surfaces/cowling.surface.yaml' is outside the task's " in line
+    assert "--allow-outside" in line and not out.exists()
+    assert main(["learn", str(task), "-o", str(out), "--allow-outside"]) == 0
+    capsys.readouterr()
+    # nothing outside is read before the refusal: /etc/passwd is neither read nor quoted
+    read = []
+    real = reading.read_bytes
+    monkeypatch.setattr(reading, "read_bytes", lambda p, *a: read.append(str(p)) or real(p, *a))
+    task = _task(project, surface="../../../../../../../../etc/passwd")
+    line = _error(capsys, ["learn", task, "-o", project / "p.model"])
+    assert "surface: '../../../../../../../../etc/passwd' is outside" in line
+    assert "root:x" not in line and "/etc/passwd" not in read
+
+
+def test_files_inside_the_task_folder_need_no_option(project, capsys):
+    shutil.copytree(project / "surfaces", project / "tasks" / "parts")
+    (project / "tasks" / "link.stl").symlink_to(project / "surfaces" / "cowling.stl")
+    doc = yaml.safe_load((project / "tasks" / "rivets.yaml").read_text())
+    wp = {**doc["workpiece"], "mesh": "parts/cowling.stl"}
+    task = _task(project, surface="parts/cowling.surface.yaml", workpiece=wp)
+    out = project / "o.model"
+    assert main(["learn", str(task), "-o", str(out)]) == 0, capsys.readouterr().err
+    task = _task(project, workpiece={**wp, "mesh": "link.stl"})
+    line = _error(capsys, ["learn", task, "-o", project / "p.model"])
+    assert "workpiece.mesh: 'link.stl' is outside the task's folder" in line

@@ -178,7 +178,16 @@ def test_a_model_edited_by_hand_is_refused_naming_the_field(tmp_path, path, valu
 def test_cli_learn_with_plot(tmp_path):
     out, png = tmp_path / "r.model", tmp_path / "r.png"
     res = CliRunner().invoke(
-        cli, ["learn", str(ROOT / "tasks/rivets.yaml"), "-o", str(out), "--plot", str(png)]
+        cli,
+        [
+            "learn",
+            "--allow-outside",
+            str(ROOT / "tasks/rivets.yaml"),
+            "-o",
+            str(out),
+            "--plot",
+            str(png),
+        ],
     )
     assert res.exit_code == 0, res.output
     assert "18 segments" in res.output
@@ -189,8 +198,8 @@ def test_cli_learn_with_plot(tmp_path):
 def test_cli_learn_real_subprocess_json(tmp_path):
     out = tmp_path / "l.model"
     proc = subprocess.run(
-        [sys.executable, "-m", "csa_cli.cli", "learn", str(ROOT / "tasks/layup.yaml"),
-         "-o", str(out), "--json"],
+        [sys.executable, "-m", "csa_cli.cli", "learn", "--allow-outside",
+         str(ROOT / "tasks/layup.yaml"), "-o", str(out), "--json"],
         capture_output=True, text=True, check=False,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
@@ -277,7 +286,17 @@ def test_bad_demonstrations(tmp_path, capsys, text, field):
     p = tmp_path / "bad.csv"
     p.write_text(text)
     out = tmp_path / "o.model"
-    code = main(["learn", str(ROOT / "tasks/polishing.yaml"), "--demo", str(p), "-o", str(out)])
+    code = main(
+        [
+            "learn",
+            "--allow-outside",
+            str(ROOT / "tasks/polishing.yaml"),
+            "--demo",
+            str(p),
+            "-o",
+            str(out),
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 2 and err.startswith(f"error: {p}: {field}"), err
     assert not out.exists()
@@ -418,7 +437,7 @@ def test_bad_task_files_exit_2_naming_the_field(tmp_path, capsys, change, field,
     shutil.copytree(ROOT / "surfaces", tmp_path / "surfaces")
     p = mutate(tmp_path, change)
     out = tmp_path / "o.model"
-    code = main(["learn", str(p), "-o", str(out)])
+    code = main(["learn", "--allow-outside", str(p), "-o", str(out)])
     err = capsys.readouterr().err
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1, err
@@ -449,7 +468,7 @@ def test_yaml_that_would_read_as_something_else_is_refused(tmp_path, capsys, edi
     p = tmp_path / "tasks" / "t.yaml"
     p.write_text(edit(yaml.safe_dump(v1_doc("polishing"), sort_keys=False)))
     out = tmp_path / "o.model"
-    code = main(["learn", str(p), "-o", str(out)])
+    code = main(["learn", "--allow-outside", str(p), "-o", str(out)])
     err = capsys.readouterr().err
     assert code == 2 and err == f"error: {p}: {needle}\n", err
     assert not out.exists()
@@ -484,6 +503,6 @@ def test_a_study_scenario_of_the_wrong_kind_is_refused(tmp_path, capsys, name, k
     tolerance, two coordinates a hole) is refused when the task is read."""
     shutil.copytree(ROOT / "surfaces", tmp_path / "surfaces")
     p = mutate(tmp_path, lambda d: d["scenario"].update({key: value}), name)
-    code = main(["learn", str(p), "-o", str(tmp_path / "o.model")])
+    code = main(["learn", "--allow-outside", str(p), "-o", str(tmp_path / "o.model")])
     err = capsys.readouterr().err
     assert code == 2 and err.startswith(f"error: {p}: {field}: ") and needle in err, err

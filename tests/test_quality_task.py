@@ -57,7 +57,7 @@ def task_doc(quality=None):
 def learn_and_run(tmp_path, doc, tag):
     task, model, out = tmp_path / f"{tag}.yaml", tmp_path / f"{tag}.model", tmp_path / tag
     task.write_text(yaml.safe_dump(doc, sort_keys=False))
-    assert main(["learn", str(task), "-o", str(model)]) == 0
+    assert main(["learn", "--allow-outside", str(task), "-o", str(model)]) == 0
     trace = tmp_path / "zero.csv"
     trace.write_text(ZERO)
     assert main(["run", str(model), "--trace", str(trace), "--no-logs", "-o", str(out)]) == 0
@@ -105,7 +105,7 @@ def test_csa_learn_exits_2_on_a_bad_quality_block_and_writes_nothing(tmp_path, c
     task = tmp_path / "press.yaml"
     task.write_text(yaml.safe_dump(task_doc(quality), sort_keys=False))
     out = tmp_path / "press.model"
-    assert main(["learn", str(task), "-o", str(out)]) == 2
+    assert main(["learn", "--allow-outside", str(task), "-o", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"error: {task}: {field}: ") and "\n" not in err, err
     assert says in err, err

@@ -206,7 +206,7 @@ def test_the_bundled_approach_written_on_the_surface_resolves_to_its_numbers(tmp
 def test_a_task_with_on_surface_learns_and_runs(tmp_path, capsys):
     task = polishing_v2(tmp_path)
     model = tmp_path / "p.model"
-    assert main(["learn", str(task), "-o", str(model)]) == 0
+    assert main(["learn", "--allow-outside", str(task), "-o", str(model)]) == 0
     assert "warning" not in capsys.readouterr().err
     m = load_model(model)
     # the model embeds the resolved task: run reads world positions and quaternions only
@@ -268,7 +268,7 @@ def test_bad_surface_relative_waypoints_exit_2_naming_the_field(tmp_path, capsys
     change(doc["segments"][0]["waypoints"][1])
     p.write_text(yaml.safe_dump(doc, sort_keys=False))
     out = tmp_path / "o.model"
-    code = main(["learn", str(p), "-o", str(out)])
+    code = main(["learn", "--allow-outside", str(p), "-o", str(out)])
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1, err
     assert err.startswith(f"error: {p}: {field}: ") and text in err, err
@@ -287,7 +287,7 @@ def test_on_surface_needs_a_surface_and_version_2(tmp_path, capsys):
         if "surface" not in d:
             d["segments"] = d["segments"][:1]
         p.write_text(yaml.safe_dump(d, sort_keys=False))
-        code = main(["learn", str(p), "-o", str(tmp_path / "o.model")])
+        code = main(["learn", "--allow-outside", str(p), "-o", str(tmp_path / "o.model")])
         err = capsys.readouterr().err
         assert code == 2 and err.startswith(f"error: {p}: {field}: ") and text in err, err
     d = json.loads(json.dumps(doc))
@@ -295,7 +295,7 @@ def test_on_surface_needs_a_surface_and_version_2(tmp_path, capsys):
     d["segments"][0]["waypoints"][0]["orientation"] = ALONG
     d["segments"][0]["waypoints"][1] = {"t": 1.5, "position": [0.5, 0.0, 0.21]}
     p.write_text(yaml.safe_dump(d, sort_keys=False))
-    assert main(["learn", str(p), "-o", str(tmp_path / "o.model")]) == 2
+    assert main(["learn", "--allow-outside", str(p), "-o", str(tmp_path / "o.model")]) == 2
     err = capsys.readouterr().err
     assert "segments[0].waypoints[0].orientation: " in err and "csa.task/2" in err, err
     assert not (tmp_path / "o.model").exists()
@@ -307,7 +307,7 @@ def test_on_surface_needs_a_surface_and_version_2(tmp_path, capsys):
 def test_tool_down_on_a_tilted_plane_warns_with_the_angle_and_a_quaternion(tmp_path, capsys):
     p = tilted_task(tmp_path, DOWN)
     out = tmp_path / "o.model"
-    assert main(["learn", str(p), "-o", str(out)]) == 0
+    assert main(["learn", "--allow-outside", str(p), "-o", str(out)]) == 0
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 2, lines
     near, contact = lines
@@ -327,7 +327,18 @@ def test_tool_down_on_a_tilted_plane_warns_with_the_angle_and_a_quaternion(tmp_p
 def test_along_normal_gives_no_warning(tmp_path, capsys):
     summary = learn_task(tilted_task(tmp_path, ALONG), tmp_path / "o.model")
     assert summary["warnings"] == []
-    assert main(["learn", str(tilted_task(tmp_path, ALONG)), "-o", str(tmp_path / "p")]) == 0
+    assert (
+        main(
+            [
+                "learn",
+                "--allow-outside",
+                str(tilted_task(tmp_path, ALONG)),
+                "-o",
+                str(tmp_path / "p"),
+            ]
+        )
+        == 0
+    )
     assert capsys.readouterr().err == ""
 
 
@@ -340,8 +351,8 @@ def test_a_small_tilt_is_not_warned(tmp_path):
 def test_bundled_tasks_learn_without_warnings(tmp_path):
     for name in ("rivets", "polishing", "layup"):
         proc = subprocess.run(
-            [sys.executable, "-m", "csa_cli.cli", "learn", str(ROOT / f"tasks/{name}.yaml"),
-             "-o", str(tmp_path / f"{name}.model")],
+            [sys.executable, "-m", "csa_cli.cli", "learn", "--allow-outside",
+             str(ROOT / f"tasks/{name}.yaml"), "-o", str(tmp_path / f"{name}.model")],
             capture_output=True, text=True, check=False,
         )  # fmt: skip
         assert proc.returncode == 0 and proc.stderr == "", proc.stderr
@@ -395,7 +406,18 @@ def test_what_the_warning_is_about_joint_limits_on_a_tilted_plane(tmp_path, caps
     for name, orientation in (("down", DOWN), ("along", ALONG)):
         d = tmp_path / name
         d.mkdir()
-        assert main(["learn", str(tilted_task(d, orientation)), "-o", str(d / "m.model")]) == 0
+        assert (
+            main(
+                [
+                    "learn",
+                    "--allow-outside",
+                    str(tilted_task(d, orientation)),
+                    "-o",
+                    str(d / "m.model"),
+                ]
+            )
+            == 0
+        )
         code = main(["run", str(d / "m.model"), "--trace", str(trace), "--log-formats", "mcap",
                      "-o", str(d / "run")])  # fmt: skip
         assert code == 0, capsys.readouterr().err

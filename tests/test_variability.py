@@ -285,7 +285,7 @@ def test_csa_learn_exits_2_on_bad_variability_and_writes_nothing(tmp_path, capsy
     task = tmp_path / "press.yaml"
     task.write_text(yaml.safe_dump(_doc(_bad((1, "center_uv"), [1.5, 0.5])), sort_keys=False))
     out = tmp_path / "press.model"
-    assert main(["learn", str(task), "-o", str(out)]) == 2
+    assert main(["learn", "--allow-outside", str(task), "-o", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"error: {task}: variability[1].center_uv: ") and "\n" not in err
     assert not out.exists() and list(tmp_path.iterdir()) == [task]

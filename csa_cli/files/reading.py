@@ -130,3 +130,19 @@ def resolve(path: Path, src: str, field: str | None = None) -> Path:
         raise FormatError(
             src, f"{path}: a symbolic link loop (or too many links) in the path", field
         ) from None
+
+
+#: What a refused path outside the task's folder tells the user to do.
+OUTSIDE_HINT = "give --allow-outside to read it"
+
+
+def check_inside(path: Path, folder: Path, src: str, field: str, given: str) -> None:
+    """``path`` (resolved) lies inside ``folder`` (resolved) or below it; otherwise
+    ``FormatError`` ``SRC: FIELD: 'GIVEN' is outside the task's folder FOLDER``.
+
+    Only the paths are named, never anything the file holds (it is not read)."""
+    if not path.is_relative_to(folder):
+        raise FormatError(
+            src, f"'{given}' is outside the task's folder {folder} (it resolves to {path}): "
+            f"{OUTSIDE_HINT}", field,
+        )  # fmt: skip

@@ -41,7 +41,7 @@ from .fields import (
     join,
     load_yaml,
 )
-from .reading import check_file, resolve
+from .reading import check_file, check_inside, resolve
 from .task_quality import check_quality, quality_of_scenario
 from .task_surface import (
     AlongNormal,
@@ -228,8 +228,12 @@ _SEG_REQUIRED = ("name", "mode", "waypoints")
 _SEG_OPTIONAL = ("corrections", "orientation", "force_cap", "events", "description")
 
 
-def load_task(path: str | Path) -> Task:
+def load_task(path: str | Path, inside_only: bool = False) -> Task:
     """Read and validate a task file.
+
+    With ``inside_only`` the files it names (``surface``, ``workpiece.mesh``) must lie
+    in the task file's folder or below it (``csa learn`` without ``--allow-outside``);
+    one outside is refused before it is read.
 
     Raises
     ------
@@ -238,16 +242,19 @@ def load_task(path: str | Path) -> Task:
     """
     path = Path(path)
     doc = load_yaml(path)
-    return task_from_doc(doc, path)
+    return task_from_doc(doc, path, inside_only=inside_only)
 
 
-def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
+def task_from_doc(
+    doc: Any, path: Path, check_files: bool = True, inside_only: bool = False
+) -> Task:
     """Validate a parsed ``csa.task/1`` or ``csa.task/2`` document.
 
     ``path`` resolves relative paths; ``check_files=False`` skips checking that the
     surface and mesh files exist (for a task embedded in a model file, whose own
     references are checked instead; its waypoints are already resolved, and a
-    surface-relative one left in it needs the surface file all the same).
+    surface-relative one left in it needs the surface file all the same);
+    ``inside_only`` as in :func:`load_task`.
     """
     src = str(path)
     if doc is None:
@@ -261,14 +268,13 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
         check_str(doc["description"], src, "description")
     base = path.parent
 
+    files = _Files(src, base, check_files, inside_only)
     surface_path = None
     if "surface" in doc:
-        surface_path = resolve(base / check_path(doc["surface"], src, "surface"), src, "surface")
-        if check_files:
-            check_file(surface_path, src, "surface", "surface file")
+        surface_path = files.path(doc["surface"], "surface", "surface file")
 
     workpiece = doc.get("workpiece", _ABSENT)
-    position, orientation, mesh_path = _workpiece(workpiece, src, base, check_files)
+    position, orientation, mesh_path = _workpiece(workpiece, src, files)
     robot = check_str(doc.get("robot", "panda"), src, "robot", ROBOTS)
     tool, tcp = _tool(doc.get("tool", _ABSENT), src, "tool")
     input_rotation = _input(doc.get("input", _ABSENT), src, "input")
@@ -369,7 +375,26 @@ def _variability(doc, version: str, scenario: dict, src: str, segments, surface_
     return variability, fixtures
 
 
-def _workpiece(wp, src: str, base: Path, check_files: bool):
+class _Files:
+    """The files a task names (its surface, its mesh): each path resolved relative to
+    the task's folder, refused outside it with ``inside_only``, and checked to be a
+    file with ``check_files``."""
+
+    def __init__(self, src: str, base: Path, check_files: bool, inside_only: bool):
+        self.src, self.base, self.check_files, self.inside_only = (
+            src, base, check_files, inside_only)  # fmt: skip
+
+    def path(self, value, fld: str, what: str) -> Path:
+        given = check_path(value, self.src, fld)
+        p = resolve(self.base / given, self.src, fld)
+        if self.inside_only:
+            check_inside(p, resolve(self.base, self.src), self.src, fld, given)
+        if self.check_files:
+            check_file(p, self.src, fld, what)
+        return p
+
+
+def _workpiece(wp, src: str, files: _Files):
     """``workpiece``: position (3,), orientation (4,) and mesh path (or None)."""
     position, orientation, mesh_path = np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), None
     if wp is _ABSENT:
@@ -381,10 +406,7 @@ def _workpiece(wp, src: str, base: Path, check_files: bool):
     if "orientation" in wp:
         orientation = _quat(wp["orientation"], src, "workpiece.orientation")
     if "mesh" in wp:
-        mesh_path = resolve(base / check_path(wp["mesh"], src, "workpiece.mesh"), src,
-                            "workpiece.mesh")  # fmt: skip
-        if check_files:
-            check_file(mesh_path, src, "workpiece.mesh", "mesh file")
+        mesh_path = files.path(wp["mesh"], "workpiece.mesh", "mesh file")
     return position, orientation, mesh_path
 
 
