@@ -71,7 +71,7 @@ def learn_task(
     task_path : path
         The ``csa.task/1`` file.
     out_path : path
-        The model file to write (``csa.model/1``).
+        The model file to write (``csa.model/2``).
     demos : paths
         ``csa.demo/1`` demonstration files; when given, each segment is learned from
         them (time-normalised, jointly) instead of from its waypoints.
@@ -352,7 +352,7 @@ def learn_segments(task: Task, demos=()) -> tuple[list[dict], list[Reference]]:
 
 
 def model_doc(task: Task, segments: list[dict], out_path: Path, demos=()) -> dict:
-    """The ``csa.model/1`` document; paths are stored relative to the model file."""
+    """The ``csa.model/2`` document; paths are stored relative to the model file."""
     base = out_path.resolve().parent
 
     def ref(p: Path | None):

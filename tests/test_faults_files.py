@@ -245,3 +245,64 @@ def test_files_inside_the_task_folder_need_no_option(project, capsys):
     task = _task(project, workpiece={**wp, "mesh": "link.stl"})
     line = _error(capsys, ["learn", task, "-o", project / "p.model"])
     assert "workpiece.mesh: 'link.stl' is outside the task's folder" in line
+
+
+# -- 4. one validation: names, an edited model -------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "name", ["lay\0up", "lay\nup", "lay\u202eup", "layup ", " layup", "lay\u2028up", "\x1b[31m"]
+)
+def test_a_name_report_would_refuse_is_refused_by_learn(project, capsys, name):
+    from csa_cli.report.runs import check_task_name
+
+    with pytest.raises(FormatError, match="control characters") as refused:
+        check_task_name({"task": {"name": name}}, "summary.json")
+    task = _task(project, name=name)
+    out = project / "o.model"
+    line = _error(capsys, ["learn", task, "-o", out, "--allow-outside"])
+    assert f"{task}: name: " in line and refused.value.message in line
+    assert not out.exists()
+    doc = yaml.safe_load(task.read_text())
+    doc["name"] = "rivets"
+    doc["segments"][1]["name"] = name
+    task.write_text(yaml.safe_dump(doc, sort_keys=False))
+    line = _error(capsys, ["learn", task, "-o", out, "--allow-outside"])
+    assert f"{task}: segments[1].name: expected a segment's name without " in line
+
+
+def test_run_refuses_a_model_edited_after_learning(project, capsys):
+    import json
+
+    from csa_cli.files.model_file import content_sha256
+
+    model = project / "r.model"
+    assert main(["learn", str(project / "tasks" / "rivets.yaml"), "-o", str(model),
+                 "--allow-outside"]) == 0  # fmt: skip
+    capsys.readouterr()
+    doc = json.loads(model.read_text())
+    assert doc["content_sha256"] == content_sha256(doc)
+    good = json.loads(json.dumps(doc))
+    doc["task"]["segments"][1]["force_cap"] = 500.0  # the edit; sha256s untouched
+    model.write_text(json.dumps(doc))
+    run = project / "run"
+    line = _error(capsys, ["run", model, "-o", run, "--operator", "expert"])
+    assert f"{model}: content_sha256: the model was edited after learning" in line
+    assert not run.exists()
+    doc = json.loads(json.dumps(good))
+    doc["segments"][0]["forward"]["weights"][0][0] *= 1000.0  # a weight
+    model.write_text(json.dumps(doc))
+    line = _error(capsys, ["run", model, "-o", run, "--operator", "expert"])
+    assert "edited after learning" in line
+    doc = json.loads(json.dumps(good))
+    doc["format"] = "csa.model/1"
+    del doc["content_sha256"]
+    model.write_text(json.dumps(doc))
+    line = _error(capsys, ["run", model, "-o", run, "--operator", "expert"])
+    assert "format: a csa.model/1 file" in line and "learn it again" in line
+    # laid out otherwise (indented, keys reordered), the same content is the same model
+    doc = json.loads(json.dumps(good))
+    model.write_text(json.dumps(dict(reversed(list(doc.items()))), indent=2))
+    from csa_cli.files.model_file import load_model
+
+    assert load_model(model).task.name == "rivets"

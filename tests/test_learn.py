@@ -19,7 +19,7 @@ from csa_cli.core import dmp as D
 from csa_cli.core.frames import quat_nlerp
 from csa_cli.core.minjerk import minjerk_fraction
 from csa_cli.errors import FormatError
-from csa_cli.files.model_file import load_model
+from csa_cli.files.model_file import content_sha256, load_model
 from csa_cli.files.task_file import load_task
 from csa_cli.learn import learn_segments, learn_task, reference
 
@@ -84,7 +84,7 @@ def test_model_holds_task_content_hashes_and_round_trips(tmp_path):
     learn_task(ROOT / "tasks/polishing.yaml", out)
     model = load_model(out)
     doc = json.loads(out.read_text())
-    assert doc["format"] == "csa.model/1"
+    assert doc["format"] == "csa.model/2"
     assert doc["task"] == yaml.safe_load((ROOT / "tasks/polishing.yaml").read_text())
     assert len(doc["task_sha256"]) == 64 and len(doc["surface"]["sha256"]) == 64
     assert model.surface_path == (ROOT / "surfaces/cowling.surface.yaml").resolve()
@@ -169,6 +169,7 @@ def test_a_model_edited_by_hand_is_refused_naming_the_field(tmp_path, path, valu
     if path == "segments.0.orientation.t":  # (q follows t's length)
         _edit(doc, "segments.0.orientation.q", doc["segments"][0]["orientation"]["q"][: len(value)])
     _edit(doc, path, value)
+    doc["content_sha256"] = content_sha256(doc)  # (edited by a tool that knows the hash)
     out.write_text(json.dumps(doc))
     with pytest.raises(FormatError) as exc:
         load_model(out)

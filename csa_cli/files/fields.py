@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import math
 import re
+import unicodedata
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -205,6 +206,31 @@ def check_str(value: Any, src: str, field: str, choices: Sequence[str] | None = 
     if choices is not None and value not in choices:
         raise FormatError(src, f"expected one of {', '.join(choices)}; got '{shown(value)}'", field)
     return value
+
+
+def check_name(value: Any, src: str, field: str, what: str = "name") -> str:
+    """A name that can label a table row and a log's entity: a non-empty string without
+    leading or trailing white space and without any character of Unicode category C
+    (control characters such as NUL and line breaks, format characters such as the
+    right-to-left override U+202E, unassigned and private-use code points) and without
+    the line and paragraph separators U+2028, U+2029 (category Zl, Zp), so that two
+    names cannot look alike and no name splits a line. The one rule for task and segment
+    names, in ``csa learn`` and ``csa report`` alike."""
+    if not isinstance(value, str) or not value.strip():
+        raise FormatError(src, f"expected the {what}, a non-empty string, got {shown(repr(value))}",
+                          field)  # fmt: skip
+    if value != value.strip() or any(_unprintable(ch) for ch in value):
+        raise FormatError(
+            src, f"expected a {what} without leading or trailing white space or control "
+            f"characters, got {shown(repr(value))}", field,
+        )  # fmt: skip
+    return value
+
+
+def _unprintable(ch: str) -> bool:
+    """Whether a character has no place in a name (see :func:`check_name`)."""
+    cat = unicodedata.category(ch)
+    return cat[0] == "C" or cat in ("Zl", "Zp")
 
 
 def check_float(

@@ -1,9 +1,11 @@
-"""The model file, ``csa.model/1``: everything ``csa run`` needs (docs/formats.md).
+"""The model file, ``csa.model/2``: everything ``csa run`` needs (docs/formats.md).
 
 JSON (floats written with ``repr``, so a model round-trips bit for bit and the same
 task gives a byte-identical file). It embeds the task file's content and sha256, and
 references the surface (and mesh) by a path relative to the model file plus its sha256,
-so ``run`` refuses a surface that changed after learning.
+so ``run`` refuses a surface that changed after learning. Its ``content_sha256`` covers
+everything else it holds (the embedded task, the DMP weights), so ``run`` refuses a model
+edited after learning too (``csa.model/1`` had no such hash).
 """
 
 from __future__ import annotations
@@ -33,12 +35,12 @@ from .fields import (
 from .reading import check_file, read_bytes, resolve
 from .task_file import MAX_SEGMENT_S, Segment, Task, task_from_doc
 
-FORMAT = "csa.model/1"
+FORMAT = "csa.model/2"
 #: The largest model file read, bytes (an hour's segment at 10 kHz learns to far less).
 MAX_MODEL_BYTES = 256_000_000
 _REQUIRED = (
     "format", "csa_version", "task_name", "task_file", "task_sha256", "task", "surface",
-    "mesh", "control_rate", "source", "demos", "segments",
+    "mesh", "control_rate", "source", "demos", "segments", "content_sha256",
 )  # fmt: skip
 _SEG_REQUIRED = ("index", "name", "mode", "variables", "duration", "forward", "backward")
 _SEG_OPTIONAL = ("orientation", "demo_std")
@@ -91,8 +93,21 @@ class Model:
     sha256: str
 
 
+def content_sha256(doc: dict) -> str:
+    """Hex sha256 of a model document without its ``content_sha256`` key: its canonical
+    JSON (keys sorted, compact, floats by repr), so it does not depend on how the file
+    is laid out, only on what it holds. An integrity check against a model edited after
+    learning (by hand or by a tool), not a signature: whoever edits the file can also
+    recompute it."""
+    body = {k: v for k, v in doc.items() if k != "content_sha256"}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
 def save_model(path: str | Path, doc: dict) -> None:
-    """Write a model document atomically (compact JSON, deterministic)."""
+    """Write a model document atomically (compact JSON, deterministic), with its
+    :func:`content_sha256`."""
+    doc = {**doc, "content_sha256": content_sha256(doc)}
     write_text(path, json.dumps(doc, separators=(",", ":"), allow_nan=False) + "\n")
 
 
@@ -142,8 +157,22 @@ def load_model(path: str | Path, check_files: bool = True) -> Model:
     except RecursionError:
         raise FormatError(src, "not valid JSON: nested too deeply") from None
     check_mapping(doc, src, "")
+    if doc.get("format") == "csa.model/1":
+        raise FormatError(
+            src, "a csa.model/1 file (it has no content_sha256 to check it by): learn it "
+            "again with this csa", "format",
+        )  # fmt: skip
     check_format(doc, src, FORMAT)
     check_keys(doc, src, "", _REQUIRED, ())
+    try:
+        edited = content_sha256(doc) != doc["content_sha256"]
+    except (ValueError, TypeError):  # (a value JSON cannot hold: not one csa wrote)
+        edited = True
+    if edited:
+        raise FormatError(
+            src, "the model was edited after learning (its content no longer matches its "
+            "sha256): run `csa learn` again", "content_sha256",
+        )  # fmt: skip
     base = resolve(path, src).parent
     refs = {}
     for key in ("surface", "mesh"):

@@ -35,6 +35,7 @@ from .fields import (
     check_keys,
     check_list,
     check_mapping,
+    check_name,
     check_path,
     check_plain,
     check_str,
@@ -263,7 +264,7 @@ def task_from_doc(
     version = check_format(doc, src, FORMATS)
     check_keys(doc, src, "", _TOP_REQUIRED, _TOP_OPTIONAL[version])
     check_plain(doc, src, "")  # (the model file embeds the task as JSON)
-    name = check_str(doc["name"], src, "name")
+    name = check_name(doc["name"], src, "name", "task's name")
     if "description" in doc:
         check_str(doc["description"], src, "description")
     base = path.parent
@@ -501,7 +502,7 @@ def _quat(value, src, fld) -> np.ndarray:
 def _segment(sd, src: str, fld: str, prev_q: np.ndarray, where: SurfaceRef) -> Segment:
     check_mapping(sd, src, fld)
     check_keys(sd, src, fld, _SEG_REQUIRED, _SEG_OPTIONAL)
-    name = check_str(sd["name"], src, join(fld, "name"))
+    name = check_name(sd["name"], src, join(fld, "name"), "segment's name")
     mode = check_str(sd["mode"], src, join(fld, "mode"), MODES)
     if "description" in sd:
         check_str(sd["description"], src, join(fld, "description"))

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import unicodedata
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import CsaError, FormatError
+from ..files.fields import check_name
 from ..logs.schema import CONDITIONS, RunData
 from .measures import (
     MeasureOptions,
@@ -41,23 +41,15 @@ def check_task_name(config: dict, src: str) -> str:
     Any name is accepted, not only the bundled tasks' (a run converted from a real robot
     may name its own task), as long as it can name a table row: a non-empty string
     without leading or trailing white space or control characters, so that two runs of
-    one task cannot form two rows that look alike and no line break splits a table row.
+    one task cannot form two rows that look alike and no line break splits a table row
+    (:func:`~csa_cli.files.fields.check_name`, the rule ``csa learn`` applies too).
     """
     task = config.get("task")
     where = "config.task.name" if isinstance(task, dict) or task is None else "config.task"
     name = task.get("name") if isinstance(task, dict) else task
     if name is None:
         raise FormatError(src, "missing: expected the task's name, a non-empty string", where)
-    if not isinstance(name, str) or not name.strip():
-        raise FormatError(src, f"expected the task's name, a non-empty string, got {name!r}", where)
-    if name != name.strip() or any(unicodedata.category(ch)[0] == "C" for ch in name):
-        raise FormatError(
-            src,
-            "expected a task name without leading or trailing white space or control "
-            f"characters, got {name!r}",
-            where,
-        )
-    return name
+    return check_name(name, src, where, "task's name")
 
 
 def check_condition(config: dict, src: str) -> str:
