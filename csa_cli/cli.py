@@ -180,14 +180,24 @@ def migrate_cmd(task, output, force, as_json):
     help="Read the surface and mesh the task names even where they lie outside the task "
     "file's folder (refused by default).",
 )
+@click.option(
+    "--max-memory",
+    default=None,
+    metavar="SIZE",
+    help="Refuse a task that needs more memory than this to learn (e.g. 800M, 2G; "
+    "default: half the available memory).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
-def learn_cmd(task, output, demos, plot, allow_outside, as_json):
+def learn_cmd(task, output, demos, plot, allow_outside, max_memory, as_json):
     """Learn the nominal behaviour of TASK (a csa.task/1 or /2 file): forward and
     backward DMPs for every segment, written to a csa.model/2 file. Tool orientations
     that will fight the surface are reported as warnings on stderr."""
-    from .learn import learn_task
+    from .learn import learn_task, parse_size
 
-    summary = learn_task(task, output, tuple(demos), plot, allow_outside=allow_outside)
+    budget = None if max_memory is None else parse_size(max_memory)
+    summary = learn_task(
+        task, output, tuple(demos), plot, allow_outside=allow_outside, max_memory=budget
+    )
     for w in summary["warnings"]:
         click.echo(f"warning: {one_line(w)}", err=True)
     if as_json:

@@ -25,7 +25,7 @@ import numpy as np
 from . import __version__
 from .core import dmp as D
 from .core.minjerk import minjerk, sample_times
-from .errors import CsaError, FormatError
+from .errors import CsaError, FormatError, shown
 from .files.demo_file import load_demo
 from .files.fields import sha256_file
 from .files.model_file import FORMAT as MODEL_FORMAT
@@ -57,12 +57,95 @@ def reference(seg, rate: float) -> Reference:
     )
 
 
+#: bytes of memory per reference sample that learning a segment takes at its peak (the
+#: sampled reference, its derivatives, the forcing targets both ways; the basis rows are
+#: fitted in chunks of a bounded size, :data:`csa_cli.core.dmp.CHUNK`), with a margin.
+BYTES_PER_SAMPLE = 240
+#: bytes: what learning takes besides the samples (the interpreter, numpy, scipy).
+BASE_BYTES = 120_000_000
+
+
+def reference_samples(task: Task) -> list[int]:
+    """Samples of each segment's reference at the control rate (as :func:`reference`
+    draws them: ``round(duration * rate) + 1``)."""
+    return [round(seg.duration * task.control_rate) + 1 for seg in task.segments]
+
+
+def memory_estimate(task: Task) -> int:
+    """Bytes ``csa learn`` needs for a task from its waypoints:
+    :data:`BASE_BYTES` + :data:`BYTES_PER_SAMPLE` x the largest segment's samples
+    (segments are learned one after the other) + 32 bytes x every other segment's
+    samples (the references kept for the plot and summary)."""
+    n = reference_samples(task)
+    return BASE_BYTES + BYTES_PER_SAMPLE * max(n) + 32 * (sum(n) - max(n))
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (``MemAvailable`` of
+    /proc/meminfo), or None where it cannot be read."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+#: bytes: the budget where the machine's available memory cannot be read.
+FALLBACK_BUDGET = 2_000_000_000
+
+
+def default_budget() -> int:
+    """The default ``--max-memory``: half the machine's available memory."""
+    avail = available_memory()
+    return FALLBACK_BUDGET if avail is None else avail // 2
+
+
+_UNITS = {"": 1, "B": 1, "K": 10**3, "KB": 10**3, "M": 10**6, "MB": 10**6,
+          "G": 10**9, "GB": 10**9, "KIB": 2**10, "MIB": 2**20, "GIB": 2**30}  # fmt: skip
+
+
+def parse_size(text: str, option: str = "--max-memory") -> int:
+    """``"500M"``, ``"2G"``, ``"1.5GB"``, ``"800MiB"`` or a number of bytes, as bytes."""
+    s = str(text).strip().upper()
+    num = s.rstrip("KMGIB")
+    unit = s[len(num) :]
+    try:
+        value = float(num) if num.isascii() and "_" not in num else math.nan
+    except ValueError:
+        value = math.nan
+    if unit not in _UNITS or not math.isfinite(value) or value <= 0:
+        raise CsaError(option, f"expected a size such as 800M or 2G, got '{shown(text)}'")
+    return int(value * _UNITS[unit])
+
+
+def check_memory(task: Task, max_memory: int | None) -> None:
+    """Refuse, before anything is allocated, a task whose :func:`memory_estimate`
+    exceeds ``max_memory`` bytes (None: :func:`default_budget`)."""
+    budget = default_budget() if max_memory is None else max_memory
+    need = memory_estimate(task)
+    if need > budget:
+        n = reference_samples(task)
+        k = n.index(max(n))
+        last = len(task.segments[k].t) - 1
+        raise CsaError(
+            str(task.path), f"learning needs about {need / 1e6:,.0f} MB ({max(n):,} "
+            f"reference samples in this segment at {task.control_rate:g} Hz, "
+            f"{BYTES_PER_SAMPLE} bytes each), more than the {budget / 1e6:,.0f} MB allowed "
+            "(--max-memory; default half the available memory): shorten the segment or "
+            "lower control_rate", f"segments[{k}].waypoints[{last}].t",
+        )  # fmt: skip
+
+
 def learn_task(
     task_path: str | Path,
     out_path: str | Path,
     demos: tuple[str, ...] = (),
     plot: str | Path | None = None,
     allow_outside: bool = True,
+    max_memory: int | None = None,
 ) -> dict:
     """Learn a task's model and write it atomically.
 
@@ -81,6 +164,9 @@ def learn_task(
         Whether the task may name files (surface, mesh) outside its own folder. The
         command line gives False unless ``--allow-outside``; a program calling this
         names its own files (the study, the tests), hence the default.
+    max_memory : int, optional
+        Bytes learning may take (:func:`memory_estimate`); a task needing more is
+        refused before anything is allocated. None: half the available memory.
 
     Returns
     -------
@@ -91,6 +177,7 @@ def learn_task(
     if not str(out_path).strip():  # (Path("") would be the current directory)
         raise CsaError("-o", "expected a file path, got an empty path")
     task = load_task(task_path, inside_only=not allow_outside)
+    check_memory(task, max_memory)
     check_transitions(task)
     warnings = orientation_warnings(task, world_surface(task))
     out_path = Path(out_path)
@@ -347,7 +434,7 @@ def learn_segments(task: Task, demos=()) -> tuple[list[dict], list[Reference]]:
         if std is not None:
             entry["demo_std"] = std.tolist()
         out.append(entry)
-        refs.append(ref)
+        refs.append(Reference(ref.t, ref.y, ref.q))  # (not its derivatives: memory)
     return out, refs
 
 

@@ -306,3 +306,69 @@ def test_run_refuses_a_model_edited_after_learning(project, capsys):
     from csa_cli.files.model_file import load_model
 
     assert load_model(model).task.name == "rivets"
+
+
+# -- 5. memory of csa learn -------------------------------------------------------------
+
+
+def _long_task(folder, rate):
+    p = folder / "long.yaml"
+    p.write_text(
+        f"format: csa.task/2\nname: long\ncontrol_rate: {rate:g}\nsegments:\n- name: sweep\n"
+        "  mode: free\n  waypoints:\n"
+        "  - {t: 0.0, position: [0.4, 0.0, 0.35], orientation: [1.0, 0.0, 0.0, 0.0]}\n"
+        "  - {t: 3600.0, position: [0.5, 0.1, 0.30]}\n"
+    )
+    return p
+
+
+def test_a_task_over_the_memory_budget_is_refused_before_learning(tmp_path, capsys,
+                                                                  monkeypatch):  # fmt: skip
+    import csa_cli.learn as L
+
+    def never(*a, **k):
+        raise AssertionError("learned (allocated) a task over the budget")
+
+    monkeypatch.setattr(L, "learn_segments", never)
+    out = tmp_path / "o.model"
+    # the issue's task, 3600 s at 10 kHz: 36 million samples, refused by the default
+    # budget (half of the available memory, here made 8 GB)
+    monkeypatch.setattr(L, "available_memory", lambda: 16 * 10**9)
+    line = _error(capsys, ["learn", _long_task(tmp_path, 10000), "-o", out])
+    assert "segments[0].waypoints[1].t: learning needs about 8,760 MB" in line
+    assert "36,000,001 reference samples" in line and "more than the 8,000 MB" in line
+    # an hour at 1 kHz under --max-memory
+    line = _error(capsys, ["learn", _long_task(tmp_path, 1000), "-o", out, "--max-memory", "500M"])
+    assert "learning needs about 984 MB" in line and "more than the 500 MB allowed" in line
+    assert not out.exists()
+    for bad in ("5x", "-1G", "nan", "1_0M", ""):
+        line = _error(capsys, ["learn", _long_task(tmp_path, 1000), "-o", out,
+                               "--max-memory", bad])  # fmt: skip
+        assert line.startswith("error: --max-memory: expected a size such as 800M")
+    assert L.parse_size("1.5G") == 1_500_000_000 and L.parse_size("800MiB") == 800 * 2**20
+    assert L.parse_size("4096") == 4096
+
+
+def test_fitting_in_chunks_is_fitting_the_whole(monkeypatch):
+    """The weights of a segment fitted CHUNK samples at a time are those of the whole
+    fitted at once (the same sums, in another order)."""
+    import numpy as np
+
+    from csa_cli.core import dmp as D
+    from csa_cli.core.minjerk import minjerk, sample_times
+
+    t = sample_times(0.0, 20.0, 1000.0)
+    way_t, way_y = [0.0, 7.0, 20.0], [[0.0, 0.1, 0.2], [0.3, -0.1, 0.2], [0.1, 0.0, 0.0]]
+    y, yd, ydd = (minjerk(way_t, way_y, t, derivative=k) for k in (0, 1, 2))
+    for method in ("lstsq", "lwr"):
+        D._DESIGNS.clear()
+        whole = D.imitate_pair(t, y, yd=yd, ydd=ydd, method=method)
+        monkeypatch.setattr(D, "CHUNK", 3001)
+        monkeypatch.setattr(D, "LWR_CHUNK", 3001 * 7)
+        D._DESIGNS.clear()
+        parts = D.imitate_pair(t, y, yd=yd, ydd=ydd, method=method)
+        monkeypatch.undo()
+        for a, b in zip(whole, parts, strict=True):
+            scale = np.abs(a.weights).max()
+            assert np.abs(a.weights - b.weights).max() <= 1e-9 * scale, method
+            assert not np.array_equal(a.weights, b.weights) or method == "lwr"

@@ -522,21 +522,27 @@ def _imitate_both(
     if yd is not None:
         yd = np.asarray(yd, dtype=float).reshape(y.shape)
         ydd = np.asarray(ydd, dtype=float).reshape(y.shape)
-    targets = [_targets(u, y, y[-1], tau, alpha, beta, yd, ydd)]
-    if both:
-        rev = y[::-1]
-        if yd is None:
-            targets.append(_targets(u, rev, rev[-1], tau, alpha, beta))
-        else:  # reversed time: velocity flips, acceleration does not
-            targets.append(_targets(u, rev, rev[-1], tau, alpha, beta, -yd[::-1], ydd[::-1]))
-    f = np.concatenate(targets, axis=1)
+    m = y.shape[1]
+    f = np.empty((y.shape[0], 2 * m if both else m))  # forward | backward targets
+    rev = y[::-1]
+    if yd is None:  # (finite differences need the whole path)
+        f[:, :m] = _targets(u, y, y[-1], tau, alpha, beta)
+        if both:
+            f[:, m:] = _targets(u, rev, rev[-1], tau, alpha, beta)
+    else:  # element by element: CHUNK samples at a time
+        yd_rev, ydd_rev = yd[::-1], ydd[::-1]
+        for lo in range(0, y.shape[0], CHUNK):
+            c = slice(lo, lo + CHUNK)
+            f[c, :m] = _targets(u[c], y[c], y[-1], tau, alpha, beta, yd[c], ydd[c])
+            if both:  # reversed time: velocity flips, acceleration does not
+                f[c, m:] = _targets(u[c], rev[c], rev[-1], tau, alpha, beta, -yd_rev[c],
+                                    ydd_rev[c])  # fmt: skip
     if method == "lstsq":
         w = _fit_banded(s, u / tau, centers, widths, f, reg)
     elif method == "lwr":
         w = _fit_lwr(s, centers, widths, f)
     else:
         raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
-    m = y.shape[1]
     out = [DMP(tau, y[0], y[-1], w[:m], centers, widths, alpha, beta, a_s)]
     if both:
         out.append(DMP(tau, y[-1], y[0], w[m:], centers, widths, alpha, beta, a_s))
@@ -551,20 +557,61 @@ def _fit_lwr(s, centers, widths, f):
 
     Returns weights (k, n_basis). Each fit ignores its neighbours, so the normalised
     mixture reproduces the targets less closely than the joint fit (:func:`_fit_banded`).
+    The sums run over :data:`LWR_CHUNK` basis values at a time (psi is n x n_basis).
     """
-    psi = np.exp(-widths * (s[:, None] - centers) ** 2)  # (n, n_basis)
-    num = (psi * s[:, None]).T @ f  # (n_basis, k)
-    den = (psi * (s * s)[:, None]).sum(axis=0)  # (n_basis,)
+    num = den = None
+    rows = max(1, LWR_CHUNK // centers.shape[0])
+    for lo in range(0, s.shape[0], rows):
+        sc = s[lo : lo + rows]
+        psi = np.exp(-widths * (sc[:, None] - centers) ** 2)  # (chunk, n_basis)
+        n_c = (psi * sc[:, None]).T @ f[lo : lo + rows]  # (n_basis, k)
+        d_c = (psi * (sc * sc)[:, None]).sum(axis=0)  # (n_basis,)
+        num, den = (n_c, d_c) if num is None else (num + n_c, den + d_c)
     return (num / den[:, None]).T
+
+
+#: Basis values (samples x basis functions) :func:`_fit_lwr` evaluates at a time.
+LWR_CHUNK = 1 << 22
+
+#: Samples of a reference processed at a time when the weights are fitted: the design
+#: rows (BAND of them per sample) of one chunk exist at once, not of the whole segment
+#: (an hour at 1 kHz is 3.6 million samples). A segment of at most CHUNK samples is
+#: fitted in one piece (and its design cached, :data:`_DESIGNS`).
+CHUNK = 1 << 18
 
 
 def _fit_banded(s, frac, centers, widths, f, reg):
     """Ridge regression of targets f (n, k) on s * normalised basis, banded.
 
+    The normal equations are accumulated :data:`CHUNK` samples at a time; the design
+    and the Cholesky factor of a segment of one chunk are cached by grid (segments of
+    a task with the same duration and sampling, ten roller passes say, share them).
+
     Returns weights (k, n_basis).
     """
-    p, cho = _banded_design(s, frac, centers, widths, reg)
-    b = np.asarray(p.T @ f)
+    key = (
+        hashlib.sha1(np.ascontiguousarray(s).data).hexdigest(),
+        hashlib.sha1(centers.tobytes() + widths.tobytes()).hexdigest(),
+        float(reg),
+    )
+    hit = _DESIGNS.get(key)
+    if hit is not None:
+        p, cho = hit
+        b = np.asarray(p.T @ f)
+    else:
+        n, n_basis = s.shape[0], centers.shape[0]
+        a = b = None
+        for lo in range(0, n, CHUNK):
+            hi = min(n, lo + CHUNK)
+            p = _banded_rows(s[lo:hi], frac[lo:hi], centers, widths)
+            a_c, b_c = (p.T @ p).toarray(), np.asarray(p.T @ f[lo:hi])
+            a, b = (a_c, b_c) if a is None else (a + a_c, b + b_c)
+        a[np.diag_indices(n_basis)] += reg * float(np.trace(a)) / n_basis
+        cho = scipy.linalg.cho_factor(a)
+        if n <= CHUNK:
+            if len(_DESIGNS) >= _DESIGN_CACHE_SIZE:
+                _DESIGNS.pop(next(iter(_DESIGNS)))
+            _DESIGNS[key] = (p, cho)
     if not np.any(b):  # e.g. a constant trajectory: exactly zero weights
         return np.zeros((b.shape[1], centers.shape[0]))
     return scipy.linalg.cho_solve(cho, b).T
@@ -574,18 +621,10 @@ _DESIGNS: dict = {}
 _DESIGN_CACHE_SIZE = 8
 
 
-def _banded_design(s, frac, centers, widths, reg):
-    """Sparse design matrix (n, n_basis) and the Cholesky factor of its ridge normal
-    matrix, cached by grid: segments of a task with the same duration and sampling
-    (ten roller passes, say) share them."""
-    key = (
-        hashlib.sha1(s.tobytes()).hexdigest(),
-        hashlib.sha1(centers.tobytes() + widths.tobytes()).hexdigest(),
-        float(reg),
-    )
-    hit = _DESIGNS.get(key)
-    if hit is not None:
-        return hit
+def _banded_rows(s, frac, centers, widths):
+    """Sparse design rows (n, n_basis) of samples at phases ``s`` and time fractions
+    ``frac``: s * the normalised basis, each row on the :data:`BAND` functions around
+    its nearest centre."""
     n_basis = centers.shape[0]
     band = min(BAND, n_basis)
     n = s.shape[0]
@@ -597,16 +636,9 @@ def _banded_design(s, frac, centers, widths, reg):
     expo -= expo.max(axis=1, keepdims=True)
     phi = np.exp(expo)
     phi *= (s / phi.sum(axis=1))[:, None]
-    p = scipy.sparse.csr_matrix(
+    return scipy.sparse.csr_matrix(
         (phi.ravel(), cols.ravel(), np.arange(0, n * band + 1, band)), shape=(n, n_basis)
     )
-    a = (p.T @ p).toarray()
-    a[np.diag_indices(n_basis)] += reg * float(np.trace(a)) / n_basis
-    cho = scipy.linalg.cho_factor(a)
-    if len(_DESIGNS) >= _DESIGN_CACHE_SIZE:
-        _DESIGNS.pop(next(iter(_DESIGNS)))
-    _DESIGNS[key] = (p, cho)
-    return p, cho
 
 
 def imitate_pair(
