@@ -134,7 +134,7 @@ def test_every_oserror_is_named(tmp_path):
     for code, text in ((errno.ELOOP, "link loop"), (errno.EACCES, "permission denied"),
                        (errno.EISDIR, "is a directory"), (errno.ENXIO, "not a regular file"),
                        (errno.EIO, "cannot be read (input/output error)")):  # fmt: skip
-        assert text in reading.os_reason(OSError(code, "x"))
+        assert text in reading.read_reason(OSError(code, "x"))
     with pytest.raises(FormatError, match="not a valid path"):
         reading.read_bytes("a\0b")
     big = tmp_path / "big"

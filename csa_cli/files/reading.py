@@ -33,8 +33,9 @@ _REASONS = {
 }
 
 
-def os_reason(exc: OSError) -> str:
-    """What an ``OSError`` raised on opening or reading a file means, in a few words."""
+def read_reason(exc: OSError) -> str:
+    """What an ``OSError`` raised on opening or reading a file means, in a few words
+    (for a file csa reads; :func:`csa_cli.files.atomic.os_reason` is for one it writes)."""
     if exc.errno in _REASONS:
         return _REASONS[exc.errno]
     if exc.errno is not None:
@@ -78,7 +79,7 @@ def read_bytes(path: str | Path, max_bytes: int | None = None) -> bytes:
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except (OSError, ValueError) as exc:  # (ValueError: a NUL in the path)
-        reason = os_reason(exc) if isinstance(exc, OSError) else "not a valid path"
+        reason = read_reason(exc) if isinstance(exc, OSError) else "not a valid path"
         raise FormatError(src, reason) from None
     with os.fdopen(fd, "rb") as f:
         try:
@@ -93,7 +94,7 @@ def read_bytes(path: str | Path, max_bytes: int | None = None) -> bytes:
                 )  # fmt: skip
             return f.read()
         except OSError as exc:
-            raise FormatError(src, os_reason(exc)) from None
+            raise FormatError(src, read_reason(exc)) from None
 
 
 def read_text(path: str | Path, max_bytes: int | None = None, encoding: str = "utf-8") -> str:
@@ -112,7 +113,7 @@ def check_file(path: Path, src: str, field: str, what: str = "file") -> None:
     try:
         st = os.stat(path)
     except (OSError, ValueError) as exc:
-        reason = os_reason(exc) if isinstance(exc, OSError) else "not a valid path"
+        reason = read_reason(exc) if isinstance(exc, OSError) else "not a valid path"
         if reason == "file not found":
             raise FormatError(src, f"{what} not found: {path}", field) from None
         raise FormatError(src, f"the {what} {path}: {reason}", field) from None
