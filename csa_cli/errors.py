@@ -8,11 +8,15 @@ code trusts its inputs; only the edges (file readers, CLI option parsers) raise 
 from __future__ import annotations
 
 #: What would break an error line: control characters and Unicode line separators
-#: (an option or a cell may carry them), as escapes.
+#: (an option or a cell may carry them), and the bidirectional controls that would
+#: reorder what a terminal shows of it (U+202E turns the rest of a line around), as
+#: escapes.
 _LINE_BREAKERS = {
     **{c: f"\\x{c:02x}" for c in range(0x20) if c != 0x09},
     0x0A: "\\n", 0x0D: "\\r", 0x7F: "\\x7f", 0x85: "\\x85",
     0x2028: "\\u2028", 0x2029: "\\u2029",
+    **{c: f"\\u{c:04x}" for c in (0x061C, 0x200E, 0x200F, *range(0x202A, 0x202F),
+                                   *range(0x2066, 0x206A))},
 }  # fmt: skip
 
 

@@ -12,7 +12,7 @@ import yaml
 from conftest import ROOT
 
 from csa_cli.cli import main
-from csa_cli.errors import FormatError
+from csa_cli.errors import FormatError, one_line
 from csa_cli.files import reading
 from csa_cli.files.fields import load_yaml
 
@@ -261,7 +261,8 @@ def test_a_name_report_would_refuse_is_refused_by_learn(project, capsys, name):
     task = _task(project, name=name)
     out = project / "o.model"
     line = _error(capsys, ["learn", task, "-o", out, "--allow-outside"])
-    assert f"{task}: name: " in line and refused.value.message in line
+    assert f"{task}: name: " in line and one_line(refused.value.message) in line
+    assert "\u202e" not in line  # (shown as an escape: it would turn the line around)
     assert not out.exists()
     doc = yaml.safe_load(task.read_text())
     doc["name"] = "rivets"
