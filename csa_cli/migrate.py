@@ -17,6 +17,7 @@ import numpy as np
 from .errors import CsaError
 from .files.atomic import exists, write_text
 from .files.fields import load_yaml
+from .files.reading import resolve
 from .files.task_file import FORMAT_V2, load_task
 from .files.task_world import fixtures_doc, variability_doc
 from .files.yamlio import dump_yaml
@@ -59,7 +60,7 @@ def migrate_task(source: str | Path, output: str | Path, force: bool = False) ->
     task = load_task(source)
     if task.format != "csa.task/1":
         raise CsaError(str(source), f"format: already {task.format}, nothing to migrate")
-    if exists(output) and output.resolve() == source.resolve():
+    if exists(output) and resolve(output, str(output)) == resolve(source, str(source)):
         raise CsaError(str(output), "is the source file: write the new version elsewhere")
     if exists(output) and not force:
         raise CsaError(str(output), "exists: remove it or give --force to replace it")
@@ -74,7 +75,8 @@ def migrate_task(source: str | Path, output: str | Path, force: bool = False) ->
     if task.quality:
         out["quality"] = quality_doc(task.quality)
     # relative paths in the file are relative to its folder: keep them valid
-    base_in, base_out = source.resolve().parent, output.resolve().parent
+    base_in = resolve(source, str(source)).parent
+    base_out = resolve(output, str(output)).parent
     for key in ("surface",):
         if key in out and base_in != base_out:
             out[key] = _relative(base_in / out[key], base_out)

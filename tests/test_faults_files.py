@@ -373,3 +373,16 @@ def test_fitting_in_chunks_is_fitting_the_whole(monkeypatch):
             scale = np.abs(a.weights).max()
             assert np.abs(a.weights - b.weights).max() <= 1e-9 * scale, method
             assert not np.array_equal(a.weights, b.weights) or method == "lwr"
+
+
+def test_migrate_to_a_link_loop_is_one_error(tmp_path, capsys):
+    src = tmp_path / "v1.yaml"
+    src.write_text(
+        "format: csa.task/1\nname: short\nsegments:\n- name: a\n  mode: free\n  waypoints:\n"
+        "  - {t: 0.0, position: [0.4, 0.0, 0.35]}\n  - {t: 1.0, position: [0.5, 0.0, 0.3]}\n"
+    )
+    line = _error(capsys, ["migrate", src, "-o", _loop(tmp_path / "v2.yaml")])
+    assert (
+        line
+        == f"error: {tmp_path / 'v2.yaml'}: a symbolic link loop (or too many links) in the path"
+    )

@@ -128,8 +128,9 @@ def resolve(path: Path, src: str, field: str | None = None) -> Path:
     try:
         return path.resolve()
     except (RuntimeError, OSError):
+        where = "" if str(path) == src else f" {path}"
         raise FormatError(
-            src, f"{path}: a symbolic link loop (or too many links) in the path", field
+            src, f"a symbolic link loop (or too many links) in the path{where}", field
         ) from None
 
 
