@@ -15,6 +15,7 @@ from csa_cli.cli import main
 from csa_cli.errors import FormatError, one_line
 from csa_cli.files import reading
 from csa_cli.files.fields import load_yaml
+from csa_cli.learn import learn_task
 
 
 def _error(capsys, argv, code=2) -> str:
@@ -386,3 +387,20 @@ def test_migrate_to_a_link_loop_is_one_error(tmp_path, capsys):
         line
         == f"error: {tmp_path / 'v2.yaml'}: a symbolic link loop (or too many links) in the path"
     )
+
+
+def test_run_with_an_unreadable_surface_is_one_error(project, capsys, monkeypatch):
+    model = project / "r.model"
+    learn_task(project / "tasks" / "rivets.yaml", model)
+    real_open = os.open
+
+    def no_permission(path, *args, **kw):
+        if os.fspath(path).endswith("cowling.surface.yaml"):
+            raise PermissionError(errno.EACCES, "Permission denied", os.fspath(path))
+        return real_open(path, *args, **kw)
+
+    monkeypatch.setattr(reading.os, "open", no_permission)
+    run = project / "run"
+    line = _error(capsys, ["run", model, "-o", run, "--operator", "expert"])
+    assert "cowling.surface.yaml: permission denied" in line
+    assert not run.exists()
