@@ -23,8 +23,9 @@ _LINE_BREAKERS = {
 #: The most characters of a value an error message quotes (then ``...``).
 MAX_SHOWN = 200
 #: The most characters of an error's file, field and message (a path or a message may
-#: carry a long value that was not cut with :func:`shown`).
-MAX_SOURCE, MAX_FIELD, MAX_MESSAGE = 300, 200, 600
+#: carry a long value that was not cut with :func:`shown`; a path of up to MAX_SOURCE
+#: characters, as long as any a user types, is shown whole).
+MAX_SOURCE, MAX_FIELD, MAX_MESSAGE = 1100, 200, 600
 
 
 def shown(value, limit: int = MAX_SHOWN) -> str:

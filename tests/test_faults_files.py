@@ -182,9 +182,9 @@ def test_an_echoed_value_is_bounded(project, capsys):
     line = _error(capsys, ["learn", task, "-o", project / "o.model", "--allow-outside"])
     assert "dmp.n_basis: " in line and len(line) < 1200
     # a path of thousands of characters as the file: its name is cut too
-    long = project / ("d" * 200) / ("e" * 200) / ("f" * 200) / "t.yaml"
+    long = project.joinpath(*[c * 250 for c in "defgh"]) / "t.yaml"
     line = _error(capsys, ["learn", long, "-o", project / "o.model", "--allow-outside"])
-    assert "..." in line and len(line) < 1200
+    assert "..." in line and len(line) < 2000
 
 
 def test_a_foreign_file_as_the_surface_is_never_quoted(project, capsys):

@@ -30,7 +30,7 @@ SEED = 26
 #: Bidirectional controls, which would reorder what a terminal shows of an error line.
 BIDI = "\u061c\u200e\u200f\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069"
 #: Longest error line accepted: the file, the field and a message of bounded values.
-MAX_LINE = 1200
+MAX_LINE = 2000
 
 pytestmark = pytest.mark.slow  # (a few hundred CLI calls, ~30 s)
 
