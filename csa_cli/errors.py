@@ -8,12 +8,32 @@ code trusts its inputs; only the edges (file readers, CLI option parsers) raise 
 from __future__ import annotations
 
 #: What would break an error line: control characters and Unicode line separators
-#: (an option or a cell may carry them), as escapes.
+#: (an option or a cell may carry them), and the bidirectional controls that would
+#: reorder what a terminal shows of it (U+202E turns the rest of a line around), as
+#: escapes.
 _LINE_BREAKERS = {
     **{c: f"\\x{c:02x}" for c in range(0x20) if c != 0x09},
     0x0A: "\\n", 0x0D: "\\r", 0x7F: "\\x7f", 0x85: "\\x85",
     0x2028: "\\u2028", 0x2029: "\\u2029",
+    **{c: f"\\u{c:04x}" for c in (0x061C, 0x200E, 0x200F, *range(0x202A, 0x202F),
+                                   *range(0x2066, 0x206A))},
 }  # fmt: skip
+
+
+#: The most characters of a value an error message quotes (then ``...``).
+MAX_SHOWN = 200
+#: The most characters of an error's file, field and message (a path or a message may
+#: carry a long value that was not cut with :func:`shown`; a path of up to MAX_SOURCE
+#: characters, as long as any a user types, is shown whole).
+MAX_SOURCE, MAX_FIELD, MAX_MESSAGE = 1100, 200, 600
+
+
+def shown(value, limit: int = MAX_SHOWN) -> str:
+    """A value as an error message quotes it: a string as it is, anything else as its
+    ``repr``, cut to ``limit`` characters followed by ``...`` (a 10 MB cell or an
+    integer of 4000 digits is not echoed whole)."""
+    text = value if isinstance(value, str) else repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
 
 
 def one_line(text: str) -> str:
@@ -44,9 +64,11 @@ class CsaError(Exception):
         super().__init__(self.format())
 
     def format(self) -> str:
+        """``FILE: FIELD: message``, each part bounded (:data:`MAX_SOURCE`, ...)."""
+        source, message = shown(self.source, MAX_SOURCE), shown(self.message, MAX_MESSAGE)
         if self.field:
-            return f"{self.source}: {self.field}: {self.message}"
-        return f"{self.source}: {self.message}"
+            return f"{source}: {shown(self.field, MAX_FIELD)}: {message}"
+        return f"{source}: {message}"
 
 
 class FormatError(CsaError):

@@ -19,7 +19,7 @@ from csa_cli.core import dmp as D
 from csa_cli.core.frames import quat_nlerp
 from csa_cli.core.minjerk import minjerk_fraction
 from csa_cli.errors import FormatError
-from csa_cli.files.model_file import load_model
+from csa_cli.files.model_file import content_sha256, load_model
 from csa_cli.files.task_file import load_task
 from csa_cli.learn import learn_segments, learn_task, reference
 
@@ -84,7 +84,7 @@ def test_model_holds_task_content_hashes_and_round_trips(tmp_path):
     learn_task(ROOT / "tasks/polishing.yaml", out)
     model = load_model(out)
     doc = json.loads(out.read_text())
-    assert doc["format"] == "csa.model/1"
+    assert doc["format"] == "csa.model/2"
     assert doc["task"] == yaml.safe_load((ROOT / "tasks/polishing.yaml").read_text())
     assert len(doc["task_sha256"]) == 64 and len(doc["surface"]["sha256"]) == 64
     assert model.surface_path == (ROOT / "surfaces/cowling.surface.yaml").resolve()
@@ -169,6 +169,7 @@ def test_a_model_edited_by_hand_is_refused_naming_the_field(tmp_path, path, valu
     if path == "segments.0.orientation.t":  # (q follows t's length)
         _edit(doc, "segments.0.orientation.q", doc["segments"][0]["orientation"]["q"][: len(value)])
     _edit(doc, path, value)
+    doc["content_sha256"] = content_sha256(doc)  # (edited by a tool that knows the hash)
     out.write_text(json.dumps(doc))
     with pytest.raises(FormatError) as exc:
         load_model(out)
@@ -178,7 +179,16 @@ def test_a_model_edited_by_hand_is_refused_naming_the_field(tmp_path, path, valu
 def test_cli_learn_with_plot(tmp_path):
     out, png = tmp_path / "r.model", tmp_path / "r.png"
     res = CliRunner().invoke(
-        cli, ["learn", str(ROOT / "tasks/rivets.yaml"), "-o", str(out), "--plot", str(png)]
+        cli,
+        [
+            "learn",
+            "--allow-outside",
+            str(ROOT / "tasks/rivets.yaml"),
+            "-o",
+            str(out),
+            "--plot",
+            str(png),
+        ],
     )
     assert res.exit_code == 0, res.output
     assert "18 segments" in res.output
@@ -189,8 +199,8 @@ def test_cli_learn_with_plot(tmp_path):
 def test_cli_learn_real_subprocess_json(tmp_path):
     out = tmp_path / "l.model"
     proc = subprocess.run(
-        [sys.executable, "-m", "csa_cli.cli", "learn", str(ROOT / "tasks/layup.yaml"),
-         "-o", str(out), "--json"],
+        [sys.executable, "-m", "csa_cli.cli", "learn", "--allow-outside",
+         str(ROOT / "tasks/layup.yaml"), "-o", str(out), "--json"],
         capture_output=True, text=True, check=False,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
@@ -277,7 +287,17 @@ def test_bad_demonstrations(tmp_path, capsys, text, field):
     p = tmp_path / "bad.csv"
     p.write_text(text)
     out = tmp_path / "o.model"
-    code = main(["learn", str(ROOT / "tasks/polishing.yaml"), "--demo", str(p), "-o", str(out)])
+    code = main(
+        [
+            "learn",
+            "--allow-outside",
+            str(ROOT / "tasks/polishing.yaml"),
+            "--demo",
+            str(p),
+            "-o",
+            str(out),
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 2 and err.startswith(f"error: {p}: {field}"), err
     assert not out.exists()
@@ -418,7 +438,7 @@ def test_bad_task_files_exit_2_naming_the_field(tmp_path, capsys, change, field,
     shutil.copytree(ROOT / "surfaces", tmp_path / "surfaces")
     p = mutate(tmp_path, change)
     out = tmp_path / "o.model"
-    code = main(["learn", str(p), "-o", str(out)])
+    code = main(["learn", "--allow-outside", str(p), "-o", str(out)])
     err = capsys.readouterr().err
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1, err
@@ -449,7 +469,7 @@ def test_yaml_that_would_read_as_something_else_is_refused(tmp_path, capsys, edi
     p = tmp_path / "tasks" / "t.yaml"
     p.write_text(edit(yaml.safe_dump(v1_doc("polishing"), sort_keys=False)))
     out = tmp_path / "o.model"
-    code = main(["learn", str(p), "-o", str(out)])
+    code = main(["learn", "--allow-outside", str(p), "-o", str(out)])
     err = capsys.readouterr().err
     assert code == 2 and err == f"error: {p}: {needle}\n", err
     assert not out.exists()
@@ -484,6 +504,6 @@ def test_a_study_scenario_of_the_wrong_kind_is_refused(tmp_path, capsys, name, k
     tolerance, two coordinates a hole) is refused when the task is read."""
     shutil.copytree(ROOT / "surfaces", tmp_path / "surfaces")
     p = mutate(tmp_path, lambda d: d["scenario"].update({key: value}), name)
-    code = main(["learn", str(p), "-o", str(tmp_path / "o.model")])
+    code = main(["learn", "--allow-outside", str(p), "-o", str(tmp_path / "o.model")])
     err = capsys.readouterr().err
     assert code == 2 and err.startswith(f"error: {p}: {field}: ") and needle in err, err

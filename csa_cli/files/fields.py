@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
+import unicodedata
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -16,16 +18,13 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..errors import FormatError
+from ..errors import FormatError, shown
+from .reading import read_bytes, read_text
 
 
 def sha256_file(path: str | Path) -> str:
-    """Hex sha256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    """Hex sha256 of a file's bytes (a file that cannot be read: ``FormatError``)."""
+    return hashlib.sha256(read_bytes(path)).hexdigest()
 
 
 def csv_lines(text: str) -> list[str]:
@@ -61,14 +60,7 @@ def csv_whole(text: str) -> int:
 def load_yaml(path: str | Path) -> Any:
     """Parse a YAML file with the safe loader (no tags that construct objects)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FormatError(str(path), "file not found") from None
-    except IsADirectoryError:
-        raise FormatError(str(path), "is a directory, expected a file") from None
-    except UnicodeDecodeError:
-        raise FormatError(str(path), "not a UTF-8 text file") from None
+    text = read_text(path, MAX_YAML_BYTES)
     try:
         doc = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a safe loader
     except yaml.YAMLError as exc:
@@ -85,6 +77,15 @@ def load_yaml(path: str | Path) -> Any:
         )
     return doc
 
+
+#: m: the workspace. Every coordinate a file gives (a task's positions, a surface's
+#: control points, a mesh's vertices in metres) lies within this distance of its origin
+#: on each axis; beyond it a value is a typo (and 1e308 would overflow what uses it).
+WORKSPACE_M = 10.0
+
+#: The largest YAML file read, bytes (a task, surface, profile or study file is far
+#: smaller; beyond it the parsed document alone would take gigabytes).
+MAX_YAML_BYTES = 64_000_000
 
 #: The most values (scalars, lists, mappings) a YAML document may hold with its aliases
 #: expanded: a few aliases nested can stand for billions of values (a "billion laughs"),
@@ -117,6 +118,17 @@ class _StrictLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
         return super().construct_mapping(node, deep=deep)
 
 
+# YAML 1.2 reads ``1e3`` and ``1.0e308`` as numbers; YAML 1.1 (PyYAML) needs a dot and a
+# signed exponent (``1.0e+3``) and reads the others as strings, which a number field
+# would then refuse. The strict loader also reads a number with an exponent and without
+# a dot or a sign as a float (1.2's core schema); all else stays as YAML 1.1 reads it.
+_StrictLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+.0123456789"),
+)
+
+
 def _too_many_values(doc: Any, limit: int) -> bool:
     """Whether ``doc`` holds more than ``limit`` values counted as if written out (a
     list or mapping reached twice through aliases counts twice)."""
@@ -143,8 +155,12 @@ def join(path: str, key: str | int) -> str:
 
 
 def check_mapping(value: Any, src: str, field: str) -> Mapping:
+    """A mapping. The whole document (``field`` empty) that is not one is not quoted: it
+    may be a file that is not csa's (a task's ``surface: /etc/passwd``)."""
     if not isinstance(value, Mapping):
-        raise FormatError(src, f"expected a mapping, got {_kind(value)}", field or None)
+        kind = _kind(value) if field else _kind(value).split(" (")[0]
+        what = "" if field else " (not a csa file?)"
+        raise FormatError(src, f"expected a mapping, got {kind}{what}", field or None)
     return value
 
 
@@ -178,7 +194,9 @@ def check_format(doc: Mapping, src: str, expected: str | Sequence[str]) -> str:
             raise FormatError(
                 src, f"unsupported version '{got}' (this csa reads {reads})", "format"
             )
-        raise FormatError(src, f"expected {' or '.join(reads.split(', '))}, got {got!r}", "format")
+        raise FormatError(
+            src, f"expected {' or '.join(reads.split(', '))}, got {shown(repr(got))}", "format"
+        )
     return got
 
 
@@ -186,8 +204,33 @@ def check_str(value: Any, src: str, field: str, choices: Sequence[str] | None = 
     if not isinstance(value, str) or not value:
         raise FormatError(src, f"expected a non-empty string, got {_kind(value)}", field)
     if choices is not None and value not in choices:
-        raise FormatError(src, f"expected one of {', '.join(choices)}; got '{value}'", field)
+        raise FormatError(src, f"expected one of {', '.join(choices)}; got '{shown(value)}'", field)
     return value
+
+
+def check_name(value: Any, src: str, field: str, what: str = "name") -> str:
+    """A name that can label a table row and a log's entity: a non-empty string without
+    leading or trailing white space and without any character of Unicode category C
+    (control characters such as NUL and line breaks, format characters such as the
+    right-to-left override U+202E, unassigned and private-use code points) and without
+    the line and paragraph separators U+2028, U+2029 (category Zl, Zp), so that two
+    names cannot look alike and no name splits a line. The one rule for task and segment
+    names, in ``csa learn`` and ``csa report`` alike."""
+    if not isinstance(value, str) or not value.strip():
+        raise FormatError(src, f"expected the {what}, a non-empty string, got {shown(repr(value))}",
+                          field)  # fmt: skip
+    if value != value.strip() or any(_unprintable(ch) for ch in value):
+        raise FormatError(
+            src, f"expected a {what} without leading or trailing white space or control "
+            f"characters, got {shown(repr(value))}", field,
+        )  # fmt: skip
+    return value
+
+
+def _unprintable(ch: str) -> bool:
+    """Whether a character has no place in a name (see :func:`check_name`)."""
+    cat = unicodedata.category(ch)
+    return cat[0] == "C" or cat in ("Zl", "Zp")
 
 
 def check_float(
@@ -219,7 +262,7 @@ def check_path(value: Any, src: str, field: str) -> str:
     """A file path given in a document: a non-empty string without NUL characters."""
     p = check_str(value, src, field)
     if not p.strip() or "\0" in p:
-        raise FormatError(src, f"expected a file path, got {p!r}", field)
+        raise FormatError(src, f"expected a file path, got {shown(repr(p))}", field)
     return p
 
 
@@ -256,9 +299,9 @@ def check_int(
     if isinstance(value, bool) or not isinstance(value, int):
         raise FormatError(src, f"expected an integer, got {_kind(value)}", field)
     if lo is not None and value < lo:
-        raise FormatError(src, f"expected an integer >= {lo}, got {value}", field)
+        raise FormatError(src, f"expected an integer >= {lo}, got {shown(value)}", field)
     if hi is not None and value > hi:
-        raise FormatError(src, f"expected an integer <= {hi}, got {value}", field)
+        raise FormatError(src, f"expected an integer <= {hi}, got {shown(value)}", field)
     return value
 
 
@@ -337,4 +380,4 @@ def _kind(value: Any) -> str:
         return "a mapping"
     if isinstance(value, list):
         return "a list"
-    return f"{type(value).__name__} ({value!r})"
+    return f"{type(value).__name__} ({shown(value)})"

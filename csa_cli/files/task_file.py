@@ -27,6 +27,7 @@ import numpy as np
 from ..core.constants import DEFAULT_EDGE_MARGIN, DEFAULT_FORCE_CAP
 from ..errors import FormatError
 from .fields import (
+    WORKSPACE_M,
     check_array,
     check_float,
     check_format,
@@ -34,12 +35,14 @@ from .fields import (
     check_keys,
     check_list,
     check_mapping,
+    check_name,
     check_path,
     check_plain,
     check_str,
     join,
     load_yaml,
 )
+from .reading import check_file, check_inside, resolve
 from .task_quality import check_quality, quality_of_scenario
 from .task_surface import (
     AlongNormal,
@@ -226,8 +229,12 @@ _SEG_REQUIRED = ("name", "mode", "waypoints")
 _SEG_OPTIONAL = ("corrections", "orientation", "force_cap", "events", "description")
 
 
-def load_task(path: str | Path) -> Task:
+def load_task(path: str | Path, inside_only: bool = False) -> Task:
     """Read and validate a task file.
+
+    With ``inside_only`` the files it names (``surface``, ``workpiece.mesh``) must lie
+    in the task file's folder or below it (``csa learn`` without ``--allow-outside``);
+    one outside is refused before it is read.
 
     Raises
     ------
@@ -236,16 +243,19 @@ def load_task(path: str | Path) -> Task:
     """
     path = Path(path)
     doc = load_yaml(path)
-    return task_from_doc(doc, path)
+    return task_from_doc(doc, path, inside_only=inside_only)
 
 
-def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
+def task_from_doc(
+    doc: Any, path: Path, check_files: bool = True, inside_only: bool = False
+) -> Task:
     """Validate a parsed ``csa.task/1`` or ``csa.task/2`` document.
 
     ``path`` resolves relative paths; ``check_files=False`` skips checking that the
     surface and mesh files exist (for a task embedded in a model file, whose own
     references are checked instead; its waypoints are already resolved, and a
-    surface-relative one left in it needs the surface file all the same).
+    surface-relative one left in it needs the surface file all the same);
+    ``inside_only`` as in :func:`load_task`.
     """
     src = str(path)
     if doc is None:
@@ -254,19 +264,18 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
     version = check_format(doc, src, FORMATS)
     check_keys(doc, src, "", _TOP_REQUIRED, _TOP_OPTIONAL[version])
     check_plain(doc, src, "")  # (the model file embeds the task as JSON)
-    name = check_str(doc["name"], src, "name")
+    name = check_name(doc["name"], src, "name", "task's name")
     if "description" in doc:
         check_str(doc["description"], src, "description")
     base = path.parent
 
+    files = _Files(src, base, check_files, inside_only)
     surface_path = None
     if "surface" in doc:
-        surface_path = (base / check_path(doc["surface"], src, "surface")).resolve()
-        if check_files and not surface_path.is_file():
-            raise FormatError(src, f"surface file not found: {surface_path}", "surface")
+        surface_path = files.path(doc["surface"], "surface", "surface file")
 
     workpiece = doc.get("workpiece", _ABSENT)
-    position, orientation, mesh_path = _workpiece(workpiece, src, base, check_files)
+    position, orientation, mesh_path = _workpiece(workpiece, src, files)
     robot = check_str(doc.get("robot", "panda"), src, "robot", ROBOTS)
     tool, tcp = _tool(doc.get("tool", _ABSENT), src, "tool")
     input_rotation = _input(doc.get("input", _ABSENT), src, "input")
@@ -320,7 +329,7 @@ def task_from_doc(doc: Any, path: Path, check_files: bool = True) -> Task:
                        variability)  # fmt: skip
     return Task(
         name=name,
-        path=path.resolve(),
+        path=resolve(path, src),
         surface_path=surface_path,
         workpiece_position=position,
         workpiece_orientation=orientation,
@@ -367,7 +376,26 @@ def _variability(doc, version: str, scenario: dict, src: str, segments, surface_
     return variability, fixtures
 
 
-def _workpiece(wp, src: str, base: Path, check_files: bool):
+class _Files:
+    """The files a task names (its surface, its mesh): each path resolved relative to
+    the task's folder, refused outside it with ``inside_only``, and checked to be a
+    file with ``check_files``."""
+
+    def __init__(self, src: str, base: Path, check_files: bool, inside_only: bool):
+        self.src, self.base, self.check_files, self.inside_only = (
+            src, base, check_files, inside_only)  # fmt: skip
+
+    def path(self, value, fld: str, what: str) -> Path:
+        given = check_path(value, self.src, fld)
+        p = resolve(self.base / given, self.src, fld)
+        if self.inside_only:
+            check_inside(p, resolve(self.base, self.src), self.src, fld, given)
+        if self.check_files:
+            check_file(p, self.src, fld, what)
+        return p
+
+
+def _workpiece(wp, src: str, files: _Files):
     """``workpiece``: position (3,), orientation (4,) and mesh path (or None)."""
     position, orientation, mesh_path = np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), None
     if wp is _ABSENT:
@@ -379,9 +407,7 @@ def _workpiece(wp, src: str, base: Path, check_files: bool):
     if "orientation" in wp:
         orientation = _quat(wp["orientation"], src, "workpiece.orientation")
     if "mesh" in wp:
-        mesh_path = (base / check_path(wp["mesh"], src, "workpiece.mesh")).resolve()
-        if check_files and not mesh_path.is_file():
-            raise FormatError(src, f"mesh file not found: {mesh_path}", "workpiece.mesh")
+        mesh_path = files.path(wp["mesh"], "workpiece.mesh", "mesh file")
     return position, orientation, mesh_path
 
 
@@ -446,7 +472,7 @@ def _quality(value, src: str, fld: str, version: str, scenario: dict, segment_na
 
 
 #: m, how far from the robot's base a position in a task may be (the Panda reaches 0.86).
-MAX_POSITION_M = 10.0
+MAX_POSITION_M = WORKSPACE_M
 
 
 def _position(value, src, fld) -> np.ndarray:
@@ -476,7 +502,7 @@ def _quat(value, src, fld) -> np.ndarray:
 def _segment(sd, src: str, fld: str, prev_q: np.ndarray, where: SurfaceRef) -> Segment:
     check_mapping(sd, src, fld)
     check_keys(sd, src, fld, _SEG_REQUIRED, _SEG_OPTIONAL)
-    name = check_str(sd["name"], src, join(fld, "name"))
+    name = check_name(sd["name"], src, join(fld, "name"), "segment's name")
     mode = check_str(sd["mode"], src, join(fld, "mode"), MODES)
     if "description" in sd:
         check_str(sd["description"], src, join(fld, "description"))
