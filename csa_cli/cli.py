@@ -350,8 +350,11 @@ def run_cmd(
         until=until, device=device, profile=profile, watchdog=watchdog, deadman=deadman,
         rerun=rerun_live, log_writer=log_writer,
     )  # fmt: skip
+    from .loop.record import sigterm_as_interrupt
+
     try:
-        s = run_task(model, output, opts)
+        with sigterm_as_interrupt():  # (SIGTERM ends the run as Ctrl-C: its record written)
+            s = run_task(model, output, opts)
     except (CsaError, KeyboardInterrupt) as exc:
         # a run that stopped (unreachable target) or was interrupted wrote its record:
         # --json still prints its summary, then the error line follows on stderr
@@ -371,6 +374,25 @@ def run_cmd(
         f"  quality: {verdict} " + (json.dumps({k: v for k, v in q.items() if k != 'passed'})
                                      if q else "")
     )  # fmt: skip
+
+
+@cli.command("repair")
+@click.argument("run_dir", type=click.Path(file_okay=False))
+@click.option("--force", is_flag=True, help="Rebuild over an existing summary.json.")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
+def repair_cmd(run_dir, force, as_json):
+    """Rebuild RUN_DIR/summary.json from RUN_DIR/log.mcap, for a run whose process was
+    killed (SIGKILL): status 'killed', marked "rebuilt": true."""
+    from .loop.repair import repair_run
+
+    s = repair_run(run_dir, force=force)
+    if as_json:
+        click.echo(_summary_json(s))
+        return
+    click.echo(
+        f"rebuilt {run_dir}/summary.json from its log: {s['task']} ({s['condition']}), "
+        f"status {s['status']}, {s['ticks']} ticks ({s['total_time_s']:.2f} s)"
+    )
 
 
 #: ``csa run`` options that only one input source reads: (parameter, option, source)
@@ -476,10 +498,13 @@ def main(argv=None) -> int:
     except CsaError as exc:
         click.echo(f"error: {one_line(exc.format())}", err=True)
         return exc.exit_code
-    except click.exceptions.Abort:
-        click.echo("error: interrupted", err=True)
-        return 130
-    except KeyboardInterrupt:
+    except (click.exceptions.Abort, KeyboardInterrupt) as exc:
+        from .loop.record import Terminated
+
+        cause = exc if isinstance(exc, KeyboardInterrupt) else exc.__context__
+        if isinstance(cause, Terminated):  # SIGTERM during csa run
+            click.echo("error: terminated", err=True)
+            return 143
         click.echo("error: interrupted", err=True)
         return 130
     except click.UsageError as exc:  # a bad option or argument: one line, as csa's own

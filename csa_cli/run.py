@@ -233,13 +233,15 @@ def _input_writer(run, condition, source):
     """``input.csv``: what the run reads, as the condition takes it."""
     from .devices.trace import TraceWriter
 
+    # (in place: a killed run's input.csv holds every row flushed before the kill)
     comments = {"source": source.info()["name"], "task": run.task.name}
     if condition.input_kind == "axes":
-        return TraceWriter(run.out / "input.csv", comments=comments)
+        return TraceWriter(run.out / "input.csv", comments=comments, in_place=True)
     comments.update(condition=condition.name, positions=condition.position_comment)
     return TraceWriter(
-        run.out / "input.csv", axes=False, positions=True, buttons=True, comments=comments
-    )
+        run.out / "input.csv", axes=False, positions=True, buttons=True, comments=comments,
+        in_place=True,
+    )  # fmt: skip
 
 
 def build_scene(model, surface, cell, world=None):

@@ -127,7 +127,7 @@ def trace_from_log(path: str | os.PathLike, strict: bool = False) -> Trace:
             "input is not all there; replay the run's input.csv instead",
         )
     status = data.summary.get("status") if isinstance(data.summary, dict) else None
-    if status in ("stopped", "crashed", "interrupted"):
+    if status in ("stopped", "crashed", "interrupted", "terminated"):
         # the tick that ended the run read its input (input.csv has it) but was not logged
         raise FormatError(
             src,
@@ -462,11 +462,14 @@ class TraceSource(InputSource):
 class TraceWriter:
     """Stream rows of a ``csa.trace/1`` file as a run goes.
 
-    Rows go to a temporary file beside ``path`` (``.NAME.*.tmp``), flushed every
-    ``flush_every`` rows, so a killed run leaves a readable CSV of what was received;
-    :meth:`close` renames it onto ``path`` atomically. Leaving a ``with`` block by an
-    exception also commits the rows written so far (they are a true record); call
-    :meth:`discard` to drop them instead.
+    Rows are written in whole lines, flushed every ``flush_every`` rows, so a killed
+    process leaves a readable CSV of what was received. By default they go to a
+    temporary file beside ``path`` (``.NAME.*.tmp``) that :meth:`close` renames onto
+    ``path`` atomically; with ``in_place`` they go to ``path`` itself (a run's
+    ``input.csv``: after SIGKILL the rows flushed so far are there, under its name).
+    Leaving a ``with`` block by an exception also commits the rows written so far (they
+    are a true record); call :meth:`discard` to drop them instead. Either way the bytes
+    of a closed file are the same.
 
     Parameters
     ----------
@@ -479,6 +482,9 @@ class TraceWriter:
         Write a ``buttons`` column.
     comments : dict, optional
         Extra ``# key: value`` head lines (e.g. ``{"source": "udp://..."}``).
+    in_place : bool
+        Write ``path`` itself as the rows come (made or emptied now), not a temporary
+        file renamed at the end.
     """
 
     def __init__(
@@ -489,6 +495,7 @@ class TraceWriter:
         buttons: bool = True,
         comments: dict[str, str] | None = None,
         flush_every: int = FLUSH_EVERY,
+        in_place: bool = False,
     ):
         if not (axes or positions):
             raise ValueError("a trace needs axes or positions")
@@ -496,10 +503,15 @@ class TraceWriter:
         self._axes, self._pos, self._btn = axes, positions, buttons
         self._flush_every = max(1, int(flush_every))
         self._stack = contextlib.ExitStack()
-        self.tmp_path = self._stack.enter_context(atomic_path(self.path))
+        self._in_place = in_place
+        self.tmp_path = self.path if in_place else self._stack.enter_context(atomic_path(self.path))
         # Rows are kept in a list and written as whole lines at each flush, so a killed
         # run never leaves half a row in the file.
-        self._f = open(self.tmp_path, "wb")  # noqa: SIM115 - closed by the stack
+        try:
+            self._f = open(self.tmp_path, "wb")  # noqa: SIM115 - closed by the stack
+        except OSError as exc:
+            self._stack.close()
+            raise CsaError(str(self.path), f"cannot write the file: {os_reason(exc)}") from None
         self._pending: list[str] = []
         self._stack.callback(self._f.close)
         head = [MAGIC_LINE]
@@ -573,7 +585,8 @@ class TraceWriter:
 
     def close(self) -> None:
         """Flush and rename onto ``path`` (idempotent); if the last rows cannot be
-        written, the temporary file is removed and ``path`` left as it was."""
+        written, the temporary file is removed and ``path`` left as it was (``in_place``:
+        ``path`` keeps the rows written before)."""
         if not self._closed:
             self._closed = True
             try:
@@ -584,10 +597,13 @@ class TraceWriter:
             self._stack.close()
 
     def discard(self) -> None:
-        """Drop the rows and leave ``path`` as it was."""
+        """Drop the rows and leave ``path`` as it was (``in_place``: remove it)."""
         if not self._closed:
             self._closed = True
             self._stack.__exit__(RuntimeError, RuntimeError("discarded"), None)
+            if self._in_place:
+                with contextlib.suppress(OSError):
+                    self.path.unlink()
 
     def __enter__(self):
         return self

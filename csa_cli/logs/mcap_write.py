@@ -2,8 +2,10 @@
 ``csa.Tick`` protobuf messages for every tick, JSON for config, events and summary.
 
 This is the only module that imports ``foxglove``. The SDK writes chunked, indexed MCAP
-as it goes (LZ4 chunks of CHUNK_SIZE bytes): a killed run keeps every chunk that was
-complete, and ``close`` writes the summary section (statistics, chunk indexes, footer).
+as it goes (LZ4 chunks of CHUNK_SIZE bytes) into a :class:`~.wholefile.WholeChunkFile`,
+which puts only whole chunks on disk, each followed by a provisional footer: a killed
+run's log is a valid MCAP up to its last whole chunk, for any reader; ``close`` writes
+the summary section (statistics, chunk indexes, footer).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from . import schema as S
 from .jsonutil import json_bytes
 from .tickcodec import FILE_DESCRIPTOR_SET, MESSAGE_SIZE, SCHEMA_NAME, encode_block, varint
+from .wholefile import WholeChunkFile
 
 CHUNK_SIZE = 512 * 1024  # uncompressed bytes per chunk (about 1000 ticks)
 #: Chunk compression: LZ4, not the SDK's default zstd: cheaper to write and read, for a
@@ -43,9 +46,10 @@ class McapLogWriter:
             chunk_size=CHUNK_SIZE,
             compression_threads=0,
         )
-        self.writer = foxglove.open_mcap(
-            str(path), allow_overwrite=True, context=self.ctx, writer_options=opts
-        )
+        # (a file object that leaves only whole chunks on disk: a killed run's log is
+        # readable by any MCAP reader to its last whole chunk; .wholefile)
+        self.file = WholeChunkFile(path)
+        self.writer = foxglove.open_mcap(self.file, context=self.ctx, writer_options=opts)
         ctx = self.ctx
 
         def json_channel(topic: str, name: str) -> foxglove.Channel:
@@ -89,6 +93,7 @@ class McapLogWriter:
         payload = json_bytes(header)
         self.ch_config.log(payload, log_time=self._ns(t0))
         self.writer.write_metadata("csa", {"format": S.LOG_FORMAT, "header": payload.decode()})
+        self.file.commit()  # (the header and metadata: a valid file before the first chunk)
         entities = []
         for name, mesh, color in (
             ("workpiece", scene.workpiece, fm.Color(r=0.6, g=0.6, b=0.65, a=1.0)),
@@ -238,9 +243,11 @@ class McapLogWriter:
     def end(self, summary_msg: dict, t_end: float) -> None:
         self.ch_summary.log(json_bytes(summary_msg), log_time=self._ns(t_end))
         self.writer.close()
+        self.file.close()
 
     def abort(self) -> None:
         self.writer.close()
+        self.file.close()
 
 
 def tf_messages(start_ns: int, link_names: tuple, blk) -> list[bytes | None]:

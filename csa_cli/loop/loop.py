@@ -125,8 +125,8 @@ class RunLoop:
     def step(self) -> str | None:
         """One control tick; returns None, or the status the run ends with (then no tick
         was made)."""
-        if self.outcome.interrupt_requested:
-            raise KeyboardInterrupt
+        if self.outcome.interrupt_requested:  # Ctrl-C or SIGTERM came: a whole tick ends
+            raise self.outcome.interruption()
         cond, cell, clock = self.condition, self.cell, time.perf_counter
         t = self.k * self.dt
         status = self.stop_status(t)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -26,10 +27,40 @@ def error_text(exc: BaseException) -> str:
     return exc.format() if isinstance(exc, CsaError) else f"{type(exc).__name__}: {exc}"
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, taken like Ctrl-C (:func:`sigterm_as_interrupt`): a subclass, so every
+    clean-up made for Ctrl-C holds for it; the run's status is ``terminated``."""
+
+
+def raise_terminated(signum, frame) -> None:
+    """The SIGTERM handler of :func:`sigterm_as_interrupt`: raise :class:`Terminated`
+    (as Python's own SIGINT handler raises ``KeyboardInterrupt``)."""
+    raise Terminated
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """Within the block, SIGTERM raises :class:`Terminated` (in the main thread only):
+    ``csa run`` ends on SIGTERM as on Ctrl-C, with its record written (inside the loop
+    at a tick's end: :meth:`Outcome.stop_at_tick`). A caller's own SIGTERM handler, or
+    SIGTERM ignored, is left as it is."""
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(
+        signal.SIGTERM
+    ) not in (signal.SIG_DFL, None):
+        yield
+        return
+    old = signal.signal(signal.SIGTERM, raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 class Outcome:
     """How a run's loop ended, as its summary's ``status``.
 
-    Used as ``with outcome:`` around the loop: Ctrl-C becomes ``interrupted`` and an
+    Used as ``with outcome:`` around the loop: Ctrl-C becomes ``interrupted``, SIGTERM
+    (under :func:`sigterm_as_interrupt`) ``terminated``, and an
     unreachable target (``ExecutionError``) ``stopped``, both held back until the
     record is written (:meth:`reraise`); any other exception is ``crashed`` (its message
     the summary's ``error``) and goes on at once (the caller's ``finally`` still writes
@@ -40,42 +71,54 @@ class Outcome:
         self.status = "completed"
         self.error: str | None = None
         self._held: BaseException | None = None
-        #: Ctrl-C came while the loop ran (see :meth:`stop_at_tick`): the loop stops at
-        #: its next tick's start
+        #: Ctrl-C or SIGTERM came while the loop ran (see :meth:`stop_at_tick`): the
+        #: loop stops at its next tick's start (raising :meth:`interruption`)
         self.interrupt_requested = False
-        self._sigint = None  # the SIGINT handler stop_at_tick replaced
+        self._signal: type[KeyboardInterrupt] = KeyboardInterrupt  # which one came
+        self._replaced: dict = {}  # the handlers stop_at_tick replaced
 
     def __enter__(self) -> Outcome:
         return self
 
     def stop_at_tick(self) -> None:
-        """From here until the ``with`` block ends, a first Ctrl-C only sets
-        :attr:`interrupt_requested`; the loop checks it at the top of each tick and
-        raises ``KeyboardInterrupt`` there, so the logs, ``input.csv`` and the summary all
-        end on the same whole tick. A second Ctrl-C interrupts at once (a tick that
-        hangs). Only in the main thread, and only over Python's own Ctrl-C handler (a
-        caller's handler, or SIGINT ignored, is left as it is)."""
+        """From here until the ``with`` block ends, a first Ctrl-C (or SIGTERM, under
+        :func:`sigterm_as_interrupt`) only sets :attr:`interrupt_requested`; the loop
+        checks it at the top of each tick and raises :meth:`interruption` there, so the
+        logs, ``input.csv`` and the summary all end on the same whole tick. A second
+        signal interrupts at once (a tick that hangs). Only in the main thread, and only
+        over Python's own Ctrl-C handler and :func:`raise_terminated` (a caller's
+        handler, or a signal ignored, is left as it is)."""
         if threading.current_thread() is not threading.main_thread():
             return
-        if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-            return
-        self._sigint = signal.signal(signal.SIGINT, self._on_sigint)
+        for signum, default in (
+            (signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, raise_terminated)
+        ):  # fmt: skip
+            if signal.getsignal(signum) is default:
+                self._replaced[signum] = signal.signal(signum, self._on_signal)
 
-    def _on_sigint(self, signum, frame) -> None:
+    def _on_signal(self, signum, frame) -> None:
+        kind = Terminated if signum == signal.SIGTERM else KeyboardInterrupt
         if self.interrupt_requested:
-            raise KeyboardInterrupt
-        self.interrupt_requested = True
+            raise kind
+        self.interrupt_requested, self._signal = True, kind
+
+    def interruption(self) -> KeyboardInterrupt:
+        """The exception the loop raises at a tick's start once a signal came:
+        ``KeyboardInterrupt`` (Ctrl-C) or :class:`Terminated` (SIGTERM)."""
+        return self._signal()
 
     def __exit__(self, exc_type, exc, tb) -> bool:
-        if self._sigint is not None:
-            signal.signal(signal.SIGINT, self._sigint)
-            self._sigint = None
+        for signum, handler in self._replaced.items():
+            signal.signal(signum, handler)
+        self._replaced.clear()
         if exc_type is None:
-            if self.interrupt_requested:  # Ctrl-C during the last tick: it was whole
-                self.status, self._held = "interrupted", KeyboardInterrupt()
-            return False
+            if self.interrupt_requested:  # a signal during the last tick: it was whole
+                exc_type, exc = self._signal, self.interruption()
+            else:
+                return False
         if issubclass(exc_type, KeyboardInterrupt):
-            self.status, self._held = "interrupted", exc
+            self.status = "terminated" if issubclass(exc_type, Terminated) else "interrupted"
+            self._held = exc
             return True
         if issubclass(exc_type, ExecutionError):
             self.status, self.error, self._held = "stopped", exc.format(), exc
