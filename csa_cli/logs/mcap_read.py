@@ -279,14 +279,9 @@ def _take(out: McapContents, rec) -> None:
         out.has_data_end = True
     elif isinstance(rec, R.Footer):
         out.has_footer = True
-        if rec.summary_start == 0 and out.statistics is None and out.n_chunks:
-            # the provisional footer a killed writer left after its last whole chunk
-            # (csa_cli.logs.wholefile): readable, but the run's end is missing
+        if rec.summary_start == 0 and out.statistics is None and out.n_chunks:  # (.wholefile)
             out.truncated = True
-            out.problems.append(
-                "no summary section: the file ends at its writer's provisional footer "
-                "(killed; every chunk before it is whole)"
-            )
+            out.problems.append("ends at a killed writer's provisional footer (no summary)")
 
 
 def _chunk_data(chunk: R.Chunk) -> bytes:
