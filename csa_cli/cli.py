@@ -219,8 +219,14 @@ def learn_cmd(task, output, demos, plot, as_json):
 @click.option(
     "--device",
     default=None,
-    help="A live device: udp://HOST:PORT, gamepad[:N], spacemouse, keyboard "
-    "(paced to real time; the input is recorded to input.csv).",
+    help="A live device: udp://HOST:PORT[?allow=HOST,...&key=FILE], gamepad[:N], "
+    "spacemouse, keyboard (paced to real time; the input is recorded to input.csv).",
+)
+@click.option(
+    "--insecure",
+    is_flag=True,
+    help="Let a udp:// --device listen on a non-loopback address with neither an "
+    "allow-list nor a key (any host that reaches the port can steer the robot).",
 )
 @click.option(
     "--profile",
@@ -312,6 +318,7 @@ def run_cmd(
     trace,
     operator,
     device,
+    insecure,
     profile,
     watchdog,
     deadman,
@@ -340,6 +347,10 @@ def run_cmd(
     from .run import RunOptions, run_task
 
     _refuse_options_that_do_not_apply(operator, device)
+    if insecure:
+        from .devices.udp_auth import insecure_url
+
+        device = insecure_url(device, "--insecure")
     formats = _log_formats(log_formats, no_logs)
     opts = RunOptions(
         condition=condition, trace=trace, operator=operator,

@@ -84,13 +84,19 @@ def device():
 @click.option("--seconds", type=float, help="Stop after this long (default: until Ctrl-C).")
 @click.option("--rate", default=200.0, show_default=True, help="Read rate, Hz.")
 @click.option("--timeout", default=0.1, show_default=True, help="Stale timeout (udp), s.")
+@click.option("--insecure", is_flag=True, help="udp: listen on a non-loopback address "
+              "with neither an allow-list nor a key.")  # fmt: skip
 @click.option("--json", "as_json", is_flag=True, help="Print only a JSON summary at the end.")
-def check_cmd(spec, profile, seconds, rate, timeout, as_json):
-    """Show DEVICE's axes as live bars (udp://HOST:PORT, gamepad[:N], spacemouse[:N],
-    trace:FILE, sine)."""
+def check_cmd(spec, profile, seconds, rate, timeout, insecure, as_json):
+    """Show DEVICE's axes as live bars (udp://HOST:PORT[?allow=HOST,...&key=FILE],
+    gamepad[:N], spacemouse[:N], trace:FILE, sine)."""
     from ..core.constants import MAX_WATCHDOG_S
     from .realtime import Pacer
     from .registry import open_device
+    from .udp_auth import insecure_url
+
+    if insecure:
+        spec = insecure_url(spec, "--insecure")
 
     _positive(seconds, "--seconds", 1e6)
     _positive(rate, "--rate", 10000.0)
@@ -161,7 +167,8 @@ def check_cmd(spec, profile, seconds, rate, timeout, as_json):
 @click.option("--json-datagrams", is_flag=True, help="Send the JSON datagram form.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def send_cmd(url, from_spec, profile, rate, seconds, json_datagrams, as_json):
-    """Read a local device and stream it to URL (udp://HOST:PORT) as csa datagrams."""
+    """Read a local device and stream it to URL (udp://HOST:PORT) as csa datagrams;
+    udp://HOST:PORT?key=FILE sends them signed with the key of FILE."""
     from .realtime import Pacer
     from .registry import device_kind, open_device
     from .udp import UdpSender
@@ -216,6 +223,20 @@ def send_cmd(url, from_spec, profile, rate, seconds, json_datagrams, as_json):
             f"({sender.errors} send errors, {p['overruns']} overruns, "
             f"p99 lateness {p['lateness_p99_s'] * 1e3:.3f} ms)"
         )
+
+
+@device.command("keygen")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="Key file to write (mode 0600).")  # fmt: skip
+@click.option("--force", is_flag=True, help="Replace an existing key file.")
+def keygen_cmd(output, force):
+    """Write a new random key (csa.key/1) for signed UDP datagrams: the receiver reads
+    it with udp://HOST:PORT?key=FILE, the sender with csa device send
+    udp://HOST:PORT?key=FILE. Copy it to both machines; keep it mode 0600."""
+    from .udp_auth import write_key
+
+    path = write_key(output, force=force)
+    click.echo(f"wrote a new key to {path} (mode 0600)")
 
 
 @device.command("list")

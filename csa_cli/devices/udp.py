@@ -15,15 +15,26 @@ offset  size    type       field
 48      4       uint32     buttons bitmask (bit 0 clutch, bit 1 dead-man)
 ======  ======  =========  ===================================================
 
+Signed form, version 2 (92 bytes): the 60-byte body ``<4sHHQQd3dI`` (magic, version 2,
+flags 0, session: a random uint64 a sender draws when it starts, then seq, t, axes,
+buttons as above) followed by its 32-byte HMAC-SHA256 tag under the shared key
+(:mod:`.udp_auth`). A receiver given a key (``?key=FILE``) takes only this form, and
+checks the tag before it reads anything of the datagram.
+
 JSON form (a datagram whose first byte is ``{``, UTF-8):
 ``{"seq": 17, "t": 12.5, "axes": [0.1, 0.0, -0.2], "buttons": 0}`` (``buttons``
 optional, ``v`` optional and 1 if given).
 
 The receiver keeps the newest datagram by sequence number: an older one that was
 counted lost is counted ``late`` (and no longer lost), another older or equal one
-``duplicate``; both are dropped. A sequence gap counts ``lost``. A datagram that is not
-one of the two forms, or has a non-finite value, is counted ``malformed`` and ignored.
-An older sequence number while the stream is stale is taken as a restarted sender.
+``duplicate``; both are dropped. A sequence gap counts ``lost``. A jump of more than
+SEQ_WINDOW either way is a restarted sender (``restarts``: accepted, nothing counted
+lost), so one forged datagram never holds the stream. A datagram that is not one of
+the forms, or has a non-finite value, is counted ``malformed`` and ignored. An older
+sequence number while the stream is stale is taken as a restarted sender (unsigned
+forms; a signed sender restarts with a new session, and a datagram of an earlier
+session is ``replayed`` and dropped). A sender not on the allow-list is ``refused``, a
+datagram without a valid tag ``unauthenticated``.
 """
 
 from __future__ import annotations
@@ -43,12 +54,23 @@ from urllib.parse import urlsplit
 from ..errors import CsaError
 from .base import BUTTONS_MAX, InputSample, InputSource, clip_unit, no_input
 from .profile import Calibrator, DeviceProfile, profile_to_doc
+from .udp_auth import TAG_BYTES, Access, access_from, load_key, normal_address, split_url, tag
+from .udp_auth import tag_ok as _tag_ok
 
 MAGIC = b"CSAI"
 VERSION = 1
 DATAGRAM = struct.Struct("<4sHHQd3dI")
 DATAGRAM_SIZE = DATAGRAM.size  # 52
+#: The signed datagram: version, its body (with the sender's session) and size.
+SIGNED_VERSION = 2
+SIGNED = struct.Struct("<4sHHQQd3dI")
+SIGNED_BODY = SIGNED.size  # 60
+SIGNED_SIZE = SIGNED_BODY + TAG_BYTES  # 92
 SEQ_MAX = (1 << 64) - 1
+#: A sequence number this far from the newest, either way, is a restarted sender.
+SEQ_WINDOW = 4096
+#: Earlier sessions of signed senders remembered (their datagrams are replays).
+MAX_SESSIONS = 64
 #: Default watchdog timeout of a UDP source, s.
 DEFAULT_TIMEOUT = 0.1
 #: How many missing sequence numbers are remembered to tell late from duplicate.
@@ -69,6 +91,8 @@ class Datagram:
     t: float
     axes: tuple[float, float, float]
     buttons: int = 0
+    #: the signed form's sender session (None: an unsigned form)
+    session: int | None = None
 
 
 def encode_datagram(seq: int, t: float, axes, buttons: int = 0) -> bytes:
@@ -76,6 +100,24 @@ def encode_datagram(seq: int, t: float, axes, buttons: int = 0) -> bytes:
     return DATAGRAM.pack(
         MAGIC, VERSION, 0, seq, float(t), float(axes[0]), float(axes[1]), float(axes[2]), buttons
     )
+
+
+def encode_signed_datagram(key: bytes, session: int, seq: int, t: float, axes,
+                           buttons: int = 0) -> bytes:  # fmt: skip
+    """The 92-byte signed datagram (version 2): body and its HMAC-SHA256 tag."""
+    body = SIGNED.pack(MAGIC, SIGNED_VERSION, 0, session, seq, float(t), float(axes[0]),
+                       float(axes[1]), float(axes[2]), buttons)  # fmt: skip
+    return body + tag(key, body)
+
+
+def decode_signed(body: bytes) -> Datagram:
+    """Parse a signed datagram's body (its tag already checked)."""
+    magic, version, _flags, session, seq, t, ax, ay, az, buttons = SIGNED.unpack(body)
+    if magic != MAGIC or version != SIGNED_VERSION:
+        raise BadDatagram("not a signed csa.input datagram")
+    if not (math.isfinite(t) and math.isfinite(ax) and math.isfinite(ay) and math.isfinite(az)):
+        raise BadDatagram("non-finite value")
+    return Datagram(seq, t, (ax, ay, az), buttons, session)
 
 
 def encode_json_datagram(seq: int, t: float, axes, buttons: int = 0) -> bytes:
@@ -91,6 +133,8 @@ def decode_datagram(data: bytes) -> Datagram:
     """
     if data[:1] == b"{":
         return _decode_json(data)
+    if len(data) == SIGNED_SIZE and data[:4] == MAGIC:
+        raise BadDatagram("a signed datagram, and this receiver has no key")
     if len(data) != DATAGRAM_SIZE:
         raise BadDatagram(f"expected {DATAGRAM_SIZE} bytes, got {len(data)}")
     magic, version, _flags, seq, t, ax, ay, az, buttons = DATAGRAM.unpack(data)
@@ -128,7 +172,8 @@ def _decode_json(data: bytes) -> Datagram:
 
 
 def parse_udp_url(url: str) -> tuple[str, int]:
-    """``udp://HOST:PORT`` -> (host, port); CsaError naming the URL otherwise."""
+    """``udp://HOST:PORT`` -> (host, port); CsaError naming the URL otherwise (options
+    after ``?`` are :func:`~.udp_auth.split_url`'s)."""
     parts = urlsplit(url)
     if parts.scheme != "udp" or not parts.netloc or parts.path not in ("", "/"):
         raise CsaError(url, "expected a URL udp://HOST:PORT (e.g. udp://127.0.0.1:5005)")
@@ -159,6 +204,12 @@ class UdpSource(InputSource):
         A sample older than this (local receive time) is returned with ``stale=True``.
     clock : callable
         Local clock, s (``time.perf_counter``); injectable for tests.
+    insecure : bool
+        Bind a non-loopback address with neither an allow-list nor a key (else
+        refused), as ``?insecure=1``.
+
+    The URL's options (``?allow=HOST,...&key=FILE&insecure=1``, :mod:`.udp_auth`) say
+    who may send; they are checked before the socket is bound.
     """
 
     def __init__(
@@ -167,9 +218,14 @@ class UdpSource(InputSource):
         profile: DeviceProfile | None = None,
         timeout: float = DEFAULT_TIMEOUT,
         clock: Callable[[], float] = time.perf_counter,
+        insecure: bool = False,
     ):
         self.url = url
-        host, port = parse_udp_url(url)
+        base, options = split_url(url)
+        host, port = parse_udp_url(base)
+        if insecure:
+            options["insecure"] = "1"
+        self.access: Access = access_from(url, options, host)
         self.timeout = float(timeout)
         self.clock = clock
         self.profile = profile
@@ -199,6 +255,7 @@ class UdpSource(InputSource):
         self._axes = (0.0, 0.0, 0.0)
         self._buttons = 0
         self._missing: dict[int, None] = {}  # insertion-ordered set, bounded
+        self._sessions: dict[int, None] = {}  # earlier signed sessions, bounded
         self.counters = {
             "datagrams": 0,
             "accepted": 0,
@@ -208,6 +265,9 @@ class UdpSource(InputSource):
             "malformed": 0,
             "clipped": 0,
             "restarts": 0,
+            "refused": 0,
+            "unauthenticated": 0,
+            "replayed": 0,
         }
 
     def drain(self, wait: float = 0.0) -> int:
@@ -226,7 +286,7 @@ class UdpSource(InputSource):
         now = None
         while n < MAX_PER_READ:
             try:
-                size = sock.recv_into(self._buf)
+                size, addr = sock.recvfrom_into(self._buf)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:  # e.g. ICMP errors reported on the socket
@@ -236,21 +296,48 @@ class UdpSource(InputSource):
             n += 1
             if now is None:
                 now = self.clock()
-            self._handle(bytes(self._buf[:size]), now)
+            self._handle(bytes(self._buf[:size]), now, addr)
         return n
 
-    def _handle(self, data: bytes, now: float) -> None:
+    def _handle(self, data: bytes, now: float, addr=None) -> None:
         c = self.counters
         c["datagrams"] += 1
+        acc = self.access
+        if acc.allow is not None and (addr is None or normal_address(addr[0]) not in acc.allow):
+            c["refused"] += 1
+            return
         try:
-            d = decode_datagram(data)
+            if acc.key is not None:  # the tag first: nothing of an unsigned datagram is read
+                if len(data) != SIGNED_SIZE or not _tag_ok(
+                    acc.key, data[:SIGNED_BODY], data[SIGNED_BODY:]
+                ):
+                    c["unauthenticated"] += 1
+                    return
+                d = decode_signed(data[:SIGNED_BODY])
+            else:
+                d = decode_datagram(data)
         except (BadDatagram, struct.error):
             c["malformed"] += 1
             return
         last = self._latest
-        if last is not None and d.seq <= last.seq:
-            if now - self._t_recv > self.timeout and d.seq < last.seq:
-                c["restarts"] += 1  # an older seq on a stale stream: the sender restarted
+        if last is not None and d.session != last.session:  # (signed senders only)
+            if d.session in self._sessions:
+                c["replayed"] += 1  # a datagram of an earlier session
+                return
+            self._sessions[last.session] = None
+            while len(self._sessions) > MAX_SESSIONS:
+                del self._sessions[next(iter(self._sessions))]
+            c["restarts"] += 1  # a new session: the sender restarted
+            self._missing.clear()
+        elif last is not None and d.seq > last.seq + SEQ_WINDOW:
+            c["restarts"] += 1  # a jump ahead: a restarted sender (or a forged datagram)
+            self._missing.clear()
+        elif last is not None and d.seq <= last.seq:
+            stale = now - self._t_recv > self.timeout
+            if d.session is None and (
+                last.seq - d.seq > SEQ_WINDOW or (stale and d.seq < last.seq)
+            ):
+                c["restarts"] += 1  # far back, or back on a stale stream: a restart
                 self._missing.clear()
             elif d.seq in self._missing:
                 del self._missing[d.seq]
@@ -306,6 +393,7 @@ class UdpSource(InputSource):
             "kind": "udp",
             "name": self.url,
             "port": self.port,
+            "access": self.access.info(),
             "timeout_s": self.timeout,
             "profile": profile_to_doc(self.profile) if self.profile else None,
             "counters": dict(self.counters),
@@ -323,13 +411,23 @@ class UdpSender:
     clock : callable
         Sender clock for the ``t`` field (``time.perf_counter``: on one host the
         receiver can compare it with its own to measure latency).
+
+    ``udp://HOST:PORT?key=FILE``: send signed datagrams (version 2) under the key of
+    FILE (``csa device keygen``), in a session drawn at random now.
     """
 
     def __init__(
         self, url: str, json_form: bool = False, clock: Callable[[], float] = time.perf_counter
     ):
+        import secrets
+
         self.url = url
-        host, port = parse_udp_url(url)
+        base, options = split_url(url, allowed=("key",))
+        host, port = parse_udp_url(base)
+        self.key = load_key(options["key"]) if options.get("key") else None
+        if self.key is not None and json_form:
+            raise CsaError(url, "signed datagrams are binary: the JSON form has no signature")
+        self.session = secrets.randbits(64)
         if port == 0:
             raise CsaError(url, "a sender needs the receiver's port (not 0)")
         try:
@@ -349,8 +447,13 @@ class UdpSender:
         s = self.seq if seq is None else seq
         self.seq = max(self.seq, s + 1)
         stamp = self.clock() if t is None else t
-        enc = encode_json_datagram if self.json_form else encode_datagram
-        self.send_raw(enc(s, stamp, axes, buttons))
+        if self.key is not None:
+            data = encode_signed_datagram(self.key, self.session, s, stamp, axes, buttons)
+        elif self.json_form:
+            data = encode_json_datagram(s, stamp, axes, buttons)
+        else:
+            data = encode_datagram(s, stamp, axes, buttons)
+        self.send_raw(data)
         return s
 
     def send_raw(self, data: bytes) -> None:
