@@ -208,7 +208,7 @@ def _source(run, condition, cell):
         return Watchdog(open_device(o.device, o.profile, **kw), o.watchdog, o.deadman)
     from .devices.trace import TraceSource, read_trace
 
-    trace = read_trace(o.trace, o.strict)
+    trace = read_trace(o.trace, o.strict, until=o.until)  # (--until: read no further)
     if condition.input_kind == "positions" and trace.positions is None:
         if str(o.trace).endswith(".mcap"):  # a run's log: its ticks' hand_position
             has = "this log has no hand or device position on every tick (hand_position)"

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import bisect
 import contextlib
+import itertools
 import math
 import os
 from dataclasses import dataclass, field
@@ -35,6 +36,10 @@ POSITION_COLUMNS = ("px", "py", "pz")
 ALL_COLUMNS = ("t", *AXES_COLUMNS, *POSITION_COLUMNS, "buttons")
 #: Rows written between flushes by :class:`TraceWriter` (100 ms of a 1 kHz run).
 FLUSH_EVERY = 100
+#: Data rows :func:`read_trace` parses at a time (memory: the block's text and cells),
+#: from FIRST_BLOCK doubling up to READ_BLOCK.
+READ_BLOCK = 1 << 16
+FIRST_BLOCK = 1 << 10
 
 
 @dataclass(frozen=True)
@@ -71,7 +76,7 @@ class Trace:
         return len(self.t)
 
 
-def read_trace(path: str | os.PathLike, strict: bool = False) -> Trace:
+def read_trace(path: str | os.PathLike, strict: bool = False, until: float | None = None) -> Trace:
     """Read and validate a ``csa.trace/1`` file.
 
     Parameters
@@ -80,6 +85,10 @@ def read_trace(path: str | os.PathLike, strict: bool = False) -> Trace:
     strict : bool
         Refuse axis values outside [-1, 1] (default: clip them and count them in
         ``Trace.clipped``).
+    until : float, optional
+        s: read only up to the first row later than ``until`` (``csa run --until``:
+        the rows after it are neither read nor checked). The file is read a block of
+        READ_BLOCK rows at a time either way.
 
     Raises
     ------
@@ -91,14 +100,16 @@ def read_trace(path: str | os.PathLike, strict: bool = False) -> Trace:
         return trace_from_log(path, strict)
     try:
         with open(path, encoding="utf-8", newline="") as f:
-            text = f.read()
+            # (newline="": lines end at \n, \r\n or \r, as csv_lines splits them)
+            return _read_lines((ln.rstrip("\r\n") for ln in f), src, strict, until)
     except FileNotFoundError:
         raise FormatError(src, "file not found") from None
     except IsADirectoryError:
         raise FormatError(src, "is a directory, expected a trace file (.csv)") from None
     except UnicodeDecodeError:
         raise FormatError(src, "not a UTF-8 text file") from None
-    return parse_trace(text, src, strict)
+    except OSError as exc:  # a symlink loop, no permission, ...
+        raise FormatError(src, f"cannot read the file: {os_reason(exc)}") from None
 
 
 def trace_from_log(path: str | os.PathLike, strict: bool = False) -> Trace:
@@ -167,51 +178,103 @@ def trace_from_log(path: str | os.PathLike, strict: bool = False) -> Trace:
     )  # fmt: skip
 
 
-def parse_trace(text: str, src: str, strict: bool = False) -> Trace:
+def parse_trace(text: str, src: str, strict: bool = False, until: float | None = None) -> Trace:
     """Validate trace text (see :func:`read_trace`)."""
-    lines = csv_lines(text)
-    if not lines or lines[0].strip() != MAGIC_LINE:
-        got = lines[0].strip()[:60] if lines else "an empty file"
+    return _read_lines(iter(csv_lines(text)), src, strict, until)
+
+
+def _read_lines(lines, src: str, strict: bool, until: float | None) -> Trace:
+    """A trace from an iterator of its lines (without their line ends), read a block of
+    data rows at a time (FIRST_BLOCK, doubling up to READ_BLOCK); with ``until``,
+    reading stops after the first row later than ``until`` (the rows after it are
+    neither read nor checked)."""
+    first = next(lines, None)
+    if first is None or first.strip() != MAGIC_LINE:
+        got = first.strip()[:60] if first is not None else "an empty file"
         raise FormatError(src, f"first line must be '{MAGIC_LINE}', got '{got}'", "row 1")
     comments: dict[str, str] = {}
-    i = 0
-    while i < len(lines) and lines[i].lstrip().startswith("#"):
-        body = lines[i].lstrip()[1:].strip()
+    line, header_row = first, 1
+    while line is not None and line.lstrip().startswith("#"):
+        body = line.lstrip()[1:].strip()
         key, sep, value = body.partition(":")
         if sep and key.strip():
             comments.setdefault(key.strip(), value.strip())
-        i += 1
-    if i >= len(lines):
+        line = next(lines, None)
+        header_row += 1
+    if line is None:
         raise FormatError(src, "missing the header row (e.g. 't,ax,ay,az,buttons')")
-    header_row = i + 1
-    cols = [c.strip() for c in lines[i].split(",")]
+    cols = [c.strip() for c in line.split(",")]
     col_index = _check_header(cols, src, header_row)
-    has_axes = "ax" in col_index
-    has_pos = "px" in col_index
-    has_buttons = "buttons" in col_index
-    ncol = len(cols)
+    has_axes, has_pos = "ax" in col_index, "px" in col_index
     kind = "axes+positions" if has_axes and has_pos else ("axes" if has_axes else "positions")
-    fast = _parse_well_formed(lines[header_row:], col_index, ncol, strict)
-    if fast is not None:  # (None: something to report, which the loop below finds)
-        t_arr, ax_arr, pos_arr, btn_arr, clipped = fast
-        return Trace(
-            t=t_arr, axes=ax_arr, positions=pos_arr,
-            buttons=btn_arr if btn_arr is not None else np.zeros(len(t_arr), dtype=np.int64),
-            kind=kind, clipped=clipped, comments=comments, source=src,
-        )  # fmt: skip
+    parts: list[tuple] = []
+    clipped = 0
+    t_prev = -math.inf
+    lineno = header_row  # the line number of the last line read
+    blank_at = None  # the first of the empty lines that ended the last block
+    size = FIRST_BLOCK
+    while True:
+        block = list(itertools.islice(lines, size))
+        size = min(2 * size, READ_BLOCK)  # (small blocks first: --until may end soon)
+        if not block:
+            break
+        end = len(block)
+        while end and not block[end - 1].strip():
+            end -= 1
+        if end and blank_at is not None:
+            raise FormatError(src, "empty line inside the data", f"row {blank_at}")
+        if end < len(block) and blank_at is None:
+            blank_at = lineno + end + 1
+        rows = block[:end]
+        part = _parse_block(rows, lineno + 1, cols, col_index, strict, t_prev, src)
+        lineno += len(block)
+        if part is None:
+            continue
+        done = until is not None and part[0][-1] > until
+        if done:  # keep one row after until (its hold ends there), parsed alone again
+            m = int(np.searchsorted(part[0], until, side="right")) + 1
+            if m < len(rows):
+                part = _parse_block(rows[:m], 0, cols, col_index, strict, t_prev, src)
+        parts.append(part[:4])
+        clipped += part[4]
+        t_prev = float(part[0][-1])
+        if done:
+            break
+    if not parts:
+        raise FormatError(src, "no data rows after the header", f"row {header_row}")
 
+    def joined(k):
+        if parts[0][k] is None:
+            return None
+        return parts[0][k] if len(parts) == 1 else np.concatenate([p[k] for p in parts])
+
+    return Trace(t=joined(0), axes=joined(1), positions=joined(2), buttons=joined(3), kind=kind,
+                 clipped=clipped, comments=comments, source=src)  # fmt: skip
+
+
+def _parse_block(rows, first_lineno, cols, col_index, strict, t_prev, src):
+    """Data rows (no empty line at the end) as arrays ``(t, axes, positions, buttons,
+    clipped)``, or None without rows; FormatError naming the row of the first problem
+    (``t_prev``: the time of the row before them)."""
+    if not rows:
+        return None
+    ncol = len(cols)
+    fast = _parse_well_formed(rows, col_index, ncol, strict)
+    if fast is not None and fast[0][0] > t_prev:  # (None: something to report, below)
+        t_arr, ax_arr, pos_arr, btn_arr, clipped = fast
+        if btn_arr is None:
+            btn_arr = np.zeros(len(t_arr), dtype=np.int64)
+        return t_arr, ax_arr, pos_arr, btn_arr, clipped
+    has_axes, has_pos, has_buttons = "ax" in col_index, "px" in col_index, "buttons" in col_index
     t_list: list[float] = []
     ax_list: list[list[float]] = []
     pos_list: list[list[float]] = []
     btn_list: list[int] = []
     clipped = 0
-    t_prev = -math.inf
-    for lineno in range(header_row + 1, len(lines) + 1):
-        line = lines[lineno - 1]
-        if not line.strip():
-            if any(rest.strip() for rest in lines[lineno:]):
-                raise FormatError(src, "empty line inside the data", f"row {lineno}")
-            break
+    for k, line in enumerate(rows):
+        lineno = first_lineno + k
+        if not line.strip():  # (not at the end: rows end with a non-empty one)
+            raise FormatError(src, "empty line inside the data", f"row {lineno}")
         if line.lstrip().startswith("#"):
             raise FormatError(
                 src, "comment lines are allowed only above the header", f"row {lineno}"
@@ -255,18 +318,13 @@ def parse_trace(text: str, src: str, strict: bool = False) -> Trace:
             )
         if has_buttons:
             btn_list.append(_buttons(cells[col_index["buttons"]], src, lineno))
-    if not t_list:
-        raise FormatError(src, "no data rows after the header", f"row {header_row}")
     n = len(t_list)
-    return Trace(
-        t=np.array(t_list, dtype=float),
-        axes=np.array(ax_list, dtype=float).reshape(n, 3) if has_axes else None,
-        positions=np.array(pos_list, dtype=float).reshape(n, 3) if has_pos else None,
-        buttons=np.array(btn_list if has_buttons else [0] * n, dtype=np.int64),
-        kind=kind,
-        clipped=clipped,
-        comments=comments,
-        source=src,
+    return (
+        np.array(t_list, dtype=float),
+        np.array(ax_list, dtype=float).reshape(n, 3) if has_axes else None,
+        np.array(pos_list, dtype=float).reshape(n, 3) if has_pos else None,
+        np.array(btn_list if has_buttons else [0] * n, dtype=np.int64),
+        clipped,
     )
 
 

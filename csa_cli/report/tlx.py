@@ -8,19 +8,21 @@ either as six counts ``w_<scale>`` (0-5, summing to 15) or as the 15 pairwise ch
 ``pair_<a>_<b>`` whose value is the chosen scale's name. Lines starting with ``#`` are
 comments; a comment containing the word "example", or a column ``example`` that is
 true, marks the file as example data (not study results). Errors name a row by its line
-in the file (comment and blank lines counted).
+in the file (comment and blank lines counted). The file is read as a stream of lines,
+and a file of more than MAX_ROWS response rows is refused when its row MAX_ROWS + 1 is
+reached, so a huge file costs bounded time and memory.
 """
 
 from __future__ import annotations
 
 import csv
-import io
 import itertools
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import FormatError
+from ..files.atomic import os_reason
 from ..files.fields import csv_lines, csv_number, csv_whole
 from ..logs.schema import CONDITIONS
 
@@ -29,6 +31,9 @@ PAIRS: tuple[tuple[str, str], ...] = tuple(itertools.combinations(SCALES, 2))
 WEIGHT_COLUMNS = tuple(f"w_{s}" for s in SCALES)
 PAIR_COLUMNS = tuple(f"pair_{a}_{b}" for a, b in PAIRS)
 REQUIRED = ("participant", "task", "condition") + SCALES
+#: Most response rows a TLX file may hold: a study's participants x tasks x conditions x
+#: trials are far fewer (100 participants x 5 tasks x 3 conditions x 10 trials: 15,000).
+MAX_ROWS = 100_000
 _TRUE = {"1", "true", "yes", "y", "x"}
 
 
@@ -74,28 +79,42 @@ def read_tlx(path: str | Path, tasks: set[str] | None = None) -> TlxData:
     """Read and validate a TLX CSV; ``tasks``: the task names allowed (those of the runs)."""
     src = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8-sig")
+        # (newline="": lines end at \n, \r\n or \r, as csv_lines splits them)
+        with open(path, encoding="utf-8-sig", newline="") as f:
+            return _read_lines((ln.rstrip("\r\n") for ln in f), src, tasks)
     except FileNotFoundError:
         raise FormatError(src, "file not found") from None
     except IsADirectoryError:
         raise FormatError(src, "is a directory, expected a CSV file") from None
     except UnicodeDecodeError:
         raise FormatError(src, "not a UTF-8 text file") from None
-    try:
-        return _read_text(text, src, tasks)
     except csv.Error as exc:  # a cell beyond the csv module's size limit, a NUL, ...
         raise FormatError(src, f"not a readable CSV file ({exc})") from None
+    except OSError as exc:  # a symlink loop, no permission, ...
+        raise FormatError(src, f"cannot read the file: {os_reason(exc)}") from None
 
 
 def _read_text(text: str, src: str, tasks: set[str] | None) -> TlxData:
     """:func:`read_tlx` on the file's text."""
-    lines = csv_lines(text)
-    comments = [ln for ln in lines if ln.lstrip().startswith("#")]
-    example = any(re.search(r"\bexample\b", c, re.IGNORECASE) for c in comments)
+    return _read_lines(iter(csv_lines(text)), src, tasks)
+
+
+def _read_lines(lines, src: str, tasks: set[str] | None) -> TlxData:
+    """:func:`read_tlx` on an iterator of the file's lines (without their line ends)."""
+    comments_say_example = [False]
     # the file's line number of each line kept: rows are named by their line in the file
-    kept = [i for i, ln in enumerate(lines, 1) if not ln.lstrip().startswith("#") and ln.strip()]
-    body = "\n".join(lines[i - 1] for i in kept)
-    reader = csv.DictReader(io.StringIO(body))
+    kept: list[int] = []
+
+    def body():
+        for i, ln in enumerate(lines, 1):
+            if ln.lstrip().startswith("#"):
+                if re.search(r"\bexample\b", ln, re.IGNORECASE):
+                    comments_say_example[0] = True
+            elif ln.strip():
+                kept.append(i)
+                yield ln
+
+    reader = csv.DictReader(body())
     header = [h.strip() for h in (reader.fieldnames or [])]
     if not header:
         raise FormatError(src, "empty file: expected a header row")
@@ -115,11 +134,18 @@ def _read_text(text: str, src: str, tasks: set[str] | None) -> TlxData:
         miss = [c for c in PAIR_COLUMNS if c not in header]
         raise FormatError(src, f"pairwise columns incomplete, missing: {', '.join(miss)}", "header")
     responses = []
+    any_example = False
     seen: dict[tuple, int] = {}
     start = reader.line_num  # the body's lines read before the row: the header's
     for row in reader:
         rowno = kept[start]  # the row's first line (a quoted cell may span lines)
         start = reader.line_num
+        if len(responses) == MAX_ROWS:
+            raise FormatError(
+                src,
+                f"more than {MAX_ROWS} response rows (a study's responses are far fewer)",
+                f"row {rowno}",
+            )
         if None in row:
             raise FormatError(src, "more cells than header columns", f"row {rowno}")
         where = f"row {rowno}"
@@ -160,7 +186,7 @@ def _read_text(text: str, src: str, tasks: set[str] | None) -> TlxData:
                 )
             weights = from_pairs
         ex = "example" in cells and cells["example"].lower() in _TRUE
-        example = example or ex
+        any_example = any_example or ex
         key = (participant, task, condition, trial)
         if key in seen:
             raise FormatError(
@@ -172,7 +198,7 @@ def _read_text(text: str, src: str, tasks: set[str] | None) -> TlxData:
         responses.append(TlxResponse(participant, task, condition, trial, ratings, weights, ex))
     if not responses:
         raise FormatError(src, "no response rows")
-    return TlxData(responses, example, src)
+    return TlxData(responses, any_example or comments_say_example[0], src)
 
 
 def _nonempty(cells: dict, col: str, src: str, where: str) -> str:
