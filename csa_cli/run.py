@@ -347,7 +347,7 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
         summary = rec.summary(
             status=outcome.status, error=outcome.error, run=run, condition=condition.name,
             ticks=ticks, wall=wall, cfg=cfg, quality=quality, source=source,
-            input_fields=condition.input_time(out) if ticks else {},
+            input_fields=_input_fields(condition, out, ticks),
             quality_note=condition.quality_note,
         )  # fmt: skip
         if pacer is not None:
@@ -356,6 +356,18 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
         write_record(out, summary, logger, (cell, source))
     outcome.reraise(summary)
     return summary
+
+
+def _input_fields(condition, out: Path, ticks: int) -> dict:
+    """The summary's input time (the condition's, from ``input.csv``); none without
+    ticks, or when ``input.csv`` could not be finished (a full disk: the summary says
+    so, and the rows written before are in the file as they are)."""
+    if not ticks:
+        return {}
+    try:
+        return condition.input_time(out)
+    except CsaError:
+        return {}
 
 
 def _realtime(pacer, source, run) -> dict:
