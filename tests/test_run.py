@@ -675,7 +675,10 @@ def test_a_full_disk_under_input_csv_is_one_error_line_and_the_summary_says_so(
     assert line == f"error: {out / 'input.csv'}: cannot write the file: No space left on device"
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "crashed" and s["error"] == line.removeprefix("error: ")
-    assert sorted(p.name for p in out.iterdir()) == ["summary.json"]
+    # input.csv is written in place: it keeps what reached the disk (here its head)
+    assert sorted(p.name for p in out.iterdir()) == ["input.csv", "summary.json"]
+    assert (out / "input.csv").read_text().startswith("# format: csa.trace/1\n")
+    assert s["input_time_s"] is None
 
 
 def test_logs_inline_where_the_run_may_use_one_cpu(monkeypatch):
