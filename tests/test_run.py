@@ -113,8 +113,6 @@ LIMIT_EXCESS_TICKS = {
     ("rivets", "divisible", 1): (0, 345),
     ("polishing", "divisible", 1): (5, 1052),
     ("layup", "divisible", 1): (2179, 5031),
-    ("datums", "divisible", 1): (1, 65),
-    ("sanding", "divisible", 1): (208, 416),
 }
 
 
