@@ -29,8 +29,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def model(tmp_path_factory):
-    out = tmp_path_factory.mktemp("signals") / "polishing.model"
-    learn_task(ROOT / "tasks" / "polishing.yaml", out)
+    # (layup: the longest bundled task, so that a fast machine is still running it)
+    out = tmp_path_factory.mktemp("signals") / "layup.model"
+    learn_task(ROOT / "tasks" / "layup.yaml", out)
     return out
 
 
@@ -113,7 +114,7 @@ def test_after_sigkill_the_input_and_the_log_are_readable_and_repair_rebuilds(
     s = json.loads((out / "summary.json").read_text())
     assert s["rebuilt"] is True and s["status"] == "killed" and s["ticks"] == ticks
     assert s["input_sha256"] == input_sha256(out / "input.csv")
-    assert s["task"] == "polishing" and s["condition"] == "corrective"
+    assert s["task"] == "layup" and s["condition"] == "corrective"
     assert main(["repair", str(out)]) == 2  # a summary is there now
     assert "--force" in capsys.readouterr().err
 
