@@ -235,8 +235,14 @@ def learn_cmd(task, output, demos, plot, allow_outside, max_memory, as_json):
 @click.option(
     "--device",
     default=None,
-    help="A live device: udp://HOST:PORT, gamepad[:N], spacemouse, keyboard "
-    "(paced to real time; the input is recorded to input.csv).",
+    help="A live device: udp://HOST:PORT[?allow=HOST,...&key=FILE], gamepad[:N], "
+    "spacemouse, keyboard (paced to real time; the input is recorded to input.csv).",
+)
+@click.option(
+    "--insecure",
+    is_flag=True,
+    help="Let a udp:// --device listen on a non-loopback address with neither an "
+    "allow-list nor a key (any host that reaches the port can steer the robot).",
 )
 @click.option(
     "--profile",
@@ -328,6 +334,7 @@ def run_cmd(
     trace,
     operator,
     device,
+    insecure,
     profile,
     watchdog,
     deadman,
@@ -356,6 +363,10 @@ def run_cmd(
     from .run import RunOptions, run_task
 
     _refuse_options_that_do_not_apply(operator, device)
+    if insecure:
+        from .devices.udp_auth import insecure_url
+
+        device = insecure_url(device, "--insecure")
     formats = _log_formats(log_formats, no_logs)
     opts = RunOptions(
         condition=condition, trace=trace, operator=operator,
@@ -366,8 +377,11 @@ def run_cmd(
         until=until, device=device, profile=profile, watchdog=watchdog, deadman=deadman,
         rerun=rerun_live, log_writer=log_writer,
     )  # fmt: skip
+    from .loop.record import sigterm_as_interrupt
+
     try:
-        s = run_task(model, output, opts)
+        with sigterm_as_interrupt():  # (SIGTERM ends the run as Ctrl-C: its record written)
+            s = run_task(model, output, opts)
     except (CsaError, KeyboardInterrupt) as exc:
         # a run that stopped (unreachable target) or was interrupted wrote its record:
         # --json still prints its summary, then the error line follows on stderr
@@ -387,6 +401,25 @@ def run_cmd(
         f"  quality: {verdict} " + (json.dumps({k: v for k, v in q.items() if k != 'passed'})
                                      if q else "")
     )  # fmt: skip
+
+
+@cli.command("repair")
+@click.argument("run_dir", type=click.Path(file_okay=False))
+@click.option("--force", is_flag=True, help="Rebuild over an existing summary.json.")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
+def repair_cmd(run_dir, force, as_json):
+    """Rebuild RUN_DIR/summary.json from RUN_DIR/log.mcap, for a run whose process was
+    killed (SIGKILL): status 'killed', marked "rebuilt": true."""
+    from .loop.repair import repair_run
+
+    s = repair_run(run_dir, force=force)
+    if as_json:
+        click.echo(_summary_json(s))
+        return
+    click.echo(
+        f"rebuilt {run_dir}/summary.json from its log: {s['task']} ({s['condition']}), "
+        f"status {s['status']}, {s['ticks']} ticks ({s['total_time_s']:.2f} s)"
+    )
 
 
 #: ``csa run`` options that only one input source reads: (parameter, option, source)
@@ -492,10 +525,13 @@ def main(argv=None) -> int:
     except CsaError as exc:
         click.echo(f"error: {one_line(exc.format())}", err=True)
         return exc.exit_code
-    except click.exceptions.Abort:
-        click.echo("error: interrupted", err=True)
-        return 130
-    except KeyboardInterrupt:
+    except (click.exceptions.Abort, KeyboardInterrupt) as exc:
+        from .loop.record import Terminated
+
+        cause = exc if isinstance(exc, KeyboardInterrupt) else exc.__context__
+        if isinstance(cause, Terminated):  # SIGTERM during csa run
+            click.echo("error: terminated", err=True)
+            return 143
         click.echo("error: interrupted", err=True)
         return 130
     except click.UsageError as exc:  # a bad option or argument: one line, as csa's own

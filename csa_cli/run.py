@@ -208,7 +208,7 @@ def _source(run, condition, cell):
         return Watchdog(open_device(o.device, o.profile, **kw), o.watchdog, o.deadman)
     from .devices.trace import TraceSource, read_trace
 
-    trace = read_trace(o.trace, o.strict)
+    trace = read_trace(o.trace, o.strict, until=o.until)  # (--until: read no further)
     if condition.input_kind == "positions" and trace.positions is None:
         if str(o.trace).endswith(".mcap"):  # a run's log: its ticks' hand_position
             has = "this log has no hand or device position on every tick (hand_position)"
@@ -233,13 +233,15 @@ def _input_writer(run, condition, source):
     """``input.csv``: what the run reads, as the condition takes it."""
     from .devices.trace import TraceWriter
 
+    # (in place: a killed run's input.csv holds every row flushed before the kill)
     comments = {"source": source.info()["name"], "task": run.task.name}
     if condition.input_kind == "axes":
-        return TraceWriter(run.out / "input.csv", comments=comments)
+        return TraceWriter(run.out / "input.csv", comments=comments, in_place=True)
     comments.update(condition=condition.name, positions=condition.position_comment)
     return TraceWriter(
-        run.out / "input.csv", axes=False, positions=True, buttons=True, comments=comments
-    )
+        run.out / "input.csv", axes=False, positions=True, buttons=True, comments=comments,
+        in_place=True,
+    )  # fmt: skip
 
 
 def build_scene(model, surface, cell, world=None):
@@ -345,7 +347,7 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
         summary = rec.summary(
             status=outcome.status, error=outcome.error, run=run, condition=condition.name,
             ticks=ticks, wall=wall, cfg=cfg, quality=quality, source=source,
-            input_fields=condition.input_time(out) if ticks else {},
+            input_fields=_input_fields(condition, out, ticks),
             quality_note=condition.quality_note,
         )  # fmt: skip
         if pacer is not None:
@@ -354,6 +356,18 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
         write_record(out, summary, logger, (cell, source))
     outcome.reraise(summary)
     return summary
+
+
+def _input_fields(condition, out: Path, ticks: int) -> dict:
+    """The summary's input time (the condition's, from ``input.csv``); none without
+    ticks, or when ``input.csv`` could not be finished (a full disk: the summary says
+    so, and the rows written before are in the file as they are)."""
+    if not ticks:
+        return {}
+    try:
+        return condition.input_time(out)
+    except CsaError:
+        return {}
 
 
 def _realtime(pacer, source, run) -> dict:

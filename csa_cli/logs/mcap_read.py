@@ -279,6 +279,9 @@ def _take(out: McapContents, rec) -> None:
         out.has_data_end = True
     elif isinstance(rec, R.Footer):
         out.has_footer = True
+        if rec.summary_start == 0 and out.statistics is None and out.n_chunks:  # (.wholefile)
+            out.truncated = True
+            out.problems.append("ends at a killed writer's provisional footer (no summary)")
 
 
 def _chunk_data(chunk: R.Chunk) -> bytes:
