@@ -28,6 +28,7 @@ simulated expert, every run through ``run_task`` as ``csa run`` makes it:
 from __future__ import annotations
 
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -118,6 +119,17 @@ class _Replayed(Corrective):
 
     def done(self, t):
         return "completed" if self._i >= len(_Recording.commands) else None
+
+
+def _same(a, b) -> bool:
+    """Equal, floats (at any depth) to 1e-9 of themselves."""
+    if isinstance(a, float) and isinstance(b, float):
+        return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return a == b
 
 
 def _pinned(fn):
@@ -232,8 +244,10 @@ def main() -> dict:
                 if tree is not None:
                     for cond in ("corrective", "divisible"):
                         b = _before(tree, model, tmp / f"before_{cond}{rep}", cond, traces[cond])
-                        # (the same run: the scores it had then, without today's general block)
-                        assert all(quality[cond][k] == v for k, v in b["quality"].items()), (
+                        # (the same run: the scores it had then, without today's general
+                        # block; floats to round-off, as the IK on the one chain moved them,
+                        # docs/decisions/0014)
+                        assert all(_same(quality[cond][k], v) for k, v in b["quality"].items()), (
                             "before",
                             cond,
                         )
