@@ -109,9 +109,13 @@ def logs_inline(opts: RunOptions) -> bool:
         return opts.log_writer == "inline"
     if opts.device is not None:
         return False
+    return usable_cpus() < 2
+
+
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity where the OS tells it)."""
     affinity = getattr(os, "sched_getaffinity", None)
-    cpus = len(affinity(0)) if affinity is not None else (os.cpu_count() or 1)
-    return cpus < 2
+    return len(affinity(0)) if affinity is not None else (os.cpu_count() or 1)
 
 
 #: s, the largest --reaction-delay of the simulated expert (its delay line holds that

@@ -31,6 +31,7 @@ from .. import __version__
 from ..errors import CsaError
 from ..files.atomic import write_text
 from ..files.fields import sha256_file
+from ..loop.options import usable_cpus
 from .design import design
 from .population import draw_participant, operator_configs, practised
 from .spec import Study, load_study
@@ -197,13 +198,14 @@ def prepare(study_path, out_dir) -> Plan:
         shutil.rmtree(tmp)
     try:
         (tmp / "runs").mkdir(parents=True)
-        models = _learn_models(study, tmp / "models")
-        jobs = _jobs(study, tmp, models)
+        learned = _learn_models(study, tmp / "models")
+        # (paths as they will be once the directory is renamed into place)
+        models = {k: {**v, "path": v["path"].replace(str(tmp), str(out), 1)}
+                  for k, v in learned.items()}  # fmt: skip
+        jobs = _jobs(study, out, models)
         doc = {
             "format": DIR_FORMAT, "csa_version": __version__, "study_file": str(study.path),
-            "study": study.doc, "digest": study_digest(study, models),
-            "models": {k: {**v, "path": v["path"].replace(str(tmp), str(out), 1)}
-                       for k, v in models.items()},
+            "study": study.doc, "digest": study_digest(study, models), "models": models,
             "rows": [j.row for j in jobs],
         }  # fmt: skip
         write_text(tmp / STUDY_JSON, json.dumps(doc, indent=1, allow_nan=False) + "\n")
@@ -211,8 +213,7 @@ def prepare(study_path, out_dir) -> Plan:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    models = doc["models"]
-    return Plan(study, out, models, _jobs(study, out, models))
+    return Plan(study, out, models, jobs)
 
 
 def scan(plan: Plan) -> tuple[Progress, list[Job]]:
@@ -294,7 +295,7 @@ def run_study(study_path, out_dir, engine: str = "local", workers: int | None = 
         raise CsaError("--workers", f"expected at least 1, got {workers}")
     if address is not None and engine != "ray":
         raise CsaError("--address", "applies to --engine ray only")
-    workers = workers or _cpus()
+    workers = workers or usable_cpus()
     t0 = time.perf_counter()
     # the engine is checked (a Ray address that does not answer) before anything is written
     eng = make_engine(engine, workers, address) if engine == "ray" else None
@@ -351,13 +352,6 @@ def _drop_crashed(plan: Plan) -> None:
         rec = _row_record(runs / job.name)
         if rec is not None and rec["status"] == "crashed":
             shutil.rmtree(runs / job.name)
-
-
-def _cpus() -> int:
-    import os
-
-    affinity = getattr(os, "sched_getaffinity", None)
-    return len(affinity(0)) if affinity is not None else (os.cpu_count() or 1)
 
 
 def _bar(total: int, enabled: bool):
