@@ -17,6 +17,7 @@ the batches of contact samples that feed them).
 
 from __future__ import annotations
 
+import abc
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -141,7 +142,7 @@ _M = "m"
 _TOOL_RADIUS = Field("float", 0.015, 0.0, 0.5, True, _M)
 
 
-class Scorer:
+class Scorer(abc.ABC):
     """A measure being scored (base of the kinds).
 
     Class attributes: ``kind``; ``FIELDS`` (field name -> :class:`Field`);
@@ -166,9 +167,9 @@ class Scorer:
         """The keys it writes into the quality block."""
         return (measure.name,)
 
+    @abc.abstractmethod
     def value(self):
         """The measure's value (its key's), or None (nothing to measure)."""
-        raise NotImplementedError
 
     def summary(self) -> dict:
         return {self.name: self.value()}
