@@ -66,6 +66,15 @@ def cli():
     operator correcting, and report the study measures."""
 
 
+#: --force of a command that writes one file.
+_FORCE_FILE = click.option(
+    "--force",
+    is_flag=True,
+    help="Replace an existing output file that is not csa's (one of csa's own kind is "
+    "replaced without it).",
+)
+
+
 @cli.command("fit-surface")
 @click.argument("mesh", type=click.Path(dir_okay=False))
 @click.option(
@@ -106,11 +115,16 @@ def cli():
     type=click.Choice(["m", "mm"]),
     help="Length unit of the mesh file.",
 )
+@_FORCE_FILE
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
-def fit_surface_cmd(mesh, output, degree, control_points, smoothing, corrections, units, as_json):
+def fit_surface_cmd(
+    mesh, output, degree, control_points, smoothing, corrections, units, force, as_json
+):
     """Fit a B-spline surface model to the open mesh patch MESH (STL, OBJ, PLY, ...)."""
+    from .files.outdir import check_replaceable
     from .fit import fit_mesh_file
 
+    check_replaceable(output, b"format: csa.surface/", "csa surface", force=force)
     deg = _pair(degree, "--degree", 1, 5)
     net = _pair(control_points, "--control-points", 2, 200)
     if not (0.0 <= smoothing <= MAX_SMOOTHING):
@@ -187,13 +201,18 @@ def migrate_cmd(task, output, force, as_json):
     help="Refuse a task that needs more memory than this to learn (e.g. 800M, 2G; "
     "default: half the available memory).",
 )
+@_FORCE_FILE
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
-def learn_cmd(task, output, demos, plot, allow_outside, max_memory, as_json):
+def learn_cmd(task, output, demos, plot, allow_outside, max_memory, force, as_json):
     """Learn the nominal behaviour of TASK (a csa.task/1 or /2 file): forward and
     backward DMPs for every segment, written to a csa.model/2 file. Tool orientations
     that will fight the surface are reported as warnings on stderr."""
+    from .files.outdir import check_replaceable
     from .learn import learn_task, parse_size
 
+    check_replaceable(output, b'"format":"csa.model/', "csa model", force=force)
+    if plot is not None:
+        check_replaceable(plot, b"\x89PNG", "PNG image", "--plot", force)
     budget = None if max_memory is None else parse_size(max_memory)
     summary = learn_task(
         task, output, tuple(demos), plot, allow_outside=allow_outside, max_memory=budget
@@ -327,6 +346,12 @@ def learn_cmd(task, output, demos, plot, allow_outside, max_memory, as_json):
 @click.option("--participant", default=None, help="Participant label for the report.")
 @click.option("--trial", default=1, type=int, help="Trial (>= 1): a label; draws the variability.")
 @click.option("--variability-seed", default=0, type=int, help="Seed of the variability draw.")
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Write into an existing directory that is not a previous run's (only the run's "
+    "own files are written; nothing else there is touched).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
 def run_cmd(
     model,
@@ -353,6 +378,7 @@ def run_cmd(
     participant,
     trial,
     variability_seed,
+    force,
     as_json,
 ):
     """Run MODEL in the simulated cell (pybullet, Franka Panda) with an operator
@@ -381,7 +407,7 @@ def run_cmd(
 
     try:
         with sigterm_as_interrupt():  # (SIGTERM ends the run as Ctrl-C: its record written)
-            s = run_task(model, output, opts)
+            s = run_task(model, output, opts, force=force)
     except (CsaError, KeyboardInterrupt) as exc:
         # a run that stopped (unreachable target) or was interrupted wrote its record:
         # --json still prints its summary, then the error line follows on stderr

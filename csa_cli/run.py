@@ -18,6 +18,7 @@ from pathlib import Path
 from .errors import CsaError
 from .files.atomic import exists, os_reason
 from .files.model_file import load_model
+from .files.outdir import claim, write_marker
 from .learn import model_surface
 from .loop import record as rec
 from .loop.options import (  # noqa: F401 - the run's options, re-exported
@@ -73,7 +74,9 @@ def warn_if_logged_elsewhere(trace, model, condition: str) -> None:
         )
 
 
-def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions, cell=None) -> dict:
+def run_task(
+    model_path: str | Path, out_dir: str | Path, opts: RunOptions, cell=None, force: bool = False
+) -> dict:
     """Run a model in the simulated cell (or in ``cell``) and write the run directory.
 
     Parameters
@@ -87,6 +90,9 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions, cell
         The robot cell to drive (:class:`csa_cli.loop.cell.RobotCell`; owned: closed at
         the end). Default: the task's simulated pybullet cell (a tracked hand for a
         condition without a robot).
+    force : bool
+        Write into an existing directory that is not a previous run's (its other files
+        are kept; :mod:`csa_cli.files.outdir`).
 
     Returns
     -------
@@ -99,19 +105,29 @@ def run_task(model_path: str | Path, out_dir: str | Path, opts: RunOptions, cell
     out = Path(out_dir)
     if exists(out) and not out.is_dir():
         raise CsaError(str(out), "exists and is not a directory (a run directory is made here)")
+    claimed = claim(out, "run", force, legacy=_legacy_run)
     for name in _run_files(opts.formats):
         if (out / name).is_dir():  # (the record could not be renamed onto it at the end)
             raise CsaError(
                 str(out / name),
                 "is a directory where the run writes its file: remove it or choose another -o",
             )
+        if name in claimed.foreign:
+            raise CsaError(
+                str(out / name),
+                "is not a file of an earlier csa run here, and the run writes this name: "
+                "move it or choose another -o",
+            )
+    if claimed.previous:
+        sys.stderr.write(f"note: {out}: replaces the csa run made there before\n")
     inline = logs_inline(opts)
     writer = None if inline else _start_log_writer(opts.formats)
     made = None  # the run directory, when this run made it (removed if left empty)
     try:
         model = load_model(model_path)
         made = _make_run_dir(out)
-        return execute(model, out, opts, writer, background=not inline, cell=cell)
+        return execute(model, out, opts, writer, background=not inline, cell=cell,
+                       ours=claimed.ours)  # fmt: skip
     except BaseException:
         # a run refused or interrupted before it wrote anything leaves no run directory
         # (csa report runs/* would then stop at it)
@@ -133,6 +149,17 @@ def _make_run_dir(out: Path) -> Path | None:
     return None if existed else out
 
 
+def _legacy_run(out: Path) -> frozenset | None:
+    """The files of a run directory written before output markers (its summary.json
+    tells it), or None."""
+    from .logs.logger import LOG_FILES
+
+    if not (out / "summary.json").is_file():
+        return None
+    names = {"summary.json", "input.csv", *LOG_FILES.values()}
+    return frozenset(n for n in names if (out / n).is_file())
+
+
 def _run_files(formats) -> tuple[str, ...]:
     """The files a run writes into its directory (with logs of ``formats``)."""
     from .logs.logger import LOG_FILES
@@ -140,16 +167,19 @@ def _run_files(formats) -> tuple[str, ...]:
     return ("summary.json", "input.csv", *(LOG_FILES[f] for f in formats if f in LOG_FILES))
 
 
-def drop_stale_logs(out: Path, formats) -> None:
-    """Remove the logs of formats this run does not write, so a reused run directory
-    never pairs this run's summary with an earlier run's log; called once the run's
+def drop_stale_logs(out: Path, formats, ours: frozenset = frozenset()) -> None:
+    """Remove an earlier run's logs (among ``ours``, the files it wrote) of formats this
+    run does not write, so a reused run directory never pairs this run's summary with
+    an earlier run's log; then mark the directory as this run's. Called once the run's
     input has been read and found good (a refused run leaves the directory as it was)."""
     from .logs.logger import LOG_FILES
 
     for fmt, name in LOG_FILES.items():
         old = out / name
-        if fmt not in formats and old.is_file():
+        if fmt not in formats and name in ours and old.is_file():
             old.unlink()
+    kept = {n for n in ours if (out / n).exists()}
+    write_marker(out, "run", kept | set(_run_files(formats)))
 
 
 def _start_log_writer(formats):
@@ -278,11 +308,12 @@ def build_scene(model, surface, cell, world=None):
 
 
 def execute(model, out: Path, opts: RunOptions, log_writer=None, background: bool = True,
-            cell=None):  # fmt: skip
+            cell=None, ours: frozenset = frozenset()):  # fmt: skip
     """Run ``model`` under ``opts`` into the run directory ``out`` (which exists);
     returns the summary. ``log_writer``: a log writer process started beforehand;
     ``background``: the logs are written by a writer process (:func:`logs_inline`);
-    ``cell``: the robot cell to drive (default: the simulated one)."""
+    ``cell``: the robot cell to drive (default: the simulated one); ``ours``: the files
+    of an earlier run in ``out`` (:func:`drop_stale_logs`)."""
     from .conditions import condition_class
     from .loop.cell import TrackedHand
     from .loop.context import RunContext
@@ -303,7 +334,7 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
     except BaseException:
         cell.close()
         raise
-    drop_stale_logs(out, opts.formats)  # (the input is good: the run starts)
+    drop_stale_logs(out, opts.formats, ours)  # (the input is good: the run starts)
     writer = _input_writer(run, condition, source)
     outcome = Outcome()
     logger = loop = pacer = progress = None

@@ -292,14 +292,6 @@ W_HEADER = ",w_mental,w_physical,w_temporal,w_performance,w_effort,w_frustration
             ["row 3.condition: unknown condition 'shared'", "manual, divisible, corrective"],
         ),
         (
-            f"{HEADER}\n{GOOD_ROW}\nP01,polishng,corrective,50,40,30,20,10,5\n",
-            ["row 3.task: unknown task 'polishng' (the runs have: polishing)"],
-        ),
-        (  # a bundled task, but not one of the runs': no row of the table to join
-            f"{HEADER}\n{GOOD_ROW}\nP01,layup,corrective,50,40,30,20,10,5\n",
-            ["row 3.task: unknown task 'layup' (the runs have: polishing)"],
-        ),
-        (
             f"{HEADER}\n{GOOD_ROW}\n,polishing,corrective,50,40,30,20,10,5\n",
             ["row 3.participant: empty cell"],
         ),
@@ -340,8 +332,6 @@ W_HEADER = ",w_mental,w_physical,w_temporal,w_performance,w_effort,w_frustration
         "underscore-rating",
         "underscore-weight",
         "unknown-condition",
-        "unknown-task",
-        "task-of-no-run",
         "empty-participant",
         "duplicate-row",
         "duplicate-trial",
@@ -360,6 +350,29 @@ def test_bad_tlx_through_csa_exits_2_and_writes_nothing(runs, tmp_path, capsys, 
     args = ["report", *polishing, "--tlx", tlx, "-o", out, "--paired-tests", "--no-run-figures"]
     code, _out, err = csa(args, capsys)
     assert_refused(code, err, tlx, needles, out)
+
+
+def test_tlx_rows_not_of_the_runs_are_left_out_with_one_note(runs, tmp_path, capsys):
+    """A study's whole TLX file beside a few of its runs (the bundled example has
+    every task): the other rows are left out, said once, and the rest is reported."""
+    _root, dirs = runs
+    polishing = [d for d in dirs if d.name.startswith("polishing-")][:3]
+    tlx = tmp_path / "tlx.csv"
+    tlx.write_text(
+        f"{HEADER}\n{GOOD_ROW}\nP01,layup,corrective,50,40,30,20,10,5\n"
+        "P99,polishing,manual,50,40,30,20,10,5\n"
+    )
+    out = tmp_path / "r"
+    code, _out, err = csa(["report", *polishing, "--tlx", tlx, "-o", out, "--no-run-figures"],
+                          capsys)  # fmt: skip
+    assert code == 0, err
+    notes = [ln for ln in err.splitlines() if "TLX row(s) left out" in ln]
+    assert len(notes) == 1, err
+    assert "2 TLX row(s)" in notes[0] and "task layup" in notes[0]
+    assert "participant P99" in notes[0]
+    rows = (out / "tlx.csv").read_text().splitlines()
+    assert not any("layup" in r or "P99" in r for r in rows)
+    assert any("polishing" in r for r in rows[1:])
 
 
 # --- the report ------------------------------------------------------------------------
@@ -863,7 +876,7 @@ def saved_figures(monkeypatch):
 
 
 def _tlx_csv(path: Path, marker: str | None) -> dict:
-    """Write a TLX CSV (3 participants x layup, polishing x 3 conditions, rows not in
+    """Write a TLX CSV (2 participants x layup, polishing x 3 conditions, rows not in
     the table's task or condition order, means and SDs differing between conditions),
     marked as example data by a comment, a true ``example`` cell or not at all (a
     false ``example`` column). Returns {(task, measure, condition): [values]}."""
@@ -872,7 +885,7 @@ def _tlx_csv(path: Path, marker: str | None) -> dict:
     values: dict = {}
     for ti, task in enumerate(("layup", "polishing")):
         for j, cond in enumerate(("corrective", "manual", "divisible")):
-            for i, p in enumerate(("P01", "P02", "P03")):
+            for i, p in enumerate(("P01", "P02")):
                 shift = 3 * ti + 4 * j + i * (i + 1) * (j + 1 + ti)
                 v = [5 * ((shift + 3 * k) % 21) for k in range(6)]
                 for scale, x in zip(SCALES, v, strict=True):
@@ -965,7 +978,7 @@ def test_tlx_figure_bars_are_the_tlx_table(runs, tmp_path, saved_figures, marker
     values = _tlx_csv(tmp_path / "tlx.csv", marker)
     out = tmp_path / "r"
     opts = ReportOptions(run_figures=False)
-    make_report(dirs[:6], out, tmp_path / "tlx.csv", options=opts)  # polishing and layup
+    make_report(dirs, out, tmp_path / "tlx.csv", options=opts)  # polishing and layup
     figs = dict(saved_figures)
     assert set(figs) == {"times.png", "tlx.png"}
     fig = figs["tlx.png"]

@@ -44,21 +44,86 @@ def a_run(tmp_path_factory):
 
 def test_a_report_never_replaces_a_folder_with_the_users_files(a_run, tmp_path, capsys):
     out = tmp_path / "paper"
-    assert main(["report", str(a_run), "-o", str(out), "--no-run-figures", "--json"]) == 0
+    assert main(["report", str(a_run), "-o", str(out), "--json"]) == 0
     first = json.loads(capsys.readouterr().out)
     assert "report.md" in first["files"] and first["runs"] == 1
+    marker = json.loads((out / ".csa-output.json").read_text())
+    assert marker["command"] == "report" and "runs/r1.png" in marker["files"]
     # a report again over its own files: replaced
+    assert main(["report", str(a_run), "-o", str(out)]) == 0
+    capsys.readouterr()
+    # a file of the user's inside a folder the report writes: refused, even with --force
+    (out / "runs" / "raw.csv").write_text("data")
+    for force in ([], ["--force"]):
+        rc = main(["report", str(a_run), "-o", str(out), *force])
+        err = capsys.readouterr().err
+        assert rc == 2 and "runs/raw.csv" in err and err.count("\n") == 1
+        assert (out / "runs" / "raw.csv").read_text() == "data"
+    # ... and kept when this report writes no such folder
     assert main(["report", str(a_run), "-o", str(out), "--no-run-figures"]) == 0
     capsys.readouterr()
-    (out / "runs").mkdir(exist_ok=True)
-    (out / "runs" / "raw.csv").write_text("data")
-    rc = main(["report", str(a_run), "-o", str(out), "--no-run-figures"])
-    err = capsys.readouterr().err
-    assert rc == 2 and "runs/raw.csv" in err and err.count("\n") == 1
     assert (out / "runs" / "raw.csv").read_text() == "data"
     (out / "runs" / "raw.csv").unlink()
+    # a file of the user's beside a report: the report is replaced, the file kept
     (out / "thesis.tex").write_text("three years of work")
+    assert main(["report", str(a_run), "-o", str(out), "--no-run-figures"]) == 0
+    capsys.readouterr()
+    assert (out / "thesis.tex").read_text() == "three years of work"
+    assert (out / "report.md").is_file()
+
+
+def test_a_folder_csa_did_not_write_is_refused_unless_forced(a_run, tmp_path, capsys):
+    out = tmp_path / "thesis"
+    (out / "data").mkdir(parents=True)
+    (out / "thesis.tex").write_text("three years of work")
+    (out / "data" / "raw.csv").write_text("1,2")
+    (out / "report.md").write_text("my own notes")
     rc = main(["report", str(a_run), "-o", str(out), "--no-run-figures"])
     err = capsys.readouterr().err
-    assert rc == 2 and "thesis.tex" in err
+    assert rc == 2 and "--force" in err and err.count("\n") == 1
+    assert not (out / ".csa-output.json").exists()
+    # --force: a report.md of the user's is still not replaced
+    rc = main(["report", str(a_run), "-o", str(out), "--no-run-figures", "--force"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "report.md" in err
+    assert (out / "report.md").read_text() == "my own notes"
+    (out / "report.md").unlink()
+    assert main(["report", str(a_run), "-o", str(out), "--no-run-figures", "--force"]) == 0
+    capsys.readouterr()
     assert (out / "thesis.tex").read_text() == "three years of work"
+    assert (out / "data" / "raw.csv").read_text() == "1,2"
+    assert "report.md" in json.loads((out / ".csa-output.json").read_text())["files"]
+    # a run directory is another command's output: not a report's
+    rc = main(["report", str(a_run), "-o", str(a_run)])
+    assert rc == 2 and "csa run" in capsys.readouterr().err
+
+
+def test_a_run_never_replaces_what_it_did_not_write(tmp_path, capsys):
+    model = tmp_path / "p.model"
+    csa_cli.learn_task(ROOT / "tasks" / "polishing.yaml", model)
+    run = ["run", str(model), "--operator", "expert", "--until", "0.2"]
+    out = tmp_path / "p1"
+    assert main([*run, "-o", str(out), "--log-formats", "mcap,ros2"]) == 0
+    assert json.loads((out / ".csa-output.json").read_text())["command"] == "run"
+    (out / "notes.txt").write_text("participant said: tiring")
+    capsys.readouterr()
+    # a run again into its own directory: said, its logs replaced, the notes kept
+    assert main([*run, "-o", str(out), "--log-formats", "mcap"]) == 0
+    assert "replaces the csa run" in capsys.readouterr().err
+    assert not (out / "log.ros2.mcap").exists() and (out / "log.mcap").is_file()
+    assert (out / "notes.txt").read_text() == "participant said: tiring"
+    # a folder of the user's: refused; --force writes the run's files beside the user's
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "log.rrd").write_text("not a rerun log")
+    assert main([*run, "-o", str(mine), "--no-logs"]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert sorted(p.name for p in mine.iterdir()) == ["log.rrd"]
+    assert main([*run, "-o", str(mine), "--no-logs", "--force"]) == 0
+    assert (mine / "log.rrd").read_text() == "not a rerun log"  # (not a stale log of ours)
+    assert (mine / "summary.json").is_file()
+    # ... but never over a file of the user's that the run would write
+    capsys.readouterr()
+    assert main([*run, "-o", str(mine), "--log-formats", "rrd", "--force"]) == 2
+    assert "log.rrd" in capsys.readouterr().err
+    assert (mine / "log.rrd").read_text() == "not a rerun log"

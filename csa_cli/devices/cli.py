@@ -229,13 +229,17 @@ def send_cmd(url, from_spec, profile, rate, seconds, json_datagrams, as_json):
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="Key file to write (mode 0600).")  # fmt: skip
 @click.option("--force", is_flag=True, help="Replace an existing key file.")
-def keygen_cmd(output, force):
+@click.option("--json", "as_json", is_flag=True, help="Print the outcome as one JSON object.")
+def keygen_cmd(output, force, as_json):
     """Write a new random key (csa.key/1) for signed UDP datagrams: the receiver reads
     it with udp://HOST:PORT?key=FILE, the sender with csa device send
     udp://HOST:PORT?key=FILE. Copy it to both machines; keep it mode 0600."""
     from .udp_auth import write_key
 
     path = write_key(output, force=force)
+    if as_json:  # (never the key itself: it is a secret)
+        click.echo(json.dumps({"output": str(path), "mode": "0600"}, sort_keys=True))
+        return
     click.echo(f"wrote a new key to {path} (mode 0600)")
 
 

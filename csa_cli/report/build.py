@@ -13,6 +13,7 @@ from pathlib import Path
 
 from ..errors import CsaError
 from ..files.atomic import current_umask, exists, os_reason
+from ..files.outdir import MARKER, Claim, claim, entries_of, write_marker
 from .measures import MeasureOptions
 from .runs import RunMeasures, read_run, run_measures
 from .tables import (
@@ -58,27 +59,31 @@ def make_report(
     out_dir: str | Path,
     tlx_path: str | Path | None = None,
     options: ReportOptions = ReportOptions(),
+    force: bool = False,
 ) -> ReportResult:
     """Read every run (and TLX CSV), then write report.md, table.csv, table.tex,
     measures.csv, runs.csv, [tlx.csv, tests.csv] and PNG figures into ``out_dir``.
 
     All input is read and validated before anything is written; the directory is built
     beside ``out_dir`` and renamed onto it, so a failure leaves no partial report.
+    An existing ``out_dir`` must be an earlier report (its ``.csa-output.json``), or
+    ``force`` given; either way only the report's own entries are replaced and
+    anything else in it is kept (:mod:`csa_cli.files.outdir`).
     """
     out = Path(out_dir)
     exists(out)  # (a name too long for the file system: one error line)
     if out.is_symlink():  # the report replaces the directory the link points to
         out = out.resolve()
-    _check_out(out)
+    claimed = _check_out(out, force)
     _check_distinct(run_dirs)
     runs, pngs = _read_runs(run_dirs, _names(run_dirs), options)
     tasks = {r.task for r in runs}
+    warnings = [w for r in runs for w in r.warnings]
     tlx = None
     if tlx_path is not None:
         from .tlx import read_tlx
 
-        tlx = read_tlx(tlx_path, tasks)
-    warnings = [w for r in runs for w in r.warnings]
+        tlx = _tlx_of_runs(read_tlx(tlx_path), runs, warnings)
     incomplete = [r for r in runs if not r.complete]
     if incomplete:
         warnings.append(
@@ -115,7 +120,7 @@ def make_report(
     try:
         files = _write(tmp, runs, pngs, table, ttable, tlx, tests, warnings, options,
                        reference)  # fmt: skip
-        _swap(tmp, out)
+        _swap(tmp, out, claimed)
     except OSError as exc:
         shutil.rmtree(tmp, ignore_errors=True)
         raise CsaError(str(out), f"cannot write the report: {os_reason(exc)}") from None
@@ -123,6 +128,33 @@ def make_report(
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return ReportResult(out, len(runs), len(incomplete), warnings, files)
+
+
+def _tlx_of_runs(tlx, runs, warnings: list[str]):
+    """The TLX responses of the runs' tasks, participants (when the runs name any) and
+    conditions; the others are left out with one note in ``warnings`` (a TLX file of a
+    whole study read beside a few of its runs). None when no response is left."""
+    from dataclasses import replace
+
+    keys = {
+        "task": {r.task for r in runs},
+        "participant": {r.participant for r in runs if r.participant},
+        "condition": {r.condition for r in runs},
+    }
+    kept, left = [], {k: set() for k in keys}
+    for x in tlx.responses:
+        out = [k for k, have in keys.items() if have and getattr(x, k) not in have]
+        for k in out:
+            left[k].add(getattr(x, k))
+        if not out:
+            kept.append(x)
+    if len(kept) < len(tlx.responses):
+        which = "; ".join(f"{k} {', '.join(sorted(v))}" for k, v in left.items() if v)
+        warnings.append(
+            f"{tlx.source}: {len(tlx.responses) - len(kept)} TLX row(s) left out, not of "
+            f"these runs ({which})"
+        )
+    return replace(tlx, responses=kept) if kept else None
 
 
 def _names(run_dirs) -> list[str]:
@@ -166,7 +198,7 @@ def _check_distinct(run_dirs) -> None:
         seen[key] = str(rd)
 
 
-def _check_out(out: Path) -> None:
+def _check_out(out: Path, force: bool) -> Claim:
     here = Path.cwd().resolve()
     target = out.resolve()
     if target == here or target in here.parents:
@@ -175,15 +207,7 @@ def _check_out(out: Path) -> None:
         )
     if out.exists() and not out.is_dir():
         raise CsaError("-o", f"'{out}' exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()):
-        if not (out / "report.md").exists():
-            raise CsaError("-o", f"'{out}' is a non-empty directory that is not a csa report")
-        foreign = _foreign(out)
-        if foreign is not None:
-            raise CsaError(
-                "-o", f"'{out}' holds '{foreign}', which is not a file of a csa report: the "
-                "report replaces its directory whole, so choose a new one (or move the file)",
-            )  # fmt: skip
+    return claim(out, "report", force, legacy=_legacy_report)
 
 
 #: What a report directory holds (a file of another name there is the user's).
@@ -193,33 +217,66 @@ REPORT_FILES = frozenset({
 })  # fmt: skip
 
 
-def _foreign(out: Path) -> str | None:
-    """The first entry of an existing report directory that a report does not write
-    (sorted), or None: only a report's own files may be replaced."""
-    for p in sorted(out.iterdir()):
-        if p.name not in REPORT_FILES or (p.name == "runs") != p.is_dir():
-            return p.name
-    runs = out / "runs"
-    if runs.is_dir():
-        for p in sorted(runs.iterdir()):
-            if p.suffix != ".png" or not p.is_file():
-                return f"runs/{p.name}"
-    return None
+def _legacy_report(out: Path) -> frozenset | None:
+    """The entries of a report written before output markers, or None: a report.md
+    beside only a report's own files (:data:`REPORT_FILES`, PNGs in ``runs/``)."""
+    if not (out / "report.md").is_file():
+        return None
+    ours = entries_of(out)
+    for e in ours:
+        top, _, inner = e.partition("/")
+        if top not in REPORT_FILES or (top == "runs") != (out / top).is_dir():
+            return None
+        if inner and not (inner.endswith(".png") and (out / e).is_file()):
+            return None
+    return frozenset(ours)
 
 
-def _swap(tmp: Path, out: Path) -> None:
-    if out.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
+def _swap(tmp: Path, out: Path, claimed: Claim) -> None:
+    """Put the report built in ``tmp`` in place of ``out``: the whole directory renamed
+    onto it when ``out`` holds only an earlier report's entries; else entry by entry,
+    replacing only the earlier report's entries and keeping everything else."""
+    made = sorted(p.name for p in tmp.iterdir() if p.name != MARKER)
+    clash = sorted(f for f in claimed.foreign if f.split("/")[0] in made)
+    if clash:
+        raise CsaError(
+            str(out / clash[0]),
+            "is not a file of an earlier csa report here, and the report writes this "
+            "name: move it or choose another -o",
+        )
+    write_marker(tmp, "report", entries_of(tmp))
+    if not claimed.foreign:
+        _rename_onto(tmp, out)
+        return
+    for name in made:
+        _rename_onto(tmp / name, out / name)
+    for name in sorted(e for e in claimed.ours - set(made) if "/" not in e):  # (earlier)
+        old = out / name
+        if any(f.startswith(f"{name}/") for f in claimed.foreign):
+            continue  # (a folder of an earlier report now holding the user's files: kept)
+        if old.is_dir() and not old.is_symlink():
+            shutil.rmtree(old)
+        elif old.exists() or old.is_symlink():
+            old.unlink()
+    os.replace(tmp / MARKER, out / MARKER)
+    tmp.rmdir()
+
+
+def _rename_onto(new: Path, target: Path) -> None:
+    """Rename ``new`` onto ``target`` (a file or a directory): an existing directory is
+    moved aside first and removed once ``new`` is in place."""
+    if target.is_dir() and not target.is_symlink():
+        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
         old.rmdir()
-        os.replace(out, old)
+        os.replace(target, old)
         try:
-            os.replace(tmp, out)
+            os.replace(new, target)
         except BaseException:
-            os.replace(old, out)
+            os.replace(old, target)
             raise
         shutil.rmtree(old, ignore_errors=True)
     else:
-        os.replace(tmp, out)
+        os.replace(new, target)
 
 
 def _write(tmp, runs, pngs, table, ttable, tlx, tests, warnings, options,

@@ -61,6 +61,12 @@ from ..errors import CsaError
     default=None,
     help="A published table (csa.reference/1 CSV) to print beside the runs' own.",
 )
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Write into an existing directory that is not an earlier report (only the "
+    "report's own files are written; nothing else there is touched).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the outcome as one JSON object.")
 @click.option(
     "--run-figures/--no-run-figures",
@@ -70,7 +76,7 @@ from ..errors import CsaError
 )
 def report_cmd(
     run_dirs, tlx_path, out_dir, threshold_d, v_alpha, filter_hz, paired, test, compare,
-    as_json, run_figures,
+    force, as_json, run_figures,
 ):  # fmt: skip
     """Tables (Markdown, CSV, LaTeX) and figures from run logs RUN_DIR... (+ NASA-TLX)."""
     from .build import ReportOptions, make_report
@@ -89,7 +95,7 @@ def report_cmd(
     opts = ReportOptions(
         MeasureOptions(d, v_alpha, filter_hz), test if paired else None, run_figures, compare
     )
-    res = make_report(list(run_dirs), out_dir, tlx_path, opts)
+    res = make_report(list(run_dirs), out_dir, tlx_path, opts, force=force)
     if as_json:
         import json
 
