@@ -127,3 +127,32 @@ def test_a_run_never_replaces_what_it_did_not_write(tmp_path, capsys):
     assert main([*run, "-o", str(mine), "--log-formats", "rrd", "--force"]) == 2
     assert "log.rrd" in capsys.readouterr().err
     assert (mine / "log.rrd").read_text() == "not a rerun log"
+
+
+def test_a_file_output_that_is_not_csas_is_never_replaced(tmp_path, capsys):
+    thesis = tmp_path / "thesis.tex"
+    thesis.write_text("three years of work")
+    task = str(ROOT / "tasks" / "rivets.yaml")
+    learn = ["learn", "--allow-outside", task]
+    assert main([*learn, "-o", str(thesis)]) == 2
+    assert "not a csa model" in capsys.readouterr().err
+    model = tmp_path / "r.model"
+    assert main([*learn, "-o", str(model), "--plot", str(thesis)]) == 2
+    assert "--plot" in capsys.readouterr().err and not model.exists()
+    assert main(["fit-surface", str(ROOT / "surfaces" / "plate.stl"), "-o", str(thesis)]) == 2
+    assert "not a csa surface" in capsys.readouterr().err
+    assert thesis.read_text() == "three years of work"
+    # a file of csa's own kind is replaced; --force replaces any file
+    assert main([*learn, "-o", str(model)]) == 0
+    assert main([*learn, "-o", str(model)]) == 0
+    assert main([*learn, "-o", str(thesis), "--force"]) == 0
+    assert thesis.read_text().startswith('{"format":"csa.model/')
+
+
+def test_device_keygen_json_never_prints_the_key(tmp_path, capsys):
+    key = tmp_path / "op.key"
+    assert main(["device", "keygen", "-o", str(key), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out == {"output": str(key), "mode": "0600"}
+    secret = [ln for ln in key.read_text().splitlines() if not ln.startswith("#")]
+    assert secret and all(s.split(":")[-1].strip() not in json.dumps(out) for s in secret)
