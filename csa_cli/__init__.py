@@ -5,11 +5,14 @@ stays fast)::
 
     import csa_cli as csa
 
+    csa.fit_surface("surfaces/cowling.stl", "cowling.surface.yaml")
     csa.learn_task("tasks/polishing.yaml", "polishing.model")
     summary = csa.run_task("polishing.model", "runs/p1",
                            csa.RunOptions(condition="corrective", operator="expert"))
     csa.make_report(["runs/p1"], "report")
     csa.run_study("demos/study.yaml", "study", workers=2)
+
+docs/api.md is the manual.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ __version__ = "0.1.0"
 
 #: name -> module of the public API
 _API = {
+    "fit_surface": "csa_cli.fit",
     "fit_mesh_file": "csa_cli.fit",
     "learn_task": "csa_cli.learn",
     "load_task": "csa_cli.files.task_file",
@@ -37,7 +41,7 @@ _API = {
     "study_status": "csa_cli.study.runner",
     "CsaError": "csa_cli.errors",
 }
-_RENAMED = {"study_status": "status"}
+_RENAMED = {"study_status": "status", "fit_surface": "fit_surface_file"}
 
 __all__ = sorted(_API)
 

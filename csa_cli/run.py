@@ -118,8 +118,6 @@ def run_task(
                 "is not a file of an earlier csa run here, and the run writes this name: "
                 "move it or choose another -o",
             )
-    if claimed.previous:
-        sys.stderr.write(f"note: {out}: replaces the csa run made there before\n")
     inline = logs_inline(opts)
     writer = None if inline else _start_log_writer(opts.formats)
     made = None  # the run directory, when this run made it (removed if left empty)
@@ -179,6 +177,8 @@ def drop_stale_logs(out: Path, formats, ours: frozenset = frozenset()) -> None:
         if fmt not in formats and name in ours and old.is_file():
             old.unlink()
     kept = {n for n in ours if (out / n).exists()}
+    if kept:
+        sys.stderr.write(f"note: {out}: replaces the csa run made there before\n")
     write_marker(out, "run", kept | set(_run_files(formats)))
 
 
@@ -314,25 +314,32 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
     ``background``: the logs are written by a writer process (:func:`logs_inline`);
     ``cell``: the robot cell to drive (default: the simulated one); ``ours``: the files
     of an earlier run in ``out`` (:func:`drop_stale_logs`)."""
+    from .accel import JIT
     from .conditions import condition_class
     from .loop.cell import TrackedHand
     from .loop.context import RunContext
     from .loop.loop import RunLoop
     from .loop.scores import Scores
+    from .loop.startup import SlowStart
 
-    run = RunContext(model, model_surface(model), opts, out)
-    condition = condition_class(opts.condition)(run)
-    cfg = run_config(run, condition)
-    if cell is None and condition.uses_robot:
-        from .sim import robot_cell
-
-        cell = robot_cell.build_cell(model, opts.gui, run.dt, world=run.world)
-    elif cell is None:
-        cell = TrackedHand(run.dt)
+    starting = SlowStart(JIT and sys.stderr.isatty() and not opts.gui)
     try:
-        source = _source(run, condition, cell)
+        run = RunContext(model, model_surface(model), opts, out)
+        condition = condition_class(opts.condition)(run)
+        cfg = run_config(run, condition)
+        if cell is None and condition.uses_robot:
+            from .sim import robot_cell
+
+            cell = robot_cell.build_cell(model, opts.gui, run.dt, world=run.world)
+        elif cell is None:
+            cell = TrackedHand(run.dt)
+        try:
+            source = _source(run, condition, cell)
+        except BaseException:
+            cell.close()
+            raise
     except BaseException:
-        cell.close()
+        starting.cancel()
         raise
     drop_stale_logs(out, opts.formats, ours)  # (the input is good: the run starts)
     writer = _input_writer(run, condition, source)
@@ -358,11 +365,14 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
             if logger is not None:  # the writer has opened the logs: the loop starts
                 logger.wait_ready()
             t_wall = time.perf_counter()  # the loop's wall time from here
+            outcome.stop_at_tick()  # Ctrl-C: the loop stops between two ticks
+            first = loop.step()  # (numba compiles here what it has not compiled yet)
+            starting.done()  # (before the progress line, which the next tick shows)
             if opts.progress:
                 progress = loop.progress = Progress(condition.expected_duration(source), t_wall)
-            outcome.stop_at_tick()  # Ctrl-C: the loop stops between two ticks
-            outcome.status = loop.run()
+            outcome.status = first if first is not None else loop.run()
     finally:
+        starting.cancel()
         if loop is not None:
             try:  # the last ticks, whatever ended the loop
                 loop.flush_logs()

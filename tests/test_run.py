@@ -30,6 +30,7 @@ from csa_cli.core.surface import closest_points
 from csa_cli.devices.trace import read_trace
 from csa_cli.errors import CsaError
 from csa_cli.files.model_file import load_model
+from csa_cli.files.outdir import write_marker
 from csa_cli.learn import learn_task, model_surface
 from csa_cli.report.runs import read_run
 from csa_cli.run import RunOptions, run_task
@@ -333,10 +334,13 @@ def test_bad_run_directories_exit_2(models, tmp_path, capsys):
     assert blocker.read_text() == "x"
     # a directory where the run writes a file: refused before the run, not a traceback
     # when the finished record cannot be renamed onto it
+    # (a directory csa did not write: refused as such; with --force, by that name)
     for name in ("summary.json", "input.csv", "log.mcap"):
         run_dir = tmp_path / f"blocked-{name}"
         (run_dir / name).mkdir(parents=True)
         line = _err(capsys, [*base, "-o", str(run_dir)])
+        assert "--force" in line and line.startswith(f"error: {run_dir}: "), line
+        line = _err(capsys, [*base, "-o", str(run_dir), "--force"])
         assert line == (
             f"error: {run_dir / name}: is a directory where the run writes its file: "
             "remove it or choose another -o"
@@ -344,7 +348,7 @@ def test_bad_run_directories_exit_2(models, tmp_path, capsys):
         assert sorted(p.name for p in run_dir.iterdir()) == [name]
     run_dir = tmp_path / "blocked-log.rrd"  # not a log this run writes: no matter
     (run_dir / "log.rrd").mkdir(parents=True)
-    assert main([*base, "--log-formats", "mcap", "-o", str(run_dir)]) == 0
+    assert main([*base, "--log-formats", "mcap", "-o", str(run_dir), "--force"]) == 0
     assert (run_dir / "summary.json").is_file()
 
 
@@ -371,7 +375,9 @@ def test_a_reused_run_directory_keeps_no_log_of_an_earlier_run(models, tmp_path)
     assert {"log.mcap", "log.rrd", "log.ros2.mcap"} <= {p.name for p in out.iterdir()}
     (out / "notes.txt").write_text("mine\n")
     run_task(models["rivets"], out, RunOptions(trace=str(models["zero"]), until=0.2, formats=()))
-    assert sorted(p.name for p in out.iterdir()) == ["input.csv", "notes.txt", "summary.json"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        ".csa-output.json", "input.csv", "notes.txt", "summary.json",
+    ]  # fmt: skip
 
 
 @pytest.mark.slow
@@ -690,6 +696,7 @@ def test_a_log_that_cannot_be_written_is_one_error_line(
     # the writer cannot create its file: a link into a directory that does not exist (a
     # directory in its place is refused before the run: test_bad_run_directories_exit_2)
     (out / name).symlink_to(tmp_path / "missing" / name)
+    write_marker(out, "run", [name])  # (as an earlier run's: csa's to replace)
     line = _err(capsys, ["run", str(models["rivets"]), "--trace", str(models["zero"]),
                          "--until", "3", "-o", str(out), "--log-writer", where])  # fmt: skip
     prefix = "log writer: " if where == "process" else ""
@@ -717,7 +724,11 @@ def test_a_full_disk_under_input_csv_is_one_error_line_and_the_summary_says_so(
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "crashed" and s["error"] == line.removeprefix("error: ")
     # input.csv is written in place: it keeps what reached the disk (here its head)
-    assert sorted(p.name for p in out.iterdir()) == ["input.csv", "summary.json"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        ".csa-output.json",
+        "input.csv",
+        "summary.json",
+    ]
     assert (out / "input.csv").read_text().startswith("# format: csa.trace/1\n")
     assert s["input_time_s"] is None
 

@@ -156,3 +156,56 @@ def test_device_keygen_json_never_prints_the_key(tmp_path, capsys):
     assert out == {"output": str(key), "mode": "0600"}
     secret = [ln for ln in key.read_text().splitlines() if not ln.startswith("#")]
     assert secret and all(s.split(":")[-1].strip() not in json.dumps(out) for s in secret)
+
+
+def test_a_slow_start_says_numba_is_compiling_and_then_how_long_it_took():
+    import io
+    import time
+
+    from csa_cli.loop.startup import MESSAGE, SlowStart
+
+    buf = io.StringIO()
+    s = SlowStart(True, after_s=0.0, stream=buf)
+    deadline = time.monotonic() + 30
+    while not s.shown and time.monotonic() < deadline:
+        time.sleep(0.01)
+    s.done()
+    lines = buf.getvalue().splitlines()
+    assert lines[0] == MESSAGE and "numba" in MESSAGE
+    assert lines[1].startswith("note: ready after ") and len(lines) == 2
+    s.done()  # (once only)
+    assert len(buf.getvalue().splitlines()) == 2
+    quiet = io.StringIO()
+    fast = SlowStart(True, after_s=3600, stream=quiet)
+    fast.done()
+    off = SlowStart(False, after_s=0.0, stream=quiet)
+    time.sleep(0.05)
+    off.done()
+    assert quiet.getvalue() == ""
+
+
+def test_the_api_example_runs_as_the_docs_say(tmp_path):
+    """demos/api_example.py (docs/api.md's example), run as a user runs it, cut short."""
+    import os
+
+    env = {**os.environ, "CSA_EXAMPLE_UNTIL": "0.3"}
+    res = subprocess.run([sys.executable, str(ROOT / "demos" / "api_example.py"), str(tmp_path)],
+                         capture_output=True, text=True, env=env, timeout=600)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "report:" in res.stdout and "from 4 runs" in res.stdout
+    assert (tmp_path / "report" / "report.md").is_file()
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == [
+        "P1-corrective", "P1-manual", "P2-corrective", "P2-manual",
+    ]  # fmt: skip
+    # a second run of the notebook reuses its own outputs (no --force needed)
+    again = subprocess.run([sys.executable, str(ROOT / "demos" / "api_example.py"),
+                            str(tmp_path)], capture_output=True, text=True, env=env,
+                           timeout=600)  # fmt: skip
+    assert again.returncode == 0, again.stderr
+
+
+def test_fit_surface_from_python_checks_its_arguments(tmp_path):
+    with pytest.raises(csa_cli.CsaError, match="control_points"):
+        csa_cli.fit_surface(ROOT / "surfaces" / "plate.stl", tmp_path / "s.yaml",
+                            control_points=(3, 500))  # fmt: skip
+    assert not (tmp_path / "s.yaml").exists()
