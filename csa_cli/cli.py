@@ -509,10 +509,12 @@ def _register_subgroups() -> None:
     from .devices.cli import device
     from .report.cli import report_cmd
     from .study.cli import study_group
+    from .tlx.cli import tlx_group
 
     cli.add_command(device, "device")
     cli.add_command(report_cmd, "report")
     cli.add_command(study_group, "study")
+    cli.add_command(tlx_group, "tlx")
 
 
 _register_subgroups()

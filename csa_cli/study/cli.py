@@ -83,3 +83,28 @@ def status_cmd(study_dir, as_json):
     if p.missing:
         more = f" (and {len(p.missing) - 5} more)" if len(p.missing) > 5 else ""
         out.write(f"  missing: {', '.join(p.missing[:5])}{more}\n")
+
+
+@study_group.command("session")
+@click.argument("study_file", type=click.Path(dir_okay=False))
+@click.option("--participant", required=True, help="The participant's id in the design (P01, ...).")
+@click.option("-o", "--output", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="Study directory (new, empty, or this study's own).")  # fmt: skip
+@click.option("--no-browser", is_flag=True, help="Do not open the TLX pages in a browser.")
+def session_cmd(study_file, participant, out_dir, no_browser):
+    """Run one real participant's session of STUDY_FILE into STUDY_DIR: their runs in
+    their counterbalanced order with the study's live device (session: in the study
+    file), a prompt before each run, practice runs and the NASA-TLX page after each
+    condition block. Ctrl-C pauses; the same command resumes."""
+    from .session import run_session
+
+    res = run_session(study_file, participant, out_dir, stdin=click.get_text_stream("stdin"),
+                      echo=lambda s: click.echo(s), browser=not no_browser)  # fmt: skip
+    done = res.ran + res.skipped
+    line = (f"{res.ran} run(s) made, {res.skipped} skipped (done before), {res.practice} "
+            f"practice, {res.tlx} NASA-TLX")  # fmt: skip
+    if res.paused:
+        click.echo(f"\nsession {participant} paused: {done}/{res.total} runs whole ({line}); "
+                   "the same command resumes it", err=True)  # fmt: skip
+        raise click.exceptions.Exit(130)
+    click.echo(f"session {participant} -> {res.out}: {done}/{res.total} runs whole ({line})")

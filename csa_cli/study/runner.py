@@ -39,6 +39,8 @@ from .worker import PARTIAL, ROW_FILE, ROW_FORMAT, Job
 
 DIR_FORMAT = "csa.study-dir/1"
 STUDY_JSON = "study.json"
+#: The TLX answers csa study session (and csa tlx serve) collect in a study directory.
+TLX_CSV = "tlx.csv"
 
 
 def _digest(obj) -> str:
@@ -48,8 +50,10 @@ def _digest(obj) -> str:
 
 def study_digest(study: Study, models: dict) -> str:
     """sha256 of the study file's document and of its tasks' and models' contents (not
-    of where the models are)."""
-    return _digest({"doc": study.doc,
+    of where the models are, nor of the ``session:`` section: a real session's device
+    and protocol do not change what the study is)."""
+    doc = {k: v for k, v in study.doc.items() if k != "session"}
+    return _digest({"doc": doc,
                     "models": {k: {f: v for f, v in m.items() if f != "path"}
                                for k, m in models.items()}})  # fmt: skip
 
@@ -375,6 +379,8 @@ def _report(plan: Plan) -> Path | None:
     if plan.study.compare is not None:
         opts = replace(opts, compare=str(plan.study.compare))
     tlx = str(plan.study.tlx) if plan.study.tlx is not None else None
+    if tlx is None and (plan.out / TLX_CSV).is_file():  # csa study session's answers
+        tlx = str(plan.out / TLX_CSV)
     make_report(dirs, plan.out / "report", tlx, opts)
     return plan.out / "report"
 

@@ -34,7 +34,7 @@ MAX_TRIALS = 1_000
 #: Log formats a study's runs may write (``csa run --log-formats``).
 _KEYS = ("format", "tasks", "conditions", "participants", "trials")
 _OPTIONAL = ("name", "seed", "order", "variability", "population", "logs", "until",
-             "compare", "tlx")  # fmt: skip
+             "compare", "tlx", "session")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,9 @@ class Study:
 
     ``population`` maps each parameter of :data:`csa_cli.study.population.FIELDS` that
     the file sets to a float or a Distribution; ``doc`` is the document as read (what
-    the study directory's hash is made of).
+    the study directory's hash is made of, less ``session``); ``session`` is the
+    optional ``session:`` section of ``csa study session``
+    (:class:`~csa_cli.study.session_spec.SessionSpec`).
     """
 
     path: Path
@@ -80,6 +82,7 @@ class Study:
     compare: Path | None
     tlx: Path | None
     doc: dict
+    session: object = None  # a SessionSpec (csa_cli.study.session_spec) or None
 
 
 def load_study(path: str | Path) -> Study:
@@ -134,9 +137,15 @@ def load_study(path: str | Path) -> Study:
         until = check_float(until, src, "until", 0.0, lo_open=True)
     compare = _file(doc.get("compare"), src, "compare", base)
     tlx = _file(doc.get("tlx"), src, "tlx", base)
+    session = None
+    if "session" in doc:
+        from .session_spec import load_session
+
+        session = load_session(doc["session"], src, base, tuple(conds))
     return Study(
         path.resolve(), name, seed, tasks, tuple(conds), participants, trials, order,
         variability, population, tuple(dict.fromkeys(logs)), until, compare, tlx, doc,
+        session,
     )  # fmt: skip
 
 

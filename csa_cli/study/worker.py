@@ -42,6 +42,8 @@ class Job:
         The design row and the participant's parameters (recorded in study-row.json).
     digest : str
         sha256 of what makes the run (:func:`csa_cli.study.runner.job_digest`).
+    extra : dict, optional
+        More keys for study-row.json (a real session's: ``session``, ``practice_run``).
     """
 
     name: str
@@ -50,6 +52,7 @@ class Job:
     options: object
     row: dict
     digest: str
+    extra: dict | None = None
 
 
 def partial_dir(runs_dir: Path, name: str) -> Path:
@@ -94,6 +97,7 @@ def run_job(job: Job) -> dict:
         "error": error,
         "total_time_s": None if summary is None else summary["total_time_s"],
         "wall_time_s": wall,
+        **(job.extra or {}),
     }
     path = tmp / ROW_FILE
     path.write_text(json.dumps(record, indent=1, allow_nan=False) + "\n", encoding="utf-8")
