@@ -78,8 +78,8 @@ class TlxServer:
             raise CsaError("--port", f"cannot listen on {HOST}:{port}: {os_reason(exc)}") from None
         self.httpd.daemon_threads = True
         self.port = self.httpd.server_address[1]
-        self._thread = threading.Thread(target=self.httpd.serve_forever, daemon=True,
-                                        name="csa-tlx")  # fmt: skip
+        self._thread = threading.Thread(target=self.httpd.serve_forever, args=(0.05,),
+                                        daemon=True, name="csa-tlx")  # fmt: skip
         self._thread.start()
 
     @property
