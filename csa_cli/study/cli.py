@@ -98,7 +98,7 @@ def session_cmd(study_file, participant, out_dir, no_browser):
     condition block. Ctrl-C pauses; the same command resumes."""
     from .session import run_session
 
-    res = run_session(study_file, participant, out_dir, stdin=click.get_text_stream("stdin"),
+    res = run_session(study_file, participant, out_dir, stdin=sys.stdin,
                       echo=lambda s: click.echo(s), browser=not no_browser)  # fmt: skip
     done = res.ran + res.skipped
     line = (f"{res.ran} run(s) made, {res.skipped} skipped (done before), {res.practice} "
