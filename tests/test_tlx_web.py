@@ -9,7 +9,6 @@ import shutil
 import socket
 import subprocess
 import sys
-import time
 import urllib.error
 import urllib.parse
 import urllib.request
@@ -313,4 +312,3 @@ def test_browser_cannot_reach_the_page_on_another_address(browser, tmp_path):
         assert "Mental Demand" not in text
         assert not srv.wait(0)
     assert not (tmp_path / "tlx.csv").exists()
-
