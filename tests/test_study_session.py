@@ -175,3 +175,32 @@ def test_bad_session_section_is_one_line_naming_the_field(tmp_path, capsys, sess
     err = capsys.readouterr().err
     assert err.startswith(f"error: {study}: {field}") and err.count("\n") == 1
     assert not (tmp_path / "d").exists()
+
+
+def test_csa_study_session_subprocess_through_a_pipe(tmp_path):
+    """The command itself: two runs started by Enter on a pipe, then the TLX page
+    answered over HTTP; the command exits 0 once the answers are in."""
+    study = write_study(tmp_path / "s.yaml", {"practice": False})
+    out = tmp_path / "dir"
+    proc = subprocess.Popen([*CSA, "study", "session", str(study), "--participant", "P01",
+                             "-o", str(out), "--no-browser"], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True)  # fmt: skip
+    lines = []
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            if line.startswith("  [Enter to start"):
+                proc.stdin.write("\n")
+                proc.stdin.flush()
+            m = re.search(r"http://127\.0\.0\.1:\d+/", line)
+            if m:
+                assert post(m.group(0), answers())[0] == 200
+        assert proc.wait(timeout=60) == 0
+    finally:
+        proc.kill()
+    text = "".join(lines)
+    assert "Run 2/2: task polishing, condition corrective, trial 2." in text
+    assert "session P01 ->" in text and "2/2 runs whole" in text
+    assert sorted(p.name for p in (out / "runs").iterdir()) == [
+        "P01-polishing-corrective-t1", "P01-polishing-corrective-t2"]  # fmt: skip
+    assert len(read_tlx(out / "tlx.csv").responses) == 1

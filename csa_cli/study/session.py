@@ -175,7 +175,9 @@ def _block(plan: Plan, block: list[Job], prompt: _Prompt, echo, res: SessionResu
     spec = plan.study.session
     runs = plan.out / "runs"
     condition = block[0].options.condition
-    practised = spec.practice and _practice_count(plan, block[0]) > 0
+    # (a block begun without its practice, in an earlier session, goes on without it)
+    begun = any(_record(runs / j.name) is not None for j in block)
+    practised = begun or _practice_count(plan, block[0]) > 0
     for i, job in enumerate(block):
         if _record(runs / job.name) is not None:
             res.skipped += 1
@@ -258,17 +260,18 @@ def _outcome(name: str, out: dict) -> str:
 
 def _tlx(plan: Plan, block: list[Job], echo, res: SessionResult, browser: bool) -> None:
     """The NASA-TLX page of each task of the block whose answers are not in yet."""
+    from ..tlx.form import TlxStore
     from ..tlx.server import TlxServer, open_browser
 
     participant = block[0].row["participant"]
     condition = block[0].options.condition
     tasks = list(dict.fromkeys(j.row["task"] for j in block))
     for task in tasks:
+        if TlxStore(plan.out / TLX_CSV).find(participant, task, condition) is not None:
+            continue
         srv = TlxServer(plan.out / TLX_CSV, participant, task, condition,
                         plan.study.session.pairwise)  # fmt: skip
         try:
-            if srv.store.find(participant, task, condition) is not None:
-                continue
             echo(f"NASA-TLX for {participant}, task {task}, condition {condition}: "
                  f"{srv.url} (waiting for the answers; Ctrl-C pauses the session)")  # fmt: skip
             if browser:
