@@ -149,12 +149,12 @@ def test_bad_participant_or_another_studys_directory_exit_2_nothing_written(tmp_
                          input="\n", timeout=120)  # fmt: skip
     assert res.returncode == 2 and "was made by another study file" in res.stderr
     assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
-    # the same study with a session section added later is the same study
+    # the same study with a session section added later is the same study, but its
+    # participants were simulated there: a real session is refused, nothing written
     with_session = write_study(tmp_path / "n.yaml", {"tlx": False})
-    assert "session" in yaml.safe_load(with_session.read_text())
-    r = run_session(with_session, "P01", out, stdin=io.StringIO(""), echo=Answerer({}),
-                    browser=False)  # fmt: skip
-    assert r.skipped == 2 and r.ran == 0
+    assert main(["study", "session", str(with_session), "--participant", "P01", "-o",
+                 str(out)]) == 2  # fmt: skip
+    assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
 
 
 @pytest.mark.parametrize(

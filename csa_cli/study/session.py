@@ -99,6 +99,12 @@ def _record(d: Path) -> dict | None:
     return rec if isinstance(rec, dict) and rec.get("status") != "crashed" else None
 
 
+def _simulated(d: Path) -> bool:
+    """A whole run made by ``csa study run`` (not by a session)."""
+    rec = _record(d)
+    return rec is not None and "session" not in rec
+
+
 def _blocks(jobs: list[Job]) -> list[list[Job]]:
     out: list[list[Job]] = []
     for j in jobs:
@@ -160,6 +166,11 @@ def run_session(study_path, participant: str, out_dir, stdin=None, echo=None,
     _check_device(study.session)
     plan = prepare(study_path, out_dir)  # (refuses another study's directory)
     jobs = [j for j in plan.jobs if j.row["participant"] == participant]
+    simulated = [j.name for j in jobs if _simulated(plan.out / "runs" / j.name)]
+    if simulated:
+        raise CsaError(str(plan.out), f"{participant}'s runs here were simulated (csa study "
+                       f"run; e.g. {simulated[0]}): a real session needs a study directory "
+                       "without them (a new STUDY_DIR)")  # fmt: skip
     res = SessionResult(plan.out, participant, total=len(jobs))
     prompt = _Prompt(stdin, echo)
     try:
