@@ -163,7 +163,8 @@ def test_bad_participant_or_another_studys_directory_exit_2_nothing_written(tmp_
      ({"device": "sine", "practice": "yes"}, "session.practice"),
      ({"device": "sine", "colour": 1}, "session"),
      ({"practice": True}, "session"),
-     ({"device": "sine", "watchdog": 0}, "session.watchdog")],
+     ({"device": "sine", "watchdog": 0}, "session.watchdog"),
+     ({"device": "keyboard"}, "session.device")],
 )  # fmt: skip
 def test_bad_session_section_is_one_line_naming_the_field(tmp_path, capsys, session, field):
     study = tmp_path / "s.yaml"

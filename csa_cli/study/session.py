@@ -64,6 +64,8 @@ def _check_device(spec) -> None:
     anything is written."""
     from ..devices.registry import open_device
 
+    if spec.device == "keyboard":  # (its keys come from the run's window)
+        return
     src = open_device(spec.device, None if spec.profile is None else str(spec.profile))
     src.close()
 
@@ -76,10 +78,10 @@ def _live_options(plan: Plan, job: Job, practice: bool):
     spec = plan.study.session
     o = job.options
     src = {"device": spec.device, "profile": None if spec.profile is None else str(spec.profile),
-           "watchdog": spec.watchdog, "deadman": spec.deadman}  # fmt: skip
+           "watchdog": spec.watchdog, "deadman": spec.deadman, "gui": spec.gui}  # fmt: skip
     if not conditions.condition_class(o.condition).live:
         name = f"{job.name}-p1" if practice else job.name
-        src = {"trace": str(spec.traces / f"{name}.csv")}
+        src = {"trace": str(spec.traces / f"{name}.csv"), "gui": spec.gui}
     vseed = o.variability_seed
     if practice:  # (its own draw: not the cell of the measured trial 1)
         vseed = seed_of(plan.study.seed, "practice", o.participant, o.condition)

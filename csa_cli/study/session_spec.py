@@ -15,7 +15,7 @@ from ..core.constants import MAX_WATCHDOG_S
 from ..errors import FormatError
 from ..files.fields import check_float, check_keys, check_mapping, check_path, check_str, join
 
-_OPTIONAL = ("profile", "watchdog", "deadman", "practice", "tlx", "pairwise", "traces")
+_OPTIONAL = ("profile", "watchdog", "deadman", "practice", "tlx", "pairwise", "traces", "gui")
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,9 @@ class SessionSpec:
     watchdog : float
         s, the stale-input timeout.
     deadman : bool
+    gui : bool
+        The runs in pybullet's window (``csa run --gui``; the ``keyboard`` device reads
+        its keys there).
     practice : bool
         One practice run before each condition block (of the block's first task).
     tlx : bool
@@ -47,6 +50,7 @@ class SessionSpec:
     profile: Path | None
     watchdog: float
     deadman: bool
+    gui: bool
     practice: bool
     tlx: bool
     pairwise: str
@@ -69,7 +73,7 @@ def load_session(doc, src: str, base: Path, conditions: tuple) -> SessionSpec:
     watchdog = check_float(doc.get("watchdog", 0.1), src, "session.watchdog", 0.0,
                            MAX_WATCHDOG_S, lo_open=True)  # fmt: skip
     flags = {}
-    for k, default in (("deadman", False), ("practice", False), ("tlx", True)):
+    for k, default in (("deadman", False), ("gui", False), ("practice", False), ("tlx", True)):
         v = doc.get(k, default)
         if not isinstance(v, bool):
             raise FormatError(src, f"expected true or false, got {v!r}", join("session", k))
@@ -87,5 +91,8 @@ def load_session(doc, src: str, base: Path, conditions: tuple) -> SessionSpec:
             src, f"no live device drives the {', '.join(offline)} condition(s): give "
             "'traces:', a folder of their runs' position traces (NAME.csv)", "session",
         )  # fmt: skip
-    return SessionSpec(device, profile, watchdog, flags["deadman"], flags["practice"],
-                       flags["tlx"], pairwise, traces)  # fmt: skip
+    if device == "keyboard" and not flags["gui"]:
+        raise FormatError(src, "the keyboard device reads its keys in the --gui window: "
+                          "set 'gui: true'", "session.device")  # fmt: skip
+    return SessionSpec(device, profile, watchdog, flags["deadman"], flags["gui"],
+                       flags["practice"], flags["tlx"], pairwise, traces)  # fmt: skip

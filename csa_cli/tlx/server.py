@@ -71,6 +71,7 @@ class TlxServer:
         self.pairwise = pairwise
         self.replace = replace
         self.submitted = threading.Event()
+        self._submitting = threading.Lock()  # (one submission at a time)
         self.store.rows()  # a CSV csa report would refuse is refused now
         try:
             self.httpd = ThreadingHTTPServer((HOST, port), _handler(self))
@@ -120,6 +121,10 @@ class TlxServer:
         return 200, form_page(*self.who, pairs)
 
     def submit(self, form: dict) -> tuple[int, str]:
+        with self._submitting:
+            return self._submit(form)
+
+    def _submit(self, form: dict) -> tuple[int, str]:
         asked = self.asks_pairs()
         answers, errors = check_submission(form, asked)
         if errors:
