@@ -11,6 +11,7 @@ import re
 import subprocess
 import sys
 import threading
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -205,3 +206,25 @@ def test_csa_study_session_subprocess_through_a_pipe(tmp_path):
     assert sorted(p.name for p in (out / "runs").iterdir()) == [
         "P01-polishing-corrective-t1", "P01-polishing-corrective-t2"]  # fmt: skip
     assert len(read_tlx(out / "tlx.csv").responses) == 1
+
+
+def test_a_crashed_run_is_asked_for_again_and_made_whole(tmp_path, monkeypatch):
+    import csa_cli.study.session as session
+    from csa_cli.study.worker import run_job
+
+    calls = []
+
+    def first_crashes(job):  # the first attempt's model cannot be read: a crashed record
+        calls.append(job.name)
+        return run_job(job if len(calls) > 1 else replace(job, model=str(tmp_path / "no")))
+
+    monkeypatch.setattr(session, "run_job", first_crashes)
+    study = write_study(tmp_path / "s.yaml", {"practice": False, "tlx": False}, trials=1)
+    echo = Answerer({})
+    res = run_session(study, "P01", tmp_path / "d", stdin=io.StringIO("\n\n"), echo=echo,
+                      browser=False)  # fmt: skip
+    assert calls == ["P01-polishing-corrective-t1"] * 2
+    assert any("crashed" in s for s in echo.lines)
+    assert not res.paused and res.ran == 1
+    rec = json.loads((tmp_path / "d/runs/P01-polishing-corrective-t1/study-row.json").read_text())
+    assert rec["status"] == "cut" and rec["session"]["device"] == "sine"

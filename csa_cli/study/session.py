@@ -20,6 +20,7 @@ given are skipped.
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -70,9 +71,10 @@ def _check_device(spec) -> None:
     src.close()
 
 
-def _live_options(plan: Plan, job: Job, practice: bool):
+def _live_options(plan: Plan, job: Job, practice: str | None = None):
     """The RunOptions of a job run by the participant (its design row's draw, the
-    session's device or the lab's position trace)."""
+    session's device or the lab's position trace); ``practice``: the name of a practice
+    run of the job's task and condition."""
     from .. import conditions
 
     spec = plan.study.session
@@ -80,10 +82,9 @@ def _live_options(plan: Plan, job: Job, practice: bool):
     src = {"device": spec.device, "profile": None if spec.profile is None else str(spec.profile),
            "watchdog": spec.watchdog, "deadman": spec.deadman, "gui": spec.gui}  # fmt: skip
     if not conditions.condition_class(o.condition).live:
-        name = f"{job.name}-p1" if practice else job.name
-        src = {"trace": str(spec.traces / f"{name}.csv"), "gui": spec.gui}
+        src = {"trace": str(spec.traces / f"{practice or job.name}.csv"), "gui": spec.gui}
     vseed = o.variability_seed
-    if practice:  # (its own draw: not the cell of the measured trial 1)
+    if practice is not None:  # (its own draw: not the cell of the measured trial 1)
         vseed = seed_of(plan.study.seed, "practice", o.participant, o.condition)
     from ..run import RunOptions
 
@@ -99,6 +100,13 @@ def _record(d: Path) -> dict | None:
     except (OSError, ValueError):
         return None
     return rec if isinstance(rec, dict) and rec.get("status") != "crashed" else None
+
+
+def _clear(d: Path) -> None:
+    """Remove a run directory that is not whole (a crashed run's record, a run left
+    without its record), so the run made again can be renamed onto its place."""
+    if d.exists() and _record(d) is None:
+        shutil.rmtree(d)
 
 
 def _simulated(d: Path) -> bool:
@@ -199,20 +207,23 @@ def _block(plan: Plan, block: list[Job], prompt: _Prompt, echo, res: SessionResu
             _practice(plan, block[0], prompt, echo, res)
             practised = True
         n = res.ran + res.skipped + 1
-        while True:
-            text = (f"Run {n}/{res.total}: task {job.row['task']}, condition {condition}, "
-                    f"trial {job.row['trial']}.")  # fmt: skip
+        text = (f"Run {n}/{res.total}: task {job.row['task']}, condition {condition}, "
+                f"trial {job.row['trial']}.")  # fmt: skip
+        while True:  # until the run is whole (a crashed one is asked for again)
             a = prompt.ask(text, redo=spec.practice and i == 0)
             if a == "r":
                 _practice(plan, block[0], prompt, echo, res, ask=False)
                 continue
-            if _input_ready(plan, job, echo):
+            if not _input_ready(plan, job, echo):
+                continue
+            opts = _live_options(plan, job)
+            extra = {"practice_run": False, "session": _session_info(opts)}
+            _clear(runs / job.name)
+            out = run_job(replace(job, options=opts, extra=extra))
+            echo(_outcome(job.name, out))
+            if out["status"] != "crashed":
                 break
-        opts = _live_options(plan, job, practice=False)
-        extra = {"practice_run": False, "session": _session_info(opts)}
-        out = run_job(replace(job, options=opts, extra=extra))
         res.ran += 1
-        echo(_outcome(job.name, out))
     if spec.tlx:
         _tlx(plan, block, echo, res, browser)
 
@@ -233,21 +244,22 @@ def _practice(plan: Plan, job: Job, prompt: _Prompt, echo, res: SessionResult,
         if ask:
             prompt.ask(text, redo=False)
         ask = True
-        if _input_ready(plan, job, echo, practice=True):
+        if _input_ready(plan, job, echo, practice=name):
             break
-    opts = _live_options(plan, job, practice=True)
+    opts = _live_options(plan, job, practice=name)
     row = {**job.row, "name": name}
     digest = job_digest(row, {"practice": True, "device": opts.device, "trace": opts.trace},
                         plan.models[job.row["task"]]["sha256"])  # fmt: skip
     extra = {"practice_run": True, "session": _session_info(opts)}
     out_dir = plan.out / PRACTICE_DIR
     out_dir.mkdir(exist_ok=True)
+    _clear(out_dir / name)
     out = run_job(Job(name, job.model, str(out_dir), opts, row, digest, extra))
     res.practice += 1
     echo(_outcome(name, out))
 
 
-def _input_ready(plan: Plan, job: Job, echo, practice: bool = False) -> bool:
+def _input_ready(plan: Plan, job: Job, echo, practice: str | None = None) -> bool:
     """A condition fed by a recorded position trace: is the run's trace there yet?"""
     opts = _live_options(plan, job, practice)
     if opts.trace is None or Path(opts.trace).is_file():
@@ -264,7 +276,7 @@ def _session_info(opts) -> dict:
 def _outcome(name: str, out: dict) -> str:
     if out["status"] == "crashed":
         err = (out["error"] or "").strip().splitlines()
-        return f"  {name}: crashed ({err[-1] if err else 'no message'}): it is run again next"
+        return f"  {name}: crashed ({err[-1] if err else 'no message'}): to be run again"
     t = out["total_time_s"]
     return f"  {name}: {out['status']}, {t:.1f} s" + (
         "" if out["passed"] is None else (", passed" if out["passed"] else ", not passed")
