@@ -10,7 +10,8 @@ import click
 
 @click.group("study")
 def study_group():
-    """Simulated studies: participants drawn from a population, counterbalanced runs."""
+    """Studies: simulated participants drawn from a population, or real ones in a
+    session; counterbalanced runs."""
 
 
 @study_group.command("run")
