@@ -273,8 +273,11 @@ def build_scene(model, surface, cell, world=None):
 
         v, f = to_mesh(surface, 48, 48)
         sf = Mesh(v, f)
+    # (a cell that can say what it looks like: the simulated one; logs/robot.py)
+    describe = getattr(cell, "robot_description", None)
     return Scene(link_names=tuple(cell.link_names()), workpiece=wp, surface=sf,
-                 workpiece_model=nominal)  # fmt: skip
+                 workpiece_model=nominal,
+                 robot_urdf=describe() if describe is not None else None)  # fmt: skip
 
 
 def execute(model, out: Path, opts: RunOptions, log_writer=None, background: bool = True,

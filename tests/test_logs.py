@@ -274,18 +274,20 @@ def test_mesh_world_vertices_agree_with_scipy():
 
 def _frame_transforms(sec: int, nsec: int, frames: list) -> bytes:
     """The tests' reference /tf encoding, one frame at a time: a ``foxglove.FrameTransforms``
-    message (protobuf) with, for each ``(child, pose)`` of ``frames`` (pose: x, y, z, qx,
-    qy, qz, qw), a FrameTransform from ``world`` stamped ``sec``, ``nsec``, every double
-    written (mcap_write.tf_messages builds the same bytes for a block at once)."""
-    from csa_cli.logs.mcap_write import _TF_PARENT, _TF_POSE
+    message (protobuf) with, for each ``(child, pose)`` or ``(parent, child, pose)`` of
+    ``frames`` (pose: x, y, z, qx, qy, qz, qw), a FrameTransform from ``parent`` (default
+    ``world``) stamped ``sec``, ``nsec``, every double written (mcap_write.tf_messages
+    builds the same bytes for a block at once)."""
+    from csa_cli.logs.mcap_write import _TF_POSE
     from csa_cli.logs.tickcodec import varint
 
     inner = b"\x08" + varint(sec) + b"\x10" + varint(nsec)  # Timestamp seconds, nanos
-    head = b"\x0a" + bytes((len(inner),)) + inner + _TF_PARENT  # len(inner) <= 17
+    head = b"\x0a" + bytes((len(inner),)) + inner  # len(inner) <= 17
     out = []
-    for child, p in frames:
-        raw = child.encode()
-        name = b"\x1a" + varint(len(raw)) + raw
+    for frame in frames:
+        parent, child, p = frame if len(frame) == 3 else ("world", *frame)
+        up, raw = parent.encode(), child.encode()
+        name = b"\x12" + varint(len(up)) + up + b"\x1a" + varint(len(raw)) + raw
         out += (b"\x0a" + varint(len(head) + _TF_POSE.size + len(name)), head, name, _TF_POSE.pack(
             0x22, 27, 0x09, p[0], 0x11, p[1], 0x19, p[2],
             0x2A, 36, 0x09, p[3], 0x11, p[4], 0x19, p[5], 0x21, p[6],
@@ -625,7 +627,7 @@ def test_background_writer_started_beforehand(tmp_path, run, logged):
     assert early._proc.poll() is None
     log_run(logger, run)
     assert (d / "log.mcap").read_bytes() == (logged / "log.mcap").read_bytes()
-    assert sorted(p.name for p in d.iterdir()) == ["log.mcap", "log.rrd"]
+    assert sorted(p.name for p in d.iterdir()) == ["foxglove-layout.json", "log.mcap", "log.rrd"]
 
 
 def test_background_writer_same_bytes_when_the_field_names_vary(tmp_path, run):

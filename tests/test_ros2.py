@@ -139,7 +139,8 @@ def test_every_channel_round_trips_at_the_chosen_rate(logged, run):
     assert sm["n_ticks"] == len(ticks["t"])
     # types, encodings, statistics and indexes as rosbag2's MCAP storage reads them
     types = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
-    assert types == ros2.TOPICS
+    # (a synthetic run has no robot model: no /tf, /tf_static, /robot_description)
+    assert types == {k: v for k, v in ros2.TOPICS.items() if k not in ros2.ROBOT_TOPICS}
     assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
     assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
     assert summary.statistics.message_count == sum(len(v) for v in msgs.values())
@@ -245,7 +246,9 @@ def test_same_input_same_bytes(tmp_path, run, logged):
 def test_written_beside_the_other_logs_and_by_export(tmp_path, run):
     write_logs(tmp_path / "x", run.config, run.scene, run.ticks, run.events, run.summary,
                formats=("mcap", "ros2"), start_time_ns=START)  # fmt: skip
-    assert sorted(p.name for p in (tmp_path / "x").iterdir()) == ["log.mcap", "log.ros2.mcap"]
+    assert sorted(p.name for p in (tmp_path / "x").iterdir()) == [
+        "foxglove-layout.json", "log.mcap", "log.ros2.mcap", "metadata.yaml"
+    ]  # fmt: skip
     msgs, _h, _s = read(tmp_path / "x" / "log.ros2.mcap")
     assert len(msgs[ros2.TOPIC_TOOL_POSE]) == len(picked(run.ticks["t"]))
     # the export hands every event over with the first block: each still goes in at

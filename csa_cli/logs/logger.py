@@ -142,6 +142,7 @@ class RunLogger:
             },
         }
         self.writers: list = []
+        self.robot = None  # logs/robot.Robot, read by _open_writers
         self._remote = None
         self._keys: tuple | None = None  # background: the field names of value-only rows
         if background:
@@ -182,12 +183,17 @@ class RunLogger:
         self._path_pending: dict[str, list[np.ndarray]] = {"nominal": [], "executed": []}
 
     def _open_writers(self, formats, rerun_live) -> None:
+        from .robot import load_robot
+
+        # the robot's tree and meshes, read once for every writer (None: no robot, or
+        # one that cannot be read, which load_robot says once; the logs go on without)
+        self.robot = load_robot(self.scene.robot_urdf, self.scene.joint_names)
         specs = []
         path = {fmt: str(self.run_dir / name) for fmt, name in LOG_FILES.items()}
         if "mcap" in formats:
             specs.append(("mcap", {"path": path["mcap"], "start_time_ns": self.start_ns}))
         if "rrd" in formats:
-            rid = str(self.config.get("run_id") or self.run_dir.name)
+            rid = recording_id(self.run_dir, self.header)
             specs.append(("rrd", {"path": path["rrd"], "recording_id": rid,
                                   "live": rerun_live}))  # fmt: skip
         if "ros2" in formats:
@@ -204,6 +210,8 @@ class RunLogger:
             for w in self.writers:
                 w.abort()
             raise
+        if "mcap" in formats:
+            write_foxglove_layout(self.run_dir)
 
     # --- the per-tick API -------------------------------------------------------------
     def tick(self, t: float, record: Mapping[str, Any] | None = None, **fields: Any) -> None:
@@ -337,7 +345,7 @@ class RunLogger:
     def _begin(self, t0: float) -> None:
         self._begun = True
         for w in self.writers:
-            w.begin(self.header, self.scene, t0)
+            w.begin(self.header, self.scene, t0, self.robot)
 
     def _flush(self, final: bool = False) -> None:
         self._block_t0 = None
@@ -527,6 +535,33 @@ class RunLogger:
             self._tail = (self._t_last, cols["nominal_position"][-1:], cols["tool_position"][-1:])
         for w in self.writers:
             w.block(blk)
+
+
+#: The Foxglove layout shipped with the package, and its name in a run directory.
+FOXGLOVE_LAYOUT = "foxglove_layout.json"
+FOXGLOVE_LAYOUT_FILE = "foxglove-layout.json"
+
+
+def recording_id(run_dir: Path, header: Mapping[str, Any]) -> str:
+    """The Rerun recording id of a run: the run directory's name and a hash of the
+    ``csa.log/1`` header (the config and the start time, ns), so two runs (two
+    studies' ``p1``) never share one in a viewer, and the same run gives the same id."""
+    import hashlib
+
+    digest = hashlib.sha256(json_bytes(dict(header))).hexdigest()[:16]
+    return f"{Path(run_dir).name}-{digest}"
+
+
+def write_foxglove_layout(run_dir: Path) -> None:
+    """Copy the package's Foxglove layout (``csa_cli/logs/foxglove_layout.json``) into
+    the run directory as ``foxglove-layout.json`` (Foxglove: Layouts, Import from
+    file)."""
+    from importlib.resources import files
+
+    from ..files.atomic import write_bytes
+
+    data = files(__package__).joinpath(FOXGLOVE_LAYOUT).read_bytes()
+    write_bytes(Path(run_dir) / FOXGLOVE_LAYOUT_FILE, data)
 
 
 def _transpose(rows: list[dict]) -> dict[str, Any]:

@@ -74,9 +74,11 @@ class McapLogWriter:
             S.TOPIC_TF, schema=_tf_schema(), message_encoding="protobuf", context=ctx
         )
         self.ch_scene = SceneUpdateChannel(S.TOPIC_SCENE, context=ctx)
+        self.ch_robot = SceneUpdateChannel(S.TOPIC_ROBOT, context=ctx)
         self.ch_path = SceneUpdateChannel(S.TOPIC_PATH, context=ctx)
         self.ch_force = SceneUpdateChannel(S.TOPIC_FORCE, context=ctx)
         self.link_names: tuple[str, ...] = ()
+        self.robot = None
         self._path_last: dict[str, list] = {"nominal": [], "executed": []}
         self._path_piece = 0
 
@@ -88,8 +90,9 @@ class McapLogWriter:
         return fm.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
 
     # --- start -------------------------------------------------------------------
-    def begin(self, header: dict, scene: S.Scene, t0: float) -> None:
+    def begin(self, header: dict, scene: S.Scene, t0: float, robot=None) -> None:
         self.link_names = tuple(scene.link_names)
+        self.robot = robot
         payload = json_bytes(header)
         self.ch_config.log(payload, log_time=self._ns(t0))
         self.writer.write_metadata("csa", {"format": S.LOG_FORMAT, "header": payload.decode()})
@@ -117,6 +120,8 @@ class McapLogWriter:
             )
         if entities:
             self.ch_scene.log(fm.SceneUpdate(entities=entities), log_time=self._ns(t0))
+        if robot is not None:
+            self.ch_robot.log(robot_scene(robot, self._stamp(t0)), log_time=self._ns(t0))
 
     # --- blocks of ticks -----------------------------------------------------------
     def block(self, blk) -> None:
@@ -125,7 +130,7 @@ class McapLogWriter:
         data = encode_block(cols)
         times = (self.start_ns + np.round(cols["t"] * 1e9).astype(np.int64)).tolist()
         extras: dict[int, list] = {}
-        self._tf = tf_messages(self.start_ns, self.link_names, blk)
+        self._tf = tf_messages(self.start_ns, self.link_names, blk, self.robot)
         for j, i in enumerate(blk.pose_idx.tolist()):
             extras.setdefault(i, []).append(("pose", j))
         for j, i in enumerate(blk.arrow_idx.tolist()):
@@ -250,18 +255,77 @@ class McapLogWriter:
         self.file.close()
 
 
-def tf_messages(start_ns: int, link_names: tuple, blk) -> list[bytes | None]:
+def robot_scene(robot, stamp: fm.Timestamp) -> fm.SceneUpdate:
+    """The robot's visuals as one ``foxglove.SceneUpdate``: an entity ``robot/<link>``
+    per link with visuals, in the link's frame (so /tf moves it): meshes as indexed
+    ``TriangleListPrimitive``, boxes, spheres and cylinders as Foxglove's primitives,
+    each at its URDF origin and in its URDF colour."""
+    by_link: dict[str, dict[str, list]] = {}
+    for v in robot.visuals:
+        prims = by_link.setdefault(v.link, {"triangles": [], "cubes": [], "spheres": [],
+                                            "cylinders": []})  # fmt: skip
+        pose = _pose(v.pose[:3], v.pose[3:])
+        color = fm.Color(r=v.color[0], g=v.color[1], b=v.color[2], a=v.color[3])
+        size = v.size.tolist()
+        if v.kind == "mesh":
+            prims["triangles"].append(fm.TriangleListPrimitive(
+                pose=pose,
+                points=[fm.Point3(x=x, y=y, z=z) for x, y, z in v.vertices.tolist()],
+                indices=v.faces.ravel().tolist(),
+                color=color,
+            ))  # fmt: skip
+        elif v.kind == "box":
+            box = fm.Vector3(x=size[0], y=size[1], z=size[2])
+            prims["cubes"].append(fm.CubePrimitive(pose=pose, size=box, color=color))
+        elif v.kind == "sphere":
+            d = 2.0 * size[0]
+            ball = fm.Vector3(x=d, y=d, z=d)
+            prims["spheres"].append(fm.SpherePrimitive(pose=pose, size=ball, color=color))
+        else:  # cylinder: radius, length, along z (Foxglove: scales 1 at both ends)
+            d = 2.0 * size[0]
+            prims["cylinders"].append(fm.CylinderPrimitive(
+                pose=pose, size=fm.Vector3(x=d, y=d, z=size[1]), bottom_scale=1.0,
+                top_scale=1.0, color=color,
+            ))  # fmt: skip
+    entities = [
+        fm.SceneEntity(timestamp=stamp, frame_id=link, id=f"robot/{link}", **prims)
+        for link, prims in by_link.items()
+    ]
+    return fm.SceneUpdate(entities=entities)
+
+
+def robot_frames(robot) -> tuple[tuple[str, str], ...]:
+    """(parent, child) of the robot's frames in /tf: ``world`` -> its root link, then
+    each joint's parent link -> child link (the URDF tree)."""
+    return ((S.WORLD_FRAME, robot.root), *((j.parent, j.child) for j in robot.joints))
+
+
+def robot_tf_poses(robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The poses of :func:`robot_frames` for joint angles ``q`` (m, k): array (m,
+    n_frames, 7), and which samples have finite angles (m,) bool (the others have no
+    robot frames)."""
+    q = np.asarray(q, dtype=float)
+    good = np.all(np.isfinite(q), axis=1)
+    rel = robot.joint_poses(np.where(good[:, None], q, 0.0))
+    root = np.broadcast_to(np.array([0, 0, 0, 0, 0, 0, 1.0]), (len(q), 1, 7))
+    return np.concatenate([root, rel], axis=1), good
+
+
+def tf_messages(start_ns: int, link_names: tuple, blk, robot=None) -> list[bytes | None]:
     """The /tf message (``foxglove.FrameTransforms``, protobuf) of each pose sample of a
     block (None where it has no frame), stamped with its tick's time.
 
-    A sample's frames: its links (as many as both the names and the sample have), then
-    the tool, commanded and nominal points where their positions are finite, all three
-    with the tool's orientation (identity where that is not finite or all zero). The
-    bytes are those of encoding each frame in turn (the tests' reference, itself checked
-    against the SDK's own encoding), built for the whole block at once: samples with the
-    same frames and the same length of timestamp are one numpy array of messages, a copy
-    of their constant bytes each (``_TfLayout``) with the stamps and the doubles written
-    in column by column, instead of packing each frame in Python.
+    A sample's frames: with a ``robot`` (:class:`~csa_cli.logs.robot.Robot`) its tree,
+    :func:`robot_frames`, from the sample's joint angles ``q``; without one, ``world``
+    -> each of ``link_names`` at its logged ``links`` pose (as many as both the names
+    and the sample have). Then the tool, commanded and nominal points, parent
+    ``world``, where their positions are finite, all three with the tool's orientation
+    (identity where that is not finite or all zero). The bytes are those of encoding
+    each frame in turn (the tests' reference, itself checked against the SDK's own
+    encoding), built for the whole block at once: samples with the same frames and the
+    same length of timestamp are one numpy array of messages, a copy of their constant
+    bytes each (``_TfLayout``) with the stamps and the doubles written in column by
+    column, instead of packing each frame in Python.
     """
     idx = blk.pose_idx
     m = len(idx)
@@ -272,7 +336,7 @@ def tf_messages(start_ns: int, link_names: tuple, blk) -> list[bytes | None]:
     bad = ~np.all(np.isfinite(quat), axis=1) | ~np.any(quat, axis=1)
     quat = np.where(bad[:, None], [0.0, 0.0, 0.0, 1.0], quat)
     points = [
-        (name, np.concatenate([cols[key][idx], quat], axis=1))
+        ((S.WORLD_FRAME, name), np.concatenate([cols[key][idx], quat], axis=1))
         for name, key in (
             (S.TOOL_FRAME, "tool_position"),
             ("tool_commanded", "commanded_position"),
@@ -280,28 +344,34 @@ def tf_messages(start_ns: int, link_names: tuple, blk) -> list[bytes | None]:
         )
     ]
     finite = np.stack([np.all(np.isfinite(pose[:, :3]), axis=1) for _n, pose in points], 1)
-    links = blk.links if blk.links is not None else [None] * m
-    n_names = len(link_names)
+    if robot is not None:
+        pairs = robot_frames(robot)
+        poses, good = robot_tf_poses(robot, cols["q"][idx])
+        links = [poses[j] if good[j] else None for j in range(m)]
+    else:
+        pairs = tuple((S.WORLD_FRAME, name) for name in link_names)
+        links = blk.links if blk.links is not None else [None] * m
+    n_pairs = len(pairs)
     t = cols["t"][idx].tolist()
     heads = []
     groups: dict[tuple, list[int]] = {}
     for j, ok in enumerate(finite.tolist()):
         ns = start_ns + int(round(t[j] * 1e9))
         inner = b"\x08" + varint(ns // 1_000_000_000) + b"\x10" + varint(ns % 1_000_000_000)
-        head = b"\x0a" + bytes((len(inner),)) + inner + _TF_PARENT
+        head = b"\x0a" + bytes((len(inner),)) + inner
         heads.append(head)
         lk = links[j]
-        n_links = 0 if lk is None else min(len(lk), n_names)
+        n_links = 0 if lk is None else min(len(lk), n_pairs)
         groups.setdefault((n_links, tuple(ok), len(head)), []).append(j)
     out: list[bytes | None] = [None] * m
     for (n_links, ok, n_head), js in groups.items():
-        names = link_names[:n_links]
+        names = pairs[:n_links]
         parts = []
         if n_links:
             parts.append(np.stack([np.asarray(links[j], dtype=float)[:n_links] for j in js]))
-        for (name, pose), good in zip(points, ok, strict=True):
+        for (pair, pose), good in zip(points, ok, strict=True):
             if good:
-                names += (name,)
+                names += (pair,)
                 parts.append(pose[js][:, None, :])
         if not names:
             continue
@@ -323,15 +393,16 @@ def tf_messages(start_ns: int, link_names: tuple, blk) -> list[bytes | None]:
 
 
 class _TfLayout:
-    """A FrameTransforms message of given frames and timestamp length: its bytes with
-    the constant parts written (tags, lengths, names; zeros for stamps and doubles) and,
-    per frame, where its copy of the message head and its pose record start."""
+    """A FrameTransforms message of given frames ((parent, child) pairs) and timestamp
+    length: its bytes with the constant parts written (tags, lengths, names; zeros for
+    stamps and doubles) and, per frame, where its copy of the timestamp and its pose
+    record start."""
 
     def __init__(self, names: tuple, n_head: int):
         parts, offsets, at = [], [], 0
-        for child in names:
-            raw = child.encode()
-            name = b"\x1a" + varint(len(raw)) + raw
+        for parent, child in names:
+            up, raw = parent.encode(), child.encode()
+            name = b"\x12" + varint(len(up)) + up + b"\x1a" + varint(len(raw)) + raw
             pre = b"\x0a" + varint(n_head + _TF_POSE.size + len(name))
             offsets.append((at + len(pre), at + len(pre) + n_head + len(name)))
             parts += (pre, bytes(n_head), name, _TF_POSE_TAGS.tobytes())
@@ -375,7 +446,6 @@ _TF_POSE_DTYPE = np.dtype({
 _TF_POSE_TAGS = np.frombuffer(_TF_POSE.pack(
     0x22, 27, 0x09, 0.0, 0x11, 0.0, 0x19, 0.0, 0x2A, 36, 0x09, 0.0, 0x11, 0.0, 0x19, 0.0, 0x21, 0.0
 ), dtype=np.uint8)  # fmt: skip
-_TF_PARENT = b"\x12" + bytes([len(S.WORLD_FRAME)]) + S.WORLD_FRAME.encode()
 
 
 def _tf_schema() -> foxglove.Schema:

@@ -32,9 +32,8 @@ RATE_HZ = 50.0
 #: Uncompressed bytes per chunk (about 1 s of messages at RATE_HZ): a killed run keeps
 #: every complete chunk.
 CHUNK_SIZE = 48 * 1024
-#: Joint names of ``/joint_states``, in the order of the ``q`` and ``dq`` tick fields
-#: (those of ``csa_cli.sim.panda.ARM_JOINTS``; a test checks they agree).
-JOINT_NAMES: tuple[str, ...] = tuple(f"panda_joint{i}" for i in range(1, 8))
+#: Joint names of ``/joint_states``, in the order of the ``q`` and ``dq`` tick fields.
+JOINT_NAMES: tuple[str, ...] = S.JOINT_NAMES
 
 TOPIC_TOOL_POSE = "/csa/tool_pose"
 TOPIC_COMMANDED = "/csa/commanded_position"
@@ -43,6 +42,16 @@ TOPIC_WRENCH = "/csa/wrench"
 TOPIC_JOINTS = "/joint_states"
 TOPIC_FORCE_MEASURED = "/csa/force_measured"
 TOPIC_FORCE_SETPOINT = "/csa/force_setpoint"
+TOPIC_TF = "/tf"
+TOPIC_TF_STATIC = "/tf_static"
+TOPIC_DESCRIPTION = "/robot_description"
+#: Topics a late subscriber must still get (QoS durability transient_local: "latched")
+#: when the bag is played; the others are volatile.
+LATCHED = ("/tf_static", "/robot_description", "/csa/config")
+#: Topics only a run with a robot model (``Scene.robot_urdf``) writes.
+ROBOT_TOPICS = (TOPIC_TF, TOPIC_TF_STATIC, TOPIC_DESCRIPTION)
+#: The rosbag2 metadata file written beside the file (the run directory is the bag).
+METADATA_FILE = "metadata.yaml"
 
 #: The ``.msg`` files of the ROS 2 interfaces used here (fields and constants as in the
 #: ROS 2 packages, comments left out), keyed by ``package/Type``.
@@ -59,6 +68,11 @@ MSG_FILES: dict[str, str] = {
     "geometry_msgs/PoseStamped": "std_msgs/Header header\nPose pose\n",
     "geometry_msgs/PointStamped": "std_msgs/Header header\nPoint point\n",
     "geometry_msgs/WrenchStamped": "std_msgs/Header header\nWrench wrench\n",
+    "geometry_msgs/Transform": "Vector3 translation\nQuaternion rotation\n",
+    "geometry_msgs/TransformStamped": (
+        "std_msgs/Header header\nstring child_frame_id\nTransform transform\n"
+    ),
+    "tf2_msgs/TFMessage": "geometry_msgs/TransformStamped[] transforms\n",
     "sensor_msgs/JointState": (
         "std_msgs/Header header\n"
         "string[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n"
@@ -78,6 +92,9 @@ TOPICS: dict[str, str] = {
     S.TOPIC_SEGMENT: "std_msgs/msg/String",
     S.TOPIC_EVENT: "std_msgs/msg/String",
     S.TOPIC_SUMMARY: "std_msgs/msg/String",
+    TOPIC_TF: "tf2_msgs/msg/TFMessage",
+    TOPIC_TF_STATIC: "tf2_msgs/msg/TFMessage",
+    TOPIC_DESCRIPTION: "std_msgs/msg/String",
 }
 
 _SEPARATOR = "=" * 80 + "\n"
@@ -164,6 +181,11 @@ class Ros2LogWriter:
             self._file.close()
             raise
         self.schema = {topic: schemas[type_name] for topic, type_name in TOPICS.items()}
+        self.path = Path(path)
+        self.robot = None
+        self._moving: list[int] = []  # the robot's joints in /tf
+        self._counts: dict[str, int] = {}  # messages per topic, for metadata.yaml
+        self._times: list[int] = []  # first and last log time, ns
         self._last_k: int | None = None
         self._late: list[tuple[float, int, str, object]] = []  # events after the last tick
         self._closed = False
@@ -173,18 +195,41 @@ class Ros2LogWriter:
 
     def _write(self, topic: str, msg: dict, ns: int) -> None:
         self.writer.write_message(topic, self.schema[topic], msg, log_time=ns, publish_time=ns)
+        self._counts[topic] = self._counts.get(topic, 0) + 1
+        times = self._times
+        if not times:
+            times += (ns, ns)
+        elif ns > times[1]:
+            times[1] = ns
+        elif ns < times[0]:
+            times[0] = ns
 
     def _string(self, topic: str, value, t: float) -> None:
         self._write(topic, {"data": json_bytes(value).decode()}, self._ns(t))
 
     # --- start -------------------------------------------------------------------
-    def begin(self, header: dict, scene: S.Scene, t0: float) -> None:
+    def begin(self, header: dict, scene: S.Scene, t0: float, robot=None) -> None:
         rates = {**header.get("rates_hz", {}), "ros2": self.rate}
         header = {**header, "ros2_format": ROS2_FORMAT, "rates_hz": rates}
         self._string(S.TOPIC_CONFIG, header, t0)
         self.writer.add_metadata(
             "csa", {"format": ROS2_FORMAT, "header": json_bytes(header).decode()}
         )
+        if robot is None:
+            return
+        # the robot: its URDF once, the fixed part of its tree once (latched topics),
+        # the tree on /tf with the other per-tick topics
+        self.robot = robot
+        ns = self._ns(t0)
+        self._write(TOPIC_DESCRIPTION, {"data": robot.urdf}, ns)
+        # /tf: the whole tree at every sample, fixed joints too, so a viewer that gets
+        # no /tf_static (a latched topic played without QOS_OVERRIDES_FILE) has it all
+        self._moving = list(range(len(robot.joints)))
+        rest = [i for i, j in enumerate(robot.joints) if j.index < 0]
+        zero = robot.joint_poses(np.zeros((1, max(len(scene.joint_names), 1))))[0]
+        frames = [(S.WORLD_FRAME, robot.root, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])]
+        frames += [(robot.joints[i].parent, robot.joints[i].child, zero[i].tolist()) for i in rest]
+        self._write(TOPIC_TF_STATIC, _tf_message(_stamp(ns), frames), ns)
 
     # --- blocks of ticks -----------------------------------------------------------
     def pick(self, t: np.ndarray) -> np.ndarray:
@@ -222,14 +267,29 @@ class Ros2LogWriter:
         f_set = cols["force_setpoint"][idx].tolist()
         times = t[idx].tolist()
         names = list(JOINT_NAMES)
+        tf = [None] * len(ns)
+        if self.robot is not None and self._moving:
+            q_all = cols["q"][idx]
+            good = np.all(np.isfinite(q_all), axis=1).tolist()
+            rel = self.robot.joint_poses(np.nan_to_num(q_all))[:, self._moving].tolist()
+            pairs = [(self.robot.joints[i].parent, self.robot.joints[i].child)
+                     for i in self._moving]  # fmt: skip
+            base = (S.WORLD_FRAME, self.robot.root, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+            tf = [
+                [base, *((a, b, pose) for (a, b), pose in zip(pairs, rel[j], strict=True))]
+                if good[j] else None
+                for j in range(len(ns))
+            ]  # fmt: skip
         write = self._write
         e = 0
         for j, stamp_ns in enumerate(ns):
             while e < len(extras) and extras[e][0] <= times[j]:
                 self._string(extras[e][2], extras[e][3], extras[e][0])
                 e += 1
-            stamp = {"sec": stamp_ns // 1_000_000_000, "nanosec": stamp_ns % 1_000_000_000}
+            stamp = _stamp(stamp_ns)
             world = {"stamp": stamp, "frame_id": S.WORLD_FRAME}
+            if tf[j] is not None:
+                write(TOPIC_TF, _tf_message(stamp, tf[j]), stamp_ns)
             p, o = pos[j], quat[j]
             write(
                 TOPIC_TOOL_POSE,
@@ -297,7 +357,8 @@ class Ros2LogWriter:
             self._string(x[2], x[3], x[0])
 
     def abort(self) -> None:
-        """Finish the file (summary section, footer) and close it; safe to call twice."""
+        """Finish the file (summary section, footer) and close it, then write the
+        rosbag2 ``metadata.yaml`` beside it; safe to call twice."""
         if self._closed:
             return
         self._closed = True
@@ -306,3 +367,85 @@ class Ros2LogWriter:
             self.writer.finish()
         finally:
             self._file.close()
+        write_bag_metadata(self.path, self._counts, self._times)
+
+
+def _stamp(ns: int) -> dict:
+    """``builtin_interfaces/Time`` of a time in ns."""
+    return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
+
+
+def _tf_message(stamp: dict, frames) -> dict:
+    """A ``tf2_msgs/msg/TFMessage`` of ``(parent, child, [x y z qx qy qz qw])`` frames."""
+    return {
+        "transforms": [
+            {
+                "header": {"stamp": stamp, "frame_id": parent},
+                "child_frame_id": child,
+                "transform": {
+                    "translation": {"x": p[0], "y": p[1], "z": p[2]},
+                    "rotation": {"x": p[3], "y": p[4], "z": p[5], "w": p[6]},
+                },
+            }
+            for parent, child, p in frames
+        ]
+    }
+
+
+#: ``ros2 bag play --qos-profile-overrides-path`` file written beside metadata.yaml:
+#: the latched topics as transient_local, so RViz (whose /tf_static and robot
+#: description subscriptions are transient_local) gets them.
+QOS_OVERRIDES_FILE = "ros2-qos-overrides.yaml"
+QOS_OVERRIDES = "".join(
+    f"{topic}:\n  history: keep_last\n  depth: 1\n  reliability: reliable\n"
+    "  durability: transient_local\n"
+    for topic in LATCHED
+)
+
+
+def write_bag_metadata(path: Path, counts: dict[str, int], times: list[int]) -> None:
+    """Write ``metadata.yaml`` beside the bag file ``path`` (rosbag2's bag directory:
+    the run directory, holding ``log.ros2.mcap``): version 5 (what ROS 2 Humble
+    writes; later versions read it), storage ``mcap``, the topics written with their
+    types, serialisation format ``cdr`` and counts; and :data:`QOS_OVERRIDES_FILE`."""
+    import yaml
+
+    from ..files.atomic import write_text
+
+    start, end = (times[0], times[1]) if times else (0, 0)
+    total = sum(counts.values())
+    def span() -> dict:  # (a new mapping each time: no YAML anchors in the file)
+        return {
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "duration": {"nanoseconds": end - start},
+        }
+
+    info = {
+        "version": 5,
+        "storage_identifier": "mcap",
+        "duration": span()["duration"],
+        "starting_time": span()["starting_time"],
+        "message_count": total,
+        "topics_with_message_count": [
+            {
+                "topic_metadata": {
+                    "name": topic,
+                    "type": TOPICS[topic],
+                    "serialization_format": "cdr",
+                    # (none, as in the file's channels: readers that compare the two,
+                    # rosbags, find them equal; the latched topics: QOS_OVERRIDES_FILE)
+                    "offered_qos_profiles": "",
+                },
+                "message_count": counts[topic],
+            }
+            for topic in TOPICS
+            if counts.get(topic)
+        ],
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [path.name],
+        "files": [{"path": path.name, **span(), "message_count": total}],
+    }
+    text = yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False)
+    write_text(path.parent / METADATA_FILE, text)
+    write_text(path.parent / QOS_OVERRIDES_FILE, QOS_OVERRIDES)

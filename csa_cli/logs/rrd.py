@@ -22,6 +22,8 @@ from . import schema as S
 from .jsonutil import json_bytes, json_text
 
 TIMELINE = "time"
+#: Entity of the robot's tree (its links nested below, from the URDF's root link).
+ROBOT_ENTITY = "world/robot"
 FORCE_ARROW_SCALE = 0.005  # metres of arrow per newton
 #: Run time (s) of the time series sent to the file at once (plots, tool, force, links):
 #: each send_columns is one Arrow chunk per entity with a fixed cost (the SDK's Python
@@ -120,8 +122,10 @@ class RrdLogWriter:
         # a live viewer gets every block as it comes; a file, BATCH_S of run time at once
         self.batch_s = 0.0 if live else BATCH_S
         self._pending = _empty_pending()
+        self.robot = None
+        self.joint_paths: list[str] = []
 
-    def begin(self, header: dict, scene: S.Scene, t0: float) -> None:
+    def begin(self, header: dict, scene: S.Scene, t0: float, robot=None) -> None:
         rec = self.rec
         self.link_names = tuple(scene.link_names)
         text = json_text(header)
@@ -142,8 +146,12 @@ class RrdLogWriter:
                 ),
                 static=True,
             )
-        for link in self.link_names:
-            rec.log(f"world/robot/{link}", rr.Points3D([[0, 0, 0]], radii=0.02), static=True)
+        self.robot = robot
+        if robot is not None:
+            self._log_robot(robot)
+        else:  # a point per link, at the link poses the run logs
+            for link in self.link_names:
+                rec.log(f"world/robot/{link}", rr.Points3D([[0, 0, 0]], radii=0.02), static=True)
         rec.log(
             "world/tool",
             rr.Arrows3D(vectors=np.eye(3) * 0.05, colors=[[255, 0, 0], [0, 255, 0], [0, 0, 255]]),
@@ -152,6 +160,52 @@ class RrdLogWriter:
         for path, _col, names in PLOTS:
             if names:
                 rec.log(path, rr.SeriesLines(names=list(names)), static=True)
+
+    def _log_robot(self, robot) -> None:
+        """The robot from its URDF, once: an entity per link nested as the tree
+        (``world/robot/panda_link0/panda_link1/...``), each fixed joint's transform
+        static, each visual a static child of its link (meshes as Mesh3D with vertex
+        normals, boxes, spheres, cylinders); the moving joints' transforms follow at
+        the pose samples (:meth:`_send`)."""
+        rec = self.rec
+        path = {robot.root: f"{ROBOT_ENTITY}/{robot.root}"}
+        for j in robot.joints:
+            path[j.child] = f"{path[j.parent]}/{j.child}"
+        self.joint_paths = [path[j.child] for j in robot.joints]
+        zero = robot.joint_poses(np.zeros((1, max(j.index for j in robot.joints) + 1)))[0]
+        for i, j in enumerate(robot.joints):
+            if j.index < 0:
+                rec.log(self.joint_paths[i],
+                        rr.Transform3D(translation=zero[i, :3], quaternion=zero[i, 3:]),
+                        static=True)  # fmt: skip
+        count: dict[str, int] = {}
+        for v in robot.visuals:
+            k = count[v.link] = count.get(v.link, -1) + 1
+            entity = f"{path[v.link]}/visual_{k}"
+            color = [int(round(255 * c)) for c in v.color]
+            pos, quat = v.pose[:3], v.pose[3:]
+            if v.kind == "mesh":
+                verts = _rotate(quat, v.vertices) + pos
+                rec.log(entity, rr.Mesh3D(
+                    vertex_positions=verts.astype(np.float32),
+                    triangle_indices=v.faces.astype(np.uint32),
+                    vertex_normals=_vertex_normals(verts, v.faces).astype(np.float32),
+                    albedo_factor=color,
+                ), static=True)  # fmt: skip
+            elif v.kind == "box":
+                rec.log(entity, rr.Boxes3D(half_sizes=[0.5 * v.size], centers=[pos],
+                                           quaternions=[quat], colors=[color],
+                                           fill_mode="solid"), static=True)  # fmt: skip
+            elif v.kind == "sphere":
+                r = float(v.size[0])
+                rec.log(entity, rr.Ellipsoids3D(half_sizes=[[r, r, r]], centers=[pos],
+                                                colors=[color], fill_mode="solid"),
+                        static=True)  # fmt: skip
+            else:
+                rec.log(entity, rr.Cylinders3D(lengths=[v.size[1]], radii=[v.size[0]],
+                                               centers=[pos], quaternions=[quat],
+                                               colors=[color], fill_mode="solid"),
+                        static=True)  # fmt: skip
 
     def block(self, blk) -> None:
         cols = blk.cols
@@ -193,7 +247,13 @@ class RrdLogWriter:
             pend["tool_quat"].append(np.where(bad[:, None], [0.0, 0.0, 0.0, 1.0], quat))
             pend["tool_pos"].append(np.nan_to_num(cols["tool_position"][idx]))
             pend["force"].append(np.nan_to_num(cols["wrench"][idx, :3]) * FORCE_ARROW_SCALE)
-            if blk.links is not None and self.link_names:
+            if self.robot is not None:
+                q = cols["q"][idx]
+                good = np.all(np.isfinite(q), axis=1)
+                if np.any(good):
+                    pend["q_t"].append(t[idx[good]])
+                    pend["q"].append(q[good])
+            elif blk.links is not None and self.link_names:
                 have = [j for j, lk in enumerate(blk.links) if lk is not None]
                 if have:
                     links = np.asarray([blk.links[j] for j in have], dtype=float)
@@ -236,6 +296,18 @@ class RrdLogWriter:
                 indexes=ptimes,
                 columns=rr.Arrows3D.columns(origins=pos, vectors=np.concatenate(pend["force"])),
             )
+        if pend["q"]:  # the moving joints of the robot, each on its link's entity
+            rel = self.robot.joint_poses(np.concatenate(pend["q"]))
+            qtimes = [rr.TimeColumn(TIMELINE, duration=np.concatenate(pend["q_t"]))]
+            for i, j in enumerate(self.robot.joints):
+                if j.index >= 0:
+                    rec.send_columns(
+                        self.joint_paths[i],
+                        indexes=qtimes,
+                        columns=rr.Transform3D.columns(
+                            translation=rel[:, i, :3], quaternion=rel[:, i, 3:]
+                        ),
+                    )
         if pend["links"]:
             links = np.concatenate(pend["links"])
             ltimes = [rr.TimeColumn(TIMELINE, duration=np.concatenate(pend["links_t"]))]
@@ -302,6 +374,25 @@ class RrdLogWriter:
             self.rec.disconnect()
 
 
+def _rotate(quat: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Points v (n, 3) rotated by the unit quaternion quat [x y z w]."""
+    from .robot import quat_rotate
+
+    return quat_rotate(quat[None, :], v)
+
+
+def _vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Unit vertex normals (n, 3): the area-weighted sum of the faces' normals."""
+    a, b, c = (verts[faces[:, k]] for k in range(3))
+    face = np.cross(b - a, c - a)
+    out = np.zeros_like(verts)
+    for k in range(3):
+        np.add.at(out, faces[:, k], face)
+    norm = np.linalg.norm(out, axis=1, keepdims=True)
+    return np.divide(out, norm, out=np.zeros_like(out), where=norm > 0)
+
+
 def _empty_pending() -> dict[str, list]:
-    keys = ["t", "pose_t", "tool_pos", "tool_quat", "force", "links_t", "links", "path"]
+    keys = ["t", "pose_t", "tool_pos", "tool_quat", "force", "links_t", "links", "path",
+            "q_t", "q"]  # fmt: skip
     return {k: [] for k in keys + [path for path, _c, _n in PLOTS]}

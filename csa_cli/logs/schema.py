@@ -125,10 +125,14 @@ TOPIC_EVENT = "/csa/event"
 TOPIC_SUMMARY = "/csa/summary"
 TOPIC_TF = "/tf"
 TOPIC_SCENE = "/scene/static"
+TOPIC_ROBOT = "/scene/robot"
 TOPIC_PATH = "/scene/path"
 TOPIC_FORCE = "/scene/force"
 WORLD_FRAME = "world"
 TOOL_FRAME = "tool"
+#: Joints whose angles the ``q``, ``dq`` and ``tau`` tick fields hold, in order (those of
+#: ``csa_cli.sim.panda.ARM_JOINTS``; a test checks they agree).
+JOINT_NAMES: tuple[str, ...] = tuple(f"panda_joint{i}" for i in range(1, 8))
 
 
 @dataclass(frozen=True)
@@ -166,12 +170,19 @@ class Scene:
         model's, which the executor follows
     workpiece_model : the part as modelled (nominal pose and shape), only where the real
         part differs from it (else None); the logs draw it faint, beside the real one
+    robot_urdf : URDF text of the robot (mesh paths absolute or ``file://``; base at
+        the world origin), or None: the logs draw it from the joint angles
+        (``logs/robot.py``); a URDF or mesh that cannot be read leaves the logs
+        without the robot (one warning on stderr)
+    joint_names : the URDF joints whose angles the ``q`` tick field holds, in order
     """
 
     link_names: tuple[str, ...] = ()
     workpiece: Mesh | None = None
     surface: Mesh | None = None
     workpiece_model: Mesh | None = None
+    robot_urdf: str | None = None
+    joint_names: tuple[str, ...] = JOINT_NAMES
 
 
 @dataclass(frozen=True)

@@ -284,6 +284,11 @@ class Cell:
             names.append(info[12].decode())
         return [*names, _panda.TCP_LINK]
 
+    def robot_description(self) -> str:
+        """URDF text of the arm, its tool and the TCP frame, for the logs' viewers
+        (:func:`csa_cli.sim.panda.display_urdf`)."""
+        return _panda.display_urdf(self.tool, self._tcp_rot, self._tcp_pos)
+
     def _pose_links(self) -> list[int]:
         """The pybullet links of :meth:`link_poses` (all but the last, the TCP frame)."""
         return [k for k in self.robot.arm_links if k >= 0]

@@ -291,6 +291,20 @@ def assemble_urdf(tool: ToolSpec, arm_collision: bool = False, visual: bool = Tr
     return ET.tostring(root, encoding="unicode")
 
 
+def display_urdf(tool: ToolSpec, tcp_rot: np.ndarray, tcp_pos: np.ndarray) -> str:
+    """URDF text of the arm and ``tool`` as the logs draw it: :func:`assemble_urdf`
+    with its visuals (mesh paths absolute), plus the TCP frame as a fixed link
+    :data:`TCP_LINK` on the flange (``tcp_rot`` (3, 3), ``tcp_pos`` (3,) m, flange
+    frame), so that the viewers' tree ends at the pose the run logs as the tool's."""
+    root = ET.fromstring(assemble_urdf(tool, visual=True))
+    ET.SubElement(root, "link", name=TCP_LINK)
+    joint = ET.SubElement(root, "joint", name=f"{TCP_LINK}_joint", type="fixed")
+    ET.SubElement(joint, "parent", link=FLANGE_LINK)
+    ET.SubElement(joint, "child", link=TCP_LINK)
+    _set_origin(joint, np.asarray(tcp_rot, dtype=float), np.asarray(tcp_pos, dtype=float))
+    return ET.tostring(root, encoding="unicode")
+
+
 def load(
     client: int, tool: ToolSpec, tcp_pos=None, arm_collision: bool = False, visual: bool = False
 ) -> LoadedPanda:

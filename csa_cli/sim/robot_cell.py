@@ -57,6 +57,10 @@ class PybulletCell:
     def link_names(self) -> tuple[str, ...]:
         return tuple(self.cell.link_names())
 
+    def robot_description(self) -> str:
+        """URDF text of the robot for the logs' viewers (``Scene.robot_urdf``)."""
+        return self.cell.robot_description()
+
     def start(self, position, orientation):
         try:
             q0 = ik_solve(self.cell, position, orientation)
