@@ -414,6 +414,7 @@ def write_bag_metadata(path: Path, counts: dict[str, int], times: list[int]) -> 
 
     start, end = (times[0], times[1]) if times else (0, 0)
     total = sum(counts.values())
+
     def span() -> dict:  # (a new mapping each time: no YAML anchors in the file)
         return {
             "starting_time": {"nanoseconds_since_epoch": start},
