@@ -218,13 +218,13 @@ class Ros2LogWriter:
         if robot is None:
             return
         # the robot: its URDF once, the fixed part of its tree once (latched topics),
-        # the tree on /tf with the other per-tick topics
+        # its moving joints on /tf with the other per-tick topics
         self.robot = robot
         ns = self._ns(t0)
         self._write(TOPIC_DESCRIPTION, {"data": robot.urdf}, ns)
-        # /tf: the whole tree at every sample, fixed joints too, so a viewer that gets
-        # no /tf_static (a latched topic played without QOS_OVERRIDES_FILE) has it all
-        self._moving = list(range(len(robot.joints)))
+        # as robot_state_publisher has them: the moving joints on /tf, the rest (and
+        # world -> the root link) once on /tf_static (latched: QOS_OVERRIDES_FILE)
+        self._moving = [i for i, j in enumerate(robot.joints) if j.index >= 0]
         rest = [i for i, j in enumerate(robot.joints) if j.index < 0]
         zero = robot.joint_poses(np.zeros((1, max(len(scene.joint_names), 1))))[0]
         frames = [(S.WORLD_FRAME, robot.root, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])]
@@ -274,9 +274,8 @@ class Ros2LogWriter:
             rel = self.robot.joint_poses(np.nan_to_num(q_all))[:, self._moving].tolist()
             pairs = [(self.robot.joints[i].parent, self.robot.joints[i].child)
                      for i in self._moving]  # fmt: skip
-            base = (S.WORLD_FRAME, self.robot.root, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
             tf = [
-                [base, *((a, b, pose) for (a, b), pose in zip(pairs, rel[j], strict=True))]
+                [(a, b, pose) for (a, b), pose in zip(pairs, rel[j], strict=True)]
                 if good[j] else None
                 for j in range(len(ns))
             ]  # fmt: skip
