@@ -349,3 +349,41 @@ def test_recording_ids_differ_between_runs_of_one_name_and_repeat_for_one_run(tm
     ids = {recording_id(tmp_path / s / "p1", h) for s, h in (("A", a), ("B", b), ("A", later))}
     assert len(ids) == 3 and all(i.startswith("p1-") for i in ids)
     assert recording_id(tmp_path / "A" / "p1", a) == recording_id(tmp_path / "x" / "p1", a)
+
+
+@pytest.mark.slow
+def test_a_killed_runs_ros2_log_reads_with_the_mcap_library(tmp_path):
+    """SIGKILL in the middle of a run (writers in its process): log.ros2.mcap ends at
+    its last block's provisional footer, and the mcap library's readers (and the ROS 2
+    decoder) read every message up to there."""
+    import os
+    import signal
+    import textwrap
+
+    from conftest import ROOT
+    from mcap_ros2.decoder import DecoderFactory as Ros2Decoders
+
+    d = tmp_path / "killed"
+    script = textwrap.dedent(f"""
+        import os, signal, sys
+        sys.path.insert(0, {str(ROOT)!r})
+        from csa_cli.logs.logger import RunLogger
+        from csa_cli.logs.synthetic import synthetic_run, tick_records
+        run = synthetic_run(4.0)
+        logger = RunLogger({str(d)!r}, run.config, run.scene, formats=("ros2",))
+        for t, rec in tick_records(run):
+            logger.tick(t, rec)
+            if t >= 3.5:
+                os.kill(os.getpid(), signal.SIGKILL)
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=120)
+    assert proc.returncode == -signal.SIGKILL
+    assert not (d / ros2.METADATA_FILE).exists()  # (written when the file is finished)
+    with open(d / "log.ros2.mcap", "rb") as f:
+        reader = make_reader(f, decoder_factories=[Ros2Decoders()])
+        poses = [m for _s, c, _m, m in reader.iter_decoded_messages()
+                 if c.topic == ros2.TOPIC_TOOL_POSE]  # fmt: skip
+    assert 100 <= len(poses) <= 175  # the blocks written before the kill, at 50 Hz
+    stamps = [p.header.stamp.sec * 10**9 + p.header.stamp.nanosec for p in poses]
+    assert np.all(np.diff(stamps) == 20_000_000)
+    assert os.path.getsize(d / "log.ros2.mcap") > 0

@@ -23,6 +23,7 @@ from mcap_ros2.writer import Writer
 
 from . import schema as S
 from .jsonutil import json_bytes
+from .wholefile import WholeChunkFile
 
 #: Version of this file's topics, types and rates (docs/formats.md); in ``/csa/config``
 #: (key ``ros2_format``) and in the MCAP metadata record ``csa`` (key ``format``).
@@ -169,7 +170,10 @@ class Ros2LogWriter:
     def __init__(self, path: str | Path, start_time_ns: int, rate_hz: float = RATE_HZ):
         self.rate = check_rate(rate_hz)
         self.start_ns = int(start_time_ns)
-        self._file = open(path, "wb")  # closed by end() / abort()
+        # only whole records on disk, each block's followed by a provisional footer
+        # (wholefile.py): a killed run's file reads with any MCAP reader up to its last
+        # block (the mcap writer writes each chunk in one piece, never seeking back)
+        self._file = WholeChunkFile(path)  # closed by end() / abort()
         try:
             self.writer = Writer(self._file, chunk_size=CHUNK_SIZE)
             schemas = {}
@@ -215,6 +219,7 @@ class Ros2LogWriter:
         self.writer.add_metadata(
             "csa", {"format": ROS2_FORMAT, "header": json_bytes(header).decode()}
         )
+        self._file.commit()  # (header, schemas, metadata: a valid file before a chunk)
         if robot is None:
             return
         # the robot: its URDF once, the fixed part of its tree once (latched topics),
@@ -343,6 +348,7 @@ class Ros2LogWriter:
                 self._late.append(x)
             else:
                 self._string(x[2], x[3], x[0])
+        self._file.commit()  # what the writer has put out: whole chunks (and indexes)
 
     # --- end -----------------------------------------------------------------------
     def end(self, summary_msg: dict, t_end: float) -> None:
