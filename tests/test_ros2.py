@@ -247,7 +247,8 @@ def test_written_beside_the_other_logs_and_by_export(tmp_path, run):
     write_logs(tmp_path / "x", run.config, run.scene, run.ticks, run.events, run.summary,
                formats=("mcap", "ros2"), start_time_ns=START)  # fmt: skip
     assert sorted(p.name for p in (tmp_path / "x").iterdir()) == [
-        "foxglove-layout.json", "log.mcap", "log.ros2.mcap", "metadata.yaml"
+        "foxglove-layout.json", "log.mcap", "log.ros2.mcap", "metadata.yaml",
+        "ros2-qos-overrides.yaml",
     ]  # fmt: skip
     msgs, _h, _s = read(tmp_path / "x" / "log.ros2.mcap")
     assert len(msgs[ros2.TOPIC_TOOL_POSE]) == len(picked(run.ticks["t"]))

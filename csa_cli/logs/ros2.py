@@ -175,7 +175,7 @@ class Ros2LogWriter:
         # block (the mcap writer writes each chunk in one piece, never seeking back)
         self._file = WholeChunkFile(path)  # closed by end() / abort()
         try:
-            self.writer = Writer(self._file, chunk_size=CHUNK_SIZE)
+            self.writer = Writer(_Unbuffered(self._file), chunk_size=CHUNK_SIZE)
             schemas = {}
             for type_name in dict.fromkeys(TOPICS.values()):
                 schemas[type_name] = self.writer.register_msgdef(
@@ -373,6 +373,19 @@ class Ros2LogWriter:
         finally:
             self._file.close()
         write_bag_metadata(self.path, self._counts, self._times)
+
+
+class _Unbuffered:
+    """The file as a plain stream (write, tell, flush): the ``mcap`` writer wraps a
+    raw file object (``io.RawIOBase``, as WholeChunkFile is) in a buffer of its own
+    that it never flushes at the end, and whose pieces would not be whole records."""
+
+    def __init__(self, file: WholeChunkFile):
+        self.write = file.write
+        self.tell = file.tell
+
+    def flush(self) -> None:
+        """Nothing: WholeChunkFile writes at its commits and at close."""
 
 
 def _stamp(ns: int) -> dict:
