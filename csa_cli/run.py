@@ -135,21 +135,23 @@ def _make_run_dir(out: Path) -> Path | None:
 
 def _run_files(formats) -> tuple[str, ...]:
     """The files a run writes into its directory (with logs of ``formats``)."""
-    from .logs.logger import LOG_FILES
+    from .logs.logger import FORMAT_FILES
 
-    return ("summary.json", "input.csv", *(LOG_FILES[f] for f in formats if f in LOG_FILES))
+    return ("summary.json", "input.csv",
+            *(name for f in formats if f in FORMAT_FILES for name in FORMAT_FILES[f]))  # fmt: skip
 
 
 def drop_stale_logs(out: Path, formats) -> None:
     """Remove the logs of formats this run does not write, so a reused run directory
     never pairs this run's summary with an earlier run's log; called once the run's
     input has been read and found good (a refused run leaves the directory as it was)."""
-    from .logs.logger import LOG_FILES
+    from .logs.logger import FORMAT_FILES
 
-    for fmt, name in LOG_FILES.items():
-        old = out / name
-        if fmt not in formats and old.is_file():
-            old.unlink()
+    for fmt, names in FORMAT_FILES.items():
+        for name in names:  # (the log and the files beside it)
+            old = out / name
+            if fmt not in formats and old.is_file():
+                old.unlink()
 
 
 def _start_log_writer(formats):

@@ -38,6 +38,12 @@ _PICKLE = pickle.HIGHEST_PROTOCOL
 #: The log each format writes into a run directory.
 LOG_FILES = {"mcap": "log.mcap", "rrd": "log.rrd", "ros2": "log.ros2.mcap"}
 FORMATS = tuple(LOG_FILES)
+#: Every file a format writes into a run directory: its log, then the files beside it.
+FORMAT_FILES: dict[str, tuple[str, ...]] = {
+    "mcap": (LOG_FILES["mcap"], S.FOXGLOVE_LAYOUT_FILE),
+    "rrd": (LOG_FILES["rrd"],),
+    "ros2": (LOG_FILES["ros2"], S.ROS2_METADATA_FILE, S.ROS2_QOS_OVERRIDES_FILE),
+}
 _MODE_INDEX = {m: i for i, m in enumerate(S.MODES)}
 
 
@@ -539,7 +545,7 @@ class RunLogger:
 
 #: The Foxglove layout shipped with the package, and its name in a run directory.
 FOXGLOVE_LAYOUT = "foxglove_layout.json"
-FOXGLOVE_LAYOUT_FILE = "foxglove-layout.json"
+FOXGLOVE_LAYOUT_FILE = S.FOXGLOVE_LAYOUT_FILE
 
 
 def recording_id(run_dir: Path, header: Mapping[str, Any]) -> str:

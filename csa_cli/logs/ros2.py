@@ -52,7 +52,7 @@ LATCHED = ("/tf_static", "/robot_description", "/csa/config")
 #: Topics only a run with a robot model (``Scene.robot_urdf``) writes.
 ROBOT_TOPICS = (TOPIC_TF, TOPIC_TF_STATIC, TOPIC_DESCRIPTION)
 #: The rosbag2 metadata file written beside the file (the run directory is the bag).
-METADATA_FILE = "metadata.yaml"
+METADATA_FILE = S.ROS2_METADATA_FILE
 
 #: The ``.msg`` files of the ROS 2 interfaces used here (fields and constants as in the
 #: ROS 2 packages, comments left out), keyed by ``package/Type``.
@@ -413,7 +413,7 @@ def _tf_message(stamp: dict, frames) -> dict:
 #: ``ros2 bag play --qos-profile-overrides-path`` file written beside metadata.yaml:
 #: the latched topics as transient_local, so RViz (whose /tf_static and robot
 #: description subscriptions are transient_local) gets them.
-QOS_OVERRIDES_FILE = "ros2-qos-overrides.yaml"
+QOS_OVERRIDES_FILE = S.ROS2_QOS_OVERRIDES_FILE
 QOS_OVERRIDES = "".join(
     f"{topic}:\n  history: keep_last\n  depth: 1\n  reliability: reliable\n"
     "  durability: transient_local\n"

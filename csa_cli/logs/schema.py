@@ -128,6 +128,11 @@ TOPIC_SCENE = "/scene/static"
 TOPIC_ROBOT = "/scene/robot"
 TOPIC_PATH = "/scene/path"
 TOPIC_FORCE = "/scene/force"
+#: Files written beside a log: the Foxglove layout (beside log.mcap), rosbag2's
+#: metadata and the QoS overrides for ``ros2 bag play`` (beside log.ros2.mcap).
+FOXGLOVE_LAYOUT_FILE = "foxglove-layout.json"
+ROS2_METADATA_FILE = "metadata.yaml"
+ROS2_QOS_OVERRIDES_FILE = "ros2-qos-overrides.yaml"
 WORLD_FRAME = "world"
 TOOL_FRAME = "tool"
 #: Joints whose angles the ``q``, ``dq`` and ``tau`` tick fields hold, in order (those of
