@@ -104,21 +104,33 @@ def test_foxglove_tree_reaches_world_and_ends_at_the_logged_tool_pose(real_run):
 def test_foxglove_meshes_once_each_linked_to_its_frame(real_run):
     import trimesh
 
-    out, _ticks = real_run
+    out, ticks = real_run
     with open(out / "log.mcap", "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         msgs = [m for *_x, m in reader.iter_decoded_messages(topics=[S.TOPIC_ROBOT])]
-        tf_frames = set()
-        for *_x, m in reader.iter_decoded_messages(topics=[S.TOPIC_TF]):
-            tf_frames |= {t.child_frame_id for t in m.transforms}
-            break
+        tf0 = next(m for *_x, m in reader.iter_decoded_messages(topics=[S.TOPIC_TF]))
+    tree = {}
+    for tr in tf0.transforms:
+        r, p = tr.rotation, tr.translation
+        tree[tr.child_frame_id] = (tr.parent_frame_id, np.array([p.x, p.y, p.z, r.x, r.y, r.z,
+                                                                 r.w]))  # fmt: skip
     (scene,) = msgs  # once, not per tick
     faces = Counter()
     for e in scene.entities:
-        assert e.frame_id in tf_frames and e.id == f"robot/{e.frame_id}"
+        assert e.frame_id in tree and e.id == f"robot/{e.frame_id}"
+        frame = compose(tree, e.frame_id)
         for tri in e.triangles:
             assert len(tri.indices) % 3 == 0 and max(tri.indices) < len(tri.points)
             faces[e.frame_id] += len(tri.indices) // 3
+            # the mesh where a viewer draws it: in the world, at the first tick's pose
+            pts = np.array([[v.x, v.y, v.z] for v in tri.points])
+            o, q = tri.pose.orientation, tri.pose.position
+            pts = quat_rotate([o.x, o.y, o.z, o.w], pts) + [q.x, q.y, q.z]
+            world = quat_rotate(frame[3:], pts) + frame[:3]
+            assert world[:, 2].min() > -0.01 and np.linalg.norm(world, axis=1).max() < 1.3
+            if e.frame_id == "panda_link8":  # the hand: around the TCP, not elsewhere
+                gap = np.linalg.norm(world.mean(axis=0) - ticks["tool_position"][0])
+                assert gap < 0.12, gap
     # the link meshes' triangles are those of the URDF's OBJ files, read by trimesh
     description = bag_messages(out, ros2.TOPIC_DESCRIPTION)[0].data
     want = Counter()
