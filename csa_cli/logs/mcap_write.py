@@ -5,7 +5,9 @@ This is the only module that imports ``foxglove``. The SDK writes chunked, index
 as it goes (LZ4 chunks of CHUNK_SIZE bytes) into a :class:`~.wholefile.WholeChunkFile`,
 which puts only whole chunks on disk, each followed by a provisional footer: a killed
 run's log is a valid MCAP up to its last whole chunk, for any reader; ``close`` writes
-the summary section (statistics, chunk indexes, footer).
+the summary section (statistics, chunk indexes, footer). With a robot model
+(:mod:`csa_cli.logs.robot`) ``/tf`` is its tree, computed from the joint angles, and
+``/scene/robot`` has its meshes, once.
 """
 
 from __future__ import annotations

@@ -11,6 +11,12 @@ at RATE_HZ (the ticks where floor(t * RATE_HZ) changes, as the logger decimates 
 channels), not at the 1 kHz tick rate: ``log.mcap`` keeps every tick. Header stamps and
 MCAP log times are ``start_time_ns + t``; the same input and start time give the same
 bytes.
+
+With a robot model (:mod:`csa_cli.logs.robot`) the file also has ``/robot_description``
+(the URDF) and ``/tf_static`` once and the moving joints on ``/tf``. The file is written
+through a :class:`~.wholefile.WholeChunkFile` committed after every block, so a killed
+run's file is a valid MCAP up to its last block; when it is finished, ``metadata.yaml``
+(rosbag2's) and ``ros2-qos-overrides.yaml`` go beside it: the run directory is the bag.
 """
 
 from __future__ import annotations
@@ -188,6 +194,7 @@ class Ros2LogWriter:
         self.path = Path(path)
         self.robot = None
         self._moving: list[int] = []  # the robot's joints in /tf
+        self.joint_names = list(JOINT_NAMES)  # /joint_states' names (the scene's, at begin)
         self._counts: dict[str, int] = {}  # messages per topic, for metadata.yaml
         self._times: list[int] = []  # first and last log time, ns
         self._last_k: int | None = None
@@ -220,6 +227,7 @@ class Ros2LogWriter:
             "csa", {"format": ROS2_FORMAT, "header": json_bytes(header).decode()}
         )
         self._file.commit()  # (header, schemas, metadata: a valid file before a chunk)
+        self.joint_names = list(scene.joint_names)
         if robot is None:
             return
         # the robot: its URDF once, the fixed part of its tree once (latched topics),
@@ -271,7 +279,7 @@ class Ros2LogWriter:
         f_meas = cols["force_measured"][idx].tolist()
         f_set = cols["force_setpoint"][idx].tolist()
         times = t[idx].tolist()
-        names = list(JOINT_NAMES)
+        names = self.joint_names
         tf = [None] * len(ns)
         if self.robot is not None and self._moving:
             q_all = cols["q"][idx]

@@ -5,6 +5,8 @@ time series go in with ``send_columns`` once per BATCH_S of run time (every bloc
 when a viewer streams live), the 3-D transforms at POSE_RATE_HZ, and with them one piece
 of each path (nominal, executed: the points sampled since the last piece), the surface and
 work piece once as static data. A blueprint opens on the 3-D view beside the plots.
+With a robot model (:mod:`csa_cli.logs.robot`) its links are entities nested as its tree
+under ``world/robot``, their meshes static, the moving joints' transforms at the pose rate.
 """
 
 from __future__ import annotations
@@ -172,7 +174,9 @@ class RrdLogWriter:
         for j in robot.joints:
             path[j.child] = f"{path[j.parent]}/{j.child}"
         self.joint_paths = [path[j.child] for j in robot.joints]
-        zero = robot.joint_poses(np.zeros((1, max(j.index for j in robot.joints) + 1)))[0]
+        zero = robot.joint_poses(
+            np.zeros((1, max((j.index for j in robot.joints), default=-1) + 1))
+        )[0]
         for i, j in enumerate(robot.joints):
             if j.index < 0:
                 rec.log(self.joint_paths[i],
