@@ -150,19 +150,20 @@ def _make_run_dir(out: Path) -> Path | None:
 def _legacy_run(out: Path) -> frozenset | None:
     """The files of a run directory written before output markers (its summary.json
     tells it), or None."""
-    from .logs.logger import LOG_FILES
+    from .logs.logger import FORMAT_FILES
 
     if not (out / "summary.json").is_file():
         return None
-    names = {"summary.json", "input.csv", *LOG_FILES.values()}
+    names = {"summary.json", "input.csv", *(n for f in FORMAT_FILES.values() for n in f)}
     return frozenset(n for n in names if (out / n).is_file())
 
 
 def _run_files(formats) -> tuple[str, ...]:
     """The files a run writes into its directory (with logs of ``formats``)."""
-    from .logs.logger import LOG_FILES
+    from .logs.logger import FORMAT_FILES
 
-    return ("summary.json", "input.csv", *(LOG_FILES[f] for f in formats if f in LOG_FILES))
+    return ("summary.json", "input.csv",
+            *(name for f in formats if f in FORMAT_FILES for name in FORMAT_FILES[f]))  # fmt: skip
 
 
 def drop_stale_logs(out: Path, formats, ours: frozenset = frozenset()) -> None:
@@ -170,12 +171,13 @@ def drop_stale_logs(out: Path, formats, ours: frozenset = frozenset()) -> None:
     run does not write, so a reused run directory never pairs this run's summary with
     an earlier run's log; then mark the directory as this run's. Called once the run's
     input has been read and found good (a refused run leaves the directory as it was)."""
-    from .logs.logger import LOG_FILES
+    from .logs.logger import FORMAT_FILES
 
-    for fmt, name in LOG_FILES.items():
-        old = out / name
-        if fmt not in formats and name in ours and old.is_file():
-            old.unlink()
+    for fmt, names in FORMAT_FILES.items():
+        for name in names:  # (the log and the files beside it)
+            old = out / name
+            if fmt not in formats and name in ours and old.is_file():
+                old.unlink()
     kept = {n for n in ours if (out / n).exists()}
     if kept:
         sys.stderr.write(f"note: {out}: replaces the csa run made there before\n")
@@ -303,8 +305,11 @@ def build_scene(model, surface, cell, world=None):
 
         v, f = to_mesh(surface, 48, 48)
         sf = Mesh(v, f)
+    # (a cell that can say what it looks like: the simulated one; logs/robot.py)
+    describe = getattr(cell, "robot_description", None)
     return Scene(link_names=tuple(cell.link_names()), workpiece=wp, surface=sf,
-                 workpiece_model=nominal)  # fmt: skip
+                 workpiece_model=nominal,
+                 robot_urdf=describe() if describe is not None else None)  # fmt: skip
 
 
 def execute(model, out: Path, opts: RunOptions, log_writer=None, background: bool = True,

@@ -11,6 +11,12 @@ at RATE_HZ (the ticks where floor(t * RATE_HZ) changes, as the logger decimates 
 channels), not at the 1 kHz tick rate: ``log.mcap`` keeps every tick. Header stamps and
 MCAP log times are ``start_time_ns + t``; the same input and start time give the same
 bytes.
+
+With a robot model (:mod:`csa_cli.logs.robot`) the file also has ``/robot_description``
+(the URDF) and ``/tf_static`` once and the moving joints on ``/tf``. The file is written
+through a :class:`~.wholefile.WholeChunkFile` committed after every block, so a killed
+run's file is a valid MCAP up to its last block; when it is finished, ``metadata.yaml``
+(rosbag2's) and ``ros2-qos-overrides.yaml`` go beside it: the run directory is the bag.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from mcap_ros2.writer import Writer
 
 from . import schema as S
 from .jsonutil import json_bytes
+from .wholefile import WholeChunkFile
 
 #: Version of this file's topics, types and rates (docs/formats.md); in ``/csa/config``
 #: (key ``ros2_format``) and in the MCAP metadata record ``csa`` (key ``format``).
@@ -32,9 +39,8 @@ RATE_HZ = 50.0
 #: Uncompressed bytes per chunk (about 1 s of messages at RATE_HZ): a killed run keeps
 #: every complete chunk.
 CHUNK_SIZE = 48 * 1024
-#: Joint names of ``/joint_states``, in the order of the ``q`` and ``dq`` tick fields
-#: (those of ``csa_cli.sim.panda.ARM_JOINTS``; a test checks they agree).
-JOINT_NAMES: tuple[str, ...] = tuple(f"panda_joint{i}" for i in range(1, 8))
+#: Joint names of ``/joint_states``, in the order of the ``q`` and ``dq`` tick fields.
+JOINT_NAMES: tuple[str, ...] = S.JOINT_NAMES
 
 TOPIC_TOOL_POSE = "/csa/tool_pose"
 TOPIC_COMMANDED = "/csa/commanded_position"
@@ -43,6 +49,16 @@ TOPIC_WRENCH = "/csa/wrench"
 TOPIC_JOINTS = "/joint_states"
 TOPIC_FORCE_MEASURED = "/csa/force_measured"
 TOPIC_FORCE_SETPOINT = "/csa/force_setpoint"
+TOPIC_TF = "/tf"
+TOPIC_TF_STATIC = "/tf_static"
+TOPIC_DESCRIPTION = "/robot_description"
+#: Topics a late subscriber must still get (QoS durability transient_local: "latched")
+#: when the bag is played; the others are volatile.
+LATCHED = ("/tf_static", "/robot_description", "/csa/config")
+#: Topics only a run with a robot model (``Scene.robot_urdf``) writes.
+ROBOT_TOPICS = (TOPIC_TF, TOPIC_TF_STATIC, TOPIC_DESCRIPTION)
+#: The rosbag2 metadata file written beside the file (the run directory is the bag).
+METADATA_FILE = S.ROS2_METADATA_FILE
 
 #: The ``.msg`` files of the ROS 2 interfaces used here (fields and constants as in the
 #: ROS 2 packages, comments left out), keyed by ``package/Type``.
@@ -59,6 +75,11 @@ MSG_FILES: dict[str, str] = {
     "geometry_msgs/PoseStamped": "std_msgs/Header header\nPose pose\n",
     "geometry_msgs/PointStamped": "std_msgs/Header header\nPoint point\n",
     "geometry_msgs/WrenchStamped": "std_msgs/Header header\nWrench wrench\n",
+    "geometry_msgs/Transform": "Vector3 translation\nQuaternion rotation\n",
+    "geometry_msgs/TransformStamped": (
+        "std_msgs/Header header\nstring child_frame_id\nTransform transform\n"
+    ),
+    "tf2_msgs/TFMessage": "geometry_msgs/TransformStamped[] transforms\n",
     "sensor_msgs/JointState": (
         "std_msgs/Header header\n"
         "string[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n"
@@ -78,6 +99,9 @@ TOPICS: dict[str, str] = {
     S.TOPIC_SEGMENT: "std_msgs/msg/String",
     S.TOPIC_EVENT: "std_msgs/msg/String",
     S.TOPIC_SUMMARY: "std_msgs/msg/String",
+    TOPIC_TF: "tf2_msgs/msg/TFMessage",
+    TOPIC_TF_STATIC: "tf2_msgs/msg/TFMessage",
+    TOPIC_DESCRIPTION: "std_msgs/msg/String",
 }
 
 _SEPARATOR = "=" * 80 + "\n"
@@ -152,9 +176,12 @@ class Ros2LogWriter:
     def __init__(self, path: str | Path, start_time_ns: int, rate_hz: float = RATE_HZ):
         self.rate = check_rate(rate_hz)
         self.start_ns = int(start_time_ns)
-        self._file = open(path, "wb")  # closed by end() / abort()
+        # only whole records on disk, each block's followed by a provisional footer
+        # (wholefile.py): a killed run's file reads with any MCAP reader up to its last
+        # block (the mcap writer writes each chunk in one piece, never seeking back)
+        self._file = WholeChunkFile(path)  # closed by end() / abort()
         try:
-            self.writer = Writer(self._file, chunk_size=CHUNK_SIZE)
+            self.writer = Writer(_Unbuffered(self._file), chunk_size=CHUNK_SIZE)
             schemas = {}
             for type_name in dict.fromkeys(TOPICS.values()):
                 schemas[type_name] = self.writer.register_msgdef(
@@ -164,6 +191,12 @@ class Ros2LogWriter:
             self._file.close()
             raise
         self.schema = {topic: schemas[type_name] for topic, type_name in TOPICS.items()}
+        self.path = Path(path)
+        self.robot = None
+        self._moving: list[int] = []  # the robot's joints in /tf
+        self.joint_names = list(JOINT_NAMES)  # /joint_states' names (the scene's, at begin)
+        self._counts: dict[str, int] = {}  # messages per topic, for metadata.yaml
+        self._times: list[int] = []  # first and last log time, ns
         self._last_k: int | None = None
         self._late: list[tuple[float, int, str, object]] = []  # events after the last tick
         self._closed = False
@@ -173,18 +206,43 @@ class Ros2LogWriter:
 
     def _write(self, topic: str, msg: dict, ns: int) -> None:
         self.writer.write_message(topic, self.schema[topic], msg, log_time=ns, publish_time=ns)
+        self._counts[topic] = self._counts.get(topic, 0) + 1
+        times = self._times
+        if not times:
+            times += (ns, ns)
+        elif ns > times[1]:
+            times[1] = ns
+        elif ns < times[0]:
+            times[0] = ns
 
     def _string(self, topic: str, value, t: float) -> None:
         self._write(topic, {"data": json_bytes(value).decode()}, self._ns(t))
 
     # --- start -------------------------------------------------------------------
-    def begin(self, header: dict, scene: S.Scene, t0: float) -> None:
+    def begin(self, header: dict, scene: S.Scene, t0: float, robot=None) -> None:
         rates = {**header.get("rates_hz", {}), "ros2": self.rate}
         header = {**header, "ros2_format": ROS2_FORMAT, "rates_hz": rates}
         self._string(S.TOPIC_CONFIG, header, t0)
         self.writer.add_metadata(
             "csa", {"format": ROS2_FORMAT, "header": json_bytes(header).decode()}
         )
+        self._file.commit()  # (header, schemas, metadata: a valid file before a chunk)
+        self.joint_names = list(scene.joint_names)
+        if robot is None:
+            return
+        # the robot: its URDF once, the fixed part of its tree once (latched topics),
+        # its moving joints on /tf with the other per-tick topics
+        self.robot = robot
+        ns = self._ns(t0)
+        self._write(TOPIC_DESCRIPTION, {"data": robot.urdf}, ns)
+        # as robot_state_publisher has them: the moving joints on /tf, the rest (and
+        # world -> the root link) once on /tf_static (latched: QOS_OVERRIDES_FILE)
+        self._moving = [i for i, j in enumerate(robot.joints) if j.index >= 0]
+        rest = [i for i, j in enumerate(robot.joints) if j.index < 0]
+        zero = robot.joint_poses(np.zeros((1, max(len(scene.joint_names), 1))))[0]
+        frames = [(S.WORLD_FRAME, robot.root, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])]
+        frames += [(robot.joints[i].parent, robot.joints[i].child, zero[i].tolist()) for i in rest]
+        self._write(TOPIC_TF_STATIC, _tf_message(_stamp(ns), frames), ns)
 
     # --- blocks of ticks -----------------------------------------------------------
     def pick(self, t: np.ndarray) -> np.ndarray:
@@ -221,15 +279,29 @@ class Ros2LogWriter:
         f_meas = cols["force_measured"][idx].tolist()
         f_set = cols["force_setpoint"][idx].tolist()
         times = t[idx].tolist()
-        names = list(JOINT_NAMES)
+        names = self.joint_names
+        tf = [None] * len(ns)
+        if self.robot is not None and self._moving:
+            q_all = cols["q"][idx]
+            good = np.all(np.isfinite(q_all), axis=1).tolist()
+            rel = self.robot.joint_poses(np.nan_to_num(q_all))[:, self._moving].tolist()
+            pairs = [(self.robot.joints[i].parent, self.robot.joints[i].child)
+                     for i in self._moving]  # fmt: skip
+            tf = [
+                [(a, b, pose) for (a, b), pose in zip(pairs, rel[j], strict=True)]
+                if good[j] else None
+                for j in range(len(ns))
+            ]  # fmt: skip
         write = self._write
         e = 0
         for j, stamp_ns in enumerate(ns):
             while e < len(extras) and extras[e][0] <= times[j]:
                 self._string(extras[e][2], extras[e][3], extras[e][0])
                 e += 1
-            stamp = {"sec": stamp_ns // 1_000_000_000, "nanosec": stamp_ns % 1_000_000_000}
+            stamp = _stamp(stamp_ns)
             world = {"stamp": stamp, "frame_id": S.WORLD_FRAME}
+            if tf[j] is not None:
+                write(TOPIC_TF, _tf_message(stamp, tf[j]), stamp_ns)
             p, o = pos[j], quat[j]
             write(
                 TOPIC_TOOL_POSE,
@@ -284,6 +356,7 @@ class Ros2LogWriter:
                 self._late.append(x)
             else:
                 self._string(x[2], x[3], x[0])
+        self._file.commit()  # what the writer has put out: whole chunks (and indexes)
 
     # --- end -----------------------------------------------------------------------
     def end(self, summary_msg: dict, t_end: float) -> None:
@@ -297,7 +370,8 @@ class Ros2LogWriter:
             self._string(x[2], x[3], x[0])
 
     def abort(self) -> None:
-        """Finish the file (summary section, footer) and close it; safe to call twice."""
+        """Finish the file (summary section, footer) and close it, then write the
+        rosbag2 ``metadata.yaml`` beside it; safe to call twice."""
         if self._closed:
             return
         self._closed = True
@@ -306,3 +380,99 @@ class Ros2LogWriter:
             self.writer.finish()
         finally:
             self._file.close()
+        write_bag_metadata(self.path, self._counts, self._times)
+
+
+class _Unbuffered:
+    """The file as a plain stream (write, tell, flush): the ``mcap`` writer wraps a
+    raw file object (``io.RawIOBase``, as WholeChunkFile is) in a buffer of its own
+    that it never flushes at the end, and whose pieces would not be whole records."""
+
+    def __init__(self, file: WholeChunkFile):
+        self.write = file.write
+        self.tell = file.tell
+
+    def flush(self) -> None:
+        """Nothing: WholeChunkFile writes at its commits and at close."""
+
+
+def _stamp(ns: int) -> dict:
+    """``builtin_interfaces/Time`` of a time in ns."""
+    return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
+
+
+def _tf_message(stamp: dict, frames) -> dict:
+    """A ``tf2_msgs/msg/TFMessage`` of ``(parent, child, [x y z qx qy qz qw])`` frames."""
+    return {
+        "transforms": [
+            {
+                "header": {"stamp": stamp, "frame_id": parent},
+                "child_frame_id": child,
+                "transform": {
+                    "translation": {"x": p[0], "y": p[1], "z": p[2]},
+                    "rotation": {"x": p[3], "y": p[4], "z": p[5], "w": p[6]},
+                },
+            }
+            for parent, child, p in frames
+        ]
+    }
+
+
+#: ``ros2 bag play --qos-profile-overrides-path`` file written beside metadata.yaml:
+#: the latched topics as transient_local, so RViz (whose /tf_static and robot
+#: description subscriptions are transient_local) gets them.
+QOS_OVERRIDES_FILE = S.ROS2_QOS_OVERRIDES_FILE
+QOS_OVERRIDES = "".join(
+    f"{topic}:\n  history: keep_last\n  depth: 1\n  reliability: reliable\n"
+    "  durability: transient_local\n"
+    for topic in LATCHED
+)
+
+
+def write_bag_metadata(path: Path, counts: dict[str, int], times: list[int]) -> None:
+    """Write ``metadata.yaml`` beside the bag file ``path`` (rosbag2's bag directory:
+    the run directory, holding ``log.ros2.mcap``): version 5 (what ROS 2 Humble
+    writes; later versions read it), storage ``mcap``, the topics written with their
+    types, serialisation format ``cdr`` and counts; and :data:`QOS_OVERRIDES_FILE`."""
+    import yaml
+
+    from ..files.atomic import write_text
+
+    start, end = (times[0], times[1]) if times else (0, 0)
+    total = sum(counts.values())
+
+    def span() -> dict:  # (a new mapping each time: no YAML anchors in the file)
+        return {
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "duration": {"nanoseconds": end - start},
+        }
+
+    info = {
+        "version": 5,
+        "storage_identifier": "mcap",
+        "duration": span()["duration"],
+        "starting_time": span()["starting_time"],
+        "message_count": total,
+        "topics_with_message_count": [
+            {
+                "topic_metadata": {
+                    "name": topic,
+                    "type": TOPICS[topic],
+                    "serialization_format": "cdr",
+                    # (none, as in the file's channels: readers that compare the two,
+                    # rosbags, find them equal; the latched topics: QOS_OVERRIDES_FILE)
+                    "offered_qos_profiles": "",
+                },
+                "message_count": counts[topic],
+            }
+            for topic in TOPICS
+            if counts.get(topic)
+        ],
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [path.name],
+        "files": [{"path": path.name, **span(), "message_count": total}],
+    }
+    text = yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False)
+    write_text(path.parent / METADATA_FILE, text)
+    write_text(path.parent / QOS_OVERRIDES_FILE, QOS_OVERRIDES)
