@@ -506,10 +506,12 @@ def _summary_json(summary: dict) -> str:
 
 
 def _register_subgroups() -> None:
+    from .demos import demos_group
     from .devices.cli import device
     from .report.cli import report_cmd
     from .study.cli import study_group
 
+    cli.add_command(demos_group, "demos")
     cli.add_command(device, "device")
     cli.add_command(report_cmd, "report")
     cli.add_command(study_group, "study")

@@ -31,6 +31,7 @@ from .files.fields import sha256_file
 from .files.model_file import FORMAT as MODEL_FORMAT
 from .files.model_file import save_model
 from .files.task_file import Task, load_task
+from .learned import check_learned_demos, learned_entry
 
 
 @dataclass(frozen=True)
@@ -182,8 +183,9 @@ def learn_task(
     warnings = orientation_warnings(task, world_surface(task))
     out_path = Path(out_path)
     demo_data = [load_demo(p, task) for p in demos]
+    check_learned_demos(task, len(demo_data))
     t0 = time.perf_counter()
-    segments, refs = learn_segments(task, demo_data)
+    segments, refs = learn_segments(task, demo_data, warnings)
     learn_s = time.perf_counter() - t0
     model = model_doc(task, segments, out_path, demos)
     if plot is not None:
@@ -386,8 +388,9 @@ def _fmt(a, digits: int) -> str:
     return "[" + ", ".join(f"{round(float(x), digits) + 0.0:.{digits}g}" for x in a) + "]"
 
 
-def learn_segments(task: Task, demos=()) -> tuple[list[dict], list[Reference]]:
-    """Forward and backward DMPs (and orientation) of every segment.
+def learn_segments(task: Task, demos=(), warnings: list | None = None):
+    """Forward and backward DMPs (and orientation, and learned corrections) of every
+    segment; lines of warnings are appended to ``warnings``.
 
     Returns
     -------
@@ -433,6 +436,8 @@ def learn_segments(task: Task, demos=()) -> tuple[list[dict], list[Reference]]:
                 entry["orientation"] = {"t": seg.t.tolist(), "q": seg.orientations.tolist()}
         if std is not None:
             entry["demo_std"] = std.tolist()
+        if demos and seg.corrections.learned is not None:
+            entry["learned"] = learned_entry(task, i, runs, warnings)
         out.append(entry)
         refs.append(Reference(ref.t, ref.y, ref.q))  # (not its derivatives: memory)
     return out, refs

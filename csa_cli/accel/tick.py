@@ -8,7 +8,7 @@ are, with every core helper they call registered for compiled callers; the
 
 from __future__ import annotations
 
-from ..core import correction, dmp, frames, scalar
+from ..core import correction, dmp, frames, learned, scalar
 from ..core import tick as core_tick
 from ..core.executor import Executor
 from . import JIT, compile_reference, register_jitable
@@ -21,6 +21,7 @@ HELPERS = (
     correction.correction_target,
     correction.correction_step,
     correction.rate_from_correction,
+    learned.learned_target,
     dmp.step_coeffs,
     dmp.advance_on,
     dmp.mirror_of,

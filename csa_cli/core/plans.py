@@ -12,6 +12,7 @@ import numpy as np
 
 from . import dmp as D
 from .correction import discretise
+from .learned import mapping_table
 from .surface import Surface, point_frame
 from .tick import DIRECTION_STEP, SEGMENT
 
@@ -62,6 +63,9 @@ class SegmentPlan:
     #: Unit forward direction of the nominal path per DIRECTION_STEP of path time, in
     #: the correction frame (see :func:`direction_table`); rows are lists of 3 floats.
     directions: list | None = None
+    #: Learned corrections' input mapping per phase sample, shape (n, 3, 3)
+    #: (:func:`~csa_cli.core.learned.mapping_table`), or None: the plain scales.
+    mapping: np.ndarray | None = None
 
     def __post_init__(self):
         if self.heading is not None and self.heading_list is None:
@@ -134,6 +138,7 @@ def plans_from_model(model) -> list[SegmentPlan]:
         corr = spec.corrections
         scale = tuple(float(corr.scale.get(v, 0.0)) for v in spec.variables)
         stiffness = corr.stiffness if corr.stiffness is not None else 2.0 * seg.forward.alpha
+        learned = getattr(seg, "learned", None)
         near = spec.mode == "free" and (
             (i > 0 and segs[i - 1].mode == "surface")
             or (i + 1 < len(segs) and segs[i + 1].mode == "surface")
@@ -155,6 +160,7 @@ def plans_from_model(model) -> list[SegmentPlan]:
                 start_events=spec.start_events,
                 end_events=spec.end_events,
                 near_surface=near,
+                mapping=None if learned is None else mapping_table(learned, scale),
             )
         )
     return plans
@@ -185,7 +191,7 @@ def dmp_step(dmp: D.DMP):
 
 def segment_records(plan: SegmentPlan, dt: float, frame_rows) -> tuple:
     """A segment's constants for :func:`~csa_cli.core.tick.tick`: (seg, fwd, fwd_table,
-    bwd, bwd_table, directions, headings, orient_t, orient_q)."""
+    bwd, bwd_table, directions, headings, mapping, orient_t, orient_q)."""
     f, b = plan.forward, plan.backward
     if f.n_vars != 3 or b.n_vars != 3:
         raise ValueError(f"segment {plan.name!r}: expected 3 variables, got {f.n_vars}")
@@ -197,6 +203,7 @@ def segment_records(plan: SegmentPlan, dt: float, frame_rows) -> tuple:
     r["motion"] = surface and plan.orientation_mode == "motion"
     rows = plan.directions
     r["moves"] = rows[0] is not None
+    r["learned"] = plan.mapping is not None
     r["scale"] = [float(c) for c in plan.scale]
     r["coeffs"] = discretise(plan.stiffness, dt)
     r["gamma"], r["force_cap"] = float(plan.gamma), float(plan.force_cap)
@@ -229,5 +236,6 @@ def segment_records(plan: SegmentPlan, dt: float, frame_rows) -> tuple:
     seg.setflags(write=False)
     return (
         seg, *dmp_step(f), *dmp_step(b), frozen(directions), frozen(headings),
+        frozen(np.zeros((2, 3, 3)) if plan.mapping is None else plan.mapping),
         frozen(orient_t), frozen(orient_q),
     )  # fmt: skip

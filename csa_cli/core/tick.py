@@ -17,8 +17,9 @@ import math
 import numpy as np
 
 from . import dmp as D
-from .correction import correction_step, correction_target, rate_from_correction
+from .correction import INPUT_EPS, correction_step, correction_target, rate_from_correction
 from .frames import pose_rate, quat_blend, quat_tool_on_surface
+from .learned import learned_target
 from .scalar import clip
 from .surface import patch_closest_point, patch_frame, patch_point
 
@@ -65,6 +66,7 @@ SEGMENT = np.dtype([
     ("near", "?"),  # a free segment next to a surface segment
     ("motion", "?"),  # a surface segment whose tool heading follows the path
     ("moves", "?"),  # the nominal path has a direction (the direction table is valid)
+    ("learned", "?"),  # corrections learned from demonstrations (the mapping table)
     ("scale", "f8", 3),
     ("coeffs", "f8", 6),  # correction.discretise
     ("gamma", "f8"),
@@ -132,7 +134,7 @@ def _step_dmp(st, p, table, h: float) -> float:
     )  # fmt: skip
 
 
-def tick(state, conf, seg, fwd, fwd_table, bwd, bwd_table, directions, headings,
+def tick(state, conf, seg, fwd, fwd_table, bwd, bwd_table, directions, headings, mapping,
          orient_t, orient_q, breaks_u, breaks_v, coeffs, out, u0, u1, u2, force, has_force,
          hold):  # fmt: skip
     """One tick: input, corrections, execution rate, nominal; then :func:`pose`.
@@ -150,6 +152,9 @@ def tick(state, conf, seg, fwd, fwd_table, bwd, bwd_table, directions, headings,
     directions, headings : arrays, shape (n_k, 3)
         The nominal direction table (:func:`direction_table`; valid when
         ``seg.moves``) and, on a motion segment, the world heading of each row.
+    mapping : array, shape (n_m, 3, 3)
+        A learned segment's input mapping per phase sample
+        (:func:`~csa_cli.core.learned.mapping_table`; read when ``seg.learned``).
     orient_t, orient_q : arrays, shapes (n_o,) and (n_o - 1, 2, 4)
         A free segment's orientation waypoints (:func:`~csa_cli.core.frames.quat_blend`).
     breaks_u, breaks_v, coeffs : arrays
@@ -195,11 +200,24 @@ def tick(state, conf, seg, fwd, fwd_table, bwd, bwd_table, directions, headings,
 
     # corrections, Eq. 4: target = scale * input where correctable
     scale = sg["scale"]
-    t0, ig0 = correction_target(scale[0], c0)
-    t1, ig1 = correction_target(scale[1], c1)
-    t2, ig2 = correction_target(scale[2], c2)
-    if ig0 or ig1 or ig2:
-        flags |= IGNORED
+    if sg["learned"]:  # Eq. 1 with the phase's learned basis (core.learned)
+        if st["backward"]:
+            frac = 1.0 + sg["t_bwd"] * math.log(st["s"]) / fw["tau"]
+        else:
+            frac = sg["t_fwd"] * math.log(st["s"]) / fw["tau"]
+        t0, t1, t2 = learned_target(mapping, frac, c0, c1, c2, scale)
+        if (
+            (not scale[0] > 0.0 and abs(c0) > INPUT_EPS)
+            or (not scale[1] > 0.0 and abs(c1) > INPUT_EPS)
+            or (not scale[2] > 0.0 and abs(c2) > INPUT_EPS)
+        ):
+            flags |= IGNORED
+    else:
+        t0, ig0 = correction_target(scale[0], c0)
+        t1, ig1 = correction_target(scale[1], c1)
+        t2, ig2 = correction_target(scale[2], c2)
+        if ig0 or ig1 or ig2:
+            flags |= IGNORED
     dy = st["dy"]
     correction_step(sg["coeffs"], dy, st["dyd"], (t0, t1, t2))
     for j in range(3):  # rounding guard: |dy| <= the largest scale it was driven by
@@ -275,7 +293,7 @@ def tick(state, conf, seg, fwd, fwd_table, bwd, bwd_table, directions, headings,
                 st["s"] = _step_dmp(st, fw, fwd_table, h)
             finished = st["s"] <= fw["s_end"]
     st["t"] += dt
-    res = pose(state, conf, seg, fwd, fwd_table, bwd, bwd_table, directions, headings,
+    res = pose(state, conf, seg, fwd, fwd_table, bwd, bwd_table, directions, headings, mapping,
                orient_t, orient_q, breaks_u, breaks_v, coeffs, out, flags)  # fmt: skip
     return rate, finished, res
 
@@ -317,8 +335,8 @@ def _keep_clear(st, cf, breaks_u, breaks_v, coeffs, nominal, pos):
     return OK, (float(px + k * n0), float(py + k * n1), float(pz + k * n2)), True
 
 
-def pose(state, conf, seg, fwd, fwd_table, bwd, bwd_table, directions, headings, orient_t,
-         orient_q, breaks_u, breaks_v, coeffs, out, flags):  # fmt: skip
+def pose(state, conf, seg, fwd, fwd_table, bwd, bwd_table, directions, headings, mapping,
+         orient_t, orient_q, breaks_u, breaks_v, coeffs, out, flags):  # fmt: skip
     """The commanded state and pose of the current state, validated (step 5), and the
     feed-forward velocity; the arguments are :func:`tick`'s (``flags``: the tick's so far).
 

@@ -1,6 +1,7 @@
 """Demonstrations for ``csa learn --demo``: ``csa.demo/1`` CSV (docs/formats.md).
 
     # format: csa.demo/1
+    # task: polishing
     t,segment,x,y,z,qx,qy,qz,qw,u,v,force
     0.000,approach,0.40,0.00,0.35,1,0,0,0,,,
     ...
@@ -8,7 +9,8 @@
 One row per sample: ``t`` (s, increasing over the file), ``segment`` (a segment name
 of the task, in the task's order). Free-space rows give ``x, y, z`` (m) and optionally
 ``qx, qy, qz, qw``; surface rows give ``u, v`` (in [0, 1]) and ``force`` (N >= 0).
-Columns a row does not need may be empty.
+Columns a row does not need may be empty. An optional comment line ``# task: NAME``
+names the task demonstrated; a file of another task is refused.
 """
 
 from __future__ import annotations
@@ -76,6 +78,13 @@ def load_demo(path: str | Path, task) -> dict[str, DemoSegment]:
     lines = csv_lines(read_text(path))
     if not lines or lines[0].replace(" ", "") != f"#format:{FORMAT}":
         raise FormatError(src, f"expected a first line '# format: {FORMAT}'", "line 1")
+    for i, ln in enumerate(lines[1:], start=2):  # an optional '# task: NAME' line
+        head = ln.replace(" ", "")
+        if head.startswith("#task:") and head[6:] != task.name.replace(" ", ""):
+            raise FormatError(
+                src, f"a demonstration of task '{ln.split(':', 1)[1].strip()}', not of "
+                f"'{task.name}'", f"line {i}",
+            )  # fmt: skip
     body = [(i + 1, ln) for i, ln in enumerate(lines) if ln.strip() and not ln.startswith("#")]
     if not body:
         raise FormatError(src, "no header row")
@@ -188,3 +197,38 @@ def _num(cells, idx, col: str, src: str, line_no: int) -> float:
     if not math.isfinite(x):
         raise FormatError(src, f"not a finite number: {x}", f"line {line_no}, column {col}")
     return x
+
+
+def demo_text(task_name: str, segments, digits: int | None = None) -> str:
+    """A ``csa.demo/1`` file's text.
+
+    Parameters
+    ----------
+    task_name : str
+        Written as the ``# task:`` line.
+    segments : iterable of (name, mode, t, y, q)
+        In the task's order: ``t`` (k,) s, increasing across the whole file; ``y``
+        (k, 3) in the segment's variables; ``q`` (k, 4) unit quaternions or None (free
+        segments only).
+    digits : int, optional
+        Significant digits of the numbers; None: ``repr`` (reads back bit for bit).
+
+    Returns
+    -------
+    str
+    """
+
+    def num(x) -> str:
+        return repr(float(x)) if digits is None else f"{float(x):.{digits}g}"
+
+    out = [f"# format: {FORMAT}", f"# task: {task_name}", ",".join(COLUMNS)]
+    for name, mode, t, y, q in segments:
+        for k in range(len(t)):
+            vals = [num(c) for c in y[k]]
+            if mode == "free":
+                quat = [num(c) for c in q[k]] if q is not None else ["", "", "", ""]
+                cells = [num(t[k]), name, *vals, *quat, "", "", ""]
+            else:
+                cells = [num(t[k]), name, "", "", "", "", "", "", "", *vals]
+            out.append(",".join(cells))
+    return "\n".join(out) + "\n"

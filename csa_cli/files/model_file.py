@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.dmp import DMP
+from ..core.learned import Learned
 from ..errors import FormatError
 from .atomic import write_text
 from .fields import (
@@ -43,7 +44,11 @@ _REQUIRED = (
     "mesh", "control_rate", "source", "demos", "segments", "content_sha256",
 )  # fmt: skip
 _SEG_REQUIRED = ("index", "name", "mode", "variables", "duration", "forward", "backward")
-_SEG_OPTIONAL = ("orientation", "demo_std")
+_SEG_OPTIONAL = ("orientation", "demo_std", "learned")
+#: Keys of a segment's ``learned`` entry (:func:`csa_cli.core.learned.learned_to_dict`).
+_LEARNED_KEYS = ("variables", "k_std", "floor", "smooth", "phase", "directions", "sd", "scales")
+#: Largest deviation of a learned basis from orthonormal, and of a scale from its range.
+LEARNED_TOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -59,6 +64,8 @@ class ModelSegment:
     orient_q : array, shape (k, 4) or None
         Free space: orientation waypoints (times from the segment start, quaternions
         [x, y, z, w]), interpolated by nlerp with the min-jerk timing.
+    learned : Learned or None
+        Corrections learned from demonstrations (the task's ``corrections.learned``).
     """
 
     spec: Segment
@@ -66,6 +73,7 @@ class ModelSegment:
     backward: DMP
     orient_t: np.ndarray | None
     orient_q: np.ndarray | None
+    learned: Learned | None = None
 
     @property
     def name(self) -> str:
@@ -133,6 +141,49 @@ def _check_dmp_range(dmp: DMP, src: str, field: str, rate: float) -> None:
             raise FormatError(
                 src, f"expected magnitudes up to {top:g}, got {v:g}", join(field, name)
             )  # fmt: skip
+
+
+def _check_learned(sd: dict, spec: Segment, src: str, f: str) -> Learned | None:
+    """A segment's ``learned`` entry, validated against the embedded task's choice."""
+    choice = spec.corrections.learned
+    fl = join(f, "learned")
+    if choice is None:
+        if "learned" in sd:
+            raise FormatError(src, "the embedded task's segment learns no corrections", fl)
+        return None
+    if "learned" not in sd:
+        raise FormatError(src, "missing required field (the task's corrections.learned)", fl)
+    ld = check_mapping(sd["learned"], src, fl)
+    check_keys(ld, src, fl, _LEARNED_KEYS, ())
+    if ld["variables"] != list(choice.variables):
+        raise FormatError(
+            src, f"expected the embedded task's {list(choice.variables)}", join(fl, "variables")
+        )
+    for k in ("k_std", "floor", "smooth"):
+        if check_float(ld[k], src, join(fl, k)) != getattr(choice, k):
+            raise FormatError(src, f"expected the embedded task's {getattr(choice, k)!r}",
+                              join(fl, k))  # fmt: skip
+    m = len(choice.variables)
+    phase = check_array(ld["phase"], src, join(fl, "phase"), (None,))
+    n = len(phase)
+    if n < 2 or phase[0] != 0.0 or phase[-1] != 1.0 or not np.all(np.diff(phase) > 0):
+        raise FormatError(src, "expected increasing phases from 0 to 1 (2 or more)",
+                          join(fl, "phase"))  # fmt: skip
+    e = check_array(ld["directions"], src, join(fl, "directions"), (n, m, m))
+    sdv = check_array(ld["sd"], src, join(fl, "sd"), (n, m))
+    scales = check_array(ld["scales"], src, join(fl, "scales"), (n, m))
+    gram = np.einsum("pki,pkj->pij", e, e) - np.eye(m)
+    if not np.abs(gram).max() <= LEARNED_TOL:
+        raise FormatError(src, "expected orthonormal directions", join(fl, "directions"))
+    if not sdv.min() >= 0.0:
+        raise FormatError(src, "expected standard deviations >= 0", join(fl, "sd"))
+    if not (scales.min() >= choice.floor - LEARNED_TOL and scales.max() <= 1.0 + LEARNED_TOL):
+        raise FormatError(
+            src, f"expected scales in [{choice.floor:g}, 1]", join(fl, "scales")
+        )  # fmt: skip
+    index = tuple(spec.variables.index(v) for v in choice.variables)
+    return Learned(choice.variables, index, phase, e, sdv, scales, choice.k_std, choice.floor,
+                   choice.smooth)  # fmt: skip
 
 
 def load_model(path: str | Path, check_files: bool = True) -> Model:
@@ -278,7 +329,8 @@ def load_model(path: str | Path, check_files: bool = True) -> Model:
                     src, f"expected unit quaternions, row {k} has norm {norms[k]:g}",
                     join(f, "orientation.q"),
                 )  # fmt: skip
-        out.append(ModelSegment(spec, fwd, bwd, ot, oq))
+        learned = _check_learned(sd, spec, src, f)
+        out.append(ModelSegment(spec, fwd, bwd, ot, oq, learned))
     return Model(
         path=resolve(path, src),
         doc=doc,

@@ -85,11 +85,42 @@ class Corrections:
         k_c of Eq. 4 (1/s^2); None: the default, twice the DMP stiffness alpha.
     gamma : float
         Execution-rate gain of Eq. 7 (0: no rate control; > 1 allows reversing).
+    learned : LearnedChoice or None
+        Corrections learned from demonstrations (``csa learn --demo``), or None: the
+        plain scales.
     """
 
     scale: dict
     stiffness: float | None
     gamma: float
+    learned: LearnedChoice | None = None
+
+
+#: Defaults of a segment's ``corrections.learned`` (docs/tasks.md).
+LEARNED_DEFAULTS = {"k_std": 2.0, "floor": 0.1, "smooth": 0.05}
+
+
+@dataclass(frozen=True)
+class LearnedChoice:
+    """A segment's choice of corrections learned from demonstrations
+    (:mod:`csa_cli.core.learned`).
+
+    Attributes
+    ----------
+    variables : tuple of str
+        The learned variables (each with a scale > 0: its upper bound), segment order.
+    k_std : float
+        Scale along a direction = k_std x the demonstrations' standard deviation.
+    floor : float
+        Lowest scale along a direction, as a fraction of the variables' scales.
+    smooth : float
+        Phase smoothing width (standard deviation, phase units in [0, 1]).
+    """
+
+    variables: tuple
+    k_std: float
+    floor: float
+    smooth: float
 
 
 @dataclass(frozen=True)
@@ -535,7 +566,7 @@ def _segment(sd, src: str, fld: str, prev_q: np.ndarray, where: SurfaceRef) -> S
     if "corrections" in sd:
         cf = join(fld, "corrections")
         cd = check_mapping(sd["corrections"], src, cf)
-        check_keys(cd, src, cf, (), ("scale", "stiffness", "gamma"))
+        check_keys(cd, src, cf, (), ("scale", "stiffness", "gamma", "learned"))
         scale = {}
         if "scale" in cd:
             sm = check_mapping(cd["scale"], src, join(cf, "scale"))
@@ -555,7 +586,10 @@ def _segment(sd, src: str, fld: str, prev_q: np.ndarray, where: SurfaceRef) -> S
                 cd["stiffness"], src, join(cf, "stiffness"), 0.0, 1e6, lo_open=True
             )
         gamma = check_float(cd.get("gamma", 0.0), src, join(cf, "gamma"), 0.0, 10.0)
-        corr = Corrections(scale, stiffness, gamma)
+        learned = None
+        if "learned" in cd:
+            learned = _learned_choice(cd["learned"], src, join(cf, "learned"), mode, scale)
+        corr = Corrections(scale, stiffness, gamma, learned)
 
     omode, heading = None, None
     if mode == "surface":
@@ -613,6 +647,29 @@ def _segment(sd, src: str, fld: str, prev_q: np.ndarray, where: SurfaceRef) -> S
         start_events=start_ev,
         end_events=end_ev,
     )
+
+
+def _learned_choice(doc, src: str, fld: str, mode: str, scale: dict) -> LearnedChoice:
+    """A segment's ``corrections.learned`` (its variables need scales > 0)."""
+    ld = check_mapping(doc, src, fld)
+    check_keys(ld, src, fld, ("variables",), tuple(LEARNED_DEFAULTS))
+    names = check_list(ld["variables"], src, join(fld, "variables"), min_len=1)
+    allowed = VARIABLES[mode]
+    for k, var in enumerate(names):
+        vf = join(join(fld, "variables"), k)
+        check_str(var, src, vf, allowed)
+        if names.count(var) > 1:
+            raise FormatError(src, f"'{var}' is given twice", vf)
+        if not scale.get(var, 0.0) > 0.0:
+            raise FormatError(
+                src, f"'{var}' needs a scale > 0 in corrections.scale (its upper bound)", vf
+            )
+    vals = {k: ld.get(k, v) for k, v in LEARNED_DEFAULTS.items()}
+    k_std = check_float(vals["k_std"], src, join(fld, "k_std"), 0.0, 100.0, lo_open=True)
+    floor = check_float(vals["floor"], src, join(fld, "floor"), 0.0, 1.0)
+    smooth = check_float(vals["smooth"], src, join(fld, "smooth"), 0.0, 0.5)
+    ordered = tuple(v for v in allowed if v in names)
+    return LearnedChoice(ordered, k_std, floor, smooth)
 
 
 def _free_waypoint(wd, src: str, wf: str, where: SurfaceRef, j: int):
