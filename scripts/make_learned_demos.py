@@ -47,7 +47,7 @@ VARIED = {
 }
 #: Per task: the segments that learn their corrections, and the variables they learn.
 LEARNED = {
-    "rivets": {f"{kind}_{k}": ["x", "y", "z"] for kind in ("transfer", "insert") for k in (1, 2, 3)},
+    "rivets": {f"{s}_{k}": ["x", "y", "z"] for s in ("transfer", "insert") for k in (1, 2, 3)},
     "polishing": {f"circle_{k}": ["u", "v", "force"] for k in (1, 2, 3)},
 }
 TASKS = tuple(VARIED)
@@ -92,8 +92,10 @@ def make(task: str, n_demos: int = N_DEMOS) -> None:
         runs = []
         for trial in range(1, n_demos + 1):
             run_dir = tmp / f"trial{trial}"
-            opts = RunOptions(condition="corrective", operator="expert",
-                              expert=participant(trial), trial=trial, formats=("mcap",))  # fmt: skip
+            opts = RunOptions(
+                condition="corrective", operator="expert", expert=participant(trial),
+                trial=trial, formats=("mcap",),
+            )  # fmt: skip
             s = run_task(model, run_dir, opts)
             print(f"{task} trial {trial}: {s['status']}, total {s['total_time_s']:.1f} s, "
                   f"passed {s['passed']}", flush=True)  # fmt: skip

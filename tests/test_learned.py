@@ -295,9 +295,7 @@ def test_bundled_demos_learn_run_and_give_demos_again(tmp_path, capsys):
     cfg = ExecutorConfig(dt=1e-3, input_rotation=model.task.input_rotation)
     u = np.random.default_rng(1).uniform(-1, 1, (3000, 3))
     a = Executor(plans_from_model(model), model_surface(model), cfg).run(u, max_ticks=3000)
-    b = CompiledExecutor(plans_from_model(model), model_surface(model), cfg).run(
-        u, max_ticks=3000
-    )
+    b = CompiledExecutor(plans_from_model(model), model_surface(model), cfg).run(u, max_ticks=3000)
     assert all(x.correction == y.correction and np.array_equal(x.position, y.position)
                for x, y in zip(a, b, strict=True))  # fmt: skip
     s = run_task(model_path, tmp_path / "run", RunOptions(operator="expert", formats=("mcap",)))
