@@ -26,6 +26,7 @@ BENCHES = [
     "bench_study",
     "bench_logs",
     "bench_devices",
+    "bench_learned",
 ]
 
 

@@ -25,8 +25,8 @@ from .errors import CsaError, FormatError
 
 #: Default sampling rate of the demonstrations written, Hz.
 DEFAULT_RATE_HZ = 50.0
-#: Significant digits of the numbers written (micrometres on a metre scale).
-DIGITS = 9
+#: Significant digits of the numbers written (a tenth of a micrometre on a metre scale).
+DIGITS = 7
 _MODES = ("free", "surface")
 
 

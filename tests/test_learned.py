@@ -147,8 +147,14 @@ def learned_model(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("learned")
     path = learned_task(tmp)
     demos = write_demos(load_task(path), tmp)
-    learn_task(path, tmp / "m.model", demos=tuple(str(d) for d in demos))
+    learn_task(path, tmp / "m.model", demos=tuple(str(d) for d in demos), plot=tmp / "m.png")
     return tmp, load_model(tmp / "m.model")
+
+
+def test_plot_shows_the_learned_corrections(learned_model):
+    tmp, _ = learned_model
+    data = (tmp / "m.png").read_bytes()
+    assert data.startswith(b"\x89PNG") and len(data) > 10_000
 
 
 def test_model_stores_and_validates_learned_corrections(learned_model, tmp_path):

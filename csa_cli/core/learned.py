@@ -156,15 +156,16 @@ def align_bases(directions: np.ndarray, sd: np.ndarray) -> tuple[np.ndarray, np.
     for k in range(m):
         if first[np.argmax(np.abs(first[:, k])), k] < 0.0:
             first[:, k] = -first[:, k]
-    perms = list(itertools.permutations(range(m)))
+    perms = np.array(list(itertools.permutations(range(m))))  # (m!, m)
+    rows = np.arange(m)
     for i in range(1, n):
         prev, cur = e_out[i - 1], e_out[i]
-        dots = prev.T @ cur  # dots[a, b] = e_prev_a . e_cur_b
-        best = max(perms, key=lambda pm: sum(abs(dots[a, pm[a]]) for a in range(m)))
-        cur = cur[:, list(best)]
+        dots = np.abs(prev.T @ cur)  # dots[a, b] = |e_prev_a . e_cur_b|
+        best = perms[int(np.argmax(dots[rows, perms].sum(axis=1)))]  # (ties: the first)
+        cur = cur[:, best]
         signs = np.where(np.einsum("ij,ij->j", prev, cur) < 0.0, -1.0, 1.0)
         e_out[i] = cur * signs
-        s_out[i] = s_out[i][list(best)]
+        s_out[i] = s_out[i][best]
     return e_out, s_out
 
 
