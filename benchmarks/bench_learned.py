@@ -67,7 +67,10 @@ def largest_task() -> str:
     from csa_cli.files.task_file import load_task
 
     names = [p.name.removesuffix("_learned.yaml") for p in sorted(DEMOS.glob("*_learned.yaml"))]
-    return max(names, key=lambda n: load_task(DEMOS / f"{n}_learned.yaml").duration)
+    return max(
+        names,
+        key=lambda n: sum(s.duration for s in load_task(DEMOS / f"{n}_learned.yaml").segments),
+    )
 
 
 def learn_time(task: str) -> dict:
