@@ -313,3 +313,19 @@ def test_bundled_demos_learn_run_and_give_demos_again(tmp_path, capsys):
 
     demo = load_demo(tmp_path / "d" / "run.demo.csv", again)
     assert list(demo) == [s.name for s in again.segments]
+
+
+def test_from_runs_refuses_what_is_not_a_whole_run(tmp_path, capsys):
+    from csa_cli.run import RunOptions, run_task
+
+    code = main(["demos", "from-runs", str(tmp_path), "-o", str(tmp_path / "d")])
+    assert code == 2
+    assert capsys.readouterr().err.startswith(f"error: {tmp_path}: no log.mcap")
+    model = tmp_path / "p.model"
+    learn_task(ROOT / "tasks" / "polishing.yaml", model)
+    opts = RunOptions(operator="expert", until=0.3, formats=("mcap",))
+    run_task(model, tmp_path / "cut", opts)
+    code = main(["demos", "from-runs", str(tmp_path / "cut"), "-o", str(tmp_path / "d")])
+    err = capsys.readouterr().err
+    assert code == 2 and "summary.status: the run did not complete" in err, err
+    assert not (tmp_path / "d").exists()
