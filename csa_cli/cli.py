@@ -190,7 +190,8 @@ def migrate_cmd(task, output, force, as_json):
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
 def learn_cmd(task, output, demos, plot, allow_outside, max_memory, as_json):
     """Learn the nominal behaviour of TASK (a csa.task/1 or /2 file): forward and
-    backward DMPs for every segment, written to a csa.model/2 file. Tool orientations
+    backward DMPs for every segment, written to a csa.model/2 file; with --demo, also
+    the corrections of the segments that choose `corrections.learned`. Tool orientations
     that will fight the surface are reported as warnings on stderr."""
     from .learn import learn_task, parse_size
 
