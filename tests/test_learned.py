@@ -329,3 +329,28 @@ def test_from_runs_refuses_what_is_not_a_whole_run(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "summary.status: the run did not complete" in err, err
     assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.slow
+def test_compiled_and_interpreted_agree_on_a_learned_surface_task(tmp_path):
+    from csa_cli.accel.tick import CompiledExecutor
+
+    path = learned_task(tmp_path)
+    doc = yaml.safe_load(path.read_text())
+    for s in doc["segments"]:
+        s["corrections"]["learned"]["floor"] = 0.8  # strong enough to reverse (gamma 1.9)
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    demos = write_demos(load_task(path), tmp_path, n=3)
+    learn_task(path, tmp_path / "m.model", demos=tuple(map(str, demos)))
+    model = load_model(tmp_path / "m.model")
+    cfg = ExecutorConfig(dt=1e-3, input_rotation=model.task.input_rotation)
+    # pushes against the motion (gamma 1.9 reverses) and along it, in turns
+    u = np.repeat(np.random.default_rng(7).uniform(-1, 1, (30, 3)), 300, axis=0)
+    runs = [
+        cls(plans_from_model(model), model_surface(model), cfg).run(u, max_ticks=9000)
+        for cls in (Executor, CompiledExecutor)
+    ]
+    assert any(c.direction < 0 for c in runs[0])  # the backward branch ran
+    for a, b in zip(*runs, strict=True):
+        assert a.correction == b.correction and a.commanded == b.commanded
+        assert np.array_equal(a.position, b.position) and a.flags == b.flags
