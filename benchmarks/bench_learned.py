@@ -20,6 +20,7 @@ scales against learned ones on the same trials.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import tempfile
@@ -109,19 +110,20 @@ def tick_cost(models: dict) -> dict:
     from csa_cli.learn import model_surface
 
     u = np.random.default_rng(0).uniform(-1, 1, (20000, 3))
-    out = {}
+    executors = {}
     for name, path in models.items():
         m = load_model(path)
         cfg = ExecutorConfig(dt=1.0 / m.task.control_rate, input_rotation=m.task.input_rotation)
-        ex = CompiledExecutor(plans_from_model(m), model_surface(m), cfg)
+        executors[name] = ex = CompiledExecutor(plans_from_model(m), model_surface(m), cfg)
         ex.run(u[:100])  # compile / warm up
-        best = []
-        for _ in range(5):
+    best = {name: math.inf for name in executors}
+    for _ in range(7):  # interleaved, the fastest of each (the machine's noise is one-sided)
+        for name, ex in executors.items():
             ex.reset()
             t0 = time.perf_counter()
             n = len(ex.run(u))
-            best.append((time.perf_counter() - t0) / n)
-        out[name] = float(np.median(best)) * 1e6
+            best[name] = min(best[name], (time.perf_counter() - t0) / n)
+    out = {name: b * 1e6 for name, b in best.items()}
     ratio = out["learned"] / out["hand_set"]
     print(row("tick, hand-set scales", f"{out['hand_set']:.2f} us"))
     out = {k: out[k] for k in ("hand_set", "learned")}
