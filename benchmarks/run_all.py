@@ -28,6 +28,7 @@ BENCHES = [
     "bench_viewers",
     "bench_devices",
     "bench_tlx",
+    "bench_learned",
 ]
 
 

@@ -205,7 +205,8 @@ def migrate_cmd(task, output, force, as_json):
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
 def learn_cmd(task, output, demos, plot, allow_outside, max_memory, force, as_json):
     """Learn the nominal behaviour of TASK (a csa.task/1 or /2 file): forward and
-    backward DMPs for every segment, written to a csa.model/2 file. Tool orientations
+    backward DMPs for every segment, written to a csa.model/2 file; with --demo, also
+    the corrections of the segments that choose `corrections.learned`. Tool orientations
     that will fight the surface are reported as warnings on stderr."""
     from .files.outdir import check_replaceable
     from .learn import learn_task, parse_size
@@ -532,11 +533,13 @@ def _summary_json(summary: dict) -> str:
 
 
 def _register_subgroups() -> None:
+    from .demos import demos_group
     from .devices.cli import device
     from .report.cli import report_cmd
     from .study.cli import study_group
     from .tlx.cli import tlx_group
 
+    cli.add_command(demos_group, "demos")
     cli.add_command(device, "device")
     cli.add_command(report_cmd, "report")
     cli.add_command(study_group, "study")
