@@ -480,7 +480,7 @@ def test_rrd_sends_its_time_series_in_batches_of_run_time(tmp_path, monkeypatch)
     assert rows["/plots/input"] == rows["/plots/force/measured"] == 12000
     assert rows["/world/tool"] == rows["/world/force"] == rows["/world/robot/panda_link3"] == 600
     got = np.concatenate(times).astype("timedelta64[ns]").astype(np.int64)
-    np.testing.assert_array_equal(got, (long.ticks["t"] * 1e9).astype(np.int64))  # as rerun
+    np.testing.assert_array_equal(got, np.round(long.ticks["t"] * 1e9).astype(np.int64))
     # one piece of each path per batch, each starting where the last one ended, together
     # the path's points as the writer was given them
     pieces = {}
@@ -1032,7 +1032,7 @@ def test_rrd_nominal_and_commanded_plots_and_the_paths_are_the_runs_values(logge
             ns = batch.column("time").to_numpy().astype("timedelta64[ns]").astype(np.int64)
             series[chunk.entity_path] += zip(ns.tolist(), batch.column(col).to_pylist(),
                                              strict=True)  # fmt: skip
-    t_ns = (run.ticks["t"] * 1e9).astype(np.int64)  # as rerun makes durations of seconds
+    t_ns = np.round(run.ticks["t"] * 1e9).astype(np.int64)  # (csa's whole nanoseconds)
     for entity, col in (("/plots/nominal", "nominal"), ("/plots/commanded", "commanded")):
         rows = sorted(series[entity], key=lambda tv: tv[0])
         np.testing.assert_array_equal([tv[0] for tv in rows], t_ns, err_msg=entity)

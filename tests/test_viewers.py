@@ -228,7 +228,7 @@ def test_rerun_robot_entities_follow_the_joints(real_run):
                 moving.setdefault(path, {})[n] = np.concatenate([a, b])
     assert len(moving) == 7 and {f"panda_link{i}" for i in range(8)} <= meshes
     tcp_path = next(p for p in static if p.endswith("/csa_tcp"))
-    t_ns = (ticks["t"][idx] * 1e9).astype(np.int64).tolist()
+    t_ns = np.round(ticks["t"][idx] * 1e9).astype(np.int64).tolist()
     for k, n in zip(idx.tolist(), t_ns, strict=True):
         tree = {}
         parts = tcp_path.strip("/").split("/")

@@ -52,6 +52,14 @@ PLOTS: tuple[tuple[str, str, tuple[str, ...] | None], ...] = (
 )
 
 
+def durations(t):
+    """Run times (s, a float or an array) as whole nanoseconds (``np.timedelta64``),
+    rounded to the nearest: Rerun turns float seconds into nanoseconds by truncating in
+    some releases and by rounding in others, so csa does it, the same in every one."""
+    ns = np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
+    return ns.astype("timedelta64[ns]") if ns.ndim else np.timedelta64(int(ns), "ns")
+
+
 def blueprint() -> rrb.Blueprint:
     """3-D scene on the left, the plots on the right, config and events in tabs."""
     return rrb.Blueprint(
@@ -281,12 +289,12 @@ class RrdLogWriter:
         if not pend["t"]:
             return
         rec = self.rec
-        times = [rr.TimeColumn(TIMELINE, duration=np.concatenate(pend["t"]))]
+        times = [rr.TimeColumn(TIMELINE, duration=durations(np.concatenate(pend["t"])))]
         for path, _col, _names in PLOTS:
             vals = np.concatenate(pend[path])
             rec.send_columns(path, indexes=times, columns=rr.Scalars.columns(scalars=vals))
         if pend["pose_t"]:
-            ptimes = [rr.TimeColumn(TIMELINE, duration=np.concatenate(pend["pose_t"]))]
+            ptimes = [rr.TimeColumn(TIMELINE, duration=durations(np.concatenate(pend["pose_t"])))]
             pos = np.concatenate(pend["tool_pos"])
             rec.send_columns(
                 "world/tool",
@@ -302,7 +310,7 @@ class RrdLogWriter:
             )
         if pend["q"]:  # the moving joints of the robot, each on its link's entity
             rel = self.robot.joint_poses(np.concatenate(pend["q"]))
-            qtimes = [rr.TimeColumn(TIMELINE, duration=np.concatenate(pend["q_t"]))]
+            qtimes = [rr.TimeColumn(TIMELINE, duration=durations(np.concatenate(pend["q_t"])))]
             for i, j in enumerate(self.robot.joints):
                 if j.index >= 0:
                     rec.send_columns(
@@ -314,7 +322,7 @@ class RrdLogWriter:
                     )
         if pend["links"]:
             links = np.concatenate(pend["links"])
-            ltimes = [rr.TimeColumn(TIMELINE, duration=np.concatenate(pend["links_t"]))]
+            ltimes = [rr.TimeColumn(TIMELINE, duration=durations(np.concatenate(pend["links_t"])))]
             for j, link in enumerate(self.link_names[: links.shape[1]]):
                 rec.send_columns(
                     f"world/robot/{link}",
@@ -325,13 +333,13 @@ class RrdLogWriter:
                 )
 
     def _text(self, t: float, text: str) -> None:
-        self.rec.set_time(TIMELINE, duration=t)
+        self.rec.set_time(TIMELINE, duration=durations(t))
         self.rec.log("events", rr.TextLog(text))
 
     def _log_path_piece(self, t: float, points: dict[str, np.ndarray]) -> None:
         """Each piece of a path is its own entity (``world/path/executed/17``): logged
         once, it stays visible from its time on, so the whole path costs O(n)."""
-        self.rec.set_time(TIMELINE, duration=t)
+        self.rec.set_time(TIMELINE, duration=durations(t))
         for name, color in (("nominal", [128, 128, 128]), ("executed", [30, 200, 50])):
             pts = points[name]
             pts = pts[np.all(np.isfinite(pts), axis=1)]
