@@ -25,6 +25,7 @@ BENCHES = [
     "bench_task",
     "bench_study",
     "bench_logs",
+    "bench_report",
     "bench_devices",
 ]
 

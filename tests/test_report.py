@@ -499,8 +499,8 @@ def test_paired_tests_match_scipy(paired_runs, tmp_path, capsys, test, name):
 
     with open(out / "tests.csv", newline="") as f:
         rows = list(csv.DictReader(f))
-    assert [r["measure"] for r in rows] == ["input time (s)", "total time (s)", "RTLX"]
-    for row in rows:
+    assert [r["measure"] for r in rows] == ["input time (s)", "total time (s)", "RTLX", *SCALES]
+    for row in rows[:3]:
         assert (row["task"], row["condition_a"], row["condition_b"]) == (
             "polishing",
             "manual",
@@ -730,9 +730,9 @@ def test_run_figure_redrawn_is_the_figure_drawn_new():
         fig.draw(buf, name, run.ticks, active, "note")
         return buf.getvalue()
 
-    kept = figures.RunFigure(3, 3)
+    kept = figures.RunFigure(3)
     first = png(kept, a, "a")
-    assert png(kept, b, "b") == png(figures.RunFigure(3, 3), b, "b")
+    assert png(kept, b, "b") == png(figures.RunFigure(3), b, "b")
     assert png(kept, a, "a") == first
 
 
@@ -841,7 +841,8 @@ def test_heavy_modules_not_imported_at_help_time():
 # --- figure content ----------------------------------------------------------------------
 
 DECLARED = ["manual", "divisible", "corrective"]
-TLX_LABELS = ["RTLX", "mental", "physical", "temporal", "performance*", "effort", "frustration"]
+TLX_LABELS = ["RTLX", "mental", "physical", "temporal", "perform.*", "effort", "frustr."]
+TLX_KEYS = ["RTLX", "mental", "physical", "temporal", "performance", "effort", "frustration"]
 
 
 @pytest.fixture
@@ -951,7 +952,7 @@ def assert_bars_show_table(fig, tasks, labels, measures, expected):
             assert len(set(faces)) == 1
             assert colours.setdefault(c, faces[0]) == faces[0]
     assert len(set(colours.values())) == len(DECLARED)
-    legend = axes[-1].get_legend()
+    [legend] = fig.legends  # one legend for the figure, outside the panels
     assert [t.get_text() for t in legend.get_texts()] == DECLARED
     handles = legend.legend_handles
     assert [to_rgba(h.get_facecolor()) for h in handles] == [colours[c] for c in DECLARED]
@@ -972,10 +973,9 @@ def test_tlx_figure_bars_are_the_tlx_table(runs, tmp_path, saved_figures, marker
     table = _long_csv(out / "tlx.csv")
     for key, v in values.items():  # the table is the responses' mean and sample SD
         assert table[key] == pytest.approx((np.mean(v), np.std(v, ddof=1)), rel=1e-5)
-    measures = [m.rstrip("*") for m in TLX_LABELS]
-    assert_bars_show_table(fig, ["polishing", "layup"], TLX_LABELS, measures, table)
+    assert_bars_show_table(fig, ["polishing", "layup"], TLX_LABELS, TLX_KEYS, table)
     for ax in fig.axes:
-        assert ax.get_ylim() == (0.0, 100.0)
+        assert ax.get_ylim() == (0.0, 100.0)  # no paired tests: no brackets above 100
     title = fig.get_suptitle()
     assert "error bars: SD" in title
     assert ("EXAMPLE DATA" in title) == (marker is not None)
@@ -1006,7 +1006,7 @@ def test_times_figure_bars_are_the_run_table(runs, tmp_path, saved_figures):
                 assert table[(task, m, cond)] == pytest.approx(want, abs=2e-4)
     tasks = ["polishing", "layup"]
     assert_bars_show_table(fig, tasks, ["input time", "total time"], measures, table)
-    assert [ax.get_ylabel() for ax in fig.axes] == ["s", "s"]
+    assert [ax.get_ylabel() for ax in fig.axes] == ["time (s)", "time (s)"]
     title = fig.get_suptitle()
     assert "error bars: SD" in title and "EXAMPLE" not in title
 
@@ -1035,16 +1035,29 @@ def test_run_figure_draws_the_run_and_shades_its_input(saved_figures, duration):
     [(name, fig)] = saved_figures
     assert name is None
     assert fig.get_suptitle() == "run: note (grey: providing input)"
-    ax_in, ax_cor, ax_f = fig.axes
+    ax_in, ax_pos, ax_uv, ax_f = fig.axes
+    # one unit per panel: a free segment's x, y, z correction (m), a surface segment's
+    # u, v (parameter domain) and its force correction (N, with the forces)
+    surface = np.asarray(ticks["mode"]) == "surface"
+    assert surface.any() and (~surface).any()
+    cor = np.asarray(ticks["correction"], float)
+    free_cor = np.where(surface[:, None], np.nan, cor)
+    surf_cor = np.where(surface[:, None], cor, np.nan)
     series = [(ax_in, ticks["input"][:, k]) for k in range(3)]
-    series += [(ax_cor, ticks["correction"][:, k]) for k in range(3)]
-    lines = {ln.get_label(): ln for ln in ax_f.get_lines()}
-    assert list(lines) == ["measured", "set-point"]
-    assert [x.get_text() for x in ax_f.get_legend().get_texts()] == ["measured", "set-point"]
-    assert not np.allclose(ticks["force_measured"], ticks["force_setpoint"])
-    drawn = [ln for ax in (ax_in, ax_cor) for ln in ax.get_lines()] + list(lines.values())
-    assert len(drawn) == 8
+    series += [(ax_pos, free_cor[:, k]) for k in range(3)]
+    series += [(ax_uv, surf_cor[:, k]) for k in range(2)]
     series += [(ax_f, ticks["force_measured"]), (ax_f, ticks["force_setpoint"])]
+    series += [(ax_f, surf_cor[:, 2])]
+    labels = [["axis 1", "axis 2", "axis 3"], ["x", "y", "z"], ["u", "v"],
+              ["measured", "set-point", "force correction"]]  # fmt: skip
+    for ax, want in zip(fig.axes, labels, strict=True):  # every panel has its legend
+        assert [ln.get_label() for ln in ax.get_lines()] == want
+        assert [x.get_text() for x in ax.get_legend().get_texts()] == want
+    units = [ax.get_ylabel() for ax in fig.axes]
+    assert "(m)" in units[1] and "(N)" in units[3] and "normalised" in units[0]
+    assert not np.allclose(ticks["force_measured"], ticks["force_setpoint"])
+    drawn = [ln for ax in fig.axes for ln in ax.get_lines()]
+    assert len(drawn) == 11
     # the ticks drawn: every tick of a short run; of a long one a fixed stride from the
     # first, at least 800 and reaching the last stride
     ts = np.asarray(drawn[0].get_xdata())
@@ -1061,9 +1074,10 @@ def test_run_figure_draws_the_run_and_shades_its_input(saved_figures, duration):
         assert ln.axes is ax
         np.testing.assert_array_equal(ln.get_xdata(), ts)
         np.testing.assert_array_equal(ln.get_ydata(), y[idx])
-    for a in range(6):  # the six columns differ: a swap would show
+    cols = [y for _ax, y in series[:8]]
+    for a in range(8):  # the columns differ: a swap would show
         for b in range(a):
-            assert not np.array_equal(series[a][1], series[b][1])
+            assert not np.array_equal(cols[a], cols[b], equal_nan=True)
     # shading: each drawn run of `active`, from its first drawn tick to the next drawn
     # tick (or one stride past the last); within a stride of the full-rate runs
     dt = t[1] - t[0]
@@ -1161,7 +1175,7 @@ def test_a_run_figure_does_not_depend_on_the_run_drawn_before(tmp_path):
     for key in ("force_measured", "force_setpoint"):  # as a manual csa run logs them
         manual.ticks[key] = np.full(len(manual.ticks["t"]), np.nan)
     other = read_run(_log(tmp_path / "c", condition="corrective", seed=3))
-    f = figures.RunFigure(3, 3)
+    f = figures.RunFigure(3)
     pngs = []
     for before in (None, other):
         if before is not None:

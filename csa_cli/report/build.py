@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import io
-import math
 import os
 import shutil
 import tempfile
@@ -28,8 +26,15 @@ from .tables import (
     tests_csv,
     tlx_table,
 )
+from .tlx import SCALES
 
 CAPTION = "Input and total time for each task. Values denote mean (SD)."
+TLX_CAPTION = "NASA-TLX per task and condition (0-100, lower is better). Values denote mean (SD)."
+TESTS_CAPTION = (
+    "Paired tests between conditions, across participants. Mean diff.: mean of the first "
+    "condition minus the second, with its 95 % CI; p_adj corrected across the report's "
+    "comparisons; * p_adj < 0.05, ** < 0.01, *** < 0.001."
+)
 EXAMPLE_BANNER = (
     "**EXAMPLE DATA: the NASA-TLX responses are marked as example data; they are not "
     "study results.**"
@@ -39,9 +44,11 @@ EXAMPLE_BANNER = (
 @dataclass(frozen=True)
 class ReportOptions:
     measures: MeasureOptions = MeasureOptions()
-    paired_tests: str | None = None  # None, "t" or "wilcoxon"
+    paired_tests: str | None = None  # None, "t", "wilcoxon" or "auto"
     run_figures: bool = True
     compare: str | None = None  # a csa.reference/1 table printed beside the runs'
+    correction: str = "holm"  # of the paired tests' p: "holm", "bonferroni" or "none"
+    figure_formats: tuple[str, ...] = ("png",)  # of "png", "svg", "pdf"
 
 
 @dataclass
@@ -51,6 +58,7 @@ class ReportResult:
     n_incomplete: int
     warnings: list[str]
     files: list[str]
+    tests: list[dict] | None = None  # the paired tests' rows (stats.paired_tests)
 
 
 def make_report(
@@ -104,7 +112,10 @@ def make_report(
         if tlx:
             for x in tlx.responses:
                 vals.append((x.task, "RTLX", x.condition, x.participant, x.raw))
-        tests = paired_tests(vals, options.paired_tests)
+            for x in tlx.responses:  # the subscales after RTLX: the TLX figure's marks
+                for s in SCALES:
+                    vals.append((x.task, s, x.condition, x.participant, x.ratings[s]))
+        tests = paired_tests(vals, options.paired_tests, options.correction)
 
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -122,7 +133,7 @@ def make_report(
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    return ReportResult(out, len(runs), len(incomplete), warnings, files)
+    return ReportResult(out, len(runs), len(incomplete), warnings, files, tests)
 
 
 def _names(run_dirs) -> list[str]:
@@ -189,7 +200,8 @@ def _check_out(out: Path) -> None:
 #: What a report directory holds (a file of another name there is the user's).
 REPORT_FILES = frozenset({
     "report.md", "table.csv", "table.tex", "measures.csv", "runs.csv", "tlx.csv",
-    "tests.csv", "comparison.csv", "times.png", "tlx.png", "runs",
+    "tests.csv", "comparison.csv", "runs",
+    *(f"{fig}.{fmt}" for fig in ("times", "tlx") for fmt in ("png", "svg", "pdf")),
 })  # fmt: skip
 
 
@@ -202,7 +214,7 @@ def _foreign(out: Path) -> str | None:
     runs = out / "runs"
     if runs.is_dir():
         for p in sorted(runs.iterdir()):
-            if p.suffix != ".png" or not p.is_file():
+            if p.suffix not in (".png", ".svg", ".pdf") or not p.is_file():
                 return f"runs/{p.name}"
     return None
 
@@ -235,45 +247,65 @@ def _write(tmp, runs, pngs, table, ttable, tlx, tests, warnings, options,
         files["comparison.csv"] = comparison_csv(rows)
         compared = comparison_markdown(rows, reference)
     files["table.csv"] = table_csv(table)
-    files["table.tex"] = table_tex(table, CAPTION)
+    files["table.tex"] = table_tex(table, CAPTION, ttable, TLX_CAPTION, tests, TESTS_CAPTION)
     files["measures.csv"] = long_csv(table)
     files["runs.csv"] = runs_csv(runs)
     if ttable:
         files["tlx.csv"] = long_csv(ttable)
     if tests is not None:
         files["tests.csv"] = tests_csv(tests)
-    figs = []
+    formats = options.figure_formats
+    marks = _marks_note(tests)
+    figs = []  # (the files of one figure, its caption)
     if table.rows:
-        figures.times_figure(tmp / "times.png", table)
+        names = figures.times_figure(tmp / "times", table, tests, formats)
         figs.append(
             (
-                "times.png",
-                "Input time and total time per task and condition (mean; error bars are SD).",
+                names,
+                "Input time and total time per task and condition (mean; error bars are SD)."
+                + marks,
             )
         )
     if ttable and ttable.rows:
-        figures.tlx_figure(tmp / "tlx.png", ttable, tlx.example)
+        names = figures.tlx_figure(tmp / "tlx", ttable, tlx.example, tests, formats)
         figs.append(
             (
-                "tlx.png",
+                names,
                 "NASA-TLX subscales and raw TLX per task and condition "
                 "(mean; error bars are SD). Lower is better on every scale; the "
                 "performance scale runs from perfect (0) to failure (100)."
+                + marks
                 + (" EXAMPLE DATA, not study results." if tlx.example else ""),
             )
         )
-    run_figs = []
+    run_figs = []  # the first format's file of each run (report.md links it)
+    run_files = []
     if pngs is not None:
         (tmp / "runs").mkdir()
-        for r, png in zip(runs, pngs, strict=True):
-            run_figs.append(f"runs/{r.name}.png")
-            (tmp / run_figs[-1]).write_bytes(png)
+        for r, by_fmt in zip(runs, pngs, strict=True):
+            for k, fmt in enumerate(formats):
+                run_files.append(f"runs/{r.name}.{fmt}")
+                (tmp / run_files[-1]).write_bytes(by_fmt[fmt])
+                if k == 0:
+                    run_figs.append(run_files[-1])
     files["report.md"] = _markdown(
         runs, table, ttable, tlx, tests, warnings, options.measures, figs, run_figs, compared
     )
     for name, text in files.items():
         (tmp / name).write_text(text, encoding="utf-8")
-    return sorted(list(files) + [f for f, _ in figs] + run_figs)
+    return sorted(list(files) + [f for names, _ in figs for f in names] + run_files)
+
+
+def _marks_note(tests) -> str:
+    """The figures' caption on their significance marks."""
+    if tests is None:
+        return ""
+    how = {"holm": "Holm-corrected ", "bonferroni": "Bonferroni-corrected ", "none": ""}
+    corr = next((r["correction"] for r in tests if r["correction"]), "none")
+    return (
+        f" Brackets: paired tests between two conditions, {how[corr]}p < 0.05 (*), "
+        "< 0.01 (**), < 0.001 (***)."
+    )
 
 
 def _markdown(runs, table, ttable, tlx, tests, warnings, m, figs, run_figs,
@@ -323,26 +355,15 @@ def _markdown(runs, table, ttable, tlx, tests, warnings, m, figs, run_figs,
             "",
         ]
     if tests is not None:
-        lines += [
-            "## Paired tests",
-            "",
-            "Across participants (trials averaged per "
-            "participant), between each pair of conditions.",
-            "",
-            "| task | measure | conditions | n | test | p | note |",
-            "|---|---|---|---|---|---|---|",
-        ]
-        for r in tests:
-            p = "" if not math.isfinite(r["p"]) else f"{r['p']:.3g}"
-            lines.append(
-                f"| {md_cell(r['task'])} | {md_cell(r['measure'])} | {r['a']} vs {r['b']} | "
-                f"{r['n']} | {r['test']} | {p} | {md_cell(r['note'])} |"
-            )
-        lines.append("")
+        from .stats import tests_markdown
+
+        lines += tests_markdown(tests)
     if figs:
         lines += ["## Figures", ""]
-        for f, cap in figs:
-            lines += [f"![{f}]({f})", "", cap, ""]
+        for names, cap in figs:
+            f = names[0]
+            also = ", ".join(f"[{x}]({x})" for x in names[1:])
+            lines += [f"![{f}]({f})", "", cap + (f" Also as {also}." if also else ""), ""]
     lines += [
         "## Runs",
         "",
@@ -368,9 +389,9 @@ _JOB: tuple | None = None  # (run_dirs, names, options) for forked workers
 
 
 def _read_one(i: int):
-    """Read, measure and (with run figures) draw run ``i``: (RunMeasures, PNG bytes or
-    None), or the CsaError's (class, source, message, field) to raise in the parent (a
-    CsaError does not survive pickling)."""
+    """Read, measure and (with run figures) draw run ``i``: (RunMeasures, {format:
+    the figure's bytes} or None), or the CsaError's (class, source, message, field) to
+    raise in the parent (a CsaError does not survive pickling)."""
     run_dirs, names, options = _JOB
     try:
         run = read_run(run_dirs[i])
@@ -381,16 +402,16 @@ def _read_one(i: int):
     if options.run_figures:
         from . import figures
 
-        buf = io.BytesIO()
         note = f"{r.task}, {r.condition}, input {r.input_time_s:.2f} s of {r.total_time_s:.2f} s"
-        figures.run_figure(buf, r.name, run.ticks, r.active, note)
-        png = buf.getvalue()
+        png = figures.run_figure_bytes(r.name, run.ticks, r.active, note,
+                                       options.figure_formats)  # fmt: skip
     r.run = r.active = None  # the ticks stay in the worker: the report needs the measures
     return r, png
 
 
-def _read_runs(run_dirs, names, options) -> tuple[list[RunMeasures], list[bytes] | None]:
-    """Every run's measures and, with ``options.run_figures``, its figure as PNG bytes,
+def _read_runs(run_dirs, names, options) -> tuple[list[RunMeasures], list[dict] | None]:
+    """Every run's measures and, with ``options.run_figures``, its figure's bytes per
+    format,
     in the order given; the first bad run (in that order) raises its CsaError.
 
     Many runs are read, measured and drawn by forked worker processes (reading a run

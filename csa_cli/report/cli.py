@@ -6,6 +6,23 @@ import click
 
 from ..errors import CsaError
 
+#: The figures' file formats (``--figure-format``).
+FIGURE_FORMATS = ("png", "svg", "pdf")
+
+
+def parse_formats(values) -> tuple[str, ...]:
+    """``--figure-format`` values (each a format or a comma list; none: png) as formats
+    in FIGURE_FORMATS' order, each once; a CsaError naming a value that is not one."""
+    got = []
+    for v in values:
+        for part in str(v).split(","):
+            f = part.strip().lower()
+            if f not in FIGURE_FORMATS:
+                raise CsaError("--figure-format", f"expected {', '.join(FIGURE_FORMATS)} or a "
+                               f"comma list of them, got '{part.strip()}'")  # fmt: skip
+            got.append(f)
+    return tuple(f for f in FIGURE_FORMATS if f in got) or ("png",)
+
 
 @click.command("report")
 @click.argument("run_dirs", nargs=-1, required=True, type=click.Path())
@@ -49,10 +66,24 @@ from ..errors import CsaError
 @click.option(
     "--test",
     "test",
-    type=click.Choice(["t", "wilcoxon"]),
+    type=click.Choice(["t", "wilcoxon", "auto"]),
     default="t",
     show_default=True,
-    help="Paired test: paired t-test or Wilcoxon signed-rank.",
+    help="Paired test: paired t-test, Wilcoxon signed-rank, or auto (Wilcoxon where a "
+    "Shapiro-Wilk test of the differences gives p < 0.05).",
+)
+@click.option(
+    "--correction",
+    type=click.Choice(["holm", "bonferroni", "none"]),
+    default="holm",
+    show_default=True,
+    help="Multiple-comparison correction of the paired tests' p across the report.",
+)
+@click.option(
+    "--figure-format",
+    "figure_format",
+    multiple=True,
+    help="Figure format: png (300 dpi), svg or pdf; repeatable or a comma list [default: png].",
 )
 @click.option(
     "--compare",
@@ -69,8 +100,8 @@ from ..errors import CsaError
     help="One time-series PNG per run.",
 )
 def report_cmd(
-    run_dirs, tlx_path, out_dir, threshold_d, v_alpha, filter_hz, paired, test, compare,
-    as_json, run_figures,
+    run_dirs, tlx_path, out_dir, threshold_d, v_alpha, filter_hz, paired, test, correction,
+    figure_format, compare, as_json, run_figures,
 ):  # fmt: skip
     """Tables (Markdown, CSV, LaTeX) and figures from run logs RUN_DIR... (+ NASA-TLX)."""
     from .build import ReportOptions, make_report
@@ -86,9 +117,11 @@ def report_cmd(
             "--filter-hz",
             f"expected 0 (unfiltered) or a cut-off >= {MIN_FILTER_HZ:g} Hz, got {filter_hz}",
         )
+    formats = parse_formats(figure_format)
     opts = ReportOptions(
-        MeasureOptions(d, v_alpha, filter_hz), test if paired else None, run_figures, compare
-    )
+        MeasureOptions(d, v_alpha, filter_hz), test if paired else None, run_figures, compare,
+        correction, formats,
+    )  # fmt: skip
     res = make_report(list(run_dirs), out_dir, tlx_path, opts)
     if as_json:
         import json
@@ -96,8 +129,14 @@ def report_cmd(
         click.echo(json.dumps({
             "report_dir": str(res.out_dir), "runs": res.n_runs,
             "incomplete": res.n_incomplete, "files": res.files, "warnings": res.warnings,
+            "tests": None if res.tests is None else [_json_row(r) for r in res.tests],
         }))  # fmt: skip
         return
     for w in res.warnings:
         click.echo(f"warning: {w}", err=True)
     click.echo(f"report of {res.n_runs} run(s) -> {res.out_dir} ({len(res.files)} files)")
+
+
+def _json_row(row: dict) -> dict:
+    """A paired test's row for JSON: NaN as null."""
+    return {k: (None if isinstance(v, float) and v != v else v) for k, v in row.items()}

@@ -177,33 +177,169 @@ _TEX = {
     "$": r"\$",
     "{": r"\{",
     "}": r"\}",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+    "<": r"\textless{}",
+    ">": r"\textgreater{}",
+    "|": r"\textbar{}",
 }
 
 
-def _tex(s: str) -> str:
-    return "".join(_TEX.get(ch, ch) for ch in s)
+def tex(s: str) -> str:
+    """``s`` as LaTeX text: every special character escaped."""
+    return "".join(_TEX.get(ch, ch) for ch in str(s))
 
 
-def table_tex(table: Table, caption: str) -> str:
+#: A quality key's trailing ``_<suffix>`` and the unit it declares (``peak_force_n``:
+#: N, ``largest_gap_mm``: mm). Keys name their unit this way (docs/tasks.md).
+UNIT_SUFFIXES = {
+    "mm": "mm", "m": "m", "n": "N", "nm": "N m", "s": "s", "ms": "ms", "deg": "deg",
+    "rad": "rad", "hz": "Hz", "pct": "%", "ticks": "ticks",
+}  # fmt: skip
+#: The NASA-TLX subscales' names as the instrument gives them.
+TLX_NAMES = {
+    "mental": "Mental demand", "physical": "Physical demand", "temporal": "Temporal demand",
+    "performance": "Performance", "effort": "Effort", "frustration": "Frustration",
+    "RTLX": "Raw TLX", "weighted TLX": "Weighted TLX",
+}  # fmt: skip
+QUALITY_PREFIX = "quality: "
+
+
+def human_name(measure: str) -> str:
+    """A measure key as a paper's row label, with its unit.
+
+    The report's own measures keep their names, capitalised (``input time (s)``:
+    ``Input time (s)``); a quality key (``quality: peak_force_n``) reads as words, its
+    unit taken from its trailing suffix (``Peak force (N)``, :data:`UNIT_SUFFIXES`),
+    a dotted key's parts joined by a colon; a TLX scale gets the instrument's name.
+    """
+    if measure in TLX_NAMES:
+        return TLX_NAMES[measure]
+    if not measure.startswith(QUALITY_PREFIX):
+        return measure[:1].upper() + measure[1:]
+    parts = []
+    unit = ""
+    for part in measure[len(QUALITY_PREFIX) :].split("."):
+        words = part.split("_")
+        if len(words) > 1 and words[-1].lower() in UNIT_SUFFIXES:
+            unit = UNIT_SUFFIXES[words.pop().lower()]
+        parts.append(" ".join(w for w in words if w))
+    text = ": ".join(parts)
+    text = text[:1].upper() + text[1:]
+    return f"{text} ({unit})" if unit else text
+
+
+def row_decimals(measure: str, cells) -> int | None:
+    """The decimals of one table row, the same for every cell's mean and SD: times
+    and TLX ratings 1 (as the paper prints them); other measures enough for 3
+    significant digits of the row's largest mean, 0 to 4; None for the run counts."""
+    if measure == "runs (n)":
+        return None
+    if measure.endswith("(s)") or measure in TLX_MEASURES:
+        return 1
+    means = [abs(c.mean) for c in cells if c.n and math.isfinite(c.mean)]
+    big = max(means, default=0.0)
+    if big == 0:
+        return 2
+    return int(min(4, max(0, 2 - math.floor(math.log10(big)))))
+
+
+def fmt_fixed(c: Cell, decimals: int | None) -> str:
+    """'mean (SD)' at ``decimals`` (None: the count n); '-' for no value or SD."""
+    if decimals is None:
+        return str(c.n)
+    if c.n == 0 or not math.isfinite(c.mean):
+        return "-"
+    sd = f"{c.sd:.{decimals}f}" if math.isfinite(c.sd) else "-"
+    return f"{c.mean:.{decimals}f} ({sd})"
+
+
+#: The labels of table.tex's tables, for \ref.
+TEX_LABELS = {"table": "tab:csa-table1", "tlx": "tab:csa-tlx", "tests": "tab:csa-tests"}
+
+
+def _tex_table(table: Table, caption: str, label: str, first: str) -> list[str]:
     cols = table.conditions
     out = [
-        r"% written by csa report; needs \usepackage{booktabs}",
         r"\begin{table}[t]",
         r"\centering",
-        rf"\caption{{{_tex(caption)}}}",
+        rf"\caption{{{tex(caption)}}}",
+        rf"\label{{{label}}}",
         r"\begin{tabular}{ll" + "c" * len(cols) + "}",
         r"\toprule",
-        "Task & Metric & " + " & ".join(c.capitalize() for c in cols) + r" \\",
+        f"{first} & Measure & " + " & ".join(c.capitalize() for c in cols) + r" \\",
     ]
     last = None
     for task, m, cells in table.rows:
         if task != last:
             out.append(r"\midrule")
-        shown = _tex(task.capitalize()) if task != last else ""
+        shown = tex(task[:1].upper() + task[1:]) if task != last else ""
         last = task
-        vals = " & ".join(_tex(fmt(m, cells[c])) for c in cols)
-        out.append(f"{shown} & {_tex(m[0].upper() + m[1:])} & {vals} " + r"\\")
+        dec = row_decimals(m, [cells[c] for c in cols])
+        vals = " & ".join(tex(fmt_fixed(cells[c], dec)) for c in cols)
+        out.append(f"{shown} & {tex(human_name(m))} & {vals} " + r"\\")
     out += [r"\bottomrule", r"\end{tabular}", r"\end{table}", ""]
+    return out
+
+
+def _tex_p(p: float) -> str:
+    if not math.isfinite(p):
+        return "--"
+    return r"$<$0.001" if p < 0.001 else f"{p:.3f}"
+
+
+def _tex_tests(rows: list[dict], caption: str) -> list[str]:
+    out = [
+        r"\begin{table}[t]",
+        r"\centering",
+        r"\small",
+        rf"\caption{{{tex(caption)}}}",
+        rf"\label{{{TEX_LABELS['tests']}}}",
+        r"\begin{tabular}{lllrlrrrrr}",
+        r"\toprule",
+        r"Task & Measure & Conditions & $n$ & Test & Statistic & $p$ & $p_\mathrm{adj}$ & "
+        r"Effect & Mean diff.\ [95\,\% CI] \\",
+        r"\midrule",
+    ]
+    for r in rows:
+        test = {"paired t": "t", "Wilcoxon signed-rank": "W"}.get(r["test"], "--")
+        if math.isfinite(r["statistic"]):
+            df = f"({r['df']:.0f})" if math.isfinite(r["df"]) else ""
+            stat = f"${r['statistic_name']}{df} = {r['statistic']:.2f}$"
+            eff = "$d_z" if r["effect_name"] == "d_z" else "$r_\\mathrm{rb}"
+            eff += f" = {r['effect']:.2f}$"
+            diff = f"{r['mean_diff']:.3g} [{r['ci_low']:.3g}, {r['ci_high']:.3g}]"
+        else:
+            stat = eff = "--"
+            diff = f"{r['mean_diff']:.3g}" if math.isfinite(r["mean_diff"]) else "--"
+        p_adj = _tex_p(r["p_adjusted"]) + (r["mark"] if r["mark"] else "")
+        out.append(
+            f"{tex(r['task'])} & {tex(human_name(r['measure']))} & "
+            f"{r['a'][:3]}.\\ vs {r['b'][:3]}. & {r['n']} & {test} & {stat} & "
+            f"{_tex_p(r['p'])} & {p_adj} & {eff} & {tex(diff)} " + r"\\"
+        )
+    out += [r"\bottomrule", r"\end{tabular}", r"\end{table}", ""]
+    return out
+
+
+def table_tex(
+    table: Table,
+    caption: str,
+    tlx: Table | None = None,
+    tlx_caption: str = "",
+    tests: list[dict] | None = None,
+    tests_caption: str = "",
+) -> str:
+    """table.tex: Table I, and the TLX table and the paired tests when given, each a
+    ``table`` float with its ``\\label`` (:data:`TEX_LABELS`), rows labelled by
+    :func:`human_name`, each row's cells at one precision (:func:`row_decimals`).
+    Needs ``\\usepackage{booktabs}``."""
+    out = [r"% written by csa report; needs \usepackage{booktabs}"]
+    out += _tex_table(table, caption, TEX_LABELS["table"], "Task")
+    if tlx is not None and tlx.rows:
+        out += _tex_table(tlx, tlx_caption, TEX_LABELS["tlx"], "Task")
+    if tests:
+        out += _tex_tests(tests, tests_caption)
     return "\n".join(out)
 
 
@@ -247,24 +383,20 @@ def runs_csv(runs: list[RunMeasures]) -> str:
     return buf.getvalue()
 
 
+#: tests.csv's columns, each a key of a :func:`csa_cli.report.stats.paired_tests` row.
+TEST_COLUMNS = (
+    "task", "measure", "a", "b", "n", "test", "chosen", "statistic_name", "statistic",
+    "df", "p", "p_adjusted", "correction", "mark", "effect_name", "effect", "mean_diff",
+    "ci_low", "ci_high", "ci_method", "note",
+)  # fmt: skip
+_TEST_HEADER = {"a": "condition_a", "b": "condition_b"}
+
+
 def tests_csv(rows: list[dict]) -> str:
+    """tests.csv: one row per comparison, numbers to 6 significant digits ("" for none)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(
-        ["task", "measure", "condition_a", "condition_b", "n", "test", "statistic", "p", "note"]
-    )
+    w.writerow([_TEST_HEADER.get(c, c) for c in TEST_COLUMNS])
     for r in rows:
-        w.writerow(
-            [
-                r["task"],
-                r["measure"],
-                r["a"],
-                r["b"],
-                r["n"],
-                r["test"],
-                _num(r["statistic"]),
-                _num(r["p"]),
-                r["note"],
-            ]
-        )
+        w.writerow([_num(r[c]) if isinstance(r[c], float) else r[c] for c in TEST_COLUMNS])
     return buf.getvalue()
