@@ -83,11 +83,11 @@ def _grid(n: int, panel_w: float, panel_h: float, extra_w: float = 0.0, **kw):
     return fig, flat[:n]
 
 
-def _bars(ax, table: Table, task: str, measures: list[str], labels: list[str],
-          tests=None) -> None:  # fmt: skip
+def _bars(ax, table: Table, task: str, measures: list[str], labels: list[str]):
     """One task's bars: per measure a slot, per condition a bar (mean, SD error bar),
-    an outline so a zero-height bar shows as a line, its value written above it;
-    significance brackets from ``tests`` (rows of :func:`stats.paired_tests`)."""
+    an outline so a zero-height bar shows as a line, its value written above it.
+    Returns ({condition: the bars' x}, each slot's highest mean + SD), for the
+    brackets."""
     rows = {m: cells for t, m, cells in table.rows if t == task}
     conds = table.conditions
     width = 0.8 / max(len(conds), 1)
@@ -112,7 +112,16 @@ def _bars(ax, table: Table, task: str, measures: list[str], labels: list[str],
                             ha="center", va="bottom", fontsize=5)  # fmt: skip
     ax.set_xticks(x, labels, rotation=35, ha="right", rotation_mode="anchor")
     ax.set_title(task)
-    if tests:
+    return centres, tops
+
+
+def _all_brackets(fig, axes, tasks, measures, drawn, tests) -> None:
+    """Each panel's brackets (:func:`_brackets`), placed once the layout has sized the
+    panels (a level's height is in points)."""
+    if not tests:
+        return
+    fig.draw_without_rendering()
+    for ax, task, (centres, tops) in zip(axes, tasks, drawn, strict=True):
         _brackets(ax, task, measures, centres, tops, tests)
 
 
@@ -125,7 +134,7 @@ def _brackets(ax, task, measures, centres, tops, tests) -> None:
     each significant comparison, stacked above the measure's bars, one level
     BRACKET_PT high; the y range grows to hold them."""
     levels: list[list[tuple]] = []
-    for i, m in enumerate(measures):
+    for m in measures:
         mine = [
             r for r in tests
             if r["task"] == task and r["measure"] == m and r["mark"]
@@ -138,7 +147,7 @@ def _brackets(ax, task, measures, centres, tops, tests) -> None:
     ax.autoscale_view()
     lo, hi = ax.get_ylim()
     fig = ax.get_figure()
-    height_pt = ax.get_position().height * fig.get_size_inches()[1] * 72 * 0.8
+    height_pt = ax.get_position().height * fig.get_size_inches()[1] * 72
     f = BRACKET_PT / max(height_pt, 1.0)  # one level, as a fraction of the y range
     span = hi - lo
     for top, mine in zip(tops, levels, strict=True):
@@ -173,14 +182,16 @@ def tlx_figure(stem: Path, table: Table, example: bool, tests=None,
     measures = [m for m in TLX_MEASURES if m != "weighted TLX"]
     labels = [TLX_TICKS[m] for m in measures]
     fig, axes = _grid(len(tasks), 2.6, 2.3, sharey=True)
+    drawn = []
     for ax, task in zip(axes, tasks, strict=True):
         ax.set_ylim(0, 100)
-        _bars(ax, table, task, measures, labels, tests)
+        drawn.append(_bars(ax, table, task, measures, labels))
         ax.set_yticks(np.arange(0, 101, 20))
         if ax.get_subplotspec().is_first_col():
             ax.set_ylabel("rating (0-100)")
         ax.set_xlabel("NASA-TLX scale")
     _legend(fig, axes[-1])
+    _all_brackets(fig, axes, tasks, measures, drawn, tests)
     title = "NASA-TLX per task and condition (mean, error bars: SD; lower is better; "
     title += "* perform.: 0 perfect, 100 failure)"
     if example:
@@ -197,11 +208,13 @@ def times_figure(stem: Path, table: Table, tests=None, formats=("png",)) -> list
     returns the files' names."""
     tasks = list(dict.fromkeys(t for t, _m, _c in table.rows))
     fig, axes = _grid(len(tasks), 2.0, 2.2, extra_w=0.6)
+    drawn = []
     for ax, task in zip(axes, tasks, strict=True):
-        _bars(ax, table, task, [INPUT, TOTAL], ["input time", "total time"], tests)
+        drawn.append(_bars(ax, table, task, [INPUT, TOTAL], ["input time", "total time"]))
         ax.set_ylim(bottom=0)
         ax.set_ylabel("time (s)")
     _legend(fig, axes[-1])
+    _all_brackets(fig, axes, tasks, [INPUT, TOTAL], drawn, tests)
     fig.suptitle("Input and total time per task (mean, error bars: SD)", wrap=True)
     names = save_all(fig, stem, formats)
     plt.close(fig)
@@ -221,14 +234,15 @@ def _spans(t: np.ndarray, on: np.ndarray) -> list[tuple[float, float]]:
     ]
 
 
-#: The per-run figure's panels: (y label, legend labels of its lines). One unit per
+#: The per-run figure's panels: (title, y label with the unit, legend labels of its
+#: lines). One unit per
 #: panel: a free segment's correction is x, y, z in m, a surface segment's u, v on the
 #: surface's [0, 1] parameter domain and its normal force in N (drawn with the forces).
 RUN_PANELS = (
-    ("device axes\n(normalised, -1..1)", ("axis 1", "axis 2", "axis 3")),
-    ("position correction\n(m)", ("x", "y", "z")),
-    ("surface correction\n(u, v; domain 0..1)", ("u", "v")),
-    ("force (N)", ("measured", "set-point", "force correction")),
+    ("device axes", "normalised (-1..1)", ("axis 1", "axis 2", "axis 3")),
+    ("position correction (free segments)", "position (m)", ("x", "y", "z")),
+    ("surface correction (surface segments)", "u, v (domain 0..1)", ("u", "v")),
+    ("normal force", "force (N)", ("measured", "set-point", "force correction")),
 )
 SURFACE_MODE = 1  # ticks["mode"] of a surface segment (0: free)
 #: The per-run figures' PDF fonts: Type 3 (embedding TrueType subsets costs more than
@@ -273,17 +287,18 @@ class RunFigure:
         empty = np.zeros(0)
         self.fig, self.axes = fig, axes
         self.lines = []
-        for ax, (label, names) in zip(axes, RUN_PANELS, strict=True):
+        for ax, (title, label, names) in zip(axes, RUN_PANELS, strict=True):
             if ax is axes[0]:
                 names = tuple(f"axis {k + 1}" for k in range(n_input))
             self.lines.append([ax.plot(empty, empty, lw=0.7, label=nm)[0] for nm in names])
+            ax.set_title(title, loc="left", fontsize=7, pad=2)
             ax.set_ylabel(label)
             ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
                       frameon=False, handlelength=1.2)  # fmt: skip
         axes[-1].set_xlabel("time (s)")
         self.title = fig.suptitle("")
         # fixed margins: a layout engine costs as much as drawing, for 81 runs that counts
-        fig.subplots_adjust(left=0.13, right=0.80, bottom=0.08, top=0.93, hspace=0.15)
+        fig.subplots_adjust(left=0.12, right=0.80, bottom=0.08, top=0.92, hspace=0.28)
         self.shading: list = []
 
     def fits(self, ticks: dict) -> bool:
