@@ -216,8 +216,9 @@ def _runs(root, tasks=("polishing",)):
         for ci, cond in enumerate(CONDS):
             for p in range(3):
                 w = [Window(0.1, 0.2 + 0.05 * (p + ci), (0.4, 0, 0), (0.05, 0, 0))]
-                run = synthetic_run(0.5 + 0.1 * ci + 0.03 * p, windows=w, condition=cond,
-                                    task=task, participant=f"P{p}", seed=p + 3 * ci + ti)  # fmt: skip
+                dur, seed = 0.5 + 0.1 * ci + 0.03 * p, p + 3 * ci + ti
+                run = synthetic_run(dur, windows=w, condition=cond, task=task,
+                                    participant=f"P{p}", seed=seed)  # fmt: skip
                 d = root / f"{task}-{cond}-{p}"
                 write_logs(d, run.config, run.scene, run.ticks, run.events, run.summary,
                            formats=("mcap",))  # fmt: skip

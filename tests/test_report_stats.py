@@ -216,3 +216,116 @@ def test_bad_correction_exits_2(small_study, tmp_path, capsys):
                                "--correction", "fdr"], capsys)  # fmt: skip
     assert code == 2 and err.startswith("error: ") and "--correction" in err
     assert len(err.splitlines()) == 1 and not (tmp_path / "r").exists()
+
+
+# --- table.tex ---------------------------------------------------------------------------
+
+ODD_TASK = "fast_ners & 50% #1 ~x^2 <a> {b} $c \\d|"
+
+
+def _odd_tables():
+    """Table I, TLX and tests rows with every LaTeX special character in a task name."""
+    from csa_cli.report.tables import Cell, Table
+
+    conds = ["manual", "divisible", "corrective"]
+    rows = [(ODD_TASK, "runs (n)", {c: Cell(3, math.nan, math.nan) for c in conds})]
+    rows += [
+        (ODD_TASK, "input time (s)", {c: Cell(3, 13.94 + i, 0.04) for i, c in enumerate(conds)}),
+        (ODD_TASK, "quality: rest_polished", {c: Cell(3, 0.957, 0.000579) for c in conds}),
+        (ODD_TASK, "quality: peak_force_n", {c: Cell(3, 21.5, 1.25) for c in conds}),
+        (ODD_TASK, "quality: largest_gap_mm", {c: Cell(1, 0.0, math.nan) for c in conds}),
+    ]
+    table = Table(conds, rows)
+    tlx = Table(conds, [(ODD_TASK, "RTLX", {c: Cell(3, 41.25, 8.0) for c in conds})])
+    tests = paired_tests(
+        [(ODD_TASK, "input time (s)", c, f"P{i}", float(v))
+         for i in range(4) for c, v in (("manual", 10 + i * i), ("corrective", 5 + i))],
+        "t",
+    )  # fmt: skip
+    tests += paired_tests([(ODD_TASK, "RTLX", "manual", "P0", 50.0)], "wilcoxon")
+    return table, tlx, tests
+
+
+def _structure(tex: str) -> None:
+    """A strict check of table.tex: braces and environments balanced, math shifts
+    paired, no unescaped special character, every tabular row as many cells as its
+    column specification has columns."""
+    import re
+
+    body = [ln for ln in tex.splitlines() if not ln.startswith("%")]
+    text = "\n".join(body)
+    plain = re.sub(r"\\[\\&%$#_{}]", "", text)  # drop escaped specials (and \\)
+    depth = 0
+    for ch in plain:
+        depth += {"{": 1, "}": -1}.get(ch, 0)
+        assert depth >= 0, "a } without its {"
+    assert depth == 0, "a { without its }"
+    for ln in body:
+        clean = re.sub(r"\\[\\&%$#_{}]", "", ln)
+        assert clean.count("$") % 2 == 0, ln
+        assert not re.search(r"[#%_~^]", re.sub(r"\$[^$]*\$", "", clean)), ln
+        assert "<" not in re.sub(r"\$[^$]*\$", "", clean) and ">" not in clean, ln
+    stack, cols = [], None
+    for ln in body:
+        for kind, env in re.findall(r"\\(begin|end)\{(\w+)\}", ln):
+            if kind == "begin":
+                stack.append(env)
+            else:
+                assert stack and stack.pop() == env, f"\\end{{{env}}} out of order"
+        spec = re.search(r"\\begin\{tabular\}\{([^}]*)\}", ln)
+        if spec:
+            cols = len(re.findall(r"[lcr]", spec.group(1)))
+            continue
+        if cols and ln.rstrip().endswith("\\\\"):
+            cells = re.split(r"(?<!\\)&", ln.rstrip()[:-2])
+            assert len(cells) == cols, f"{len(cells)} cells, {cols} columns: {ln}"
+        if "\\end{tabular}" in ln:
+            cols = None
+    assert not stack, f"unclosed: {stack}"
+
+
+def test_table_tex_holds_every_table_labelled_with_human_names_and_one_precision():
+    from csa_cli.report.tables import human_name, table_tex
+
+    table, tlx, tests = _odd_tables()
+    tex = table_tex(table, "Table I.", tlx, "TLX.", tests, "Tests.")
+    _structure(tex)
+    for label in ("tab:csa-table1", "tab:csa-tlx", "tab:csa-tests"):
+        assert f"\\label{{{label}}}" in tex
+    assert "Peak force (N)" in tex and "Largest gap (mm)" in tex and "Rest polished" in tex
+    assert "peak\\_force" not in tex and "Raw TLX" in tex
+    # one precision per row: a row's means and SDs alike
+    assert "0.957 (0.001)" in tex and "13.9 (0.0)" in tex and "21.5 (1.2)" in tex
+    assert "0.00 (-)" in tex  # a zero mean, one run (no SD)
+    assert "$t(3) = " in tex and "$d_z = " in tex
+    assert human_name("quality: cov.gap_mm") == "Cov: gap (mm)"
+    assert human_name("total time (s)") == "Total time (s)"
+
+
+def test_table_tex_compiles_with_pdflatex(small_study, tmp_path, capsys):
+    import shutil
+    import subprocess
+
+    from csa_cli.report.tables import table_tex
+
+    if shutil.which("pdflatex") is None:
+        pytest.skip("no pdflatex on PATH (the structural check runs without it)")
+    dirs, tlx = small_study
+    out = tmp_path / "r"
+    code, _o, err = _report(["report", *dirs, "--tlx", tlx, "-o", out, "--paired-tests",
+                             "--no-run-figures"], capsys)  # fmt: skip
+    assert code == 0, err
+    _structure((out / "table.tex").read_text())
+    table, ttable, tests = _odd_tables()
+    (tmp_path / "odd.tex").write_text(table_tex(table, "I", ttable, "TLX", tests, "Tests"))
+    shutil.copy(out / "table.tex", tmp_path / "table.tex")
+    doc = ("\\documentclass{article}\\usepackage{booktabs}\\begin{document}"
+           "\\input{table.tex}\\input{odd.tex}\\end{document}\n")  # fmt: skip
+    (tmp_path / "doc.tex").write_text(doc)
+    proc = subprocess.run(
+        ["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "doc.tex"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stdout[-2000:]
+    assert (tmp_path / "doc.pdf").read_bytes()[:5] == b"%PDF-"
+    assert "Undefined control sequence" not in proc.stdout

@@ -42,6 +42,8 @@ BOOTSTRAP_RESAMPLES = 10_000
 BOOTSTRAP_SEED = 0
 NORMALITY_ALPHA = 0.05
 CI_LEVEL = 0.95
+#: Differences within this fraction of the values' magnitude are round-off.
+ROUND_OFF = 1e-9
 TEST_NAMES = {"t": "paired t", "wilcoxon": "Wilcoxon signed-rank"}
 #: Significance marks: (threshold on the corrected p, mark), strictest first.
 MARKS = ((0.001, "***"), (0.01, "**"), (0.05, "*"))
@@ -125,10 +127,12 @@ def compare_pairs(xa: np.ndarray, xb: np.ndarray, test: str) -> dict:
             f"at least {MIN_PAIRS}"
         )
         return row
-    if np.all(d == 0):
+    # (to round-off: two conditions' means of the same values differ by ~1e-16)
+    scale = max(float(np.max(np.abs(xa))), float(np.max(np.abs(xb))), 1e-300)
+    if np.all(np.abs(d) <= ROUND_OFF * scale):
         row["note"] = "not tested: no differences (every participant's a - b is 0)"
         return row
-    if np.all(d == d[0]):
+    if np.ptp(d) <= ROUND_OFF * scale:
         row["note"] = "not tested: every difference is the same (SD 0), the test is undefined"
         return row
     kind, chosen = test, f"--test {test}"
@@ -235,8 +239,15 @@ def describe(r: dict) -> tuple[str, str, str]:
     df = f"({r['df']:.0f})" if math.isfinite(r["df"]) else ""
     stat = f"{r['statistic_name']}{df} = {r['statistic']:.3g}"
     effect = f"{r['effect_name']} = {r['effect']:.2f}"
-    diff = f"{r['mean_diff']:.3g} [{r['ci_low']:.3g}, {r['ci_high']:.3g}]"
-    return stat, effect, diff
+    mean, lo, hi = same_decimals([r["mean_diff"], r["ci_low"], r["ci_high"]])
+    return stat, effect, f"{mean} [{lo}, {hi}]"
+
+
+def same_decimals(values: list[float]) -> list[str]:
+    """``values`` at one number of decimals: 3 significant digits of the largest."""
+    big = max((abs(v) for v in values if math.isfinite(v)), default=0.0)
+    dec = 2 if big == 0 else int(min(6, max(0, 2 - math.floor(math.log10(big)))))
+    return [f"{v:.{dec}f}" for v in values]
 
 
 def tests_markdown(rows: list[dict]) -> list[str]:

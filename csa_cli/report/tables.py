@@ -289,6 +289,8 @@ def _tex_p(p: float) -> str:
 
 
 def _tex_tests(rows: list[dict], caption: str) -> list[str]:
+    from .stats import same_decimals
+
     out = [
         r"\begin{table}[t]",
         r"\centering",
@@ -308,7 +310,8 @@ def _tex_tests(rows: list[dict], caption: str) -> list[str]:
             stat = f"${r['statistic_name']}{df} = {r['statistic']:.2f}$"
             eff = "$d_z" if r["effect_name"] == "d_z" else "$r_\\mathrm{rb}"
             eff += f" = {r['effect']:.2f}$"
-            diff = f"{r['mean_diff']:.3g} [{r['ci_low']:.3g}, {r['ci_high']:.3g}]"
+            mean, lo, hi = same_decimals([r["mean_diff"], r["ci_low"], r["ci_high"]])
+            diff = f"{mean} [{lo}, {hi}]"
         else:
             stat = eff = "--"
             diff = f"{r['mean_diff']:.3g}" if math.isfinite(r["mean_diff"]) else "--"
