@@ -159,7 +159,7 @@ def small_study(tmp_path_factory):
     ]
     for k, (p, cond) in enumerate(plan):
         i = int(p[1:])
-        dur = {"manual": 1.2, "corrective": 0.7, "divisible": 1.0}[cond] + 0.07 * i + 0.01 * k
+        dur = {"manual": 1.2, "corrective": 0.7, "divisible": 1.0}[cond] + 0.07 * i + 0.003 * k * k
         w = [Window(0.1, 0.1 + dur / 3, (0.4, 0, 0), (0.05, 0, 0))]
         run = synthetic_run(dur, windows=w, condition=cond, task="polishing", participant=p,
                             trial=1, seed=k)  # fmt: skip
