@@ -239,15 +239,10 @@ def describe(r: dict) -> tuple[str, str, str]:
     df = f"({r['df']:.0f})" if math.isfinite(r["df"]) else ""
     stat = f"{r['statistic_name']}{df} = {r['statistic']:.3g}"
     effect = f"{r['effect_name']} = {r['effect']:.2f}"
+    from .tables import same_decimals
+
     mean, lo, hi = same_decimals([r["mean_diff"], r["ci_low"], r["ci_high"]])
     return stat, effect, f"{mean} [{lo}, {hi}]"
-
-
-def same_decimals(values: list[float]) -> list[str]:
-    """``values`` at one number of decimals: 3 significant digits of the largest."""
-    big = max((abs(v) for v in values if math.isfinite(v)), default=0.0)
-    dec = 2 if big == 0 else int(min(6, max(0, 2 - math.floor(math.log10(big)))))
-    return [f"{v:.{dec}f}" for v in values]
 
 
 def tests_markdown(rows: list[dict]) -> list[str]:

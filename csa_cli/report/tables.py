@@ -282,6 +282,13 @@ def _tex_table(table: Table, caption: str, label: str, first: str) -> list[str]:
     return out
 
 
+def same_decimals(values: list[float]) -> list[str]:
+    """``values`` at one number of decimals: 3 significant digits of the largest."""
+    big = max((abs(v) for v in values if math.isfinite(v)), default=0.0)
+    dec = 2 if big == 0 else int(min(6, max(0, 2 - math.floor(math.log10(big)))))
+    return [f"{v:.{dec}f}" for v in values]
+
+
 def _tex_p(p: float) -> str:
     if not math.isfinite(p):
         return "--"
@@ -289,8 +296,6 @@ def _tex_p(p: float) -> str:
 
 
 def _tex_tests(rows: list[dict], caption: str) -> list[str]:
-    from .stats import same_decimals
-
     out = [
         r"\begin{table}[t]",
         r"\centering",
