@@ -296,3 +296,20 @@ def test_png_pixels_follow_the_dpi():
     w, h = struct.unpack(">II", data[16:24])
     assert (w, h) == (2 * figures.DPI, 1 * figures.DPI)
     assert zlib.crc32(data[12:29]) == struct.unpack(">I", data[29:33])[0]  # a whole IHDR
+
+
+@pytest.mark.parametrize(
+    "opts, field",
+    [
+        (ReportOptions(figure_formats=("jpeg",)), "figure_formats"),
+        (ReportOptions(figure_formats=()), "figure_formats"),
+        (ReportOptions(paired_tests="z"), "paired_tests"),
+        (ReportOptions(correction="fdr"), "correction"),
+    ],
+)
+def test_make_report_refuses_bad_options_before_reading(tmp_path, opts, field):
+    from csa_cli.errors import CsaError
+
+    with pytest.raises(CsaError) as exc:
+        make_report([tmp_path / "no-such-run"], tmp_path / "r", options=opts)
+    assert exc.value.source == field and not (tmp_path / "r").exists()

@@ -41,6 +41,11 @@ EXAMPLE_BANNER = (
 )
 
 
+#: The figures' file formats (``csa report --figure-format``), in the order report.md
+#: prefers them.
+FIGURE_FORMATS = ("png", "svg", "pdf")
+
+
 @dataclass(frozen=True)
 class ReportOptions:
     measures: MeasureOptions = MeasureOptions()
@@ -73,6 +78,7 @@ def make_report(
     All input is read and validated before anything is written; the directory is built
     beside ``out_dir`` and renamed onto it, so a failure leaves no partial report.
     """
+    _check_options(options)
     out = Path(out_dir)
     exists(out)  # (a name too long for the file system: one error line)
     if out.is_symlink():  # the report replaces the directory the link points to
@@ -134,6 +140,22 @@ def make_report(
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return ReportResult(out, len(runs), len(incomplete), warnings, files, tests)
+
+
+def _check_options(options: ReportOptions) -> None:
+    """The options a caller of make_report (not only the command line) may get wrong."""
+    from .stats import CORRECTIONS, TESTS
+
+    bad = [f for f in options.figure_formats if f not in FIGURE_FORMATS]
+    if bad or not options.figure_formats:
+        raise CsaError("figure_formats", f"expected some of {', '.join(FIGURE_FORMATS)}, "
+                       f"got {list(options.figure_formats)}")  # fmt: skip
+    if options.paired_tests is not None and options.paired_tests not in TESTS:
+        raise CsaError("paired_tests", f"expected one of {', '.join(TESTS)}, got "
+                       f"{options.paired_tests!r}")  # fmt: skip
+    if options.correction not in CORRECTIONS:
+        raise CsaError("correction", f"expected one of {', '.join(CORRECTIONS)}, got "
+                       f"{options.correction!r}")  # fmt: skip
 
 
 def _names(run_dirs) -> list[str]:

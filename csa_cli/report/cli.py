@@ -6,13 +6,12 @@ import click
 
 from ..errors import CsaError
 
-#: The figures' file formats (``--figure-format``).
-FIGURE_FORMATS = ("png", "svg", "pdf")
-
 
 def parse_formats(values) -> tuple[str, ...]:
     """``--figure-format`` values (each a format or a comma list; none: png) as formats
     in FIGURE_FORMATS' order, each once; a CsaError naming a value that is not one."""
+    from .build import FIGURE_FORMATS
+
     got = []
     for v in values:
         for part in str(v).split(","):
