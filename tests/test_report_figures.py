@@ -313,3 +313,24 @@ def test_make_report_refuses_bad_options_before_reading(tmp_path, opts, field):
     with pytest.raises(CsaError) as exc:
         make_report([tmp_path / "no-such-run"], tmp_path / "r", options=opts)
     assert exc.value.source == field and not (tmp_path / "r").exists()
+
+
+def test_brackets_over_zero_height_bars_clear_their_labels(tmp_path, saved):
+    """Every bar of a slot at 0 and every pair significant: the brackets start above
+    the "0" labels."""
+    table = _table(["polishing"], [INPUT, TOTAL])
+    rows = [(t, m, {c: Cell(4, 0.0, 0.0) for c in CONDS} if m == INPUT else cells)
+            for t, m, cells in table.rows]  # fmt: skip
+    figures.times_figure(tmp_path / "t", Table(CONDS, rows), _tests(["polishing"], [INPUT]))
+    [(_fmt, fig)] = saved
+    assert len([t for t in fig.axes[0].texts if t.get_text() == "0"]) == 3
+    assert len([t for t in fig.axes[0].texts if t.get_text() == "***"]) == 3
+    assert_text_apart(fig)  # (draws the figure)
+    ax = fig.axes[0]
+    r = fig.canvas.get_renderer()
+    label_top = max(t.get_window_extent(r).y1 for t in ax.texts if t.get_text() == "0")
+    brackets = [ln for ln in ax.get_lines() if len(ln.get_xdata()) == 4]
+    assert len(brackets) == 3
+    for ln in brackets:
+        bottom = ax.transData.transform((0, min(ln.get_ydata())))[1]
+        assert bottom >= label_top - 0.5, (bottom, label_top)

@@ -86,14 +86,15 @@ def _grid(n: int, panel_w: float, panel_h: float, extra_w: float = 0.0, **kw):
 def _bars(ax, table: Table, task: str, measures: list[str], labels: list[str]):
     """One task's bars: per measure a slot, per condition a bar (mean, SD error bar),
     an outline so a zero-height bar shows as a line, its value written above it.
-    Returns ({condition: the bars' x}, each slot's highest mean + SD), for the
-    brackets."""
+    Returns ({condition: the bars' x}, each slot's highest mean + SD, whether a slot
+    has a "0" label), for the brackets."""
     rows = {m: cells for t, m, cells in table.rows if t == task}
     conds = table.conditions
     width = 0.8 / max(len(conds), 1)
     x = np.arange(len(measures))
     centres: dict[str, np.ndarray] = {}
     tops = np.zeros(len(measures))
+    labelled = np.zeros(len(measures), bool)
     for k, c in enumerate(conds):
         means = np.array([rows[m][c].mean if m in rows else math.nan for m in measures])
         sds = np.array([rows[m][c].sd if m in rows else math.nan for m in measures])
@@ -104,6 +105,7 @@ def _bars(ax, table: Table, task: str, measures: list[str], labels: list[str]):
         ax.bar(xs, means, width, yerr=sds, capsize=1.5, color=colour, label=c,
                edgecolor="0.2", linewidth=0.4, error_kw={"elinewidth": 0.6})  # fmt: skip
         tops = np.fmax(tops, np.where(np.isfinite(means), means + sds, 0.0))
+        labelled |= means == 0
         for xi, mi in zip(xs, means, strict=True):
             if mi == 0:  # no bar to see: a baseline mark in the bar's colour, and "0"
                 ax.plot([xi - width / 2, xi + width / 2], [0, 0], color=colour, lw=1.5,
@@ -112,7 +114,7 @@ def _bars(ax, table: Table, task: str, measures: list[str], labels: list[str]):
                             ha="center", va="bottom", fontsize=5)  # fmt: skip
     ax.set_xticks(x, labels, rotation=35, ha="right", rotation_mode="anchor")
     ax.set_title(task)
-    return centres, tops
+    return centres, tops, labelled
 
 
 def _all_brackets(fig, axes, tasks, measures, drawn, tests) -> None:
@@ -121,15 +123,17 @@ def _all_brackets(fig, axes, tasks, measures, drawn, tests) -> None:
     if not tests:
         return
     fig.draw_without_rendering()
-    for ax, task, (centres, tops) in zip(axes, tasks, drawn, strict=True):
-        _brackets(ax, task, measures, centres, tops, tests)
+    for ax, task, (centres, tops, labelled) in zip(axes, tasks, drawn, strict=True):
+        _brackets(ax, task, measures, centres, tops, labelled, tests)
 
 
 #: Height of one bracket level (the bracket and its mark), points.
 BRACKET_PT = 11.0
+#: Height of a zero-height bar's "0" label above the axis, points.
+ZERO_LABEL_PT = 8.0
 
 
-def _brackets(ax, task, measures, centres, tops, tests) -> None:
+def _brackets(ax, task, measures, centres, tops, labelled, tests) -> None:
     """A bracket with its mark (*, **, ***: the corrected p) between the two bars of
     each significant comparison, stacked above the measure's bars, one level
     BRACKET_PT high; the y range grows to hold them."""
@@ -150,6 +154,8 @@ def _brackets(ax, task, measures, centres, tops, tests) -> None:
     height_pt = ax.get_position().height * fig.get_size_inches()[1] * 72
     f = BRACKET_PT / max(height_pt, 1.0)  # one level, as a fraction of the y range
     span = hi - lo
+    # a slot with a "0" label: its brackets start above the label
+    tops = np.where(labelled, np.fmax(tops, lo + ZERO_LABEL_PT / BRACKET_PT * f * span), tops)
     for top, mine in zip(tops, levels, strict=True):
         if mine:  # the range the top level fits in: (top - lo) + f span (n + 0.3) <= span
             span = max(span, (top - lo) / max(1 - f * (len(mine) + 0.3), 0.2))
