@@ -198,8 +198,7 @@ def tlx_figure(stem: Path, table: Table, example: bool, tests=None,
         ax.set_xlabel("NASA-TLX scale")
     _legend(fig, axes[-1])
     _all_brackets(fig, axes, tasks, measures, drawn, tests)
-    title = "NASA-TLX per task and condition (mean, error bars: SD; lower is better; "
-    title += "* perform.: 0 perfect, 100 failure)"
+    title = "NASA-TLX (mean, error bars: SD; lower is better; *perform.: 0 = perfect)"
     if example:
         title = "EXAMPLE DATA, not study results. " + title
     fig.suptitle(title, wrap=True)
