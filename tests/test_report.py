@@ -1215,12 +1215,14 @@ def test_an_output_that_cannot_be_written_is_one_error_line(tmp_path, capsys):
 
 def test_the_current_directory_is_refused_as_the_report(tmp_path, capsys, monkeypatch):
     d = _log(tmp_path / "r")
+    before = sorted(p.name for p in (tmp_path / "r").iterdir())
+    assert {"log.mcap", "log.rrd"} <= set(before)
     monkeypatch.chdir(tmp_path / "r")
     for out in (".", ".."):
         code, _out, err = csa(["report", d, "-o", out], capsys)
         assert code == 2 and len(err.splitlines()) == 1, err
         assert "is the current directory or one of its parents" in err
-    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["log.mcap", "log.rrd"]
+    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == before
 
 
 def test_a_symlinked_output_replaces_its_target_and_leaves_nothing_beside(tmp_path, capsys):
