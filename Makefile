@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.csa-installed
 DEMO   := build/demo
 
-.PHONY: demo demos test test-fast lint bench surfaces tasks clean
+.PHONY: demo demos test test-fast test-floors lint bench surfaces tasks clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -21,6 +21,15 @@ lint: $(STAMP)
 
 test: lint
 	$(BIN)/python -m pytest -n 2 -q
+
+# The log libraries at the floors pyproject.toml declares (scripts/floors.py), put in
+# front of the venv's own releases without their dependencies, under the tests that use
+# them (make test runs the newest releases the ranges admit)
+FLOORS := build/floors
+test-floors: $(STAMP)
+	rm -rf $(FLOORS)
+	$(BIN)/python -m pip install --quiet --no-deps --target $(FLOORS) $$($(BIN)/python scripts/floors.py)
+	PYTHONPATH=$(FLOORS) $(BIN)/python -m pytest -n 2 -q tests/test_logs.py tests/test_ros2.py tests/test_viewers.py
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -q -m "not slow"
