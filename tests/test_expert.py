@@ -309,7 +309,7 @@ def test_cli_shows_progress_on_a_terminal_unless_json(tmp_path, monkeypatch, cap
 
     seen = []
 
-    def fake_run_task(model, output, opts):
+    def fake_run_task(model, output, opts, force=False):
         seen.append(opts)
         return FAKE_SUMMARY
 

@@ -19,6 +19,7 @@ from mcap.reader import make_reader
 
 from csa_cli.cli import main
 from csa_cli.devices.trace import read_trace
+from csa_cli.files.outdir import MARKER
 from csa_cli.learn import learn_task
 from csa_cli.logs.mcap_read import check_mcap, read_mcap
 from csa_cli.logs.wholefile import PROVISIONAL_TAIL, WholeChunkFile
@@ -82,7 +83,7 @@ def test_sigterm_ends_the_run_like_ctrl_c(model, tmp_path, writer):
     trace = read_trace(out / "input.csv")
     assert len(trace) == s["ticks"]  # whole ticks: every tick's input, nothing more
     assert s["input_sha256"] == input_sha256(out / "input.csv")
-    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".") and p.name != MARKER]
     log = read_mcap(out / "log.mcap")
     assert log.summary["status"] == "terminated" and len(log.ticks["t"]) == s["ticks"]
     assert check_mcap(out / "log.mcap").ok
@@ -100,7 +101,7 @@ def test_after_sigkill_the_input_and_the_log_are_readable_and_repair_rebuilds(
     if writer == "process":
         wait_for_log_closed(out / "log.mcap")
     assert not (out / "summary.json").exists()
-    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".") and p.name != MARKER]
     trace = read_trace(out / "input.csv")  # (whole lines: it parses)
     assert len(trace) > 100
     n = mcap_messages(out / "log.mcap")
