@@ -251,6 +251,9 @@ def browser(tmp_path):
         opts.add_argument(flag)
     opts.add_argument(f"--user-data-dir={tmp_path / 'profile'}")
     drv = webdriver.Chrome(service=Service(DRIVER), options=opts)
+    # (a find after a click polls until the next page has it: a loaded machine is slow
+    # to load it, and the element looked for is only on that page)
+    drv.implicitly_wait(20)
     drv.set_page_load_timeout(30)
     yield drv
     drv.quit()
