@@ -15,3 +15,9 @@ order: latin_square
 variability: per_participant
 logs: [mcap]
 compare: paper_table1.csv
+# the report: paired tests between the conditions (the test chosen per comparison),
+# Holm-corrected, the figures as PNG and PDF
+report:
+  paired_tests: auto
+  correction: holm
+  figure_formats: [png, pdf]

@@ -191,6 +191,9 @@ def _refused(tmp_path, capsys, args, *words):
         ({"logs": ["mcap", "png"]}, ("logs[1]",)),
         ({"until": 0}, ("until", "> 0")),
         ({"format": "csa.study/9"}, ("format", "unsupported version")),
+        ({"report": {"paired_tests": "anova"}}, ("report.paired_tests", "anova")),
+        ({"report": {"figure_formats": ["png", "gif"]}}, ("report.figure_formats[1]",)),
+        ({"report": {"alpha": 0.05}}, ("report.alpha", "unknown field")),
     ],
 )
 def test_bad_study_files_are_refused_before_anything_is_written(tmp_path, capsys, over, words):
@@ -244,3 +247,16 @@ def test_defaults_are_distributions_with_bounds():
         assert math.isfinite(lo) and math.isfinite(hi)
         rng = np.random.default_rng(0)
         assert all(lo <= default.sample(rng) <= hi for _ in range(50))
+
+
+def test_the_report_section_is_read_and_leaves_the_study_what_it_is(tmp_path):
+    from csa_cli.study.runner import study_digest
+    from csa_cli.study.spec import REPORT_DEFAULTS, load_study
+
+    plain = load_study(_study(tmp_path))
+    assert plain.report == REPORT_DEFAULTS
+    rep = {"paired_tests": "auto", "correction": "none", "figure_formats": ["pdf", "png"]}
+    reported = load_study(_study(tmp_path, report=rep))
+    assert reported.report == {**rep, "figure_formats": ("pdf", "png")}
+    # how the runs are reported does not change what the study is (its directory resumes)
+    assert study_digest(plain, {}) == study_digest(reported, {})

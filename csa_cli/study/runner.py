@@ -50,9 +50,10 @@ def _digest(obj) -> str:
 
 def study_digest(study: Study, models: dict) -> str:
     """sha256 of the study file's document and of its tasks' and models' contents (not
-    of where the models are, nor of the ``session:`` section: a real session's device
-    and protocol do not change what the study is)."""
-    doc = {k: v for k, v in study.doc.items() if k != "session"}
+    of where the models are, nor of the ``session:`` and ``report:`` sections: a real
+    session's device and protocol, and how the runs are reported, do not change what the
+    study is)."""
+    doc = {k: v for k, v in study.doc.items() if k not in ("session", "report")}
     return _digest({"doc": doc,
                     "models": {k: {f: v for f, v in m.items() if f != "path"}
                                for k, m in models.items()}})  # fmt: skip
@@ -375,7 +376,10 @@ def _report(plan: Plan) -> Path | None:
     dirs = [runs / j.name for j in plan.jobs if (runs / j.name / "summary.json").is_file()]
     if not dirs:
         return None
-    opts = ReportOptions(run_figures=False)
+    rep = plan.study.report or {}
+    opts = ReportOptions(run_figures=False, paired_tests=rep.get("paired_tests"),
+                         correction=rep.get("correction", "holm"),
+                         figure_formats=rep.get("figure_formats", ("png",)))  # fmt: skip
     if plan.study.compare is not None:
         opts = replace(opts, compare=str(plan.study.compare))
     tlx = str(plan.study.tlx) if plan.study.tlx is not None else None

@@ -34,7 +34,9 @@ MAX_TRIALS = 1_000
 #: Log formats a study's runs may write (``csa run --log-formats``).
 _KEYS = ("format", "tasks", "conditions", "participants", "trials")
 _OPTIONAL = ("name", "seed", "order", "variability", "population", "logs", "until",
-             "compare", "tlx", "session")  # fmt: skip
+             "compare", "tlx", "session", "report")  # fmt: skip
+#: ``report:``, the study report's options (csa report's of the same names), defaults.
+REPORT_DEFAULTS = {"paired_tests": None, "correction": "holm", "figure_formats": ("png",)}
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,7 @@ class Study:
     tlx: Path | None
     doc: dict
     session: object = None  # a SessionSpec (csa_cli.study.session_spec) or None
+    report: dict | None = None  # the report's options (REPORT_DEFAULTS' keys)
 
 
 def load_study(path: str | Path) -> Study:
@@ -137,6 +140,7 @@ def load_study(path: str | Path) -> Study:
         until = check_float(until, src, "until", 0.0, lo_open=True)
     compare = _file(doc.get("compare"), src, "compare", base)
     tlx = _file(doc.get("tlx"), src, "tlx", base)
+    report = _report_options(doc.get("report"), src)
     session = None
     if "session" in doc:
         from .session_spec import load_session
@@ -145,8 +149,34 @@ def load_study(path: str | Path) -> Study:
     return Study(
         path.resolve(), name, seed, tasks, tuple(conds), participants, trials, order,
         variability, population, tuple(dict.fromkeys(logs)), until, compare, tlx, doc,
-        session,
+        session, report,
     )  # fmt: skip
+
+
+def _report_options(section, src: str) -> dict:
+    """``report:`` checked: ``paired_tests`` (t, wilcoxon, auto, or absent: none),
+    ``correction`` and ``figure_formats``, as ``csa report`` takes them."""
+    from ..report.build import FIGURE_FORMATS
+    from ..report.stats import CORRECTIONS, TESTS
+
+    out = dict(REPORT_DEFAULTS)
+    if section is None:
+        return out
+    check_mapping(section, src, "report")
+    check_keys(section, src, "report", (), tuple(REPORT_DEFAULTS))
+    if "paired_tests" in section:
+        out["paired_tests"] = check_str(section["paired_tests"], src, "report.paired_tests",
+                                        TESTS)  # fmt: skip
+    if "correction" in section:
+        out["correction"] = check_str(section["correction"], src, "report.correction",
+                                      CORRECTIONS)  # fmt: skip
+    if "figure_formats" in section:
+        fmts = check_list(section["figure_formats"], src, "report.figure_formats", min_len=1)
+        out["figure_formats"] = tuple(dict.fromkeys(
+            check_str(f, src, join("report.figure_formats", i), FIGURE_FORMATS)
+            for i, f in enumerate(fmts)
+        ))  # fmt: skip
+    return out
 
 
 def _file(value, src: str, fld: str, base: Path) -> Path | None:
