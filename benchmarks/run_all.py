@@ -21,6 +21,7 @@ BENCHES = [
     "bench_dmp",
     "bench_executor",
     "bench_sim",
+    "bench_limits",
     "bench_run",
     "bench_task",
     "bench_study",

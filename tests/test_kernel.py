@@ -4,10 +4,13 @@ and against pybullet's own kinematics to a tolerance."""
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from csa_cli.core.constants import PANDA_Q_MAX, PANDA_Q_MIN
 from csa_cli.sim import Cell, UnreachableError, ik_solve
@@ -45,11 +48,16 @@ def _random_args(rng, params, limits, chain):
         int(rng.choice([0, 3, 6])),
         meas,
         tuple((rng.normal(size=3) * (1e-3 if near else 1.0)).tolist()),
-        rng.normal(size=7) * (0.0 if near else rng.choice([0.01, 1.0, 3.0])),
+        _state(rng, 0.0 if near else rng.choice([0.01, 1.0, 3.0])),
         params,
         limits,
         chain,
     )
+
+
+def _state(rng, scale):
+    """A random command state (kernel.limit_into): previous command and its change."""
+    return np.stack([rng.normal(size=7) * scale, rng.normal(size=7) * scale * 1e-3])
 
 
 @compiled
@@ -62,8 +70,10 @@ def test_compiled_kernel_is_bit_identical_to_its_source():
     for _ in range(2000):
         args = _random_args(rng, *tables)
         dq, dq_ref = np.empty(7), np.empty(7)
+        args_ref = (*args[:9], args[9].copy(), *args[10:])
         out = K.command(*args, dq)
-        ref = K.command.py_func(*args, dq_ref)
+        ref = K.command.py_func(*args_ref, dq_ref)
+        assert args[9].tobytes() == args_ref[9].tobytes()  # the state moved on alike
         assert out[:4] == ref[:4] and (
             out[4] == ref[4] or math.isnan(out[4]) and math.isnan(ref[4])
         )
@@ -74,9 +84,10 @@ def test_compiled_kernel_is_bit_identical_to_its_source():
         else:  # some random targets lie beyond the reach sphere
             assert out[0] == K.UNREACHABLE
     assert n_ok > 1500
-    # every limit and their combinations were exercised, and the untouched case
-    assert {0, K.ACCELERATION_BIT, K.VELOCITY_BIT | K.ACCELERATION_BIT} <= bits_seen
-    assert any(b & K.POSITION_BIT for b in bits_seen)
+    # every limit was exercised, and the untouched case
+    assert 0 in bits_seen
+    for bit in (K.VELOCITY_BIT, K.ACCELERATION_BIT, K.POSITION_BIT, K.JERK_BIT):
+        assert any(b & bit for b in bits_seen), bit
 
 
 def test_ik_solves_on_the_controllers_chain():
@@ -125,7 +136,7 @@ def test_kernel_command_is_its_equations_on_pybullets_jacobian(hybrid):
         for k in range(600):
             target = start + [0.05 * math.sin(k * 1e-2), 0.02 * k * 1e-3, 0.0]
             ff = rng.normal(size=6) * 0.01
-            s, prev, f_filt = cell.measure(), cell._dq_cmd.copy(), cell._f_filt
+            s, prev, f_filt = cell.measure(), cell._k_prev.copy(), cell._f_filt
             force = float(np.dot(f_filt, n)) if hybrid else math.nan
             if hybrid:
                 res = cell.command_hybrid(target, down, n, 10.0, ff)
@@ -286,8 +297,8 @@ def test_free_tool_at_rest_reads_no_wrench():
 
 @compiled
 def test_compiled_limiter_is_bit_identical_to_its_source():
-    """kernel.limit (limit_into compiled) and limit_into interpreted give the same command
-    and flags bit for bit over every branch: velocity, position and acceleration."""
+    """kernel.limit (limit_into compiled) and limit_into interpreted give the same command,
+    state and flags bit for bit over every branch: velocity, position, acceleration, jerk."""
     with Cell.create("pad") as cell:
         table = cell._k_limits
     rng = np.random.default_rng(12)
@@ -299,14 +310,96 @@ def test_compiled_limiter_is_bit_identical_to_its_source():
             side = rng.integers(2, size=7).astype(bool)
             q = np.where(side, PANDA_Q_MAX, PANDA_Q_MIN) + rng.uniform(-0.05, 0.05, 7)
         dq = rng.normal(size=7) * rng.choice([0.001, 0.5, 3.0])
-        prev = dq + rng.normal(size=7) * rng.choice([0.0, 0.001, 0.1])
-        want, got = dq.copy(), dq.copy()
-        bits = K.limit(got, q, prev, table, 1e-3)
+        prev = np.stack([dq + rng.normal(size=7) * rng.choice([0.0, 1e-5, 1e-3, 0.1]),
+                         rng.normal(size=7) * rng.choice([0.0, 1e-5, 1e-3])])  # fmt: skip
+        want, got, state = dq.copy(), dq.copy(), prev.copy()
+        bits = K.limit(got, q, state, table, 1e-3)
         assert bits == K.limit.py_func(want, q, prev, table, 1e-3)
-        assert got.tobytes() == want.tobytes()
+        assert got.tobytes() == want.tobytes() and state.tobytes() == prev.tobytes()
         seen.add(bits)
-    # none, acceleration, position, both, and all three (velocity with them)
-    assert {0, 2, 4, 6, 7} <= seen
+    # none, and each limit (the others with it)
+    assert 0 in seen
+    for bit in (K.VELOCITY_BIT, K.ACCELERATION_BIT, K.POSITION_BIT, K.JERK_BIT):
+        assert any(b & bit for b in seen), bit
+
+
+@functools.lru_cache(maxsize=1)
+def _limiter():
+    """The cell's JointLimiter (its configuration's jerk steps), and dt."""
+    from csa_cli.sim.controller import JointLimiter
+
+    with Cell.create("pad") as cell:
+        return JointLimiter(cell.config, cell.dt), cell.dt
+
+
+def _check_bounds(lim, dq, before, dt):
+    """The command's velocity, acceleration and jerk bounds (to rounding)."""
+    t = lim.table
+    step, jstep = dq - before[0], (dq - before[0]) - before[1]
+    assert np.all(np.abs(dq) <= t[K.VMAX] * (1 + 1e-12))
+    assert np.all(np.abs(step) <= t[K.STEP] * (1 + 1e-9))
+    assert np.all(np.abs(jstep) <= t[K.JSTEP] * (1 + 1e-9) + 1e-15)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), scale=st.sampled_from([1e-3, 0.1, 1.0, 50.0]))
+def test_jerk_bound_holds_for_random_command_sequences(seed, scale):
+    """Random desired joint velocities, tick after tick from rest: every command keeps
+    the velocity, acceleration and jerk bounds (jerk dt^2 against the table's jerk step,
+    the torque-rate-aware one), and the joints, integrated exactly, their positions."""
+    lim, dt = _limiter()
+    lim.reset()
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(PANDA_Q_MIN + 0.02, PANDA_Q_MAX - 0.02)
+    want = rng.normal(size=7) * scale
+    for k in range(300):
+        if k % 50 == 0:
+            want = rng.normal(size=7) * scale
+        before = lim.state.copy()
+        dq, _ = lim(want + rng.normal(size=7) * scale * 0.1, q)
+        _check_bounds(lim, dq, before, dt)
+        q = q + dq * dt
+        assert np.all(q >= PANDA_Q_MIN) and np.all(q <= PANDA_Q_MAX)
+
+
+@settings(max_examples=40, deadline=None)
+@given(joint=st.integers(0, 6), upper=st.booleans(), speed=st.floats(0.05, 1.0),
+       distance=st.floats(0.0, 0.4), accel=st.floats(-1.0, 1.0))  # fmt: skip
+def test_braking_before_a_position_limit_is_feasible_with_the_jerk_bound(
+    joint, upper, speed, distance, accel
+):
+    """A joint running at a fraction ``speed`` of its velocity limit toward a position
+    limit ``distance`` rad before the margin's, already accelerating (``accel`` of a
+    jerk step), commanded on into it: it stops at ``q_max - q_margin`` (``q_min +
+    q_margin``), past it by at most 1e-4 rad (a hundredth of the margin: the discrete
+    braking curve's rounding), without breaking the velocity, acceleration or jerk
+    bound."""
+    lim, dt = _limiter()
+    t = lim.table
+    sign = 1.0 if upper else -1.0
+    edge = t[K.Q_HI, joint] if upper else t[K.Q_LO, joint]
+    q = ControllerConfig_home().copy()
+    q[joint] = edge - sign * (distance + 1e-9)
+    v0 = np.zeros(7)
+    # a state the limiter itself could have reached: within its own approach bounds
+    v0[joint] = sign * speed * t[K.VMAX, joint] * min(1.0, distance / t[K.FAR, joint])
+    lim.reset(v0, np.zeros(7))
+    lim.state[1, joint] = sign * accel * min(t[K.STEP, joint], t[K.JSTEP, joint])
+    push = np.zeros(7)
+    push[joint] = sign * 10.0
+    for _ in range(6000):
+        before = lim.state.copy()
+        dq, _ = lim(push, q)
+        _check_bounds(lim, dq, before, dt)
+        q = q + dq * dt
+        assert sign * (q[joint] - edge) <= 1e-4
+    assert abs(dq[joint]) < 1e-3  # it came to rest at the limit
+
+
+def ControllerConfig_home():
+    from csa_cli.sim.controller import ControllerConfig
+
+    return ControllerConfig().q_home
 
 
 @compiled

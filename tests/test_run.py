@@ -96,41 +96,40 @@ def polishing_run(models, tmp_path_factory):
     return d / "a", s
 
 
-#: The Panda's jerk and torque-rate limits are not yet held (issue 26 item 8; no rate
-#: limiter yet): the ticks of each bundled expert run where the measured jerk (the second
-#: difference of the logged dq over dt^2) exceeds PANDA_DDDQ_MAX on some joint, and where
-#: the torque rate (difference of the logged tau over dt) exceeds PANDA_DTAU_MAX, as
-#: measured; (task, condition, trial) -> (jerk ticks, torque-rate ticks). A run may not
-#: exceed its counts (a ratchet: a change that makes them worse fails); a limiter that
-#: holds both limits sets them all to 0 (and then this table goes).
-LIMIT_EXCESS_TICKS = {
-    ("rivets", "corrective", 1): (0, 6),
-    ("polishing", "corrective", 1): (5, 165),
-    ("layup", "corrective", 1): (43, 1957),
-    ("datums", "corrective", 1): (1, 3),
-    ("datums", "corrective", 2): (1, 3),
-    ("sanding", "corrective", 1): (5, 15),
-    ("sanding", "corrective", 2): (5, 15),
-    ("rivets", "divisible", 1): (0, 345),
-    ("polishing", "divisible", 1): (5, 1052),
-    ("layup", "divisible", 1): (2179, 5031),
+#: The torque rate is held only approximately (docs/robot-cell.md, decision 0022): the
+#: controller's jerk bound keeps the torque change its command causes through the arm's
+#: inertia within half of PANDA_DTAU_MAX, but the contact's own jumps (the friction force
+#: of a sliding tool changing by a few newtons in one tick) are no command's doing. The
+#: ticks of each bundled expert run where the measured torque rate (difference of the
+#: logged tau over dt) still exceeds PANDA_DTAU_MAX on some joint, and the largest ratio
+#: to it, as measured: (task, condition, trial) -> (ticks, ratio). A run may not exceed
+#: them (a ratchet: a change that makes them worse fails).
+TORQUE_RATE_EXCESS = {
+    ("rivets", "corrective", 1): (0, 1.0),
+    ("polishing", "corrective", 1): (24, 2.28),
+    ("layup", "corrective", 1): None,
+    ("datums", "corrective", 1): None,
+    ("datums", "corrective", 2): None,
+    ("sanding", "corrective", 1): None,
+    ("sanding", "corrective", 2): None,
+    ("rivets", "divisible", 1): None,
+    ("polishing", "divisible", 1): None,
+    ("layup", "divisible", 1): None,
 }
 
 
-def limit_excess_ticks(tk) -> tuple[int, int]:
-    """Ticks of a logged run over the jerk limit (on any joint) and over the torque-rate
-    limit: measured values, from the logged ``dq`` and ``tau``."""
+def torque_rate_excess(tk) -> tuple[int, float]:
+    """Ticks of a logged run over the torque-rate limit (on any joint) and the largest
+    ratio of the measured torque rate to it: from the logged ``tau``."""
     dt = float(np.median(np.diff(tk["t"])))
-    jerk = np.diff(np.asarray(tk["dq"]), n=2, axis=0) / dt**2
-    dtau = np.diff(np.asarray(tk["tau"]), axis=0) / dt
-    over_jerk = (np.abs(jerk) > PANDA_DDDQ_MAX * (1 + 1e-6)).any(axis=1)
-    over_dtau = (np.abs(dtau) > PANDA_DTAU_MAX * (1 + 1e-6)).any(axis=1)
-    return int(over_jerk.sum()), int(over_dtau.sum())
+    ratio = np.abs(np.diff(np.asarray(tk["tau"]), axis=0)) / dt / PANDA_DTAU_MAX
+    return int((ratio > 1 + 1e-6).any(axis=1).sum()), float(ratio.max(initial=0.0))
 
 
 def check_invariants(run_dir, model_path, summary, operator_lifts=False):
-    """The Panda's limits (joint position, velocity, acceleration, torque), the force
-    caps (commanded and measured) and contact hold every tick of a logged run.
+    """The Panda's limits (joint position, velocity, acceleration, jerk, torque, and the
+    torque rate as far as it is held), the force caps (commanded and measured) and
+    contact hold every tick of a logged run, on the measured values.
 
     Contact: on a surface segment, once on-loaded, the tool stays within 3 mm of the
     surface every tick. ``operator_lifts``: the operator commands the position (the
@@ -146,14 +145,17 @@ def check_invariants(run_dir, model_path, summary, operator_lifts=False):
     # acceleration between consecutive ticks (what the robot did, not what was asked)
     dt = float(np.median(np.diff(tk["t"])))
     assert np.all(np.abs(np.diff(tk["dq"], axis=0)) / dt <= PANDA_DDQ_MAX * (1 + 1e-6))
+    # jerk: the second difference of the measured velocities
+    jerk = np.diff(np.asarray(tk["dq"]), n=2, axis=0) / dt**2
+    assert np.all(np.abs(jerk) <= PANDA_DDDQ_MAX * (1 + 1e-6))
     assert np.all(np.isfinite(tk["tau"])) and np.all(np.abs(tk["tau"]) <= PANDA_TAU_MAX)
-    # jerk and torque rate: measured, not yet held (LIMIT_EXCESS_TICKS)
+    # torque rate: held approximately (TORQUE_RATE_EXCESS)
     key = (summary["task"], summary["condition"], data.config["trial"])
-    got = limit_excess_ticks(tk)
-    print(f"limit excess {key}: jerk on {got[0]} ticks, torque rate on {got[1]} ticks")
-    assert key in LIMIT_EXCESS_TICKS, f"no recorded limit-excess counts for {key}: {got}"
-    allowed = LIMIT_EXCESS_TICKS[key]
-    assert got[0] <= allowed[0] and got[1] <= allowed[1], (key, got, allowed)
+    got = torque_rate_excess(tk)
+    print(f"torque-rate excess {key}: {got[0]} ticks, at most {got[1]:.3f} x the limit")
+    assert TORQUE_RATE_EXCESS.get(key), f"no recorded torque-rate excess for {key}: {got}"
+    ticks, ratio = TORQUE_RATE_EXCESS[key]
+    assert got[0] <= ticks and got[1] <= ratio, (key, got, (ticks, ratio))
     model = load_model(model_path)
     caps = {s.name: s.force_cap for s in model.task.segments}
     cap = np.array([caps[n] for n in tk["segment_name"]])

@@ -38,8 +38,8 @@ the wrench and the force filter. The admittance law reads the contact force thro
 first-order low-pass (``ControllerConfig.force_filter_hz``); ``CommandResult.force`` is
 that filtered value, ``CellState.wrench_world`` the raw sensor.
 
-Limits: every command passes the joint limits of the controller (velocity,
-acceleration, position; :func:`csa_cli.sim.kernel.limit_into`); ``CellState.limits``
+Limits: every command passes the joint limits of the controller (velocity, position,
+acceleration, jerk; :func:`csa_cli.sim.kernel.limit_into`); ``CellState.limits``
 and ``CommandResult.limits`` say which one shaped the command and whether a motor hit
 ``PANDA_TAU_MAX`` during the step.
 
@@ -48,6 +48,7 @@ Work pieces, fixtures, rivets and the gripper's grasp: :mod:`csa_cli.sim.parts`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -62,6 +63,7 @@ from csa_cli.sim.controller import (
     LimitFlags,
     UnreachableError,
     controller_tables,
+    limit_rows_into,
 )
 from csa_cli.sim.ik import ik_solve  # noqa: F401  (csa_cli.sim.cell.ik_solve, as before)
 from csa_cli.sim.kinematics import chain_table, link_poses
@@ -72,6 +74,8 @@ from csa_cli.sim.records import CellState, CommandResult, check_vector
 from csa_cli.sim.tools import CONTACT_PROCESSING_THRESHOLD, ToolSpec, get_tool
 from csa_cli.sim.world import GRAVITY, GROUP_TOOL, World
 
+#: Ticks between two updates of the jerk steps from the arm's inertia (Cell._set_jerk_steps).
+INERTIA_PERIOD = 10
 #: A joint's torque counts as saturated from this fraction of PANDA_TAU_MAX.
 TORQUE_SATURATION = 0.99
 _FF_SIZES = (3, 6)
@@ -130,11 +134,14 @@ class Cell:
         self._k_params, self._k_limits = controller_tables(
             config, world.dt, self._reach, _panda.SHOULDER
         )
+        self._inertia_age = INERTIA_PERIOD  # ticks since the jerk steps were set
         self._k_chain = chain_table(_panda._arm_chain(), self._tcp_rot, self._tcp_pos)
         self._ff_none = np.zeros(6)
         self._f_filt = (0.0, 0.0, 0.0)
         self._tick = 0
         self._dq_cmd = _read_only(np.zeros(7))  # previous command, rad/s
+        # the command's state (kernel.limit_into): previous command and its change
+        self._k_prev = np.zeros((2, 7))
         self._flags = LimitFlags()
         self._state: CellState | None = None
 
@@ -330,6 +337,8 @@ class Cell:
         )
         self._tick = 0
         self._dq_cmd = _read_only(np.zeros(7))
+        self._k_prev = np.zeros((2, 7))
+        self._inertia_age = INERTIA_PERIOD
         self._flags = LimitFlags()
         return self.read()
 
@@ -374,7 +383,7 @@ class Cell:
         v.setflags(write=False)
         flags = self._flags
         if saturated:
-            flags = LimitFlags(flags.velocity, flags.acceleration, flags.position, True)
+            flags = dataclasses.replace(flags, torque=True)
         self._state = CellState(self._tick * self.dt, v, flags)
         return self._state
 
@@ -438,9 +447,12 @@ class Cell:
             ff = check_vector(vel_ff, _FF_SIZES, "vel_ff", None)
             n_ff = ff.shape[0]
         s = self._state
+        if self._inertia_age >= INERTIA_PERIOD and self.config.dtau_scale is not None:
+            self._set_jerk_steps(s.q)
+        self._inertia_age += 1
         dq = np.empty(7)
         status, bits, pos_err, rot_err, f = _kernel.command(
-            hybrid, cp, cq, cn, f_set, ff, n_ff, s.values, self._f_filt, self._dq_cmd,
+            hybrid, cp, cq, cn, f_set, ff, n_ff, s.values, self._f_filt, self._k_prev,
             self._k_params, self._k_limits, self._k_chain, dq,
         )  # fmt: skip
         if status:
@@ -460,6 +472,14 @@ class Cell:
         if hybrid:
             return CommandResult(dq, flags, pos_err, rot_err, f, f >= 0.5 * f_set)
         return CommandResult(dq, flags, pos_err, rot_err)
+
+    def _set_jerk_steps(self, q) -> None:
+        """The limit table's jerk rows for the arm's inertia at ``q``: the command's jerk
+        then changes no joint's torque through that inertia by more than its share of
+        PANDA_DTAU_MAX (:func:`csa_cli.sim.controller.jerk_steps`)."""
+        inertia = _panda.inertia_matrix(self._c, self.robot, q)
+        limit_rows_into(self._k_limits, self.config, self.dt, inertia)
+        self._inertia_age = 0
 
     def _reject(self, status: int, cp, cq, cn) -> None:
         """Raise the error :func:`csa_cli.sim.kernel.command` reported."""

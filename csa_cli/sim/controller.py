@@ -18,8 +18,10 @@ import numpy as np
 from csa_cli.core.constants import (
     PANDA_CART_V_MAX,
     PANDA_CART_W_MAX,
+    PANDA_DDDQ_MAX,
     PANDA_DDQ_MAX,
     PANDA_DQ_MAX,
+    PANDA_DTAU_MAX,
     PANDA_Q_MAX,
     PANDA_Q_MIN,
 )
@@ -74,6 +76,15 @@ class ControllerConfig:
         Fraction of the joint velocity limit the command may use.
     ddq_scale : float
         Fraction of the joint acceleration limit the command may use.
+    dddq_scale : float
+        Fraction of the joint jerk limit the command may use.
+    dtau_scale : float or None
+        If set, the fraction of the torque-rate limit (``PANDA_DTAU_MAX``) the
+        command's own jerk may cause through the arm's inertia (:func:`jerk_steps`; the
+        cell then updates the jerk steps from the inertia at the measured joints). Off
+        by default: the bound it takes (a jerk of tens to hundreds of rad/s^3 on the
+        first joints) slows the command's response so much that a noisy input makes the
+        limiter act on nearly every tick and tasks fail (decision 0022).
     brake_fraction : float
         Fraction of the acceleration limit assumed for braking before a position limit.
     """
@@ -90,6 +101,8 @@ class ControllerConfig:
     q_margin: float = 0.01
     dq_scale: float = 0.95
     ddq_scale: float = 0.95
+    dddq_scale: float = 0.9
+    dtau_scale: float | None = None
     brake_fraction: float = 0.5
     q_home: np.ndarray = field(
         default_factory=lambda: np.array(
@@ -113,7 +126,10 @@ class ControllerConfig:
                 raise ValueError(f"{name}: expected >= 0, got {getattr(self, name)}")
         if not self.damping > 0.0:
             raise ValueError(f"damping: expected > 0, got {self.damping}")
-        for name in ("dq_scale", "ddq_scale", "brake_fraction"):
+        names = ["dq_scale", "ddq_scale", "dddq_scale", "brake_fraction"]
+        if self.dtau_scale is not None:
+            names.append("dtau_scale")
+        for name in names:
             if not 0.0 < getattr(self, name) <= 1.0:
                 raise ValueError(f"{name}: expected in (0, 1], got {getattr(self, name)}")
         if self.cart_v_max > PANDA_CART_V_MAX or self.cart_w_max > PANDA_CART_W_MAX:
@@ -128,19 +144,20 @@ class LimitFlags:
     acceleration: bool = False
     position: bool = False
     torque: bool = False
+    jerk: bool = False
 
     @property
     def any(self) -> bool:
-        return self.velocity or self.acceleration or self.position or self.torque
+        return self.velocity or self.acceleration or self.position or self.torque or self.jerk
 
 
-#: LimitFlags of the kernel's limit bits (velocity 1, acceleration 2, position 4).
+#: LimitFlags of the kernel's limit bits (velocity 1, acceleration 2, position 4, jerk 8).
 LIMIT_FLAGS = tuple(
     LimitFlags(
         bool(b & _kernel.VELOCITY_BIT), bool(b & _kernel.ACCELERATION_BIT),
-        bool(b & _kernel.POSITION_BIT),
+        bool(b & _kernel.POSITION_BIT), jerk=bool(b & _kernel.JERK_BIT),
     )
-    for b in range(8)
+    for b in range(16)
 )  # fmt: skip
 
 
@@ -148,8 +165,36 @@ LIMIT_FLAGS = tuple(
 NULL_DAMPING = 1e-3
 
 
+def jerk_steps(cfg: ControllerConfig, dt: float, inertia=None) -> np.ndarray:
+    """The per-joint bound on the change of the command's change (jerk dt^2), (7,).
+
+    ``dddq_scale PANDA_DDDQ_MAX dt^2``; with ``inertia`` M and ``dtau_scale`` set, also
+    so low that the torque the command's jerk takes through that inertia changes by at
+    most ``dtau_scale PANDA_DTAU_MAX`` on every joint: a change ``e`` of the
+    acceleration (rad/s^2 per tick) with ``|e_j| <= c / M_jj`` changes torque ``i`` by
+    at most ``c sum_j |M_ij| / M_jj``; ``c`` is the largest value that keeps every row
+    within the budget.
+
+    Parameters
+    ----------
+    cfg : ControllerConfig
+    dt : float
+        s, the control period.
+    inertia : array, shape (7, 7), optional
+        kg m^2, the arm's joint-space inertia matrix (at its configuration), or a bound
+        on its absolute values.
+    """
+    jstep = cfg.dddq_scale * PANDA_DDDQ_MAX * dt * dt
+    if inertia is None or cfg.dtau_scale is None:
+        return jstep
+    w = np.abs(np.asarray(inertia, dtype=np.float64))
+    diag = np.diag(w)
+    c = cfg.dtau_scale * PANDA_DTAU_MAX * dt / np.max(w @ (1.0 / diag))
+    return np.minimum(jstep, c * dt / diag)
+
+
 def controller_tables(
-    cfg: ControllerConfig, dt: float, reach: float, shoulder
+    cfg: ControllerConfig, dt: float, reach: float, shoulder, inertia=None
 ) -> tuple[np.ndarray, np.ndarray]:
     """The kernel's constant inputs for a controller configuration.
 
@@ -162,6 +207,8 @@ def controller_tables(
         m, radius of the reach sphere about ``shoulder``.
     shoulder : array, shape (3,)
         m, the shoulder point, world frame.
+    inertia : array, shape (7, 7), optional
+        kg m^2, a bound on the joint-space inertia (:func:`jerk_steps`).
 
     Returns
     -------
@@ -172,7 +219,9 @@ def controller_tables(
         PANDA_DQ_MAX``, step ``ddq_scale * PANDA_DDQ_MAX * dt``, position bounds
         ``q_min + q_margin``, ``q_max - q_margin``, braking ``a2 = 2 brake_fraction
         PANDA_DDQ_MAX``, the distance ``far`` beyond which the braking bound exceeds the
-        velocity limit, and ``k_null q_home``.
+        velocity limit, ``k_null q_home``, the jerk step (:func:`jerk_steps`) and the
+        distance ``d_jerk`` a joint braking at ``a2 / 2`` needs to bring its
+        deceleration to zero at that step (kept off the position bounds).
     """
     sx, sy, sz = (float(x) for x in shoulder)
     values = {
@@ -183,24 +232,47 @@ def controller_tables(
         "shoulder_y": sy, "shoulder_z": sz,
     }  # fmt: skip
     params = np.array([values[k] for k in _kernel.PARAMS], dtype=np.float64)
+    limits = np.empty((len(_kernel.LIMIT_ROWS), 7))
+    limit_rows_into(limits, cfg, dt, inertia)
+    return params, limits
+
+
+def limit_rows_into(limits: np.ndarray, cfg: ControllerConfig, dt: float, inertia=None) -> None:
+    """Fill the kernel's limit table (see :func:`controller_tables`) in place; with
+    ``inertia`` (the joint-space inertia at the arm's configuration, or a bound) the
+    jerk steps are the torque-rate-aware ones of :func:`jerk_steps`."""
     vmax = cfg.dq_scale * PANDA_DQ_MAX
     a2 = 2.0 * cfg.brake_fraction * PANDA_DDQ_MAX
+    step = cfg.ddq_scale * PANDA_DDQ_MAX * dt
+    jstep = jerk_steps(cfg, dt, inertia)
+    # the distance a joint braking at a2 / 2 needs to bring its deceleration to zero
+    # at the jerk step: (a2 / 2)^3 / jerk^2, kept off the position bound
+    d_jerk = (0.5 * a2) ** 3 * dt**4 / jstep**2
     far = np.maximum(vmax**2 / a2, vmax * dt)
+    # beyond this distance from a position bound no braking check can bind
+    stop = np.array([
+        _kernel.stop_distance(v, s / dt, j / dt**2, 0.5 * a)
+        for v, s, j, a in zip(vmax, step + 0.0 * vmax, jstep + 0.0 * vmax, a2, strict=True)
+    ]) + 3.0 * vmax * dt  # fmt: skip
+    reach = np.maximum(far + d_jerk, stop)
     rows = {
         "vmax": vmax,
-        "inv_vmax": 1.0 / (cfg.dq_scale * PANDA_DQ_MAX),
-        "step": cfg.ddq_scale * PANDA_DDQ_MAX * dt,
-        "inv_step": 1.0 / (cfg.ddq_scale * PANDA_DDQ_MAX * dt),
+        "inv_vmax": 1.0 / vmax,
+        "step": step,
+        "inv_step": 1.0 / step,
         "q_hi": PANDA_Q_MAX - cfg.q_margin,
         "q_lo": PANDA_Q_MIN + cfg.q_margin,
         "a2": a2,
         "far": far,
-        "near_hi": PANDA_Q_MAX - cfg.q_margin - far,
-        "near_lo": PANDA_Q_MIN + cfg.q_margin + far,
+        "near_hi": PANDA_Q_MAX - cfg.q_margin - reach,
+        "near_lo": PANDA_Q_MIN + cfg.q_margin + reach,
         "null_home": cfg.k_null * cfg.q_home,
+        "jstep": jstep,
+        "inv_jstep": 1.0 / jstep,
+        "d_jerk": d_jerk,
     }
-    limits = np.array([rows[k] for k in _kernel.LIMIT_ROWS], dtype=np.float64)
-    return params, limits
+    for k, name in enumerate(_kernel.LIMIT_ROWS):
+        limits[k] = rows[name]
 
 
 def rotvec_error(q_cmd, q_meas) -> np.ndarray:
@@ -249,7 +321,8 @@ def dls_velocity(
 
 
 class JointLimiter:
-    """The joint limits of :func:`csa_cli.sim.kernel.limit_into` for one configuration.
+    """The joint limits of :func:`csa_cli.sim.kernel.limit_into` for one configuration,
+    with the command's state (the previous command and its change; zero at rest).
 
     Parameters
     ----------
@@ -257,14 +330,25 @@ class JointLimiter:
         Margins and fractions of the limits.
     dt : float
         Control period, s.
+    inertia : array, shape (7, 7), optional
+        The joint-space inertia the jerk steps keep the torque rate for
+        (:func:`jerk_steps`); without it, the jerk limit alone.
     """
 
-    def __init__(self, cfg: ControllerConfig, dt: float):
+    def __init__(self, cfg: ControllerConfig, dt: float, inertia=None):
         self.dt = float(dt)
-        self.table = controller_tables(cfg, dt, 0.0, (0.0, 0.0, 0.0))[1]
+        self.table = controller_tables(cfg, dt, 0.0, (0.0, 0.0, 0.0), inertia)[1]
+        self.state = np.zeros((2, 7))
 
-    def __call__(self, dq_des, q, dq_prev) -> tuple[np.ndarray, LimitFlags]:
-        """Limited command (7,) rad/s and the flags of the limits that shaped it.
+    def reset(self, dq=None, ddq=None) -> None:
+        """Set the state: the previous command ``dq`` (7,) rad/s (default 0) and its
+        acceleration ``ddq`` (7,) rad/s^2 (default 0)."""
+        self.state[0] = 0.0 if dq is None else _f64(dq, (7,))
+        self.state[1] = 0.0 if ddq is None else _f64(ddq, (7,)) * self.dt
+
+    def __call__(self, dq_des, q, dq_prev=None) -> tuple[np.ndarray, LimitFlags]:
+        """Limited command (7,) rad/s and the flags of the limits that shaped it; the
+        state moves on to it.
 
         Parameters
         ----------
@@ -272,9 +356,14 @@ class JointLimiter:
             Desired joint velocity, rad/s.
         q : array, shape (7,)
             Measured joint position, rad.
-        dq_prev : array, shape (7,)
-            Previous tick's command, rad/s.
+        dq_prev : array, shape (7,), optional
+            The previous tick's command, rad/s, if not the last one returned: the state
+            then takes it, its change from the state's command as the change.
         """
+        if dq_prev is not None:
+            prev = _f64(dq_prev, (7,))
+            self.state[1] = prev - self.state[0]
+            self.state[0] = prev
         dq = _f64(dq_des, (7,)).copy()
-        bits = _kernel.limit(dq, _f64(q, (7,)), _f64(dq_prev, (7,)), self.table, self.dt)
+        bits = _kernel.limit(dq, _f64(q, (7,)), self.state, self.table, self.dt)
         return dq, LIMIT_FLAGS[bits]

@@ -25,16 +25,35 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
    into the task and leave a steady-state pose error. The 6 x 6 systems are solved by
    Cholesky factorisation (:func:`cholesky_solve`); with ``lambda, mu > 0`` they are
    positive definite.
-3. Limits (:func:`limit_into`), always, in this order: a uniform scale to the joint
-   velocity limits (keeps the Cartesian direction); per joint ``|dq| <= min(sqrt(2 a d),
-   d / dt)`` toward each position limit, d the distance to ``q_min + q_margin`` or
-   ``q_max - q_margin`` and ``a`` the braking acceleration; a uniform scale of the change
-   from the previous command to the acceleration limit; a final per-joint clip that
-   makes the three bounds hard. Following the position bound while running into it
-   needs at most ``2 a dt`` of deceleration per tick, so with ``brake_fraction <= 0.5``
-   it never conflicts with the acceleration bound; should it (a measured state off the
-   prediction), position wins. Each step reports whether it was active. The limits are
-   on the *command*, which the controller tracks tick to tick, as on the real robot.
+3. Limits (:func:`limit_into`), always, in this order, in the spirit of libfranka's
+   ``limitRate`` for joint velocities. The command's state is the previous command
+   ``v`` and its change ``c`` from the one before (rad/s per tick: acceleration dt).
+
+   a. Velocity: a uniform scale to the joint velocity limits (keeps the Cartesian
+      direction).
+   b. Position: per joint ``|dq| <= min(sqrt(2 a d), d / dt)`` toward each position
+      limit, d the distance to ``q_min + q_margin + d_jerk`` or ``q_max - q_margin -
+      d_jerk`` and ``a`` the braking acceleration; ``d_jerk`` is the distance a joint
+      braking at ``a`` needs to bring its deceleration to zero at the jerk bound.
+   c. Acceleration: a uniform scale of the change ``dq - v`` to the acceleration step.
+   d. Jerk: a uniform scale of the change of that change, ``(dq - v) - c``, to the jerk
+      step (the jerk limit times dt^2).
+   e. Per joint, hard: the change is kept below what can still be brought to zero, at
+      the jerk step per tick, before the velocity limit is reached
+      (:func:`_approach`: ``x (x + js) / (2 js) <= gap``), and likewise before the
+      position bound of (b), which itself falls at up to the braking rate as the joint
+      runs into it; then within the jerk step of ``c``; then within the acceleration
+      step. The last two always meet, and they win: the command's jerk and
+      acceleration are never exceeded; following (e) keeps velocity and position
+      feasible under them.
+
+   Each step reports whether it changed the command (:data:`VELOCITY_BIT`,
+   :data:`POSITION_BIT`, :data:`ACCELERATION_BIT`, :data:`JERK_BIT`). The jerk step is
+   the Panda's jerk limit or lower: the cell sets it from the arm's joint-space inertia
+   so that the torque the command's jerk takes changes no joint's torque by more than
+   a share of the torque-rate limit (:func:`csa_cli.sim.controller.jerk_steps`). The
+   limits are on the *command*, which the controller tracks tick to tick, as on the real
+   robot.
 
 One source: every function here is plain Python over floats and small float64 arrays;
 the helpers are marked ``register_jitable`` and the entry points (:func:`command`, and
@@ -72,16 +91,15 @@ PARAMS = (
 #: Rows of the ``limits`` table (7 columns, one per joint), in order.
 LIMIT_ROWS = (
     "vmax", "inv_vmax", "step", "inv_step", "q_hi", "q_lo", "a2", "far", "near_hi",
-    "near_lo", "null_home",
+    "near_lo", "null_home", "jstep", "inv_jstep", "d_jerk",
 )  # fmt: skip
-(VMAX, INV_VMAX, STEP, INV_STEP, Q_HI, Q_LO, A2, FAR, NEAR_HI, NEAR_LO, NULL_HOME) = range(
-    len(LIMIT_ROWS)
-)
+(VMAX, INV_VMAX, STEP, INV_STEP, Q_HI, Q_LO, A2, FAR, NEAR_HI, NEAR_LO, NULL_HOME, JSTEP,
+ INV_JSTEP, D_JERK) = range(len(LIMIT_ROWS))  # fmt: skip
 
 #: Status codes of :func:`command` (0: the command was computed).
 OK, BAD_POS, BAD_QUAT, BAD_NORMAL, UNREACHABLE, NOT_PD = range(6)
 #: Bits of the limit flags (:func:`limit_into`, :func:`command`).
-VELOCITY_BIT, ACCELERATION_BIT, POSITION_BIT = 1, 2, 4
+VELOCITY_BIT, ACCELERATION_BIT, POSITION_BIT, JERK_BIT = 1, 2, 4, 8
 
 
 @register_jitable
@@ -268,6 +286,57 @@ def dls_into(jac, twist, lam2, z, mu2, null, out):
 
 
 @register_jitable
+def stop_distance(v, a, jerk, brake):
+    """Distance (rad) a joint moving at ``v`` (rad/s) with acceleration ``a`` (rad/s^2),
+    both positive toward a limit, covers before it stops when it brakes at the jerk
+    bound ``jerk`` (rad/s^3) and at most ``brake`` (rad/s^2) deceleration: ``a`` first
+    brought to zero, then a symmetric stop (an upper bound of the time-optimal one)."""
+    s = 0.0
+    if a > 0.0:
+        t = a / jerk
+        s = v * t + 0.5 * a * t * t - jerk * t * t * t / 6.0
+        v = v + 0.5 * a * a / jerk
+    if v <= 0.0:
+        return s
+    if v <= brake * brake / jerk:  # the deceleration never reaches ``brake``
+        return s + v * math.sqrt(v / jerk)
+    return s + 0.5 * v * (brake / jerk + v / brake)
+
+
+@register_jitable
+def _stops(v, a, room, dt, jerk, brake):
+    """Whether a joint at ``v``, ``a`` after this tick stops within ``room`` (rad) of
+    where it is now (this tick and one more at ``v`` counted in)."""
+    return 2.0 * v * dt + stop_distance(v, a, jerk, brake) <= room
+
+
+@register_jitable
+def _braking_change(p, bottom, top, room, dt, jerk, brake):
+    """The largest change in [bottom, top] from the command ``p`` after which the joint
+    still stops within ``room`` (bisection, 40 steps), or ``bottom`` if none does."""
+    if not _stops(p + bottom, bottom / dt, room, dt, jerk, brake):
+        return bottom
+    for _ in range(40):
+        mid = 0.5 * (bottom + top)
+        if _stops(p + mid, mid / dt, room, dt, jerk, brake):
+            bottom = mid
+        else:
+            top = mid
+    return bottom
+
+
+@register_jitable
+def _approach(js, gap):
+    """The largest change per tick (rad/s) toward a bound ``gap`` away (rad/s) that the
+    jerk step ``js`` can bring to zero before reaching it: ``c (c + js) / (2 js) <=
+    gap``, so that following it lowers it by exactly ``js`` per tick; ``gap`` itself
+    when negative (beyond the bound)."""
+    if gap < 0.0:
+        return gap
+    return 0.5 * (math.sqrt(js * js + 8.0 * js * gap) - js)
+
+
+@register_jitable
 def limit_into(dq, q, prev, lim, dt):
     """The joint limits (step 3 of the module's list) applied to ``dq`` in place.
 
@@ -277,9 +346,11 @@ def limit_into(dq, q, prev, lim, dt):
         rad/s, the desired joint velocity; on return the limited command.
     q : array or tuple, shape (7,)
         rad, the measured joint angles.
-    prev : array, shape (7,)
-        rad/s, the previous tick's command.
-    lim : array, shape (11, 7)
+    prev : array, shape (2, 7)
+        The command's state: row 0 the previous tick's command (rad/s), row 1 its
+        change from the command before (rad/s per tick). Updated in place to this
+        tick's command and its change.
+    lim : array, shape (len(LIMIT_ROWS), 7)
         See :data:`LIMIT_ROWS`.
     dt : float
         s, the control period.
@@ -307,11 +378,11 @@ def limit_into(dq, q, prev, lim, dt):
     pos = False
     if near:
         for i in range(7):
-            d = lim[Q_HI, i] - q[i]
+            d = lim[Q_HI, i] - lim[D_JERK, i] - q[i]
             if d < lim[FAR, i]:
                 d = max(d, 0.0)
                 hi[i] = min(math.sqrt(lim[A2, i] * d), d / dt)
-            d = q[i] - lim[Q_LO, i]
+            d = q[i] - lim[Q_LO, i] - lim[D_JERK, i]
             if d < lim[FAR, i]:
                 d = max(d, 0.0)
                 lo[i] = -min(math.sqrt(lim[A2, i] * d), d / dt)
@@ -322,35 +393,73 @@ def limit_into(dq, q, prev, lim, dt):
             elif dq[i] < lo[i]:
                 dq[i] = lo[i]
                 pos = True
-    delta = np.empty(7)
+    delta = np.empty(7)  # the change of the command, rad/s per tick
     ratio = 0.0
     for i in range(7):
-        delta[i] = dq[i] - prev[i]
+        delta[i] = dq[i] - prev[0, i]
         v = abs(delta[i] * lim[INV_STEP, i])
         if v > ratio or i == 0:
             ratio = v
     acc = ratio > 1.0
     if acc:
         for i in range(7):
-            dq[i] = prev[i] + delta[i] / ratio
-    if not (vel or pos or acc):
-        return 0
-    for i in range(7):  # the hard per-joint box
-        step, vmax = lim[STEP, i], lim[VMAX, i]
-        h = min(prev[i] + step, vmax, hi[i])
-        low = max(prev[i] - step, -vmax, lo[i])
-        if low > h:  # braking would need more than the acceleration limit
-            v = hi[i] if hi[i] < low else lo[i]
-        else:
-            v = min(max(dq[i], low), h)
-        if v != dq[i]:
-            pos = pos or v == hi[i] or v == lo[i]
-            acc = True
-            dq[i] = v
+            delta[i] = delta[i] / ratio
+    ratio = 0.0  # the change of that change (jerk dt^2), against the jerk step
+    for i in range(7):
+        v = abs((delta[i] - prev[1, i]) * lim[INV_JSTEP, i])
+        if v > ratio or i == 0:
+            ratio = v
+    jerk = ratio > 1.0
+    if jerk:
+        for i in range(7):
+            delta[i] = prev[1, i] + (delta[i] - prev[1, i]) / ratio
+    scaled = acc or jerk
+    for i in range(7):  # the per-joint bounds on the change
+        p, pd, step, js = prev[0, i], prev[1, i], lim[STEP, i], lim[JSTEP, i]
+        # the velocity bound approached so that the change can be brought down to zero
+        # at the jerk step per tick before it is reached (libfranka's limitRate does the
+        # same with a linear bound)
+        h = min(step, _approach(js, lim[VMAX, i] - p))
+        low = max(-step, -_approach(js, lim[VMAX, i] + p))
+        d = min(max(delta[i], low), h) if low <= h else h
+        # then the jerk and the acceleration steps, hard (the two boxes meet for any
+        # state the limiter left; for another, the acceleration step wins)
+        top = min(pd + js, step)
+        bottom = max(pd - js, -step)
+        if bottom > top:
+            top = bottom = step if pd > 0.0 else -step
+        d = min(max(d, bottom), top)
+        braking = False
+        if near:  # and a change from which a braking at the jerk step stops in time
+            jerk_max, brake = js / (dt * dt), 0.5 * lim[A2, i]
+            room_hi, room_lo = lim[Q_HI, i] - q[i], q[i] - lim[Q_LO, i]
+            if not _stops(p + d, d / dt, room_hi, dt, jerk_max, brake):
+                d = _braking_change(p, bottom, d, room_hi, dt, jerk_max, brake)
+                braking = True
+            elif not _stops(-(p + d), -d / dt, room_lo, dt, jerk_max, brake):
+                d = -_braking_change(-p, -top, -d, room_lo, dt, jerk_max, brake)
+                braking = True
+        if d != delta[i]:
+            if braking:
+                pos = True
+            elif d == h or d == low:
+                vel = True
+            elif d == pd + js or d == pd - js:
+                jerk = True
+            elif d == step or d == -step:
+                acc = True
+            else:
+                pos = True
+            dq[i] = p + d
+        elif scaled:
+            dq[i] = p + d
+        prev[1, i] = dq[i] - p
+        prev[0, i] = dq[i]
     return (
         (VELOCITY_BIT if vel else 0)
         | (ACCELERATION_BIT if acc else 0)
         | (POSITION_BIT if pos else 0)
+        | (JERK_BIT if jerk else 0)
     )
 
 
@@ -387,8 +496,9 @@ def command(hybrid, cp, cq, cn, f_set, ff, n_ff, meas, f_filt, prev, params, lim
         position (m) and orientation are read from it.
     f_filt : tuple of 3 floats
         N, the filtered contact force, world frame.
-    prev : array, shape (7,)
-        rad/s, the previous tick's command.
+    prev : array, shape (2, 7)
+        The command's state (:func:`limit_into`): the previous tick's command (rad/s)
+        and its change (rad/s per tick); updated in place when the status is OK.
     params, lim, chain : array
         See :data:`PARAMS`, :data:`LIMIT_ROWS`,
         :func:`csa_cli.sim.kinematics.chain_table`.

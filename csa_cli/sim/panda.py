@@ -345,3 +345,16 @@ def load(
         n_dof=n_dof,
         dof_of_arm=tuple(dof_index[j] for j in arm),
     )
+
+
+def inertia_matrix(client: int, robot: LoadedPanda, q) -> np.ndarray:
+    """The arm joints' joint-space inertia matrix (7, 7), kg m^2, at ``q`` (7,) rad
+    (pybullet's ``calculateMassMatrix``; the tool's own joints at 0)."""
+    import pybullet as p
+
+    full = [0.0] * robot.n_dof
+    for k, j in enumerate(robot.dof_of_arm):
+        full[j] = float(q[k])
+    m = np.array(p.calculateMassMatrix(robot.body, full, physicsClientId=client))
+    arm = list(robot.dof_of_arm)
+    return m[np.ix_(arm, arm)]

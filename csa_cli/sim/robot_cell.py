@@ -87,7 +87,8 @@ class PybulletCell:
         """Raise Unreachable for a tool that has not followed its command."""
         where = np.round(np.asarray(action.position, dtype=float), 4).tolist()
         lim = res.limits
-        limits = [n for n in ("velocity", "acceleration", "position", "torque") if getattr(lim, n)]
+        names = ("velocity", "acceleration", "jerk", "position", "torque")
+        limits = [n for n in names if getattr(lim, n)]
         raise Unreachable(
             f"the tool has stayed more than {STALL_DISTANCE_M * 1e3:.0f} mm from the "
             f"commanded TCP point {where} m for {STALL_TIME_S:g} s ({res.pos_error * 1e3:.0f} mm "
