@@ -44,6 +44,10 @@ and ``CommandResult.limits`` say which one shaped the command and whether a moto
 ``PANDA_TAU_MAX`` during the step.
 
 Work pieces, fixtures, rivets and the gripper's grasp: :mod:`csa_cli.sim.parts`.
+
+Why this module is long: the cell is one pybullet client's whole lifetime behind one
+class (build, reset, the tick's physics, read-out and command, the optional inertia
+update of the jerk steps); its parts, tools and maths are in the modules named above.
 """
 
 from __future__ import annotations

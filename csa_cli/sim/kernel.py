@@ -40,20 +40,21 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
       step (the jerk limit times dt^2).
    e. Per joint, hard: the change is kept below what can still be brought to zero, at
       the jerk step per tick, before the velocity limit is reached
-      (:func:`_approach`: ``x (x + js) / (2 js) <= gap``), and likewise before the
-      position bound of (b), which itself falls at up to the braking rate as the joint
-      runs into it; then within the jerk step of ``c``; then within the acceleration
-      step. The last two always meet, and they win: the command's jerk and
-      acceleration are never exceeded; following (e) keeps velocity and position
-      feasible under them.
+      (:func:`_approach`: ``x (x + js) / (2 js) <= gap``); then within the jerk step
+      of ``c`` and the acceleration step (the two always meet for a state the limiter
+      left; otherwise the acceleration step wins); then, near a position limit, it is
+      lowered (bisection) until a stop at the jerk bound and half the acceleration
+      limit, after this tick and one more, fits before ``q_max - q_margin`` (``q_min +
+      q_margin``) (:func:`stop_distance`). The jerk and acceleration steps are never
+      exceeded; velocity and position stay feasible under them.
 
    Each step reports whether it changed the command (:data:`VELOCITY_BIT`,
    :data:`POSITION_BIT`, :data:`ACCELERATION_BIT`, :data:`JERK_BIT`). The jerk step is
-   the Panda's jerk limit or lower: the cell sets it from the arm's joint-space inertia
-   so that the torque the command's jerk takes changes no joint's torque by more than
-   a share of the torque-rate limit (:func:`csa_cli.sim.controller.jerk_steps`). The
-   limits are on the *command*, which the controller tracks tick to tick, as on the real
-   robot.
+   a fraction of the Panda's jerk limit; optionally lower, set by the cell from the
+   arm's joint-space inertia so that the command's jerk changes no joint's torque by
+   more than a share of the torque-rate limit
+   (:func:`csa_cli.sim.controller.jerk_steps`). The limits are on the *command*, which
+   the controller tracks tick to tick, as on the real robot.
 
 One source: every function here is plain Python over floats and small float64 arrays;
 the helpers are marked ``register_jitable`` and the entry points (:func:`command`, and
@@ -64,6 +65,10 @@ Compiled without ``fastmath`` (no reassociation, no fused multiply-add), every o
 rounds as IEEE double arithmetic does in CPython. The compiled code is cached beside
 this file (or in numba's user cache) and built once per machine. Without numba (not
 installed, or ``NUMBA_DISABLE_JIT=1``) the interpreted source runs, slowly.
+
+Why this module is long: numba compiles one tick's equations together (the helpers are
+inlined into :func:`command`), so they live in one module: the twist, the damped least
+squares, and the rate limiter with its braking check.
 
 The cell builds the constant inputs once: ``params`` (:data:`PARAMS`), the limit table
 (:data:`LIMIT_ROWS`, :func:`csa_cli.sim.controller.controller_tables`), the chain
