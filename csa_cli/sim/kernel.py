@@ -424,8 +424,10 @@ def limit_into(dq, q, prev, lim, dt):
         # the velocity bound approached so that the change can be brought down to zero
         # at the jerk step per tick before it is reached (libfranka's limitRate does the
         # same with a linear bound)
-        h = min(step, _approach(js, lim[VMAX, i] - p))
-        low = max(-step, -_approach(js, lim[VMAX, i] + p))
+        hv = _approach(js, lim[VMAX, i] - p)
+        lv = -_approach(js, lim[VMAX, i] + p)
+        h = min(step, hv)
+        low = max(-step, lv)
         d = min(max(delta[i], low), h) if low <= h else h
         # then the jerk and the acceleration steps, hard (the two boxes meet for any
         # state the limiter left; for another, the acceleration step wins)
@@ -447,7 +449,7 @@ def limit_into(dq, q, prev, lim, dt):
         if d != delta[i]:
             if braking:
                 pos = True
-            elif d == h or d == low:
+            elif (d == hv and hv < step) or (d == lv and lv > -step):
                 vel = True
             elif d == pd + js or d == pd - js:
                 jerk = True
