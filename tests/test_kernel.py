@@ -492,3 +492,33 @@ def test_link_poses_are_pybullets_link_frames(tool):
         ref[:, 3:] *= np.sign(np.sum(ref[:, 3:] * mine[:, 3:], axis=1))[:, None]
         np.testing.assert_allclose(mine, ref, atol=5e-6)
     cell.close()
+
+
+def test_the_torque_rate_aware_jerk_steps_bound_the_inertial_torque_rate():
+    """controller.jerk_steps with an inertia M and dtau_scale: any change of acceleration
+    within the per-joint jerk steps changes M e by at most dtau_scale PANDA_DTAU_MAX dt
+    on every joint; without dtau_scale the steps are the jerk limit's. The cell with
+    dtau_scale set takes them from pybullet's inertia at the measured joints."""
+    from csa_cli.core.constants import PANDA_DDDQ_MAX, PANDA_DTAU_MAX
+    from csa_cli.sim.controller import ControllerConfig, jerk_steps
+
+    dt = 1e-3
+    cfg = ControllerConfig(dtau_scale=0.5)
+    rng = np.random.default_rng(21)
+    for _ in range(200):
+        a = rng.normal(size=(7, 7))
+        m = a @ a.T + 0.05 * np.eye(7)
+        js = jerk_steps(cfg, dt, m)
+        assert np.all(js <= cfg.dddq_scale * PANDA_DDDQ_MAX * dt * dt)
+        e = js / dt * rng.choice([-1.0, 1.0], (50, 7))  # the worst corners, rad/s^2 per tick
+        assert np.abs(e @ m.T).max() <= 0.5 * PANDA_DTAU_MAX * dt * (1 + 1e-12)
+    np.testing.assert_array_equal(
+        jerk_steps(ControllerConfig(), dt, m),
+        ControllerConfig().dddq_scale * PANDA_DDDQ_MAX * dt * dt,
+    )
+    with Cell.create("pad", config=cfg) as cell:
+        default = cell._k_limits[K.JSTEP].copy()
+        cell.command_pose(cell.measure().tcp_pos, cell.measure().tcp_quat)
+        m = sim_panda.inertia_matrix(cell._c, cell.robot, cell.measure().q)
+        np.testing.assert_array_equal(cell._k_limits[K.JSTEP], jerk_steps(cfg, dt, m))
+        assert np.all(cell._k_limits[K.JSTEP] < default)
