@@ -141,8 +141,9 @@ def check_invariants(run_dir, model_path, summary, operator_lifts=False):
     Contact: on a surface segment, once on-loaded, the tool stays within 3 mm of the
     surface every tick. ``operator_lifts``: the operator commands the position (the
     divisible baseline), so the tool may leave the surface where the operator lifts it;
-    then the check is that wherever the tool presses (measured force > 1 N) it is on
-    the surface."""
+    then the check is that wherever the tool presses (measured force > 1 N on 5 ticks in
+    a row: the sensor also reads the tool's inertia, about 2 N where it lands still
+    accelerating) it is on the surface."""
     data = read_run(run_dir)
     assert data.complete and not data.warnings
     tk = data.ticks
@@ -174,8 +175,10 @@ def check_invariants(run_dir, model_path, summary, operator_lifts=False):
     # on the surface, once on-loaded, the tool stays on it: every tick, whatever its force
     surf = model_surface(model)
     on = surface & ((tk["flags"] & 8) == 0)
-    if operator_lifts:
-        on &= tk["force_measured"] > 1.0
+    if operator_lifts:  # pressing: over 1 N for 5 ticks in a row (not the tool's inertia
+        # read as a force in the few ticks where it lands while still accelerating)
+        held = np.convolve((tk["force_measured"] > 1.0).astype(int), np.ones(5, int), "same")
+        on &= held == 5
     if surf is not None and on.any():
         _uv, dist = closest_points(surf, tk["tool_position"][on])
         assert dist.max() < 0.003
