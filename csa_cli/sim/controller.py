@@ -357,10 +357,10 @@ class JointLimiter:
         q : array, shape (7,)
             Measured joint position, rad.
         dq_prev : array, shape (7,), optional
-            The previous tick's command, rad/s, if not the last one returned: the state
-            then takes it, its change from the state's command as the change.
+            The previous tick's command, rad/s. If it is not the last one returned, the
+            state takes it, with its change from the state's command as the change.
         """
-        if dq_prev is not None:
+        if dq_prev is not None and not np.array_equal(dq_prev, self.state[0]):
             prev = _f64(dq_prev, (7,))
             self.state[1] = prev - self.state[0]
             self.state[0] = prev
