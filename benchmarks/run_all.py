@@ -31,6 +31,7 @@ BENCHES = [
     "bench_devices",
     "bench_tlx",
     "bench_learned",
+    "bench_memory",
 ]
 
 
