@@ -330,6 +330,8 @@ def test_cli_run_progress_on_stderr(rivets_model, tmp_path, monkeypatch, capsys,
                "--no-logs", "-o", str(tmp_path / "r")])  # fmt: skip
     out, err = capsys.readouterr()
     assert rc == 0 and out.startswith("ran rivets")  # stdout: the summary, as ever
+    # (a first run on the machine also says that numba compiles, before the progress)
+    err = "".join(ln for ln in err.splitlines(keepends=True) if not ln.startswith("note: "))
     if not tty:
         assert "\r" not in err and "nominal" not in err
         return
