@@ -363,12 +363,12 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
             scores = Scores(run) if condition.uses_robot else None
             loop = RunLoop(run, condition, cell, source, writer, outcome, logger, scores)
             loop.begin()
-            if opts.device is not None:
+            if logger is not None:  # the writer has opened the logs: the loop starts
+                logger.wait_ready()
+            if opts.device is not None:  # (paced from here: after the logs are ready)
                 from .devices.realtime import Pacer
 
                 pacer = loop.pacer = Pacer(run.task.control_rate)
-            if logger is not None:  # the writer has opened the logs: the loop starts
-                logger.wait_ready()
             t_wall = time.perf_counter()  # the loop's wall time from here
             outcome.stop_at_tick()  # Ctrl-C: the loop stops between two ticks
             first = loop.step()  # (numba compiles here what it has not compiled yet)
