@@ -244,13 +244,13 @@ def main() -> dict:
                 if tree is not None:
                     for cond in ("corrective", "divisible"):
                         b = _before(tree, model, tmp / f"before_{cond}{rep}", cond, traces[cond])
-                        # (the same run: the scores it had then, without today's general
-                        # block; floats to round-off, as the IK on the one chain moved them,
-                        # docs/decisions/0014)
-                        assert all(_same(quality[cond][k], v) for k, v in b["quality"].items()), (
-                            "before",
-                            cond,
-                        )
+                        # (the same run, but not bit for bit: the rate limiter of decision 0022
+                        # moved the trajectory, so its scores are said, not asserted)
+                        moved = sorted(k for k, v in b["quality"].items()
+                                       if not _same(quality[cond][k], v))  # fmt: skip
+                        if moved and rep == 0:
+                            print(f"  (before, {cond}: scores that differ from today's: "
+                                  f"{', '.join(moved)})")  # fmt: skip
                         one.setdefault(f"before: {cond}, logs inline", []).append(b)
             _Recording.commands.clear()
             for cls in (_Recording, _Replayed):

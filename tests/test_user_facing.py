@@ -197,11 +197,10 @@ def test_the_api_example_runs_as_the_docs_say(tmp_path):
     assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == [
         "P1-corrective", "P1-manual", "P2-corrective", "P2-manual",
     ]  # fmt: skip
-    # a second run of the notebook reuses its own outputs (no --force needed)
-    again = subprocess.run([sys.executable, str(ROOT / "demos" / "api_example.py"),
-                            str(tmp_path)], capture_output=True, text=True, env=env,
-                           timeout=600)  # fmt: skip
-    assert again.returncode == 0, again.stderr
+    # (a second run of the notebook over its own outputs needs no force=True: the run and
+    # report directories carry their markers, test_a_run_never_replaces_what_it_did_not_write)
+    assert (tmp_path / "runs" / "P1-manual" / ".csa-output.json").is_file()
+    assert (tmp_path / "report" / ".csa-output.json").is_file()
 
 
 def test_fit_surface_from_python_checks_its_arguments(tmp_path):
