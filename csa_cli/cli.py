@@ -186,7 +186,9 @@ def migrate_cmd(task, output, force, as_json):
 @click.option(
     "--plot",
     type=click.Path(dir_okay=False),
-    help="Write a PNG of waypoints, reference and forward/backward rollouts.",
+    help="Write a figure of what was learned: segments, waypoints, reference, "
+    "forward/backward rollouts and their deviation (PNG at 300 dpi, or SVG or PDF by the "
+    "file's suffix).",
 )
 @click.option(
     "--allow-outside",
@@ -213,7 +215,10 @@ def learn_cmd(task, output, demos, plot, allow_outside, max_memory, force, as_js
 
     check_replaceable(output, b'"format":"csa.model/', "csa model", force=force)
     if plot is not None:
-        check_replaceable(plot, b"\x89PNG", "PNG image", "--plot", force)
+        from .plots import SIGNATURES, figure_format
+
+        fmt = figure_format(plot)
+        check_replaceable(plot, SIGNATURES[fmt], f"{fmt.upper()} file", "--plot", force)
     budget = None if max_memory is None else parse_size(max_memory)
     summary = learn_task(
         task, output, tuple(demos), plot, allow_outside=allow_outside, max_memory=budget

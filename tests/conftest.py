@@ -122,3 +122,19 @@ def started_writers(monkeypatch) -> list:
 
     monkeypatch.setattr(worker, "LoggerProcess", Recorded)
     return started
+
+
+@pytest.fixture
+def saved(monkeypatch):
+    """The figures saved during the test: [(format, Figure)]."""
+    from matplotlib.figure import Figure
+
+    out = []
+    save = Figure.savefig
+
+    def record(self, fname, *args, **kwargs):
+        out.append((kwargs.get("format"), self))
+        return save(self, fname, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", record)
+    return out

@@ -1,0 +1,105 @@
+"""``csa learn --plot``: what was learned, readable. The segments by name, the rollouts'
+deviation from the reference on an axis of its own (in mm), no text over other text
+(the title and the legend included), PNG at 300 dpi or SVG or PDF by the suffix, the
+same bytes for the same model, and another file never replaced."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+
+import numpy as np
+from conftest import ROOT
+from figure_checks import assert_text_apart
+
+from csa_cli.cli import main
+from csa_cli.files.task_file import load_task
+from csa_cli.learn import learn_segments
+from csa_cli.plots import plot_model
+
+
+def _plot(name, out):
+    task = load_task(ROOT / "tasks" / f"{name}.yaml")
+    segments, refs = learn_segments(task)
+    plot_model(task, segments, refs, out)
+    return task, segments
+
+
+def _panel(fig, label: str):
+    (ax,) = [ax for ax in fig.axes if ax.get_ylabel().replace("\n", " ") == label]
+    return ax
+
+
+def test_learn_plot_names_segments_and_keeps_text_apart(tmp_path, saved):
+    """Layup: 30 segments, the lifts too short for their names."""
+    task, _ = _plot("layup", tmp_path / "p.png")
+    ((fmt, fig),) = saved
+    assert fmt == "png"
+    assert_text_apart(fig)
+    shown = {t.get_text() for t in _panel(fig, "segment").texts}
+    names = {s.name for s in task.segments}
+    assert shown <= names
+    assert {n for n in names if not n.startswith("lift")} <= shown, sorted(shown)
+    title = fig.get_suptitle()
+    assert task.name in title and "waypoints" in title
+
+
+def test_learn_plot_deviation_is_the_rollout_minus_the_reference(tmp_path, saved):
+    task, _ = _plot("rivets", tmp_path / "p.png")
+    ((_, fig),) = saved
+    assert_text_apart(fig)
+    assert {t.get_text() for t in _panel(fig, "segment").texts} == {s.name for s in task.segments}
+    dev = _panel(fig, "rollout − reference (mm)")
+    z = _panel(fig, "z (m)")
+    lines = {ln.get_label(): ln for ln in dev.get_lines() if not ln.get_label().startswith("_")}
+    assert set(lines) == {f"{v} {d}" for v in "xyz" for d in ("forward", "backward")}
+    assert dev.get_legend() is not None
+    worst = max(np.abs(ln.get_ydata()).max() for ln in lines.values())
+    # the DMPs follow the minimum-jerk reference to within a micrometre, yet not exactly:
+    # the difference is invisible on the z panel's scale (decimetres) and plain here
+    assert 1e-5 < worst < 1e-2, worst
+    assert worst * 1e-3 < 1e-4 * np.ptp(z.get_ylim())
+
+
+def test_learn_plot_formats_by_suffix_and_the_same_bytes(tmp_path):
+    """The same model, the same bytes, from one ``csa learn`` to the next; an SVG's clip
+    ids aside: matplotlib names a clip box by a hash of its floats, whose last bits its
+    constrained layout does not keep from one process to the next (the drawn
+    coordinates, printed to 6 decimals, are the same)."""
+    svgs = []
+    for k in range(2):
+        out = tmp_path / f"{k}.svg"
+        proc = subprocess.run(
+            [sys.executable, "-m", "csa_cli", "learn", "--allow-outside",
+             str(ROOT / "tasks/sanding.yaml"), "-o", str(tmp_path / f"{k}.model"),
+             "--plot", str(out)],
+            capture_output=True, text=True, check=False,
+        )  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        svgs.append(out.read_bytes())
+    assert svgs[0].startswith(b"<?xml") and b"<svg" in svgs[0][:1000]
+    ids = re.compile(rb"\bp[0-9a-f]{10}\b")  # (the clip ids: "p" and 10 hex digits)
+    assert ids.sub(b"p", svgs[0]) == ids.sub(b"p", svgs[1])
+    assert len(ids.findall(svgs[0])) > 10
+    _plot("sanding", tmp_path / "a.pdf")
+    _plot("sanding", tmp_path / "b.pdf")
+    pdf = (tmp_path / "a.pdf").read_bytes()
+    assert pdf.startswith(b"%PDF-") and pdf == (tmp_path / "b.pdf").read_bytes()
+    _plot("sanding", tmp_path / "c.png")
+    png = (tmp_path / "c.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    i = png.index(b"pHYs")  # pixels per metre: 300 dpi
+    assert round(int.from_bytes(png[i + 4 : i + 8], "big") * 0.0254) == 300
+
+
+def test_cli_plot_never_replaces_another_file(tmp_path, capsys):
+    notes = tmp_path / "notes.svg"
+    notes.write_text("my notes, not a figure\n")
+    code = main(["learn", "--allow-outside", str(ROOT / "tasks/sanding.yaml"),
+                 "-o", str(tmp_path / "s.model"), "--plot", str(notes)])  # fmt: skip
+    assert code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "notes.svg" in err and "not a SVG file" in err
+    assert notes.read_text() == "my notes, not a figure\n"
+    assert not (tmp_path / "s.model").exists()
