@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from csa_cli.core.constants import PANDA_Q_MAX, PANDA_Q_MIN
@@ -365,6 +365,8 @@ def test_jerk_bound_holds_for_random_command_sequences(seed, scale):
 @settings(max_examples=40, deadline=None)
 @given(joint=st.integers(0, 6), upper=st.booleans(), speed=st.floats(0.05, 1.0),
        distance=st.floats(0.0, 0.4), accel=st.floats(-1.0, 1.0))  # fmt: skip
+@example(joint=0, upper=False, speed=0.75, distance=0.375, accel=0.0)  # (the velocity
+# limit was passed by 0.04 %: the continuous approach bound let the last change overshoot)
 def test_braking_before_a_position_limit_is_feasible_with_the_jerk_bound(
     joint, upper, speed, distance, accel
 ):
@@ -394,6 +396,25 @@ def test_braking_before_a_position_limit_is_feasible_with_the_jerk_bound(
         q = q + dq * dt
         assert sign * (q[joint] - edge) <= 1e-4
     assert abs(dq[joint]) < 1e-3  # it came to rest at the limit
+
+
+@settings(max_examples=200, deadline=None)
+@given(js=st.floats(1e-5, 0.1), gap=st.floats(0.0, 10.0))
+def test_velocity_approach_is_the_largest_change_the_jerk_step_can_undo(js, gap):
+    """``_approach``: the changes c, c - js, c - 2 js, ... while positive sum to at most
+    the gap (the velocity bound is never passed), and a change a little larger would
+    pass it (the bound is not needlessly slow)."""
+
+    def passed(c):
+        total = 0.0
+        while c > 0.0:
+            total, c = total + c, c - js
+        return total
+
+    c = K._approach(js, gap)
+    assert 0.0 <= c and passed(c) <= gap * (1 + 1e-9) + 1e-15
+    if gap > 1e-12:
+        assert passed(c * (1 + 1e-6) + 1e-12) > gap
 
 
 def ControllerConfig_home():

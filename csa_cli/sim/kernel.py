@@ -332,13 +332,22 @@ def _braking_change(p, bottom, top, room, dt, jerk, brake):
 
 @register_jitable
 def _approach(js, gap):
-    """The largest change per tick (rad/s) toward a bound ``gap`` away (rad/s) that the
-    jerk step ``js`` can bring to zero before reaching it: ``c (c + js) / (2 js) <=
-    gap``, so that following it lowers it by exactly ``js`` per tick; ``gap`` itself
-    when negative (beyond the bound)."""
+    """The largest change per tick ``c`` (rad/s) toward a bound ``gap`` away (rad/s)
+    that the jerk step ``js`` can bring to zero before reaching it: the changes ``c, c -
+    js, c - 2 js, ...`` while positive sum to at most ``gap``, so that following it lowers
+    it by exactly ``js`` per tick; ``gap`` itself when negative (beyond the bound).
+
+    With ``n`` such steps after the first (``n js <= c < (n + 1) js``) the sum is ``(n +
+    1) c - js n (n + 1) / 2``; the continuous ``c (c + js) / (2 js)`` is below it by up
+    to ``js / 8`` and gives ``n``, the exact sum then ``c``."""
     if gap < 0.0:
         return gap
-    return 0.5 * (math.sqrt(js * js + 8.0 * js * gap) - js)
+    n = math.floor(0.5 * (math.sqrt(js * js + 8.0 * js * gap) - js) / js)
+    c = gap / (n + 1) + 0.5 * js * n
+    if c < n * js:  # (the continuous estimate's n one too many)
+        n = n - 1
+        c = gap / (n + 1) + 0.5 * js * n
+    return c
 
 
 @register_jitable
