@@ -4,9 +4,22 @@ Run ``python benchmarks/bench_limits.py``. The limiter runs inside the compiled 
 (``kernel.command`` inlines it), so it is timed the same way: a compiled loop calls
 ``limit_into`` on a sequence of commands (a smooth desired velocity with noise, so that
 the velocity, acceleration and jerk limits all act on some ticks) and the same loop
-without the call is subtracted. Two cases: the arm far from its position limits (the
-usual tick) and every joint near one (the braking bounds computed too). It also reports
-the call from Python (``kernel.limit``), dispatch included. Goal: <= 2 us per tick.
+without the call is subtracted (best of 5 each, after a first call that compiles).
+
+What a tick costs depends on where the arm is. Far from its position limits (the usual
+tick) the limiter is a few passes over the 7 joints. Within ``near_hi``/``near_lo`` of a
+position limit the braking check runs for every joint, and for a joint whose change
+would not stop in time it finds the largest change that does by bisection (40 halvings,
+each an evaluation of the stopping distance, :func:`csa_cli.sim.kernel._braking_change`):
+that is the cost of a tick near a limit, about 40 stopping distances per joint braked.
+So three cases: the arm at home, one joint held near its upper limit while the command
+pushes it there and back, and every joint held there (the worst case: all seven brake
+in turn). Each case says on what share of its ticks the position limit acted (its bit),
+which is where the bisection ran. Goal: <= 2 us per tick (issue 26).
+
+Also the call from Python (``kernel.limit``, as the joint-space limiter and the IK
+call it), which adds numba's dispatch and the boxing of the arguments: that is not a
+tick's cost (the tick calls the limiter inside compiled code).
 """
 
 from __future__ import annotations
@@ -29,37 +42,47 @@ from csa_cli.sim.controller import ControllerConfig, controller_tables  # noqa: 
 
 TICKS = 20000
 GOAL_US = 2.0
+#: The joint held near its limit in the one-joint case (the elbow, joint 4).
+NEAR_JOINT = 3
 
 
 def _loop(cmds, q, lim, dt, call):
-    """Apply the limiter to each row of ``cmds`` in turn (``call``) or only copy it."""
+    """Apply the limiter to each row of ``cmds`` in turn (``call``) or only copy it;
+    returns the union of the limits' bits and the number of ticks with the position
+    bit (0 without the call)."""
     state = np.zeros((2, 7))
     dq = np.empty(7)
     bits = 0
+    position_ticks = 0
     for k in range(cmds.shape[0]):
         for i in range(7):
             dq[i] = cmds[k, i]
         if call:
-            bits |= K.limit_into(dq, q, state, lim, dt)
+            b = K.limit_into(dq, q, state, lim, dt)
+            bits |= b
+            if b & K.POSITION_BIT:
+                position_ticks += 1
         else:
             state[0, 0] += dq[0]
-    return bits
+    return bits, position_ticks
 
 
 _compiled = njit(cache=False, nogil=True, error_model="numpy")(_loop) if njit else _loop
 
 
-def _per_tick(cmds, q, lim, dt) -> tuple[float, int]:
-    """Microseconds per tick of the limiter (loop with the call less the loop without)."""
+def _per_tick(cmds, q, lim, dt) -> tuple[float, int, int]:
+    """Microseconds per tick of the limiter (loop with the call less the loop without),
+    the bits of the limits that acted and the ticks the position limit acted on."""
     best = {True: np.inf, False: np.inf}
-    bits = 0
+    bits, position_ticks = 0, 0
     for _ in range(5):
         for call in (True, False):
             t0 = time.perf_counter()
-            b = _compiled(cmds, q, lim, dt, call)
+            b, n = _compiled(cmds, q, lim, dt, call)
             best[call] = min(best[call], time.perf_counter() - t0)
-            bits |= b if call else 0
-    return (best[True] - best[False]) / cmds.shape[0] * 1e6, bits
+            if call:
+                bits, position_ticks = b, n
+    return (best[True] - best[False]) / cmds.shape[0] * 1e6, bits, position_ticks
 
 
 def main() -> dict:
@@ -70,18 +93,27 @@ def main() -> dict:
     t = np.arange(TICKS)[:, None] * dt
     cmds = 2.5 * np.sin(2 * np.pi * 0.5 * t + np.arange(7)) + rng.normal(0, 0.05, (TICKS, 7))
     far = cfg.q_home.copy()
-    near = PANDA_Q_MAX - cfg.q_margin - 0.05
+    all_near = PANDA_Q_MAX - cfg.q_margin - 0.05
+    one_near = far.copy()
+    one_near[NEAR_JOINT] = all_near[NEAR_JOINT]
     _compiled(cmds[:10], far, lim, dt, True)  # compile
     figures = {}
     print("rate limiter (kernel.limit_into), per tick, compiled loop:")
-    for name, q in (("far_from_limits", far), ("near_limits", near)):
-        us, bits = _per_tick(cmds, q, lim, dt)
-        figures[f"{name}_us"] = us
+    cases = (
+        ("far_from_limits", "far from the limits (the usual tick)", far),
+        ("one_joint_near", f"joint {NEAR_JOINT + 1} near its limit", one_near),
+        ("every_joint_near", "every joint near its limit (worst case)", all_near),
+    )
+    for key, label, q in cases:
+        us, bits, position_ticks = _per_tick(cmds, q, lim, dt)
+        figures[f"{key}_us"] = us
+        figures[f"{key}_position_share"] = position_ticks / TICKS
         active = [n for n, b in (("velocity", K.VELOCITY_BIT), ("acceleration",
                   K.ACCELERATION_BIT), ("position", K.POSITION_BIT), ("jerk", K.JERK_BIT))
                   if bits & b]  # fmt: skip
-        print(row(name.replace("_", " "), f"{us:.3f} us", f"goal <= {GOAL_US} us", us <= GOAL_US))
-        print(f"    limits that acted: {', '.join(active)}")
+        print(row(label, f"{us:.3f} us", f"goal <= {GOAL_US} us", us <= GOAL_US))
+        print(f"    limits that acted: {', '.join(active)}; the position limit on "
+              f"{100 * position_ticks / TICKS:.0f}% of the ticks")  # fmt: skip
     state = np.zeros((2, 7))
     dq = cmds[0].copy()
     n = 20000
@@ -91,7 +123,8 @@ def main() -> dict:
         dq[:] = cmds[k % TICKS]
         K.limit(dq, far, state, lim, dt)
     figures["python_call_us"] = (time.perf_counter() - t0) / n * 1e6
-    print(row("called from Python (dispatch, copy)", f"{figures['python_call_us']:.2f} us"))
+    print(row("called from Python (dispatch, copy; not a tick)",
+              f"{figures['python_call_us']:.2f} us"))  # fmt: skip
     return figures
 
 
