@@ -170,6 +170,7 @@ class RrdLogWriter:
         for path, _col, names in PLOTS:
             if names:
                 rec.log(path, rr.SeriesLines(names=list(names)), static=True)
+        self._commit(wait=True)
 
     def _log_robot(self, robot) -> None:
         """The robot from its URDF, once: an entity per link nested as the tree
@@ -331,6 +332,19 @@ class RrdLogWriter:
                         translation=links[:, j, :3], quaternion=links[:, j, 3:7]
                     ),
                 )
+        self._commit()
+
+    def _commit(self, wait: bool = False) -> None:
+        """Hand what was logged to the file now (a file only: not with a live viewer).
+
+        The SDK holds ``rr.log`` data (the config, the scene, the events, the path
+        pieces) in its batcher up to its flush tick before it writes it, so a run killed
+        within that time would leave a file without it. ``wait``: block until it is in
+        the file (the config and the scene, once, before the first tick); otherwise the
+        write is started and the run goes on (after each batch: no stall in the loop).
+        """
+        if not self.live:
+            self.rec.flush(timeout_sec=1e38 if wait else 0.0)
 
     def _text(self, t: float, text: str) -> None:
         self.rec.set_time(TIMELINE, duration=durations(t))
