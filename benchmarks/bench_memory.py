@@ -2,16 +2,33 @@
 
 - ``csa learn`` on the largest bundled task (by samples: duration x control rate), its
   peak resident memory (the child's own ``ru_maxrss``): goal <= 300 MB;
-- ``csa run --trace`` of a 10-million-row trace with ``--until 0.5``: wall time and peak
-  memory of the whole command (imports, the cell, the run), beside the same command with
-  a 10-row trace. The trace's own share is their difference: goal a start within 2 s
-  and 200 MB (the whole command here includes numba's cached code and pybullet).
+- ``csa run --trace`` of a 10-million-row trace with ``--until 0.5 --no-logs``: wall
+  time and peak memory of the whole command (imports, the cell, the run), beside the
+  same command with a 10-row trace. The trace's own share is their difference: goal a
+  start within 2 s and 200 MB.
+
+What is measured: the peak resident set (``ru_maxrss``, RUSAGE_SELF) of the one
+process that runs ``csa``: with ``--no-logs`` there is no log-writer process, and no
+other child. Its resident memory at the end is split as the kernel counts it
+(``/proc/self/status``): *anonymous* (the process's own allocations: Python objects,
+arrays, the compiled code numba loads) and *file-backed* (pages of the shared
+libraries, mapped from their files: shared with every other process that maps them and
+dropped first under memory pressure; libllvmlite, which numba needs to load its cached
+code, is most of it). Beside them the modules a run imports, imported alone in a fresh
+interpreter: what the process costs before it reads a byte of input.
+
+Then the 10-row run with its logs (``log.mcap``, ``log.rrd``, written by the default
+log-writer process): the run's process and the writer's process measured apart (the
+writer's peak is ``ru_maxrss`` of RUSAGE_CHILDREN in the run's process, once it has
+waited for the writer). The two peaks are not a sum: the file-backed pages they share
+are counted in both.
 
 Run as ``python benchmarks/bench_memory.py``; ``main()`` prints and returns the figures.
 """
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import tempfile
@@ -26,24 +43,55 @@ LEARN_GOAL_MB = 300.0
 TRACE_ROWS = 10_000_000
 START_GOAL_S, START_GOAL_MB = 2.0, 200.0
 
-#: A child that runs a command's function and prints its own peak RSS (kB on Linux).
+#: A child that runs a command's function and prints, as one JSON line, its wall time,
+#: its peak RSS and its children's (kB on Linux), its resident memory at the end by
+#: kind, and the modules it imported (top-level packages, and csa's own; not those
+#: made at run time or under another name, such as Cython's runtime modules).
 _CHILD = """
-import resource, sys, time
+import json, resource, sys, time
 t0 = time.perf_counter()
 from csa_cli.cli import main
 rc = main(sys.argv[1:])
-print("WALL", time.perf_counter() - t0)
-print("MAXRSS", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+wall = time.perf_counter() - t0
+status = dict(ln.split(":", 1) for ln in open("/proc/self/status") if ":" in ln)
+kb = lambda key: int(status[key].split()[0])
+mods = sorted({m for m in sys.modules if m.startswith("csa_cli.")}
+              | {m.split(".")[0] for m in sys.modules} - set(sys.stdlib_module_names))
+mods = [m for m in mods
+        if getattr(getattr(sys.modules.get(m), "__spec__", None), "name", "") == m]
+print("RESULT", json.dumps({
+    "wall_s": wall, "rc": rc,
+    "peak_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+    "children_peak_kb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss,
+    "anon_kb": kb("RssAnon"), "file_kb": kb("RssFile"), "modules": mods}))
 sys.exit(rc)
 """
 
+#: A child that only imports the given modules and prints its time and peak RSS.
+_IMPORTS = """
+import importlib, json, resource, sys, time
+t0 = time.perf_counter()
+for m in sys.argv[1:]:
+    importlib.import_module(m)
+wall = time.perf_counter() - t0
+print("RESULT", json.dumps({"wall_s": wall,
+      "peak_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+"""
 
-def _child(args: list[str]) -> tuple[float, float]:
-    """(wall s, peak RSS MB) of ``csa ARGS`` in a fresh interpreter."""
-    res = subprocess.run([sys.executable, "-c", _CHILD, *args], capture_output=True,
+
+def _python(code: str, args: list[str]) -> dict:
+    res = subprocess.run([sys.executable, "-c", code, *args], capture_output=True,
                          text=True, check=True)  # fmt: skip
-    vals = dict(ln.split() for ln in res.stdout.splitlines() if ln.startswith(("WALL", "MAX")))
-    return float(vals["WALL"]), float(vals["MAXRSS"]) / 1024.0
+    line = [ln for ln in res.stdout.splitlines() if ln.startswith("RESULT ")][-1]
+    return json.loads(line.removeprefix("RESULT "))
+
+
+def _child(args: list[str]) -> dict:
+    """``csa ARGS`` in a fresh interpreter: wall s, peak and end-of-run RSS (MB), the
+    log-writer child's peak (MB, 0 without one) and the modules imported."""
+    r = _python(_CHILD, args)
+    mb = {k.replace("_kb", "_mb"): r[k] / 1024.0 for k in r if k.endswith("_kb")}
+    return {"wall_s": r["wall_s"], "modules": r["modules"], **mb}
 
 
 def _largest_task() -> Path:
@@ -65,40 +113,63 @@ def _write_trace(path: Path, rows: int) -> None:
                             for i in range(start, min(start + block, rows))))  # fmt: skip
 
 
-def main() -> dict:
+def main(trace_rows: int = TRACE_ROWS) -> dict:
     out = {}
     task = _largest_task()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         print(f"csa learn {task.name} (the largest bundled task): peak memory")
-        wall, mb = _child(["learn", "--allow-outside", str(task), "-o", str(tmp / "t.model")])
-        out["learn_peak_mb"], out["learn_wall_s"] = mb, wall
-        print(row("peak resident memory", f"{mb:.0f} MB", f"goal <= {LEARN_GOAL_MB:.0f} MB",
-                  mb <= LEARN_GOAL_MB))  # fmt: skip
-        print(row("wall time (imports included)", f"{wall:.2f} s"))
+        r = _child(["learn", "--allow-outside", str(task), "-o", str(tmp / "t.model")])
+        out["learn_peak_mb"], out["learn_wall_s"] = r["peak_mb"], r["wall_s"]
+        print(row("peak resident memory", f"{r['peak_mb']:.0f} MB",
+                  f"goal <= {LEARN_GOAL_MB:.0f} MB", r["peak_mb"] <= LEARN_GOAL_MB))  # fmt: skip
+        print(row("wall time (imports included)", f"{r['wall_s']:.2f} s"))
 
-        print(f"csa run --trace, --until 0.5: {TRACE_ROWS:,} rows against 10")
+        print(f"csa run --trace, --until 0.5 --no-logs: {trace_rows:,} rows against 10 "
+              "(the csa process alone: no log writer, no other child)")  # fmt: skip
         model = tmp / "r.model"
         subprocess.run([sys.executable, "-m", "csa_cli", "learn", "--allow-outside",
                         str(ROOT / "tasks" / "rivets.yaml"), "-o", str(model)],
                        check=True, capture_output=True)  # fmt: skip
         t0 = time.perf_counter()
-        _write_trace(tmp / "big.csv", TRACE_ROWS)
+        _write_trace(tmp / "big.csv", trace_rows)
         print(row("writing the trace (not counted)", f"{time.perf_counter() - t0:.1f} s"))
         _write_trace(tmp / "small.csv", 10)
-        run = ["run", str(model), "--until", "0.5", "--no-logs"]
-        small = _child([*run, "--trace", str(tmp / "small.csv"), "-o", str(tmp / "a")])
-        big = _child([*run, "--trace", str(tmp / "big.csv"), "-o", str(tmp / "b")])
-        share_s, share_mb = big[0] - small[0], big[1] - small[1]
-        out.update(trace_small_s=small[0], trace_small_mb=small[1], trace_big_s=big[0],
-                   trace_big_mb=big[1], trace_share_s=share_s, trace_share_mb=share_mb)  # fmt: skip
-        print(row("10 rows: the whole command", f"{small[0]:.2f} s, {small[1]:.0f} MB"))
-        print(row("10 M rows: the whole command", f"{big[0]:.2f} s, {big[1]:.0f} MB",
+        run = ["run", str(model), "--until", "0.5"]
+        small = _child([*run, "--no-logs", "--trace", str(tmp / "small.csv"), "-o",
+                        str(tmp / "a")])  # fmt: skip
+        big = _child([*run, "--no-logs", "--trace", str(tmp / "big.csv"), "-o", str(tmp / "b")])
+        imports = _python(_IMPORTS, small["modules"])
+        share_s, share_mb = big["wall_s"] - small["wall_s"], big["peak_mb"] - small["peak_mb"]
+        out.update(
+            trace_small_s=small["wall_s"], trace_small_mb=small["peak_mb"],
+            trace_big_s=big["wall_s"], trace_big_mb=big["peak_mb"],
+            trace_share_s=share_s, trace_share_mb=share_mb,
+            run_anon_mb=big["anon_mb"], run_file_mb=big["file_mb"],
+            imports_s=imports["wall_s"], imports_mb=imports["peak_kb"] / 1024.0,
+        )  # fmt: skip
+        print(row("10 rows: the whole command", f"{small['wall_s']:.2f} s, "
+                  f"{small['peak_mb']:.0f} MB"))  # fmt: skip
+        print(row(f"{trace_rows / 1e6:g} M rows: the whole command",
+                  f"{big['wall_s']:.2f} s, {big['peak_mb']:.0f} MB",
                   f"goal <= {START_GOAL_S:g} s, {START_GOAL_MB:.0f} MB",
-                  big[0] <= START_GOAL_S and big[1] <= START_GOAL_MB))  # fmt: skip
-        print(row("the 10 M rows' own share", f"{share_s:+.2f} s, {share_mb:+.0f} MB"))
+                  big["wall_s"] <= START_GOAL_S and big["peak_mb"] <= START_GOAL_MB))  # fmt: skip
+        print(row("  at its end: anonymous, file-backed",
+                  f"{big['anon_mb']:.0f} + {big['file_mb']:.0f} MB"))  # fmt: skip
+        print(row(f"  the {len(small['modules'])} modules a run imports, alone",
+                  f"{imports['wall_s']:.2f} s, {imports['peak_kb'] / 1024.0:.0f} MB"))  # fmt: skip
+        print(row(f"the {trace_rows / 1e6:g} M rows' own share",
+                  f"{share_s:+.2f} s, {share_mb:+.0f} MB"))  # fmt: skip
+
+        print("the 10-row run with its logs (mcap, rrd; the default log-writer process)")
+        logged = _child([*run, "--trace", str(tmp / "small.csv"), "-o", str(tmp / "c")])
+        out.update(logged_run_s=logged["wall_s"], logged_run_mb=logged["peak_mb"],
+                   logged_writer_mb=logged["children_peak_mb"])  # fmt: skip
+        print(row("the run's process", f"{logged['wall_s']:.2f} s, {logged['peak_mb']:.0f} MB"))
+        print(row("the log writer's process (its own peak)",
+                  f"{logged['children_peak_mb']:.0f} MB"))  # fmt: skip
     return out
 
 
 if __name__ == "__main__":
-    main()
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else TRACE_ROWS)

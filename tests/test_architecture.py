@@ -425,6 +425,30 @@ def test_cli_help_does_not_import_heavy_modules():
     assert proc.stdout.strip() == "[]"
 
 
+#: What ``csa run`` imports in its own process before its loop (the command, the loop,
+#: the cell, the trace reader, the logger's front end).
+RUN_MODULES = ("csa_cli.cli", "csa_cli.run", "csa_cli.loop.loop", "csa_cli.sim.robot_cell",
+               "csa_cli.accel.tick", "csa_cli.logs.logger", "csa_cli.logs.worker",
+               "csa_cli.devices.trace")  # fmt: skip
+#: Not imported by those: the log writers (their own process; imported where an inline
+#: writer is made), reporting, the study engine, the TLX server, and trimesh (where a
+#: mesh file is read).
+NOT_FOR_A_RUN = ("matplotlib", "rerun", "mcap", "mcap_ros2", "pyarrow", "ray", "trimesh",
+                 "csa_cli.logs.rrd", "csa_cli.logs.mcap_write", "csa_cli.logs.ros2",
+                 "csa_cli.report.build", "csa_cli.report.figures", "csa_cli.study.engine",
+                 "csa_cli.tlx.server")  # fmt: skip
+
+
+def test_a_run_imports_no_writer_report_or_viewer():
+    code = (
+        f"import importlib, sys; [importlib.import_module(m) for m in {RUN_MODULES!r}]; "
+        f"print([m for m in {NOT_FOR_A_RUN!r} if m in sys.modules])"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+
+
 # ---------------------------------------------------------------- data, not names
 
 #: The bundled tasks' names and the prefixes of their segments' names: code must never
