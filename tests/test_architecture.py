@@ -439,7 +439,7 @@ NOT_FOR_A_RUN = ("matplotlib", "rerun", "mcap", "mcap_ros2", "pyarrow", "ray", "
                  "csa_cli.tlx.server")  # fmt: skip
 
 
-def test_a_run_imports_no_writer_report_or_viewer():
+def test_a_run_imports_no_log_writer_reporting_or_study():
     code = (
         f"import importlib, sys; [importlib.import_module(m) for m in {RUN_MODULES!r}]; "
         f"print([m for m in {NOT_FOR_A_RUN!r} if m in sys.modules])"
