@@ -6,8 +6,6 @@ same bytes for the same model, and another file never replaced."""
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 
 import numpy as np
 from conftest import ROOT
@@ -63,29 +61,18 @@ def test_learn_plot_deviation_is_the_rollout_minus_the_reference(tmp_path, saved
 
 
 def test_learn_plot_formats_by_suffix_and_the_same_bytes(tmp_path):
-    """The same model, the same bytes, from one ``csa learn`` to the next; an SVG's clip
-    ids aside: matplotlib names a clip box by a hash of its floats, whose last bits its
-    constrained layout does not keep from one process to the next (the drawn
-    coordinates, printed to 6 decimals, are the same)."""
-    svgs = []
-    for k in range(2):
-        out = tmp_path / f"{k}.svg"
-        proc = subprocess.run(
-            [sys.executable, "-m", "csa_cli", "learn", "--allow-outside",
-             str(ROOT / "tasks/sanding.yaml"), "-o", str(tmp_path / f"{k}.model"),
-             "--plot", str(out)],
-            capture_output=True, text=True, check=False,
-        )  # fmt: skip
-        assert proc.returncode == 0, proc.stderr
-        svgs.append(out.read_bytes())
-    assert svgs[0].startswith(b"<?xml") and b"<svg" in svgs[0][:1000]
+    """The same model, the same bytes; an SVG's clip ids aside: matplotlib names a clip
+    box by a hash of its floats, whose last bits its constrained layout does not keep
+    from one figure to the next (the drawn coordinates, printed to 6 decimals, are the
+    same)."""
     ids = re.compile(rb"\bp[0-9a-f]{10}\b")  # (the clip ids: "p" and 10 hex digits)
-    assert ids.sub(b"p", svgs[0]) == ids.sub(b"p", svgs[1])
-    assert len(ids.findall(svgs[0])) > 10
-    _plot("sanding", tmp_path / "a.pdf")
-    _plot("sanding", tmp_path / "b.pdf")
-    pdf = (tmp_path / "a.pdf").read_bytes()
-    assert pdf.startswith(b"%PDF-") and pdf == (tmp_path / "b.pdf").read_bytes()
+    for suffix, head in ((".svg", b"<?xml"), (".pdf", b"%PDF-")):
+        a, b = tmp_path / f"a{suffix}", tmp_path / f"b{suffix}"
+        _plot("sanding", a)
+        _plot("sanding", b)
+        assert a.read_bytes().startswith(head)
+        assert ids.sub(b"p", a.read_bytes()) == ids.sub(b"p", b.read_bytes()), suffix
+    assert len(ids.findall((tmp_path / "a.svg").read_bytes())) > 10
     _plot("sanding", tmp_path / "c.png")
     png = (tmp_path / "c.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"

@@ -58,12 +58,32 @@ def run(models, name, tmp_path, tag, **kw):
 # -- without input every task fails on its injected error; the expert fixes it ------------
 
 
+@pytest.fixture(scope="module")
+def expert_runs(models, tmp_path_factory):
+    """The expert's run of a task, made once for the module: ``expert_runs(name)`` ->
+    (run directory, summary)."""
+    made = {}
+    d = tmp_path_factory.mktemp("expert")
+
+    def get(name):
+        if name not in made:
+            made[name] = (d / name, run_task(models[name], d / name, RunOptions(operator="expert")))
+        return made[name]
+
+    return get
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["rivets", "polishing", "layup"])
-def test_no_input_fails_on_the_injected_error_the_expert_passes(models, tmp_path, name):
+def test_no_input_fails_on_the_injected_error_the_expert_passes(
+    models, expert_runs, tmp_path, name
+):
+    """Without input the task fails its score; the expert passes it, and the robot's
+    limits, the force caps and contact hold on every tick of its run
+    (:func:`check_invariants`)."""
     zero = run(models, name, tmp_path, "zero", trace=str(models["zero"]), formats=())
-    expert = run(models, name, tmp_path, "expert", operator="expert")
-    check_invariants(tmp_path / f"{name}-expert", models[name], expert)
+    expert_dir, expert = expert_runs(name)
+    check_invariants(expert_dir, models[name], expert)
     assert zero["status"] == expert["status"] == "completed"
     assert zero["passed"] is False and expert["passed"] is True
     qz, qe = zero["quality"], expert["quality"]
@@ -81,19 +101,15 @@ def test_no_input_fails_on_the_injected_error_the_expert_passes(models, tmp_path
         assert qe["coverage"] >= 0.98
     assert zero["input_time_s"] == 0.0 and expert["input_time_s"] > 0.5
     # the expert's input is written as a trace of its own
-    assert (
-        (tmp_path / f"{name}-expert" / "input.csv").read_text().startswith("# format: csa.trace/1")
-    )
+    assert (expert_dir / "input.csv").read_text().startswith("# format: csa.trace/1")
 
 
 # -- invariants, logs, determinism, replay ------------------------------------------------
 
 
 @pytest.fixture(scope="module")
-def polishing_run(models, tmp_path_factory):
-    d = tmp_path_factory.mktemp("pol")
-    s = run_task(models["polishing"], d / "a", RunOptions(operator="expert"))
-    return d / "a", s
+def polishing_run(expert_runs):
+    return expert_runs("polishing")
 
 
 #: The torque rate is held only approximately (docs/robot-cell.md, decision 0022): in the
@@ -187,12 +203,6 @@ def check_invariants(run_dir, model_path, summary, operator_lifts=False):
     assert data.config["operator"]["kind"] == "expert"
     assert data.config["scenario"] or data.config["variability"]  # what the world was
     assert data.summary["passed"] == summary["passed"]
-
-
-@pytest.mark.slow
-def test_invariants_hold_every_tick(models, polishing_run):
-    run_dir, summary = polishing_run
-    check_invariants(run_dir, models["polishing"], summary)
 
 
 @pytest.mark.slow
