@@ -9,6 +9,8 @@ import shutil
 import socket
 import subprocess
 import sys
+import threading
+import time
 import urllib.error
 import urllib.parse
 import urllib.request
@@ -69,7 +71,7 @@ def test_submit_writes_the_row_csa_report_reads(server, tmp_path):
     assert not server.wait(0)
     status, html = post(server.url, answers())
     assert status == 200 and "received" in html
-    assert server.wait(0)
+    assert server.wait(5)  # (set once the page is sent: the browser may have it first)
     data = read_tlx(tmp_path / "tlx.csv", {"polishing"})
     (r,) = data.responses
     assert (r.participant, r.task, r.condition) == WHO
@@ -124,6 +126,32 @@ def test_reload_after_submit_shows_it_was_received_and_a_second_is_refused(serve
         assert post(rep.url, answers(with_pairs=False, rating_effort="0"))[0] == 200
     rows = {(r.participant, r.ratings["effort"]) for r in read_tlx(tmp_path / "tlx.csv").responses}
     assert rows == {("P02", 0.0), ("P03", 70.0)}
+
+
+def test_the_wait_for_the_answers_ends_after_their_page_is_sent(tmp_path, monkeypatch):
+    """csa study session closes the server (and may exit) as soon as the wait ends: that
+    must not be before the participant's browser has its "received" page (it got a
+    dropped connection under load: the wait ended when the row was written)."""
+    from csa_cli.tlx import server as srv_mod
+
+    made = threading.Event()
+    page = srv_mod.received_page
+
+    def slow_page(*args, **kwargs):
+        time.sleep(0.4)  # (a loaded machine)
+        html = page(*args, **kwargs)
+        made.set()
+        return html
+
+    monkeypatch.setattr(srv_mod, "received_page", slow_page)
+    got = []
+    with TlxServer(tmp_path / "tlx.csv", *WHO) as srv:
+        client = threading.Thread(target=lambda: got.append(post(srv.url, answers())))
+        client.start()
+        assert srv.wait(20)
+        assert made.is_set(), "the wait ended before the page was made"
+    client.join(20)
+    assert got and got[0][0] == 200 and "received" in got[0][1].lower()
 
 
 def test_pairwise_once_per_participant_is_copied_per_condition_is_asked_again(tmp_path):

@@ -70,7 +70,8 @@ class TlxServer:
         self.who = (participant, task, condition)
         self.pairwise = pairwise
         self.replace = replace
-        self.submitted = threading.Event()
+        self.submitted = threading.Event()  # set once the answers' page is sent
+        self._recorded = False  # the answers are in the CSV (the page may be on its way)
         self._submitting = threading.Lock()  # (one submission at a time)
         self.store.rows()  # a CSV csa report would refuse is refused now
         try:
@@ -98,7 +99,8 @@ class TlxServer:
         return self.pairwise != "none" and self.given_pairs() is None
 
     def wait(self, timeout: float | None = None) -> bool:
-        """Block until the answers are written (True) or ``timeout`` s pass (False)."""
+        """Block until the answers are written and the page saying so is sent (True),
+        or ``timeout`` s pass (False)."""
         return self.submitted.wait(timeout)
 
     def close(self) -> None:
@@ -115,7 +117,7 @@ class TlxServer:
     # the pages -------------------------------------------------------------------
     def page(self) -> tuple[int, str]:
         row = self.store.find(*self.who)
-        if row is not None and not (self.replace and not self.submitted.is_set()):
+        if row is not None and not (self.replace and not self._recorded):
             return 200, received_page(*self.who, row, just_now=False)
         pairs = pair_order(*self.who) if self.asks_pairs() else None
         return 200, form_page(*self.who, pairs)
@@ -132,12 +134,12 @@ class TlxServer:
             return 400, form_page(*self.who, pairs, form, errors)
         if not asked and self.pairwise != "none":
             answers = Answers(answers.ratings, self.given_pairs())
-        replace = self.replace and not self.submitted.is_set()
+        replace = self.replace and not self._recorded
         if not self.store.add(*self.who, answers, replace=replace):
             row = self.store.find(*self.who)
             return 409, received_page(*self.who, row, just_now=False,
                                       note="This second submission was not recorded.")  # fmt: skip
-        self.submitted.set()
+        self._recorded = True
         return 200, received_page(*self.who, self.store.find(*self.who), just_now=True)
 
 
@@ -198,7 +200,11 @@ def _handler(server: TlxServer):
             body = self.rfile.read(n).decode("utf-8", "replace")
             form = {k: v[-1] for k, v in parse_qs(body, keep_blank_values=True).items()}
             try:
-                self._send(*server.submit(form))
+                status, html = server.submit(form)
+                self._send(status, html)
+                if status == 200:  # recorded, and its page sent: whoever waits may close
+                    self.wfile.flush()
+                    server.submitted.set()
             except CsaError as exc:  # the CSV could not be written: say so, keep the form
                 self._send(500, message_page("Not saved", exc.format()))
 
