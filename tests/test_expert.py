@@ -361,3 +361,48 @@ def test_progress_finish_closes_the_line_once_and_only_if_shown(capsys):
     assert "5.0x real time" in err
     line.finish(2.5, 0.5)  # closed: a second finish writes nothing
     assert capsys.readouterr().err == ""
+
+
+# -- the surface under the tool, compiled ---------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["cowling", "wing"])
+def test_surface_under_the_tool_is_the_cores_closest_point_and_frame_bit_for_bit(name):
+    """The operator's one compiled call a tick (closest point from a seed, then the
+    frame there) against the core's closest_point and point_frame, interpreted, and
+    against its own interpreted call: the same floats, over points near and off the
+    surface and seeds anywhere."""
+    from csa_cli.core.surface import closest_point, point_frame
+    from csa_cli.files.surface_file import load_surface
+    from csa_cli.operators.expert import _compiled_surface_under, surface_under
+
+    surf, _ = load_surface(ROOT / "surfaces" / f"{name}.surface.yaml")
+    under = _compiled_surface_under()
+    rng = np.random.default_rng(8)
+    pts = surf.control_points.reshape(-1, 3)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    for _ in range(300):
+        p = rng.uniform(lo - 0.05, hi + 0.05).tolist()
+        seed = rng.uniform(-0.1, 1.1, 2).tolist()
+        got = under(*surf.patches, *p, *seed)
+        assert got == surface_under(*surf.patches, *p, *seed)
+        u, v, _ = closest_point(surf, p, seed)
+        r, ru, rv, n = point_frame(surf, u, v)
+        assert got == (u, v, *(tuple(a.tolist()) for a in (r, ru, rv, n)))
+
+
+def test_noise_drawn_in_blocks_is_the_generators_draws_tick_by_tick(rivets):
+    """Over several blocks of draws, the noise on a held input is the low-pass filter
+    of three fresh draws of ``default_rng(seed)`` a tick, in order."""
+    from csa_cli.operators.expert import NOISE_BLOCK
+
+    op = expert(rivets, seed=6, reaction_delay=0.0, noise=0.05)
+    op.intent = (0.1, -0.2, 0.3)
+    got = np.array([op.read(k * DT).axes for k in range(2 * NOISE_BLOCK + 5)])
+    rng, n = np.random.default_rng(6), np.zeros(3)
+    k, a = 0.05 * op.noise_gain, op.alpha
+    want = []
+    for _ in range(len(got)):
+        n = n + a * (rng.standard_normal(3) * k - n)
+        want.append(np.array([0.1, -0.2, 0.3]) + n)
+    np.testing.assert_array_equal(got, np.array(want))

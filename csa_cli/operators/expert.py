@@ -33,13 +33,18 @@ to [-1, 1]. Every parameter is in :class:`ExpertConfig`.
 from __future__ import annotations
 
 import collections
+import functools
 import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
+from ..core.surface import patch_closest_point, patch_frame
 from ..devices.base import InputSample, InputSource
+
+#: Ticks of input noise drawn from the generator at a time.
+NOISE_BLOCK = 1024
 
 
 @dataclass(frozen=True)
@@ -169,7 +174,9 @@ class ExpertOperator(InputSource):
         # a first-order low-pass keeps alpha / (2 - alpha) of white noise's variance
         self.noise_gain = math.sqrt((2.0 - self.alpha) / self.alpha) if self.alpha > 0 else 0.0
         self.obs: Observation | None = None
-        self.intent = np.zeros(3)
+        self.intent = (0.0, 0.0, 0.0)
+        self._w: list = []  # standard normal draws of the noise generator, not yet used
+        self._w_next = 0
         self.samples = 0
         self._uv = None  # the last closest point on the surface (a seed)
         self._uv_heading = None  # the tool's direction of motion in (u, v)
@@ -180,13 +187,25 @@ class ExpertOperator(InputSource):
         #: a surface segment's largest nominal force, N (what a region's force replaces)
         self._nominal_force = {s.name: float(np.max(s.values[:, 2])) for s in task.segments
                                if s.mode == "surface"}  # fmt: skip
+        # what a tick looks up, once: the segment before each one, R_in^T's rows, the
+        # surface's u and v directions, as floats (numpy's per-call cost on 3-vectors
+        # would dominate a tick)
+        self._prev = {n: (self.names[i - 1] if i > 0 else None) for i, n in enumerate(self.names)}
+        self._rin_t = tuple(tuple(row) for row in self.rin.T.tolist())
+        if surface is not None:
+            self._eu = tuple(surface.frame[:, 0].tolist())
+            self._ev = tuple(surface.frame[:, 1].tolist())
+        self._held: dict = {}  # a correction that depends on the segment only, by key
         # the surface under the tool: only what regions and the part's pose need
         self._needs_frame = surface is not None and bool(world.regions or self._real)
-        from ..accel.spatial import closest_point, point_frame
+        from ..accel.spatial import closest_point
 
-        self._closest_point, self._point_frame = closest_point, point_frame
+        self._closest_point = closest_point
+        self._under = _compiled_surface_under() if self._needs_frame else None
 
     # -- the policy ------------------------------------------------------------------
+    # (on Python floats and 3-tuples: numpy's per-call cost on 3-vectors would dominate
+    # a tick; the same operations in the same order as on arrays, so the same bits)
     def observe(self, obs: Observation) -> None:
         """Look at the cell (once per tick, before :meth:`read`)."""
         self.obs = obs
@@ -194,75 +213,88 @@ class ExpertOperator(InputSource):
         if self._needs_frame and obs.mode == "surface":
             frame = self._surface_frame(obs)
         parts = []
-        for tg in self.world.targets.values():
-            parts.append(self._target(obs, tg))
+        for name, tg in self.world.targets.items():
+            parts.append(self._target(obs, name, tg))
         for name, rg in self.world.regions.items():
             parts.append(self._region(obs, rg, self._regions[name], frame))
-        for off in self.world.path_offsets.values():
-            parts.append(self._path_offset(obs, off))
+        for name, off in self.world.path_offsets.items():
+            parts.append(self._path_offset(obs, name, off))
         if self._real is not None:
             parts.append(self._part_pose(obs, frame))
         parts = [p for p in parts if p is not None]
-        self.intent = parts[0] if len(parts) == 1 else sum(parts, np.zeros(3))
+        if len(parts) == 1:
+            self.intent = parts[0]
+        else:  # (summed from zeros, as numpy's sum(parts, zeros(3)) did)
+            i0 = i1 = i2 = 0.0
+            for a, b, c in parts:
+                i0, i1, i2 = i0 + a, i1 + b, i2 + c
+            self.intent = (i0, i1, i2)
 
-    def _device(self, world: np.ndarray) -> np.ndarray:
-        """Device axes that map to the world direction ``world`` (R_in^T w)."""
-        return self.rin.T @ world
+    def _device(self, w0: float, w1: float, w2: float) -> tuple[float, float, float]:
+        """Device axes that map to the world direction ``w`` (R_in^T w)."""
+        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._rin_t
+        return (a0 * w0 + a1 * w1 + a2 * w2, b0 * w0 + b1 * w1 + b2 * w2,
+                c0 * w0 + c1 * w1 + c2 * w2)  # fmt: skip
 
-    def _before(self, segments) -> str | None:
-        """The segment before the first of ``segments`` (where a prior correction
-        starts), or None."""
-        i = self.names.index(segments[0])
-        return self.names[i - 1] if i > 0 else None
-
-    def _free(self, seg: str, world_offset) -> np.ndarray:
+    def _free(self, seg: str, world_offset) -> tuple[float, float, float]:
         """Device axes holding ``world_offset`` (m) as a free segment's correction."""
         scale = self.scales[seg]
-        want = np.array(
-            [world_offset[i] / scale[v] if scale.get(v, 0.0) > 0 else 0.0
-             for i, v in enumerate("xyz")]
-        )  # fmt: skip
-        return self._device(want)
+        want = [float(world_offset[i]) / scale[v] if scale.get(v, 0.0) > 0 else 0.0
+                for i, v in enumerate("xyz")]  # fmt: skip
+        return self._device(*want)
 
-    def _uv_device(self, seg: str, du: float, dv: float) -> np.ndarray:
+    def _uv_device(self, seg: str, du: float, dv: float) -> tuple[float, float, float]:
         """Device axes holding a (u, v) correction on a surface segment ``seg``, or in
         the free segment before it (the same device direction: the landing moves)."""
         scale = self.scales[seg]
-        eu, ev = self.surface.frame[:, 0], self.surface.frame[:, 1]
         comp = []
         for d, var in ((du, "u"), (dv, "v")):
             s = scale.get(var, 0.0)
             comp.append(d / s if s > 0 else 0.0)
-        return self._device(comp[0] * eu + comp[1] * ev)
+        return self._device(*_combine(comp[0], self._eu, comp[1], self._ev))
 
     def _surface_frame(self, obs):
-        """(u, v, r_u, r_v, n) of the model surface under the tool (the core's
-        closest point and frame, compiled: :mod:`csa_cli.accel.spatial`)."""
-        closest_point, point_frame = self._closest_point, self._point_frame
-        u, v, _ = closest_point(self.surface, obs.tool_position, self._uv)
+        """(u, v, r, r_u, r_v, n) of the model surface under the tool (the core's
+        closest point and frame, compiled: :func:`surface_under`); r, r_u, r_v and n
+        3-tuples."""
+        p = obs.tool_position
+        px, py, pz = float(p[0]), float(p[1]), float(p[2])
+        if self._uv is None:
+            from ..core.surface import closest_point_seed
+
+            u0, v0 = closest_point_seed(self.surface, (px, py, pz))
+        else:
+            u0, v0 = self._uv
+        frame = self._under(*self.surface.patches, px, py, pz, float(u0), float(v0))
+        u, v = frame[0], frame[1]
         if self._uv is not None:  # the direction of motion in (u, v), where it moves
             du, dv = u - self._uv[0], v - self._uv[1]
             step = math.hypot(du, dv)
             if step > 1e-6:
                 self._uv_heading = (du / step, dv / step)
         self._uv = (u, v)
-        _, ru, rv, n = point_frame(self.surface, u, v)
-        return u, v, ru, rv, n
+        return frame
 
-    def _target(self, obs, tg):
+    def _target(self, obs, name, tg):
         seg = obs.segment
-        before = self._before(tg.segments)
+        before = self._prev[tg.segments[0]]
         if seg not in tg.segments and seg != before:
             return None
         if self.segments[seg].mode != "free":
             return None
-        true = np.asarray(tg.true, dtype=float)
-        err = true - np.asarray(tg.nominal, dtype=float)
         if seg == before:
-            near = float(np.hypot(*(obs.tool_position[:2] - true[:2])))
+            true, p = tg.true, obs.tool_position
+            near = float(np.hypot(float(p[0]) - float(true[0]), float(p[1]) - float(true[1])))
             if near >= self.config.notice_radius:
                 return None
-        return self._free(seg, err)
+        return self._hold(("target", name, seg), lambda: self._free(seg, _error(tg)))
+
+    def _hold(self, key, make):
+        """The correction of ``key`` (one that depends on the segment only), made once."""
+        held = self._held.get(key)
+        if held is None:
+            held = self._held[key] = make()
+        return held
 
     def _region(self, obs, rg, watch, frame):
         if frame is None:  # (off the surface: a redo ends with the segment)
@@ -270,8 +302,8 @@ class ExpertOperator(InputSource):
                 watch.state = "done"
             watch.was_inside = False
             return None
-        u, v, ru, rv, n = frame
-        cu, cv = rg.center_uv
+        u, v, _r, ru, rv, n = frame
+        cu, cv = float(rg.center_uv[0]), float(rg.center_uv[1])
         lu, lv = math.hypot(*ru), math.hypot(*rv)  # metres per unit u, v here
         # distance to the region in metres (mean parameter speed), minus anticipation
         d = math.hypot((u - cu) * lu, (v - cv) * lv)
@@ -289,7 +321,7 @@ class ExpertOperator(InputSource):
             return self._redo(state, seg, push, n, watch)
         if d > reach or scale <= 0.0:
             return None
-        return self._device(-push * n)  # into the surface
+        return self._device(-push * n[0], -push * n[1], -push * n[2])  # into the surface
 
     def _redo(self, state, seg, push, n, watch):
         """The redo's input: against the planned motion where the tool is, in (u, v)
@@ -297,62 +329,62 @@ class ExpertOperator(InputSource):
         tool's, which turns round while it runs back), fully to run back, partly to go
         forward at ``redo_rate`` pressing the force."""
         fu, fv = _plan_tangent(seg, *self._uv)
-        back = -(fu * self.surface.frame[:, 0] + fv * self.surface.frame[:, 1])
+        b0, b1, b2 = _combine(fu, self._eu, fv, self._ev)
+        back = (-b0, -b1, -b2)
         if state != "slow":
-            return self._device(back)
+            return self._device(*back)
         # Eq. 7: rate = 1 + gamma (v_n . f_d); pushing back by m gives 1 - gamma m
         m = min(max((1.0 - self.config.redo_rate) / seg.corrections.gamma, 0.0), 1.0)
-        return self._device(m * back - push * n)
+        return self._device(*(m * b - push * c for b, c in zip(back, n, strict=True)))
 
-    def _path_offset(self, obs, off):
+    def _path_offset(self, obs, name, off):
         seg = obs.segment
-        if seg not in off.segments and seg != self._before(off.segments):
+        if seg not in off.segments and seg != self._prev[off.segments[0]]:
             return None
         if off.offset_uv is not None:
             if self.surface is None:
                 return None
             du, dv = (float(x) for x in off.offset_uv)
-            return self._uv_device(off.segments[0], du, dv)
+            return self._hold(("offset", name), lambda: self._uv_device(off.segments[0], du, dv))
         if self.segments[seg].mode != "free":
             return None
-        return self._free(seg, np.asarray(off.offset, dtype=float))
+        return self._hold(("offset", name, seg), lambda: self._free(seg, off.offset))
 
     def _part_pose(self, obs, frame):
         """Hold the tool on the real part: the (u, v) of the model that the real part's
         point under the nominal path lies at; before a contact, its world move."""
+        from ..core.surface import point_at
+
         rot, trans = self._real
         seg = obs.segment
         if frame is not None:
-            from ..core.surface import point_at
-
             u, v = frame[0], frame[1]
-            p = np.asarray(point_at(self.surface, u, v), dtype=float)
-            real = rot @ p + trans
+            real = rot @ np.array(frame[2]) + trans  # (frame[2]: r(u, v), as point_at)
             u2, v2, _ = self._closest_point(self.surface, real, (u, v))
             return self._uv_device(seg, u2 - u, v2 - v)
         i = self.names.index(seg)
         nxt = self.task.segments[i + 1] if i + 1 < len(self.task.segments) else None
         if nxt is None or nxt.mode != "surface" or self.segments[seg].mode != "free":
             return None
-        from ..core.surface import point_at
 
-        u0, v0 = float(nxt.values[0, 0]), float(nxt.values[0, 1])
-        p = np.asarray(point_at(self.surface, u0, v0), dtype=float)
-        move = rot @ p + trans - p
-        return self._free(seg, move)
+        def move():
+            u0, v0 = float(nxt.values[0, 0]), float(nxt.values[0, 1])
+            p = np.asarray(point_at(self.surface, u0, v0), dtype=float)
+            return self._free(seg, rot @ p + trans - p)
+
+        return self._hold(("pose", seg), move)
 
     # -- InputSource -------------------------------------------------------------------
     def read(self, t_run: float) -> InputSample:
-        # on Python floats (3-vectors: numpy's per-call cost would dominate)
         cfg = self.config
         g = cfg.gain
-        i0, i1, i2 = self.intent.tolist()
+        i0, i1, i2 = self.intent
         self.delay.append((g * i0, g * i1, g * i2))
         o0, o1, o2 = self.delay.popleft()
         if cfg.noise > 0.0:
             # white noise scaled so that the filtered noise has std `noise`
             k, a = cfg.noise * self.noise_gain, self.alpha
-            w0, w1, w2 = self.rng.standard_normal(3).tolist()
+            w0, w1, w2 = self._white()
             n0, n1, n2 = self.noise_state
             n0, n1, n2 = n0 + a * (w0 * k - n0), n1 + a * (w1 * k - n1), n2 + a * (w2 * k - n2)
             self.noise_state = (n0, n1, n2)
@@ -360,7 +392,18 @@ class ExpertOperator(InputSource):
                 o0, o1, o2 = o0 + n0, o1 + n1, o2 + n2
         axes = (min(max(o0, -1.0), 1.0), min(max(o1, -1.0), 1.0), min(max(o2, -1.0), 1.0))
         self.samples += 1
-        return InputSample(t=t_run, axes=axes, buttons=0, seq=self.samples, stale=False, age=0.0)
+        return InputSample(t_run, axes, 0, self.samples, False, 0.0)
+
+    def _white(self) -> tuple[float, float, float]:
+        """The next three standard normal draws of the noise generator: drawn
+        :data:`NOISE_BLOCK` ticks at a time (a generator's draws in one call are those
+        of the calls it replaces, in order)."""
+        k = self._w_next
+        if k >= len(self._w):
+            self._w, k = self.rng.standard_normal(3 * NOISE_BLOCK).tolist(), 0
+        self._w_next = k + 3
+        w = self._w
+        return w[k], w[k + 1], w[k + 2]
 
     def close(self) -> None:
         pass
@@ -374,6 +417,47 @@ class ExpertOperator(InputSource):
             "config": asdict(self.config),
             "counters": {"samples": self.samples},
         }
+
+
+def surface_under(breaks_u, breaks_v, coeffs, px, py, pz, u, v):
+    """The closest surface point to (px, py, pz) from the seed (u, v) and the frame
+    there: the core's :func:`~csa_cli.core.surface.patch_closest_point`, then its
+    :func:`~csa_cli.core.surface.patch_frame` (one compiled call a tick, not two).
+
+    Returns
+    -------
+    u, v : float
+    r : tuple of 3 floats
+        The point, m.
+    r_u, r_v : tuple of 3 floats
+        m per unit u, v.
+    n : tuple of 3 floats
+        The unit normal.
+    """
+    u, v, _dist = patch_closest_point(breaks_u, breaks_v, coeffs, px, py, pz, u, v)
+    r, ru, rv, n = patch_frame(breaks_u, breaks_v, coeffs, u, v)
+    return u, v, r, ru, rv, n
+
+
+@functools.cache
+def _compiled_surface_under():
+    """:func:`surface_under` compiled (:func:`csa_cli.accel.compile_reference`)."""
+    from ..accel import (
+        compile_reference,
+        spatial,  # noqa: F401 (registers the core's surface helpers)
+    )
+
+    return compile_reference(surface_under)
+
+
+def _combine(a: float, x, b: float, y) -> tuple[float, float, float]:
+    """a x + b y of two 3-vectors, component by component."""
+    return a * x[0] + b * y[0], a * x[1] + b * y[1], a * x[2] + b * y[2]
+
+
+def _error(tg) -> np.ndarray:
+    """A target's offset from its nominal position (3,), m."""
+    return np.asarray(tg.true, dtype=float) - np.asarray(tg.nominal, dtype=float)
 
 
 def _plan_tangent(seg, u: float, v: float) -> tuple[float, float]:
