@@ -224,12 +224,15 @@ def test_the_expert_does_not_import_the_executor():
 
 
 def test_the_expert_reads_only_observation_fields():
-    """Every ``obs.X`` the expert's source reads is a field of Observation."""
+    """Every ``obs.X`` the expert's source (and its surface watch's) reads is a field
+    of Observation."""
     fields = {f.name for f in dataclasses.fields(Observation)}
-    tree = ast.parse((ROOT / "csa_cli/operators/expert.py").read_text())
-    read = {n.attr for n in ast.walk(tree)
-            if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name)
-            and n.value.id == "obs"}  # fmt: skip
+    read = set()
+    for name in ("expert", "surface_watch"):
+        tree = ast.parse((ROOT / f"csa_cli/operators/{name}.py").read_text())
+        read |= {n.attr for n in ast.walk(tree)
+                 if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name)
+                 and n.value.id == "obs"}  # fmt: skip
     assert read and read <= fields, read - fields
 
 
@@ -374,10 +377,10 @@ def test_surface_under_the_tool_is_the_cores_closest_point_and_frame_bit_for_bit
     surface and seeds anywhere."""
     from csa_cli.core.surface import closest_point, point_frame
     from csa_cli.files.surface_file import load_surface
-    from csa_cli.operators.expert import _compiled_surface_under, surface_under
+    from csa_cli.operators.surface_watch import compiled_surface_under, surface_under
 
     surf, _ = load_surface(ROOT / "surfaces" / f"{name}.surface.yaml")
-    under = _compiled_surface_under()
+    under = compiled_surface_under()
     rng = np.random.default_rng(8)
     pts = surf.control_points.reshape(-1, 3)
     lo, hi = pts.min(axis=0), pts.max(axis=0)

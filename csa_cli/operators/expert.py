@@ -33,15 +33,14 @@ to [-1, 1]. Every parameter is in :class:`ExpertConfig`.
 from __future__ import annotations
 
 import collections
-import functools
 import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
-from ..core.surface import patch_closest_point, patch_frame
 from ..devices.base import InputSample, InputSource
+from .surface_watch import RegionWatch, combine, compiled_surface_under, plan_tangent
 
 #: Ticks of input noise drawn from the generator at a time.
 NOISE_BLOCK = 1024
@@ -183,7 +182,7 @@ class ExpertOperator(InputSource):
         self._real = None  # (R, t): a point x of the model part is at R x + t really
         if world.part_pose is not None and surface is not None:
             self._real = world.part_pose.transform(task.workpiece_position)
-        self._regions = {name: _RegionWatch() for name in world.regions}
+        self._regions = {name: RegionWatch() for name in world.regions}
         #: a surface segment's largest nominal force, N (what a region's force replaces)
         self._nominal_force = {s.name: float(np.max(s.values[:, 2])) for s in task.segments
                                if s.mode == "surface"}  # fmt: skip
@@ -201,7 +200,7 @@ class ExpertOperator(InputSource):
         from ..accel.spatial import closest_point
 
         self._closest_point = closest_point
-        self._under = _compiled_surface_under() if self._needs_frame else None
+        self._under = compiled_surface_under() if self._needs_frame else None
 
     # -- the policy ------------------------------------------------------------------
     # (on Python floats and 3-tuples: numpy's per-call cost on 3-vectors would dominate
@@ -251,11 +250,12 @@ class ExpertOperator(InputSource):
         for d, var in ((du, "u"), (dv, "v")):
             s = scale.get(var, 0.0)
             comp.append(d / s if s > 0 else 0.0)
-        return self._device(*_combine(comp[0], self._eu, comp[1], self._ev))
+        return self._device(*combine(comp[0], self._eu, comp[1], self._ev))
 
     def _surface_frame(self, obs):
         """(u, v, r, r_u, r_v, n) of the model surface under the tool (the core's
-        closest point and frame, compiled: :func:`surface_under`); r, r_u, r_v and n
+        closest point and frame, compiled:
+        :func:`~csa_cli.operators.surface_watch.surface_under`); r, r_u, r_v and n
         3-tuples."""
         p = obs.tool_position
         px, py, pz = float(p[0]), float(p[1]), float(p[2])
@@ -328,8 +328,8 @@ class ExpertOperator(InputSource):
         (where the execution rate of Eq. 7 reads it; the plan's direction, not the
         tool's, which turns round while it runs back), fully to run back, partly to go
         forward at ``redo_rate`` pressing the force."""
-        fu, fv = _plan_tangent(seg, *self._uv)
-        b0, b1, b2 = _combine(fu, self._eu, fv, self._ev)
+        fu, fv = plan_tangent(seg, *self._uv)
+        b0, b1, b2 = combine(fu, self._eu, fv, self._ev)
         back = (-b0, -b1, -b2)
         if state != "slow":
             return self._device(*back)
@@ -419,104 +419,6 @@ class ExpertOperator(InputSource):
         }
 
 
-def surface_under(breaks_u, breaks_v, coeffs, px, py, pz, u, v):
-    """The closest surface point to (px, py, pz) from the seed (u, v) and the frame
-    there: the core's :func:`~csa_cli.core.surface.patch_closest_point`, then its
-    :func:`~csa_cli.core.surface.patch_frame` (one compiled call a tick, not two).
-
-    Returns
-    -------
-    u, v : float
-    r : tuple of 3 floats
-        The point, m.
-    r_u, r_v : tuple of 3 floats
-        m per unit u, v.
-    n : tuple of 3 floats
-        The unit normal.
-    """
-    u, v, _dist = patch_closest_point(breaks_u, breaks_v, coeffs, px, py, pz, u, v)
-    r, ru, rv, n = patch_frame(breaks_u, breaks_v, coeffs, u, v)
-    return u, v, r, ru, rv, n
-
-
-@functools.cache
-def _compiled_surface_under():
-    """:func:`surface_under` compiled (:func:`csa_cli.accel.compile_reference`)."""
-    from ..accel import (
-        compile_reference,
-        spatial,  # noqa: F401 (registers the core's surface helpers)
-    )
-
-    return compile_reference(surface_under)
-
-
-def _combine(a: float, x, b: float, y) -> tuple[float, float, float]:
-    """a x + b y of two 3-vectors, component by component."""
-    return a * x[0] + b * y[0], a * x[1] + b * y[1], a * x[2] + b * y[2]
-
-
 def _error(tg) -> np.ndarray:
     """A target's offset from its nominal position (3,), m."""
     return np.asarray(tg.true, dtype=float) - np.asarray(tg.nominal, dtype=float)
-
-
-def _plan_tangent(seg, u: float, v: float) -> tuple[float, float]:
-    """The direction of a surface segment's planned path (its waypoints' polyline in
-    (u, v)) at its point nearest (u, v)."""
-    p = np.asarray(seg.values[:, :2], dtype=float)
-    d = p[1:] - p[:-1]
-    length2 = np.maximum((d * d).sum(axis=1), 1e-18)
-    w = np.clip(((np.array([u, v]) - p[:-1]) * d).sum(axis=1) / length2, 0.0, 1.0)
-    near = p[:-1] + w[:, None] * d
-    k = int(np.argmin(((near - [u, v]) ** 2).sum(axis=1)))
-    t = d[k] / math.sqrt(length2[k])
-    return float(t[0]), float(t[1])
-
-
-class _RegionWatch:
-    """What the operator saw of one region on its way over it, and its redo.
-
-    ``watch``: counts the ticks inside the region and those pressed for it; on leaving
-    with too few pressed (``redo_fraction``), and where the segment can reverse, the
-    redo starts: ``back_in`` (push against the motion: the task runs backward) until
-    the tool is seen inside the region again, ``back_out`` until it is seen past its
-    start, then ``slow`` (push less against the motion, so the task goes forward at
-    ``redo_rate``, and press the region's force) until it is seen past the region's
-    end; then ``done`` (a region is redone once). The operator acts on what it sees
-    with its reaction delay, as always."""
-
-    def __init__(self):
-        self.state = "watch"
-        self.was_inside = False
-        self.ticks = 0
-        self.good = 0
-        self.forward = None  # the direction of motion in (u, v) when the redo began
-        self.t = 0.0
-
-    def step(self, obs, inside: bool, force: float, heading, cfg, dt: float) -> str:
-        """Account for this tick (``force``: what counts as pressed for the region, N;
-        ``heading``: the tool's direction of motion in (u, v), or None where the
-        segment cannot reverse); the state after it."""
-        was, self.was_inside = self.was_inside, inside
-        if self.state == "watch":
-            if inside:
-                self.ticks += 1
-                self.good += obs.force >= force
-            elif was:  # just left the region: was it worked?
-                frac = self.good / self.ticks if self.ticks else 1.0
-                if frac < cfg.redo_fraction and heading is not None:
-                    self.state, self.forward, self.t = "back_in", heading, 0.0
-                else:
-                    self.ticks = self.good = 0
-            return self.state
-        if self.state in ("back_in", "back_out"):
-            self.t += dt
-            if self.t >= cfg.redo_time:
-                self.state = "slow"
-            elif self.state == "back_in" and inside:
-                self.state = "back_out"
-            elif self.state == "back_out" and not inside:
-                self.state = "slow"
-        elif self.state == "slow" and was and not inside:
-            self.state = "done"
-        return self.state
