@@ -135,6 +135,30 @@ def test_largest_gap_is_the_longest_uncovered_run_along_u_in_mm():
     assert out["passed"] and out["coverage"] < 1.0
 
 
+@pytest.mark.parametrize("along", ["u", "v"])
+def test_largest_gap_is_a_cell_by_cell_walk_of_each_column_on_random_cover(along):
+    """Against the walk down each of the area's columns (a run of uncovered cells
+    grows by one a cell, a covered one ends it), on covers from full to empty; runs
+    that end at the area's edge and the grid's count."""
+    doc = [dict(LAYUP[0], area_uv=[[0.0, 0.2], [1.0, 0.8]]),
+           dict(LAYUP[1], along=along)]  # fmt: skip
+    rng = np.random.default_rng(4)
+    for p in (0.0, 0.05, 0.5, 0.95, 1.0):
+        q = build(doc)
+        cov = q.scorers[0]
+        cov.field.covered[:] = rng.random(cov.field.covered.shape) >= p
+        area, covered, step = cov.area, cov.field.covered, cov.grid.su
+        if along == "v":
+            area, covered, step = area.T, covered.T, cov.grid.sv
+        gap = 0
+        for j in range(area.shape[1]):
+            run = 0
+            for i in range(area.shape[0]):
+                run = run + 1 if area[i, j] and not covered[i, j] else 0
+                gap = max(gap, run)
+        assert q.summary(True)["largest_gap_mm"] == gap * step / SC.GRID * 1e3
+
+
 def test_work_is_force_times_sliding_distance_under_the_tool():
     q = polish()
     pad = ellipse(0.5, 0.5, 0.015, 0.015)
@@ -319,6 +343,24 @@ def test_grid_cells_are_the_footprints_cells_for_any_centre():
             i0, i1, j0, j1, m = fp
             a, b = np.nonzero(m)
             np.testing.assert_array_equal(mine, (a + i0) * g.n + (b + j0))
+
+
+def test_compiled_footprint_cells_are_the_interpreted_ones():
+    """The run's compiled footprint_cells (csa_cli.loop.scores) against the same
+    function interpreted: the same cells in the same order, centres inside, on the edge
+    and outside the domain, footprints from a cell to wider than the grid."""
+    from csa_cli.loop.scores import compiled_footprint_cells
+
+    fast = compiled_footprint_cells()
+    rng = np.random.default_rng(9)
+    u, v = np.vstack([rng.uniform(-0.2, 1.2, (200, 2)), [[0, 0], [1, 1], [0.5, 1.0]]]).T
+    c = (np.arange(SC.GRID) + 0.5) / SC.GRID
+    for hu, hv in ((0.1, 0.01), (0.0375, 0.075), (0.003, 0.003), (1.5, 0.3)):
+        want = SC.footprint_cells(c, SC.GRID, hu, hv, u, v)
+        got = fast(c, SC.GRID, hu, hv, u, v)
+        assert len(want[0]) > 0
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_array_equal(a, b)
 
 
 def random_samples(n: int, seed: int):

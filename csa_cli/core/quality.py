@@ -109,10 +109,16 @@ class Context:
         The nominal path sampled with zero input (path deviation).
     origin : array, shape (3,), optional
         The work piece's origin, world, m (the part pose turns about it).
+    cells : callable, optional
+        The grid's :func:`~csa_cli.core.scoring.footprint_cells`, compiled by the caller
+        (default: the interpreted one; :class:`~csa_cli.core.scoring.Grid`).
     """
 
-    def __init__(self, world, surface=None, nominal_uv=None, reference=None, origin=None):
+    def __init__(
+        self, world, surface=None, nominal_uv=None, reference=None, origin=None, cells=None
+    ):
         self.world = world
+        self.cells = cells
         self.surface = surface
         self.nominal_uv = np.zeros((0, 2)) if nominal_uv is None else np.asarray(nominal_uv)
         self.reference = reference
@@ -122,7 +128,7 @@ class Context:
 
     @cached_property
     def grid(self) -> Grid:
-        return Grid(*mean_speeds(self.surface))
+        return Grid(*mean_speeds(self.surface), cells=self.cells)
 
     def shared(self, key: tuple, make):
         """The accumulator of ``key``, made by ``make()`` the first time."""
@@ -356,14 +362,13 @@ class LargestGap(Scorer):
         area, covered, step = cov.area, cov.field.covered, cov.grid.su
         if self.f["along"] == "v":
             area, covered, step = area.T, covered.T, cov.grid.sv
-        gap = 0
-        for j in np.flatnonzero(area.any(axis=0)):
-            col = area[:, j] & ~covered[:, j]
-            run = best = 0
-            for x in col:
-                run = run + 1 if x else 0
-                best = max(best, run)
-            gap = max(gap, best)
+        js = np.flatnonzero(area.any(axis=0))
+        # each column of the area, uncovered cells True, between two False: a run of
+        # True starts where a column steps up and ends where it steps down
+        runs = np.pad((area[:, js] & ~covered[:, js]).T, ((0, 0), (1, 1))).ravel()
+        step_at = np.diff(runs.astype(np.int8))
+        lengths = np.flatnonzero(step_at == -1) - np.flatnonzero(step_at == 1)
+        gap = int(lengths.max()) if len(lengths) else 0
         return gap * step / GRID * 1e3
 
 

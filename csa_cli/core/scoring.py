@@ -1,7 +1,9 @@
 """What the surface measures accumulate, and the batches that feed them (numpy and
 scipy only).
 
-A grid of surface cells over (u, v) (:data:`GRID` cells per unit), the fields the
+A grid of surface cells over (u, v) (:data:`GRID` cells per unit) and the cells under
+a batch of footprints (:func:`footprint_cells`: plain Python on floats and arrays, which
+a run compiles as it is with numba, :mod:`csa_cli.loop.scores`), the fields the
 measures of :mod:`csa_cli.core.quality` read from it (:class:`WorkField`: work, force x
 sliding distance, per cell under a tool; :class:`CoverageField`: cells covered by a
 footprint pressed hard enough; :class:`PeakField`: the largest force), and
@@ -26,20 +28,89 @@ GRID = 200
 SCORE_BATCH = 256
 
 
-class Grid:
-    """A grid of surface cells over (u, v), with the metric size of a parameter step."""
+def footprint_window(n: int, hu: float, hv: float, u: float, v: float):
+    """The rows [i0, i1) and columns [j0, j1) of an ``n`` x ``n`` grid of cells over
+    [0, 1]^2 that an ellipse of half-axes (hu, hv) (parameter units) around (u, v) can
+    touch (empty where i0 >= i1 or j0 >= j1)."""
+    # int() of a float truncates toward zero
+    i0, i1 = max(int((u - hu) * n), 0), min(int((u + hu) * n) + 1, n)
+    j0, j1 = max(int((v - hv) * n), 0), min(int((v + hv) * n) + 1, n)
+    return i0, i1, j0, j1
 
-    def __init__(self, speed_u: float, speed_v: float):
+
+def footprint_cells(c, n: int, hu: float, hv: float, u, v):
+    """The cells within the ellipse of half-axes (hu, hv) (parameter units) around each
+    centre ``(u[k], v[k])``: a cell is in when its centre ``(c[i], c[j])`` has
+    ``((c[i] - u) / hu)^2 + ((c[j] - v) / hv)^2 <= 1``.
+
+    Plain Python on floats and float64 arrays, written so that numba compiles it as it
+    is (:func:`csa_cli.loop.scores.compiled_footprint_cells`; ``footprint_window`` must
+    be registered for it).
+
+    Parameters
+    ----------
+    c : array, shape (n,)
+        The cells' centres along u and along v, parameter units.
+    n : int
+    hu, hv : float
+    u, v : array, shape (m,)
+
+    Returns
+    -------
+    cells : array of int64, shape (p,)
+        The flat indices ``i * n + j``, in the order of k, then row by row.
+    owner : array of int64, shape (p,)
+        Each cell's k.
+    """
+    size = 0
+    for k in range(len(u)):
+        i0, i1, j0, j1 = footprint_window(n, hu, hv, u[k], v[k])
+        if i1 > i0 and j1 > j0:
+            size += (i1 - i0) * (j1 - j0)
+    cells = np.empty(size, dtype=np.int64)
+    owner = np.empty(size, dtype=np.int64)
+    dv2 = np.empty(n)  # ((c[j] - v) / hv)^2 of a centre's columns
+    m = 0
+    for k in range(len(u)):
+        uk, vk = u[k], v[k]
+        i0, i1, j0, j1 = footprint_window(n, hu, hv, uk, vk)
+        for j in range(j0, j1):
+            dv = (c[j] - vk) / hv
+            dv2[j] = dv * dv
+        for i in range(i0, i1):
+            du = (c[i] - uk) / hu
+            du2 = du * du
+            for j in range(j0, j1):
+                if du2 + dv2[j] <= 1.0:
+                    cells[m] = i * n + j
+                    owner[m] = k
+                    m += 1
+    return cells[:m], owner[:m]
+
+
+class Grid:
+    """A grid of surface cells over (u, v), with the metric size of a parameter step.
+
+    Parameters
+    ----------
+    speed_u, speed_v : float
+        Metres per unit u and v.
+    cells : callable, optional
+        :func:`footprint_cells`, or the same function compiled (the caller's: core
+        compiles nothing); default: the interpreted one.
+    """
+
+    def __init__(self, speed_u: float, speed_v: float, cells=None):
         self.n = GRID
         self.c = (np.arange(GRID) + 0.5) / GRID
         self.su, self.sv = float(speed_u), float(speed_v)  # metres per unit u, v
+        self._cells = footprint_cells if cells is None else cells
 
     def footprint(self, u: float, v: float, ru: float, rv: float):
         """Index ranges and mask of the cells within an ellipse of half-axes
-        (ru, rv) metres around (u, v)."""
+        (ru, rv) metres around (u, v) (the cells of :meth:`cells`, as one slice)."""
         hu, hv = ru / self.su, rv / self.sv
-        i0, i1 = max(int((u - hu) * self.n), 0), min(int((u + hu) * self.n) + 1, self.n)
-        j0, j1 = max(int((v - hv) * self.n), 0), min(int((v + hv) * self.n) + 1, self.n)
+        i0, i1, j0, j1 = footprint_window(self.n, hu, hv, u, v)
         if i0 >= i1 or j0 >= j1:
             return None
         du = (self.c[i0:i1, None] - u) / hu
@@ -47,32 +118,12 @@ class Grid:
         return i0, i1, j0, j1, du * du + dv * dv <= 1.0
 
     def cells(self, u, v, ru: float, rv: float) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`footprint` of many centres at once: the flat indices (``i * n + j``)
-        of the cells within the ellipse around each ``(u[k], v[k])``, and each cell's
-        ``k``, in the order of k, then of the footprint's mask (row by row). Same cells
-        as footprint, the same float operations on each."""
-        u = np.asarray(u, dtype=float).reshape(-1)
-        v = np.asarray(v, dtype=float).reshape(-1)
-        n = self.n
-        hu, hv = ru / self.su, rv / self.sv
-        # int() of a float truncates toward zero, as astype(int64) does
-        i0 = np.maximum(((u - hu) * n).astype(np.int64), 0)
-        i1 = np.minimum(((u + hu) * n).astype(np.int64) + 1, n)
-        j0 = np.maximum(((v - hv) * n).astype(np.int64), 0)
-        j1 = np.minimum(((v + hv) * n).astype(np.int64) + 1, n)
-        if not len(u):
-            e = np.zeros(0, dtype=np.int64)
-            return e, e.copy()
-        wi = max(int((i1 - i0).max()), 0)
-        wj = max(int((j1 - j0).max()), 0)
-        ii = i0[:, None] + np.arange(wi)  # (k, wi): the window of each centre
-        jj = j0[:, None] + np.arange(wj)
-        du = (self.c[np.minimum(ii, n - 1)] - u[:, None]) / hu
-        dv = (self.c[np.minimum(jj, n - 1)] - v[:, None]) / hv
-        inside = (du * du)[:, :, None] + (dv * dv)[:, None, :] <= 1.0
-        inside &= (ii < i1[:, None])[:, :, None] & (jj < j1[:, None])[:, None, :]
-        k, a, b = np.nonzero(inside)
-        return ii[k, a] * n + jj[k, b], k
+        """:func:`footprint_cells` of ellipses of half-axes (ru, rv) metres around the
+        centres ``(u[k], v[k])``: the flat indices (``i * n + j``) of the cells within
+        each, and each cell's ``k``, in the order of k, then row by row."""
+        u = np.ascontiguousarray(u, dtype=float).reshape(-1)
+        v = np.ascontiguousarray(v, dtype=float).reshape(-1)
+        return self._cells(self.c, self.n, ru / self.su, rv / self.sv, u, v)
 
     def disc(self, center_uv, radius_uv: float) -> np.ndarray:
         """Cells whose centre is within ``radius_uv`` of ``center_uv`` in (u, v)."""
@@ -208,14 +259,15 @@ class ScoreBatch:
         rows, self._rows = self._rows, []
         if not rows:
             return
-        pos = np.array([r[0] for r in rows], dtype=float).reshape(-1, 3)
-        force = np.array([r[1] for r in rows], dtype=float)
+        position, force, contact, known = zip(*rows, strict=True)
+        pos = np.array(position, dtype=float).reshape(-1, 3)
+        force = np.array(force, dtype=float)
         # a tool position that is not finite (a simulation that blew up) touches nothing
-        contact = np.array([r[2] for r in rows], dtype=bool) & np.isfinite(pos).all(axis=1)
+        contact = np.array(contact, dtype=bool) & np.isfinite(pos).all(axis=1)
         uv = np.full((len(rows), 2), np.nan)
-        given = [i for i, r in enumerate(rows) if r[3] is not None]
+        given = [i for i, x in enumerate(known) if x is not None]
         if given:
-            uv[given] = [rows[i][3] for i in given]
+            uv[given] = [known[i] for i in given]
         # only samples that can count need their (u, v)
         need = np.flatnonzero(np.isnan(uv[:, 0]) & contact) if self.needs_uv else ()
         if len(need):
@@ -332,6 +384,8 @@ __all__ = [
     "PeakField",
     "ScoreBatch",
     "WorkField",
+    "footprint_cells",
+    "footprint_window",
     "mean_speeds",
     "polyline_distance",
     "true_path",

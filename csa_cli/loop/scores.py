@@ -3,9 +3,11 @@ the end."""
 
 from __future__ import annotations
 
+import functools
+
 from ..conditions.base import CONTACT_FORCE
 from ..core.quality import Context, PathDeviation, Quality
-from ..core.scoring import General, ScoreBatch
+from ..core.scoring import General, ScoreBatch, footprint_cells, footprint_window
 from ..logs.schema import FLAG_NAMES
 
 
@@ -18,6 +20,16 @@ def compiled_closest(surface):
 
     closest = ClosestPoints(surface)
     return closest if closest.available else None
+
+
+@functools.cache
+def compiled_footprint_cells():
+    """The grid's :func:`~csa_cli.core.scoring.footprint_cells`, compiled
+    (:func:`csa_cli.accel.compile_reference`; interpreted without numba)."""
+    from ..accel import compile_reference, register_jitable
+
+    register_jitable(footprint_window)
+    return compile_reference(footprint_cells)
 
 
 class Scores:
@@ -44,6 +56,7 @@ class Scores:
         ctx = Context(
             run.world, surface, run.nominal_uv if surface is not None else None,
             run.reference if deviation else None, task.workpiece_position,
+            compiled_footprint_cells() if surface is not None else None,
         )  # fmt: skip
         self.quality = Quality(measures, ctx, General(FLAG_NAMES, contact_force=CONTACT_FORCE))
         # surface measures: contact samples scored a batch at a time (ScoreBatch)
@@ -73,10 +86,11 @@ class Scores:
         the tool is in (default: the action's)."""
         self._general(action.mode == "surface", action.force_setpoint, force, flags)
         self.tool_position = state.tcp_pos
-        seg = action.segment if segment is None else segment
-        for s in self._tracks:
-            if seg in s.segments:
-                s.add(state.tcp_pos)
+        if self._tracks:
+            seg = action.segment if segment is None else segment
+            for s in self._tracks:
+                if seg in s.segments:
+                    s.add(state.tcp_pos)
 
     def add(self, position, force: float, contact: bool, uv=None) -> None:
         """A contact sample: the tool point (3,) m, the normal force N, whether it
