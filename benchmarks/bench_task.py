@@ -5,7 +5,8 @@
   them) fed to the run's ``Scores`` (the declared measures and the general ones), per
   tick of the run; beside it, the same samples fed to the hand-written scorers of the
   code at ``bench_run.BEFORE_REV`` (a git worktree under build/, as bench_run makes it),
-  in the same run. Goal: no slower.
+  in the same run, the two taken in turn ``ROUNDS`` times and the best of each kept (the
+  machine's load moves both alike). Goal: no slower.
 - The simulated operator: the corrective operator's ``observe`` + ``read`` per tick over
   the observations of the same runs (goal <= 20 us a tick).
 """
@@ -34,6 +35,8 @@ from csa_cli.run import RunOptions, run_task  # noqa: E402
 
 TASKS = ("layup", "polishing")
 REPEATS = 3
+#: Rounds of the new and the old scoring, in turn (each the best of REPEATS).
+ROUNDS = 2
 
 OLD_SCORER = """
 import json, sys, time
@@ -156,10 +159,7 @@ def main() -> dict:
                                RunOptions(operator="expert", formats=("mcap",)))  # fmt: skip
             s = _samples(tmp / f"{name}_run")
             n = s["n_ticks"]
-            new_s, q = _new_scoring(model, s, tmp / f"{name}_new")
-            res = {"new_us_per_tick": new_s / n * 1e6}
-            line = f"{new_s / n * 1e6:.2f} us"
-            target = ""
+            old_model = None
             if tree is not None:
                 np.savez(tmp / f"{name}.npz", position=s["position"], force=s["force"],
                          contact=s["contact"])  # fmt: skip
@@ -171,13 +171,23 @@ def main() -> dict:
                 subprocess.run([sys.executable, "-c", learn_old, str(tree),
                                 str(tree / "tasks" / f"{name}.yaml"), str(old_model)],
                                check=True, capture_output=True)  # fmt: skip
-                proc = subprocess.run(
-                    [sys.executable, "-c", OLD_SCORER, str(tree), str(old_model),
-                     str(tmp / f"{name}.npz"), str(REPEATS)],
-                    check=True, capture_output=True, text=True,
-                )  # fmt: skip
-                old = json.loads(proc.stdout.strip().splitlines()[-1])
-                res["old_us_per_tick"] = old["seconds"] / n * 1e6
+            new_s = old_s = old = None
+            for _ in range(ROUNDS):
+                dt, q = _new_scoring(model, s, tmp / f"{name}_new")
+                new_s = dt if new_s is None else min(new_s, dt)
+                if old_model is not None:
+                    proc = subprocess.run(
+                        [sys.executable, "-c", OLD_SCORER, str(tree), str(old_model),
+                         str(tmp / f"{name}.npz"), str(REPEATS)],
+                        check=True, capture_output=True, text=True,
+                    )  # fmt: skip
+                    old = json.loads(proc.stdout.strip().splitlines()[-1])
+                    old_s = old["seconds"] if old_s is None else min(old_s, old["seconds"])
+            res = {"new_us_per_tick": new_s / n * 1e6}
+            line = f"{new_s / n * 1e6:.2f} us"
+            target = ""
+            if old is not None:
+                res["old_us_per_tick"] = old_s / n * 1e6
                 same = all(q[k] == v for k, v in old["quality"].items() if k in q)
                 res["same_scores"] = same
                 target = (f"hand-written scorers ({BEFORE_REV}): {res['old_us_per_tick']:.2f} us"
