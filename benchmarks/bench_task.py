@@ -36,7 +36,7 @@ from csa_cli.run import RunOptions, run_task  # noqa: E402
 TASKS = ("layup", "polishing")
 REPEATS = 3
 #: Rounds of the new and the old scoring, in turn (each the best of REPEATS).
-ROUNDS = 2
+ROUNDS = 3
 
 OLD_SCORER = """
 import json, sys, time

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import functools
 
+import numpy as np
+
 from ..conditions.base import CONTACT_FORCE
 from ..core.quality import Context, PathDeviation, Quality
-from ..core.scoring import General, ScoreBatch, footprint_cells, footprint_window
+from ..core.scoring import GRID, General, ScoreBatch, footprint_cells, footprint_window
 from ..logs.schema import FLAG_NAMES
 
 
@@ -25,11 +27,16 @@ def compiled_closest(surface):
 @functools.cache
 def compiled_footprint_cells():
     """The grid's :func:`~csa_cli.core.scoring.footprint_cells`, compiled
-    (:func:`csa_cli.accel.compile_reference`; interpreted without numba)."""
+    (:func:`csa_cli.accel.compile_reference`; interpreted without numba), and called
+    once on no centres: numba compiles (or loads it from its cache) here, before the
+    run's ticks, not at its first batch of samples (a live run's ticks are paced)."""
     from ..accel import compile_reference, register_jitable
 
     register_jitable(footprint_window)
-    return compile_reference(footprint_cells)
+    fn = compile_reference(footprint_cells)
+    none = np.zeros(0)
+    fn((np.arange(GRID) + 0.5) / GRID, GRID, 1.0, 1.0, none, none)
+    return fn
 
 
 class Scores:
