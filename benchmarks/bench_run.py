@@ -23,6 +23,9 @@ simulated expert, every run through ``run_task`` as ``csa run`` makes it:
 - a live run: ``--device sine`` (a local test signal), paced to the wall clock at 1 kHz
   for LIVE_SECONDS, with its logs in a writer process: the ticks' lateness (goal p99
   <= 1 ms) and overruns.
+
+``--only PART,...`` makes a shorter run of some parts (:data:`PARTS`), e.g. ``--only
+divisible,corrective`` for the one-core runs of those conditions with their logs inline.
 """
 
 from __future__ import annotations
@@ -57,6 +60,10 @@ BEFORE_REV = "6ad858c"
 LIVE_SECONDS = 10.0
 #: the goal of the one-core runs with logs inline, x real time
 GOAL_ONE_CORE = 8.0
+#: the parts ``--only`` can pick: the two-core runs, the one-core runs of each condition
+#: (logs inline; corrective also without logs and with a writer process), the ceiling,
+#: the code before, the live run
+PARTS = ("two-core", "corrective", "divisible", "manual", "ceiling", "before", "live")
 
 BEFORE_SCRIPT = """
 import json, sys
@@ -170,7 +177,8 @@ def _show_split(split: dict) -> str:
     return f"      us per tick: {parts} (sum {sum(split.values()):.0f})"
 
 
-def main() -> dict:
+def main(only=PARTS) -> dict:
+    """Run the parts of the benchmark named in ``only`` (all by default); the figures."""
     out: dict = {}
     print("csa run: the layup task (93 s of task time at 1 kHz), from recorded traces")
     step = _free_space_step_us()
@@ -181,7 +189,12 @@ def main() -> dict:
         model = tmp / "layup.model"
         learn_task(ROOT / "tasks/layup.yaml", model)
         traces, quality = {}, {}
-        for cond in ("corrective", "divisible", "manual"):
+        needed = [c for c in ("corrective", "divisible", "manual") if c in only]
+        if {"two-core", "ceiling", "live"} & set(only) and "corrective" not in needed:
+            needed.append("corrective")
+        if "before" in only:
+            needed += [c for c in ("corrective", "divisible") if c not in needed]
+        for cond in needed:
             s = run_task(model, tmp / f"expert_{cond}",
                          RunOptions(condition=cond, operator="expert", formats=()))  # fmt: skip
             traces[cond] = str(tmp / f"expert_{cond}" / "input.csv")
@@ -193,114 +206,141 @@ def main() -> dict:
             assert s["quality"] == quality[cond], (label, s["quality"])
             return s
 
-        # -- two cores: with logs (a writer process) and without, interleaved
-        best: dict = {}
-        walls: dict = {"logs": [], "none": []}
-        for rep in range(REPEATS):
-            for label, formats in (("none", ()), ("logs", ("mcap", "rrd"))):
-                s = replay("corrective", label, rep, formats=formats, log_writer="process"
-                           if formats else "auto")  # fmt: skip
-                walls[label].append(s["wall_time_s"])
-                if label not in best or s["wall_time_s"] < best[label]["wall_time_s"]:
-                    best[label] = s
-        for label, text in (("logs", "corrective, logs by a writer process"),
-                            ("none", "corrective, no logs")):  # fmt: skip
-            s = best[label]
-            out[label] = {"real_time_factor": s["real_time_factor"],
-                          "split_us": s["timing_us_per_tick"]}  # fmt: skip
-            print(row(f"real-time factor, {text}", f"{s['real_time_factor']:.1f}x"))
-            print(_show_split(s["timing_us_per_tick"]))
-        pairs = [b / a - 1.0 for a, b in zip(walls["none"], walls["logs"], strict=True)]
-        over = min(walls["logs"]) / min(walls["none"]) - 1.0
-        out["logging_overhead"], out["logging_overhead_pair_median"] = (
-            over,
-            statistics.median(pairs),
-        )
-        print(row("logging adds to the run time", f"{over * 100:+.1f} %",
-                  f"(median of the pairs {statistics.median(pairs) * 100:+.1f} %)"))  # fmt: skip
-
-        # -- one core: every condition through the one loop, and the code before
-        tree = _before_tree()
-        one: dict = {}
-        logs = ("mcap", "rrd")
-        runs = {
-            "corrective, no logs": ("corrective", {"formats": ()}),
-            "corrective, logs inline": ("corrective", {"formats": logs}),
-            "corrective, logs by a process": (
-                "corrective",
-                {"formats": logs, "log_writer": "process"},
-            ),
-            "divisible, logs inline": ("divisible", {"formats": logs}),
-            "manual, logs inline": ("manual", {"formats": logs}),
-        }
-
-        def one_core():
-            if tree is not None:  # (its first run compiles its kernels: not timed)
-                _before(tree, model, tmp / "before_warm", "corrective", traces["corrective"], 1.0)
-            for rep in range(ONE_CORE_REPEATS):
-                for label, (cond, kw) in runs.items():
-                    s = replay(cond, "one_" + "".join(c for c in label if c.isalnum()), rep, **kw)
-                    one.setdefault(label, []).append(s)
-                if tree is not None:
-                    for cond in ("corrective", "divisible"):
-                        b = _before(tree, model, tmp / f"before_{cond}{rep}", cond, traces[cond])
-                        # (the same run, but not bit for bit: the rate limiter of decision 0022
-                        # moved the trajectory, so its scores are said, not asserted)
-                        moved = sorted(k for k, v in b["quality"].items()
-                                       if not _same(quality[cond][k], v))  # fmt: skip
-                        if moved and rep == 0:
-                            print(f"  (before, {cond}: scores that differ from today's: "
-                                  f"{', '.join(moved)})")  # fmt: skip
-                        one.setdefault(f"before: {cond}, logs inline", []).append(b)
-            _Recording.commands.clear()
-            for cls in (_Recording, _Replayed):
-                conditions.register(cls)
-            try:
-                run_task(
-                    model,
-                    tmp / "rec",
-                    RunOptions(condition=_Recording.name, trace=traces["corrective"], formats=()),
-                )
-                ceil = [run_task(model, tmp / f"ceil{r}", RunOptions(
-                    condition=_Replayed.name, trace=traces["corrective"], formats=()))
-                    for r in range(CEILING_REPEATS)]  # fmt: skip
-            finally:
-                for cls in (_Recording, _Replayed):
-                    conditions.unregister(cls.name)
-            one["ceiling: corrective, executor replayed, no logs"] = ceil
-
-        _pinned(one_core)
-        out["one_core"] = {}
-        for label, ss in one.items():
-            rtf = max(s.get("real_time_factor", s.get("rtf")) for s in ss)
-            out["one_core"][label] = rtf
-            goal = ("corrective, logs inline", "divisible, logs inline")
-            ok = rtf >= GOAL_ONE_CORE if label in goal else None
-            target = f"goal >= {GOAL_ONE_CORE:g}x" if label in goal else ""
-            print(row(f"one core: {label}", f"{rtf:.1f}x", target, ok))
-            if "timing_us_per_tick" in ss[0]:
-                bestrun = max(ss, key=lambda s: s["real_time_factor"])
-                print(_show_split(bestrun["timing_us_per_tick"]))
-        if tree is None:
-            print(f"      (before: no git worktree of {BEFORE_REV} could be made here)")
-        for cond in ("corrective", "divisible"):
-            b = out["one_core"].get(f"before: {cond}, logs inline")
-            a = out["one_core"][f"{cond}, logs inline"]
-            if b:
-                out[f"{cond}_after_over_before"] = a / b
-                print(row(f"  {cond}: after / before", f"{a / b:.2f}"))
-
-        # -- live: paced to the wall clock
-        s = run_task(model, tmp / "live", RunOptions(device="sine", until=LIVE_SECONDS))
-        rt = s["realtime"]
-        out["live"] = {"p99_ms": rt["lateness_p99_s"] * 1e3, "overruns": rt["overruns"]}
-        print(row("live run (sine device, 1 kHz), tick lateness p99",
-                  f"{rt['lateness_p99_s'] * 1e3:.2f} ms", "goal <= 1 ms",
-                  rt["lateness_p99_s"] <= 1e-3))  # fmt: skip
-        print(f"      overruns {rt['overruns']} of {rt['ticks']} ticks, max lateness "
-              f"{rt['lateness_max_s'] * 1e3:.2f} ms")  # fmt: skip
+        if "two-core" in only:
+            _two_core(out, replay)
+        _one_core(out, only, model, tmp, traces, quality, replay)
+        if "live" in only:
+            _live(out, model, tmp)
     return out
 
 
+def _two_core(out: dict, replay) -> None:
+    """The corrective run with logs by a writer process and without, interleaved."""
+    best: dict = {}
+    walls: dict = {"logs": [], "none": []}
+    for rep in range(REPEATS):
+        for label, formats in (("none", ()), ("logs", ("mcap", "rrd"))):
+            s = replay("corrective", label, rep, formats=formats, log_writer="process"
+                       if formats else "auto")  # fmt: skip
+            walls[label].append(s["wall_time_s"])
+            if label not in best or s["wall_time_s"] < best[label]["wall_time_s"]:
+                best[label] = s
+    for label, text in (("logs", "corrective, logs by a writer process"),
+                        ("none", "corrective, no logs")):  # fmt: skip
+        s = best[label]
+        out[label] = {"real_time_factor": s["real_time_factor"],
+                      "split_us": s["timing_us_per_tick"]}  # fmt: skip
+        print(row(f"real-time factor, {text}", f"{s['real_time_factor']:.1f}x"))
+        print(_show_split(s["timing_us_per_tick"]))
+    pairs = [b / a - 1.0 for a, b in zip(walls["none"], walls["logs"], strict=True)]
+    over = min(walls["logs"]) / min(walls["none"]) - 1.0
+    out["logging_overhead"], out["logging_overhead_pair_median"] = (
+        over,
+        statistics.median(pairs),
+    )
+    print(row("logging adds to the run time", f"{over * 100:+.1f} %",
+              f"(median of the pairs {statistics.median(pairs) * 100:+.1f} %)"))  # fmt: skip
+
+
+def _one_core(out: dict, only, model, tmp, traces, quality, replay) -> None:
+    """Every condition of ``only`` through the one loop on one core, the ceiling, and
+    the code before."""
+    tree = _before_tree() if "before" in only else None
+    one: dict = {}
+    logs = ("mcap", "rrd")
+    runs = {
+        "corrective, no logs": ("corrective", {"formats": ()}),
+        "corrective, logs inline": ("corrective", {"formats": logs}),
+        "corrective, logs by a process": (
+            "corrective",
+            {"formats": logs, "log_writer": "process"},
+        ),
+        "divisible, logs inline": ("divisible", {"formats": logs}),
+        "manual, logs inline": ("manual", {"formats": logs}),
+    }
+    runs = {label: r for label, r in runs.items() if r[0] in only}
+    if not runs and "ceiling" not in only and tree is None:
+        return
+
+    def one_core():
+        if tree is not None:  # (its first run compiles its kernels: not timed)
+            _before(tree, model, tmp / "before_warm", "corrective", traces["corrective"], 1.0)
+        for rep in range(ONE_CORE_REPEATS):
+            for label, (cond, kw) in runs.items():
+                s = replay(cond, "one_" + "".join(c for c in label if c.isalnum()), rep, **kw)
+                one.setdefault(label, []).append(s)
+            if tree is not None:
+                for cond in ("corrective", "divisible"):
+                    b = _before(tree, model, tmp / f"before_{cond}{rep}", cond, traces[cond])
+                    # (the same run, but not bit for bit: the rate limiter of decision 0022
+                    # moved the trajectory, so its scores are said, not asserted)
+                    moved = sorted(k for k, v in b["quality"].items()
+                                   if not _same(quality[cond][k], v))  # fmt: skip
+                    if moved and rep == 0:
+                        print(f"  (before, {cond}: scores that differ from today's: "
+                              f"{', '.join(moved)})")  # fmt: skip
+                    one.setdefault(f"before: {cond}, logs inline", []).append(b)
+        if "ceiling" not in only:
+            return
+        _Recording.commands.clear()
+        for cls in (_Recording, _Replayed):
+            conditions.register(cls)
+        try:
+            run_task(
+                model,
+                tmp / "rec",
+                RunOptions(condition=_Recording.name, trace=traces["corrective"], formats=()),
+            )
+            ceil = [run_task(model, tmp / f"ceil{r}", RunOptions(
+                condition=_Replayed.name, trace=traces["corrective"], formats=()))
+                for r in range(CEILING_REPEATS)]  # fmt: skip
+        finally:
+            for cls in (_Recording, _Replayed):
+                conditions.unregister(cls.name)
+        one["ceiling: corrective, executor replayed, no logs"] = ceil
+
+    _pinned(one_core)
+    out["one_core"] = {}
+    for label, ss in one.items():
+        rtf = max(s.get("real_time_factor", s.get("rtf")) for s in ss)
+        out["one_core"][label] = rtf
+        goal = ("corrective, logs inline", "divisible, logs inline")
+        ok = rtf >= GOAL_ONE_CORE if label in goal else None
+        target = f"goal >= {GOAL_ONE_CORE:g}x" if label in goal else ""
+        print(row(f"one core: {label}", f"{rtf:.1f}x", target, ok))
+        if "timing_us_per_tick" in ss[0]:
+            bestrun = max(ss, key=lambda s: s["real_time_factor"])
+            print(_show_split(bestrun["timing_us_per_tick"]))
+    if tree is None and "before" in only:
+        print(f"      (before: no git worktree of {BEFORE_REV} could be made here)")
+    for cond in ("corrective", "divisible"):
+        b = out["one_core"].get(f"before: {cond}, logs inline")
+        a = out["one_core"].get(f"{cond}, logs inline")
+        if a and b:
+            out[f"{cond}_after_over_before"] = a / b
+            print(row(f"  {cond}: after / before", f"{a / b:.2f}"))
+
+
+def _live(out: dict, model, tmp) -> None:
+    """A live run paced to the wall clock: the ticks' lateness."""
+    s = run_task(model, tmp / "live", RunOptions(device="sine", until=LIVE_SECONDS))
+    rt = s["realtime"]
+    out["live"] = {"p99_ms": rt["lateness_p99_s"] * 1e3, "overruns": rt["overruns"]}
+    print(row("live run (sine device, 1 kHz), tick lateness p99",
+              f"{rt['lateness_p99_s'] * 1e3:.2f} ms", "goal <= 1 ms",
+              rt["lateness_p99_s"] <= 1e-3))  # fmt: skip
+    print(f"      overruns {rt['overruns']} of {rt['ticks']} ticks, max lateness "
+          f"{rt['lateness_max_s'] * 1e3:.2f} ms")  # fmt: skip
+
+
 if __name__ == "__main__":
-    main()
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", default=",".join(PARTS),
+                    help=f"comma-separated parts to run, of {', '.join(PARTS)}")  # fmt: skip
+    picked = tuple(x.strip() for x in ap.parse_args().only.split(",") if x.strip())
+    bad = sorted(set(picked) - set(PARTS))
+    if bad:
+        ap.error(f"--only: unknown part(s) {', '.join(bad)}; expected some of {', '.join(PARTS)}")
+    main(picked)

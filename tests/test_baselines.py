@@ -77,7 +77,7 @@ def test_clutch_mapping_scales_4_to_1_and_holds_while_clutched():
     assert_allclose(m.update(p0, False), x0, 0.0)  # the first sample anchors
     d = np.array([0.002, 0.001, -0.003])
     assert_allclose(m.update(p0 + d, False), x0 + 4.0 * rot @ d, 1e-15)
-    held = m.update(p0 + d, False).copy()
+    held = m.update(p0 + d, False)
     assert_allclose(m.update(p0 + d + 0.05, True), held, 0.0)  # clutch: device re-centred
     assert_allclose(m.update(np.zeros(3), True), held, 0.0)
     assert_allclose(m.update(np.zeros(3), False), held, 0.0)  # released: re-anchored
@@ -137,7 +137,7 @@ def test_divisible_expert_reaches_the_true_holes_through_clutches(models):
     while ex.active(k * 1e-3):
         ex.observe(Observation(k * 1e-3, "", "free", x.copy(), 0.0))
         s = ex.read(k * 1e-3)
-        x = m.update(np.array(s.position), bool(s.buttons & BUTTON_CLUTCH))
+        x = np.array(m.update(s.position, bool(s.buttons & BUTTON_CLUTCH)))
         assert np.all(np.abs(s.position) <= dc.device_range_m)
         if ex.clutch is None:
             worst = max(worst, float(np.linalg.norm(x - ex._target(ex.tau))))

@@ -92,7 +92,8 @@ class SurfaceProbe:
         self._compiled = compiled if compiled.available else None
 
     def __call__(self, p):
-        """(u, v, r, n, signed distance along n) or None (far, or off the domain)."""
+        """(u, v, r (3 floats), n (3 floats), signed distance along n) of ``p`` (3
+        floats), or None (far, or off the domain)."""
         px, py, pz = float(p[0]), float(p[1]), float(p[2])
         (lx, ly, lz), (hx, hy, hz) = self.lo, self.hi
         gx = max(lx - px, px - hx, 0.0)
@@ -106,12 +107,13 @@ class SurfaceProbe:
             self.seed = (u, v)
             if not (0.0 < u < 1.0 and 0.0 < v < 1.0):
                 return None
-            return u, v, np.array(r), np.array(n), dist
+            return u, v, r, n, dist
         u, v, _ = self._closest_point(self.surface, (px, py, pz), self.seed)
         self.seed = (u, v)
         if not (0.0 < u < 1.0 and 0.0 < v < 1.0):
             return None
         r, _, _, n = self._point_frame(self.surface, u, v)
+        r, n = tuple(r.tolist()), tuple(n.tolist())
         return u, v, r, n, (px - r[0]) * n[0] + (py - r[1]) * n[1] + (pz - r[2]) * n[2]
 
 
@@ -230,8 +232,14 @@ class Divisible(PositionCondition):
         self.a_ff = (
             1.0 - math.exp(-2.0 * math.pi * dc.ff_filter_hz * dt) if dc.ff_filter_hz > 0 else 1.0
         )
-        self.v_ff = np.zeros(3)
+        self.v_ff = (0.0, 0.0, 0.0)
         self.prev_target = self.prev_mode = None
+        # the reference's per-sample values the tick looks up, as Python values
+        self._orientation = ref.orientation.tolist()
+        self._heading = ref.heading.tolist()
+        self._force_cap = ref.force_cap.tolist()
+        self._segment = ref.segment.tolist()
+        self._position = ref.position.tolist()
         self.buttons_prev = 0
         self.force = 0.0
         self.uv_last = (0.5, 0.5)
@@ -263,9 +271,9 @@ class Divisible(PositionCondition):
         return Observation(t, self.ref.names[seg], mode, state.tcp_pos, force)
 
     def step(self, t, sample, hold):
-        ref, dc = self.ref, self.cfg
-        self.inputs.add(t, sample.position)
-        p_dev = np.asarray(sample.position, dtype=float)
+        dc = self.cfg
+        p_dev = sample.position
+        self.inputs.add(t, p_dev)
         buttons = sample.buttons
         x_cmd = self.mapping.update(p_dev, bool(buttons & BUTTON_CLUTCH))
         changed = buttons ^ self.buttons_prev  # task events from the button edges
@@ -277,7 +285,7 @@ class Divisible(PositionCondition):
         self.buttons_prev = buttons
         # orientation and mode from the commanded point's closest surface point
         i_cmd = self.nearest.sample(x_cmd)
-        quat = ref.orientation[i_cmd]
+        quat = self._orientation[i_cmd]
         hit = self.probe(x_cmd) if self.probe is not None else None
         mode, f_set, flags = "free", 0.0, 0
         target, normal = x_cmd, None
@@ -285,22 +293,27 @@ class Divisible(PositionCondition):
             _, _, r, n, dist = hit
             j = self.nearest.surface_sample(r)
             w = smoothstep((dc.orient_far_m - dist) / (dc.orient_far_m - dc.orient_near_m))
-            quat = nlerp(quat, surface_orientation(n, ref.heading[j]), w)
+            quat = nlerp(quat, surface_orientation(n, self._heading[j]), w)
             if dist < 0.0:
                 mode, normal, target = "surface", n, r
-                f_set, capped = force_setpoint(-dist, dc.k_virtual, float(ref.force_cap[j]))
+                f_set, capped = force_setpoint(-dist, dc.k_virtual, self._force_cap[j])
                 if capped:
                     flags |= FORCE_LIMIT
+        v = self.v_ff
         if self.prev_target is None or mode != self.prev_mode:
-            self.v_ff = np.zeros(3)  # no feed-forward across a change of mode
-        else:
-            self.v_ff = self.v_ff + self.a_ff * (
-                (target - self.prev_target) / self.run.dt - self.v_ff
+            v = (0.0, 0.0, 0.0)  # no feed-forward across a change of mode
+        else:  # the first-order low-pass of the commanded point's velocity
+            a, dt, prev = self.a_ff, self.run.dt, self.prev_target
+            v = tuple(
+                vi + a * ((xi - pi) / dt - vi) for vi, xi, pi in zip(v, target, prev, strict=True)
             )
+        self.v_ff = v
         self.prev_target, self.prev_mode = target, mode
-        seg = int(ref.segment[i_cmd])
-        return Action(mode, target, quat, normal, f_set, self.v_ff, tuple(events), flags, seg,
-                      {"i": i_cmd, "x": x_cmd, "p": p_dev})  # fmt: skip
+        return Action(
+            mode, np.array(target), np.array(quat), None if normal is None else np.array(normal),
+            f_set, np.array(v), tuple(events), flags, self._segment[i_cmd],
+            {"i": i_cmd, "x": x_cmd, "p": p_dev},
+        )  # fmt: skip
 
     def tool_segment(self, action, state) -> int:
         # the operator, not a plan, moves the tool: its segment is that of its nearest
@@ -335,10 +348,11 @@ class Divisible(PositionCondition):
 
     def log_row(self, act, sample) -> tuple:
         i, x_cmd, p_dev = act.extra["i"], act.extra["x"], act.extra["p"]
-        nominal = self.ref.position[i]
+        nominal = self._position[i]
+        r = self.cfg.device_range_m
+        device = tuple(min(max(c / r, -1.0), 1.0) for c in p_dev)  # (NaN stays NaN)
         return (
             act.segment, self.ref.names[act.segment], act.mode, math.nan, 0, math.nan,
-            np.clip(p_dev / self.cfg.device_range_m, -1.0, 1.0), sample.buttons, False,
-            NAN3, ("x", "y", "z"), nominal, x_cmd, act.position, nominal,
-            act.force_setpoint, p_dev,
+            device, sample.buttons, False, NAN3, ("x", "y", "z"), nominal, x_cmd,
+            act.position.tolist(), nominal, act.force_setpoint, p_dev,
         )  # fmt: skip
