@@ -77,7 +77,7 @@ def test_clutch_mapping_scales_4_to_1_and_holds_while_clutched():
     assert_allclose(m.update(p0, False), x0, 0.0)  # the first sample anchors
     d = np.array([0.002, 0.001, -0.003])
     assert_allclose(m.update(p0 + d, False), x0 + 4.0 * rot @ d, 1e-15)
-    held = m.update(p0 + d, False).copy()
+    held = m.update(p0 + d, False)
     assert_allclose(m.update(p0 + d + 0.05, True), held, 0.0)  # clutch: device re-centred
     assert_allclose(m.update(np.zeros(3), True), held, 0.0)
     assert_allclose(m.update(np.zeros(3), False), held, 0.0)  # released: re-anchored
@@ -122,6 +122,29 @@ def test_nlerp_the_shorter_way_normalised(seed):
             assert_allclose(_nlerp(q0, b, w), want / np.linalg.norm(want), atol=1e-15)
 
 
+def test_surface_probe_gives_the_same_floats_compiled_and_interpreted(models):
+    """The divisible condition's probe: its compiled path (from the last answer as the
+    seed) and its interpreted one (the core's closest point) give the same tuples of
+    floats, and None for points far from the surface."""
+    from csa_cli.conditions.divisible import SurfaceProbe
+
+    model = load_model(models["rivets"])
+    surf = model_surface(model)
+    compiled, interpreted = SurfaceProbe(surf, 0.03), SurfaceProbe(surf, 0.03)
+    interpreted._compiled = None
+    ref = nominal_reference(model, surf)
+    k = np.flatnonzero(ref.surface)
+    for p in ref.position[k[:: max(len(k) // 50, 1)]]:
+        flat = []
+        for probe in (compiled, interpreted):
+            u, v, r, n, dist = probe(p + 0.001)
+            flat.append((u, v, *r, *n, dist))
+            assert all(type(x) is float for x in flat[-1])
+        assert flat[0] == pytest.approx(flat[1], abs=1e-9)  # (the seeds differ)
+    far = ref.position[0] + np.array([0.0, 0.0, 1.0])
+    assert compiled(far) is None and interpreted(far) is None
+
+
 def test_divisible_expert_reaches_the_true_holes_through_clutches(models):
     """Offline (no simulation): a robot that tracks the mapped device perfectly follows
     the expert's intended path, also with a small workspace that forces clutching."""
@@ -137,7 +160,7 @@ def test_divisible_expert_reaches_the_true_holes_through_clutches(models):
     while ex.active(k * 1e-3):
         ex.observe(Observation(k * 1e-3, "", "free", x.copy(), 0.0))
         s = ex.read(k * 1e-3)
-        x = m.update(np.array(s.position), bool(s.buttons & BUTTON_CLUTCH))
+        x = np.array(m.update(s.position, bool(s.buttons & BUTTON_CLUTCH)))
         assert np.all(np.abs(s.position) <= dc.device_range_m)
         if ex.clutch is None:
             worst = max(worst, float(np.linalg.norm(x - ex._target(ex.tau))))
