@@ -308,6 +308,13 @@ def stop_distance(v, a, jerk, brake):
     return s + 0.5 * v * (brake / jerk + v / brake)
 
 
+#: rad/s: how close to the largest change that still stops in time the braking change is
+#: found: 1e-9 rad of position a tick, far below the 1e-4 rad to which the stop before a
+#: limit's margin is held (a change per tick is at most twice the jerk step, ~1e-2
+#: rad/s: ~14 halvings).
+BRAKING_RESOLUTION = 1e-6
+
+
 @register_jitable
 def _stops(v, a, room, dt, jerk, brake):
     """Whether a joint at ``v``, ``a`` after this tick stops within ``room`` (rad) of
@@ -318,10 +325,11 @@ def _stops(v, a, room, dt, jerk, brake):
 @register_jitable
 def _braking_change(p, bottom, top, room, dt, jerk, brake):
     """The largest change in [bottom, top] from the command ``p`` after which the joint
-    still stops within ``room`` (bisection, 40 steps), or ``bottom`` if none does."""
+    still stops within ``room``, to :data:`BRAKING_RESOLUTION` (bisection, which keeps
+    the end that stops in time), or ``bottom`` if none does."""
     if not _stops(p + bottom, bottom / dt, room, dt, jerk, brake):
         return bottom
-    for _ in range(40):
+    while top - bottom > BRAKING_RESOLUTION:
         mid = 0.5 * (bottom + top)
         if _stops(p + mid, mid / dt, room, dt, jerk, brake):
             bottom = mid
