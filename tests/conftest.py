@@ -6,8 +6,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 ROOT = Path(__file__).resolve().parents[1]
+
+#: ``--hypothesis-profile=ci`` (.ci/run): the property tests draw the same examples on
+#: every CI run, so that a landing never fails on an example no change brought; a run
+#: anywhere else draws new ones (and a failure found so is pinned with ``@example``).
+settings.register_profile("ci", derandomize=True, print_blob=True)
 
 
 class FullDisk:
