@@ -48,13 +48,18 @@ def build(doc, world=WORLD, surface=PLANE, nominal_uv=None, reference=None, segm
     return Q.Quality(measures, ctx, SC.General(FLAG_NAMES))
 
 
-def ellipse(u, v, ru, rv) -> np.ndarray:
-    """Every cell of the grid whose centre lies in the ellipse of half-axes ru, rv metres
-    around (u, v) on PLANE: the whole grid tested, no index ranges."""
-    hu, hv = ru / 0.4, rv / 0.2
-    du = (CENTRES[:, None] - u) / hu
-    dv = (CENTRES[None, :] - v) / hv
+def footprint(grid, u, v, ru, rv) -> np.ndarray:
+    """An independent reference of the cells under a footprint: every cell of ``grid``
+    whose centre lies in the ellipse of half-axes ru, rv metres around (u, v), the whole
+    grid tested, no index ranges (the float operations of footprint_cells per cell)."""
+    du = (grid.c[:, None] - u) / (ru / grid.su)
+    dv = (grid.c[None, :] - v) / (rv / grid.sv)
     return du * du + dv * dv <= 1.0
+
+
+def ellipse(u, v, ru, rv) -> np.ndarray:
+    """:func:`footprint` on PLANE (0.4 m by 0.2 m)."""
+    return footprint(SC.Grid(0.4, 0.2), u, v, ru, rv)
 
 
 LAYUP = [
@@ -335,14 +340,8 @@ def test_grid_cells_are_the_footprints_cells_for_any_centre():
     for ru, rv in ((0.04, 0.002), (0.015, 0.015), (1e-4, 1e-4)):
         cells, k = g.cells(uv[:, 0], uv[:, 1], ru, rv)
         for i, (u, v) in enumerate(uv):
-            fp = g.footprint(u, v, ru, rv)
             mine = np.sort(cells[k == i])
-            if fp is None:
-                assert len(mine) == 0
-                continue
-            i0, i1, j0, j1, m = fp
-            a, b = np.nonzero(m)
-            np.testing.assert_array_equal(mine, (a + i0) * g.n + (b + j0))
+            np.testing.assert_array_equal(mine, np.flatnonzero(footprint(g, u, v, ru, rv)))
 
 
 def test_compiled_footprint_cells_are_the_interpreted_ones():
@@ -462,16 +461,11 @@ def test_batches_agree_with_the_footprints_sample_by_sample(make):
                 continue
             if last is not None:
                 ds = float(np.linalg.norm(pos[i] - last))
-                fp = f.grid.footprint(uv[i, 0], uv[i, 1], f.r, f.r)
-                if fp and ds > 0.0:
-                    i0, i1, j0, j1, m = fp
-                    want[i0:i1, j0:j1] += m * (force[i] * ds)
+                if ds > 0.0:
+                    want += footprint(f.grid, uv[i, 0], uv[i, 1], f.r, f.r) * (force[i] * ds)
             last = pos[i]
         elif contact[i] and force[i] >= f.min_force:
-            fp = f.grid.footprint(uv[i, 0], uv[i, 1], f.ru, f.rv)
-            if fp:
-                i0, i1, j0, j1, m = fp
-                want[i0:i1, j0:j1] |= m
+            want |= footprint(f.grid, uv[i, 0], uv[i, 1], f.ru, f.rv)
     assert want.any()
     np.testing.assert_array_equal(got > 0, want > 0)
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=0.0)

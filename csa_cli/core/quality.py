@@ -303,11 +303,9 @@ class PathWork(_WorkFraction):
         area = np.zeros((GRID, GRID), dtype=bool)
         core = float(self.f["core"]) * self.field.r
         nominal = ctx.nominal_uv
-        for u, v in nominal[:: max(1, len(nominal) // _SWATH_SAMPLES)]:
-            fp = g.footprint(u, v, core, core)
-            if fp:
-                i0, i1, j0, j1, m = fp
-                area[i0:i1, j0:j1] |= m
+        swath = nominal[:: max(1, len(nominal) // _SWATH_SAMPLES)]
+        cells, _ = g.cells(swath[:, 0], swath[:, 1], core, core)
+        area.reshape(-1)[cells] = True
         for name in self.f["exclude"]:
             reg = ctx.world.regions[name]
             area &= ~g.disc(reg.center_uv, float(reg.radius_uv))

@@ -106,17 +106,6 @@ class Grid:
         self.su, self.sv = float(speed_u), float(speed_v)  # metres per unit u, v
         self._cells = footprint_cells if cells is None else cells
 
-    def footprint(self, u: float, v: float, ru: float, rv: float):
-        """Index ranges and mask of the cells within an ellipse of half-axes
-        (ru, rv) metres around (u, v) (the cells of :meth:`cells`, as one slice)."""
-        hu, hv = ru / self.su, rv / self.sv
-        i0, i1, j0, j1 = footprint_window(self.n, hu, hv, u, v)
-        if i0 >= i1 or j0 >= j1:
-            return None
-        du = (self.c[i0:i1, None] - u) / hu
-        dv = (self.c[None, j0:j1] - v) / hv
-        return i0, i1, j0, j1, du * du + dv * dv <= 1.0
-
     def cells(self, u, v, ru: float, rv: float) -> tuple[np.ndarray, np.ndarray]:
         """:func:`footprint_cells` of ellipses of half-axes (ru, rv) metres around the
         centres ``(u[k], v[k])``: the flat indices (``i * n + j``) of the cells within
