@@ -201,10 +201,12 @@ def _handler(server: TlxServer):
             form = {k: v[-1] for k, v in parse_qs(body, keep_blank_values=True).items()}
             try:
                 status, html = server.submit(form)
-                self._send(status, html)
-                if status == 200:  # recorded, and its page sent: whoever waits may close
+                try:
+                    self._send(status, html)
                     self.wfile.flush()
-                    server.submitted.set()
+                finally:  # recorded, its page sent (or the browser gone): the wait ends
+                    if status == 200:
+                        server.submitted.set()
             except CsaError as exc:  # the CSV could not be written: say so, keep the form
                 self._send(500, message_page("Not saved", exc.format()))
 
