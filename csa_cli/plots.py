@@ -7,17 +7,13 @@ from pathlib import Path
 import numpy as np
 
 from .core import dmp as D
+from .figure_files import DPI, FILE_RC, METADATA
 from .files.atomic import atomic_path
 
 #: ``--plot`` formats, by the file's suffix; anything else is PNG.
 FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
 #: The start of a file of each format (``csa learn --plot`` replaces only these).
 SIGNATURES = {"png": b"\x89PNG", "svg": b"<svg", "pdf": b"%PDF"}
-#: PNG resolution (dots per inch), as the report's figures.
-DPI = 300
-#: matplotlib settings while the plot is made: reproducible vector files, text as text,
-#: TrueType fonts in a PDF.
-_RC = {"svg.fonttype": "none", "svg.hashsalt": "csa", "pdf.fonttype": 42}
 
 #: The variables' rows, grouped by what they share: a unit, and one deviation panel.
 #: (mode, [(column, name)], unit, deviation unit, factor from unit to deviation unit)
@@ -50,7 +46,7 @@ def plot_model(task, segments: list[dict], refs, out: str | Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
-    with matplotlib.rc_context(_RC):
+    with matplotlib.rc_context(FILE_RC):
         _plot_model(task, segments, refs, Path(out))
 
 
@@ -116,7 +112,7 @@ def _plot_model(task, segments: list[dict], refs, out: Path) -> None:
     fig.suptitle(f"{task.name}: {what}", fontsize=10)
     fmt = figure_format(out)
     with atomic_path(out) as tmp:
-        fig.savefig(tmp, format=fmt, dpi=DPI, metadata=_metadata(fmt))
+        fig.savefig(tmp, format=fmt, dpi=DPI, metadata=METADATA[fmt])
     plt.close(fig)
 
 
@@ -198,11 +194,6 @@ def _segment_names(fig, ax, names: list[str], starts: np.ndarray) -> None:
         if box.height <= width - 2 and box.width <= height - 2:
             continue
         text.remove()
-
-
-def _metadata(fmt: str) -> dict:
-    """No dates in the file: the same model gives the same bytes."""
-    return {"png": {"Software": None}, "svg": {"Date": None}, "pdf": {"CreationDate": None}}[fmt]
 
 
 def _unique(ax):

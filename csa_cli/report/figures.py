@@ -21,11 +21,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..figure_files import DPI, FILE_RC, METADATA  # noqa: E402
 from .tables import INPUT, TLX_MEASURES, TOTAL, Table  # noqa: E402
 
 COLORS = {"manual": "#4c72b0", "divisible": "#dd8452", "corrective": "#55a868"}
-#: PNG resolution, dots per inch (print quality).
-DPI = 300
 #: Most task panels side by side; more wrap onto further rows.
 MAX_COLUMNS = 3
 #: matplotlib settings of every figure: a paper's font sizes, reproducible vector files.
@@ -37,10 +36,8 @@ STYLE = {
     "ytick.labelsize": 7,
     "legend.fontsize": 7,
     "figure.titlesize": 8,
-    "svg.fonttype": "none",  # text stays text
-    "svg.hashsalt": "csa",  # element ids the same on every run
+    **FILE_RC,
 }
-_METADATA = {"svg": {"Date": None}, "pdf": {"CreationDate": None}, "png": {}}
 #: Short tick labels of the TLX scales (``performance*``: 0 perfect, 100 failure).
 TLX_TICKS = {
     "RTLX": "RTLX", "mental": "mental", "physical": "physical", "temporal": "temporal",
@@ -55,7 +52,7 @@ def save(fig, path, fmt: str, pdf_fonttype: int = 42) -> None:
     a PDF's fonts embedded as TrueType (42, what publishers ask for) or as Type 3 (3:
     about a third of the time, for the per-run figures)."""
     with matplotlib.rc_context({"pdf.fonttype": pdf_fonttype}):
-        fig.savefig(path, format=fmt, dpi=DPI, metadata=_METADATA[fmt])
+        fig.savefig(path, format=fmt, dpi=DPI, metadata=METADATA[fmt])
 
 
 def save_all(fig, stem: Path, formats) -> list[str]:
