@@ -274,11 +274,17 @@ def _disk_cache(path: str, mtime_ns: int, size: int) -> Path | None:
     None where there is no home to cache in. Loaded without pickle."""
     try:
         base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-        reader = Path(__file__).read_bytes()
+        reader = _reader_digest()
     except (OSError, RuntimeError):
         return None
-    key = hashlib.sha256(f"{path}\0{mtime_ns}\0{size}\0".encode() + reader).hexdigest()
+    key = hashlib.sha256(f"{path}\0{mtime_ns}\0{size}\0{reader}".encode()).hexdigest()
     return base / "csa" / "meshes" / f"{key[:32]}.npz"
+
+
+@lru_cache(maxsize=1)
+def _reader_digest() -> str:
+    """sha256 of this reader's source, read once per process (a key of every mesh)."""
+    return hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
 
 
 def read_obj(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
