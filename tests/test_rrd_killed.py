@@ -104,11 +104,11 @@ def test_a_killed_rrd_cut_anywhere_reads_a_prefix(killed, tmp_path):
     assert 0 < seen[0] <= seen[1] <= seen[2] <= whole
 
 
-@pytest.mark.skipif(shutil.which("rerun", path=os.path.dirname(sys.executable)) is None,
-                    reason="no rerun CLI beside this Python")  # fmt: skip
 def test_rerun_verify_takes_a_killed_rrd_without_its_footer_check(killed):
     path, _run = killed
+    # (the rerun CLI is installed with rerun-sdk, a dependency: beside this Python)
     cli = shutil.which("rerun", path=os.path.dirname(sys.executable))
+    assert cli is not None, "no rerun CLI beside this Python: rerun-sdk is not installed whole"
     strict = subprocess.run([cli, "rrd", "verify", str(path)], capture_output=True, text=True)
     assert strict.returncode != 0 and "footer" in strict.stderr.lower()
     lenient = subprocess.run([cli, "rrd", "verify", "--check-footers", "false", str(path)],
