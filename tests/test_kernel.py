@@ -143,6 +143,7 @@ def test_kernel_command_is_its_equations_on_pybullets_jacobian(hybrid):
             else:
                 target = target + [0, 0, 0.05]
                 res = cell.command_pose(target, down, ff[:3])
+                lim = cell._k_limits_free  # (its jerk steps from the inertia: this tick's)
             twist = np.empty(6)
             K.twist_into(twist, hybrid, target, down, n, force, 10.0, ff, 6 if hybrid else 3,
                          s.tcp_pos, s.tcp_quat, params)  # fmt: skip
@@ -417,6 +418,32 @@ def test_velocity_approach_is_the_largest_change_the_jerk_step_can_undo(js, gap)
         assert passed(c * (1 + 1e-6) + 1e-12) > gap
 
 
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), scale=st.sampled_from([1e-3, 0.05, 0.5, 0.9]))
+def test_the_command_reaches_a_desired_velocity_without_passing_it(seed, scale):
+    """From rest, a constant desired velocity (a fraction ``scale`` of each joint's
+    limit, away from the position limits): every joint's command approaches it
+    monotonically under the jerk and acceleration steps and never passes it (the
+    desired velocity is a bound approached like the velocity limit), and it gets
+    there."""
+    lim, dt = _limiter()
+    lim.reset()
+    t = lim.table
+    rng = np.random.default_rng(seed)
+    want = rng.uniform(-1.0, 1.0, 7) * scale * t[K.VMAX]
+    q = ControllerConfig_home().copy()
+    sign = np.sign(want)
+    last = np.zeros(7)
+    for _ in range(3000):
+        before = lim.state.copy()
+        dq, _ = lim(want, q)
+        _check_bounds(lim, dq, before, dt)
+        assert np.all(sign * (dq - want) <= 1e-12)  # never past it
+        assert np.all(sign * (dq - last) >= -1e-12)  # nor back: monotone
+        last = dq.copy()
+    np.testing.assert_allclose(dq, want, rtol=0, atol=1e-9)
+
+
 def ControllerConfig_home():
     from csa_cli.sim.controller import ControllerConfig
 
@@ -519,7 +546,8 @@ def test_the_torque_rate_aware_jerk_steps_bound_the_inertial_torque_rate():
     """controller.jerk_steps with an inertia M and dtau_scale: any change of acceleration
     within the per-joint jerk steps changes M e by at most dtau_scale PANDA_DTAU_MAX dt
     on every joint; without dtau_scale the steps are the jerk limit's. The cell with
-    dtau_scale set takes them from pybullet's inertia at the measured joints."""
+    dtau_scale set (the default) takes them from pybullet's inertia at the measured
+    joints."""
     from csa_cli.core.constants import PANDA_DDDQ_MAX, PANDA_DTAU_MAX
     from csa_cli.sim.controller import ControllerConfig, jerk_steps
 
@@ -533,13 +561,13 @@ def test_the_torque_rate_aware_jerk_steps_bound_the_inertial_torque_rate():
         assert np.all(js <= cfg.dddq_scale * PANDA_DDDQ_MAX * dt * dt)
         e = js / dt * rng.choice([-1.0, 1.0], (50, 7))  # the worst corners, rad/s^2 per tick
         assert np.abs(e @ m.T).max() <= 0.5 * PANDA_DTAU_MAX * dt * (1 + 1e-12)
-    np.testing.assert_array_equal(
-        jerk_steps(ControllerConfig(), dt, m),
-        ControllerConfig().dddq_scale * PANDA_DDDQ_MAX * dt * dt,
-    )
+    off = ControllerConfig(dtau_scale=None)
+    np.testing.assert_array_equal(jerk_steps(off, dt, m), off.dddq_scale * PANDA_DDDQ_MAX * dt * dt)
     with Cell.create("pad", config=cfg) as cell:
         default = cell._k_limits[K.JSTEP].copy()
         cell.command_pose(cell.measure().tcp_pos, cell.measure().tcp_quat)
         m = sim_panda.inertia_matrix(cell._c, cell.robot, cell.measure().q)
-        np.testing.assert_array_equal(cell._k_limits[K.JSTEP], jerk_steps(cfg, dt, m))
-        assert np.all(cell._k_limits[K.JSTEP] < default)
+        np.testing.assert_array_equal(cell._k_limits_free[K.JSTEP], jerk_steps(cfg, dt, m))
+        assert np.all(cell._k_limits_free[K.JSTEP] < default)
+        # on a surface, the jerk limit alone
+        np.testing.assert_array_equal(cell._k_limits[K.JSTEP], default)

@@ -40,7 +40,10 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
       step (the jerk limit times dt^2).
    e. Per joint, hard: the change is kept below what can still be brought to zero, at
       the jerk step per tick, before the velocity limit is reached
-      (:func:`_approach`: ``x (x + js) / (2 js) <= gap``); then within the jerk step
+      (:func:`_approach`: ``x (x + js) / (2 js) <= gap``), and likewise before the
+      desired velocity is reached (the command arrives at it without passing it: a
+      jerk-limited tracker, where a plain clip of the jerk would overshoot and, inside
+      the controller's feedback loop, oscillate); then within the jerk step
       of ``c`` and the acceleration step (the two always meet for a state the limiter
       left; otherwise the acceleration step wins); then, near a position limit, it is
       lowered (bisection) until a stop at the jerk bound and half the acceleration
@@ -50,10 +53,10 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
 
    Each step reports whether it changed the command (:data:`VELOCITY_BIT`,
    :data:`POSITION_BIT`, :data:`ACCELERATION_BIT`, :data:`JERK_BIT`). The jerk step is
-   a fraction of the Panda's jerk limit; optionally lower, set by the cell from the
-   arm's joint-space inertia so that the command's jerk changes no joint's torque by
-   more than a share of the torque-rate limit
-   (:func:`csa_cli.sim.controller.jerk_steps`). The limits are on the *command*, which
+   a fraction of the Panda's jerk limit, lowered by the cell from the arm's joint-space
+   inertia so that the command's jerk changes no joint's torque by more than a share
+   of the torque-rate limit (:func:`csa_cli.sim.controller.jerk_steps`; unless
+   ``ControllerConfig.dtau_scale`` is None). The limits are on the *command*, which
    the controller tracks tick to tick, as on the real robot.
 
 One source: every function here is plain Python over floats and small float64 arrays;
@@ -443,8 +446,21 @@ def limit_into(dq, q, prev, lim, dt):
         # same with a linear bound)
         hv = _approach(js, lim[VMAX, i] - p)
         lv = -_approach(js, lim[VMAX, i] + p)
+        tracked = False
         h = min(step, hv)
         low = max(-step, lv)
+        # and the desired velocity likewise, so that the command reaches it without
+        # passing it (a jerk-limited tracker, not a jerk clip that overshoots)
+        if dq[i] > p:
+            ht = _approach(js, dq[i] - p)
+            if ht < h:
+                h = ht
+                tracked = True
+        elif dq[i] < p:
+            lt = -_approach(js, p - dq[i])
+            if lt > low:
+                low = lt
+                tracked = True
         d = min(max(delta[i], low), h) if low <= h else h
         # then the jerk and the acceleration steps, hard (the two boxes meet for any
         # state the limiter left; for another, the acceleration step wins)
@@ -468,6 +484,8 @@ def limit_into(dq, q, prev, lim, dt):
                 pos = True
             elif (d == hv and hv < step) or (d == lv and lv > -step):
                 vel = True
+            elif tracked and (d == h or d == low):
+                jerk = True
             elif d == pd + js or d == pd - js:
                 jerk = True
             elif d == step or d == -step:
