@@ -138,7 +138,11 @@ class Cell:
         self._k_params, self._k_limits = controller_tables(
             config, world.dt, self._reach, _panda.SHOULDER
         )
-        self._inertia_age = INERTIA_PERIOD  # ticks since the jerk steps were set
+        # in free space the jerk steps also keep the torque rate (ControllerConfig.dtau_scale),
+        # from the inertia every INERTIA_PERIOD ticks; on a surface the jerk limit alone,
+        # which the admittance law's bandwidth needs (decision 0025)
+        self._k_limits_free = self._k_limits.copy()
+        self._inertia_age = INERTIA_PERIOD  # ticks since the free jerk steps were set
         self._k_chain = chain_table(_panda._arm_chain(), self._tcp_rot, self._tcp_pos)
         self._ff_none = np.zeros(6)
         self._f_filt = (0.0, 0.0, 0.0)
@@ -456,13 +460,16 @@ class Cell:
             ff = check_vector(vel_ff, _FF_SIZES, "vel_ff", None)
             n_ff = ff.shape[0]
         s = self._state
-        if self._inertia_age >= INERTIA_PERIOD and self.config.dtau_scale is not None:
-            self._set_jerk_steps(s.q)
-        self._inertia_age += 1
+        limits = self._k_limits
+        if not hybrid and self.config.dtau_scale is not None:
+            if self._inertia_age >= INERTIA_PERIOD:
+                self._set_jerk_steps(s.q)
+            self._inertia_age += 1
+            limits = self._k_limits_free
         dq = np.empty(7)
         status, bits, pos_err, rot_err, f = _kernel.command(
             hybrid, cp, cq, cn, f_set, ff, n_ff, s.values, self._f_filt, self._k_prev,
-            self._k_params, self._k_limits, self._k_chain, dq,
+            self._k_params, limits, self._k_chain, dq,
         )  # fmt: skip
         if status:
             self._reject(status, cp, cq, cn)
@@ -483,11 +490,11 @@ class Cell:
         return CommandResult(dq, flags, pos_err, rot_err)
 
     def _set_jerk_steps(self, q) -> None:
-        """The limit table's jerk rows for the arm's inertia at ``q``: the command's jerk
-        then changes no joint's torque through that inertia by more than its share of
-        PANDA_DTAU_MAX (:func:`csa_cli.sim.controller.jerk_steps`)."""
+        """The free-space limit table's jerk rows for the arm's inertia at ``q``: the
+        command's jerk then changes no joint's torque through that inertia by more than
+        its share of PANDA_DTAU_MAX (:func:`csa_cli.sim.controller.jerk_steps`)."""
         inertia = _panda.inertia_matrix(self._c, self.robot, q)
-        limit_rows_into(self._k_limits, self.config, self.dt, inertia)
+        limit_rows_into(self._k_limits_free, self.config, self.dt, inertia)
         self._inertia_age = 0
 
     def _reject(self, status: int, cp, cq, cn) -> None:

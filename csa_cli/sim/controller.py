@@ -79,12 +79,14 @@ class ControllerConfig:
     dddq_scale : float
         Fraction of the joint jerk limit the command may use.
     dtau_scale : float or None
-        If set, the fraction of the torque-rate limit (``PANDA_DTAU_MAX``) the
-        command's own jerk may cause through the arm's inertia (:func:`jerk_steps`; the
-        cell then updates the jerk steps from the inertia at the measured joints). Off
-        by default: the bound it takes (a jerk of tens to hundreds of rad/s^3 on the
-        first joints) slows the command's response so much that a noisy input makes the
-        limiter act on nearly every tick and tasks fail (decision 0022).
+        In free space, the fraction of the torque-rate limit (``PANDA_DTAU_MAX``) the
+        command's own jerk may cause through the arm's inertia (:func:`jerk_steps`):
+        the cell lowers the jerk steps from pybullet's joint-space inertia at the
+        measured joints every :data:`csa_cli.sim.cell.INERTIA_PERIOD` ticks. On a
+        surface the jerk limit alone (the admittance law's force loop needs its
+        bandwidth). ``None``: the jerk limit alone everywhere, which lets the first
+        joints' torque change several times faster than the Panda allows (decision
+        0025).
     brake_fraction : float
         Fraction of the acceleration limit assumed for braking before a position limit.
     """
@@ -102,7 +104,7 @@ class ControllerConfig:
     dq_scale: float = 0.95
     ddq_scale: float = 0.95
     dddq_scale: float = 0.9
-    dtau_scale: float | None = None
+    dtau_scale: float | None = 0.9
     brake_fraction: float = 0.5
     q_home: np.ndarray = field(
         default_factory=lambda: np.array(
@@ -149,6 +151,15 @@ class LimitFlags:
     @property
     def any(self) -> bool:
         return self.velocity or self.acceleration or self.position or self.torque or self.jerk
+
+    @property
+    def bound(self) -> bool:
+        """A joint's position, velocity or acceleration limit, or a motor's torque
+        limit, shaped the command: what the run logs as ``limit_active``. The jerk step
+        is left out: it shapes nearly every command that changes (the torque-rate
+        bound makes it a few hundred rad/s^3 on the first joints), so it would say
+        nothing."""
+        return self.velocity or self.acceleration or self.position or self.torque
 
 
 #: LimitFlags of the kernel's limit bits (velocity 1, acceleration 2, position 4, jerk 8).

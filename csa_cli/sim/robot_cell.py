@@ -85,7 +85,7 @@ class PybulletCell:
                 self._stalled(action, res)
         else:
             self._far = 0
-        return res.limits.any
+        return res.limits.bound
 
     def _stalled(self, action, res) -> None:
         """Raise Unreachable for a tool that has not followed its command."""
