@@ -112,46 +112,42 @@ def polishing_run(expert_runs):
     return expert_runs("polishing")
 
 
-#: The torque rate is held only approximately (docs/robot-cell.md, decision 0022): in the
-#: simulation the motors' torque changes with the command's jerk times the arm's inertia
-#: (the jerk limit alone allows several times PANDA_DTAU_MAX on the first joints) and
-#: with the contact's own jumps; the bound that would hold the first part
-#: (ControllerConfig.dtau_scale) is off by default, as it fails tasks. The ticks of each
-#: bundled expert run where the measured torque rate (difference of the logged tau over
-#: dt) exceeds PANDA_DTAU_MAX on some joint, and the largest ratio to it, as measured:
-#: (task, condition, trial) -> (ticks, ratio). A run may not exceed them (a ratchet: a
-#: change that makes them worse fails).
-TORQUE_RATE_EXCESS = {
-    ("rivets", "corrective", 1): (7, 1.83),
-    ("polishing", "corrective", 1): (170, 7.07),
-    ("layup", "corrective", 1): (2027, 12.92),
-    ("datums", "corrective", 1): (7, 1.30),
-    ("datums", "corrective", 2): (7, 1.35),
-    ("sanding", "corrective", 1): (22, 10.26),
-    ("sanding", "corrective", 2): (22, 9.46),
-    ("rivets", "divisible", 1): (347, 3.01),
-    ("polishing", "divisible", 1): (1053, 7.19),
-    ("layup", "divisible", 1): (7564, 14.13),
+#: The torque rate is held off the surface on every tick: there the jerk step keeps what
+#: the command's jerk does through the arm's inertia within the limit
+#: (ControllerConfig.dtau_scale; docs/robot-cell.md, decision 0025). On a surface the
+#: jerk step is the jerk limit's (the admittance law's force loop needs the bandwidth),
+#: so the law's velocity changes through the inertia, and the contact's own jumps (the
+#: tool's contact points switching between the mesh's facets), go into the velocity
+#: motors' torque. The ticks of each bundled expert run on a surface segment where the
+#: measured torque rate (difference of the logged tau over dt) exceeds PANDA_DTAU_MAX on
+#: some joint, and the largest ratio to it, as measured: (task, condition, trial) ->
+#: (ticks, ratio). A run may not exceed them (a ratchet: a change that makes them worse
+#: fails); every other run: none.
+TORQUE_RATE_CONTACT_EXCESS = {
+    ("polishing", "corrective", 1): (161, 7.07),
+    ("layup", "corrective", 1): (1944, 13.51),
+    ("sanding", "corrective", 1): (11, 8.68),
+    ("sanding", "corrective", 2): (11, 8.77),
+    ("polishing", "divisible", 1): (686, 4.87),
+    ("layup", "divisible", 1): (297, 10.60),
 }
-#: The command's jerk is held to 0.9 of PANDA_DDDQ_MAX on every tick; the measured jerk
-#: (the second difference of the logged dq) follows it but for the velocity motors'
-#: tracking error. The runs where that takes it over the limit: (ticks, largest ratio),
-#: as measured (layup divisible: two free-space ticks, joint 3, 1.02 x); every other run:
-#: none.
-JERK_EXCESS = {("layup", "divisible", 1): (2, 1.02)}
 
 
-def torque_rate_excess(tk) -> tuple[int, float]:
-    """Ticks of a logged run over the torque-rate limit (on any joint) and the largest
-    ratio of the measured torque rate to it: from the logged ``tau``."""
+def torque_rate_excess(tk) -> tuple[int, int, float]:
+    """From the logged ``tau`` of a run: the ticks over the torque-rate limit (on any
+    joint) off the surface (both ticks of the difference on a free-space segment) and
+    on it, and the largest ratio of the measured torque rate to the limit on it."""
     dt = float(np.median(np.diff(tk["t"])))
     ratio = np.abs(np.diff(np.asarray(tk["tau"]), axis=0)) / dt / PANDA_DTAU_MAX
-    return int((ratio > 1 + 1e-6).any(axis=1).sum()), float(ratio.max(initial=0.0))
+    mode = np.asarray(tk["mode"])
+    free = (mode[:-1] == 0) & (mode[1:] == 0)
+    over = (ratio > 1 + 1e-6).any(axis=1)
+    return int((over & free).sum()), int((over & ~free).sum()), float(ratio[~free].max(initial=0.0))
 
 
 def check_invariants(run_dir, model_path, summary, operator_lifts=False):
-    """The Panda's limits (joint position, velocity, acceleration, jerk, torque, and the
-    torque rate as far as it is held), the force caps (commanded and measured) and
+    """The Panda's limits (joint position, velocity, acceleration, jerk, torque and torque
+    rate: TORQUE_RATE_CONTACT_EXCESS), the force caps (commanded and measured) and
     contact hold every tick of a logged run, on the measured values.
 
     Contact: on a surface segment, once on-loaded, the tool stays within 3 mm of the
@@ -169,19 +165,18 @@ def check_invariants(run_dir, model_path, summary, operator_lifts=False):
     # acceleration between consecutive ticks (what the robot did, not what was asked)
     dt = float(np.median(np.diff(tk["t"])))
     assert np.all(np.abs(np.diff(tk["dq"], axis=0)) / dt <= PANDA_DDQ_MAX * (1 + 1e-6))
-    # jerk: the second difference of the measured velocities (JERK_EXCESS)
-    key = (summary["task"], summary["condition"], data.config["trial"])
-    jerk = np.abs(np.diff(np.asarray(tk["dq"]), n=2, axis=0)) / dt**2 / PANDA_DDDQ_MAX
-    over = int((jerk > 1 + 1e-6).any(axis=1).sum())
-    ticks, ratio = JERK_EXCESS.get(key, (0, 1.0))
-    assert over <= ticks and jerk.max(initial=0.0) <= max(ratio, 1 + 1e-6), (key, over)
+    # jerk: the second difference of the measured velocities
+    jerk = np.abs(np.diff(np.asarray(tk["dq"]), n=2, axis=0)) / dt**2
+    assert np.all(jerk <= PANDA_DDDQ_MAX * (1 + 1e-6)), float((jerk / PANDA_DDDQ_MAX).max())
     assert np.all(np.isfinite(tk["tau"])) and np.all(np.abs(tk["tau"]) <= PANDA_TAU_MAX)
-    # torque rate: held approximately (TORQUE_RATE_EXCESS)
-    got = torque_rate_excess(tk)
-    print(f"torque-rate excess {key}: {got[0]} ticks, at most {got[1]:.3f} x the limit")
-    assert TORQUE_RATE_EXCESS.get(key), f"no recorded torque-rate excess for {key}: {got}"
-    ticks, ratio = TORQUE_RATE_EXCESS[key]
-    assert got[0] <= ticks and got[1] <= ratio, (key, got, (ticks, ratio))
+    # torque rate: every tick off the surface; on it, the contact's jumps as measured
+    key = (summary["task"], summary["condition"], data.config["trial"])
+    free, contact, ratio = torque_rate_excess(tk)
+    print(f"torque-rate excess {key}: {free} ticks off the surface, {contact} on it "
+          f"(at most {ratio:.3f} x the limit)")  # fmt: skip
+    assert free == 0, (key, free)
+    ticks, most = TORQUE_RATE_CONTACT_EXCESS.get(key, (0, 1.0 + 1e-6))
+    assert contact <= ticks and ratio <= most, (key, contact, ratio, (ticks, most))
     model = load_model(model_path)
     caps = {s.name: s.force_cap for s in model.task.segments}
     cap = np.array([caps[n] for n in tk["segment_name"]])

@@ -395,8 +395,9 @@ def test_the_contact_pose_is_what_the_executor_commands(tmp_path, which):
 
 @pytest.mark.slow
 def test_what_the_warning_is_about_joint_limits_on_a_tilted_plane(tmp_path, capsys):
-    """The reported case: a tool-down approach to a tilted surface runs the arm into its
-    limits at the contact; along_normal does not."""
+    """The reported case: with a tool-down approach to a tilted surface the arm's limits
+    shape the command at the contact (the tool turns to the normal there); with
+    along_normal they hardly do."""
     from csa_cli.logs.mcap_read import read_mcap
     from csa_cli.logs.schema import FLAG_BITS
 
@@ -421,7 +422,8 @@ def test_what_the_warning_is_about_joint_limits_on_a_tilted_plane(tmp_path, caps
         code = main(["run", str(d / "m.model"), "--trace", str(trace), "--log-formats", "mcap",
                      "-o", str(d / "run")])  # fmt: skip
         assert code == 0, capsys.readouterr().err
-        flags = np.asarray(read_mcap(d / "run" / "log.mcap").ticks["flags"]).astype(int)
+        ticks = read_mcap(d / "run" / "log.mcap").ticks
+        flags = np.asarray(ticks["flags"]).astype(int)[np.asarray(ticks["mode"]) == 1]
         limits[name] = int(np.count_nonzero(flags & FLAG_BITS["limit_active"]))
     err = capsys.readouterr().err
     assert err.count("warning: ") == 2 and str(tmp_path / "down") in err, err

@@ -414,8 +414,12 @@ def test_a_raised_part_is_touched_higher_and_earlier_and_its_draw_is_logged(pres
         t = data.ticks
         pressing = t["segment_name"] == "press"
         z = float(np.median(t["tool_position"][pressing][:, 2]))
-        first = int(np.argmax(t["force_measured"] > 1.0))
-        return z, first
+        # the first contact: over 1 N on 5 ticks in a row (not the sensor's reading of
+        # the tool's own inertia, about 1 N on the first tick as the arm starts)
+        over = (np.asarray(t["force_measured"]) > 1.0).astype(int)
+        held = np.convolve(over, np.ones(5, int), "valid") == 5
+        assert held.any()
+        return z, int(np.argmax(held))
 
     z0, first0 = contact(runs["nominal"][1])
     z1, first1 = contact(runs["raised"][1])
