@@ -5,7 +5,9 @@
 - ``csa run --trace`` of a 10-million-row trace with ``--until 0.5 --no-logs``: wall
   time and peak memory of the whole command (imports, the cell, the run), beside the
   same command with a 10-row trace. The trace's own share is their difference: goal a
-  start within 2 s and 200 MB.
+  start within 2 s and 200 MB. The start is the time to the run's first tick: the
+  whole command's time less the run's own wall time (``wall_time_s`` of its summary,
+  from the first tick on); the command's whole time is printed beside it.
 
 What is measured: the peak resident set (``ru_maxrss``, RUSAGE_SELF) of the one
 process that runs ``csa``: with ``--no-logs`` there is no log-writer process, and no
@@ -141,9 +143,11 @@ def main(trace_rows: int = TRACE_ROWS) -> dict:
         big = _child([*run, "--no-logs", "--trace", str(tmp / "big.csv"), "-o", str(tmp / "b")])
         imports = _python(_IMPORTS, small["modules"])
         share_s, share_mb = big["wall_s"] - small["wall_s"], big["peak_mb"] - small["peak_mb"]
+        ran = json.loads((tmp / "b" / "summary.json").read_text())["wall_time_s"]
+        start_s = big["wall_s"] - ran
         out.update(
             trace_small_s=small["wall_s"], trace_small_mb=small["peak_mb"],
-            trace_big_s=big["wall_s"], trace_big_mb=big["peak_mb"],
+            trace_big_s=big["wall_s"], trace_big_mb=big["peak_mb"], trace_big_start_s=start_s,
             trace_share_s=share_s, trace_share_mb=share_mb,
             run_anon_mb=big["anon_mb"], run_file_mb=big["file_mb"],
             imports_s=imports["wall_s"], imports_mb=imports["peak_kb"] / 1024.0,
@@ -151,9 +155,11 @@ def main(trace_rows: int = TRACE_ROWS) -> dict:
         print(row("10 rows: the whole command", f"{small['wall_s']:.2f} s, "
                   f"{small['peak_mb']:.0f} MB"))  # fmt: skip
         print(row(f"{trace_rows / 1e6:g} M rows: the whole command",
-                  f"{big['wall_s']:.2f} s, {big['peak_mb']:.0f} MB",
+                  f"{big['wall_s']:.2f} s, {big['peak_mb']:.0f} MB"))  # fmt: skip
+        print(row("  its start (to the first tick), its peak memory",
+                  f"{start_s:.2f} s, {big['peak_mb']:.0f} MB",
                   f"goal <= {START_GOAL_S:g} s, {START_GOAL_MB:.0f} MB",
-                  big["wall_s"] <= START_GOAL_S and big["peak_mb"] <= START_GOAL_MB))  # fmt: skip
+                  start_s <= START_GOAL_S and big["peak_mb"] <= START_GOAL_MB))  # fmt: skip
         print(row("  at its end: anonymous, file-backed",
                   f"{big['anon_mb']:.0f} + {big['file_mb']:.0f} MB"))  # fmt: skip
         print(row(f"  the {len(small['modules'])} modules a run imports, alone",
