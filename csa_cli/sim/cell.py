@@ -83,6 +83,14 @@ INERTIA_PERIOD = 10
 #: A joint's torque counts as saturated from this fraction of PANDA_TAU_MAX.
 TORQUE_SATURATION = 0.99
 _FF_SIZES = (3, 6)
+_F64 = np.dtype(np.float64)
+_NDARRAY = np.ndarray
+
+
+def _is_f64(x, n: int) -> bool:
+    """``x`` is a C-contiguous, writeable float64 array of shape (n,) (what
+    :func:`~csa_cli.sim.records.check_vector` returns as it is)."""
+    return type(x) is _NDARRAY and x.shape == (n,) and x.dtype is _F64 and x.flags.carray
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
@@ -444,16 +452,45 @@ class Cell:
         return self._command(True, pos, quat, normal, f_set, vel_ff)
 
     def _command(self, hybrid: bool, pos, quat, normal, f_set: float, vel_ff) -> CommandResult:
-        """One tick of the controller (:func:`csa_cli.sim.kernel.command`); the inputs'
-        shapes are checked here, their values there; the joint velocities go to the
-        motors."""
-        cp = check_vector(pos, 3, "pos", None)
-        cq = check_vector(quat, 4, "quat", None)
-        cn = check_vector(normal, 3, "normal", None) if hybrid else cp
+        """One tick of the controller (:meth:`send`) and what it sent, as a CommandResult."""
+        bits, pos_err, rot_err, f = self.send(hybrid, pos, quat, normal, f_set, vel_ff)
+        flags = self._flags
+        if hybrid:
+            return CommandResult(self._dq_cmd, flags, pos_err, rot_err, f, f >= 0.5 * f_set)
+        return CommandResult(self._dq_cmd, flags, pos_err, rot_err)
+
+    def send(self, hybrid: bool, pos, quat, normal, f_set: float, vel_ff):
+        """:meth:`command_hybrid` (``hybrid``) or :meth:`command_pose` without building
+        their CommandResult (a run loop's tick): one call of the compiled controller
+        (:func:`csa_cli.sim.kernel.command`), the joint velocities to the motors.
+
+        The inputs' shapes are checked here (an input that is already a C-contiguous
+        float64 array of its size is taken as it is), their values by the kernel;
+        ``f_set`` (N, >= 0) is read when ``hybrid``, ``normal`` ignored otherwise.
+
+        Returns
+        -------
+        bits : int
+            The kernel's limit bits (:data:`csa_cli.sim.controller.LIMIT_FLAGS` names
+            them; the command's flags are also the next state's ``limits``).
+        pos_error, rot_error, force : float
+            As in :class:`~csa_cli.sim.records.CommandResult`.
+        """
+        cp = pos if _is_f64(pos, 3) else check_vector(pos, 3, "pos", None)
+        cq = quat if _is_f64(quat, 4) else check_vector(quat, 4, "quat", None)
+        if hybrid:
+            f_set = float(f_set)
+            if not f_set >= 0.0:
+                raise ValueError(f"force_set: expected >= 0 N, got {f_set}")
+            cn = normal if _is_f64(normal, 3) else check_vector(normal, 3, "normal", None)
+        else:
+            cn = cp
         if vel_ff is None:
             ff, n_ff = self._ff_none, 0
         else:
-            ff = check_vector(vel_ff, _FF_SIZES, "vel_ff", None)
+            ff = vel_ff
+            if not (_is_f64(vel_ff, 3) or _is_f64(vel_ff, 6)):
+                ff = check_vector(vel_ff, _FF_SIZES, "vel_ff", None)
             n_ff = ff.shape[0]
         s = self._state
         if self._inertia_age >= INERTIA_PERIOD and self.config.dtau_scale is not None:
@@ -467,7 +504,6 @@ class Cell:
         if status:
             self._reject(status, cp, cq, cn)
         dq.setflags(write=False)
-        flags = LIMIT_FLAGS[bits]
         p.setJointMotorControlArray(
             self.robot.body,
             self._arm,
@@ -477,10 +513,8 @@ class Cell:
             physicsClientId=self._c,
         )
         self._dq_cmd = dq  # the next tick's previous command
-        self._flags = flags
-        if hybrid:
-            return CommandResult(dq, flags, pos_err, rot_err, f, f >= 0.5 * f_set)
-        return CommandResult(dq, flags, pos_err, rot_err)
+        self._flags = LIMIT_FLAGS[bits]
+        return bits, pos_err, rot_err, f
 
     def _set_jerk_steps(self, q) -> None:
         """The limit table's jerk rows for the arm's inertia at ``q``: the command's jerk

@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import CsaError
 from ..loop.cell import Unreachable
 from .cell import RIVET_LENGTH, Cell, ik_solve
-from .controller import UnreachableError
+from .controller import LIMIT_FLAGS, UnreachableError
 from .world import check_mesh
 
 #: m: the controller's position error (across the normal on a surface) beyond which
@@ -48,8 +48,7 @@ class PybulletCell:
         self.cell = cell
         self.has_gripper = bool(cell.robot.fingers)
         self.keyboard_events = cell.keyboard_events
-        self._pose = cell.command_pose
-        self._hybrid = cell.command_hybrid
+        self._send = cell.send
         self._step = cell.step
         self._far = 0  # ticks in a row the tool has been farther than STALL_DISTANCE_M
         self._far_max = max(int(round(STALL_TIME_S / cell.dt)), 1)
@@ -70,32 +69,31 @@ class PybulletCell:
         return self.cell.reset(q0)
 
     def command(self, action) -> bool:
-        try:
-            if action.mode == "surface":
-                res = self._hybrid(action.position, action.orientation, action.normal,
-                                   action.force_setpoint, action.velocity)  # fmt: skip
-            else:
-                res = self._pose(action.position, action.orientation, action.velocity)
+        surface = action.mode == "surface"
+        try:  # (Cell.send: the tick's controller without a CommandResult to build)
+            bits, pos_error, _, _ = self._send(
+                surface, action.position, action.orientation, action.normal if surface else None,
+                action.force_setpoint if surface else 0.0, action.velocity,
+            )  # fmt: skip
         except UnreachableError as exc:  # the reason names the point: a drawn offset may be why
             where = np.round(exc.pos, 4).tolist()
             raise Unreachable(f"the commanded TCP point {where} m is {exc.reason}") from None
-        if res.pos_error > STALL_DISTANCE_M:
+        if pos_error > STALL_DISTANCE_M:
             self._far += 1
             if self._far >= self._far_max:
-                self._stalled(action, res)
+                self._stalled(action, pos_error, LIMIT_FLAGS[bits])
         else:
             self._far = 0
-        return res.limits.any
+        return bits != 0
 
-    def _stalled(self, action, res) -> None:
+    def _stalled(self, action, pos_error: float, lim) -> None:
         """Raise Unreachable for a tool that has not followed its command."""
         where = np.round(np.asarray(action.position, dtype=float), 4).tolist()
-        lim = res.limits
         names = ("velocity", "acceleration", "jerk", "position", "torque")
         limits = [n for n in names if getattr(lim, n)]
         raise Unreachable(
             f"the tool has stayed more than {STALL_DISTANCE_M * 1e3:.0f} mm from the "
-            f"commanded TCP point {where} m for {STALL_TIME_S:g} s ({res.pos_error * 1e3:.0f} mm "
+            f"commanded TCP point {where} m for {STALL_TIME_S:g} s ({pos_error * 1e3:.0f} mm "
             f"now; limits active: {', '.join(limits) or 'none'}): the arm cannot reach it"
         )
 
