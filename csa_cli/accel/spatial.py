@@ -192,6 +192,9 @@ def _probe(bu, bv, coeffs, px, py, pz, u, v):
 
 if njit is not None:
     _probe = njit(cache=True, nogil=True)(_probe)
+#: ``probe(*SurfaceProbe(surface).args, px, py, pz, u, v)``: what a SurfaceProbe's call
+#: returns, with its float arguments as they are (a per-tick caller's shorter path)
+probe = _probe
 
 
 def _patch_net(surface) -> tuple | None:
@@ -281,4 +284,6 @@ def point_frame(surface, u: float, v: float):
     return np.array(r), np.array(ru), np.array(rv), np.array(n)
 
 
-__all__ = ["ClosestPoints", "NearestSample", "SurfaceProbe", "closest_point", "point_frame"]
+__all__ = [
+    "ClosestPoints", "NearestSample", "SurfaceProbe", "closest_point", "point_frame", "probe",
+]  # fmt: skip

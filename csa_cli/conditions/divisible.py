@@ -90,6 +90,10 @@ class SurfaceProbe:
         self.seed = None
         compiled = Compiled(surface)
         self._compiled = compiled if compiled.available else None
+        if self._compiled is not None:  # (its compiled function called at once)
+            from ..accel.spatial import probe
+
+            self._probe, self._net = probe, compiled.args
 
     def __call__(self, p):
         """(u, v, r (3 floats), n (3 floats), signed distance along n) of ``p`` (3
@@ -103,7 +107,7 @@ class SurfaceProbe:
             self.seed = None
             return None
         if self.seed is not None and self._compiled is not None:
-            u, v, r, n, dist = self._compiled(px, py, pz, *self.seed)
+            u, v, r, n, dist = self._probe(*self._net, px, py, pz, *self.seed)
             self.seed = (u, v)
             if not (0.0 < u < 1.0 and 0.0 < v < 1.0):
                 return None
@@ -126,12 +130,13 @@ class NearestSample:
         self.tree = Grid(ref.position)
         self.surf_idx = np.flatnonzero(ref.surface)
         self.surf_tree = Grid(ref.position[self.surf_idx]) if len(self.surf_idx) else None
-
-    def sample(self, p) -> int:
-        return self.tree(p)
+        self._surf_idx = self.surf_idx.tolist()
+        #: index (int) of the sample nearest to ``p`` (3 floats)
+        self.sample = self.tree
 
     def surface_sample(self, p) -> int:
-        return int(self.surf_idx[self.surf_tree(p)])
+        """Index (int) of the surface sample nearest to ``p`` (3 floats)."""
+        return self._surf_idx[self.surf_tree(p)]
 
 
 class PositionInputTime:
@@ -299,13 +304,15 @@ class Divisible(PositionCondition):
                 f_set, capped = force_setpoint(-dist, dc.k_virtual, self._force_cap[j])
                 if capped:
                     flags |= FORCE_LIMIT
-        v = self.v_ff
         if self.prev_target is None or mode != self.prev_mode:
             v = (0.0, 0.0, 0.0)  # no feed-forward across a change of mode
         else:  # the first-order low-pass of the commanded point's velocity
-            a, dt, prev = self.a_ff, self.run.dt, self.prev_target
-            v = tuple(
-                vi + a * ((xi - pi) / dt - vi) for vi, xi, pi in zip(v, target, prev, strict=True)
+            a, dt = self.a_ff, self.run.dt
+            (v0, v1, v2), (x0, x1, x2), (p0, p1, p2) = self.v_ff, target, self.prev_target
+            v = (
+                v0 + a * ((x0 - p0) / dt - v0),
+                v1 + a * ((x1 - p1) / dt - v1),
+                v2 + a * ((x2 - p2) / dt - v2),
             )
         self.v_ff = v
         self.prev_target, self.prev_mode = target, mode
