@@ -27,6 +27,7 @@ import math
 
 import numpy as np
 
+from ..core import divisible as core_divisible
 from ..core import scalar, surface
 from ..core.surface import closest_point_seed, patch_closest_point, patch_frame
 from . import compile_reference, njit, register_jitable
@@ -267,6 +268,8 @@ class SurfaceProbe:
 
 _patch_closest_point = compile_reference(patch_closest_point)
 _patch_frame = compile_reference(patch_frame)
+#: :func:`csa_cli.core.divisible.nearest_in_window` compiled (the same index)
+nearest_in_window = compile_reference(core_divisible.nearest_in_window)
 
 
 def closest_point(surface, point, uv0=None) -> tuple[float, float, float]:
@@ -285,5 +288,6 @@ def point_frame(surface, u: float, v: float):
 
 
 __all__ = [
-    "ClosestPoints", "NearestSample", "SurfaceProbe", "closest_point", "point_frame", "probe",
+    "ClosestPoints", "NearestSample", "SurfaceProbe", "closest_point", "nearest_in_window",
+    "point_frame", "probe",
 ]  # fmt: skip

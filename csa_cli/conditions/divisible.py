@@ -245,6 +245,10 @@ class Divisible(PositionCondition):
         self._force_cap = ref.force_cap.tolist()
         self._segment = ref.segment.tolist()
         self._position = ref.position.tolist()
+        self._ref_position = np.ascontiguousarray(ref.position, dtype=np.float64)
+        from ..accel.spatial import nearest_in_window
+
+        self._nearest_in_window = nearest_in_window
         self.buttons_prev = 0
         self.force = 0.0
         self.uv_last = (0.5, 0.5)
@@ -327,10 +331,10 @@ class Divisible(PositionCondition):
         # sample of the nominal path, searched near the last one (TRACK_WINDOW), so that
         # a path that passes close to another part of itself is not taken for it
         lo = max(self._tool_k - TRACK_WINDOW[0], 0)
-        hi = min(self._tool_k + TRACK_WINDOW[1], len(self.ref.segment))
-        d = self.ref.position[lo:hi] - state.tcp_pos
-        self._tool_k = lo + int(np.argmin((d * d).sum(axis=1)))
-        return int(self.ref.segment[self._tool_k])
+        hi = min(self._tool_k + TRACK_WINDOW[1], len(self._segment))
+        x, y, z = state.tcp_pos.tolist()
+        self._tool_k = int(self._nearest_in_window(self._ref_position, x, y, z, lo, hi))
+        return self._segment[self._tool_k]
 
     def measured_force(self, action, state) -> float:
         hit = self.hit_tool = (

@@ -63,6 +63,30 @@ class ClutchMapping:
         return self.x
 
 
+def nearest_in_window(points, px: float, py: float, pz: float, lo: int, hi: int) -> int:
+    """Index of the row of ``points[lo:hi]`` (array, shape (n, 3), m) nearest to (px,
+    py, pz): the smallest squared distance ``dx * dx + dy * dy + dz * dz``, the first
+    of equally near rows (the first NaN distance if there is one, as numpy's
+    ``argmin`` of the rows' sums of squares); ``lo`` for an empty window.
+
+    Plain Python on an array, so that numba compiles it as it is
+    (:mod:`csa_cli.accel.spatial`): the divisible condition tracks the tool's nearest
+    sample of the nominal path in a window about the last one, every tick."""
+    k = lo
+    best = math.inf
+    for i in range(lo, hi):
+        dx = points[i, 0] - px
+        dy = points[i, 1] - py
+        dz = points[i, 2] - pz
+        d = dx * dx + dy * dy + dz * dz
+        if d != d:
+            return i
+        if d < best:
+            best = d
+            k = i
+    return k
+
+
 def force_setpoint(depth: float, k_virtual: float, cap: float) -> tuple[float, bool]:
     """Normal-force set-point (N) of a commanded penetration ``depth`` (m) and whether
     the cap clipped it: ``min(k_virtual * max(depth, 0), cap)``."""
@@ -112,4 +136,7 @@ def surface_orientation(normal, heading) -> tuple[float, float, float, float]:
     return quat_tuple_from_axes((x0 / nrm, x1 / nrm, x2 / nrm), (-n0, -n1, -n2))
 
 
-__all__ = ["ClutchMapping", "force_setpoint", "nlerp", "smoothstep", "surface_orientation"]
+__all__ = [
+    "ClutchMapping", "force_setpoint", "nearest_in_window", "nlerp", "smoothstep",
+    "surface_orientation",
+]  # fmt: skip
