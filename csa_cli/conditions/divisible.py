@@ -361,7 +361,12 @@ class Divisible(PositionCondition):
         i, x_cmd, p_dev = act.extra["i"], act.extra["x"], act.extra["p"]
         nominal = self._position[i]
         r = self.cfg.device_range_m
-        device = tuple(min(max(c / r, -1.0), 1.0) for c in p_dev)  # (NaN stays NaN)
+        d0, d1, d2 = p_dev
+        device = (  # (NaN stays NaN)
+            min(max(d0 / r, -1.0), 1.0),
+            min(max(d1 / r, -1.0), 1.0),
+            min(max(d2 / r, -1.0), 1.0),
+        )
         return (
             act.segment, self.ref.names[act.segment], act.mode, math.nan, 0, math.nan,
             device, sample.buttons, False, NAN3, ("x", "y", "z"), nominal, x_cmd,
