@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -25,7 +26,12 @@ from csa_cli.sim import (  # noqa: E402
 from csa_cli.sim import kernel as K  # noqa: E402
 from csa_cli.sim import kinematics as KIN  # noqa: E402
 from csa_cli.sim import panda as sim_panda  # noqa: E402
-from csa_cli.sim.controller import JointLimiter, controller_tables, dls_velocity  # noqa: E402
+from csa_cli.sim.controller import (  # noqa: E402
+    LIMIT_FLAGS,
+    JointLimiter,
+    controller_tables,
+    dls_velocity,
+)
 
 DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # tool z down, tool x = world x
 PLATE_TOP = 0.1
@@ -827,3 +833,38 @@ def test_importing_csa_core_does_not_import_pybullet():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_send_is_command_pose_and_hybrid_without_their_result(pad_cell):
+    """Cell.send (the run loop's path) gives what command_pose / command_hybrid give:
+    the same limit flags, errors and force, and the same next states (so the same joint
+    commands), on the same cell from the same reset; its inputs may be lists (checked,
+    converted), and a wrong shape or a negative force set-point is refused."""
+    cell = pad_cell
+    q0 = start_on_plate(cell)  # (once: the IK starts from the arm's pose)
+
+    def drive(send: bool):
+        cell.reset(q0)
+        out = []
+        for k in range(300):
+            x = [0.5 + 1e-4 * k, 0.0, 0.3]
+            hybrid = k >= 100
+            ff = np.array([0.1, 0.0, 0.0]) if k % 2 else None
+            if send:
+                bits, pe, re, f = cell.send(hybrid, x, DOWN, [0.0, 0.0, 1.0], 10.0, ff)
+                res = (LIMIT_FLAGS[bits], pe, re, f)
+            elif hybrid:
+                r = cell.command_hybrid(x, DOWN, [0.0, 0.0, 1.0], 10.0, vel_ff=ff)
+                res = (r.limits, r.pos_error, r.rot_error, r.force)
+            else:
+                r = cell.command_pose(x, DOWN, vel_ff=ff)
+                res = (r.limits, r.pos_error, r.rot_error, math.nan)
+            s = cell.step()  # (the reset's state holds the last run's torques: not compared)
+            out.append((*res[:3], repr(res[3]), s.values.tobytes(), s.limits))
+        return out
+
+    assert drive(True) == drive(False)
+    with pytest.raises(ValueError, match="pos: expected shape"):
+        cell.send(False, [0.5, 0.0], DOWN, None, 0.0, None)
+    with pytest.raises(ValueError, match="force_set"):
+        cell.send(True, [0.5, 0.0, 0.3], DOWN, [0.0, 0.0, 1.0], -1.0, None)

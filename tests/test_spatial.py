@@ -219,3 +219,22 @@ def test_compiled_one_point_functions_are_the_cores(tmp_path):
         assert got == closest_point(surf, p, seed)
         a, b = SP.point_frame(surf, *got[:2]), point_frame(surf, *got[:2])
         assert all(x.tobytes() == y.tobytes() for x, y in zip(a, b, strict=True))
+
+
+def test_nearest_in_window_is_numpys_argmin_of_the_windows_squared_distances():
+    """core.divisible.nearest_in_window, interpreted and compiled, picks the index
+    numpy's ``argmin(((points[lo:hi] - p) ** 2).sum(axis=1))`` picks: on points rounded
+    to centimetres (many ties), and with NaN rows (the first NaN wins, as in argmin)."""
+    from csa_cli.core.divisible import nearest_in_window
+
+    rng = np.random.default_rng(4)
+    pts = np.round(rng.normal(size=(2000, 3)), 2)
+    pts[[300, 310], [1, 0]] = np.nan
+    for fn in (nearest_in_window, SP.nearest_in_window):
+        for _ in range(400):
+            p = np.round(rng.normal(size=3), 2)
+            lo = int(rng.integers(0, 1900))
+            hi = int(min(lo + rng.integers(1, 500), len(pts)))
+            d = pts[lo:hi] - p
+            want = lo + int(np.argmin((d * d).sum(axis=1)))
+            assert fn(pts, *p.tolist(), lo, hi) == want, (lo, hi)

@@ -28,7 +28,9 @@ Per tick the cell makes three pybullet calls through pybullet's Python API:
 ``getJointStates`` (in :meth:`Cell.step`), plus one
 ``setJointMotorControlArray(TORQUE_CONTROL)`` for the spring of the pad or roller (see
 :mod:`csa_cli.sim.tools`). Joints are driven in ``VELOCITY_CONTROL`` with the motor
-force capped at ``PANDA_TAU_MAX``. ``command_*`` is one call of the compiled controller
+force capped at ``PANDA_TAU_MAX``. ``command_*`` (and :meth:`Cell.send`, the same without
+building a :class:`~csa_cli.sim.records.CommandResult`: the run loop's path) is one call of
+the compiled controller
 (:func:`csa_cli.sim.kernel.command`: twist, the TCP Jacobian from the Panda's kinematic
 chain, damped least squares, limits); the read-out one call of
 :func:`csa_cli.sim.readout.state`: the TCP pose and twist are the forward kinematics
