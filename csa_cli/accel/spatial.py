@@ -27,6 +27,7 @@ import math
 
 import numpy as np
 
+from ..core import divisible as core_divisible
 from ..core import scalar, surface
 from ..core.surface import closest_point_seed, patch_closest_point, patch_frame
 from . import compile_reference, njit, register_jitable
@@ -192,6 +193,9 @@ def _probe(bu, bv, coeffs, px, py, pz, u, v):
 
 if njit is not None:
     _probe = njit(cache=True, nogil=True)(_probe)
+#: ``probe(*SurfaceProbe(surface).args, px, py, pz, u, v)``: what a SurfaceProbe's call
+#: returns, with its float arguments as they are (a per-tick caller's shorter path)
+probe = _probe
 
 
 def _patch_net(surface) -> tuple | None:
@@ -264,6 +268,8 @@ class SurfaceProbe:
 
 _patch_closest_point = compile_reference(patch_closest_point)
 _patch_frame = compile_reference(patch_frame)
+#: :func:`csa_cli.core.divisible.nearest_in_window` compiled (the same index)
+nearest_in_window = compile_reference(core_divisible.nearest_in_window)
 
 
 def closest_point(surface, point, uv0=None) -> tuple[float, float, float]:
@@ -281,4 +287,7 @@ def point_frame(surface, u: float, v: float):
     return np.array(r), np.array(ru), np.array(rv), np.array(n)
 
 
-__all__ = ["ClosestPoints", "NearestSample", "SurfaceProbe", "closest_point", "point_frame"]
+__all__ = [
+    "ClosestPoints", "NearestSample", "SurfaceProbe", "closest_point", "nearest_in_window",
+    "point_frame", "probe",
+]  # fmt: skip
