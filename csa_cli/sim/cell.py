@@ -81,7 +81,7 @@ from csa_cli.sim.tools import CONTACT_PROCESSING_THRESHOLD, ToolSpec, get_tool
 from csa_cli.sim.world import GRAVITY, GROUP_TOOL, World
 
 #: Ticks between two updates of the jerk steps from the arm's inertia (Cell._set_jerk_steps).
-INERTIA_PERIOD = 10
+INERTIA_PERIOD = 50
 #: A joint's torque counts as saturated from this fraction of PANDA_TAU_MAX.
 TORQUE_SATURATION = 0.99
 _FF_SIZES = (3, 6)
