@@ -446,21 +446,15 @@ def limit_into(dq, q, prev, lim, dt):
         # same with a linear bound)
         hv = _approach(js, lim[VMAX, i] - p)
         lv = -_approach(js, lim[VMAX, i] + p)
-        tracked = False
-        h = min(step, hv)
-        low = max(-step, lv)
         # and the desired velocity likewise, so that the command reaches it without
         # passing it (a jerk-limited tracker, not a jerk clip that overshoots)
+        ht, lt = math.inf, -math.inf
         if dq[i] > p:
             ht = _approach(js, dq[i] - p)
-            if ht < h:
-                h = ht
-                tracked = True
         elif dq[i] < p:
             lt = -_approach(js, p - dq[i])
-            if lt > low:
-                low = lt
-                tracked = True
+        h = min(step, hv, ht)
+        low = max(-step, lv, lt)
         d = min(max(delta[i], low), h) if low <= h else h
         # then the jerk and the acceleration steps, hard (the two boxes meet for any
         # state the limiter left; for another, the acceleration step wins)
@@ -484,7 +478,7 @@ def limit_into(dq, q, prev, lim, dt):
                 pos = True
             elif (d == hv and hv < step) or (d == lv and lv > -step):
                 vel = True
-            elif tracked and (d == h or d == low):
+            elif d == ht or d == lt:
                 jerk = True
             elif d == pd + js or d == pd - js:
                 jerk = True
