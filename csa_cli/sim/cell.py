@@ -85,14 +85,6 @@ INERTIA_PERIOD = 50
 #: A joint's torque counts as saturated from this fraction of PANDA_TAU_MAX.
 TORQUE_SATURATION = 0.99
 _FF_SIZES = (3, 6)
-_F64 = np.dtype(np.float64)
-_NDARRAY = np.ndarray
-
-
-def _is_f64(x, n: int) -> bool:
-    """``x`` is a C-contiguous, writeable float64 array of shape (n,) (what
-    :func:`~csa_cli.sim.records.check_vector` returns as it is)."""
-    return type(x) is _NDARRAY and x.shape == (n,) and x.dtype is _F64 and x.flags.carray
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
@@ -470,8 +462,9 @@ class Cell:
         their CommandResult (a run loop's tick): one call of the compiled controller
         (:func:`csa_cli.sim.kernel.command`), the joint velocities to the motors.
 
-        The inputs' shapes are checked here (an input that is already a C-contiguous
-        float64 array of its size is taken as it is), their values by the kernel;
+        The inputs' shapes are checked here (:func:`~csa_cli.sim.records.check_vector`:
+        an input that is already a C-contiguous float64 array of its size is taken as it
+        is), their values by the kernel;
         ``f_set`` (N, >= 0) is read when ``hybrid``, ``normal`` ignored otherwise.
 
         Returns
@@ -482,21 +475,19 @@ class Cell:
         pos_error, rot_error, force : float
             As in :class:`~csa_cli.sim.records.CommandResult`.
         """
-        cp = pos if _is_f64(pos, 3) else check_vector(pos, 3, "pos", None)
-        cq = quat if _is_f64(quat, 4) else check_vector(quat, 4, "quat", None)
+        cp = check_vector(pos, 3, "pos", None)
+        cq = check_vector(quat, 4, "quat", None)
         if hybrid:
             f_set = float(f_set)
             if not f_set >= 0.0:
                 raise ValueError(f"force_set: expected >= 0 N, got {f_set}")
-            cn = normal if _is_f64(normal, 3) else check_vector(normal, 3, "normal", None)
+            cn = check_vector(normal, 3, "normal", None)
         else:
             cn = cp
         if vel_ff is None:
             ff, n_ff = self._ff_none, 0
         else:
-            ff = vel_ff
-            if not (_is_f64(vel_ff, 3) or _is_f64(vel_ff, 6)):
-                ff = check_vector(vel_ff, _FF_SIZES, "vel_ff", None)
+            ff = check_vector(vel_ff, _FF_SIZES, "vel_ff", None)
             n_ff = ff.shape[0]
         s = self._state
         limits = self._k_limits
