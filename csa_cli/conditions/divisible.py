@@ -128,9 +128,9 @@ class NearestSample:
         from ..accel.spatial import NearestSample as Grid
 
         self.tree = Grid(ref.position)
-        self.surf_idx = np.flatnonzero(ref.surface)
-        self.surf_tree = Grid(ref.position[self.surf_idx]) if len(self.surf_idx) else None
-        self._surf_idx = self.surf_idx.tolist()
+        surf_idx = np.flatnonzero(ref.surface)
+        self.surf_tree = Grid(ref.position[surf_idx]) if len(surf_idx) else None
+        self._surf_idx = surf_idx.tolist()
         #: index (int) of the sample nearest to ``p`` (3 floats)
         self.sample = self.tree
 
