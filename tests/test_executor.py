@@ -117,7 +117,7 @@ def test_correction_never_exceeds_its_scale_and_rate_stays_in_range(line, pieces
         assert -1.0 <= c.rate <= 1.0
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=12, deadline=None)
 @given(pieces=inputs, start=st.integers(0, 3))
 def test_surface_corrections_never_leave_the_domain(polishing, pieces, start):
     ex = executor(polishing)

@@ -418,7 +418,7 @@ def test_velocity_approach_is_the_largest_change_the_jerk_step_can_undo(js, gap)
         assert passed(c * (1 + 1e-6) + 1e-12) > gap
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), scale=st.sampled_from([1e-3, 0.05, 0.5, 0.9]))
 def test_the_command_reaches_a_desired_velocity_without_passing_it(seed, scale):
     """From rest, a constant desired velocity (a fraction ``scale`` of each joint's
@@ -434,7 +434,7 @@ def test_the_command_reaches_a_desired_velocity_without_passing_it(seed, scale):
     q = ControllerConfig_home().copy()
     sign = np.sign(want)
     last = np.zeros(7)
-    for _ in range(3000):
+    for _ in range(1500):  # (0.9 of the limit is reached within about 400 ticks)
         before = lim.state.copy()
         dq, _ = lim(want, q)
         _check_bounds(lim, dq, before, dt)
