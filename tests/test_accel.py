@@ -107,6 +107,32 @@ def test_interpreted_and_compiled_ticks_agree_and_match_the_golden(models, golde
     assert not missing, missing
 
 
+@pytest.mark.parametrize("kind", ["interpreted", "compiled"])
+def test_a_deep_copy_runs_on_like_the_original(models, kind):
+    """copy.deepcopy of an executor in the middle of a task (here into polishing's
+    surface segments): ticked with the same inputs, the copy and the original give the
+    same commands bit for bit (numpy copies the command's field views as arrays of
+    their own: the copy binds them to its own records); the compiled copy keeps the
+    one compiled signature of its tick."""
+    import copy
+
+    if kind == "compiled" and not accel.JIT:
+        pytest.skip("numba is not installed or disabled")
+    cls = A.CompiledExecutor if kind == "compiled" else E.Executor
+    a = G.executor_of(models["polishing"], cls)
+    rng = np.random.default_rng(4)
+    a.run(np.zeros((0, 3)), max_ticks=5000)
+    b = copy.deepcopy(a)
+    assert b._seg_args is b._args[b.k] and b._state is b._seg_args[0]
+    u = np.repeat(rng.uniform(-1, 1, (30, 3)), 50, axis=0)
+    ca, cb = a.run(u, max_ticks=len(u)), b.run(u, max_ticks=len(u))
+    assert len(ca) == len(cb) == len(u)
+    for k, (x, y) in enumerate(zip(ca, cb, strict=True)):
+        assert_commands_identical(x, y, f"tick {k} after the copy")
+    if kind == "compiled":
+        assert len(A.tick.signatures) == 1
+
+
 #: polishing's orientation digest recorded before its csa.task/2 file (the approach's
 #: and the retreat's half-turn quaternions were written with the other sign then;
 #: docs/tasks.md, "The bundled study tasks in csa.task/2")

@@ -70,6 +70,7 @@ helpers.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -271,18 +272,37 @@ class Executor:
         self.plans = with_directions(plans, surface)
         self._state = record(STATE)
         self._out = record(OUT)
-        # views of the fields the command reads (a record's fields are slow to read
-        # one by one from Python)
-        self._state_fields = (self._state["t"], self._state["backward"])
-        self._out_fields = tuple(
-            self._out[name][0]
-            for name in ("position", "nominal_position", "orientation", "normal", "velocity")
-        )
+        self._bind_views()
         self._args = [
             (self._state, conf, *segment_records(p, float(config.dt), frame_rows), *net, self._out)
             for p in self.plans
         ]
         self.reset()
+
+    def _bind_views(self) -> None:
+        """Views of the fields the command reads (a record's fields are slow to read one
+        by one from Python)."""
+        self._state_fields = (self._state["t"], self._state["backward"])
+        self._out_fields = tuple(
+            self._out[name][0]
+            for name in ("position", "nominal_position", "orientation", "normal", "velocity")
+        )
+
+    def __deepcopy__(self, memo) -> Executor:
+        """A copy that runs on by itself from the same state: ticked alike, the copy and
+        the original give the same commands bit for bit. (numpy copies an array's
+        views as arrays of their own, and every array writable: the copy's views are
+        bound to its own records again, and its constant arrays made read-only again,
+        so that the compiled tick takes them as it takes the original's.)"""
+        new = object.__new__(type(self))
+        memo[id(self)] = new
+        new.__dict__.update(copy.deepcopy(self.__dict__, memo))
+        for old_args, new_args in zip(self._args, new._args, strict=True):
+            for a, b in zip(old_args, new_args, strict=True):
+                if isinstance(a, np.ndarray) and not a.flags.writeable:
+                    b.setflags(write=False)
+        new._bind_views()
+        return new
 
     # -- state ---------------------------------------------------------------------
     def reset(self) -> None:
