@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import yaml
@@ -117,11 +119,18 @@ def test_correction_never_exceeds_its_scale_and_rate_stays_in_range(line, pieces
         assert -1.0 <= c.rate <= 1.0
 
 
-@settings(max_examples=12, deadline=None)
+#: The polishing executor ticked into its circles, per start (copied for each example)
+_INTO_CIRCLES: dict[int, E.Executor] = {}
+
+
+@settings(max_examples=25, deadline=None)
 @given(pieces=inputs, start=st.integers(0, 3))
 def test_surface_corrections_never_leave_the_domain(polishing, pieces, start):
-    ex = executor(polishing)
-    ex.run(np.zeros((0, 3)), max_ticks=2300 + 1500 * start)  # into the circles
+    if start not in _INTO_CIRCLES:
+        ex = executor(polishing)
+        ex.run(np.zeros((0, 3)), max_ticks=2300 + 1500 * start)  # into the circles
+        _INTO_CIRCLES[start] = ex
+    ex = copy.deepcopy(_INTO_CIRCLES[start])  # (a copy runs on like the original)
     u = expand(pieces)
     m = polishing.task.edge_margin
     for c in ex.run(u, max_ticks=len(u)):
