@@ -66,6 +66,10 @@ functions (:class:`csa_cli.accel.tick.CompiledExecutor`); interpreted, they are 
 reference, and the two runs agree bit for bit. Segment transitions, events and the
 first (cold) closest-point seed stay in Python in :class:`Executor`, calling the same
 helpers.
+
+Why this module is long: it is the method's execution contract in one place, the
+description above, the configuration, the command and its flags, and the executor's
+segment transitions, events and copies; the tick's maths is in :mod:`csa_cli.core.tick`.
 """
 
 from __future__ import annotations
