@@ -84,27 +84,39 @@ def or_flags(commands, into: list):
         yield c
 
 
+#: The validation flags each bundled task's golden drive raises (as recorded with the
+#: golden); between them, every flag (checked below).
+FLAGS_RAISED = {
+    "layup": {"collision_limited", "edge_clamped", "onloading", "reverse_limit"},
+    "polishing": {"force_limited", "onload_timeout", "onloading"},
+    "rivets": {"input_ignored"},
+}
+
+
+def test_the_golden_drives_raise_every_validation_flag_between_them():
+    assert set().union(*FLAGS_RAISED.values()) == set(E.FLAG_NAMES.values())
+    assert set(FLAGS_RAISED) == set(G.TASKS)
+
+
 @compiled
-def test_interpreted_and_compiled_ticks_agree_and_match_the_golden(models, golden):
-    """The three bundled tasks to their ends, interpreted and compiled in lockstep, every
-    command compared; the commands' digests are the golden's (recorded with the former
-    executor); between them the tasks raise every validation flag."""
-    seen = 0
-    for task in G.TASKS:
-        a = G.executor_of(models[task])
-        b = G.executor_of(models[task], A.CompiledExecutor)
-        assert b.compiled and not getattr(a, "compiled", False)
-        flags = [0]
-        got = G.digests(or_flags(lockstep(a, b, G.seed_of(task)), flags))
-        assert a.done, f"{task}: the task ran to its end"
-        for field, digest in golden[task]["fields"].items():
-            assert got["fields"][field] == digest, f"{task}: {field} differs from the golden"
-        assert got["ticks"] == golden[task]["ticks"]
-        seen |= flags[0]
-        # after the end, both hold the last command
-        assert_commands_identical(a.tick((0.5, 0, 0)), b.tick((0.5, 0, 0)), f"{task}: end")
-    missing = [name for bit, name in E.FLAG_NAMES.items() if not seen & bit]
-    assert not missing, missing
+@pytest.mark.parametrize("task", G.TASKS)
+def test_interpreted_and_compiled_ticks_agree_and_match_the_golden(models, golden, task):
+    """A bundled task to its end, interpreted and compiled in lockstep, every command
+    compared; the commands' digests are the golden's (recorded with the former
+    executor), and so are the validation flags raised (:data:`FLAGS_RAISED`). (One task
+    a test: the layup alone takes most of a minute interpreted.)"""
+    a = G.executor_of(models[task])
+    b = G.executor_of(models[task], A.CompiledExecutor)
+    assert b.compiled and not getattr(a, "compiled", False)
+    flags = [0]
+    got = G.digests(or_flags(lockstep(a, b, G.seed_of(task)), flags))
+    assert a.done, f"{task}: the task ran to its end"
+    for field, digest in golden[task]["fields"].items():
+        assert got["fields"][field] == digest, f"{task}: {field} differs from the golden"
+    assert got["ticks"] == golden[task]["ticks"]
+    assert {name for bit, name in E.FLAG_NAMES.items() if flags[0] & bit} == FLAGS_RAISED[task]
+    # after the end, both hold the last command
+    assert_commands_identical(a.tick((0.5, 0, 0)), b.tick((0.5, 0, 0)), f"{task}: end")
 
 
 @pytest.mark.parametrize("kind", ["interpreted", "compiled"])
