@@ -119,7 +119,7 @@ def test_interpreted_and_compiled_ticks_agree_and_match_the_golden(models, golde
     assert_commands_identical(a.tick((0.5, 0, 0)), b.tick((0.5, 0, 0)), f"{task}: end")
 
 
-@pytest.mark.parametrize("kind", ["interpreted", "compiled"])
+@pytest.mark.parametrize("kind", ["interpreted", pytest.param("compiled", marks=compiled)])
 def test_a_deep_copy_runs_on_like_the_original(models, kind):
     """copy.deepcopy of an executor in the middle of a task (here into polishing's
     surface segments): ticked with the same inputs, the copy and the original give the
@@ -128,14 +128,14 @@ def test_a_deep_copy_runs_on_like_the_original(models, kind):
     one compiled signature of its tick."""
     import copy
 
-    if kind == "compiled" and not accel.JIT:
-        pytest.skip("numba is not installed or disabled")
     cls = A.CompiledExecutor if kind == "compiled" else E.Executor
     a = G.executor_of(models["polishing"], cls)
     rng = np.random.default_rng(4)
     a.run(np.zeros((0, 3)), max_ticks=5000)
     b = copy.deepcopy(a)
     assert b._seg_args is b._args[b.k] and b._state is b._seg_args[0]
+    assert all(x is y for x, y in zip(a._args[a.k], b._args[b.k], strict=True)
+               if isinstance(x, np.ndarray) and not x.flags.writeable)  # fmt: skip
     u = np.repeat(rng.uniform(-1, 1, (30, 3)), 50, axis=0)
     ca, cb = a.run(u, max_ticks=len(u)), b.run(u, max_ticks=len(u))
     assert len(ca) == len(cb) == len(u)

@@ -294,17 +294,17 @@ class Executor:
 
     def __deepcopy__(self, memo) -> Executor:
         """A copy that runs on by itself from the same state: ticked alike, the copy and
-        the original give the same commands bit for bit. (numpy copies an array's
-        views as arrays of their own, and every array writable: the copy's views are
-        bound to its own records again, and its constant arrays made read-only again,
-        so that the compiled tick takes them as it takes the original's.)"""
+        the original give the same commands bit for bit. The read-only constant arrays
+        of the tick are shared, not copied (so the compiled tick takes the copy's as it
+        takes the original's); numpy copies the command's field views as arrays of
+        their own, so they are bound to the copy's records again."""
+        for args in self._args:
+            for a in args:
+                if isinstance(a, np.ndarray) and not a.flags.writeable:
+                    memo[id(a)] = a
         new = object.__new__(type(self))
         memo[id(self)] = new
         new.__dict__.update(copy.deepcopy(self.__dict__, memo))
-        for old_args, new_args in zip(self._args, new._args, strict=True):
-            for a, b in zip(old_args, new_args, strict=True):
-                if isinstance(a, np.ndarray) and not a.flags.writeable:
-                    b.setflags(write=False)
         new._bind_views()
         return new
 
