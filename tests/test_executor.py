@@ -119,18 +119,25 @@ def test_correction_never_exceeds_its_scale_and_rate_stays_in_range(line, pieces
         assert -1.0 <= c.rate <= 1.0
 
 
-#: The polishing executor ticked into its circles, per start (copied for each example)
-_INTO_CIRCLES: dict[int, E.Executor] = {}
+@pytest.fixture(scope="module")
+def into_circles(polishing):
+    """The polishing executor ticked into its circles, per start, made once each
+    (copied for each example)."""
+    made: dict[int, E.Executor] = {}
+
+    def get(start: int) -> E.Executor:
+        if start not in made:
+            made[start] = executor(polishing)
+            made[start].run(np.zeros((0, 3)), max_ticks=2300 + 1500 * start)
+        return copy.deepcopy(made[start])  # (a copy runs on like the original)
+
+    return get
 
 
 @settings(max_examples=25, deadline=None)
 @given(pieces=inputs, start=st.integers(0, 3))
-def test_surface_corrections_never_leave_the_domain(polishing, pieces, start):
-    if start not in _INTO_CIRCLES:
-        ex = executor(polishing)
-        ex.run(np.zeros((0, 3)), max_ticks=2300 + 1500 * start)  # into the circles
-        _INTO_CIRCLES[start] = ex
-    ex = copy.deepcopy(_INTO_CIRCLES[start])  # (a copy runs on like the original)
+def test_surface_corrections_never_leave_the_domain(polishing, into_circles, pieces, start):
+    ex = into_circles(start)
     u = expand(pieces)
     m = polishing.task.edge_margin
     for c in ex.run(u, max_ticks=len(u)):
