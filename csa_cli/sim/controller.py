@@ -150,7 +150,7 @@ class LimitFlags:
 
     @property
     def any(self) -> bool:
-        return self.velocity or self.acceleration or self.position or self.torque or self.jerk
+        return self.bound or self.jerk
 
     @property
     def bound(self) -> bool:

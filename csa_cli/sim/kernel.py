@@ -478,9 +478,7 @@ def limit_into(dq, q, prev, lim, dt):
                 pos = True
             elif (d == hv and hv < step) or (d == lv and lv > -step):
                 vel = True
-            elif d == ht or d == lt:
-                jerk = True
-            elif d == pd + js or d == pd - js:
+            elif d == ht or d == lt or d == pd + js or d == pd - js:
                 jerk = True
             elif d == step or d == -step:
                 acc = True
