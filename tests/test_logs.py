@@ -1217,7 +1217,8 @@ def test_csa_run_rerun_to_a_viewer_that_is_not_there_warns_and_writes_the_rrd_in
     """``--rerun URL`` with nothing listening there: the run completes (exit 0), one
     warning line says the viewer was not reached, and log.rrd holds every row the same
     run writes without --rerun. (It used to end in a traceback inline and in ``error:
-    log writer: log writer: RuntimeError ...`` and status crashed with a writer process.)"""
+    log writer: log writer: RuntimeError ...`` and status crashed with a writer process;
+    then it waited out rerun's retries, about 20 s, before it said so.)"""
     import socket
 
     model, trace = rivets
@@ -1241,16 +1242,20 @@ def test_csa_run_rerun_to_a_viewer_that_is_not_there_warns_and_writes_the_rrd_in
     ours = [ln for ln in err.splitlines() if ln.startswith(("warning:", "error:"))]
     assert len(ours) == 1, err
     assert ours[0].startswith(f"warning: --rerun {url}: the viewer was not reached ("), err
-    assert ours[0].endswith(f"); {out / 'log.rrd'} is written in full"), err
+    assert f"(nothing accepts a connection at 127.0.0.1:{port}: " in ours[0], err
+    assert ours[0].endswith(f"); the run is logged to {out / 'log.rrd'} alone"), err
     assert json.loads((out / "summary.json").read_text())["status"] == "cut"  # (--until)
     assert _rrd_rows(out / "log.rrd") == _rrd_rows(outs[None][0] / "log.rrd")
 
 
 @pytest.mark.slow
-def test_rerun_spawn_spawns_for_this_recording(tmp_path, monkeypatch):
+def test_rerun_spawn_spawns_for_this_recording(tmp_path, monkeypatch, capfd):
     """rr.spawn is given the writer's own recording: without it, spawn looks for a
     global recording (csa makes none) and does nothing, and the run then waited for
-    ever for a viewer at close."""
+    ever for a viewer at close. A viewer that accepted at the start and is gone at the
+    end gets LIVE_FLUSH_S, then one warning line."""
+    import socket
+
     import rerun as rr
 
     from csa_cli.logs import rrd
@@ -1259,9 +1264,46 @@ def test_rerun_spawn_spawns_for_this_recording(tmp_path, monkeypatch):
     monkeypatch.setattr(rrd, "viewer_binary", lambda: "/usr/bin/rerun")
     monkeypatch.setattr(rr, "spawn", lambda **kw: calls.append(kw))
     monkeypatch.setattr(rrd, "LIVE_FLUSH_S", 1.0)
-    w = rrd.RrdLogWriter(tmp_path / "log.rrd", "rec-1", live="spawn")
+    with socket.socket() as viewer:  # a port that accepts, standing in for the viewer's
+        viewer.bind(("127.0.0.1", 0))
+        viewer.listen()
+        monkeypatch.setattr(rrd, "VIEWER_PORT", viewer.getsockname()[1])
+        w = rrd.RrdLogWriter(tmp_path / "log.rrd", "rec-1", live="spawn")
     assert calls == [{"connect": False, "recording": w.rec}]
-    w.abort()  # no viewer there: a warning, the file closed
+    assert w.live == "spawn"  # it accepted: the stream goes to it
+    w.abort()  # the "viewer" is gone (and never spoke rerun): a warning, the file closed
+    err = capfd.readouterr().err.splitlines()
+    ours = [ln for ln in err if ln.startswith("warning:")]
+    assert len(ours) == 1 and ours[0].startswith("warning: --rerun spawn: the viewer was not "
+                                                 "reached ("), err  # fmt: skip
+    assert ours[0].endswith(f"); {tmp_path / 'log.rrd'} is written in full"), err
+    assert (tmp_path / "log.rrd").stat().st_size > 0
+
+
+def test_a_live_viewer_that_is_not_there_is_said_at_once_and_the_file_written_alone(
+    tmp_path, capfd
+):
+    """Nothing accepts a connection at the viewer's address when the writer opens: one
+    warning line then, and the file alone (no gRPC sink that retries for seconds at
+    the start and at the end); the file is complete."""
+    import socket
+
+    from csa_cli.logs import rrd
+
+    with socket.socket() as sock:  # a port nothing listens on
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    assert rrd.viewer_address(f"rerun+http://127.0.0.1:{port}/proxy") == ("127.0.0.1", port)
+    named = rrd.viewer_address("rerun+https://viewer.example/proxy")
+    assert named == ("viewer.example", rrd.VIEWER_PORT)
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    w = rrd.RrdLogWriter(tmp_path / "log.rrd", "rec-1", live=url)
+    assert w.live is None and w.batch_s == rrd.BATCH_S  # written as a file alone
+    w.abort()
+    err = capfd.readouterr().err.splitlines()
+    assert err == [f"warning: --rerun {url}: the viewer was not reached (nothing accepts a "
+                   f"connection at 127.0.0.1:{port}: Connection refused); the run is logged "
+                   f"to {tmp_path / 'log.rrd'} alone"]  # fmt: skip
     assert (tmp_path / "log.rrd").stat().st_size > 0
 
 

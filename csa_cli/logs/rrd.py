@@ -12,8 +12,10 @@ under ``world/robot``, their meshes static, the moving joints' transforms at the
 from __future__ import annotations
 
 import shutil
+import socket
 import sys
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import numpy as np
 import rerun as rr
@@ -34,8 +36,12 @@ FORCE_ARROW_SCALE = 0.005  # metres of arrow per newton
 #: replayed, medians of 10 interleaved repeats).
 BATCH_S = 5.0
 #: s the end of a run waits for a live viewer (``--rerun``) to take the rest of its data;
-#: a viewer that cannot be reached costs the run this much, then a warning
+#: a viewer that went away during the run costs the run this much, then a warning
 LIVE_FLUSH_S = 10.0
+#: s the start of a run gives a live viewer's port to accept a TCP connection
+LIVE_PROBE_S = 1.0
+#: the port of a viewer that ``rr.spawn`` starts, and of a URL that names none
+VIEWER_PORT = 9876
 
 #: (entity path, per-tick column, series names or None for one series)
 PLOTS: tuple[tuple[str, str, tuple[str, ...] | None], ...] = (
@@ -97,9 +103,36 @@ def viewer_binary() -> str | None:
     return shutil.which("rerun")
 
 
+def viewer_address(live: str) -> tuple[str, int]:
+    """(host, port) of the live viewer ``live`` names: a spawned viewer's
+    (127.0.0.1, VIEWER_PORT), or a ``rerun+http(s)://HOST[:PORT]/...`` URL's."""
+    if live == "spawn":
+        return "127.0.0.1", VIEWER_PORT
+    parts = urlsplit(live.removeprefix("rerun+"))
+    return parts.hostname or "127.0.0.1", parts.port or VIEWER_PORT
+
+
+def unreachable(address: tuple[str, int], timeout: float = LIVE_PROBE_S) -> str | None:
+    """Why nothing accepts a TCP connection at ``address`` within ``timeout`` s, or None
+    when something does."""
+    try:
+        with socket.create_connection(address, timeout=timeout):
+            return None
+    except OSError as exc:
+        why = exc.strerror or str(exc) or type(exc).__name__
+        return f"nothing accepts a connection at {address[0]}:{address[1]}: {why}"
+
+
 class RrdLogWriter:
     """One ``log.rrd``; ``live``: None (file only), ``"spawn"`` (start a viewer, if one is
-    installed) or a ``rerun+http://...`` URL of a running viewer."""
+    installed) or a ``rerun+http://...`` URL of a running viewer.
+
+    A live viewer must accept a connection when the writer opens (a spawned one does once
+    ``rr.spawn`` returns): where nothing does within LIVE_PROBE_S, one warning line says
+    so and the writer writes the file alone (rerun's own sink would retry for seconds at
+    the start and again at the end). A viewer that goes away during the run gets
+    LIVE_FLUSH_S at the end, then a warning line. The file is written in full either
+    way."""
 
     def __init__(self, path: str | Path, recording_id: str, live: str | None = None):
         self.rec = rr.RecordingStream("csa", recording_id=recording_id)
@@ -112,9 +145,16 @@ class RrdLogWriter:
             # (this recording's: with none given, spawn looks for the global recording,
             # which csa never makes, and silently does nothing)
             rr.spawn(connect=False, recording=self.rec)
-            sinks.append(rr.GrpcSink())
-        elif live:
-            sinks.append(rr.GrpcSink(live))
+        if live:
+            reason = unreachable(viewer_address(live))
+            if reason is None:
+                sinks.append(rr.GrpcSink() if live == "spawn" else rr.GrpcSink(live))
+            else:
+                sys.stderr.write(
+                    f"warning: --rerun {live}: the viewer was not reached ({reason}); "
+                    f"the run is logged to {self.path} alone\n"
+                )
+                self.live = live = None
         try:
             self.rec.set_sinks(*sinks, default_blueprint=blueprint())
         except RuntimeError as exc:  # the SDK's for a file it cannot create
