@@ -238,15 +238,26 @@ def test_manual_same_inputs_identical_and_replay_reproduces(models, tmp_path):
 # -- divisible ---------------------------------------------------------------------------------
 
 
+class RunsMadeOnUse(dict):
+    """task name -> (run directory, summary), each run made when first asked for: a
+    module fixture of these costs a test worker only the runs of its own tests (pytest's
+    workers split a module's tests between them, and each makes its module fixtures)."""
+
+    def __init__(self, make):
+        super().__init__()
+        self.make = make
+
+    def __missing__(self, name):
+        self[name] = self.make(name)
+        return self[name]
+
+
 @pytest.fixture(scope="module")
 def divisible_runs(models, tmp_path_factory):
     d = tmp_path_factory.mktemp("div")
-    out = {}
-    for name in TASKS:
-        s = run(models, name, d / name, condition="divisible", operator="expert",
-                formats=("mcap",), until=UNTIL[name])  # fmt: skip
-        out[name] = (d / name, s)
-    return out
+    return RunsMadeOnUse(lambda name: (d / name, run(
+        models, name, d / name, condition="divisible", operator="expert", formats=("mcap",),
+        until=UNTIL[name])))  # fmt: skip
 
 
 @pytest.mark.slow
@@ -284,11 +295,9 @@ def test_divisible_expert_each_task(divisible_runs, name):
 @pytest.fixture(scope="module")
 def divisible_full_runs(models, tmp_path_factory):
     d = tmp_path_factory.mktemp("divfull")
-    return {
-        name: (d / name, run(models, name, d / name, condition="divisible", operator="expert",
-                             formats=("mcap",)))
-        for name in TASKS
-    }  # fmt: skip
+    return RunsMadeOnUse(lambda name: (d / name, run(
+        models, name, d / name, condition="divisible", operator="expert",
+        formats=("mcap",))))  # fmt: skip
 
 
 @pytest.mark.slow
