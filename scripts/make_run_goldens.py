@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -40,8 +39,14 @@ COLUMNS = (
 SUMMARY = ("status", "ticks", "total_time_s", "input_time_s", "quality", "passed", "input_sha256")
 
 
-def _csa() -> list[str]:
-    return [str(Path(sys.executable).with_name("csa"))]
+def _csa(args: list[str]) -> None:
+    """``csa ARGS`` in this process (the command's own entry point: the same code as the
+    ``csa`` executable, without its start-up per run); raises on a non-zero exit."""
+    from csa_cli.cli import main
+
+    code = main(args)
+    if code != 0:
+        raise RuntimeError(f"csa {' '.join(args)}: exit {code}")
 
 
 def column_digest(values) -> str:
@@ -59,18 +64,12 @@ def replay(task: str, condition: str, work: Path):
 
     model = work / f"{task}.model"
     if not model.exists():
-        subprocess.run(
-            [*_csa(), "learn", "--allow-outside", str(ROOT / "tasks" / f"{task}.yaml"),
-             "-o", str(model)],
-            check=True, capture_output=True,
-        )  # fmt: skip
+        _csa(["learn", "--allow-outside", str(ROOT / "tasks" / f"{task}.yaml"), "-o",
+              str(model)])  # fmt: skip
     out = work / f"{task}_{condition}"
     trace = ROOT / "demos" / "traces" / f"{task}_{condition}_s0.csv"
-    subprocess.run(
-        [*_csa(), "run", str(model), "--condition", condition, "--trace", str(trace),
-         "--participant", "P1", "--trial", "1", "--log-formats", "mcap", "-o", str(out)],
-        check=True, capture_output=True,
-    )  # fmt: skip
+    _csa(["run", str(model), "--condition", condition, "--trace", str(trace), "--participant",
+          "P1", "--trial", "1", "--log-formats", "mcap", "-o", str(out)])  # fmt: skip
     return json.loads((out / "summary.json").read_text()), read_mcap(out / "log.mcap")
 
 

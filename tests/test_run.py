@@ -367,7 +367,8 @@ def test_bad_run_directories_exit_2(models, tmp_path, capsys):
         assert sorted(p.name for p in run_dir.iterdir()) == [name]
     run_dir = tmp_path / "blocked-log.rrd"  # not a log this run writes: no matter
     (run_dir / "log.rrd").mkdir(parents=True)
-    assert main([*base, "--log-formats", "mcap", "-o", str(run_dir), "--force"]) == 0
+    assert main([*base, "--log-formats", "mcap", "--until", "0.2", "-o", str(run_dir),
+                 "--force"]) == 0  # fmt: skip
     assert (run_dir / "summary.json").is_file()
 
 
