@@ -86,12 +86,14 @@ def test_live_udp_run_is_paced_survives_a_dropout_and_replays_identically(tmp_pa
     assert np.abs(np.diff(corr, axis=0)).max() < 1e-4  # m per 1 ms tick
     stale = data.ticks["input_stale"]
     assert stale.any() and np.all(data.ticks["input"][stale] == 0.0)
-    # replaying what was received reproduces the run, bit for bit
-    run_task(model, tmp_path / "replay", RunOptions(trace=str(tmp_path / "live" / "input.csv")))
+    # replaying what was received reproduces the run, bit for bit (cut where it was: the
+    # replay would go on to the task's end with zero input)
+    trace = str(tmp_path / "live" / "input.csv")
+    replay = run_task(model, tmp_path / "replay", RunOptions(trace=trace, until=2.2))
     r = read_run(tmp_path / "replay")
-    n = live["ticks"]
+    assert replay["ticks"] == live["ticks"]
     for name in ("input", "correction", "nominal", "commanded", "q", "dq", "force_measured"):
-        assert np.array_equal(data.ticks[name], r.ticks[name][:n]), name
+        assert np.array_equal(data.ticks[name], r.ticks[name]), name
     assert live["input_sha256"] is not None
 
 
