@@ -280,6 +280,12 @@ def test_bad_traces_exit_2(models, tmp_path, capsys, body, expect):
         (["--noise", "-0.1"], "--noise: expected a value in [0, 1], got -0.1"),
         (["--gain", "nan"], "--gain: expected a value in [0, 100], got nan"),
         (["--rerun", "bogus"], "--rerun: expected 'spawn' or a rerun+http://HOST:PORT/proxy URL"),
+        (
+            ["--rerun", "rerun+http://127.0.0.1:99999/proxy"],
+            "--rerun: expected a port in 1-65535 in the URL, got 'rerun+http://127.0.0.1:99999/",
+        ),
+        (["--rerun", "rerun+http://h:x/proxy"], "--rerun: expected a port in 1-65535 in the URL"),
+        (["--rerun", "rerun+http://h:0/proxy"], "--rerun: expected a port in 1-65535 in the URL"),
         (["-o", "x" * 300], "not a usable path: File name too long"),
     ],
 )

@@ -8,9 +8,10 @@ import math
 import os
 import sys
 from dataclasses import dataclass, field
+from urllib.parse import urlsplit
 
 from ..core.constants import MAX_WATCHDOG_S
-from ..errors import CsaError
+from ..errors import CsaError, shown
 from ..operators.baseline import BaselineExpertConfig
 from ..operators.expert import ExpertConfig
 
@@ -193,3 +194,11 @@ def check_options(opts: RunOptions) -> None:
         raise CsaError(
             "--rerun", f"expected 'spawn' or a rerun+http://HOST:PORT/proxy URL, got '{opts.rerun}'"
         )
+    if opts.rerun is not None and opts.rerun != "spawn":
+        try:  # (the log writer connects to the URL's port: csa_cli.logs.rrd.viewer_address)
+            port = urlsplit(opts.rerun.removeprefix("rerun+")).port
+        except ValueError:
+            port = 0
+        if port == 0:
+            raise CsaError("--rerun", f"expected a port in 1-65535 in the URL, got "
+                           f"'{shown(opts.rerun)}'")  # fmt: skip
