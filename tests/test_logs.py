@@ -1183,6 +1183,34 @@ def test_csa_run_rerun_spawn_without_a_viewer_exits_2_with_one_error_line(
     assert not (out / "log.mcap").exists() and not (out / "log.rrd").exists()
 
 
+@pytest.mark.parametrize("where", ["process", "inline"])
+@pytest.mark.parametrize("url", ["rerun+http:///proxy", "rerun+http://:9876/proxy",
+                                 "rerun+http://h:1"])  # fmt: skip
+def test_csa_run_rerun_to_a_url_rerun_cannot_use_exits_2_with_one_error_line(
+    tmp_path, capfd, rivets, where, url
+):
+    """A URL rerun's own parser refuses (no host, no path): exit 2 and one ``error:``
+    line naming --rerun and rerun's reason, with either log writer; no log is left (the
+    rrd writer, which reads --rerun, opens first). Without the check, a URL with no
+    host passed as a viewer not reached, and rerun raised a RuntimeError on the others."""
+    import csa_cli.sim  # noqa: F401 - pybullet's banner, printed here under capfd, not below
+    from csa_cli.cli import main
+
+    model, trace = rivets
+    capfd.readouterr()
+    out = tmp_path / "r"
+    rc = main(["run", str(model), "--trace", str(trace), "--until", "0.2", "--rerun", url,
+               "--log-writer", where, "-o", str(out)])  # fmt: skip
+    stdout, stderr = capfd.readouterr()
+    assert rc == 2, stderr
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: --rerun: "), stderr
+    # (the writer process's error says it is the log writer's)
+    assert f'not a URL rerun can connect to: invalid endpoint "{url}"' in lines[0], stderr
+    assert "Traceback" not in stderr + stdout
+    assert not (out / "log.mcap").exists() and not (out / "log.rrd").exists()
+
+
 def test_csa_run_rerun_spawn_without_a_viewer_in_a_real_process(tmp_path, rivets):
     """``python -m csa_cli.cli run ... --rerun spawn`` with no viewer on PATH: exit 2
     and stderr exactly the one error line (stdout empty)."""

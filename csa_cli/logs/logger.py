@@ -196,12 +196,12 @@ class RunLogger:
         self.robot = load_robot(self.scene.robot_urdf, self.scene.joint_names)
         specs = []
         path = {fmt: str(self.run_dir / name) for fmt, name in LOG_FILES.items()}
-        if "mcap" in formats:
-            specs.append(("mcap", {"path": path["mcap"], "start_time_ns": self.start_ns}))
-        if "rrd" in formats:
+        if "rrd" in formats:  # first: its --rerun may be refused before any log is written
             rid = recording_id(self.run_dir, self.header)
             specs.append(("rrd", {"path": path["rrd"], "recording_id": rid,
                                   "live": rerun_live}))  # fmt: skip
+        if "mcap" in formats:
+            specs.append(("mcap", {"path": path["mcap"], "start_time_ns": self.start_ns}))
         if "ros2" in formats:
             specs.append(("ros2", {"path": path["ros2"], "start_time_ns": self.start_ns}))
         try:

@@ -21,7 +21,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from ..errors import CsaError
+from ..errors import CsaError, shown
 from . import schema as S
 from .jsonutil import json_bytes, json_text
 
@@ -103,13 +103,23 @@ def viewer_binary() -> str | None:
     return shutil.which("rerun")
 
 
+def live_sink(live: str):
+    """The gRPC sink that streams to the live viewer ``live`` (``"spawn"`` or a URL); it
+    connects only once it is set. A URL rerun cannot use raises CsaError (--rerun)."""
+    try:
+        return rr.GrpcSink() if live == "spawn" else rr.GrpcSink(live)
+    except RuntimeError as exc:  # the SDK's for a URL it cannot use
+        raise CsaError("--rerun", f"not a URL rerun can connect to: {shown(str(exc))}") from None
+
+
 def viewer_address(live: str) -> tuple[str, int]:
     """(host, port) of the live viewer ``live`` names: a spawned viewer's
-    (127.0.0.1, VIEWER_PORT), or a ``rerun+http(s)://HOST[:PORT]/...`` URL's."""
+    (127.0.0.1, VIEWER_PORT), or a ``rerun+http(s)://HOST[:PORT]/...`` URL's, one that
+    :func:`live_sink` takes (its port VIEWER_PORT where it names none, as rerun's)."""
     if live == "spawn":
         return "127.0.0.1", VIEWER_PORT
     parts = urlsplit(live.removeprefix("rerun+"))
-    return parts.hostname or "127.0.0.1", parts.port or VIEWER_PORT
+    return parts.hostname, parts.port or VIEWER_PORT
 
 
 def unreachable(address: tuple[str, int], timeout: float = LIVE_PROBE_S) -> str | None:
@@ -146,9 +156,10 @@ class RrdLogWriter:
             # which csa never makes, and silently does nothing)
             rr.spawn(connect=False, recording=self.rec)
         if live:
+            sink = live_sink(live)  # (first: rerun's own reading of the URL)
             reason = unreachable(viewer_address(live))
             if reason is None:
-                sinks.append(rr.GrpcSink() if live == "spawn" else rr.GrpcSink(live))
+                sinks.append(sink)
             else:
                 sys.stderr.write(
                     f"warning: --rerun {live}: the viewer was not reached ({reason}); "
