@@ -1354,3 +1354,49 @@ def test_a_log_written_before_tau_reads_fast_with_tau_nan():
     for name in NUMERIC:
         if name != "tau":
             np.testing.assert_array_equal(data.ticks[name], expected_column(run, name), name)
+
+
+def _fuzzed_rerun_urls(n: int, seed: int) -> list[str]:
+    """``n`` --rerun values drawn with ``seed``: rerun+http(s):// with hosts that resolve
+    without a network (or none), ports in and out of range or not numbers, paths or
+    none, and stray characters."""
+    rng = np.random.default_rng(seed)
+    hosts = ["127.0.0.1", "[::1]", "localhost", "127.0.0.1", "[::1]", "localhost",  # usable
+             "", " ", "a b", "127.0.0.1.", "[::1", "%00", "\u202e",
+             "127.0.0.1@127.0.0.1"]  # fmt: skip
+    ports = ["", ":", ":1", ":9876", ":65535", "", ":1", ":9876",  # (half of them usable)
+             ":0", ":65536", ":99999", ":-1", ":x", ":9 9", ":1e3", ":+1"]  # fmt: skip
+    paths = ["/proxy", "/proxy", "/proxy", "/relay", "", "/", "/proxy?x=1", "/%ff", "#frag",
+             "/" + "p" * 300]  # fmt: skip
+    urls = []
+    for _ in range(n):
+        scheme = ("rerun+http://", "rerun+https://")[int(rng.integers(2))]
+        urls.append(scheme + str(rng.choice(hosts)) + str(rng.choice(ports))
+                    + str(rng.choice(paths)))  # fmt: skip
+    return urls
+
+
+def test_fuzzed_rerun_urls_are_refused_or_logged_to_the_file_never_a_traceback(tmp_path, capfd):
+    """Every fuzzed --rerun URL (seeded) is refused by the options or by the writer with
+    one CsaError naming --rerun, or the writer opens, warns once that the viewer was not
+    reached (nothing listens at these addresses) and writes its file alone; nothing
+    else is raised."""
+    from csa_cli.errors import CsaError
+    from csa_cli.logs import rrd
+    from csa_cli.loop.options import RunOptions, check_options
+
+    kinds = Counter()
+    for k, url in enumerate(_fuzzed_rerun_urls(80, seed=26)):
+        try:
+            check_options(RunOptions(trace="t.csv", rerun=url))
+            w = rrd.RrdLogWriter(tmp_path / f"{k}.rrd", f"rec-{k}", live=url)
+        except CsaError as exc:
+            assert exc.source == "--rerun" and len(exc.message) <= 300, (url, exc)
+            kinds["refused"] += 1
+            continue
+        assert w.live is None, url  # nothing listens there
+        w.abort()
+        err = [ln for ln in capfd.readouterr().err.splitlines() if ln.startswith("warning:")]
+        assert len(err) == 1 and "the viewer was not reached" in err[0], (url, err)
+        kinds["file alone"] += 1
+    assert kinds["refused"] >= 3 and kinds["file alone"] >= 3, kinds  # (both ways taken)
