@@ -1287,6 +1287,7 @@ def test_rerun_spawn_spawns_for_this_recording(tmp_path, monkeypatch, capfd):
     import rerun as rr
 
     from csa_cli.logs import rrd
+    from csa_cli.logs import viewer as live_viewer
 
     calls = []
     monkeypatch.setattr(rrd, "viewer_binary", lambda: "/usr/bin/rerun")
@@ -1295,7 +1296,7 @@ def test_rerun_spawn_spawns_for_this_recording(tmp_path, monkeypatch, capfd):
     with socket.socket() as viewer:  # a port that accepts, standing in for the viewer's
         viewer.bind(("127.0.0.1", 0))
         viewer.listen()
-        monkeypatch.setattr(rrd, "VIEWER_PORT", viewer.getsockname()[1])
+        monkeypatch.setattr(live_viewer, "VIEWER_PORT", viewer.getsockname()[1])
         w = rrd.RrdLogWriter(tmp_path / "log.rrd", "rec-1", live="spawn")
     assert calls == [{"connect": False, "recording": w.rec}]
     assert w.live == "spawn"  # it accepted: the stream goes to it
@@ -1317,13 +1318,15 @@ def test_a_live_viewer_that_is_not_there_is_said_at_once_and_the_file_written_al
     import socket
 
     from csa_cli.logs import rrd
+    from csa_cli.logs import viewer as live_viewer
 
     with socket.socket() as sock:  # a port nothing listens on
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
-    assert rrd.viewer_address(f"rerun+http://127.0.0.1:{port}/proxy") == ("127.0.0.1", port)
-    named = rrd.viewer_address("rerun+https://viewer.example/proxy")
-    assert named == ("viewer.example", rrd.VIEWER_PORT)
+    assert live_viewer.viewer_address(f"rerun+http://127.0.0.1:{port}/proxy") == (
+        "127.0.0.1", port)  # fmt: skip
+    named = live_viewer.viewer_address("rerun+https://viewer.example/proxy")
+    assert named == ("viewer.example", live_viewer.VIEWER_PORT)
     url = f"rerun+http://127.0.0.1:{port}/proxy"
     w = rrd.RrdLogWriter(tmp_path / "log.rrd", "rec-1", live=url)
     assert w.live is None and w.batch_s == rrd.BATCH_S  # written as a file alone

@@ -155,9 +155,9 @@ class RunLogger:
             from .worker import LoggerProcess
 
             if rerun_live == "spawn":  # fail here, not in the child (as rrd.py would)
-                import shutil
+                from .viewer import viewer_binary
 
-                if shutil.which("rerun") is None:
+                if viewer_binary() is None:
                     raise CsaError("--rerun", "no Rerun viewer ('rerun') found on PATH")
             self._remote = process if process is not None else LoggerProcess(tuple(formats))
             self._remote.open(

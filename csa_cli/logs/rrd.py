@@ -11,11 +11,8 @@ under ``world/robot``, their meshes static, the moving joints' transforms at the
 
 from __future__ import annotations
 
-import shutil
-import socket
 import sys
 from pathlib import Path
-from urllib.parse import urlsplit
 
 import numpy as np
 import rerun as rr
@@ -24,6 +21,7 @@ import rerun.blueprint as rrb
 from ..errors import CsaError, shown
 from . import schema as S
 from .jsonutil import json_bytes, json_text
+from .viewer import unreachable, viewer_address, viewer_binary
 
 TIMELINE = "time"
 #: Entity of the robot's tree (its links nested below, from the URDF's root link).
@@ -38,10 +36,6 @@ BATCH_S = 5.0
 #: s the end of a run waits for a live viewer (``--rerun``) to take the rest of its data;
 #: a viewer that went away during the run costs the run this much, then a warning
 LIVE_FLUSH_S = 10.0
-#: s the start of a run gives a live viewer's port to accept a TCP connection
-LIVE_PROBE_S = 1.0
-#: the port of a viewer that ``rr.spawn`` starts, and of a URL that names none
-VIEWER_PORT = 9876
 
 #: (entity path, per-tick column, series names or None for one series)
 PLOTS: tuple[tuple[str, str, tuple[str, ...] | None], ...] = (
@@ -98,11 +92,6 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
-def viewer_binary() -> str | None:
-    """Path of the ``rerun`` viewer executable, or None."""
-    return shutil.which("rerun")
-
-
 def live_sink(live: str):
     """The gRPC sink that streams to the live viewer ``live`` (``"spawn"`` or a URL); it
     connects only once it is set. A URL rerun cannot use raises CsaError (--rerun)."""
@@ -112,35 +101,14 @@ def live_sink(live: str):
         raise CsaError("--rerun", f"not a URL rerun can connect to: {shown(str(exc))}") from None
 
 
-def viewer_address(live: str) -> tuple[str, int]:
-    """(host, port) of the live viewer ``live`` names: a spawned viewer's
-    (127.0.0.1, VIEWER_PORT), or a ``rerun+http(s)://HOST[:PORT]/...`` URL's, one that
-    :func:`live_sink` takes (its port VIEWER_PORT where it names none, as rerun's)."""
-    if live == "spawn":
-        return "127.0.0.1", VIEWER_PORT
-    parts = urlsplit(live.removeprefix("rerun+"))
-    return parts.hostname, parts.port or VIEWER_PORT
-
-
-def unreachable(address: tuple[str, int], timeout: float = LIVE_PROBE_S) -> str | None:
-    """Why nothing accepts a TCP connection at ``address`` within ``timeout`` s, or None
-    when something does."""
-    try:
-        with socket.create_connection(address, timeout=timeout):
-            return None
-    except OSError as exc:
-        why = exc.strerror or str(exc) or type(exc).__name__
-        return f"nothing accepts a connection at {address[0]}:{address[1]}: {why}"
-
-
 class RrdLogWriter:
     """One ``log.rrd``; ``live``: None (file only), ``"spawn"`` (start a viewer, if one is
     installed) or a ``rerun+http://...`` URL of a running viewer.
 
     A live viewer must accept a connection when the writer opens (a spawned one does once
-    ``rr.spawn`` returns): where nothing does within LIVE_PROBE_S, one warning line says
-    so and the writer writes the file alone (rerun's own sink would retry for seconds at
-    the start and again at the end). A viewer that goes away during the run gets
+    ``rr.spawn`` returns): where nothing does within ``viewer.LIVE_PROBE_S``, one warning
+    line says so and the writer writes the file alone (rerun's own sink would retry for
+    seconds at the start and again at the end). A viewer that goes away during the run gets
     LIVE_FLUSH_S at the end, then a warning line. The file is written in full either
     way."""
 

@@ -8,10 +8,10 @@ import math
 import os
 import sys
 from dataclasses import dataclass, field
-from urllib.parse import urlsplit
 
 from ..core.constants import MAX_WATCHDOG_S
 from ..errors import CsaError, shown
+from ..logs.viewer import viewer_address
 from ..operators.baseline import BaselineExpertConfig
 from ..operators.expert import ExpertConfig
 
@@ -195,10 +195,8 @@ def check_options(opts: RunOptions) -> None:
             "--rerun", f"expected 'spawn' or a rerun+http://HOST:PORT/proxy URL, got '{opts.rerun}'"
         )
     if opts.rerun is not None and opts.rerun != "spawn":
-        try:  # (the log writer connects to the URL's port: csa_cli.logs.rrd.viewer_address)
-            port = urlsplit(opts.rerun.removeprefix("rerun+")).port
+        try:  # (the log writer connects to that address)
+            viewer_address(opts.rerun)
         except ValueError:
-            port = 0
-        if port == 0:
             raise CsaError("--rerun", f"expected a port in 1-65535 in the URL, got "
-                           f"'{shown(opts.rerun)}'")  # fmt: skip
+                           f"'{shown(opts.rerun)}'") from None  # fmt: skip
