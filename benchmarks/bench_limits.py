@@ -14,7 +14,9 @@ each an evaluation of the stopping distance, :func:`csa_cli.sim.kernel._braking_
 that is the cost of a tick near a limit, about 40 stopping distances per joint braked.
 So three cases: the arm at home, one joint held near its upper limit while the command
 pushes it there and back, and every joint held there (the worst case: all seven brake
-in turn). Each case says on what share of its ticks the position limit acted (its bit),
+in turn); and a fourth, the arm at home with a surface tick's table, whose torque-rate
+rows (the arm's inertia, step 3d) scale the change where its torque would exceed the
+budget. Each case says on what share of its ticks the position limit acted (its bit),
 which is where the bisection ran. Goal: <= 2 us per tick (issue 26).
 
 Also the call from Python (``kernel.limit``, as the joint-space limiter and the IK
@@ -38,7 +40,11 @@ from _util import row  # noqa: E402
 from csa_cli.accel import njit  # noqa: E402
 from csa_cli.core.constants import PANDA_Q_MAX  # noqa: E402
 from csa_cli.sim import kernel as K  # noqa: E402
-from csa_cli.sim.controller import ControllerConfig, controller_tables  # noqa: E402
+from csa_cli.sim.controller import (  # noqa: E402
+    ControllerConfig,
+    controller_tables,
+    torque_rate_rows_into,
+)
 
 TICKS = 20000
 GOAL_US = 2.0
@@ -96,6 +102,14 @@ def main() -> dict:
     all_near = PANDA_Q_MAX - cfg.q_margin - 0.05
     one_near = far.copy()
     one_near[NEAR_JOINT] = all_near[NEAR_JOINT]
+    # a surface tick's table: the torque-rate rows of the arm's inertia at home (step 3d)
+    from csa_cli.sim import Cell
+    from csa_cli.sim import panda as sim_panda
+
+    with Cell.create("pad") as cell:
+        inertia = sim_panda.inertia_matrix(cell.world.client, cell.robot, cfg.q_home)
+    surface = lim.copy()
+    torque_rate_rows_into(surface, cfg, dt, inertia)
     _compiled(cmds[:10], far, lim, dt, True)  # compile
     figures = {}
     print("rate limiter (kernel.limit_into), per tick, compiled loop:")
@@ -104,8 +118,11 @@ def main() -> dict:
         ("one_joint_near", f"joint {NEAR_JOINT + 1} near its limit", one_near),
         ("every_joint_near", "every joint near its limit (worst case)", all_near),
     )
-    for key, label, q in cases:
-        us, bits, position_ticks = _per_tick(cmds, q, lim, dt)
+    cases = tuple((k, label, q, lim) for k, label, q in cases) + (
+        ("surface_far", "far from the limits, surface (torque rate)", far, surface),
+    )
+    for key, label, q, table in cases:
+        us, bits, position_ticks = _per_tick(cmds, q, table, dt)
         figures[f"{key}_us"] = us
         figures[f"{key}_position_share"] = position_ticks / TICKS
         active = [n for n, b in (("velocity", K.VELOCITY_BIT), ("acceleration",

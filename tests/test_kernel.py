@@ -300,11 +300,17 @@ def test_free_tool_at_rest_reads_no_wrench():
 def test_compiled_limiter_is_bit_identical_to_its_source():
     """kernel.limit (limit_into compiled) and limit_into interpreted give the same command,
     state and flags bit for bit over every branch: velocity, position, acceleration, jerk."""
+    from csa_cli.sim.controller import ControllerConfig, torque_rate_rows_into
+
     with Cell.create("pad") as cell:
-        table = cell._k_limits
+        plain = cell._k_limits.copy()
+        inertia = sim_panda.inertia_matrix(cell._c, cell.robot, cell.measure().q)
+    rated = plain.copy()  # (and the torque-rate scaling of step 3d, with the arm's inertia)
+    torque_rate_rows_into(rated, ControllerConfig(), 1e-3, inertia)
     rng = np.random.default_rng(12)
     seen = set()
-    for _ in range(3000):
+    for k in range(3000):
+        table = rated if k % 2 else plain
         edge = rng.random() < 0.5  # near a position limit
         q = rng.uniform(PANDA_Q_MIN, PANDA_Q_MAX)
         if edge:
@@ -542,6 +548,71 @@ def test_link_poses_are_pybullets_link_frames(tool):
     cell.close()
 
 
+def test_the_limiters_torque_rate_scaling_holds_the_budget_through_the_inertia():
+    """Step 3d with the torque-rate rows of an inertia M (controller.torque_rate_rows_into):
+    from states where no hard per-joint bound binds (far from the position limits, the
+    desired velocities at least 0.2 rad/s from the command), every change ``e`` of the
+    command's change keeps ``|M e / dt|`` within ``dtau_scale PANDA_DTAU_MAX dt`` on every
+    joint, and keeps its direction; with zero rows the same commands exceed it. The
+    arm's own inertia, and random ones."""
+    from csa_cli.core.constants import PANDA_DTAU_MAX
+    from csa_cli.sim.controller import ControllerConfig, torque_rate_rows_into
+
+    cfg, dt = ControllerConfig(), 1e-3
+    budget = cfg.dtau_scale * PANDA_DTAU_MAX * dt
+    with Cell.create("pad") as cell:
+        plain = cell._k_limits.copy()
+        home = cell.measure().q.copy()
+        arm = sim_panda.inertia_matrix(cell._c, cell.robot, home)
+    rng = np.random.default_rng(27)
+    worst = {"rated": 0.0, "plain": 0.0}
+    for trial in range(60):
+        if trial == 0:
+            m = arm
+        else:
+            a = rng.normal(size=(7, 7)) * rng.uniform(0.05, 1.0)
+            m = a @ a.T + 0.01 * np.eye(7)
+        rated = plain.copy()
+        torque_rate_rows_into(rated, cfg, dt, m)
+        for name, table in (("rated", rated), ("plain", plain)):
+            prev = np.zeros((2, 7))
+            for _ in range(20):
+                before = prev.copy()
+                dq = before[0] + rng.choice([-1.0, 1.0], 7) * rng.uniform(0.2, 1.0, 7)
+                dq = np.clip(dq, -0.9 * table[K.VMAX], 0.9 * table[K.VMAX])
+                dq = np.where(np.abs(dq - before[0]) < 0.2, before[0] - 0.2 * np.sign(dq), dq)
+                K.limit_into(dq, home, prev, table, dt)
+                e = prev[1] - before[1]
+                ratio = float(np.abs(m @ e / dt).max() / budget)
+                worst[name] = max(worst[name], ratio)
+                if name == "rated":
+                    assert ratio <= 1.0 + 1e-9, (trial, ratio)
+    assert worst["plain"] > 2.0  # (the scaling acts: without it the budget is exceeded)
+
+
+def test_the_cell_sets_the_torque_rate_rows_on_a_surface():
+    """On a surface command the cell's table holds the inertia rows of the measured joints
+    (read every INERTIA_PERIOD ticks) and the jerk limit's steps; with
+    ``tau_rate_surface=False`` the rows are zero."""
+    from csa_cli.sim.controller import ControllerConfig, torque_rate_rows_into
+
+    for on in (True, False):
+        cfg = ControllerConfig(tau_rate_surface=on)
+        with Cell.create("pad", config=cfg) as cell:
+            default_js = cell._k_limits[K.JSTEP].copy()
+            s = cell.measure()
+            cell.command_hybrid(s.tcp_pos, s.tcp_quat, np.array([0.0, 0.0, 1.0]), 5.0)
+            want = np.zeros((7, 7))
+            if on:
+                rows = cell._k_limits.copy()
+                torque_rate_rows_into(rows, cfg, cell.dt, sim_panda.inertia_matrix(
+                    cell._c, cell.robot, s.q))  # fmt: skip
+                want = rows[K.TAU_RATE :]
+                assert np.abs(want).max() > 0.0
+            np.testing.assert_array_equal(cell._k_limits[K.TAU_RATE :], want)
+            np.testing.assert_array_equal(cell._k_limits[K.JSTEP], default_js)
+
+
 def test_the_torque_rate_aware_jerk_steps_bound_the_inertial_torque_rate():
     """controller.jerk_steps with an inertia M and dtau_scale: any change of acceleration
     within the per-joint jerk steps changes M e by at most dtau_scale PANDA_DTAU_MAX dt
@@ -569,5 +640,5 @@ def test_the_torque_rate_aware_jerk_steps_bound_the_inertial_torque_rate():
         m = sim_panda.inertia_matrix(cell._c, cell.robot, cell.measure().q)
         np.testing.assert_array_equal(cell._k_limits_free[K.JSTEP], jerk_steps(cfg, dt, m))
         assert np.all(cell._k_limits_free[K.JSTEP] < default)
-        # on a surface, the jerk limit alone
+        # on a surface, the jerk limit's steps (and the torque-rate rows, tested above)
         np.testing.assert_array_equal(cell._k_limits[K.JSTEP], default)

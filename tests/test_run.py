@@ -112,24 +112,24 @@ def polishing_run(expert_runs):
     return expert_runs("polishing")
 
 
-#: The torque rate is held off the surface on every tick: there the jerk step keeps what
-#: the command's jerk does through the arm's inertia within the limit
-#: (ControllerConfig.dtau_scale; docs/robot-cell.md, decision 0025). On a surface the
-#: jerk step is the jerk limit's (the admittance law's force loop needs the bandwidth),
-#: so the law's velocity changes through the inertia, and the contact's own jumps (the
-#: tool's contact points switching between the mesh's facets), go into the velocity
-#: motors' torque. The ticks of each bundled expert run on a surface segment where the
+#: The torque rate the command causes through the arm's inertia is held on every tick:
+#: off the surface by the jerk steps, on it by the limiter's scaling
+#: (ControllerConfig.dtau_scale; docs/robot-cell.md, decisions 0025 and 0027). What the
+#: measured torque rate still has on a surface is the contact's own: the tool's contact
+#: points switching between the mesh's facets (the contact force steps by about 1 N in
+#: a tick) and the tool landing on the surface, which the velocity motors pass into
+#: their torque. The ticks of each bundled expert run on a surface segment where the
 #: measured torque rate (difference of the logged tau over dt) exceeds PANDA_DTAU_MAX on
 #: some joint, and the largest ratio to it, as measured: (task, condition, trial) ->
 #: (ticks, ratio). A run may not exceed them (a ratchet: a change that makes them worse
 #: fails); every other run: none.
 TORQUE_RATE_CONTACT_EXCESS = {
-    ("polishing", "corrective", 1): (161, 7.07),
-    ("layup", "corrective", 1): (1944, 13.51),
-    ("sanding", "corrective", 1): (11, 8.68),
-    ("sanding", "corrective", 2): (11, 8.77),
-    ("polishing", "divisible", 1): (686, 4.87),
-    ("layup", "divisible", 1): (297, 10.60),
+    ("polishing", "corrective", 1): (103, 3.43),
+    ("layup", "corrective", 1): (190, 9.64),
+    ("sanding", "corrective", 1): (6, 5.00),
+    ("sanding", "corrective", 2): (5, 4.47),
+    ("polishing", "divisible", 1): (290, 4.64),
+    ("layup", "divisible", 1): (185, 3.10),
 }
 
 

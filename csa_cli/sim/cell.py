@@ -70,6 +70,7 @@ from csa_cli.sim.controller import (
     UnreachableError,
     controller_tables,
     limit_rows_into,
+    torque_rate_rows_into,
 )
 from csa_cli.sim.ik import ik_solve  # noqa: F401  (csa_cli.sim.cell.ik_solve, as before)
 from csa_cli.sim.kinematics import chain_table, link_poses
@@ -140,9 +141,10 @@ class Cell:
         self._k_params, self._k_limits = controller_tables(
             config, world.dt, self._reach, _panda.SHOULDER
         )
-        # in free space the jerk steps also keep the torque rate (ControllerConfig.dtau_scale),
-        # from the inertia every INERTIA_PERIOD ticks; on a surface the jerk limit alone,
-        # which the admittance law's bandwidth needs (decision 0025)
+        # the torque rate the command's jerk causes through the inertia, read every
+        # INERTIA_PERIOD ticks (ControllerConfig.dtau_scale): in free space lower jerk
+        # steps (decision 0025); on a surface the jerk limit's steps and the limiter's
+        # scaling by the inertia's rows (decision 0027)
         self._k_limits_free = self._k_limits.copy()
         self._inertia_age = INERTIA_PERIOD  # ticks since the free jerk steps were set
         self._k_chain = chain_table(_panda._arm_chain(), self._tcp_rot, self._tcp_pos)
@@ -491,11 +493,12 @@ class Cell:
             n_ff = ff.shape[0]
         s = self._state
         limits = self._k_limits
-        if not hybrid and self.config.dtau_scale is not None:
+        if self.config.dtau_scale is not None:
             if self._inertia_age >= INERTIA_PERIOD:
                 self._set_jerk_steps(s.q)
             self._inertia_age += 1
-            limits = self._k_limits_free
+            if not hybrid:
+                limits = self._k_limits_free
         dq = np.empty(7)
         status, bits, pos_err, rot_err, f = _kernel.command(
             hybrid, cp, cq, cn, f_set, ff, n_ff, s.values, self._f_filt, self._k_prev,
@@ -517,11 +520,16 @@ class Cell:
         return bits, pos_err, rot_err, f
 
     def _set_jerk_steps(self, q) -> None:
-        """The free-space limit table's jerk rows for the arm's inertia at ``q``: the
-        command's jerk then changes no joint's torque through that inertia by more than
-        its share of PANDA_DTAU_MAX (:func:`csa_cli.sim.controller.jerk_steps`)."""
+        """The limit tables' torque-rate rows for the arm's inertia at ``q``: the
+        free-space table's jerk steps (:func:`csa_cli.sim.controller.jerk_steps`), and,
+        with ``tau_rate_surface``, the surface table's inertia rows
+        (:func:`csa_cli.sim.controller.torque_rate_rows_into`); either way the command's
+        jerk then changes no joint's torque through that inertia by more than its share
+        of PANDA_DTAU_MAX."""
         inertia = _panda.inertia_matrix(self._c, self.robot, q)
         limit_rows_into(self._k_limits_free, self.config, self.dt, inertia)
+        if self.config.tau_rate_surface:
+            torque_rate_rows_into(self._k_limits, self.config, self.dt, inertia)
         self._inertia_age = 0
 
     def _reject(self, status: int, cp, cq, cn) -> None:

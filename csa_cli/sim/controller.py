@@ -79,14 +79,20 @@ class ControllerConfig:
     dddq_scale : float
         Fraction of the joint jerk limit the command may use.
     dtau_scale : float or None
-        In free space, the fraction of the torque-rate limit (``PANDA_DTAU_MAX``) the
-        command's own jerk may cause through the arm's inertia (:func:`jerk_steps`):
-        the cell lowers the jerk steps from pybullet's joint-space inertia at the
-        measured joints every :data:`csa_cli.sim.cell.INERTIA_PERIOD` ticks. On a
-        surface the jerk limit alone (the admittance law's force loop needs its
-        bandwidth). ``None``: the jerk limit alone everywhere, which lets the first
-        joints' torque change several times faster than the Panda allows (decision
-        0025).
+        The fraction of the torque-rate limit (``PANDA_DTAU_MAX``) the command's own
+        jerk may cause through the arm's inertia M, read from pybullet's joint-space
+        inertia at the measured joints every :data:`csa_cli.sim.cell.INERTIA_PERIOD`
+        ticks. In free space the cell lowers the jerk steps so that no change within
+        them exceeds it (:func:`jerk_steps`, decision 0025); on a surface (with
+        ``tau_rate_surface``) the jerk steps stay the jerk limit's and the limiter
+        scales a change whose torque ``M e`` exceeds it (:func:`torque_rate_rows_into`,
+        decision 0027). ``None``: the jerk limit alone everywhere, which lets the first
+        joints' torque change several times faster than the Panda allows.
+    tau_rate_surface : bool
+        Hold ``dtau_scale`` on a surface too (default). ``False``: on a surface the jerk
+        limit alone, as before decision 0027 (the admittance law's force loop then has
+        the arm's whole bandwidth, and the joints' torque changes up to about 13 times
+        faster than the Panda's limit).
     brake_fraction : float
         Fraction of the acceleration limit assumed for braking before a position limit.
     """
@@ -105,6 +111,7 @@ class ControllerConfig:
     ddq_scale: float = 0.95
     dddq_scale: float = 0.9
     dtau_scale: float | None = 0.9
+    tau_rate_surface: bool = True
     brake_fraction: float = 0.5
     q_home: np.ndarray = field(
         default_factory=lambda: np.array(
@@ -282,8 +289,20 @@ def limit_rows_into(limits: np.ndarray, cfg: ControllerConfig, dt: float, inerti
         "inv_jstep": 1.0 / jstep,
         "d_jerk": d_jerk,
     }
-    for k, name in enumerate(_kernel.LIMIT_ROWS):
+    for k, name in enumerate(_kernel.LIMIT_ROWS[: _kernel.TAU_RATE]):
         limits[k] = rows[name]
+    limits[_kernel.TAU_RATE :] = 0.0
+
+
+def torque_rate_rows_into(limits: np.ndarray, cfg: ControllerConfig, dt: float, inertia) -> None:
+    """Set the limit table's torque-rate rows from the inertia M at the arm's
+    configuration (kg m^2, (7, 7)): ``M / (dtau_scale PANDA_DTAU_MAX dt^2)``, so that the
+    kernel scales a change ``e`` of the command's change (rad/s per tick, per tick) whose
+    torque change ``M e / dt`` would exceed ``dtau_scale PANDA_DTAU_MAX dt`` on some
+    joint (:func:`csa_cli.sim.kernel.limit_into`, step 4). Zero rows (the default of
+    :func:`limit_rows_into`) scale nothing."""
+    budget = cfg.dtau_scale * PANDA_DTAU_MAX * dt * dt
+    limits[_kernel.TAU_RATE :] = np.asarray(inertia, dtype=np.float64) / budget
 
 
 def rotvec_error(q_cmd, q_meas) -> np.ndarray:

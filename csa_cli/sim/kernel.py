@@ -37,7 +37,13 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
       braking at ``a`` needs to bring its deceleration to zero at the jerk bound.
    c. Acceleration: a uniform scale of the change ``dq - v`` to the acceleration step.
    d. Jerk: a uniform scale of the change of that change, ``(dq - v) - c``, to the jerk
-      step (the jerk limit times dt^2).
+      step (the jerk limit times dt^2); then another uniform scale of it, so that the
+      torque it takes through the arm's inertia, ``M ((dq - v) - c) / dt``, stays
+      within the torque-rate budget on every joint (the table's ``tau_rate_*`` rows,
+      ``M / (budget dt^2)``; zero rows scale nothing). Torque rate is a recommended
+      condition of the Panda's joint-space interface, which its controller holds by
+      adjusting the trajectory: it comes before the hard bounds of step e, which it
+      never loosens.
    e. Per joint, hard: the change is kept below what can still be brought to zero, at
       the jerk step per tick, before the velocity limit is reached
       (:func:`_approach`: ``x (x + js) / (2 js) <= gap``), and likewise before the
@@ -53,9 +59,10 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
 
    Each step reports whether it changed the command (:data:`VELOCITY_BIT`,
    :data:`POSITION_BIT`, :data:`ACCELERATION_BIT`, :data:`JERK_BIT`). The jerk step is
-   a fraction of the Panda's jerk limit, lowered by the cell from the arm's joint-space
-   inertia so that the command's jerk changes no joint's torque by more than a share
-   of the torque-rate limit (:func:`csa_cli.sim.controller.jerk_steps`; unless
+   a fraction of the Panda's jerk limit; in free space the cell lowers it from the
+   arm's joint-space inertia so that no change within it changes a joint's torque by
+   more than a share of the torque-rate limit (:func:`csa_cli.sim.controller.jerk_steps`),
+   on a surface it sets the ``tau_rate_*`` rows instead (unless
    ``ControllerConfig.dtau_scale`` is None). The limits are on the *command*, which
    the controller tracks tick to tick, as on the real robot.
 
@@ -96,13 +103,16 @@ PARAMS = (
 (KP_POS, KP_ROT, CART_V, CART_W, K_F, VN_MAX, LAM2, MU2, K_NULL, DT, REACH, SX, SY, SZ) = range(
     len(PARAMS)
 )
-#: Rows of the ``limits`` table (7 columns, one per joint), in order.
+#: Rows of the ``limits`` table (7 columns, one per joint), in order; ``tau_rate_i`` is
+#: row i of the inertia over the torque-rate budget (step 3d).
 LIMIT_ROWS = (
     "vmax", "inv_vmax", "step", "inv_step", "q_hi", "q_lo", "a2", "far", "near_hi",
     "near_lo", "null_home", "jstep", "inv_jstep", "d_jerk",
+    "tau_rate_0", "tau_rate_1", "tau_rate_2", "tau_rate_3", "tau_rate_4", "tau_rate_5",
+    "tau_rate_6",
 )  # fmt: skip
 (VMAX, INV_VMAX, STEP, INV_STEP, Q_HI, Q_LO, A2, FAR, NEAR_HI, NEAR_LO, NULL_HOME, JSTEP,
- INV_JSTEP, D_JERK) = range(len(LIMIT_ROWS))  # fmt: skip
+ INV_JSTEP, D_JERK, TAU_RATE) = range(len(LIMIT_ROWS) - 6)  # fmt: skip
 
 #: Status codes of :func:`command` (0: the command was computed).
 OK, BAD_POS, BAD_QUAT, BAD_NORMAL, UNREACHABLE, NOT_PD = range(6)
@@ -436,6 +446,20 @@ def limit_into(dq, q, prev, lim, dt):
             ratio = v
     jerk = ratio > 1.0
     if jerk:
+        for i in range(7):
+            delta[i] = prev[1, i] + (delta[i] - prev[1, i]) / ratio
+    # the torque the change of the acceleration takes through the arm's inertia, against
+    # the torque-rate budget (rows TAU_RATE ...: M / (budget dt^2), zero where unknown)
+    ratio = 0.0
+    for i in range(7):
+        s = 0.0
+        for j in range(7):
+            s += lim[TAU_RATE + i, j] * (delta[j] - prev[1, j])
+        v = abs(s)
+        if v > ratio:
+            ratio = v
+    if ratio > 1.0:
+        jerk = True
         for i in range(7):
             delta[i] = prev[1, i] + (delta[i] - prev[1, i]) / ratio
     scaled = acc or jerk
