@@ -146,7 +146,8 @@ class Cell:
         # steps (decision 0025); on a surface the jerk limit's steps and the limiter's
         # scaling by the inertia's rows (decision 0027)
         self._k_limits_free = self._k_limits.copy()
-        self._inertia_age = INERTIA_PERIOD  # ticks since the free jerk steps were set
+        self._inertia_age = INERTIA_PERIOD  # ticks since the inertia was read
+        self._free_inertia = None  # an inertia read that the free table does not have yet
         self._k_chain = chain_table(_panda._arm_chain(), self._tcp_rot, self._tcp_pos)
         self._ff_none = np.zeros(6)
         self._f_filt = (0.0, 0.0, 0.0)
@@ -498,6 +499,10 @@ class Cell:
                 self._set_jerk_steps(s.q)
             self._inertia_age += 1
             if not hybrid:
+                if self._free_inertia is not None:  # (built when first used: it costs
+                    # about 80 µs, and a surface phase may never use it)
+                    limit_rows_into(self._k_limits_free, self.config, self.dt, self._free_inertia)
+                    self._free_inertia = None
                 limits = self._k_limits_free
         dq = np.empty(7)
         status, bits, pos_err, rot_err, f = _kernel.command(
@@ -525,9 +530,10 @@ class Cell:
         with ``tau_rate_surface``, the surface table's inertia rows
         (:func:`csa_cli.sim.controller.torque_rate_rows_into`); either way the command's
         jerk then changes no joint's torque through that inertia by more than its share
-        of PANDA_DTAU_MAX."""
+        of PANDA_DTAU_MAX. The free-space table is filled at the next free-space command
+        (:meth:`send`), from this inertia."""
         inertia = _panda.inertia_matrix(self._c, self.robot, q)
-        limit_rows_into(self._k_limits_free, self.config, self.dt, inertia)
+        self._free_inertia = inertia
         if self.config.tau_rate_surface:
             torque_rate_rows_into(self._k_limits, self.config, self.dt, inertia)
         self._inertia_age = 0
