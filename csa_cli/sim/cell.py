@@ -81,7 +81,7 @@ from csa_cli.sim.records import CellState, CommandResult, check_vector
 from csa_cli.sim.tools import CONTACT_PROCESSING_THRESHOLD, ToolSpec, get_tool
 from csa_cli.sim.world import GRAVITY, GROUP_TOOL, World
 
-#: Ticks between two updates of the jerk steps from the arm's inertia (Cell._set_jerk_steps).
+#: Ticks between two reads of the arm's inertia for the limit tables (Cell._read_inertia).
 INERTIA_PERIOD = 50
 #: A joint's torque counts as saturated from this fraction of PANDA_TAU_MAX.
 TORQUE_SATURATION = 0.99
@@ -493,17 +493,21 @@ class Cell:
             ff = check_vector(vel_ff, _FF_SIZES, "vel_ff", None)
             n_ff = ff.shape[0]
         s = self._state
-        limits = self._k_limits
-        if self.config.dtau_scale is not None:
+        cfg = self.config
+        # the tables that take rows from the inertia (ControllerConfig.dtau_scale): the
+        # free one its jerk steps, the surface one its torque-rate rows
+        free = not hybrid and cfg.dtau_scale is not None
+        rated = hybrid and cfg.dtau_scale is not None and cfg.tau_rate_surface
+        if free or rated:
             if self._inertia_age >= INERTIA_PERIOD:
-                self._set_jerk_steps(s.q)
+                self._read_inertia(s.q)
             self._inertia_age += 1
-            if not hybrid:
-                if self._free_inertia is not None:  # (built when first used: it costs
-                    # about 80 µs, and a surface phase may never use it)
-                    limit_rows_into(self._k_limits_free, self.config, self.dt, self._free_inertia)
-                    self._free_inertia = None
-                limits = self._k_limits_free
+        limits = self._k_limits
+        if free:
+            if self._free_inertia is not None:  # (about 80 µs: built when first used)
+                limit_rows_into(self._k_limits_free, cfg, self.dt, self._free_inertia)
+                self._free_inertia = None
+            limits = self._k_limits_free
         dq = np.empty(7)
         status, bits, pos_err, rot_err, f = _kernel.command(
             hybrid, cp, cq, cn, f_set, ff, n_ff, s.values, self._f_filt, self._k_prev,
@@ -524,7 +528,7 @@ class Cell:
         self._flags = LIMIT_FLAGS[bits]
         return bits, pos_err, rot_err, f
 
-    def _set_jerk_steps(self, q) -> None:
+    def _read_inertia(self, q) -> None:
         """The limit tables' torque-rate rows for the arm's inertia at ``q``: the
         free-space table's jerk steps (:func:`csa_cli.sim.controller.jerk_steps`), and,
         with ``tau_rate_surface``, the surface table's inertia rows
