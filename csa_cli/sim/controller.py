@@ -299,7 +299,7 @@ def torque_rate_rows_into(limits: np.ndarray, cfg: ControllerConfig, dt: float, 
     configuration (kg m^2, (7, 7)): ``M / (dtau_scale PANDA_DTAU_MAX dt^2)``, so that the
     kernel scales a change ``e`` of the command's change (rad/s per tick, per tick) whose
     torque change ``M e / dt`` would exceed ``dtau_scale PANDA_DTAU_MAX dt`` on some
-    joint (:func:`csa_cli.sim.kernel.limit_into`, step 4). Zero rows (the default of
+    joint (:func:`csa_cli.sim.kernel.limit_into`, step 3d). Zero rows (the default of
     :func:`limit_rows_into`) scale nothing."""
     budget = cfg.dtau_scale * PANDA_DTAU_MAX * dt * dt
     limits[_kernel.TAU_RATE :] = np.asarray(inertia, dtype=np.float64) / budget

@@ -107,12 +107,11 @@ PARAMS = (
 #: row i of the inertia over the torque-rate budget (step 3d).
 LIMIT_ROWS = (
     "vmax", "inv_vmax", "step", "inv_step", "q_hi", "q_lo", "a2", "far", "near_hi",
-    "near_lo", "null_home", "jstep", "inv_jstep", "d_jerk",
-    "tau_rate_0", "tau_rate_1", "tau_rate_2", "tau_rate_3", "tau_rate_4", "tau_rate_5",
-    "tau_rate_6",
+    "near_lo", "null_home", "jstep", "inv_jstep", "d_jerk", *(f"tau_rate_{i}" for i in range(7)),
 )  # fmt: skip
 (VMAX, INV_VMAX, STEP, INV_STEP, Q_HI, Q_LO, A2, FAR, NEAR_HI, NEAR_LO, NULL_HOME, JSTEP,
- INV_JSTEP, D_JERK, TAU_RATE) = range(len(LIMIT_ROWS) - 6)  # fmt: skip
+ INV_JSTEP, D_JERK) = range(LIMIT_ROWS.index("tau_rate_0"))  # fmt: skip
+TAU_RATE = LIMIT_ROWS.index("tau_rate_0")  # (the first of the 7 rows)
 
 #: Status codes of :func:`command` (0: the command was computed).
 OK, BAD_POS, BAD_QUAT, BAD_NORMAL, UNREACHABLE, NOT_PD = range(6)
