@@ -590,6 +590,38 @@ def test_the_limiters_torque_rate_scaling_holds_the_budget_through_the_inertia()
     assert worst["plain"] > 2.0  # (the scaling acts: without it the budget is exceeded)
 
 
+def test_a_desired_velocity_is_reached_within_the_torque_rate_budget():
+    """With the torque-rate rows of the arm's inertia, a joint's command brought from rest
+    to a desired velocity also comes down to it at a step whose torque, through the
+    inertia's column of that joint, stays within the budget: the approach brakes no
+    faster than the torque rate allows, not at the jerk step (which, on the joints
+    tested, would exceed it). Each joint on its own (joints braking together can add up
+    past the budget: the brake step is a single joint's)."""
+    from csa_cli.core.constants import PANDA_DTAU_MAX
+    from csa_cli.sim.controller import ControllerConfig, torque_rate_rows_into
+
+    cfg, dt = ControllerConfig(), 1e-3
+    budget = cfg.dtau_scale * PANDA_DTAU_MAX * dt
+    with Cell.create("pad") as cell:
+        table = cell._k_limits.copy()
+        home = cell.measure().q.copy()
+        m = sim_panda.inertia_matrix(cell._c, cell.robot, home)
+    torque_rate_rows_into(table, cfg, dt, m)
+    # the joints whose jerk step alone exceeds the budget through their column
+    steep = [j for j in range(7) if np.abs(m[:, j]).max() * table[K.JSTEP, j] / dt > budget]
+    assert len(steep) >= 2
+    for unit in (np.eye(7)[j] for j in steep):
+        want = 0.3 * unit * table[K.VMAX]
+        prev = np.zeros((2, 7))
+        for _ in range(800):
+            before = prev.copy()
+            dq = want.copy()
+            K.limit_into(dq, home, prev, table, dt)
+            e = prev[1] - before[1]
+            assert np.abs(m @ e / dt).max() <= budget * (1 + 1e-9), unit
+        np.testing.assert_allclose(prev[0], want, rtol=0, atol=1e-12)
+
+
 def test_the_cell_sets_the_torque_rate_rows_on_a_surface():
     """On a surface command the cell's table holds the inertia rows of the measured joints
     (read every INERTIA_PERIOD ticks) and the jerk limit's steps; with

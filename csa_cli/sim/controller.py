@@ -288,6 +288,7 @@ def limit_rows_into(limits: np.ndarray, cfg: ControllerConfig, dt: float, inerti
         "jstep": jstep,
         "inv_jstep": 1.0 / jstep,
         "d_jerk": d_jerk,
+        "brake": jstep,
     }
     for k, name in enumerate(_kernel.LIMIT_ROWS[: _kernel.TAU_RATE]):
         limits[k] = rows[name]
@@ -300,9 +301,14 @@ def torque_rate_rows_into(limits: np.ndarray, cfg: ControllerConfig, dt: float, 
     kernel scales a change ``e`` of the command's change (rad/s per tick, per tick) whose
     torque change ``M e / dt`` would exceed ``dtau_scale PANDA_DTAU_MAX dt`` on some
     joint (:func:`csa_cli.sim.kernel.limit_into`, step 3d). Zero rows (the default of
-    :func:`limit_rows_into`) scale nothing."""
+    :func:`limit_rows_into`) scale nothing. The brake step, at which the kernel brings
+    a change down before the desired velocity (step 3e), becomes the largest at which
+    one joint's change alone keeps every joint within the budget, ``1 / max_k |row_k[j]|``
+    for joint j, and at most the table's jerk step."""
     budget = cfg.dtau_scale * PANDA_DTAU_MAX * dt * dt
-    limits[_kernel.TAU_RATE :] = np.asarray(inertia, dtype=np.float64) / budget
+    rows = np.asarray(inertia, dtype=np.float64) / budget
+    limits[_kernel.TAU_RATE :] = rows
+    limits[_kernel.BRAKE] = np.minimum(limits[_kernel.JSTEP], 1.0 / np.abs(rows).max(axis=0))
 
 
 def rotvec_error(q_cmd, q_meas) -> np.ndarray:

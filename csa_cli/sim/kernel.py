@@ -46,10 +46,15 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
       never loosens.
    e. Per joint, hard: the change is kept below what can still be brought to zero, at
       the jerk step per tick, before the velocity limit is reached
-      (:func:`_approach`: ``x (x + js) / (2 js) <= gap``), and likewise before the
-      desired velocity is reached (the command arrives at it without passing it: a
-      jerk-limited tracker, where a plain clip of the jerk would overshoot and, inside
-      the controller's feedback loop, oscillate); then within the jerk step
+      (:func:`_approach`: ``x (x + js) / (2 js) <= gap``), and likewise, at the brake
+      step, before the desired velocity is reached (the command arrives at it without
+      passing it: a jerk-limited tracker, where a plain clip of the jerk would
+      overshoot and, inside the controller's feedback loop, oscillate). The brake step
+      (row ``brake``) is the jerk step, or, with the ``tau_rate_*`` rows set, the
+      largest step at which this joint's change alone keeps every joint's torque rate
+      within the budget, so that coming down to a desired velocity holds the torque
+      rate as going up to it does (joints braking together can still add up past it);
+      then within the jerk step
       of ``c`` and the acceleration step (the two always meet for a state the limiter
       left; otherwise the acceleration step wins); then, near a position limit, it is
       lowered (bisection) until a stop at the jerk bound and half the acceleration
@@ -107,10 +112,11 @@ PARAMS = (
 #: row i of the inertia over the torque-rate budget (step 3d).
 LIMIT_ROWS = (
     "vmax", "inv_vmax", "step", "inv_step", "q_hi", "q_lo", "a2", "far", "near_hi",
-    "near_lo", "null_home", "jstep", "inv_jstep", "d_jerk", *(f"tau_rate_{i}" for i in range(7)),
+    "near_lo", "null_home", "jstep", "inv_jstep", "d_jerk", "brake",
+    *(f"tau_rate_{i}" for i in range(7)),
 )  # fmt: skip
 (VMAX, INV_VMAX, STEP, INV_STEP, Q_HI, Q_LO, A2, FAR, NEAR_HI, NEAR_LO, NULL_HOME, JSTEP,
- INV_JSTEP, D_JERK) = range(LIMIT_ROWS.index("tau_rate_0"))  # fmt: skip
+ INV_JSTEP, D_JERK, BRAKE) = range(LIMIT_ROWS.index("tau_rate_0"))  # fmt: skip
 TAU_RATE = LIMIT_ROWS.index("tau_rate_0")  # (the first of the 7 rows)
 
 #: Status codes of :func:`command` (0: the command was computed).
@@ -469,13 +475,15 @@ def limit_into(dq, q, prev, lim, dt):
         # same with a linear bound)
         hv = _approach(js, lim[VMAX, i] - p)
         lv = -_approach(js, lim[VMAX, i] + p)
-        # and the desired velocity likewise, so that the command reaches it without
-        # passing it (a jerk-limited tracker, not a jerk clip that overshoots)
+        # and the desired velocity likewise, at the brake step (at most the jerk step),
+        # so that the command reaches it without passing it (a jerk-limited tracker, not
+        # a jerk clip that overshoots)
+        down = lim[BRAKE, i]
         ht, lt = math.inf, -math.inf
         if dq[i] > p:
-            ht = _approach(js, dq[i] - p)
+            ht = _approach(down, dq[i] - p)
         elif dq[i] < p:
-            lt = -_approach(js, p - dq[i])
+            lt = -_approach(down, p - dq[i])
         h = min(step, hv, ht)
         low = max(-step, lv, lt)
         d = min(max(delta[i], low), h) if low <= h else h
