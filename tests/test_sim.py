@@ -719,6 +719,33 @@ def test_pad_holds_10N_on_a_plate_while_sliding(pad_cell):
     assert s.normal_force([0.0, 0.0, 1.0]) == pytest.approx(f_set, abs=1.0)
 
 
+def test_the_tools_damper_relaxes_toward_c_v():
+    """The pad's and the roller's damper acts through a spring in series: after a jump of
+    the contact element's velocity to v, its force approaches c v by the exact first-order
+    step, (1 - e^(-dt / tau)) of the gap a tick, rather than jumping to it; with
+    ``spring_relaxation=0`` it is c v at once."""
+    import dataclasses
+
+    from csa_cli.sim.tools import get_tool
+
+    for name in ("pad", "roller"):
+        tool = get_tool(name)
+        c, tau, v = tool.spring_damping, tool.spring_relaxation, 0.05
+        assert c > 0.0 and tau > 0.0
+        for spec, gain in ((tool, -math.expm1(-1e-3 / tau)),
+                           (dataclasses.replace(tool, spring_relaxation=0.0), 1.0)):  # fmt: skip
+            with Cell.create(spec) as cell:
+                forces = []
+                for _ in range(6):
+                    cell._spring_state = (0.0, v)  # (the joint's state as the cell read it)
+                    cell.physics_step()
+                    forces.append(cell._damper)
+            k = np.arange(1, 7)
+            np.testing.assert_allclose(forces, c * v * (1.0 - (1.0 - gain) ** k), rtol=1e-12)
+            if gain < 1.0:
+                assert forces[0] < 0.35 * c * v  # a fraction of the plain damper's step
+
+
 @pytest.mark.slow
 def test_roller_follows_a_curved_patch_at_constant_force():
     radius, apex = 0.4, np.array([0.5, 0.0, 0.15])

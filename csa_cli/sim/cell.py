@@ -117,6 +117,10 @@ class Cell:
         if robot.spring is not None:
             self._read_joints.append(robot.spring)
         self._spring_state = (0.0, 0.0)  # spring joint (position m, velocity m/s)
+        self._damper = 0.0  # N, the spring's damper force (ToolSpec.spring_relaxation)
+        relax = self.tool.spring_relaxation
+        # its exact step over dt, the velocity held: f += (1 - e^(-dt / tau)) (c v - f)
+        self._damper_gain = -math.expm1(-self.dt / relax) if relax > 0.0 else 1.0
         self._arm = list(robot.arm)
         self._forces = PANDA_TAU_MAX.tolist()
         fc = config.force_filter_hz
@@ -344,6 +348,7 @@ class Cell:
         self.parts.reset_fingers()
         if r.spring is not None:
             p.resetJointState(r.body, r.spring, 0.0, 0.0, physicsClientId=c)
+            self._damper = 0.0
         self.parts.reset_rivets()
         p.setJointMotorControlArray(
             r.body,
@@ -375,7 +380,12 @@ class Cell:
         r = self.robot
         if r.spring is not None:
             x, v = self._spring_state
-            f = -self.tool.spring_stiffness * x - self.tool.spring_damping * v
+            c = self.tool.spring_damping * v
+            if self._damper_gain == 1.0:  # a plain damper
+                self._damper = c
+            else:
+                self._damper = self._damper + self._damper_gain * (c - self._damper)
+            f = -self.tool.spring_stiffness * x - self._damper
             p.setJointMotorControlArray(
                 r.body, [r.spring], p.TORQUE_CONTROL, forces=[f], physicsClientId=self._c
             )

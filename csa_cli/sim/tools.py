@@ -30,8 +30,17 @@ roller      0.50    z = 0.120 m                 sphere r = 0.025 m at the middle
 Compliance. The pad and the roller are compliant (2e4 N/m, 60 N s/m: 0.5 mm at 10 N)
 so that the admittance law meets a finite contact stiffness (loop gain k_f k = 40 /s).
 The compliance is a prismatic "spring joint" between holder and contact element whose
-force ``-k x - c v`` the cell applies every tick; the contact itself is Bullet's rigid
-one. Putting the stiffness into the contact instead (``contactStiffness``) does not
+force ``-k x - f_c`` (``f_c`` the damper's) the cell applies every tick; the contact
+itself is Bullet's rigid one. The damper acts through a spring in series as stiff as
+the main one (a standard linear solid): its force relaxes toward ``c v`` with the time
+constant :data:`SPRING_RELAXATION` (3 ms). A plain damper passes every jump of the
+contact element's velocity into the arm at once, as a step ``c dv`` of the force on
+the holder; Bullet's rigid contact makes such jumps as its contact points switch while
+the tool slides, and they put the arm's joint torques over the Panda's torque-rate
+limit. Relaxed, a jump's force spreads over a few ticks. Below 10 Hz it damps as the
+plain damper does (within 4 %); at the contact element's own mode on the spring (45 Hz
+for the roller, 71 Hz for the pad) with half and a third of it.
+Putting the stiffness into the contact instead (``contactStiffness``) does not
 work on meshes: Bullet applies it per contact point, and a sphere on a triangulated
 plate has one to four points depending on how close it is to a triangle edge, so the
 force jumped by +-20 % at every edge while sliding (measured on a 3 cm grid); with the
@@ -98,6 +107,8 @@ import numpy as np
 TOOL_NAMES = ("gripper", "pad", "roller")
 #: m, contact processing threshold of the tool links (see the module docstring).
 CONTACT_PROCESSING_THRESHOLD = 1e-4
+#: s, relaxation time of the pad's and the roller's damper (see the module docstring).
+SPRING_RELAXATION = 3e-3
 
 
 @dataclass(frozen=True)
@@ -126,7 +137,13 @@ class ToolSpec:
         Prismatic joint along the tool z axis carrying the contact element: the tool's
         compliance (see the module docstring).
     spring_stiffness, spring_damping : float
-        N/m and N s/m of that joint (force ``-k x - c v``, x < 0 when compressed).
+        N/m and N s/m of that joint (force ``-k x - f_c``, x < 0 when compressed, f_c
+        the damper's force).
+    spring_relaxation : float
+        s, the damper's relaxation time ``tau``: the damper acts through a spring of
+        stiffness ``c / tau`` in series (a standard linear solid), so that its force
+        follows ``c v`` as ``df_c/dt = (c v - f_c) / tau`` rather than at once; 0 is a
+        plain damper, ``f_c = c v``.
     """
 
     name: str
@@ -140,6 +157,7 @@ class ToolSpec:
     spring_joint: str | None = None
     spring_stiffness: float = 0.0
     spring_damping: float = 0.0
+    spring_relaxation: float = 0.0
     #: Largest finger opening per finger (m): the finger joint's upper limit.
     finger_max: float = 0.04
 
@@ -266,6 +284,7 @@ _TOOLS = {
         spring_joint="csa_spring_joint",
         spring_stiffness=2.0e4,
         spring_damping=60.0,
+        spring_relaxation=SPRING_RELAXATION,
     ),
     "roller": ToolSpec(
         name="roller",
@@ -278,6 +297,7 @@ _TOOLS = {
         spring_joint="csa_spring_joint",
         spring_stiffness=2.0e4,
         spring_damping=60.0,
+        spring_relaxation=SPRING_RELAXATION,
     ),
 }
 
