@@ -237,9 +237,11 @@ def controller_tables(
         PANDA_DQ_MAX``, step ``ddq_scale * PANDA_DDQ_MAX * dt``, position bounds
         ``q_min + q_margin``, ``q_max - q_margin``, braking ``a2 = 2 brake_fraction
         PANDA_DDQ_MAX``, the distance ``far`` beyond which the braking bound exceeds the
-        velocity limit, ``k_null q_home``, the jerk step (:func:`jerk_steps`) and the
+        velocity limit, ``k_null q_home``, the jerk step (:func:`jerk_steps`), the
         distance ``d_jerk`` a joint braking at ``a2 / 2`` needs to bring its
-        deceleration to zero at that step (kept off the position bounds).
+        deceleration to zero at that step (kept off the position bounds), the tracker's
+        step ``track_step`` (the jerk step; :func:`torque_rate_rows_into` lowers it) and
+        the torque-rate rows (zero).
     """
     sx, sy, sz = (float(x) for x in shoulder)
     values = {
@@ -288,7 +290,7 @@ def limit_rows_into(limits: np.ndarray, cfg: ControllerConfig, dt: float, inerti
         "jstep": jstep,
         "inv_jstep": 1.0 / jstep,
         "d_jerk": d_jerk,
-        "brake": jstep,
+        "track_step": jstep,
     }
     for k, name in enumerate(_kernel.LIMIT_ROWS[: _kernel.TAU_RATE]):
         limits[k] = rows[name]
@@ -308,7 +310,8 @@ def torque_rate_rows_into(limits: np.ndarray, cfg: ControllerConfig, dt: float, 
     budget = cfg.dtau_scale * PANDA_DTAU_MAX * dt * dt
     rows = np.asarray(inertia, dtype=np.float64) / budget
     limits[_kernel.TAU_RATE :] = rows
-    limits[_kernel.BRAKE] = np.minimum(limits[_kernel.JSTEP], 1.0 / np.abs(rows).max(axis=0))
+    # (fmin: a NaN in the inertia leaves the jerk step, as step 3d ignores a NaN row)
+    limits[_kernel.TRACK_STEP] = np.fmin(limits[_kernel.JSTEP], 1.0 / np.abs(rows).max(axis=0))
 
 
 def rotvec_error(q_cmd, q_meas) -> np.ndarray:

@@ -46,15 +46,17 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
       never loosens.
    e. Per joint, hard: the change is kept below what can still be brought to zero, at
       the jerk step per tick, before the velocity limit is reached
-      (:func:`_approach`: ``x (x + js) / (2 js) <= gap``), and likewise, at the brake
-      step, before the desired velocity is reached (the command arrives at it without
-      passing it: a jerk-limited tracker, where a plain clip of the jerk would
-      overshoot and, inside the controller's feedback loop, oscillate). The brake step
-      (row ``brake``) is the jerk step, or, with the ``tau_rate_*`` rows set, the
-      largest step at which this joint's change alone keeps every joint's torque rate
-      within the budget, so that coming down to a desired velocity holds the torque
-      rate as going up to it does (joints braking together can still add up past it);
-      then within the jerk step
+      (:func:`_approach`: ``x (x + js) / (2 js) <= gap``), and likewise, at the
+      tracker's step, before the desired velocity is reached (the command arrives at it
+      without passing it: a jerk-limited tracker, where a plain clip of the jerk would
+      overshoot and, inside the controller's feedback loop, oscillate). The tracker's
+      step (row ``track_step``) is the jerk step; with the ``tau_rate_*`` rows set, the
+      smaller of it and the largest step at which this joint's change alone keeps
+      every joint's torque rate within the budget, so that a command coming down to a
+      steady desired velocity holds the torque rate as step d holds it going up. Not
+      covered: joints braking together (their torques add), and a desired velocity
+      that moves toward the command faster than that step brings it down (the tracker
+      then cuts the change by up to the jerk step). Then within the jerk step
       of ``c`` and the acceleration step (the two always meet for a state the limiter
       left; otherwise the acceleration step wins); then, near a position limit, it is
       lowered (bisection) until a stop at the jerk bound and half the acceleration
@@ -108,15 +110,16 @@ PARAMS = (
 (KP_POS, KP_ROT, CART_V, CART_W, K_F, VN_MAX, LAM2, MU2, K_NULL, DT, REACH, SX, SY, SZ) = range(
     len(PARAMS)
 )
-#: Rows of the ``limits`` table (7 columns, one per joint), in order; ``tau_rate_i`` is
-#: row i of the inertia over the torque-rate budget (step 3d).
+#: Rows of the ``limits`` table (7 columns, one per joint), in order; ``track_step`` is
+#: the step at which the command comes down to its desired velocity (step 3e);
+#: ``tau_rate_i`` is row i of the inertia over the torque-rate budget (step 3d).
 LIMIT_ROWS = (
     "vmax", "inv_vmax", "step", "inv_step", "q_hi", "q_lo", "a2", "far", "near_hi",
-    "near_lo", "null_home", "jstep", "inv_jstep", "d_jerk", "brake",
+    "near_lo", "null_home", "jstep", "inv_jstep", "d_jerk", "track_step",
     *(f"tau_rate_{i}" for i in range(7)),
 )  # fmt: skip
 (VMAX, INV_VMAX, STEP, INV_STEP, Q_HI, Q_LO, A2, FAR, NEAR_HI, NEAR_LO, NULL_HOME, JSTEP,
- INV_JSTEP, D_JERK, BRAKE) = range(LIMIT_ROWS.index("tau_rate_0"))  # fmt: skip
+ INV_JSTEP, D_JERK, TRACK_STEP) = range(LIMIT_ROWS.index("tau_rate_0"))  # fmt: skip
 TAU_RATE = LIMIT_ROWS.index("tau_rate_0")  # (the first of the 7 rows)
 
 #: Status codes of :func:`command` (0: the command was computed).
@@ -478,7 +481,7 @@ def limit_into(dq, q, prev, lim, dt):
         # and the desired velocity likewise, at the brake step (at most the jerk step),
         # so that the command reaches it without passing it (a jerk-limited tracker, not
         # a jerk clip that overshoots)
-        down = lim[BRAKE, i]
+        down = lim[TRACK_STEP, i]
         ht, lt = math.inf, -math.inf
         if dq[i] > p:
             ht = _approach(down, dq[i] - p)

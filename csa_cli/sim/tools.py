@@ -38,8 +38,9 @@ contact element's velocity into the arm at once, as a step ``c dv`` of the force
 the holder; Bullet's rigid contact makes such jumps as its contact points switch while
 the tool slides, and they put the arm's joint torques over the Panda's torque-rate
 limit. Relaxed, a jump's force spreads over a few ticks. Below 10 Hz it damps as the
-plain damper does (within 4 %); at the contact element's own mode on the spring (45 Hz
-for the roller, 71 Hz for the pad) with half and a third of it.
+plain damper does (within 4 %). At the contact element's own mode on the spring (45 Hz
+for the roller, 71 Hz for the pad) it damps at 58 % and 36 % of the plain damper's
+rate (``1 / (1 + (w tau)^2)``), and its series spring stiffens the mode a little.
 Putting the stiffness into the contact instead (``contactStiffness``) does not
 work on meshes: Bullet applies it per contact point, and a sphere on a triangulated
 plate has one to four points depending on how close it is to a triangle edge, so the
@@ -99,6 +100,7 @@ flange, so everything beyond it, fingers and sprung parts included, is "tool").
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -160,6 +162,12 @@ class ToolSpec:
     spring_relaxation: float = 0.0
     #: Largest finger opening per finger (m): the finger joint's upper limit.
     finger_max: float = 0.04
+
+    def __post_init__(self):
+        if not 0.0 <= self.spring_relaxation < math.inf:  # (NaN too)
+            raise ValueError(
+                f"spring_relaxation: expected a time >= 0 s, got {self.spring_relaxation!r}"
+            )
 
 
 def _inertial(mass: float, xyz: str, ixx: float, iyy: float, izz: float) -> str:
