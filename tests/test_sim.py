@@ -744,6 +744,9 @@ def test_the_tools_damper_relaxes_toward_c_v():
             np.testing.assert_allclose(forces, c * v * (1.0 - (1.0 - gain) ** k), rtol=1e-12)
             if gain < 1.0:
                 assert forces[0] < 0.35 * c * v  # a fraction of the plain damper's step
+        for bad in (-1e-3, math.nan, math.inf):
+            with pytest.raises(ValueError, match="spring_relaxation"):
+                dataclasses.replace(tool, spring_relaxation=bad)
 
 
 @pytest.mark.slow
