@@ -548,6 +548,20 @@ def test_link_poses_are_pybullets_link_frames(tool):
     cell.close()
 
 
+def _at_home():
+    """The default configuration, dt, the torque-rate budget per tick (N m), the pad cell's
+    limit table (no torque-rate rows), its home joints and the arm's inertia there."""
+    from csa_cli.core.constants import PANDA_DTAU_MAX
+    from csa_cli.sim.controller import ControllerConfig
+
+    cfg, dt = ControllerConfig(), 1e-3
+    with Cell.create("pad") as cell:
+        table = cell._k_limits.copy()
+        home = cell.measure().q.copy()
+        inertia = sim_panda.inertia_matrix(cell._c, cell.robot, home)
+    return cfg, dt, cfg.dtau_scale * PANDA_DTAU_MAX * dt, table, home, inertia
+
+
 def test_the_limiters_torque_rate_scaling_holds_the_budget_through_the_inertia():
     """Step 3d with the torque-rate rows of an inertia M (controller.torque_rate_rows_into):
     from states where no hard per-joint bound binds (far from the position limits, the
@@ -555,15 +569,9 @@ def test_the_limiters_torque_rate_scaling_holds_the_budget_through_the_inertia()
     command's change keeps ``|M e / dt|`` within ``dtau_scale PANDA_DTAU_MAX dt`` on every
     joint; with zero rows the same commands exceed it. The
     arm's own inertia, and random ones."""
-    from csa_cli.core.constants import PANDA_DTAU_MAX
-    from csa_cli.sim.controller import ControllerConfig, torque_rate_rows_into
+    from csa_cli.sim.controller import torque_rate_rows_into
 
-    cfg, dt = ControllerConfig(), 1e-3
-    budget = cfg.dtau_scale * PANDA_DTAU_MAX * dt
-    with Cell.create("pad") as cell:
-        plain = cell._k_limits.copy()
-        home = cell.measure().q.copy()
-        arm = sim_panda.inertia_matrix(cell._c, cell.robot, home)
+    cfg, dt, budget, plain, home, arm = _at_home()
     rng = np.random.default_rng(27)
     worst = {"rated": 0.0, "plain": 0.0}
     for trial in range(60):
@@ -596,16 +604,10 @@ def test_a_desired_velocity_is_reached_within_the_torque_rate_budget():
     inertia's column of that joint, stays within the budget: the approach brakes no
     faster than the torque rate allows, not at the jerk step (which, on the joints
     tested, would exceed it). Each joint on its own (joints braking together can add up
-    past the budget: the brake step is a single joint's)."""
-    from csa_cli.core.constants import PANDA_DTAU_MAX
-    from csa_cli.sim.controller import ControllerConfig, torque_rate_rows_into
+    past the budget: the tracker's step is a single joint's)."""
+    from csa_cli.sim.controller import torque_rate_rows_into
 
-    cfg, dt = ControllerConfig(), 1e-3
-    budget = cfg.dtau_scale * PANDA_DTAU_MAX * dt
-    with Cell.create("pad") as cell:
-        table = cell._k_limits.copy()
-        home = cell.measure().q.copy()
-        m = sim_panda.inertia_matrix(cell._c, cell.robot, home)
+    cfg, dt, budget, table, home, m = _at_home()
     torque_rate_rows_into(table, cfg, dt, m)
     # the joints whose jerk step alone exceeds the budget through their column
     steep = [j for j in range(7) if np.abs(m[:, j]).max() * table[K.JSTEP, j] / dt > budget]

@@ -303,7 +303,7 @@ def torque_rate_rows_into(limits: np.ndarray, cfg: ControllerConfig, dt: float, 
     kernel scales a change ``e`` of the command's change (rad/s per tick, per tick) whose
     torque change ``M e / dt`` would exceed ``dtau_scale PANDA_DTAU_MAX dt`` on some
     joint (:func:`csa_cli.sim.kernel.limit_into`, step 3d). Zero rows (the default of
-    :func:`limit_rows_into`) scale nothing. The brake step, at which the kernel brings
+    :func:`limit_rows_into`) scale nothing. The tracker's step, at which the kernel brings
     a change down before the desired velocity (step 3e), becomes the largest at which
     one joint's change alone keeps every joint within the budget, ``1 / max_k |row_k[j]|``
     for joint j, and at most the table's jerk step."""

@@ -478,7 +478,7 @@ def limit_into(dq, q, prev, lim, dt):
         # same with a linear bound)
         hv = _approach(js, lim[VMAX, i] - p)
         lv = -_approach(js, lim[VMAX, i] + p)
-        # and the desired velocity likewise, at the brake step (at most the jerk step),
+        # and the desired velocity likewise, at the tracker's step (at most the jerk step),
         # so that the command reaches it without passing it (a jerk-limited tracker, not
         # a jerk clip that overshoots)
         down = lim[TRACK_STEP, i]
