@@ -603,8 +603,11 @@ def test_a_desired_velocity_is_reached_within_the_torque_rate_budget():
     to a desired velocity also comes down to it at a step whose torque, through the
     inertia's column of that joint, stays within the budget: the approach brakes no
     faster than the torque rate allows, not at the jerk step (which, on the joints
-    tested, would exceed it). Each joint on its own (joints braking together can add up
-    past the budget: the tracker's step is a single joint's)."""
+    tested, would exceed it). Also where the desired velocity jumps back to one tick
+    ahead of the command while it still accelerates: the change is cut by at most the
+    tracker's step a tick, and the command passes it and comes back.
+    Each joint on its own (joints braking together can add up past the budget: the
+    tracker's step is a single joint's)."""
     from csa_cli.sim.controller import torque_rate_rows_into
 
     cfg, dt, budget, table, home, m = _at_home()
@@ -613,15 +616,18 @@ def test_a_desired_velocity_is_reached_within_the_torque_rate_budget():
     steep = [j for j in range(7) if np.abs(m[:, j]).max() * table[K.JSTEP, j] / dt > budget]
     assert len(steep) >= 2
     for unit in (np.eye(7)[j] for j in steep):
-        want = 0.3 * unit * table[K.VMAX]
-        prev = np.zeros((2, 7))
-        for _ in range(800):
-            before = prev.copy()
-            dq = want.copy()
-            K.limit_into(dq, home, prev, table, dt)
-            e = prev[1] - before[1]
-            assert np.abs(m @ e / dt).max() <= budget * (1 + 1e-9), unit
-        np.testing.assert_allclose(prev[0], want, rtol=0, atol=1e-12)
+        for jump_at in (None, 40):
+            want = 0.3 * unit * table[K.VMAX]
+            prev = np.zeros((2, 7))
+            for k in range(800):
+                if k == jump_at:  # mid-ramp: the desired velocity jumps to one tick ahead
+                    want = prev[0] + prev[1]
+                before = prev.copy()
+                dq = want.copy()
+                K.limit_into(dq, home, prev, table, dt)
+                e = prev[1] - before[1]
+                assert np.abs(m @ e / dt).max() <= budget * (1 + 1e-9), (unit, jump_at, k)
+            np.testing.assert_allclose(prev[0], want, rtol=0, atol=1e-12)
 
 
 def test_the_cell_sets_the_torque_rate_rows_on_a_surface():

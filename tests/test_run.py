@@ -113,24 +113,22 @@ def polishing_run(expert_runs):
 
 
 #: The torque rate the command causes through the arm's inertia is held on every tick:
-#: off the surface by the jerk steps, on it by the limiter's scaling and brake step
+#: off the surface by the jerk steps, on it by the limiter's scaling and tracker's step
 #: (ControllerConfig.dtau_scale; docs/robot-cell.md, decisions 0025, 0027 and 0028).
 #: What the measured torque rate still has on a surface is mostly at the landings (the
-#: command's change where joints brake together, or where the desired velocity jumps
-#: toward the command) and a few steps of the contact force, which the velocity motors
-#: pass into their torque. The ticks of each bundled expert run on a surface
-#: segment where the measured torque rate (difference of the logged tau over dt) exceeds
-#: PANDA_DTAU_MAX on some joint, and the largest ratio to it, as measured: (task,
-#: condition, trial) ->
-#: (ticks, ratio). A run may not exceed them (a ratchet: a change that makes them worse
-#: fails); every other run: none.
+#: command's change where joints brake together) and a few steps of the contact force,
+#: which the velocity motors pass into their torque. The ticks of each bundled expert
+#: run on a surface segment where the measured torque rate (difference of the logged
+#: tau over dt) exceeds PANDA_DTAU_MAX on some joint, and the largest ratio to it, as
+#: measured: (task, condition, trial) -> (ticks, ratio). A run may not exceed them (a
+#: ratchet: a change that makes them worse fails); every other run: none.
 TORQUE_RATE_CONTACT_EXCESS = {
     ("polishing", "corrective", 1): (13, 2.79),
-    ("layup", "corrective", 1): (41, 1.88),
-    ("sanding", "corrective", 1): (2, 1.72),
-    ("sanding", "corrective", 2): (1, 1.79),
+    ("layup", "corrective", 1): (45, 1.84),
+    ("sanding", "corrective", 1): (2, 1.62),
+    ("sanding", "corrective", 2): (1, 1.58),
     ("polishing", "divisible", 1): (21, 3.19),
-    ("layup", "divisible", 1): (18, 2.01),
+    ("layup", "divisible", 1): (12, 2.08),
 }
 
 

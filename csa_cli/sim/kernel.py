@@ -53,10 +53,11 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
       step (row ``track_step``) is the jerk step; with the ``tau_rate_*`` rows set, the
       smaller of it and the largest step at which this joint's change alone keeps
       every joint's torque rate within the budget, so that a command coming down to a
-      steady desired velocity holds the torque rate as step d holds it going up. Not
-      covered: joints braking together (their torques add), and a desired velocity
-      that moves toward the command faster than that step brings it down (the tracker
-      then cuts the change by up to the jerk step). Then within the jerk step
+      steady desired velocity holds the torque rate as step d holds it going up. The
+      tracker never cuts the change by more than its step in a tick: a desired velocity
+      that moves toward the command faster than that is passed, and reached from the
+      other side. Not covered: joints braking together (their torques add). Then
+      within the jerk step
       of ``c`` and the acceleration step (the two always meet for a state the limiter
       left; otherwise the acceleration step wins); then, near a position limit, it is
       lowered (bisection) until a stop at the jerk bound and half the acceleration
@@ -480,13 +481,14 @@ def limit_into(dq, q, prev, lim, dt):
         lv = -_approach(js, lim[VMAX, i] + p)
         # and the desired velocity likewise, at the tracker's step (at most the jerk step),
         # so that the command reaches it without passing it (a jerk-limited tracker, not
-        # a jerk clip that overshoots)
+        # a jerk clip that overshoots); but never cutting the change by more than that
+        # step in a tick (a desired velocity that jumps toward the command is passed)
         down = lim[TRACK_STEP, i]
         ht, lt = math.inf, -math.inf
         if dq[i] > p:
-            ht = _approach(down, dq[i] - p)
+            ht = max(_approach(down, dq[i] - p), pd - down)
         elif dq[i] < p:
-            lt = -_approach(down, p - dq[i])
+            lt = min(-_approach(down, p - dq[i]), pd + down)
         h = min(step, hv, ht)
         low = max(-step, lv, lt)
         d = min(max(delta[i], low), h) if low <= h else h
