@@ -567,8 +567,8 @@ def test_the_limiters_torque_rate_scaling_holds_the_budget_through_the_inertia()
     from states where no hard per-joint bound binds (far from the position limits, the
     desired velocities at least 0.2 rad/s from the command), every change ``e`` of the
     command's change keeps ``|M e / dt|`` within ``dtau_scale PANDA_DTAU_MAX dt`` on every
-    joint; with zero rows the same commands exceed it. The
-    arm's own inertia, and random ones."""
+    joint; with zero rows the same commands exceed it. The arm's own inertia, and random
+    ones."""
     from csa_cli.sim.controller import torque_rate_rows_into
 
     cfg, dt, budget, plain, home, arm = _at_home()

@@ -514,7 +514,7 @@ class Cell:
             self._inertia_age += 1
         limits = self._k_limits
         if free:
-            if self._free_inertia is not None:  # (about 80 µs: built when first used)
+            if self._free_inertia is not None:  # (built when a free command first uses it)
                 limit_rows_into(self._k_limits_free, cfg, self.dt, self._free_inertia)
                 self._free_inertia = None
             limits = self._k_limits_free
