@@ -4,6 +4,12 @@ The golden file was recorded before the run loop, the executor and the cell were
 restructured (issue 21): the same inputs must still give the same scores and, where the
 maths did not change, the same commands and measurements bit for bit. Regenerate it only
 for a change that is meant to move a number, and say why in the commit.
+
+The digests are those of the machine and the library builds they were recorded with.
+Another CPU or another numpy/scipy build can round the learned models differently, and
+a run's contact physics makes such round-off grow: on layup divisible, the peak force
+has moved by several newtons this way. Where that is the only change, record the goldens
+again there (scripts/make_run_goldens.py, scripts/make_executor_goldens.py) and say so.
 """
 
 from __future__ import annotations
