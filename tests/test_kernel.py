@@ -606,8 +606,7 @@ def test_a_desired_velocity_is_reached_within_the_torque_rate_budget():
     tested, would exceed it). Also where the desired velocity jumps back to one tick
     ahead of the command while it still accelerates: the change is cut by at most the
     tracker's step a tick, and the command passes it and comes back.
-    Each joint on its own (joints braking together can add up past the budget: the
-    tracker's step is a single joint's)."""
+    Each joint on its own (joints together: the next test)."""
     from csa_cli.sim.controller import torque_rate_rows_into
 
     cfg, dt, budget, table, home, m = _at_home()
@@ -627,6 +626,34 @@ def test_a_desired_velocity_is_reached_within_the_torque_rate_budget():
                 K.limit_into(dq, home, prev, table, dt)
                 e = prev[1] - before[1]
                 assert np.abs(m @ e / dt).max() <= budget * (1 + 1e-9), (unit, jump_at, k)
+            np.testing.assert_allclose(prev[0], want, rtol=0, atol=1e-12)
+
+
+def test_joints_braking_together_hold_the_torque_rate_budget():
+    """Step 3f: several joints brought from rest to desired velocities at once, in random
+    directions, come down to them together; the torque their changes take through the
+    arm's inertia adds up, and the limiter scales the change the per-joint bounds left,
+    so that every tick stays within the budget on every joint. Without step 3f these
+    ramps exceed it (the tracker's step is a single joint's). Also where the desired
+    velocities jump to one tick ahead mid-ramp."""
+    from csa_cli.sim.controller import torque_rate_rows_into
+
+    cfg, dt, budget, table, home, m = _at_home()
+    torque_rate_rows_into(table, cfg, dt, m)
+    rng = np.random.default_rng(29)
+    for trial in range(12):
+        want0 = rng.choice([-1.0, 1.0], 7) * rng.uniform(0.1, 0.4, 7) * table[K.VMAX]
+        for jump_at in (None, 30 + trial):
+            want = want0.copy()
+            prev = np.zeros((2, 7))
+            for k in range(1500):
+                if k == jump_at:
+                    want = prev[0] + prev[1]
+                before = prev.copy()
+                dq = want.copy()
+                K.limit_into(dq, home, prev, table, dt)
+                e = prev[1] - before[1]
+                assert np.abs(m @ e / dt).max() <= budget * (1 + 1e-9), (trial, jump_at, k)
             np.testing.assert_allclose(prev[0], want, rtol=0, atol=1e-12)
 
 

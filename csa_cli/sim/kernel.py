@@ -56,14 +56,19 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
       steady desired velocity holds the torque rate as step d holds it going up. The
       tracker never cuts the change by more than its step in a tick: a desired velocity
       that moves toward the command faster than that is passed, and reached from the
-      other side. Not covered: joints braking together (their torques add). Then
-      within the jerk step
-      of ``c`` and the acceleration step (the two always meet for a state the limiter
-      left; otherwise the acceleration step wins); then, near a position limit, it is
-      lowered (bisection) until a stop at the jerk bound and half the acceleration
-      limit, after this tick and one more, fits before ``q_max - q_margin`` (``q_min +
-      q_margin``) (:func:`stop_distance`). The jerk and acceleration steps are never
-      exceeded; velocity and position stay feasible under them.
+      other side. Then within the jerk step of ``c`` and the acceleration step (the two
+      always meet for a state the limiter left; otherwise the acceleration step wins);
+      then, near a position limit, it is lowered (bisection) until a stop at the jerk
+      bound and half the acceleration limit, after this tick and one more, fits before
+      ``q_max - q_margin`` (``q_min + q_margin``) (:func:`stop_distance`). The jerk and
+      acceleration steps are never exceeded; velocity and position stay feasible under
+      them.
+   f. The torque rate of the change step e left, across the joints (joints braking
+      together add their torques; each tracker's step is its own): where it exceeds
+      the budget of step d, the change of the change is scaled back uniformly toward
+      ``c`` as there, then held within step e's hard bounds (the velocity approach,
+      the jerk and acceleration steps, the braking before a position limit), which it
+      never loosens.
 
    Each step reports whether it changed the command (:data:`VELOCITY_BIT`,
    :data:`POSITION_BIT`, :data:`ACCELERATION_BIT`, :data:`JERK_BIT`). The jerk step is
@@ -472,6 +477,9 @@ def limit_into(dq, q, prev, lim, dt):
         for i in range(7):
             delta[i] = prev[1, i] + (delta[i] - prev[1, i]) / ratio
     scaled = acc or jerk
+    fin = np.empty(7)  # the change each joint's bounds leave, and the hard ones of them
+    hard_lo = np.empty(7)
+    hard_hi = np.empty(7)
     for i in range(7):  # the per-joint bounds on the change
         p, pd, step, js = prev[0, i], prev[1, i], lim[STEP, i], lim[JSTEP, i]
         # the velocity bound approached so that the change can be brought down to zero
@@ -499,6 +507,8 @@ def limit_into(dq, q, prev, lim, dt):
         if bottom > top:
             top = bottom = step if pd > 0.0 else -step
         d = min(max(d, bottom), top)
+        hard_hi[i] = max(min(top, hv), bottom)
+        hard_lo[i] = min(max(bottom, lv), top)
         braking = False
         if near:  # and a change from which a braking at the jerk step stops in time
             jerk_max, brake = js / (dt * dt), 0.5 * lim[A2, i]
@@ -506,9 +516,11 @@ def limit_into(dq, q, prev, lim, dt):
             if not _stops(p + d, d / dt, room_hi, dt, jerk_max, brake):
                 d = _braking_change(p, bottom, d, room_hi, dt, jerk_max, brake)
                 braking = True
+                hard_hi[i] = d
             elif not _stops(-(p + d), -d / dt, room_lo, dt, jerk_max, brake):
                 d = -_braking_change(-p, -top, -d, room_lo, dt, jerk_max, brake)
                 braking = True
+                hard_lo[i] = d
         if d != delta[i]:
             if braking:
                 pos = True
@@ -520,9 +532,27 @@ def limit_into(dq, q, prev, lim, dt):
                 acc = True
             else:
                 pos = True
-            dq[i] = p + d
-        elif scaled:
-            dq[i] = p + d
+        fin[i] = d
+    # f. the torque rate of the change the bounds left (joints braking together add
+    # their torques): scaled back toward the last change as in step d, within the hard
+    # bounds of step e, which it never loosens
+    ratio = 0.0
+    for i in range(7):
+        s = 0.0
+        for j in range(7):
+            s += lim[TAU_RATE + i, j] * (fin[j] - prev[1, j])
+        v = abs(s)
+        if v > ratio:
+            ratio = v
+    if ratio > 1.0:
+        jerk = True
+        for i in range(7):
+            d = prev[1, i] + (fin[i] - prev[1, i]) / ratio
+            fin[i] = min(max(d, hard_lo[i]), hard_hi[i])
+    for i in range(7):
+        p = prev[0, i]
+        if fin[i] != delta[i] or scaled:
+            dq[i] = p + fin[i]
         prev[1, i] = dq[i] - p
         prev[0, i] = dq[i]
     return (
