@@ -4,10 +4,12 @@
   peak resident memory (the child's own ``ru_maxrss``): goal <= 300 MB;
 - ``csa run --trace`` of a 10-million-row trace with ``--until 0.5 --no-logs``: wall
   time and peak memory of the whole command (imports, the cell, the run), beside the
-  same command with a 10-row trace. The trace's own share is their difference: goal a
-  start within 2 s and 200 MB. The start is the time to the run's first tick: the
-  whole command's time less the run's own wall time (``wall_time_s`` of its summary,
-  from the first tick on); the command's whole time is printed beside it.
+  same command with a 10-row trace, after one such run that is not counted (numba's
+  cache is made there if the sources changed since the last run). The trace's own share
+  is their difference. Goal: a start within 2 s and 200 MB. The start is the time to
+  the run's first tick: the whole command's time less the run's own wall time
+  (``wall_time_s`` of its summary, from the first tick on); the command's whole time
+  is printed beside it.
 
 What is measured: the peak resident set (``ru_maxrss``, RUSAGE_SELF) of the one
 process that runs ``csa``: with ``--no-logs`` there is no log-writer process, and no
@@ -138,6 +140,9 @@ def main(trace_rows: int = TRACE_ROWS) -> dict:
         print(row("writing the trace (not counted)", f"{time.perf_counter() - t0:.1f} s"))
         _write_trace(tmp / "small.csv", 10)
         run = ["run", str(model), "--until", "0.5"]
+        # once, not counted: numba compiles (or loads) the tick's code into its cache here
+        # if no run has since the sources changed, and every measured run then loads it
+        _child([*run, "--no-logs", "--trace", str(tmp / "small.csv"), "-o", str(tmp / "w")])
         small = _child([*run, "--no-logs", "--trace", str(tmp / "small.csv"), "-o",
                         str(tmp / "a")])  # fmt: skip
         big = _child([*run, "--no-logs", "--trace", str(tmp / "big.csv"), "-o", str(tmp / "b")])
