@@ -115,19 +115,16 @@ def polishing_run(expert_runs):
 #: The torque rate the command causes through the arm's inertia is held on every tick:
 #: off the surface by the jerk steps, on it by the limiter's scaling, the tracker's step
 #: and the check of the joints' sum (ControllerConfig.dtau_scale; docs/robot-cell.md,
-#: decisions 0025, 0027, 0028 and 0029). What the measured torque rate still has on a
-#: surface is the contact's own: the first touches of a landing on layup, and the pad's
-#: friction on polishing (its tangential force steps where Bullet's friction switches
-#: between contact points), which the velocity motors pass into their torque. The
+#: decisions 0025, 0027 to 0030). What the measured torque rate still has on a surface
+#: is the contact's own at layup's landings (the first touches, whose force the command
+#: does not see), which the velocity motors pass into their torque. The
 #: ticks of each bundled expert run on a surface segment where the measured torque
 #: rate (difference of the logged tau over dt) exceeds PANDA_DTAU_MAX on some joint,
 #: and the largest ratio to it, as measured:
 #: (task, condition, trial) -> (ticks, ratio). A run may not exceed them (a ratchet: a
 #: change that makes them worse fails); every other run: none.
 TORQUE_RATE_CONTACT_EXCESS = {
-    ("polishing", "corrective", 1): (11, 2.79),
     ("layup", "corrective", 1): (17, 1.30),
-    ("polishing", "divisible", 1): (20, 3.19),
     ("layup", "divisible", 1): (3, 1.07),
 }
 

@@ -14,7 +14,11 @@ import pytest
 pytest.importorskip("pybullet")
 
 from csa_cli.core.constants import PANDA_DDQ_MAX, PANDA_DQ_MAX, PANDA_Q_MAX, PANDA_Q_MIN  # noqa: E402
-from csa_cli.core.frames import frame_from_normal_heading, quat_from_matrix  # noqa: E402
+from csa_cli.core.frames import (  # noqa: E402
+    frame_from_normal_heading,
+    matrix_from_quat,
+    quat_from_matrix,
+)
 from csa_cli.sim import (  # noqa: E402
     Cell,
     CellState,
@@ -717,6 +721,15 @@ def test_pad_holds_10N_on_a_plate_while_sliding(pad_cell):
     # on the surface: the TCP is the pad tip at rest, 0.5 mm spring travel at 10 N
     assert abs(s.tcp_pos[2] - PLATE_TOP) < 2e-3
     assert s.normal_force([0.0, 0.0, 1.0]) == pytest.approx(f_set, abs=1.0)
+    # across the tool axis the pad is sprung too: sliding, the friction (0.3 of 10 N)
+    # holds it back against the motion by about mu N / k on its lateral springs
+    tool = cell.tool
+    assert len(cell.robot.springs) == 3 and tool.lateral_stiffness > 0.0
+    (x_lat, _), (y_lat, _) = cell._spring_state[1], cell._spring_state[2]
+    lag = matrix_from_quat(s.tcp_quat)[:, :2] @ np.array([x_lat, y_lat])
+    want = tool.lateral_friction * f_set / tool.lateral_stiffness
+    assert np.linalg.norm(lag) == pytest.approx(want, rel=0.3)
+    assert lag[0] < -0.8 * want
 
 
 def test_the_tools_damper_relaxes_toward_c_v():
@@ -737,9 +750,10 @@ def test_the_tools_damper_relaxes_toward_c_v():
             with Cell.create(spec) as cell:
                 forces = []
                 for _ in range(6):
-                    cell._spring_state = (0.0, v)  # (the joint's state as the cell read it)
+                    # (the spring joint's state as the cell read it)
+                    cell._spring_state[0] = (0.0, v)
                     cell.physics_step()
-                    forces.append(cell._damper)
+                    forces.append(cell._damper[0])
             k = np.arange(1, 7)
             np.testing.assert_allclose(forces, c * v * (1.0 - (1.0 - gain) ** k), rtol=1e-12)
             if gain < 1.0:

@@ -114,10 +114,14 @@ class Cell:
         self._tcp_rot, self._tcp_pos = _panda.tcp_transform(tool, tcp_pos)
         self._reach = _panda.reach_radius(self._tcp_pos)
         self._read_joints = [*robot.arm, robot.flange_joint]
-        if robot.spring is not None:
-            self._read_joints.append(robot.spring)
-        self._spring_state = (0.0, 0.0)  # spring joint (position m, velocity m/s)
-        self._damper = 0.0  # N, the spring's damper force (ToolSpec.spring_relaxation)
+        self._read_joints.extend(robot.springs)
+        springs = tool.springs
+        self._spring_k = [k for _name, k, _c in springs]  # N/m, and N s/m
+        self._spring_c = [c for _name, _k, c in springs]
+        # the sprung joints' (position m, velocity m/s) as last read, their dampers' force
+        # (N; ToolSpec.spring_relaxation)
+        self._spring_state = [(0.0, 0.0)] * len(springs)
+        self._damper = [0.0] * len(springs)
         relax = self.tool.spring_relaxation
         # its exact step over dt, the velocity held: f += (1 - e^(-dt / tau)) (c v - f)
         self._damper_gain = -math.expm1(-self.dt / relax) if relax > 0.0 else 1.0
@@ -235,10 +239,8 @@ class Cell:
         if arm_collision:
             for link in r.arm_links:
                 self.world.set_group(r.body, link, GROUP_TOOL)
-        if r.spring is not None:  # free slide: the cell applies the spring force
-            p.setJointMotorControl2(
-                r.body, r.spring, p.VELOCITY_CONTROL, force=0.0, physicsClientId=c
-            )
+        for j in r.springs:  # free slides: the cell applies the spring forces
+            p.setJointMotorControl2(r.body, j, p.VELOCITY_CONTROL, force=0.0, physicsClientId=c)
         p.enableJointForceTorqueSensor(r.body, r.flange_joint, True, physicsClientId=c)
 
     # -- the scene (csa_cli.sim.parts) -------------------------------------------------
@@ -346,9 +348,9 @@ class Cell:
         for j, qj in zip(r.arm, q, strict=True):
             p.resetJointState(r.body, j, float(qj), 0.0, physicsClientId=c)
         self.parts.reset_fingers()
-        if r.spring is not None:
-            p.resetJointState(r.body, r.spring, 0.0, 0.0, physicsClientId=c)
-            self._damper = 0.0
+        for j in r.springs:
+            p.resetJointState(r.body, j, 0.0, 0.0, physicsClientId=c)
+        self._damper = [0.0] * len(r.springs)
         self.parts.reset_rivets()
         p.setJointMotorControlArray(
             r.body,
@@ -378,16 +380,17 @@ class Cell:
     def physics_step(self) -> None:
         """First half of :meth:`step`: the tool's spring force, then ``stepSimulation``."""
         r = self.robot
-        if r.spring is not None:
-            x, v = self._spring_state
-            c = self.tool.spring_damping * v
-            if self._damper_gain == 1.0:  # a plain damper
-                self._damper = c
-            else:
-                self._damper = self._damper + self._damper_gain * (c - self._damper)
-            f = -self.tool.spring_stiffness * x - self._damper
+        if r.springs:
+            forces = []
+            for i, (x, v) in enumerate(self._spring_state):
+                c = self._spring_c[i] * v
+                if self._damper_gain == 1.0:  # a plain damper
+                    self._damper[i] = c
+                else:
+                    self._damper[i] = self._damper[i] + self._damper_gain * (c - self._damper[i])
+                forces.append(-self._spring_k[i] * x - self._damper[i])
             p.setJointMotorControlArray(
-                r.body, [r.spring], p.TORQUE_CONTROL, forces=[f], physicsClientId=self._c
+                r.body, r.springs, p.TORQUE_CONTROL, forces=forces, physicsClientId=self._c
             )
         self.world.step()
         self._tick += 1
@@ -398,8 +401,8 @@ class Cell:
         # (the client positionally: pybullet parses keywords by name)
         js = p.getJointStates(r.body, self._read_joints, self._c)
         q, dq, _, taus = zip(*js[:7], strict=True)
-        if r.spring is not None:
-            self._spring_state = js[8][:2]
+        for i in range(len(r.springs)):
+            self._spring_state[i] = js[8 + i][:2]
         # TCP pose and twist from the measured joints, the wrench, the force filter and
         # the torque check; on the first read after a reset the reaction pybullet holds
         # is the old run's: zero instead

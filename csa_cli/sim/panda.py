@@ -120,7 +120,8 @@ class LoadedPanda:
     tool_links: tuple[int, ...]
     arm_links: tuple[int, ...]
     fingers: tuple[int, ...]
-    spring: int | None
+    #: the tool's sprung joints (ToolSpec.springs): the spring joint first
+    springs: tuple[int, ...]
     n_dof: int
     #: position of each arm joint within the all-DOF vector calculateJacobian expects
     dof_of_arm: tuple[int, ...]
@@ -355,7 +356,7 @@ def load(
         tool_links=tool_links,
         arm_links=arm_links,
         fingers=tuple(names[n] for n in tool.finger_joints),
-        spring=None if tool.spring_joint is None else names[tool.spring_joint],
+        springs=tuple(names[name] for name, _k, _c in tool.springs),
         n_dof=n_dof,
         dof_of_arm=tuple(dof_index[j] for j in arm),
     )

@@ -18,8 +18,9 @@ tool        mass    TCP (flange frame)          collision
 gripper     1.01    z = 0.1034 m, rz = -45 deg  box hand + two box fingers (prismatic, driven
                                                  in position control); rivets are held by a
                                                  fixed constraint, see :mod:`csa_cli.sim.parts`
-pad         0.40    z = 0.120 m                 sphere r = 0.030 m (0.1 kg) on a sprung slide
-                                                 along tool z, centre 0.090 m at rest
+pad         0.40    z = 0.120 m                 sphere r = 0.030 m (0.1 kg) on sprung slides
+                                                 along tool z and across it (x, y),
+                                                 centre 0.090 m at rest
 roller      0.50    z = 0.120 m                 sphere r = 0.025 m at the middle of a roller
                                                  of r = 0.025 m, length 0.080 m (axis = tool
                                                  y; inertia and visual are the cylinder's),
@@ -46,6 +47,15 @@ work on meshes: Bullet applies it per contact point, and a sphere on a triangula
 plate has one to four points depending on how close it is to a triangle edge, so the
 force jumped by +-20 % at every edge while sliding (measured on a 3 cm grid); with the
 spring joint the force is set by the spring's deflection, whatever the point count.
+
+The pad is sprung across the tool axis too (two lateral slides, x and y, each a spring
+of the same stiffness and relaxing damper as the main one, standing in for a foam
+pad's shear compliance): Bullet's friction steps the tangential force by a few newtons
+in one step where it switches between contact points, and a pad rigid sideways passed
+each step into the arm's joint torques at once, over the Panda's torque-rate limit.
+On the spring the step reaches the holder over a few milliseconds. Under polishing's
+friction (about 0.3 of 17 N) the pad lags the holder by about 0.25 mm. The roller's
+friction is small (0.05) and it keeps its one slide.
 
 The roller does not spin: it slides with friction 0.05, standing in for a free
 roller's small rolling resistance. A free-spinning cylinder (an unmotorised revolute
@@ -111,6 +121,8 @@ TOOL_NAMES = ("gripper", "pad", "roller")
 CONTACT_PROCESSING_THRESHOLD = 1e-4
 #: s, relaxation time of the pad's and the roller's damper (see the module docstring).
 SPRING_RELAXATION = 3e-3
+#: kg, each of the pad's two lateral slides (the holder is lighter by their mass).
+SLIDE_MASS = 1e-3
 
 
 @dataclass(frozen=True)
@@ -146,6 +158,12 @@ class ToolSpec:
         stiffness ``c / tau`` in series (a standard linear solid), so that its force
         follows ``c v`` as ``df_c/dt = (c v - f_c) / tau`` rather than at once; 0 is a
         plain damper, ``f_c = c v``.
+    lateral_joints : tuple of str
+        Prismatic joints across the tool z axis that also carry the contact element (the
+        pad: x and y), each a spring of its own like the spring joint.
+    lateral_stiffness, lateral_damping : float
+        N/m and N s/m of each lateral joint (its damper relaxes with
+        ``spring_relaxation`` too).
     """
 
     name: str
@@ -160,6 +178,9 @@ class ToolSpec:
     spring_stiffness: float = 0.0
     spring_damping: float = 0.0
     spring_relaxation: float = 0.0
+    lateral_joints: tuple[str, ...] = ()
+    lateral_stiffness: float = 0.0
+    lateral_damping: float = 0.0
     #: Largest finger opening per finger (m): the finger joint's upper limit.
     finger_max: float = 0.04
 
@@ -168,6 +189,18 @@ class ToolSpec:
             raise ValueError(
                 f"spring_relaxation: expected a time >= 0 s, got {self.spring_relaxation!r}"
             )
+        if self.lateral_joints and self.spring_joint is None:
+            raise ValueError("lateral_joints: a tool with lateral springs needs a spring_joint")
+
+    @property
+    def springs(self) -> tuple[tuple[str, float, float], ...]:
+        """The sprung joints as (name, stiffness N/m, damping N s/m): the spring joint,
+        then the lateral ones; empty for a rigid tool."""
+        if self.spring_joint is None:
+            return ()
+        lateral = tuple((j, self.lateral_stiffness, self.lateral_damping)
+                        for j in self.lateral_joints)  # fmt: skip
+        return ((self.spring_joint, self.spring_stiffness, self.spring_damping), *lateral)
 
 
 def _inertial(mass: float, xyz: str, ixx: float, iyy: float, izz: float) -> str:
@@ -222,7 +255,7 @@ _GRIPPER_URDF = f"""
 _PAD_URDF = f"""
 <robot>
   <link name="csa_tool">
-    {_inertial(0.30, "0 0 0.04", 3e-4, 3e-4, 1e-4)}
+    {_inertial(0.30 - 2 * SLIDE_MASS, "0 0 0.04", 3e-4, 3e-4, 1e-4)}
     <visual><origin rpy="0 0 0" xyz="0 0 0.03"/>
       <geometry><cylinder radius="0.02" length="0.06"/></geometry></visual>
   </link>
@@ -230,14 +263,30 @@ _PAD_URDF = f"""
     <parent link="panda_link8"/><child link="csa_tool"/>
     <origin rpy="0 0 0" xyz="0 0 0"/>
   </joint>
+  <link name="csa_pad_x">
+    {_inertial(SLIDE_MASS, "0 0 0", 1e-7, 1e-7, 1e-7)}
+  </link>
+  <joint name="csa_lateral_x" type="prismatic">
+    <parent link="csa_tool"/><child link="csa_pad_x"/>
+    <origin rpy="0 0 0" xyz="0 0 0.09"/><axis xyz="1 0 0"/>
+    <limit effort="1000" lower="-0.01" upper="0.01" velocity="10"/>
+  </joint>
+  <link name="csa_pad_y">
+    {_inertial(SLIDE_MASS, "0 0 0", 1e-7, 1e-7, 1e-7)}
+  </link>
+  <joint name="csa_lateral_y" type="prismatic">
+    <parent link="csa_pad_x"/><child link="csa_pad_y"/>
+    <origin rpy="0 0 0" xyz="0 0 0"/><axis xyz="0 1 0"/>
+    <limit effort="1000" lower="-0.01" upper="0.01" velocity="10"/>
+  </joint>
   <link name="csa_pad">
     {_inertial(0.10, "0 0 0", 4e-5, 4e-5, 4e-5)}
     <visual><geometry><sphere radius="0.03"/></geometry></visual>
     <collision><geometry><sphere radius="0.03"/></geometry></collision>
   </link>
   <joint name="csa_spring_joint" type="prismatic">
-    <parent link="csa_tool"/><child link="csa_pad"/>
-    <origin rpy="0 0 0" xyz="0 0 0.09"/><axis xyz="0 0 1"/>
+    <parent link="csa_pad_y"/><child link="csa_pad"/>
+    <origin rpy="0 0 0" xyz="0 0 0"/><axis xyz="0 0 1"/>
     <limit effort="1000" lower="-0.02" upper="0.005" velocity="10"/>
   </joint>
 </robot>
@@ -284,7 +333,9 @@ _TOOLS = {
     "pad": ToolSpec(
         name="pad",
         mass=0.40,
-        com=np.array([0.0, 0.0, (0.30 * 0.04 + 0.10 * 0.09) / 0.40]),
+        com=np.array(
+            [0.0, 0.0, ((0.30 - 2 * SLIDE_MASS) * 0.04 + (0.10 + 2 * SLIDE_MASS) * 0.09) / 0.40]
+        ),
         tcp_pos=np.array([0.0, 0.0, 0.12]),
         tcp_rpy=np.zeros(3),
         lateral_friction=0.3,
@@ -293,6 +344,9 @@ _TOOLS = {
         spring_stiffness=2.0e4,
         spring_damping=60.0,
         spring_relaxation=SPRING_RELAXATION,
+        lateral_joints=("csa_lateral_x", "csa_lateral_y"),
+        lateral_stiffness=2.0e4,
+        lateral_damping=60.0,
     ),
     "roller": ToolSpec(
         name="roller",
