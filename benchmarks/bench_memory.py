@@ -11,9 +11,12 @@
   (``wall_time_s`` of its summary, from the first tick on); the command's whole time
   is printed beside it.
 
-What is measured: the peak resident set (``ru_maxrss``, RUSAGE_SELF) of the one
-process that runs ``csa``: with ``--no-logs`` there is no log-writer process, and no
-other child. Its resident memory at the end is split as the kernel counts it
+What is measured: the peak resident set (``VmHWM`` of ``/proc/self/status``, the high
+water mark of the process's own memory since its exec) of the one process that runs
+``csa``. Not ``ru_maxrss``: Linux carries it over an exec from the memory the process
+had before it, a copy of its parent's at the fork, so under ``make bench`` every child
+reported the benchmark process's own 1.1 GB. With ``--no-logs`` there is no log-writer
+process, and no other child. Its resident memory at the end is split as the kernel counts it
 (``/proc/self/status``): *anonymous* (the process's own allocations: Python objects,
 arrays, the compiled code numba loads) and *file-backed* (pages of the shared
 libraries, mapped from their files: shared with every other process that maps them and
@@ -24,8 +27,9 @@ interpreter: what the process costs before it reads a byte of input.
 Then the 10-row run with its logs (``log.mcap``, ``log.rrd``, written by the default
 log-writer process): the run's process and the writer's process measured apart (the
 writer's peak is ``ru_maxrss`` of RUSAGE_CHILDREN in the run's process, once it has
-waited for the writer). The two peaks are not a sum: the file-backed pages they share
-are counted in both.
+waited for the writer; it carries over what the run's process had when it started the
+writer, early in the run, so it is an upper bound). The two peaks are not a sum: the
+file-backed pages they share are counted in both.
 
 Run as ``python benchmarks/bench_memory.py``; ``main()`` prints and returns the figures.
 """
@@ -65,7 +69,7 @@ mods = [m for m in mods
         if getattr(getattr(sys.modules.get(m), "__spec__", None), "name", "") == m]
 print("RESULT", json.dumps({
     "wall_s": wall, "rc": rc,
-    "peak_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+    "peak_kb": kb("VmHWM"),
     "children_peak_kb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss,
     "anon_kb": kb("RssAnon"), "file_kb": kb("RssFile"), "modules": mods}))
 sys.exit(rc)
@@ -73,13 +77,13 @@ sys.exit(rc)
 
 #: A child that only imports the given modules and prints its time and peak RSS.
 _IMPORTS = """
-import importlib, json, resource, sys, time
+import importlib, json, sys, time
 t0 = time.perf_counter()
 for m in sys.argv[1:]:
     importlib.import_module(m)
 wall = time.perf_counter() - t0
-print("RESULT", json.dumps({"wall_s": wall,
-      "peak_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+status = dict(ln.split(":", 1) for ln in open("/proc/self/status") if ":" in ln)
+print("RESULT", json.dumps({"wall_s": wall, "peak_kb": int(status["VmHWM"].split()[0])}))
 """
 
 
