@@ -1,7 +1,7 @@
 """Memory and start-up with large inputs (issue 26's goals), each in a process of its own.
 
 - ``csa learn`` on the largest bundled task (by samples: duration x control rate), its
-  peak resident memory (the child's own ``ru_maxrss``): goal <= 300 MB;
+  peak resident memory (the child's own ``VmHWM``, below): goal <= 300 MB;
 - ``csa run --trace`` of a 10-million-row trace with ``--until 0.5 --no-logs``: wall
   time and peak memory of the whole command (imports, the cell, the run), beside the
   same command with a 10-row trace, after one such run that is not counted (numba's

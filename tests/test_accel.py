@@ -145,11 +145,13 @@ def test_a_deep_copy_runs_on_like_the_original(models, kind):
         assert len(A.tick.signatures) == 1
 
 
-#: polishing's orientation digest recorded before its csa.task/2 file (the approach's
-#: and the retreat's half-turn quaternions were written with the other sign then;
-#: docs/tasks.md, "The bundled study tasks in csa.task/2"), with the signs negated back;
-#: recorded again, with the golden, where the machine's builds round the learned model
-#: differently (the test held on the machine where the file changed)
+#: polishing's orientation digest with the csa.task/2 file's half-turn quaternions
+#: negated back to the sign they were written with before it (docs/tasks.md, "The
+#: bundled study tasks in csa.task/2"). It was the digest recorded before that file, and
+#: the test held on the machine where the file changed; it was recorded again, with the
+#: executor golden, where the machine's builds round the learned model differently, so it
+#: is now today's commands sign-normalised: the test still checks that the sign is all
+#: that moved at those points and that the golden's own orientation differs from it
 POLISHING_ORIENTATION_BEFORE = "e671bf8907d592accfe98dadbbe009487991c40a1281f31b2822d76076e2d607"
 
 

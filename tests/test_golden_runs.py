@@ -7,9 +7,9 @@ for a change that is meant to move a number, and say why in the commit.
 
 The digests are those of the machine and the library builds they were recorded with.
 Another CPU or another numpy/scipy build can round the learned models differently, and
-a run's contact physics makes such round-off grow: on layup divisible, the peak force
-has moved by several newtons this way. Where that is the only change, record the goldens
-again there (scripts/make_run_goldens.py, scripts/make_executor_goldens.py) and say so.
+a run's contact physics can make such round-off grow into a different score. Where
+that is the only change, record the goldens again there (scripts/make_run_goldens.py,
+scripts/make_executor_goldens.py) and say so in the commit.
 """
 
 from __future__ import annotations

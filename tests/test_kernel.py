@@ -641,6 +641,7 @@ def test_joints_braking_together_hold_the_torque_rate_budget():
     cfg, dt, budget, table, home, m = _at_home()
     torque_rate_rows_into(table, cfg, dt, m)
     rng = np.random.default_rng(29)
+    worst_pass = 0.0
     for trial in range(12):
         want0 = rng.choice([-1.0, 1.0], 7) * rng.uniform(0.1, 0.4, 7) * table[K.VMAX]
         for jump_at in (None, 30 + trial):
@@ -654,7 +655,41 @@ def test_joints_braking_together_hold_the_torque_rate_budget():
                 K.limit_into(dq, home, prev, table, dt)
                 e = prev[1] - before[1]
                 assert np.abs(m @ e / dt).max() <= budget * (1 + 1e-9), (trial, jump_at, k)
+                if jump_at is None:  # how far a command passes its desired velocity
+                    worst_pass = max(worst_pass, float(np.max((prev[0] - want) / want)))
             np.testing.assert_allclose(prev[0], want, rtol=0, atol=1e-12)
+    # the price (the tracker's bound gives way to the torque rate): a little past it
+    assert worst_pass <= 0.15, worst_pass
+
+
+def test_the_torque_rate_check_keeps_the_stop_before_a_position_limit():
+    """Step 3f scales a braking joint's change back toward its last change; near a
+    position limit that can leave less room to stop, so the stop is checked again:
+    from states near the upper limits, every joint moving toward its limit and braking,
+    each joint that could still stop before the limit less its margin (braking at the
+    jerk step from here) still can after the command, with the torque-rate rows set."""
+    from csa_cli.sim.controller import torque_rate_rows_into
+
+    cfg, dt, _budget, t, _home, m = _at_home()
+    torque_rate_rows_into(t, cfg, dt, m)
+    rng = np.random.default_rng(1)
+    jerk_max, brake = t[K.JSTEP] / (dt * dt), 0.5 * t[K.A2]
+    checked = 0
+    for _ in range(4000):
+        room = rng.uniform(0.0, 0.3, 7)
+        q = t[K.Q_HI] - room
+        p = rng.uniform(0.0, 1.0, 7) * np.sqrt(t[K.A2] * np.maximum(room - t[K.D_JERK], 0))
+        pd = -rng.uniform(0.0, 1.0, 7) * t[K.STEP]
+        prev = np.vstack([p, pd])
+        dq = p * rng.uniform(0.0, 1.0, 7)  # slower than now: every joint brakes
+        K.limit_into(dq, q, prev, t, dt)
+        for i in range(7):
+            hardest = max(pd[i] - t[K.JSTEP, i], -t[K.STEP, i])
+            if K._stops(p[i] + hardest, hardest / dt, room[i], dt, jerk_max[i], brake[i]):
+                d = prev[1, i]
+                assert K._stops(p[i] + d, d / dt, room[i], dt, jerk_max[i], brake[i]), (i, d)
+                checked += 1
+    assert checked > 20000
 
 
 def test_the_cell_sets_the_torque_rate_rows_on_a_surface():

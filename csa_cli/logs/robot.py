@@ -9,8 +9,8 @@ from their files, boxes, spheres, cylinders) and the URDF text a ROS tool can lo
 Every writer computes its frames from it: :meth:`Robot.joint_poses` gives each
 joint's child link in its parent link for a column of joint angles, by the URDF's own
 rules (origin, then the rotation about the axis; a translation along it for a
-prismatic joint). Moving joints the run does not log (a tool's fingers or spring
-slide) are drawn fixed at zero: the display model is the URDF with those joints made
+prismatic joint). Moving joints the run does not log (a tool's fingers or sprung
+slides) are drawn fixed at zero: the display model is the URDF with those joints made
 ``fixed``.
 
 Everything here is stdlib XML and numpy (the log-writer process imports it).

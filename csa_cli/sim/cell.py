@@ -26,7 +26,7 @@ normal ``n`` reads ``wrench_world[:3] @ n > 0`` (:meth:`CellState.normal_force`)
 Per tick the cell makes three pybullet calls through pybullet's Python API:
 ``setJointMotorControlArray`` (in ``command_*``), ``stepSimulation`` and
 ``getJointStates`` (in :meth:`Cell.step`), plus one
-``setJointMotorControlArray(TORQUE_CONTROL)`` for the spring of the pad or roller (see
+``setJointMotorControlArray(TORQUE_CONTROL)`` for the springs of the pad or roller (see
 :mod:`csa_cli.sim.tools`). Joints are driven in ``VELOCITY_CONTROL`` with the motor
 force capped at ``PANDA_TAU_MAX``. ``command_*`` (and :meth:`Cell.send`, the same without
 building a :class:`~csa_cli.sim.records.CommandResult`: the run loop's path) is one call of

@@ -48,8 +48,8 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
       the jerk step per tick, before the velocity limit is reached
       (:func:`_approach`: ``x (x + js) / (2 js) <= gap``), and likewise, at the
       tracker's step, before the desired velocity is reached (the command arrives at it
-      without passing it: a jerk-limited tracker, where a plain clip of the jerk would
-      overshoot and, inside the controller's feedback loop, oscillate). The tracker's
+      without passing it, but for step f: a jerk-limited tracker, where a plain clip of
+      the jerk would overshoot and, inside the controller's feedback loop, oscillate). The tracker's
       step (row ``track_step``) is the jerk step; with the ``tau_rate_*`` rows set, the
       smaller of it and the largest step at which this joint's change alone keeps
       every joint's torque rate within the budget, so that a command coming down to a
@@ -67,8 +67,11 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
       together add their torques; each tracker's step is its own): where it exceeds
       the budget of step d, the change of the change is scaled back uniformly toward
       ``c`` as there, then held within step e's hard bounds (the velocity approach,
-      the jerk and acceleration steps, the braking before a position limit), which it
-      never loosens.
+      the jerk and acceleration steps, and the stop before a position limit, checked
+      again), which it never loosens. The tracker's bound is not one of them: where
+      joints brake together to their desired velocities, a command may pass its
+      desired velocity a little and come back (up to about 12 % of it in the kernel
+      test's ramps of all seven joints), rather than exceed the torque rate.
 
    Each step reports whether it changed the command (:data:`VELOCITY_BIT`,
    :data:`POSITION_BIT`, :data:`ACCELERATION_BIT`, :data:`JERK_BIT`). The jerk step is
@@ -535,7 +538,8 @@ def limit_into(dq, q, prev, lim, dt):
         fin[i] = d
     # f. the torque rate of the change the bounds left (joints braking together add
     # their torques): scaled back toward the last change as in step d, within the hard
-    # bounds of step e, which it never loosens
+    # bounds of step e, which it never loosens (the stop before a position limit is
+    # checked again where the scaling moved a joint's change toward that limit)
     ratio = 0.0
     for i in range(7):
         s = 0.0
@@ -548,7 +552,18 @@ def limit_into(dq, q, prev, lim, dt):
         jerk = True
         for i in range(7):
             d = prev[1, i] + (fin[i] - prev[1, i]) / ratio
-            fin[i] = min(max(d, hard_lo[i]), hard_hi[i])
+            d = min(max(d, hard_lo[i]), hard_hi[i])
+            if near and d != fin[i]:
+                p, jerk_max, brake = prev[0, i], lim[JSTEP, i] / (dt * dt), 0.5 * lim[A2, i]
+                room_hi, room_lo = lim[Q_HI, i] - q[i], q[i] - lim[Q_LO, i]
+                if d > fin[i]:
+                    if not _stops(p + d, d / dt, room_hi, dt, jerk_max, brake):
+                        d = _braking_change(p, fin[i], d, room_hi, dt, jerk_max, brake)
+                        pos = True
+                elif not _stops(-(p + d), -d / dt, room_lo, dt, jerk_max, brake):
+                    d = -_braking_change(-p, -fin[i], -d, room_lo, dt, jerk_max, brake)
+                    pos = True
+            fin[i] = d
     for i in range(7):
         p = prev[0, i]
         if fin[i] != delta[i] or scaled:
