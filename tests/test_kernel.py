@@ -616,17 +616,30 @@ def test_a_desired_velocity_is_reached_within_the_torque_rate_budget():
     assert len(steep) >= 2
     for unit in (np.eye(7)[j] for j in steep):
         for jump_at in (None, 40):
-            want = 0.3 * unit * table[K.VMAX]
-            prev = np.zeros((2, 7))
-            for k in range(800):
-                if k == jump_at:  # mid-ramp: the desired velocity jumps to one tick ahead
-                    want = prev[0] + prev[1]
-                before = prev.copy()
-                dq = want.copy()
-                K.limit_into(dq, home, prev, table, dt)
-                e = prev[1] - before[1]
-                assert np.abs(m @ e / dt).max() <= budget * (1 + 1e-9), (unit, jump_at, k)
-            np.testing.assert_allclose(prev[0], want, rtol=0, atol=1e-12)
+            _ramp(0.3 * unit * table[K.VMAX], jump_at, 800, table, home, m, budget, dt)
+
+
+def _ramp(want, jump_at, ticks, table, home, m, budget, dt) -> float:
+    """The command from rest toward ``want`` for ``ticks`` ticks, the desired velocity
+    jumping to one tick ahead of the command at tick ``jump_at`` (None: never): the torque
+    its changes take through ``m`` is within ``budget`` on every tick, and it ends at the
+    desired velocity. Returns how far it passed it (as a fraction of it; without a jump)."""
+    prev = np.zeros((2, 7))
+    passed = 0.0
+    for k in range(ticks):
+        if k == jump_at:  # mid-ramp: the desired velocity jumps to one tick ahead
+            want = prev[0] + prev[1]
+        before = prev.copy()
+        dq = want.copy()
+        K.limit_into(dq, home, prev, table, dt)
+        e = prev[1] - before[1]
+        assert np.abs(m @ e / dt).max() <= budget * (1 + 1e-9), (want, jump_at, k)
+        if jump_at is None:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                over = np.where(want != 0.0, (prev[0] - want) / want, 0.0)
+            passed = max(passed, float(over.max()))
+    np.testing.assert_allclose(prev[0], want, rtol=0, atol=1e-12)
+    return passed
 
 
 def test_joints_braking_together_hold_the_torque_rate_budget():
@@ -643,21 +656,10 @@ def test_joints_braking_together_hold_the_torque_rate_budget():
     rng = np.random.default_rng(29)
     worst_pass = 0.0
     for trial in range(12):
-        want0 = rng.choice([-1.0, 1.0], 7) * rng.uniform(0.1, 0.4, 7) * table[K.VMAX]
+        want = rng.choice([-1.0, 1.0], 7) * rng.uniform(0.1, 0.4, 7) * table[K.VMAX]
         for jump_at in (None, 30 + trial):
-            want = want0.copy()
-            prev = np.zeros((2, 7))
-            for k in range(1500):
-                if k == jump_at:
-                    want = prev[0] + prev[1]
-                before = prev.copy()
-                dq = want.copy()
-                K.limit_into(dq, home, prev, table, dt)
-                e = prev[1] - before[1]
-                assert np.abs(m @ e / dt).max() <= budget * (1 + 1e-9), (trial, jump_at, k)
-                if jump_at is None:  # how far a command passes its desired velocity
-                    worst_pass = max(worst_pass, float(np.max((prev[0] - want) / want)))
-            np.testing.assert_allclose(prev[0], want, rtol=0, atol=1e-12)
+            passed = _ramp(want, jump_at, 1500, table, home, m, budget, dt)
+            worst_pass = max(worst_pass, passed)
     # the price (the tracker's bound gives way to the torque rate): a little past it
     assert worst_pass <= 0.15, worst_pass
 

@@ -389,6 +389,22 @@ def _approach(js, gap):
 
 
 @register_jitable
+def _torque_ratio(lim, change, prev):
+    """The torque rate of the command's ``change`` (rad/s per tick) against the last one
+    (``prev[1]``) through the torque-rate rows, as a multiple of the budget: the largest
+    ``|sum_j row_i[j] (change[j] - prev[1, j])|`` over the joints i (0 with zero rows)."""
+    ratio = 0.0
+    for i in range(7):
+        s = 0.0
+        for j in range(7):
+            s += lim[TAU_RATE + i, j] * (change[j] - prev[1, j])
+        v = abs(s)
+        if v > ratio:
+            ratio = v
+    return ratio
+
+
+@register_jitable
 def limit_into(dq, q, prev, lim, dt):
     """The joint limits (step 3 of the module's list) applied to ``dq`` in place.
 
@@ -467,14 +483,7 @@ def limit_into(dq, q, prev, lim, dt):
             delta[i] = prev[1, i] + (delta[i] - prev[1, i]) / ratio
     # the torque the change of the acceleration takes through the arm's inertia, against
     # the torque-rate budget (rows TAU_RATE ...: M / (budget dt^2), zero where unknown)
-    ratio = 0.0
-    for i in range(7):
-        s = 0.0
-        for j in range(7):
-            s += lim[TAU_RATE + i, j] * (delta[j] - prev[1, j])
-        v = abs(s)
-        if v > ratio:
-            ratio = v
+    ratio = _torque_ratio(lim, delta, prev)
     if ratio > 1.0:
         jerk = True
         for i in range(7):
@@ -540,14 +549,7 @@ def limit_into(dq, q, prev, lim, dt):
     # their torques): scaled back toward the last change as in step d, within the hard
     # bounds of step e, which it never loosens (the stop before a position limit is
     # checked again where the scaling moved a joint's change toward that limit)
-    ratio = 0.0
-    for i in range(7):
-        s = 0.0
-        for j in range(7):
-            s += lim[TAU_RATE + i, j] * (fin[j] - prev[1, j])
-        v = abs(s)
-        if v > ratio:
-            ratio = v
+    ratio = _torque_ratio(lim, fin, prev)
     if ratio > 1.0:
         jerk = True
         for i in range(7):

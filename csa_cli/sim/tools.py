@@ -210,6 +210,19 @@ def _inertial(mass: float, xyz: str, ixx: float, iyy: float, izz: float) -> str:
     )
 
 
+def _slide(axis: str, parent: str, xyz: str, direction: str) -> str:
+    """A light link ``csa_pad_AXIS`` on a prismatic joint ``csa_lateral_AXIS`` (+-1 cm)
+    along ``direction`` from ``parent``: one of the pad's lateral slides."""
+    return (
+        f'  <link name="csa_pad_{axis}">{_inertial(SLIDE_MASS, "0 0 0", 1e-7, 1e-7, 1e-7)}</link>\n'
+        f'  <joint name="csa_lateral_{axis}" type="prismatic">\n'
+        f'    <parent link="{parent}"/><child link="csa_pad_{axis}"/>\n'
+        f'    <origin rpy="0 0 0" xyz="{xyz}"/><axis xyz="{direction}"/>\n'
+        '    <limit effort="1000" lower="-0.01" upper="0.01" velocity="10"/>\n'
+        "  </joint>"
+    )
+
+
 _MESH = "@MESHES@"  # replaced by the absolute pybullet_data mesh directory on load
 
 # --- gripper: the Panda hand with box collision shapes --------------------------------
@@ -263,22 +276,8 @@ _PAD_URDF = f"""
     <parent link="panda_link8"/><child link="csa_tool"/>
     <origin rpy="0 0 0" xyz="0 0 0"/>
   </joint>
-  <link name="csa_pad_x">
-    {_inertial(SLIDE_MASS, "0 0 0", 1e-7, 1e-7, 1e-7)}
-  </link>
-  <joint name="csa_lateral_x" type="prismatic">
-    <parent link="csa_tool"/><child link="csa_pad_x"/>
-    <origin rpy="0 0 0" xyz="0 0 0.09"/><axis xyz="1 0 0"/>
-    <limit effort="1000" lower="-0.01" upper="0.01" velocity="10"/>
-  </joint>
-  <link name="csa_pad_y">
-    {_inertial(SLIDE_MASS, "0 0 0", 1e-7, 1e-7, 1e-7)}
-  </link>
-  <joint name="csa_lateral_y" type="prismatic">
-    <parent link="csa_pad_x"/><child link="csa_pad_y"/>
-    <origin rpy="0 0 0" xyz="0 0 0"/><axis xyz="0 1 0"/>
-    <limit effort="1000" lower="-0.01" upper="0.01" velocity="10"/>
-  </joint>
+{_slide("x", "csa_tool", "0 0 0.09", "1 0 0")}
+{_slide("y", "csa_pad_x", "0 0 0", "0 1 0")}
   <link name="csa_pad">
     {_inertial(0.10, "0 0 0", 4e-5, 4e-5, 4e-5)}
     <visual><geometry><sphere radius="0.03"/></geometry></visual>
