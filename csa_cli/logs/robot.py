@@ -22,9 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
 import sys
-import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from functools import lru_cache
@@ -244,41 +242,18 @@ def mesh_path(filename: str, base_dir: str | None) -> Path:
 
 @lru_cache(maxsize=64)
 def _read_obj_cached(path: str, mtime_ns: int, size: int) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`read_obj`, kept in this process and on disk (:func:`_disk_cache`): the
+    """:func:`read_obj`, kept in this process and on disk
+    (:func:`csa_cli.files.mesh_cache.cached_mesh`, keyed on this reader's source): the
     Panda's meshes are 9 MB of text that take most of a second to read, and every run's
-    log-writer process would read them again."""
-    cached = _disk_cache(path, mtime_ns, size)
-    if cached is not None and cached.is_file():
-        try:
-            with np.load(cached, allow_pickle=False) as z:
-                return z["vertices"], z["faces"]
-        except (OSError, ValueError, KeyError):
-            pass  # (a damaged entry: read the mesh again and replace it)
-    vertices, faces = read_obj(path)
-    if cached is not None:
-        try:
-            cached.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=cached.parent, suffix=".npz.tmp")
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, vertices=vertices, faces=faces)
-            os.replace(tmp, cached)
-        except OSError:
-            pass  # (no cache: the mesh is read again next time)
-    return vertices, faces
+    log-writer process would read them again. (``mtime_ns`` and ``size`` key the
+    in-process cache.)"""
+    from ..files.mesh_cache import cached_mesh
 
-
-def _disk_cache(path: str, mtime_ns: int, size: int) -> Path | None:
-    """Where a mesh's parsed arrays are kept: ``$XDG_CACHE_HOME/csa/meshes/KEY.npz``
-    (default ``~/.cache``), KEY a hash of the mesh's path, modification time and size
-    and of this reader's source (an edit of the reader or of the mesh reads it again);
-    None where there is no home to cache in. Loaded without pickle."""
     try:
-        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
         reader = _reader_digest()
-    except (OSError, RuntimeError):
-        return None
-    key = hashlib.sha256(f"{path}\0{mtime_ns}\0{size}\0{reader}".encode()).hexdigest()
-    return base / "csa" / "meshes" / f"{key[:32]}.npz"
+    except OSError:
+        return read_obj(path)
+    return cached_mesh(path, read_obj, reader)
 
 
 @lru_cache(maxsize=1)

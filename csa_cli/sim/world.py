@@ -75,14 +75,15 @@ GRAVITY = np.array([0.0, 0.0, -9.81])
 def check_mesh(mesh) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (n, 3) float and faces (k, 3) int from ``(vertices, faces)`` or a path.
 
-    A path (str or Path) is read with trimesh (STL, OBJ, PLY, ...).
+    A path (str or Path) is read with trimesh (STL, OBJ, PLY, ...), once: its arrays are
+    kept on disk (:func:`csa_cli.files.mesh_cache.cached_mesh`, keyed on the file and on
+    the trimesh release), so a run whose part was read before does not import trimesh.
     Raises ValueError describing what was expected.
     """
     if isinstance(mesh, (str, Path)):
-        import trimesh
+        from ..files.mesh_cache import cached_mesh
 
-        tm = trimesh.load(str(mesh), force="mesh")
-        vertices, faces = np.asarray(tm.vertices), np.asarray(tm.faces)
+        vertices, faces = cached_mesh(mesh, _read_with_trimesh, _trimesh_reader())
     else:
         try:
             vertices, faces = mesh
@@ -103,6 +104,25 @@ def check_mesh(mesh) -> tuple[np.ndarray, np.ndarray]:
     if not np.all(np.isfinite(vertices)):
         raise ValueError("mesh vertices: non-finite values")
     return vertices, faces.astype(np.int64)
+
+
+def _read_with_trimesh(path: str) -> tuple[np.ndarray, np.ndarray]:
+    import trimesh
+
+    tm = trimesh.load(path, force="mesh")
+    return np.asarray(tm.vertices, dtype=np.float64), np.asarray(tm.faces, dtype=np.int64)
+
+
+def _trimesh_reader() -> str:
+    """What reads a work-piece mesh, for its cache key: the trimesh release, and
+    :func:`_read_with_trimesh` (its code's bytes)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        release = version("trimesh")
+    except PackageNotFoundError:
+        release = "?"
+    return f"trimesh {release} {_read_with_trimesh.__code__.co_code.hex()}"
 
 
 class World:
