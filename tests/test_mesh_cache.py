@@ -23,6 +23,17 @@ def cache_home(tmp_path, monkeypatch):
     return home
 
 
+@pytest.fixture
+def mesh(tmp_path):
+    """A small OBJ file, and a reader of it that counts its calls (``read.calls``)."""
+    path = tmp_path / "m.obj"
+    path.write_text(OBJ)
+    calls = []
+    read = _counting_reader(calls)
+    read.calls = calls
+    return path, read
+
+
 def _counting_reader(calls):
     def read(path):
         calls.append(path)
@@ -34,11 +45,9 @@ def _counting_reader(calls):
     return read
 
 
-def test_a_mesh_is_read_once_and_comes_back_as_read(tmp_path, cache_home):
-    mesh = tmp_path / "m.obj"
-    mesh.write_text(OBJ)
-    calls = []
-    read = _counting_reader(calls)
+def test_a_mesh_is_read_once_and_comes_back_as_read(mesh, cache_home):
+    mesh, read = mesh
+    calls = read.calls
     v1, f1 = cached_mesh(mesh, read, "r1")
     v2, f2 = cached_mesh(mesh, read, "r1")
     assert len(calls) == 1
@@ -50,11 +59,9 @@ def test_a_mesh_is_read_once_and_comes_back_as_read(tmp_path, cache_home):
     assert entry.is_file() and not list(entry.parent.glob("*.tmp"))
 
 
-def test_an_edited_mesh_or_another_reader_reads_it_again(tmp_path, cache_home):
-    mesh = tmp_path / "m.obj"
-    mesh.write_text(OBJ)
-    calls = []
-    read = _counting_reader(calls)
+def test_an_edited_mesh_or_another_reader_reads_it_again(mesh, cache_home):
+    mesh, read = mesh
+    calls = read.calls
     cached_mesh(mesh, read, "r1")
     cached_mesh(mesh, read, "r2")  # another reader (say a new trimesh release)
     assert len(calls) == 2
@@ -65,11 +72,9 @@ def test_an_edited_mesh_or_another_reader_reads_it_again(tmp_path, cache_home):
     assert len(calls) == 3 and len(v) == 5
 
 
-def test_a_damaged_entry_is_read_again_and_replaced(tmp_path, cache_home):
-    mesh = tmp_path / "m.obj"
-    mesh.write_text(OBJ)
-    calls = []
-    read = _counting_reader(calls)
+def test_a_damaged_entry_is_read_again_and_replaced(mesh, cache_home):
+    mesh, read = mesh
+    calls = read.calls
     cached_mesh(mesh, read, "r1")
     entry = cache_file(mesh, "r1")
     entry.write_bytes(b"PK\x03\x04 not an npz")
