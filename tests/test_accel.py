@@ -273,3 +273,24 @@ print(n)
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["1500"]
+
+
+@pytest.mark.parametrize("kind", ["interpreted", pytest.param("compiled", marks=compiled)])
+def test_prepare_readies_the_first_seeded_query_and_changes_no_command(models, kind):
+    """Executor.prepare builds the surface's seed table and (compiled) loads the pose
+    function before the first tick, so no tick of a live run pays for them; the
+    prepared executor's commands are those of one that is not, bit for bit (polishing:
+    its surface segments and its free segments near the surface)."""
+    cls = A.CompiledExecutor if kind == "compiled" else E.Executor
+    plain = G.executor_of(models["polishing"], cls)
+    ready = G.executor_of(models["polishing"], cls)
+    assert "lut" not in ready.surface._cache
+    ready.prepare()
+    assert "lut" in ready.surface._cache  # (the plate is a height field: the look-up)
+    if kind == "compiled":
+        assert len(A.pose.signatures) == 1
+    n = 0
+    for a, b in zip(G.drive(plain, 3, 6000), G.drive(ready, 3, 6000), strict=True):
+        assert_commands_identical(a, b, f"tick {n}")
+        n += 1
+    assert n == 6000 and any(p.mode == "surface" for p in plain.plans[: plain.k + 1])

@@ -25,10 +25,13 @@ SCORE_EVERY = 4
 
 
 def make_executor(run):
-    """The run's executor, its steady tick compiled (the same commands, bit for bit)."""
+    """The run's executor, its steady tick compiled (the same commands, bit for bit),
+    prepared (:meth:`~csa_cli.core.executor.Executor.prepare`)."""
     from ..accel.tick import CompiledExecutor
 
-    return CompiledExecutor(run.plans, run.surface, run.executor_config())
+    ex = CompiledExecutor(run.plans, run.surface, run.executor_config())
+    ex.prepare()
+    return ex
 
 
 def _seq(x):

@@ -308,6 +308,18 @@ class Executor:
         new._bind_views()
         return new
 
+    def prepare(self) -> None:
+        """Make ready, before the first tick, what a tick would otherwise make the first
+        time it needs it, in the middle of a segment: the surface's seed table for a
+        segment's first closest-point query (:func:`~csa_cli.core.surface.closest_point_seed`)
+        and, compiled, the pose function that query calls (numba loads or compiles it on
+        its first call). A live run then pays for neither between two ticks. The
+        executor's own state is left as it is: the pose runs on a copy."""
+        if self.surface is not None:
+            closest_point_seed(self.surface, self.surface.control_points[0, 0])
+        ghost = copy.deepcopy(self)
+        ghost._pose(*ghost._seg_args, 0)
+
     # -- state ---------------------------------------------------------------------
     def reset(self) -> None:
         """Back to the start of the first segment, no correction."""
