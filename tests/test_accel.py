@@ -294,3 +294,5 @@ def test_prepare_readies_the_first_seeded_query_and_changes_no_command(models, k
         assert_commands_identical(a, b, f"tick {n}")
         n += 1
     assert n == 6000 and any(p.mode == "surface" for p in plain.plans[: plain.k + 1])
+    if kind == "compiled":  # (the one signature prepare loaded is the one the ticks use)
+        assert len(A.pose.signatures) == 1

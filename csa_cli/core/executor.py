@@ -314,11 +314,13 @@ class Executor:
         segment's first closest-point query (:func:`~csa_cli.core.surface.closest_point_seed`)
         and, compiled, the pose function that query calls (numba loads or compiles it on
         its first call). A live run then pays for neither between two ticks. The
-        executor's own state is left as it is: the pose runs on a copy."""
+        executor's own state is left as it is: the pose runs on copies of the records it
+        may write (every writeable array of its arguments)."""
         if self.surface is not None:
             closest_point_seed(self.surface, self.surface.control_points[0, 0])
-        ghost = copy.deepcopy(self)
-        ghost._pose(*ghost._seg_args, 0)
+        args = [a.copy() if isinstance(a, np.ndarray) and a.flags.writeable else a
+                for a in self._seg_args]  # fmt: skip
+        self._pose(*args, 0)
 
     # -- state ---------------------------------------------------------------------
     def reset(self) -> None:
