@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from csa_cli.files.mesh_cache import cache_file, cached_mesh
+from csa_cli.files.mesh_cache import cached_mesh
 
 OBJ = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\n"
 
@@ -34,6 +34,12 @@ def mesh(tmp_path):
     return path, read
 
 
+def _entry(cache_home):
+    """The one entry the cache holds."""
+    (entry,) = (cache_home / "csa" / "meshes").glob("*.npz")
+    return entry
+
+
 def _counting_reader(calls):
     def read(path):
         calls.append(path)
@@ -48,13 +54,13 @@ def _counting_reader(calls):
 def test_a_mesh_is_read_once_and_comes_back_as_read(mesh, cache_home):
     mesh, read = mesh
     calls = read.calls
-    v1, f1 = cached_mesh(mesh, read, "r1")
-    v2, f2 = cached_mesh(mesh, read, "r1")
+    v1, f1 = cached_mesh(mesh, read, __file__, "r1")
+    v2, f2 = cached_mesh(mesh, read, __file__, "r1")
     assert len(calls) == 1
     assert v2.dtype == np.float64 and f2.dtype == np.int64
     np.testing.assert_array_equal(v1, v2)
     np.testing.assert_array_equal(f1, f2)
-    entry = cache_file(mesh, "r1")
+    entry = _entry(cache_home)
     assert entry is not None and entry.parent == cache_home / "csa" / "meshes"
     assert entry.is_file() and not list(entry.parent.glob("*.tmp"))
 
@@ -62,25 +68,25 @@ def test_a_mesh_is_read_once_and_comes_back_as_read(mesh, cache_home):
 def test_an_edited_mesh_or_another_reader_reads_it_again(mesh, cache_home):
     mesh, read = mesh
     calls = read.calls
-    cached_mesh(mesh, read, "r1")
-    cached_mesh(mesh, read, "r2")  # another reader (say a new trimesh release)
+    cached_mesh(mesh, read, __file__, "r1")
+    cached_mesh(mesh, read, __file__, "r2")  # another reader (say a new trimesh release)
     assert len(calls) == 2
     mesh.write_text(OBJ + "v 2 2 2\n")  # an edit: size and time change
     st = os.stat(mesh)
     os.utime(mesh, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
-    v, _f = cached_mesh(mesh, read, "r1")
+    v, _f = cached_mesh(mesh, read, __file__, "r1")
     assert len(calls) == 3 and len(v) == 5
 
 
 def test_a_damaged_entry_is_read_again_and_replaced(mesh, cache_home):
     mesh, read = mesh
     calls = read.calls
-    cached_mesh(mesh, read, "r1")
-    entry = cache_file(mesh, "r1")
+    cached_mesh(mesh, read, __file__, "r1")
+    entry = _entry(cache_home)
     entry.write_bytes(b"PK\x03\x04 not an npz")
-    v, _f = cached_mesh(mesh, read, "r1")
+    v, _f = cached_mesh(mesh, read, __file__, "r1")
     assert len(calls) == 2 and len(v) == 4
-    cached_mesh(mesh, read, "r1")
+    cached_mesh(mesh, read, __file__, "r1")
     assert len(calls) == 2  # (replaced by a good entry)
 
 
@@ -93,9 +99,18 @@ def test_without_a_writable_cache_the_mesh_is_read_every_time(tmp_path, monkeypa
     calls = []
     read = _counting_reader(calls)
     for _ in range(2):
-        v, _f = cached_mesh(mesh, read, "r1")
+        v, _f = cached_mesh(mesh, read, __file__, "r1")
         assert len(v) == 4
     assert len(calls) == 2
+
+
+def test_without_the_readers_source_the_mesh_is_read_every_time(mesh, tmp_path, cache_home):
+    mesh, read = mesh
+    for _ in range(2):
+        v, _f = cached_mesh(mesh, read, str(tmp_path / "no-such-source.py"), "r1")
+        assert len(v) == 4
+    assert len(read.calls) == 2
+    assert not (cache_home / "csa" / "meshes").exists()
 
 
 def test_a_refused_mesh_is_not_cached(tmp_path, cache_home):
@@ -107,7 +122,7 @@ def test_a_refused_mesh_is_not_cached(tmp_path, cache_home):
 
     for _ in range(2):
         with pytest.raises(ValueError, match="not a mesh"):
-            cached_mesh(mesh, refuse, "r1")
+            cached_mesh(mesh, refuse, __file__, "r1")
     assert not (cache_home / "csa" / "meshes").exists()
 
 

@@ -3,11 +3,12 @@ before need not parse it (nor import its reader) again.
 
 :func:`cached_mesh` returns ``read(path)``'s ``(vertices, faces)``, kept at
 ``$XDG_CACHE_HOME/csa/meshes/KEY.npz`` (default ``~/.cache``). KEY is a hash of the
-mesh's path, modification time and size and of the caller's ``reader`` string (what
-reads the file: a digest of its source, a library's version), so an edit of the mesh or
-of its reader reads it again. An entry is written to a temporary file and renamed into
-place, and loaded without pickle; a damaged entry is read again and replaced; where
-there is no home to cache in, or it cannot be written, the mesh is read every time.
+mesh's path, modification time and size and of what reads it: the reader's source file
+(its bytes' sha256) and the caller's ``version`` (a library's release), so an edit of
+the mesh or of its reader reads it again. An entry is written to a temporary file and
+renamed into place, and loaded without pickle; a damaged entry is read again and replaced; where
+there is no home to cache in, the reader's source cannot be read, or the entry cannot
+be written, the mesh is read every time.
 The arrays come back exactly as ``read`` returned them (float64 vertices, int64 faces).
 
 Used by the logs' robot meshes (:mod:`csa_cli.logs.robot`) and the cell's work-piece
@@ -20,15 +21,17 @@ import hashlib
 import os
 import tempfile
 from collections.abc import Callable
+from functools import cache
 from pathlib import Path
 from zipfile import BadZipFile
 
 import numpy as np
 
 
-def cache_file(path: str | Path, reader: str) -> Path | None:
-    """Where the arrays of the mesh at ``path``, read by ``reader``, are kept; None where
-    the file cannot be looked at or there is no home to cache in."""
+def _cache_file(path: str | Path, reader: str) -> Path | None:
+    """Where the arrays of the mesh at ``path``, read by ``reader`` (the digest of its
+    source and its version, as :func:`cached_mesh` makes it), are kept; None where the
+    file cannot be looked at or there is no home to cache in."""
     try:
         st = os.stat(path)
         base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
@@ -38,13 +41,28 @@ def cache_file(path: str | Path, reader: str) -> Path | None:
     return base / "csa" / "meshes" / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.npz"
 
 
+@cache
+def _source_digest(source: str) -> str:
+    """sha256 of a reader's source file, read once per process (OSError passes)."""
+    return hashlib.sha256(Path(source).read_bytes()).hexdigest()
+
+
 def cached_mesh(
-    path: str | Path, read: Callable[[str], tuple[np.ndarray, np.ndarray]], reader: str
+    path: str | Path,
+    read: Callable[[str], tuple[np.ndarray, np.ndarray]],
+    source: str,
+    version: str = "",
 ) -> tuple[np.ndarray, np.ndarray]:
     """``read(path)``: (vertices (n, 3) float64, faces (m, 3) int64), from the disk cache
-    where an entry for this file and ``reader`` is there, else read and kept there.
-    Errors of ``read`` pass through; nothing is cached for a file it refuses."""
-    cached = cache_file(path, reader)
+    where an entry for this file is there, else read and kept there. ``source`` is the
+    file ``read`` is defined in (``__file__``), ``version`` anything else it depends on;
+    both are part of the key. Errors of ``read`` pass through; nothing is cached for a
+    file it refuses."""
+    try:
+        reader = f"{_source_digest(source)} {version}"
+    except OSError:
+        return read(os.fspath(path))
+    cached = _cache_file(path, reader)
     if cached is not None and cached.is_file():
         try:
             with np.load(cached, allow_pickle=False) as z:
@@ -70,4 +88,4 @@ def cached_mesh(
     return vertices, faces
 
 
-__all__ = ["cache_file", "cached_mesh"]
+__all__ = ["cached_mesh"]

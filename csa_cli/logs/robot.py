@@ -20,7 +20,6 @@ its logs without the robot and says so once (:func:`load_robot`).
 
 from __future__ import annotations
 
-import hashlib
 import math
 import sys
 import xml.etree.ElementTree as ET
@@ -249,17 +248,7 @@ def _read_obj_cached(path: str, mtime_ns: int, size: int) -> tuple[np.ndarray, n
     in-process cache.)"""
     from ..files.mesh_cache import cached_mesh
 
-    try:
-        reader = _reader_digest()
-    except OSError:
-        return read_obj(path)
-    return cached_mesh(path, read_obj, reader)
-
-
-@lru_cache(maxsize=1)
-def _reader_digest() -> str:
-    """sha256 of this reader's source, read once per process (a key of every mesh)."""
-    return hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+    return cached_mesh(path, read_obj, __file__)
 
 
 def read_obj(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

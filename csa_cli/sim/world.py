@@ -48,6 +48,7 @@ friction 1.0 so that the tool's own coefficient is the effective one.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -83,7 +84,7 @@ def check_mesh(mesh) -> tuple[np.ndarray, np.ndarray]:
     if isinstance(mesh, (str, Path)):
         from ..files.mesh_cache import cached_mesh
 
-        vertices, faces = cached_mesh(mesh, _read_with_trimesh, _trimesh_reader())
+        vertices, faces = cached_mesh(mesh, _read_with_trimesh, __file__, _trimesh_release())
     else:
         try:
             vertices, faces = mesh
@@ -113,16 +114,16 @@ def _read_with_trimesh(path: str) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(tm.vertices, dtype=np.float64), np.asarray(tm.faces, dtype=np.int64)
 
 
-def _trimesh_reader() -> str:
-    """What reads a work-piece mesh, for its cache key: the trimesh release, and
-    :func:`_read_with_trimesh` (its code's bytes)."""
+@lru_cache(maxsize=1)
+def _trimesh_release() -> str:
+    """The trimesh release that reads work-piece meshes, read once per process without
+    importing trimesh (part of their cache key, with this module's source)."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:
-        release = version("trimesh")
+        return f"trimesh {version('trimesh')}"
     except PackageNotFoundError:
-        release = "?"
-    return f"trimesh {release} {_read_with_trimesh.__code__.co_code.hex()}"
+        return "trimesh ?"
 
 
 class World:
