@@ -369,6 +369,21 @@ def _braking_change(p, bottom, top, room, dt, jerk, brake):
 
 
 @register_jitable
+def _stop_in_room(p, d, bottom, top, i, q, lim, dt):
+    """Joint ``i``'s change ``d`` held to one after which a braking at the jerk step
+    still stops in time (:func:`_stops`) before its upper position limit, lowered
+    toward ``bottom`` (:func:`_braking_change`), or else before its lower one, raised
+    toward ``top``; and which side it held: 1 the upper, -1 the lower, 0 neither."""
+    jerk_max, brake = lim[JSTEP, i] / (dt * dt), 0.5 * lim[A2, i]
+    room_hi, room_lo = lim[Q_HI, i] - q[i], q[i] - lim[Q_LO, i]
+    if not _stops(p + d, d / dt, room_hi, dt, jerk_max, brake):
+        return _braking_change(p, bottom, d, room_hi, dt, jerk_max, brake), 1
+    if not _stops(-(p + d), -d / dt, room_lo, dt, jerk_max, brake):
+        return -_braking_change(-p, -top, -d, room_lo, dt, jerk_max, brake), -1
+    return d, 0
+
+
+@register_jitable
 def _approach(js, gap):
     """The largest change per tick ``c`` (rad/s) toward a bound ``gap`` away (rad/s)
     that the jerk step ``js`` can bring to zero before reaching it: the changes ``c, c -
@@ -523,15 +538,11 @@ def limit_into(dq, q, prev, lim, dt):
         hard_lo[i] = min(max(bottom, lv), top)
         braking = False
         if near:  # and a change from which a braking at the jerk step stops in time
-            jerk_max, brake = js / (dt * dt), 0.5 * lim[A2, i]
-            room_hi, room_lo = lim[Q_HI, i] - q[i], q[i] - lim[Q_LO, i]
-            if not _stops(p + d, d / dt, room_hi, dt, jerk_max, brake):
-                d = _braking_change(p, bottom, d, room_hi, dt, jerk_max, brake)
-                braking = True
+            d, side = _stop_in_room(p, d, bottom, top, i, q, lim, dt)
+            braking = side != 0
+            if side > 0:
                 hard_hi[i] = d
-            elif not _stops(-(p + d), -d / dt, room_lo, dt, jerk_max, brake):
-                d = -_braking_change(-p, -top, -d, room_lo, dt, jerk_max, brake)
-                braking = True
+            elif side < 0:
                 hard_lo[i] = d
         if d != delta[i]:
             if braking:
@@ -555,15 +566,9 @@ def limit_into(dq, q, prev, lim, dt):
         for i in range(7):
             d = prev[1, i] + (fin[i] - prev[1, i]) / ratio
             d = min(max(d, hard_lo[i]), hard_hi[i])
-            if near and d != fin[i]:
-                p, jerk_max, brake = prev[0, i], lim[JSTEP, i] / (dt * dt), 0.5 * lim[A2, i]
-                room_hi, room_lo = lim[Q_HI, i] - q[i], q[i] - lim[Q_LO, i]
-                if d > fin[i]:
-                    if not _stops(p + d, d / dt, room_hi, dt, jerk_max, brake):
-                        d = _braking_change(p, fin[i], d, room_hi, dt, jerk_max, brake)
-                        pos = True
-                elif not _stops(-(p + d), -d / dt, room_lo, dt, jerk_max, brake):
-                    d = -_braking_change(-p, -fin[i], -d, room_lo, dt, jerk_max, brake)
+            if near and d != fin[i]:  # (step e's change stops in time: search back to it)
+                d, side = _stop_in_room(prev[0, i], d, fin[i], fin[i], i, q, lim, dt)
+                if side != 0:
                     pos = True
             fin[i] = d
     for i in range(7):
