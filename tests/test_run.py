@@ -112,38 +112,23 @@ def polishing_run(expert_runs):
     return expert_runs("polishing")
 
 
-#: The torque rate the command causes through the arm's inertia is held on every tick:
-#: off the surface by the jerk steps, on it by the limiter's scaling, the tracker's step
-#: and the check of the joints' sum (ControllerConfig.dtau_scale; docs/robot-cell.md,
-#: decisions 0025, 0027 to 0030). What the measured torque rate still has on a surface
-#: is the contact's own at layup's landings (the first touches, whose force the command
-#: does not see), which the velocity motors pass into their torque. The
-#: ticks of each bundled expert run on a surface segment where the measured torque
-#: rate (difference of the logged tau over dt) exceeds PANDA_DTAU_MAX on some joint,
-#: and the largest ratio to it, as measured:
-#: (task, condition, trial) -> (ticks, ratio). A run may not exceed them (a ratchet: a
-#: change that makes them worse fails); every other run: none.
-TORQUE_RATE_CONTACT_EXCESS = {
-    ("layup", "corrective", 1): (17, 1.30),
-    ("layup", "divisible", 1): (3, 1.07),
-}
+def torque_rate_ratio(tk) -> float:
+    """From the logged ``tau`` of a run: the largest ratio of the measured torque rate
+    (difference of ``tau`` over dt) to PANDA_DTAU_MAX, over its ticks and joints.
 
-
-def torque_rate_excess(tk) -> tuple[int, int, float]:
-    """From the logged ``tau`` of a run: the ticks over the torque-rate limit (on any
-    joint) off the surface (both ticks of the difference on a free-space segment) and
-    on it, and the largest ratio of the measured torque rate to the limit on it."""
+    The limiter holds the torque rate the command causes through the arm's inertia: off
+    the surface by the jerk steps, on it by the scaling of the change, the tracker's
+    step and the check of the joints' sum (ControllerConfig.dtau_scale; docs/robot-cell.md,
+    decisions 0025, 0027 to 0031). The measured one also has the contact's own changes
+    and the motors' tracking in it."""
     dt = float(np.median(np.diff(tk["t"])))
     ratio = np.abs(np.diff(np.asarray(tk["tau"]), axis=0)) / dt / PANDA_DTAU_MAX
-    mode = np.asarray(tk["mode"])
-    free = (mode[:-1] == 0) & (mode[1:] == 0)
-    over = (ratio > 1 + 1e-6).any(axis=1)
-    return int((over & free).sum()), int((over & ~free).sum()), float(ratio[~free].max(initial=0.0))
+    return float(ratio.max(initial=0.0))
 
 
 def check_invariants(run_dir, model_path, summary, operator_lifts=False):
     """The Panda's limits (joint position, velocity, acceleration, jerk, torque and torque
-    rate: TORQUE_RATE_CONTACT_EXCESS), the force caps (commanded and measured) and
+    rate: :func:`torque_rate_ratio`), the force caps (commanded and measured) and
     contact hold every tick of a logged run, on the measured values.
 
     Contact: on a surface segment, once on-loaded, the tool stays within 3 mm of the
@@ -165,14 +150,9 @@ def check_invariants(run_dir, model_path, summary, operator_lifts=False):
     jerk = np.abs(np.diff(np.asarray(tk["dq"]), n=2, axis=0)) / dt**2
     assert np.all(jerk <= PANDA_DDDQ_MAX * (1 + 1e-6)), float((jerk / PANDA_DDDQ_MAX).max())
     assert np.all(np.isfinite(tk["tau"])) and np.all(np.abs(tk["tau"]) <= PANDA_TAU_MAX)
-    # torque rate: every tick off the surface; on it, the contact's jumps as measured
-    key = (summary["task"], summary["condition"], data.config["trial"])
-    free, contact, ratio = torque_rate_excess(tk)
-    print(f"torque-rate excess {key}: {free} ticks off the surface, {contact} on it "
-          f"(at most {ratio:.3f} x the limit)")  # fmt: skip
-    assert free == 0, (key, free)
-    ticks, most = TORQUE_RATE_CONTACT_EXCESS.get(key, (0, 1.0 + 1e-6))
-    assert contact <= ticks and ratio <= most, (key, contact, ratio, (ticks, most))
+    # torque rate, measured: every tick, on a surface as off it
+    ratio = torque_rate_ratio(tk)
+    assert ratio <= 1.0 + 1e-6, (summary["task"], summary["condition"], ratio)
     model = load_model(model_path)
     caps = {s.name: s.force_cap for s in model.task.segments}
     cap = np.array([caps[n] for n in tk["segment_name"]])

@@ -68,6 +68,12 @@ class ControllerConfig:
         sensor reading (``m a`` with ``a = k_f df / dt``, gain ``m k_f / dt`` = 0.8 for
         the pad) and through the contact damping, and settles into a period-2 limit
         cycle; a real F/T sensor and the robot's velocity loop filter the same way.
+        15 Hz (decision 0031): at 30 Hz the roller's mode on its spring (45 Hz) and the
+        tool's inertia passed into the command, where they kept the torque-rate bound
+        busy; under a participant's fast divisible input on the layup task (14 cm/s)
+        the bound, a rate limit inside the force loop, then grew a 10 Hz oscillation
+        (20 +- 27 N). The loop's crossover (k_f times the contact stiffness, 40 /s,
+        6.4 Hz) loses 23 degrees of phase to it, against 12 at 30 Hz.
     cart_v_max, cart_w_max : float
         m/s and rad/s, clip on the commanded twist (at most the Panda's Cartesian limits).
     q_margin : float
@@ -103,7 +109,7 @@ class ControllerConfig:
     k_null: float = 1.0
     k_f: float = 0.002
     v_normal_max: float = 0.05
-    force_filter_hz: float = 30.0
+    force_filter_hz: float = 15.0
     cart_v_max: float = 0.5 * PANDA_CART_V_MAX
     cart_w_max: float = 0.5 * PANDA_CART_W_MAX
     q_margin: float = 0.01

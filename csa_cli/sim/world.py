@@ -66,6 +66,12 @@ MASK = {
 
 #: Default solver iterations per step.
 SOLVER_ITERATIONS = 20
+#: Residual below which Bullet's solver stops before its iterations are done: none, so
+#: that it runs all of them every step. pybullet's own default (1e-7) stops early on
+#: some steps and not on others, and the joint motors' tracking error then jumps by
+#: about 1e-4 rad/s from one step to the next: a torque step of a few tenths of a N m
+#: that put layup's landings over the Panda's torque-rate limit (decision 0031).
+SOLVER_RESIDUAL_THRESHOLD = 0.0
 #: Friction coefficient of work pieces; Bullet multiplies the two bodies' coefficients,
 #: so with 1.0 the tool's own coefficient is the effective one.
 WORKPIECE_FRICTION = 1.0
@@ -157,6 +163,7 @@ class World:
             fixedTimeStep=self.dt,
             numSubSteps=0,
             numSolverIterations=int(solver_iterations),
+            solverResidualThreshold=SOLVER_RESIDUAL_THRESHOLD,
             deterministicOverlappingPairs=1,
             enableFileCaching=0,
             physicsClientId=c,
