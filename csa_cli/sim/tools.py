@@ -24,8 +24,8 @@ pad         0.40    z = 0.120 m                 sphere r = 0.030 m (0.1 kg) on s
 roller      0.50    z = 0.120 m                 sphere r = 0.025 m at the middle of a roller
                                                  of r = 0.025 m, length 0.080 m (axis = tool
                                                  y; inertia and visual are the cylinder's),
-                                                 friction 0.05, on a sprung slide along tool
-                                                 z, axis 0.095 m at rest
+                                                 friction 0.05, on sprung slides along tool
+                                                 z and across it (x, y), axis 0.095 m at rest
 ==========  ======  ==========================  ==============================================
 
 Compliance. The pad and the roller are compliant (2e4 N/m, 60 N s/m: 0.5 mm at 10 N)
@@ -48,14 +48,16 @@ plate has one to four points depending on how close it is to a triangle edge, so
 force jumped by +-20 % at every edge while sliding (measured on a 3 cm grid); with the
 spring joint the force is set by the spring's deflection, whatever the point count.
 
-The pad is sprung across the tool axis too (two lateral slides, x and y, each a spring
-of the same stiffness and relaxing damper as the main one, standing in for a foam
-pad's shear compliance): Bullet's friction steps the tangential force by a few newtons
-in one step where it switches between contact points, and a pad rigid sideways passed
-each step into the arm's joint torques at once, over the Panda's torque-rate limit.
-On the spring the step reaches the holder over a few milliseconds. Under polishing's
-friction (about 0.3 of 17 N) the pad lags the holder by about 0.25 mm. The roller's
-friction is small (0.05) and it keeps its one slide.
+The pad and the roller are sprung across the tool axis too (two lateral slides, x and
+y, each a spring of the same stiffness and relaxing damper as the main one, standing
+in for a foam pad's or a rubber-covered roller's shear compliance): Bullet's friction
+steps the tangential force in one step, by a few newtons where it switches between
+the pad's contact points, and by up to the whole of the roller's (0.05 of the normal
+force, about 1 N) where an operator's input steps the roller's motion; a contact
+element rigid sideways passed each step into the arm's joint torques at once, over
+the Panda's torque-rate limit (decisions 0030, 0031). On the spring the step reaches
+the holder over a few milliseconds. Under polishing's friction (about 0.3 of 17 N) the
+pad lags the holder by about 0.25 mm.
 
 The roller does not spin: it slides with friction 0.05, standing in for a free
 roller's small rolling resistance. A free-spinning cylinder (an unmotorised revolute
@@ -121,7 +123,8 @@ TOOL_NAMES = ("gripper", "pad", "roller")
 CONTACT_PROCESSING_THRESHOLD = 1e-4
 #: s, relaxation time of the pad's and the roller's damper (see the module docstring).
 SPRING_RELAXATION = 3e-3
-#: kg, each of the pad's two lateral slides (the holder is lighter by their mass).
+#: kg, each of the pad's or the roller's two lateral slides (the holder is lighter by
+#: their mass).
 SLIDE_MASS = 1e-3
 
 
@@ -160,7 +163,7 @@ class ToolSpec:
         plain damper, ``f_c = c v``.
     lateral_joints : tuple of str
         Prismatic joints across the tool z axis that also carry the contact element (the
-        pad: x and y), each a spring of its own like the spring joint.
+        pad and the roller: x and y), each a spring of its own like the spring joint.
     lateral_stiffness, lateral_damping : float
         N/m and N s/m of each lateral joint (its damper relaxes with
         ``spring_relaxation`` too).
@@ -210,13 +213,15 @@ def _inertial(mass: float, xyz: str, ixx: float, iyy: float, izz: float) -> str:
     )
 
 
-def _slide(axis: str, parent: str, xyz: str, direction: str) -> str:
-    """A light link ``csa_pad_AXIS`` on a prismatic joint ``csa_lateral_AXIS`` (+-1 cm)
-    along ``direction`` from ``parent``: one of the pad's lateral slides."""
+def _slide(element: str, axis: str, parent: str, xyz: str, direction: str) -> str:
+    """A light link ``csa_ELEMENT_AXIS`` on a prismatic joint ``csa_lateral_AXIS`` (+-1
+    cm) along ``direction`` from ``parent``: one of the lateral slides of the contact
+    element (pad or roller)."""
+    link = f"csa_{element}_{axis}"
     return (
-        f'  <link name="csa_pad_{axis}">{_inertial(SLIDE_MASS, "0 0 0", 1e-7, 1e-7, 1e-7)}</link>\n'
+        f'  <link name="{link}">{_inertial(SLIDE_MASS, "0 0 0", 1e-7, 1e-7, 1e-7)}</link>\n'
         f'  <joint name="csa_lateral_{axis}" type="prismatic">\n'
-        f'    <parent link="{parent}"/><child link="csa_pad_{axis}"/>\n'
+        f'    <parent link="{parent}"/><child link="{link}"/>\n'
         f'    <origin rpy="0 0 0" xyz="{xyz}"/><axis xyz="{direction}"/>\n'
         '    <limit effort="1000" lower="-0.01" upper="0.01" velocity="10"/>\n'
         "  </joint>"
@@ -276,8 +281,8 @@ _PAD_URDF = f"""
     <parent link="panda_link8"/><child link="csa_tool"/>
     <origin rpy="0 0 0" xyz="0 0 0"/>
   </joint>
-{_slide("x", "csa_tool", "0 0 0.09", "1 0 0")}
-{_slide("y", "csa_pad_x", "0 0 0", "0 1 0")}
+{_slide("pad", "x", "csa_tool", "0 0 0.09", "1 0 0")}
+{_slide("pad", "y", "csa_pad_x", "0 0 0", "0 1 0")}
   <link name="csa_pad">
     {_inertial(0.10, "0 0 0", 4e-5, 4e-5, 4e-5)}
     <visual><geometry><sphere radius="0.03"/></geometry></visual>
@@ -296,7 +301,7 @@ _PAD_URDF = f"""
 _ROLLER_URDF = f"""
 <robot>
   <link name="csa_tool">
-    {_inertial(0.25, "0 0 0.04", 3e-4, 3e-4, 1e-4)}
+    {_inertial(0.25 - 2 * SLIDE_MASS, "0 0 0.04", 3e-4, 3e-4, 1e-4)}
     <visual><origin rpy="0 0 0" xyz="0 0 0.035"/>
       <geometry><box size="0.03 0.10 0.07"/></geometry></visual>
   </link>
@@ -304,6 +309,8 @@ _ROLLER_URDF = f"""
     <parent link="panda_link8"/><child link="csa_tool"/>
     <origin rpy="0 0 0" xyz="0 0 0"/>
   </joint>
+{_slide("roller", "x", "csa_tool", "0 0 0.095", "1 0 0")}
+{_slide("roller", "y", "csa_roller_x", "0 0 0", "0 1 0")}
   <link name="csa_roller">
     {_inertial(0.25, "0 0 0", 1.6e-4, 8e-5, 1.6e-4)}
     <visual><origin rpy="1.57079632679 0 0" xyz="0 0 0"/>
@@ -311,8 +318,8 @@ _ROLLER_URDF = f"""
     <collision><geometry><sphere radius="0.025"/></geometry></collision>
   </link>
   <joint name="csa_spring_joint" type="prismatic">
-    <parent link="csa_tool"/><child link="csa_roller"/>
-    <origin rpy="0 0 0" xyz="0 0 0.095"/><axis xyz="0 0 1"/>
+    <parent link="csa_roller_y"/><child link="csa_roller"/>
+    <origin rpy="0 0 0" xyz="0 0 0"/><axis xyz="0 0 1"/>
     <limit effort="1000" lower="-0.02" upper="0.005" velocity="10"/>
   </joint>
 </robot>
@@ -350,7 +357,9 @@ _TOOLS = {
     "roller": ToolSpec(
         name="roller",
         mass=0.50,
-        com=np.array([0.0, 0.0, (0.25 * 0.04 + 0.25 * 0.095) / 0.50]),
+        com=np.array(
+            [0.0, 0.0, ((0.25 - 2 * SLIDE_MASS) * 0.04 + (0.25 + 2 * SLIDE_MASS) * 0.095) / 0.50]
+        ),
         tcp_pos=np.array([0.0, 0.0, 0.12]),
         tcp_rpy=np.zeros(3),
         lateral_friction=0.05,
@@ -359,6 +368,9 @@ _TOOLS = {
         spring_stiffness=2.0e4,
         spring_damping=60.0,
         spring_relaxation=SPRING_RELAXATION,
+        lateral_joints=("csa_lateral_x", "csa_lateral_y"),
+        lateral_stiffness=2.0e4,
+        lateral_damping=60.0,
     ),
 }
 
