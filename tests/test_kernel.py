@@ -664,6 +664,37 @@ def test_joints_braking_together_hold_the_torque_rate_budget():
     assert worst_pass <= 0.15, worst_pass
 
 
+def test_a_command_coming_to_the_velocity_limit_holds_the_torque_rate_budget():
+    """Step 3e's approach to the velocity limit is planned at the tracker's step, as the
+    approach to the desired velocity is, and step 3f counts a joint that such a hard
+    bound holds and scales the other joints' change back further: with the torque-rate
+    rows set, joints asked for more than one joint's velocity limit (step 3a scales the
+    command to it) come up to the limit and stay there, with the torque their changes
+    take through the arm's inertia within the budget on every tick and no velocity past
+    its limit. Planned at the jerk step, the approach let the change grow as the budget
+    allowed and then brought it down at the jerk step (up to 6.8 times the budget in
+    these ramps); at the tracker's step without the count, the joints' sum passed it."""
+    from csa_cli.sim.controller import torque_rate_rows_into
+
+    cfg, dt, budget, table, home, m = _at_home()
+    torque_rate_rows_into(table, cfg, dt, m)
+    rng = np.random.default_rng(31)
+    for _trial in range(40):
+        want = rng.choice([-1.0, 1.0], 7) * rng.uniform(0.1, 0.6, 7) * table[K.VMAX]
+        j = rng.integers(7)  # one joint asked for more than its limit
+        want[j] = np.sign(want[j]) * rng.uniform(1.2, 3.0) * table[K.VMAX, j]
+        prev = np.zeros((2, 7))
+        for k in range(1500):
+            before = prev.copy()
+            dq = want.copy()
+            K.limit_into(dq, home, prev, table, dt)
+            e = prev[1] - before[1]
+            assert np.abs(m @ e / dt).max() <= budget * (1 + 1e-9), (want, k)
+            assert np.all(np.abs(prev[0]) <= table[K.VMAX] * (1 + 1e-12)), (want, k)
+        scale = np.abs(want * table[K.INV_VMAX]).max()  # step 3a's (> 1)
+        np.testing.assert_allclose(prev[0], want / scale, rtol=0, atol=1e-9)
+
+
 def test_the_torque_rate_check_keeps_the_stop_before_a_position_limit():
     """Step 3f scales a braking joint's change back toward its last change; near a
     position limit that can leave less room to stop, so the stop is checked again:

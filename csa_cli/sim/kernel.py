@@ -45,30 +45,33 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
       adjusting the trajectory: it comes before the hard bounds of step e, which it
       never loosens.
    e. Per joint, hard: the change is kept below what can still be brought to zero, at
-      the jerk step per tick, before the velocity limit is reached
-      (:func:`_approach`: ``x (x + js) / (2 js) <= gap``), and likewise, at the
-      tracker's step, before the desired velocity is reached (the command arrives at it
-      without passing it, but for step f: a jerk-limited tracker, where a plain clip of
-      the jerk would overshoot and, inside the controller's feedback loop, oscillate).
+      the tracker's step per tick, before the velocity limit is reached
+      (:func:`_approach`: ``x (x + js) / (2 js) <= gap``), and likewise before the
+      desired velocity is reached (the command arrives at it without passing it, but
+      for step f: a jerk-limited tracker, where a plain clip of the jerk would
+      overshoot and, inside the controller's feedback loop, oscillate).
       The tracker's step (row ``track_step``) is the jerk step; with the ``tau_rate_*``
       rows set, the smaller of it and the largest step at which this joint's change
       alone keeps every joint's torque rate within the budget, so that a command coming
-      down to a steady desired velocity holds the torque rate as step d holds it going
-      up. The tracker never cuts the change by more than its step in a tick: a desired
-      velocity that moves toward the command faster than that is passed, and reached
-      from the other side. Then within the jerk step of ``c`` and the acceleration step
-      (the two always meet for a state the limiter left; otherwise the acceleration step
-      wins); then, near a position limit, it is lowered (bisection) until a stop at the
-      jerk bound and half the acceleration limit, after this tick and one more, fits
-      before ``q_max - q_margin`` (``q_min + q_margin``) (:func:`stop_distance`). The
-      jerk and acceleration steps are never exceeded; velocity and position stay
-      feasible under them.
+      down to a steady desired velocity, or to its velocity limit, holds the torque rate
+      as step d holds it going up. The tracker never cuts the change by more than its
+      step in a tick: a desired velocity that moves toward the command faster than that
+      is passed, and reached from the other side. Then within the jerk step of ``c`` and
+      the acceleration step (the two always meet for a state the limiter left; otherwise
+      the acceleration step wins); then, near a position limit, it is lowered
+      (bisection) until a stop at the jerk bound and half the acceleration limit, after
+      this tick and one more, fits before ``q_max - q_margin`` (``q_min + q_margin``)
+      (:func:`stop_distance`). The jerk and acceleration steps are never exceeded;
+      velocity and position stay feasible under them.
    f. The torque rate of the change step e left, across the joints (joints braking
       together add their torques; each tracker's step is its own): where it exceeds
       the budget of step d, the change of the change is scaled back uniformly toward
       ``c`` as there, then held within step e's hard bounds (the velocity approach,
       the jerk and acceleration steps, and the stop before a position limit, checked
-      again), which it never loosens. The tracker's bound is not one of them: where
+      again), which it never loosens. Where they hold some joints, those joints' torque
+      is counted as it is and the others' change of the change scaled back further, to
+      the largest share of it that keeps every joint within the budget
+      (:func:`_free_share`). The tracker's bound is not one of them: where
       joints brake together to their desired velocities, a command may pass its
       desired velocity a little and come back (up to about 12 % of it in the kernel
       test's ramps of all seven joints), rather than exceed the torque rate.
@@ -420,6 +423,45 @@ def _torque_ratio(lim, change, prev):
 
 
 @register_jitable
+def _free_share(lim, change, prev, free):
+    """The share s in [0, 1] of the ``free`` joints' change of the change (``change -
+    prev[1]``) that keeps the torque rate through the torque-rate rows within the budget
+    on every joint, the other joints' counted as they are: the largest such s, or, where
+    none does (the others' alone exceed it), the s at which the largest joint's torque
+    rate is least (ternary search: it is convex in s)."""
+    a = np.zeros(7)  # per joint i: the held joints' torque rate, and the free ones'
+    b = np.zeros(7)
+    for i in range(7):
+        for j in range(7):
+            e = lim[TAU_RATE + i, j] * (change[j] - prev[1, j])
+            if free[j]:
+                b[i] += e
+            else:
+                a[i] += e
+    lo, hi = 0.0, 1.0
+    for i in range(7):
+        if b[i] > 0.0:
+            lo, hi = max(lo, (-1.0 - a[i]) / b[i]), min(hi, (1.0 - a[i]) / b[i])
+        elif b[i] < 0.0:
+            lo, hi = max(lo, (1.0 - a[i]) / b[i]), min(hi, (-1.0 - a[i]) / b[i])
+        elif abs(a[i]) > 1.0:
+            lo, hi = 1.0, 0.0
+    if lo <= hi:
+        return hi
+    x0, x1 = 0.0, 1.0
+    for _ in range(60):
+        m1, m2 = x0 + (x1 - x0) / 3.0, x1 - (x1 - x0) / 3.0
+        w1, w2 = 0.0, 0.0
+        for i in range(7):
+            w1, w2 = max(w1, abs(a[i] + m1 * b[i])), max(w2, abs(a[i] + m2 * b[i]))
+        if w1 <= w2:
+            x1 = m2
+        else:
+            x0 = m1
+    return 0.5 * (x0 + x1)
+
+
+@register_jitable
 def limit_into(dq, q, prev, lim, dt):
     """The joint limits (step 3 of the module's list) applied to ``dq`` in place.
 
@@ -510,15 +552,15 @@ def limit_into(dq, q, prev, lim, dt):
     for i in range(7):  # the per-joint bounds on the change
         p, pd, step, js = prev[0, i], prev[1, i], lim[STEP, i], lim[JSTEP, i]
         # the velocity bound approached so that the change can be brought down to zero
-        # at the jerk step per tick before it is reached (libfranka's limitRate does the
-        # same with a linear bound)
-        hv = _approach(js, lim[VMAX, i] - p)
-        lv = -_approach(js, lim[VMAX, i] + p)
+        # at the tracker's step (at most the jerk step) per tick before it is reached
+        # (libfranka's limitRate does the same with a linear bound at the jerk limit)
+        down = lim[TRACK_STEP, i]
+        hv = _approach(down, lim[VMAX, i] - p)
+        lv = -_approach(down, lim[VMAX, i] + p)
         # and the desired velocity likewise, at the tracker's step (at most the jerk step),
         # so that the command reaches it without passing it (a jerk-limited tracker, not
         # a jerk clip that overshoots); but never cutting the change by more than that
         # step in a tick (a desired velocity that jumps toward the command is passed)
-        down = lim[TRACK_STEP, i]
         ht, lt = math.inf, -math.inf
         if dq[i] > p:
             ht = max(_approach(down, dq[i] - p), pd - down)
@@ -563,14 +605,28 @@ def limit_into(dq, q, prev, lim, dt):
     ratio = _torque_ratio(lim, fin, prev)
     if ratio > 1.0:
         jerk = True
+        free = np.zeros(7, dtype=np.bool_)  # the joints no hard bound held
         for i in range(7):
-            d = prev[1, i] + (fin[i] - prev[1, i]) / ratio
-            d = min(max(d, hard_lo[i]), hard_hi[i])
+            scaled_i = prev[1, i] + (fin[i] - prev[1, i]) / ratio
+            d = min(max(scaled_i, hard_lo[i]), hard_hi[i])
             if near and d != fin[i]:  # (step e's change stops in time: search back to it)
                 d, side = _stop_in_room(prev[0, i], d, fin[i], fin[i], i, q, lim, dt)
                 if side != 0:
                     pos = True
+            free[i] = d == scaled_i and hard_lo[i] <= prev[1, i] <= hard_hi[i]
             fin[i] = d
+        # where a hard bound held some joints (the approach to the velocity limit, say),
+        # their torque is counted as it is and the others' change scaled back further
+        if _torque_ratio(lim, fin, prev) > 1.0:
+            share = _free_share(lim, fin, prev, free)
+            for i in range(7):
+                if free[i]:
+                    d = prev[1, i] + share * (fin[i] - prev[1, i])
+                    if near and d != fin[i]:
+                        d, side = _stop_in_room(prev[0, i], d, fin[i], fin[i], i, q, lim, dt)
+                        if side != 0:
+                            pos = True
+                    fin[i] = d
     for i in range(7):
         p = prev[0, i]
         if fin[i] != delta[i] or scaled:
