@@ -46,15 +46,15 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
       never loosens.
    e. Per joint, hard: the change is kept below what can still be brought to zero, at
       the tracker's step per tick, before the velocity limit is reached
-      (:func:`_approach`: ``x (x + js) / (2 js) <= gap``), and likewise before the
+      (:func:`_approach`: ``x (x + s) / (2 s) <= gap`` at the step s), and likewise before the
       desired velocity is reached (the command arrives at it without passing it, but
       for step f: a jerk-limited tracker, where a plain clip of the jerk would
       overshoot and, inside the controller's feedback loop, oscillate).
       The tracker's step (row ``track_step``) is the jerk step; with the ``tau_rate_*``
       rows set, the smaller of it and the largest step at which this joint's change
       alone keeps every joint's torque rate within the budget, so that a command coming
-      down to a steady desired velocity, or to its velocity limit, holds the torque rate
-      as step d holds it going up. The tracker never cuts the change by more than its
+      down to a steady desired velocity, or one joint to its velocity limit, holds the
+      torque rate as step d holds it going up. The tracker never cuts the change by more than its
       step in a tick: a desired velocity that moves toward the command faster than that
       is passed, and reached from the other side. Then within the jerk step of ``c`` and
       the acceleration step (the two always meet for a state the limiter left; otherwise
@@ -68,13 +68,20 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
       the budget of step d, the change of the change is scaled back uniformly toward
       ``c`` as there, then held within step e's hard bounds (the velocity approach,
       the jerk and acceleration steps, and the stop before a position limit, checked
-      again), which it never loosens. Where they hold some joints, those joints' torque
-      is counted as it is and the others' change of the change scaled back further, to
-      the largest share of it that keeps every joint within the budget
-      (:func:`_free_share`). The tracker's bound is not one of them: where
-      joints brake together to their desired velocities, a command may pass its
-      desired velocity a little and come back (up to about 12 % of it in the kernel
-      test's ramps of all seven joints), rather than exceed the torque rate.
+      again), which it never loosens. Where they hold some joints (a joint whose last
+      change is outside its bounds counts as held), those joints' torque is counted as
+      it is and the others' change of the change scaled back further, to the largest
+      share of it that keeps every joint within the budget, or, where the held joints
+      alone exceed it, to the share at which the largest joint's torque rate is least
+      (:func:`_free_share`; the stop before a position limit checked again). So the
+      budget can still be passed where several joints come to their velocity limits in
+      the same ticks: each one's tracker step is its own, and a velocity limit, unlike
+      a desired velocity, is never passed (up to about 2 times the budget in ramps of
+      two joints asked past their limits alike). The tracker's bound is not one of the
+      hard bounds: where joints brake together to their desired velocities, a command
+      may pass its desired velocity a little and come back (up to about 12 % of it in
+      the kernel test's ramps of all seven joints), rather than exceed the torque
+      rate.
 
    Each step reports whether it changed the command (:data:`VELOCITY_BIT`,
    :data:`POSITION_BIT`, :data:`ACCELERATION_BIT`, :data:`JERK_BIT`). The jerk step is
