@@ -619,11 +619,13 @@ def test_a_desired_velocity_is_reached_within_the_torque_rate_budget():
             _ramp(0.3 * unit * table[K.VMAX], jump_at, 800, table, home, m, budget, dt)
 
 
-def _ramp(want, jump_at, ticks, table, home, m, budget, dt) -> float:
+def _ramp(want, jump_at, ticks, table, home, m, budget, dt, atol=1e-12) -> float:
     """The command from rest toward ``want`` for ``ticks`` ticks, the desired velocity
     jumping to one tick ahead of the command at tick ``jump_at`` (None: never): the torque
-    its changes take through ``m`` is within ``budget`` on every tick, and it ends at the
-    desired velocity. Returns how far it passed it (as a fraction of it; without a jump)."""
+    its changes take through ``m`` is within ``budget`` on every tick, no velocity passes
+    its limit, and it ends at the desired velocity (scaled to the velocity limits as step
+    3a scales it, where it is past them), to ``atol``. Returns how far it passed the
+    desired velocity (as a fraction of it; without a jump)."""
     prev = np.zeros((2, 7))
     passed = 0.0
     for k in range(ticks):
@@ -634,11 +636,13 @@ def _ramp(want, jump_at, ticks, table, home, m, budget, dt) -> float:
         K.limit_into(dq, home, prev, table, dt)
         e = prev[1] - before[1]
         assert np.abs(m @ e / dt).max() <= budget * (1 + 1e-9), (want, jump_at, k)
+        assert np.all(np.abs(prev[0]) <= table[K.VMAX] * (1 + 1e-12)), (want, jump_at, k)
         if jump_at is None:
             with np.errstate(divide="ignore", invalid="ignore"):
                 over = np.where(want != 0.0, (prev[0] - want) / want, 0.0)
             passed = max(passed, float(over.max()))
-    np.testing.assert_allclose(prev[0], want, rtol=0, atol=1e-12)
+    scale = max(1.0, float(np.abs(want * table[K.INV_VMAX]).max()))  # step 3a's
+    np.testing.assert_allclose(prev[0], want / scale, rtol=0, atol=atol)
     return passed
 
 
@@ -683,16 +687,7 @@ def test_a_command_coming_to_the_velocity_limit_holds_the_torque_rate_budget():
         want = rng.choice([-1.0, 1.0], 7) * rng.uniform(0.1, 0.6, 7) * table[K.VMAX]
         j = rng.integers(7)  # one joint asked for more than its limit
         want[j] = np.sign(want[j]) * rng.uniform(1.2, 3.0) * table[K.VMAX, j]
-        prev = np.zeros((2, 7))
-        for k in range(1500):
-            before = prev.copy()
-            dq = want.copy()
-            K.limit_into(dq, home, prev, table, dt)
-            e = prev[1] - before[1]
-            assert np.abs(m @ e / dt).max() <= budget * (1 + 1e-9), (want, k)
-            assert np.all(np.abs(prev[0]) <= table[K.VMAX] * (1 + 1e-12)), (want, k)
-        scale = np.abs(want * table[K.INV_VMAX]).max()  # step 3a's (> 1)
-        np.testing.assert_allclose(prev[0], want / scale, rtol=0, atol=1e-9)
+        _ramp(want, None, 1500, table, home, m, budget, dt, atol=1e-9)
 
 
 def test_the_torque_rate_check_keeps_the_stop_before_a_position_limit():
