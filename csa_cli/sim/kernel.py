@@ -46,17 +46,17 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
       never loosens.
    e. Per joint, hard: the change is kept below what can still be brought to zero, at
       the tracker's step per tick, before the velocity limit is reached
-      (:func:`_approach`: ``x (x + s) / (2 s) <= gap`` at the step s), and likewise before the
-      desired velocity is reached (the command arrives at it without passing it, but
-      for step f: a jerk-limited tracker, where a plain clip of the jerk would
-      overshoot and, inside the controller's feedback loop, oscillate).
-      The tracker's step (row ``track_step``) is the jerk step; with the ``tau_rate_*``
-      rows set, the smaller of it and the largest step at which this joint's change
-      alone keeps every joint's torque rate within the budget, so that a command coming
-      down to a steady desired velocity, or one joint to its velocity limit, holds the
-      torque rate as step d holds it going up. The tracker never cuts the change by more than its
-      step in a tick: a desired velocity that moves toward the command faster than that
-      is passed, and reached from the other side. Then within the jerk step of ``c`` and
+      (:func:`_approach`: ``x (x + s) / (2 s) <= gap`` at the step s), and likewise
+      before the desired velocity is reached (the command arrives at it without passing
+      it, but for step f: a jerk-limited tracker, where a plain clip of the jerk would
+      overshoot and, inside the controller's feedback loop, oscillate). The tracker's
+      step (row ``track_step``) is the jerk step; with the ``tau_rate_*`` rows set, the
+      smaller of it and the largest step at which this joint's change alone keeps every
+      joint's torque rate within the budget, so that a command coming down to a steady
+      desired velocity, or one joint to its velocity limit, holds the torque rate as
+      step d holds it going up. The tracker never cuts the change by more than its step
+      in a tick: a desired velocity that moves toward the command faster than that is
+      passed, and reached from the other side. Then within the jerk step of ``c`` and
       the acceleration step (the two always meet for a state the limiter left; otherwise
       the acceleration step wins); then, near a position limit, it is lowered
       (bisection) until a stop at the jerk bound and half the acceleration limit, after
