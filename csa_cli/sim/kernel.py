@@ -77,11 +77,11 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
       budget can still be passed where several joints come to their velocity limits in
       the same ticks: each one's tracker step is its own, and a velocity limit, unlike
       a desired velocity, is never passed (up to about 2 times the budget in ramps of
-      two joints asked past their limits alike). The tracker's bound is not one of the
-      hard bounds: where joints brake together to their desired velocities, a command
-      may pass its desired velocity a little and come back (up to about 12 % of it in
-      the kernel test's ramps of all seven joints), rather than exceed the torque
-      rate.
+      two joints asked past their limits alike, 3 times with all seven; decision
+      0033). The tracker's bound is not one of the hard bounds: where joints brake
+      together to their desired velocities, a command may pass its desired velocity a
+      little and come back (up to about 12 % of it in the kernel test's ramps of all
+      seven joints), rather than exceed the torque rate.
 
    Each step reports whether it changed the command (:data:`VELOCITY_BIT`,
    :data:`POSITION_BIT`, :data:`ACCELERATION_BIT`, :data:`JERK_BIT`). The jerk step is
@@ -98,9 +98,10 @@ the helpers are marked ``register_jitable`` and the entry points (:func:`command
 ``numba.njit`` over the very same function objects. So ``command.py_func`` runs the
 whole tick interpreted, helpers included; the tests compare the two bit for bit.
 Compiled without ``fastmath`` (no reassociation, no fused multiply-add), every operation
-rounds as IEEE double arithmetic does in CPython. The compiled code is cached beside
-this file (or in numba's user cache) and built once per machine. Without numba (not
-installed, or ``NUMBA_DISABLE_JIT=1``) the interpreted source runs, slowly.
+rounds as IEEE double arithmetic does in CPython. The compiled code is cached, keyed by
+every compiled source (:mod:`csa_cli.accel`), and built once per machine and version.
+Without numba (not installed, or ``NUMBA_DISABLE_JIT=1``) the interpreted source runs,
+slowly.
 
 Why this module is long: numba compiles one tick's equations together (the helpers are
 inlined into :func:`command`), so they live in one module: the twist, the damped least
