@@ -22,7 +22,11 @@ arrays, the compiled code numba loads) and *file-backed* (pages of the shared
 libraries, mapped from their files: shared with every other process that maps them and
 dropped first under memory pressure; libllvmlite, which numba needs to load its cached
 code, is most of it). Beside them the modules a run imports, imported alone in a fresh
-interpreter: what the process costs before it reads a byte of input.
+interpreter: what the process costs before it reads a byte of input. And the floor of
+the stack a run stands on, with no csa code: numpy and the parts of scipy a run
+imports, one small numba function loaded from its cache (numba's and LLVM's start, as
+the run's tick has it) and a pybullet DIRECT connection (the physics server a cell
+opens). The start's goal is to be read against it.
 
 Then the 10-row run with its logs (``log.mcap``, ``log.rrd``, written by the default
 log-writer process): the run's process and the writer's process measured apart (the
@@ -37,6 +41,7 @@ Run as ``python benchmarks/bench_memory.py``; ``main()`` prints and returns the 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -51,6 +56,15 @@ LEARN_GOAL_MB = 300.0
 TRACE_ROWS = 10_000_000
 START_GOAL_S, START_GOAL_MB = 2.0, 200.0
 
+#: What every child (:func:`_python`) starts with: ``memory_kb()``, the process's peak
+#: resident set and its resident memory now by kind, kB, from ``/proc/self/status``.
+_MEMORY = """
+def memory_kb():
+    status = dict(ln.split(":", 1) for ln in open("/proc/self/status") if ":" in ln)
+    kb = lambda key: int(status[key].split()[0])
+    return {"peak_kb": kb("VmHWM"), "anon_kb": kb("RssAnon"), "file_kb": kb("RssFile")}
+"""
+
 #: A child that runs a command's function and prints, as one JSON line, its wall time,
 #: its peak RSS and its children's (kB on Linux), its resident memory at the end by
 #: kind, and the modules it imported (top-level packages, and csa's own; not those
@@ -61,35 +75,66 @@ t0 = time.perf_counter()
 from csa_cli.cli import main
 rc = main(sys.argv[1:])
 wall = time.perf_counter() - t0
-status = dict(ln.split(":", 1) for ln in open("/proc/self/status") if ":" in ln)
-kb = lambda key: int(status[key].split()[0])
 mods = sorted({m for m in sys.modules if m.startswith("csa_cli.")}
               | {m.split(".")[0] for m in sys.modules} - set(sys.stdlib_module_names))
 mods = [m for m in mods
         if getattr(getattr(sys.modules.get(m), "__spec__", None), "name", "") == m]
 print("RESULT", json.dumps({
-    "wall_s": wall, "rc": rc,
-    "peak_kb": kb("VmHWM"),
+    "wall_s": wall, "rc": rc, **memory_kb(),
     "children_peak_kb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss,
-    "anon_kb": kb("RssAnon"), "file_kb": kb("RssFile"), "modules": mods}))
+    "modules": mods}))
 sys.exit(rc)
 """
 
-#: A child that only imports the given modules and prints its time and peak RSS.
+#: A child that only imports the given modules and prints its time and memory.
 _IMPORTS = """
 import importlib, json, sys, time
 t0 = time.perf_counter()
 for m in sys.argv[1:]:
     importlib.import_module(m)
 wall = time.perf_counter() - t0
-status = dict(ln.split(":", 1) for ln in open("/proc/self/status") if ":" in ln)
-print("RESULT", json.dumps({"wall_s": wall, "peak_kb": int(status["VmHWM"].split()[0])}))
+print("RESULT", json.dumps({"wall_s": wall, **memory_kb()}))
 """
 
 
-def _python(code: str, args: list[str]) -> dict:
-    res = subprocess.run([sys.executable, "-c", code, *args], capture_output=True,
-                         text=True, check=True)  # fmt: skip
+#: The floor of the stack a run stands on, with nothing of csa: a fresh interpreter that
+#: imports numpy and the parts of scipy a run uses, calls one small numba function
+#: loaded from its cache (numba's and LLVM's start, as a run's tick has), and opens a
+#: pybullet DIRECT connection (the physics server a cell has), then prints its peak RSS.
+_FLOOR = """
+import json, sys
+sys.path.insert(0, sys.argv[1])
+import numpy, scipy.interpolate, scipy.spatial
+from floor_tick import tick
+tick(numpy.ones(7))
+import pybullet
+pybullet.connect(pybullet.DIRECT)
+print("RESULT", json.dumps(memory_kb()))
+"""
+
+_FLOOR_TICK = """import numba
+
+
+@numba.njit(cache=True)
+def tick(x):
+    return 2.0 * x.sum()
+"""
+
+
+def _floor(tmp: Path) -> dict:
+    """The stack's floor (:data:`_FLOOR`), MB: the second of two runs, so that numba
+    loads the function from the cache the first one made, beside it in ``tmp`` (not in
+    csa's cache, which importing csa put in this process's ``NUMBA_CACHE_DIR``)."""
+    (tmp / "floor_tick.py").write_text(_FLOOR_TICK)
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    _python(_FLOOR, [str(tmp)], env)
+    r = _python(_FLOOR, [str(tmp)], env)
+    return {k.replace("_kb", "_mb"): v / 1024.0 for k, v in r.items()}
+
+
+def _python(code: str, args: list[str], env: dict | None = None) -> dict:
+    res = subprocess.run([sys.executable, "-c", _MEMORY + code, *args], capture_output=True,
+                         text=True, check=True, env=env)  # fmt: skip
     line = [ln for ln in res.stdout.splitlines() if ln.startswith("RESULT ")][-1]
     return json.loads(line.removeprefix("RESULT "))
 
@@ -175,6 +220,12 @@ def main(trace_rows: int = TRACE_ROWS) -> dict:
                   f"{imports['wall_s']:.2f} s, {imports['peak_kb'] / 1024.0:.0f} MB"))  # fmt: skip
         print(row(f"the {trace_rows / 1e6:g} M rows' own share",
                   f"{share_s:+.2f} s, {share_mb:+.0f} MB"))  # fmt: skip
+        floor = _floor(tmp)
+        out.update(floor_mb=floor["peak_mb"])
+        print(row("the stack's floor, no csa (decision 0034)",
+                  f"{floor['peak_mb']:.0f} MB"))  # fmt: skip
+        print(row("  at its end: anonymous, file-backed",
+                  f"{floor['anon_mb']:.0f} + {floor['file_mb']:.0f} MB"))  # fmt: skip
 
         print("the 10-row run with its logs (mcap, rrd; the default log-writer process)")
         logged = _child([*run, "--trace", str(tmp / "small.csv"), "-o", str(tmp / "c")])
