@@ -78,7 +78,7 @@ JIT = njit is not None and not _numba_config.DISABLE_JIT
 
 def compile_reference(fn):
     """``fn`` compiled by numba as it is (no ``fastmath``: every operation rounds as
-    CPython's does; cached beside its source), or ``fn`` itself without numba.
+    CPython's does; cached, see the module docstring), or ``fn`` itself without numba.
 
     The helpers ``fn`` calls must be registered with ``register_jitable`` first. The
     cache is keyed on every compiled source (see the module docstring).
