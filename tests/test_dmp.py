@@ -256,6 +256,27 @@ def test_step_and_rollout_agree_bit_for_bit(rate):
     assert_array_equal(np.array(vs), xd)
 
 
+def test_forcing_tables_equal_their_formula_when_bases_alternate():
+    """Tables share the basis of DMPs built one after another with the same one; with
+    bases alternating (a shared one missed each time) and repeating (kept), every table
+    is the forcing formula's values at its nodes, bit for bit."""
+    t, y, *_ = reference("polish", 2)
+    bases = [(40, 4.0, 0.5), (60, 4.0, 0.5), (40, 4.0, 0.5), (40, 4.0, 0.5), (40, 3.0, 0.5),
+             (40, 3.0, 0.3)]  # fmt: skip
+    dmps = [D.imitate(t, y, n_basis=n, a_s=a_s, overlap=o) for n, a_s, o in bases]
+    for dmp in dmps:
+        D._kernel(dmp)  # in this order: the first use of each builds its table
+    for dmp in dmps:
+        k = D._kernel(dmp)
+        n_nodes = (dmp.n_basis - 1) * D.TABLE_NODES_PER_BASIS
+        s = np.exp(-dmp.a_s * (np.arange(n_nodes + 1) * (1.0 / n_nodes)))
+        expo = -dmp.widths * (s[:, None] - dmp.centers) ** 2
+        psi = np.exp(expo - expo.max(axis=1, keepdims=True))
+        g = (psi / psi.sum(axis=1, keepdims=True)) @ dmp.weights.T
+        assert_array_equal(np.frombuffer(k.g0).reshape(g.shape), g)
+        assert_array_equal(np.frombuffer(k.dg).reshape(g.shape)[:-1], np.diff(g, axis=0))
+
+
 def test_advance_on_floats_equals_step_bit_for_bit():
     fwd = learned("polish", 1)[4]
     state = D.start_state(fwd)

@@ -90,6 +90,7 @@ code they explain.
 from __future__ import annotations
 
 import array
+import functools
 import hashlib
 import math
 from dataclasses import dataclass, field
@@ -301,10 +302,16 @@ def basis(n_basis: int, a_s: float = DEFAULT_A_S, overlap: float = DEFAULT_OVERL
 
 
 def _normalised_basis(s: np.ndarray, centers: np.ndarray, widths: np.ndarray) -> np.ndarray:
-    """psi_i(s) / sum_j psi_j(s), shape (n, n_basis), without underflow."""
-    expo = -widths * (s[:, None] - centers) ** 2
-    expo -= expo.max(axis=1, keepdims=True)
-    psi = np.exp(expo)
+    """psi_i(s) / sum_j psi_j(s), shape (n, n_basis), without underflow.
+
+    Computed in one array, in place: a run builds the forcing table of every DMP of its
+    model from it before its first tick. The operations, and so the roundings, are
+    those of ``exp(-w (s - c)**2 - max) / sum``."""
+    psi = s[:, None] - centers
+    np.multiply(psi, psi, out=psi)
+    np.multiply(-widths, psi, out=psi)
+    psi -= psi.max(axis=1, keepdims=True)
+    np.exp(psi, out=psi)
     psi /= psi.sum(axis=1, keepdims=True)
     return psi
 
@@ -841,9 +848,8 @@ class _Kernel:
         self.alpha, self.beta, self.tau, self.a_s = dmp.alpha, dmp.beta, dmp.duration, dmp.a_s
         n_nodes = (dmp.n_basis - 1) * TABLE_NODES_PER_BASIS
         du = 1.0 / n_nodes
-        frac = np.arange(n_nodes + 1) * du
-        s = np.exp(-dmp.a_s * frac)
-        g = _normalised_basis(s, dmp.centers, dmp.widths) @ dmp.weights.T  # (n_nodes+1, m)
+        basis = _table_basis(n_nodes, dmp.a_s, dmp.centers.tobytes(), dmp.widths.tobytes())
+        g = basis @ dmp.weights.T  # (n_nodes+1, m)
         dg = np.zeros_like(g)  # a zero last row: pos may round to n_nodes at s_end
         dg[:-1] = np.diff(g, axis=0)
         # flat rows of raw doubles (8 bytes a value; Python lists of floats take 4x that)
@@ -860,6 +866,19 @@ class _Kernel:
         """Exact discretisation of the spring-damper over virtual time step h."""
         self.coeffs = step_coeffs(h, self.tau, self.alpha, self.beta, self.a_s)
         self.h = h
+
+
+@functools.lru_cache(maxsize=1)
+def _table_basis(n_nodes: int, a_s: float, centers: bytes, widths: bytes) -> np.ndarray:
+    """The normalised basis at the forcing table's ``n_nodes + 1`` nodes, read only:
+    shared by the tables of DMPs built one after another with the same basis (a
+    segment's forward and backward DMPs, and most models' segments), keyed on its exact
+    centres and widths (float64 bytes); the last one is kept."""
+    frac = np.arange(n_nodes + 1) * (1.0 / n_nodes)
+    s = np.exp(-a_s * frac)
+    psi = _normalised_basis(s, np.frombuffer(centers), np.frombuffer(widths))
+    psi.flags.writeable = False
+    return psi
 
 
 def step_coeffs(h: float, tau: float, alpha: float, beta: float, a_s: float) -> tuple:
