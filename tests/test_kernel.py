@@ -690,6 +690,64 @@ def test_a_command_coming_to_the_velocity_limit_holds_the_torque_rate_budget():
         _ramp(want, None, 1500, table, home, m, budget, dt, atol=1e-9)
 
 
+@pytest.mark.parametrize("n_joints", [2, 3, 7])
+def test_joints_coming_to_their_velocity_limits_together_hold_the_torque_rate_budget(
+    n_joints,
+):
+    """Step 3e: where two or more joints are headed for their velocity limits (asked
+    alike for 1.2 to 3 times them, so that step 3a scales them to their limits
+    together), their approaches are planned at one share of their tracker's steps, and
+    the torque of their changes through the arm's inertia stays within the budget on
+    every tick, with no velocity past its limit. Each planned at its own step, these
+    ramps passed the budget (2.0 times with two joints, 3.0 with seven; decision 0033)."""
+    from csa_cli.sim.controller import torque_rate_rows_into
+
+    cfg, dt, budget, table, home, m = _at_home()
+    torque_rate_rows_into(table, cfg, dt, m)
+    rng = np.random.default_rng(33 + n_joints)
+    for _trial in range(12):
+        want = rng.choice([-1.0, 1.0], 7) * rng.uniform(0.1, 0.6, 7) * table[K.VMAX]
+        js = rng.choice(7, n_joints, replace=False)
+        want[js] = np.sign(want[js]) * rng.uniform(1.2, 3.0) * table[K.VMAX, js]
+        _ramp(want, None, 1500, table, home, m, budget, dt, atol=1e-9)
+
+
+def test_joints_headed_for_their_velocity_limits_in_turn_stay_near_the_budget():
+    """Step 3e where the joints headed for their velocity limits change mid-approach
+    (desired velocities from 0.8 to 1.3 times the limits, redrawn every 20 to 200 ticks,
+    directions flipped now and then): the share of the tracker's step falls as a joint
+    joins, and a change is then cut by no more than the joint's own tracker step a tick.
+    No velocity passes its limit; the torque rate stays within the budget on all but a
+    few of the transitions' ticks, and within 1.25 times it on those (each joint planned
+    at its own step: 29 ticks, up to 2.0 times, in these walks)."""
+    from csa_cli.sim.controller import torque_rate_rows_into
+
+    cfg, dt, budget, table, home, m = _at_home()
+    torque_rate_rows_into(table, cfg, dt, m)
+    rng = np.random.default_rng(5)
+    over, worst = 0, 0.0
+    for _trial in range(20):
+        prev = np.zeros((2, 7))
+        js = rng.choice(7, int(rng.integers(2, 5)), replace=False)
+        sign = rng.choice([-1.0, 1.0], 7)
+        want = sign * rng.uniform(0.1, 0.6, 7) * table[K.VMAX]
+        for t in range(3000):
+            if t % int(rng.integers(20, 200)) == 0:
+                want = sign * rng.uniform(0.1, 0.6, 7) * table[K.VMAX]
+                want[js] = sign[js] * rng.uniform(0.8, 1.3, len(js)) * table[K.VMAX, js]
+                if rng.random() < 0.2:
+                    sign[js] *= -1
+            before = prev.copy()
+            dq = want.copy()
+            K.limit_into(dq, home, prev, table, dt)
+            ratio = float(np.abs(m @ (prev[1] - before[1]) / dt).max() / budget)
+            over += ratio > 1.0 + 1e-9
+            worst = max(worst, ratio)
+            assert np.all(np.abs(prev[0]) <= table[K.VMAX] * (1 + 1e-12)), t
+    assert over <= 20, over  # of 60,000 ticks
+    assert worst <= 1.25, worst
+
+
 def test_the_torque_rate_check_keeps_the_stop_before_a_position_limit():
     """Step 3f scales a braking joint's change back toward its last change; near a
     position limit that can leave less room to stop, so the stop is checked again:

@@ -54,34 +54,38 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
       smaller of it and the largest step at which this joint's change alone keeps every
       joint's torque rate within the budget, so that a command coming down to a steady
       desired velocity, or one joint to its velocity limit, holds the torque rate as
-      step d holds it going up. The tracker never cuts the change by more than its step
-      in a tick: a desired velocity that moves toward the command faster than that is
-      passed, and reached from the other side. Then within the jerk step of ``c`` and
-      the acceleration step (the two always meet for a state the limiter left; otherwise
-      the acceleration step wins); then, near a position limit, it is lowered
-      (bisection) until a stop at the jerk bound and half the acceleration limit, after
-      this tick and one more, fits before ``q_max - q_margin`` (``q_min + q_margin``)
+      step d holds it going up. Where two or more joints are headed for their velocity
+      limits (a desired velocity, as step a scaled it, at least :data:`VLIM_HEADED` of
+      the limit), their approaches to the limits are planned at one share of their
+      tracker's steps, the largest at which all of them braking together keep every
+      joint's torque rate within the budget; where that share has just fallen (a joint
+      joining), a change is cut by no more than its own tracker's step a tick (decision
+      0035). The tracker never cuts the change by more than its step in a tick: a
+      desired velocity that moves toward the command faster than that is passed, and
+      reached from the other side. Then within the jerk step of ``c`` and the
+      acceleration step (the two always meet for a state the limiter left; otherwise the
+      acceleration step wins); then, near a position limit, it is lowered (bisection)
+      until a stop at the jerk bound and half the acceleration limit, after this tick
+      and one more, fits before ``q_max - q_margin`` (``q_min + q_margin``)
       (:func:`stop_distance`). The jerk and acceleration steps are never exceeded;
       velocity and position stay feasible under them.
    f. The torque rate of the change step e left, across the joints (joints braking
-      together add their torques; each tracker's step is its own): where it exceeds
-      the budget of step d, the change of the change is scaled back uniformly toward
-      ``c`` as there, then held within step e's hard bounds (the velocity approach,
-      the jerk and acceleration steps, and the stop before a position limit, checked
-      again), which it never loosens. Where they hold some joints (a joint whose last
-      change is outside its bounds counts as held), those joints' torque is counted as
-      it is and the others' change of the change scaled back further, to the largest
-      share of it that keeps every joint within the budget, or, where the held joints
-      alone exceed it, to the share at which the largest joint's torque rate is least
-      (:func:`_free_share`; the stop before a position limit checked again). So the
-      budget can still be passed where several joints come to their velocity limits in
-      the same ticks: each one's tracker step is its own, and a velocity limit, unlike
-      a desired velocity, is never passed (up to about 2 times the budget in ramps of
-      two joints asked past their limits alike, 3 times with all seven; decision
-      0033). The tracker's bound is not one of the hard bounds: where joints brake
-      together to their desired velocities, a command may pass its desired velocity a
-      little and come back (up to about 12 % of it in the kernel test's ramps of all
-      seven joints), rather than exceed the torque rate.
+      together add their torques; each tracker's step is its own): where it exceeds the
+      budget of step d, the change of the change is scaled back uniformly toward ``c``
+      as there, then held within step e's hard bounds (the velocity approach, the jerk
+      and acceleration steps, and the stop before a position limit, checked again),
+      which it never loosens. Where they hold some joints (a joint whose last change is
+      outside its bounds counts as held), those joints' torque is counted as it is and
+      the others' change of the change scaled back further, to the largest share of it
+      that keeps every joint within the budget, or, where the held joints alone exceed
+      it, to the share at which the largest joint's torque rate is least
+      (:func:`_free_share`; the stop before a position limit checked again). A velocity
+      limit, unlike a desired velocity, is never passed, so the budget can still be
+      passed a little on the ticks where a joint joins those headed for their limits
+      mid-approach (step e). The tracker's bound is not one of the hard bounds: where
+      joints brake together to their desired velocities, a command may pass its desired
+      velocity a little and come back (up to about 12 % of it in the kernel test's ramps
+      of all seven joints), rather than exceed the torque rate.
 
    Each step reports whether it changed the command (:data:`VELOCITY_BIT`,
    :data:`POSITION_BIT`, :data:`ACCELERATION_BIT`, :data:`JERK_BIT`). The jerk step is
@@ -141,6 +145,10 @@ LIMIT_ROWS = (
 (VMAX, INV_VMAX, STEP, INV_STEP, Q_HI, Q_LO, A2, FAR, NEAR_HI, NEAR_LO, NULL_HOME, JSTEP,
  INV_JSTEP, D_JERK, TRACK_STEP) = range(LIMIT_ROWS.index("tau_rate_0"))  # fmt: skip
 TAU_RATE = LIMIT_ROWS.index("tau_rate_0")  # (the first of the 7 rows)
+
+#: A joint whose desired velocity is at least this share of its velocity limit is
+#: headed for it (step 3e: where two or more are, their approaches share the budget).
+VLIM_HEADED = 0.9
 
 #: Status codes of :func:`command` (0: the command was computed).
 OK, BAD_POS, BAD_QUAT, BAD_NORMAL, UNREACHABLE, NOT_PD = range(6)
@@ -554,6 +562,28 @@ def limit_into(dq, q, prev, lim, dt):
         for i in range(7):
             delta[i] = prev[1, i] + (delta[i] - prev[1, i]) / ratio
     scaled = acc or jerk
+    # the joints headed for their velocity limits (a desired velocity, as step a scaled
+    # it, within VLIM_HEADED of the limit): where two or more are, each one's approach
+    # to its limit is planned at one share of its tracker's step, at which all of them
+    # braking together keep every joint's torque rate within the budget
+    headed = np.zeros(7, dtype=np.bool_)
+    n_headed = 0
+    for i in range(7):
+        if abs(dq[i]) * lim[INV_VMAX, i] >= VLIM_HEADED:
+            headed[i] = True
+            n_headed += 1
+    vshare = 1.0
+    if n_headed >= 2:
+        worst = 0.0
+        for i in range(7):
+            s = 0.0
+            for j in range(7):
+                if headed[j]:
+                    s += abs(lim[TAU_RATE + i, j]) * lim[TRACK_STEP, j]
+            if s > worst:
+                worst = s
+        if worst > 1.0:
+            vshare = 1.0 / worst
     fin = np.empty(7)  # the change each joint's bounds leave, and the hard ones of them
     hard_lo = np.empty(7)
     hard_hi = np.empty(7)
@@ -565,6 +595,10 @@ def limit_into(dq, q, prev, lim, dt):
         down = lim[TRACK_STEP, i]
         hv = _approach(down, lim[VMAX, i] - p)
         lv = -_approach(down, lim[VMAX, i] + p)
+        if vshare < 1.0 and headed[i]:  # (planned at the share, but a change never cut
+            # by more than the tracker's step in a tick where the share has just fallen)
+            hv = max(_approach(down * vshare, lim[VMAX, i] - p), min(hv, pd - down))
+            lv = min(-_approach(down * vshare, lim[VMAX, i] + p), max(lv, pd + down))
         # and the desired velocity likewise, at the tracker's step (at most the jerk step),
         # so that the command reaches it without passing it (a jerk-limited tracker, not
         # a jerk clip that overshoots); but never cutting the change by more than that
