@@ -264,6 +264,9 @@ def test_forcing_tables_equal_their_formula_when_bases_alternate():
     bases = [(40, 4.0, 0.5), (60, 4.0, 0.5), (40, 4.0, 0.5), (40, 4.0, 0.5), (40, 3.0, 0.5),
              (40, 3.0, 0.3)]  # fmt: skip
     dmps = [D.imitate(t, y, n_basis=n, a_s=a_s, overlap=o) for n, a_s, o in bases]
+    d = dmps[0]  # the same centres and widths with another a_s (a model file may hold it)
+    dmps.insert(1, D.DMP(d.duration, d.x0, d.goal, d.weights, d.centers, d.widths, d.alpha,
+                         d.beta, 1.5 * d.a_s))  # fmt: skip
     for dmp in dmps:
         D._kernel(dmp)  # in this order: the first use of each builds its table
     for dmp in dmps:

@@ -699,7 +699,7 @@ def test_joints_coming_to_their_velocity_limits_together_hold_the_torque_rate_bu
     together), their approaches are planned at one share of their tracker's steps, and
     the torque of their changes through the arm's inertia stays within the budget on
     every tick, with no velocity past its limit. Each planned at its own step, these
-    ramps passed the budget (2.0 times with two joints, 3.0 with seven; decision 0033)."""
+    ramps passed the budget (up to 1.9 times with two joints, 2.7 with seven)."""
     from csa_cli.sim.controller import torque_rate_rows_into
 
     cfg, dt, budget, table, home, m = _at_home()
@@ -716,36 +716,45 @@ def test_joints_headed_for_their_velocity_limits_in_turn_stay_near_the_budget():
     """Step 3e where the joints headed for their velocity limits change mid-approach
     (desired velocities from 0.8 to 1.3 times the limits, redrawn every 20 to 200 ticks,
     directions flipped now and then): the share of the tracker's step falls as a joint
-    joins, and a change is then cut by no more than the joint's own tracker step a tick.
-    No velocity passes its limit; the torque rate stays within the budget on all but a
-    few of the transitions' ticks, and within 1.25 times it on those (each joint planned
-    at its own step: 29 ticks, up to 2.0 times, in these walks)."""
+    joins, and a change is then cut by no more than the joint's own tracker step a
+    tick; it rises as one leaves. No velocity passes its limit; the torque rate stays
+    within the budget on all but a few of the transitions' ticks, and within 1.35 times
+    it on those (the largest over ten seeds of these walks: 1.31; here 3 ticks, up to
+    1.07; each joint planned at its own step: 10 ticks, up to 1.56). The compiled
+    limiter gives the interpreted one's command bit for bit on every tick."""
     from csa_cli.sim.controller import torque_rate_rows_into
 
     cfg, dt, budget, table, home, m = _at_home()
     torque_rate_rows_into(table, cfg, dt, m)
     rng = np.random.default_rng(5)
-    over, worst = 0, 0.0
+    over, worst, headed = 0, 0.0, 0
     for _trial in range(20):
         prev = np.zeros((2, 7))
         js = rng.choice(7, int(rng.integers(2, 5)), replace=False)
         sign = rng.choice([-1.0, 1.0], 7)
         want = sign * rng.uniform(0.1, 0.6, 7) * table[K.VMAX]
+        redraw = 0
         for t in range(3000):
-            if t % int(rng.integers(20, 200)) == 0:
+            if t == redraw:
+                redraw = t + int(rng.integers(20, 200))
                 want = sign * rng.uniform(0.1, 0.6, 7) * table[K.VMAX]
                 want[js] = sign[js] * rng.uniform(0.8, 1.3, len(js)) * table[K.VMAX, js]
                 if rng.random() < 0.2:
                     sign[js] *= -1
             before = prev.copy()
-            dq = want.copy()
-            K.limit_into(dq, home, prev, table, dt)
+            dq, got, state = want.copy(), want.copy(), prev.copy()
+            bits = K.limit_into(dq, home, prev, table, dt)
+            assert K.limit(got, home, state, table, dt) == bits
+            assert got.tobytes() == dq.tobytes() and state.tobytes() == prev.tobytes()
+            scaled = want / max(1.0, float(np.abs(want * table[K.INV_VMAX]).max()))
+            headed += int((np.abs(scaled) * table[K.INV_VMAX] >= K.VLIM_HEADED).sum() >= 2)
             ratio = float(np.abs(m @ (prev[1] - before[1]) / dt).max() / budget)
             over += ratio > 1.0 + 1e-9
             worst = max(worst, ratio)
             assert np.all(np.abs(prev[0]) <= table[K.VMAX] * (1 + 1e-12)), t
+    assert headed > 10_000  # (ticks with two or more joints headed)
     assert over <= 20, over  # of 60,000 ticks
-    assert worst <= 1.25, worst
+    assert worst <= 1.35, worst
 
 
 def test_the_torque_rate_check_keeps_the_stop_before_a_position_limit():

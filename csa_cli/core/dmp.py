@@ -307,7 +307,7 @@ def _normalised_basis(s: np.ndarray, centers: np.ndarray, widths: np.ndarray) ->
     Computed in one array, in place: a run builds the forcing table of every DMP of its
     model from it before its first tick. The operations, and so the roundings, are
     those of ``exp(-w (s - c)**2 - max) / sum``."""
-    psi = s[:, None] - centers
+    psi = np.subtract(s[:, None], centers, dtype=np.float64)
     np.multiply(psi, psi, out=psi)
     np.multiply(-widths, psi, out=psi)
     psi -= psi.max(axis=1, keepdims=True)
@@ -873,7 +873,8 @@ def _table_basis(n_nodes: int, a_s: float, centers: bytes, widths: bytes) -> np.
     """The normalised basis at the forcing table's ``n_nodes + 1`` nodes, read only:
     shared by the tables of DMPs built one after another with the same basis (a
     segment's forward and backward DMPs, and most models' segments), keyed on its exact
-    centres and widths (float64 bytes); the last one is kept."""
+    centres and widths (float64 bytes); the last one is kept, for the process's life
+    (8 bytes times ``(n_nodes + 1) n_basis``: 2.5 MB with 100 basis functions)."""
     frac = np.arange(n_nodes + 1) * (1.0 / n_nodes)
     s = np.exp(-a_s * frac)
     psi = _normalised_basis(s, np.frombuffer(centers), np.frombuffer(widths))

@@ -55,8 +55,8 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
       joint's torque rate within the budget, so that a command coming down to a steady
       desired velocity, or one joint to its velocity limit, holds the torque rate as
       step d holds it going up. Where two or more joints are headed for their velocity
-      limits (a desired velocity, as step a scaled it, at least :data:`VLIM_HEADED` of
-      the limit), their approaches to the limits are planned at one share of their
+      limits (a desired velocity, as steps a and b left it, at least :data:`VLIM_HEADED`
+      of the limit), their approaches to the limits are planned at one share of their
       tracker's steps, the largest at which all of them braking together keep every
       joint's torque rate within the budget; where that share has just fallen (a joint
       joining), a change is cut by no more than its own tracker's step a tick (decision
@@ -81,11 +81,12 @@ One tick of the paper's robot (Sec. V-A), in the order :func:`command` runs it:
       it, to the share at which the largest joint's torque rate is least
       (:func:`_free_share`; the stop before a position limit checked again). A velocity
       limit, unlike a desired velocity, is never passed, so the budget can still be
-      passed a little on the ticks where a joint joins those headed for their limits
-      mid-approach (step e). The tracker's bound is not one of the hard bounds: where
-      joints brake together to their desired velocities, a command may pass its desired
-      velocity a little and come back (up to about 12 % of it in the kernel test's ramps
-      of all seven joints), rather than exceed the torque rate.
+      passed a little on the ticks where a joint joins those headed for their limits, or
+      leaves them, mid-approach (step e; about 1.3 times it at most in the kernel test's
+      walks). The tracker's bound is not one of the hard bounds: where joints brake
+      together to their desired velocities, a command may pass its desired velocity a
+      little and come back (up to about 12 % of it in the kernel test's ramps of all
+      seven joints), rather than exceed the torque rate.
 
    Each step reports whether it changed the command (:data:`VELOCITY_BIT`,
    :data:`POSITION_BIT`, :data:`ACCELERATION_BIT`, :data:`JERK_BIT`). The jerk step is
@@ -562,8 +563,8 @@ def limit_into(dq, q, prev, lim, dt):
         for i in range(7):
             delta[i] = prev[1, i] + (delta[i] - prev[1, i]) / ratio
     scaled = acc or jerk
-    # the joints headed for their velocity limits (a desired velocity, as step a scaled
-    # it, within VLIM_HEADED of the limit): where two or more are, each one's approach
+    # the joints headed for their velocity limits (a desired velocity, as steps a and b
+    # left it, at VLIM_HEADED of the limit or more): where two or more are, each one's approach
     # to its limit is planned at one share of its tracker's step, at which all of them
     # braking together keep every joint's torque rate within the budget
     headed = np.zeros(7, dtype=np.bool_)
@@ -596,7 +597,8 @@ def limit_into(dq, q, prev, lim, dt):
         hv = _approach(down, lim[VMAX, i] - p)
         lv = -_approach(down, lim[VMAX, i] + p)
         if vshare < 1.0 and headed[i]:  # (planned at the share, but a change never cut
-            # by more than the tracker's step in a tick where the share has just fallen)
+            # by more than the tracker's step a tick: where the share has fallen, the
+            # joint brakes at its own step for the rest of that approach)
             hv = max(_approach(down * vshare, lim[VMAX, i] - p), min(hv, pd - down))
             lv = min(-_approach(down * vshare, lim[VMAX, i] + p), max(lv, pd + down))
         # and the desired velocity likewise, at the tracker's step (at most the jerk step),
