@@ -128,23 +128,27 @@ def _floor(tmp: Path) -> dict:
     (tmp / "floor_tick.py").write_text(_FLOOR_TICK)
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     _python(_FLOOR, [str(tmp)], env)
-    r = _python(_FLOOR, [str(tmp)], env)
-    return {k.replace("_kb", "_mb"): v / 1024.0 for k, v in r.items()}
+    return _python(_FLOOR, [str(tmp)], env)
 
 
 def _python(code: str, args: list[str], env: dict | None = None) -> dict:
+    """``code`` (:data:`_MEMORY` before it) in a fresh interpreter: the JSON of its
+    ``RESULT`` line, with every ``*_kb`` figure as ``*_mb``."""
     res = subprocess.run([sys.executable, "-c", _MEMORY + code, *args], capture_output=True,
                          text=True, check=True, env=env)  # fmt: skip
     line = [ln for ln in res.stdout.splitlines() if ln.startswith("RESULT ")][-1]
-    return json.loads(line.removeprefix("RESULT "))
+    out = {}
+    for k, v in json.loads(line.removeprefix("RESULT ")).items():
+        if k.endswith("_kb"):
+            k, v = k.removesuffix("_kb") + "_mb", v / 1024.0
+        out[k] = v
+    return out
 
 
 def _child(args: list[str]) -> dict:
     """``csa ARGS`` in a fresh interpreter: wall s, peak and end-of-run RSS (MB), the
     log-writer child's peak (MB, 0 without one) and the modules imported."""
-    r = _python(_CHILD, args)
-    mb = {k.replace("_kb", "_mb"): r[k] / 1024.0 for k in r if k.endswith("_kb")}
-    return {"wall_s": r["wall_s"], "modules": r["modules"], **mb}
+    return _python(_CHILD, args)
 
 
 def _largest_task() -> Path:
@@ -204,7 +208,7 @@ def main(trace_rows: int = TRACE_ROWS) -> dict:
             trace_big_s=big["wall_s"], trace_big_mb=big["peak_mb"], trace_big_start_s=start_s,
             trace_share_s=share_s, trace_share_mb=share_mb,
             run_anon_mb=big["anon_mb"], run_file_mb=big["file_mb"],
-            imports_s=imports["wall_s"], imports_mb=imports["peak_kb"] / 1024.0,
+            imports_s=imports["wall_s"], imports_mb=imports["peak_mb"],
         )  # fmt: skip
         print(row("10 rows: the whole command", f"{small['wall_s']:.2f} s, "
                   f"{small['peak_mb']:.0f} MB"))  # fmt: skip
@@ -217,7 +221,7 @@ def main(trace_rows: int = TRACE_ROWS) -> dict:
         print(row("  at its end: anonymous, file-backed",
                   f"{big['anon_mb']:.0f} + {big['file_mb']:.0f} MB"))  # fmt: skip
         print(row(f"  the {len(small['modules'])} modules a run imports, alone",
-                  f"{imports['wall_s']:.2f} s, {imports['peak_kb'] / 1024.0:.0f} MB"))  # fmt: skip
+                  f"{imports['wall_s']:.2f} s, {imports['peak_mb']:.0f} MB"))  # fmt: skip
         print(row(f"the {trace_rows / 1e6:g} M rows' own share",
                   f"{share_s:+.2f} s, {share_mb:+.0f} MB"))  # fmt: skip
         floor = _floor(tmp)
