@@ -564,9 +564,9 @@ def limit_into(dq, q, prev, lim, dt):
             delta[i] = prev[1, i] + (delta[i] - prev[1, i]) / ratio
     scaled = acc or jerk
     # the joints headed for their velocity limits (a desired velocity, as steps a and b
-    # left it, at VLIM_HEADED of the limit or more): where two or more are, each one's approach
-    # to its limit is planned at one share of its tracker's step, at which all of them
-    # braking together keep every joint's torque rate within the budget
+    # left it, at VLIM_HEADED of the limit or more): where two or more are, each one's
+    # approach to its limit is planned at one share of its tracker's step, at which all
+    # of them braking together keep every joint's torque rate within the budget
     headed = np.zeros(7, dtype=np.bool_)
     n_headed = 0
     for i in range(7):
