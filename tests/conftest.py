@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 from hypothesis import settings
 
+from csa_cli import accel
+
 ROOT = Path(__file__).resolve().parents[1]
+
+# The tests' processes run the tick compiled, whatever run a test makes first (a short
+# run's --jit auto would choose interpreted for the whole process: csa_cli.accel.choose).
+accel.choose(True)
 
 #: ``--hypothesis-profile=ci`` (.ci/run): the property tests draw the same examples on
 #: every CI run, so that a landing never fails on an example no change brought; a run

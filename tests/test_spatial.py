@@ -7,11 +7,12 @@ import pytest
 from conftest import ROOT
 from scipy.spatial import cKDTree
 
+from csa_cli import accel
 from csa_cli.accel import spatial as SP
 from csa_cli.core.surface import closest_point, point_frame
 from csa_cli.learn import learn_task, model_surface
 
-compiled = pytest.mark.skipif(SP.njit is None, reason="numba is not installed")
+compiled = pytest.mark.skipif(not accel.JIT, reason="numba is not installed or disabled")
 
 
 def _d2(pts, i, p):
@@ -142,7 +143,6 @@ def test_closest_points_batch_is_the_cores_newton_from_the_tree_seed(task, tmp_p
     m = load_model(model)
     surf = model_surface(m)
     batch = SP.ClosestPoints(surf)
-    assert batch.available
     rng = np.random.default_rng(5)
     pts = surf.control_points.reshape(-1, 3)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
@@ -178,7 +178,7 @@ def test_closest_points_batch_is_the_cores_newton_from_the_tree_seed(task, tmp_p
 def test_surface_probe_covers_every_degree():
     """The compiled surface functions are the core's generic Horner scheme: on a
     biquadratic patch net the probe is the core's closest_point and point_frame, bit for
-    bit, and the batch is available."""
+    bit."""
     from csa_cli.core.surface import Surface, clamped_uniform_knots
 
     k = clamped_uniform_knots(5, 2)
@@ -189,7 +189,6 @@ def test_surface_probe_covers_every_degree():
     pts[..., 2] = 0.01 * np.sin(10 * g[:, None]) * np.cos(7 * g[None, :])
     surf = Surface((2, 2), k, k, pts)
     probe = SP.SurfaceProbe(surf)
-    assert probe.available and SP.ClosestPoints(surf).available
     rng = np.random.default_rng(4)
     for _ in range(200):
         p = rng.uniform([-0.01, -0.01, -0.02], [0.21, 0.21, 0.02])

@@ -15,6 +15,14 @@ for bit.
 Without numba (not installed, or ``NUMBA_DISABLE_JIT=1``) the same functions run
 interpreted.
 
+Compiled or interpreted is chosen once per process (:func:`choose`), before the first
+module that compiles is imported: ``csa run`` runs a short run interpreted, without
+importing numba at all, since compiling would not pay for it (decision 0036). A module
+that reads :data:`JIT`, :data:`njit` or :data:`register_jitable` (or calls
+:func:`compiled` or :func:`compile_reference`) before anything chose makes the choice
+"compiled". Either way the same functions run: interpreted, the compiled code's own
+sources, the same floats.
+
 The compiled code is cached (numba's ``cache=True``). Numba keys a cached function on
 its own source file only, so a compiled tick would outlive an edit of a helper in
 another file: unless the user set ``NUMBA_CACHE_DIR``, the cache goes to a folder
@@ -59,33 +67,74 @@ def _use_keyed_cache() -> None:
 
 _use_keyed_cache()
 
-try:  # numba is a dependency; without it the core functions run interpreted
-    from numba import config as _numba_config
-    from numba import njit
-    from numba.extending import register_jitable
-except ImportError:  # pragma: no cover - exercised only where numba is missing
-    njit = None
-    _numba_config = None
-
-    def register_jitable(fn):
-        return fn
+#: None until the process chose (:func:`choose`); then (njit, register_jitable, JIT):
+#: numba's (JIT False with ``NUMBA_DISABLE_JIT=1``), or (None, the identity, False).
+_ENGINE: tuple | None = None
 
 
-#: Whether compile_reference compiles: numba is there and not disabled
-#: (``NUMBA_DISABLE_JIT=1``).
-JIT = njit is not None and not _numba_config.DISABLE_JIT
+def _identity(fn):
+    return fn
+
+
+def choose(compiled: bool = True) -> bool:
+    """Choose whether this process's per-tick code runs compiled (numba, from its
+    cache) or interpreted (numba not imported), once: a later call, or one after a
+    module read :data:`JIT`, :data:`njit` or :data:`register_jitable`, keeps the first
+    choice. Returns whether the code runs compiled (False without numba, or with
+    ``NUMBA_DISABLE_JIT=1``, whatever was asked)."""
+    global _ENGINE
+    if _ENGINE is None:
+        _ENGINE = (None, _identity, False)
+        if compiled:
+            try:  # numba is a dependency; without it the core functions run interpreted
+                from numba import config
+                from numba import njit as _njit
+                from numba.extending import register_jitable as _register
+            except ImportError:  # pragma: no cover - exercised only where numba is missing
+                pass
+            else:
+                _ENGINE = (_njit, _register, not config.DISABLE_JIT)
+    return _ENGINE[2]
+
+
+def chosen() -> bool:
+    """Whether the process has chosen (:func:`choose`)."""
+    return _ENGINE is not None
+
+
+def __getattr__(name: str):
+    """``JIT`` (whether compile_reference compiles: numba is there, not disabled and
+    chosen), ``njit`` (numba's, or None) and ``register_jitable`` (numba's, or the
+    identity): the process's choice, made "compiled" here if nothing chose before."""
+    at = {"njit": 0, "register_jitable": 1, "JIT": 2}.get(name)
+    if at is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    choose()
+    return _ENGINE[at]
+
+
+def compiled(fn, **options):
+    """``fn`` compiled by numba (``njit(cache=True, nogil=True, **options)``: the same
+    function object, see the module docstring), or ``fn`` itself where the process runs
+    interpreted. For compiled code that calls registered helpers; a core function
+    compiled as it is: :func:`compile_reference`."""
+    choose()
+    njit = _ENGINE[0]
+    return fn if njit is None else njit(cache=True, nogil=True, **options)(fn)
 
 
 def compile_reference(fn):
     """``fn`` compiled by numba as it is (no ``fastmath``: every operation rounds as
-    CPython's does; cached, see the module docstring), or ``fn`` itself without numba.
+    CPython's does; cached, see the module docstring), or ``fn`` itself where the
+    process runs interpreted (:func:`choose`; without numba, ``NUMBA_DISABLE_JIT=1``).
 
     The helpers ``fn`` calls must be registered with ``register_jitable`` first. The
     cache is keyed on every compiled source (see the module docstring).
     """
-    if not JIT:
+    choose()
+    if not _ENGINE[2]:
         return fn
-    return njit(cache=True, nogil=True, error_model="numpy")(fn)
+    return _ENGINE[0](cache=True, nogil=True, error_model="numpy")(fn)
 
 
-__all__ = ["JIT", "compile_reference", "njit", "register_jitable"]
+__all__ = ["JIT", "choose", "chosen", "compile_reference", "compiled", "njit", "register_jitable"]

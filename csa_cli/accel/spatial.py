@@ -9,8 +9,7 @@ compiled here, it is not.
 
 - :class:`NearestSample`: the exact nearest point of a fixed set (Euclidean, the lowest
   index among equally near points), by a uniform grid searched in rings of cells until
-  no farther cell can hold a nearer point. Where numba is missing, ``cKDTree`` answers
-  (the same point but for exact ties).
+  no farther cell can hold a nearer point.
 - :class:`SurfaceProbe`: ``surface.closest_point`` from a seed and the frame there:
   the core's :func:`~csa_cli.core.surface.patch_closest_point` and
   :func:`~csa_cli.core.surface.patch_frame` compiled.
@@ -19,6 +18,9 @@ compiled here, it is not.
 - :class:`ClosestPoints`: the scorers' batch of closest points (the run loops' score
   batches): each point's seed from the surface's KD-tree, then the same compiled
   function.
+
+Where the process runs interpreted (:func:`csa_cli.accel.choose`), each is the same
+code interpreted, with the same answers.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import numpy as np
 from ..core import divisible as core_divisible
 from ..core import scalar, surface
 from ..core.surface import closest_point_seed, patch_closest_point, patch_frame
-from . import compile_reference, njit, register_jitable
+from . import compile_reference, compiled, register_jitable
 
 #: The core's one-point surface functions and the helpers they call, registered for
 #: compiled callers (these queries and the executor's tick, csa_cli.accel.tick).
@@ -145,15 +147,14 @@ def _nearest(lo, h, dims, start, order, pts, px, py, pz):
     return best_i
 
 
-if njit is not None:
-    _nearest = njit(cache=True, nogil=True)(_nearest)
+_nearest = compiled(_nearest)
 
 
 class NearestSample:
     """The nearest of a fixed set of 3-D points, exactly: the grid's answer (the lowest
     index among equally near points), or ``cKDTree``'s for a point far from the set
-    (more than MAX_RINGS cells from any; also where numba is missing), which may pick
-    another of equally near points.
+    (more than MAX_RINGS cells from any), which may pick another of equally near
+    points.
 
     points : array, shape (n, 3)
     """
@@ -164,7 +165,7 @@ class NearestSample:
             raise ValueError("NearestSample: no points")
         self._pts = pts
         self._tree = None  # built at the first query the grid leaves to it
-        self._args = _grid(pts) if njit is not None else None
+        self._args = _grid(pts)
 
     def _tree_query(self, p) -> int:
         if self._tree is None:
@@ -175,8 +176,6 @@ class NearestSample:
 
     def __call__(self, p) -> int:
         """Index of the point nearest to ``p`` (3 floats or an array (3,))."""
-        if self._args is None:
-            return self._tree_query(p)
         x, y, z = float(p[0]), float(p[1]), float(p[2])
         i = _nearest(*self._args, x, y, z)
         return int(i) if i >= 0 else self._tree_query((x, y, z))
@@ -191,19 +190,10 @@ def _probe(bu, bv, coeffs, px, py, pz, u, v):
     return u, v, r, n, dist
 
 
-if njit is not None:
-    _probe = njit(cache=True, nogil=True)(_probe)
+_probe = compiled(_probe)
 #: ``probe(*SurfaceProbe(surface).args, px, py, pz, u, v)``: what a SurfaceProbe's call
 #: returns, with its float arguments as they are (a per-tick caller's shorter path)
 probe = _probe
-
-
-def _patch_net(surface) -> tuple | None:
-    """The compiled surface functions' arguments of ``surface``: its patch net
-    (:attr:`~csa_cli.core.surface.Surface.patches`); None when numba is missing."""
-    if njit is None:
-        return None
-    return surface.patches
 
 
 def _closest_many(bu, bv, coeffs, points, seeds):
@@ -218,8 +208,7 @@ def _closest_many(bu, bv, coeffs, points, seeds):
     return out
 
 
-if njit is not None:
-    _closest_many = njit(cache=True, nogil=True)(_closest_many)
+_closest_many = compiled(_closest_many)
 
 
 class ClosestPoints:
@@ -227,18 +216,12 @@ class ClosestPoints:
     each point's seed from the same KD-tree of surface samples, then the core's scalar
     Newton (``patch_closest_point`` from that seed), compiled, point by point.
 
-    ``ClosestPoints(surface).available`` is False when numba is missing (the caller
-    then uses the core's function). The core's batch function takes the same Newton
-    steps on arrays; its (u, v) can differ from the scalar's in the last bits (tests
-    bound it)."""
+    The core's batch function takes the same Newton steps on arrays; its (u, v) can
+    differ from the scalar's in the last bits (tests bound it)."""
 
     def __init__(self, surface):
         self.surface = surface
-        self.args = _patch_net(surface)
-
-    @property
-    def available(self) -> bool:
-        return self.args is not None
+        self.args = surface.patches
 
     def __call__(self, points) -> np.ndarray:
         """(u, v) (n, 2) of the closest surface points of ``points`` (n, 3)."""
@@ -249,17 +232,10 @@ class ClosestPoints:
 
 
 class SurfaceProbe:
-    """``surface.closest_point`` from a seed, and the point and normal there, compiled.
-
-    ``SurfaceProbe(surface).available`` is False when numba is missing (the caller then
-    uses the core's functions)."""
+    """``surface.closest_point`` from a seed, and the point and normal there, compiled."""
 
     def __init__(self, surface):
-        self.args = _patch_net(surface)
-
-    @property
-    def available(self) -> bool:
-        return self.args is not None
+        self.args = surface.patches
 
     def __call__(self, px: float, py: float, pz: float, u: float, v: float):
         """(u, v, r, n, signed distance of p along n) of the closest point from the seed."""

@@ -88,12 +88,10 @@ class SurfaceProbe:
         self.lo, self.hi = pts.min(axis=0).tolist(), pts.max(axis=0).tolist()
         self.reach = reach
         self.seed = None
-        compiled = Compiled(surface)
-        self._compiled = compiled if compiled.available else None
-        if self._compiled is not None:  # (its compiled function called at once)
-            from ..accel.spatial import probe
+        from ..accel.spatial import probe
 
-            self._probe, self._net = probe, compiled.args
+        self._compiled = Compiled(surface)  # (None: the core's functions at every call)
+        self._probe, self._net = probe, self._compiled.args
 
     def __call__(self, p):
         """(u, v, r (3 floats), n (3 floats), signed distance along n) of ``p`` (3

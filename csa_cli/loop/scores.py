@@ -15,13 +15,12 @@ from ..logs.schema import FLAG_NAMES
 
 def compiled_closest(surface):
     """The scorers' closest points, compiled (``accel.spatial.ClosestPoints``), or None
-    (no surface, not a patch net, no numba: the core's are used)."""
+    without a surface."""
     if surface is None:
         return None
     from ..accel.spatial import ClosestPoints
 
-    closest = ClosestPoints(surface)
-    return closest if closest.available else None
+    return ClosestPoints(surface)
 
 
 @functools.cache

@@ -123,7 +123,7 @@ import math
 
 import numpy as np
 
-from csa_cli.accel import njit, register_jitable
+from csa_cli.accel import compiled, register_jitable
 from csa_cli.sim.kinematics import jacobian_into
 from csa_cli.sim.readout import POS_AT, Q_AT, QUAT_AT
 
@@ -781,13 +781,9 @@ def command(hybrid, cp, cq, cn, f_set, ff, n_ff, meas, f_filt, prev, params, lim
 # the entry points: numba.njit over the very functions above (``.py_func`` runs them
 # interpreted); dls and limit are dls_into and limit_into compiled, for callers outside
 # the tick (the IK iteration, the JointLimiter)
-dls = dls_into
-limit = limit_into
-if njit is not None:
-    _jit = njit(cache=True, nogil=True, error_model="numpy")
-    command = _jit(command)
-    dls = _jit(dls_into)
-    limit = _jit(limit_into)
+command = compiled(command, error_model="numpy")
+dls = compiled(dls_into, error_model="numpy")
+limit = compiled(limit_into, error_model="numpy")
 
 
 __all__ = [

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from csa_cli.accel import njit, register_jitable
+from csa_cli.accel import compiled, register_jitable
 
 
 def chain_table(chain, tcp_rot, tcp_pos) -> np.ndarray:
@@ -210,8 +210,7 @@ def link_poses(q, chain):
     return out
 
 
-if njit is not None:
-    link_poses = njit(cache=True, nogil=True, error_model="numpy")(link_poses)
+link_poses = compiled(link_poses, error_model="numpy")
 
 
 __all__ = ["chain_table", "jacobian_into", "kinematics_into", "link_poses", "quat_from_rot"]

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from csa_cli.accel import njit
+from csa_cli.accel import compiled
 from csa_cli.sim.kinematics import kinematics_into, quat_from_rot
 
 #: The fields of :func:`state`'s ``values`` (name, size), in order.
@@ -146,8 +146,7 @@ def state(q, dq, react, taus, f_filt, first, consts, chain, out):
     return (f0, f1, f2), saturated
 
 
-if njit is not None:
-    state = njit(cache=True, nogil=True, error_model="numpy")(state)
+state = compiled(state, error_model="numpy")
 
 
 __all__ = [
