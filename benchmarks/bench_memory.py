@@ -4,12 +4,13 @@
   peak resident memory (the child's own ``VmHWM``, below): goal <= 300 MB;
 - ``csa run --trace`` of a 10-million-row trace with ``--until 0.5 --no-logs``: wall
   time and peak memory of the whole command (imports, the cell, the run), beside the
-  same command with a 10-row trace, after one such run that is not counted (numba's
-  cache is made there if the sources changed since the last run). The trace's own share
-  is their difference. Goal: a start within 2 s and 200 MB. The start is the time to
-  the run's first tick: the whole command's time less the run's own wall time
-  (``wall_time_s`` of its summary, from the first tick on); the command's whole time
-  is printed beside it.
+  same command with a 10-row trace. The trace's own share is their difference. Goal: a
+  start within 2 s and 200 MB. The start is the time to the run's first tick: the whole
+  command's time less the run's own wall time (``wall_time_s`` of its summary, from the
+  first tick on); the command's whole time is printed beside it. A run this short is
+  interpreted (``--jit auto``, decision 0036); beside it the same command compiled
+  (``--jit on``), after one such run that is not counted (numba's cache is made there
+  if the sources changed since the last run).
 
 What is measured: the peak resident set (``VmHWM`` of ``/proc/self/status``, the high
 water mark of the process's own memory since its exec) of the one process that runs
@@ -21,12 +22,13 @@ process, and no other child. Its resident memory at the end is split as the kern
 arrays, the compiled code numba loads) and *file-backed* (pages of the shared
 libraries, mapped from their files: shared with every other process that maps them and
 dropped first under memory pressure; libllvmlite, which numba needs to load its cached
-code, is most of it). Beside them the modules a run imports, imported alone in a fresh
-interpreter: what the process costs before it reads a byte of input. And the floor of
-the stack a run stands on, with no csa code: numpy and the parts of scipy a run
-imports, one small numba function loaded from its cache (numba's and LLVM's start, as
-the run's tick has it) and a pybullet DIRECT connection (the physics server a cell
-opens). The start's goal is to be read against it.
+code, is most of a compiled run's). Beside them the modules the (interpreted) run
+imports, imported alone in a fresh interpreter: what the process costs before it reads
+a byte of input. And the floor of the stack a compiled run stands on, with no csa code:
+numpy and the parts of scipy a run imports, one small numba function loaded from its
+cache (numba's and LLVM's start, as the compiled tick has it) and a pybullet DIRECT
+connection (the physics server a cell opens). The compiled run's peak is to be read
+against it (decision 0034).
 
 Then the 10-row run with its logs (``log.mcap``, ``log.rrd``, written by the default
 log-writer process): the run's process and the writer's process measured apart (the
@@ -194,30 +196,38 @@ def main(trace_rows: int = TRACE_ROWS) -> dict:
         _write_trace(tmp / "small.csv", 10)
         run = ["run", str(model), "--until", "0.5"]
         # once, not counted: numba compiles (or loads) the tick's code into its cache here
-        # if no run has since the sources changed, and every measured run then loads it
-        _child([*run, "--no-logs", "--trace", str(tmp / "small.csv"), "-o", str(tmp / "w")])
+        # if no run has since the sources changed, and every compiled run then loads it
+        _child([*run, "--no-logs", "--jit", "on", "--trace", str(tmp / "small.csv"), "-o",
+                str(tmp / "w")])  # fmt: skip
         small = _child([*run, "--no-logs", "--trace", str(tmp / "small.csv"), "-o",
                         str(tmp / "a")])  # fmt: skip
         big = _child([*run, "--no-logs", "--trace", str(tmp / "big.csv"), "-o", str(tmp / "b")])
+        on = _child([*run, "--no-logs", "--jit", "on", "--trace", str(tmp / "big.csv"), "-o",
+                     str(tmp / "bc")])  # fmt: skip
         imports = _python(_IMPORTS, small["modules"])
         share_s, share_mb = big["wall_s"] - small["wall_s"], big["peak_mb"] - small["peak_mb"]
-        ran = json.loads((tmp / "b" / "summary.json").read_text())["wall_time_s"]
-        start_s = big["wall_s"] - ran
+        summary = json.loads((tmp / "b" / "summary.json").read_text())
+        start_s = big["wall_s"] - summary["wall_time_s"]
+        on_start_s = on["wall_s"] - json.loads((tmp / "bc" / "summary.json").read_text())[
+            "wall_time_s"]  # fmt: skip
         out.update(
             trace_small_s=small["wall_s"], trace_small_mb=small["peak_mb"],
             trace_big_s=big["wall_s"], trace_big_mb=big["peak_mb"], trace_big_start_s=start_s,
-            trace_share_s=share_s, trace_share_mb=share_mb,
+            trace_big_tick=summary["tick"], trace_share_s=share_s, trace_share_mb=share_mb,
             run_anon_mb=big["anon_mb"], run_file_mb=big["file_mb"],
             imports_s=imports["wall_s"], imports_mb=imports["peak_mb"],
+            compiled_start_s=on_start_s, compiled_mb=on["peak_mb"],
         )  # fmt: skip
         print(row("10 rows: the whole command", f"{small['wall_s']:.2f} s, "
                   f"{small['peak_mb']:.0f} MB"))  # fmt: skip
         print(row(f"{trace_rows / 1e6:g} M rows: the whole command",
                   f"{big['wall_s']:.2f} s, {big['peak_mb']:.0f} MB"))  # fmt: skip
-        print(row("  its start (to the first tick), its peak memory",
+        print(row(f"  its start (to the first tick), peak; {summary['tick']}",
                   f"{start_s:.2f} s, {big['peak_mb']:.0f} MB",
                   f"goal <= {START_GOAL_S:g} s, {START_GOAL_MB:.0f} MB",
                   start_s <= START_GOAL_S and big["peak_mb"] <= START_GOAL_MB))  # fmt: skip
+        print(row("  the same compiled (--jit on): start, peak",
+                  f"{on_start_s:.2f} s, {on['peak_mb']:.0f} MB"))  # fmt: skip
         print(row("  at its end: anonymous, file-backed",
                   f"{big['anon_mb']:.0f} + {big['file_mb']:.0f} MB"))  # fmt: skip
         print(row(f"  the {len(small['modules'])} modules a run imports, alone",
@@ -226,14 +236,15 @@ def main(trace_rows: int = TRACE_ROWS) -> dict:
                   f"{share_s:+.2f} s, {share_mb:+.0f} MB"))  # fmt: skip
         floor = _floor(tmp)
         out.update(floor_mb=floor["peak_mb"])
-        print(row("the stack's floor, no csa (decision 0034)",
+        print(row("a compiled run's floor, no csa (decision 0034)",
                   f"{floor['peak_mb']:.0f} MB"))  # fmt: skip
         print(row("  at its end: anonymous, file-backed",
                   f"{floor['anon_mb']:.0f} + {floor['file_mb']:.0f} MB"))  # fmt: skip
 
         print("the 10-row run with its logs (mcap, rrd; the default log-writer process)")
-        # once, not counted, as above: the logs' path has compiled code of its own
-        _child([*run, "--trace", str(tmp / "small.csv"), "-o", str(tmp / "cw")])
+        # once, not counted, as above: the logs' path has compiled code of its own (a
+        # compiled run's: this run, interpreted, compiles nothing)
+        _child([*run, "--jit", "on", "--trace", str(tmp / "small.csv"), "-o", str(tmp / "cw")])
         logged = _child([*run, "--trace", str(tmp / "small.csv"), "-o", str(tmp / "c")])
         out.update(logged_run_s=logged["wall_s"], logged_run_mb=logged["peak_mb"],
                    logged_writer_mb=logged["children_peak_mb"])  # fmt: skip

@@ -344,6 +344,16 @@ def learn_cmd(task, output, demos, plot, allow_outside, max_memory, force, as_js
     "may use one CPU only). The logs are the same either way.",
 )
 @click.option(
+    "--jit",
+    default="auto",
+    show_default=True,
+    metavar="WHEN",
+    help="Whether the tick runs compiled by numba: on; off (interpreted: a quicker, "
+    "smaller start, ticks about ten times slower); or auto (off for a recorded run cut "
+    "by --until to 500 ticks or fewer, where compiling does not pay). The results are "
+    "the same bits either way.",
+)
+@click.option(
     "--until",
     default=None,
     type=float,
@@ -380,6 +390,7 @@ def run_cmd(
     no_logs,
     log_formats,
     log_writer,
+    jit,
     until,
     participant,
     trial,
@@ -407,7 +418,7 @@ def run_cmd(
         participant=participant, trial=trial, variability_seed=variability_seed,
         progress=_sys.stderr.isatty() and not as_json,
         until=until, device=device, profile=profile, watchdog=watchdog, deadman=deadman,
-        rerun=rerun_live, log_writer=log_writer,
+        rerun=rerun_live, log_writer=log_writer, jit=jit,
     )  # fmt: skip
     from .loop.record import sigterm_as_interrupt
 

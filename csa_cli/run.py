@@ -319,7 +319,11 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
     ``background``: the logs are written by a writer process (:func:`logs_inline`);
     ``cell``: the robot cell to drive (default: the simulated one); ``ours``: the files
     of an earlier run in ``out`` (:func:`drop_stale_logs`)."""
-    from .accel import JIT
+    from . import accel
+    from .loop.options import jit_wanted
+
+    # (before anything that may import a compiled module: a short run imports no numba)
+    compiled = accel.choose(jit_wanted(opts, model.task.control_rate))
     from .conditions import condition_class
     from .loop.cell import TrackedHand
     from .loop.context import RunContext
@@ -327,7 +331,10 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
     from .loop.scores import Scores
     from .loop.startup import SlowStart
 
-    starting = SlowStart(JIT and sys.stderr.isatty() and not opts.gui)
+    if opts.jit == "on" and not compiled:
+        sys.stderr.write("warning: --jit on: numba is not importable or NUMBA_DISABLE_JIT "
+                         "is set, the tick runs interpreted\n")  # fmt: skip
+    starting = SlowStart(compiled and sys.stderr.isatty() and not opts.gui)
     try:
         run = RunContext(model, model_surface(model), opts, out)
         condition = condition_class(opts.condition)(run)
@@ -399,6 +406,7 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
         if pacer is not None:
             summary["realtime"] = _realtime(pacer, source, run)
         summary["timing_us_per_tick"] = loop.timing() if loop is not None else {}
+        summary["tick"] = "compiled" if compiled else "interpreted"
         write_record(out, summary, logger, (cell, source))
     outcome.reraise(summary)
     return summary

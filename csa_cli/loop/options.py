@@ -73,6 +73,12 @@ class RunOptions:
         loop; ``inline``, the loop's own process, a block at a time (recorded runs
         only); ``auto`` (default), inline when this process may use one CPU only,
         else a process. The logs are the same bytes either way.
+    jit : str
+        Whether the tick runs compiled (:data:`JIT_CHOICES`, see :func:`jit_wanted`):
+        ``on``, compiled by numba (loaded from its cache); ``off``, interpreted (numba
+        is not imported: a smaller, quicker start, ticks about ten times slower);
+        ``auto`` (default), off for a short recorded run (:data:`SHORT_RUN_TICKS`),
+        else on. The commands, scores and logs are the same bits either way.
     """
 
     condition: str = "corrective"
@@ -94,6 +100,28 @@ class RunOptions:
     deadman: bool = False
     rerun: str | None = None
     log_writer: str = "auto"
+    jit: str = "auto"
+
+
+#: The values of ``RunOptions.jit`` (``--jit``).
+JIT_CHOICES = ("auto", "on", "off")
+#: The longest run (ticks: ``--until`` times the control rate) that ``--jit auto`` runs
+#: interpreted: compiling costs a run 0.2 to 0.7 s and about 105 MB at its start and saves
+#: 0.6 to 1.0 ms a tick, so it pays from 280 to 1190 ticks on (median about 600), by task
+#: and condition (decision 0036).
+SHORT_RUN_TICKS = 500
+
+
+def jit_wanted(opts: RunOptions, control_rate: float) -> bool:
+    """Whether a run asks for its tick compiled (``RunOptions.jit``): ``on`` and
+    ``off`` as given; ``auto``, compiled unless the run is recorded (no live device),
+    headless and cut by ``--until`` to at most :data:`SHORT_RUN_TICKS` ticks. (A process
+    that has compiled already keeps its compiled code: :func:`csa_cli.accel.choose`.)"""
+    if opts.jit != "auto":
+        return opts.jit == "on"
+    if opts.device is not None or opts.gui or opts.until is None:
+        return True
+    return opts.until * control_rate > SHORT_RUN_TICKS
 
 
 def logs_inline(opts: RunOptions) -> bool:
@@ -158,6 +186,8 @@ def check_options(opts: RunOptions) -> None:
             "a live run writes its logs in a writer process: a block written inline "
             "(several ms) would make its ticks late",
         )
+    if opts.jit not in JIT_CHOICES:
+        raise CsaError("--jit", f"expected one of {', '.join(JIT_CHOICES)}, got '{opts.jit}'")
     if opts.gui and sys.platform.startswith("linux"):
         if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
             # (pybullet's GUI ends the process itself when it cannot reach a display)

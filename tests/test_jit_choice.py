@@ -1,0 +1,151 @@
+"""A run's tick compiled or interpreted (``csa run --jit``, :func:`csa_cli.accel.choose`):
+the same bits either way, and an interpreted process never imports numba."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import ROOT
+
+from csa_cli import accel
+from csa_cli.cli import main
+from csa_cli.learn import learn_task
+from csa_cli.loop.options import SHORT_RUN_TICKS, RunOptions, jit_wanted
+from csa_cli.report.runs import read_run
+
+#: summary fields of how a run went on this machine, not of what it did
+WALL = {"wall_time_s", "real_time_factor", "timing_us_per_tick", "finished_at", "tick"}
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory):
+    d = tmp_path_factory.mktemp("models")
+    for name in ("rivets", "polishing", "layup"):
+        learn_task(ROOT / "tasks" / f"{name}.yaml", d / f"{name}.model")
+    return d
+
+
+def _interpreted(args: list[str]) -> None:
+    """``csa ARGS`` in a fresh interpreter; asserts that it ran and never imported
+    numba."""
+    code = (
+        "import sys\nfrom csa_cli.cli import main\nrc = main(sys.argv[1:])\n"
+        "assert 'numba' not in sys.modules, 'numba imported'\nsys.exit(rc)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ["rivets", "polishing", "layup"])
+@pytest.mark.parametrize("condition", ["corrective", "divisible"])
+def test_an_interpreted_run_is_the_compiled_run_bit_for_bit(models, tmp_path, task, condition):
+    """The bundled s0 trace's first 3 s (polishing and layup reach their surfaces and are
+    scored there): run in a process that never imports numba (``--jit off``) and in this
+    one, compiled, the logs hold the same bits on every tick, the same configuration and
+    events, and the summaries agree but for the wall clock's fields."""
+    assert accel.JIT, "the tests' processes run compiled (conftest)"
+    trace = ROOT / "demos" / "traces" / f"{task}_{condition}_s0.csv"
+    args = ["run", str(models / f"{task}.model"), "--condition", condition, "--trace",
+            str(trace), "--until", "3", "--log-formats", "mcap"]  # fmt: skip
+    _interpreted([*args, "--jit", "off", "-o", str(tmp_path / "off" / "run")])
+    assert main([*args, "--jit", "on", "-o", str(tmp_path / "on" / "run")]) == 0
+    off, on = (json.loads((tmp_path / w / "run" / "summary.json").read_text())
+               for w in ("off", "on"))  # fmt: skip
+    assert (off["tick"], on["tick"]) == ("interpreted", "compiled")
+    assert on["ticks"] == off["ticks"] == 3000
+    assert {k: v for k, v in off.items() if k not in WALL} == {
+        k: v for k, v in on.items() if k not in WALL
+    }
+    a, b = read_run(tmp_path / "off" / "run"), read_run(tmp_path / "on" / "run")
+    assert a.ticks.keys() == b.ticks.keys() and a.n_ticks == b.n_ticks == 3000
+    for name in a.ticks:
+        x, y = np.asarray(a.ticks[name]), np.asarray(b.ticks[name])
+        assert x.dtype == y.dtype and np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), name
+    assert a.config == b.config
+    assert [(e.t, e.name, e.detail) for e in a.events] == [
+        (e.t, e.name, e.detail) for e in b.events
+    ]
+    if task != "rivets":  # (on the surface: the scorers' closest points ran)
+        assert max(np.abs(np.asarray(b.ticks["force_measured"])).ravel()) > 5.0
+
+
+def test_auto_compiles_all_but_a_short_recorded_headless_run():
+    rate = 1000.0
+    short = SHORT_RUN_TICKS / rate
+
+    def wanted(**kw):
+        return jit_wanted(RunOptions(**kw), rate)
+
+    assert not wanted(trace="t.csv", until=short)
+    assert wanted(trace="t.csv", until=short + 0.001)
+    assert wanted(trace="t.csv")  # (no --until: the whole task)
+    assert wanted(trace="t.csv", until=short, gui=True)
+    assert wanted(device="udp://127.0.0.1:5005", until=short)  # (live: paced ticks)
+    assert not wanted(operator="expert", until=0.1)
+    assert jit_wanted(RunOptions(trace="t.csv", until=short), 2 * rate)  # (twice the ticks)
+    assert not jit_wanted(RunOptions(trace="t.csv", until=2 * short), rate / 2)
+    assert wanted(trace="t.csv", until=short, jit="on")
+    assert not wanted(trace="t.csv", jit="off")
+
+
+def test_the_choice_is_made_once_per_process():
+    """choose(False) first: nothing compiles and numba is not imported; a later
+    choose(True), or reading JIT, keeps it. Reading JIT first chooses compiled."""
+    code = """
+import sys
+from csa_cli import accel
+assert not accel.chosen()
+assert accel.choose(False) is False and accel.chosen()
+assert accel.choose(True) is False and accel.JIT is False and accel.njit is None
+import inspect
+from csa_cli.sim import kernel
+assert inspect.isfunction(kernel.command)  # (the source itself, no dispatcher)
+assert "numba" not in sys.modules
+print("ok")
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["ok"]
+    code = """
+import sys
+from csa_cli import accel
+assert accel.JIT is True and accel.chosen() and "numba" in sys.modules
+assert accel.choose(False) is True
+print("ok")
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["ok"]
+
+
+def test_a_bad_jit_value_is_refused(models, tmp_path, capsys):
+    trace = ROOT / "demos" / "traces" / "rivets_corrective_s0.csv"
+    rc = main(["run", str(models / "rivets.model"), "--trace", str(trace), "--jit", "fast",
+               "-o", str(tmp_path / "r")])  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and err == ["error: --jit: expected one of auto, on, off, got 'fast'"]
+    assert not (tmp_path / "r").exists()
+
+
+def test_jit_on_without_the_jit_says_the_tick_runs_interpreted(models, tmp_path):
+    """NUMBA_DISABLE_JIT=1 (numba's own switch) with --jit on: one warning, and the
+    summary says what ran."""
+    import os
+
+    trace = ROOT / "demos" / "traces" / "rivets_corrective_s0.csv"
+    out = subprocess.run(
+        [sys.executable, "-m", "csa_cli", "run", str(models / "rivets.model"), "--trace",
+         str(trace), "--until", "0.05", "--no-logs", "--jit", "on", "-o", str(tmp_path / "r")],
+        capture_output=True, text=True, env={**os.environ, "NUMBA_DISABLE_JIT": "1"},
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    warned = [ln for ln in out.stderr.splitlines() if ln.startswith("warning: --jit on")]
+    assert warned == ["warning: --jit on: numba is not importable or NUMBA_DISABLE_JIT is "
+                      "set, the tick runs interpreted"]  # fmt: skip
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["tick"] == "interpreted" and summary["ticks"] == 50
