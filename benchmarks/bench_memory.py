@@ -242,9 +242,6 @@ def main(trace_rows: int = TRACE_ROWS) -> dict:
                   f"{floor['anon_mb']:.0f} + {floor['file_mb']:.0f} MB"))  # fmt: skip
 
         print("the 10-row run with its logs (mcap, rrd; the default log-writer process)")
-        # once, not counted, as above: the logs' path has compiled code of its own (a
-        # compiled run's: this run, interpreted, compiles nothing)
-        _child([*run, "--jit", "on", "--trace", str(tmp / "small.csv"), "-o", str(tmp / "cw")])
         logged = _child([*run, "--trace", str(tmp / "small.csv"), "-o", str(tmp / "c")])
         out.update(logged_run_s=logged["wall_s"], logged_run_mb=logged["peak_mb"],
                    logged_writer_mb=logged["children_peak_mb"])  # fmt: skip

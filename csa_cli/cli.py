@@ -349,7 +349,7 @@ def learn_cmd(task, output, demos, plot, allow_outside, max_memory, force, as_js
     show_default=True,
     metavar="WHEN",
     help="Whether the tick runs compiled by numba: on; off (interpreted: a quicker, "
-    "smaller start, ticks about ten times slower); or auto (off for a recorded run cut "
+    "smaller start, ticks 5 to 10 times slower); or auto (off for a recorded run cut "
     "by --until to 500 ticks or fewer, where compiling does not pay). The results are "
     "the same bits either way.",
 )

@@ -334,6 +334,10 @@ def execute(model, out: Path, opts: RunOptions, log_writer=None, background: boo
     if opts.jit == "on" and not compiled:
         sys.stderr.write("warning: --jit on: numba is not importable or NUMBA_DISABLE_JIT "
                          "is set, the tick runs interpreted\n")  # fmt: skip
+    elif opts.device is not None and not compiled:
+        sys.stderr.write("warning: the tick runs interpreted (numba is not importable, "
+                         "NUMBA_DISABLE_JIT is set, or an earlier run in this process "
+                         "chose it): this live run's ticks may be late\n")  # fmt: skip
     starting = SlowStart(compiled and sys.stderr.isatty() and not opts.gui)
     try:
         run = RunContext(model, model_surface(model), opts, out)

@@ -122,27 +122,28 @@ def test_nlerp_the_shorter_way_normalised(seed):
             assert_allclose(_nlerp(q0, b, w), want / np.linalg.norm(want), atol=1e-15)
 
 
-def test_surface_probe_gives_the_same_floats_compiled_and_interpreted(models):
-    """The divisible condition's probe: its compiled path (from the last answer as the
-    seed) and its interpreted one (the core's closest point) give the same tuples of
-    floats, and None for points far from the surface."""
+def test_surface_probe_gives_the_same_floats_seeded_and_unseeded(models):
+    """The divisible condition's probe: its seeded path (the compiled probe from the
+    last answer) and its first, unseeded one (the core's closest point and frame, which
+    a fresh probe takes) give the same tuples of floats, and None for points far from
+    the surface."""
     from csa_cli.conditions.divisible import SurfaceProbe
 
     model = load_model(models["rivets"])
     surf = model_surface(model)
-    compiled, interpreted = SurfaceProbe(surf, 0.03), SurfaceProbe(surf, 0.03)
-    interpreted._compiled = None
+    seeded = SurfaceProbe(surf, 0.03)
     ref = nominal_reference(model, surf)
     k = np.flatnonzero(ref.surface)
-    for p in ref.position[k[:: max(len(k) // 50, 1)]]:
+    for i, p in enumerate(ref.position[k[:: max(len(k) // 50, 1)]]):
+        assert (seeded.seed is None) == (i == 0)  # (after the first: the seeded path)
         flat = []
-        for probe in (compiled, interpreted):
+        for probe in (seeded, SurfaceProbe(surf, 0.03)):
             u, v, r, n, dist = probe(p + 0.001)
             flat.append((u, v, *r, *n, dist))
             assert all(type(x) is float for x in flat[-1])
         assert flat[0] == pytest.approx(flat[1], abs=1e-9)  # (the seeds differ)
     far = ref.position[0] + np.array([0.0, 0.0, 1.0])
-    assert compiled(far) is None and interpreted(far) is None
+    assert seeded(far) is None and SurfaceProbe(surf, 0.03)(far) is None
 
 
 def test_divisible_expert_reaches_the_true_holes_through_clutches(models):

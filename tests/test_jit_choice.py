@@ -17,6 +17,8 @@ from csa_cli.learn import learn_task
 from csa_cli.loop.options import SHORT_RUN_TICKS, RunOptions, jit_wanted
 from csa_cli.report.runs import read_run
 
+compiled = pytest.mark.skipif(not accel.JIT, reason="numba is not installed or disabled")
+
 #: summary fields of how a run went on this machine, not of what it did
 WALL = {"wall_time_s", "real_time_factor", "timing_us_per_tick", "finished_at", "tick"}
 
@@ -40,6 +42,7 @@ def _interpreted(args: list[str]) -> None:
     assert out.returncode == 0, out.stderr
 
 
+@compiled
 @pytest.mark.slow
 @pytest.mark.parametrize("task", ["rivets", "polishing", "layup"])
 @pytest.mark.parametrize("condition", ["corrective", "divisible"])
@@ -48,7 +51,6 @@ def test_an_interpreted_run_is_the_compiled_run_bit_for_bit(models, tmp_path, ta
     scored there): run in a process that never imports numba (``--jit off``) and in this
     one, compiled, the logs hold the same bits on every tick, the same configuration and
     events, and the summaries agree but for the wall clock's fields."""
-    assert accel.JIT, "the tests' processes run compiled (conftest)"
     trace = ROOT / "demos" / "traces" / f"{task}_{condition}_s0.csv"
     args = ["run", str(models / f"{task}.model"), "--condition", condition, "--trace",
             str(trace), "--until", "3", "--log-formats", "mcap"]  # fmt: skip
@@ -95,7 +97,7 @@ def test_auto_compiles_all_but_a_short_recorded_headless_run():
 
 def test_the_choice_is_made_once_per_process():
     """choose(False) first: nothing compiles and numba is not imported; a later
-    choose(True), or reading JIT, keeps it. Reading JIT first chooses compiled."""
+    choose(True), or reading JIT, keeps it."""
     code = """
 import sys
 from csa_cli import accel
@@ -111,6 +113,10 @@ print("ok")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["ok"]
+
+
+@compiled
+def test_reading_jit_first_chooses_compiled():
     code = """
 import sys
 from csa_cli import accel
@@ -149,3 +155,26 @@ def test_jit_on_without_the_jit_says_the_tick_runs_interpreted(models, tmp_path)
                       "set, the tick runs interpreted"]  # fmt: skip
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["tick"] == "interpreted" and summary["ticks"] == 50
+
+
+def test_a_live_run_is_not_interpreted(models, tmp_path, capsys):
+    rc = main(["run", str(models / "rivets.model"), "--device", "udp://127.0.0.1:5999",
+               "--jit", "off", "-o", str(tmp_path / "r")])  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("error: --jit: a live run needs")
+    assert not (tmp_path / "r").exists()
+
+
+def test_jit_is_not_a_part_of_a_study_runs_digest():
+    """A study made before --jit existed resumes: its runs' digests do not take it
+    (and do take an option that changes the run)."""
+    from csa_cli.study.runner import digest_options, job_digest
+
+    row = {"name": "P01-rivets-corrective-t1", "task": "rivets"}
+
+    def digest(**kw):
+        return job_digest(row, digest_options(RunOptions(operator="expert", **kw)), "0" * 64)
+
+    assert digest() == digest(jit="on") == digest(jit="off")
+    assert digest(until=1.0) != digest()
+    assert "jit" not in digest_options(RunOptions())

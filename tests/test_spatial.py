@@ -200,6 +200,50 @@ def test_surface_probe_covers_every_degree():
         assert r == tuple(cr.tolist()) and n == tuple(cn.tolist())
 
 
+def _flat(x) -> list:
+    """A query's answer as a flat list of Python numbers (tuples and arrays unrolled)."""
+    if isinstance(x, tuple | list | np.ndarray):
+        return [y for e in x for y in _flat(e)]
+    return [float(x)]
+
+
+@compiled
+@pytest.mark.parametrize("degree", [2, 3])
+def test_the_queries_interpreted_are_the_compiled_bit_for_bit(degree):
+    """What a run without numba calls (``csa run --jit off``): each query's own source
+    interpreted (``.py_func``) gives the compiled query's answers to the last bit: the
+    nearest sample's grid search (near the path, on its repeated points, far from it:
+    -1, the tree's to answer), the seeded probe and the batch of closest points."""
+    from csa_cli.core.surface import Surface, clamped_uniform_knots
+
+    rng = np.random.default_rng(7)
+    pts = _path_with_pauses(rng)
+    args = SP.NearestSample(pts)._args
+    queries = np.r_[
+        rng.normal(size=(300, 3)) * 0.3,
+        pts[rng.integers(0, len(pts), 100)] + rng.normal(size=(100, 3)) * 1e-4,
+        pts[[1000, 1200, 30_020]],
+        rng.normal(size=(20, 3)) * 5.0,
+    ]
+    found = [SP._nearest(*args, *q.tolist()) for q in queries]
+    assert found == [SP._nearest.py_func(*args, *q.tolist()) for q in queries]
+    assert -1 in found and found[-23:-20] == [1000, 1000, 30_000]
+
+    k = clamped_uniform_knots(6, degree)
+    g = np.linspace(0.0, 0.2, 6)
+    net = np.zeros((6, 6, 3))
+    net[..., 0], net[..., 1] = g[:, None], g[None, :]
+    net[..., 2] = 0.01 * np.sin(10 * g[:, None]) * np.cos(7 * g[None, :])
+    patches = Surface((degree, degree), k, k, net).patches
+    p = rng.uniform([-0.01, -0.01, -0.02], [0.21, 0.21, 0.02], size=(200, 3))
+    seeds = rng.uniform(0.0, 1.0, size=(200, 2))
+    for q, seed in zip(p, seeds, strict=True):
+        a = SP._probe(*patches, *q.tolist(), *seed.tolist())
+        assert _flat(a) == _flat(SP._probe.py_func(*patches, *q.tolist(), *seed.tolist()))
+    a = SP._closest_many(*patches, p, seeds)
+    assert a.tobytes() == SP._closest_many.py_func(*patches, p, seeds).tobytes()
+
+
 @compiled
 def test_compiled_one_point_functions_are_the_cores(tmp_path):
     """accel.spatial.closest_point / point_frame: the core's, bit for bit, seeded or cold."""

@@ -21,7 +21,7 @@ from csa_cli.cli import main
 ROOT = Path(__file__).resolve().parents[1]
 CSA = [sys.executable, "-m", "csa_cli.cli"]
 #: summary.json fields that measure the wall clock, not the run
-WALL = ("wall_time_s", "real_time_factor", "timing_us_per_tick")
+WALL = ("wall_time_s", "real_time_factor", "timing_us_per_tick", "tick")
 
 pytestmark = pytest.mark.slow
 

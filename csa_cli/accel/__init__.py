@@ -65,8 +65,6 @@ def _use_keyed_cache() -> None:
     os.environ["NUMBA_CACHE_DIR"] = str(d)
 
 
-_use_keyed_cache()
-
 #: None until the process chose (:func:`choose`); then (njit, register_jitable, JIT):
 #: numba's (JIT False with ``NUMBA_DISABLE_JIT=1``), or (None, the identity, False).
 _ENGINE: tuple | None = None
@@ -86,6 +84,7 @@ def choose(compiled: bool = True) -> bool:
     if _ENGINE is None:
         _ENGINE = (None, _identity, False)
         if compiled:
+            _use_keyed_cache()
             try:  # numba is a dependency; without it the core functions run interpreted
                 from numba import config
                 from numba import njit as _njit
@@ -137,4 +136,5 @@ def compile_reference(fn):
     return _ENGINE[0](cache=True, nogil=True, error_model="numpy")(fn)
 
 
-__all__ = ["JIT", "choose", "chosen", "compile_reference", "compiled", "njit", "register_jitable"]
+# (JIT, njit and register_jitable are left out: ``import *`` would choose "compiled")
+__all__ = ["choose", "chosen", "compile_reference", "compiled"]

@@ -90,8 +90,7 @@ class SurfaceProbe:
         self.seed = None
         from ..accel.spatial import probe
 
-        self._compiled = Compiled(surface)  # (None: the core's functions at every call)
-        self._probe, self._net = probe, self._compiled.args
+        self._probe, self._net = probe, Compiled(surface).args
 
     def __call__(self, p):
         """(u, v, r (3 floats), n (3 floats), signed distance along n) of ``p`` (3
@@ -104,7 +103,7 @@ class SurfaceProbe:
         if gx * gx + gy * gy + gz * gz > self.reach * self.reach:
             self.seed = None
             return None
-        if self.seed is not None and self._compiled is not None:
+        if self.seed is not None:
             u, v, r, n, dist = self._probe(*self._net, px, py, pz, *self.seed)
             self.seed = (u, v)
             if not (0.0 < u < 1.0 and 0.0 < v < 1.0):

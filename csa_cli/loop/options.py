@@ -76,7 +76,8 @@ class RunOptions:
     jit : str
         Whether the tick runs compiled (:data:`JIT_CHOICES`, see :func:`jit_wanted`):
         ``on``, compiled by numba (loaded from its cache); ``off``, interpreted (numba
-        is not imported: a smaller, quicker start, ticks about ten times slower);
+        is not imported: a smaller, quicker start, ticks 5 to 10 times slower; refused
+        with a live device);
         ``auto`` (default), off for a short recorded run (:data:`SHORT_RUN_TICKS`),
         else on. The commands, scores and logs are the same bits either way.
     """
@@ -188,6 +189,12 @@ def check_options(opts: RunOptions) -> None:
         )
     if opts.jit not in JIT_CHOICES:
         raise CsaError("--jit", f"expected one of {', '.join(JIT_CHOICES)}, got '{opts.jit}'")
+    if opts.jit == "off" and opts.device is not None:
+        raise CsaError(
+            "--jit",
+            "a live run needs the compiled tick: interpreted, a tick takes most of the "
+            "1 kHz period or more, and the ticks would be late",
+        )
     if opts.gui and sys.platform.startswith("linux"):
         if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
             # (pybullet's GUI ends the process itself when it cannot reach a display)

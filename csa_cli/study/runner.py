@@ -59,6 +59,13 @@ def study_digest(study: Study, models: dict) -> str:
                                for k, m in models.items()}})  # fmt: skip
 
 
+def digest_options(opts) -> dict:
+    """A run's options (``RunOptions``) as its digest takes them: all but ``jit``, which
+    changes how fast a run ticks, never what it does (so that a study made before the
+    option existed resumes)."""
+    return {k: v for k, v in asdict(opts).items() if k != "jit"}
+
+
 def job_digest(row: dict, options: dict, model_sha256: str) -> str:
     """sha256 of everything that makes a run: its row, its options, its model and csa."""
     return _digest({"row": row, "options": options, "model": model_sha256,
@@ -146,7 +153,7 @@ def _jobs(study: Study, out: Path, models: dict) -> list[Job]:
         row = {**r.as_dict(), "participant_parameters": people[r.participant].as_dict(),
                "practised": human.as_dict()}  # fmt: skip
         model = models[r.task]
-        digest = job_digest(row, asdict(opts), model["sha256"])
+        digest = job_digest(row, digest_options(opts), model["sha256"])
         jobs.append(Job(r.name, model["path"], str(out / "runs"), opts, row, digest))
     return jobs
 

@@ -174,6 +174,9 @@ def run_session(study_path, participant: str, out_dir, stdin=None, echo=None,
         )
     check_participant(study, participant)
     _check_device(study.session)
+    from .. import accel
+
+    accel.choose(True)  # (the session's live runs need the compiled tick, whatever runs first)
     plan = prepare(study_path, out_dir)  # (refuses another study's directory)
     jobs = [j for j in plan.jobs if j.row["participant"] == participant]
     simulated = [j.name for j in jobs if _simulated(plan.out / "runs" / j.name)]
