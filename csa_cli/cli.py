@@ -349,9 +349,9 @@ def learn_cmd(task, output, demos, plot, allow_outside, max_memory, force, as_js
     show_default=True,
     metavar="WHEN",
     help="Whether the tick runs compiled by numba: on; off (interpreted: a quicker, "
-    "smaller start, ticks 5 to 10 times slower); or auto (off for a recorded run cut "
-    "by --until to 500 ticks or fewer, where compiling does not pay). The results are "
-    "the same bits either way.",
+    "smaller start, ticks 5 to 10 times slower; not with --device); or auto (off for "
+    "a recorded, headless run cut by --until to 500 ticks or fewer, where compiling pays "
+    "little). The results are the same bits either way.",
 )
 @click.option(
     "--until",
