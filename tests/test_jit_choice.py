@@ -178,3 +178,22 @@ def test_jit_is_not_a_part_of_a_study_runs_digest():
     assert digest() == digest(jit="on") == digest(jit="off")
     assert digest(until=1.0) != digest()
     assert "jit" not in digest_options(RunOptions())
+
+
+def test_a_live_run_in_an_interpreted_process_warns(models, tmp_path):
+    """A process that chose interpreted (an earlier short run) keeps it: a live run
+    there still runs, says so on stderr, and its summary says what ran."""
+    code = (
+        "import sys\nfrom csa_cli import accel\naccel.choose(False)\n"
+        "from csa_cli.cli import main\nsys.exit(main(sys.argv[1:]))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, "run", str(models / "rivets.model"), "--device", "sine",
+         "--until", "0.05", "--no-logs", "-o", str(tmp_path / "r")],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    warned = [ln for ln in out.stderr.splitlines() if ln.startswith("warning: the tick runs")]
+    assert len(warned) == 1 and "this live run's ticks may be late" in warned[0]
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["tick"] == "interpreted" and summary["ticks"] == 50
