@@ -115,25 +115,23 @@ def __getattr__(name: str):
 def compiled(fn, **options):
     """``fn`` compiled by numba (``njit(cache=True, nogil=True, **options)``: the same
     function object, see the module docstring), or ``fn`` itself where the process runs
-    interpreted. For compiled code that calls registered helpers; a core function
-    compiled as it is: :func:`compile_reference`."""
-    choose()
-    njit = _ENGINE[0]
-    return fn if njit is None else njit(cache=True, nogil=True, **options)(fn)
+    interpreted (:func:`choose`; without numba, ``NUMBA_DISABLE_JIT=1``). For compiled
+    code that calls registered helpers; a core function compiled as it is:
+    :func:`compile_reference`."""
+    if not choose():
+        return fn
+    return _ENGINE[0](cache=True, nogil=True, **options)(fn)
 
 
 def compile_reference(fn):
     """``fn`` compiled by numba as it is (no ``fastmath``: every operation rounds as
-    CPython's does; cached, see the module docstring), or ``fn`` itself where the
-    process runs interpreted (:func:`choose`; without numba, ``NUMBA_DISABLE_JIT=1``).
+    CPython's does; the numpy error model), or ``fn`` itself where the process runs
+    interpreted: :func:`compiled` with ``error_model="numpy"``.
 
     The helpers ``fn`` calls must be registered with ``register_jitable`` first. The
     cache is keyed on every compiled source (see the module docstring).
     """
-    choose()
-    if not _ENGINE[2]:
-        return fn
-    return _ENGINE[0](cache=True, nogil=True, error_model="numpy")(fn)
+    return compiled(fn, error_model="numpy")
 
 
 # (JIT, njit and register_jitable are left out: ``import *`` would choose "compiled")

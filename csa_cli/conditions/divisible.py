@@ -79,18 +79,16 @@ class SurfaceProbe:
     in its net's convex hull)."""
 
     def __init__(self, surface, reach: float):
-        from ..accel.spatial import SurfaceProbe as Compiled
+        from ..accel.spatial import probe
         from ..core.surface import closest_point, point_frame
 
         self._closest_point, self._point_frame = closest_point, point_frame
+        self._probe, self._net = probe, surface.patches
         self.surface = surface
         pts = surface.control_points.reshape(-1, 3)
         self.lo, self.hi = pts.min(axis=0).tolist(), pts.max(axis=0).tolist()
         self.reach = reach
         self.seed = None
-        from ..accel.spatial import probe
-
-        self._probe, self._net = probe, Compiled(surface).args
 
     def __call__(self, p):
         """(u, v, r (3 floats), n (3 floats), signed distance along n) of ``p`` (3
