@@ -15,6 +15,9 @@ ROOT = Path(__file__).resolve().parents[1]
 # The tests' processes run the tick compiled, whatever run a test makes first (a short
 # run's --jit auto would choose interpreted for the whole process: csa_cli.accel.choose).
 accel.choose(True)
+#: A test of compiled code against its source: skipped where numba is missing or
+#: disabled (NUMBA_DISABLE_JIT=1), where there is nothing compiled to compare.
+compiled = pytest.mark.skipif(not accel.JIT, reason="numba is not installed or disabled")
 
 #: ``--hypothesis-profile=ci`` (.ci/run): the property tests draw the same examples on
 #: every CI run, so that a landing never fails on an example no change brought; a run

@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, compiled
 
 from csa_cli import accel
 from csa_cli.accel import tick as A
@@ -22,8 +22,6 @@ from csa_cli.learn import model_surface
 
 sys.path.insert(0, str(ROOT / "scripts"))
 import make_executor_goldens as G  # noqa: E402
-
-compiled = pytest.mark.skipif(not accel.JIT, reason="numba is not installed or disabled")
 
 
 @pytest.fixture(scope="module")

@@ -9,15 +9,12 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, compiled
 
-from csa_cli import accel
 from csa_cli.cli import main
 from csa_cli.learn import learn_task
 from csa_cli.loop.options import SHORT_RUN_TICKS, RunOptions, jit_wanted
 from csa_cli.report.runs import read_run
-
-compiled = pytest.mark.skipif(not accel.JIT, reason="numba is not installed or disabled")
 
 #: summary fields of how a run went on this machine, not of what it did
 WALL = {"wall_time_s", "real_time_factor", "timing_us_per_tick", "finished_at", "tick"}
@@ -31,15 +28,25 @@ def models(tmp_path_factory):
     return d
 
 
-def _interpreted(args: list[str]) -> None:
-    """``csa ARGS`` in a fresh interpreter; asserts that it ran and never imported
-    numba."""
-    code = (
-        "import sys\nfrom csa_cli.cli import main\nrc = main(sys.argv[1:])\n"
-        "assert 'numba' not in sys.modules, 'numba imported'\nsys.exit(rc)\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
+def _python(code: str, *args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    """``code`` in a fresh interpreter (``args`` its ``sys.argv[1:]``); asserts that it
+    exited 0."""
+    out = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
+                         env=env)  # fmt: skip
     assert out.returncode == 0, out.stderr
+    return out
+
+
+#: ``csa ARGS`` (``sys.argv[1:]``), as the ``csa`` executable runs it
+CSA = "import sys\nfrom csa_cli.cli import main\nsys.exit(main(sys.argv[1:]))\n"
+#: the same, asserting at its end that numba was never imported
+CSA_WITHOUT_NUMBA = """
+import sys
+from csa_cli.cli import main
+rc = main(sys.argv[1:])
+assert 'numba' not in sys.modules, 'numba imported'
+sys.exit(rc)
+"""
 
 
 @compiled
@@ -54,7 +61,7 @@ def test_an_interpreted_run_is_the_compiled_run_bit_for_bit(models, tmp_path, ta
     trace = ROOT / "demos" / "traces" / f"{task}_{condition}_s0.csv"
     args = ["run", str(models / f"{task}.model"), "--condition", condition, "--trace",
             str(trace), "--until", "3", "--log-formats", "mcap"]  # fmt: skip
-    _interpreted([*args, "--jit", "off", "-o", str(tmp_path / "off" / "run")])
+    _python(CSA_WITHOUT_NUMBA, *args, "--jit", "off", "-o", str(tmp_path / "off" / "run"))
     assert main([*args, "--jit", "on", "-o", str(tmp_path / "on" / "run")]) == 0
     off, on = (json.loads((tmp_path / w / "run" / "summary.json").read_text())
                for w in ("off", "on"))  # fmt: skip
@@ -110,9 +117,7 @@ assert inspect.isfunction(kernel.command)  # (the source itself, no dispatcher)
 assert "numba" not in sys.modules
 print("ok")
 """
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["ok"]
+    assert _python(code).stdout.split() == ["ok"]
 
 
 @compiled
@@ -124,9 +129,7 @@ assert accel.JIT is True and accel.chosen() and "numba" in sys.modules
 assert accel.choose(False) is True
 print("ok")
 """
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["ok"]
+    assert _python(code).stdout.split() == ["ok"]
 
 
 def test_a_bad_jit_value_is_refused(models, tmp_path, capsys):
@@ -144,12 +147,11 @@ def test_jit_on_without_the_jit_says_the_tick_runs_interpreted(models, tmp_path)
     import os
 
     trace = ROOT / "demos" / "traces" / "rivets_corrective_s0.csv"
-    out = subprocess.run(
-        [sys.executable, "-m", "csa_cli", "run", str(models / "rivets.model"), "--trace",
-         str(trace), "--until", "0.05", "--no-logs", "--jit", "on", "-o", str(tmp_path / "r")],
-        capture_output=True, text=True, env={**os.environ, "NUMBA_DISABLE_JIT": "1"},
+    out = _python(
+        CSA, "run", str(models / "rivets.model"), "--trace", str(trace), "--until", "0.05",
+        "--no-logs", "--jit", "on", "-o", str(tmp_path / "r"),
+        env={**os.environ, "NUMBA_DISABLE_JIT": "1"},
     )  # fmt: skip
-    assert out.returncode == 0, out.stderr
     warned = [ln for ln in out.stderr.splitlines() if ln.startswith("warning: --jit on")]
     assert warned == ["warning: --jit on: numba is not importable or NUMBA_DISABLE_JIT is "
                       "set, the tick runs interpreted"]  # fmt: skip
@@ -183,16 +185,9 @@ def test_jit_is_not_a_part_of_a_study_runs_digest():
 def test_a_live_run_in_an_interpreted_process_warns(models, tmp_path):
     """A process that chose interpreted (an earlier short run) keeps it: a live run
     there still runs, says so on stderr, and its summary says what ran."""
-    code = (
-        "import sys\nfrom csa_cli import accel\naccel.choose(False)\n"
-        "from csa_cli.cli import main\nsys.exit(main(sys.argv[1:]))\n"
-    )
-    out = subprocess.run(
-        [sys.executable, "-c", code, "run", str(models / "rivets.model"), "--device", "sine",
-         "--until", "0.05", "--no-logs", "-o", str(tmp_path / "r")],
-        capture_output=True, text=True,
-    )  # fmt: skip
-    assert out.returncode == 0, out.stderr
+    code = "from csa_cli import accel\naccel.choose(False)\n" + CSA
+    out = _python(code, "run", str(models / "rivets.model"), "--device", "sine", "--until",
+                  "0.05", "--no-logs", "-o", str(tmp_path / "r"))  # fmt: skip
     warned = [ln for ln in out.stderr.splitlines() if ln.startswith("warning: the tick runs")]
     assert len(warned) == 1 and "this live run's ticks may be late" in warned[0]
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())

@@ -4,15 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, compiled
 from scipy.spatial import cKDTree
 
-from csa_cli import accel
 from csa_cli.accel import spatial as SP
 from csa_cli.core.surface import closest_point, point_frame
 from csa_cli.learn import learn_task, model_surface
-
-compiled = pytest.mark.skipif(not accel.JIT, reason="numba is not installed or disabled")
 
 
 def _d2(pts, i, p):
