@@ -153,6 +153,14 @@ def _child(args: list[str]) -> dict:
     return _python(_CHILD, args)
 
 
+def _start(child: dict, run_dir: Path) -> tuple[float, dict]:
+    """The start of a run (:func:`_child`'s) into ``run_dir``, s: the command's wall time
+    less the run's own (``wall_time_s`` of its summary, from the first tick on); and the
+    summary."""
+    summary = json.loads((run_dir / "summary.json").read_text())
+    return child["wall_s"] - summary["wall_time_s"], summary
+
+
 def _largest_task() -> Path:
     from csa_cli.files.task_file import load_task
 
@@ -206,10 +214,7 @@ def main(trace_rows: int = TRACE_ROWS) -> dict:
                      str(tmp / "bc")])  # fmt: skip
         imports = _python(_IMPORTS, small["modules"])
         share_s, share_mb = big["wall_s"] - small["wall_s"], big["peak_mb"] - small["peak_mb"]
-        summary = json.loads((tmp / "b" / "summary.json").read_text())
-        start_s = big["wall_s"] - summary["wall_time_s"]
-        on_start_s = on["wall_s"] - json.loads((tmp / "bc" / "summary.json").read_text())[
-            "wall_time_s"]  # fmt: skip
+        (start_s, summary), (on_start_s, _) = _start(big, tmp / "b"), _start(on, tmp / "bc")
         out.update(
             trace_small_s=small["wall_s"], trace_small_mb=small["peak_mb"],
             trace_big_s=big["wall_s"], trace_big_mb=big["peak_mb"], trace_big_start_s=start_s,
